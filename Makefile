@@ -1,0 +1,39 @@
+# FrankenBot: `make up` runs the cluster, `make test` runs the tests. Both create .venv when needed.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed-stamp
+export MUJOCO_GL ?= egl
+
+.PHONY: up test test-fast test-bus test-e2e lint typecheck bench clean
+
+$(STAMP): pyproject.toml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[dev]'
+	@touch $(STAMP)
+
+up: $(STAMP)  ## start the router and every service; Ctrl-C stops them all
+	$(VENV)/bin/honcho -f deploy/Procfile -d . start
+
+# The ladder: fast unit tests first, then the real router and simulator, then the whole cluster.
+test: $(STAMP)
+	$(PY) -m pytest -m "not bus and not sim and not e2e" -q
+	$(PY) -m pytest -m "(bus or sim) and not e2e" -q
+	$(PY) -m pytest -m "e2e" -q
+
+test-fast: $(STAMP)
+	$(PY) -m pytest -m "not bus and not sim and not e2e" -q
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+
+typecheck: $(STAMP)
+	$(VENV)/bin/mypy
+
+bench: $(STAMP)
+	$(PY) -m services.bench.bus_latency
+
+clean:
+	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

@@ -1,0 +1,1 @@
+"""FrankenBot's services: each its own process on the Zenoh bus."""

@@ -1,0 +1,1 @@
+"""Cerebellum: runs the program against the brainstem and routes anomalies."""

@@ -1,0 +1,57 @@
+"""The executor's side of the brainstem's preemptible skills: goal out, result back, cancel on timeout."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+import uuid
+from typing import Any
+
+from shared import keys
+from shared.bus import Bus, Envelope
+from shared.messages import SkillCancel, SkillGoal, SkillResult
+
+
+class SkillClient:
+    def __init__(self, bus: Bus, robot: str) -> None:
+        self.bus = bus
+        self.robot = robot
+        self._pending: dict[str, asyncio.Future[SkillResult]] = {}
+
+    def start(self) -> None:
+        self.bus.subscribe(keys.skill_result(self.robot), self._on_result)
+
+    def _on_result(self, env: Envelope) -> None:
+        result = env.decode(SkillResult)
+        fut = self._pending.get(result.goal_id)
+        if fut is not None and not fut.done():
+            fut.set_result(result)
+
+    async def run(self, skill: str, params: dict[str, Any], task_id: str | None, timeout_s: float) -> SkillResult:
+        """Start a skill and wait for its result; after `timeout_s` it is cancelled and reported failed."""
+        goal_id = uuid.uuid4().hex[:12]
+        fut: asyncio.Future[SkillResult] = asyncio.get_running_loop().create_future()
+        self._pending[goal_id] = fut
+        t0 = time.perf_counter()
+        try:
+            await self.bus.publish(
+                keys.skill_goal(self.robot), SkillGoal(goal_id=goal_id, skill=skill, params=params, task_id=task_id)
+            )
+            return await asyncio.wait_for(asyncio.shield(fut), timeout_s)
+        except TimeoutError:
+            await self.cancel(goal_id, f"no result within {timeout_s:.0f} s")
+            return SkillResult(
+                goal_id=goal_id,
+                skill=skill,
+                status="failed",
+                reason=f"{skill} gave no result within {timeout_s:.0f} s (is robot-sim running?)",
+                wall_duration=time.perf_counter() - t0,
+            )
+        except asyncio.CancelledError:
+            await self.cancel(goal_id, "the task was cancelled")
+            raise
+        finally:
+            self._pending.pop(goal_id, None)
+
+    async def cancel(self, goal_id: str, reason: str) -> None:
+        await self.bus.publish(keys.skill_cancel(self.robot), SkillCancel(goal_id=goal_id, reason=reason))

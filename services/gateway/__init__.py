@@ -1,0 +1,1 @@
+"""The HTTP gateway: accepts tasks, tracks their lifecycle from bus events, reports health."""

@@ -1,0 +1,153 @@
+"""POST /tasks, GET /tasks, GET /tasks/{id}, GET /tasks/{id}/events (Server-Sent Events)."""
+
+from __future__ import annotations
+
+import json
+import uuid
+from collections.abc import AsyncIterator
+from typing import Any
+
+from fastapi import APIRouter, Request
+from fastapi.responses import JSONResponse
+from fastapi.sse import EventSourceResponse, ServerSentEvent
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from services.gateway.book import TaskRecord
+from services.gateway.deps import State
+from shared import keys
+from shared.messages import TERMINAL_STATUSES, SceneSpec, TaskRequest
+
+MAX_BODY_BYTES = 64 * 1024
+
+router = APIRouter()
+
+
+class TaskCreate(BaseModel):
+    """The body of POST /tasks."""
+
+    model_config = ConfigDict(extra="forbid")
+    instruction: str = Field(max_length=2000, description="what the robot should do, e.g. 'pick up the red block'")
+    robot: str | None = Field(default=None, description="robot id; default: the configured robot")
+    scene: SceneSpec | None = Field(default=None, description="simulator scene to load first, with its seed")
+    inject: list[dict[str, Any]] | None = Field(default=None, description="anomalies to inject (not available yet)")
+
+    @field_validator("instruction")
+    @classmethod
+    def _not_blank(cls, v: str) -> str:
+        if not v.strip():
+            raise ValueError("instruction is empty: say what the robot should do, e.g. 'pick up the red block'")
+        return v.strip()
+
+
+class TaskAccepted(BaseModel):
+    id: str
+    status: str
+
+
+def problem(status: int, error: str, **extra: Any) -> JSONResponse:
+    return JSONResponse(status_code=status, content={"error": error, **extra})
+
+
+def describe_validation(exc: ValidationError) -> tuple[str, list[dict[str, str]]]:
+    details = []
+    for err in exc.errors():
+        where = ".".join(str(p) for p in err["loc"]) or "body"
+        msg = err["msg"].removeprefix("Value error, ")
+        if err["type"] == "missing":
+            msg = "is required" + (": say what the robot should do" if where == "instruction" else "")
+        elif err["type"] == "extra_forbidden":
+            msg = "is not a field of a task (fields: instruction, robot, scene, inject)"
+        details.append({"field": where, "problem": msg})
+    return "; ".join(f"{d['field']} {d['problem']}" for d in details), details
+
+
+async def read_body(request: Request) -> bytes | JSONResponse:
+    declared = request.headers.get("content-length")
+    if declared is not None and declared.isdigit() and int(declared) > MAX_BODY_BYTES:
+        return problem(413, f"the body is {declared} bytes; a task may be at most {MAX_BODY_BYTES} bytes")
+    body = bytearray()
+    async for part in request.stream():
+        body += part
+        if len(body) > MAX_BODY_BYTES:
+            return problem(413, f"the body is over {MAX_BODY_BYTES} bytes, the most a task may be")
+    return bytes(body)
+
+
+@router.post(
+    "/tasks",
+    status_code=202,
+    response_model=TaskAccepted,
+    responses={400: {}, 413: {}, 415: {}, 422: {}, 503: {}},
+    openapi_extra={
+        "requestBody": {"required": True, "content": {"application/json": {"schema": TaskCreate.model_json_schema()}}}
+    },
+)
+async def create_task(request: Request, state: State) -> Any:
+    body = await read_body(request)
+    if isinstance(body, JSONResponse):
+        return body
+    ctype = request.headers.get("content-type", "application/json").split(";")[0].strip().lower()
+    if ctype not in ("application/json", ""):
+        return problem(415, f"send the task as JSON (content-type application/json), not {ctype}")
+    try:
+        data = json.loads(body)
+    except (ValueError, UnicodeDecodeError) as exc:
+        return problem(400, f"the body is not JSON: {exc}")
+    if not isinstance(data, dict):
+        return problem(422, "the body must be a JSON object like {\"instruction\": \"pick up the red block\"}")
+    try:
+        task = TaskCreate.model_validate(data)
+    except ValidationError as exc:
+        summary, details = describe_validation(exc)
+        return problem(422, summary, details=details)
+    if task.inject:
+        return problem(422, "anomaly injection ('inject') is not available yet; submit the task without it")
+    robot = task.robot or state.settings.robot_id
+    info = state.robots.get(robot)
+    if info is None:
+        if not state.robots:
+            return problem(503, "no robot has announced itself yet; retry in a few seconds")
+        return problem(422, f"robot {robot!r} is not connected (connected: {', '.join(sorted(state.robots))})")
+    if task.scene is not None and task.scene.name not in info.scenes:
+        return problem(422, f"unknown scene {task.scene.name!r} (scenes: {', '.join(info.scenes)})")
+    task_id = uuid.uuid4().hex[:12]
+    state.book.add(TaskRecord(id=task_id, status="queued", instruction=task.instruction, robot=robot, scene=task.scene))
+    await state.bus.publish(
+        keys.task_request(task_id),
+        TaskRequest(task_id=task_id, instruction=task.instruction, robot=robot, scene=task.scene),
+    )
+    return JSONResponse(status_code=202, content={"id": task_id, "status": "queued"})
+
+
+@router.get("/tasks")
+async def list_tasks(state: State) -> list[dict[str, Any]]:
+    return [{"id": r.id, "status": r.status, "instruction": r.instruction} for r in state.book.all()]
+
+
+@router.get("/tasks/{task_id}", response_model=TaskRecord, responses={404: {}})
+async def get_task(task_id: str, state: State) -> Any:
+    rec = state.book.get(task_id)
+    if rec is None:
+        return problem(404, f"no task {task_id!r} (POST /tasks creates one)")
+    return rec
+
+
+@router.get("/tasks/{task_id}/events", response_class=EventSourceResponse, responses={404: {}})
+async def task_events(task_id: str, state: State) -> Any:
+    rec = state.book.get(task_id)
+    if rec is None:
+        return problem(404, f"no task {task_id!r} (POST /tasks creates one)")
+
+    async def stream() -> AsyncIterator[ServerSentEvent]:
+        sent = 0
+        while True:
+            while sent < len(rec.events):
+                ev = rec.events[sent]
+                yield ServerSentEvent(data=ev, event=ev.get("kind", "event"), id=str(sent))
+                sent += 1
+            if rec.status in TERMINAL_STATUSES and rec.result is not None:
+                yield ServerSentEvent(data=rec.result, event="result", id=str(sent))
+                return
+            await state.book.wait_change(timeout=5.0)
+
+    return EventSourceResponse(stream())

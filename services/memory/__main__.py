@@ -1,0 +1,40 @@
+"""Memory service: stores every task result from the bus and answers context queries."""
+
+from __future__ import annotations
+
+import logging
+
+from services.memory.core import TaskMemory
+from shared import keys
+from shared.bus import Bus, Envelope
+from shared.messages import ContextRequest, MemoryContext, TaskResult
+from shared.service import run
+from shared.settings import Settings
+
+log = logging.getLogger("fb.memory")
+
+
+class MemoryService:
+    def __init__(self, bus: Bus, settings: Settings) -> None:
+        self.bus = bus
+        self.memory = TaskMemory(settings.data_dir / "memory.sqlite3")
+
+    async def start(self) -> None:
+        self.bus.subscribe(keys.task_result(keys.ANY_TASK), self.on_result)
+        self.bus.serve(keys.memory_context(), ContextRequest, self.on_context)
+        log.info("memory holds %d tasks", self.memory.count())
+
+    def on_result(self, env: Envelope) -> None:
+        result = env.decode(TaskResult)
+        self.memory.record(result)
+        log.info("remembered task %s (%s)", result.task_id, result.status)
+
+    async def on_context(self, req: ContextRequest) -> MemoryContext:
+        return self.memory.context(req.instruction, req.limit, req.robot)
+
+    async def stop(self) -> None:
+        self.memory.close()
+
+
+if __name__ == "__main__":
+    run("memory", MemoryService)

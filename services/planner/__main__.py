@@ -1,0 +1,54 @@
+"""Planner service: answers each plan request on the bus with a program."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+
+from services.planner.backends import make_backend
+from services.planner.core import Planner
+from shared import keys
+from shared.bus import Bus, Envelope
+from shared.messages import PlanRequest, ProgramMessage
+from shared.service import run
+from shared.settings import Settings
+
+log = logging.getLogger("fb.planner")
+
+
+class PlannerService:
+    def __init__(self, bus: Bus, settings: Settings) -> None:
+        self.bus = bus
+        self.backend = make_backend(
+            settings.vlm_base_url, settings.vlm_model, settings.vlm_api_key, settings.vlm_timeout_s, settings.vlm_max_tokens
+        )
+        self.planner = Planner(bus, self.backend, settings.query_timeout_s)
+        self._tasks: set[asyncio.Task[None]] = set()
+
+    async def start(self) -> None:
+        self.bus.subscribe(keys.task_plan_request(keys.ANY_TASK), self.on_plan_request)
+        log.info("VLM backend: %s (%s)", self.backend.name, self.backend.model)
+
+    def on_plan_request(self, env: Envelope) -> None:
+        req = env.decode(PlanRequest)
+        task = asyncio.create_task(self._plan(req))  # plans for different tasks run side by side
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+
+    async def _plan(self, req: PlanRequest) -> None:
+        try:
+            result = await self.planner.plan(req)
+        except Exception as exc:  # the task must fail with a reason, not wait forever for a program
+            log.exception("planning %s failed", req.task_id)
+            result = ProgramMessage(task_id=req.task_id, ok=False, error=f"the planner failed: {type(exc).__name__}: {exc}")
+        await self.bus.publish(keys.task_program(req.task_id), result)
+        log.info("task %s: %s after %d VLM call(s)", req.task_id, "program" if result.ok else result.error, result.vlm_calls)
+
+    async def stop(self) -> None:
+        for t in self._tasks:
+            t.cancel()
+        await self.backend.aclose()
+
+
+if __name__ == "__main__":
+    run("planner", PlannerService)

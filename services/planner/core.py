@@ -1,0 +1,105 @@
+"""The cortex's plan step: memory and observation in, one VLM call, a validated program out."""
+
+from __future__ import annotations
+
+import logging
+import time
+
+from services.planner.backends import PlanContext, VLMBackend
+from services.planner.prompt import build_messages, without_image
+from shared import keys
+from shared.bus import Bus
+from shared.errors import BusError, ProgramParseError, VLMError
+from shared.messages import (
+    ContextRequest,
+    MemoryContext,
+    Observation,
+    ObserveRequest,
+    PlanRequest,
+    ProgramMessage,
+    SkillSpec,
+    VLMRequest,
+    VLMResponse,
+)
+from shared.program import extract_program_text, parse_program
+
+log = logging.getLogger("fb.planner")
+
+# Skills the executor runs itself; a program may not call them.
+EXECUTOR_ONLY_SKILLS = frozenset({"evaluate"})
+MAX_CALLS_PER_PLAN = 2  # the first answer, and one repair when it does not parse
+
+
+def program_skills(skills: list[SkillSpec]) -> list[SkillSpec]:
+    return [s for s in skills if s.name not in EXECUTOR_ONLY_SKILLS]
+
+
+class Planner:
+    def __init__(self, bus: Bus, backend: VLMBackend, query_timeout_s: float) -> None:
+        self.bus = bus
+        self.backend = backend
+        self.query_timeout_s = query_timeout_s
+
+    async def _memory(self, req: PlanRequest) -> MemoryContext | None:
+        try:
+            return await self.bus.query(
+                keys.memory_context(),
+                ContextRequest(instruction=req.instruction, robot=req.robot),
+                MemoryContext,
+                self.query_timeout_s,
+            )
+        except BusError as exc:
+            log.warning("planning %s without memory: %s", req.task_id, exc)
+            return None
+
+    async def _observe(self, req: PlanRequest) -> Observation | None:
+        try:
+            return await self.bus.query(keys.robot_observe(req.robot), ObserveRequest(), Observation, self.query_timeout_s)
+        except BusError as exc:
+            log.warning("planning %s without a camera image: %s", req.task_id, exc)
+            return None
+
+    async def plan(self, req: PlanRequest) -> ProgramMessage:
+        """One VLM call (two when the first program does not parse); every request and answer is published."""
+        t0 = time.perf_counter()
+        memory = await self._memory(req)
+        observation = await self._observe(req)
+        skills = program_skills(req.skills)
+        ctx = PlanContext(instruction=req.instruction, objects=req.objects)
+        repair: tuple[str, str] | None = None
+        calls = 0
+        error = ""
+        while calls < MAX_CALLS_PER_PLAN:
+            messages = build_messages(req.instruction, skills, observation, memory, repair)
+            calls += 1
+            base = {"task_id": req.task_id, "call_index": calls, "backend": self.backend.name, "model": self.backend.model}
+            await self.bus.publish(keys.vlm_request(req.task_id), VLMRequest(**base, messages=without_image(messages)))
+            try:
+                answer = await self.backend.complete(messages, ctx)
+            except VLMError as exc:
+                await self.bus.publish(keys.vlm_response(req.task_id), VLMResponse(**base, ok=False, error=str(exc)))
+                return ProgramMessage(
+                    task_id=req.task_id, ok=False, error=str(exc), vlm_calls=calls, generation_s=time.perf_counter() - t0
+                )
+            await self.bus.publish(
+                keys.vlm_response(req.task_id),
+                VLMResponse(**base, ok=True, text=answer.text, latency_s=answer.latency_s, usage=answer.usage),
+            )
+            text = extract_program_text(answer.text)
+            try:
+                program = parse_program(text, skills, req.objects or None)
+            except ProgramParseError as exc:
+                error = f"the program was rejected: {exc}"
+                repair = (answer.text, str(exc))
+                continue
+            return ProgramMessage(
+                task_id=req.task_id,
+                ok=True,
+                text=text,
+                program=program,
+                vlm_calls=calls,
+                generation_s=time.perf_counter() - t0,
+            )
+        return ProgramMessage(
+            task_id=req.task_id, ok=False, error=error, vlm_calls=calls, generation_s=time.perf_counter() - t0
+        )

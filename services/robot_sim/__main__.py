@@ -1,0 +1,231 @@
+"""Robot-sim service: steps MuJoCo in real time (or as fast as possible) and speaks the brainstem's keys."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import os
+import time
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; must be set before mujoco is imported
+
+from services.robot_sim import convert  # noqa: E402
+from shared import keys  # noqa: E402
+from shared.bus import Bus, Envelope  # noqa: E402
+from shared.errors import Refused  # noqa: E402
+from shared.messages import (  # noqa: E402
+    Observation,
+    ObserveRequest,
+    ResetReply,
+    ResetRequest,
+    RobotInfo,
+    SceneMetadata,
+    SkillCancel,
+    SkillFeedback,
+    SkillGoal,
+    SkillResult,
+)
+from shared.service import run  # noqa: E402
+from shared.settings import Settings  # noqa: E402
+from sim import SimBrainstem, SkillOutcome, SkillRefused, UnknownScene  # noqa: E402
+
+log = logging.getLogger("fb.robot-sim")
+
+DEFAULT_SCENE = "block_picking"
+FRAME_ID = "overhead_camera"
+FEEDBACK_PERIOD_S = 0.25
+INFO_PERIOD_S = 2.0
+MAX_LAG_S = 0.5  # behind real time by more than this, the sim stops trying to catch up
+
+
+class RobotSimService:
+    def __init__(self, bus: Bus, settings: Settings) -> None:
+        self.bus = bus
+        self.settings = settings
+        self.robot = settings.robot_id
+        self.brain = SimBrainstem(settings.sim_width, settings.sim_height)
+        self.skills = [convert.skill_spec(d) for d in self.brain.skill_specs()]
+        self.goal: SkillGoal | None = None
+        self._goal_wall = 0.0
+        self._wake = asyncio.Event()
+        self._tasks: list[asyncio.Task[None]] = []
+        self._rebase()
+
+    def _rebase(self) -> None:
+        """Align the schedules with the sim clock (after start-up and every reset)."""
+        t = self.brain.world.time if self.brain._world is not None else 0.0
+        self._sim0, self._wall0 = t, time.monotonic()
+        self._next_state = t
+        self._next_camera = t
+        self._next_feedback = t + FEEDBACK_PERIOD_S
+
+    async def start(self) -> None:
+        self.brain.reset(DEFAULT_SCENE, 0)
+        self._rebase()
+        self.bus.subscribe(keys.skill_goal(self.robot), self.on_goal)
+        self.bus.subscribe(keys.skill_cancel(self.robot), self.on_cancel)
+        self.bus.serve(keys.robot_reset(self.robot), ResetRequest, self.on_reset)
+        self.bus.serve(keys.robot_observe(self.robot), ObserveRequest, self.on_observe)
+        self._tasks = [asyncio.create_task(self.physics_loop()), asyncio.create_task(self.info_loop())]
+        log.info("robot %s: scene %s, %s", self.robot, DEFAULT_SCENE, "real time" if self.settings.sim_realtime else "as fast as possible")
+
+    async def stop(self) -> None:
+        for t in self._tasks:
+            t.cancel()
+        self.brain.close()
+
+    # -- skills (preemptible actions)
+    async def on_goal(self, env: Envelope) -> None:
+        goal = env.decode(SkillGoal)
+        if self.goal is not None:
+            await self._result(goal, "refused", f"skill {self.goal.skill!r} is still running; cancel it first")
+            return
+        try:
+            self.brain.start_skill(goal.skill, dict(goal.params))
+        except SkillRefused as exc:
+            await self._result(goal, "refused", exc.reason)
+            return
+        self.goal, self._goal_wall = goal, time.perf_counter()
+        self._next_feedback = self.brain.world.time + FEEDBACK_PERIOD_S
+        self._wake.set()
+
+    async def on_cancel(self, env: Envelope) -> None:
+        cancel = env.decode(SkillCancel)
+        if self.goal is not None and self.goal.goal_id == cancel.goal_id:
+            outcome = self.brain.cancel_skill()
+            if outcome is not None:
+                await self._finish(outcome)
+
+    async def _result(self, goal: SkillGoal, status: str, reason: str, outcome: SkillOutcome | None = None) -> None:
+        await self.bus.publish(
+            keys.skill_result(self.robot),
+            SkillResult(
+                goal_id=goal.goal_id,
+                skill=goal.skill,
+                status=status,  # type: ignore[arg-type]
+                reason=reason,
+                data=outcome.data if outcome else {},
+                sim_duration=outcome.sim_duration if outcome else 0.0,
+                wall_duration=time.perf_counter() - self._goal_wall if outcome else 0.0,
+            ),
+        )
+
+    async def _finish(self, outcome: SkillOutcome) -> None:
+        goal, self.goal = self.goal, None
+        if goal is not None:
+            await self._result(goal, outcome.status, outcome.reason, outcome)
+
+    # -- queries
+    async def on_reset(self, req: ResetRequest) -> ResetReply:
+        if self.goal is not None:
+            outcome = self.brain.cancel_skill()
+            if outcome is not None:
+                await self._finish(outcome)
+        try:
+            info = self.brain.reset(req.scene.name, req.scene.seed, req.scene.target)
+        except UnknownScene as exc:
+            raise Refused(str(exc)) from None
+        except (KeyError, ValueError) as exc:  # e.g. a target the scene does not have
+            raise Refused(f"scene {req.scene.name!r} cannot be loaded: {exc}") from None
+        self._rebase()
+        await self.publish_info()
+        return ResetReply(
+            robot=self.robot,
+            scene=req.scene.name,
+            seed=req.scene.seed,
+            objects=[o["name"] for o in info["objects"]],
+            time_limit_s=float(info["time_limit"]),
+        )
+
+    async def on_observe(self, req: ObserveRequest) -> Observation:
+        image = None
+        if req.image:
+            rgb, _ = self.brain.render()
+            image = convert.rgb_message(self.brain.jpeg(rgb), FRAME_ID).data
+        return Observation(
+            robot=self.robot,
+            sim_time=self.brain.world.time,
+            scene=self.brain.scene.name,
+            objects=convert.perceived(self.brain.perceive()),
+            image_jpeg_b64=image,
+            width=self.settings.sim_width,
+            height=self.settings.sim_height,
+        )
+
+    # -- streams
+    async def publish_info(self) -> None:
+        await self.bus.publish(
+            keys.robot_info(self.robot),
+            RobotInfo(
+                robot=self.robot,
+                scenes=self.brain.scenes,
+                skills=self.skills,
+                scene=self.brain.scene.name,
+                seed=self.brain._seed,
+                objects=list(self.brain.world.objects),
+            ),
+        )
+
+    async def info_loop(self) -> None:
+        while True:
+            await self.publish_info()
+            await asyncio.sleep(INFO_PERIOD_S)
+
+    async def _publish_due(self) -> None:
+        t = self.brain.world.time
+        if t >= self._next_state:
+            self._next_state += 1.0 / self.settings.sim_state_hz
+            await self.bus.publish(keys.robot_state(self.robot), convert.robot_state(self.robot, self.brain.state()))
+        if self.settings.sim_camera_hz > 0 and t >= self._next_camera:
+            self._next_camera += 1.0 / self.settings.sim_camera_hz
+            await self.publish_camera()
+        if self.goal is not None and t >= self._next_feedback:
+            self._next_feedback += FEEDBACK_PERIOD_S
+            await self.bus.publish(
+                keys.skill_feedback(self.robot),
+                SkillFeedback(
+                    goal_id=self.goal.goal_id,
+                    skill=self.goal.skill,
+                    sim_time=t,
+                    elapsed_s=time.perf_counter() - self._goal_wall,
+                ),
+            )
+
+    async def publish_camera(self) -> None:
+        rgb, depth = self.brain.render()
+        now = time.time()
+        await self.bus.publish(keys.camera_rgb(self.robot), convert.rgb_message(self.brain.jpeg(rgb), FRAME_ID, now))
+        await self.bus.publish(keys.camera_depth(self.robot), convert.depth_message(depth, FRAME_ID, now))
+        await self.bus.publish(
+            keys.robot_scene(self.robot),
+            SceneMetadata(
+                robot=self.robot,
+                sim_time=self.brain.world.time,
+                scene=self.brain.scene.name,
+                objects=convert.perceived(self.brain.perceive()),
+            ),
+        )
+
+    async def physics_loop(self) -> None:
+        realtime = self.settings.sim_realtime
+        while True:
+            if not realtime and self.goal is None:
+                # As fast as possible means: only while there is work; the world waits for the next goal.
+                self._wake.clear()
+                await self._wake.wait()
+                continue
+            outcome = self.brain.tick()
+            if outcome is not None:
+                await self._finish(outcome)
+            await self._publish_due()
+            if realtime:
+                ahead = (self.brain.world.time - self._sim0) - (time.monotonic() - self._wall0)
+                if ahead < -MAX_LAG_S:
+                    self._sim0, self._wall0 = self.brain.world.time, time.monotonic()
+                await asyncio.sleep(max(ahead, 0.0))
+            else:
+                await asyncio.sleep(0)  # let the bus's callbacks in between ticks
+
+
+if __name__ == "__main__":
+    run("robot-sim", RobotSimService)

@@ -1,0 +1,85 @@
+"""An in-memory bus with the same interface as ZenohBus, for fast unit tests of service cores.
+
+Several MemoryBus instances share one MemoryHub, as several Zenoh sessions share one router.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import Awaitable, Callable
+
+from shared.bus import Bus, Envelope, Meta, Subscription
+
+
+def key_matches(key_expr: str, key: str) -> bool:
+    """Zenoh-style matching: '*' is one chunk, '**' any number of chunks (including none)."""
+    pattern, parts = key_expr.split("/"), key.split("/")
+
+    def match(i: int, j: int) -> bool:
+        if i == len(pattern):
+            return j == len(parts)
+        if pattern[i] == "**":
+            return any(match(i + 1, k) for k in range(j, len(parts) + 1))
+        if j == len(parts):
+            return False
+        return (pattern[i] == "*" or pattern[i] == parts[j]) and match(i + 1, j + 1)
+
+    return match(0, 0)
+
+
+class MemoryHub:
+    """What the router is to Zenoh sessions: who subscribes, who answers, which tokens are alive."""
+
+    def __init__(self) -> None:
+        self.subscriptions: list[Subscription] = []
+        self.queryables: dict[str, Callable[[bytes], Awaitable[tuple[bytes, Meta]]]] = {}
+        self.tokens: dict[str, int] = {}
+
+
+class MemoryBus(Bus):
+    def __init__(self, hub: MemoryHub, service: str, instance: str | None = None) -> None:
+        super().__init__(service, instance or "mem")
+        self._hub = hub
+        self._tokens: list[str] = []
+        self._queryables: list[tuple[str, Callable[[bytes], Awaitable[tuple[bytes, Meta]]]]] = []
+
+    def _put(self, key: str, payload: bytes, meta: Meta) -> None:
+        for sub in list(self._hub.subscriptions):
+            if key_matches(sub.key_expr, key):
+                sub.feed(Envelope(key=key, payload=payload, meta=meta))
+
+    def _declare_subscriber(self, sub: Subscription) -> None:
+        self._hub.subscriptions.append(sub)
+
+    async def _get(self, key: str, payload: bytes, meta: Meta, timeout: float) -> tuple[bytes, bytes | None] | None:
+        answer = next((a for k, a in self._hub.queryables.items() if key_matches(k, key)), None)
+        if answer is None:
+            return None
+        try:
+            body, reply_meta = await asyncio.wait_for(answer(payload), timeout)
+        except TimeoutError:
+            return None
+        return body, reply_meta.to_bytes()
+
+    def _declare_queryable(self, key: str, answer: Callable[[bytes], Awaitable[tuple[bytes, Meta]]]) -> None:
+        self._hub.queryables[key] = answer
+        self._queryables.append((key, answer))
+
+    def declare_token(self, key: str) -> None:
+        self._hub.tokens[key] = self._hub.tokens.get(key, 0) + 1
+        self._tokens.append(key)
+
+    async def alive(self, key_expr: str, timeout: float = 1.0) -> list[str]:
+        return sorted(k for k, n in self._hub.tokens.items() if n > 0 and key_matches(key_expr, k))
+
+    def _close(self) -> None:
+        for key in self._tokens:
+            self._hub.tokens[key] -= 1
+        self._tokens.clear()
+        for key, answer in self._queryables:
+            # Only our own: another bus may have declared a queryable on the same key since.
+            if self._hub.queryables.get(key) is answer:
+                del self._hub.queryables[key]
+        self._queryables.clear()
+        mine = set(id(s) for s in self._subs)
+        self._hub.subscriptions = [s for s in self._hub.subscriptions if id(s) not in mine]

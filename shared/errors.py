@@ -1,0 +1,55 @@
+"""One root error for FrankenBot and the specific errors that travel between its parts."""
+
+from __future__ import annotations
+
+
+class FrankenBotError(Exception):
+    """Root of every error FrankenBot raises on purpose."""
+
+
+class ConfigError(FrankenBotError):
+    """A setting is invalid; the service refuses to start."""
+
+
+class BusError(FrankenBotError):
+    """The bus could not carry a message."""
+
+
+class BusTimeout(BusError):
+    """A query got no answer within its timeout."""
+
+
+class RemoteError(BusError):
+    """The service that answered a query reported an error (carried as an ErrorReply)."""
+
+    def __init__(self, code: str, message: str) -> None:
+        super().__init__(f"{code}: {message}")
+        self.code = code
+        self.message = message
+
+
+class BadMessage(BusError):
+    """A payload did not validate against its message model."""
+
+
+class ProgramParseError(FrankenBotError):
+    """A program text is not a valid FrankenBot program; carries the line and column."""
+
+    def __init__(self, message: str, line: int = 0, col: int = 0) -> None:
+        where = f"line {line}, column {col}: " if line else ""
+        super().__init__(f"{where}{message}")
+        self.message = message
+        self.line = line
+        self.col = col
+
+
+class VLMError(FrankenBotError):
+    """The VLM backend could not produce an answer (network, protocol, or refusal)."""
+
+
+class PlannerRefused(VLMError):
+    """The planner backend understood the request but cannot plan it (e.g. offline planner)."""
+
+
+class Refused(FrankenBotError):
+    """A request was understood and refused, with the reason (unknown scene, bad parameter, ...)."""

@@ -1,0 +1,106 @@
+"""The shell every service runs in: settings, bus session, liveliness token, heartbeat, clean shutdown on signals."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import os
+import signal
+import sys
+import time
+from collections.abc import Awaitable, Callable
+from typing import Protocol
+
+from shared import keys
+from shared.bus import Bus, ZenohBus
+from shared.errors import FrankenBotError
+from shared.messages import Heartbeat
+from shared.settings import Settings, load_settings
+
+log = logging.getLogger("fb.service")
+
+
+class Core(Protocol):
+    """What a service hands the shell: started once the bus is up, stopped before it closes."""
+
+    async def start(self) -> None: ...
+
+    async def stop(self) -> None: ...
+
+
+CoreFactory = Callable[[Bus, Settings], Awaitable[Core] | Core]
+
+
+def setup_logging(settings: Settings, service: str) -> None:
+    logging.basicConfig(
+        level=settings.log_level.upper(),
+        format=f"%(asctime)s {service} %(levelname)s %(name)s: %(message)s",
+        stream=sys.stderr,
+    )
+
+
+async def heartbeat_loop(bus: Bus, period_s: float) -> None:
+    """Publish the service's heartbeat: it says the service is alive and how much it has handled."""
+    started = time.time()
+    key = keys.heartbeat(bus.service, bus.instance)
+    while True:
+        await bus.publish(
+            key,
+            Heartbeat(
+                service=bus.service,
+                instance=bus.instance,
+                pid=os.getpid(),
+                started_at=started,
+                uptime_s=time.time() - started,
+                counters=dict(vars(bus.stats)),
+            ),
+        )
+        await asyncio.sleep(period_s)
+
+
+async def serve_forever(service: str, factory: CoreFactory, settings: Settings, stop: asyncio.Event) -> None:
+    """Open the bus, start the core, declare liveliness, and run until `stop` is set."""
+    bus = await ZenohBus.connect(
+        service, settings.endpoints("connect"), settings.zenoh_open_timeout_s, instance=settings.instance or None
+    )
+    core: Core | None = None
+    beat: asyncio.Task[None] | None = None
+    try:
+        made = factory(bus, settings)
+        core = await made if asyncio.iscoroutine(made) else made  # type: ignore[assignment]
+        assert core is not None
+        await core.start()
+        bus.declare_token(keys.service_token(bus.service, bus.instance))
+        beat = asyncio.create_task(heartbeat_loop(bus, settings.heartbeat_s))
+        log.info("%s up (instance %s, router %s)", service, bus.instance, settings.zenoh_connect)
+        await stop.wait()
+    finally:
+        if beat is not None:
+            beat.cancel()
+        if core is not None:
+            await core.stop()
+        await bus.close()
+        log.info("%s stopped", service)
+
+
+def run(service: str, factory: CoreFactory) -> None:
+    """Entry point of a service process: exits 2 on bad settings, 1 when the bus cannot be reached."""
+    try:
+        settings = load_settings()
+    except FrankenBotError as exc:
+        print(f"{service}: {exc}", file=sys.stderr)
+        sys.exit(2)
+    setup_logging(settings, service)
+
+    async def main() -> None:
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, stop.set)
+        await serve_forever(service, factory, settings, stop)
+
+    try:
+        asyncio.run(main())
+    except FrankenBotError as exc:
+        log.error("%s", exc)
+        sys.exit(1)

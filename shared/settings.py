@@ -1,0 +1,92 @@
+"""Service settings, read from FB_* environment variables; invalid values stop the service at start-up."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pydantic import Field, ValidationError, field_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from shared.errors import ConfigError
+from shared.keys import chunk
+
+
+class Settings(BaseSettings):
+    """Settings every service reads. Defaults work on one machine."""
+
+    model_config = SettingsConfigDict(env_prefix="FB_", extra="ignore", frozen=True)
+
+    zenoh_connect: str = Field("tcp/127.0.0.1:7447", description="router endpoint(s), comma-separated")
+    zenoh_listen: str = Field("tcp/127.0.0.1:7447", description="where the router listens")
+    zenoh_open_timeout_s: float = Field(20.0, gt=0, description="how long a service waits for the router")
+    robot_id: str = "ur5e-1"
+    instance: str = Field("", description="instance name; default: the process id")
+    data_dir: Path = Path("data")
+    record_dir: Path = Path("recordings")
+    record_flush_s: float = Field(1.0, gt=0)
+    sim_realtime: bool = True
+    sim_state_hz: float = Field(50.0, ge=20.0, le=500.0)
+    sim_camera_hz: float = Field(5.0, ge=0.0, le=30.0, description="0 disables the camera stream")
+    sim_width: int = Field(320, ge=64, le=1280)
+    sim_height: int = Field(240, ge=48, le=960)
+    http_host: str = "127.0.0.1"
+    http_port: int = Field(8000, ge=1, le=65535)
+    vlm_base_url: str | None = Field(None, description="OpenAI-compatible endpoint; unset: the offline planner")
+    vlm_model: str = "gpt-4o"
+    vlm_api_key: str | None = None
+    vlm_timeout_s: float = Field(60.0, gt=0)
+    vlm_max_tokens: int = Field(1024, ge=16)
+    query_timeout_s: float = Field(10.0, gt=0)
+    task_timeout_s: float = Field(300.0, gt=0)
+    heartbeat_s: float = Field(1.0, gt=0)
+    log_level: str = "INFO"
+
+    @field_validator("robot_id")
+    @classmethod
+    def _robot_id_is_key_chunk(cls, v: str) -> str:
+        return chunk(v)
+
+    @field_validator("instance")
+    @classmethod
+    def _instance_is_key_chunk(cls, v: str) -> str:
+        return chunk(v) if v else v
+
+    @field_validator("vlm_base_url")
+    @classmethod
+    def _url(cls, v: str | None) -> str | None:
+        if v is None or not v.strip():
+            return None
+        if not v.startswith(("http://", "https://")):
+            raise ValueError("must start with http:// or https://")
+        return v.rstrip("/")
+
+    @field_validator("log_level")
+    @classmethod
+    def _log_level(cls, v: str) -> str:
+        # Checked here, not by logging.basicConfig later, so a typo stops the service with a clear message.
+        if v.upper() not in ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL"):
+            raise ValueError("must be one of DEBUG, INFO, WARNING, ERROR, CRITICAL")
+        return v.upper()
+
+    @field_validator("zenoh_connect", "zenoh_listen")
+    @classmethod
+    def _endpoints(cls, v: str) -> str:
+        for ep in v.split(","):
+            if "/" not in ep.strip():
+                raise ValueError(f"{ep!r} is not a Zenoh endpoint like tcp/127.0.0.1:7447")
+        return v
+
+    def endpoints(self, which: str = "connect") -> list[str]:
+        raw = self.zenoh_connect if which == "connect" else self.zenoh_listen
+        return [e.strip() for e in raw.split(",") if e.strip()]
+
+
+def load_settings() -> Settings:
+    """Read settings from the environment, or raise ConfigError naming each bad variable."""
+    try:
+        return Settings()
+    except ValidationError as exc:
+        problems = "; ".join(
+            f"FB_{'_'.join(str(p) for p in err['loc']).upper()}: {err['msg']}" for err in exc.errors()
+        )
+        raise ConfigError(f"invalid settings: {problems}") from None

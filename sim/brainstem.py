@@ -1,0 +1,238 @@
+"""SimBrainstem: the MuJoCo implementation of the brainstem API (scenes, ticks, skills, state, camera)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Generator
+
+import numpy as np
+
+from sim import motion, perception
+from sim import robot_model as rm
+from sim.errors import SkillRefused
+from sim.motion import IKSolver, down_rotation
+from sim.perception import Camera
+from sim.scenes import get_scene, scene_names
+from sim.scenes.base import HoldTracker, Scene
+from sim.skills import SKILLS, Done, skill_specs, validate_params
+from sim.world import PHYSICS_DT, World
+
+_JOINT_LO = np.array([-2 * math.pi, -2 * math.pi, -math.pi, -2 * math.pi, -2 * math.pi, -2 * math.pi])
+_JOINT_HI = -_JOINT_LO
+
+
+@dataclass
+class SkillOutcome:
+    name: str
+    status: str  # "succeeded" | "failed" | "cancelled"
+    reason: str = ""
+    data: dict = field(default_factory=dict)
+    sim_duration: float = 0.0
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "status": self.status, "reason": self.reason,
+                "data": _jsonable(self.data), "sim_duration": self.sim_duration}
+
+
+@dataclass
+class _Active:
+    name: str
+    params: dict
+    gen: Generator[None, None, Done]
+    t0: float
+
+
+class SimBrainstem:
+    """Simulated robot: load a scene, tick physics, run one preemptible skill at a time."""
+
+    def __init__(self, width: int = 320, height: int = 240, control_substeps: int = 10) -> None:
+        self.width, self.height = width, height
+        self.substeps = control_substeps
+        self.control_dt = control_substeps * PHYSICS_DT
+        self.ik = IKSolver()
+        self._worlds: dict[str, tuple[World, Camera | None]] = {}
+        self._world: World | None = None
+        self._scene: Scene | None = None
+        self._seed: int | None = None
+        self._active: _Active | None = None
+        self._tracker = HoldTracker(0.5)
+        self.beliefs: dict[str, dict] = {}
+        self.last_outcome: SkillOutcome | None = None
+
+    # ----- scenes ----------------------------------------------------------------------------
+    @property
+    def scenes(self) -> list[str]:
+        return scene_names()
+
+    def reset(self, scene: str, seed: int, target: str | None = None) -> dict:
+        """Load (or reuse) the scene's world and randomise it from seed. Raises UnknownScene."""
+        sc = get_scene(scene)(target)
+        if scene not in self._worlds:
+            self._worlds[scene] = (World(sc.objects, self.width, self.height), None)
+        self._world = self._worlds[scene][0]
+        self._scene, self._seed = sc, int(seed)
+        self._active = None
+        self.beliefs = {}
+        self.last_outcome = None
+        self._world.reset(sc, np.random.default_rng(int(seed)))
+        self._tracker = HoldTracker(sc.hold_duration)
+        self._tracker.update(sc.check(self._world), self._world.time)
+        info = sc.info(int(seed))
+        info.update(control_dt=self.control_dt, workspace={k: list(v) for k, v in motion.WORKSPACE.items()})
+        return info
+
+    @property
+    def world(self) -> World:
+        if self._world is None:
+            raise RuntimeError("no scene loaded: call reset(scene, seed) first")
+        return self._world
+
+    @property
+    def scene(self) -> Scene:
+        if self._scene is None:
+            raise RuntimeError("no scene loaded: call reset(scene, seed) first")
+        return self._scene
+
+    @property
+    def camera(self) -> Camera:
+        name = self.scene.name
+        w, cam = self._worlds[name]
+        if cam is None:  # created lazily and once per world: a Renderer costs ~0.4 s
+            cam = Camera(w, self.width, self.height)
+            self._worlds[name] = (w, cam)
+        return cam
+
+    # ----- time ------------------------------------------------------------------------------
+    def tick(self) -> SkillOutcome | None:
+        """One control period: advance the active skill, then physics. Returns a finished outcome."""
+        w = self.world
+        outcome = None
+        if self._active is not None:
+            try:
+                next(self._active.gen)
+            except StopIteration as stop:
+                outcome = self._finish(*stop.value)
+            except SkillRefused as e:  # a later stage found its target unreachable
+                outcome = self._finish("failed", e.reason, {})
+        w.step(self.substeps)
+        self._tracker.update(self.scene.check(w), w.time)
+        return outcome
+
+    def _finish(self, status: str, reason: str, data: dict) -> SkillOutcome:
+        a = self._active
+        assert a is not None
+        self._active = None
+        out = SkillOutcome(a.name, status, reason, _jsonable(data), self.world.time - a.t0)
+        self.last_outcome = out
+        return out
+
+    # ----- skills ----------------------------------------------------------------------------
+    @staticmethod
+    def skill_specs() -> list[dict]:
+        return skill_specs()
+
+    @property
+    def active_skill(self) -> str | None:
+        return None if self._active is None else self._active.name
+
+    def start_skill(self, name: str, params: dict | None = None) -> None:
+        """Validate and start a skill; raises SkillRefused(reason) without changing anything."""
+        w = self.world
+        if self._active is not None:
+            raise SkillRefused(f"skill {self._active.name!r} is still running; cancel it first")
+        spec = SKILLS.get(name)
+        if spec is None:
+            raise SkillRefused(f"unknown skill {name!r}; known skills: {', '.join(SKILLS)}")
+        if params is None:
+            params = {}
+        if not isinstance(params, dict):
+            raise SkillRefused(f"parameters must be a mapping, got {type(params).__name__}")
+        args = validate_params(spec, params, list(w.objects))
+        gen = spec.start(self, **args)
+        self._active = _Active(name, args, gen, w.time)
+
+    def cancel_skill(self) -> SkillOutcome | None:
+        """Stop the active skill now; the arm holds where it is. None if nothing was running."""
+        if self._active is None:
+            return None
+        self._active.gen.close()
+        self.command_arm(self.world.arm_q())
+        return self._finish("cancelled", "cancelled by request", {})
+
+    def command_arm(self, q: np.ndarray) -> None:
+        # Joint limits are enforced on every command, whatever produced it.
+        self.world.data.ctrl[self.world.arm_act] = np.clip(q, _JOINT_LO, _JOINT_HI)
+
+    def down(self, yaw: float) -> np.ndarray:
+        return down_rotation(yaw)
+
+    def belief(self, obj: str) -> dict:
+        if obj not in self.beliefs:
+            raise SkillRefused(f"{obj} has not been located yet; call locate({obj!r}) first")
+        return self.beliefs[obj]
+
+    # ----- observation -----------------------------------------------------------------------
+    def state(self) -> dict:
+        w = self.world
+        return {
+            "time": w.time,
+            "scene": self.scene.name,
+            "seed": self._seed,
+            "joint_names": list(rm.ARM_JOINTS),
+            "joint_positions": w.arm_q().tolist(),
+            "joint_velocities": w.arm_qvel().tolist(),
+            "gripper_opening": w.gripper_opening(),
+            "tcp_position": w.tcp_pos().tolist(),
+            "objects": {
+                n: {"position": w.object_pos(n).tolist(), "quat": w.object_quat(n).tolist()}
+                for n in w.objects
+            },
+            "holding": w.holding(),
+            "active_skill": self.active_skill,
+            "beliefs": _jsonable(self.beliefs),
+        }
+
+    def render(self) -> tuple[np.ndarray, np.ndarray]:
+        """RGB uint8 (H, W, 3) and depth float32 metres (H, W) from the overhead camera."""
+        cam = self.camera
+        return cam.rgb(), cam.depth()
+
+    def perceive(self) -> list[dict]:
+        return self.camera.perceive()
+
+    @staticmethod
+    def jpeg(rgb: np.ndarray, quality: int = 85) -> bytes:
+        return perception.jpeg(rgb, quality)
+
+    def success(self) -> dict:
+        t = self.world.time
+        r = self._tracker.result(t)
+        r["time"] = t
+        r["time_limit"] = self.scene.time_limit
+        r["time_exceeded"] = t > self.scene.time_limit
+        return _jsonable(r)
+
+    def close(self) -> None:
+        for _, cam in self._worlds.values():
+            if cam is not None:
+                cam.close()
+        self._worlds.clear()
+        self._world = None
+
+
+def _jsonable(x: object) -> object:
+    """Plain python floats/lists/dicts so the result goes straight into JSON."""
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, (np.floating, float)):
+        return float(x)
+    if isinstance(x, (np.bool_, bool)):
+        return bool(x)
+    if isinstance(x, (np.integer, int)):
+        return int(x)
+    return x

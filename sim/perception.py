@@ -1,0 +1,134 @@
+"""Overhead RGB-D camera: rendering, depth → point cloud, and object localisation from segmentation."""
+
+from __future__ import annotations
+
+import io
+import math
+
+import mujoco
+import numpy as np
+from PIL import Image
+
+from sim import robot_model as rm
+from sim.world import World
+
+# Points within this distance of the highest point of an object's cloud count as its top face.
+TOP_FACE_BAND = 0.006
+_YAW_CANDIDATES = np.deg2rad(np.arange(0.0, 90.0, 1.0))
+
+
+class Camera:
+    """One mujoco.Renderer (costly to create, ~0.4 s) reused for RGB, depth and segmentation."""
+
+    def __init__(self, world: World, width: int, height: int) -> None:
+        self.world = world
+        self.width, self.height = width, height
+        self.renderer = mujoco.Renderer(world.model, height, width)
+        self.cam_id = world.model.camera(rm.CAMERA).id
+        fovy = math.radians(float(world.model.cam_fovy[self.cam_id]))
+        self.f = 0.5 * height / math.tan(fovy / 2)
+        # Pixel (u, v) indexes a pixel whose centre is at u + 0.5 in image coordinates.
+        self.cx, self.cy = (width - 1) / 2, (height - 1) / 2
+        u, v = np.meshgrid(np.arange(width), np.arange(height))
+        self._u, self._v = u.astype(np.float64), v.astype(np.float64)
+        geom_to_obj = np.full(world.model.ngeom, -1, dtype=np.int32)
+        self.obj_names = list(world.objects)
+        for i, name in enumerate(self.obj_names):
+            geom_to_obj[world.obj_geom[name]] = i
+        self._geom_to_obj = geom_to_obj
+
+    def close(self) -> None:
+        self.renderer.close()
+
+    def _render(self, depth: bool = False, seg: bool = False) -> np.ndarray:
+        r = self.renderer
+        r.update_scene(self.world.data, camera=self.cam_id)
+        # Shadows are off in the model (no light casts one); the flag makes it explicit.
+        r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
+        if depth:
+            r.enable_depth_rendering()
+        elif seg:
+            r.enable_segmentation_rendering()
+        try:
+            return r.render().copy()
+        finally:
+            r.disable_depth_rendering()
+            r.disable_segmentation_rendering()
+
+    def rgb(self) -> np.ndarray:
+        return self._render()
+
+    def depth(self) -> np.ndarray:
+        return self._render(depth=True).astype(np.float32)
+
+    def object_index_image(self) -> np.ndarray:
+        """Per pixel: index into obj_names of the scene object seen there, or -1."""
+        seg = self._render(seg=True)
+        ids, types = seg[..., 0], seg[..., 1]
+        out = np.full(ids.shape, -1, dtype=np.int32)
+        is_geom = (types == int(mujoco.mjtObj.mjOBJ_GEOM)) & (ids >= 0)
+        out[is_geom] = self._geom_to_obj[ids[is_geom]]
+        return out
+
+    def point_cloud(self, depth: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+        """World points, (H, W, 3) or (N, 3) for the pixels in mask.
+
+        Camera-frame point ((u−cx)z/f, −(v−cy)z/f, −z), then world = R·p + cam_pos.
+        """
+        z = depth.astype(np.float64)
+        u, v = self._u, self._v
+        if mask is not None:
+            z, u, v = z[mask], u[mask], v[mask]
+        p = np.stack([(u - self.cx) * z / self.f, -(v - self.cy) * z / self.f, -z], -1)
+        d = self.world.data
+        R = d.cam_xmat[self.cam_id].reshape(3, 3)
+        return p @ R.T + d.cam_xpos[self.cam_id]
+
+    def perceive(self) -> list[dict]:
+        """Every visible scene object: position from its top-face points, yaw, pixel count.
+
+        Method: the object's pixels (segmentation) are lifted to 3-D with depth; points within
+        TOP_FACE_BAND of the highest one form the top face, whose x-y centroid is the centre and
+        whose height minus the known half-height is the centre z (the visible side faces would
+        bias a plain centroid toward the camera). Yaw (mod 90°) is the rotation that minimises the
+        top face's bounding-box area.
+        """
+        index = self.object_index_image()
+        depth = self.depth()
+        seen = []
+        for i, name in enumerate(self.obj_names):
+            mask = index == i
+            n = int(mask.sum())
+            if n == 0:
+                continue
+            p = self.point_cloud(depth, mask)
+            top = p[p[:, 2] > p[:, 2].max() - TOP_FACE_BAND]
+            half_z = self.world.objects[name].half_size[2]
+            centre = np.array([top[:, 0].mean(), top[:, 1].mean(), np.median(top[:, 2]) - half_z])
+            seen.append(
+                {
+                    "name": name,
+                    "position": [float(c) for c in centre],
+                    "yaw": _square_yaw(top[:, :2]),
+                    "pixels": n,
+                }
+            )
+        return seen
+
+
+def _square_yaw(xy: np.ndarray) -> float:
+    if len(xy) < 4:
+        return 0.0
+    c = xy - xy.mean(0)
+    cos, sin = np.cos(_YAW_CANDIDATES), np.sin(_YAW_CANDIDATES)
+    # Coordinates of every point in every candidate frame: (n_candidates, n_points).
+    a = np.outer(cos, c[:, 0]) + np.outer(sin, c[:, 1])
+    b = np.outer(-sin, c[:, 0]) + np.outer(cos, c[:, 1])
+    area = (a.max(1) - a.min(1)) * (b.max(1) - b.min(1))
+    return float(_YAW_CANDIDATES[int(np.argmin(area))])
+
+
+def jpeg(rgb: np.ndarray, quality: int = 85) -> bytes:
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(rgb, dtype=np.uint8)).save(buf, format="JPEG", quality=quality)
+    return buf.getvalue()

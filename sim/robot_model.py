@@ -1,0 +1,226 @@
+"""MJCF for the table, a UR5e-kinematics arm and a 1-DoF parallel gripper, built from primitive geoms."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+# The table top is the world's z = 0 plane; every height in the package is measured from it.
+TABLE_Z = 0.0
+
+ARM_JOINTS = (
+    "shoulder_pan_joint",
+    "shoulder_lift_joint",
+    "elbow_joint",
+    "wrist_1_joint",
+    "wrist_2_joint",
+    "wrist_3_joint",
+)
+FINGER_JOINTS = ("left_finger_joint", "right_finger_joint")
+HOME_Q = (-math.pi / 2, -math.pi / 2, math.pi / 2, -math.pi / 2, -math.pi / 2, 0.0)
+
+# Universal Robots' published DH table for the UR5e (metres, radians); the body offsets below match
+# it to ~1.5 mm (checked in tests/sim/test_model.py).
+UR5E_DH = {
+    "d": (0.1625, 0.0, 0.0, 0.1333, 0.0997, 0.0996),
+    "a": (0.0, -0.425, -0.3922, 0.0, 0.0, 0.0),
+    "alpha": (math.pi / 2, 0.0, 0.0, math.pi / 2, -math.pi / 2, 0.0),
+}
+# Tool centre point: on the flange axis, between the fingertip pads.
+TCP_OFFSET = 0.145
+
+# Finger slide travel: q is the half-opening, so the pad-to-pad distance is 2q.
+FINGER_OPEN = 0.045
+FINGER_CLOSED = 0.0
+
+GRIPPER_BODY = "gripper"
+TCP_SITE = "tcp"
+CAMERA = "overhead"
+LEFT_PAD = "left_pad"
+RIGHT_PAD = "right_pad"
+
+# Overhead camera straight down over the block area (the default camera frame looks along -z, image
+# up = world +y). It sits on the +x side of the home pose so the parked arm does not hide the blocks.
+CAMERA_POS = (0.18, 0.45, 1.0)
+CAMERA_FOVY = 50.0
+
+# Collision bits: arm links touch objects only (no self or table contact, which keeps the cheap
+# capsule approximations from jamming the joints); gripper, table and objects touch each other.
+_ARM_COLLIDE = 'contype="2" conaffinity="0"'
+_STD_COLLIDE = 'contype="1" conaffinity="1"'
+_OBJ_COLLIDE = 'contype="1" conaffinity="3"'
+
+# Finger pads per the field notes: condim 4 (torsional friction), high friction, stiff soft contact.
+_WELD = 'solref="0.005 1" solimp="0.99 0.999 0.001"'
+_PAD = 'condim="4" friction="1.8 0.02 0.001" solref="0.01 1" solimp="0.95 0.99 0.001"'
+
+
+@dataclass(frozen=True)
+class ObjectSpec:
+    """A graspable free body in a scene (only boxes for now)."""
+
+    name: str
+    colour: str
+    rgba: tuple[float, float, float, float]
+    half_size: tuple[float, float, float] = (0.02, 0.02, 0.02)
+    mass: float = 0.05
+
+    def to_dict(self) -> dict:
+        return {
+            "name": self.name,
+            "colour": self.colour,
+            "shape": "box",
+            "size": [2 * h for h in self.half_size],
+            "mass": self.mass,
+        }
+
+
+def _arm_xml() -> str:
+    # Body offsets follow Menagerie's UR5e (matches the UR DH table d1 .1625, a2 -.425, a3 -.3922,
+    # d4 .1333, d5 .0997, d6 .0996 to ~1 mm). gravcomp stands in for the controller's gravity
+    # compensation that a real UR runs, so the position servos need no steady-state error budget.
+    return f"""
+    <body name="base" pos="0 0 {TABLE_Z}" quat="0 0 0 -1" gravcomp="1">
+      <inertial mass="4.0" pos="0 0 0" diaginertia="0.00443 0.00443 0.0072"/>
+      <geom type="cylinder" size="0.075 0.045" pos="0 0 0.045" rgba="0.3 0.3 0.32 1" {_ARM_COLLIDE}/>
+      <body name="shoulder_link" pos="0 0 0.163" gravcomp="1">
+        <inertial mass="3.7" pos="0 0 0" diaginertia="0.0102675 0.0102675 0.00666"/>
+        <joint name="shoulder_pan_joint" class="big" axis="0 0 1"/>
+        <geom type="cylinder" size="0.06 0.06" pos="0 0 -0.02" rgba="0.55 0.7 0.85 1" {_ARM_COLLIDE}/>
+        <geom type="cylinder" size="0.06 0.07" pos="0 0.07 0" quat="1 -1 0 0" rgba="0.55 0.7 0.85 1" {_ARM_COLLIDE}/>
+        <body name="upper_arm_link" pos="0 0.138 0" quat="1 0 1 0" gravcomp="1">
+          <inertial mass="8.393" pos="0 0 0.2125" diaginertia="0.133886 0.133886 0.0151074"/>
+          <joint name="shoulder_lift_joint" class="big"/>
+          <geom type="capsule" fromto="0 0 0.06 0 0 0.37" size="0.05" rgba="0.8 0.8 0.82 1" {_ARM_COLLIDE}/>
+          <geom type="cylinder" size="0.06 0.06" pos="0 -0.06 0.425" quat="1 -1 0 0" rgba="0.55 0.7 0.85 1" {_ARM_COLLIDE}/>
+          <body name="forearm_link" pos="0 -0.131 0.425" gravcomp="1">
+            <inertial mass="2.275" pos="0 0 0.196" diaginertia="0.0311796 0.0311796 0.004095"/>
+            <joint name="elbow_joint" class="big" range="-3.1415 3.1415"/>
+            <geom type="capsule" fromto="0 0 0.05 0 0 0.36" size="0.04" rgba="0.8 0.8 0.82 1" {_ARM_COLLIDE}/>
+            <body name="wrist_1_link" pos="0 0 0.392" quat="1 0 1 0" gravcomp="1">
+              <inertial mass="1.219" pos="0 0.127 0" diaginertia="0.0025599 0.0025599 0.0021942"/>
+              <joint name="wrist_1_joint" class="small"/>
+              <geom type="cylinder" size="0.045 0.05" pos="0 0.07 0" quat="1 -1 0 0" rgba="0.55 0.7 0.85 1" {_ARM_COLLIDE}/>
+              <body name="wrist_2_link" pos="0 0.127 0" gravcomp="1">
+                <inertial mass="1.219" pos="0 0 0.1" diaginertia="0.0025599 0.0025599 0.0021942"/>
+                <joint name="wrist_2_joint" class="small" axis="0 0 1"/>
+                <geom type="cylinder" size="0.045 0.05" pos="0 0 0.06" rgba="0.55 0.7 0.85 1" {_ARM_COLLIDE}/>
+                <body name="wrist_3_link" pos="0 0 0.1" gravcomp="1">
+                  <inertial mass="0.1889" pos="0 0.0771683 0" quat="1 0 0 1" diaginertia="0.000132134 9.90863e-05 9.90863e-05"/>
+                  <joint name="wrist_3_joint" class="small"/>
+                  <geom type="cylinder" size="0.04 0.04" pos="0 0.06 0" quat="1 -1 0 0" rgba="0.3 0.3 0.32 1" {_ARM_COLLIDE}/>
+                  <body name="{GRIPPER_BODY}" pos="0 0.1 0" quat="-1 1 0 0" gravcomp="1">
+                    {_gripper_xml()}
+                  </body>
+                </body>
+              </body>
+            </body>
+          </body>
+        </body>
+      </body>
+    </body>"""
+
+
+def _gripper_xml() -> str:
+    # Gripper frame: z out of the flange, fingers slide along ±x. Pads span 1.5 cm below to 2 cm
+    # above the tcp, so a 4 cm cube grasped at its centre is held over its whole side face.
+    finger = """
+      <body name="{side}_finger" pos="0 0 0.06" gravcomp="1">
+        <inertial mass="0.05" pos="{sx} 0 0.05" diaginertia="2e-5 2e-5 5e-6"/>
+        <joint name="{side}_finger_joint" type="slide" axis="{ax} 0 0" range="0 {open}"
+               damping="10" armature="0.01" limited="true"/>
+        <geom type="box" size="0.005 0.012 0.0325" pos="{px} 0 0.0325" rgba="0.2 0.2 0.22 1" {std}/>
+        <geom name="{side}_pad" type="box" size="0.004 0.011 0.0175" pos="{qx} 0 0.0825"
+              rgba="0.1 0.1 0.1 1" contype="1" conaffinity="1" {pad}/>
+      </body>"""
+    parts = []
+    for side, ax in (("left", 1), ("right", -1)):
+        parts.append(
+            finger.format(
+                side=side, ax=ax, open=FINGER_OPEN, sx=ax * 0.005,
+                px=ax * 0.007, qx=ax * 0.004, std=_STD_COLLIDE, pad=_PAD,
+            )
+        )
+    return f"""
+                    <inertial mass="0.4" pos="0 0 0.04" diaginertia="5e-4 5e-4 3e-4"/>
+                    <geom type="cylinder" size="0.035 0.02" pos="0 0 0.02" rgba="0.3 0.3 0.32 1" {_ARM_COLLIDE}/>
+                    <geom type="box" size="0.065 0.02 0.01" pos="0 0 0.05" rgba="0.25 0.25 0.27 1" {_STD_COLLIDE}/>
+                    <site name="{TCP_SITE}" pos="0 0 {TCP_OFFSET}" size="0.006" rgba="1 0.5 0 0.6" group="3"/>
+                    {''.join(parts)}"""
+
+
+def _object_xml(obj: ObjectSpec) -> str:
+    hx, hy, hz = obj.half_size
+    r, g, b, a = obj.rgba
+    # Free joints must sit on top-level bodies (field notes), so every object is a worldbody child.
+    return f"""
+    <body name="{obj.name}" pos="0 0 {TABLE_Z + hz}">
+      <freejoint name="{obj.name}_joint"/>
+      <geom name="{obj.name}_geom" type="box" size="{hx} {hy} {hz}" mass="{obj.mass}"
+            rgba="{r} {g} {b} {a}" friction="1.0 0.01 0.001" {_OBJ_COLLIDE}/>
+    </body>"""
+
+
+def weld_name(obj_name: str) -> str:
+    return f"weld_{obj_name}"
+
+
+def build_mjcf(objects: tuple[ObjectSpec, ...] = (), width: int = 320, height: int = 240) -> str:
+    """Whole-world MJCF: table, arm, gripper, camera and the given objects."""
+    # One inactive weld per object: switched on at grasp with the measured relative pose written
+    # into eq_data. The field notes measured ~3 mm of creep in a 5 s transport with friction alone;
+    # the weld removes it, and switching it off releases cleanly (also the lever for drop injection).
+    # It must be stiffer than the default: a soft weld loses to the pads' static friction and let
+    # the cube sit 4.5 mm off its grasp pose after five transports (0.0 mm with _WELD).
+    welds = "".join(
+        f'\n    <weld name="{weld_name(o.name)}" body1="{GRIPPER_BODY}" body2="{o.name}" active="false"'
+        f' {_WELD}/>'
+        for o in objects
+    )
+    objs = "".join(_object_xml(o) for o in objects)
+    big = 'kp="3500" forcerange="-150 150"'
+    small = 'kp="3000" forcerange="-28 28"'
+    return f"""<mujoco model="frankenbot_ur5e">
+  <compiler angle="radian" autolimits="true"/>
+  <option timestep="0.002" integrator="implicitfast" cone="elliptic" impratio="10"/>
+  <visual>
+    <global offwidth="{max(width, 640)}" offheight="{max(height, 480)}"/>
+    <quality shadowsize="0" offsamples="2"/>
+    <headlight ambient="0.25 0.25 0.25" diffuse="0.3 0.3 0.3" specular="0 0 0"/>
+  </visual>
+  <default>
+    <joint armature="0.1" range="-6.28319 6.28319"/>
+    <default class="big"><joint axis="0 1 0" damping="80"/></default>
+    <default class="small"><joint axis="0 1 0" damping="10"/></default>
+  </default>
+  <worldbody>
+    <light pos="0.1 0.4 2.5" dir="0 0 -1" directional="true" castshadow="false" diffuse="0.5 0.5 0.5" specular="0.1 0.1 0.1"/>
+    <light pos="1 1 2" dir="-0.4 -0.4 -1" castshadow="false" diffuse="0.2 0.2 0.2" specular="0 0 0"/>
+    <geom name="floor" type="plane" size="2 2 0.05" pos="0 0 -0.75" rgba="0.35 0.35 0.38 1" {_STD_COLLIDE}/>
+    <body name="table">
+      <geom name="table_top" type="box" size="0.6 0.525 0.02" pos="0.05 0.375 {TABLE_Z - 0.02}"
+            rgba="0.72 0.62 0.5 1" {_STD_COLLIDE}/>
+    </body>
+    <camera name="{CAMERA}" pos="{CAMERA_POS[0]} {CAMERA_POS[1]} {CAMERA_POS[2]}" fovy="{CAMERA_FOVY}"/>
+    {_arm_xml()}
+    {objs}
+  </worldbody>
+  <contact>
+    <exclude body1="left_finger" body2="right_finger"/>
+    <exclude body1="table" body2="base"/>
+  </contact>
+  <equality>
+    <!-- One actuator drives both fingers: the right finger mirrors the left. -->
+    <joint joint1="right_finger_joint" joint2="left_finger_joint" polycoef="0 1 0 0 0"/>{welds}
+  </equality>
+  <actuator>
+    <position name="shoulder_pan" joint="shoulder_pan_joint" {big} ctrlrange="-6.2831 6.2831"/>
+    <position name="shoulder_lift" joint="shoulder_lift_joint" {big} ctrlrange="-6.2831 6.2831"/>
+    <position name="elbow" joint="elbow_joint" {big} ctrlrange="-3.1415 3.1415"/>
+    <position name="wrist_1" joint="wrist_1_joint" {small} ctrlrange="-6.2831 6.2831"/>
+    <position name="wrist_2" joint="wrist_2_joint" {small} ctrlrange="-6.2831 6.2831"/>
+    <position name="wrist_3" joint="wrist_3_joint" {small} ctrlrange="-6.2831 6.2831"/>
+    <position name="gripper" joint="left_finger_joint" kp="400" forcerange="-20 20" ctrlrange="0 {FINGER_OPEN}"/>
+  </actuator>
+</mujoco>
+"""

@@ -1,0 +1,19 @@
+"""Scene registry: each task registers a Scene subclass under a name (dm_control-suite style)."""
+
+from __future__ import annotations
+
+from sim.scenes.base import GroundTruth, Scene, SuccessCheck
+from sim.scenes.registry import UnknownScene, get_scene, register_scene, scene_names
+
+# Importing the task modules is what registers them.
+from sim.scenes import block_picking  # noqa: E402,F401
+
+__all__ = [
+    "GroundTruth",
+    "Scene",
+    "SuccessCheck",
+    "UnknownScene",
+    "get_scene",
+    "register_scene",
+    "scene_names",
+]

@@ -1,0 +1,127 @@
+"""Scene base class: objects, a seeded pose randomizer, a ground-truth success predicate, a time limit."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import ClassVar, Protocol
+
+import numpy as np
+
+from sim.robot_model import ObjectSpec
+
+
+class GroundTruth(Protocol):
+    """What a success predicate may read: simulator truth, never perception."""
+
+    @property
+    def time(self) -> float: ...
+
+    def object_pos(self, name: str) -> np.ndarray: ...
+
+    def object_quat(self, name: str) -> np.ndarray: ...
+
+    def object_bottom_z(self, name: str) -> float: ...
+
+    def is_held(self, name: str) -> bool: ...
+
+
+@dataclass
+class SuccessCheck:
+    """One evaluation of a scene's instantaneous predicate."""
+
+    ok: bool
+    reason: str
+    details: dict = field(default_factory=dict)
+
+
+Pose = tuple[np.ndarray, np.ndarray]  # (pos xyz, quat wxyz)
+
+
+class Scene:
+    """A task. Subclasses set the class attributes and implement sample_poses and check."""
+
+    name: ClassVar[str] = ""
+    objects: ClassVar[tuple[ObjectSpec, ...]] = ()
+    time_limit: ClassVar[float] = 30.0  # sim seconds an episode is given
+    hold_duration: ClassVar[float] = 0.5  # predicate must hold this long, continuously
+    default_target: ClassVar[str | None] = None
+
+    def __init__(self, target: str | None = None) -> None:
+        names = [o.name for o in self.objects]
+        self.target = target if target is not None else self.default_target
+        if self.target is not None and self.target not in names:
+            raise ValueError(f"unknown target {self.target!r}; objects: {', '.join(names)}")
+
+    def sample_poses(self, rng: np.random.Generator) -> dict[str, Pose]:
+        raise NotImplementedError
+
+    def check(self, gt: GroundTruth) -> SuccessCheck:
+        raise NotImplementedError
+
+    def info(self, seed: int) -> dict:
+        return {
+            "name": self.name,
+            "seed": seed,
+            "target": self.target,
+            "objects": [o.to_dict() for o in self.objects],
+            "time_limit": self.time_limit,
+            "hold_duration": self.hold_duration,
+        }
+
+
+def yaw_quat(yaw: float) -> np.ndarray:
+    return np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+
+
+def sample_separated_xy(
+    rng: np.random.Generator,
+    n: int,
+    x_range: tuple[float, float],
+    y_range: tuple[float, float],
+    min_dist: float,
+    max_tries: int = 1000,
+) -> list[np.ndarray]:
+    """Rejection-sample n points in a rectangle, pairwise at least min_dist apart."""
+    for _ in range(max_tries):
+        pts = [np.array([rng.uniform(*x_range), rng.uniform(*y_range)]) for _ in range(n)]
+        if all(np.linalg.norm(a - b) >= min_dist for i, a in enumerate(pts) for b in pts[i + 1 :]):
+            return pts
+    raise RuntimeError("could not place objects without overlap")
+
+
+class HoldTracker:
+    """Turns an instantaneous predicate into 'held continuously for hold_duration'."""
+
+    def __init__(self, hold_duration: float) -> None:
+        self.hold_duration = hold_duration
+        self.since: float | None = None
+        self.last = SuccessCheck(False, "not evaluated yet")
+
+    def update(self, check: SuccessCheck, t: float) -> None:
+        if check.ok:
+            self.since = t if self.since is None else self.since
+        else:
+            self.since = None
+        self.last = check
+
+    def held_for(self, t: float) -> float:
+        return 0.0 if self.since is None else t - self.since
+
+    def result(self, t: float) -> dict:
+        held = self.held_for(t)
+        ok = self.last.ok and held >= self.hold_duration - 1e-9
+        if ok:
+            reason = self.last.reason
+        elif self.last.ok:
+            reason = f"condition met but held only {held:.2f} s of {self.hold_duration:.2f} s"
+        else:
+            reason = self.last.reason
+        return {
+            "success": bool(ok),
+            "reason": reason,
+            "condition_now": bool(self.last.ok),
+            "held_for": float(held),
+            "hold_duration": float(self.hold_duration),
+            **self.last.details,
+        }

@@ -1,0 +1,140 @@
+"""Compiled MuJoCo world for one scene: ids, ground-truth queries, gripper contacts and grasp welds."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from sim import robot_model as rm
+from sim.scenes.base import Scene
+
+PHYSICS_DT = 0.002
+
+
+class World:
+    """Model + data for a scene's object set, with the lookups the skills and predicates need."""
+
+    def __init__(self, objects: tuple[rm.ObjectSpec, ...], width: int, height: int) -> None:
+        self.model = mujoco.MjModel.from_xml_string(rm.build_mjcf(objects, width, height))
+        self.data = mujoco.MjData(self.model)
+        self.objects = {o.name: o for o in objects}
+        m = self.model
+        self.arm_qadr = np.array([m.joint(j).qposadr[0] for j in rm.ARM_JOINTS])
+        self.arm_vadr = np.array([m.joint(j).dofadr[0] for j in rm.ARM_JOINTS])
+        self.finger_qadr = m.joint(rm.FINGER_JOINTS[0]).qposadr[0]
+        self.finger_qadr_r = m.joint(rm.FINGER_JOINTS[1]).qposadr[0]
+        self.arm_act = np.arange(6)
+        self.grip_act = 6
+        self.tcp_id = m.site(rm.TCP_SITE).id
+        self.gripper_body = m.body(rm.GRIPPER_BODY).id
+        self.pad_geoms = (m.geom(rm.LEFT_PAD).id, m.geom(rm.RIGHT_PAD).id)
+        self.obj_body = {n: m.body(n).id for n in self.objects}
+        self.obj_geom = {n: m.geom(f"{n}_geom").id for n in self.objects}
+        self.obj_qadr = {n: m.joint(f"{n}_joint").qposadr[0] for n in self.objects}
+        self.weld_id = {n: m.equality(rm.weld_name(n)).id for n in self.objects}
+        self.welded: str | None = None
+
+    # ----- episode setup -------------------------------------------------------------------
+    def reset(self, scene: Scene, rng: np.random.Generator) -> None:
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        d.qpos[self.arm_qadr] = rm.HOME_Q
+        d.qpos[self.finger_qadr] = d.qpos[self.finger_qadr_r] = rm.FINGER_OPEN
+        for name, (pos, quat) in scene.sample_poses(rng).items():
+            a = self.obj_qadr[name]
+            d.qpos[a : a + 3] = pos
+            d.qpos[a + 3 : a + 7] = quat
+        d.ctrl[self.arm_act] = rm.HOME_Q
+        d.ctrl[self.grip_act] = rm.FINGER_OPEN
+        d.eq_active[:] = 1
+        for wid in self.weld_id.values():
+            d.eq_active[wid] = 0
+        self.welded = None
+        mujoco.mj_forward(m, d)
+
+    def step(self, n: int) -> None:
+        mujoco.mj_step(self.model, self.data, nstep=n)
+
+    # ----- robot state -----------------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    def arm_q(self) -> np.ndarray:
+        return self.data.qpos[self.arm_qadr].copy()
+
+    def arm_qvel(self) -> np.ndarray:
+        return self.data.qvel[self.arm_vadr].copy()
+
+    def gripper_opening(self) -> float:
+        return float(2.0 * self.data.qpos[self.finger_qadr])
+
+    def tcp_pos(self) -> np.ndarray:
+        return self.data.site_xpos[self.tcp_id].copy()
+
+    def tcp_mat(self) -> np.ndarray:
+        return self.data.site_xmat[self.tcp_id].reshape(3, 3).copy()
+
+    # ----- ground truth ----------------------------------------------------------------------
+    def object_pos(self, name: str) -> np.ndarray:
+        return self.data.xpos[self.obj_body[name]].copy()
+
+    def object_quat(self, name: str) -> np.ndarray:
+        return self.data.xquat[self.obj_body[name]].copy()
+
+    def object_bottom_z(self, name: str) -> float:
+        # Lowest corner of the box, whatever its tilt.
+        R = self.data.xmat[self.obj_body[name]].reshape(3, 3)
+        half = np.array(self.objects[name].half_size)
+        return float(self.data.xpos[self.obj_body[name]][2] - np.abs(R[2, :]) @ half)
+
+    def pad_contacts(self, name: str) -> tuple[bool, bool]:
+        """Whether the object touches the left and the right finger pad."""
+        g = self.obj_geom[name]
+        left = right = False
+        d = self.data
+        for i in range(d.ncon):
+            c = d.contact[i]
+            pair = (c.geom1, c.geom2)
+            if g in pair:
+                other = pair[1] if pair[0] == g else pair[0]
+                left |= other == self.pad_geoms[0]
+                right |= other == self.pad_geoms[1]
+        return left, right
+
+    def is_held(self, name: str) -> bool:
+        return self.welded == name or all(self.pad_contacts(name))
+
+    def holding(self) -> str | None:
+        if self.welded is not None:
+            return self.welded
+        for name in self.objects:
+            if all(self.pad_contacts(name)):
+                return name
+        return None
+
+    # ----- grasp weld ------------------------------------------------------------------------
+    def weld(self, name: str) -> None:
+        """Freeze the object's current pose relative to the gripper."""
+        d = self.data
+        gp, gq = d.xpos[self.gripper_body], d.xquat[self.gripper_body]
+        op, oq = self.object_pos(name), self.object_quat(name)
+        gR = d.xmat[self.gripper_body].reshape(3, 3)
+        inv_gq = np.zeros(4)
+        mujoco.mju_negQuat(inv_gq, gq)
+        rel_q = np.zeros(4)
+        mujoco.mju_mulQuat(rel_q, inv_gq, oq)
+        eq = self.weld_id[name]
+        # eq_data layout for a weld: anchor on body2 (3), body2's origin in body1's frame (3),
+        # body2's orientation relative to body1 (4), torque scale (1).
+        self.model.eq_data[eq, 0:3] = 0.0
+        self.model.eq_data[eq, 3:6] = gR.T @ (op - gp)
+        self.model.eq_data[eq, 6:10] = rel_q
+        self.model.eq_data[eq, 10] = 1.0
+        d.eq_active[eq] = 1
+        self.welded = name
+
+    def unweld(self) -> None:
+        if self.welded is not None:
+            self.data.eq_active[self.weld_id[self.welded]] = 0
+        self.welded = None
