@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Generator
 from dataclasses import dataclass, field
-from typing import Generator
+from typing import Any
 
 import numpy as np
 
@@ -31,8 +32,13 @@ class SkillOutcome:
     sim_duration: float = 0.0
 
     def to_dict(self) -> dict:
-        return {"name": self.name, "status": self.status, "reason": self.reason,
-                "data": _jsonable(self.data), "sim_duration": self.sim_duration}
+        return {
+            "name": self.name,
+            "status": self.status,
+            "reason": self.reason,
+            "data": _jsonable_dict(self.data),
+            "sim_duration": self.sim_duration,
+        }
 
 
 @dataclass
@@ -115,6 +121,8 @@ class SimBrainstem:
                 outcome = self._finish(*stop.value)
             except SkillRefused as e:  # a later stage found its target unreachable
                 outcome = self._finish("failed", e.reason, {})
+            except Exception as e:  # a bug in a skill must not wedge the tick loop of the service
+                outcome = self._finish("failed", f"internal error in skill: {type(e).__name__}: {e}", {})
         w.step(self.substeps)
         self._tracker.update(self.scene.check(w), w.time)
         return outcome
@@ -123,7 +131,7 @@ class SimBrainstem:
         a = self._active
         assert a is not None
         self._active = None
-        out = SkillOutcome(a.name, status, reason, _jsonable(data), self.world.time - a.t0)
+        out = SkillOutcome(a.name, status, reason, _jsonable_dict(data), self.world.time - a.t0)
         self.last_outcome = out
         return out
 
@@ -151,6 +159,16 @@ class SimBrainstem:
         args = validate_params(spec, params, list(w.objects))
         gen = spec.start(self, **args)
         self._active = _Active(name, args, gen, w.time)
+
+    def run_skill(self, name: str, params: dict | None = None, max_ticks: int = 5000) -> SkillOutcome:
+        """Start a skill and tick until it finishes (scripts and tests; the service ticks itself)."""
+        self.start_skill(name, params)
+        for _ in range(max_ticks):
+            out = self.tick()
+            if out is not None:
+                return out
+        self.cancel_skill()
+        raise RuntimeError(f"skill {name!r} did not finish within {max_ticks} ticks")
 
     def cancel_skill(self) -> SkillOutcome | None:
         """Stop the active skill now; the arm holds where it is. None if nothing was running."""
@@ -185,12 +203,11 @@ class SimBrainstem:
             "gripper_opening": w.gripper_opening(),
             "tcp_position": w.tcp_pos().tolist(),
             "objects": {
-                n: {"position": w.object_pos(n).tolist(), "quat": w.object_quat(n).tolist()}
-                for n in w.objects
+                n: {"position": w.object_pos(n).tolist(), "quat": w.object_quat(n).tolist()} for n in w.objects
             },
             "holding": w.holding(),
             "active_skill": self.active_skill,
-            "beliefs": _jsonable(self.beliefs),
+            "beliefs": _jsonable_dict(self.beliefs),
         }
 
     def render(self) -> tuple[np.ndarray, np.ndarray]:
@@ -211,7 +228,7 @@ class SimBrainstem:
         r["time"] = t
         r["time_limit"] = self.scene.time_limit
         r["time_exceeded"] = t > self.scene.time_limit
-        return _jsonable(r)
+        return _jsonable_dict(r)
 
     def close(self) -> None:
         for _, cam in self._worlds.values():
@@ -219,6 +236,10 @@ class SimBrainstem:
                 cam.close()
         self._worlds.clear()
         self._world = None
+
+
+def _jsonable_dict(d: dict) -> dict[str, Any]:
+    return {str(k): _jsonable(v) for k, v in d.items()}
 
 
 def _jsonable(x: object) -> object:

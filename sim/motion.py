@@ -16,7 +16,7 @@ JOINT_SPEED_LIMIT = np.array([1.5] * 6)
 # The position servos lag a moving target by damping/kp · velocity; commanding that much ahead
 # cancels the lag, so the tcp ends where IK put it instead of creeping in afterwards.
 SERVO_LEAD = np.array([80 / 3500] * 3 + [10 / 3000] * 3)
-# Peak speed of the quintic s(τ)=10τ³−15τ⁴+6τ⁵ is 1.875× the mean speed.
+# Peak speed of the quintic s(t) = 10t^3 - 15t^4 + 6t^5 is 1.875 times the mean speed.
 _QUINTIC_PEAK = 1.875
 MIN_MOTION_TIME = 0.1
 
@@ -28,13 +28,10 @@ MAX_RADIUS = 0.75  # horizontal distance from the base axis the top-down tool ca
 
 def workspace_violation(p: np.ndarray) -> str | None:
     """None if p is a permitted tcp target, else a readable reason."""
-    for axis, v in zip("xyz", p):
+    for axis, v in zip("xyz", p, strict=True):
         lo, hi = WORKSPACE[axis]
         if not lo <= v <= hi:
-            return (
-                f"target {axis}={v:.3f} m is outside the workspace "
-                f"({axis} must be in [{lo:.3f}, {hi:.3f}] m)"
-            )
+            return f"target {axis}={v:.3f} m is outside the workspace ({axis} must be in [{lo:.3f}, {hi:.3f}] m)"
     r = math.hypot(p[0], p[1])
     if r > MAX_RADIUS:
         return f"target is out of reach: {r:.3f} m from the base axis (max {MAX_RADIUS:.2f} m)"
@@ -100,9 +97,7 @@ class IKSolver:
         for _ in range(self.max_iters):
             if np.linalg.norm(err[:3]) < self.pos_tol and np.linalg.norm(err[3:]) < self.rot_tol:
                 break
-            v = mink.solve_ik(
-                self.cfg, [self.frame, self.posture], dt, "daqp", damping=1e-6, limits=self.limits
-            )
+            v = mink.solve_ik(self.cfg, [self.frame, self.posture], dt, "daqp", damping=1e-6, limits=self.limits)
             # Gauss-Newton steps from far away overshoot into odd branches; cap each step.
             step = float(np.max(np.abs(v[self.vadr]))) * dt
             if step > self.max_step:

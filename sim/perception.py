@@ -73,7 +73,7 @@ class Camera:
     def point_cloud(self, depth: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
         """World points, (H, W, 3) or (N, 3) for the pixels in mask.
 
-        Camera-frame point ((u−cx)z/f, −(v−cy)z/f, −z), then world = R·p + cam_pos.
+        Camera-frame point ((u-cx)z/f, -(v-cy)z/f, -z), then world = R p + cam_pos.
         """
         z = depth.astype(np.float64)
         u, v = self._u, self._v

@@ -51,6 +51,8 @@ _STD_COLLIDE = 'contype="1" conaffinity="1"'
 _OBJ_COLLIDE = 'contype="1" conaffinity="3"'
 
 # Finger pads per the field notes: condim 4 (torsional friction), high friction, stiff soft contact.
+_JOINT_RGBA = "0.55 0.7 0.85 1"
+_DARK_RGBA = "0.3 0.3 0.32 1"
 _WELD = 'solref="0.005 1" solimp="0.99 0.999 0.001"'
 _PAD = 'condim="4" friction="1.8 0.02 0.001" solref="0.01 1" solimp="0.95 0.99 0.001"'
 
@@ -86,13 +88,14 @@ def _arm_xml() -> str:
       <body name="shoulder_link" pos="0 0 0.163" gravcomp="1">
         <inertial mass="3.7" pos="0 0 0" diaginertia="0.0102675 0.0102675 0.00666"/>
         <joint name="shoulder_pan_joint" class="big" axis="0 0 1"/>
-        <geom type="cylinder" size="0.06 0.06" pos="0 0 -0.02" rgba="0.55 0.7 0.85 1" {_ARM_COLLIDE}/>
-        <geom type="cylinder" size="0.06 0.07" pos="0 0.07 0" quat="1 -1 0 0" rgba="0.55 0.7 0.85 1" {_ARM_COLLIDE}/>
+        <geom type="cylinder" size="0.06 0.06" pos="0 0 -0.02" rgba="{_JOINT_RGBA}" {_ARM_COLLIDE}/>
+        <geom type="cylinder" size="0.06 0.07" pos="0 0.07 0" quat="1 -1 0 0" rgba="{_JOINT_RGBA}" {_ARM_COLLIDE}/>
         <body name="upper_arm_link" pos="0 0.138 0" quat="1 0 1 0" gravcomp="1">
           <inertial mass="8.393" pos="0 0 0.2125" diaginertia="0.133886 0.133886 0.0151074"/>
           <joint name="shoulder_lift_joint" class="big"/>
           <geom type="capsule" fromto="0 0 0.06 0 0 0.37" size="0.05" rgba="0.8 0.8 0.82 1" {_ARM_COLLIDE}/>
-          <geom type="cylinder" size="0.06 0.06" pos="0 -0.06 0.425" quat="1 -1 0 0" rgba="0.55 0.7 0.85 1" {_ARM_COLLIDE}/>
+          <geom type="cylinder" size="0.06 0.06" pos="0 -0.06 0.425" quat="1 -1 0 0"
+                rgba="{_JOINT_RGBA}" {_ARM_COLLIDE}/>
           <body name="forearm_link" pos="0 -0.131 0.425" gravcomp="1">
             <inertial mass="2.275" pos="0 0 0.196" diaginertia="0.0311796 0.0311796 0.004095"/>
             <joint name="elbow_joint" class="big" range="-3.1415 3.1415"/>
@@ -100,15 +103,18 @@ def _arm_xml() -> str:
             <body name="wrist_1_link" pos="0 0 0.392" quat="1 0 1 0" gravcomp="1">
               <inertial mass="1.219" pos="0 0.127 0" diaginertia="0.0025599 0.0025599 0.0021942"/>
               <joint name="wrist_1_joint" class="small"/>
-              <geom type="cylinder" size="0.045 0.05" pos="0 0.07 0" quat="1 -1 0 0" rgba="0.55 0.7 0.85 1" {_ARM_COLLIDE}/>
+              <geom type="cylinder" size="0.045 0.05" pos="0 0.07 0" quat="1 -1 0 0"
+                    rgba="{_JOINT_RGBA}" {_ARM_COLLIDE}/>
               <body name="wrist_2_link" pos="0 0.127 0" gravcomp="1">
                 <inertial mass="1.219" pos="0 0 0.1" diaginertia="0.0025599 0.0025599 0.0021942"/>
                 <joint name="wrist_2_joint" class="small" axis="0 0 1"/>
-                <geom type="cylinder" size="0.045 0.05" pos="0 0 0.06" rgba="0.55 0.7 0.85 1" {_ARM_COLLIDE}/>
+                <geom type="cylinder" size="0.045 0.05" pos="0 0 0.06" rgba="{_JOINT_RGBA}" {_ARM_COLLIDE}/>
                 <body name="wrist_3_link" pos="0 0 0.1" gravcomp="1">
-                  <inertial mass="0.1889" pos="0 0.0771683 0" quat="1 0 0 1" diaginertia="0.000132134 9.90863e-05 9.90863e-05"/>
+                  <inertial mass="0.1889" pos="0 0.0771683 0" quat="1 0 0 1"
+                            diaginertia="0.000132134 9.90863e-05 9.90863e-05"/>
                   <joint name="wrist_3_joint" class="small"/>
-                  <geom type="cylinder" size="0.04 0.04" pos="0 0.06 0" quat="1 -1 0 0" rgba="0.3 0.3 0.32 1" {_ARM_COLLIDE}/>
+                  <geom type="cylinder" size="0.04 0.04" pos="0 0.06 0" quat="1 -1 0 0"
+                        rgba="{_DARK_RGBA}" {_ARM_COLLIDE}/>
                   <body name="{GRIPPER_BODY}" pos="0 0.1 0" quat="-1 1 0 0" gravcomp="1">
                     {_gripper_xml()}
                   </body>
@@ -137,8 +143,14 @@ def _gripper_xml() -> str:
     for side, ax in (("left", 1), ("right", -1)):
         parts.append(
             finger.format(
-                side=side, ax=ax, open=FINGER_OPEN, sx=ax * 0.005,
-                px=ax * 0.007, qx=ax * 0.004, std=_STD_COLLIDE, pad=_PAD,
+                side=side,
+                ax=ax,
+                open=FINGER_OPEN,
+                sx=ax * 0.005,
+                px=ax * 0.007,
+                qx=ax * 0.004,
+                std=_STD_COLLIDE,
+                pad=_PAD,
             )
         )
     return f"""
@@ -146,7 +158,7 @@ def _gripper_xml() -> str:
                     <geom type="cylinder" size="0.035 0.02" pos="0 0 0.02" rgba="0.3 0.3 0.32 1" {_ARM_COLLIDE}/>
                     <geom type="box" size="0.065 0.02 0.01" pos="0 0 0.05" rgba="0.25 0.25 0.27 1" {_STD_COLLIDE}/>
                     <site name="{TCP_SITE}" pos="0 0 {TCP_OFFSET}" size="0.006" rgba="1 0.5 0 0.6" group="3"/>
-                    {''.join(parts)}"""
+                    {"".join(parts)}"""
 
 
 def _object_xml(obj: ObjectSpec) -> str:
@@ -173,8 +185,7 @@ def build_mjcf(objects: tuple[ObjectSpec, ...] = (), width: int = 320, height: i
     # It must be stiffer than the default: a soft weld loses to the pads' static friction and let
     # the cube sit 4.5 mm off its grasp pose after five transports (0.0 mm with _WELD).
     welds = "".join(
-        f'\n    <weld name="{weld_name(o.name)}" body1="{GRIPPER_BODY}" body2="{o.name}" active="false"'
-        f' {_WELD}/>'
+        f'\n    <weld name="{weld_name(o.name)}" body1="{GRIPPER_BODY}" body2="{o.name}" active="false" {_WELD}/>'
         for o in objects
     )
     objs = "".join(_object_xml(o) for o in objects)
@@ -194,7 +205,8 @@ def build_mjcf(objects: tuple[ObjectSpec, ...] = (), width: int = 320, height: i
     <default class="small"><joint axis="0 1 0" damping="10"/></default>
   </default>
   <worldbody>
-    <light pos="0.1 0.4 2.5" dir="0 0 -1" directional="true" castshadow="false" diffuse="0.5 0.5 0.5" specular="0.1 0.1 0.1"/>
+    <light pos="0.1 0.4 2.5" dir="0 0 -1" directional="true" castshadow="false"
+           diffuse="0.5 0.5 0.5" specular="0.1 0.1 0.1"/>
     <light pos="1 1 2" dir="-0.4 -0.4 -1" castshadow="false" diffuse="0.2 0.2 0.2" specular="0 0 0"/>
     <geom name="floor" type="plane" size="2 2 0.05" pos="0 0 -0.75" rgba="0.35 0.35 0.38 1" {_STD_COLLIDE}/>
     <body name="table">

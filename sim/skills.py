@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import math
+import numbers
+from collections.abc import Callable, Generator
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Callable, Generator
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -48,8 +50,13 @@ class SkillSpec:
             "name": self.name,
             "description": self.description,
             "parameters": [
-                {"name": p.name, "type": p.type, "required": p.required, "default": p.default,
-                 "description": p.description}
+                {
+                    "name": p.name,
+                    "type": p.type,
+                    "required": p.required,
+                    "default": p.default,
+                    "description": p.description,
+                }
                 for p in self.params
             ],
         }
@@ -69,8 +76,7 @@ def validate_params(spec: SkillSpec, params: dict, objects: list[str]) -> dict:
     extra = sorted(set(params) - known)
     if extra:
         allowed = ", ".join(p.name for p in spec.params) or "none"
-        raise SkillRefused(f"unknown parameter(s) {', '.join(extra)} for skill {spec.name!r} "
-                           f"(parameters: {allowed})")
+        raise SkillRefused(f"unknown parameter(s) {', '.join(extra)} for skill {spec.name!r} (parameters: {allowed})")
     args: dict = {}
     for p in spec.params:
         if p.name not in params:
@@ -85,7 +91,7 @@ def validate_params(spec: SkillSpec, params: dict, objects: list[str]) -> dict:
             if v not in objects:
                 raise SkillRefused(f"unknown object {v!r}; objects in this scene: {', '.join(objects)}")
         elif p.type == "float":
-            if isinstance(v, bool) or not isinstance(v, (int, float)):
+            if isinstance(v, bool) or not isinstance(v, numbers.Real):
                 raise SkillRefused(f"parameter {p.name!r} must be a number, got {type(v).__name__} {v!r}")
             v = float(v)
             if not math.isfinite(v):
@@ -154,7 +160,7 @@ def locate(bs: SimBrainstem, object: str) -> SkillGen:
         o = seen[object]
         bs.beliefs[object] = {"position": o["position"], "yaw": o["yaw"], "time": bs.world.time}
         return ok({"object": object, "position": o["position"], "yaw": o["yaw"], "pixels": o["pixels"]})
-        yield  # noqa: unreachable - makes this a generator; perception takes no sim time
+        yield  # unreachable: makes run() a generator; perception finishes within its first tick
 
     return run()
 
@@ -174,7 +180,7 @@ def move_above(bs: SimBrainstem, object: str, height: float) -> SkillGen:
     _in_range("height", height, 0.05, 0.5)
     b = bs.belief(object)
     yaw = closest_grasp_yaw(b["yaw"], _current_yaw(bs))
-    goal = np.array(b["position"]) + [0.0, 0.0, height]
+    goal = np.array(b["position"]) + np.array([0.0, 0.0, height])
     q = plan(bs, goal, yaw)
 
     def run() -> SkillGen:
@@ -191,8 +197,8 @@ def grasp(bs: SimBrainstem, object: str) -> SkillGen:
     b = bs.belief(object)
     yaw = closest_grasp_yaw(b["yaw"], _current_yaw(bs))
     centre = np.array(b["position"])
-    above = centre + [0.0, 0.0, PREGRASP_HEIGHT]
-    at = centre + [0.0, 0.0, GRASP_OFFSET]
+    above = centre + np.array([0.0, 0.0, PREGRASP_HEIGHT])
+    at = centre + np.array([0.0, 0.0, GRASP_OFFSET])
     at[2] = max(at[2], rm.TABLE_Z + 0.015)
     q_above = plan(bs, above, yaw)
     q_at = plan(bs, at, yaw, q_start=q_above)
@@ -221,7 +227,7 @@ def grasp(bs: SimBrainstem, object: str) -> SkillGen:
 
 def lift(bs: SimBrainstem, height: float) -> SkillGen:
     _in_range("height", height, 0.0, 0.5)
-    goal = bs.world.tcp_pos() + [0.0, 0.0, height]
+    goal = bs.world.tcp_pos() + np.array([0.0, 0.0, height])
     q = plan(bs, goal, _current_yaw(bs))
 
     def run() -> SkillGen:
@@ -290,24 +296,39 @@ _OBJ = Param("object", "object", required=True, description="scene object name")
 SKILLS: dict[str, SkillSpec] = {
     s.name: s
     for s in (
-        SkillSpec("locate", "Find the object in the camera's segmentation and depth; store its position.",
-                  (_OBJ,), locate),
-        SkillSpec("move_above", "Move the tool above the located object, gripper down and aligned.",
-                  (_OBJ, Param("height", "float", 0.10, description="tcp height above the object centre (m)")),
-                  move_above),
-        SkillSpec("move_to", "Move the tool to a point (world frame, m), gripper pointing down.",
-                  (Param("x", "float", required=True), Param("y", "float", required=True),
-                   Param("z", "float", required=True)), move_to),
-        SkillSpec("grasp", "Open, descend onto the located object, close and check it is held.",
-                  (_OBJ,), grasp),
+        SkillSpec(
+            "locate", "Find the object in the camera's segmentation and depth; store its position.", (_OBJ,), locate
+        ),
+        SkillSpec(
+            "move_above",
+            "Move the tool above the located object, gripper down and aligned.",
+            (_OBJ, Param("height", "float", 0.10, description="tcp height above the object centre (m)")),
+            move_above,
+        ),
+        SkillSpec(
+            "move_to",
+            "Move the tool to a point (world frame, m), gripper pointing down.",
+            (
+                Param("x", "float", required=True),
+                Param("y", "float", required=True),
+                Param("z", "float", required=True),
+            ),
+            move_to,
+        ),
+        SkillSpec("grasp", "Open, descend onto the located object, close and check it is held.", (_OBJ,), grasp),
         SkillSpec("release", "Let go of the held object and open the gripper.", (), release),
-        SkillSpec("lift", "Raise the tool straight up.",
-                  (Param("height", "float", 0.15, description="rise (m)"),), lift),
+        SkillSpec(
+            "lift", "Raise the tool straight up.", (Param("height", "float", 0.15, description="rise (m)"),), lift
+        ),
         SkillSpec("open_gripper", "Open the gripper fully (drops anything held).", (), open_gripper),
         SkillSpec("close_gripper", "Close the gripper.", (), close_gripper),
         SkillSpec("home", "Return the arm to its home pose.", (), home),
-        SkillSpec("evaluate", "Wait until the task's success condition has held long enough, or time out.",
-                  (Param("timeout", "float", 3.0, description="sim seconds to wait"),), evaluate),
+        SkillSpec(
+            "evaluate",
+            "Wait until the task's success condition has held long enough, or time out.",
+            (Param("timeout", "float", 3.0, description="sim seconds to wait"),),
+            evaluate,
+        ),
     )
 }
 

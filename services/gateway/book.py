@@ -13,6 +13,7 @@ from shared.messages import TERMINAL_STATUSES, ProgramMessage, SceneSpec, TaskEv
 
 MAX_TASKS = 10_000
 MAX_EVENTS_PER_TASK = 2_000
+_RANK = {"queued": 0, "planning": 1, "running": 2, "succeeded": 3, "failed": 3, "cancelled": 3}
 
 
 class TaskRecord(BaseModel):
@@ -60,9 +61,10 @@ class TaskBook:
             return  # a task submitted through another gateway
         if len(rec.events) < MAX_EVENTS_PER_TASK:
             rec.events.append(ev.model_dump(mode="json"))
-        if ev.status is not None and rec.status not in TERMINAL_STATUSES:
+        if ev.status is not None and _RANK[ev.status] > _RANK[rec.status]:  # events of two publishers may cross
             rec.status = ev.status
-            rec.timings[f"{ev.status}_at"] = ev.time
+        if ev.status is not None:
+            rec.timings.setdefault(f"{ev.status}_at", ev.time)
             if ev.status in TERMINAL_STATUSES and ev.status != "succeeded":
                 rec.reason = ev.message
         if ev.kind == "program":

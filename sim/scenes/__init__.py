@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
+# Importing the task modules is what registers them.
+from sim.scenes import block_picking  # noqa: F401
 from sim.scenes.base import GroundTruth, Scene, SuccessCheck
 from sim.scenes.registry import UnknownScene, get_scene, register_scene, scene_names
-
-# Importing the task modules is what registers them.
-from sim.scenes import block_picking  # noqa: E402,F401
 
 __all__ = [
     "GroundTruth",

@@ -33,7 +33,7 @@ class BlockPicking(Scene):
     def sample_poses(self, rng: np.random.Generator) -> dict[str, Pose]:
         xys = sample_separated_xy(rng, len(self.objects), X_RANGE, Y_RANGE, MIN_SEPARATION)
         poses: dict[str, Pose] = {}
-        for obj, xy in zip(self.objects, xys):
+        for obj, xy in zip(self.objects, xys, strict=True):
             # A cube's yaw is only meaningful modulo 90°.
             yaw = float(rng.uniform(0.0, np.pi / 2))
             poses[obj.name] = (np.array([xy[0], xy[1], TABLE_Z + obj.half_size[2]]), yaw_quat(yaw))
@@ -48,8 +48,7 @@ class BlockPicking(Scene):
         if lift < LIFT_THRESHOLD:
             return SuccessCheck(
                 False,
-                f"{target} bottom is {lift * 100:.1f} cm above the table, needs "
-                f">= {LIFT_THRESHOLD * 100:.0f} cm",
+                f"{target} bottom is {lift * 100:.1f} cm above the table, needs >= {LIFT_THRESHOLD * 100:.0f} cm",
                 details,
             )
         if not held:

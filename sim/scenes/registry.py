@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Callable, TypeVar
+from collections.abc import Callable
+from typing import TypeVar
 
 from sim.errors import UnknownScene
 from sim.scenes.base import Scene
@@ -32,6 +33,4 @@ def get_scene(name: str) -> type[Scene]:
     try:
         return _SCENES[name]
     except KeyError:
-        raise UnknownScene(
-            f"unknown scene {name!r}; known scenes: {', '.join(scene_names()) or '(none)'}"
-        ) from None
+        raise UnknownScene(f"unknown scene {name!r}; known scenes: {', '.join(scene_names()) or '(none)'}") from None

@@ -209,7 +209,9 @@ async def test_wildcards(pair: Pair) -> None:
 
     assert not events.on(keys.task_result(task))
     assert not events.on(keys.robot_info(robot))
-    assert {keys.task_result(task), keys.robot_info(robot), keys.task_event(task)} <= {e.key for e in everything.envelopes}
+    assert {keys.task_result(task), keys.robot_info(robot), keys.task_event(task)} <= {
+        e.key for e in everything.envelopes
+    }
     assert {e.key for e in one.envelopes} == {keys.robot_state(robot)}
 
 
@@ -328,11 +330,12 @@ async def test_query_and_serve_round_trip_with_a_query_log(pair: Pair) -> None:
 
 
 @pytest.mark.parametrize(
-    ("raise_", "code"),
-    [(ConfigError("scene 'moon' is unknown"), "ConfigError"), (RuntimeError("kaput"), "internal")],
+    ("error", "code"),
+    [(ConfigError, "ConfigError"), (RuntimeError, "internal")],
 )
-async def test_a_failing_handler_becomes_a_remote_error(pair: Pair, raise_: Exception, code: str) -> None:
+async def test_a_failing_handler_becomes_a_remote_error(pair: Pair, error: type[Exception], code: str) -> None:
     key = keys.robot_reset("r-" + uid())
+    raise_ = error("scene 'moon' is unknown")
 
     async def reset(req: ResetRequest) -> ResetReply:
         raise raise_
@@ -409,7 +412,7 @@ async def test_liveliness_token_appears_and_goes_with_close(pair: Pair) -> None:
         await asyncio.sleep(0.02)
     assert keys.service_name_from_token(token) == "svc-b"
     assert await pair.a.alive(token) == [token]
-    assert token not in await pair.a.alive(keys.service_token("svc-a", "*"))
+    assert await pair.a.alive(keys.service_token("svc-a", "nobody")) == []
 
     await pair.b.close()
     deadline = time.monotonic() + WAIT_S

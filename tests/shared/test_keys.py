@@ -15,7 +15,8 @@ PARSERS = {"service_name_from_token", "task_id_of", "is_log_key"}
 SAMPLE_CHUNK = "ur5e-1.a_B"
 SAMPLE_KEY = "fb/robot/ur5e-1/observe"
 BAD_CHUNKS = ["a/b", "*", "**", "", "$", "a$b", "a b", " ", "a\n", "a?b", "a#b", "é", "a*"]
-WILDCARD_CONSTANTS = {"ALL", "ALL_SERVICE_TOKENS", "ANY_TASK"}
+# ANY, ANY_TASK, ...: an id that some key functions accept to build a subscription's key expression.
+ANY_IDS = {v for n, v in vars(keys).items() if n.startswith("ANY") and isinstance(v, str)}
 
 
 def _public_functions() -> dict[str, Callable[..., object]]:
@@ -59,12 +60,48 @@ def test_builder_refuses_bad_ids(name: str) -> None:
     params = list(inspect.signature(fn).parameters)
     for i, param in enumerate(params):
         for bad in BAD_CHUNKS if not param.endswith("key") else ["robot/x", "", "x/fb/y"]:
-            if param == "task" and bad == keys.ANY_TASK:
-                continue  # task keys accept ANY_TASK on purpose, to subscribe to every task
+            if bad in ANY_IDS and _accepts_any(fn, i):
+                continue  # on purpose, to subscribe to every robot or task: see test_any_id_matches_every_id
             args = _sample_args(fn)
             args[i] = bad
             with pytest.raises(ValueError):
                 fn(*args)
+
+
+def _accepts_any(fn: Callable[..., object], position: int) -> bool:
+    args = _sample_args(fn)
+    args[position] = keys.ANY
+    try:
+        fn(*args)
+    except ValueError:
+        return False
+    return True
+
+
+ANY_CAPABLE = [
+    (name, i) for name, fn in sorted(BUILDERS.items()) for i in range(len(_sample_args(fn))) if _accepts_any(fn, i)
+]
+
+
+def test_any_is_accepted_where_services_subscribe_to_every_id() -> None:
+    assert {"*"} == ANY_IDS
+    capable = {name for name, _ in ANY_CAPABLE}
+    assert {"task_event", "task_result", "task_program", "task_plan_request", "robot_info"} <= capable
+    assert not capable & {"service_token", "heartbeat", "log", "rpc_log"}
+
+
+@pytest.mark.parametrize(("name", "position"), ANY_CAPABLE)
+def test_any_id_matches_every_id(name: str, position: int) -> None:
+    fn = BUILDERS[name]
+    args = _sample_args(fn)
+    args[position] = keys.ANY
+    pattern = zenoh.KeyExpr(fn(*args))
+    for concrete in ("t-1", "ur5e-2"):
+        args[position] = concrete
+        assert pattern.includes(zenoh.KeyExpr(fn(*args)))
+    args[position] = "**"
+    with pytest.raises(ValueError):
+        fn(*args)
 
 
 @pytest.mark.parametrize("name", sorted(BUILDERS))
@@ -77,10 +114,10 @@ def test_builders_give_distinct_keys(name: str) -> None:
 
 def test_constants_are_valid_key_expressions() -> None:
     constants = {n: v for n, v in vars(keys).items() if n.isupper() and isinstance(v, str)}
-    assert {"ROOT", *WILDCARD_CONSTANTS} <= set(constants)
+    assert {"ROOT", "ALL", "ALL_SERVICE_TOKENS", "ANY_TASK"} <= set(constants)
     for name, value in constants.items():
         zenoh.KeyExpr(value)
-        if name not in WILDCARD_CONSTANTS:
+        if "ALL" not in name and not name.startswith("ANY"):
             assert "*" not in value, name
 
 
@@ -98,13 +135,6 @@ TASK_BUILDERS = sorted(n for n, f in BUILDERS.items() if list(inspect.signature(
 
 def test_task_builders_found() -> None:
     assert {"task_event", "task_result", "vlm_request"} <= set(TASK_BUILDERS)
-
-
-@pytest.mark.parametrize("name", TASK_BUILDERS)
-def test_any_task_subscribes_to_every_task(name: str) -> None:
-    pattern = zenoh.KeyExpr(BUILDERS[name](keys.ANY_TASK))
-    assert pattern.includes(zenoh.KeyExpr(BUILDERS[name]("t-1")))
-    assert pattern.includes(zenoh.KeyExpr(BUILDERS[name]("t-2")))
 
 
 @pytest.mark.parametrize("good", ["a", "ur5e-1", "A_b.c-9", "0", "..", "x" * 200])

@@ -8,16 +8,16 @@ from collections.abc import AsyncIterator
 from typing import Any
 
 from fastapi import APIRouter, Request
-from fastapi.responses import JSONResponse
-from fastapi.sse import EventSourceResponse, ServerSentEvent
+from fastapi.responses import JSONResponse, StreamingResponse
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from services.gateway.book import TaskRecord
 from services.gateway.deps import State
 from shared import keys
-from shared.messages import TERMINAL_STATUSES, SceneSpec, TaskRequest
+from shared.messages import TERMINAL_STATUSES, SceneSpec, TaskEvent, TaskRequest
 
 MAX_BODY_BYTES = 64 * 1024
+KEEPALIVE_S = 10.0
 
 router = APIRouter()
 
@@ -116,6 +116,9 @@ async def create_task(request: Request, state: State) -> Any:
         keys.task_request(task_id),
         TaskRequest(task_id=task_id, instruction=task.instruction, robot=robot, scene=task.scene),
     )
+    await state.bus.publish(
+        keys.task_event(task_id), TaskEvent(task_id=task_id, kind="status", status="queued", message="accepted")
+    )
     return JSONResponse(status_code=202, content={"id": task_id, "status": "queued"})
 
 
@@ -132,22 +135,35 @@ async def get_task(task_id: str, state: State) -> Any:
     return rec
 
 
-@router.get("/tasks/{task_id}/events", response_class=EventSourceResponse, responses={404: {}})
+def sse(event: str, data: Any, event_id: int) -> str:
+    """One Server-Sent Event; the JSON data is on one line, so one data: field carries it."""
+    return f"event: {event}\nid: {event_id}\ndata: {json.dumps(data, separators=(',', ':'))}\n\n"
+
+
+@router.get(
+    "/tasks/{task_id}/events",
+    response_class=StreamingResponse,
+    responses={200: {"content": {"text/event-stream": {}}}, 404: {}},
+)
 async def task_events(task_id: str, state: State) -> Any:
+    """The task's events as they happen (those so far first), then its result; the stream then ends."""
     rec = state.book.get(task_id)
     if rec is None:
         return problem(404, f"no task {task_id!r} (POST /tasks creates one)")
 
-    async def stream() -> AsyncIterator[ServerSentEvent]:
+    async def stream() -> AsyncIterator[str]:
         sent = 0
         while True:
             while sent < len(rec.events):
                 ev = rec.events[sent]
-                yield ServerSentEvent(data=ev, event=ev.get("kind", "event"), id=str(sent))
+                yield sse(str(ev.get("kind", "event")), ev, sent)
                 sent += 1
             if rec.status in TERMINAL_STATUSES and rec.result is not None:
-                yield ServerSentEvent(data=rec.result, event="result", id=str(sent))
+                yield sse("result", rec.result, sent)
                 return
-            await state.book.wait_change(timeout=5.0)
+            before = len(rec.events)
+            await state.book.wait_change(timeout=KEEPALIVE_S)
+            if len(rec.events) == before and rec.result is None:
+                yield ": keepalive\n\n"  # proxies close idle streams
 
-    return EventSourceResponse(stream())
+    return StreamingResponse(stream(), media_type="text/event-stream", headers={"Cache-Control": "no-cache"})

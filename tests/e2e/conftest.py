@@ -1,0 +1,46 @@
+"""The recorded episode the end-to-end tests share: one block task through the whole cluster."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import httpx
+import pytest
+
+from services.recorder.core import read_recording
+from tests.e2e.cluster import Cluster
+
+TASK = {"instruction": "pick up the red block", "scene": {"name": "block_picking", "seed": 1}}
+
+
+@pytest.fixture(scope="module")
+def episode(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """One block task through the whole cluster, then a clean stop; what the tests below look at."""
+    cluster = Cluster(tmp_path_factory.mktemp("cluster")).start()
+    try:
+        health = cluster.wait_healthy()
+        bad = httpx.post(f"{cluster.url}/tasks", json={"instruction": ""}, timeout=5)
+        accepted = httpx.post(f"{cluster.url}/tasks", json=TASK, timeout=5)
+        assert accepted.status_code == 202, accepted.text
+        task_id = accepted.json()["id"]
+        record = cluster.wait_task(task_id)
+        with httpx.stream("GET", f"{cluster.url}/tasks/{task_id}/events", timeout=10) as sse:
+            sse_text = "".join(sse.iter_text())
+    finally:
+        code = cluster.stop()
+    files = cluster.recordings()
+    assert len(files) == 1, files
+    return {
+        "health": health,
+        "bad": bad,
+        "task_id": task_id,
+        "record": record,
+        "sse": sse_text,
+        "exit_code": code,
+        "mcap": files[0],
+        "messages": list(read_recording(files[0])),
+        "data_dir": cluster.data_dir,
+        "log": cluster.log(),
+    }
+
+

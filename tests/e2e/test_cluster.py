@@ -1,0 +1,109 @@
+"""End to end: the real cluster (router, MuJoCo, SQLite, HTTP) lifts the red block, and the MCAP holds it all."""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+
+from services.recorder.core import Recorded, sequence_gaps, summarize
+from tests.e2e.cluster import SERVICES
+
+pytestmark = [pytest.mark.e2e, pytest.mark.timeout(300)]
+
+def test_health_lists_every_service_up(episode: dict[str, Any]) -> None:
+    assert episode["health"] == {"services": {name: "up" for name in SERVICES}}
+
+
+def test_bad_input_is_refused_with_a_reason(episode: dict[str, Any]) -> None:
+    assert episode["bad"].status_code == 422
+    assert "instruction" in episode["bad"].json()["error"]
+
+
+def test_the_task_succeeds_with_one_vlm_call(episode: dict[str, Any]) -> None:
+    rec = episode["record"]
+    assert rec["status"] == "succeeded", (rec, episode["log"])
+    assert rec["vlm_calls"] == 1
+    statuses = [e["status"] for e in rec["events"] if e["kind"] == "status"]
+    assert statuses == ["queued", "planning", "running", "succeeded"]
+    assert rec["result"]["success"]["success"] is True
+    assert rec["result"]["success"]["target"] == "red_block"
+    for key in ("planning_s", "execution_s", "total_s", "generation_s"):
+        assert rec["timings"][key] > 0
+    assert 'grasp("red_block")' in rec["program"]
+
+
+def test_the_block_really_rose_in_the_simulator(episode: dict[str, Any]) -> None:
+    """Judged from the ground-truth poses robot-sim published, not from what the executor said."""
+    states = [m.json() for m in episode["messages"] if m.topic.endswith("/state")]
+    task_start = next(m.log_time for m in episode["messages"] if m.topic.endswith("/skill/goal"))
+    red_z = [
+        next(o["pos"][2] for o in s["objects"] if o["name"] == "red_block")
+        for m, s in zip([m for m in episode["messages"] if m.topic.endswith("/state")], states, strict=True)
+        if m.log_time >= task_start
+    ]
+    assert max(red_z) - red_z[0] >= 0.04
+    assert any(s["holding"] == "red_block" for s in states)
+
+
+def test_sse_streams_the_events_and_the_result(episode: dict[str, Any]) -> None:
+    text = episode["sse"]
+    assert "event: status" in text and "event: node" in text
+    assert text.rstrip().splitlines()[-1].startswith("data:")
+    assert "event: result" in text
+
+
+def test_stop_is_clean_and_the_recording_is_finished(episode: dict[str, Any]) -> None:
+    summary = summarize(episode["mcap"])  # raises if the recorder never finished the file
+    assert summary["messages"] == len(episode["messages"])
+    assert summary["channels"] >= 20
+    assert "stopped (rc=0)" in episode["log"]
+    for name in SERVICES:
+        assert f"{name}.1 stopped (rc=0)" in episode["log"], episode["log"]
+
+
+def test_every_service_published_without_gaps(episode: dict[str, Any]) -> None:
+    msgs: list[Recorded] = episode["messages"]
+    sources = {m.source.split("/")[0] for m in msgs}
+    assert set(SERVICES) <= sources
+    assert sequence_gaps(msgs) == {}
+    first = {}
+    for m in msgs:
+        first.setdefault((m.source, m.topic), m.sequence)
+    # Every publisher that started after the recorder is recorded from its first sample on.
+    assert first[(next(m.source for m in msgs if m.topic.endswith("/request")), f"fb/task/{episode['task_id']}/request")] == 0
+
+
+def test_the_vlm_request_and_response_are_recorded(episode: dict[str, Any]) -> None:
+    tid = episode["task_id"]
+    req = [m.json() for m in episode["messages"] if m.topic == f"fb/vlm/{tid}/request"]
+    resp = [m.json() for m in episode["messages"] if m.topic == f"fb/vlm/{tid}/response"]
+    assert len(req) == len(resp) == 1
+    assert req[0]["call_index"] == resp[0]["call_index"] == 1
+    assert resp[0]["ok"] is True and 'locate("red_block")' in resp[0]["text"]
+    user = req[0]["messages"][1]["content"]
+    assert any(part["type"] == "image_url" for part in user)  # the camera image went with the call
+
+
+def test_memory_stored_the_task_in_sqlite(episode: dict[str, Any]) -> None:
+    db = sqlite3.connect(Path(episode["data_dir"]) / "memory.sqlite3")
+    rows = db.execute("SELECT task_id, status, program FROM tasks").fetchall()
+    assert [(r[0], r[1]) for r in rows] == [(episode["task_id"], "succeeded")]
+    assert 'grasp("red_block")' in rows[0][2]
+
+
+def test_schemas_describe_the_messages(episode: dict[str, Any]) -> None:
+    from mcap.reader import make_reader
+
+    with episode["mcap"].open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    names = {s.name for s in summary.schemas.values()}
+    assert {"fb.RobotState", "fb.VLMRequest", "fb.Program", "foxglove.CompressedImage"} <= names
+    for s in summary.schemas.values():
+        assert s.encoding == "jsonschema"
+        assert json.loads(s.data)["title"] == s.name

@@ -1,0 +1,66 @@
+"""Replay: the recorded episode re-run from its MCAP; the recorded program reaches the executor and runs again."""
+
+from __future__ import annotations
+
+import asyncio
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from services.recorder.replay import replay
+from shared import keys
+from shared.bus import Envelope, ZenohBus
+from shared.messages import TaskEvent, TaskResult
+from tests.e2e.cluster import Cluster
+
+pytestmark = [pytest.mark.e2e, pytest.mark.timeout(240)]
+
+
+async def _wait_alive(bus: ZenohBus, services: set[str], timeout_s: float) -> None:
+    deadline = asyncio.get_running_loop().time() + timeout_s
+    while True:
+        up = {keys.service_name_from_token(k) for k in await bus.alive(keys.ALL_SERVICE_TOKENS)}
+        if services <= up:
+            return
+        assert asyncio.get_running_loop().time() < deadline, f"services not up: {services - up}"
+        await asyncio.sleep(0.3)
+
+
+async def test_replayed_episode_drives_the_executor_with_the_recorded_program(
+    episode: dict[str, Any], tmp_path: Path
+) -> None:
+    tid = episode["task_id"]
+    recorded_program = episode["record"]["program"]
+    # No planner and no gateway: the only program the executor can get is the recorded one.
+    cluster = Cluster(tmp_path, processes=("router", "robot-sim", "executor", "recorder")).start()
+    try:
+        bus = await ZenohBus.connect("test", [cluster.endpoint], timeout_s=30)
+        try:
+            await _wait_alive(bus, {"robot-sim", "executor", "recorder"}, 90)
+            events: list[TaskEvent] = []
+            done: asyncio.Future[TaskResult] = asyncio.get_running_loop().create_future()
+
+            def on_event(env: Envelope) -> None:
+                events.append(env.decode(TaskEvent))
+
+            def on_result(env: Envelope) -> None:
+                if not done.done():
+                    done.set_result(env.decode(TaskResult))
+
+            bus.subscribe(keys.task_event(tid), on_event)
+            bus.subscribe(keys.task_result(tid), on_result)
+            await asyncio.sleep(0.5)  # subscriptions reach the router before the replay starts
+            n = await replay(bus, episode["mcap"], topics=[keys.task_request(tid), keys.task_program(tid)], speed=0)
+            assert n == 2
+            result = await asyncio.wait_for(done, 120)
+        finally:
+            await bus.close()
+    finally:
+        cluster.stop()
+    program_events = [e for e in events if e.kind == "program"]
+    assert len(program_events) == 1
+    assert program_events[0].data["text"] == recorded_program
+    assert result.program == recorded_program
+    assert result.status == "succeeded", (result, cluster.log())
+    assert result.vlm_calls == 1  # the recorded episode's count, not a new call

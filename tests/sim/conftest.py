@@ -1,0 +1,20 @@
+"""Shared fixtures for the simulation-core tests (headless EGL rendering)."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # must precede the first mujoco import
+
+import pytest
+
+from sim import SimBrainstem
+
+
+@pytest.fixture(scope="session")
+def bs() -> Iterator[SimBrainstem]:
+    # One brainstem for the session: its renderer costs ~0.4 s to create. Every test resets it.
+    b = SimBrainstem()
+    yield b
+    b.close()
