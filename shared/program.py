@@ -127,12 +127,12 @@ def _skill_call(stmt: ast.stmt, specs: dict[str, SkillSpec], objects: Sequence[s
     for kw in call.keywords:
         if kw.arg is None:
             raise _err(kw.value, "**kwargs are not allowed")
-        param = by_name.get(kw.arg)
-        if param is None:
+        named = by_name.get(kw.arg)
+        if named is None:
             raise _err(kw.value, f"{name}() has no parameter {kw.arg!r}")
         if kw.arg in args:
             raise _err(kw.value, f"{name}() got parameter {kw.arg!r} twice")
-        args[kw.arg] = _coerce(_literal(kw.value), param.type, param.name, objects, kw.value)
+        args[kw.arg] = _coerce(_literal(kw.value), named.type, named.name, objects, kw.value)
     missing = [p.name for p in params if p.required and p.name not in args]
     if missing:
         raise _err(call, f"{name}() is missing {', '.join(missing)}")

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Generator
 from dataclasses import dataclass, field
 from typing import Any
@@ -18,9 +17,6 @@ from sim.scenes import get_scene, scene_names
 from sim.scenes.base import HoldTracker, Scene
 from sim.skills import SKILLS, Done, skill_specs, validate_params
 from sim.world import PHYSICS_DT, World
-
-_JOINT_LO = np.array([-2 * math.pi, -2 * math.pi, -math.pi, -2 * math.pi, -2 * math.pi, -2 * math.pi])
-_JOINT_HI = -_JOINT_LO
 
 
 @dataclass
@@ -180,7 +176,8 @@ class SimBrainstem:
 
     def command_arm(self, q: np.ndarray) -> None:
         # Joint limits are enforced on every command, whatever produced it.
-        self.world.data.ctrl[self.world.arm_act] = np.clip(q, _JOINT_LO, _JOINT_HI)
+        w = self.world
+        w.data.ctrl[w.arm_act] = np.clip(q, w.arm_range[:, 0], w.arm_range[:, 1])
 
     def down(self, yaw: float) -> np.ndarray:
         return down_rotation(yaw)

@@ -131,6 +131,7 @@ def track(bs: SimBrainstem, q_goal: np.ndarray, tcp_goal: np.ndarray) -> Generat
             return None
         if t > traj.t_end + SETTLE_TIMEOUT:
             return f"motion timed out {err * 1000:.1f} mm from its goal"
+        # Aim where the trajectory will be when this control period ends (ctrl is held for it).
         bs.command_arm(traj.command(t + bs.control_dt))
         yield
 
@@ -142,7 +143,7 @@ def gripper(bs: SimBrainstem, target: float, max_time: float = 1.0) -> Generator
     t0 = w.time
     while True:
         yield
-        moving = abs(float(w.data.qvel[w.model.jnt_dofadr[w.model.joint(rm.FINGER_JOINTS[0]).id]]))
+        moving = abs(float(w.data.qvel[w.finger_vadr]))
         if (w.time - t0 > 0.15 and moving < 0.005) or w.time - t0 > max_time:
             return
 

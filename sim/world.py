@@ -23,6 +23,8 @@ class World:
         self.arm_vadr = np.array([m.joint(j).dofadr[0] for j in rm.ARM_JOINTS])
         self.finger_qadr = m.joint(rm.FINGER_JOINTS[0]).qposadr[0]
         self.finger_qadr_r = m.joint(rm.FINGER_JOINTS[1]).qposadr[0]
+        self.finger_vadr = m.joint(rm.FINGER_JOINTS[0]).dofadr[0]
+        self.arm_range = np.array([m.joint(j).range for j in rm.ARM_JOINTS])  # (6, 2) rad
         self.arm_act = np.arange(6)
         self.grip_act = 6
         self.tcp_id = m.site(rm.TCP_SITE).id

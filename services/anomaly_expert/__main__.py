@@ -5,7 +5,7 @@ from __future__ import annotations
 from services.anomaly_expert.core import diagnose
 from shared import keys
 from shared.bus import Bus
-from shared.messages import Diagnosis, DiagnoseRequest
+from shared.messages import DiagnoseRequest, Diagnosis
 from shared.service import run
 from shared.settings import Settings
 

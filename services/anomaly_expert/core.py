@@ -6,7 +6,7 @@ to the cortex (tier 3).
 
 from __future__ import annotations
 
-from shared.messages import Diagnosis, DiagnoseRequest
+from shared.messages import DiagnoseRequest, Diagnosis
 
 RETRYABLE_GRASP_REASONS = ("nothing between the fingers", "not grasped", "slipped")
 

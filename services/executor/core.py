@@ -13,8 +13,8 @@ from shared import keys
 from shared.bus import Bus, Envelope
 from shared.errors import BusError
 from shared.messages import (
-    Diagnosis,
     DiagnoseRequest,
+    Diagnosis,
     PlanRequest,
     ProgramMessage,
     ResetReply,
@@ -112,7 +112,9 @@ class Executor:
             req = await self._queue.get()
             await self.run_task(req)
 
-    async def event(self, task_id: str, kind: str, message: str = "", status: TaskStatus | None = None, **data: Any) -> None:
+    async def event(
+        self, task_id: str, kind: str, message: str = "", status: TaskStatus | None = None, **data: Any
+    ) -> None:
         await self.bus.publish(
             keys.task_event(task_id),
             TaskEvent(task_id=task_id, kind=kind, status=status, message=message, data=data),  # type: ignore[arg-type]
@@ -177,9 +179,13 @@ class Executor:
             ),
         )
         try:
-            program = await asyncio.wait_for(asyncio.shield(self._program_future(req.task_id)), self.config.plan_timeout_s)
+            program = await asyncio.wait_for(
+                asyncio.shield(self._program_future(req.task_id)), self.config.plan_timeout_s
+            )
         except TimeoutError:
-            raise TaskFailed(f"no program within {self.config.plan_timeout_s:.0f} s (is the planner running?)") from None
+            raise TaskFailed(
+                f"no program within {self.config.plan_timeout_s:.0f} s (is the planner running?)"
+            ) from None
         run.timings["planning_s"] = time.time() - t_plan
         run.timings["generation_s"] = program.generation_s
         run.vlm_calls = program.vlm_calls
@@ -222,7 +228,9 @@ class Executor:
             try:
                 await asyncio.wait_for(self._robot_info_seen.wait(), self.config.query_timeout_s)
             except TimeoutError:
-                raise TaskFailed(f"robot {self.config.robot} is not publishing its info (is robot-sim running?)") from None
+                raise TaskFailed(
+                    f"robot {self.config.robot} is not publishing its info (is robot-sim running?)"
+                ) from None
         assert self.robot_info is not None
         return self.robot_info
 
@@ -255,7 +263,9 @@ class Executor:
         diagnosis = await self._diagnose(run, node, result)
         anomaly["diagnosis"] = diagnosis.reason
         if diagnosis.action == "escalate":
-            raise TaskFailed(f"{node.description} {result.status}: {result.reason} (anomaly expert: {diagnosis.reason})")
+            raise TaskFailed(
+                f"{node.description} {result.status}: {result.reason} (anomaly expert: {diagnosis.reason})"
+            )
         for step_index, step in enumerate(diagnosis.steps):
             retry = await self._skill(run, step["skill"], step.get("args", {}), f"{label}/recovery{step_index}")
             if retry.status != "succeeded":
@@ -266,7 +276,9 @@ class Executor:
         try:
             return await self.bus.query(
                 keys.expert_diagnose(),
-                DiagnoseRequest(task_id=run.req.task_id, skill=node.skill, params=dict(node.args), reason=result.reason),
+                DiagnoseRequest(
+                    task_id=run.req.task_id, skill=node.skill, params=dict(node.args), reason=result.reason
+                ),
                 Diagnosis,
                 self.config.query_timeout_s,
             )

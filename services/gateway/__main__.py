@@ -30,7 +30,11 @@ class GatewayService:
     def __init__(self, bus: Bus, settings: Settings) -> None:
         self.state = GatewayState(bus=bus, settings=settings)
         config = uvicorn.Config(
-            create_app(self.state), host=settings.http_host, port=settings.http_port, log_level="warning", lifespan="off"
+            create_app(self.state),
+            host=settings.http_host,
+            port=settings.http_port,
+            log_level="warning",
+            lifespan="off",
         )
         self.server = _Server(config)
         self._serving: asyncio.Task[None] | None = None
@@ -50,8 +54,7 @@ class GatewayService:
         log.info("HTTP on http://%s:%d", self.server.config.host, self.server.config.port)
 
     def on_robot_info(self, env: Envelope) -> None:
-        info = env.decode(RobotInfo)
-        self.state.robots[info.robot] = info
+        self.state.announce(env.decode(RobotInfo))
 
     async def on_event(self, env: Envelope) -> None:
         await self.state.book.on_event(env.decode(TaskEvent))

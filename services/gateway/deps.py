@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
 from dataclasses import dataclass, field
 from typing import Annotated
 
@@ -12,6 +14,8 @@ from shared.bus import Bus
 from shared.messages import RobotInfo
 from shared.settings import Settings
 
+ROBOT_INFO_WAIT_S = 3.0  # robot-sim announces itself every 2 s
+
 
 @dataclass
 class GatewayState:
@@ -19,6 +23,23 @@ class GatewayState:
     settings: Settings
     book: TaskBook = field(default_factory=TaskBook)
     robots: dict[str, RobotInfo] = field(default_factory=dict)
+    _announced: asyncio.Event = field(default_factory=asyncio.Event)
+
+    def announce(self, info: RobotInfo) -> None:
+        self.robots[info.robot] = info
+        self._announced.set()
+        self._announced = asyncio.Event()
+
+    async def robot(self, robot: str, wait_s: float = ROBOT_INFO_WAIT_S) -> RobotInfo | None:
+        """The robot's latest announcement, waiting a little for one right after start-up."""
+        deadline = asyncio.get_running_loop().time() + wait_s
+        while robot not in self.robots:
+            remaining = deadline - asyncio.get_running_loop().time()
+            if remaining <= 0:
+                return None
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self._announced.wait(), remaining)
+        return self.robots[robot]
 
 
 def get_state(request: Request) -> GatewayState:

@@ -20,7 +20,11 @@ class PlannerService:
     def __init__(self, bus: Bus, settings: Settings) -> None:
         self.bus = bus
         self.backend = make_backend(
-            settings.vlm_base_url, settings.vlm_model, settings.vlm_api_key, settings.vlm_timeout_s, settings.vlm_max_tokens
+            settings.vlm_base_url,
+            settings.vlm_model,
+            settings.vlm_api_key,
+            settings.vlm_timeout_s,
+            settings.vlm_max_tokens,
         )
         self.planner = Planner(bus, self.backend, settings.query_timeout_s)
         self._tasks: set[asyncio.Task[None]] = set()
@@ -40,9 +44,13 @@ class PlannerService:
             result = await self.planner.plan(req)
         except Exception as exc:  # the task must fail with a reason, not wait forever for a program
             log.exception("planning %s failed", req.task_id)
-            result = ProgramMessage(task_id=req.task_id, ok=False, error=f"the planner failed: {type(exc).__name__}: {exc}")
+            result = ProgramMessage(
+                task_id=req.task_id, ok=False, error=f"the planner failed: {type(exc).__name__}: {exc}"
+            )
         await self.bus.publish(keys.task_program(req.task_id), result)
-        log.info("task %s: %s after %d VLM call(s)", req.task_id, "program" if result.ok else result.error, result.vlm_calls)
+        log.info(
+            "task %s: %s after %d VLM call(s)", req.task_id, "program" if result.ok else result.error, result.vlm_calls
+        )
 
     async def stop(self) -> None:
         for t in self._tasks:

@@ -116,7 +116,9 @@ class OfflinePlanner:
         pass
 
 
-def make_backend(base_url: str | None, model: str, api_key: str | None, timeout_s: float, max_tokens: int) -> VLMBackend:
+def make_backend(
+    base_url: str | None, model: str, api_key: str | None, timeout_s: float, max_tokens: int
+) -> VLMBackend:
     if base_url:
         return OpenAIChatBackend(base_url, model, api_key, timeout_s, max_tokens)
     return OfflinePlanner()

@@ -54,7 +54,9 @@ class Planner:
 
     async def _observe(self, req: PlanRequest) -> Observation | None:
         try:
-            return await self.bus.query(keys.robot_observe(req.robot), ObserveRequest(), Observation, self.query_timeout_s)
+            return await self.bus.query(
+                keys.robot_observe(req.robot), ObserveRequest(), Observation, self.query_timeout_s
+            )
         except BusError as exc:
             log.warning("planning %s without a camera image: %s", req.task_id, exc)
             return None
@@ -72,14 +74,23 @@ class Planner:
         while calls < MAX_CALLS_PER_PLAN:
             messages = build_messages(req.instruction, skills, observation, memory, repair)
             calls += 1
-            base = {"task_id": req.task_id, "call_index": calls, "backend": self.backend.name, "model": self.backend.model}
+            base = {
+                "task_id": req.task_id,
+                "call_index": calls,
+                "backend": self.backend.name,
+                "model": self.backend.model,
+            }
             await self.bus.publish(keys.vlm_request(req.task_id), VLMRequest(**base, messages=without_image(messages)))
             try:
                 answer = await self.backend.complete(messages, ctx)
             except VLMError as exc:
                 await self.bus.publish(keys.vlm_response(req.task_id), VLMResponse(**base, ok=False, error=str(exc)))
                 return ProgramMessage(
-                    task_id=req.task_id, ok=False, error=str(exc), vlm_calls=calls, generation_s=time.perf_counter() - t0
+                    task_id=req.task_id,
+                    ok=False,
+                    error=str(exc),
+                    vlm_calls=calls,
+                    generation_s=time.perf_counter() - t0,
                 )
             await self.bus.publish(
                 keys.vlm_response(req.task_id),

@@ -16,9 +16,7 @@ Answer with the program alone in one ```python code block."""
 
 
 def describe_skill(spec: SkillSpec) -> str:
-    params = ", ".join(
-        f"{p.name}: {p.type}" + ("" if p.required else f" = {p.default!r}") for p in spec.params
-    )
+    params = ", ".join(f"{p.name}: {p.type}" + ("" if p.required else f" = {p.default!r}") for p in spec.params)
     return f"- {spec.name}({params}): {spec.description}"
 
 

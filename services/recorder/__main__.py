@@ -39,7 +39,12 @@ class RecorderService:
         if self._flusher is not None:
             self._flusher.cancel()
         self.recorder.finish()
-        log.info("finished %s: %d messages on %d channels", self.recorder.path, self.recorder.messages, self.recorder.channels)
+        log.info(
+            "finished %s: %d messages on %d channels",
+            self.recorder.path,
+            self.recorder.messages,
+            self.recorder.channels,
+        )
 
 
 if __name__ == "__main__":

@@ -9,11 +9,11 @@ import time
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; must be set before mujoco is imported
 
-from services.robot_sim import convert  # noqa: E402
-from shared import keys  # noqa: E402
-from shared.bus import Bus, Envelope  # noqa: E402
-from shared.errors import Refused  # noqa: E402
-from shared.messages import (  # noqa: E402
+from services.robot_sim import convert
+from shared import keys
+from shared.bus import Bus, Envelope
+from shared.errors import Refused
+from shared.messages import (
     Observation,
     ObserveRequest,
     ResetReply,
@@ -25,9 +25,9 @@ from shared.messages import (  # noqa: E402
     SkillGoal,
     SkillResult,
 )
-from shared.service import run  # noqa: E402
-from shared.settings import Settings  # noqa: E402
-from sim import SimBrainstem, SkillOutcome, SkillRefused, UnknownScene  # noqa: E402
+from shared.service import run
+from shared.settings import Settings
+from sim import SimBrainstem, SkillOutcome, SkillRefused, UnknownScene
 
 log = logging.getLogger("fb.robot-sim")
 
@@ -67,7 +67,12 @@ class RobotSimService:
         self.bus.serve(keys.robot_reset(self.robot), ResetRequest, self.on_reset)
         self.bus.serve(keys.robot_observe(self.robot), ObserveRequest, self.on_observe)
         self._tasks = [asyncio.create_task(self.physics_loop()), asyncio.create_task(self.info_loop())]
-        log.info("robot %s: scene %s, %s", self.robot, DEFAULT_SCENE, "real time" if self.settings.sim_realtime else "as fast as possible")
+        log.info(
+            "robot %s: scene %s, %s",
+            self.robot,
+            DEFAULT_SCENE,
+            "real time" if self.settings.sim_realtime else "as fast as possible",
+        )
 
     async def stop(self) -> None:
         for t in self._tasks:

@@ -42,5 +42,3 @@ def episode(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
         "data_dir": cluster.data_dir,
         "log": cluster.log(),
     }
-
-

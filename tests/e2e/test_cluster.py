@@ -7,13 +7,13 @@ import sqlite3
 from pathlib import Path
 from typing import Any
 
-import httpx
 import pytest
 
 from services.recorder.core import Recorded, sequence_gaps, summarize
 from tests.e2e.cluster import SERVICES
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(300)]
+
 
 def test_health_lists_every_service_up(episode: dict[str, Any]) -> None:
     assert episode["health"] == {"services": {name: "up" for name in SERVICES}}
@@ -75,7 +75,10 @@ def test_every_service_published_without_gaps(episode: dict[str, Any]) -> None:
     for m in msgs:
         first.setdefault((m.source, m.topic), m.sequence)
     # Every publisher that started after the recorder is recorded from its first sample on.
-    assert first[(next(m.source for m in msgs if m.topic.endswith("/request")), f"fb/task/{episode['task_id']}/request")] == 0
+    assert (
+        first[(next(m.source for m in msgs if m.topic.endswith("/request")), f"fb/task/{episode['task_id']}/request")]
+        == 0
+    )
 
 
 def test_the_vlm_request_and_response_are_recorded(episode: dict[str, Any]) -> None:

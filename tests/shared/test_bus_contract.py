@@ -10,7 +10,7 @@ from __future__ import annotations
 import asyncio
 import time
 import uuid
-from collections.abc import AsyncIterator, Awaitable, Callable
+from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass
 
 import pytest
@@ -55,7 +55,11 @@ async def pair(backend: tuple[str, str | None]) -> AsyncIterator[Pair]:
     if kind == "zenoh":
         assert endpoint is not None
         a: Bus = await ZenohBus.connect("svc-a", [endpoint], 10)
-        b: Bus = await ZenohBus.connect("svc-b", [endpoint], 10)
+        try:
+            b: Bus = await ZenohBus.connect("svc-b", [endpoint], 10)
+        except BaseException:
+            await a.close()
+            raise
     else:
         hub = MemoryHub()
         a, b = MemoryBus(hub, "svc-a"), MemoryBus(hub, "svc-b")
@@ -444,13 +448,8 @@ async def _never(req: ObserveRequest) -> Observation:
 
 def test_buses_refuse_ids_that_cannot_be_keys() -> None:
     hub = MemoryHub()
-    for bad in ["a/b", "*", ""]:
+    for bad in ["a/b", "*", "", "x y"]:
         with pytest.raises(ValueError):
             MemoryBus(hub, bad)
-
-    async def make(instance: str) -> Awaitable[None] | None:
-        MemoryBus(hub, "ok", instance)
-        return None
-
-    with pytest.raises(ValueError):
-        asyncio.run(make("x y"))
+        with pytest.raises(ValueError):
+            MemoryBus(hub, "ok", bad or "a\n")

@@ -77,7 +77,7 @@ async def read_body(request: Request) -> bytes | JSONResponse:
     "/tasks",
     status_code=202,
     response_model=TaskAccepted,
-    responses={400: {}, 413: {}, 415: {}, 422: {}, 503: {}},
+    responses={400: {}, 413: {}, 415: {}, 422: {}},
     openapi_extra={
         "requestBody": {"required": True, "content": {"application/json": {"schema": TaskCreate.model_json_schema()}}}
     },
@@ -94,7 +94,7 @@ async def create_task(request: Request, state: State) -> Any:
     except (ValueError, UnicodeDecodeError) as exc:
         return problem(400, f"the body is not JSON: {exc}")
     if not isinstance(data, dict):
-        return problem(422, "the body must be a JSON object like {\"instruction\": \"pick up the red block\"}")
+        return problem(422, 'the body must be a JSON object like {"instruction": "pick up the red block"}')
     try:
         task = TaskCreate.model_validate(data)
     except ValidationError as exc:
@@ -103,11 +103,10 @@ async def create_task(request: Request, state: State) -> Any:
     if task.inject:
         return problem(422, "anomaly injection ('inject') is not available yet; submit the task without it")
     robot = task.robot or state.settings.robot_id
-    info = state.robots.get(robot)
+    info = await state.robot(robot)
     if info is None:
-        if not state.robots:
-            return problem(503, "no robot has announced itself yet; retry in a few seconds")
-        return problem(422, f"robot {robot!r} is not connected (connected: {', '.join(sorted(state.robots))})")
+        connected = ", ".join(sorted(state.robots)) or "none"
+        return problem(422, f"robot {robot!r} is not connected (connected robots: {connected})")
     if task.scene is not None and task.scene.name not in info.scenes:
         return problem(422, f"unknown scene {task.scene.name!r} (scenes: {', '.join(info.scenes)})")
     task_id = uuid.uuid4().hex[:12]

@@ -1,0 +1,396 @@
+"""The gateway's HTTP API over an in-memory bus: submitting tasks, bad input, the task record, SSE and health."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+from collections.abc import AsyncIterator
+from dataclasses import dataclass
+from typing import Any
+
+import httpx
+import pytest
+
+from services.gateway.app import create_app
+from services.gateway.deps import GatewayState
+from services.gateway.routes.health import SERVICES
+from shared import keys
+from shared.bus import Envelope
+from shared.bus_memory import MemoryBus, MemoryHub
+from shared.messages import ProgramMessage, RobotInfo, TaskEvent, TaskRequest, TaskResult
+from shared.program import parse_program
+from shared.settings import Settings
+from tests.services.util import OBJECTS, ROBOT, SKILLS, Probe, eventually
+
+PROGRAM = 'def main():\n    locate("red_block")\n    grasp("red_block")\n'
+
+
+@dataclass
+class Gateway:
+    state: GatewayState
+    client: httpx.AsyncClient
+
+
+@pytest.fixture
+async def gw(hub: MemoryHub) -> AsyncIterator[Gateway]:
+    bus = MemoryBus(hub, "gateway")
+    state = GatewayState(bus=bus, settings=Settings(robot_id=ROBOT))
+    state.robots[ROBOT] = RobotInfo(robot=ROBOT, scenes=["block_picking"], skills=SKILLS[:3], objects=OBJECTS)
+    transport = httpx.ASGITransport(app=create_app(state))
+    async with httpx.AsyncClient(transport=transport, base_url="http://gateway") as client:
+        yield Gateway(state, client)
+    await bus.close()
+
+
+async def submit(gw: Gateway, instruction: str = "pick up the red block", **extra: Any) -> str:
+    resp = await gw.client.post("/tasks", json={"instruction": instruction, **extra})
+    assert resp.status_code == 202, resp.text
+    return str(resp.json()["id"])
+
+
+# ---------------------------------------------------------------- POST /tasks
+async def test_post_task_is_accepted_and_published(gw: Gateway, probe: Probe) -> None:
+    body = {"instruction": "  pick up the red block ", "scene": {"name": "block_picking", "seed": 7}}
+    resp = await gw.client.post("/tasks", json=body)
+    assert resp.status_code == 202
+    data = resp.json()
+    assert set(data) == {"id", "status"} and data["status"] == "queued"
+    task_id = data["id"]
+    keys.chunk(task_id)  # usable in a key
+
+    await eventually(lambda: probe.of(TaskRequest) and probe.of(TaskEvent), what="request and event on the bus")
+    [req] = probe.of(TaskRequest, keys.task_request(task_id))
+    assert req.instruction == "pick up the red block"  # stripped
+    assert req.robot == ROBOT
+    assert req.scene is not None and (req.scene.name, req.scene.seed) == ("block_picking", 7)
+    [ev] = probe.of(TaskEvent, keys.task_event(task_id))
+    assert (ev.kind, ev.status) == ("status", "queued")
+
+    rec = (await gw.client.get(f"/tasks/{task_id}")).json()
+    assert rec["status"] == "queued" and rec["robot"] == ROBOT and rec["instruction"] == "pick up the red block"
+    assert "submitted_at" in rec["timings"]
+    listed = (await gw.client.get("/tasks")).json()
+    assert [t["id"] for t in listed] == [task_id]
+
+
+async def test_two_tasks_get_distinct_ids(gw: Gateway) -> None:
+    assert await submit(gw) != await submit(gw)
+
+
+BAD_BODIES = {
+    "missing instruction": ({"robot": ROBOT}, 422, ["instruction", "required"]),
+    "empty instruction": ({"instruction": ""}, 422, ["instruction", "empty"]),
+    "blank instruction": ({"instruction": " \t\n "}, 422, ["instruction", "empty"]),
+    "instruction not a string": ({"instruction": 123}, 422, ["instruction", "string"]),
+    "instruction too long": ({"instruction": "x" * 2001}, 422, ["instruction", "2000"]),
+    "scene not an object": ({"instruction": "pick", "scene": "block_picking"}, 422, ["scene"]),
+    "scene without name": ({"instruction": "pick", "scene": {"seed": 1}}, 422, ["scene.name", "required"]),
+    "negative seed": ({"instruction": "pick", "scene": {"name": "block_picking", "seed": -1}}, 422, ["seed"]),
+    "seed a word": ({"instruction": "pick", "scene": {"name": "block_picking", "seed": "three"}}, 422, ["seed"]),
+    "seed a fraction": ({"instruction": "pick", "scene": {"name": "block_picking", "seed": 1.5}}, 422, ["seed"]),
+    "unknown scene": ({"instruction": "pick", "scene": {"name": "tea_party"}}, 422, ["tea_party", "block_picking"]),
+    "unknown robot": ({"instruction": "pick", "robot": "ur10-9"}, 422, ["ur10-9", ROBOT]),
+    "robot not a string": ({"instruction": "pick", "robot": 5}, 422, ["robot"]),
+    "unknown field": ({"instruction": "pick", "colour": "red"}, 422, ["colour", "not a field"]),
+    "inject given": ({"instruction": "pick", "inject": [{"kind": "slip"}]}, 422, ["inject", "not available"]),
+    "JSON array": ([{"instruction": "pick"}], 422, ["JSON object"]),
+    "JSON string": ("pick up the red block", 422, ["JSON object"]),
+    "JSON null": (None, 422, ["JSON object"]),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_BODIES))
+async def test_bad_task_bodies_are_4xx_with_a_readable_error(gw: Gateway, probe: Probe, case: str) -> None:
+    body, status, words = BAD_BODIES[case]
+    resp = await gw.client.post("/tasks", content=json.dumps(body), headers={"content-type": "application/json"})
+    assert resp.status_code == status, resp.text
+    error = resp.json()["error"]
+    assert isinstance(error, str) and error.strip()
+    for word in words:
+        assert word in error, f"{word!r} not in {error!r}"
+    await asyncio.sleep(0.01)
+    assert not probe.of(TaskRequest), "a refused task must not reach the bus"
+    assert gw.state.book.all() == []
+
+
+@pytest.mark.parametrize(
+    "seed",
+    [
+        pytest.param("3", marks=pytest.mark.xfail(reason="BUG: a numeric string seed is coerced to int", strict=True)),
+        pytest.param(True, marks=pytest.mark.xfail(reason="BUG: a boolean seed is coerced to 1", strict=True)),
+    ],
+)
+async def test_seed_must_be_a_json_integer(gw: Gateway, seed: object) -> None:
+    resp = await gw.client.post("/tasks", json={"instruction": "pick", "scene": {"name": "block_picking", "seed": seed}})
+    assert resp.status_code == 422, resp.text
+    assert "seed" in resp.json()["error"]
+
+
+@pytest.mark.parametrize(
+    "raw",
+    [b"{not json", b'{"instruction": "pick"', b"", b"\xff\xfe{}", b'{"instruction": "pick"} trailing'],
+    ids=["garbage", "unclosed", "empty", "not utf-8", "trailing"],
+)
+async def test_body_not_json_is_400(gw: Gateway, raw: bytes) -> None:
+    resp = await gw.client.post("/tasks", content=raw, headers={"content-type": "application/json"})
+    assert resp.status_code == 400, resp.text
+    assert "not JSON" in resp.json()["error"]
+
+
+@pytest.mark.xfail(reason="BUG: json.loads raises RecursionError on deep nesting, which escapes as a 500", strict=True)
+async def test_deeply_nested_json_is_4xx(gw: Gateway) -> None:
+    transport = httpx.ASGITransport(app=create_app(gw.state), raise_app_exceptions=False)  # see the 500 as a client
+    async with httpx.AsyncClient(transport=transport, base_url="http://gateway") as client:
+        resp = await client.post("/tasks", content=b"[" * 50_000, headers={"content-type": "application/json"})
+    assert 400 <= resp.status_code < 500
+    assert "error" in resp.json()
+
+
+async def test_body_over_64_kib_is_413(gw: Gateway) -> None:
+    big = json.dumps({"instruction": "pick", "robot": "x" * (64 * 1024)}).encode()
+    resp = await gw.client.post("/tasks", content=big, headers={"content-type": "application/json"})
+    assert resp.status_code == 413
+    assert "64" in resp.json()["error"] or "65536" in resp.json()["error"]
+
+
+async def test_chunked_body_over_64_kib_is_413(gw: Gateway) -> None:
+    async def chunks() -> AsyncIterator[bytes]:
+        yield b'{"instruction": "'
+        for _ in range(80):
+            yield b"x" * 1024
+        yield b'"}'
+
+    resp = await gw.client.post("/tasks", content=chunks(), headers={"content-type": "application/json"})
+    assert resp.status_code == 413
+    assert "bytes" in resp.json()["error"]
+
+
+@pytest.mark.parametrize("ctype", ["text/plain", "application/x-www-form-urlencoded", "multipart/form-data; b=x"])
+async def test_wrong_content_type_is_415(gw: Gateway, ctype: str) -> None:
+    resp = await gw.client.post("/tasks", content=b'{"instruction": "pick"}', headers={"content-type": ctype})
+    assert resp.status_code == 415
+    assert "application/json" in resp.json()["error"]
+
+
+async def test_json_content_type_with_charset_is_accepted(gw: Gateway) -> None:
+    resp = await gw.client.post(
+        "/tasks", content=b'{"instruction": "pick"}', headers={"content-type": "application/json; charset=utf-8"}
+    )
+    assert resp.status_code == 202
+
+
+async def test_no_robot_announced_is_503_with_advice(gw: Gateway) -> None:
+    gw.state.robots.clear()
+    resp = await gw.client.post("/tasks", json={"instruction": "pick"})
+    assert resp.status_code == 503
+    assert "retry" in resp.json()["error"]
+
+
+async def test_unknown_task_is_404(gw: Gateway) -> None:
+    for path in ("/tasks/nope", "/tasks/nope/events"):
+        resp = await gw.client.get(path)
+        assert resp.status_code == 404
+        assert "nope" in resp.json()["error"]
+
+
+# ---------------------------------------------------------------- the task record
+def _wire_book(bus: MemoryBus, state: GatewayState) -> None:
+    """What GatewayService.start subscribes, without uvicorn."""
+
+    async def on_event(env: Envelope) -> None:
+        await state.book.on_event(env.decode(TaskEvent))
+
+    async def on_program(env: Envelope) -> None:
+        await state.book.on_program(env.decode(ProgramMessage))
+
+    async def on_result(env: Envelope) -> None:
+        await state.book.on_result(env.decode(TaskResult))
+
+    bus.subscribe(keys.task_event(keys.ANY_TASK), on_event)
+    bus.subscribe(keys.task_program(keys.ANY_TASK), on_program)
+    bus.subscribe(keys.task_result(keys.ANY_TASK), on_result)
+
+
+def _result(task_id: str, status: str = "succeeded", reason: str = "") -> TaskResult:
+    return TaskResult(
+        task_id=task_id,
+        robot=ROBOT,
+        instruction="pick up the red block",
+        status=status,  # type: ignore[arg-type]
+        reason=reason,
+        program=PROGRAM,
+        vlm_calls=1,
+        success={"success": status == "succeeded", "lifted_m": 0.12},
+        timings={"planning_s": 0.5, "execution_s": 2.0, "total_s": 2.6},
+        anomalies=[{"node": "2:grasp('red_block')", "tier": 2, "resolved": True}],
+    )
+
+
+async def _lifecycle(pub: MemoryBus, task_id: str, final: str = "succeeded", reason: str = "") -> None:
+    """What the executor and the planner publish for one task."""
+
+    async def ev(kind: str, status: str | None = None, message: str = "", **data: Any) -> None:
+        await pub.publish(
+            keys.task_event(task_id),
+            TaskEvent(task_id=task_id, kind=kind, status=status, message=message, data=data),  # type: ignore[arg-type]
+        )
+
+    await ev("status", "planning", "asking the cortex for a program")
+    program = parse_program(PROGRAM, SKILLS, OBJECTS)
+    await pub.publish(
+        keys.task_program(task_id),
+        ProgramMessage(task_id=task_id, ok=True, text=PROGRAM, program=program, vlm_calls=1, generation_s=0.4),
+    )
+    await ev("program", message="2 steps", text=PROGRAM, lines_of_code=3, vlm_calls=1)
+    await ev("status", "running", "running the program")
+    await ev("node", message="0:locate('red_block') succeeded")
+    await pub.publish(keys.task_result(task_id), _result(task_id, final, reason))
+    await ev("status", final, reason or final)
+
+
+async def test_lifecycle_from_bus_events(gw: Gateway, hub: MemoryHub) -> None:
+    _wire_book(gw.state.bus, gw.state)  # type: ignore[arg-type]
+    task_id = await submit(gw)
+    pub = MemoryBus(hub, "executor")
+    await _lifecycle(pub, task_id)
+    await eventually(lambda: gw.state.book.get(task_id).result is not None, what="the result in the book")  # type: ignore[union-attr]
+    await eventually(lambda: gw.state.book.get(task_id).status == "succeeded", what="succeeded")  # type: ignore[union-attr]
+
+    rec = (await gw.client.get(f"/tasks/{task_id}")).json()
+    assert rec["status"] == "succeeded"
+    assert rec["vlm_calls"] == 1
+    assert rec["program"] == PROGRAM and rec["lines_of_code"] == 3
+    assert rec["result"] == {"status": "succeeded", "reason": "", "success": {"success": True, "lifted_m": 0.12}}
+    assert rec["anomalies"] == [{"node": "2:grasp('red_block')", "tier": 2, "resolved": True}]
+    for k in ("submitted_at", "queued_at", "planning_at", "running_at", "succeeded_at", "generation_s", "planning_s"):
+        assert k in rec["timings"], k
+    assert rec["timings"]["execution_s"] == 2.0 and rec["timings"]["generation_s"] == 0.4
+    assert [e["status"] for e in rec["events"] if e["kind"] == "status"] == ["queued", "planning", "running", "succeeded"]
+    await pub.close()
+
+
+async def test_failed_task_keeps_its_reason(gw: Gateway, hub: MemoryHub) -> None:
+    _wire_book(gw.state.bus, gw.state)  # type: ignore[arg-type]
+    task_id = await submit(gw)
+    pub = MemoryBus(hub, "executor")
+    await _lifecycle(pub, task_id, final="failed", reason="red_block is not lifted")
+    await eventually(lambda: gw.state.book.get(task_id).status == "failed", what="failed")  # type: ignore[union-attr]
+    rec = (await gw.client.get(f"/tasks/{task_id}")).json()
+    assert rec["reason"] == "red_block is not lifted"
+    assert rec["result"]["status"] == "failed"
+    await pub.close()
+
+
+async def test_status_never_goes_backwards(gw: Gateway) -> None:
+    task_id = await submit(gw)
+    book = gw.state.book
+
+    async def status(s: str) -> None:
+        await book.on_event(TaskEvent(task_id=task_id, kind="status", status=s))  # type: ignore[arg-type]
+
+    await status("planning")
+    await status("queued")  # the gateway's own queued event, overtaken by the executor's
+    assert book.get(task_id).status == "planning"  # type: ignore[union-attr]
+    await status("running")
+    await status("planning")
+    assert book.get(task_id).status == "running"  # type: ignore[union-attr]
+    await status("succeeded")
+    await status("running")
+    await status("failed")
+    rec = book.get(task_id)
+    assert rec is not None and rec.status == "succeeded"
+    assert len(rec.events) == 7  # every event is kept, even those that do not change the status
+
+
+async def test_events_of_unknown_tasks_are_ignored(gw: Gateway) -> None:
+    await gw.state.book.on_event(TaskEvent(task_id="other", kind="status", status="running"))
+    await gw.state.book.on_program(ProgramMessage(task_id="other", ok=False, error="x"))
+    await gw.state.book.on_result(_result("other"))
+    assert gw.state.book.get("other") is None
+
+
+@pytest.mark.xfail(
+    reason="BUG: TaskBook.on_result stores the result but leaves the status non-terminal; "
+    "if the final status event is lost or late, GET says running and the SSE stream never ends",
+    strict=True,
+)
+async def test_result_alone_makes_the_status_terminal(gw: Gateway) -> None:
+    task_id = await submit(gw)
+    await gw.state.book.on_event(TaskEvent(task_id=task_id, kind="status", status="running"))
+    await gw.state.book.on_result(_result(task_id, "succeeded"))
+    assert gw.state.book.get(task_id).status == "succeeded"  # type: ignore[union-attr]
+
+
+# ---------------------------------------------------------------- SSE
+def parse_sse(text: str) -> list[dict[str, Any]]:
+    out = []
+    for block in text.replace("\r\n", "\n").split("\n\n"):
+        fields: dict[str, Any] = {}
+        for line in block.split("\n"):
+            if not line or line.startswith(":"):
+                continue
+            name, _, value = line.partition(":")
+            value = value.removeprefix(" ")
+            fields[name] = fields[name] + "\n" + value if name in fields else value
+        if "data" in fields:
+            fields["data"] = json.loads(fields["data"])
+            out.append(fields)
+    return out
+
+
+async def test_sse_streams_the_events_then_the_result(gw: Gateway, hub: MemoryHub) -> None:
+    _wire_book(gw.state.bus, gw.state)  # type: ignore[arg-type]
+    task_id = await submit(gw)
+    pub = MemoryBus(hub, "executor")
+
+    async def later() -> None:
+        await asyncio.sleep(0.05)  # the stream is open and waiting by now
+        await _lifecycle(pub, task_id)
+
+    feeder = asyncio.create_task(later())
+    async with asyncio.timeout(5):
+        resp = await gw.client.get(f"/tasks/{task_id}/events")
+    await feeder
+    assert resp.status_code == 200
+    assert resp.headers["content-type"].startswith("text/event-stream")
+    events = parse_sse(resp.text)
+    names = [e.get("event") for e in events]
+    assert names[-1] == "result", names
+    assert events[-1]["data"]["status"] == "succeeded"
+    statuses = [e["data"]["status"] for e in events[:-1] if e.get("event") == "status"]
+    assert statuses == ["queued", "planning", "running", "succeeded"]
+    assert "program" in names and "node" in names
+    assert names.index("program") < names.index("node")
+    ids = [int(e["id"]) for e in events]
+    assert ids == sorted(ids) and len(set(ids)) == len(ids)
+    await pub.close()
+
+
+async def test_sse_of_a_finished_task_replays_and_ends(gw: Gateway, hub: MemoryHub) -> None:
+    task_id = await submit(gw)
+    for s in ("planning", "running", "failed"):
+        await gw.state.book.on_event(TaskEvent(task_id=task_id, kind="status", status=s, message="m"))  # type: ignore[arg-type]
+    await gw.state.book.on_result(_result(task_id, "failed", "m"))
+    async with asyncio.timeout(5):
+        resp = await gw.client.get(f"/tasks/{task_id}/events")
+    events = parse_sse(resp.text)
+    assert [e["event"] for e in events] == ["status", "status", "status", "result"]
+    assert events[-1]["data"] == {"status": "failed", "reason": "m", "success": {"success": False, "lifted_m": 0.12}}
+
+
+# ---------------------------------------------------------------- health
+async def test_health_from_liveliness(gw: Gateway, hub: MemoryHub) -> None:
+    planner = MemoryBus(hub, "planner", "p1")
+    planner.declare_token(keys.service_token("planner", "p1"))
+    hub.tokens[keys.service_token("executor", "e1")] = 1
+    hub.tokens[keys.service_token("memory", "m1")] = 0  # a token that was undeclared
+    hub.tokens["fb/svc/recorder"] = 1  # not a service token key: must not count or crash
+    resp = await gw.client.get("/health")
+    assert resp.status_code == 200
+    services = resp.json()["services"]
+    assert set(services) == set(SERVICES) and len(SERVICES) == 7
+    assert {k for k, v in services.items() if v == "up"} == {"planner", "executor"}
+    assert {v for v in services.values()} == {"up", "down"}
+    await planner.close()
+    services = (await gw.client.get("/health")).json()["services"]
+    assert services["planner"] == "down"

@@ -1,0 +1,489 @@
+"""The cortex: the offline planner, the plan step over an in-memory bus, the prompt, and the OpenAI backend
+against a real local HTTP server."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import threading
+import time
+from collections.abc import AsyncIterator, Iterator
+from dataclasses import dataclass, field
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from typing import Any
+
+import pytest
+import pytest_asyncio
+
+from services.planner.backends import OfflinePlanner, OpenAIChatBackend, PlanContext, VLMAnswer, make_backend
+from services.planner.core import Planner
+from services.planner.prompt import build_messages, without_image
+from shared import keys
+from shared.bus_memory import MemoryBus, MemoryHub
+from shared.errors import PlannerRefused, VLMError
+from shared.messages import (
+    ContextRequest,
+    MemoryContext,
+    MemoryEntry,
+    Observation,
+    ObserveRequest,
+    PerceivedObject,
+    PlanRequest,
+    VLMRequest,
+    VLMResponse,
+)
+from shared.program import extract_program_text, parse_program
+from tests.services.util import OBJECTS, ROBOT, SKILLS, Probe
+
+IMAGE_B64 = "/9j/4AAQSkZJRgABAQ" * 10
+GOOD = '```python\ndef main():\n    locate("red_block")\n    move_above("red_block")\n    grasp("red_block")\n    lift()\n```'
+BAD = "```python\ndef main(:\n    locate('red_block')\n```"
+
+
+def plan_request(task_id: str = "t1", instruction: str = "pick up the red block") -> PlanRequest:
+    return PlanRequest(
+        task_id=task_id, robot=ROBOT, instruction=instruction, scene="block_picking", skills=SKILLS, objects=OBJECTS
+    )
+
+
+# ---------------------------------------------------------------- offline planner
+@pytest.mark.parametrize(
+    ("instruction", "obj"),
+    [
+        ("pick up the red block", "red_block"),
+        ("Pick up the green cube.", "green_block"),
+        ("grab the blue block", "blue_block"),
+        ("please lift the RED block up!", "red_block"),
+    ],
+)
+async def test_offline_planner_writes_a_valid_pick_program(instruction: str, obj: str) -> None:
+    answer = await OfflinePlanner().complete([], PlanContext(instruction=instruction, objects=OBJECTS))
+    program = parse_program(extract_program_text(answer.text), SKILLS, OBJECTS)
+    assert [(c.skill, c.args) for c in program.main] == [
+        ("locate", {"object": obj}),
+        ("move_above", {"object": obj}),
+        ("grasp", {"object": obj}),
+        ("lift", {}),
+    ]
+
+
+async def test_offline_planner_refuses_what_it_does_not_understand() -> None:
+    with pytest.raises(PlannerRefused) as info:
+        await OfflinePlanner().complete([], PlanContext(instruction="make me a sandwich", objects=OBJECTS))
+    assert "does not understand" in str(info.value)
+    assert "FB_VLM_BASE_URL" in str(info.value)
+    assert "make me a sandwich" in str(info.value)
+
+
+async def test_offline_planner_refuses_an_object_not_in_the_scene() -> None:
+    with pytest.raises(PlannerRefused) as info:
+        await OfflinePlanner().complete([], PlanContext(instruction="pick up the purple block", objects=OBJECTS))
+    message = str(info.value)
+    assert "purple_block" in message
+    for obj in OBJECTS:
+        assert obj in message
+
+
+def test_make_backend_picks_offline_without_a_url() -> None:
+    assert isinstance(make_backend(None, "m", None, 1.0, 64), OfflinePlanner)
+    assert isinstance(make_backend("http://127.0.0.1:1/v1", "m", None, 1.0, 64), OpenAIChatBackend)
+
+
+# ---------------------------------------------------------------- Planner over the bus
+@dataclass
+class Scripted:
+    """A backend that answers from a script and keeps the messages it was sent."""
+
+    answers: list[str | Exception]
+    name: str = "scripted"
+    model: str = "script-1"
+    calls: list[list[dict[str, Any]]] = field(default_factory=list)
+
+    async def complete(self, messages: list[dict[str, Any]], ctx: PlanContext) -> VLMAnswer:
+        self.calls.append(messages)
+        answer = self.answers[len(self.calls) - 1]
+        if isinstance(answer, Exception):
+            raise answer
+        return VLMAnswer(text=answer, latency_s=0.01, usage={"prompt_tokens": 10, "completion_tokens": 5})
+
+    async def aclose(self) -> None:
+        pass
+
+
+@pytest.fixture
+async def services(hub: MemoryHub) -> AsyncIterator[dict[str, list[Any]]]:
+    """Fake memory and robot queryables; yields the requests they got."""
+    bus = MemoryBus(hub, "fakes")
+    seen: dict[str, list[Any]] = {"memory": [], "observe": []}
+
+    async def on_context(req: ContextRequest) -> MemoryContext:
+        seen["memory"].append(req)
+        entry = MemoryEntry(
+            task_id="old",
+            instruction="pick up the red block",
+            program='def main():\n    locate("red_block")\n',
+            status="succeeded",
+            finished_at=1.0,
+        )
+        return MemoryContext(entries=[entry], total_tasks=1)
+
+    async def on_observe(req: ObserveRequest) -> Observation:
+        seen["observe"].append(req)
+        objs = [PerceivedObject(name="red_block", position=(0.41234, -0.1, 0.02), pixels=300)]
+        return Observation(
+            robot=ROBOT, sim_time=1.0, scene="block_picking", objects=objs, image_jpeg_b64=IMAGE_B64, width=8, height=8
+        )
+
+    bus.serve(keys.memory_context(), ContextRequest, on_context)
+    bus.serve(keys.robot_observe(ROBOT), ObserveRequest, on_observe)
+    yield seen
+    await bus.close()
+
+
+async def test_plan_with_memory_and_camera(hub: MemoryHub, probe: Probe, services: dict[str, list[Any]]) -> None:
+    backend = Scripted([GOOD])
+    planner = Planner(MemoryBus(hub, "planner"), backend, query_timeout_s=1.0)
+    msg = await planner.plan(plan_request())
+    assert msg.ok and msg.error == ""
+    assert msg.vlm_calls == 1 and msg.task_id == "t1"
+    assert msg.program is not None and [c.skill for c in msg.program.main] == ["locate", "move_above", "grasp", "lift"]
+    assert msg.text.startswith("def main():") and "```" not in msg.text
+    assert msg.generation_s >= 0
+
+    [ctx_req] = services["memory"]
+    assert ctx_req.instruction == "pick up the red block" and ctx_req.robot == ROBOT
+    assert len(services["observe"]) == 1
+
+    # the backend got the image, the scene metadata and the memory in its prompt
+    [messages] = backend.calls
+    user = messages[1]["content"]
+    assert {"type": "image_url", "image_url": {"url": f"data:image/jpeg;base64,{IMAGE_B64}"}} in user
+    text = user[0]["text"]
+    assert "0.412" in text and "block_picking" in text
+    assert "'pick up the red block' -> succeeded" in text
+    assert "Instruction: pick up the red block" in text
+    assert "evaluate" not in text  # executor-only skill is not offered
+
+    await asyncio.sleep(0.01)
+    [vreq] = probe.of(VLMRequest, keys.vlm_request("t1"))
+    [vresp] = probe.of(VLMResponse, keys.vlm_response("t1"))
+    assert (vreq.call_index, vreq.backend, vreq.model) == (1, "scripted", "script-1")
+    assert IMAGE_B64 not in json.dumps(vreq.messages)  # the bus copy has no image
+    assert vresp.ok and vresp.text == GOOD and vresp.usage == {"prompt_tokens": 10, "completion_tokens": 5}
+    await planner.bus.close()
+
+
+async def test_plan_with_the_offline_planner(hub: MemoryHub, probe: Probe, services: dict[str, list[Any]]) -> None:
+    planner = Planner(MemoryBus(hub, "planner"), OfflinePlanner(), query_timeout_s=1.0)
+    msg = await planner.plan(plan_request(instruction="grab the blue block"))
+    assert msg.ok and msg.vlm_calls == 1
+    assert msg.program is not None and msg.program.main[0].args == {"object": "blue_block"}
+    await asyncio.sleep(0.01)
+    assert len(probe.of(VLMRequest)) == 1 and len(probe.of(VLMResponse)) == 1
+    assert probe.of(VLMResponse)[0].backend == "offline"
+    await planner.bus.close()
+
+
+async def test_plan_without_memory_and_camera(hub: MemoryHub) -> None:
+    backend = Scripted([GOOD])
+    planner = Planner(MemoryBus(hub, "planner"), backend, query_timeout_s=0.05)
+    msg = await planner.plan(plan_request())
+    assert msg.ok and msg.vlm_calls == 1
+    content = backend.calls[0][1]["content"]
+    assert [p["type"] for p in content] == ["text"]  # no image
+    assert "Memory:" not in content[0]["text"]
+    await planner.bus.close()
+
+
+async def test_plan_when_memory_and_camera_hang(hub: MemoryHub) -> None:
+    slow = MemoryBus(hub, "slow")
+
+    async def hang(_: Any) -> MemoryContext:
+        await asyncio.sleep(10)
+        raise AssertionError("unreachable")
+
+    slow.serve(keys.memory_context(), ContextRequest, hang)
+    slow.serve(keys.robot_observe(ROBOT), ObserveRequest, hang)
+    planner = Planner(MemoryBus(hub, "planner"), Scripted([GOOD]), query_timeout_s=0.05)
+    t0 = time.perf_counter()
+    msg = await planner.plan(plan_request())
+    assert msg.ok and time.perf_counter() - t0 < 1.0
+    await planner.bus.close()
+    await slow.close()
+
+
+async def test_plan_repairs_a_program_that_does_not_parse(hub: MemoryHub, probe: Probe) -> None:
+    backend = Scripted([BAD, GOOD])
+    planner = Planner(MemoryBus(hub, "planner"), backend, query_timeout_s=0.05)
+    msg = await planner.plan(plan_request())
+    assert msg.ok and msg.vlm_calls == 2
+    second = backend.calls[1]
+    assert second[-2] == {"role": "assistant", "content": BAD}
+    repair = second[-1]["content"]
+    assert second[-1]["role"] == "user"
+    assert "syntax error" in repair and "line 1" in repair
+    await asyncio.sleep(0.01)
+    assert [r.call_index for r in probe.of(VLMRequest)] == [1, 2]
+    assert [r.call_index for r in probe.of(VLMResponse)] == [1, 2]
+    await planner.bus.close()
+
+
+async def test_plan_gives_up_after_two_bad_programs(hub: MemoryHub) -> None:
+    backend = Scripted([BAD, 'def main():\n    fly_to("moon")\n', GOOD])
+    planner = Planner(MemoryBus(hub, "planner"), backend, query_timeout_s=0.05)
+    msg = await planner.plan(plan_request())
+    assert not msg.ok and msg.program is None
+    assert msg.vlm_calls == 2 and len(backend.calls) == 2
+    assert "rejected" in msg.error and "fly_to" in msg.error
+    await planner.bus.close()
+
+
+async def test_plan_rejects_a_program_calling_evaluate(hub: MemoryHub) -> None:
+    backend = Scripted(["def main():\n    evaluate()\n"] * 2)
+    planner = Planner(MemoryBus(hub, "planner"), backend, query_timeout_s=0.05)
+    msg = await planner.plan(plan_request())
+    assert not msg.ok and "evaluate" in msg.error
+    await planner.bus.close()
+
+
+async def test_plan_reports_a_backend_error(hub: MemoryHub, probe: Probe) -> None:
+    backend = Scripted([VLMError("VLM endpoint answered HTTP 500: boom")])
+    planner = Planner(MemoryBus(hub, "planner"), backend, query_timeout_s=0.05)
+    msg = await planner.plan(plan_request())
+    assert not msg.ok and msg.vlm_calls == 1 and "HTTP 500" in msg.error
+    await asyncio.sleep(0.01)
+    [resp] = probe.of(VLMResponse)
+    assert not resp.ok and "HTTP 500" in resp.error
+    await planner.bus.close()
+
+
+async def test_plan_offline_refusal_is_a_failed_program(hub: MemoryHub) -> None:
+    planner = Planner(MemoryBus(hub, "planner"), OfflinePlanner(), query_timeout_s=0.05)
+    msg = await planner.plan(plan_request(instruction="make me a sandwich"))
+    assert not msg.ok and msg.vlm_calls == 1
+    assert "does not understand" in msg.error and "FB_VLM_BASE_URL" in msg.error
+    await planner.bus.close()
+
+
+# ---------------------------------------------------------------- prompt
+def test_build_messages_carries_the_image_and_without_image_strips_it() -> None:
+    obs = Observation(robot=ROBOT, sim_time=0.0, scene="block_picking", objects=[], image_jpeg_b64=IMAGE_B64)
+    messages = build_messages("pick up the red block", SKILLS[:4], obs, None)
+    assert messages[0]["role"] == "system" and "def main():" in messages[0]["content"]
+    parts = messages[1]["content"]
+    [image] = [p for p in parts if p["type"] == "image_url"]
+    assert image["image_url"]["url"] == f"data:image/jpeg;base64,{IMAGE_B64}"
+    assert "- lift(height: float = 0.15): lift what the gripper holds" in parts[0]["text"]
+    assert "- locate(object: object):" in parts[0]["text"]
+
+    stripped = without_image(messages)
+    assert IMAGE_B64 not in json.dumps(stripped) and "base64" not in json.dumps(stripped)
+    [placeholder] = [p for p in stripped[1]["content"] if p["type"] == "image_url"]
+    assert placeholder["image_url"]["url"].startswith("<jpeg, ")
+    assert stripped[1]["content"][0] == parts[0]
+    # the original is not changed
+    assert messages[1]["content"][1]["image_url"]["url"].startswith("data:image/jpeg;base64,")
+
+
+def test_build_messages_without_observation_has_no_image() -> None:
+    messages = build_messages("pick", SKILLS, None, None, repair=("old answer", "line 2, column 5: boom"))
+    assert [p["type"] for p in messages[1]["content"]] == ["text"]
+    assert messages[2] == {"role": "assistant", "content": "old answer"}
+    assert "line 2, column 5: boom" in messages[3]["content"]
+    assert without_image(messages) == messages
+
+
+# ---------------------------------------------------------------- OpenAI backend against a real HTTP server
+class FakeOpenAI:
+    """POST /v1/chat/completions on 127.0.0.1, with a mode that picks the answer."""
+
+    def __init__(self) -> None:
+        self.mode = "ok"
+        self.requests: list[dict[str, Any]] = []
+        fake = self
+
+        class Handler(BaseHTTPRequestHandler):
+            def log_message(self, *args: Any) -> None:
+                pass
+
+            def do_POST(self) -> None:
+                length = int(self.headers.get("content-length", 0))
+                body = self.rfile.read(length)
+                fake.requests.append({"path": self.path, "headers": dict(self.headers), "body": json.loads(body)})
+                status, payload = fake.answer(self.path)
+                try:
+                    self.send_response(status)
+                    self.send_header("content-type", "application/json")
+                    self.send_header("content-length", str(len(payload)))
+                    self.end_headers()
+                    self.wfile.write(payload)
+                except OSError:  # the client gave up (slow mode)
+                    pass
+
+        self.server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+        self.server.daemon_threads = True
+        self.server.block_on_close = False  # type: ignore[attr-defined]
+        self.thread = threading.Thread(target=self.server.serve_forever, daemon=True)
+        self.thread.start()
+        self.base_url = f"http://127.0.0.1:{self.server.server_address[1]}/v1"
+
+    def answer(self, path: str) -> tuple[int, bytes]:
+        completion = {
+            "id": "c1",
+            "object": "chat.completion",
+            "choices": [{"index": 0, "message": {"role": "assistant", "content": GOOD}, "finish_reason": "stop"}],
+            "usage": {
+                "prompt_tokens": 120,
+                "completion_tokens": 30,
+                "total_tokens": 150,
+                "prompt_tokens_details": {"cached_tokens": 0},
+            },
+        }
+        if path != "/v1/chat/completions":
+            return 404, b'{"error": "no such route"}'
+        mode = self.mode
+        if mode == "ok":
+            return 200, json.dumps(completion).encode()
+        if mode == "500":
+            return 500, b'{"error": {"message": "the model crashed"}}'
+        if mode == "429":
+            return 429, b'{"error": {"message": "rate limit reached, retry in 20 s"}}'
+        if mode == "malformed":
+            return 200, b'{"choices": [{"message": '
+        if mode == "no choices":
+            return 200, b'{"id": "c1", "object": "chat.completion"}'
+        if mode == "empty choices":
+            return 200, b'{"choices": []}'
+        if mode == "null content":
+            return 200, b'{"choices": [{"message": {"role": "assistant", "content": null}}]}'
+        if mode == "array":
+            return 200, b"[1, 2]"
+        if mode == "usage not a dict":
+            return 200, json.dumps({**completion, "usage": "n/a"}).encode()
+        if mode == "slow":
+            time.sleep(1.0)
+            return 200, json.dumps(completion).encode()
+        raise AssertionError(mode)
+
+    def close(self) -> None:
+        self.server.shutdown()
+        self.server.server_close()
+
+
+@pytest.fixture(scope="module")
+def fake_openai() -> Iterator[FakeOpenAI]:
+    server = FakeOpenAI()
+    yield server
+    server.close()
+
+
+@pytest.fixture
+def openai(fake_openai: FakeOpenAI) -> FakeOpenAI:
+    fake_openai.mode = "ok"
+    fake_openai.requests.clear()
+    return fake_openai
+
+
+def _backend(server: FakeOpenAI, api_key: str | None = "sk-test", timeout_s: float = 5.0) -> OpenAIChatBackend:
+    return OpenAIChatBackend(server.base_url, "gpt-test", api_key, timeout_s=timeout_s, max_tokens=256)
+
+
+CTX = PlanContext(instruction="pick up the red block", objects=OBJECTS)
+
+# An httpx client costs a few hundred ms to create (its SSL context): the tests below share one, on one loop.
+module_loop = pytest.mark.asyncio(loop_scope="module")
+
+
+@pytest_asyncio.fixture(loop_scope="module", scope="module")
+async def shared_backend(fake_openai: FakeOpenAI) -> AsyncIterator[OpenAIChatBackend]:
+    backend = _backend(fake_openai, timeout_s=0.3)
+    yield backend
+    await backend.aclose()
+
+
+@module_loop
+async def test_openai_backend_normal_completion(openai: FakeOpenAI, shared_backend: OpenAIChatBackend) -> None:
+    obs = Observation(robot=ROBOT, sim_time=0.0, scene="block_picking", objects=[], image_jpeg_b64=IMAGE_B64)
+    messages = build_messages("pick up the red block", SKILLS, obs, None)
+    answer = await shared_backend.complete(messages, CTX)
+    assert answer.text == GOOD and answer.latency_s > 0
+    assert answer.usage == {"prompt_tokens": 120, "completion_tokens": 30, "total_tokens": 150}
+    [req] = openai.requests
+    assert req["path"] == "/v1/chat/completions"
+    assert req["headers"]["Authorization"] == "Bearer sk-test"
+    body = req["body"]
+    assert body["model"] == "gpt-test" and body["max_tokens"] == 256 and body["temperature"] == 0
+    assert body["messages"] == messages
+    [image] = [p for p in body["messages"][1]["content"] if p["type"] == "image_url"]
+    assert image["image_url"]["url"] == f"data:image/jpeg;base64,{IMAGE_B64}"
+
+
+@module_loop
+async def test_openai_backend_drives_the_planner(
+    openai: FakeOpenAI, shared_backend: OpenAIChatBackend, hub: MemoryHub
+) -> None:
+    planner = Planner(MemoryBus(hub, "planner"), shared_backend, query_timeout_s=0.05)
+    msg = await planner.plan(plan_request())
+    await planner.bus.close()
+    assert msg.ok and msg.vlm_calls == 1
+    assert len(openai.requests) == 1
+
+
+@module_loop
+@pytest.mark.parametrize(
+    ("mode", "words"),
+    [
+        ("500", ["HTTP 500", "the model crashed"]),
+        ("429", ["HTTP 429", "rate limit"]),
+        ("malformed", ["not a chat completion"]),
+        ("no choices", ["not a chat completion", "choices"]),
+        ("empty choices", ["not a chat completion"]),
+        ("null content", ["not a chat completion", "not a string"]),
+        ("array", ["not a chat completion"]),
+        ("slow", ["unreachable", "Timeout"]),
+        pytest.param(
+            "usage not a dict",
+            ["not a chat completion"],
+            marks=pytest.mark.xfail(reason="BUG: a non-object 'usage' raises AttributeError", strict=True),
+        ),
+    ],
+)
+async def test_openai_backend_errors_are_vlm_errors(
+    openai: FakeOpenAI, shared_backend: OpenAIChatBackend, mode: str, words: list[str]
+) -> None:
+    openai.mode = mode
+    with pytest.raises(VLMError) as info:
+        await shared_backend.complete(build_messages("pick", SKILLS, None, None), CTX)
+    for word in words:
+        assert word in str(info.value), str(info.value)
+
+
+@module_loop
+async def test_openai_backend_without_api_key_sends_no_authorization(openai: FakeOpenAI) -> None:
+    backend = _backend(openai, api_key=None)
+    await backend.complete(build_messages("pick", SKILLS, None, None), CTX)
+    await backend.aclose()
+    assert "Authorization" not in openai.requests[0]["headers"]
+
+
+async def test_openai_backend_unreachable_endpoint() -> None:
+    with socket_closed_port() as port:
+        backend = OpenAIChatBackend(f"http://127.0.0.1:{port}/v1", "m", None, timeout_s=1.0, max_tokens=64)
+        with pytest.raises(VLMError) as info:
+            await backend.complete([], CTX)
+        await backend.aclose()
+    assert "unreachable" in str(info.value) and str(port) in str(info.value)
+
+
+class socket_closed_port:  # noqa: N801 - used as a context manager
+    """A port that nothing listens on (bound, then released)."""
+
+    def __enter__(self) -> int:
+        import socket
+
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            return int(s.getsockname()[1])
+
+    def __exit__(self, *exc: object) -> None:
+        pass
