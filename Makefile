@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
 export MUJOCO_GL ?= egl
 
-.PHONY: up test test-fast test-bus test-e2e lint typecheck bench clean
+.PHONY: up test test-fast check lint typecheck bench clean
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -25,6 +25,8 @@ test: $(STAMP)
 test-fast: $(STAMP)
 	$(PY) -m pytest -m "not bus and not sim and not e2e" -q
 
+check: lint typecheck test  ## what a change should pass before it is committed
+
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
@@ -33,7 +35,9 @@ typecheck: $(STAMP)
 	$(VENV)/bin/mypy
 
 bench: $(STAMP)
-	$(PY) -m services.bench.bus_latency
+	$(PY) -m bench.bus_latency
+	$(PY) -m bench.recorder_throughput
+	$(PY) -m bench.task_time
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

@@ -6,7 +6,7 @@ import math
 import time
 from typing import Any, ClassVar, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictInt, field_validator
 
 from shared.program import Program
 
@@ -258,7 +258,7 @@ class SkillResult(Message):
 class SceneSpec(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
     name: str = Field(min_length=1, max_length=64, description="a registered scene, e.g. block_picking")
-    seed: int = Field(default=0, ge=0, le=2**31 - 1, description="randomizes the initial poses; a trial is a seed")
+    seed: StrictInt = Field(default=0, ge=0, le=2**31 - 1, description="randomizes initial poses; a trial is a seed")
     target: str | None = Field(default=None, max_length=64, description="the object the success predicate is about")
 
 

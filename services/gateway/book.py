@@ -90,6 +90,8 @@ class TaskBook:
         rec.anomalies = res.anomalies
         rec.timings.update(res.timings)
         rec.result = {"status": res.status, "reason": res.reason, "success": res.success}
+        rec.status = res.status  # the result is final even if its status event is late or lost
+        rec.timings.setdefault(f"{res.status}_at", res.finished_at)
         await self._notify()
 
     async def wait_change(self, timeout: float) -> None:

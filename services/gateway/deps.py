@@ -31,9 +31,11 @@ class GatewayState:
         self._announced = asyncio.Event()
 
     async def robot(self, robot: str, wait_s: float = ROBOT_INFO_WAIT_S) -> RobotInfo | None:
-        """The robot's latest announcement, waiting a little for one right after start-up."""
+        """The robot's latest announcement, waiting a little when none has come yet (right after start-up)."""
         deadline = asyncio.get_running_loop().time() + wait_s
         while robot not in self.robots:
+            if self.robots:  # others have announced themselves: this id is not one of them
+                return None
             remaining = deadline - asyncio.get_running_loop().time()
             if remaining <= 0:
                 return None

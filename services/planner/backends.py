@@ -63,7 +63,8 @@ class OpenAIChatBackend:
                 raise TypeError("content is not a string")
         except (ValueError, KeyError, IndexError, TypeError) as exc:
             raise VLMError(f"VLM endpoint sent an answer that is not a chat completion: {exc}") from None
-        usage = {k: int(v) for k, v in (data.get("usage") or {}).items() if isinstance(v, int)}
+        raw_usage = data.get("usage") if isinstance(data, dict) else None
+        usage = {k: v for k, v in raw_usage.items() if isinstance(v, int)} if isinstance(raw_usage, dict) else {}
         return VLMAnswer(text=text, latency_s=time.perf_counter() - t0, usage=usage)
 
     async def aclose(self) -> None:

@@ -215,9 +215,15 @@ class RobotSimService:
         realtime = self.settings.sim_realtime
         while True:
             if not realtime and self.goal is None:
-                # As fast as possible means: only while there is work; the world waits for the next goal.
+                # As fast as possible means: only while there is work; the world waits for the next goal,
+                # and its (unchanging) state is still published at the state rate.
                 self._wake.clear()
-                await self._wake.wait()
+                try:
+                    await asyncio.wait_for(self._wake.wait(), 1.0 / self.settings.sim_state_hz)
+                except TimeoutError:
+                    await self.bus.publish(
+                        keys.robot_state(self.robot), convert.robot_state(self.robot, self.brain.state())
+                    )
                 continue
             outcome = self.brain.tick()
             if outcome is not None:

@@ -121,7 +121,9 @@ async def test_bad_task_bodies_are_4xx_with_a_readable_error(gw: Gateway, probe:
     ],
 )
 async def test_seed_must_be_a_json_integer(gw: Gateway, seed: object) -> None:
-    resp = await gw.client.post("/tasks", json={"instruction": "pick", "scene": {"name": "block_picking", "seed": seed}})
+    resp = await gw.client.post(
+        "/tasks", json={"instruction": "pick", "scene": {"name": "block_picking", "seed": seed}}
+    )
     assert resp.status_code == 422, resp.text
     assert "seed" in resp.json()["error"]
 
@@ -265,7 +267,12 @@ async def test_lifecycle_from_bus_events(gw: Gateway, hub: MemoryHub) -> None:
     for k in ("submitted_at", "queued_at", "planning_at", "running_at", "succeeded_at", "generation_s", "planning_s"):
         assert k in rec["timings"], k
     assert rec["timings"]["execution_s"] == 2.0 and rec["timings"]["generation_s"] == 0.4
-    assert [e["status"] for e in rec["events"] if e["kind"] == "status"] == ["queued", "planning", "running", "succeeded"]
+    assert [e["status"] for e in rec["events"] if e["kind"] == "status"] == [
+        "queued",
+        "planning",
+        "running",
+        "succeeded",
+    ]
     await pub.close()
 
 

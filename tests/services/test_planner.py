@@ -84,9 +84,11 @@ async def test_offline_planner_refuses_an_object_not_in_the_scene() -> None:
         assert obj in message
 
 
-def test_make_backend_picks_offline_without_a_url() -> None:
+async def test_make_backend_picks_offline_without_a_url() -> None:
     assert isinstance(make_backend(None, "m", None, 1.0, 64), OfflinePlanner)
-    assert isinstance(make_backend("http://127.0.0.1:1/v1", "m", None, 1.0, 64), OpenAIChatBackend)
+    backend = make_backend("http://127.0.0.1:1/v1", "m", None, 1.0, 64)
+    assert isinstance(backend, OpenAIChatBackend)
+    await backend.aclose()
 
 
 # ---------------------------------------------------------------- Planner over the bus
@@ -475,7 +477,7 @@ async def test_openai_backend_unreachable_endpoint() -> None:
     assert "unreachable" in str(info.value) and str(port) in str(info.value)
 
 
-class socket_closed_port:  # noqa: N801 - used as a context manager
+class socket_closed_port:
     """A port that nothing listens on (bound, then released)."""
 
     def __enter__(self) -> int:

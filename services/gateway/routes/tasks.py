@@ -93,6 +93,8 @@ async def create_task(request: Request, state: State) -> Any:
         data = json.loads(body)
     except (ValueError, UnicodeDecodeError) as exc:
         return problem(400, f"the body is not JSON: {exc}")
+    except RecursionError:
+        return problem(400, "the body is JSON nested too deeply to be a task")
     if not isinstance(data, dict):
         return problem(422, 'the body must be a JSON object like {"instruction": "pick up the red block"}')
     try:

@@ -1,0 +1,35 @@
+"""The anomaly expert's rules: a failed grasp is reorganized, everything else escalated with a reason."""
+
+from __future__ import annotations
+
+import pytest
+
+from services.anomaly_expert.core import diagnose
+from shared.messages import DiagnoseRequest
+
+
+@pytest.mark.parametrize("reason", ["nothing between the fingers", "red_block not grasped", "slipped during lift"])
+def test_grasp_failures_are_reorganized(reason: str) -> None:
+    d = diagnose(DiagnoseRequest(task_id="t1", skill="grasp", params={"object": "red_block"}, reason=reason))
+    assert d.action == "reorganize"
+    assert "red_block" in d.reason and reason in d.reason
+    assert [s["skill"] for s in d.steps][-3:] == ["locate", "move_above", "grasp"]
+    assert all(s["args"] == {"object": "red_block"} for s in d.steps[-3:])
+    assert d.steps[0]["skill"] == "open_gripper"
+
+
+@pytest.mark.parametrize(
+    ("skill", "params", "reason"),
+    [
+        ("grasp", {"object": "red_block"}, "joint 3 limit"),
+        ("grasp", {}, "nothing between the fingers"),  # no object to re-locate
+        ("grasp", {"object": 3}, "nothing between the fingers"),
+        ("lift", {}, "slipped"),
+        ("move_above", {"object": "red_block"}, "target outside the workspace"),
+        ("locate", {"object": "red_block"}, "not seen by the camera"),
+    ],
+)
+def test_other_failures_escalate_with_a_reason(skill: str, params: dict[str, object], reason: str) -> None:
+    d = diagnose(DiagnoseRequest(task_id="t1", skill=skill, params=params, reason=reason))  # type: ignore[arg-type]
+    assert d.action == "escalate" and d.steps == []
+    assert skill in d.reason and reason in d.reason

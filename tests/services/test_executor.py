@@ -1,0 +1,350 @@
+"""The executor's task loop over an in-memory bus, against a fake robot, a fake planner and the real expert rules."""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import AsyncIterator, Callable
+from dataclasses import dataclass
+from typing import Any
+
+import pytest
+
+from services.anomaly_expert.core import diagnose
+from services.executor.core import MAX_PENDING_PROGRAMS, Executor, ExecutorConfig
+from shared import keys
+from shared.bus import Envelope
+from shared.bus_memory import MemoryBus, MemoryHub
+from shared.messages import (
+    DiagnoseRequest,
+    Diagnosis,
+    PlanRequest,
+    ProgramMessage,
+    ResetReply,
+    ResetRequest,
+    RobotInfo,
+    SceneSpec,
+    SkillGoal,
+    SkillResult,
+    TaskEvent,
+    TaskRequest,
+    TaskResult,
+)
+from shared.program import parse_program
+from tests.services.util import OBJECTS, ROBOT, SKILLS, Probe, eventually
+
+PICK = 'def main():\n    locate("red_block")\n    move_above("red_block")\n    grasp("red_block")\n    lift()\n'
+PICK_SKILLS = ["locate", "move_above", "grasp", "lift"]
+
+
+class FakeRobot:
+    """The brainstem as the executor sees it: info, reset, and skills that answer from a script."""
+
+    def __init__(self, hub: MemoryHub, robot: str = ROBOT) -> None:
+        self.robot = robot
+        self.bus = MemoryBus(hub, "robot-sim")
+        self.goals: list[SkillGoal] = []
+        self.resets: list[ResetRequest] = []
+        # skill -> outcomes (status, reason) used in turn; a skill with none left succeeds
+        self.script: dict[str, list[tuple[str, str]]] = {}
+
+    async def start(self) -> None:
+        self.bus.serve(keys.robot_reset(self.robot), ResetRequest, self.on_reset)
+        self.bus.subscribe(keys.skill_goal(self.robot), self.on_goal)
+        info = RobotInfo(
+            robot=self.robot, scenes=["block_picking"], skills=SKILLS, scene="block_picking", seed=0, objects=OBJECTS
+        )
+        await self.bus.publish(keys.robot_info(self.robot), info)
+
+    async def on_reset(self, req: ResetRequest) -> ResetReply:
+        self.resets.append(req)
+        return ResetReply(robot=self.robot, scene=req.scene.name, seed=req.scene.seed, objects=OBJECTS, time_limit_s=60)
+
+    async def on_goal(self, env: Envelope) -> None:
+        goal = env.decode(SkillGoal)
+        self.goals.append(goal)
+        outcomes = self.script.get(goal.skill) or []
+        status, reason = outcomes.pop(0) if outcomes else ("succeeded", "")
+        data = {"success": True} if goal.skill == "evaluate" and status == "succeeded" else {}
+        result = SkillResult(
+            goal_id=goal.goal_id,
+            skill=goal.skill,
+            status=status,
+            reason=reason,
+            data=data,
+            sim_duration=0.25,  # type: ignore[arg-type]
+        )
+        await self.bus.publish(keys.skill_result(self.robot), result)
+
+    def skills(self) -> list[str]:
+        return [g.skill for g in self.goals]
+
+
+def program_message(req: PlanRequest, text: str = PICK, vlm_calls: int = 1) -> ProgramMessage:
+    program = parse_program(text, SKILLS, req.objects)
+    return ProgramMessage(
+        task_id=req.task_id, ok=True, text=text, program=program, vlm_calls=vlm_calls, generation_s=0.01
+    )
+
+
+class FakePlanner:
+    """Answers each plan request with whatever `answer` makes of it."""
+
+    def __init__(self, hub: MemoryHub, answer: Callable[[PlanRequest], list[ProgramMessage]]) -> None:
+        self.bus = MemoryBus(hub, "planner")
+        self.answer = answer
+        self.requests: list[PlanRequest] = []
+        self.bus.subscribe(keys.task_plan_request(keys.ANY_TASK), self.on_request)
+
+    async def on_request(self, env: Envelope) -> None:
+        req = env.decode(PlanRequest)
+        self.requests.append(req)
+        for msg in self.answer(req):
+            await self.bus.publish(keys.task_program(msg.task_id), msg)
+
+
+@dataclass
+class Rig:
+    hub: MemoryHub
+    executor: Executor
+    robot: FakeRobot
+    gateway: MemoryBus
+    probe: Probe
+    closers: list[Any]
+
+    def planner(self, answer: Callable[[PlanRequest], list[ProgramMessage]]) -> FakePlanner:
+        p = FakePlanner(self.hub, answer)
+        self.closers.append(p.bus)
+        return p
+
+    def expert(self, rules: Callable[[DiagnoseRequest], Diagnosis] = diagnose) -> list[DiagnoseRequest]:
+        bus = MemoryBus(self.hub, "anomaly-expert")
+        seen: list[DiagnoseRequest] = []
+
+        async def on_diagnose(req: DiagnoseRequest) -> Diagnosis:
+            seen.append(req)
+            return rules(req)
+
+        bus.serve(keys.expert_diagnose(), DiagnoseRequest, on_diagnose)
+        self.closers.append(bus)
+        return seen
+
+    async def submit(
+        self, task_id: str = "t1", robot: str = ROBOT, scene: SceneSpec | None = None, instruction: str = "pick red"
+    ) -> None:
+        req = TaskRequest(task_id=task_id, instruction=instruction, robot=robot, scene=scene)
+        await self.gateway.publish(keys.task_request(task_id), req)
+
+    async def result(self, task_id: str = "t1", timeout: float = 3.0) -> TaskResult:
+        key = keys.task_result(task_id)
+        await eventually(lambda: self.probe.of(TaskResult, key), timeout, f"the result of {task_id}")
+        await asyncio.sleep(0.01)  # the final status event follows the result
+        [result] = self.probe.of(TaskResult, key)
+        return result
+
+    def events(self, task_id: str = "t1") -> list[TaskEvent]:
+        return self.probe.of(TaskEvent, keys.task_event(task_id))
+
+    def statuses(self, task_id: str = "t1") -> list[str | None]:
+        return [e.status for e in self.events(task_id) if e.kind == "status"]
+
+
+@pytest.fixture
+async def rig(hub: MemoryHub, probe: Probe) -> AsyncIterator[Rig]:
+    config = ExecutorConfig(robot=ROBOT, query_timeout_s=0.5, plan_timeout_s=0.3, skill_timeout_s=0.5, task_timeout_s=5)
+    executor = Executor(MemoryBus(hub, "executor"), config)
+    await executor.start()
+    robot = FakeRobot(hub)
+    await robot.start()  # after the executor subscribed: the in-memory bus keeps no last value
+    gateway = MemoryBus(hub, "gateway")
+    r = Rig(hub, executor, robot, gateway, probe, [])
+    yield r
+    await executor.stop()
+    for bus in (executor.bus, robot.bus, gateway, *r.closers):
+        await bus.close()
+
+
+async def test_a_task_runs_to_success(rig: Rig) -> None:
+    planner = rig.planner(lambda req: [program_message(req)])
+    await rig.submit(scene=SceneSpec(name="block_picking", seed=4))
+    result = await rig.result()
+    assert result.status == "succeeded", result.reason
+    assert result.reason == "" and result.vlm_calls == 1 and result.program == PICK
+    assert result.robot == ROBOT and result.instruction == "pick red"
+    assert result.success == {"success": True}
+    assert {"planning_s", "execution_s", "total_s"} <= set(result.timings)
+    assert result.timings["total_s"] >= result.timings["execution_s"] >= 0
+    assert result.timings["sim_s"] == pytest.approx(0.25 * 5)
+    assert result.anomalies == []
+
+    assert rig.statuses() == ["planning", "running", "succeeded"]
+    kinds = [e.kind for e in rig.events()]
+    assert kinds.index("info") < kinds.index("program") < kinds.index("node")
+    [program_event] = [e for e in rig.events() if e.kind == "program"]
+    assert program_event.data["text"] == PICK and program_event.data["vlm_calls"] == 1
+
+    assert [(r.scene.name, r.scene.seed) for r in rig.robot.resets] == [("block_picking", 4)]
+    assert rig.robot.skills() == [*PICK_SKILLS, "evaluate"]
+    assert [g.params for g in rig.robot.goals[:3]] == [{"object": "red_block"}] * 3
+    assert {g.task_id for g in rig.robot.goals} == {"t1"}
+
+    [plan] = planner.requests
+    assert plan.task_id == "t1" and plan.robot == ROBOT and plan.instruction == "pick red"
+    assert plan.objects == OBJECTS and plan.scene == "block_picking"
+    assert [s.name for s in plan.skills] == [s.name for s in SKILLS]
+
+
+async def test_without_a_scene_the_robot_is_not_reset(rig: Rig) -> None:
+    rig.planner(lambda req: [program_message(req)])
+    await rig.submit()
+    assert (await rig.result()).status == "succeeded"
+    assert rig.robot.resets == []
+
+
+async def test_tasks_run_one_after_another(rig: Rig) -> None:
+    rig.planner(lambda req: [program_message(req)])
+    await rig.submit("t1")
+    await rig.submit("t2")
+    assert (await rig.result("t1")).status == "succeeded"
+    assert (await rig.result("t2")).status == "succeeded"
+    tasks = [g.task_id for g in rig.robot.goals]
+    assert tasks == ["t1"] * 5 + ["t2"] * 5
+
+
+async def test_evaluate_failing_fails_the_task_with_its_reason(rig: Rig) -> None:
+    rig.planner(lambda req: [program_message(req)])
+    rig.robot.script["evaluate"] = [("failed", "red_block is 0.01 m above the table, not 0.10 m")]
+    await rig.submit()
+    result = await rig.result()
+    assert result.status == "failed"
+    assert result.reason == "red_block is 0.01 m above the table, not 0.10 m"
+    assert result.success["success"] is False
+    assert rig.statuses() == ["planning", "running", "failed"]
+    assert rig.events()[-1].message == result.reason
+
+
+async def test_planner_refusal_fails_the_task(rig: Rig) -> None:
+    error = "the offline planner does not understand 'dance'"
+    rig.planner(lambda req: [ProgramMessage(task_id=req.task_id, ok=False, error=error, vlm_calls=2)])
+    await rig.submit()
+    result = await rig.result()
+    assert (result.status, result.reason, result.vlm_calls) == ("failed", error, 2)
+    assert rig.statuses() == ["planning", "failed"]
+    assert rig.robot.goals == []
+
+
+async def test_no_planner_fails_the_task_in_time(rig: Rig) -> None:
+    await rig.submit()
+    result = await rig.result()
+    assert result.status == "failed"
+    assert "no program within" in result.reason and "planner" in result.reason
+    assert rig.robot.goals == []
+
+
+async def test_the_robot_not_answering_a_reset_fails_the_task(rig: Rig) -> None:
+    await rig.robot.bus.close()  # its reset queryable is gone
+    await rig.submit(scene=SceneSpec(name="block_picking"))
+    result = await rig.result()
+    assert result.status == "failed"
+    assert "could not load scene 'block_picking'" in result.reason
+
+
+async def test_a_failed_grasp_is_recovered_by_the_expert(rig: Rig) -> None:
+    rig.planner(lambda req: [program_message(req)])
+    diagnosed = rig.expert()
+    rig.robot.script["grasp"] = [("failed", "nothing between the fingers")]
+    await rig.submit()
+    result = await rig.result()
+    assert result.status == "succeeded", result.reason
+
+    [req] = diagnosed
+    assert (req.task_id, req.skill, req.params) == ("t1", "grasp", {"object": "red_block"})
+    assert req.reason == "nothing between the fingers"
+
+    recovery = ["open_gripper", "locate", "move_above", "grasp"]
+    assert rig.robot.skills() == ["locate", "move_above", "grasp", *recovery, "lift", "evaluate"]
+    [anomaly] = result.anomalies
+    assert anomaly["tier"] == 2 and anomaly["resolved"] is True
+    assert anomaly["reason"] == "nothing between the fingers"
+    assert anomaly["node"].startswith("2:grasp") and "re-locate" in anomaly["diagnosis"]
+    labels = [e.data.get("node") for e in rig.events() if e.kind == "node"]
+    assert "2:grasp('red_block')/recovery3" in labels
+
+
+async def test_an_escalated_anomaly_fails_the_task(rig: Rig) -> None:
+    rig.planner(lambda req: [program_message(req)])
+    rig.expert()
+    rig.robot.script["lift"] = [("refused", "tcp would leave the workspace (z 0.9 > 0.8)")]
+    await rig.submit()
+    result = await rig.result()
+    assert result.status == "failed"
+    assert "tcp would leave the workspace" in result.reason and "outside the local rules" in result.reason
+    [anomaly] = result.anomalies
+    assert anomaly["resolved"] is False and anomaly["tier"] == 2
+    assert rig.robot.skills() == PICK_SKILLS  # no evaluate after a failed step
+
+
+async def test_a_failing_recovery_fails_the_task(rig: Rig) -> None:
+    rig.planner(lambda req: [program_message(req)])
+    rig.expert()
+    rig.robot.script["grasp"] = [("failed", "nothing between the fingers"), ("failed", "slipped again")]
+    await rig.submit()
+    result = await rig.result()
+    assert result.status == "failed" and "recovery" in result.reason and "slipped again" in result.reason
+    assert result.anomalies[0]["resolved"] is False
+
+
+async def test_no_expert_escalates(rig: Rig) -> None:
+    rig.planner(lambda req: [program_message(req)])
+    rig.robot.script["grasp"] = [("failed", "nothing between the fingers")]
+    await rig.submit()
+    result = await rig.result()
+    assert result.status == "failed" and "did not answer" in result.reason
+
+
+async def test_a_program_arriving_before_its_request_is_used(rig: Rig) -> None:
+    early = ProgramMessage(
+        task_id="t1", ok=True, text=PICK, program=parse_program(PICK, SKILLS, OBJECTS), vlm_calls=0, generation_s=0.0
+    )
+    await rig.gateway.publish(keys.task_program("t1"), early)  # replay order: no planner runs
+    await asyncio.sleep(0.01)
+    await rig.submit()
+    result = await rig.result()
+    assert result.status == "succeeded", result.reason
+    assert result.vlm_calls == 0 and result.program == PICK
+    assert rig.robot.skills() == [*PICK_SKILLS, "evaluate"]
+
+
+async def test_a_second_program_for_the_same_task_is_ignored(rig: Rig) -> None:
+    other = 'def main():\n    locate("blue_block")\n'
+    rig.planner(lambda req: [program_message(req), program_message(req, other, vlm_calls=5)])
+    await rig.submit()
+    result = await rig.result()
+    assert result.status == "succeeded" and result.program == PICK and result.vlm_calls == 1
+
+
+async def test_a_request_for_another_robot_is_ignored(rig: Rig) -> None:
+    planner = rig.planner(lambda req: [program_message(req)])
+    await rig.submit("elsewhere", robot="ur10-2")
+    await asyncio.sleep(0.1)
+    assert planner.requests == [] and rig.events("elsewhere") == [] and rig.robot.goals == []
+    assert not rig.probe.of(TaskResult)
+    await rig.submit("here")  # the executor is still serving its own robot
+    assert (await rig.result("here")).status == "succeeded"
+    assert rig.events("elsewhere") == []
+
+
+@pytest.mark.xfail(
+    reason="BUG: with MAX_PENDING_PROGRAMS stray programs the running task's own future is evicted, "
+    "so its program is never seen and the task fails 'no program within'",
+    strict=True,
+)
+async def test_stray_programs_do_not_evict_the_running_task(rig: Rig) -> None:
+    def answer(req: PlanRequest) -> list[ProgramMessage]:
+        # e.g. a fleet: the programs of another robot's tasks reach every executor
+        stray = [ProgramMessage(task_id=f"other-{i}", ok=False, error="x") for i in range(MAX_PENDING_PROGRAMS)]
+        return [*stray, program_message(req)]
+
+    rig.planner(answer)
+    await rig.submit()
+    result = await rig.result()
+    assert result.status == "succeeded", result.reason
