@@ -39,12 +39,12 @@ class SkillClient:
             )
             return await asyncio.wait_for(asyncio.shield(fut), timeout_s)
         except TimeoutError:
-            await self.cancel(goal_id, f"no result within {timeout_s:.0f} s")
+            await self.cancel(goal_id, f"no result within {timeout_s:g} s")
             return SkillResult(
                 goal_id=goal_id,
                 skill=skill,
                 status="failed",
-                reason=f"{skill} gave no result within {timeout_s:.0f} s (is robot-sim running?)",
+                reason=f"{skill} gave no result within {timeout_s:g} s (is robot-sim running?)",
                 wall_duration=time.perf_counter() - t0,
             )
         except asyncio.CancelledError:

@@ -94,8 +94,12 @@ class Executor:
     def _program_future(self, task_id: str) -> asyncio.Future[ProgramMessage]:
         fut = self._programs.get(task_id)
         if fut is None:
-            if len(self._programs) >= MAX_PENDING_PROGRAMS:  # programs for tasks that never came
-                self._programs.pop(next(iter(self._programs)))
+            if len(self._programs) >= MAX_PENDING_PROGRAMS:
+                # Forget the oldest program nobody waits for (another robot's, or one whose request never came);
+                # a future still pending is the running task's.
+                stray = next((k for k, f in self._programs.items() if f.done()), None)
+                if stray is not None:
+                    self._programs.pop(stray)
             fut = asyncio.get_running_loop().create_future()
             self._programs[task_id] = fut
         return fut
@@ -133,7 +137,7 @@ class Executor:
         except TaskFailed as exc:
             reason = str(exc)
         except TimeoutError:
-            reason = f"the task took longer than {self.config.task_timeout_s:.0f} s"
+            reason = f"the task took longer than {self.config.task_timeout_s:g} s"
         except asyncio.CancelledError:
             status, reason = "cancelled", "the executor stopped"
             raise
@@ -183,9 +187,7 @@ class Executor:
                 asyncio.shield(self._program_future(req.task_id)), self.config.plan_timeout_s
             )
         except TimeoutError:
-            raise TaskFailed(
-                f"no program within {self.config.plan_timeout_s:.0f} s (is the planner running?)"
-            ) from None
+            raise TaskFailed(f"no program within {self.config.plan_timeout_s:g} s (is the planner running?)") from None
         run.timings["planning_s"] = time.time() - t_plan
         run.timings["generation_s"] = program.generation_s
         run.vlm_calls = program.vlm_calls

@@ -23,6 +23,7 @@ class GatewayState:
     settings: Settings
     book: TaskBook = field(default_factory=TaskBook)
     robots: dict[str, RobotInfo] = field(default_factory=dict)
+    robot_wait_s: float = ROBOT_INFO_WAIT_S
     _announced: asyncio.Event = field(default_factory=asyncio.Event)
 
     def announce(self, info: RobotInfo) -> None:
@@ -30,9 +31,9 @@ class GatewayState:
         self._announced.set()
         self._announced = asyncio.Event()
 
-    async def robot(self, robot: str, wait_s: float = ROBOT_INFO_WAIT_S) -> RobotInfo | None:
+    async def robot(self, robot: str) -> RobotInfo | None:
         """The robot's latest announcement, waiting a little when none has come yet (right after start-up)."""
-        deadline = asyncio.get_running_loop().time() + wait_s
+        deadline = asyncio.get_running_loop().time() + self.robot_wait_s
         while robot not in self.robots:
             if self.robots:  # others have announced themselves: this id is not one of them
                 return None

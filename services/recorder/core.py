@@ -9,7 +9,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
-from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader, make_reader
 from mcap.writer import CompressionType, Writer
 
@@ -122,7 +121,7 @@ def read_recording(path: Path) -> Iterator[Recorded]:
             reader = make_reader(f)
             reader.get_summary()  # raises on a file that never reached finish()
             items = list(reader.iter_messages(log_time_order=True))
-        except (McapError, Exception):
+        except Exception:  # no summary: a crash cut the file; mcap raises McapError, EndOfFile, struct errors
             items = None
         if items is not None:
             for _schema, channel, message in items:
@@ -130,9 +129,9 @@ def read_recording(path: Path) -> Iterator[Recorded]:
             return
     with path.open("rb") as f:
         try:
-            for _schema, channel, message in NonSeekingReader(f).iter_messages():
+            for _schema, channel, message in NonSeekingReader(f).iter_messages(log_time_order=False):
                 yield _recorded(channel, message)
-        except (McapError, Exception):
+        except Exception:
             return  # the cut: everything flushed before it was read
 
 
@@ -150,8 +149,11 @@ def _recorded(channel: Any, message: Any) -> Recorded:
 
 def summarize(path: Path) -> dict[str, Any]:
     """Messages, channels and topics of a finished recording, from its summary section."""
-    with path.open("rb") as f:
-        summary = make_reader(f).get_summary()
+    try:
+        with path.open("rb") as f:
+            summary = make_reader(f).get_summary()
+    except Exception as exc:  # mcap raises several types (McapError, struct errors, EndOfFile) on a bad file
+        raise ValueError(f"{path} is not a finished MCAP recording: {exc}") from None
     if summary is None or summary.statistics is None:
         raise ValueError(f"{path} has no summary (was it finished?)")
     topics: dict[str, int] = {}

@@ -68,11 +68,6 @@ def broken_file(tmp_path: Path, kind: str) -> Path:
 
 
 @pytest.mark.parametrize("kind", ["not mcap", "cut short"])
-@pytest.mark.xfail(
-    reason="BUG: summarize() lets mcap's McapError (InvalidMagic, RecordLengthLimitExceeded) out, and the CLI "
-    "catches only FrankenBotError/ValueError: a traceback instead of a message and exit code 1",
-    strict=True,
-)
 def test_info_on_a_broken_file_is_a_message(tmp_path: Path, capsys: pytest.CaptureFixture[str], kind: str) -> None:
     path = broken_file(tmp_path, kind)
     assert main(["info", str(path)]) == 1

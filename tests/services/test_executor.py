@@ -333,11 +333,6 @@ async def test_a_request_for_another_robot_is_ignored(rig: Rig) -> None:
     assert rig.events("elsewhere") == []
 
 
-@pytest.mark.xfail(
-    reason="BUG: with MAX_PENDING_PROGRAMS stray programs the running task's own future is evicted, "
-    "so its program is never seen and the task fails 'no program within'",
-    strict=True,
-)
 async def test_stray_programs_do_not_evict_the_running_task(rig: Rig) -> None:
     def answer(req: PlanRequest) -> list[ProgramMessage]:
         # e.g. a fleet: the programs of another robot's tasks reach every executor

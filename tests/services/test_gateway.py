@@ -113,13 +113,7 @@ async def test_bad_task_bodies_are_4xx_with_a_readable_error(gw: Gateway, probe:
     assert gw.state.book.all() == []
 
 
-@pytest.mark.parametrize(
-    "seed",
-    [
-        pytest.param("3", marks=pytest.mark.xfail(reason="BUG: a numeric string seed is coerced to int", strict=True)),
-        pytest.param(True, marks=pytest.mark.xfail(reason="BUG: a boolean seed is coerced to 1", strict=True)),
-    ],
-)
+@pytest.mark.parametrize("seed", ["3", True, 2.0, None])
 async def test_seed_must_be_a_json_integer(gw: Gateway, seed: object) -> None:
     resp = await gw.client.post(
         "/tasks", json={"instruction": "pick", "scene": {"name": "block_picking", "seed": seed}}
@@ -139,13 +133,12 @@ async def test_body_not_json_is_400(gw: Gateway, raw: bytes) -> None:
     assert "not JSON" in resp.json()["error"]
 
 
-@pytest.mark.xfail(reason="BUG: json.loads raises RecursionError on deep nesting, which escapes as a 500", strict=True)
 async def test_deeply_nested_json_is_4xx(gw: Gateway) -> None:
-    transport = httpx.ASGITransport(app=create_app(gw.state), raise_app_exceptions=False)  # see the 500 as a client
+    transport = httpx.ASGITransport(app=create_app(gw.state), raise_app_exceptions=False)  # see a 500 as a client
     async with httpx.AsyncClient(transport=transport, base_url="http://gateway") as client:
         resp = await client.post("/tasks", content=b"[" * 50_000, headers={"content-type": "application/json"})
-    assert 400 <= resp.status_code < 500
-    assert "error" in resp.json()
+    assert 400 <= resp.status_code < 500, resp.text
+    assert "nested" in resp.json()["error"]
 
 
 async def test_body_over_64_kib_is_413(gw: Gateway) -> None:
@@ -181,11 +174,32 @@ async def test_json_content_type_with_charset_is_accepted(gw: Gateway) -> None:
     assert resp.status_code == 202
 
 
-async def test_no_robot_announced_is_503_with_advice(gw: Gateway) -> None:
+@pytest.fixture
+def short_robot_wait(gw: Gateway) -> None:
+    """The gateway waits ROBOT_INFO_WAIT_S (3 s) for a first announcement; 0.2 s here."""
+    gw.state.robot_wait_s = 0.2
+
+
+async def test_no_robot_announced_is_a_readable_4xx(gw: Gateway, probe: Probe, short_robot_wait: None) -> None:
     gw.state.robots.clear()
     resp = await gw.client.post("/tasks", json={"instruction": "pick"})
-    assert resp.status_code == 503
-    assert "retry" in resp.json()["error"]
+    assert 400 <= resp.status_code < 500
+    error = resp.json()["error"]
+    assert ROBOT in error and "not connected" in error
+    assert not probe.of(TaskRequest)
+
+
+async def test_a_robot_announcing_itself_during_the_wait_is_used(gw: Gateway, short_robot_wait: None) -> None:
+    info = gw.state.robots.pop(ROBOT)
+
+    async def announce() -> None:
+        await asyncio.sleep(0.05)
+        gw.state.announce(info)
+
+    announcer = asyncio.create_task(announce())
+    resp = await gw.client.post("/tasks", json={"instruction": "pick"})
+    await announcer
+    assert resp.status_code == 202, resp.text
 
 
 async def test_unknown_task_is_404(gw: Gateway) -> None:
@@ -316,16 +330,15 @@ async def test_events_of_unknown_tasks_are_ignored(gw: Gateway) -> None:
     assert gw.state.book.get("other") is None
 
 
-@pytest.mark.xfail(
-    reason="BUG: TaskBook.on_result stores the result but leaves the status non-terminal; "
-    "if the final status event is lost or late, GET says running and the SSE stream never ends",
-    strict=True,
-)
 async def test_result_alone_makes_the_status_terminal(gw: Gateway) -> None:
     task_id = await submit(gw)
     await gw.state.book.on_event(TaskEvent(task_id=task_id, kind="status", status="running"))
     await gw.state.book.on_result(_result(task_id, "succeeded"))
-    assert gw.state.book.get(task_id).status == "succeeded"  # type: ignore[union-attr]
+    rec = gw.state.book.get(task_id)
+    assert rec is not None and rec.status == "succeeded" and "succeeded_at" in rec.timings
+    async with asyncio.timeout(2):  # the stream ends on the result, without the late status event
+        events = parse_sse((await gw.client.get(f"/tasks/{task_id}/events")).text)
+    assert events[-1]["event"] == "result"
 
 
 # ---------------------------------------------------------------- SSE

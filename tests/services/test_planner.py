@@ -36,7 +36,10 @@ from shared.program import extract_program_text, parse_program
 from tests.services.util import OBJECTS, ROBOT, SKILLS, Probe
 
 IMAGE_B64 = "/9j/4AAQSkZJRgABAQ" * 10
-GOOD = '```python\ndef main():\n    locate("red_block")\n    move_above("red_block")\n    grasp("red_block")\n    lift()\n```'
+GOOD = (
+    '```python\ndef main():\n    locate("red_block")\n    move_above("red_block")\n'
+    '    grasp("red_block")\n    lift()\n```'
+)
 BAD = "```python\ndef main(:\n    locate('red_block')\n```"
 
 
@@ -443,11 +446,6 @@ async def test_openai_backend_drives_the_planner(
         ("null content", ["not a chat completion", "not a string"]),
         ("array", ["not a chat completion"]),
         ("slow", ["unreachable", "Timeout"]),
-        pytest.param(
-            "usage not a dict",
-            ["not a chat completion"],
-            marks=pytest.mark.xfail(reason="BUG: a non-object 'usage' raises AttributeError", strict=True),
-        ),
     ],
 )
 async def test_openai_backend_errors_are_vlm_errors(
@@ -458,6 +456,15 @@ async def test_openai_backend_errors_are_vlm_errors(
         await shared_backend.complete(build_messages("pick", SKILLS, None, None), CTX)
     for word in words:
         assert word in str(info.value), str(info.value)
+
+
+@module_loop
+async def test_openai_backend_ignores_a_usage_that_is_not_an_object(
+    openai: FakeOpenAI, shared_backend: OpenAIChatBackend
+) -> None:
+    openai.mode = "usage not a dict"  # used to raise AttributeError out of complete()
+    answer = await shared_backend.complete(build_messages("pick", SKILLS, None, None), CTX)
+    assert answer.text == GOOD and answer.usage == {}
 
 
 @module_loop

@@ -147,11 +147,6 @@ def test_an_injected_gap_is_found(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("cut", ["copied after flush", "truncated mid-chunk"])
-@pytest.mark.xfail(
-    reason="BUG: read_recording's fallback uses NonSeekingReader.iter_messages() with its default "
-    "log_time_order=True, which sorts (so reads everything) first: the EndOfFile at the cut loses every message",
-    strict=True,
-)
 def test_a_file_cut_short_is_read_up_to_the_cut(tmp_path: Path, cut: str) -> None:
     path = tmp_path / "live.mcap"
     cut_path = tmp_path / "cut.mcap"
