@@ -74,7 +74,8 @@ def main() -> None:
         times = sorted(m.log_time for m in msgs)
         span = (times[-1] - times[0]) / 1e9 if len(times) > 1 else float("nan")
         print(f"published {args.messages} messages in {pub_s:.2f} s ({args.messages / pub_s:,.0f} msg/s)")
-        print(f"recorded {len(msgs)} of them, {sum(len(g) for g in gaps.values())} sequence gaps")
+        lost = args.messages - len(msgs)
+        print(f"recorded {len(msgs)} of them ({lost} lost), {sum(len(g) for g in gaps.values())} sequence gaps")
         print(
             f"recorder kept {len(msgs) / span:,.0f} msg/s over {span:.2f} s of arrivals "
             f"(total with shutdown {total_s:.2f} s)"

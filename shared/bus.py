@@ -8,6 +8,7 @@ queue drained by one task, so a handler sees samples in arrival order.
 from __future__ import annotations
 
 import asyncio
+import collections
 import contextlib
 import inspect
 import itertools
@@ -85,22 +86,55 @@ class BusStats:
 
 
 class Subscription:
-    """A handler fed in order from a queue; cancelled on close."""
+    """A handler fed in arrival order from an inbox, drained by one task; cancelled on close.
+
+    Zenoh's callback thread appends to the inbox and wakes the loop once per batch, not once per sample:
+    a wake-up through the loop's self-pipe costs more than handling a small sample.
+    """
 
     def __init__(self, bus: Bus, key_expr: str, handler: Handler) -> None:
         self.key_expr = key_expr
         self._bus = bus
         self._handler = handler
-        self._queue: asyncio.Queue[Envelope] = asyncio.Queue()
-        self._task = asyncio.get_running_loop().create_task(self._drain(), name=f"sub:{key_expr}")
+        self._loop = asyncio.get_running_loop()
+        self._inbox: collections.deque[Envelope] = collections.deque()
+        self._wake = asyncio.Event()
+        self._wake_scheduled = False  # written by the callback thread, cleared on the loop
+        self._idle = asyncio.Event()
+        self._idle.set()
+        self._task = self._loop.create_task(self._drain(), name=f"sub:{key_expr}")
         self.native: Any = None
 
     def feed(self, env: Envelope) -> None:
-        self._queue.put_nowait(env)
+        """Hand a sample over, from the event loop's thread."""
+        self._inbox.append(env)
+        self._idle.clear()
+        self._wake.set()
+
+    def feed_threadsafe(self, env: Envelope) -> None:
+        """Hand a sample over from any thread; never blocks, never calls Zenoh."""
+        self._inbox.append(env)
+        if not self._wake_scheduled:
+            self._wake_scheduled = True
+            self._loop.call_soon_threadsafe(self._on_wake)
+
+    def _on_wake(self) -> None:
+        self._wake_scheduled = False
+        self._idle.clear()
+        self._wake.set()
+
+    async def idle(self) -> None:
+        """Wait until every sample received so far has been handled."""
+        await self._idle.wait()
 
     async def _drain(self) -> None:
         while True:
-            env = await self._queue.get()
+            if not self._inbox:
+                self._idle.set()
+                self._wake.clear()
+                await self._wake.wait()
+                continue
+            env = self._inbox.popleft()
             self._bus.stats.received += 1
             try:
                 result = self._handler(env)
@@ -314,8 +348,6 @@ class ZenohBus(Bus):
         pub.put(payload, attachment=meta.to_bytes())
 
     def _declare_subscriber(self, sub: Subscription) -> None:
-        loop = self._loop
-
         def on_sample(sample: Any) -> None:
             att = sample.attachment
             env = Envelope(
@@ -323,7 +355,7 @@ class ZenohBus(Bus):
                 payload=sample.payload.to_bytes(),
                 meta=Meta.from_bytes(att.to_bytes() if att is not None else None),
             )
-            loop.call_soon_threadsafe(sub.feed, env)
+            sub.feed_threadsafe(env)
 
         sub.native = self._session.declare_subscriber(sub.key_expr, on_sample)
         self._entities.append(sub.native)

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
+import time
 
 from services.recorder.core import McapRecorder, new_recording_path
 from shared import keys
@@ -13,6 +15,9 @@ from shared.settings import Settings
 
 log = logging.getLogger("fb.recorder")
 
+QUIET_S = 0.2  # on shutdown, the recorder stops once nothing has arrived for this long...
+SETTLE_MAX_S = 5.0  # ...or after this long at most
+
 
 class RecorderService:
     def __init__(self, bus: Bus, settings: Settings) -> None:
@@ -20,15 +25,25 @@ class RecorderService:
         self.settings = settings
         self.recorder = McapRecorder(new_recording_path(settings.record_dir))
         self._flusher: asyncio.Task[None] | None = None
+        self._last_sample = time.monotonic()
 
     async def start(self) -> None:
-        self.bus.subscribe(keys.ALL, self.on_sample)
+        self._sub = self.bus.subscribe(keys.ALL, self.on_sample)
         self._flusher = asyncio.create_task(self._flush_loop())
         log.info("recording to %s", self.recorder.path)
 
     def on_sample(self, env: Envelope) -> None:
-        if not self.recorder.finished:  # samples still queued when shutdown began
+        self._last_sample = time.monotonic()
+        if not self.recorder.finished:
             self.recorder.write(env)
+
+    async def _settle(self) -> None:
+        """Keep recording what is still in flight: until the bus is quiet for QUIET_S (at most SETTLE_MAX_S)."""
+        deadline = time.monotonic() + SETTLE_MAX_S
+        while time.monotonic() < deadline and time.monotonic() - self._last_sample < QUIET_S:
+            await asyncio.sleep(QUIET_S / 4)
+        with contextlib.suppress(TimeoutError):
+            await asyncio.wait_for(self._sub.idle(), max(0.1, deadline - time.monotonic()))
 
     async def _flush_loop(self) -> None:
         while True:
@@ -38,6 +53,7 @@ class RecorderService:
     async def stop(self) -> None:
         if self._flusher is not None:
             self._flusher.cancel()
+        await self._settle()
         self.recorder.finish()
         log.info(
             "finished %s: %d messages on %d channels",

@@ -18,3 +18,10 @@ def bs() -> Iterator[SimBrainstem]:
     b = SimBrainstem()
     yield b
     b.close()
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Every test in this folder needs MuJoCo: mark it `sim` so the Makefile's ladder can select it."""
+    for item in items:
+        if "tests/sim/" in str(item.fspath).replace(os.sep, "/"):
+            item.add_marker(pytest.mark.sim)
