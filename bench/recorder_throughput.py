@@ -17,10 +17,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from services.recorder.core import read_recording, sequence_gaps
 from shared import keys
 from shared.bus import ZenohBus
 from shared.messages import Heartbeat
+from shared.recording import read_recording, sequence_gaps
 
 REPO = Path(__file__).resolve().parent.parent
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import httpx
 
-from services.recorder.core import summarize
+from shared.recording import summarize
 from tests.e2e.cluster import Cluster
 
 

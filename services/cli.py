@@ -8,10 +8,10 @@ import json
 import sys
 from pathlib import Path
 
-from services.recorder.core import summarize
 from services.recorder.replay import replay
 from shared.bus import ZenohBus
 from shared.errors import FrankenBotError
+from shared.recording import summarize
 from shared.settings import load_settings
 
 

@@ -375,6 +375,7 @@ class VLMResponse(Message):
     error: str = ""
     latency_s: float = 0.0
     usage: dict[str, int] = Field(default_factory=dict)
+    attempts: int = Field(default=1, description="HTTP attempts behind this call, retries included")
 
 
 # ---------------------------------------------------------------- hippocampus, anomaly expert

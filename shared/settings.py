@@ -34,7 +34,10 @@ class Settings(BaseSettings):
     vlm_base_url: str | None = Field(None, description="OpenAI-compatible endpoint; unset: the offline planner")
     vlm_model: str = "gpt-4o"
     vlm_api_key: str | None = None
+    vlm: str | None = Field(None, description="replay:FILE answers from the VLM responses recorded in an MCAP")
     vlm_timeout_s: float = Field(60.0, gt=0)
+    vlm_retries: int = Field(2, ge=0, le=10, description="retries after 429 / 5xx / timeouts")
+    vlm_backoff_s: float = Field(0.5, ge=0, description="first retry's delay; doubles each time")
     vlm_max_tokens: int = Field(1024, ge=16)
     query_timeout_s: float = Field(10.0, gt=0)
     task_timeout_s: float = Field(300.0, gt=0)
@@ -67,6 +70,15 @@ class Settings(BaseSettings):
         if v.upper() not in ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL"):
             raise ValueError("must be one of DEBUG, INFO, WARNING, ERROR, CRITICAL")
         return v.upper()
+
+    @field_validator("vlm")
+    @classmethod
+    def _vlm_backend(cls, v: str | None) -> str | None:
+        if v is None or not v.strip():
+            return None
+        if not v.startswith("replay:") or not v.removeprefix("replay:").strip():
+            raise ValueError("must be replay:FILE (a recording whose VLM answers to replay), or unset")
+        return v
 
     @field_validator("zenoh_connect", "zenoh_listen")
     @classmethod

@@ -59,22 +59,41 @@ _PAD = 'condim="4" friction="1.8 0.02 0.001" solref="0.01 1" solimp="0.95 0.99 0
 
 @dataclass(frozen=True)
 class ObjectSpec:
-    """A graspable free body in a scene (only boxes for now)."""
+    """A graspable free body: a box, a cylinder (upright, axis z) or a composite of box parts.
+
+    half_size is the half extent of the body's bounding box, whose centre is the body origin;
+    perception and the place skills rely on it. parts, if given, lists (type, size, pos) geoms
+    (MJCF sizes, positions relative to the body origin) instead of the single box/cylinder.
+    """
 
     name: str
     colour: str
     rgba: tuple[float, float, float, float]
     half_size: tuple[float, float, float] = (0.02, 0.02, 0.02)
     mass: float = 0.05
+    shape: str = "box"  # "box" | "cylinder" | "composite"
+    kind: str = "block"
+    parts: tuple[tuple[str, tuple[float, ...], tuple[float, float, float]], ...] = ()
+    locate: str = "centre"  # perception reports the body centre (top face minus half height)
+    graspable: bool = True
 
     def to_dict(self) -> dict:
         return {
             "name": self.name,
             "colour": self.colour,
-            "shape": "box",
+            "kind": self.kind,
+            "shape": self.shape,
             "size": [2 * h for h in self.half_size],
             "mass": self.mass,
+            "graspable": True,
         }
+
+    def geoms(self) -> list[tuple[str, tuple[float, ...], tuple[float, float, float]]]:
+        if self.parts:
+            return list(self.parts)
+        if self.shape == "cylinder":
+            return [("cylinder", (self.half_size[0], self.half_size[2]), (0.0, 0.0, 0.0))]
+        return [("box", self.half_size, (0.0, 0.0, 0.0))]
 
 
 def _arm_xml() -> str:
@@ -162,23 +181,54 @@ def _gripper_xml() -> str:
 
 
 def _object_xml(obj: ObjectSpec) -> str:
-    hx, hy, hz = obj.half_size
     r, g, b, a = obj.rgba
+    # The first geom is "<name>_geom", further parts "<name>_geom<i>"; mass is split by volume.
+    geoms = []
+    parts = obj.geoms()
+    for i, (typ, size, pos) in enumerate(parts):
+        gname = f"{obj.name}_geom" + (str(i) if i else "")
+        sz = " ".join(f"{v:g}" for v in size)
+        ps = " ".join(f"{v:g}" for v in pos)
+        geoms.append(
+            f'<geom name="{gname}" type="{typ}" size="{sz}" pos="{ps}" rgba="{r} {g} {b} {a}" '
+            f'friction="1.0 0.01 0.001" density="{_density(obj)}" {_OBJ_COLLIDE}/>'
+        )
     # Free joints must sit on top-level bodies (field notes), so every object is a worldbody child.
     return f"""
-    <body name="{obj.name}" pos="0 0 {TABLE_Z + hz}">
+    <body name="{obj.name}" pos="0 0 {TABLE_Z + obj.half_size[2]}">
       <freejoint name="{obj.name}_joint"/>
-      <geom name="{obj.name}_geom" type="box" size="{hx} {hy} {hz}" mass="{obj.mass}"
-            rgba="{r} {g} {b} {a}" friction="1.0 0.01 0.001" {_OBJ_COLLIDE}/>
+      {"".join(geoms)}
     </body>"""
+
+
+def _volume(typ: str, size: tuple[float, ...]) -> float:
+    if typ == "box":
+        return 8 * size[0] * size[1] * size[2]
+    if typ == "cylinder":
+        return math.pi * size[0] ** 2 * 2 * size[1]
+    if typ == "sphere":
+        return 4 / 3 * math.pi * size[0] ** 3
+    if typ == "capsule":
+        return math.pi * size[0] ** 2 * (2 * size[1] + 4 / 3 * size[0])
+    raise ValueError(typ)
+
+
+def _density(obj: ObjectSpec) -> float:
+    return obj.mass / sum(_volume(t, s) for t, s, _ in obj.geoms())
 
 
 def weld_name(obj_name: str) -> str:
     return f"weld_{obj_name}"
 
 
-def build_mjcf(objects: tuple[ObjectSpec, ...] = (), width: int = 320, height: int = 240) -> str:
-    """Whole-world MJCF: table, arm, gripper, camera and the given objects."""
+def build_mjcf(objects: tuple = (), width: int = 320, height: int = 240) -> str:
+    """Whole-world MJCF: table, arm, gripper, camera and the given objects and fixtures.
+
+    objects may mix ObjectSpec (free, graspable, welded at grasp) and fixtures (sim.fixtures:
+    bodies fixed to the table, possibly with a sliding part), which bring their own XML.
+    """
+    fixtures = [o for o in objects if not isinstance(o, ObjectSpec)]
+    objects = tuple(o for o in objects if isinstance(o, ObjectSpec))
     # One inactive weld per object: switched on at grasp with the measured relative pose written
     # into eq_data. The field notes measured ~3 mm of creep in a 5 s transport with friction alone;
     # the weld removes it, and switching it off releases cleanly (also the lever for drop injection).
@@ -188,7 +238,8 @@ def build_mjcf(objects: tuple[ObjectSpec, ...] = (), width: int = 320, height: i
         f'\n    <weld name="{weld_name(o.name)}" body1="{GRIPPER_BODY}" body2="{o.name}" active="false" {_WELD}/>'
         for o in objects
     )
-    objs = "".join(_object_xml(o) for o in objects)
+    objs = "".join(_object_xml(o) for o in objects) + "".join(f.xml() for f in fixtures)
+    excludes = "".join(f.contact_xml() for f in fixtures)
     big = 'kp="3500" forcerange="-150 150"'
     small = 'kp="3000" forcerange="-28 28"'
     return f"""<mujoco model="frankenbot_ur5e">
@@ -219,7 +270,7 @@ def build_mjcf(objects: tuple[ObjectSpec, ...] = (), width: int = 320, height: i
   </worldbody>
   <contact>
     <exclude body1="left_finger" body2="right_finger"/>
-    <exclude body1="table" body2="base"/>
+    <exclude body1="table" body2="base"/>{excludes}
   </contact>
   <equality>
     <!-- One actuator drives both fingers: the right finger mirrors the left. -->

@@ -19,13 +19,7 @@ log = logging.getLogger("fb.planner")
 class PlannerService:
     def __init__(self, bus: Bus, settings: Settings) -> None:
         self.bus = bus
-        self.backend = make_backend(
-            settings.vlm_base_url,
-            settings.vlm_model,
-            settings.vlm_api_key,
-            settings.vlm_timeout_s,
-            settings.vlm_max_tokens,
-        )
+        self.backend = make_backend(settings)
         self.planner = Planner(bus, self.backend, settings.query_timeout_s)
         self._tasks: set[asyncio.Task[None]] = set()
 

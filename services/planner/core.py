@@ -94,7 +94,14 @@ class Planner:
                 )
             await self.bus.publish(
                 keys.vlm_response(req.task_id),
-                VLMResponse(**base, ok=True, text=answer.text, latency_s=answer.latency_s, usage=answer.usage),
+                VLMResponse(
+                    **base,
+                    ok=True,
+                    text=answer.text,
+                    latency_s=answer.latency_s,
+                    usage=answer.usage,
+                    attempts=answer.attempts,
+                ),
             )
             text = extract_program_text(answer.text)
             try:

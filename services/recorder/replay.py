@@ -6,9 +6,9 @@ import asyncio
 import time
 from pathlib import Path
 
-from services.recorder.core import Recorded, read_recording
 from shared.bus import Bus
 from shared.bus_memory import key_matches
+from shared.recording import Recorded, read_recording
 
 
 def select(messages: list[Recorded], topics: list[str] | None) -> list[Recorded]:

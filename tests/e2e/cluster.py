@@ -20,7 +20,9 @@ SERVICES = ("gateway", "planner", "executor", "anomaly-expert", "memory", "robot
 class Cluster:
     """The Procfile's processes (all, or the ones named) on free ports, with their own data and record dirs."""
 
-    def __init__(self, tmp: Path, processes: tuple[str, ...] = (), realtime: bool = False) -> None:
+    def __init__(
+        self, tmp: Path, processes: tuple[str, ...] = (), realtime: bool = False, env: dict[str, str] | None = None
+    ) -> None:
         self.tmp = tmp
         self.processes = processes
         self.router_port = free_port()
@@ -40,6 +42,7 @@ class Cluster:
             "FB_SIM_REALTIME": "1" if realtime else "0",
             "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
             "PYTHONUNBUFFERED": "1",
+            **(env or {}),
         }
         self.proc: subprocess.Popen[bytes] | None = None
 

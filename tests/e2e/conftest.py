@@ -7,7 +7,7 @@ from typing import Any
 import httpx
 import pytest
 
-from services.recorder.core import read_recording
+from shared.recording import read_recording
 from tests.e2e.cluster import Cluster
 
 TASK = {"instruction": "pick up the red block", "scene": {"name": "block_picking", "seed": 1}}

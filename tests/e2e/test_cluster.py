@@ -9,7 +9,7 @@ from typing import Any
 
 import pytest
 
-from services.recorder.core import Recorded, sequence_gaps, summarize
+from shared.recording import Recorded, sequence_gaps, summarize
 from tests.e2e.cluster import SERVICES
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(300)]

@@ -6,13 +6,16 @@ import asyncio
 from pathlib import Path
 from typing import Any
 
+import httpx
 import pytest
 
 from services.recorder.replay import replay
 from shared import keys
 from shared.bus import Envelope, ZenohBus
 from shared.messages import TaskEvent, TaskResult
+from shared.recording import read_recording
 from tests.e2e.cluster import Cluster
+from tests.e2e.conftest import TASK
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(240)]
 
@@ -64,3 +67,20 @@ async def test_replayed_episode_drives_the_executor_with_the_recorded_program(
     assert result.program == recorded_program
     assert result.status == "succeeded", (result, cluster.log())
     assert result.vlm_calls == 1  # the recorded episode's count, not a new call
+
+
+def test_the_recorded_vlm_answers_replan_the_same_task(episode: dict[str, Any], tmp_path: Path) -> None:
+    """FB_VLM=replay:FILE: the whole cluster, its cortex answering from the recording instead of a VLM."""
+    cluster = Cluster(tmp_path, env={"FB_VLM": f"replay:{episode['mcap']}"}).start()
+    try:
+        cluster.wait_healthy()
+        accepted = httpx.post(f"{cluster.url}/tasks", json=TASK, timeout=5)
+        record = cluster.wait_task(accepted.json()["id"])
+    finally:
+        cluster.stop()
+    assert record["status"] == "succeeded", (record, cluster.log())
+    assert record["program"] == episode["record"]["program"]
+    assert record["vlm_calls"] == 1
+    messages = list(read_recording(cluster.recordings()[0]))
+    [response] = [m.json() for m in messages if m.topic.startswith("fb/vlm/") and m.topic.endswith("/response")]
+    assert response["backend"] == "replay" and response["ok"]

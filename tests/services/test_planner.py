@@ -10,17 +10,27 @@ import time
 from collections.abc import AsyncIterator, Iterator
 from dataclasses import dataclass, field
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
 from typing import Any
 
 import pytest
 import pytest_asyncio
 
-from services.planner.backends import OfflinePlanner, OpenAIChatBackend, PlanContext, VLMAnswer, make_backend
+from services.planner.backends import (
+    OfflinePlanner,
+    OpenAIChatBackend,
+    PlanContext,
+    ReplayBackend,
+    VLMAnswer,
+    make_backend,
+)
 from services.planner.core import Planner
 from services.planner.prompt import build_messages, without_image
+from services.recorder.core import McapRecorder
 from shared import keys
+from shared.bus import Envelope, Meta
 from shared.bus_memory import MemoryBus, MemoryHub
-from shared.errors import PlannerRefused, VLMError
+from shared.errors import ConfigError, PlannerRefused, VLMError
 from shared.messages import (
     ContextRequest,
     MemoryContext,
@@ -33,6 +43,7 @@ from shared.messages import (
     VLMResponse,
 )
 from shared.program import extract_program_text, parse_program
+from shared.settings import Settings
 from tests.services.util import OBJECTS, ROBOT, SKILLS, Probe
 
 IMAGE_B64 = "/9j/4AAQSkZJRgABAQ" * 10
@@ -88,10 +99,71 @@ async def test_offline_planner_refuses_an_object_not_in_the_scene() -> None:
 
 
 async def test_make_backend_picks_offline_without_a_url() -> None:
-    assert isinstance(make_backend(None, "m", None, 1.0, 64), OfflinePlanner)
-    backend = make_backend("http://127.0.0.1:1/v1", "m", None, 1.0, 64)
-    assert isinstance(backend, OpenAIChatBackend)
+    assert isinstance(make_backend(Settings()), OfflinePlanner)
+    backend = make_backend(Settings(vlm_base_url="http://127.0.0.1:1/v1", vlm_retries=0))
+    assert isinstance(backend, OpenAIChatBackend) and backend.retries == 0
     await backend.aclose()
+
+
+# ---------------------------------------------------------------- replay backend
+def _record_vlm_calls(path: Path, calls: list[tuple[str, int, str, bool]]) -> None:
+    """An MCAP with (task, call index, answer, ok) VLM request/response pairs, as the recorder writes them."""
+    rec = McapRecorder(path)
+    seq = 0
+    for task, index, answer, ok in calls:
+        instruction = f"pick up the {task.split('-')[0]} block"
+        req = VLMRequest(
+            task_id=task,
+            call_index=index,
+            backend="openai",
+            model="m",
+            messages=without_image(build_messages(instruction, SKILLS, None, None)),
+        )
+        resp = VLMResponse(
+            task_id=task,
+            call_index=index,
+            backend="openai",
+            model="m",
+            ok=ok,
+            text=answer if ok else "",
+            error="" if ok else answer,
+        )
+        for key, msg in ((keys.vlm_request(task), req), (keys.vlm_response(task), resp)):
+            rec.write(
+                Envelope(key=key, payload=msg.to_bytes(), meta=Meta("planner/1", seq, time.time_ns(), msg.schema_id()))
+            )
+            seq += 1
+    rec.finish()
+
+
+async def test_replay_backend_answers_from_the_recording(tmp_path: Path) -> None:
+    path = tmp_path / "episode.mcap"
+    _record_vlm_calls(path, [("red-1", 1, "BAD", True), ("red-1", 2, GOOD, True), ("green-1", 1, "GREEN", True)])
+    backend = make_backend(Settings(vlm=f"replay:{path}"))
+    assert isinstance(backend, ReplayBackend) and backend.recorded == 3
+    red = PlanContext(instruction="pick up the red block", objects=OBJECTS)
+    first = build_messages(red.instruction, SKILLS, None, None)
+    assert (await backend.complete(first, red)).text == "BAD"
+    repair = build_messages(red.instruction, SKILLS, None, None, repair=("BAD", "line 1: no"))
+    assert (await backend.complete(repair, red)).text == GOOD
+    green = PlanContext(instruction="pick up the green block", objects=OBJECTS)
+    assert (await backend.complete(build_messages(green.instruction, SKILLS, None, None), green)).text == "GREEN"
+    with pytest.raises(VLMError, match="no VLM answer"):
+        await backend.complete(first, red)  # each recorded answer is used once
+
+
+async def test_replay_backend_replays_a_recorded_failure(tmp_path: Path) -> None:
+    path = tmp_path / "episode.mcap"
+    _record_vlm_calls(path, [("red-1", 1, "VLM endpoint answered HTTP 500", False)])
+    backend = ReplayBackend(path)
+    ctx = PlanContext(instruction="pick up the red block", objects=OBJECTS)
+    with pytest.raises(VLMError, match=r"\(recorded\) VLM endpoint answered HTTP 500"):
+        await backend.complete(build_messages(ctx.instruction, SKILLS, None, None), ctx)
+
+
+def test_replay_backend_needs_an_existing_file(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="no such recording"):
+        ReplayBackend(tmp_path / "missing.mcap")
 
 
 # ---------------------------------------------------------------- Planner over the bus
@@ -304,6 +376,7 @@ class FakeOpenAI:
 
     def __init__(self) -> None:
         self.mode = "ok"
+        self.script: list[str] = []  # modes for the next requests, one each, before `mode` applies again
         self.requests: list[dict[str, Any]] = []
         fake = self
 
@@ -320,6 +393,8 @@ class FakeOpenAI:
                     self.send_response(status)
                     self.send_header("content-type", "application/json")
                     self.send_header("content-length", str(len(payload)))
+                    if status == 429:
+                        self.send_header("retry-after", "0.05")
                     self.end_headers()
                     self.wfile.write(payload)
                 except OSError:  # the client gave up (slow mode)
@@ -346,7 +421,9 @@ class FakeOpenAI:
         }
         if path != "/v1/chat/completions":
             return 404, b'{"error": "no such route"}'
-        mode = self.mode
+        mode = self.script.pop(0) if self.script else self.mode
+        if mode == "400":
+            return 400, b'{"error": {"message": "bad request: unknown field"}}'
         if mode == "ok":
             return 200, json.dumps(completion).encode()
         if mode == "500":
@@ -389,8 +466,12 @@ def openai(fake_openai: FakeOpenAI) -> FakeOpenAI:
     return fake_openai
 
 
-def _backend(server: FakeOpenAI, api_key: str | None = "sk-test", timeout_s: float = 5.0) -> OpenAIChatBackend:
-    return OpenAIChatBackend(server.base_url, "gpt-test", api_key, timeout_s=timeout_s, max_tokens=256)
+def _backend(
+    server: FakeOpenAI, api_key: str | None = "sk-test", timeout_s: float = 5.0, retries: int = 0
+) -> OpenAIChatBackend:
+    return OpenAIChatBackend(
+        server.base_url, "gpt-test", api_key, timeout_s=timeout_s, max_tokens=256, retries=retries, backoff_s=0.01
+    )
 
 
 CTX = PlanContext(instruction="pick up the red block", objects=OBJECTS)
@@ -456,6 +537,45 @@ async def test_openai_backend_errors_are_vlm_errors(
         await shared_backend.complete(build_messages("pick", SKILLS, None, None), CTX)
     for word in words:
         assert word in str(info.value), str(info.value)
+
+
+@module_loop
+@pytest.mark.parametrize("failures", [["429"], ["500", "500"], ["slow"], ["429", "slow"]])
+async def test_openai_backend_retries_rate_limits_server_errors_and_timeouts(
+    openai: FakeOpenAI, failures: list[str]
+) -> None:
+    backend = _backend(openai, timeout_s=0.3, retries=2)
+    openai.script = [*failures, "ok"]
+    try:
+        answer = await backend.complete(build_messages("pick", SKILLS, None, None), CTX)
+    finally:
+        await backend.aclose()
+    assert answer.text == GOOD
+    assert answer.attempts == len(failures) + 1 == len(openai.requests)
+
+
+@module_loop
+async def test_openai_backend_gives_up_after_its_retries(openai: FakeOpenAI) -> None:
+    backend = _backend(openai, timeout_s=0.3, retries=2)
+    openai.script = ["500", "429", "500"]
+    try:
+        with pytest.raises(VLMError, match=r"HTTP 500.*after 3 attempts"):
+            await backend.complete(build_messages("pick", SKILLS, None, None), CTX)
+    finally:
+        await backend.aclose()
+    assert len(openai.requests) == 3
+
+
+@module_loop
+async def test_openai_backend_does_not_retry_a_client_error(openai: FakeOpenAI) -> None:
+    backend = _backend(openai, timeout_s=0.3, retries=2)
+    openai.script = ["400"]
+    try:
+        with pytest.raises(VLMError, match="HTTP 400"):
+            await backend.complete(build_messages("pick", SKILLS, None, None), CTX)
+    finally:
+        await backend.aclose()
+    assert len(openai.requests) == 1
 
 
 @module_loop

@@ -11,12 +11,13 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from services.recorder.core import McapRecorder, read_recording, sequence_gaps, summarize
+from services.recorder.core import McapRecorder
 from services.recorder.replay import replay, select
 from shared import keys
 from shared.bus import Envelope, Meta
 from shared.bus_memory import MemoryBus, MemoryHub
 from shared.messages import Heartbeat, Message, TaskEvent, TaskRequest, message_type
+from shared.recording import read_recording, sequence_gaps, summarize
 from tests.services.util import Probe
 
 T0 = 1_700_000_000_000_000_000
