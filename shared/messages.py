@@ -324,6 +324,11 @@ class PlanRequest(Message):
     scene: str | None = None
     skills: list[SkillSpec] = Field(default_factory=list)
     objects: list[str] = Field(default_factory=list)
+    attempt: int = Field(default=1, ge=1, description="1: the task's plan; 2 and up: a replan (MAH tier 3)")
+    previous_program: str = Field(default="", description="the program that ran into the anomaly (replans)")
+    anomaly: str = Field(default="", description="what the local tiers could not handle (replans)")
+    history: list[str] = Field(default_factory=list, description="the nodes executed so far, in order (replans)")
+    calls_before: int = Field(default=0, ge=0, description="VLM calls this task has made already")
 
 
 class ProgramMessage(Message):

@@ -12,7 +12,7 @@ from typing import Any, Protocol
 import httpx
 
 from shared.errors import ConfigError, PlannerRefused, VLMError
-from shared.messages import VLMRequest, VLMResponse
+from shared.messages import Observation, VLMRequest, VLMResponse
 from shared.recording import read_recording
 from shared.settings import Settings
 
@@ -23,6 +23,9 @@ class PlanContext:
 
     instruction: str
     objects: list[str]
+    call_index: int = 1  # this call's number within the task, replans and repairs included
+    observation: Observation | None = None
+    anomaly: str = ""  # set on a replan: what the local tiers could not handle
 
 
 @dataclass(frozen=True)
@@ -189,7 +192,7 @@ class ReplayBackend:
     """Answers from the VLM responses recorded in an MCAP, so a recorded episode re-runs deterministically.
 
     A call is matched to a recorded one by its instruction and its call index within the task (1 for the
-    first call, 2 for the repair); recorded answers for the same key are used in recorded order.
+    first call, then repairs and replans); recorded answers for the same key are used in recorded order.
     """
 
     name = "replay"
@@ -213,10 +216,9 @@ class ReplayBackend:
         self.recorded = sum(len(v) for v in self._answers.values())
 
     async def complete(self, messages: list[dict[str, Any]], ctx: PlanContext) -> VLMAnswer:
-        call_index = 1 + sum(1 for m in messages if m.get("role") == "assistant")
-        queue = self._answers.get((ctx.instruction, call_index))
+        queue = self._answers.get((ctx.instruction, ctx.call_index))
         if not queue:
-            raise VLMError(f"the recording has no VLM answer to {ctx.instruction!r} (call {call_index})")
+            raise VLMError(f"the recording has no VLM answer to {ctx.instruction!r} (call {ctx.call_index})")
         r = queue.pop(0)
         if not r["ok"]:
             raise VLMError(f"(recorded) {r['error']}")

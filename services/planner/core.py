@@ -6,7 +6,7 @@ import logging
 import time
 
 from services.planner.backends import PlanContext, VLMBackend
-from services.planner.prompt import build_messages, without_image
+from services.planner.prompt import Replan, build_messages, without_image
 from shared import keys
 from shared.bus import Bus
 from shared.errors import BusError, ProgramParseError, VLMError
@@ -67,16 +67,23 @@ class Planner:
         memory = await self._memory(req)
         observation = await self._observe(req)
         skills = program_skills(req.skills)
-        ctx = PlanContext(instruction=req.instruction, objects=req.objects)
+        replan = Replan(req.previous_program, req.anomaly, req.history) if req.attempt > 1 else None
         repair: tuple[str, str] | None = None
         calls = 0
         error = ""
         while calls < MAX_CALLS_PER_PLAN:
-            messages = build_messages(req.instruction, skills, observation, memory, repair)
+            messages = build_messages(req.instruction, skills, observation, memory, repair, replan)
             calls += 1
+            ctx = PlanContext(
+                instruction=req.instruction,
+                objects=req.objects,
+                call_index=req.calls_before + calls,
+                observation=observation,
+                anomaly=req.anomaly if replan else "",
+            )
             base = {
                 "task_id": req.task_id,
-                "call_index": calls,
+                "call_index": ctx.call_index,
                 "backend": self.backend.name,
                 "model": self.backend.model,
             }

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from typing import Any
 
 from shared.messages import MemoryContext, Observation, SkillSpec
@@ -20,17 +21,28 @@ def describe_skill(spec: SkillSpec) -> str:
     return f"- {spec.name}({params}): {spec.description}"
 
 
+@dataclass(frozen=True)
+class Replan:
+    """What a tier-3 replan tells the VLM: the program that ran, what went wrong, what was done."""
+
+    previous_program: str
+    anomaly: str
+    history: list[str]
+
+
 def build_messages(
     instruction: str,
     skills: list[SkillSpec],
     observation: Observation | None,
     memory: MemoryContext | None,
     repair: tuple[str, str] | None = None,
+    replan: Replan | None = None,
 ) -> list[dict[str, Any]]:
     """OpenAI chat-completions messages; the camera image goes as an image content part.
 
     Args:
         repair: (previous answer, parse error) when asking the VLM to fix its program.
+        replan: set when the local anomaly tiers gave up and the program must be rewritten for the scene now.
     """
     lines = ["Skills:", *(describe_skill(s) for s in skills)]
     if observation is not None:
@@ -40,6 +52,17 @@ def build_messages(
         lines += ["", "Memory: similar tasks done before (instruction, outcome, program):"]
         for e in memory.entries:
             lines += [f"* {e.instruction!r} -> {e.status}" + (f" ({e.reason})" if e.reason else ""), e.program.strip()]
+    if replan is not None:
+        lines += [
+            "",
+            "Replanning: this program was running when an anomaly came up that the robot could not handle locally.",
+            "```python",
+            replan.previous_program.strip(),
+            "```",
+            f"Anomaly: {replan.anomaly}",
+            "Done so far: " + ("; ".join(replan.history[-30:]) or "nothing"),
+            "Write a new program that completes the instruction from the scene as it is now.",
+        ]
     lines += ["", f"Instruction: {instruction}"]
     content: list[dict[str, Any]] = [{"type": "text", "text": "\n".join(lines)}]
     if observation is not None and observation.image_jpeg_b64:

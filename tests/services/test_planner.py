@@ -145,7 +145,8 @@ async def test_replay_backend_answers_from_the_recording(tmp_path: Path) -> None
     first = build_messages(red.instruction, SKILLS, None, None)
     assert (await backend.complete(first, red)).text == "BAD"
     repair = build_messages(red.instruction, SKILLS, None, None, repair=("BAD", "line 1: no"))
-    assert (await backend.complete(repair, red)).text == GOOD
+    red_again = PlanContext(instruction="pick up the red block", objects=OBJECTS, call_index=2)
+    assert (await backend.complete(repair, red_again)).text == GOOD
     green = PlanContext(instruction="pick up the green block", objects=OBJECTS)
     assert (await backend.complete(build_messages(green.instruction, SKILLS, None, None), green)).text == "GREEN"
     with pytest.raises(VLMError, match="no VLM answer"):
