@@ -8,7 +8,7 @@ from typing import Any, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, StrictInt, field_validator
 
-from shared.program import Program
+from shared.het import HetProgram
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
@@ -337,8 +337,9 @@ class ProgramMessage(Message):
     SCHEMA = "fb.Program"
     task_id: str
     ok: bool
+    attempt: int = Field(default=1, ge=1, description="answers the PlanRequest with this attempt")
     text: str = ""
-    program: Program | None = None
+    program: HetProgram | None = None
     error: str = ""
     vlm_calls: int = 0
     generation_s: float = 0.0

@@ -60,6 +60,7 @@ class SimBrainstem:
         self._active: _Active | None = None
         self._tracker = HoldTracker(0.5)
         self.beliefs: dict[str, dict] = {}
+        self.grasped: dict | None = None  # what grasp learnt about the held object, for placing
         self.last_outcome: SkillOutcome | None = None
 
     # ----- scenes ----------------------------------------------------------------------------
@@ -76,6 +77,7 @@ class SimBrainstem:
         self._scene, self._seed = sc, int(seed)
         self._active = None
         self.beliefs = {}
+        self.grasped = None
         self.last_outcome = None
         self._world.reset(sc, np.random.default_rng(int(seed)))
         self._tracker = HoldTracker(sc.hold_duration)
@@ -171,6 +173,8 @@ class SimBrainstem:
         if self._active is None:
             return None
         self._active.gen.close()
+        if self.world.welded is None:
+            self.grasped = None
         self.command_arm(self.world.arm_q())
         return self._finish("cancelled", "cancelled by request", {})
 

@@ -34,7 +34,7 @@ class Camera:
         geom_to_obj = np.full(world.model.ngeom, -1, dtype=np.int32)
         self.obj_names = list(world.objects)
         for i, name in enumerate(self.obj_names):
-            geom_to_obj[world.obj_geom[name]] = i
+            geom_to_obj[list(world.obj_geoms[name])] = i
         self._geom_to_obj = geom_to_obj
 
     def close(self) -> None:
@@ -63,12 +63,17 @@ class Camera:
 
     def object_index_image(self) -> np.ndarray:
         """Per pixel: index into obj_names of the scene object seen there, or -1."""
+        return self._geom_to_obj_image()[0]
+
+    def _geom_to_obj_image(self) -> tuple[np.ndarray, np.ndarray]:
         seg = self._render(seg=True)
         ids, types = seg[..., 0], seg[..., 1]
         out = np.full(ids.shape, -1, dtype=np.int32)
+        geom = np.full(ids.shape, -1, dtype=np.int32)
         is_geom = (types == int(mujoco.mjtObj.mjOBJ_GEOM)) & (ids >= 0)
         out[is_geom] = self._geom_to_obj[ids[is_geom]]
-        return out
+        geom[is_geom] = ids[is_geom]
+        return out, geom
 
     def point_cloud(self, depth: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
         """World points, (H, W, 3) or (N, 3) for the pixels in mask.
@@ -85,34 +90,63 @@ class Camera:
         return p @ R.T + d.cam_xpos[self.cam_id]
 
     def perceive(self) -> list[dict]:
-        """Every visible scene object: position from its top-face points, yaw, pixel count.
+        """Every visible scene object: its reference point, yaw, top-face extent, pixel count.
 
         Method: the object's pixels (segmentation) are lifted to 3-D with depth; points within
-        TOP_FACE_BAND of the highest one form the top face, whose x-y centroid is the centre and
-        whose height minus the known half-height is the centre z (the visible side faces would
-        bias a plain centroid toward the camera). Yaw (mod 90°) is the rotation that minimises the
-        top face's bounding-box area.
+        TOP_FACE_BAND of the highest one form the top face. The reference point depends on the
+        object (its spec's `locate`): a free object's centre is the top face's x-y centroid at the
+        top height minus the known half-height (the visible side faces would bias a plain
+        centroid toward the camera); a button reports its top face; a drawer the centre of its
+        handle; a container the centre of its rim (x-y middle of the rim's extent) at rim height,
+        with `floor` the height of the lowest visible point inside. Yaw (mod 90°) is the
+        rotation that minimises the top face's bounding-box area; `extent` is the top face's
+        length along that yaw and across it; `bbox` its world x-y bounds.
         """
-        index = self.object_index_image()
+        index, geom = self._geom_to_obj_image()
         depth = self.depth()
         seen = []
+        m = self.world.model
         for i, name in enumerate(self.obj_names):
             mask = index == i
             n = int(mask.sum())
             if n == 0:
                 continue
-            p = self.point_cloud(depth, mask)
+            spec = self.world.objects[name]
+            mode = getattr(spec, "locate", "centre")
+            anchor = getattr(spec, "anchor_geom", None)
+            ref_mask = mask
+            if anchor is not None and (geom == m.geom(anchor).id).sum() >= 4:
+                ref_mask = geom == m.geom(anchor).id
+            p_all = self.point_cloud(depth, mask)
+            p = p_all if ref_mask is mask else self.point_cloud(depth, ref_mask)
             top = p[p[:, 2] > p[:, 2].max() - TOP_FACE_BAND]
-            half_z = self.world.objects[name].half_size[2]
-            centre = np.array([top[:, 0].mean(), top[:, 1].mean(), np.median(top[:, 2]) - half_z])
-            seen.append(
-                {
-                    "name": name,
-                    "position": [float(c) for c in centre],
-                    "yaw": _square_yaw(top[:, :2]),
-                    "pixels": n,
-                }
-            )
+            top_z = float(np.median(top[:, 2]))
+            xy = top[:, :2].mean(0)
+            if mode == "centre":
+                z = top_z - spec.half_size[2]
+            elif mode == "handle":
+                z = top_z - (float(m.geom_size[m.geom(anchor).id][2]) if anchor else 0.0)
+            elif mode == "opening":
+                xy = (top[:, :2].min(0) + top[:, :2].max(0)) / 2
+                z = top_z
+            else:  # "top"
+                z = top_z
+            yaw = _square_yaw(top[:, :2])
+            c, s_ = math.cos(yaw), math.sin(yaw)
+            rel = top[:, :2] - xy
+            along, across = rel @ np.array([c, s_]), rel @ np.array([-s_, c])
+            o = {
+                "name": name,
+                "position": [float(xy[0]), float(xy[1]), float(z)],
+                "yaw": yaw,
+                "pixels": n,
+                "top": top_z,
+                "extent": [float(np.ptp(along)), float(np.ptp(across))] if len(top) > 1 else [0.0, 0.0],
+                "bbox": [float(v) for v in (*top[:, :2].min(0), *top[:, :2].max(0))],
+            }
+            if mode == "opening":
+                o["floor"] = float(np.percentile(p_all[:, 2], 2))
+            seen.append(o)
         return seen
 
 

@@ -27,6 +27,7 @@ SETTLE_TIMEOUT = 1.5  # s allowed after the trajectory ends before the motion fa
 PREGRASP_HEIGHT = 0.10
 # Grasp a little above the cube's centre: fingertips stay 1 cm over the table, pads cover the face.
 GRASP_OFFSET = 0.005
+ELONGATED = 1.3  # top-face length / width ratio above which an object has a long axis
 
 
 @dataclass(frozen=True)
@@ -159,8 +160,8 @@ def locate(bs: SimBrainstem, object: str) -> SkillGen:
         if object not in seen:
             return fail(f"object not visible: no pixel of {object} in the camera image")
         o = seen[object]
-        bs.beliefs[object] = {"position": o["position"], "yaw": o["yaw"], "time": bs.world.time}
-        return ok({"object": object, "position": o["position"], "yaw": o["yaw"], "pixels": o["pixels"]})
+        bs.beliefs[object] = {k: v for k, v in o.items() if k not in ("name", "pixels")} | {"time": bs.world.time}
+        return ok({"object": object} | {k: v for k, v in o.items() if k != "name"})
         yield  # unreachable: makes run() a generator; perception finishes within its first tick
 
     return run()
@@ -195,8 +196,18 @@ def grasp(bs: SimBrainstem, object: str) -> SkillGen:
     w = bs.world
     if w.welded is not None:
         raise SkillRefused(f"already holding {w.welded}; release it first")
+    if not getattr(w.objects[object], "graspable", True):
+        raise SkillRefused(f"{object} is not graspable (it is fixed in place)")
     b = bs.belief(object)
-    yaw = closest_grasp_yaw(b["yaw"], _current_yaw(bs))
+    long_axis = _long_axis(b)
+    if long_axis is None:
+        yaw = closest_grasp_yaw(b["yaw"], _current_yaw(bs))
+    else:
+        if b["extent"][0] and min(b["extent"]) > 2 * rm.FINGER_OPEN - 0.01:
+            raise SkillRefused(f"{object} is too wide to grasp ({min(b['extent']) * 100:.1f} cm)")
+        # Fingers close across the short side: the slide axis is perpendicular to the long axis.
+        cur = _current_yaw(bs)
+        yaw = cur + ((long_axis + math.pi / 2 - cur + math.pi / 2) % math.pi - math.pi / 2)
     centre = np.array(b["position"])
     above = centre + np.array([0.0, 0.0, PREGRASP_HEIGHT])
     at = centre + np.array([0.0, 0.0, GRASP_OFFSET])
@@ -221,9 +232,27 @@ def grasp(bs: SimBrainstem, object: str) -> SkillGen:
                 data,
             )
         w.weld(object)
+        # What the robot knows of the grasp (from its belief, not ground truth), for placing later.
+        bs.grasped = {
+            "object": object,
+            "tcp_above_centre": float(at[2] - centre[2]),
+            "rel_yaw": float(b["yaw"] - yaw),
+            "long_axis_rel": None if long_axis is None else float(long_axis - yaw),
+            "opening": opening,
+        }
         return ok(data)
 
     return run()
+
+
+def _long_axis(b: dict, ratio: float = ELONGATED) -> float | None:
+    """Yaw of a located object's long axis, or None when its top face is about square."""
+    a, c = b.get("extent", (0.0, 0.0))
+    if a > ratio * c:
+        return b["yaw"]
+    if c > ratio * a:
+        return b["yaw"] + math.pi / 2
+    return None
 
 
 def lift(bs: SimBrainstem, height: float) -> SkillGen:
@@ -242,6 +271,7 @@ def release(bs: SimBrainstem) -> SkillGen:
     def run() -> SkillGen:
         held = bs.world.holding()
         bs.world.unweld()
+        bs.grasped = None
         yield from gripper(bs, rm.FINGER_OPEN)
         return ok({"released": held})
 
@@ -252,6 +282,7 @@ def open_gripper(bs: SimBrainstem) -> SkillGen:
     def run() -> SkillGen:
         # An open hand cannot hold anything, so the grasp weld goes too.
         bs.world.unweld()
+        bs.grasped = None
         yield from gripper(bs, rm.FINGER_OPEN)
         return ok({"opening": bs.world.gripper_opening()})
 
@@ -332,6 +363,12 @@ SKILLS: dict[str, SkillSpec] = {
         ),
     )
 }
+
+
+# The manipulation skills live in their own module, which imports the building blocks above.
+from sim.skills_manip import MANIP_SKILLS  # noqa: E402
+
+SKILLS.update({s.name: s for s in MANIP_SKILLS})
 
 
 def skill_specs() -> list[dict]:

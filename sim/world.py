@@ -14,10 +14,12 @@ PHYSICS_DT = 0.002
 class World:
     """Model + data for a scene's object set, with the lookups the skills and predicates need."""
 
-    def __init__(self, objects: tuple[rm.ObjectSpec, ...], width: int, height: int) -> None:
+    def __init__(self, objects: tuple, width: int, height: int) -> None:
+        # objects mixes free ObjectSpecs and fixtures (sim.fixtures); all are named entities.
         self.model = mujoco.MjModel.from_xml_string(rm.build_mjcf(objects, width, height))
         self.data = mujoco.MjData(self.model)
         self.objects = {o.name: o for o in objects}
+        self.free = [o.name for o in objects if isinstance(o, rm.ObjectSpec)]
         m = self.model
         self.arm_qadr = np.array([m.joint(j).qposadr[0] for j in rm.ARM_JOINTS])
         self.arm_vadr = np.array([m.joint(j).dofadr[0] for j in rm.ARM_JOINTS])
@@ -30,11 +32,24 @@ class World:
         self.tcp_id = m.site(rm.TCP_SITE).id
         self.gripper_body = m.body(rm.GRIPPER_BODY).id
         self.pad_geoms = (m.geom(rm.LEFT_PAD).id, m.geom(rm.RIGHT_PAD).id)
-        self.obj_body = {n: m.body(n).id for n in self.objects}
+        self.obj_body = {n: m.body(getattr(o, "body", n)).id for n, o in self.objects.items()}
+        self.root_body = {n: m.body(o.root).id for n, o in self.objects.items() if n not in self.free}
+        self.obj_geoms = {n: self._subtree_geoms(b) for n, b in self.obj_body.items()}
         self.obj_geom = {n: m.geom(f"{n}_geom").id for n in self.objects}
-        self.obj_qadr = {n: m.joint(f"{n}_joint").qposadr[0] for n in self.objects}
-        self.weld_id = {n: m.equality(rm.weld_name(n)).id for n in self.objects}
+        self.obj_qadr = {n: m.joint(f"{n}_joint").qposadr[0] for n in self.free}
+        self.obj_vadr = {n: m.joint(f"{n}_joint").dofadr[0] for n in self.free}
+        self.weld_id = {n: m.equality(rm.weld_name(n)).id for n in self.free}
+        self.gripper_geoms = self._subtree_geoms(self.gripper_body)
         self.welded: str | None = None
+        self._masks: dict[int, tuple[frozenset[int], np.ndarray]] = {}
+
+    def _subtree_geoms(self, body: int) -> frozenset[int]:
+        m = self.model
+        bodies = {body}
+        for b in range(body + 1, m.nbody):  # children always have larger ids than their parent
+            if m.body_parentid[b] in bodies:
+                bodies.add(b)
+        return frozenset(int(g) for g in range(m.ngeom) if m.geom_bodyid[g] in bodies)
 
     # ----- episode setup -------------------------------------------------------------------
     def reset(self, scene: Scene, rng: np.random.Generator) -> None:
@@ -43,9 +58,15 @@ class World:
         d.qpos[self.arm_qadr] = rm.HOME_Q
         d.qpos[self.finger_qadr] = d.qpos[self.finger_qadr_r] = rm.FINGER_OPEN
         for name, (pos, quat) in scene.sample_poses(rng).items():
-            a = self.obj_qadr[name]
-            d.qpos[a : a + 3] = pos
-            d.qpos[a + 3 : a + 7] = quat
+            if name in self.obj_qadr:
+                a = self.obj_qadr[name]
+                d.qpos[a : a + 3] = pos
+                d.qpos[a + 3 : a + 7] = quat
+            else:  # a fixture: move its fixed root body in the model (same model for every seed)
+                m.body_pos[self.root_body[name]] = pos
+                m.body_quat[self.root_body[name]] = quat
+        for joint, q in scene.initial_joints(rng).items():
+            d.qpos[m.joint(joint).qposadr[0]] = q
         d.ctrl[self.arm_act] = rm.HOME_Q
         d.ctrl[self.grip_act] = rm.FINGER_OPEN
         d.eq_active[:] = 1
@@ -85,24 +106,63 @@ class World:
         return self.data.xquat[self.obj_body[name]].copy()
 
     def object_bottom_z(self, name: str) -> float:
-        # Lowest corner of the box, whatever its tilt.
+        # Lowest corner of the bounding box, whatever its tilt.
         R = self.data.xmat[self.obj_body[name]].reshape(3, 3)
         half = np.array(self.objects[name].half_size)
         return float(self.data.xpos[self.obj_body[name]][2] - np.abs(R[2, :]) @ half)
 
+    def object_xmat(self, name: str) -> np.ndarray:
+        return self.data.xmat[self.obj_body[name]].reshape(3, 3).copy()
+
+    def object_speed(self, name: str) -> float:
+        """Linear speed of a free object's centre (m/s)."""
+        a = self.obj_vadr[name]
+        return float(np.linalg.norm(self.data.qvel[a : a + 3]))
+
+    def joint_pos(self, joint: str) -> float:
+        return float(self.data.qpos[self.model.joint(joint).qposadr[0]])
+
+    def _geom_mask(self, geoms: frozenset[int]) -> np.ndarray:
+        key = id(geoms)
+        if key not in self._masks:
+            mask = np.zeros(self.model.ngeom, dtype=bool)
+            mask[list(geoms)] = True
+            self._masks[key] = (geoms, mask)  # keeps geoms alive, so the id stays unique
+        return self._masks[key][1]
+
+    def _contacts(self) -> np.ndarray:
+        """(ncon, 2) geom ids of the current contacts."""
+        return self.data.contact.geom[: self.data.ncon]
+
     def pad_contacts(self, name: str) -> tuple[bool, bool]:
         """Whether the object touches the left and the right finger pad."""
-        g = self.obj_geom[name]
-        left = right = False
-        d = self.data
-        for i in range(d.ncon):
-            c = d.contact[i]
-            pair = (c.geom1, c.geom2)
-            if g in pair:
-                other = pair[1] if pair[0] == g else pair[0]
-                left |= other == self.pad_geoms[0]
-                right |= other == self.pad_geoms[1]
+        pairs = self._contacts()
+        mine = self._geom_mask(self.obj_geoms[name])[pairs]
+        # The other geom of each of the object's contacts (-1 where the contact is not the object's).
+        other = np.where(mine[:, 0], pairs[:, 1], np.where(mine[:, 1], pairs[:, 0], -1))
+        left, right = bool(np.any(other == self.pad_geoms[0])), bool(np.any(other == self.pad_geoms[1]))
         return left, right
+
+    def touching(self, a: str, b: str | None = None) -> bool:
+        """Whether entity a touches entity b (default: any part of the gripper)."""
+        pairs = self._contacts()
+        ia = self._geom_mask(self.obj_geoms[a])[pairs]
+        ib = self._geom_mask(self.gripper_geoms if b is None else self.obj_geoms[b])[pairs]
+        return bool(np.any((ia[:, 0] & ib[:, 1]) | (ia[:, 1] & ib[:, 0])))
+
+    def external_force(self) -> float:
+        """Sum of normal contact forces (N) pushing on the gripper and the held object from outside."""
+        inner = self._geom_mask(self.gripper_geoms).copy()
+        if self.welded is not None:
+            inner |= self._geom_mask(self.obj_geoms[self.welded])
+        pairs = self._contacts()
+        side = inner[pairs]
+        f6 = np.zeros(6)
+        total = 0.0
+        for i in np.flatnonzero(side[:, 0] != side[:, 1]):
+            mujoco.mj_contactForce(self.model, self.data, int(i), f6)
+            total += abs(f6[0])
+        return total
 
     def is_held(self, name: str) -> bool:
         return self.welded == name or all(self.pad_contacts(name))
@@ -110,7 +170,7 @@ class World:
     def holding(self) -> str | None:
         if self.welded is not None:
             return self.welded
-        for name in self.objects:
+        for name in self.free:
             if all(self.pad_contacts(name)):
                 return name
         return None

@@ -9,9 +9,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from services.executor.actions import SkillClient
+from services.executor.het_runner import Anomaly, HetRunner
 from shared import keys
 from shared.bus import Bus, Envelope
 from shared.errors import BusError
+from shared.het import HetEditError, HetProgram, SkillNode, fresh_ids, replace_node
 from shared.messages import (
     DiagnoseRequest,
     Diagnosis,
@@ -20,13 +22,15 @@ from shared.messages import (
     ResetReply,
     ResetRequest,
     RobotInfo,
+    RobotState,
+    SceneMetadata,
     SkillResult,
     TaskEvent,
     TaskRequest,
     TaskResult,
     TaskStatus,
 )
-from shared.program import SkillCall
+from shared.predicates import SceneView
 
 log = logging.getLogger("fb.executor")
 
@@ -40,6 +44,8 @@ class ExecutorConfig:
     plan_timeout_s: float = 150.0
     skill_timeout_s: float = 60.0
     task_timeout_s: float = 300.0
+    max_tier2: int = 3  # local recoveries per task
+    max_replans: int = 2  # tier-3 VLM replans per task
 
 
 class TaskFailed(Exception):
@@ -53,10 +59,14 @@ class Run:
     req: TaskRequest
     started: float = field(default_factory=time.time)
     vlm_calls: int = 0
+    attempt: int = 0
     program_text: str = ""
     anomalies: list[dict[str, Any]] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
     sim_s: float = 0.0
+    history: list[str] = field(default_factory=list)
+    expected: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    tier1_seen: dict[int, int] = field(default_factory=dict)
 
 
 class Executor:
@@ -67,12 +77,16 @@ class Executor:
         self.robot_info: RobotInfo | None = None
         self._robot_info_seen = asyncio.Event()
         self._queue: asyncio.Queue[TaskRequest] = asyncio.Queue()
-        self._programs: dict[str, asyncio.Future[ProgramMessage]] = {}
+        self._programs: dict[tuple[str, int], asyncio.Future[ProgramMessage]] = {}
+        self.scene: SceneMetadata | None = None
+        self.state: RobotState | None = None
         self._worker: asyncio.Task[None] | None = None
 
     async def start(self) -> None:
         self.skills.start()
         self.bus.subscribe(keys.robot_info(self.config.robot), self._on_robot_info)
+        self.bus.subscribe(keys.robot_scene(self.config.robot), self._on_scene)
+        self.bus.subscribe(keys.robot_state(self.config.robot), self._on_state)
         self.bus.subscribe(keys.task_request(keys.ANY_TASK), self._on_request)
         self.bus.subscribe(keys.task_program(keys.ANY_TASK), self._on_program)
         self._worker = asyncio.create_task(self._work())
@@ -86,13 +100,19 @@ class Executor:
         self.robot_info = env.decode(RobotInfo)
         self._robot_info_seen.set()
 
+    def _on_scene(self, env: Envelope) -> None:
+        self.scene = env.decode(SceneMetadata)
+
+    def _on_state(self, env: Envelope) -> None:
+        self.state = env.decode(RobotState)
+
     def _on_request(self, env: Envelope) -> None:
         req = env.decode(TaskRequest)
         if req.robot == self.config.robot:  # another robot's executor takes the others
             self._queue.put_nowait(req)
 
-    def _program_future(self, task_id: str) -> asyncio.Future[ProgramMessage]:
-        fut = self._programs.get(task_id)
+    def _program_future(self, task_id: str, attempt: int) -> asyncio.Future[ProgramMessage]:
+        fut = self._programs.get((task_id, attempt))
         if fut is None:
             if len(self._programs) >= MAX_PENDING_PROGRAMS:
                 # Forget the oldest program nobody waits for (another robot's, or one whose request never came);
@@ -101,12 +121,12 @@ class Executor:
                 if stray is not None:
                     self._programs.pop(stray)
             fut = asyncio.get_running_loop().create_future()
-            self._programs[task_id] = fut
+            self._programs[(task_id, attempt)] = fut
         return fut
 
     def _on_program(self, env: Envelope) -> None:
         msg = env.decode(ProgramMessage)
-        fut = self._program_future(msg.task_id)  # a program may arrive before its request (replay)
+        fut = self._program_future(msg.task_id, msg.attempt)  # a program may arrive before its request (replay)
         if not fut.done():
             fut.set_result(msg)
 
@@ -145,7 +165,8 @@ class Executor:
             log.exception("task %s failed", req.task_id)
             reason = f"executor error: {type(exc).__name__}: {exc}"
         finally:
-            self._programs.pop(req.task_id, None)
+            for key in [k for k in self._programs if k[0] == req.task_id]:
+                del self._programs[key]
             run.timings["total_s"] = time.time() - run.started
             run.timings["sim_s"] = run.sim_s
             result = TaskResult(
@@ -171,6 +192,50 @@ class Executor:
         info = await self._robot()
         await self.event(req.task_id, "status", "asking the cortex for a program", status="planning")
         t_plan = time.time()
+        program = await self._plan(run, info, objects)
+        run.timings["planning_s"] = time.time() - t_plan
+        await self.event(req.task_id, "status", "running the program", status="running")
+        t_exec = time.time()
+        runner = self._runner(run, program)
+        tier2_left, replans_left = self.config.max_tier2, self.config.max_replans
+        while True:
+            end = await runner.run()
+            self._note_tier1(run, runner)
+            self._settle_open_anomalies(run, resolved=end.status != "anomaly")
+            if end.status != "anomaly":
+                break
+            anomaly = end.anomaly
+            assert anomaly is not None
+            record = self._anomaly_record(anomaly)
+            run.anomalies.append(record)
+            # Tier 2: the local anomaly expert, when the failure is in the main traversal and it has a recovery.
+            if tier2_left > 0 and anomaly.node is not None and anomaly.node == runner.current:
+                edited = await self._tier2(run, runner, anomaly, record)
+                if edited:
+                    tier2_left -= 1
+                    continue
+            # Tier 3: the cortex writes a new program for the scene as it is now.
+            record["tier"] = 3
+            if replans_left <= 0:
+                raise TaskFailed(f"{anomaly.reason} (no local recovery, and no replans left)")
+            replans_left -= 1
+            record["open"] = True
+            t_replan = time.time()
+            program = await self._plan(run, info, objects, anomaly=anomaly.reason, previous=run.program_text)
+            run.timings["replanning_s"] = run.timings.get("replanning_s", 0.0) + time.time() - t_replan
+            runner = self._runner(run, program)
+        verdict = await self._skill(run, "evaluate", {}, "evaluate")
+        run.timings["execution_s"] = time.time() - t_exec
+        if verdict.status != "succeeded":
+            return {"success": False, "reason": verdict.reason or "the success predicate does not hold", **verdict.data}
+        return {"success": True, **verdict.data}
+
+    async def _plan(
+        self, run: Run, info: RobotInfo, objects: list[str], anomaly: str = "", previous: str = ""
+    ) -> HetProgram:
+        """Ask the cortex (one PlanRequest; the planner may call the VLM twice to repair); count its calls."""
+        req = run.req
+        run.attempt += 1
         await self.bus.publish(
             keys.task_plan_request(req.task_id),
             PlanRequest(
@@ -180,37 +245,127 @@ class Executor:
                 scene=info.scene,
                 skills=info.skills,
                 objects=objects,
+                attempt=run.attempt,
+                previous_program=previous,
+                anomaly=anomaly,
+                history=run.history,
+                calls_before=run.vlm_calls,
             ),
         )
         try:
-            program = await asyncio.wait_for(
-                asyncio.shield(self._program_future(req.task_id)), self.config.plan_timeout_s
+            msg = await asyncio.wait_for(
+                asyncio.shield(self._program_future(req.task_id, run.attempt)), self.config.plan_timeout_s
             )
         except TimeoutError:
             raise TaskFailed(f"no program within {self.config.plan_timeout_s:g} s (is the planner running?)") from None
-        run.timings["planning_s"] = time.time() - t_plan
-        run.timings["generation_s"] = program.generation_s
-        run.vlm_calls = program.vlm_calls
-        run.program_text = program.text
-        if not program.ok or program.program is None:
-            raise TaskFailed(program.error or "the cortex sent no program")
+        run.vlm_calls += msg.vlm_calls
+        run.timings["generation_s"] = run.timings.get("generation_s", 0.0) + msg.generation_s
+        if not msg.ok or msg.program is None:
+            raise TaskFailed(msg.error or "the cortex sent no program")
+        run.program_text = msg.text
         await self.event(
             req.task_id,
             "program",
-            f"{len(program.program.main)} steps, {program.program.lines_of_code} lines",
-            text=program.text,
-            lines_of_code=program.program.lines_of_code,
-            vlm_calls=program.vlm_calls,
+            f"attempt {run.attempt}: {len(msg.program.nodes)} nodes, {msg.program.lines_of_code} lines",
+            text=msg.text,
+            lines_of_code=msg.program.lines_of_code,
+            vlm_calls=run.vlm_calls,
+            attempt=run.attempt,
+            monitors=[m.name for m in msg.program.monitors],
         )
-        await self.event(req.task_id, "status", "running the program", status="running")
-        t_exec = time.time()
-        for index, node in enumerate(program.program.main):
-            await self._run_node(run, index, node)
-        verdict = await self._skill(run, "evaluate", {}, "evaluate")
-        run.timings["execution_s"] = time.time() - t_exec
-        if verdict.status != "succeeded":
-            return {"success": False, "reason": verdict.reason or "the success predicate does not hold", **verdict.data}
-        return {"success": True, **verdict.data}
+        return msg.program
+
+    def _runner(self, run: Run, program: HetProgram) -> HetRunner:
+        async def run_skill(skill: str, args: dict[str, Any], label: str) -> SkillResult:
+            return await self._skill(run, skill, args, label)
+
+        async def emit(kind: str, message: str, **data: Any) -> None:
+            await self.event(run.req.task_id, kind, message, **data)
+
+        return HetRunner(program, run_skill, lambda: self.world_view(run), emit)
+
+    def world_view(self, run: Run) -> SceneView:
+        """What predicates see: perceived positions, the gripper's state, the poses recorded at each locate."""
+        scene = self.scene or SceneMetadata(robot=self.config.robot, sim_time=0.0, scene=None, objects=[])
+        return SceneView.from_messages(scene, self.state, expected=run.expected)
+
+    def _anomaly_record(self, anomaly: Anomaly) -> dict[str, Any]:
+        return {
+            "type": anomaly.kind,
+            "node": anomaly.node,
+            "skill": anomaly.skill,
+            "reason": anomaly.reason,
+            "monitor": anomaly.monitor,
+            "tier": 2,
+            "resolved": False,
+            "detected_at": time.time(),
+        }
+
+    def _note_tier1(self, run: Run, runner: HetRunner) -> None:
+        """Monitors that fired and whose handler ran: anomalies resolved by tier 1."""
+        for d in runner.detections[run.tier1_seen.get(id(runner), 0) :]:
+            run.anomalies.append(
+                {
+                    "type": "monitor",
+                    "monitor": d.monitor,
+                    "node": d.node,
+                    "tier": 1,
+                    "resolved": d.handled,
+                    "penalty_s": d.handler_s,
+                    "detected_at": d.wall_time,
+                }
+            )
+        run.tier1_seen[id(runner)] = len(runner.detections)
+
+    def _settle_open_anomalies(self, run: Run, resolved: bool) -> None:
+        """An anomaly handed to tier 2 or 3 is resolved once the program ran on without another one."""
+        for a in run.anomalies:
+            if a.get("tier") in (2, 3) and a.get("open"):
+                a["resolved"] = resolved
+                a.pop("open")
+
+    async def _tier2(self, run: Run, runner: HetRunner, anomaly: Anomaly, record: dict[str, Any]) -> bool:
+        try:
+            diagnosis = await self.bus.query(
+                keys.expert_diagnose(),
+                DiagnoseRequest(
+                    task_id=run.req.task_id,
+                    skill=anomaly.skill or anomaly.kind,
+                    params=anomaly.args,
+                    reason=anomaly.reason,
+                ),
+                Diagnosis,
+                self.config.query_timeout_s,
+            )
+        except BusError as exc:
+            diagnosis = Diagnosis(action="escalate", reason=f"the anomaly expert did not answer: {exc}")
+        record["diagnosis"] = diagnosis.reason
+        if diagnosis.action == "escalate" or not diagnosis.steps:
+            return False
+        program = runner.program
+        ids = fresh_ids(program, len(diagnosis.steps))
+        steps = [
+            SkillNode(
+                id=i, skill=str(st["skill"]), args=dict(st.get("args", {})), description=f"recovery: {st['skill']}"
+            )
+            for i, st in zip(ids, diagnosis.steps, strict=True)
+        ]
+        assert anomaly.node is not None
+        try:
+            edited = replace_node(program, anomaly.node, steps)
+        except HetEditError as exc:
+            record["diagnosis"] += f" (could not edit the tree: {exc})"
+            return False
+        await self.event(
+            run.req.task_id,
+            "info",
+            f"tier 2: {diagnosis.reason}",
+            tier=2,
+            steps=[st["skill"] for st in diagnosis.steps],
+        )
+        record["open"] = True
+        runner.resume(edited, ids[0])
+        return True
 
     async def _prepare_scene(self, req: TaskRequest) -> list[str]:
         if req.scene is None:
@@ -238,9 +393,13 @@ class Executor:
 
     async def _skill(self, run: Run, skill: str, args: dict[str, Any], label: str) -> SkillResult:
         task_id = run.req.task_id
+        run.history.append(label)
         await self.event(task_id, "node", f"{label} started", node=label, skill=skill, args=args, state="started")
         result = await self.skills.run(skill, args, task_id, self.config.skill_timeout_s)
         run.sim_s += result.sim_duration
+        position = result.data.get("position")
+        if skill == "locate" and result.status == "succeeded" and isinstance(position, list) and len(position) == 3:
+            run.expected[str(args.get("object"))] = (float(position[0]), float(position[1]), float(position[2]))
         await self.event(
             task_id,
             "node",
@@ -253,36 +412,3 @@ class Executor:
             wall_s=result.wall_duration,
         )
         return result
-
-    async def _run_node(self, run: Run, index: int, node: SkillCall) -> None:
-        label = f"{index}:{node.description}"
-        result = await self._skill(run, node.skill, dict(node.args), label)
-        if result.status == "succeeded":
-            return
-        # Tier 2: ask the local anomaly expert whether a reorganized call sequence recovers.
-        anomaly: dict[str, Any] = {"node": label, "reason": result.reason, "tier": 2, "resolved": False}
-        run.anomalies.append(anomaly)
-        diagnosis = await self._diagnose(run, node, result)
-        anomaly["diagnosis"] = diagnosis.reason
-        if diagnosis.action == "escalate":
-            raise TaskFailed(
-                f"{node.description} {result.status}: {result.reason} (anomaly expert: {diagnosis.reason})"
-            )
-        for step_index, step in enumerate(diagnosis.steps):
-            retry = await self._skill(run, step["skill"], step.get("args", {}), f"{label}/recovery{step_index}")
-            if retry.status != "succeeded":
-                raise TaskFailed(f"recovery of {node.description} failed: {retry.reason}")
-        anomaly["resolved"] = True
-
-    async def _diagnose(self, run: Run, node: SkillCall, result: SkillResult) -> Diagnosis:
-        try:
-            return await self.bus.query(
-                keys.expert_diagnose(),
-                DiagnoseRequest(
-                    task_id=run.req.task_id, skill=node.skill, params=dict(node.args), reason=result.reason
-                ),
-                Diagnosis,
-                self.config.query_timeout_s,
-            )
-        except BusError as exc:
-            return Diagnosis(action="escalate", reason=f"the anomaly expert did not answer: {exc}")

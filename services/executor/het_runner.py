@@ -74,10 +74,11 @@ class Detection:
     """A monitor that fired: tier 1's record, for the task's anomaly list."""
 
     monitor: str
-    time: float
+    at: float  # the runner's clock when it fired
     node: str | None
     handled: bool = False
     handler_s: float = 0.0
+    wall_time: float = field(default_factory=time.time)
 
 
 class _Stop(Exception):
@@ -131,7 +132,7 @@ class HetRunner:
                 fired = False  # a monitor over unbound names never fires; the parser rejects those
             if fired:
                 self._fired = name
-                self.detections.append(Detection(monitor=name, time=self.clock(), node=self.current))
+                self.detections.append(Detection(monitor=name, at=self.clock(), node=self.current))
                 self._fired_event.set()
 
     # ------------------------------------------------------------------ the traversal

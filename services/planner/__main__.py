@@ -39,7 +39,10 @@ class PlannerService:
         except Exception as exc:  # the task must fail with a reason, not wait forever for a program
             log.exception("planning %s failed", req.task_id)
             result = ProgramMessage(
-                task_id=req.task_id, ok=False, error=f"the planner failed: {type(exc).__name__}: {exc}"
+                task_id=req.task_id,
+                attempt=req.attempt,
+                ok=False,
+                error=f"the planner failed: {type(exc).__name__}: {exc}",
             )
         await self.bus.publish(keys.task_program(req.task_id), result)
         log.info(

@@ -10,6 +10,7 @@ from services.planner.prompt import Replan, build_messages, without_image
 from shared import keys
 from shared.bus import Bus
 from shared.errors import BusError, ProgramParseError, VLMError
+from shared.het_parser import parse_het
 from shared.messages import (
     ContextRequest,
     MemoryContext,
@@ -21,7 +22,7 @@ from shared.messages import (
     VLMRequest,
     VLMResponse,
 )
-from shared.program import extract_program_text, parse_program
+from shared.program import extract_program_text
 
 log = logging.getLogger("fb.planner")
 
@@ -94,6 +95,7 @@ class Planner:
                 await self.bus.publish(keys.vlm_response(req.task_id), VLMResponse(**base, ok=False, error=str(exc)))
                 return ProgramMessage(
                     task_id=req.task_id,
+                    attempt=req.attempt,
                     ok=False,
                     error=str(exc),
                     vlm_calls=calls,
@@ -112,13 +114,14 @@ class Planner:
             )
             text = extract_program_text(answer.text)
             try:
-                program = parse_program(text, skills, req.objects or None)
+                program = parse_het(text, skills, req.objects or None)
             except ProgramParseError as exc:
                 error = f"the program was rejected: {exc}"
                 repair = (answer.text, str(exc))
                 continue
             return ProgramMessage(
                 task_id=req.task_id,
+                attempt=req.attempt,
                 ok=True,
                 text=text,
                 program=program,
@@ -126,5 +129,10 @@ class Planner:
                 generation_s=time.perf_counter() - t0,
             )
         return ProgramMessage(
-            task_id=req.task_id, ok=False, error=error, vlm_calls=calls, generation_s=time.perf_counter() - t0
+            task_id=req.task_id,
+            attempt=req.attempt,
+            ok=False,
+            error=error,
+            vlm_calls=calls,
+            generation_s=time.perf_counter() - t0,
         )

@@ -3,7 +3,15 @@
 from __future__ import annotations
 
 # Importing the task modules is what registers them.
-from sim.scenes import block_picking  # noqa: F401
+from sim.scenes import (  # noqa: F401
+    block_picking,
+    block_stacking,
+    button_pressing,
+    drawer_closing,
+    shoes_packing,
+    toy_storing,
+    trash_sorting,
+)
 from sim.scenes.base import GroundTruth, Scene, SuccessCheck
 from sim.scenes.registry import UnknownScene, get_scene, register_scene, scene_names
 

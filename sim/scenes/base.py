@@ -8,7 +8,8 @@ from typing import ClassVar, Protocol
 
 import numpy as np
 
-from sim.robot_model import ObjectSpec
+from sim.fixtures import Container
+from sim.robot_model import ObjectSpec  # noqa: F401 - re-exported for scene modules
 
 
 class GroundTruth(Protocol):
@@ -24,6 +25,16 @@ class GroundTruth(Protocol):
     def object_bottom_z(self, name: str) -> float: ...
 
     def is_held(self, name: str) -> bool: ...
+
+    def object_xmat(self, name: str) -> np.ndarray: ...
+
+    def object_speed(self, name: str) -> float: ...
+
+    def joint_pos(self, joint: str) -> float: ...
+
+    def touching(self, a: str, b: str | None = None) -> bool: ...
+
+    def tcp_pos(self) -> np.ndarray: ...
 
 
 @dataclass
@@ -42,7 +53,7 @@ class Scene:
     """A task. Subclasses set the class attributes and implement sample_poses and check."""
 
     name: ClassVar[str] = ""
-    objects: ClassVar[tuple[ObjectSpec, ...]] = ()
+    objects: ClassVar[tuple] = ()  # ObjectSpecs (free, graspable) and fixtures (sim.fixtures)
     time_limit: ClassVar[float] = 30.0  # sim seconds an episode is given
     hold_duration: ClassVar[float] = 0.5  # predicate must hold this long, continuously
     default_target: ClassVar[str | None] = None
@@ -56,8 +67,15 @@ class Scene:
     def sample_poses(self, rng: np.random.Generator) -> dict[str, Pose]:
         raise NotImplementedError
 
+    def initial_joints(self, rng: np.random.Generator) -> dict[str, float]:
+        """Start positions of fixture joints (a drawer's opening), drawn after the poses."""
+        return {}
+
     def check(self, gt: GroundTruth) -> SuccessCheck:
         raise NotImplementedError
+
+    def spec(self, name: str):
+        return next(o for o in self.objects if o.name == name)
 
     def info(self, seed: int) -> dict:
         return {
@@ -88,6 +106,32 @@ def sample_separated_xy(
         if all(np.linalg.norm(a - b) >= min_dist for i, a in enumerate(pts) for b in pts[i + 1 :]):
             return pts
     raise RuntimeError("could not place objects without overlap")
+
+
+# At rest: centre slower than this (m/s).
+REST_SPEED = 0.01
+
+
+def in_container(gt: GroundTruth, obj: str, container: Container) -> tuple[bool, str]:
+    """Whether a free object's centre lies inside the container's inner volume, below its rim.
+
+    Same idea as RoboCasa's pick-and-place success (object within the receptacle's bounds, cf.
+    robocasa's object_utils.check_obj_in_receptacle), on the container's known inner box.
+    """
+    c = gt.object_pos(container.name)
+    local = gt.object_xmat(container.name).T @ (gt.object_pos(obj) - c)
+    hx, hy = container.inner_half
+    if abs(local[0]) > hx or abs(local[1]) > hy:
+        return (
+            False,
+            f"{obj} is not over the inside of {container.name} (offset {local[0] * 100:.1f}, {local[1] * 100:.1f} cm)",
+        )
+    bottom = gt.object_bottom_z(obj) - c[2]
+    if bottom > container.height - 0.005:
+        return False, f"{obj} is above the rim of {container.name} (bottom {bottom * 100:.1f} cm up)"
+    if local[2] < 0:
+        return False, f"{obj} is below the floor of {container.name}"
+    return True, f"{obj} is in {container.name}"
 
 
 class HoldTracker:

@@ -14,6 +14,7 @@ from services.executor.core import MAX_PENDING_PROGRAMS, Executor, ExecutorConfi
 from shared import keys
 from shared.bus import Envelope
 from shared.bus_memory import MemoryBus, MemoryHub
+from shared.het_parser import parse_het
 from shared.messages import (
     DiagnoseRequest,
     Diagnosis,
@@ -29,7 +30,6 @@ from shared.messages import (
     TaskRequest,
     TaskResult,
 )
-from shared.program import parse_program
 from tests.services.util import OBJECTS, ROBOT, SKILLS, Probe, eventually
 
 PICK = 'def main():\n    locate("red_block")\n    move_above("red_block")\n    grasp("red_block")\n    lift()\n'
@@ -80,9 +80,15 @@ class FakeRobot:
 
 
 def program_message(req: PlanRequest, text: str = PICK, vlm_calls: int = 1) -> ProgramMessage:
-    program = parse_program(text, SKILLS, req.objects)
+    program = parse_het(text, SKILLS, req.objects)
     return ProgramMessage(
-        task_id=req.task_id, ok=True, text=text, program=program, vlm_calls=vlm_calls, generation_s=0.01
+        task_id=req.task_id,
+        attempt=req.attempt,
+        ok=True,
+        text=text,
+        program=program,
+        vlm_calls=vlm_calls,
+        generation_s=0.01,
     )
 
 
@@ -255,6 +261,7 @@ async def test_a_failed_grasp_is_recovered_by_the_expert(rig: Rig) -> None:
     await rig.submit()
     result = await rig.result()
     assert result.status == "succeeded", result.reason
+    assert result.vlm_calls == 1  # tier 2 is local: no second VLM call
 
     [req] = diagnosed
     assert (req.task_id, req.skill, req.params) == ("t1", "grasp", {"object": "red_block"})
@@ -265,45 +272,69 @@ async def test_a_failed_grasp_is_recovered_by_the_expert(rig: Rig) -> None:
     [anomaly] = result.anomalies
     assert anomaly["tier"] == 2 and anomaly["resolved"] is True
     assert anomaly["reason"] == "nothing between the fingers"
-    assert anomaly["node"].startswith("2:grasp") and "re-locate" in anomaly["diagnosis"]
-    labels = [e.data.get("node") for e in rig.events() if e.kind == "node"]
-    assert "2:grasp('red_block')/recovery3" in labels
+    assert anomaly["skill"] == "grasp" and "re-locate" in anomaly["diagnosis"]
+    labels = [str(e.data.get("node")) for e in rig.events() if e.kind == "node"]
+    assert any("recovery: grasp" in label for label in labels), " | ".join(labels)
 
 
-async def test_an_escalated_anomaly_fails_the_task(rig: Rig) -> None:
-    rig.planner(lambda req: [program_message(req)])
+async def test_an_anomaly_the_expert_escalates_is_replanned_by_the_cortex(rig: Rig) -> None:
+    planner = rig.planner(lambda req: [program_message(req)])
     rig.expert()
     rig.robot.script["lift"] = [("refused", "tcp would leave the workspace (z 0.9 > 0.8)")]
     await rig.submit()
     result = await rig.result()
-    assert result.status == "failed"
-    assert "tcp would leave the workspace" in result.reason and "outside the local rules" in result.reason
+    assert result.status == "succeeded", result.reason
+    assert result.vlm_calls == 2  # the plan, and the tier-3 replan
     [anomaly] = result.anomalies
-    assert anomaly["resolved"] is False and anomaly["tier"] == 2
-    assert rig.robot.skills() == PICK_SKILLS  # no evaluate after a failed step
+    assert anomaly["tier"] == 3 and anomaly["resolved"] is True
+    assert "outside the local rules" in anomaly["diagnosis"]
+    first, replan = planner.requests
+    assert (first.attempt, replan.attempt, replan.calls_before) == (1, 2, 1)
+    assert "tcp would leave the workspace" in replan.anomaly and replan.previous_program == PICK
+    assert any("lift" in h for h in replan.history)
+    assert rig.robot.skills() == [*PICK_SKILLS, *PICK_SKILLS, "evaluate"]
 
 
-async def test_a_failing_recovery_fails_the_task(rig: Rig) -> None:
+async def test_when_replans_run_out_the_task_fails_with_the_reason(rig: Rig) -> None:
     rig.planner(lambda req: [program_message(req)])
     rig.expert()
-    rig.robot.script["grasp"] = [("failed", "nothing between the fingers"), ("failed", "slipped again")]
+    rig.robot.script["lift"] = [("refused", "tcp would leave the workspace")] * 10
     await rig.submit()
     result = await rig.result()
-    assert result.status == "failed" and "recovery" in result.reason and "slipped again" in result.reason
-    assert result.anomalies[0]["resolved"] is False
+    assert result.status == "failed"
+    assert "tcp would leave the workspace" in result.reason and "no replans left" in result.reason
+    assert result.vlm_calls == 1 + rig.executor.config.max_replans
+    assert [a["tier"] for a in result.anomalies] == [3, 3, 3]
+    assert not any(a["resolved"] for a in result.anomalies)
+    assert "evaluate" not in rig.robot.skills()  # no evaluate after a failed step
 
 
-async def test_no_expert_escalates(rig: Rig) -> None:
+async def test_tier2_recoveries_are_bounded_then_the_cortex_replans(rig: Rig) -> None:
+    rig.planner(lambda req: [program_message(req)])
+    rig.expert()
+    rig.robot.script["grasp"] = [("failed", "nothing between the fingers")] * 50
+    await rig.submit()
+    result = await rig.result()
+    assert result.status == "failed"
+    tiers = [a["tier"] for a in result.anomalies]
+    config = rig.executor.config
+    assert tiers.count(2) == config.max_tier2 and tiers.count(3) == config.max_replans + 1
+    assert result.vlm_calls == 1 + config.max_replans
+
+
+async def test_no_expert_goes_to_the_cortex(rig: Rig) -> None:
     rig.planner(lambda req: [program_message(req)])
     rig.robot.script["grasp"] = [("failed", "nothing between the fingers")]
     await rig.submit()
     result = await rig.result()
-    assert result.status == "failed" and "did not answer" in result.reason
+    assert result.status == "succeeded" and result.vlm_calls == 2
+    [anomaly] = result.anomalies
+    assert anomaly["tier"] == 3 and "did not answer" in anomaly["diagnosis"]
 
 
 async def test_a_program_arriving_before_its_request_is_used(rig: Rig) -> None:
     early = ProgramMessage(
-        task_id="t1", ok=True, text=PICK, program=parse_program(PICK, SKILLS, OBJECTS), vlm_calls=0, generation_s=0.0
+        task_id="t1", ok=True, text=PICK, program=parse_het(PICK, SKILLS, OBJECTS), vlm_calls=0, generation_s=0.0
     )
     await rig.gateway.publish(keys.task_program("t1"), early)  # replay order: no planner runs
     await asyncio.sleep(0.01)

@@ -17,8 +17,8 @@ from services.gateway.routes.health import SERVICES
 from shared import keys
 from shared.bus import Envelope
 from shared.bus_memory import MemoryBus, MemoryHub
+from shared.het_parser import parse_het
 from shared.messages import ProgramMessage, RobotInfo, TaskEvent, TaskRequest, TaskResult
-from shared.program import parse_program
 from shared.settings import Settings
 from tests.services.util import OBJECTS, ROBOT, SKILLS, Probe, eventually
 
@@ -252,7 +252,7 @@ async def _lifecycle(pub: MemoryBus, task_id: str, final: str = "succeeded", rea
         )
 
     await ev("status", "planning", "asking the cortex for a program")
-    program = parse_program(PROGRAM, SKILLS, OBJECTS)
+    program = parse_het(PROGRAM, SKILLS, OBJECTS)
     await pub.publish(
         keys.task_program(task_id),
         ProgramMessage(task_id=task_id, ok=True, text=PROGRAM, program=program, vlm_calls=1, generation_s=0.4),

@@ -31,6 +31,8 @@ from shared import keys
 from shared.bus import Envelope, Meta
 from shared.bus_memory import MemoryBus, MemoryHub
 from shared.errors import ConfigError, PlannerRefused, VLMError
+from shared.het import HetProgram, SkillNode
+from shared.het_parser import parse_het
 from shared.messages import (
     ContextRequest,
     MemoryContext,
@@ -42,7 +44,7 @@ from shared.messages import (
     VLMRequest,
     VLMResponse,
 )
-from shared.program import extract_program_text, parse_program
+from shared.program import extract_program_text
 from shared.settings import Settings
 from tests.services.util import OBJECTS, ROBOT, SKILLS, Probe
 
@@ -60,6 +62,11 @@ def plan_request(task_id: str = "t1", instruction: str = "pick up the red block"
     )
 
 
+def skill_nodes(program: HetProgram) -> list[SkillNode]:
+    """main's skill calls in order (the programs here are straight sequences)."""
+    return [n for n in program.block(program.entry) if isinstance(n, SkillNode)]
+
+
 # ---------------------------------------------------------------- offline planner
 @pytest.mark.parametrize(
     ("instruction", "obj"),
@@ -72,8 +79,8 @@ def plan_request(task_id: str = "t1", instruction: str = "pick up the red block"
 )
 async def test_offline_planner_writes_a_valid_pick_program(instruction: str, obj: str) -> None:
     answer = await OfflinePlanner().complete([], PlanContext(instruction=instruction, objects=OBJECTS))
-    program = parse_program(extract_program_text(answer.text), SKILLS, OBJECTS)
-    assert [(c.skill, c.args) for c in program.main] == [
+    program = parse_het(extract_program_text(answer.text), SKILLS, OBJECTS)
+    assert [(c.skill, c.args) for c in skill_nodes(program)] == [
         ("locate", {"object": obj}),
         ("move_above", {"object": obj}),
         ("grasp", {"object": obj}),
@@ -224,7 +231,8 @@ async def test_plan_with_memory_and_camera(hub: MemoryHub, probe: Probe, service
     msg = await planner.plan(plan_request())
     assert msg.ok and msg.error == ""
     assert msg.vlm_calls == 1 and msg.task_id == "t1"
-    assert msg.program is not None and [c.skill for c in msg.program.main] == ["locate", "move_above", "grasp", "lift"]
+    assert msg.program is not None
+    assert [c.skill for c in skill_nodes(msg.program)] == ["locate", "move_above", "grasp", "lift"]
     assert msg.text.startswith("def main():") and "```" not in msg.text
     assert msg.generation_s >= 0
 
@@ -255,7 +263,7 @@ async def test_plan_with_the_offline_planner(hub: MemoryHub, probe: Probe, servi
     planner = Planner(MemoryBus(hub, "planner"), OfflinePlanner(), query_timeout_s=1.0)
     msg = await planner.plan(plan_request(instruction="grab the blue block"))
     assert msg.ok and msg.vlm_calls == 1
-    assert msg.program is not None and msg.program.main[0].args == {"object": "blue_block"}
+    assert msg.program is not None and skill_nodes(msg.program)[0].args == {"object": "blue_block"}
     await asyncio.sleep(0.01)
     assert len(probe.of(VLMRequest)) == 1 and len(probe.of(VLMResponse)) == 1
     assert probe.of(VLMResponse)[0].backend == "offline"

@@ -9,8 +9,9 @@ import pytest
 from pydantic import BaseModel, ValidationError
 
 from shared import messages
-from shared.messages import FoxgloveTime, Message, message_type, message_types
-from shared.program import Program, SkillCall
+from shared.het import HetProgram
+from shared.het_parser import parse_het
+from shared.messages import FoxgloveTime, Message, SkillParam, SkillSpec, message_type, message_types
 
 # Values for fields whose validators the generic sample would not satisfy.
 OVERRIDES: dict[str, dict[str, Any]] = {}
@@ -45,10 +46,32 @@ def _sample_value(annotation: Any) -> Any:
     raise AssertionError(f"no sample for {annotation!r}: add one to OVERRIDES")
 
 
+SAMPLE_PARAMS = [
+    SkillParam(name="object", type="object"),
+    SkillParam(name="h", type="float"),
+    SkillParam(name="n", type="int"),
+    SkillParam(name="b", type="bool"),
+]
+SAMPLE_PROGRAM = """
+@monitor(every=0.1)
+def gone():
+    return not visible("red")
+
+@handler(gone)
+def look_again():
+    grasp("red", 0.1, 2, True)
+
+def main():
+    for _ in range(2):
+        if holding("red"):
+            grasp("red", h=0.1, n=2, b=True)
+"""
+
+
 def sample(model: type[BaseModel]) -> BaseModel:
     """A model instance with every field set (optional ones too), so the round trip covers them all."""
-    if model is Program:
-        return Program(main=[SkillCall(skill="grasp", args={"object": "red", "h": 0.1, "n": 2, "b": True})])
+    if model is HetProgram:
+        return parse_het(SAMPLE_PROGRAM, [SkillSpec(name="grasp", description="grasp", params=SAMPLE_PARAMS)])
     values = {name: _sample_value(field.annotation) for name, field in model.model_fields.items()}
     values.update(OVERRIDES.get(getattr(model, "SCHEMA", ""), {}))
     return model(**values)
@@ -143,9 +166,12 @@ def test_message_type_unknown() -> None:
 def test_program_message_carries_a_program() -> None:
     msg = sample(messages.ProgramMessage)
     back = messages.ProgramMessage.model_validate_json(msg.to_bytes())
-    assert back.program is not None
-    assert back.program.main[0].args == {"object": "red", "h": 0.1, "n": 2, "b": True}
-    assert [type(v) for v in back.program.main[0].args.values()] == [str, float, int, bool]
+    assert back.program is not None and back.program == msg.program  # the whole tree survives JSON
+    skills = [n for n in back.program.nodes.values() if n.kind == "skill"]
+    keyword_call = next(n for n in skills if n.line == 13)
+    assert keyword_call.args == {"object": "red", "h": 0.1, "n": 2, "b": True}
+    assert [type(v) for v in keyword_call.args.values()] == [str, float, int, bool]
+    assert [m.name for m in back.program.monitors] == ["gone"] and set(back.program.handlers) == {"gone"}
 
 
 def test_diagnosis_must_say_why() -> None:

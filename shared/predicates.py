@@ -1,0 +1,489 @@
+"""The predicate language of FrankenBot programs: typed expressions, the allowlist of predicates, a pure evaluator.
+
+Conditions of `if`/`while` and the bodies of `@monitor` functions are expressions built only from:
+
+- literals (numbers, strings, True/False), parameters of the enclosing composite (`ParamRef`);
+- calls of the predicates in `PREDICATES` (nothing else can be called);
+- `not`, `and`, `or`, comparisons (`<`, `<=`, `>`, `>=`, `==`, `!=`, chained), and `+ - * /` on numbers.
+
+Values are `bool`, `float`, `str` (object names, text), a pose `(x, y, z)` in metres (world frame, position only),
+or `None` for "unknown" (an object that is not visible, a pose that was never recorded). Unknown propagates
+(Kleene logic): `not None` is None, `None and False` is False, `None or True` is True, a comparison or
+arithmetic with None is None. `condition()` is what the executor uses: only True counts as true.
+
+`evaluate` never raises on a world that lacks data (that is unknown), never executes anything, and never
+touches anything but its arguments.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+if TYPE_CHECKING:
+    from shared.messages import RobotState, SceneMetadata
+
+Vec3 = tuple[float, float, float]
+Literal_ = str | int | float | bool
+Value = bool | float | str | Vec3 | None
+
+ArgKind = Literal["object", "number", "pose", "text"]
+ValueKind = Literal["bool", "number", "pose", "text"]
+
+DEFAULT_EXTENT = 0.05  # half-size (m) assumed for an object whose extents the scene does not give
+
+
+# ---------------------------------------------------------------- the expression tree
+class _Expr(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+class Const(_Expr):
+    kind: Literal["const"] = "const"
+    value: bool | int | float | str
+
+
+class ParamRef(_Expr):
+    """A parameter of the enclosing composite; bound when the composite is called."""
+
+    kind: Literal["param"] = "param"
+    name: str
+
+
+class Pred(_Expr):
+    """A call of an allowlisted predicate; `args` holds every argument of its signature (defaults filled in)."""
+
+    kind: Literal["pred"] = "pred"
+    name: str
+    args: list[Expr] = Field(default_factory=list)
+
+
+class Not(_Expr):
+    kind: Literal["not"] = "not"
+    operand: Expr
+
+
+class BoolOp(_Expr):
+    kind: Literal["boolop"] = "boolop"
+    op: Literal["and", "or"]
+    values: list[Expr]
+
+
+CompareOp = Literal["<", "<=", ">", ">=", "==", "!="]
+
+
+class Compare(_Expr):
+    """`left ops[0] comparators[0] ops[1] comparators[1] ...`, Python's chained comparison."""
+
+    kind: Literal["compare"] = "compare"
+    left: Expr
+    ops: list[CompareOp]
+    comparators: list[Expr]
+
+
+class Arith(_Expr):
+    kind: Literal["arith"] = "arith"
+    op: Literal["+", "-", "*", "/"]
+    left: Expr
+    right: Expr
+
+
+class Neg(_Expr):
+    kind: Literal["neg"] = "neg"
+    operand: Expr
+
+
+Expr = Annotated[Const | ParamRef | Pred | Not | BoolOp | Compare | Arith | Neg, Field(discriminator="kind")]
+
+for _cls in (Pred, Not, BoolOp, Compare, Arith, Neg):
+    _cls.model_rebuild()
+
+
+# ---------------------------------------------------------------- what the executor knows of the world
+@dataclass(frozen=True)
+class SceneView:
+    """The world as a predicate sees it; the executor fills it from scene metadata at each evaluation.
+
+    positions: visible objects only (an absent name is "not visible"), perception's estimate in metres.
+    holding: the object the gripper holds, or None.
+    gripper: finger opening in metres, or None when unknown.
+    expected: the pose the executor recorded for each object at its last `locate` (u_t of the paper).
+    extents: optional half-sizes (m) per object, used by `inside`; DEFAULT_EXTENT where absent.
+    """
+
+    positions: Mapping[str, Vec3] = field(default_factory=dict)
+    holding: str | None = None
+    gripper: float | None = None
+    expected: Mapping[str, Vec3] = field(default_factory=dict)
+    extents: Mapping[str, Vec3] = field(default_factory=dict)
+
+    @classmethod
+    def from_messages(
+        cls,
+        scene: SceneMetadata,
+        state: RobotState | None = None,
+        expected: Mapping[str, Vec3] | None = None,
+        extents: Mapping[str, Vec3] | None = None,
+    ) -> SceneView:
+        """Positions from perception (`SceneMetadata`), held object and gripper opening from `RobotState`."""
+        return cls(
+            positions={o.name: tuple(o.position) for o in scene.objects},  # type: ignore[misc]
+            holding=state.holding if state is not None else None,
+            gripper=state.gripper if state is not None else None,
+            expected=dict(expected or {}),
+            extents=dict(extents or {}),
+        )
+
+
+# ---------------------------------------------------------------- the allowlist
+@dataclass(frozen=True)
+class PredArg:
+    name: str
+    kind: ArgKind
+    required: bool = True
+    default: float | str | None = None
+    """Filled in by the parser when the argument is left out ("" for `holding`'s object means "anything")."""
+
+
+@dataclass(frozen=True)
+class PredicateSpec:
+    name: str
+    args: tuple[PredArg, ...]
+    returns: ValueKind
+    description: str
+    fn: Callable[..., Value] = field(repr=False, compare=False)
+
+    def signature(self) -> str:
+        parts = []
+        for a in self.args:
+            parts.append(f"{a.name}: {a.kind}" + ("" if a.required else f" = {a.default!r}"))
+        return f"{self.name}({', '.join(parts)}) -> {self.returns}"
+
+
+def _dist(a: Vec3, b: Vec3) -> float:
+    return math.dist(a, b)
+
+
+def _holding(w: SceneView, obj: str) -> Value:
+    return w.holding is not None if obj == "" else w.holding == obj
+
+
+def _visible(w: SceneView, obj: str) -> Value:
+    return obj in w.positions
+
+
+def _near(w: SceneView, a: Vec3 | None, b: Vec3 | None, within: float | None) -> Value:
+    if a is None or b is None or within is None:
+        return None
+    return _dist(a, b) <= within
+
+
+def _on_top(w: SceneView, a: str, b: str, xy_tol: float | None) -> Value:
+    pa, pb = w.positions.get(a), w.positions.get(b)
+    if pa is None or pb is None or xy_tol is None:
+        return None
+    ha = w.extents.get(a, (DEFAULT_EXTENT,) * 3)[2]
+    hb = w.extents.get(b, (DEFAULT_EXTENT,) * 3)[2]
+    dz = pa[2] - pb[2]
+    return math.hypot(pa[0] - pb[0], pa[1] - pb[1]) <= xy_tol and 0.0 < dz <= ha + hb + xy_tol
+
+
+def _inside(w: SceneView, a: str, container: str, margin: float | None) -> Value:
+    pa, pc = w.positions.get(a), w.positions.get(container)
+    if pa is None or pc is None or margin is None:
+        return None
+    half = w.extents.get(container, (DEFAULT_EXTENT,) * 3)
+    return all(abs(pa[i] - pc[i]) <= half[i] + margin for i in range(3))
+
+
+def _distance(w: SceneView, a: Vec3 | None, b: Vec3 | None) -> Value:
+    return None if a is None or b is None else _dist(a, b)
+
+
+def _pose(w: SceneView, obj: str) -> Value:
+    return w.positions.get(obj)
+
+
+def _expected_pose(w: SceneView, obj: str) -> Value:
+    return w.expected.get(obj)
+
+
+def _moved(w: SceneView, obj: str, tolerance: float | None) -> Value:
+    now, then = w.positions.get(obj), w.expected.get(obj)
+    if now is None or then is None or tolerance is None:
+        return None
+    return _dist(now, then) > tolerance
+
+
+def _count(w: SceneView, prefix: str) -> Value:
+    return float(sum(1 for name in w.positions if name.startswith(prefix)))
+
+
+def _gripper_open(w: SceneView, threshold: float | None) -> Value:
+    return None if w.gripper is None or threshold is None else w.gripper >= threshold
+
+
+def _gripper_width(w: SceneView) -> Value:
+    return w.gripper
+
+
+def _axis(i: int) -> Callable[[SceneView, Vec3 | None], Value]:
+    def fn(w: SceneView, p: Vec3 | None) -> Value:
+        return None if p is None else p[i]
+
+    return fn
+
+
+def _point(w: SceneView, x: float | None, y: float | None, z: float | None) -> Value:
+    return None if x is None or y is None or z is None else (x, y, z)
+
+
+def _abs(w: SceneView, v: float | None) -> Value:
+    return None if v is None else abs(v)
+
+
+_O: ArgKind = "object"
+_N: ArgKind = "number"
+_P: ArgKind = "pose"
+PREDICATES: dict[str, PredicateSpec] = {
+    s.name: s
+    for s in (
+        PredicateSpec(
+            "holding",
+            (PredArg("object", _O, False, ""),),
+            "bool",
+            "the gripper holds this object (any object when left out)",
+            _holding,
+        ),
+        PredicateSpec("visible", (PredArg("object", _O),), "bool", "perception sees the object now", _visible),
+        PredicateSpec(
+            "near",
+            (PredArg("a", _P), PredArg("b", _P), PredArg("within", _N, False, 0.05)),
+            "bool",
+            "the two poses are at most `within` metres apart",
+            _near,
+        ),
+        PredicateSpec(
+            "on_top",
+            (PredArg("object", _O), PredArg("base", _O), PredArg("xy_tol", _N, False, 0.03)),
+            "bool",
+            "object rests on base: centres within xy_tol horizontally, object above base by at most their heights",
+            _on_top,
+        ),
+        PredicateSpec(
+            "inside",
+            (PredArg("object", _O), PredArg("container", _O), PredArg("margin", _N, False, 0.0)),
+            "bool",
+            "the object's centre lies within the container's box (half-extents + margin)",
+            _inside,
+        ),
+        PredicateSpec(
+            "distance", (PredArg("a", _P), PredArg("b", _P)), "number", "Euclidean distance in metres", _distance
+        ),
+        PredicateSpec(
+            "pose", (PredArg("object", _O),), "pose", "the object's position now (unknown if not visible)", _pose
+        ),
+        PredicateSpec(
+            "expected_pose",
+            (PredArg("object", _O),),
+            "pose",
+            "the object's position recorded at its last locate (unknown before one)",
+            _expected_pose,
+        ),
+        PredicateSpec(
+            "moved",
+            (PredArg("object", _O), PredArg("tolerance", _N, False, 0.02)),
+            "bool",
+            "the object is more than `tolerance` metres from its expected pose",
+            _moved,
+        ),
+        PredicateSpec(
+            "count",
+            (PredArg("prefix", "text", False, ""),),
+            "number",
+            "how many visible objects have a name starting with prefix (all when left out)",
+            _count,
+        ),
+        PredicateSpec(
+            "gripper_open",
+            (PredArg("threshold", _N, False, 0.05),),
+            "bool",
+            "the finger opening is at least threshold metres",
+            _gripper_open,
+        ),
+        PredicateSpec("gripper_width", (), "number", "the finger opening in metres", _gripper_width),
+        PredicateSpec("x", (PredArg("p", _P),), "number", "x coordinate of a pose", _axis(0)),
+        PredicateSpec("y", (PredArg("p", _P),), "number", "y coordinate of a pose", _axis(1)),
+        PredicateSpec("z", (PredArg("p", _P),), "number", "z coordinate (height) of a pose", _axis(2)),
+        PredicateSpec(
+            "point",
+            (PredArg("x", _N), PredArg("y", _N), PredArg("z", _N)),
+            "pose",
+            "a fixed position in metres, world frame",
+            _point,
+        ),
+        PredicateSpec("abs", (PredArg("value", _N),), "number", "absolute value", _abs),
+    )
+}
+
+
+def predicate_signatures() -> list[str]:
+    """One line per predicate, for prompts."""
+    return [f"{s.signature()}  # {s.description}" for s in PREDICATES.values()]
+
+
+# ---------------------------------------------------------------- evaluation
+class EvaluationError(ValueError):
+    """The expression is not one the parser can produce (unknown predicate, unbound parameter)."""
+
+
+def _num(v: Value) -> float | None:
+    if v is None or isinstance(v, bool) or not isinstance(v, (int, float)):
+        return None
+    return float(v)
+
+
+def _truth(v: Value) -> bool | None:
+    return v if isinstance(v, bool) else None
+
+
+def _compare(op: str, a: Value, b: Value) -> bool | None:
+    if a is None or b is None:
+        return None
+    if op == "==":
+        return a == b
+    if op == "!=":
+        return a != b
+    x, y = _num(a), _num(b)
+    if x is None or y is None:
+        return None
+    if op == "<":
+        return x < y
+    if op == "<=":
+        return x <= y
+    if op == ">":
+        return x > y
+    return x >= y
+
+
+def evaluate(expr: Expr, world: SceneView, bindings: Mapping[str, Literal_] | None = None) -> Value:
+    """The value of `expr` in `world`; `bindings` gives the composite's parameters. Pure: reads its arguments only."""
+    if isinstance(expr, Const):
+        v = expr.value
+        return float(v) if isinstance(v, int) and not isinstance(v, bool) else v
+    if isinstance(expr, ParamRef):
+        if bindings is None or expr.name not in bindings:
+            raise EvaluationError(f"parameter {expr.name!r} is not bound")
+        b = bindings[expr.name]
+        return float(b) if isinstance(b, int) and not isinstance(b, bool) else b
+    if isinstance(expr, Pred):
+        spec = PREDICATES.get(expr.name)
+        if spec is None or len(expr.args) != len(spec.args):
+            raise EvaluationError(f"not a predicate call: {expr.name}/{len(expr.args)}")
+        args = [evaluate(a, world, bindings) for a in expr.args]
+        for a, sa in zip(args, spec.args, strict=True):
+            if a is None and sa.kind in ("object", "text") and sa.required:
+                return None
+        return spec.fn(world, *args)
+    if isinstance(expr, Not):
+        t = _truth(evaluate(expr.operand, world, bindings))
+        return None if t is None else not t
+    if isinstance(expr, BoolOp):
+        unknown = False
+        for sub in expr.values:
+            t = _truth(evaluate(sub, world, bindings))
+            if t is None:
+                unknown = True
+            elif t is (expr.op == "or"):
+                return t  # True decides an `or`, False decides an `and`
+        return None if unknown else expr.op == "and"
+    if isinstance(expr, Compare):
+        left = evaluate(expr.left, world, bindings)
+        result: bool | None = True
+        for op, comp in zip(expr.ops, expr.comparators, strict=True):
+            right = evaluate(comp, world, bindings)
+            r = _compare(op, left, right)
+            if r is False:
+                return False
+            if r is None:
+                result = None
+            left = right
+        return result
+    if isinstance(expr, Arith):
+        x, y = _num(evaluate(expr.left, world, bindings)), _num(evaluate(expr.right, world, bindings))
+        if x is None or y is None:
+            return None
+        if expr.op == "+":
+            return x + y
+        if expr.op == "-":
+            return x - y
+        if expr.op == "*":
+            product = x * y
+            return product if math.isfinite(product) else None
+        return None if y == 0 else x / y
+    if isinstance(expr, Neg):
+        n = _num(evaluate(expr.operand, world, bindings))
+        return None if n is None else -n
+    raise EvaluationError(f"not an expression: {type(expr).__name__}")
+
+
+def condition(expr: Expr, world: SceneView, bindings: Mapping[str, Literal_] | None = None) -> bool:
+    """An if/while/monitor condition: true only when the expression is True (unknown counts as false)."""
+    return evaluate(expr, world, bindings) is True
+
+
+# ---------------------------------------------------------------- text
+_PREC = {"or": 1, "and": 2, "not": 3, "compare": 4, "+": 5, "-": 5, "*": 6, "/": 6, "neg": 7, "atom": 8}
+
+
+def _lit(v: Literal_) -> str:
+    return repr(v)
+
+
+def expr_text(expr: Expr) -> str:
+    """Deterministic source text of an expression, parseable back into the same expression."""
+    return _text(expr)[0]
+
+
+def _text(e: Expr) -> tuple[str, int]:
+    if isinstance(e, Const):
+        return _lit(e.value), _PREC["atom"]
+    if isinstance(e, ParamRef):
+        return e.name, _PREC["atom"]
+    if isinstance(e, Pred):
+        args = list(e.args)
+        spec = PREDICATES.get(e.name)
+        if spec is not None and len(args) == len(spec.args):
+            # trailing arguments equal to their defaults are left out: holding(), near(a, b)
+            while args and isinstance(args[-1], Const) and not spec.args[len(args) - 1].required:
+                d, v = spec.args[len(args) - 1].default, args[-1].value
+                if isinstance(v, bool) or v != d or type(v) is not type(d):
+                    break
+                args.pop()
+        return f"{e.name}({', '.join(_text(a)[0] for a in args)})", _PREC["atom"]
+    if isinstance(e, Not):
+        return "not " + _wrap(e.operand, _PREC["not"]), _PREC["not"]
+    if isinstance(e, BoolOp):
+        p = _PREC[e.op]
+        return f" {e.op} ".join(_wrap(v, p + 1) for v in e.values), p
+    if isinstance(e, Compare):
+        p = _PREC["compare"]
+        parts = [_wrap(e.left, p + 1)]
+        for op, c in zip(e.ops, e.comparators, strict=True):
+            parts += [op, _wrap(c, p + 1)]
+        return " ".join(parts), p
+    if isinstance(e, Arith):
+        p = _PREC[e.op]
+        return f"{_wrap(e.left, p)} {e.op} {_wrap(e.right, p + 1)}", p
+    if isinstance(e, Neg):
+        return "-" + _wrap(e.operand, _PREC["neg"]), _PREC["neg"]
+    raise EvaluationError(f"not an expression: {type(e).__name__}")
+
+
+def _wrap(e: Expr, min_prec: int) -> str:
+    s, p = _text(e)
+    return s if p >= min_prec else f"({s})"

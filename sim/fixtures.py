@@ -1,0 +1,224 @@
+"""Fixtures: bodies fixed to the table (containers, a drawer cabinet, a push button), with their own MJCF.
+
+A fixture's root body is placed at reset (model.body_pos / body_quat, so one compiled model serves
+every seed); `body` is the body whose geoms form the perceivable, nameable entity; `locate` says
+which point perception reports for it:
+  "opening" the centre of the rim (x-y centre of the walls' footprint, z the rim top),
+  "top"     the centre of the top face (z = the face's height),
+  "handle"  the centre of the anchor geom (the drawer handle).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+# Fixtures touch the gripper, the table and the objects, never the arm links (cf. robot_model).
+_COLLIDE = 'contype="1" conaffinity="1"'
+_FRICTION = 'friction="0.8 0.01 0.001"'
+
+
+def _box(name: str, half: tuple[float, float, float], pos: tuple[float, float, float], rgba: str) -> str:
+    h = " ".join(f"{v:g}" for v in half)
+    p = " ".join(f"{v:g}" for v in pos)
+    nm = f'name="{name}" ' if name else ""
+    return f'<geom {nm}type="box" size="{h}" pos="{p}" rgba="{rgba}" {_FRICTION} {_COLLIDE}/>'
+
+
+def _rgba(rgba: tuple[float, float, float, float]) -> str:
+    return " ".join(f"{v:g}" for v in rgba)
+
+
+@dataclass(frozen=True)
+class Container:
+    """An open-topped box: a floor and four walls. inner_half is the inside half-extent (x, y)."""
+
+    name: str
+    colour: str
+    rgba: tuple[float, float, float, float]
+    inner_half: tuple[float, float] = (0.06, 0.06)
+    height: float = 0.06
+    wall: float = 0.008
+    floor: float = 0.006
+    kind: str = "container"
+    locate: str = "opening"
+    graspable: bool = False
+    anchor_geom: str | None = None
+
+    @property
+    def root(self) -> str:
+        return self.name
+
+    @property
+    def body(self) -> str:
+        return self.name
+
+    @property
+    def outer_half(self) -> tuple[float, float]:
+        return self.inner_half[0] + self.wall, self.inner_half[1] + self.wall
+
+    def xml(self) -> str:
+        hx, hy = self.inner_half
+        w, h, f = self.wall, self.height, self.floor
+        c = _rgba(self.rgba)
+        geoms = [
+            _box(f"{self.name}_geom", (hx + w, hy + w, f / 2), (0, 0, f / 2), c),
+            _box(f"{self.name}_wall0", (w / 2, hy + w, h / 2), (hx + w / 2, 0, h / 2), c),
+            _box(f"{self.name}_wall1", (w / 2, hy + w, h / 2), (-hx - w / 2, 0, h / 2), c),
+            _box(f"{self.name}_wall2", (hx, w / 2, h / 2), (0, hy + w / 2, h / 2), c),
+            _box(f"{self.name}_wall3", (hx, w / 2, h / 2), (0, -hy - w / 2, h / 2), c),
+        ]
+        return f'\n    <body name="{self.name}" pos="0 0 0">{"".join(geoms)}</body>'
+
+    def contact_xml(self) -> str:
+        return ""
+
+    def to_dict(self) -> dict:
+        return {
+            "name": self.name,
+            "colour": self.colour,
+            "kind": self.kind,
+            "shape": "open_box",
+            "inner_size": [2 * self.inner_half[0], 2 * self.inner_half[1], self.height - self.floor],
+            "graspable": False,
+        }
+
+
+@dataclass(frozen=True)
+class Drawer:
+    """A cabinet (root, fixed) with a drawer on a slide joint opening toward -y of the cabinet frame.
+
+    Joint `<name>_joint` measures the opening in metres: 0 closed, `travel` fully open.
+    """
+
+    name: str = "drawer"
+    colour: str = "white"
+    rgba: tuple[float, float, float, float] = (0.92, 0.92, 0.9, 1.0)
+    travel: float = 0.15
+    kind: str = "drawer"
+    locate: str = "handle"
+    graspable: bool = False
+
+    @property
+    def root(self) -> str:
+        return "cabinet"
+
+    @property
+    def body(self) -> str:
+        return self.name
+
+    @property
+    def joint(self) -> str:
+        return f"{self.name}_joint"
+
+    @property
+    def anchor_geom(self) -> str:
+        return f"{self.name}_handle"
+
+    # Cabinet outer half extents (x, y) and height; its front face is at y = -HALF_Y.
+    HALF_X, HALF_Y, HEIGHT = 0.12, 0.10, 0.10
+
+    def xml(self) -> str:
+        cab = "0.45 0.33 0.25 1"
+        d = _rgba(self.rgba)
+        hx, hy, H = self.HALF_X, self.HALF_Y, self.HEIGHT
+        cabinet = [
+            _box("cabinet_top", (hx, hy, 0.005), (0, 0, H - 0.005), cab),
+            _box("cabinet_side0", (0.005, hy, H / 2 - 0.005), (hx - 0.005, 0, H / 2 - 0.005), cab),
+            _box("cabinet_side1", (0.005, hy, H / 2 - 0.005), (-hx + 0.005, 0, H / 2 - 0.005), cab),
+            _box("cabinet_back", (hx - 0.01, 0.005, H / 2 - 0.005), (0, hy - 0.005, H / 2 - 0.005), cab),
+        ]
+        # Drawer (closed): a tray 8 mm above the table, its front panel flush with the cabinet front.
+        n = self.name
+        drawer = [
+            _box(f"{n}_geom", (0.104, 0.09, 0.004), (0, 0, 0.012), d),
+            _box(f"{n}_side0", (0.004, 0.09, 0.03), (0.101, 0, 0.04), d),
+            _box(f"{n}_side1", (0.004, 0.09, 0.03), (-0.101, 0, 0.04), d),
+            _box(f"{n}_back", (0.097, 0.004, 0.03), (0, 0.086, 0.04), d),
+            _box(f"{n}_front", (0.109, 0.005, 0.041), (0, -hy + 0.005, 0.05), d),
+            _box(self.anchor_geom, (0.04, 0.01, 0.008), (0, -hy - 0.01, 0.055), "0.2 0.2 0.22 1"),
+        ]
+        return f"""
+    <body name="cabinet" pos="0 0 0">{"".join(cabinet)}
+      <body name="{n}" pos="0 0 0">
+        <joint name="{self.joint}" type="slide" axis="0 -1 0" range="0 {self.travel}" limited="true"
+               damping="8" frictionloss="0.3" armature="0.05"/>
+        <inertial mass="0.5" pos="0 0 0.04" diaginertia="0.002 0.002 0.003"/>
+        {"".join(drawer)}
+      </body>
+    </body>"""
+
+    def contact_xml(self) -> str:
+        # The cabinet is fixed, i.e. welded to the world, so the parent-child filter does not
+        # apply to the drawer (field notes): exclude the pair explicitly.
+        return f'\n    <exclude body1="cabinet" body2="{self.name}"/>'
+
+    def to_dict(self) -> dict:
+        return {
+            "name": self.name,
+            "colour": self.colour,
+            "kind": self.kind,
+            "shape": "drawer",
+            "travel": self.travel,
+            "opens_toward": "-y",
+            "graspable": False,
+        }
+
+
+@dataclass(frozen=True)
+class Button:
+    """A spring-loaded push button: a fixed housing with a cap on a vertical slide joint.
+
+    Joint `<name>_joint` is 0 at rest and -travel fully pressed; the spring returns the cap.
+    """
+
+    name: str = "button"
+    colour: str = "red"
+    rgba: tuple[float, float, float, float] = (0.85, 0.1, 0.1, 1.0)
+    travel: float = 0.015
+    stiffness: float = 300.0  # N/m: ~4.5 N at full travel
+    kind: str = "button"
+    locate: str = "top"
+    graspable: bool = False
+    anchor_geom: str | None = None
+
+    @property
+    def root(self) -> str:
+        return f"{self.name}_base"
+
+    @property
+    def body(self) -> str:
+        return self.name
+
+    @property
+    def joint(self) -> str:
+        return f"{self.name}_joint"
+
+    CAP_RADIUS, CAP_HALF, HOUSING_HALF = 0.022, 0.01, 0.015
+
+    def xml(self) -> str:
+        n, H = self.name, 2 * self.HOUSING_HALF
+        housing = _box(f"{n}_housing", (0.035, 0.035, self.HOUSING_HALF), (0, 0, self.HOUSING_HALF), "0.25 0.25 0.27 1")
+        # gravcomp keeps the cap at its rest height instead of sagging onto the spring.
+        return f"""
+    <body name="{self.root}" pos="0 0 0">{housing}
+      <body name="{n}" pos="0 0 {H}" gravcomp="1">
+        <joint name="{self.joint}" type="slide" axis="0 0 1" range="-{self.travel} 0" limited="true"
+               stiffness="{self.stiffness}" springref="0" damping="3" armature="0.01"/>
+        <geom name="{n}_geom" type="cylinder" size="{self.CAP_RADIUS} {self.CAP_HALF}" pos="0 0 {self.CAP_HALF + 0.002}"
+              mass="0.02" rgba="{_rgba(self.rgba)}" {_FRICTION} {_COLLIDE}/>
+      </body>
+    </body>"""
+
+    def contact_xml(self) -> str:
+        # Field-notes pitfall: a fixed base is welded to the world, so the cap would collide with it.
+        return f'\n    <exclude body1="{self.root}" body2="{self.name}"/>'
+
+    def to_dict(self) -> dict:
+        return {
+            "name": self.name,
+            "colour": self.colour,
+            "kind": self.kind,
+            "shape": "push_button",
+            "travel": self.travel,
+            "graspable": False,
+        }

@@ -1,0 +1,64 @@
+"""block_stacking: put the named block (default red) on another (default blue), released and steady."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sim.robot_model import TABLE_Z, ObjectSpec
+from sim.scenes.base import GroundTruth, Pose, Scene, SuccessCheck, sample_separated_xy, yaw_quat
+from sim.scenes.block_picking import MIN_SEPARATION, X_RANGE, Y_RANGE
+from sim.scenes.registry import register_scene
+
+# robosuite Stack: cubeA lifted, touching cubeB and not grasped (robosuite/environments/
+# manipulation/stack.py, _check_success). We read "touching" as resting on top: bottom within
+# 5 mm of the base's top; plus the brief's centring, x-y within 2 cm, held steady for 1 s.
+CENTRE_TOL = 0.02
+REST_TOL = 0.005
+
+
+@register_scene("block_stacking")
+class BlockStacking(Scene):
+    objects = (
+        ObjectSpec("red_block", "red", (0.85, 0.1, 0.1, 1.0)),
+        ObjectSpec("blue_block", "blue", (0.1, 0.25, 0.9, 1.0)),
+        ObjectSpec("green_block", "green", (0.1, 0.75, 0.15, 1.0)),
+    )
+    time_limit = 40.0
+    hold_duration = 1.0
+    default_target = "red_block"
+    base = "blue_block"  # what the target goes on
+
+    def __init__(self, target: str | None = None, base: str | None = None) -> None:
+        super().__init__(target)
+        if base is not None:
+            self.base = base
+        if self.base == self.target:
+            raise ValueError("a block cannot be stacked on itself")
+
+    def info(self, seed: int) -> dict:
+        return super().info(seed) | {"base": self.base}
+
+    def sample_poses(self, rng: np.random.Generator) -> dict[str, Pose]:
+        xys = sample_separated_xy(rng, len(self.objects), X_RANGE, Y_RANGE, MIN_SEPARATION)
+        return {
+            o.name: (np.array([xy[0], xy[1], TABLE_Z + o.half_size[2]]), yaw_quat(float(rng.uniform(0, np.pi / 2))))
+            for o, xy in zip(self.objects, xys, strict=True)
+        }
+
+    def check(self, gt: GroundTruth) -> SuccessCheck:
+        top, base = self.target, self.base
+        assert top is not None
+        off = gt.object_pos(top)[:2] - gt.object_pos(base)[:2]
+        base_top = gt.object_pos(base)[2] + self.spec(base).half_size[2]
+        gap = gt.object_bottom_z(top) - base_top
+        held = gt.is_held(top)
+        details = {"xy_offset": float(np.linalg.norm(off)), "gap": float(gap), "held": bool(held)}
+        if abs(gap) > REST_TOL:
+            return SuccessCheck(False, f"{top} is not resting on {base} (gap {gap * 100:.1f} cm)", details)
+        if np.linalg.norm(off) > CENTRE_TOL:
+            return SuccessCheck(
+                False, f"{top} is {np.linalg.norm(off) * 100:.1f} cm off the centre of {base} (max 2 cm)", details
+            )
+        if held:
+            return SuccessCheck(False, f"{top} is on {base} but still held", details)
+        return SuccessCheck(True, f"{top} rests on {base}, {np.linalg.norm(off) * 100:.1f} cm off centre", details)

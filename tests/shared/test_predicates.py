@@ -1,0 +1,257 @@
+"""The predicate allowlist and its pure evaluator over a SceneView."""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import pytest
+
+from shared.het import IfNode
+from shared.het_parser import parse_het
+from shared.messages import PerceivedObject, RobotState, SceneMetadata, SkillParam, SkillSpec
+from shared.predicates import (
+    PREDICATES,
+    Arith,
+    BoolOp,
+    Compare,
+    Const,
+    EvaluationError,
+    Expr,
+    Neg,
+    Not,
+    ParamRef,
+    Pred,
+    SceneView,
+    condition,
+    evaluate,
+    expr_text,
+    predicate_signatures,
+)
+
+SKILLS = [
+    SkillSpec(name="home", description="go home"),
+    SkillSpec(name="grasp", description="grasp", params=[SkillParam(name="object", type="object")]),
+]
+
+# red_block stacked on blue_block; the bin's centre 0.3 m away; pen not visible; red moved 3 cm since located
+WORLD = SceneView(
+    positions={
+        "red_block": (0.50, 0.10, 0.06),
+        "blue_block": (0.50, 0.10, 0.02),
+        "bin": (0.50, -0.20, 0.05),
+        "block_spare": (0.20, 0.20, 0.02),
+    },
+    holding="red_block",
+    gripper=0.04,
+    expected={"red_block": (0.50, 0.07, 0.06), "blue_block": (0.50, 0.10, 0.02), "pen": (0.1, 0.1, 0.01)},
+    extents={"bin": (0.10, 0.10, 0.05)},
+)
+
+
+def cond(text: str, objects: list[str] | None = None) -> Expr:
+    """The condition of `if <text>:` as the parser compiles it."""
+    program = parse_het(f"def main():\n    if {text}:\n        home()\n", SKILLS, objects)
+    assert program.entry is not None
+    head = program.nodes[program.entry]
+    assert isinstance(head, IfNode)
+    return head.cond
+
+
+def value(text: str, world: SceneView = WORLD) -> object:
+    return evaluate(cond(text), world)
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        ('holding("red_block")', True),
+        ('holding("blue_block")', False),
+        ("holding()", True),
+        ('visible("bin")', True),
+        ('visible("pen")', False),
+        ('near("red_block", "blue_block")', True),  # 4 cm apart, within the default 5 cm
+        ('near("red_block", "blue_block", 0.03)', False),
+        ('near(pose("red_block"), point(0.5, 0.1, 0.0), within=0.1)', True),
+        ('on_top("red_block", "blue_block")', True),
+        ('on_top("blue_block", "red_block")', False),
+        ('on_top("red_block", "bin")', False),
+        ('inside("red_block", "bin")', False),
+        ('inside("red_block", "bin", margin=0.3)', True),
+        ('moved("red_block")', True),
+        ('moved("red_block", tolerance=0.05)', False),
+        ('moved("blue_block")', False),
+        ("gripper_open()", False),  # 4 cm < the 5 cm default
+        ("gripper_open(0.03)", True),
+        ('distance(pose("red_block"), expected_pose("red_block")) > 0.02', True),
+        ('distance("red_block", "bin") == 0.3', False),  # floats: use a tolerance
+        ('abs(distance("red_block", "bin") - 0.30017) < 1e-5', True),
+        ('count() == 4 and count("block") == 1 and count("bin") == 1', True),
+        ('z(pose("red_block")) > z(pose("blue_block")) + 0.03', True),
+        ('x(pose("bin")) == 0.5 and y(pose("bin")) < 0', True),
+        ("gripper_width() * 2 == 0.08", True),
+        ("-gripper_width() < 0", True),
+        ('1 < 2 <= 2 < 3 and not (1 > 2) and (False or visible("bin"))', True),
+        ('"a" == "a" and "a" != "b" and True == True', True),
+        ("1 / 0 > 0", None),  # division by zero is unknown, not a crash
+    ],
+)
+def test_predicates_over_a_small_scene(text: str, expected: object) -> None:
+    assert value(text) == expected
+
+
+def test_distance_and_pose_values() -> None:
+    assert evaluate(cond('distance("red_block", "bin") > 0'), WORLD) is True
+    d = evaluate(
+        Pred(
+            name="distance",
+            args=[Pred(name="pose", args=[Const(value="red_block")]), Pred(name="pose", args=[Const(value="bin")])],
+        ),
+        WORLD,
+    )
+    assert isinstance(d, float) and math.isclose(d, math.dist((0.5, 0.1, 0.06), (0.5, -0.2, 0.05)))
+    assert evaluate(Pred(name="pose", args=[Const(value="bin")]), WORLD) == (0.50, -0.20, 0.05)
+    assert evaluate(Pred(name="expected_pose", args=[Const(value="pen")]), WORLD) == (0.1, 0.1, 0.01)
+    assert evaluate(Pred(name="point", args=[Const(value=1), Const(value=2), Const(value=3)]), WORLD) == (1.0, 2.0, 3.0)
+
+
+# ------------------------------------------------------------------ unknown values
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        ('visible("pen")', False),  # visibility itself is known
+        ('near("pen", "bin")', None),
+        ('distance(pose("pen"), expected_pose("pen")) > 0.02', None),
+        ('moved("pen")', None),
+        ('moved("bin")', None),  # never located: no expected pose
+        ('not moved("pen")', None),
+        ('moved("pen") and False', False),
+        ('moved("pen") and True', None),
+        ('moved("pen") or True', True),
+        ('moved("pen") or False', None),
+        ('z(pose("pen")) + 1 > 0', None),
+        ('on_top("pen", "bin")', None),
+        ('inside("pen", "bin")', None),
+        ('1 < z(pose("pen")) < 2', None),
+        ('3 < 2 < z(pose("pen"))', False),  # a chain stops at its first False
+    ],
+)
+def test_unknown_propagates_kleene_style(text: str, expected: object) -> None:
+    assert value(text) is expected
+
+
+def test_a_condition_is_true_only_when_true() -> None:
+    assert condition(cond('moved("red_block")'), WORLD) is True
+    assert condition(cond('moved("pen")'), WORLD) is False  # unknown
+    assert condition(cond('not moved("pen")'), WORLD) is False  # still unknown
+    assert condition(cond("gripper_open()"), WORLD) is False
+
+
+def test_an_empty_world_knows_nothing() -> None:
+    empty = SceneView()
+    assert value("holding()", empty) is False
+    assert value('visible("bin")', empty) is False
+    assert value("gripper_open()", empty) is None
+    assert value("count() == 0", empty) is True
+    assert value('moved("bin")', empty) is None
+
+
+def test_every_predicate_evaluates_with_its_defaults_on_an_empty_world() -> None:
+    samples: dict[str, Expr] = {"object": Const(value="bin"), "text": Const(value="b"), "number": Const(value=1.0)}
+    samples["pose"] = Pred(name="point", args=[Const(value=0.0)] * 3)
+    for spec in PREDICATES.values():
+        args = [samples[a.kind] for a in spec.args]
+        result = evaluate(Pred(name=spec.name, args=args), SceneView())
+        kinds = {"bool": bool, "number": float, "pose": tuple}
+        assert result is None or isinstance(result, kinds[spec.returns]), spec.name
+
+
+# ------------------------------------------------------------------ parameters, errors, purity
+def test_parameters_come_from_the_bindings() -> None:
+    expr = Not(operand=Pred(name="holding", args=[ParamRef(name="obj")]))
+    assert evaluate(expr, WORLD, {"obj": "blue_block"}) is True
+    assert evaluate(expr, WORLD, {"obj": "red_block"}) is False
+    assert evaluate(Compare(left=ParamRef(name="h"), ops=[">"], comparators=[Const(value=1)]), WORLD, {"h": 2}) is True
+    with pytest.raises(EvaluationError, match="not bound"):
+        evaluate(expr, WORLD)
+
+
+def test_expressions_the_parser_cannot_produce_are_refused() -> None:
+    with pytest.raises(EvaluationError, match="not a predicate"):
+        evaluate(Pred(name="__import__", args=[Const(value="os")]), WORLD)
+    with pytest.raises(EvaluationError, match="not a predicate"):
+        evaluate(Pred(name="visible", args=[]), WORLD)
+
+
+def test_evaluation_is_pure() -> None:
+    world = copy.deepcopy(WORLD)
+    for text in ['moved("red_block")', 'near("red_block", "bin")', "count() > 1", 'inside("red_block", "bin")']:
+        evaluate(cond(text), world)
+    assert world == WORLD
+
+
+def test_arithmetic_overflow_is_unknown() -> None:
+    big = Arith(op="*", left=Const(value=1e300), right=Const(value=1e300))
+    assert evaluate(big, WORLD) is None
+    assert evaluate(Neg(operand=Const(value=2)), WORLD) == -2.0
+
+
+def test_a_scene_view_from_bus_messages() -> None:
+    scene = SceneMetadata(
+        robot="r1",
+        sim_time=1.0,
+        scene="stack",
+        objects=[PerceivedObject(name="red_block", position=(0.5, 0.1, 0.02), pixels=120)],
+    )
+    state = RobotState(robot="r1", sim_time=1.0, joints=[0.0] * 6, gripper=0.09, tcp=(0.4, 0.0, 0.3), holding=None)
+    view = SceneView.from_messages(scene, state, expected={"red_block": (0.5, 0.1, 0.02)})
+    assert view.positions == {"red_block": (0.5, 0.1, 0.02)}
+    assert (view.holding, view.gripper) == (None, 0.09)
+    assert evaluate(cond('visible("red_block") and not moved("red_block") and gripper_open()'), view) is True
+    assert SceneView.from_messages(scene).gripper is None
+
+
+# ------------------------------------------------------------------ text and signatures
+@pytest.mark.parametrize(
+    "text",
+    [
+        "holding()",
+        "not holding('red_block')",
+        "near(pose('red_block'), pose('bin'), 0.1)",
+        "(visible('bin') or holding()) and not (count() > 2.0 or gripper_open(0.02))",
+        "holding() and (visible('bin') and True)",
+        "1.0 - (2.0 - 3.0) > -1.0 * (z(pose('bin')) + 1.0) / 2.0",
+        "-z(pose('bin')) < 0.0",
+        "(not holding()) == False",
+        "0.0 < x(pose('bin')) <= 1.0",
+    ],
+)
+def test_expression_text_reads_back_as_the_same_expression(text: str) -> None:
+    expr = cond(text)
+    assert expr_text(expr) == text
+    assert cond(expr_text(expr)) == expr
+
+
+def test_defaults_are_left_out_of_the_text() -> None:
+    assert expr_text(cond("near('bin', 'red_block', 0.05)")) == "near(pose('bin'), pose('red_block'))"
+    assert expr_text(cond("gripper_open(0.05)")) == "gripper_open()"
+    assert expr_text(cond("count('') > 1")) == "count() > 1.0"
+
+
+def test_the_predicate_list_for_prompts() -> None:
+    lines = predicate_signatures()
+    assert len(lines) == len(PREDICATES)
+    assert "holding(object: object = '') -> bool  # the gripper holds this object (any object when left out)" in lines
+    assert any(line.startswith("distance(a: pose, b: pose) -> number") for line in lines)
+    expected = {"holding", "visible", "near", "on_top", "inside", "distance", "pose", "expected_pose", "moved"}
+    expected |= {"count", "gripper_open", "gripper_width", "x", "y", "z", "point", "abs"}
+    assert set(PREDICATES) == expected
+
+
+def test_expression_models_round_trip_as_json() -> None:
+    from pydantic import TypeAdapter
+
+    adapter: TypeAdapter[Expr] = TypeAdapter(Expr)
+    expr = cond("(visible('bin') or holding()) and not 1.0 + z(pose('bin')) > -2.0")
+    assert adapter.validate_json(adapter.dump_json(expr)) == expr
+    assert isinstance(expr, BoolOp)

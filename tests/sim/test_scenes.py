@@ -1,0 +1,132 @@
+"""Every registered scene: conformance (dm_control suite_test style), its SCRIPTS program over ten
+seeds checked against ground truth, and determinism."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import numpy as np
+import pytest
+
+from sim import SimBrainstem, scene_names
+from sim.fixtures import Container
+from tests.sim.scripts import SCRIPTS
+
+SEEDS = range(10)
+
+
+def run_program(b: SimBrainstem, program: list[tuple[str, dict]]) -> list:
+    outs = []
+    for name, params in program:
+        outs.append(b.run_skill(name, params, max_ticks=20000))
+        if outs[-1].status != "succeeded":
+            break
+    return outs
+
+
+# ----- conformance: every registered scene ------------------------------------------------------
+@pytest.mark.parametrize("scene", scene_names())
+def test_scene_conformance(bs, scene: str) -> None:
+    for seed in (0, 1, 7):
+        info = bs.reset(scene, seed)
+        json.dumps(info)
+        assert info["name"] == scene and info["time_limit"] > 0
+        names = [o["name"] for o in info["objects"]]
+        assert len(names) == len(set(names)) and all(re.fullmatch(r"[a-z][a-z0-9_]*", n) for n in names)
+        assert all(o.get("kind") and o.get("colour") for o in info["objects"])
+        assert bs.success()["success"] is False, f"{scene} seed {seed} succeeds before anything happened"
+        w = bs.world
+        # Nothing overlaps at the start: no contact between two different scene entities.
+        owner = {g: n for n, gs in w.obj_geoms.items() for g in gs}
+        for g1, g2 in w.data.contact.geom[: w.data.ncon]:
+            a, b = owner.get(int(g1)), owner.get(int(g2))
+            assert a is None or b is None or a == b, f"{scene} seed {seed}: {a} overlaps {b}"
+        # Settles: nothing moves much in 0.5 s of idle ticks, and every entity is perceivable.
+        before = {n: np.array(o["position"]) for n, o in bs.state()["objects"].items()}
+        for _ in range(25):
+            bs.tick()
+        for n, o in bs.state()["objects"].items():
+            assert np.linalg.norm(np.array(o["position"]) - before[n]) < 0.003, f"{n} moved at rest"
+        seen = {o["name"] for o in bs.perceive()}
+        assert seen == set(names), f"not perceivable at the start: {set(names) - seen}"
+
+
+def test_every_scene_has_a_script() -> None:
+    assert set(SCRIPTS) == set(scene_names())
+
+
+# ----- ground truth, computed here from the simulator state (not from the scene's predicate) -----
+def _inside(bs: SimBrainstem, item: str, box: str) -> bool:
+    spec = bs.world.objects[box]
+    assert isinstance(spec, Container)
+    c = bs.world.object_pos(box)
+    p = np.array(bs.state()["objects"][item]["position"])
+    hx, hy = spec.inner_half
+    return abs(p[0] - c[0]) < hx and abs(p[1] - c[1]) < hy and c[2] < p[2] < c[2] + spec.height
+
+
+def _truth(bs: SimBrainstem, scene: str) -> bool:
+    s = bs.state()
+    pos = {n: np.array(o["position"]) for n, o in s["objects"].items()}
+    if scene == "block_picking":
+        return pos["red_block"][2] > 0.02 + 0.04 and s["holding"] == "red_block"
+    if scene == "block_stacking":
+        d = pos["red_block"] - pos["blue_block"]
+        return np.linalg.norm(d[:2]) < 0.02 and abs(d[2] - 0.04) < 0.005 and s["holding"] is None
+    if scene == "drawer_closing":
+        return bs.world.joint_pos("drawer_joint") <= 0.05 * 0.15 and not bs.world.touching("drawer")
+    if scene == "button_pressing":
+        return bs.scene.max_depth >= 0.01 and -bs.world.joint_pos("button_joint") < 0.003
+    if scene == "toy_storing":
+        return _inside(bs, "toy", "storage_box") and s["holding"] is None
+    if scene == "shoes_packing":
+        return all(_inside(bs, n, "shoebox") for n in ("left_shoe", "right_shoe")) and s["holding"] is None
+    if scene == "trash_sorting":
+        return (
+            all(_inside(bs, n, "recycling_bin") for n in ("can_1", "can_2"))
+            and all(_inside(bs, n, "paper_bin") for n in ("paper_1", "paper_2"))
+            and s["holding"] is None
+        )
+    raise AssertionError(f"no ground-truth check for {scene}")
+
+
+def _start_truth(bs: SimBrainstem, scene: str) -> None:
+    """The task is really undone at the start (the script has work to do)."""
+    if scene == "drawer_closing":
+        assert bs.world.joint_pos("drawer_joint") >= 0.06
+    if scene == "button_pressing":
+        assert abs(bs.world.joint_pos("button_joint")) < 1e-3
+    assert not _truth(bs, scene)
+
+
+@pytest.mark.parametrize("scene", sorted(SCRIPTS))
+def test_script_succeeds_on_ten_seeds(bs, scene: str) -> None:
+    wins, failures = 0, []
+    for seed in SEEDS:
+        bs.reset(scene, seed)
+        _start_truth(bs, scene)
+        outs = run_program(bs, SCRIPTS[scene])
+        done = len(outs) == len(SCRIPTS[scene]) and outs[-1].status == "succeeded"
+        truth = _truth(bs, scene)
+        if done:
+            # The predicate's verdict matches the ground truth read here.
+            assert truth, f"{scene} seed {seed}: evaluate succeeded but the state says otherwise"
+            assert outs[-1].data["success"] is True
+            assert bs.world.time <= bs.scene.time_limit
+            wins += 1
+        else:
+            failures.append((seed, outs[-1].name, outs[-1].reason))
+    assert wins >= 8, f"{scene}: {wins}/10 ({failures})"
+    assert wins == 10, f"{scene}: {wins}/10 ({failures})"
+
+
+@pytest.mark.parametrize("scene", sorted(SCRIPTS))
+def test_script_is_deterministic(bs, scene: str) -> None:
+    finals = []
+    for _ in range(2):
+        bs.reset(scene, 3)
+        run_program(bs, SCRIPTS[scene])
+        finals.append((bs.world.data.qpos.copy(), bs.world.time))
+    assert finals[0][1] == finals[1][1]
+    assert np.array_equal(finals[0][0], finals[1][0])
