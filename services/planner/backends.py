@@ -11,7 +11,8 @@ from typing import Any, Protocol
 
 import httpx
 
-from shared.errors import ConfigError, PlannerRefused, VLMError
+from services.planner import offline
+from shared.errors import ConfigError, VLMError
 from shared.messages import Observation, VLMRequest, VLMResponse
 from shared.recording import read_recording
 from shared.settings import Settings
@@ -126,47 +127,20 @@ def _parse_completion(resp: httpx.Response) -> tuple[str, dict[str, int]]:
     return text, usage
 
 
-_PICK = re.compile(
-    r"^\s*(?:please\s+)?(?:pick\s+up|pick|lift|grab|grasp|take|raise)\s+(?:up\s+)?(?:the\s+|a\s+)?"
-    r"(?P<colour>[a-z]+)\s+(?:block|cube)(?:\s+up)?\s*[.!]?\s*$",
-    re.IGNORECASE,
-)
-
-
 class OfflinePlanner:
-    """The embedded default: writes programs for the instructions it understands, without any network.
-
-    It answers in the same program language as a VLM, so its answer goes through the same parser.
-    """
+    """The embedded default: services.planner.offline's rules, answering without any network."""
 
     name = "offline"
-    model = "offline-rules-1"
+    model = "offline-rules-2"
 
     async def complete(self, messages: list[dict[str, Any]], ctx: PlanContext) -> VLMAnswer:
         t0 = time.perf_counter()
-        text = self.program_for(ctx.instruction, ctx.objects)
+        text = offline.program_for(ctx.instruction, ctx.objects)
         return VLMAnswer(text=text, latency_s=time.perf_counter() - t0)
 
     @staticmethod
     def program_for(instruction: str, objects: list[str]) -> str:
-        match = _PICK.match(instruction)
-        if match is None:
-            raise PlannerRefused(
-                f"the offline planner does not understand {instruction!r} (it knows 'pick up the <colour> block'); "
-                "set FB_VLM_BASE_URL to use a VLM"
-            )
-        obj = f"{match.group('colour').lower()}_block"
-        if objects and obj not in objects:
-            raise PlannerRefused(f"there is no {obj} in the scene (objects: {', '.join(objects)})")
-        return (
-            "```python\n"
-            "def main():\n"
-            f'    locate("{obj}")\n'
-            f'    move_above("{obj}")\n'
-            f'    grasp("{obj}")\n'
-            "    lift()\n"
-            "```\n"
-        )
+        return offline.program_for(instruction, objects)
 
     async def aclose(self) -> None:
         pass

@@ -1,0 +1,227 @@
+"""The embedded offline planner: rules that write FrankenBot programs for the tasks it knows, with no network.
+
+It answers in the same program language as a VLM (a fenced code block), so its answer goes through the same
+parser and validation. For each task it writes the tree and the monitors that guard it against the
+predictable anomalies of that task (MAH tier 1). Object names come from the scene, so it writes only names
+that exist. Anything else is refused with a reason that says how to use a real VLM.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from shared.errors import PlannerRefused
+
+NOT_UNDERSTOOD = (
+    "the offline planner does not understand {instruction!r} (it knows: {known}); set FB_VLM_BASE_URL to use a VLM"
+)
+
+BLOCK = r"(?:block|cube|brick)"
+CONTAINER = r"(?:box|bin|container|crate|case|chest)"
+
+
+@dataclass(frozen=True)
+class Rule:
+    """One task the offline planner knows: phrasings (regexes) and the program writer for a match."""
+
+    name: str
+    example: str
+    patterns: tuple[re.Pattern[str], ...]
+    write: Callable[[re.Match[str], list[str]], str]
+
+
+def _need(objects: list[str], *names: str) -> None:
+    missing = [n for n in names if objects and n not in objects]
+    if missing:
+        raise PlannerRefused(f"there is no {', '.join(missing)} in the scene (objects: {', '.join(objects) or 'none'})")
+
+
+def _block(colour: str, objects: list[str]) -> str:
+    name = f"{colour.lower()}_block"
+    _need(objects, name)
+    return name
+
+
+Monitor = tuple[str, str, list[str]]  # name, condition, handler body
+
+
+def _program(body: list[str], monitors: list[Monitor] | None = None) -> str:
+    """The program text: monitors and their handlers first, then main."""
+    out = ["```python"]
+    for name, cond, handler in monitors or []:
+        out += ["@monitor(every=0.05)", f"def {name}():", f"    return {cond}", ""]
+        out += [f"@handler({name})", f"def recover_{name}():", *(f"    {line}" for line in handler), ""]
+    out += ["def main():", *(f"    {line}" for line in body), "```", ""]
+    return "\n".join(out)
+
+
+def _displaced(obj: str, unless: str = "") -> Monitor:
+    """A monitor for an object displaced (or its pose misjudged) while it is not in the gripper."""
+    cond = f'not holding("{obj}") and moved("{obj}", 0.03)'
+    if unless:
+        cond = f"{cond} and not {unless}"
+    return (f"{obj}_moved", cond, [f'locate("{obj}")', "retry()"])
+
+
+# ---------------------------------------------------------------- the tasks
+def pick(m: re.Match[str], objects: list[str]) -> str:
+    obj = _block(m["colour"], objects)
+    body = [f'locate("{obj}")', f'move_above("{obj}")', f'grasp("{obj}")', "lift()"]
+    return _program(body, [_displaced(obj)])
+
+
+def stack(m: re.Match[str], objects: list[str]) -> str:
+    top, base = _block(m["top"], objects), _block(m["base"], objects)
+    if top == base:
+        raise PlannerRefused(f"cannot stack {top} on itself")
+    body = [
+        f'locate("{top}")',
+        f'locate("{base}")',
+        f'move_above("{top}")',
+        f'grasp("{top}")',
+        "lift()",
+        f'place_on("{top}", "{base}")',
+    ]
+    stacked = f'on_top("{top}", "{base}")'
+    return _program(body, [_displaced(top, unless=stacked), _displaced(base, unless=stacked)])
+
+
+def close_drawer(m: re.Match[str], objects: list[str]) -> str:
+    _need(objects, "drawer")
+    # Further than any opening: the push stops when the closed drawer blocks it.
+    return _program(['locate("drawer")', 'push("drawer", 0.0, 0.2)'])
+
+
+def press_button(m: re.Match[str], objects: list[str]) -> str:
+    _need(objects, "button")
+    return _program(['locate("button")', 'press("button", 0.015)'])
+
+
+def store_toy(m: re.Match[str], objects: list[str]) -> str:
+    _need(objects, "toy", "storage_box")
+    body = ['locate("toy")', 'locate("storage_box")', 'grasp("toy")', "lift()", 'place_in("toy", "storage_box")']
+    # No displacement monitor: the fingers hide part of the toy on the way down, and the shifted centroid
+    # of what stays visible would look like a displacement.
+    return _program(body)
+
+
+def pack_shoes(m: re.Match[str], objects: list[str]) -> str:
+    _need(objects, "left_shoe", "right_shoe", "shoebox")
+    # Locate everything first: after a place, the arm hides the table's front from the overhead camera.
+    body = ['locate("shoebox")', 'locate("left_shoe")', 'locate("right_shoe")']
+    for shoe, dy in (("left_shoe", 0.032), ("right_shoe", -0.032)):
+        body += [f'grasp("{shoe}")', "lift()", f'place_in("{shoe}", "shoebox", 0.0, {dy})']
+    return _program(body)
+
+
+SORTING = {"can": "recycling_bin", "bottle": "recycling_bin", "paper": "paper_bin", "cardboard": "paper_bin"}
+
+
+def sort_trash(m: re.Match[str], objects: list[str]) -> str:
+    bins_known = set(SORTING.values())
+    items = [o for o in objects if o.split("_")[0] in SORTING and o not in bins_known]
+    if not items:
+        raise PlannerRefused(f"there is no trash to sort in the scene (objects: {', '.join(objects) or 'none'})")
+    bins = sorted({SORTING[o.split("_")[0]] for o in items})
+    _need(objects, *bins)
+    body = [f'locate("{b}")' for b in bins] + [f'locate("{o}")' for o in items]
+    placed: dict[str, int] = {}
+    for item in items:
+        bin_ = SORTING[item.split("_")[0]]
+        k = placed.get(bin_, 0)
+        placed[bin_] = k + 1
+        dx = -0.03 if k % 2 == 0 else 0.03  # two items side by side in each bin
+        body += [f'grasp("{item}")', "lift()", f'place_in("{item}", "{bin_}", {dx}, 0.0)']
+    return _program(body)
+
+
+def _rx(*patterns: str) -> tuple[re.Pattern[str], ...]:
+    lead = r"^\s*(?:please\s+|can you\s+|could you\s+)?"
+    tail = r"\s*(?:please)?\s*[.!?]?\s*$"
+    return tuple(re.compile(lead + p + tail, re.IGNORECASE) for p in patterns)
+
+
+COLOUR = r"(?:the\s+|a\s+)?(?P<{}>[a-z]+)\s+" + BLOCK
+
+RULES: tuple[Rule, ...] = (
+    Rule(
+        "block_stacking",
+        "stack the red block on the blue block",
+        _rx(
+            r"(?:stack|put|place|set|move)\s+"
+            + COLOUR.format("top")
+            + r"\s+(?:on(?:\s+top\s+of)?|onto|upon|over)\s+"
+            + COLOUR.format("base"),
+        ),
+        stack,
+    ),
+    Rule(
+        "block_picking",
+        "pick up the red block",
+        _rx(
+            r"(?:pick\s+up|pick|lift|grab|grasp|take|raise|hold)\s+(?:up\s+)?"
+            + COLOUR.format("colour")
+            + r"(?:\s+up)?",
+        ),
+        pick,
+    ),
+    Rule(
+        "drawer_closing",
+        "close the drawer",
+        _rx(
+            r"(?:close|shut)\s+(?:the\s+)?drawer",
+            r"push\s+(?:the\s+)?drawer\s+(?:closed|shut|in)",
+        ),
+        close_drawer,
+    ),
+    Rule(
+        "button_pressing",
+        "press the button",
+        _rx(r"(?:press|push|hit|click|activate)\s+(?:the\s+)?(?:red\s+)?(?:button|switch)"),
+        press_button,
+    ),
+    Rule(
+        "toy_storing",
+        "put the toy in the box",
+        _rx(
+            r"(?:put|place|store|drop|move)\s+(?:the\s+)?toy\s+(?:away\s+)?(?:in|into|inside)\s+(?:the\s+)?(?:storage\s+)?"
+            + CONTAINER,
+            r"(?:store|put\s+away|tidy\s+up|stow)\s+(?:the\s+)?toy",
+            r"(?:put|place|store)\s+(?:the\s+)?toy\s+away",
+        ),
+        store_toy,
+    ),
+    Rule(
+        "shoes_packing",
+        "pack the shoes",
+        _rx(
+            r"pack\s+(?:the\s+|both\s+)?(?:two\s+)?shoes(?:\s+(?:in|into)\s+(?:the\s+)?(?:shoe\s*)?" + CONTAINER + ")?",
+            r"(?:put|place)\s+(?:the\s+|both\s+)?(?:two\s+)?shoes\s+(?:in|into|inside)\s+(?:the\s+)?(?:shoe\s*)?"
+            + CONTAINER,
+        ),
+        pack_shoes,
+    ),
+    Rule(
+        "trash_sorting",
+        "sort the trash",
+        _rx(
+            r"sort\s+(?:the\s+|out\s+the\s+|out\s+)?(?:trash|garbage|rubbish|waste|recycling)(?:\s+into\s+(?:the\s+)?bins)?",
+            r"(?:put|throw)\s+(?:the\s+)?cans\s+(?:in|into)\s+(?:the\s+)?recycling\s+bin\s+and\s+(?:the\s+)?paper\s+"
+            r"(?:in|into)\s+(?:the\s+)?paper\s+bin",
+        ),
+        sort_trash,
+    ),
+)
+
+
+def program_for(instruction: str, objects: list[str]) -> str:
+    """The program text (in a code fence) for a known instruction; PlannerRefused otherwise."""
+    for rule in RULES:
+        for pattern in rule.patterns:
+            match = pattern.match(instruction)
+            if match is not None:
+                return rule.write(match, objects)
+    known = "; ".join(f"'{r.example}'" for r in RULES)
+    raise PlannerRefused(NOT_UNDERSTOOD.format(instruction=instruction, known=known))

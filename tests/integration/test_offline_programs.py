@@ -1,0 +1,51 @@
+"""Over every registered scene: the offline planner's program, run by the HET runner, succeeds on >= 8 of 10 seeds."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+
+import pytest
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from sim import SimBrainstem, scene_names
+from tests.integration.harness import run_instruction
+
+pytestmark = [pytest.mark.sim, pytest.mark.timeout(240)]
+
+# One phrasing per scene here; test_offline_planner.py checks the others parse to the same programs.
+INSTRUCTIONS = {
+    "block_picking": "pick up the red block",
+    "block_stacking": "stack the red block on the blue block",
+    "drawer_closing": "close the drawer",
+    "button_pressing": "press the button",
+    "toy_storing": "put the toy in the storage box",
+    "shoes_packing": "pack the shoes into the shoebox",
+    "trash_sorting": "sort the trash",
+}
+SEEDS = range(10)
+
+
+@pytest.fixture(scope="module")
+def brain() -> Iterator[SimBrainstem]:
+    b = SimBrainstem()
+    yield b
+    b.close()
+
+
+def test_every_registered_scene_has_an_instruction() -> None:
+    assert set(scene_names()) <= set(INSTRUCTIONS), set(scene_names()) - set(INSTRUCTIONS)
+
+
+@pytest.mark.parametrize("scene", sorted(INSTRUCTIONS))
+async def test_the_offline_program_succeeds_on_most_seeds(brain: SimBrainstem, scene: str) -> None:
+    if scene not in scene_names():
+        pytest.fail(f"{scene} is not registered")
+    results = [await run_instruction(brain, scene, seed, INSTRUCTIONS[scene]) for seed in SEEDS]
+    wins = [r.success.get("success") is True for r in results]
+    report = [
+        (seed, r.end.status, r.success.get("reason"), r.detections) for seed, r in zip(SEEDS, results, strict=True)
+    ]
+    print(f"{scene}: {sum(wins)}/10, monitors fired {sum(r.detections for r in results)} times without any anomaly")
+    assert sum(wins) >= 8, report

@@ -1,0 +1,147 @@
+"""The offline planner: the phrasings it understands for each task, the programs it writes, what it refuses."""
+
+from __future__ import annotations
+
+import pytest
+
+from services.planner.offline import RULES, program_for
+from shared.errors import PlannerRefused
+from shared.het import SkillNode
+from shared.het_parser import parse_het
+from shared.messages import SkillParam, SkillSpec
+from shared.program import extract_program_text
+
+OBJ = SkillParam(name="object", type="object")
+SKILLS = [
+    SkillSpec(name="locate", description="", params=[OBJ]),
+    SkillSpec(name="move_above", description="", params=[OBJ, SkillParam(name="height", type="float", required=False)]),
+    SkillSpec(name="grasp", description="", params=[OBJ]),
+    SkillSpec(name="lift", description="", params=[SkillParam(name="height", type="float", required=False)]),
+    SkillSpec(name="place_on", description="", params=[OBJ, SkillParam(name="target", type="object")]),
+    SkillSpec(
+        name="place_in",
+        description="",
+        params=[
+            OBJ,
+            SkillParam(name="container", type="object"),
+            SkillParam(name="dx", type="float", required=False),
+            SkillParam(name="dy", type="float", required=False),
+        ],
+    ),
+    SkillSpec(
+        name="push",
+        description="",
+        params=[
+            OBJ,
+            SkillParam(name="dx", type="float", required=False),
+            SkillParam(name="dy", type="float", required=False),
+        ],
+    ),
+    SkillSpec(name="press", description="", params=[OBJ, SkillParam(name="depth", type="float", required=False)]),
+]
+# The scenes' object names, as robot-sim announces them.
+OBJECTS = {
+    "block_picking": ["red_block", "green_block", "blue_block"],
+    "block_stacking": ["red_block", "blue_block", "green_block"],
+    "drawer_closing": ["drawer"],
+    "button_pressing": ["button"],
+    "toy_storing": ["toy", "storage_box"],
+    "shoes_packing": ["left_shoe", "right_shoe", "shoebox"],
+    "trash_sorting": ["can_1", "can_2", "paper_1", "paper_2", "recycling_bin", "paper_bin"],
+}
+PHRASINGS = {
+    "block_picking": [
+        "pick up the red block",
+        "Pick up the green cube.",
+        "grab the blue block",
+        "please lift the red block up",
+    ],
+    "block_stacking": [
+        "stack the red block on the blue block",
+        "put the red cube on top of the blue cube",
+        "place the green block onto the red block",
+        "Could you stack the blue block on the green block?",
+    ],
+    "drawer_closing": ["close the drawer", "shut the drawer", "push the drawer closed", "Please close the drawer."],
+    "button_pressing": ["press the button", "push the button", "hit the button!", "click the switch"],
+    "toy_storing": [
+        "put the toy in the box",
+        "store the toy",
+        "place the toy into the storage bin",
+        "put the toy away",
+    ],
+    "shoes_packing": ["pack the shoes", "pack both shoes into the shoebox", "put the shoes in the box"],
+    "trash_sorting": [
+        "sort the trash",
+        "sort out the garbage",
+        "sort the rubbish into the bins",
+        "put the cans in the recycling bin and the paper in the paper bin",
+    ],
+}
+
+
+def skills_of(instruction: str, objects: list[str]) -> list[tuple[str, dict[str, object]]]:
+    program = parse_het(extract_program_text(program_for(instruction, objects)), SKILLS, objects)
+    return [(n.skill, dict(n.args)) for n in program.block(program.entry) if isinstance(n, SkillNode)]
+
+
+def test_every_rule_has_phrasings_here() -> None:
+    assert {r.name for r in RULES} == set(PHRASINGS)
+
+
+@pytest.mark.parametrize(("scene", "instruction"), [(s, p) for s, ps in PHRASINGS.items() for p in ps])
+def test_each_phrasing_gives_a_valid_program(scene: str, instruction: str) -> None:
+    steps = skills_of(instruction, OBJECTS[scene])
+    assert steps, instruction
+    used = {v for _, args in steps for v in args.values() if isinstance(v, str)}
+    assert used <= set(OBJECTS[scene])  # only names the scene has
+
+
+def test_stacking_names_the_blocks_of_the_instruction() -> None:
+    steps = skills_of("put the green block onto the red block", OBJECTS["block_stacking"])
+    assert ("place_on", {"object": "green_block", "target": "red_block"}) in steps
+
+
+def test_trash_goes_to_the_bin_of_its_kind() -> None:
+    steps = skills_of("sort the trash", OBJECTS["trash_sorting"])
+    placed = {args["object"]: args["container"] for skill, args in steps if skill == "place_in"}
+    assert placed == {
+        "can_1": "recycling_bin",
+        "can_2": "recycling_bin",
+        "paper_1": "paper_bin",
+        "paper_2": "paper_bin",
+    }
+
+
+def test_multi_item_tasks_locate_everything_before_the_first_grasp() -> None:
+    for scene in ("shoes_packing", "trash_sorting"):
+        steps = [s for s, _ in skills_of(PHRASINGS[scene][0], OBJECTS[scene])]
+        first_grasp = steps.index("grasp")
+        assert "locate" not in steps[first_grasp:] and steps[:first_grasp] == ["locate"] * first_grasp
+
+
+def test_pick_and_stack_programs_carry_displacement_monitors() -> None:
+    program = parse_het(
+        extract_program_text(program_for("stack the red block on the blue block", OBJECTS["block_stacking"])),
+        SKILLS,
+        OBJECTS["block_stacking"],
+    )
+    assert {m.name for m in program.monitors} == {"red_block_moved", "blue_block_moved"}
+    assert set(program.handlers) == {"red_block_moved", "blue_block_moved"}
+
+
+@pytest.mark.parametrize(
+    ("instruction", "objects", "words"),
+    [
+        ("make me a sandwich", OBJECTS["block_picking"], ["does not understand", "FB_VLM_BASE_URL", "sort the trash"]),
+        ("pick up the purple block", OBJECTS["block_picking"], ["no purple_block", "red_block"]),
+        ("stack the red block on the red block", OBJECTS["block_stacking"], ["on itself"]),
+        ("close the drawer", OBJECTS["block_picking"], ["no drawer"]),
+        ("sort the trash", OBJECTS["block_picking"], ["no trash"]),
+    ],
+)
+def test_what_it_cannot_do_is_refused_with_a_reason(instruction: str, objects: list[str], words: list[str]) -> None:
+    with pytest.raises(PlannerRefused) as info:
+        program_for(instruction, objects)
+    for word in words:
+        assert word in str(info.value)
