@@ -72,6 +72,21 @@ def robot_reset(robot: str) -> str:
     return f"{ROOT}/robot/{_id(robot)}/reset"
 
 
+def robot_inject(robot: str) -> str:
+    """Queryable: inject an anomaly now."""
+    return f"{ROOT}/robot/{_id(robot)}/inject"
+
+
+def robot_anomaly(robot: str) -> str:
+    """Ground-truth labels of injected anomalies."""
+    return f"{ROOT}/robot/{_id(robot)}/anomaly"
+
+
+def robot_estop(robot: str) -> str:
+    """Emergency stop: engage or release."""
+    return f"{ROOT}/robot/{_id(robot)}/estop"
+
+
 def robot_observe(robot: str) -> str:
     """Queryable: the current camera image plus perceived scene metadata."""
     return f"{ROOT}/robot/{_id(robot)}/observe"

@@ -6,7 +6,7 @@ import math
 import time
 from typing import Any, ClassVar, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, StrictInt, field_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictInt, field_validator, model_validator
 
 from shared.het import HetProgram
 
@@ -215,6 +215,7 @@ class RobotInfo(Message):
     scene: str | None = None
     seed: int | None = None
     objects: list[str] = Field(default_factory=list)
+    anomalies: list[str] = Field(default_factory=list, description="anomaly types this robot can inject")
 
 
 class SkillGoal(Message):
@@ -262,9 +263,72 @@ class SceneSpec(BaseModel):
     target: str | None = Field(default=None, max_length=64, description="the object the success predicate is about")
 
 
+ANOMALY_TYPES = (
+    "object_displacement",
+    "sensor_noise",
+    "pose_deviation",
+    "expected_collision",
+    "temporary_occlusion",
+    "gripper_slip",
+    "partial_drop",
+    "mid_task_obstruction",
+    "topology_change",
+    "cross_task_conflict",
+)
+
+
+class InjectSpec(BaseModel):
+    """An anomaly to inject in the simulator: after a skill's first completion, or at a simulated time."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    type: str = Field(min_length=1, max_length=64, description="one of the robot's anomaly types")
+    after: str | None = Field(default=None, max_length=64, description="fire right after this skill first completes")
+    at_s: float | None = Field(default=None, ge=0.0, le=3600.0, allow_inf_nan=False, description="simulated seconds")
+    params: dict[str, Scalar] = Field(default_factory=dict, description="magnitudes, object, ... (type-specific)")
+
+    @model_validator(mode="after")
+    def _one_trigger(self) -> InjectSpec:
+        if (self.after is None) == (self.at_s is None):
+            raise ValueError("give exactly one of 'after' (a skill name) or 'at_s' (simulated seconds)")
+        return self
+
+
 class ResetRequest(Message):
     SCHEMA = "fb.ResetRequest"
     scene: SceneSpec
+    inject: list[InjectSpec] = Field(default_factory=list, max_length=16)
+    task_id: str | None = None
+
+
+class InjectRequest(Message):
+    """Inject an anomaly now (the bus route, beside scheduling them with the task)."""
+
+    SCHEMA = "fb.InjectRequest"
+    type: str
+    params: dict[str, Scalar] = Field(default_factory=dict)
+    task_id: str | None = None
+
+
+class AnomalyLabel(Message):
+    """Ground truth of an injected anomaly: what, which class, when (simulated time)."""
+
+    SCHEMA = "fb.AnomalyLabel"
+    robot: str
+    task_id: str | None = None
+    type: str
+    cls: Literal["predictable", "recoverable", "complex"]
+    sim_time: float
+    object: str | None = None
+    details: dict[str, Any] = Field(default_factory=dict)
+    wall_time: float = Field(default_factory=time.time)
+
+
+class EStop(Message):
+    """Engage (or release) the robot's emergency stop: every motion halts at once."""
+
+    SCHEMA = "fb.EStop"
+    engaged: bool = True
+    reason: str = ""
 
 
 class ResetReply(Message):
@@ -301,6 +365,7 @@ class TaskRequest(Message):
     instruction: str
     robot: str
     scene: SceneSpec | None = None
+    inject: list[InjectSpec] = Field(default_factory=list, max_length=16)
     submitted_at: float = Field(default_factory=time.time)
 
 
@@ -357,6 +422,7 @@ class TaskResult(Message):
     success: dict[str, Any] = Field(default_factory=dict)
     timings: dict[str, float] = Field(default_factory=dict)
     anomalies: list[dict[str, Any]] = Field(default_factory=list)
+    injected: list[dict[str, Any]] = Field(default_factory=list, description="ground-truth labels of injections")
     finished_at: float = Field(default_factory=time.time)
 
 

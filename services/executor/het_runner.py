@@ -151,6 +151,11 @@ class HetRunner:
             for t in monitors:
                 with contextlib.suppress(asyncio.CancelledError):
                     await t
+            # A firing this run did not handle (no_handler, handler_exhausted, a skill that failed as its monitor
+            # fired) must not replay when `resume` runs an edited tree.
+            self._fired = None
+            self._fired_event.clear()
+            self._paused = False
 
     async def _loop(self) -> RunEnd:
         while True:
@@ -217,11 +222,21 @@ class HetRunner:
         call = asyncio.ensure_future(self.run_skill(node.skill, args, label))
         if preemptible and self.program.monitors:
             fired = asyncio.ensure_future(self._fired_event.wait())
-            await asyncio.wait({call, fired}, return_when=asyncio.FIRST_COMPLETED)
+            try:
+                await asyncio.wait({call, fired}, return_when=asyncio.FIRST_COMPLETED)
+            except asyncio.CancelledError:  # the run itself is cancelled: asyncio.wait leaves the skill running
+                fired.cancel()
+                call.cancel()
+                await asyncio.wait({call})
+                raise
             if not call.done():
                 call.cancel()  # the skill client cancels the goal on the robot: a monitor stops a motion mid-way
-                with contextlib.suppress(asyncio.CancelledError):
+                try:
                     await call
+                except asyncio.CancelledError:
+                    task = asyncio.current_task()
+                    if task is not None and task.cancelling():
+                        raise  # the run itself was cancelled meanwhile, not just the skill
                 return node.id  # re-run from its start after the handler's retry()
             fired.cancel()
         result = await call
@@ -244,8 +259,9 @@ class HetRunner:
         self._arrival = None
         if not truth:
             return node.next
-        if self.loop_counters[node.id] < node.loop.max_iterations:
-            self.loop_counters[node.id] += 1
+        count = self.loop_counters.get(node.id, 0)  # never set: a jump to a label inside the body counts as 0
+        if count < node.loop.max_iterations:
+            self.loop_counters[node.id] = count + 1
             return node.then if node.then is not None else node.id
         if node.loop.on_bound == "exit_loop":
             return node.next

@@ -30,6 +30,7 @@ class TaskRecord(BaseModel):
     program: str = ""
     lines_of_code: int = 0
     anomalies: list[dict[str, Any]] = Field(default_factory=list)
+    injected: list[dict[str, Any]] = Field(default_factory=list)
     timings: dict[str, float] = Field(default_factory=dict)
     result: dict[str, Any] | None = None
     events: list[dict[str, Any]] = Field(default_factory=list)
@@ -88,6 +89,7 @@ class TaskBook:
         rec.reason = res.reason
         rec.program = res.program or rec.program
         rec.anomalies = res.anomalies
+        rec.injected = res.injected
         rec.timings.update(res.timings)
         rec.result = {"status": res.status, "reason": res.reason, "success": res.success}
         rec.status = res.status  # the result is final even if its status event is late or lost

@@ -35,7 +35,9 @@ class Gateway:
 async def gw(hub: MemoryHub) -> AsyncIterator[Gateway]:
     bus = MemoryBus(hub, "gateway")
     state = GatewayState(bus=bus, settings=Settings(robot_id=ROBOT))
-    state.robots[ROBOT] = RobotInfo(robot=ROBOT, scenes=["block_picking"], skills=SKILLS[:3], objects=OBJECTS)
+    state.robots[ROBOT] = RobotInfo(
+        robot=ROBOT, scenes=["block_picking"], skills=SKILLS[:3], objects=OBJECTS, anomalies=["gripper_slip"]
+    )
     transport = httpx.ASGITransport(app=create_app(state))
     async with httpx.AsyncClient(transport=transport, base_url="http://gateway") as client:
         yield Gateway(state, client)
@@ -92,7 +94,35 @@ BAD_BODIES = {
     "unknown robot": ({"instruction": "pick", "robot": "ur10-9"}, 422, ["ur10-9", ROBOT]),
     "robot not a string": ({"instruction": "pick", "robot": 5}, 422, ["robot"]),
     "unknown field": ({"instruction": "pick", "colour": "red"}, 422, ["colour", "not a field"]),
-    "inject given": ({"instruction": "pick", "inject": [{"kind": "slip"}]}, 422, ["inject", "not available"]),
+    "inject of a wrong shape": ({"instruction": "pick", "inject": [{"kind": "slip"}]}, 422, ["inject.0", "type"]),
+    "inject with two triggers": (
+        {
+            "instruction": "pick",
+            "scene": {"name": "block_picking"},
+            "inject": [{"type": "gripper_slip", "after": "lift", "at_s": 1}],
+        },
+        422,
+        ["exactly one of 'after'"],
+    ),
+    "inject of an unknown type": (
+        {"instruction": "pick", "scene": {"name": "block_picking"}, "inject": [{"type": "meteor", "at_s": 1.0}]},
+        422,
+        ["cannot inject 'meteor'", "gripper_slip"],
+    ),
+    "inject without a scene": (
+        {"instruction": "pick", "inject": [{"type": "gripper_slip", "after": "lift"}]},
+        422,
+        ["inject needs a scene"],
+    ),
+    "inject at a NaN time": (
+        {
+            "instruction": "pick",
+            "scene": {"name": "block_picking"},
+            "inject": [{"type": "gripper_slip", "at_s": "nan"}],
+        },
+        422,
+        ["at_s"],
+    ),
     "JSON array": ([{"instruction": "pick"}], 422, ["JSON object"]),
     "JSON string": ("pick up the red block", 422, ["JSON object"]),
     "JSON null": (None, 422, ["JSON object"]),
@@ -414,3 +444,18 @@ async def test_health_from_liveliness(gw: Gateway, hub: MemoryHub) -> None:
     await planner.close()
     services = (await gw.client.get("/health")).json()["services"]
     assert services["planner"] == "down"
+
+
+async def test_injections_travel_with_the_task_request(gw: Gateway, probe: Probe) -> None:
+    body = {
+        "instruction": "pick up the red block",
+        "scene": {"name": "block_picking", "seed": 2},
+        "inject": [{"type": "gripper_slip", "after": "lift", "params": {"drop_height": 0.1}}],
+    }
+    resp = await gw.client.post("/tasks", json=body)
+    assert resp.status_code == 202, resp.text
+    await eventually(lambda: probe.of(TaskRequest), what="the request on the bus")
+    [req] = probe.of(TaskRequest)
+    assert [(i.type, i.after, i.at_s, i.params) for i in req.inject] == [
+        ("gripper_slip", "lift", None, {"drop_height": 0.1})
+    ]

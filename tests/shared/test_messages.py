@@ -14,7 +14,7 @@ from shared.het_parser import parse_het
 from shared.messages import FoxgloveTime, Message, SkillParam, SkillSpec, message_type, message_types
 
 # Values for fields whose validators the generic sample would not satisfy.
-OVERRIDES: dict[str, dict[str, Any]] = {}
+OVERRIDES: dict[str, dict[str, Any]] = {"InjectSpec": {"at_s": None}}  # one trigger, not both
 
 
 def _sample_value(annotation: Any) -> Any:
@@ -73,7 +73,7 @@ def sample(model: type[BaseModel]) -> BaseModel:
     if model is HetProgram:
         return parse_het(SAMPLE_PROGRAM, [SkillSpec(name="grasp", description="grasp", params=SAMPLE_PARAMS)])
     values = {name: _sample_value(field.annotation) for name, field in model.model_fields.items()}
-    values.update(OVERRIDES.get(getattr(model, "SCHEMA", ""), {}))
+    values.update(OVERRIDES.get(getattr(model, "SCHEMA", "") or model.__name__, {}))
     return model(**values)
 
 

@@ -14,7 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from services.gateway.book import TaskRecord
 from services.gateway.deps import State
 from shared import keys
-from shared.messages import TERMINAL_STATUSES, SceneSpec, TaskEvent, TaskRequest
+from shared.messages import TERMINAL_STATUSES, InjectSpec, SceneSpec, TaskEvent, TaskRequest
 
 MAX_BODY_BYTES = 64 * 1024
 KEEPALIVE_S = 10.0
@@ -29,7 +29,11 @@ class TaskCreate(BaseModel):
     instruction: str = Field(max_length=2000, description="what the robot should do, e.g. 'pick up the red block'")
     robot: str | None = Field(default=None, description="robot id; default: the configured robot")
     scene: SceneSpec | None = Field(default=None, description="simulator scene to load first, with its seed")
-    inject: list[dict[str, Any]] | None = Field(default=None, description="anomalies to inject (not available yet)")
+    inject: list[InjectSpec] = Field(
+        default_factory=list,
+        max_length=16,
+        description='anomalies to inject in the simulator, e.g. [{"type": "gripper_slip", "after": "lift"}]',
+    )
 
     @field_validator("instruction")
     @classmethod
@@ -102,8 +106,6 @@ async def create_task(request: Request, state: State) -> Any:
     except ValidationError as exc:
         summary, details = describe_validation(exc)
         return problem(422, summary, details=details)
-    if task.inject:
-        return problem(422, "anomaly injection ('inject') is not available yet; submit the task without it")
     robot = task.robot or state.settings.robot_id
     info = await state.robot(robot)
     if info is None:
@@ -111,11 +113,17 @@ async def create_task(request: Request, state: State) -> Any:
         return problem(422, f"robot {robot!r} is not connected (connected robots: {connected})")
     if task.scene is not None and task.scene.name not in info.scenes:
         return problem(422, f"unknown scene {task.scene.name!r} (scenes: {', '.join(info.scenes)})")
+    for spec in task.inject:
+        if spec.type not in info.anomalies:
+            known = ", ".join(info.anomalies) or "none"
+            return problem(422, f"robot {robot!r} cannot inject {spec.type!r} (it can inject: {known})")
+    if task.inject and task.scene is None:
+        return problem(422, "inject needs a scene: anomalies are scheduled when the scene is loaded")
     task_id = uuid.uuid4().hex[:12]
     state.book.add(TaskRecord(id=task_id, status="queued", instruction=task.instruction, robot=robot, scene=task.scene))
     await state.bus.publish(
         keys.task_request(task_id),
-        TaskRequest(task_id=task_id, instruction=task.instruction, robot=robot, scene=task.scene),
+        TaskRequest(task_id=task_id, instruction=task.instruction, robot=robot, scene=task.scene, inject=task.inject),
     )
     await state.bus.publish(
         keys.task_event(task_id), TaskEvent(task_id=task_id, kind="status", status="queued", message="accepted")
