@@ -15,6 +15,7 @@ from shared.bus import Bus, Envelope
 from shared.errors import BusError
 from shared.het import HetEditError, HetProgram, SkillNode, fresh_ids, replace_node
 from shared.messages import (
+    AnomalyLabel,
     DiagnoseRequest,
     Diagnosis,
     PlanRequest,
@@ -67,6 +68,7 @@ class Run:
     history: list[str] = field(default_factory=list)
     expected: dict[str, tuple[float, float, float]] = field(default_factory=dict)
     tier1_seen: dict[int, int] = field(default_factory=dict)
+    labels: list[AnomalyLabel] = field(default_factory=list)
 
 
 class Executor:
@@ -79,6 +81,7 @@ class Executor:
         self._queue: asyncio.Queue[TaskRequest] = asyncio.Queue()
         self._programs: dict[tuple[str, int], asyncio.Future[ProgramMessage]] = {}
         self.scene: SceneMetadata | None = None
+        self.current: Run | None = None
         self.state: RobotState | None = None
         self._worker: asyncio.Task[None] | None = None
 
@@ -87,6 +90,7 @@ class Executor:
         self.bus.subscribe(keys.robot_info(self.config.robot), self._on_robot_info)
         self.bus.subscribe(keys.robot_scene(self.config.robot), self._on_scene)
         self.bus.subscribe(keys.robot_state(self.config.robot), self._on_state)
+        self.bus.subscribe(keys.robot_anomaly(self.config.robot), self._on_label)
         self.bus.subscribe(keys.task_request(keys.ANY_TASK), self._on_request)
         self.bus.subscribe(keys.task_program(keys.ANY_TASK), self._on_program)
         self._worker = asyncio.create_task(self._work())
@@ -105,6 +109,11 @@ class Executor:
 
     def _on_state(self, env: Envelope) -> None:
         self.state = env.decode(RobotState)
+
+    def _on_label(self, env: Envelope) -> None:
+        label = env.decode(AnomalyLabel)
+        if self.current is not None and label.task_id == self.current.req.task_id:
+            self.current.labels.append(label)
 
     def _on_request(self, env: Envelope) -> None:
         req = env.decode(TaskRequest)
@@ -146,6 +155,7 @@ class Executor:
 
     async def run_task(self, req: TaskRequest) -> TaskResult:
         run = Run(req)
+        self.current = run
         status: str = "failed"
         reason = ""
         success: dict[str, Any] = {}
@@ -168,6 +178,7 @@ class Executor:
             for key in [k for k in self._programs if k[0] == req.task_id]:
                 del self._programs[key]
             run.timings["total_s"] = time.time() - run.started
+            self._match_injections(run)
             run.timings["sim_s"] = run.sim_s
             result = TaskResult(
                 task_id=req.task_id,
@@ -180,6 +191,7 @@ class Executor:
                 success=success,
                 timings=run.timings,
                 anomalies=run.anomalies,
+                injected=[lb.model_dump(mode="json") for lb in run.labels],
             )
             await self.bus.publish(keys.task_result(req.task_id), result)
             await self.event(req.task_id, "status", reason or status, status=status)  # type: ignore[arg-type]
@@ -282,7 +294,11 @@ class Executor:
         async def emit(kind: str, message: str, **data: Any) -> None:
             await self.event(run.req.task_id, kind, message, **data)
 
-        return HetRunner(program, run_skill, lambda: self.world_view(run), emit)
+        return HetRunner(program, run_skill, lambda: self.world_view(run), emit, clock=self.sim_time)
+
+    def sim_time(self) -> float:
+        """The robot's simulated clock, from its latest state (0 before the first)."""
+        return self.state.sim_time if self.state is not None else 0.0
 
     def world_view(self, run: Run) -> SceneView:
         """What predicates see: perceived positions, the gripper's state, the poses recorded at each locate."""
@@ -299,6 +315,7 @@ class Executor:
             "tier": 2,
             "resolved": False,
             "detected_at": time.time(),
+            "detected_sim_s": self.sim_time(),
         }
 
     def _note_tier1(self, run: Run, runner: HetRunner) -> None:
@@ -311,11 +328,29 @@ class Executor:
                     "node": d.node,
                     "tier": 1,
                     "resolved": d.handled,
-                    "penalty_s": d.handler_s,
                     "detected_at": d.wall_time,
+                    "detected_sim_s": d.at,
+                    "penalty_s": d.handler_wall_s,
+                    "penalty_sim_s": d.handler_s,
                 }
             )
         run.tier1_seen[id(runner)] = len(runner.detections)
+
+    @staticmethod
+    def _match_injections(run: Run) -> None:
+        """Pair each anomaly the tiers saw with the injection before it: its type, class and detection latency."""
+        unmatched = sorted(run.labels, key=lambda lb: lb.wall_time)
+        for record in sorted(run.anomalies, key=lambda a: a.get("detected_at", 0.0)):
+            before = [lb for lb in unmatched if lb.wall_time <= record.get("detected_at", 0.0)]
+            if not before:
+                continue
+            label = before[-1]
+            unmatched.remove(label)
+            record["detector"] = record["type"]
+            record["type"] = label.type
+            record["class"] = label.cls
+            record["latency_s"] = record["detected_at"] - label.wall_time
+            record["latency_sim_s"] = record.get("detected_sim_s", label.sim_time) - label.sim_time
 
     def _settle_open_anomalies(self, run: Run, resolved: bool) -> None:
         """An anomaly handed to tier 2 or 3 is resolved once the program ran on without another one."""
@@ -373,7 +408,10 @@ class Executor:
             return info.objects
         try:
             reply = await self.bus.query(
-                keys.robot_reset(req.robot), ResetRequest(scene=req.scene), ResetReply, self.config.query_timeout_s
+                keys.robot_reset(req.robot),
+                ResetRequest(scene=req.scene, inject=req.inject, task_id=req.task_id),
+                ResetReply,
+                self.config.query_timeout_s,
             )
         except BusError as exc:
             raise TaskFailed(f"could not load scene {req.scene.name!r}: {exc}") from None

@@ -77,8 +77,9 @@ class Detection:
     at: float  # the runner's clock when it fired
     node: str | None
     handled: bool = False
-    handler_s: float = 0.0
+    handler_s: float = 0.0  # on the runner's clock (the executor's is simulated time)
     wall_time: float = field(default_factory=time.time)
+    handler_wall_s: float = 0.0
 
 
 class _Stop(Exception):
@@ -341,6 +342,7 @@ class HetRunner:
             self._fired_event.clear()
         detection.handled = True
         detection.handler_s = self.clock() - t0
+        detection.handler_wall_s = time.time() - detection.wall_time
 
 
 class _JumpOut(Exception):
