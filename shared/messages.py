@@ -254,6 +254,7 @@ class SkillResult(Message):
     data: dict[str, Any] = Field(default_factory=dict)
     sim_duration: float = 0.0
     wall_duration: float = 0.0
+    sim_time: float = Field(default=0.0, description="the robot's simulated clock when the skill ended")
 
 
 class SceneSpec(BaseModel):
@@ -481,6 +482,7 @@ class DiagnoseRequest(Message):
     skill: str
     params: dict[str, Scalar] = Field(default_factory=dict)
     reason: str
+    held: str | None = Field(default=None, description="the object the gripper should be holding, if any")
 
 
 class Diagnosis(Message):

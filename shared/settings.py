@@ -26,7 +26,10 @@ class Settings(BaseSettings):
     record_flush_s: float = Field(1.0, gt=0)
     sim_realtime: bool = True
     sim_state_hz: float = Field(50.0, ge=20.0, le=500.0)
-    sim_camera_hz: float = Field(5.0, ge=0.0, le=30.0, description="0 disables the camera stream")
+    sim_camera_hz: float = Field(5.0, ge=0.0, le=30.0, description="RGB-D frames per simulated second; 0: none")
+    sim_scene_hz: float = Field(
+        20.0, ge=1.0, le=50.0, description="scene metadata (perception) per simulated second: the monitors' input"
+    )
     sim_width: int = Field(320, ge=64, le=1280)
     sim_height: int = Field(240, ge=48, le=960)
     http_host: str = "127.0.0.1"

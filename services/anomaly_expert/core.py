@@ -1,7 +1,7 @@
 """Rules of the anomaly expert: which skill failures a reorganized call sequence can fix, the rest escalated.
 
-This first rule set retries a failed grasp once by re-locating the object; everything else is escalated
-to the cortex (tier 3).
+The rules: a failed grasp is re-located and grasped again; an object lost while carried (slip, drop) is
+located, grasped again and the step that lost it redone. Everything else is escalated to the cortex (tier 3).
 """
 
 from __future__ import annotations
@@ -12,6 +12,20 @@ RETRYABLE_GRASP_REASONS = ("nothing between the fingers", "not grasped", "slippe
 
 
 def diagnose(req: DiagnoseRequest) -> Diagnosis:
+    if req.held and "no longer held" in req.reason:
+        # Slip or drop: pick the object up again where it fell, then redo the step that lost it.
+        redo = {"skill": req.skill, "args": dict(req.params)}
+        return Diagnosis(
+            action="reorganize",
+            reason=f"{req.held} was lost during {req.skill}; locate it, grasp it again and redo {req.skill}",
+            steps=[
+                {"skill": "open_gripper", "args": {}},
+                {"skill": "locate", "args": {"object": req.held}},
+                {"skill": "move_above", "args": {"object": req.held}},
+                {"skill": "grasp", "args": {"object": req.held}},
+                redo,
+            ],
+        )
     obj = req.params.get("object")
     if req.skill == "grasp" and isinstance(obj, str) and any(r in req.reason for r in RETRYABLE_GRASP_REASONS):
         return Diagnosis(

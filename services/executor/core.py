@@ -36,6 +36,9 @@ from shared.predicates import SceneView
 log = logging.getLogger("fb.executor")
 
 MAX_PENDING_PROGRAMS = 256
+CARRYING_SKILLS = frozenset({"lift", "move_above", "move_to", "rotate", "tilt", "insert", "home"})
+RELEASING_SKILLS = frozenset({"release", "open_gripper", "place_on", "place_in"})
+POSTCHECK_S = 0.1  # simulated seconds after a carrying skill before its post-condition is read
 
 
 @dataclass(frozen=True)
@@ -69,6 +72,8 @@ class Run:
     expected: dict[str, tuple[float, float, float]] = field(default_factory=dict)
     tier1_seen: dict[int, int] = field(default_factory=dict)
     labels: list[AnomalyLabel] = field(default_factory=list)
+    held: str | None = None  # the object the last successful grasp took, until a release
+    last_held: str | None = None  # the object a post-condition found missing
 
 
 class Executor:
@@ -82,6 +87,8 @@ class Executor:
         self._programs: dict[tuple[str, int], asyncio.Future[ProgramMessage]] = {}
         self.scene: SceneMetadata | None = None
         self.current: Run | None = None
+        self._scene_arrived = asyncio.Condition()  # every monitor wakes on each new scene metadata
+        self._state_arrived = asyncio.Condition()
         self.state: RobotState | None = None
         self._worker: asyncio.Task[None] | None = None
 
@@ -104,11 +111,15 @@ class Executor:
         self.robot_info = env.decode(RobotInfo)
         self._robot_info_seen.set()
 
-    def _on_scene(self, env: Envelope) -> None:
+    async def _on_scene(self, env: Envelope) -> None:
         self.scene = env.decode(SceneMetadata)
+        async with self._scene_arrived:
+            self._scene_arrived.notify_all()
 
-    def _on_state(self, env: Envelope) -> None:
+    async def _on_state(self, env: Envelope) -> None:
         self.state = env.decode(RobotState)
+        async with self._state_arrived:
+            self._state_arrived.notify_all()
 
     def _on_label(self, env: Envelope) -> None:
         label = env.decode(AnomalyLabel)
@@ -294,7 +305,17 @@ class Executor:
         async def emit(kind: str, message: str, **data: Any) -> None:
             await self.event(run.req.task_id, kind, message, **data)
 
-        return HetRunner(program, run_skill, lambda: self.world_view(run), emit, clock=self.sim_time)
+        return HetRunner(
+            program, run_skill, lambda: self.world_view(run), emit, clock=self.sim_time, next_world=self.next_scene
+        )
+
+    async def next_scene(self, every: float) -> None:
+        """Monitors look at each new scene metadata, at most once every `every` simulated seconds."""
+        since = self.scene.sim_time if self.scene is not None else -1.0
+        async with self._scene_arrived:
+            await self._scene_arrived.wait_for(
+                lambda: self.scene is not None and self.scene.sim_time >= since + every - 1e-6
+            )
 
     def sim_time(self) -> float:
         """The robot's simulated clock, from its latest state (0 before the first)."""
@@ -368,6 +389,7 @@ class Executor:
                     skill=anomaly.skill or anomaly.kind,
                     params=anomaly.args,
                     reason=anomaly.reason,
+                    held=run.last_held,
                 ),
                 Diagnosis,
                 self.config.query_timeout_s,
@@ -429,6 +451,45 @@ class Executor:
         assert self.robot_info is not None
         return self.robot_info
 
+    async def _check_held(self, run: Run, skill: str, args: dict[str, Any], result: SkillResult) -> SkillResult:
+        """The post-condition of a skill that carries an object: the gripper still holds it, a moment later.
+
+        A slip or drop the program's monitors did not catch becomes a failure here, for tier 2.
+        """
+        if skill == "grasp":
+            run.held = str(args.get("object"))
+            return result
+        if skill in RELEASING_SKILLS:
+            run.held = None
+            return result
+        if run.held is None or skill not in CARRYING_SKILLS or self.state is None:
+            return result  # (a robot that publishes no state cannot be checked)
+        state = await self._state_after(result.sim_time + POSTCHECK_S)
+        if state is None or state.holding == run.held:
+            return result
+        held, run.held = run.held, None
+        run.last_held = held
+        return result.model_copy(
+            update={
+                "status": "failed",
+                "reason": f"{held} is no longer held after {skill} (post-condition holding({held!r}) is false)",
+                "data": {**result.data, "held": held},
+            }
+        )
+
+    async def _state_after(self, sim_time: float, timeout_s: float = 2.0) -> RobotState | None:
+        """The first robot state at or after `sim_time` (None if none comes within `timeout_s` of wall time)."""
+        try:
+            async with self._state_arrived:
+                await asyncio.wait_for(
+                    self._state_arrived.wait_for(lambda: self.state is not None and self.state.sim_time >= sim_time),
+                    timeout_s,
+                )
+        except TimeoutError:
+            log.warning("no robot state after t=%.2f s: post-condition not checked", sim_time)
+            return None
+        return self.state
+
     async def _skill(self, run: Run, skill: str, args: dict[str, Any], label: str) -> SkillResult:
         task_id = run.req.task_id
         run.history.append(label)
@@ -438,6 +499,8 @@ class Executor:
         position = result.data.get("position")
         if skill == "locate" and result.status == "succeeded" and isinstance(position, list) and len(position) == 3:
             run.expected[str(args.get("object"))] = (float(position[0]), float(position[1]), float(position[2]))
+        if result.status == "succeeded":
+            result = await self._check_held(run, skill, args, result)
         await self.event(
             task_id,
             "node",

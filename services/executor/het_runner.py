@@ -97,8 +97,16 @@ class HetRunner:
         world: Callable[[], SceneView],
         emit: Emit,
         clock: Callable[[], float] = time.monotonic,
+        next_world: Callable[[float], Awaitable[None]] | None = None,
     ) -> None:
+        """
+        Args:
+            clock: the time detections and handler durations are measured on (the executor's: simulated time).
+            next_world: waits until the world view may have changed and `every` seconds (on `clock`) have
+                passed since the monitor last looked; by default a wall-clock sleep of `every`.
+        """
         self.program = program
+        self.next_world = next_world
         self.run_skill = run_skill
         self.world = world
         self.emit = emit
@@ -124,7 +132,10 @@ class HetRunner:
     # ------------------------------------------------------------------ monitors
     async def _monitor(self, name: str, every: float, cond: Any) -> None:
         while True:
-            await asyncio.sleep(every)
+            if self.next_world is not None:
+                await self.next_world(every)
+            else:
+                await asyncio.sleep(every)
             if self._paused or self._fired is not None:
                 continue
             try:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import os
 import time
@@ -57,6 +58,7 @@ class RobotSimService:
         self._sim0, self._wall0 = t, time.monotonic()
         self._next_state = t
         self._next_camera = t
+        self._next_scene = t
         self._next_feedback = t + FEEDBACK_PERIOD_S
 
     async def start(self) -> None:
@@ -112,6 +114,7 @@ class RobotSimService:
                 data=outcome.data if outcome else {},
                 sim_duration=outcome.sim_duration if outcome else 0.0,
                 wall_duration=time.perf_counter() - self._goal_wall if outcome else 0.0,
+                sim_time=self.brain.world.time,
             ),
         )
 
@@ -184,6 +187,9 @@ class RobotSimService:
         if self.settings.sim_camera_hz > 0 and t >= self._next_camera:
             self._next_camera += 1.0 / self.settings.sim_camera_hz
             await self.publish_camera()
+        if t >= self._next_scene:
+            self._next_scene += 1.0 / self.settings.sim_scene_hz
+            await self.publish_scene()
         if self.goal is not None and t >= self._next_feedback:
             self._next_feedback += FEEDBACK_PERIOD_S
             await self.bus.publish(
@@ -201,6 +207,9 @@ class RobotSimService:
         now = time.time()
         await self.bus.publish(keys.camera_rgb(self.robot), convert.rgb_message(self.brain.jpeg(rgb), FRAME_ID, now))
         await self.bus.publish(keys.camera_depth(self.robot), convert.depth_message(depth, FRAME_ID, now))
+
+    async def publish_scene(self) -> None:
+        """Scene metadata s_t from perception over the frames: what the executor's monitors watch."""
         await self.bus.publish(
             keys.robot_scene(self.robot),
             SceneMetadata(
@@ -212,30 +221,31 @@ class RobotSimService:
         )
 
     async def physics_loop(self) -> None:
-        realtime = self.settings.sim_realtime
+        paced = True
         while True:
-            if not realtime and self.goal is None:
-                # As fast as possible means: only while there is work; the world waits for the next goal,
-                # and its (unchanging) state is still published at the state rate.
-                self._wake.clear()
-                try:
-                    await asyncio.wait_for(self._wake.wait(), 1.0 / self.settings.sim_state_hz)
-                except TimeoutError:
-                    await self.bus.publish(
-                        keys.robot_state(self.robot), convert.robot_state(self.robot, self.brain.state())
-                    )
-                continue
+            # FB_SIM_REALTIME=0 runs as fast as possible while a skill runs; in between, the world goes on in
+            # real time (objects still fall, injected anomalies still unfold) instead of freezing.
+            should_pace = self.settings.sim_realtime or self.goal is None
+            if should_pace and not paced:
+                self._sim0, self._wall0 = self.brain.world.time, time.monotonic()
+            paced = should_pace
             outcome = self.brain.tick()
             if outcome is not None:
                 await self._finish(outcome)
             await self._publish_due()
-            if realtime:
+            if paced:
                 ahead = (self.brain.world.time - self._sim0) - (time.monotonic() - self._wall0)
                 if ahead < -MAX_LAG_S:
                     self._sim0, self._wall0 = self.brain.world.time, time.monotonic()
-                await asyncio.sleep(max(ahead, 0.0))
+                await self._sleep_or_wake(max(ahead, 0.0))
             else:
                 await asyncio.sleep(0)  # let the bus's callbacks in between ticks
+
+    async def _sleep_or_wake(self, seconds: float) -> None:
+        """Sleep until the next tick is due, or until a goal arrives (fast mode starts it at once)."""
+        self._wake.clear()
+        with contextlib.suppress(TimeoutError):
+            await asyncio.wait_for(self._wake.wait(), seconds)
 
 
 if __name__ == "__main__":

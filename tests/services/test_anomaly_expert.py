@@ -33,3 +33,18 @@ def test_other_failures_escalate_with_a_reason(skill: str, params: dict[str, obj
     d = diagnose(DiagnoseRequest(task_id="t1", skill=skill, params=params, reason=reason))  # type: ignore[arg-type]
     assert d.action == "escalate" and d.steps == []
     assert skill in d.reason and reason in d.reason
+
+
+def test_an_object_lost_while_carried_is_picked_up_again_and_the_step_redone() -> None:
+    d = diagnose(
+        DiagnoseRequest(
+            task_id="t",
+            skill="place_on",
+            params={"object": "red_block", "target": "blue_block"},
+            reason="red_block is no longer held after place_on (post-condition holding('red_block') is false)",
+            held="red_block",
+        )
+    )
+    assert d.action == "reorganize"
+    assert [s["skill"] for s in d.steps] == ["open_gripper", "locate", "move_above", "grasp", "place_on"]
+    assert d.steps[-1]["args"] == {"object": "red_block", "target": "blue_block"}

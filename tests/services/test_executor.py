@@ -23,6 +23,7 @@ from shared.messages import (
     ResetReply,
     ResetRequest,
     RobotInfo,
+    RobotState,
     SceneSpec,
     SkillGoal,
     SkillResult,
@@ -46,6 +47,11 @@ class FakeRobot:
         self.resets: list[ResetRequest] = []
         # skill -> outcomes (status, reason) used in turn; a skill with none left succeeds
         self.script: dict[str, list[tuple[str, str]]] = {}
+        # When set, a RobotState follows each result: holding what `holding` says after that skill.
+        self.publish_state = False
+        self.holding: str | None = None
+        self.drops_after: dict[str, int] = {}  # skill -> how many of its completions lose the held object
+        self.clock = 0.0
 
     async def start(self) -> None:
         self.bus.serve(keys.robot_reset(self.robot), ResetRequest, self.on_reset)
@@ -73,7 +79,20 @@ class FakeRobot:
             data=data,
             sim_duration=0.25,  # type: ignore[arg-type]
         )
+        self.clock += 0.25
+        result = result.model_copy(update={"sim_time": self.clock})
         await self.bus.publish(keys.skill_result(self.robot), result)
+        if self.publish_state:
+            if status == "succeeded" and goal.skill == "grasp":
+                self.holding = str(goal.params["object"])
+            elif goal.skill in ("release", "open_gripper", "place_on", "place_in"):
+                self.holding = None
+            if self.drops_after.get(goal.skill, 0) > 0 and self.holding:
+                self.drops_after[goal.skill] -= 1
+                self.holding = None  # the block slipped out, right after the skill ended
+            self.clock += 0.25
+            state = RobotState(robot=self.robot, sim_time=self.clock, joints=[0.0] * 6, gripper=0.0, tcp=(0, 0, 0))
+            await self.bus.publish(keys.robot_state(self.robot), state.model_copy(update={"holding": self.holding}))
 
     def skills(self) -> list[str]:
         return [g.skill for g in self.goals]
@@ -374,3 +393,29 @@ async def test_stray_programs_do_not_evict_the_running_task(rig: Rig) -> None:
     await rig.submit()
     result = await rig.result()
     assert result.status == "succeeded", result.reason
+
+
+async def test_a_block_lost_after_lift_is_picked_up_again_by_tier_2(rig: Rig) -> None:
+    rig.planner(lambda req: [program_message(req)])
+    diagnosed = rig.expert()
+    rig.robot.publish_state = True
+    rig.robot.drops_after = {"lift": 1}
+    await rig.submit()
+    result = await rig.result()
+    assert result.status == "succeeded", result.reason
+    assert result.vlm_calls == 1
+    [req] = diagnosed
+    assert (req.skill, req.held) == ("lift", "red_block") and "no longer held" in req.reason
+    redo = ["open_gripper", "locate", "move_above", "grasp", "lift"]
+    assert rig.robot.skills() == [*PICK_SKILLS, *redo, "evaluate"]
+    [anomaly] = result.anomalies
+    assert (anomaly["tier"], anomaly["resolved"], anomaly["skill"]) == (2, True, "lift")
+
+
+async def test_a_block_still_held_passes_the_post_condition(rig: Rig) -> None:
+    rig.planner(lambda req: [program_message(req)])
+    rig.robot.publish_state = True
+    await rig.submit()
+    result = await rig.result()
+    assert result.status == "succeeded" and result.anomalies == []
+    assert rig.robot.skills() == [*PICK_SKILLS, "evaluate"]
