@@ -1,4 +1,9 @@
-"""SimBrainstem: the MuJoCo implementation of the brainstem API (scenes, ticks, skills, state, camera)."""
+"""SimBrainstem: the MuJoCo implementation of the brainstem API (scenes, ticks, skills, state, camera).
+
+Besides the skills it owns the safety layer (sim.safety: limits on every arm command, the
+arm-table contact stop, the emergency stop) and anomaly injection (sim.injection: scheduled or
+direct injections that fire inside tick(), with ground-truth labels).
+"""
 
 from __future__ import annotations
 
@@ -10,9 +15,11 @@ import numpy as np
 
 from sim import motion, perception
 from sim import robot_model as rm
-from sim.errors import SkillRefused
+from sim.errors import InjectionRefused, SkillRefused
+from sim.injection import Injector
 from sim.motion import IKSolver, down_rotation
 from sim.perception import Camera
+from sim.safety import TableGuard, limit_command, speed_violation
 from sim.scenes import get_scene, scene_names
 from sim.scenes.base import HoldTracker, Scene
 from sim.skills import SKILLS, Done, skill_specs, validate_params
@@ -54,6 +61,7 @@ class SimBrainstem:
         self.control_dt = control_substeps * PHYSICS_DT
         self.ik = IKSolver()
         self._worlds: dict[str, tuple[World, Camera | None]] = {}
+        self._guards: dict[str, TableGuard] = {}
         self._world: World | None = None
         self._scene: Scene | None = None
         self._seed: int | None = None
@@ -62,6 +70,10 @@ class SimBrainstem:
         self.beliefs: dict[str, dict] = {}
         self.grasped: dict | None = None  # what grasp learnt about the held object, for placing
         self.last_outcome: SkillOutcome | None = None
+        self.last_params: dict | None = None  # arguments of the last skill started
+        self._estop: str | None = None
+        self.safety_stop: str | None = None  # the last automatic safety stop this episode
+        self.injector = Injector(self)
 
     # ----- scenes ----------------------------------------------------------------------------
     @property
@@ -73,12 +85,19 @@ class SimBrainstem:
         sc = get_scene(scene)(target)
         if scene not in self._worlds:
             self._worlds[scene] = (World(sc.objects, self.width, self.height), None)
-        self._world = self._worlds[scene][0]
+            self._guards[scene] = TableGuard(self._worlds[scene][0])
+        self._world, cam = self._worlds[scene]
+        if cam is not None:
+            cam.noise = None
+        self._guards[scene].reset()
         self._scene, self._seed = sc, int(seed)
         self._active = None
         self.beliefs = {}
         self.grasped = None
         self.last_outcome = None
+        self.last_params = None
+        self.safety_stop = None
+        self.injector.reset(int(seed))  # an episode starts with no injections scheduled
         self._world.reset(sc, np.random.default_rng(int(seed)))
         self._tracker = HoldTracker(sc.hold_duration)
         self._tracker.update(sc.check(self._world), self._world.time)
@@ -122,6 +141,16 @@ class SimBrainstem:
             except Exception as e:  # a bug in a skill must not wedge the tick loop of the service
                 outcome = self._finish("failed", f"internal error in skill: {type(e).__name__}: {e}", {})
         w.step(self.substeps)
+        why = self._guards[self.scene.name].violation() or speed_violation(w)
+        if why:  # an arm link on the table, a joint too fast: stop whatever moves it, hold
+            self.safety_stop = why
+            if self._active is not None:
+                self._active.gen.close()
+                outcome = self._finish("failed", why, {})
+            self.hold_arm()
+        if outcome is not None:
+            self.injector.on_outcome(outcome)
+        self.injector.update(w.time)
         self._tracker.update(self.scene.check(w), w.time)
         return outcome
 
@@ -145,6 +174,8 @@ class SimBrainstem:
     def start_skill(self, name: str, params: dict | None = None) -> None:
         """Validate and start a skill; raises SkillRefused(reason) without changing anything."""
         w = self.world
+        if self._estop is not None:
+            raise SkillRefused(f"emergency stop engaged: {self._estop}; call release_estop() first")
         if self._active is not None:
             raise SkillRefused(f"skill {self._active.name!r} is still running; cancel it first")
         spec = SKILLS.get(name)
@@ -157,6 +188,7 @@ class SimBrainstem:
         args = validate_params(spec, params, list(w.objects))
         gen = spec.start(self, **args)
         self._active = _Active(name, args, gen, w.time)
+        self.last_params = args
 
     def run_skill(self, name: str, params: dict | None = None, max_ticks: int = 5000) -> SkillOutcome:
         """Start a skill and tick until it finishes (scripts and tests; the service ticks itself)."""
@@ -175,13 +207,72 @@ class SimBrainstem:
         self._active.gen.close()
         if self.world.welded is None:
             self.grasped = None
-        self.command_arm(self.world.arm_q())
+        self.hold_arm()
         return self._finish("cancelled", "cancelled by request", {})
 
     def command_arm(self, q: np.ndarray) -> None:
-        # Joint limits are enforced on every command, whatever produced it.
+        """Send an arm joint target. Joint and speed limits are enforced here, whatever produced it
+        (sim.safety.limit_command)."""
         w = self.world
-        w.data.ctrl[w.arm_act] = np.clip(q, w.arm_range[:, 0], w.arm_range[:, 1])
+        w.data.ctrl[w.arm_act] = limit_command(w, q, w.data.ctrl[w.arm_act].copy(), self.control_dt)
+
+    def hold_arm(self) -> None:
+        """Command the arm to stay where it is now (always within limits: it only brakes)."""
+        w = self.world
+        w.data.ctrl[w.arm_act] = w.arm_q()
+
+    # ----- emergency stop --------------------------------------------------------------------
+    def estop(self, reason: str = "") -> SkillOutcome | None:
+        """Halt at once: fail the active skill ("emergency stop: ..."), hold the arm and fingers
+        where they are (a held object stays held), refuse new skills until release_estop()."""
+        reason = str(reason).strip() or "no reason given"
+        self._estop = reason
+        w = self.world
+        out = None
+        if self._active is not None:
+            self._active.gen.close()
+            out = self._finish("failed", f"emergency stop: {reason}", {})
+        self.hold_arm()
+        if w.welded is None:  # fingers stop where they are (a weld keeps a held object held)
+            w.data.ctrl[w.grip_act] = w.data.qpos[w.finger_qadr]
+        return out
+
+    def release_estop(self) -> str | None:
+        """Clear the emergency stop; returns the reason it was engaged for (None if it was not)."""
+        reason, self._estop = self._estop, None
+        return reason
+
+    @property
+    def estopped(self) -> str | None:
+        return self._estop
+
+    # ----- anomaly injection -----------------------------------------------------------------
+    def schedule_injections(self, specs: list[dict]) -> None:
+        """Queue injections for this episode (see sim.injection); InjectionRefused if any is bad."""
+        if self._world is None:
+            raise InjectionRefused("no scene loaded: call reset(scene, seed) first")
+        self.injector.schedule(specs)
+
+    def inject_now(self, type: str, params: dict | None = None) -> dict:
+        """Inject an anomaly at once; returns its label. InjectionRefused if the request is bad."""
+        if self._world is None:
+            raise InjectionRefused("no scene loaded: call reset(scene, seed) first")
+        return self.injector.inject_now(type, params)
+
+    def pop_labels(self) -> list[dict]:
+        """Ground-truth labels of the injections fired since the last call."""
+        return self.injector.pop_labels()
+
+    @property
+    def injected(self) -> list[dict]:
+        """Every injection label of this episode."""
+        return list(self.injector.injected)
+
+    @staticmethod
+    def anomaly_specs() -> list[dict]:
+        from sim.anomalies import anomaly_specs
+
+        return anomaly_specs()
 
     def down(self, yaw: float) -> np.ndarray:
         return down_rotation(yaw)
@@ -209,6 +300,8 @@ class SimBrainstem:
             "holding": w.holding(),
             "active_skill": self.active_skill,
             "beliefs": _jsonable_dict(self.beliefs),
+            "estop": self._estop,
+            "safety_stop": self.safety_stop,
         }
 
     def render(self) -> tuple[np.ndarray, np.ndarray]:
@@ -216,8 +309,9 @@ class SimBrainstem:
         cam = self.camera
         return cam.rgb(), cam.depth()
 
-    def perceive(self) -> list[dict]:
-        return self.camera.perceive()
+    def perceive(self, depth: np.ndarray | None = None) -> list[dict]:
+        """What the camera sees now; pass the depth frame of a render() of this state to reuse it."""
+        return self.camera.perceive(depth)
 
     @staticmethod
     def jpeg(rgb: np.ndarray, quality: int = 85) -> bytes:

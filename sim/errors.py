@@ -20,3 +20,11 @@ class SkillRefused(SimError):
     def __init__(self, reason: str) -> None:
         super().__init__(reason)
         self.reason = reason
+
+
+class InjectionRefused(SimError):
+    """An anomaly injection spec was rejected before anything was scheduled; `reason` says why."""
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason

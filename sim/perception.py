@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import math
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
@@ -15,6 +16,21 @@ from sim.world import World
 # Points within this distance of the highest point of an object's cloud count as its top face.
 TOP_FACE_BAND = 0.006
 _YAW_CANDIDATES = np.deg2rad(np.arange(0.0, 90.0, 1.0))
+
+
+@dataclass
+class SensorNoise:
+    """Degraded frames (the sensor_noise anomaly): what every render and perceive() sees while set.
+
+    depth_std: per-pixel Gaussian depth noise (m); rgb_std: per-channel Gaussian noise (0-255);
+    jitter: per-frame random offset of the whole point cloud (m, std per axis), the error a
+    shaken or miscalibrated camera makes. Drawn from rng, so a seeded episode repeats exactly.
+    """
+
+    depth_std: float
+    rgb_std: float
+    jitter: float
+    rng: np.random.Generator
 
 
 class Camera:
@@ -32,7 +48,9 @@ class Camera:
         u, v = np.meshgrid(np.arange(width), np.arange(height))
         self._u, self._v = u.astype(np.float64), v.astype(np.float64)
         geom_to_obj = np.full(world.model.ngeom, -1, dtype=np.int32)
-        self.obj_names = list(world.objects)
+        # Every entity the model holds, props included; perceive() reports only those present.
+        self.obj_names = list(world.obj_body)
+        self.noise: SensorNoise | None = None
         for i, name in enumerate(self.obj_names):
             geom_to_obj[list(world.obj_geoms[name])] = i
         self._geom_to_obj = geom_to_obj
@@ -56,10 +74,18 @@ class Camera:
             r.disable_segmentation_rendering()
 
     def rgb(self) -> np.ndarray:
-        return self._render()
+        img = self._render()
+        n = self.noise
+        if n is not None and n.rgb_std > 0:
+            img = np.clip(img + n.rng.normal(0.0, n.rgb_std, img.shape), 0, 255).astype(np.uint8)
+        return img
 
     def depth(self) -> np.ndarray:
-        return self._render(depth=True).astype(np.float32)
+        d = self._render(depth=True).astype(np.float32)
+        n = self.noise
+        if n is not None and n.depth_std > 0:
+            d = d + n.rng.normal(0.0, n.depth_std, d.shape).astype(np.float32)
+        return d
 
     def object_index_image(self) -> np.ndarray:
         """Per pixel: index into obj_names of the scene object seen there, or -1."""
@@ -89,7 +115,7 @@ class Camera:
         R = d.cam_xmat[self.cam_id].reshape(3, 3)
         return p @ R.T + d.cam_xpos[self.cam_id]
 
-    def perceive(self) -> list[dict]:
+    def perceive(self, depth: np.ndarray | None = None) -> list[dict]:
         """Every visible scene object: its reference point, yaw, top-face extent, pixel count.
 
         Method: the object's pixels (segmentation) are lifted to 3-D with depth; points within
@@ -101,12 +127,22 @@ class Camera:
         with `floor` the height of the lowest visible point inside. Yaw (mod 90°) is the
         rotation that minimises the top face's bounding-box area; `extent` is the top face's
         length along that yaw and across it; `bbox` its world x-y bounds.
+
+        depth: a depth frame of the current state the caller already rendered (render()), reused
+        instead of rendering another; it is taken as it is (with its sensor noise, if any).
         """
         index, geom = self._geom_to_obj_image()
-        depth = self.depth()
+        if depth is None:
+            depth = self.depth()
+        shift = np.zeros(3)
+        if self.noise is not None and self.noise.jitter > 0:
+            shift[:2] = self.noise.rng.normal(0.0, self.noise.jitter, 2)
         seen = []
         m = self.world.model
+        present = self.world.objects
         for i, name in enumerate(self.obj_names):
+            if name not in present:
+                continue
             mask = index == i
             n = int(mask.sum())
             if n == 0:
@@ -117,8 +153,8 @@ class Camera:
             ref_mask = mask
             if anchor is not None and (geom == m.geom(anchor).id).sum() >= 4:
                 ref_mask = geom == m.geom(anchor).id
-            p_all = self.point_cloud(depth, mask)
-            p = p_all if ref_mask is mask else self.point_cloud(depth, ref_mask)
+            p_all = self.point_cloud(depth, mask) + shift
+            p = p_all if ref_mask is mask else self.point_cloud(depth, ref_mask) + shift
             top = p[p[:, 2] > p[:, 2].max() - TOP_FACE_BAND]
             top_z = float(np.median(top[:, 2]))
             xy = top[:, :2].mean(0)

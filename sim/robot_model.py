@@ -44,11 +44,19 @@ RIGHT_PAD = "right_pad"
 CAMERA_POS = (0.18, 0.45, 1.0)
 CAMERA_FOVY = 50.0
 
-# Collision bits: arm links touch objects only (no self or table contact, which keeps the cheap
-# capsule approximations from jamming the joints); gripper, table and objects touch each other.
+# Collision bits: arm links touch objects and the table top, never each other (no self contact,
+# which keeps the cheap capsule approximations from jamming the joints); gripper, table and
+# objects touch each other. An arm link touching the table is a safety stop (sim.safety), so
+# that contact exists only to be detected: a normal motion never makes it.
 _ARM_COLLIDE = 'contype="2" conaffinity="0"'
 _STD_COLLIDE = 'contype="1" conaffinity="1"'
 _OBJ_COLLIDE = 'contype="1" conaffinity="3"'
+_TABLE_COLLIDE = 'contype="1" conaffinity="3"'
+# A parked prop floats (gravcomp) and collides with nothing, so it costs the solver nothing;
+# World.add_prop gives it gravity and OBJ_COLLISION_BITS when it is brought in.
+_PARKED = 'contype="0" conaffinity="0"'
+OBJ_COLLISION_BITS = (1, 3)
+TABLE_GEOM = "table_top"
 
 # Finger pads per the field notes: condim 4 (torsional friction), high friction, stiff soft contact.
 _JOINT_RGBA = "0.55 0.7 0.85 1"
@@ -94,6 +102,37 @@ class ObjectSpec:
         if self.shape == "cylinder":
             return [("cylinder", (self.half_size[0], self.half_size[2]), (0.0, 0.0, 0.0))]
         return [("box", self.half_size, (0.0, 0.0, 0.0))]
+
+
+# Spare bodies that anomaly injection (sim.anomalies) brings onto the table without recompiling:
+# two free boxes (graspable, with welds like any object) and a mocap occluder plate that collides
+# with nothing. Parked far outside the camera's view (the boxes floating without contacts, the
+# plate under the floor); they are not scene objects until injected (World.add_prop), and then
+# appear under these names.
+PROPS = (
+    ObjectSpec("obstacle_1", "orange", (1.0, 0.5, 0.05, 1.0), half_size=(0.02, 0.02, 0.03), mass=0.1, kind="obstacle"),
+    ObjectSpec(
+        "obstacle_2", "purple", (0.55, 0.2, 0.7, 1.0), half_size=(0.025, 0.025, 0.04), mass=0.15, kind="obstacle"
+    ),
+)
+OCCLUDER = "occluder"
+FLOOR_Z = -0.75
+
+
+def prop_park(i: int) -> tuple[float, float, float]:
+    """Parking spot of PROPS[i]: just above the floor, well outside the camera's view."""
+    return (1.8, -1.6 + 0.3 * i, FLOOR_Z + PROPS[i].half_size[2])
+
+
+OCCLUDER_PARK = (3.0, 3.0, FLOOR_Z - 1.0)
+
+
+def _occluder_xml() -> str:
+    x, y, z = OCCLUDER_PARK
+    return f"""
+    <body name="{OCCLUDER}" mocap="true" pos="{x:g} {y:g} {z:g}">
+      <geom name="{OCCLUDER}_geom" type="box" size="0.08 0.08 0.002" rgba="0.5 0.5 0.52 1" contype="0" conaffinity="0"/>
+    </body>"""
 
 
 def _arm_xml() -> str:
@@ -180,22 +219,23 @@ def _gripper_xml() -> str:
                     {"".join(parts)}"""
 
 
-def _object_xml(obj: ObjectSpec) -> str:
+def _object_xml(obj: ObjectSpec, pos: tuple[float, float, float] | None = None, parked: bool = False) -> str:
     r, g, b, a = obj.rgba
     # The first geom is "<name>_geom", further parts "<name>_geom<i>"; mass is split by volume.
     geoms = []
     parts = obj.geoms()
-    for i, (typ, size, pos) in enumerate(parts):
+    for i, (typ, size, gpos) in enumerate(parts):
         gname = f"{obj.name}_geom" + (str(i) if i else "")
         sz = " ".join(f"{v:g}" for v in size)
-        ps = " ".join(f"{v:g}" for v in pos)
+        ps = " ".join(f"{v:g}" for v in gpos)
         geoms.append(
             f'<geom name="{gname}" type="{typ}" size="{sz}" pos="{ps}" rgba="{r} {g} {b} {a}" '
-            f'friction="1.0 0.01 0.001" density="{_density(obj)}" {_OBJ_COLLIDE}/>'
+            f'friction="1.0 0.01 0.001" density="{_density(obj)}" {_PARKED if parked else _OBJ_COLLIDE}/>'
         )
     # Free joints must sit on top-level bodies (field notes), so every object is a worldbody child.
+    x, y, z = pos if pos is not None else (0.0, 0.0, TABLE_Z + obj.half_size[2])
     return f"""
-    <body name="{obj.name}" pos="0 0 {TABLE_Z + obj.half_size[2]}">
+    <body name="{obj.name}" pos="{x:g} {y:g} {z:g}"{' gravcomp="1"' if parked else ""}>
       <freejoint name="{obj.name}_joint"/>
       {"".join(geoms)}
     </body>"""
@@ -221,14 +261,19 @@ def weld_name(obj_name: str) -> str:
     return f"weld_{obj_name}"
 
 
-def build_mjcf(objects: tuple = (), width: int = 320, height: int = 240) -> str:
+def build_mjcf(objects: tuple = (), width: int = 320, height: int = 240, props: bool = False) -> str:
     """Whole-world MJCF: table, arm, gripper, camera and the given objects and fixtures.
 
     objects may mix ObjectSpec (free, graspable, welded at grasp) and fixtures (sim.fixtures:
     bodies fixed to the table, possibly with a sliding part), which bring their own XML.
+    props adds the spare bodies anomaly injection brings in (PROPS, OCCLUDER; see sim.props).
     """
     fixtures = [o for o in objects if not isinstance(o, ObjectSpec)]
     objects = tuple(o for o in objects if isinstance(o, ObjectSpec))
+    prop_xml = ""
+    if props:
+        prop_xml = "".join(_object_xml(p, prop_park(i), parked=True) for i, p in enumerate(PROPS)) + _occluder_xml()
+        objects = objects + PROPS
     # One inactive weld per object: switched on at grasp with the measured relative pose written
     # into eq_data. The field notes measured ~3 mm of creep in a 5 s transport with friction alone;
     # the weld removes it, and switching it off releases cleanly (also the lever for drop injection).
@@ -238,7 +283,7 @@ def build_mjcf(objects: tuple = (), width: int = 320, height: int = 240) -> str:
         f'\n    <weld name="{weld_name(o.name)}" body1="{GRIPPER_BODY}" body2="{o.name}" active="false" {_WELD}/>'
         for o in objects
     )
-    objs = "".join(_object_xml(o) for o in objects) + "".join(f.xml() for f in fixtures)
+    objs = "".join(_object_xml(o) for o in objects if o not in PROPS) + "".join(f.xml() for f in fixtures) + prop_xml
     excludes = "".join(f.contact_xml() for f in fixtures)
     big = 'kp="3500" forcerange="-150 150"'
     small = 'kp="3000" forcerange="-28 28"'
@@ -261,8 +306,8 @@ def build_mjcf(objects: tuple = (), width: int = 320, height: int = 240) -> str:
     <light pos="1 1 2" dir="-0.4 -0.4 -1" castshadow="false" diffuse="0.2 0.2 0.2" specular="0 0 0"/>
     <geom name="floor" type="plane" size="2 2 0.05" pos="0 0 -0.75" rgba="0.35 0.35 0.38 1" {_STD_COLLIDE}/>
     <body name="table">
-      <geom name="table_top" type="box" size="0.6 0.525 0.02" pos="0.05 0.375 {TABLE_Z - 0.02}"
-            rgba="0.72 0.62 0.5 1" {_STD_COLLIDE}/>
+      <geom name="{TABLE_GEOM}" type="box" size="0.6 0.525 0.02" pos="0.05 0.375 {TABLE_Z - 0.02}"
+            rgba="0.72 0.62 0.5 1" {_TABLE_COLLIDE}/>
     </body>
     <camera name="{CAMERA}" pos="{CAMERA_POS[0]} {CAMERA_POS[1]} {CAMERA_POS[2]}" fovy="{CAMERA_FOVY}"/>
     {_arm_xml()}

@@ -64,7 +64,7 @@ def linear(
         s = tau**3 * (10 - 15 * tau + 6 * tau**2)
         res = bs.ik.solve(q, p0 + s * (goal - p0), R)
         if not res.ok:
-            bs.command_arm(w.arm_q())
+            bs.hold_arm()
             return ("failed", f"straight path leaves the reachable set at {np.round(p0 + s * (goal - p0), 3).tolist()}")
         bs.command_arm(res.q + SERVO_LEAD * (res.q - q) / dt)
         q = res.q
@@ -72,7 +72,7 @@ def linear(
         if stop is not None:
             why = stop()
             if why:
-                bs.command_arm(w.arm_q())
+                bs.hold_arm()
                 return ("stopped", why)
         if w.time >= t0 + duration:
             err = float(np.linalg.norm(w.tcp_pos() - goal))
@@ -162,7 +162,8 @@ def place_on(bs: SimBrainstem, object: str, target: str) -> SkillGen:
         if code == "failed":
             return fail(f"lowering onto {target} failed: {why}")
         if code == "arrived":
-            return fail(f"{object} met no support within 1 cm below the top of {target}; still holding it")
+            held = "still holding it" if w.welded == object else f"{object} is no longer in the gripper"
+            return fail(f"{object} met no support within 1 cm below the top of {target}; {held}")
         return (yield from _release_and_retreat(bs, g, above, R))
 
     return run()

@@ -16,10 +16,15 @@ class World:
 
     def __init__(self, objects: tuple, width: int, height: int) -> None:
         # objects mixes free ObjectSpecs and fixtures (sim.fixtures); all are named entities.
-        self.model = mujoco.MjModel.from_xml_string(rm.build_mjcf(objects, width, height))
+        # The model also holds the parked props (robot_model.PROPS); `objects` and `free` list what
+        # is present in the scene: the scene's entities plus any prop injected this episode.
+        self.model = mujoco.MjModel.from_xml_string(rm.build_mjcf(objects, width, height, props=True))
         self.data = mujoco.MjData(self.model)
-        self.objects = {o.name: o for o in objects}
+        self.scene_objects = {o.name: o for o in objects}
+        self.props = {p.name: p for p in rm.PROPS}
+        self.objects = dict(self.scene_objects)
         self.free = [o.name for o in objects if isinstance(o, rm.ObjectSpec)]
+        entities = {**self.scene_objects, **self.props}
         m = self.model
         self.arm_qadr = np.array([m.joint(j).qposadr[0] for j in rm.ARM_JOINTS])
         self.arm_vadr = np.array([m.joint(j).dofadr[0] for j in rm.ARM_JOINTS])
@@ -32,14 +37,30 @@ class World:
         self.tcp_id = m.site(rm.TCP_SITE).id
         self.gripper_body = m.body(rm.GRIPPER_BODY).id
         self.pad_geoms = (m.geom(rm.LEFT_PAD).id, m.geom(rm.RIGHT_PAD).id)
-        self.obj_body = {n: m.body(getattr(o, "body", n)).id for n, o in self.objects.items()}
-        self.root_body = {n: m.body(o.root).id for n, o in self.objects.items() if n not in self.free}
+        free_all = [*self.free, *self.props]
+        self.obj_body = {n: m.body(getattr(o, "body", n)).id for n, o in entities.items()}
+        self.root_body = {n: m.body(o.root).id for n, o in entities.items() if n not in free_all}
         self.obj_geoms = {n: self._subtree_geoms(b) for n, b in self.obj_body.items()}
-        self.obj_geom = {n: m.geom(f"{n}_geom").id for n in self.objects}
-        self.obj_qadr = {n: m.joint(f"{n}_joint").qposadr[0] for n in self.free}
-        self.obj_vadr = {n: m.joint(f"{n}_joint").dofadr[0] for n in self.free}
-        self.weld_id = {n: m.equality(rm.weld_name(n)).id for n in self.free}
+        self.obj_geom = {n: m.geom(f"{n}_geom").id for n in entities}
+        self.obj_qadr = {n: m.joint(f"{n}_joint").qposadr[0] for n in free_all}
+        self.obj_vadr = {n: m.joint(f"{n}_joint").dofadr[0] for n in free_all}
+        self.weld_id = {n: m.equality(rm.weld_name(n)).id for n in free_all}
         self.gripper_geoms = self._subtree_geoms(self.gripper_body)
+        self.table_geom = m.geom(rm.TABLE_GEOM).id
+        self.occluder_mocap = int(m.body_mocapid[m.body(rm.OCCLUDER).id])
+        self.occluder_geom = m.geom(f"{rm.OCCLUDER}_geom").id
+        # Model fields that injections change at run time, restored at every reset.
+        self._model_defaults = {
+            f: getattr(m, f).copy()
+            for f in (
+                "geom_contype",
+                "geom_conaffinity",
+                "geom_size",
+                "body_gravcomp",
+                "body_contype",
+                "body_conaffinity",
+            )
+        }
         self.welded: str | None = None
         self._masks: dict[int, tuple[frozenset[int], np.ndarray]] = {}
 
@@ -54,7 +75,11 @@ class World:
     # ----- episode setup -------------------------------------------------------------------
     def reset(self, scene: Scene, rng: np.random.Generator) -> None:
         m, d = self.model, self.data
-        mujoco.mj_resetData(m, d)
+        for f, v in self._model_defaults.items():
+            getattr(m, f)[:] = v
+        self.objects = dict(self.scene_objects)
+        self.free = [n for n, o in self.scene_objects.items() if isinstance(o, rm.ObjectSpec)]
+        mujoco.mj_resetData(m, d)  # props and the occluder go back to their parking spots (qpos0)
         d.qpos[self.arm_qadr] = rm.HOME_Q
         d.qpos[self.finger_qadr] = d.qpos[self.finger_qadr_r] = rm.FINGER_OPEN
         for name, (pos, quat) in scene.sample_poses(rng).items():
@@ -74,6 +99,37 @@ class World:
             d.eq_active[wid] = 0
         self.welded = None
         mujoco.mj_forward(m, d)
+
+    def add_prop(self, name: str, pos: np.ndarray, quat: np.ndarray | None = None) -> None:
+        """Bring a parked prop into the scene at pos (at rest); from now on it is a scene object."""
+        a, v = self.obj_qadr[name], self.obj_vadr[name]
+        self.data.qpos[a : a + 3] = pos
+        self.data.qpos[a + 3 : a + 7] = (1.0, 0.0, 0.0, 0.0) if quat is None else quat
+        self.data.qvel[v : v + 6] = 0.0
+        m = self.model
+        m.body_gravcomp[self.obj_body[name]] = 0.0  # parked props float and collide with nothing
+        geoms = list(self.obj_geoms[name])
+        m.geom_contype[geoms], m.geom_conaffinity[geoms] = rm.OBJ_COLLISION_BITS
+        # The broadphase also filters on the body's bits (the OR of its geoms', set at compile).
+        b = self.obj_body[name]
+        m.body_contype[b], m.body_conaffinity[b] = rm.OBJ_COLLISION_BITS
+        if name not in self.objects:
+            self.objects[name] = self.props[name]
+            self.free.append(name)
+        mujoco.mj_forward(self.model, self.data)
+
+    def set_free_pose(self, name: str, pos: np.ndarray, quat: np.ndarray | None = None) -> None:
+        """Teleport a free object to pos (and quat), at rest."""
+        a, v = self.obj_qadr[name], self.obj_vadr[name]
+        self.data.qpos[a : a + 3] = pos
+        if quat is not None:
+            self.data.qpos[a + 3 : a + 7] = quat
+        self.data.qvel[v : v + 6] = 0.0
+        mujoco.mj_forward(self.model, self.data)
+
+    def forward(self) -> None:
+        """Recompute positions and contacts after the state or the model was changed by hand."""
+        mujoco.mj_forward(self.model, self.data)
 
     def step(self, n: int) -> None:
         mujoco.mj_step(self.model, self.data, nstep=n)

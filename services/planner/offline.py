@@ -57,19 +57,24 @@ def _program(body: list[str], monitors: list[Monitor] | None = None) -> str:
     return "\n".join(out)
 
 
-def _displaced(obj: str, unless: str = "") -> Monitor:
-    """A monitor for an object displaced (or its pose misjudged) while it is not in the gripper."""
+def _displaced(obj: str, unless: str = "", approach: bool = False) -> Monitor:
+    """A monitor for an object displaced (or its pose misjudged) while it is not in the gripper.
+
+    The handler locates it again (the located pose is what the later skills use); `approach` also brings the
+    gripper back above it, for the object about to be grasped. Then the interrupted step runs again.
+    """
     cond = f'not holding("{obj}") and moved("{obj}", 0.03)'
     if unless:
         cond = f"{cond} and not {unless}"
-    return (f"{obj}_moved", cond, [f'locate("{obj}")', "retry()"])
+    handler = [f'locate("{obj}")', *([f'move_above("{obj}")'] if approach else []), "retry()"]
+    return (f"{obj}_moved", cond, handler)
 
 
 # ---------------------------------------------------------------- the tasks
 def pick(m: re.Match[str], objects: list[str]) -> str:
     obj = _block(m["colour"], objects)
     body = [f'locate("{obj}")', f'move_above("{obj}")', f'grasp("{obj}")', "lift()"]
-    return _program(body, [_displaced(obj)])
+    return _program(body, [_displaced(obj, approach=True)])
 
 
 def stack(m: re.Match[str], objects: list[str]) -> str:
@@ -85,7 +90,7 @@ def stack(m: re.Match[str], objects: list[str]) -> str:
         f'place_on("{top}", "{base}")',
     ]
     stacked = f'on_top("{top}", "{base}")'
-    return _program(body, [_displaced(top, unless=stacked), _displaced(base, unless=stacked)])
+    return _program(body, [_displaced(top, unless=stacked, approach=True), _displaced(base, unless=stacked)])
 
 
 def close_drawer(m: re.Match[str], objects: list[str]) -> str:

@@ -7,6 +7,7 @@ import contextlib
 import logging
 import os
 import time
+from typing import Any
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; must be set before mujoco is imported
 
@@ -15,6 +16,9 @@ from shared import keys
 from shared.bus import Bus, Envelope
 from shared.errors import Refused
 from shared.messages import (
+    AnomalyLabel,
+    EStop,
+    InjectRequest,
     Observation,
     ObserveRequest,
     ResetReply,
@@ -28,7 +32,8 @@ from shared.messages import (
 )
 from shared.service import run
 from shared.settings import Settings
-from sim import SimBrainstem, SkillOutcome, SkillRefused, UnknownScene
+from sim import InjectionRefused, SimBrainstem, SkillOutcome, SkillRefused, UnknownScene
+from sim.anomalies import anomaly_names
 
 log = logging.getLogger("fb.robot-sim")
 
@@ -47,6 +52,7 @@ class RobotSimService:
         self.brain = SimBrainstem(settings.sim_width, settings.sim_height)
         self.skills = [convert.skill_spec(d) for d in self.brain.skill_specs()]
         self.goal: SkillGoal | None = None
+        self.task_id: str | None = None  # the task the current scene was loaded for (labels carry it)
         self._goal_wall = 0.0
         self._wake = asyncio.Event()
         self._tasks: list[asyncio.Task[None]] = []
@@ -66,6 +72,8 @@ class RobotSimService:
         self._rebase()
         self.bus.subscribe(keys.skill_goal(self.robot), self.on_goal)
         self.bus.subscribe(keys.skill_cancel(self.robot), self.on_cancel)
+        self.bus.subscribe(keys.robot_estop(self.robot), self.on_estop)
+        self.bus.serve(keys.robot_inject(self.robot), InjectRequest, self.on_inject)
         self.bus.serve(keys.robot_reset(self.robot), ResetRequest, self.on_reset)
         self.bus.serve(keys.robot_observe(self.robot), ObserveRequest, self.on_observe)
         self._tasks = [asyncio.create_task(self.physics_loop()), asyncio.create_task(self.info_loop())]
@@ -131,10 +139,12 @@ class RobotSimService:
                 await self._finish(outcome)
         try:
             info = self.brain.reset(req.scene.name, req.scene.seed, req.scene.target)
-        except UnknownScene as exc:
+            self.brain.schedule_injections([spec.model_dump(exclude_none=True) for spec in req.inject])
+        except (UnknownScene, InjectionRefused) as exc:
             raise Refused(str(exc)) from None
         except (KeyError, ValueError) as exc:  # e.g. a target the scene does not have
             raise Refused(f"scene {req.scene.name!r} cannot be loaded: {exc}") from None
+        self.task_id = req.task_id
         self._rebase()
         await self.publish_info()
         return ResetReply(
@@ -144,6 +154,41 @@ class RobotSimService:
             objects=[o["name"] for o in info["objects"]],
             time_limit_s=float(info["time_limit"]),
         )
+
+    async def on_inject(self, req: InjectRequest) -> AnomalyLabel:
+        try:
+            label = self.brain.inject_now(req.type, dict(req.params))
+        except InjectionRefused as exc:
+            raise Refused(str(exc)) from None
+        self.brain.pop_labels()  # published here, once
+        message = self._label(label, req.task_id or self.task_id)
+        await self.bus.publish(keys.robot_anomaly(self.robot), message)
+        return message
+
+    def _label(self, label: dict[str, Any], task_id: str | None) -> AnomalyLabel:
+        return AnomalyLabel(
+            robot=self.robot,
+            task_id=task_id,
+            type=label["type"],
+            cls=label["class"],
+            sim_time=float(label["sim_time"]),
+            object=label.get("object"),
+            details=label.get("details", {}),
+        )
+
+    async def _publish_labels(self) -> None:
+        for label in self.brain.pop_labels():
+            await self.bus.publish(keys.robot_anomaly(self.robot), self._label(label, self.task_id))
+
+    async def on_estop(self, env: Envelope) -> None:
+        stop = env.decode(EStop)
+        if stop.engaged:
+            outcome = self.brain.estop(stop.reason)
+            log.warning("emergency stop: %s", stop.reason or "no reason given")
+            if outcome is not None:
+                await self._finish(outcome)
+        elif self.brain.release_estop() is not None:
+            log.info("emergency stop released")
 
     async def on_observe(self, req: ObserveRequest) -> Observation:
         image = None
@@ -171,6 +216,7 @@ class RobotSimService:
                 scene=self.brain.scene.name,
                 seed=self.brain._seed,
                 objects=list(self.brain.world.objects),
+                anomalies=anomaly_names(),
             ),
         )
 
@@ -232,6 +278,7 @@ class RobotSimService:
             outcome = self.brain.tick()
             if outcome is not None:
                 await self._finish(outcome)
+            await self._publish_labels()
             await self._publish_due()
             if paced:
                 ahead = (self.brain.world.time - self._sim0) - (time.monotonic() - self._wall0)

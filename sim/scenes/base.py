@@ -74,6 +74,10 @@ class Scene:
     def check(self, gt: GroundTruth) -> SuccessCheck:
         raise NotImplementedError
 
+    def goal_of(self, obj: str) -> str | None:
+        """The entity obj is meant to end up on or in (anomaly injection reads it), else None."""
+        return None
+
     def spec(self, name: str):
         return next(o for o in self.objects if o.name == name)
 

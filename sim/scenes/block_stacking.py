@@ -35,6 +35,9 @@ class BlockStacking(Scene):
         if self.base == self.target:
             raise ValueError("a block cannot be stacked on itself")
 
+    def goal_of(self, obj: str) -> str | None:
+        return self.base if obj == self.target else None
+
     def info(self, seed: int) -> dict:
         return super().info(seed) | {"base": self.base}
 

@@ -34,5 +34,8 @@ class ShoesPacking(Scene):
             poses[o.name] = (np.array([xy[0], xy[1], TABLE_Z + o.half_size[2]]), yaw_quat(float(rng.uniform(0, np.pi))))
         return poses
 
+    def goal_of(self, obj: str) -> str | None:
+        return SHOEBOX.name if obj in (LEFT.name, RIGHT.name) else None
+
     def check(self, gt: GroundTruth) -> SuccessCheck:
         return stored(gt, ("left_shoe", "right_shoe"), SHOEBOX)

@@ -42,6 +42,9 @@ class ToyStoring(Scene):
         toy = _pose(rng.uniform(0.0, 0.3), rng.uniform(0.30, 0.44), TOY.half_size[2], rng.uniform(0, np.pi / 2))
         return {"storage_box": box, "toy": toy}
 
+    def goal_of(self, obj: str) -> str | None:
+        return STORAGE_BOX.name if obj == TOY.name else None
+
     def check(self, gt: GroundTruth) -> SuccessCheck:
         return stored(gt, ("toy",), STORAGE_BOX)
 

@@ -37,6 +37,10 @@ class TrashSorting(Scene):
     def info(self, seed: int) -> dict:
         return super().info(seed) | {"sorting": dict(SORTING)}
 
+    def goal_of(self, obj: str) -> str | None:
+        kind = next((o.kind for o in (*CANS, *PAPERS) if o.name == obj), None)
+        return SORTING.get(kind) if kind else None
+
     def sample_poses(self, rng: np.random.Generator) -> dict[str, Pose]:
         # Bins at the back, 17 cm or more apart (outer half width 7.8 cm); items in front, 9 cm
         # apart so the open fingers (± 5.3 cm) clear the neighbours.

@@ -171,3 +171,9 @@ def test_locate_fails_when_hidden(bs) -> None:
     out = bs.run_skill("locate", {"object": "blue_block"})
     assert out.status == "failed" and "not visible" in out.reason
     assert "blue_block" not in bs.beliefs
+
+
+def test_perceive_reuses_a_rendered_depth_frame(bs) -> None:
+    bs.reset("block_picking", 2)
+    _, depth = bs.render()
+    assert bs.perceive(depth=depth) == bs.perceive()  # same frame, one depth render fewer

@@ -1,0 +1,104 @@
+"""Benchmark: `python -m sim.bench [--scenes a,b] [--seed N]`.
+
+For each registered scene it runs that scene's program (sim.scripts) twice from the same seed:
+  1. without the camera: physics steps per second (time spent in mj_step only) and the control
+     loop's real-time factor (skills + IK + physics);
+  2. the whole loop a robot service runs: physics + control, perception at 20 Hz and an RGB-D
+     frame at 10 Hz (the perception tick that coincides with a frame reuses its depth image).
+Real-time factor = simulated seconds / wall-clock seconds (above 1: faster than real time).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from sim.brainstem import SimBrainstem  # sim/__init__ sets MUJOCO_GL=egl unless it is set
+from sim.scripts import SCRIPTS
+
+PERCEIVE_HZ, RENDER_HZ = 20.0, 10.0
+
+
+def _run(bs: SimBrainstem, scene: str, seed: int, camera: bool) -> dict:
+    bs.reset(scene, seed)
+    w = bs.world
+    step0 = w.step
+    physics = [0.0, 0]
+
+    def timed_step(n: int) -> None:
+        t = time.perf_counter()
+        step0(n)
+        physics[0] += time.perf_counter() - t
+        physics[1] += n
+
+    w.step = timed_step  # type: ignore[method-assign]
+    next_perceive = next_render = 0.0
+    n_perceive = n_render = 0
+    t_perceive = t_render = 0.0
+    ok = True
+    t0 = time.perf_counter()
+    try:
+        for name, params in SCRIPTS[scene]:
+            bs.start_skill(name, params)
+            out = None
+            while out is None:
+                out = bs.tick()
+                if not camera:
+                    continue
+                depth = None
+                if w.time >= next_render - 1e-9:
+                    t = time.perf_counter()
+                    _, depth = bs.render()
+                    t_render += time.perf_counter() - t
+                    n_render += 1
+                    next_render += 1.0 / RENDER_HZ
+                if w.time >= next_perceive - 1e-9:
+                    t = time.perf_counter()
+                    bs.perceive(depth=depth)
+                    t_perceive += time.perf_counter() - t
+                    n_perceive += 1
+                    next_perceive += 1.0 / PERCEIVE_HZ
+            if out.status != "succeeded":
+                ok = False
+                break
+    finally:
+        del w.step  # back to the method
+    wall = time.perf_counter() - t0
+    return {
+        "sim_s": w.time,
+        "wall_s": wall,
+        "rtf": w.time / wall,
+        "steps_per_s": physics[1] / physics[0] if physics[0] else 0.0,
+        "perceive_ms": 1000 * t_perceive / max(n_perceive, 1),
+        "render_ms": 1000 * t_render / max(n_render, 1),
+        "ok": ok and bs.success()["success"],
+    }
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scenes", default="", help="comma-separated scene names (default: all)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--width", type=int, default=320)
+    ap.add_argument("--height", type=int, default=240)
+    a = ap.parse_args(argv)
+    bs = SimBrainstem(a.width, a.height)
+    scenes = [s for s in a.scenes.split(",") if s] or bs.scenes
+    print(f"{a.width}x{a.height}, perception {PERCEIVE_HZ:g} Hz, RGB-D {RENDER_HZ:g} Hz, seed {a.seed}")
+    head = ("scene", "sim s", "physics steps/s", "RTF no camera", "RTF full loop", "perceive ms", "RGB-D ms", "ok")
+    print("{:<16} {:>6} {:>16} {:>14} {:>14} {:>12} {:>9} {:>4}".format(*head))
+    for scene in scenes:
+        bs.reset(scene, a.seed)
+        bs.render()  # the renderer is created once per scene, outside the timing
+        bare = _run(bs, scene, a.seed, camera=False)
+        full = _run(bs, scene, a.seed, camera=True)
+        print(
+            f"{scene:<16} {bare['sim_s']:>6.1f} {bare['steps_per_s']:>16,.0f} {bare['rtf']:>14.1f} "
+            f"{full['rtf']:>14.1f} {full['perceive_ms']:>12.1f} {full['render_ms']:>9.1f} "
+            f"{'yes' if bare['ok'] and full['ok'] else 'NO':>4}"
+        )
+    bs.close()
+
+
+if __name__ == "__main__":
+    main()
