@@ -93,7 +93,8 @@ def gripper_slip(bs: SimBrainstem, rng: np.random.Generator, push: float, window
     _let_go(bs, name, push)
     eff = _restore_when_clear(bs, name, w.time + 3.0)
     eff.until = w.time + window
-    return Injected(name, {"released_at": rounded(pos), "tcp": rounded(w.tcp_pos()), "push": push})
+    # The effect goes with the label: it gives the fingers their collisions back once the object is clear.
+    return Injected(name, {"released_at": rounded(pos), "tcp": rounded(w.tcp_pos()), "push": push}, effect=eff)
 
 
 @register_anomaly(

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from shared.messages import DiagnoseRequest, Diagnosis
 
-RETRYABLE_GRASP_REASONS = ("nothing between the fingers", "not grasped", "slipped")
+RETRYABLE_GRASP_REASONS = ("nothing between the fingers", "nothing grasped", "not grasped", "slipped")
 
 
 def diagnose(req: DiagnoseRequest) -> Diagnosis:
@@ -20,6 +20,7 @@ def diagnose(req: DiagnoseRequest) -> Diagnosis:
             reason=f"{req.held} was lost during {req.skill}; locate it, grasp it again and redo {req.skill}",
             steps=[
                 {"skill": "open_gripper", "args": {}},
+                {"skill": "home", "args": {}},  # out of the camera's view: the object fell under the gripper
                 {"skill": "locate", "args": {"object": req.held}},
                 {"skill": "move_above", "args": {"object": req.held}},
                 {"skill": "grasp", "args": {"object": req.held}},
@@ -33,6 +34,7 @@ def diagnose(req: DiagnoseRequest) -> Diagnosis:
             reason=f"grasp of {obj} failed ({req.reason}); re-locate and grasp again",
             steps=[
                 {"skill": "open_gripper", "args": {}},
+                {"skill": "home", "args": {}},  # the arm above the object hides it from the camera
                 {"skill": "locate", "args": {"object": obj}},
                 {"skill": "move_above", "args": {"object": obj}},
                 {"skill": "grasp", "args": {"object": obj}},

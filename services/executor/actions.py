@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import time
 import uuid
 from typing import Any
@@ -10,6 +11,8 @@ from typing import Any
 from shared import keys
 from shared.bus import Bus, Envelope
 from shared.messages import SkillCancel, SkillGoal, SkillResult
+
+CANCEL_WAIT_S = 2.0  # how long a preempted skill may take to report that it stopped
 
 
 class SkillClient:
@@ -48,7 +51,11 @@ class SkillClient:
                 wall_duration=time.perf_counter() - t0,
             )
         except asyncio.CancelledError:
-            await self.cancel(goal_id, "the task was cancelled")
+            # Preempted (a monitor fired, or the task ended): stop the motion and wait until the robot says it
+            # stopped, so the next goal does not find this one still running.
+            await self.cancel(goal_id, "preempted")
+            with contextlib.suppress(TimeoutError, asyncio.CancelledError):
+                await asyncio.wait_for(asyncio.shield(fut), CANCEL_WAIT_S)
             raise
         finally:
             self._pending.pop(goal_id, None)

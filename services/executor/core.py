@@ -38,6 +38,7 @@ log = logging.getLogger("fb.executor")
 MAX_PENDING_PROGRAMS = 256
 CARRYING_SKILLS = frozenset({"lift", "move_above", "move_to", "rotate", "tilt", "insert", "home"})
 RELEASING_SKILLS = frozenset({"release", "open_gripper", "place_on", "place_in"})
+MIN_VISIBLE_FRACTION = 0.6  # of the pixels seen at locate, for a perceived position to count
 POSTCHECK_S = 0.1  # simulated seconds after a carrying skill before its post-condition is read
 
 
@@ -74,6 +75,7 @@ class Run:
     labels: list[AnomalyLabel] = field(default_factory=list)
     held: str | None = None  # the object the last successful grasp took, until a release
     last_held: str | None = None  # the object a post-condition found missing
+    located_pixels: dict[str, int] = field(default_factory=dict)  # how much of each object its locate saw
 
 
 class Executor:
@@ -244,6 +246,8 @@ class Executor:
             replans_left -= 1
             record["open"] = True
             t_replan = time.time()
+            # Out of the camera's way first, so the cortex plans from a view of the whole scene.
+            await self._skill(run, "home", {}, "before replanning: home")
             program = await self._plan(run, info, objects, anomaly=anomaly.reason, previous=run.program_text)
             run.timings["replanning_s"] = run.timings.get("replanning_s", 0.0) + time.time() - t_replan
             runner = self._runner(run, program)
@@ -324,6 +328,10 @@ class Executor:
     def world_view(self, run: Run) -> SceneView:
         """What predicates see: perceived positions, the gripper's state, the poses recorded at each locate."""
         scene = self.scene or SceneMetadata(robot=self.config.robot, sim_time=0.0, scene=None, objects=[])
+        # An object seen with far fewer pixels than when it was located is partly hidden (by the arm, most
+        # often): its position estimate is not trusted, so predicates over it are unknown rather than wrong.
+        trusted = [o for o in scene.objects if o.pixels >= MIN_VISIBLE_FRACTION * run.located_pixels.get(o.name, 0)]
+        scene = scene.model_copy(update={"objects": trusted})
         return SceneView.from_messages(scene, self.state, expected=run.expected)
 
     def _anomaly_record(self, anomaly: Anomaly) -> dict[str, Any]:
@@ -499,6 +507,7 @@ class Executor:
         position = result.data.get("position")
         if skill == "locate" and result.status == "succeeded" and isinstance(position, list) and len(position) == 3:
             run.expected[str(args.get("object"))] = (float(position[0]), float(position[1]), float(position[2]))
+            run.located_pixels[str(args.get("object"))] = int(result.data.get("pixels", 0))
         if result.status == "succeeded":
             result = await self._check_held(run, skill, args, result)
         await self.event(

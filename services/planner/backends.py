@@ -135,7 +135,8 @@ class OfflinePlanner:
 
     async def complete(self, messages: list[dict[str, Any]], ctx: PlanContext) -> VLMAnswer:
         t0 = time.perf_counter()
-        text = offline.program_for(ctx.instruction, ctx.objects)
+        seen = {o.name: o.position for o in ctx.observation.objects} if ctx.observation is not None else {}
+        text = offline.program_for(ctx.instruction, ctx.objects, seen, ctx.anomaly)
         return VLMAnswer(text=text, latency_s=time.perf_counter() - t0)
 
     @staticmethod

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from shared.errors import PlannerRefused
 
@@ -22,6 +22,18 @@ BLOCK = r"(?:block|cube|brick)"
 CONTAINER = r"(?:box|bin|container|crate|case|chest)"
 
 
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class World:
+    """What the offline planner knows of the scene: its object names, what the camera sees, why it replans."""
+
+    objects: list[str]
+    seen: dict[str, Vec3] = field(default_factory=dict)
+    anomaly: str = ""  # set on a replan (MAH tier 3)
+
+
 @dataclass(frozen=True)
 class Rule:
     """One task the offline planner knows: phrasings (regexes) and the program writer for a match."""
@@ -29,7 +41,7 @@ class Rule:
     name: str
     example: str
     patterns: tuple[re.Pattern[str], ...]
-    write: Callable[[re.Match[str], list[str]], str]
+    write: Callable[[re.Match[str], World], str]
 
 
 def _need(objects: list[str], *names: str) -> None:
@@ -71,40 +83,89 @@ def _displaced(obj: str, unless: str = "", approach: bool = False) -> Monitor:
 
 
 # ---------------------------------------------------------------- the tasks
-def pick(m: re.Match[str], objects: list[str]) -> str:
+def pick(m: re.Match[str], world: World) -> str:
+    objects = world.objects
     obj = _block(m["colour"], objects)
     body = [f'locate("{obj}")', f'move_above("{obj}")', f'grasp("{obj}")', "lift()"]
     return _program(body, [_displaced(obj, approach=True)])
 
 
-def stack(m: re.Match[str], objects: list[str]) -> str:
+def stack(m: re.Match[str], world: World) -> str:
+    objects = world.objects
     top, base = _block(m["top"], objects), _block(m["base"], objects)
     if top == base:
         raise PlannerRefused(f"cannot stack {top} on itself")
-    body = [
-        f'locate("{top}")',
+    body: list[str] = []
+    if world.anomaly and _buried(top, base, world):
+        # The structure changed: the base block sits on the block to stack. Set it down elsewhere first.
+        x, y = _free_spot(world)
+        body += [
+            f'locate("{base}")',
+            f'move_above("{base}")',
+            f'grasp("{base}")',
+            "lift()",
+            f"move_to({x:.3f}, {y:.3f}, 0.06)",
+            "release()",
+            "home()",
+        ]
+    body += [
+        f'if not holding("{top}"):',
+        f'    locate("{top}")',
         f'locate("{base}")',
-        f'move_above("{top}")',
-        f'grasp("{top}")',
-        "lift()",
+        # A block on the one to stack, or that block gone from view, is more than re-locating can fix.
+        f'if on_top("{base}", "{top}") or not (holding("{top}") or visible("{top}")):',
+        f'    escalate("{top} is covered or gone: the scene is not as planned")',
+        f'if not holding("{top}"):',
+        f'    move_above("{top}")',
+        f'    grasp("{top}")',
+        "    lift()",
         f'place_on("{top}", "{base}")',
     ]
     stacked = f'on_top("{top}", "{base}")'
     return _program(body, [_displaced(top, unless=stacked, approach=True), _displaced(base, unless=stacked)])
 
 
-def close_drawer(m: re.Match[str], objects: list[str]) -> str:
+def _buried(obj: str, over: str, world: World) -> bool:
+    """`over` is on top of `obj`: the camera sees `over` and not `obj`, or sees `obj` under `over`."""
+    if over not in world.seen:
+        return False
+    if obj not in world.seen:
+        return True
+    (ox, oy, oz), (bx, by, bz) = world.seen[obj], world.seen[over]
+    return abs(ox - bx) < 0.03 and abs(oy - by) < 0.03 and bz > oz + 0.02
+
+
+# Where blocks start (sim/scenes): a free spot is looked for there, far from everything the camera sees.
+FREE_X, FREE_Y = (0.0, 0.35), (0.32, 0.60)
+
+
+def _free_spot(world: World) -> tuple[float, float]:
+    grid = [
+        (FREE_X[0] + (FREE_X[1] - FREE_X[0]) * i / 7, FREE_Y[0] + (FREE_Y[1] - FREE_Y[0]) * j / 7)
+        for i in range(8)
+        for j in range(8)
+    ]
+    seen = [(p[0], p[1]) for p in world.seen.values()]
+    if not seen:
+        return grid[0]
+    return max(grid, key=lambda g: min((g[0] - s[0]) ** 2 + (g[1] - s[1]) ** 2 for s in seen))
+
+
+def close_drawer(m: re.Match[str], world: World) -> str:
+    objects = world.objects
     _need(objects, "drawer")
     # Further than any opening: the push stops when the closed drawer blocks it.
     return _program(['locate("drawer")', 'push("drawer", 0.0, 0.2)'])
 
 
-def press_button(m: re.Match[str], objects: list[str]) -> str:
+def press_button(m: re.Match[str], world: World) -> str:
+    objects = world.objects
     _need(objects, "button")
     return _program(['locate("button")', 'press("button", 0.015)'])
 
 
-def store_toy(m: re.Match[str], objects: list[str]) -> str:
+def store_toy(m: re.Match[str], world: World) -> str:
+    objects = world.objects
     _need(objects, "toy", "storage_box")
     body = ['locate("toy")', 'locate("storage_box")', 'grasp("toy")', "lift()", 'place_in("toy", "storage_box")']
     # No displacement monitor: the fingers hide part of the toy on the way down, and the shifted centroid
@@ -112,7 +173,8 @@ def store_toy(m: re.Match[str], objects: list[str]) -> str:
     return _program(body)
 
 
-def pack_shoes(m: re.Match[str], objects: list[str]) -> str:
+def pack_shoes(m: re.Match[str], world: World) -> str:
+    objects = world.objects
     _need(objects, "left_shoe", "right_shoe", "shoebox")
     # Locate everything first: after a place, the arm hides the table's front from the overhead camera.
     body = ['locate("shoebox")', 'locate("left_shoe")', 'locate("right_shoe")']
@@ -124,7 +186,8 @@ def pack_shoes(m: re.Match[str], objects: list[str]) -> str:
 SORTING = {"can": "recycling_bin", "bottle": "recycling_bin", "paper": "paper_bin", "cardboard": "paper_bin"}
 
 
-def sort_trash(m: re.Match[str], objects: list[str]) -> str:
+def sort_trash(m: re.Match[str], world: World) -> str:
+    objects = world.objects
     bins_known = set(SORTING.values())
     items = [o for o in objects if o.split("_")[0] in SORTING and o not in bins_known]
     if not items:
@@ -221,12 +284,18 @@ RULES: tuple[Rule, ...] = (
 )
 
 
-def program_for(instruction: str, objects: list[str]) -> str:
-    """The program text (in a code fence) for a known instruction; PlannerRefused otherwise."""
+def program_for(instruction: str, objects: list[str], seen: dict[str, Vec3] | None = None, anomaly: str = "") -> str:
+    """The program text (in a code fence) for a known instruction; PlannerRefused otherwise.
+
+    Args:
+        seen: the objects the camera sees now, with their positions (from the observation).
+        anomaly: on a replan, what the local tiers could not handle; the program is written for the scene now.
+    """
+    world = World(objects=objects, seen=dict(seen or {}), anomaly=anomaly)
     for rule in RULES:
         for pattern in rule.patterns:
             match = pattern.match(instruction)
             if match is not None:
-                return rule.write(match, objects)
+                return rule.write(match, world)
     known = "; ".join(f"'{r.example}'" for r in RULES)
     raise PlannerRefused(NOT_UNDERSTOOD.format(instruction=instruction, known=known))

@@ -46,5 +46,5 @@ def test_an_object_lost_while_carried_is_picked_up_again_and_the_step_redone() -
         )
     )
     assert d.action == "reorganize"
-    assert [s["skill"] for s in d.steps] == ["open_gripper", "locate", "move_above", "grasp", "place_on"]
+    assert [s["skill"] for s in d.steps] == ["open_gripper", "home", "locate", "move_above", "grasp", "place_on"]
     assert d.steps[-1]["args"] == {"object": "red_block", "target": "blue_block"}

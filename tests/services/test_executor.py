@@ -286,7 +286,7 @@ async def test_a_failed_grasp_is_recovered_by_the_expert(rig: Rig) -> None:
     assert (req.task_id, req.skill, req.params) == ("t1", "grasp", {"object": "red_block"})
     assert req.reason == "nothing between the fingers"
 
-    recovery = ["open_gripper", "locate", "move_above", "grasp"]
+    recovery = ["open_gripper", "home", "locate", "move_above", "grasp"]
     assert rig.robot.skills() == ["locate", "move_above", "grasp", *recovery, "lift", "evaluate"]
     [anomaly] = result.anomalies
     assert anomaly["tier"] == 2 and anomaly["resolved"] is True
@@ -311,7 +311,7 @@ async def test_an_anomaly_the_expert_escalates_is_replanned_by_the_cortex(rig: R
     assert (first.attempt, replan.attempt, replan.calls_before) == (1, 2, 1)
     assert "tcp would leave the workspace" in replan.anomaly and replan.previous_program == PICK
     assert any("lift" in h for h in replan.history)
-    assert rig.robot.skills() == [*PICK_SKILLS, *PICK_SKILLS, "evaluate"]
+    assert rig.robot.skills() == [*PICK_SKILLS, "home", *PICK_SKILLS, "evaluate"]  # home: a clear view to replan
 
 
 async def test_when_replans_run_out_the_task_fails_with_the_reason(rig: Rig) -> None:
@@ -406,7 +406,7 @@ async def test_a_block_lost_after_lift_is_picked_up_again_by_tier_2(rig: Rig) ->
     assert result.vlm_calls == 1
     [req] = diagnosed
     assert (req.skill, req.held) == ("lift", "red_block") and "no longer held" in req.reason
-    redo = ["open_gripper", "locate", "move_above", "grasp", "lift"]
+    redo = ["open_gripper", "home", "locate", "move_above", "grasp", "lift"]
     assert rig.robot.skills() == [*PICK_SKILLS, *redo, "evaluate"]
     [anomaly] = result.anomalies
     assert (anomaly["tier"], anomaly["resolved"], anomaly["skill"]) == (2, True, "lift")

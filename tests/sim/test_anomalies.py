@@ -389,3 +389,27 @@ def test_block_picking_topology_change_buries_the_target(bs) -> None:
     ticks(bs, 25)
     d = pos(bs, lb["object"]) - pos(bs, "red_block")
     assert np.linalg.norm(d[:2]) < 0.005 and d[2] == pytest.approx(0.04, abs=0.003)
+
+
+def test_after_a_slip_the_fingers_grasp_again(bs: SimBrainstem) -> None:
+    """The slip lets the object through the fingers for a moment only: picking it up again works."""
+    bs.reset("block_picking", 1)
+    bs.schedule_injections([{"type": "gripper_slip", "after": "lift"}])
+    for skill, params in [("locate", {"object": "red_block"}), ("move_above", {"object": "red_block"})]:
+        assert bs.run_skill(skill, params).status == "succeeded"
+    assert bs.run_skill("grasp", {"object": "red_block"}).status == "succeeded"
+    assert bs.run_skill("lift", {}).status == "succeeded"
+    for _ in range(50):
+        bs.tick()
+    assert bs.world.holding() is None
+    for skill, params in [
+        ("open_gripper", {}),
+        ("home", {}),
+        ("locate", {"object": "red_block"}),
+        ("move_above", {"object": "red_block"}),
+        ("grasp", {"object": "red_block"}),
+        ("lift", {}),
+    ]:
+        outcome = bs.run_skill(skill, params)
+        assert outcome.status == "succeeded", (skill, outcome.reason)
+    assert bs.world.holding() == "red_block"
