@@ -18,6 +18,7 @@ from shared.messages import (
     AnomalyLabel,
     DiagnoseRequest,
     Diagnosis,
+    PerceivedObject,
     PlanRequest,
     ProgramMessage,
     ResetReply,
@@ -76,6 +77,7 @@ class Run:
     held: str | None = None  # the object the last successful grasp took, until a release
     last_held: str | None = None  # the object a post-condition found missing
     located_pixels: dict[str, int] = field(default_factory=dict)  # how much of each object its locate saw
+    located_at: dict[str, float] = field(default_factory=dict)  # simulated time of each object's last locate
 
 
 class Executor:
@@ -331,7 +333,14 @@ class Executor:
         # An object seen with far fewer pixels than when it was located is partly hidden (by the arm, most
         # often): its position estimate is not trusted, so predicates over it are unknown rather than wrong.
         trusted = [o for o in scene.objects if o.pixels >= MIN_VISIBLE_FRACTION * run.located_pixels.get(o.name, 0)]
-        scene = scene.model_copy(update={"objects": trusted})
+        # A locate newer than the last scene metadata is the freshest word on where that object is.
+        fresher = {n for n, t in run.located_at.items() if t > scene.sim_time}
+        positions = {o.name: o for o in trusted if o.name not in fresher}
+        for name in fresher:
+            positions[name] = PerceivedObject(
+                name=name, position=run.expected[name], pixels=run.located_pixels.get(name, 0)
+            )
+        scene = scene.model_copy(update={"objects": list(positions.values())})
         return SceneView.from_messages(scene, self.state, expected=run.expected)
 
     def _anomaly_record(self, anomaly: Anomaly) -> dict[str, Any]:
@@ -508,6 +517,7 @@ class Executor:
         if skill == "locate" and result.status == "succeeded" and isinstance(position, list) and len(position) == 3:
             run.expected[str(args.get("object"))] = (float(position[0]), float(position[1]), float(position[2]))
             run.located_pixels[str(args.get("object"))] = int(result.data.get("pixels", 0))
+            run.located_at[str(args.get("object"))] = result.sim_time
         if result.status == "succeeded":
             result = await self._check_held(run, skill, args, result)
         await self.event(

@@ -112,9 +112,10 @@ def stack(m: re.Match[str], world: World) -> str:
         f'if not holding("{top}"):',
         f'    locate("{top}")',
         f'locate("{base}")',
-        # A block on the one to stack, or that block gone from view, is more than re-locating can fix.
-        f'if on_top("{base}", "{top}") or not (holding("{top}") or visible("{top}")):',
-        f'    escalate("{top} is covered or gone: the scene is not as planned")',
+        # The base block now sitting where the block to stack was located: more than re-locating can fix.
+        f'if near(pose("{base}"), expected_pose("{top}"), 0.05) and '
+        f'z(pose("{base}")) > z(expected_pose("{top}")) + 0.02:',
+        f'    escalate("{base} is on top of {top}: the scene is not as planned")',
         f'if not holding("{top}"):',
         f'    move_above("{top}")',
         f'    grasp("{top}")',

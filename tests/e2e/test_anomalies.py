@@ -1,0 +1,108 @@
+"""The three anomaly tiers through the running cluster, each judged from the task record and the simulator.
+
+Tier 1: a block displaced before its grasp is caught by the program's monitor (1 VLM call).
+Tier 2: a block that slips out after the lift is picked up again by the anomaly expert (1 VLM call).
+Tier 3: a structure changed under the plan is replanned by the cortex (2 VLM calls).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+
+from tests.e2e.cluster import Cluster
+
+pytestmark = [pytest.mark.e2e, pytest.mark.timeout(400)]
+
+STACK = "stack the red block on the blue block"
+CASES = {
+    "object_displacement": (STACK, "block_stacking", {"type": "object_displacement", "after": "locate"}),
+    "gripper_slip": ("pick up the red block", "block_picking", {"type": "gripper_slip", "after": "lift"}),
+    "topology_change": (STACK, "block_stacking", {"type": "topology_change", "after": "locate"}),
+}
+
+
+@pytest.fixture(scope="module")
+def records(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, dict[str, Any]]]:
+    cluster = Cluster(tmp_path_factory.mktemp("anomalies")).start()
+    out: dict[str, dict[str, Any]] = {}
+    try:
+        cluster.wait_healthy()
+        for name, (instruction, scene, inject) in CASES.items():
+            body = {"instruction": instruction, "scene": {"name": scene, "seed": 1}, "inject": [inject]}
+            accepted = httpx.post(f"{cluster.url}/tasks", json=body, timeout=10)
+            assert accepted.status_code == 202, accepted.text
+            out[name] = cluster.wait_task(accepted.json()["id"], timeout_s=150)
+        yield out
+    finally:
+        cluster.stop()
+
+
+def _handled(record: dict[str, Any], anomaly: str) -> dict[str, Any]:
+    """The anomaly record paired with the injection of that type."""
+    matches = [a for a in record["anomalies"] if a.get("type") == anomaly]
+    assert len(matches) == 1, record["anomalies"]
+    return matches[0]
+
+
+def _injected(record: dict[str, Any], anomaly: str) -> dict[str, Any]:
+    [label] = [i for i in record["injected"] if i["type"] == anomaly]
+    return label
+
+
+def test_a_displaced_block_is_handled_by_its_monitor(records: dict[str, dict[str, Any]]) -> None:
+    rec = records["object_displacement"]
+    assert rec["status"] == "succeeded", rec["reason"]
+    assert rec["vlm_calls"] == 1
+    label = _injected(rec, "object_displacement")
+    assert label["cls"] == "predictable" and label["sim_time"] > 0
+    handled = _handled(rec, "object_displacement")
+    assert (handled["tier"], handled["resolved"], handled["detector"]) == (1, True, "monitor")
+    assert handled["latency_sim_s"] >= 0 and handled["penalty_sim_s"] >= 0
+    assert "red_block" in rec["result"]["success"]["reason"]
+
+
+def test_a_slipped_block_is_picked_up_again_by_the_expert(records: dict[str, dict[str, Any]]) -> None:
+    rec = records["gripper_slip"]
+    assert rec["status"] == "succeeded", rec["reason"]
+    assert rec["vlm_calls"] == 1
+    assert _injected(rec, "gripper_slip")["cls"] == "recoverable"
+    handled = _handled(rec, "gripper_slip")
+    assert (handled["tier"], handled["resolved"]) == (2, True)
+    assert "no longer held" in handled["reason"]
+    assert rec["result"]["success"]["held"] is True
+
+
+def test_a_changed_structure_is_replanned_by_the_cortex(records: dict[str, dict[str, Any]]) -> None:
+    rec = records["topology_change"]
+    assert rec["status"] == "succeeded", rec["reason"]
+    assert rec["vlm_calls"] == 2
+    assert _injected(rec, "topology_change")["cls"] == "complex"
+    handled = _handled(rec, "topology_change")
+    assert (handled["tier"], handled["resolved"]) == (3, True)
+    programs = [e for e in rec["events"] if e["kind"] == "program"]
+    assert [p["data"]["attempt"] for p in programs] == [1, 2]
+    assert 'grasp("blue_block")' in programs[1]["data"]["text"]  # the replan takes the block off first
+
+
+def test_every_anomaly_record_names_its_tier(records: dict[str, dict[str, Any]]) -> None:
+    for rec in records.values():
+        for a in rec["anomalies"]:
+            assert a["tier"] in (1, 2, 3) and isinstance(a["resolved"], bool)
+
+
+def test_a_clean_task_has_no_anomalies(tmp_path: Path) -> None:
+    """The monitors of the stacking program do not fire on a run without injections."""
+    cluster = Cluster(tmp_path).start()
+    try:
+        cluster.wait_healthy()
+        body = {"instruction": STACK, "scene": {"name": "block_stacking", "seed": 3}}
+        rec = cluster.wait_task(httpx.post(f"{cluster.url}/tasks", json=body, timeout=10).json()["id"])
+    finally:
+        cluster.stop()
+    assert rec["status"] == "succeeded", rec["reason"]
+    assert (rec["vlm_calls"], rec["anomalies"], rec["injected"]) == (1, [], [])
