@@ -68,6 +68,8 @@ class Planner:
         memory = await self._memory(req)
         observation = await self._observe(req)
         skills = program_skills(req.skills)
+        # Whatever the camera sees now can be named, e.g. an obstacle that appeared since the scene was loaded.
+        objects = sorted(set(req.objects) | {o.name for o in observation.objects}) if observation else req.objects
         replan = Replan(req.previous_program, req.anomaly, req.history) if req.attempt > 1 else None
         repair: tuple[str, str] | None = None
         calls = 0
@@ -77,7 +79,7 @@ class Planner:
             calls += 1
             ctx = PlanContext(
                 instruction=req.instruction,
-                objects=req.objects,
+                objects=objects,
                 call_index=req.calls_before + calls,
                 observation=observation,
                 anomaly=req.anomaly if replan else "",
@@ -114,7 +116,7 @@ class Planner:
             )
             text = extract_program_text(answer.text)
             try:
-                program = parse_het(text, skills, req.objects or None)
+                program = parse_het(text, skills, objects or None)
             except ProgramParseError as exc:
                 error = f"the program was rejected: {exc}"
                 repair = (answer.text, str(exc))

@@ -108,6 +108,21 @@ def stack(m: re.Match[str], world: World) -> str:
             "release()",
             "home()",
         ]
+    elif world.anomaly:
+        # Something sits on the base (an obstacle, another task's object, the block itself on top of it):
+        # set each piece down elsewhere, topmost first.
+        for piece in _pile_on(base, world):
+            x, y = _free_spot(world)
+            world.seen[f"_spot_{piece}"] = (x, y, 0.0)  # the next piece goes elsewhere
+            body += [
+                f'locate("{piece}")',
+                f'move_above("{piece}")',
+                f'grasp("{piece}")',
+                "lift()",
+                f"move_to({x:.3f}, {y:.3f}, 0.08)",
+                "release()",
+                "home()",
+            ]
     body += [
         f'if not holding("{top}"):',
         f'    locate("{top}")',
@@ -121,9 +136,31 @@ def stack(m: re.Match[str], world: World) -> str:
         f'    grasp("{top}")',
         "    lift()",
         f'place_on("{top}", "{base}")',
+        "home()",  # out of the camera's view, to check the result
+        f'if not (near(pose("{top}"), expected_pose("{base}"), 0.06) and '
+        f'z(pose("{top}")) < z(expected_pose("{base}")) + 0.06):',
+        f'    escalate("{top} is not resting on {base}")',
     ]
     stacked = f'on_top("{top}", "{base}")'
     return _program(body, [_displaced(top, unless=stacked, approach=True), _displaced(base, unless=stacked)])
+
+
+def _pile_on(base: str, world: World) -> list[str]:
+    """What the camera sees on top of `base`, topmost first (with `base` hidden: whatever stands raised)."""
+    if base not in world.seen:
+        raised = [(p[2], n) for n, p in world.seen.items() if not n.startswith("_") and p[2] > RAISED_Z]
+        return [name for _, name in sorted(raised, reverse=True)]
+    bx, by, bz = world.seen[base]
+    on = [
+        (p[2], name)
+        for name, p in world.seen.items()
+        if name != base
+        and not name.startswith("_")
+        and abs(p[0] - bx) < 0.03
+        and abs(p[1] - by) < 0.03
+        and p[2] > bz + 0.01
+    ]
+    return [name for _, name in sorted(on, reverse=True)]
 
 
 def _buried(obj: str, over: str, world: World) -> bool:
@@ -135,6 +172,8 @@ def _buried(obj: str, over: str, world: World) -> bool:
     (ox, oy, oz), (bx, by, bz) = world.seen[obj], world.seen[over]
     return abs(ox - bx) < 0.03 and abs(oy - by) < 0.03 and bz > oz + 0.02
 
+
+RAISED_Z = 0.035  # a centre higher than this (m) is not resting on the table: it stands on something
 
 # Where blocks start (sim/scenes): a free spot is looked for there, far from everything the camera sees.
 FREE_X, FREE_Y = (0.0, 0.35), (0.32, 0.60)

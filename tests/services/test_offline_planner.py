@@ -38,6 +38,9 @@ SKILLS = [
         ],
     ),
     SkillSpec(name="press", description="", params=[OBJ, SkillParam(name="depth", type="float", required=False)]),
+    SkillSpec(name="home", description=""),
+    SkillSpec(name="release", description=""),
+    SkillSpec(name="move_to", description="", params=[SkillParam(name=n, type="float") for n in "xyz"]),
 ]
 # The scenes' object names, as robot-sim announces them.
 OBJECTS = {
@@ -145,3 +148,22 @@ def test_what_it_cannot_do_is_refused_with_a_reason(instruction: str, objects: l
         program_for(instruction, objects)
     for word in words:
         assert word in str(info.value)
+
+
+def test_a_replan_sets_down_what_sits_on_the_base_first() -> None:
+    seen = {
+        "blue_block": (0.20, 0.45, 0.02),
+        "obstacle_2": (0.20, 0.45, 0.08),
+        "red_block": (0.20, 0.45, 0.14),
+        "green_block": (0.05, 0.35, 0.02),
+    }
+    objects = [*OBJECTS["block_stacking"], "obstacle_2"]
+    text = program_for("stack the red block on the blue block", objects, seen, anomaly="red_block is not resting")
+    program = parse_het(extract_program_text(text), SKILLS, objects)
+    grasps = [n.args["object"] for n in program.block(program.entry) if isinstance(n, SkillNode) and n.skill == "grasp"]
+    assert grasps[:2] == ["red_block", "obstacle_2"]  # topmost first, then the program proper
+
+
+def test_the_stack_program_checks_its_result() -> None:
+    text = extract_program_text(program_for("stack the red block on the blue block", OBJECTS["block_stacking"]))
+    assert 'escalate("red_block is not resting on blue_block")' in text
