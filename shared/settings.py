@@ -37,6 +37,9 @@ class Settings(BaseSettings):
     vlm_base_url: str | None = Field(None, description="OpenAI-compatible endpoint; unset: the offline planner")
     vlm_model: str = "gpt-4o"
     vlm_api_key: str | None = None
+    expert_base_url: str | None = Field(None, description="the anomaly expert's LLM endpoint; unset: rules only")
+    expert_model: str = "qwen2.5:1.5b"
+    expert_api_key: str | None = None
     vlm: str | None = Field(None, description="replay:FILE answers from the VLM responses recorded in an MCAP")
     vlm_timeout_s: float = Field(60.0, gt=0)
     vlm_retries: int = Field(2, ge=0, le=10, description="retries after 429 / 5xx / timeouts")
@@ -57,7 +60,7 @@ class Settings(BaseSettings):
     def _instance_is_key_chunk(cls, v: str) -> str:
         return chunk(v) if v else v
 
-    @field_validator("vlm_base_url")
+    @field_validator("vlm_base_url", "expert_base_url")
     @classmethod
     def _url(cls, v: str | None) -> str | None:
         if v is None or not v.strip():

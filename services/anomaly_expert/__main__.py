@@ -1,27 +1,45 @@
-"""Anomaly-expert service: answers diagnose queries with the rule engine."""
+"""Anomaly-expert service: answers diagnose queries with the rule engine, or a small LLM (FB_EXPERT_BASE_URL)."""
 
 from __future__ import annotations
 
 from services.anomaly_expert.core import diagnose
+from services.anomaly_expert.llm import LLMExpert
+from services.planner.backends import OpenAIChatBackend
 from shared import keys
 from shared.bus import Bus
 from shared.messages import DiagnoseRequest, Diagnosis
 from shared.service import run
 from shared.settings import Settings
 
+# What a reorganized sequence may call (the brainstem's skills the rules use too).
+EXPERT_SKILLS = ["locate", "move_above", "move_to", "grasp", "release", "lift", "open_gripper", "home", "place_on"]
+
 
 class AnomalyExpertService:
     def __init__(self, bus: Bus, settings: Settings) -> None:
         self.bus = bus
+        self.llm: LLMExpert | None = None
+        if settings.expert_base_url:
+            backend = OpenAIChatBackend(
+                settings.expert_base_url,
+                settings.expert_model,
+                settings.expert_api_key,
+                settings.vlm_timeout_s,
+                512,
+                retries=settings.vlm_retries,
+                backoff_s=settings.vlm_backoff_s,
+            )
+            self.llm = LLMExpert(backend, EXPERT_SKILLS)
 
     async def start(self) -> None:
         self.bus.serve(keys.expert_diagnose(), DiagnoseRequest, self.on_diagnose)
 
     async def on_diagnose(self, req: DiagnoseRequest) -> Diagnosis:
-        return diagnose(req)
+        return await self.llm.diagnose(req) if self.llm is not None else diagnose(req)
 
     async def stop(self) -> None:
-        pass
+        if self.llm is not None:
+            await self.llm.aclose()
 
 
 if __name__ == "__main__":

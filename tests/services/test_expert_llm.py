@@ -1,0 +1,100 @@
+"""The anomaly expert's language-model backend against a real local server speaking the OpenAI protocol."""
+
+from __future__ import annotations
+
+import json
+import threading
+from collections.abc import Iterator
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from typing import Any
+
+import pytest
+
+from services.anomaly_expert.llm import LLMExpert, parse_diagnosis
+from services.planner.backends import OpenAIChatBackend
+from shared.messages import DiagnoseRequest
+
+REQ = DiagnoseRequest(task_id="t", skill="grasp", params={"object": "red_block"}, reason="nothing grasped")
+GOOD = {
+    "action": "reorganize",
+    "reason": "the block was missed: look again and grasp",
+    "steps": [
+        {"skill": "locate", "args": {"object": "red_block"}},
+        {"skill": "grasp", "args": {"object": "red_block"}},
+    ],
+}
+
+
+class SmallModel:
+    """POST /v1/chat/completions answering `content` (or an HTTP error), keeping what it was asked."""
+
+    def __init__(self) -> None:
+        self.content = json.dumps(GOOD)
+        self.status = 200
+        self.asked: list[dict[str, Any]] = []
+        model = self
+
+        class Handler(BaseHTTPRequestHandler):
+            def log_message(self, *args: Any) -> None:
+                pass
+
+            def do_POST(self) -> None:
+                body = json.loads(self.rfile.read(int(self.headers.get("content-length", 0))))
+                model.asked.append(body)
+                reply = {"choices": [{"message": {"role": "assistant", "content": model.content}}], "usage": {}}
+                payload = json.dumps(reply).encode()
+                self.send_response(model.status)
+                self.send_header("content-length", str(len(payload)))
+                self.end_headers()
+                self.wfile.write(payload)
+
+        self.server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+        threading.Thread(target=self.server.serve_forever, daemon=True).start()
+        self.url = f"http://127.0.0.1:{self.server.server_address[1]}/v1"
+
+
+@pytest.fixture
+def small_model() -> Iterator[SmallModel]:
+    m = SmallModel()
+    yield m
+    m.server.shutdown()
+    m.server.server_close()
+
+
+def expert(url: str) -> LLMExpert:
+    return LLMExpert(OpenAIChatBackend(url, "small", None, 2.0, 256, retries=0), ["locate", "grasp"])
+
+
+async def test_the_model_s_diagnosis_is_used(small_model: SmallModel) -> None:
+    e = expert(small_model.url)
+    d = await e.diagnose(REQ)
+    await e.aclose()
+    assert (d.action, d.reason) == ("reorganize", GOOD["reason"])
+    assert [s["skill"] for s in d.steps] == ["locate", "grasp"]
+    [asked] = small_model.asked
+    detail = json.loads(asked["messages"][1]["content"])
+    assert (detail["failed_skill"], detail["reason"]) == ("grasp", "nothing grasped")
+
+
+@pytest.mark.parametrize(
+    ("content", "status"),
+    [("I think you should retry.", 200), ('{"action": "dance", "reason": "x"}', 200), ("{}", 500)],
+)
+async def test_a_bad_answer_falls_back_to_the_rules(small_model: SmallModel, content: str, status: int) -> None:
+    small_model.content, small_model.status = content, status
+    e = expert(small_model.url)
+    d = await e.diagnose(REQ)
+    await e.aclose()
+    assert d.action == "reorganize" and "rules; the model failed" in d.reason  # the grasp rule answered
+
+
+async def test_an_unreachable_model_falls_back_to_the_rules() -> None:
+    e = expert("http://127.0.0.1:9/v1")
+    d = await e.diagnose(REQ)
+    await e.aclose()
+    assert "rules; the model failed" in d.reason
+
+
+def test_steps_must_name_a_skill() -> None:
+    with pytest.raises(ValueError, match="a step must be"):
+        parse_diagnosis('{"action": "reorganize", "reason": "r", "steps": [{"args": {}}]}')
