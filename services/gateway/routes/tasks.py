@@ -39,7 +39,7 @@ class TaskCreate(BaseModel):
     @classmethod
     def _not_blank(cls, v: str) -> str:
         if not v.strip():
-            raise ValueError("instruction is empty: say what the robot should do, e.g. 'pick up the red block'")
+            raise ValueError("is empty: say what the robot should do, e.g. 'pick up the red block'")
         return v.strip()
 
 
