@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from services.anomaly_expert.core import diagnose
 from services.anomaly_expert.llm import LLMExpert
-from services.planner.backends import OpenAIChatBackend
 from shared import keys
 from shared.bus import Bus
 from shared.messages import DiagnoseRequest, Diagnosis
+from shared.openai_chat import OpenAIChat
 from shared.service import run
 from shared.settings import Settings
 
@@ -20,7 +20,7 @@ class AnomalyExpertService:
         self.bus = bus
         self.llm: LLMExpert | None = None
         if settings.expert_base_url:
-            backend = OpenAIChatBackend(
+            backend = OpenAIChat(
                 settings.expert_base_url,
                 settings.expert_model,
                 settings.expert_api_key,

@@ -13,9 +13,9 @@ from typing import Any
 from pydantic import ValidationError
 
 from services.anomaly_expert.core import diagnose
-from services.planner.backends import OpenAIChatBackend, PlanContext
 from shared.errors import VLMError
 from shared.messages import DiagnoseRequest, Diagnosis
+from shared.openai_chat import OpenAIChat
 
 SYSTEM = """You are the local anomaly expert of a robot arm. A step of its program failed.
 Decide whether re-ordering or repeating skill calls can recover ("reorganize", with the steps to run in
@@ -56,14 +56,13 @@ def parse_diagnosis(text: str) -> Diagnosis:
 class LLMExpert:
     """Diagnoses with a language model; the rule engine answers whenever the model cannot."""
 
-    def __init__(self, backend: OpenAIChatBackend, skills: list[str]) -> None:
+    def __init__(self, backend: OpenAIChat, skills: list[str]) -> None:
         self.backend = backend
         self.skills = skills
 
     async def diagnose(self, req: DiagnoseRequest) -> Diagnosis:
-        ctx = PlanContext(instruction=f"diagnose {req.skill}", objects=[])
         try:
-            answer = await self.backend.complete(messages_for(req, self.skills), ctx)
+            answer = await self.backend.complete(messages_for(req, self.skills))
             return parse_diagnosis(answer.text)
         except (VLMError, ValueError) as exc:
             fallback = diagnose(req)

@@ -9,6 +9,8 @@ import os
 import time
 from typing import Any
 
+import numpy as np
+
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; must be set before mujoco is imported
 
 from services.robot_sim import convert
@@ -191,15 +193,15 @@ class RobotSimService:
             log.info("emergency stop released")
 
     async def on_observe(self, req: ObserveRequest) -> Observation:
-        image = None
+        image, depth = None, None
         if req.image:
-            rgb, _ = self.brain.render()
+            rgb, depth = self.brain.render()
             image = convert.rgb_message(self.brain.jpeg(rgb), FRAME_ID).data
         return Observation(
             robot=self.robot,
             sim_time=self.brain.world.time,
             scene=self.brain.scene.name,
-            objects=convert.perceived(self.brain.perceive()),
+            objects=convert.perceived(self.brain.perceive(depth)),
             image_jpeg_b64=image,
             width=self.settings.sim_width,
             height=self.settings.sim_height,
@@ -230,12 +232,13 @@ class RobotSimService:
         if t >= self._next_state:
             self._next_state += 1.0 / self.settings.sim_state_hz
             await self.bus.publish(keys.robot_state(self.robot), convert.robot_state(self.robot, self.brain.state()))
+        depth = None
         if self.settings.sim_camera_hz > 0 and t >= self._next_camera:
             self._next_camera += 1.0 / self.settings.sim_camera_hz
-            await self.publish_camera()
+            depth = await self.publish_camera()
         if t >= self._next_scene:
             self._next_scene += 1.0 / self.settings.sim_scene_hz
-            await self.publish_scene()
+            await self.publish_scene(depth)  # a camera frame of this tick lends its depth to perception
         if self.goal is not None and t >= self._next_feedback:
             self._next_feedback += FEEDBACK_PERIOD_S
             await self.bus.publish(
@@ -248,13 +251,15 @@ class RobotSimService:
                 ),
             )
 
-    async def publish_camera(self) -> None:
+    async def publish_camera(self) -> np.ndarray:
+        """Publish one RGB-D frame; returns its depth, which perception of the same state may reuse."""
         rgb, depth = self.brain.render()
         now = time.time()
         await self.bus.publish(keys.camera_rgb(self.robot), convert.rgb_message(self.brain.jpeg(rgb), FRAME_ID, now))
         await self.bus.publish(keys.camera_depth(self.robot), convert.depth_message(depth, FRAME_ID, now))
+        return depth
 
-    async def publish_scene(self) -> None:
+    async def publish_scene(self, depth: np.ndarray | None = None) -> None:
         """Scene metadata s_t from perception over the frames: what the executor's monitors watch."""
         await self.bus.publish(
             keys.robot_scene(self.robot),
@@ -262,7 +267,7 @@ class RobotSimService:
                 robot=self.robot,
                 sim_time=self.brain.world.time,
                 scene=self.brain.scene.name,
-                objects=convert.perceived(self.brain.perceive()),
+                objects=convert.perceived(self.brain.perceive(depth)),
             ),
         )
 

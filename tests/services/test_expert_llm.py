@@ -11,8 +11,8 @@ from typing import Any
 import pytest
 
 from services.anomaly_expert.llm import LLMExpert, parse_diagnosis
-from services.planner.backends import OpenAIChatBackend
 from shared.messages import DiagnoseRequest
+from shared.openai_chat import OpenAIChat
 
 REQ = DiagnoseRequest(task_id="t", skill="grasp", params={"object": "red_block"}, reason="nothing grasped")
 GOOD = {
@@ -62,7 +62,7 @@ def small_model() -> Iterator[SmallModel]:
 
 
 def expert(url: str) -> LLMExpert:
-    return LLMExpert(OpenAIChatBackend(url, "small", None, 2.0, 256, retries=0), ["locate", "grasp"])
+    return LLMExpert(OpenAIChat(url, "small", None, 2.0, 256, retries=0), ["locate", "grasp"])
 
 
 async def test_the_model_s_diagnosis_is_used(small_model: SmallModel) -> None:
