@@ -449,6 +449,7 @@ class VLMResponse(Message):
     latency_s: float = 0.0
     usage: dict[str, int] = Field(default_factory=dict)
     attempts: int = Field(default=1, description="HTTP attempts behind this call, retries included")
+    response_format: str = Field(default="text", description="json_schema, json_object or text: how it answered")
 
 
 # ---------------------------------------------------------------- hippocampus, anomaly expert

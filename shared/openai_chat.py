@@ -6,6 +6,7 @@ Used by the cortex for the VLM and by the anomaly expert for its small language 
 from __future__ import annotations
 
 import asyncio
+import re
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -21,10 +22,20 @@ class VLMAnswer:
     latency_s: float
     usage: dict[str, int] = field(default_factory=dict)
     attempts: int = 1  # HTTP attempts behind this one call (retries after 429 / 5xx / timeouts)
+    response_format: str = "text"  # the output mode the server answered in: json_schema, json_object or text
 
 
 RETRYABLE_STATUS = frozenset({408, 409, 429, 500, 502, 503, 504})
 MAX_RETRY_AFTER_S = 30.0
+RESPONSE_FORMATS = ("auto", "json_schema", "json_object", "text")
+
+# A 400/422 whose message names one of these is a server that does not do structured output (vLLM without a
+# guided-decoding backend, older Ollama, LM Studio builds): "auto" then asks again in plain text.
+_UNSUPPORTED = re.compile(r"response_format|json_schema|json_object|structured|guided|grammar", re.IGNORECASE)
+
+
+class UnsupportedFormat(VLMError):
+    """The endpoint refused the requested response_format (HTTP 400/422 naming it)."""
 
 
 class OpenAIChat:
@@ -43,7 +54,21 @@ class OpenAIChat:
         max_tokens: int,
         retries: int = 2,
         backoff_s: float = 0.5,
+        response_format: str = "text",
+        json_schema: dict[str, Any] | None = None,
     ) -> None:
+        """Args:
+        response_format: "json_schema" asks for an answer matching `json_schema` (OpenAI structured output),
+            "json_object" for any JSON object, "text" for free text; "auto" tries json_schema and falls back
+            to text, for the rest of this client's life, when the server refuses it.
+        """
+        if response_format not in RESPONSE_FORMATS:
+            raise ValueError(f"response_format must be one of {', '.join(RESPONSE_FORMATS)}, got {response_format!r}")
+        if response_format in ("auto", "json_schema") and json_schema is None:
+            raise ValueError(f"response_format={response_format!r} needs a json_schema")
+        self.response_format = response_format
+        self.json_schema = json_schema
+        self._format_now = "json_schema" if response_format == "auto" else response_format
         self.model = model
         self.max_tokens = max_tokens
         self.retries = retries
@@ -60,9 +85,31 @@ class OpenAIChat:
                 pass  # an HTTP date: fall back to our own backoff
         return self.backoff_s * (2**attempt)
 
+    def _format_body(self, fmt: str) -> dict[str, Any]:
+        if fmt == "json_schema":
+            return {"response_format": {"type": "json_schema", "json_schema": self.json_schema}}
+        if fmt == "json_object":
+            return {"response_format": {"type": "json_object"}}
+        return {}
+
     async def complete(self, messages: list[dict[str, Any]]) -> VLMAnswer:
         t0 = time.perf_counter()
-        body = {"model": self.model, "messages": messages, "max_tokens": self.max_tokens, "temperature": 0}
+        try:
+            return await self._complete(messages, self._format_now, t0)
+        except UnsupportedFormat:
+            if self.response_format != "auto":
+                raise
+            self._format_now = "text"  # this server does not do it: stop asking
+            return await self._complete(messages, "text", t0)
+
+    async def _complete(self, messages: list[dict[str, Any]], fmt: str, t0: float) -> VLMAnswer:
+        body = {
+            "model": self.model,
+            "messages": messages,
+            "max_tokens": self.max_tokens,
+            "temperature": 0,
+            **self._format_body(fmt),
+        }
         problem = ""
         for attempt in range(self.retries + 1):
             resp: httpx.Response | None = None
@@ -74,9 +121,15 @@ class OpenAIChat:
                 if resp.status_code == 200:
                     answer = _parse_completion(resp)
                     return VLMAnswer(
-                        text=answer[0], latency_s=time.perf_counter() - t0, usage=answer[1], attempts=attempt + 1
+                        text=answer[0],
+                        latency_s=time.perf_counter() - t0,
+                        usage=answer[1],
+                        attempts=attempt + 1,
+                        response_format=fmt,
                     )
                 problem = f"VLM endpoint answered HTTP {resp.status_code}: {resp.text[:300]}"
+                if fmt != "text" and resp.status_code in (400, 422) and _UNSUPPORTED.search(resp.text):
+                    raise UnsupportedFormat(f"{problem} (response_format {fmt} not supported)")
                 if resp.status_code not in RETRYABLE_STATUS:
                     break
             if attempt < self.retries:

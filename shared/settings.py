@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field, ValidationError, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -45,6 +46,9 @@ class Settings(BaseSettings):
     vlm_retries: int = Field(2, ge=0, le=10, description="retries after 429 / 5xx / timeouts")
     vlm_backoff_s: float = Field(0.5, ge=0, description="first retry's delay; doubles each time")
     vlm_max_tokens: int = Field(1024, ge=16)
+    vlm_response_format: Literal["auto", "json_schema", "json_object", "text"] = Field(
+        "auto", description="structured output: auto tries json_schema, falling back to text if refused"
+    )
     query_timeout_s: float = Field(10.0, gt=0)
     task_timeout_s: float = Field(300.0, gt=0)
     heartbeat_s: float = Field(1.0, gt=0)

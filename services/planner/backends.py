@@ -12,6 +12,7 @@ from services.planner import offline
 from shared.errors import ConfigError, VLMError
 from shared.messages import Observation, VLMRequest, VLMResponse
 from shared.openai_chat import OpenAIChat, VLMAnswer
+from shared.program import PROGRAM_SCHEMA
 from shared.recording import read_recording
 from shared.settings import Settings
 
@@ -134,5 +135,7 @@ def make_backend(settings: Settings) -> VLMBackend:
             settings.vlm_max_tokens,
             retries=settings.vlm_retries,
             backoff_s=settings.vlm_backoff_s,
+            response_format=settings.vlm_response_format,
+            json_schema=PROGRAM_SCHEMA,
         )
     return OfflinePlanner()

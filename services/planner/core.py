@@ -112,10 +112,11 @@ class Planner:
                     latency_s=answer.latency_s,
                     usage=answer.usage,
                     attempts=answer.attempts,
+                    response_format=answer.response_format,
                 ),
             )
-            text = extract_program_text(answer.text)
             try:
+                text = extract_program_text(answer.text)
                 program = parse_het(text, skills, objects or None)
             except ProgramParseError as exc:
                 error = f"the program was rejected: {exc}"

@@ -7,13 +7,34 @@ from dataclasses import dataclass
 from typing import Any
 
 from shared.messages import MemoryContext, Observation, SkillSpec
+from shared.predicates import predicate_signatures
 
-SYSTEM = """You are the planning cortex of a robot arm with a parallel gripper above a table.
-Write a program in FrankenBot's program language, which uses Python syntax but is never executed as Python:
-exactly one function `def main():` whose body is a sequence of skill calls with literal arguments
-(strings, numbers, True/False). No imports, no variables, no other statements.
+SYSTEM = """You are the planning cortex of a robot arm with a parallel gripper above a table, seen by an overhead
+RGB-D camera. Write, in one answer, the whole program for the instruction: the execution tree and the monitors
+that guard it against the anomalies you can foresee. The program language uses Python syntax but is never
+executed as Python; it is parsed, checked against the skills and the scene's object names, and run by the robot.
+
+A program is top-level functions only:
+- `def main():` (required) - skill calls with literal arguments (strings, numbers, True/False); `if`/`elif`/`else`
+  over conditions; `for _ in range(N):` and `while cond:` (bounded); `break`, `continue`; `label("name")` and
+  `jump("name")`; `exit()`; `escalate("reason")` (hand the problem back to you).
+- Composite operations: `def pick_up(obj):` called like a skill; parameters are bound at the call.
+- Monitors, checked concurrently while the tree runs, each with one `return <condition>`:
+      @monitor(every=0.05)
+      def red_moved():
+          return not holding("red_block") and moved("red_block", 0.03)
+  and a handler that preempts the running skill when its monitor fires, ending in `retry()` (re-run the
+  interrupted step), a jump, exit() or escalate():
+      @handler(red_moved, max_runs=3)
+      def relocate_red():
+          locate("red_block")
+          retry()
+Conditions use only these predicates, not/and/or, comparisons, + - * / and literals:
+{predicates}
+No imports, assignments, attributes, lambdas, comprehensions or other statements.
 Use only the skills listed below and only the object names of the scene.
-Answer with the program alone in one ```python code block."""
+Answer with the program in one ```python code block; when the answer must be a JSON object, put the program
+text in its "program" field."""
 
 
 def describe_skill(spec: SkillSpec) -> str:
@@ -69,7 +90,8 @@ def build_messages(
         content.append(
             {"type": "image_url", "image_url": {"url": f"data:image/jpeg;base64,{observation.image_jpeg_b64}"}}
         )
-    messages: list[dict[str, Any]] = [{"role": "system", "content": SYSTEM}, {"role": "user", "content": content}]
+    system = SYSTEM.format(predicates="\n".join(f"  {line}" for line in predicate_signatures()))
+    messages: list[dict[str, Any]] = [{"role": "system", "content": system}, {"role": "user", "content": content}]
     if repair is not None:
         previous, error = repair
         messages += [

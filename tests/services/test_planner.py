@@ -44,9 +44,9 @@ from shared.messages import (
     VLMRequest,
     VLMResponse,
 )
-from shared.program import extract_program_text
-from shared.settings import Settings
-from tests.services.util import OBJECTS, ROBOT, SKILLS, Probe
+from shared.program import PROGRAM_SCHEMA, extract_program_text
+from shared.settings import Settings, load_settings
+from tests.services.util import OBJECTS, ROBOT, SKILLS, Probe, eventually
 
 IMAGE_B64 = "/9j/4AAQSkZJRgABAQ" * 10
 GOOD = (
@@ -451,6 +451,14 @@ class FakeOpenAI:
             return 200, b"[1, 2]"
         if mode == "usage not a dict":
             return 200, json.dumps({**completion, "usage": "n/a"}).encode()
+        if mode == "json":  # structured output: the program in a JSON object's field
+            content = json.dumps({"reasoning": "pick it up", "program": extract_program_text(GOOD)})
+            answer = {**completion, "choices": [{"index": 0, "message": {"role": "assistant", "content": content}}]}
+            return 200, json.dumps(answer).encode()
+        if mode == "no structured output":  # as vLLM without guided decoding, or an old Ollama
+            if "response_format" in self.requests[-1]["body"]:
+                return 400, b'{"error": {"message": "response_format json_schema is not supported"}}'
+            return 200, json.dumps(completion).encode()
         if mode == "slow":
             time.sleep(1.0)
             return 200, json.dumps(completion).encode()
@@ -625,3 +633,79 @@ class socket_closed_port:
 
     def __exit__(self, *exc: object) -> None:
         pass
+
+
+# ---------------------------------------------------------------- structured output
+@module_loop
+@pytest.mark.parametrize("fmt", ["auto", "json_schema"])
+async def test_openai_backend_asks_for_structured_output(openai: FakeOpenAI, hub: MemoryHub, fmt: str) -> None:
+    openai.mode = "json"
+    backend = OpenAIChatBackend(
+        openai.base_url, "gpt-test", None, 5.0, 256, retries=0, response_format=fmt, json_schema=PROGRAM_SCHEMA
+    )
+    planner = Planner(MemoryBus(hub, "planner"), backend, query_timeout_s=0.05)
+    probe = Probe(hub, "fb/vlm/**")
+    msg = await planner.plan(plan_request())
+    await planner.bus.close()
+    await backend.aclose()
+    [req] = openai.requests
+    assert req["body"]["response_format"] == {"type": "json_schema", "json_schema": PROGRAM_SCHEMA}
+    assert msg.ok and msg.vlm_calls == 1 and msg.text == extract_program_text(GOOD)
+    await eventually(lambda: probe.of(VLMResponse), what="the VLM response on the bus")
+    assert [r.response_format for r in probe.of(VLMResponse)] == ["json_schema"]
+    await probe.bus.close()
+
+
+@module_loop
+async def test_openai_backend_json_object_mode(openai: FakeOpenAI) -> None:
+    openai.mode = "json"
+    backend = OpenAIChatBackend(openai.base_url, "m", None, 5.0, 256, retries=0, response_format="json_object")
+    answer = await backend.complete(build_messages("pick", SKILLS, None, None), CTX)
+    await backend.aclose()
+    assert openai.requests[0]["body"]["response_format"] == {"type": "json_object"}
+    assert answer.response_format == "json_object"
+    assert "grasp" in extract_program_text(answer.text)
+
+
+@module_loop
+async def test_auto_falls_back_to_text_where_the_server_has_no_structured_output(openai: FakeOpenAI) -> None:
+    openai.mode = "no structured output"
+    backend = OpenAIChatBackend(
+        openai.base_url, "m", None, 5.0, 256, retries=0, response_format="auto", json_schema=PROGRAM_SCHEMA
+    )
+    first = await backend.complete(build_messages("pick", SKILLS, None, None), CTX)
+    second = await backend.complete(build_messages("pick", SKILLS, None, None), CTX)
+    await backend.aclose()
+    assert first.text == second.text == GOOD
+    assert (first.response_format, second.response_format) == ("text", "text")
+    # The refusal, the plain retry, then plain text straight away: the client remembers.
+    assert ["response_format" in r["body"] for r in openai.requests] == [True, False, False]
+
+
+@module_loop
+async def test_a_required_json_schema_refused_by_the_server_is_a_readable_error(openai: FakeOpenAI) -> None:
+    openai.mode = "no structured output"
+    backend = OpenAIChatBackend(
+        openai.base_url, "m", None, 5.0, 256, retries=0, response_format="json_schema", json_schema=PROGRAM_SCHEMA
+    )
+    with pytest.raises(VLMError, match="HTTP 400.*not supported"):
+        await backend.complete(build_messages("pick", SKILLS, None, None), CTX)
+    await backend.aclose()
+    assert len(openai.requests) == 1
+
+
+def test_structured_modes_need_a_schema_and_a_known_name() -> None:
+    with pytest.raises(ValueError, match="needs a json_schema"):
+        OpenAIChatBackend("http://127.0.0.1:1/v1", "m", None, 1.0, 64, response_format="json_schema")
+    with pytest.raises(ValueError, match="must be one of"):
+        OpenAIChatBackend("http://127.0.0.1:1/v1", "m", None, 1.0, 64, response_format="yaml")
+
+
+def test_settings_choose_structured_output_by_default(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("FB_VLM_BASE_URL", "http://127.0.0.1:9/v1")
+    backend = make_backend(Settings())
+    assert isinstance(backend, OpenAIChatBackend)
+    assert backend.response_format == "auto" and backend.json_schema == PROGRAM_SCHEMA
+    monkeypatch.setenv("FB_VLM_RESPONSE_FORMAT", "xml")
+    with pytest.raises(ConfigError, match="FB_VLM_RESPONSE_FORMAT"):
+        load_settings()

@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
+
+from shared.errors import ProgramParseError
 
 from shared.het import SkillNode
 from shared.het_parser import parse_het
@@ -20,6 +24,9 @@ SKILLS = [SkillSpec(name="release", description="open and let go"), SkillSpec(na
         "```\ndef main():\n    release()\n```",
         "def main():\n    release()",
         "\n\n  def main():\n    release()\n  ".strip(),
+        json.dumps({"reasoning": "let go", "program": "def main():\n    release()\n"}),
+        json.dumps({"reasoning": "", "program": "```python\ndef main():\n    release()\n```"}),
+        ' \n{"program": "def main():\\n    release()"}\n',
     ],
 )
 def test_extract_program_text_from_a_vlm_answer(answer: str) -> None:
@@ -38,3 +45,18 @@ def test_extract_program_text_takes_the_first_fence() -> None:
 
 def test_lines_of_code_leave_out_blank_lines_and_comments() -> None:
     assert count_lines_of_code("def main():\n\n    # go\n    lift()\n") == 2
+
+
+@pytest.mark.parametrize(
+    ("answer", "words"),
+    [
+        ('{"reasoning": "no program here"}', 'without a non-empty "program"'),
+        ('{"program": 42}', 'without a non-empty "program"'),
+        ('{"program": "   "}', 'without a non-empty "program"'),
+        ('{"reasoning": "cut", "program": "def main():\\n    rel', "cut short"),
+    ],
+)
+def test_a_json_answer_without_a_program_is_a_parse_error(answer: str, words: str) -> None:
+    with pytest.raises(ProgramParseError, match=words) as info:
+        extract_program_text(answer)
+    assert info.value.line == 1
