@@ -149,6 +149,9 @@ class SceneMetadata(Message):
     sim_time: float
     scene: str | None
     objects: list[PerceivedObject]
+    depth_noise: float | None = Field(
+        default=None, description="frame quality: RMS residual (m) of the bare table's points from its plane"
+    )
 
 
 class FoxgloveTime(BaseModel):

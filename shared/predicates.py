@@ -113,6 +113,9 @@ class SceneView:
     gripper: finger opening in metres, or None when unknown.
     expected: the pose the executor recorded for each object at its last `locate` (u_t of the paper).
     extents: optional half-sizes (m) per object, used by `inside`; DEFAULT_EXTENT where absent.
+    located_scene: per located object, where everything visible was when it was located.
+    depth_noise: the frame's quality from perception (RMS depth residual on the table, m), None if unknown.
+    tcp: the tool centre point's position from the robot state, None if unknown.
     """
 
     positions: Mapping[str, Vec3] = field(default_factory=dict)
@@ -120,6 +123,9 @@ class SceneView:
     gripper: float | None = None
     expected: Mapping[str, Vec3] = field(default_factory=dict)
     extents: Mapping[str, Vec3] = field(default_factory=dict)
+    located_scene: Mapping[str, Mapping[str, Vec3]] = field(default_factory=dict)
+    depth_noise: float | None = None
+    tcp: Vec3 | None = None
 
     @classmethod
     def from_messages(
@@ -128,6 +134,7 @@ class SceneView:
         state: RobotState | None = None,
         expected: Mapping[str, Vec3] | None = None,
         extents: Mapping[str, Vec3] | None = None,
+        located_scene: Mapping[str, Mapping[str, Vec3]] | None = None,
     ) -> SceneView:
         """Positions from perception (`SceneMetadata`), held object and gripper opening from `RobotState`."""
         return cls(
@@ -136,6 +143,9 @@ class SceneView:
             gripper=state.gripper if state is not None else None,
             expected=dict(expected or {}),
             extents=dict(extents or {}),
+            located_scene=dict(located_scene or {}),
+            depth_noise=scene.depth_noise,
+            tcp=tuple(state.tcp) if state is not None else None,  # type: ignore[arg-type]
         )
 
 
@@ -219,6 +229,38 @@ def _moved(w: SceneView, obj: str, tolerance: float | None) -> Value:
     return _dist(now, then) > tolerance
 
 
+def _xy_dist(a: Vec3, b: Vec3) -> float:
+    return math.hypot(a[0] - b[0], a[1] - b[1])
+
+
+def _new_neighbour(w: SceneView, obj: str, within: float | None) -> Value:
+    at = w.positions.get(obj) or w.expected.get(obj)
+    then, before = w.expected.get(obj), w.located_scene.get(obj)
+    if at is None or then is None or before is None or within is None:
+        return None
+    for name, p in w.positions.items():
+        if name == obj or name == w.holding or _xy_dist(p, at) > within:
+            continue
+        if name not in before or _xy_dist(before[name], then) > within:
+            return True
+    return False
+
+
+def _depth_noise(w: SceneView) -> Value:
+    return w.depth_noise
+
+
+def _gripper_pose(w: SceneView) -> Value:
+    return w.tcp
+
+
+def _arm_over(w: SceneView, obj: str, within: float | None) -> Value:
+    at = w.positions.get(obj) or w.expected.get(obj)
+    if at is None or w.tcp is None or within is None:
+        return None
+    return _xy_dist(w.tcp, at) <= within
+
+
 def _count(w: SceneView, prefix: str) -> Value:
     return float(sum(1 for name in w.positions if name.startswith(prefix)))
 
@@ -300,6 +342,28 @@ PREDICATES: dict[str, PredicateSpec] = {
             "bool",
             "the object is more than `tolerance` metres from its expected pose",
             _moved,
+        ),
+        PredicateSpec(
+            "new_neighbour",
+            (PredArg("object", _O), PredArg("within", _N, False, 0.06)),
+            "bool",
+            "something not held has come within `within` metres (horizontally) of the object since its last locate",
+            _new_neighbour,
+        ),
+        PredicateSpec(
+            "depth_noise",
+            (),
+            "number",
+            "the camera frame's depth noise: RMS height (m) of the bare table's points off its plane (~0.0004 clean)",
+            _depth_noise,
+        ),
+        PredicateSpec("gripper_pose", (), "pose", "the tool centre point's position now", _gripper_pose),
+        PredicateSpec(
+            "arm_over",
+            (PredArg("object", _O), PredArg("within", _N, False, 0.12)),
+            "bool",
+            "the gripper is within `within` metres horizontally of the object (so it may hide it from the camera)",
+            _arm_over,
         ),
         PredicateSpec(
             "count",

@@ -313,6 +313,10 @@ class SimBrainstem:
         """What the camera sees now; pass the depth frame of a render() of this state to reuse it."""
         return self.camera.perceive(depth)
 
+    def depth_noise(self) -> float | None:
+        """The last perceived frame's quality: RMS residual (m) of the table's points from its plane."""
+        return self.camera.depth_noise
+
     @staticmethod
     def jpeg(rgb: np.ndarray, quality: int = 85) -> bytes:
         return perception.jpeg(rgb, quality)

@@ -51,6 +51,7 @@ class Camera:
         # Every entity the model holds, props included; perceive() reports only those present.
         self.obj_names = list(world.obj_body)
         self.noise: SensorNoise | None = None
+        self.depth_noise: float | None = None  # of the last perceive(): see _table_residual
         for i, name in enumerate(self.obj_names):
             geom_to_obj[list(world.obj_geoms[name])] = i
         self._geom_to_obj = geom_to_obj
@@ -134,6 +135,7 @@ class Camera:
         index, geom = self._geom_to_obj_image()
         if depth is None:
             depth = self.depth()
+        self.depth_noise = self._table_residual(index, depth)
         shift = np.zeros(3)
         if self.noise is not None and self.noise.jitter > 0:
             shift[:2] = self.noise.rng.normal(0.0, self.noise.jitter, 2)
@@ -184,6 +186,26 @@ class Camera:
                 o["floor"] = float(np.percentile(p_all[:, 2], 2))
             seen.append(o)
         return seen
+
+
+    def _table_residual(self, index: np.ndarray, depth: np.ndarray) -> float | None:
+        """Frame quality: RMS height (m) of the bare table's points above its known plane.
+
+        The table top is flat at TABLE_Z, so on a good frame its points lie on it (sub-millimetre); per-pixel
+        depth noise shows up directly. Every third pixel of what no object covers, within 2 cm of the plane
+        (the arm above it is left out). None when too little table is in view to say.
+        """
+        mask = np.zeros(index.shape, dtype=bool)
+        mask[::3, ::3] = index[::3, ::3] == -1
+        z = self.point_cloud(depth, mask)[:, 2] - rm.TABLE_Z
+        z = z[np.abs(z) < TABLE_BAND]
+        if len(z) < MIN_TABLE_POINTS:
+            return None
+        return float(np.sqrt(np.mean(z * z)))
+
+
+TABLE_BAND = 0.02
+MIN_TABLE_POINTS = 200
 
 
 def _square_yaw(xy: np.ndarray) -> float:

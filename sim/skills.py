@@ -200,8 +200,15 @@ def grasp(bs: SimBrainstem, object: str) -> SkillGen:
         raise SkillRefused(f"{object} is not graspable (it is fixed in place)")
     b = bs.belief(object)
     long_axis = _long_axis(b)
+    avoided: str | None = None
     if long_axis is None:
         yaw = closest_grasp_yaw(b["yaw"], _current_yaw(bs))
+        # Of the two finger lines across a square object, one that no neighbour stands on.
+        blocker = _finger_blocker(bs, object, b, yaw)
+        if blocker is not None:
+            other = yaw + (math.pi / 2 if yaw <= _current_yaw(bs) else -math.pi / 2)
+            if _finger_blocker(bs, object, b, other) is None:
+                yaw, avoided = other, blocker
     else:
         if b["extent"][0] and min(b["extent"]) > 2 * rm.FINGER_OPEN - 0.01:
             raise SkillRefused(f"{object} is too wide to grasp ({min(b['extent']) * 100:.1f} cm)")
@@ -225,6 +232,8 @@ def grasp(bs: SimBrainstem, object: str) -> SkillGen:
         left, right = w.pad_contacts(object)
         opening = w.gripper_opening()
         data = {"object": object, "opening": opening, "left_pad_contact": left, "right_pad_contact": right}
+        if avoided is not None:
+            data["avoided"] = avoided  # the fingers came down across the other side, clear of it
         if not (left and right):
             return fail(
                 f"nothing grasped: {object} is not between both pads after closing "
@@ -243,6 +252,35 @@ def grasp(bs: SimBrainstem, object: str) -> SkillGen:
         return ok(data)
 
     return run()
+
+
+FINGER_HALF_WIDTH = 0.012  # across the finger line (m)
+FINGER_MARGIN = 0.008  # clearance asked of a neighbour's located footprint (m)
+
+
+def _finger_blocker(bs: SimBrainstem, object: str, b: dict, yaw: float) -> str | None:
+    """A perceived neighbour whose footprint lies where the open fingers come down at this yaw, else None.
+
+    From perception now (and earlier locates for what the arm may hide now), never ground truth.
+    """
+    seen = {o["name"]: o for o in bs.perceive()}
+    others = {n: v for n, v in bs.beliefs.items() if n != object} | {n: v for n, v in seen.items() if n != object}
+    c = np.array(b["position"][:2])
+    u = np.array([math.cos(yaw), math.sin(yaw)])
+    v = np.array([-u[1], u[0]])
+    half = 0.5 * max(b.get("extent", [0.0, 0.0]) or [0.0])
+    for name, o in others.items():
+        if getattr(bs.world.objects.get(name), "locate", "centre") != "centre" or "bbox" not in o:
+            continue  # fixtures (containers, drawers) are met on purpose
+        x0, y0, x1, y1 = o["bbox"]
+        x0, y0, x1, y1 = x0 - FINGER_MARGIN, y0 - FINGER_MARGIN, x1 + FINGER_MARGIN, y1 + FINGER_MARGIN
+        for s in np.linspace(half, rm.FINGER_OPEN + 0.01, 6):
+            for side in (-1.0, 1.0):
+                for w in (-FINGER_HALF_WIDTH, 0.0, FINGER_HALF_WIDTH):
+                    p = c + side * s * u + w * v
+                    if x0 <= p[0] <= x1 and y0 <= p[1] <= y1:
+                        return name
+    return None
 
 
 def _long_axis(b: dict, ratio: float = ELONGATED) -> float | None:
@@ -308,6 +346,19 @@ def home(bs: SimBrainstem) -> SkillGen:
     return run()
 
 
+def wait(bs: SimBrainstem, seconds: float) -> SkillGen:
+    _in_range("seconds", seconds, 0.0, 10.0, "s")
+
+    def run() -> SkillGen:
+        bs.hold_arm()
+        t0 = bs.world.time
+        while bs.world.time - t0 < seconds - 1e-9:
+            yield
+        return ok({"waited": bs.world.time - t0})
+
+    return run()
+
+
 def evaluate(bs: SimBrainstem, timeout: float) -> SkillGen:
     _in_range("timeout", timeout, 0.0, 60.0, "s")
 
@@ -355,6 +406,12 @@ SKILLS: dict[str, SkillSpec] = {
         SkillSpec("open_gripper", "Open the gripper fully (drops anything held).", (), open_gripper),
         SkillSpec("close_gripper", "Close the gripper.", (), close_gripper),
         SkillSpec("home", "Return the arm to its home pose.", (), home),
+        SkillSpec(
+            "wait",
+            "Hold still for a while, e.g. until the view clears.",
+            (Param("seconds", "float", 0.5, description="how long (s, at most 10)"),),
+            wait,
+        ),
         SkillSpec(
             "evaluate",
             "Wait until the task's success condition has held long enough, or time out.",

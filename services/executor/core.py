@@ -78,6 +78,7 @@ class Run:
     last_held: str | None = None  # the object a post-condition found missing
     located_pixels: dict[str, int] = field(default_factory=dict)  # how much of each object its locate saw
     located_at: dict[str, float] = field(default_factory=dict)  # simulated time of each object's last locate
+    located_scene: dict[str, dict[str, tuple[float, float, float]]] = field(default_factory=dict)  # seen then
 
 
 class Executor:
@@ -341,7 +342,7 @@ class Executor:
                 name=name, position=run.expected[name], pixels=run.located_pixels.get(name, 0)
             )
         scene = scene.model_copy(update={"objects": list(positions.values())})
-        return SceneView.from_messages(scene, self.state, expected=run.expected)
+        return SceneView.from_messages(scene, self.state, expected=run.expected, located_scene=run.located_scene)
 
     def _anomaly_record(self, anomaly: Anomaly) -> dict[str, Any]:
         return {
@@ -518,6 +519,7 @@ class Executor:
             run.expected[str(args.get("object"))] = (float(position[0]), float(position[1]), float(position[2]))
             run.located_pixels[str(args.get("object"))] = int(result.data.get("pixels", 0))
             run.located_at[str(args.get("object"))] = result.sim_time
+            run.located_scene[str(args.get("object"))] = dict(self.world_view(run).positions)
         if result.status == "succeeded":
             result = await self._check_held(run, skill, args, result)
         await self.event(

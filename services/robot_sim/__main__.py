@@ -268,6 +268,7 @@ class RobotSimService:
                 sim_time=self.brain.world.time,
                 scene=self.brain.scene.name,
                 objects=convert.perceived(self.brain.perceive(depth)),
+                depth_noise=self.brain.depth_noise(),
             ),
         )
 

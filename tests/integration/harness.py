@@ -10,6 +10,7 @@ import asyncio
 from dataclasses import dataclass, field
 from typing import Any
 
+from services.executor.core import MIN_VISIBLE_FRACTION
 from services.executor.het_runner import HetRunner, RunEnd
 from services.planner.offline import program_for
 from services.robot_sim.convert import skill_spec
@@ -37,6 +38,9 @@ class SimSkills:
     def __init__(self, brain: SimBrainstem) -> None:
         self.brain = brain
         self.expected: dict[str, tuple[float, float, float]] = {}
+        self.located_scene: dict[str, dict[str, tuple[float, float, float]]] = {}
+        self.located_pixels: dict[str, int] = {}
+        self._view: tuple[float, SceneView] | None = None
         self.calls: list[str] = []
 
     async def run_skill(self, skill: str, args: dict[str, Any], label: str) -> SkillResult:
@@ -52,6 +56,9 @@ class SimSkills:
                     if skill == "locate" and outcome.status == "succeeded":
                         p = outcome.data["position"]
                         self.expected[str(args["object"])] = (p[0], p[1], p[2])
+                        self.located_pixels[str(args["object"])] = int(outcome.data.get("pixels", 0))
+                        self._view = None
+                        self.located_scene[str(args["object"])] = dict(self.world().positions)
                     return SkillResult(
                         goal_id=label, skill=skill, status=outcome.status, reason=outcome.reason, data=outcome.data
                     )
@@ -63,14 +70,27 @@ class SimSkills:
         return SkillResult(goal_id=label, skill=skill, status="failed", reason="did not finish")
 
     def world(self) -> SceneView:
-        positions = {o["name"]: tuple(o["position"]) for o in self.brain.perceive()}
+        """As the executor's world view: an object seen with far fewer pixels than at its locate is not trusted."""
+        t = self.brain.world.time
+        if self._view is not None and self._view[0] == t:
+            return self._view[1]  # the monitors of one tick share one frame
+        positions = {
+            o["name"]: tuple(o["position"])
+            for o in self.brain.perceive()
+            if o["pixels"] >= MIN_VISIBLE_FRACTION * self.located_pixels.get(o["name"], 0)
+        }
         state = self.brain.state()
-        return SceneView(
+        view = SceneView(
             positions=positions,  # type: ignore[arg-type]
             holding=state["holding"],
             gripper=state["gripper_opening"],
+            tcp=tuple(state["tcp_position"]),  # type: ignore[arg-type]
             expected=dict(self.expected),
+            located_scene=dict(self.located_scene),
+            depth_noise=self.brain.depth_noise(),
         )
+        self._view = (t, view)
+        return view
 
 
 async def _nothing(*_: Any, **__: Any) -> None:

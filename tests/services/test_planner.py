@@ -688,7 +688,7 @@ async def test_a_required_json_schema_refused_by_the_server_is_a_readable_error(
     backend = OpenAIChatBackend(
         openai.base_url, "m", None, 5.0, 256, retries=0, response_format="json_schema", json_schema=PROGRAM_SCHEMA
     )
-    with pytest.raises(VLMError, match="HTTP 400.*not supported"):
+    with pytest.raises(VLMError, match=r"HTTP 400.*not supported"):
         await backend.complete(build_messages("pick", SKILLS, None, None), CTX)
     await backend.aclose()
     assert len(openai.requests) == 1

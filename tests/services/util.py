@@ -31,6 +31,11 @@ SKILLS = [
         params=[SkillParam(name="height", type="float", required=False, default=0.15)],
     ),
     SkillSpec(name="open_gripper", description="open the gripper"),
+    SkillSpec(
+        name="wait",
+        description="hold still",
+        params=[SkillParam(name="seconds", type="float", required=False, default=0.5)],
+    ),
     SkillSpec(name="evaluate", description="check the task's success predicate (executor only)"),
 ]
 

@@ -245,6 +245,7 @@ def test_the_predicate_list_for_prompts() -> None:
     assert any(line.startswith("distance(a: pose, b: pose) -> number") for line in lines)
     expected = {"holding", "visible", "near", "on_top", "inside", "distance", "pose", "expected_pose", "moved"}
     expected |= {"count", "gripper_open", "gripper_width", "x", "y", "z", "point", "abs"}
+    expected |= {"new_neighbour", "depth_noise", "gripper_pose", "arm_over"}
     assert set(PREDICATES) == expected
 
 
@@ -255,3 +256,35 @@ def test_expression_models_round_trip_as_json() -> None:
     expr = cond("(visible('bin') or holding()) and not 1.0 + z(pose('bin')) > -2.0")
     assert adapter.validate_json(adapter.dump_json(expr)) == expr
     assert isinstance(expr, BoolOp)
+
+
+# ------------------------------------------------------------------ the predicates the tier-1 monitors use
+def test_new_neighbour_is_something_that_came_near_since_the_locate() -> None:
+    located = {"red_block": {"red_block": (0.5, 0.1, 0.02), "blue_block": (0.3, 0.1, 0.02)}}
+    base = {"red_block": (0.5, 0.1, 0.02), "blue_block": (0.3, 0.1, 0.02)}
+    kw = {"expected": {"red_block": (0.5, 0.1, 0.02)}, "located_scene": located}
+    assert value('new_neighbour("red_block")', SceneView(positions=base, **kw)) is False
+    crowded = {**base, "obstacle_1": (0.545, 0.1, 0.03)}
+    assert value('new_neighbour("red_block")', SceneView(positions=crowded, **kw)) is True
+    assert value('new_neighbour("red_block", 0.04)', SceneView(positions=crowded, **kw)) is False
+    # A neighbour already there at the locate is not new; one that moved in is.
+    near_at_locate = {"red_block": {**located["red_block"], "obstacle_1": (0.545, 0.1, 0.03)}}
+    assert (
+        value('new_neighbour("red_block")', SceneView(positions=crowded, **{**kw, "located_scene": near_at_locate}))
+        is False
+    )
+    moved_in = {**base, "blue_block": (0.46, 0.1, 0.02)}
+    assert value('new_neighbour("red_block")', SceneView(positions=moved_in, **kw)) is True
+    # The held object does not count (it is carried past on purpose); nothing is known before a locate.
+    assert value('new_neighbour("red_block")', SceneView(positions=moved_in, holding="blue_block", **kw)) is False
+    assert value('new_neighbour("red_block")', SceneView(positions=crowded)) is None
+
+
+def test_depth_noise_gripper_pose_and_arm_over() -> None:
+    w = SceneView(positions={"red_block": (0.5, 0.1, 0.02)}, depth_noise=0.004, tcp=(0.45, 0.1, 0.3))
+    assert value("depth_noise() > 0.0015", w) is True
+    assert value("depth_noise() > 0.0015", SceneView()) is None  # unknown: a monitor over it does not fire
+    assert value("z(gripper_pose()) > 0.29", w) is True
+    assert value('arm_over("red_block")', w) is True  # 5 cm away horizontally, whatever the height
+    assert value('arm_over("red_block", 0.04)', w) is False
+    assert value('arm_over("red_block")', SceneView(positions=w.positions)) is None

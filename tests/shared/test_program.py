@@ -7,7 +7,6 @@ import json
 import pytest
 
 from shared.errors import ProgramParseError
-
 from shared.het import SkillNode
 from shared.het_parser import parse_het
 from shared.messages import SkillSpec
