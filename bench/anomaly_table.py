@@ -28,7 +28,7 @@ ROWS: dict[str, tuple[tuple[str, str], dict[str, Any]]] = {
     "expected_collision": (PICK, {"after": "locate"}),
     "temporary_occlusion": (PICK, {"after": "locate"}),
     "gripper_slip": (PICK, {"after": "lift"}),
-    "partial_drop": (PICK, {"after": "lift"}),
+    "partial_drop": (PICK, {"after": "grasp"}),  # drops during the lift: after it, the hold is already met
     "mid_task_obstruction": (STACK, {"after": "lift"}),
     "topology_change": (STACK, {"after": "locate"}),
     "cross_task_conflict": (STACK, {"after": "lift"}),
