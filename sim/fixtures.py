@@ -135,7 +135,8 @@ class Drawer:
             _box(f"{n}_side1", (0.004, 0.09, 0.03), (-0.101, 0, 0.04), d),
             _box(f"{n}_back", (0.097, 0.004, 0.03), (0, 0.086, 0.04), d),
             _box(f"{n}_front", (0.109, 0.005, 0.041), (0, -hy + 0.005, 0.05), d),
-            _box(self.anchor_geom, (0.04, 0.01, 0.008), (0, -hy - 0.01, 0.055), "0.2 0.2 0.22 1"),
+            # 5 cm wide, 2.5 cm deep: the open fingers fit around its sides to pinch it (the pull skill).
+            _box(self.anchor_geom, (0.025, 0.0125, 0.008), (0, -hy - 0.0125, 0.055), "0.2 0.2 0.22 1"),
         ]
         return f"""
     <body name="cabinet" pos="0 0 0">{"".join(cabinet)}

@@ -161,6 +161,8 @@ def locate(bs: SimBrainstem, object: str) -> SkillGen:
             return fail(f"object not visible: no pixel of {object} in the camera image")
         o = seen[object]
         bs.beliefs[object] = {k: v for k, v in o.items() if k not in ("name", "pixels")} | {"time": bs.world.time}
+        # What stood around it then: the grasp keeps clear of it, even once the arm above hides it.
+        bs.beliefs[object]["around"] = {n: {"bbox": v["bbox"]} for n, v in seen.items() if n != object}
         return ok({"object": object} | {k: v for k, v in o.items() if k != "name"})
         yield  # unreachable: makes run() a generator; perception finishes within its first tick
 
@@ -203,11 +205,12 @@ def grasp(bs: SimBrainstem, object: str) -> SkillGen:
     avoided: str | None = None
     if long_axis is None:
         yaw = closest_grasp_yaw(b["yaw"], _current_yaw(bs))
-        # Of the two finger lines across a square object, one that no neighbour stands on.
-        blocker = _finger_blocker(bs, object, b, yaw)
-        if blocker is not None:
+        # Of the two finger lines across a square object, the one further from any neighbour, when the nearer
+        # one comes too close to something.
+        gap, blocker = _finger_clearance(bs, object, b, yaw)
+        if gap < FINGER_MARGIN:
             other = yaw + (math.pi / 2 if yaw <= _current_yaw(bs) else -math.pi / 2)
-            if _finger_blocker(bs, object, b, other) is None:
+            if _finger_clearance(bs, object, b, other)[0] > gap:
                 yaw, avoided = other, blocker
     else:
         if b["extent"][0] and min(b["extent"]) > 2 * rm.FINGER_OPEN - 0.01:
@@ -255,32 +258,46 @@ def grasp(bs: SimBrainstem, object: str) -> SkillGen:
 
 
 FINGER_HALF_WIDTH = 0.012  # across the finger line (m)
-FINGER_MARGIN = 0.008  # clearance asked of a neighbour's located footprint (m)
+FINGER_MARGIN = 0.008  # clearance (m) from a neighbour's located footprint below which the grasp turns
 
 
-def _finger_blocker(bs: SimBrainstem, object: str, b: dict, yaw: float) -> str | None:
-    """A perceived neighbour whose footprint lies where the open fingers come down at this yaw, else None.
+def _finger_clearance(bs: SimBrainstem, object: str, b: dict, yaw: float) -> tuple[float, str | None]:
+    """How far (m) the open fingers coming down at this yaw stay from the nearest perceived neighbour's
+    footprint (negative: they land on it), and that neighbour; (inf, None) when nothing is near.
 
-    From perception now (and earlier locates for what the arm may hide now), never ground truth.
+    From perception: what stood around the object at its locate, other locates, and what the camera sees now
+    (the arm above it hides its surroundings), never ground truth.
     """
-    seen = {o["name"]: o for o in bs.perceive()}
-    others = {n: v for n, v in bs.beliefs.items() if n != object} | {n: v for n, v in seen.items() if n != object}
+    boxes: dict[str, list[list[float]]] = {}  # every footprint known of each neighbour: a partial view is smaller
+    sources = (b.get("around", {}), bs.beliefs, {o["name"]: o for o in bs.perceive()})
+    for source in sources:
+        for n, o in source.items():
+            if n != object and "bbox" in o and getattr(bs.world.objects.get(n), "locate", "centre") == "centre":
+                boxes.setdefault(n, []).append(o["bbox"])  # fixtures (containers, drawers) are met on purpose
     c = np.array(b["position"][:2])
     u = np.array([math.cos(yaw), math.sin(yaw)])
     v = np.array([-u[1], u[0]])
     half = 0.5 * max(b.get("extent", [0.0, 0.0]) or [0.0])
-    for name, o in others.items():
-        if getattr(bs.world.objects.get(name), "locate", "centre") != "centre" or "bbox" not in o:
-            continue  # fixtures (containers, drawers) are met on purpose
-        x0, y0, x1, y1 = o["bbox"]
-        x0, y0, x1, y1 = x0 - FINGER_MARGIN, y0 - FINGER_MARGIN, x1 + FINGER_MARGIN, y1 + FINGER_MARGIN
-        for s in np.linspace(half, rm.FINGER_OPEN + 0.01, 6):
-            for side in (-1.0, 1.0):
-                for w in (-FINGER_HALF_WIDTH, 0.0, FINGER_HALF_WIDTH):
-                    p = c + side * s * u + w * v
-                    if x0 <= p[0] <= x1 and y0 <= p[1] <= y1:
-                        return name
-    return None
+    pts = np.array(
+        [
+            c + side * s * u + w * v
+            for s in np.linspace(half, rm.FINGER_OPEN + 0.01, 6)
+            for side in (-1.0, 1.0)
+            for w in (-FINGER_HALF_WIDTH, 0.0, FINGER_HALF_WIDTH)
+        ]
+    )
+    best, who = math.inf, None
+    for name, bbs in boxes.items():
+        lo = np.array([min(bb[0] for bb in bbs), min(bb[1] for bb in bbs)])
+        hi = np.array([max(bb[2] for bb in bbs), max(bb[3] for bb in bbs)])
+        out = np.maximum(np.maximum(lo - pts, pts - hi), 0.0)
+        dist = np.hypot(out[:, 0], out[:, 1])
+        inside = np.all((pts >= lo) & (pts <= hi), axis=1)
+        depth = np.min(np.minimum(pts - lo, hi - pts), axis=1)
+        d = float(np.min(np.where(inside, -depth, dist)))
+        if d < best:
+            best, who = d, name
+    return best, who
 
 
 def _long_axis(b: dict, ratio: float = ELONGATED) -> float | None:
@@ -426,6 +443,10 @@ SKILLS: dict[str, SkillSpec] = {
 from sim.skills_manip import MANIP_SKILLS  # noqa: E402
 
 SKILLS.update({s.name: s for s in MANIP_SKILLS})
+
+from sim.skills_composite import COMPOSITE_SKILLS  # noqa: E402
+
+SKILLS.update({s.name: s for s in COMPOSITE_SKILLS})
 
 
 def skill_specs() -> list[dict]:
