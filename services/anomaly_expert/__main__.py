@@ -12,7 +12,22 @@ from shared.service import run
 from shared.settings import Settings
 
 # What a reorganized sequence may call (the brainstem's skills the rules use too).
-EXPERT_SKILLS = ["locate", "move_above", "move_to", "grasp", "release", "lift", "open_gripper", "home", "place_on"]
+EXPERT_SKILLS = [
+    "locate",
+    "move_above",
+    "move_to",
+    "grasp",
+    "pick",
+    "release",
+    "lift",
+    "open_gripper",
+    "home",
+    "wait",
+    "place_on",
+    "place_in",
+    "approach",
+    "insert",
+]
 
 
 class AnomalyExpertService:

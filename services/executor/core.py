@@ -37,7 +37,7 @@ from shared.predicates import SceneView
 log = logging.getLogger("fb.executor")
 
 MAX_PENDING_PROGRAMS = 256
-CARRYING_SKILLS = frozenset({"lift", "move_above", "move_to", "rotate", "tilt", "insert", "home"})
+CARRYING_SKILLS = frozenset({"lift", "move_above", "move_to", "rotate", "tilt", "insert", "approach", "home", "pick"})
 RELEASING_SKILLS = frozenset({"release", "open_gripper", "place_on", "place_in"})
 MIN_VISIBLE_FRACTION = 0.6  # of the pixels seen at locate, for a perceived position to count
 POSTCHECK_S = 0.1  # simulated seconds after a carrying skill before its post-condition is read
@@ -477,6 +477,8 @@ class Executor:
         if skill == "grasp":
             run.held = str(args.get("object"))
             return result
+        if skill == "pick":  # grasp and lift in one: it must still hold what it grasped
+            run.held = str(args.get("object"))
         if skill in RELEASING_SKILLS:
             run.held = None
             return result

@@ -83,7 +83,7 @@ class FakeRobot:
         result = result.model_copy(update={"sim_time": self.clock})
         await self.bus.publish(keys.skill_result(self.robot), result)
         if self.publish_state:
-            if status == "succeeded" and goal.skill == "grasp":
+            if status == "succeeded" and goal.skill in ("grasp", "pick"):
                 self.holding = str(goal.params["object"])
             elif goal.skill in ("release", "open_gripper", "place_on", "place_in"):
                 self.holding = None
@@ -410,6 +410,20 @@ async def test_a_block_lost_after_lift_is_picked_up_again_by_tier_2(rig: Rig) ->
     assert rig.robot.skills() == [*PICK_SKILLS, *redo, "evaluate"]
     [anomaly] = result.anomalies
     assert (anomaly["tier"], anomaly["resolved"], anomaly["skill"]) == (2, True, "lift")
+
+
+async def test_a_block_lost_by_the_composite_pick_goes_to_tier_2_too(rig: Rig) -> None:
+    rig.planner(lambda req: [program_message(req, 'def main():\n    pick("red_block")\n')])
+    diagnosed = rig.expert()
+    rig.robot.publish_state = True
+    rig.robot.drops_after = {"pick": 1}
+    await rig.submit()
+    result = await rig.result()
+    assert result.status == "succeeded", result.reason
+    [req] = diagnosed
+    assert (req.skill, req.held) == ("pick", "red_block") and "no longer held" in req.reason
+    [anomaly] = result.anomalies
+    assert (anomaly["tier"], anomaly["resolved"], anomaly["skill"]) == (2, True, "pick")
 
 
 async def test_a_block_still_held_passes_the_post_condition(rig: Rig) -> None:

@@ -37,6 +37,7 @@ SKILLS = [
         params=[SkillParam(name="seconds", type="float", required=False, default=0.5)],
     ),
     SkillSpec(name="evaluate", description="check the task's success predicate (executor only)"),
+    _obj("locate, move above, grasp and lift an object", "pick"),
 ]
 
 
