@@ -302,6 +302,9 @@ class ResetRequest(Message):
     scene: SceneSpec
     inject: list[InjectSpec] = Field(default_factory=list, max_length=16)
     task_id: str | None = None
+    instruction: str | None = Field(
+        default=None, max_length=4096, description="picks the success target when scene.target is not given"
+    )
 
 
 class InjectRequest(Message):

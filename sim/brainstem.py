@@ -80,9 +80,12 @@ class SimBrainstem:
     def scenes(self) -> list[str]:
         return scene_names()
 
-    def reset(self, scene: str, seed: int, target: str | None = None) -> dict:
-        """Load (or reuse) the scene's world and randomise it from seed. Raises UnknownScene."""
-        sc = get_scene(scene)(target)
+    def reset(self, scene: str, seed: int, target: str | None = None, instruction: str | None = None) -> dict:
+        """Load (or reuse) the scene's world and randomise it from seed. Raises UnknownScene.
+
+        The success predicate is about `target`, else the object the instruction names, else the scene's default.
+        """
+        sc = get_scene(scene).for_task(target, instruction)
         if scene not in self._worlds:
             self._worlds[scene] = (World(sc.objects, self.width, self.height), None)
             self._guards[scene] = TableGuard(self._worlds[scene][0])

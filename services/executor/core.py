@@ -449,7 +449,7 @@ class Executor:
         try:
             reply = await self.bus.query(
                 keys.robot_reset(req.robot),
-                ResetRequest(scene=req.scene, inject=req.inject, task_id=req.task_id),
+                ResetRequest(scene=req.scene, inject=req.inject, task_id=req.task_id, instruction=req.instruction),
                 ResetReply,
                 self.config.query_timeout_s,
             )

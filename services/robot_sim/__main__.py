@@ -140,7 +140,7 @@ class RobotSimService:
             if outcome is not None:
                 await self._finish(outcome)
         try:
-            info = self.brain.reset(req.scene.name, req.scene.seed, req.scene.target)
+            info = self.brain.reset(req.scene.name, req.scene.seed, req.scene.target, req.instruction)
             self.brain.schedule_injections([spec.model_dump(exclude_none=True) for spec in req.inject])
         except (UnknownScene, InjectionRefused) as exc:
             raise Refused(str(exc)) from None

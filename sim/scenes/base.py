@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field
 from typing import ClassVar, Protocol
 
@@ -68,6 +69,28 @@ class Scene:
         raise NotImplementedError
 
     def initial_joints(self, rng: np.random.Generator) -> dict[str, float]:
+    @classmethod
+    def named_in(cls, instruction: str) -> list[str]:
+        """The graspable objects an instruction names, in its order ("put the green cube on ..." -> green_block).
+
+        Names are matched as words ("green_block" as "green block"), with the usual synonyms of block.
+        """
+        text = " " + re.sub(r"[^a-z0-9]+", " ", instruction.lower()) + " "
+        text = re.sub(r" (?:cube|brick)s? ", " block ", text)
+        found = []
+        for o in cls.objects:
+            if getattr(o, "graspable", False):
+                at = text.find(" " + o.name.replace("_", " ") + " ")
+                if at >= 0:
+                    found.append((at, o.name))
+        return [name for _, name in sorted(found)]
+
+    @classmethod
+    def for_task(cls, target: str | None = None, instruction: str | None = None) -> Scene:
+        """The scene judged about `target`, else about the first object the instruction names, else its default."""
+        named = cls.named_in(instruction) if instruction else []
+        return cls(target or (named[0] if named else None))
+
         """Start positions of fixture joints (a drawer's opening), drawn after the poses."""
         return {}
 

@@ -35,6 +35,14 @@ class BlockStacking(Scene):
         if self.base == self.target:
             raise ValueError("a block cannot be stacked on itself")
 
+    @classmethod
+    def for_task(cls, target: str | None = None, instruction: str | None = None) -> Scene:
+        """"stack the green block on the red block": the first block named goes on the second."""
+        named = cls.named_in(instruction) if instruction else []
+        top = target or (named[0] if named else None)
+        base = next((n for n in named if n != (top or cls.default_target)), None)
+        return cls(top, base)
+
     def goal_of(self, obj: str) -> str | None:
         return self.base if obj == self.target else None
 

@@ -1,6 +1,7 @@
 """The three anomaly tiers through the running cluster, each judged from the task record and the simulator.
 
-Tier 1: a block displaced before its grasp is caught by the program's monitor (1 VLM call).
+Tier 1: a block displaced before its grasp, or noisy camera frames, are caught by the program's monitors
+(1 VLM call).
 Tier 2: a block that slips out after the lift is picked up again by the anomaly expert (1 VLM call).
 Tier 3: a structure changed under the plan is replanned by the cortex (2 VLM calls).
 """
@@ -23,6 +24,8 @@ CASES = {
     "object_displacement": (STACK, "block_stacking", {"type": "object_displacement", "after": "locate"}),
     "gripper_slip": ("pick up the red block", "block_picking", {"type": "gripper_slip", "after": "lift"}),
     "topology_change": (STACK, "block_stacking", {"type": "topology_change", "after": "locate"}),
+    "sensor_noise": (STACK, "block_stacking", {"type": "sensor_noise", "after": "locate"}),
+    "green": ("pick up the green block", "block_picking", None),  # no anomaly: judged about the green block
 }
 
 
@@ -33,7 +36,7 @@ def records(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, dict
     try:
         cluster.wait_healthy()
         for name, (instruction, scene, inject) in CASES.items():
-            body = {"instruction": instruction, "scene": {"name": scene, "seed": 1}, "inject": [inject]}
+            body = {"instruction": instruction, "scene": {"name": scene, "seed": 1}, "inject": [inject] if inject else []}
             accepted = httpx.post(f"{cluster.url}/tasks", json=body, timeout=10)
             assert accepted.status_code == 202, accepted.text
             out[name] = cluster.wait_task(accepted.json()["id"], timeout_s=150)
@@ -87,6 +90,24 @@ def test_a_changed_structure_is_replanned_by_the_cortex(records: dict[str, dict[
     programs = [e for e in rec["events"] if e["kind"] == "program"]
     assert [p["data"]["attempt"] for p in programs] == [1, 2]
     assert 'grasp("blue_block")' in programs[1]["data"]["text"]  # the replan takes the block off first
+
+
+def test_noisy_frames_are_waited_out_by_the_noise_monitor(records: dict[str, dict[str, Any]]) -> None:
+    rec = records["sensor_noise"]
+    assert rec["status"] == "succeeded", rec["reason"]
+    assert rec["vlm_calls"] == 1
+    handled = _handled(rec, "sensor_noise")
+    assert (handled["tier"], handled["resolved"], handled["detector"]) == (1, True, "monitor")
+    assert handled["monitor"] == "sensor_noisy"
+    # The handler waits for clean frames: the penalty is about the rest of the noise window.
+    label = _injected(rec, "sensor_noise")
+    assert handled["penalty_sim_s"] >= 0.5 * (label["details"]["until"] - label["sim_time"])
+
+
+def test_the_block_an_instruction_names_is_the_one_judged(records: dict[str, dict[str, Any]]) -> None:
+    rec = records["green"]
+    assert rec["status"] == "succeeded", rec["reason"]
+    assert "green_block" in rec["result"]["success"]["reason"]
 
 
 def test_every_anomaly_record_names_its_tier(records: dict[str, dict[str, Any]]) -> None:
