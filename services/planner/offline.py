@@ -60,11 +60,11 @@ Monitor = tuple[str, str, list[str]]  # name, condition, handler body
 
 
 def _program(body: list[str], monitors: list[Monitor] | None = None) -> str:
-    """The program text: monitors and their handlers first, then main."""
+    """The program text: monitors and their handlers first (the first listed is looked at first), then main."""
     out = ["```python"]
     for name, cond, handler in monitors or []:
         out += ["@monitor(every=0.05)", f"def {name}():", f"    return {cond}", ""]
-        out += [f"@handler({name})", f"def recover_{name}():", *(f"    {line}" for line in handler), ""]
+        out += [f"@handler({name}, max_runs=3)", f"def recover_{name}():", *(f"    {line}" for line in handler), ""]
     out += ["def main():", *(f"    {line}" for line in body), "```", ""]
     return "\n".join(out)
 
@@ -82,12 +82,50 @@ def _displaced(obj: str, unless: str = "", approach: bool = False) -> Monitor:
     return (f"{obj}_moved", cond, handler)
 
 
+# A clean frame's table lies within ~0.4 mm of its plane; a noisy sensor's (sim: 4 mm by default) does not.
+NOISY = 0.0015
+SHIFTED = 0.007  # a located object this far from its located pose has been nudged (perception: <= 1.3 mm)
+
+
+def _unless(cond: str, unless: str) -> str:
+    return f"{cond} and not {unless}" if unless else cond
+
+
+def _noisy(objects: list[str]) -> Monitor:
+    """Sensor noise: wait for clean frames (bounded), then locate again what is not held and in view, and go on."""
+    handler = [f"while bounded(depth_noise() > {NOISY}, 40):", "    wait(0.25)"]
+    for obj in objects:
+        handler += [f'if visible("{obj}") and not holding("{obj}"):', f'    locate("{obj}")']
+    return ("sensor_noisy", f"depth_noise() > {NOISY}", [*handler, "retry()"])
+
+
+def _nudged(obj: str, unless: str = "") -> Monitor:
+    """Pose deviation: the object turned or shifted by about a centimetre; its located pose is out of date."""
+    cond = _unless(f'not holding("{obj}") and moved("{obj}", {SHIFTED}) and depth_noise() < {NOISY}', unless)
+    return (f"{obj}_nudged", cond, [f'locate("{obj}")', "retry()"])
+
+
+def _hidden(obj: str, unless: str = "") -> Monitor:
+    """Temporary occlusion: the object is out of sight while the arm is nowhere near it. Wait until it is back."""
+    cond = _unless(f'not holding("{obj}") and not visible("{obj}") and not arm_over("{obj}", 0.2)', unless)
+    handler = [f'while bounded(not visible("{obj}"), 40):', "    wait(0.25)", f'locate("{obj}")', "retry()"]
+    return (f"{obj}_hidden", cond, handler)
+
+
+def _crowded(obj: str, unless: str = "") -> Monitor:
+    """Expected collision: something came to stand beside the object to grasp since it was located. Locating
+    it again lets the grasp see the neighbour and come down across the side that is clear."""
+    cond = _unless(f'not holding("{obj}") and new_neighbour("{obj}", 0.065)', unless)
+    return (f"{obj}_crowded", cond, [f'locate("{obj}")', "retry()"])
+
+
 # ---------------------------------------------------------------- the tasks
 def pick(m: re.Match[str], world: World) -> str:
     objects = world.objects
     obj = _block(m["colour"], objects)
     body = [f'locate("{obj}")', f'move_above("{obj}")', f'grasp("{obj}")', "lift()"]
-    return _program(body, [_displaced(obj, approach=True)])
+    monitors = [_noisy([obj]), _displaced(obj, approach=True), _nudged(obj), _hidden(obj), _crowded(obj)]
+    return _program(body, monitors)
 
 
 def stack(m: re.Match[str], world: World) -> str:
@@ -142,7 +180,16 @@ def stack(m: re.Match[str], world: World) -> str:
         f'    escalate("{top} is not resting on {base}")',
     ]
     stacked = f'on_top("{top}", "{base}")'
-    return _program(body, [_displaced(top, unless=stacked, approach=True), _displaced(base, unless=stacked)])
+    monitors = [
+        _noisy([top, base]),
+        _displaced(top, unless=stacked, approach=True),
+        _displaced(base, unless=stacked),
+        _nudged(top, unless=stacked),
+        _nudged(base, unless=stacked),
+        _hidden(top, unless=stacked),
+        _crowded(top, unless=stacked),
+    ]
+    return _program(body, monitors)
 
 
 def _pile_on(base: str, world: World) -> list[str]:
@@ -195,13 +242,13 @@ def close_drawer(m: re.Match[str], world: World) -> str:
     objects = world.objects
     _need(objects, "drawer")
     # Further than any opening: the push stops when the closed drawer blocks it.
-    return _program(['locate("drawer")', 'push("drawer", 0.0, 0.2)'])
+    return _program(['locate("drawer")', 'push("drawer", 0.0, 0.2)'], [_noisy(["drawer"]), _hidden("drawer")])
 
 
 def press_button(m: re.Match[str], world: World) -> str:
     objects = world.objects
     _need(objects, "button")
-    return _program(['locate("button")', 'press("button", 0.015)'])
+    return _program(['locate("button")', 'press("button", 0.015)'], [_noisy(["button"]), _hidden("button")])
 
 
 def store_toy(m: re.Match[str], world: World) -> str:
@@ -210,7 +257,7 @@ def store_toy(m: re.Match[str], world: World) -> str:
     body = ['locate("toy")', 'locate("storage_box")', 'grasp("toy")', "lift()", 'place_in("toy", "storage_box")']
     # No displacement monitor: the fingers hide part of the toy on the way down, and the shifted centroid
     # of what stays visible would look like a displacement.
-    return _program(body)
+    return _program(body, [_noisy(["toy", "storage_box"])])
 
 
 def pack_shoes(m: re.Match[str], world: World) -> str:
@@ -220,7 +267,7 @@ def pack_shoes(m: re.Match[str], world: World) -> str:
     body = ['locate("shoebox")', 'locate("left_shoe")', 'locate("right_shoe")']
     for shoe, dy in (("left_shoe", 0.032), ("right_shoe", -0.032)):
         body += [f'grasp("{shoe}")', "lift()", f'place_in("{shoe}", "shoebox", 0.0, {dy})']
-    return _program(body)
+    return _program(body, [_noisy(["shoebox", "left_shoe", "right_shoe"])])
 
 
 SORTING = {"can": "recycling_bin", "bottle": "recycling_bin", "paper": "paper_bin", "cardboard": "paper_bin"}
