@@ -17,6 +17,7 @@ SKILLS = [
     SkillSpec(name="move_above", description="", params=[OBJ, SkillParam(name="height", type="float", required=False)]),
     SkillSpec(name="grasp", description="", params=[OBJ]),
     SkillSpec(name="lift", description="", params=[SkillParam(name="height", type="float", required=False)]),
+    SkillSpec(name="wait", description="", params=[SkillParam(name="seconds", type="float", required=False)]),
     SkillSpec(name="place_on", description="", params=[OBJ, SkillParam(name="target", type="object")]),
     SkillSpec(
         name="place_in",
@@ -123,14 +124,30 @@ def test_multi_item_tasks_locate_everything_before_the_first_grasp() -> None:
         assert "locate" not in steps[first_grasp:] and steps[:first_grasp] == ["locate"] * first_grasp
 
 
-def test_pick_and_stack_programs_carry_displacement_monitors() -> None:
+def test_pick_and_stack_programs_carry_monitors_for_the_predictable_anomalies() -> None:
     program = parse_het(
         extract_program_text(program_for("stack the red block on the blue block", OBJECTS["block_stacking"])),
         SKILLS,
         OBJECTS["block_stacking"],
     )
-    assert {m.name for m in program.monitors} == {"red_block_moved", "blue_block_moved"}
-    assert set(program.handlers) == {"red_block_moved", "blue_block_moved"}
+    # sensor noise, displacement (both blocks), pose deviation (both), occlusion and collision of the one to grasp
+    expected = {"sensor_noisy", "red_block_moved", "blue_block_moved", "red_block_nudged", "blue_block_nudged"}
+    expected |= {"red_block_hidden", "red_block_crowded"}
+    assert {m.name for m in program.monitors} == expected
+    assert set(program.handlers) == expected
+    assert program.monitors[0].name == "sensor_noisy"  # looked at first: noisy frames make positions jump
+    pick = parse_het(
+        extract_program_text(program_for("pick up the red block", OBJECTS["block_picking"])),
+        SKILLS,
+        OBJECTS["block_picking"],
+    )
+    assert {m.name for m in pick.monitors} == {
+        "sensor_noisy",
+        "red_block_moved",
+        "red_block_nudged",
+        "red_block_hidden",
+        "red_block_crowded",
+    }
 
 
 @pytest.mark.parametrize(
