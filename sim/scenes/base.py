@@ -65,10 +65,6 @@ class Scene:
         if self.target is not None and self.target not in names:
             raise ValueError(f"unknown target {self.target!r}; objects: {', '.join(names)}")
 
-    def sample_poses(self, rng: np.random.Generator) -> dict[str, Pose]:
-        raise NotImplementedError
-
-    def initial_joints(self, rng: np.random.Generator) -> dict[str, float]:
     @classmethod
     def named_in(cls, instruction: str) -> list[str]:
         """The graspable objects an instruction names, in its order ("put the green cube on ..." -> green_block).
@@ -91,6 +87,10 @@ class Scene:
         named = cls.named_in(instruction) if instruction else []
         return cls(target or (named[0] if named else None))
 
+    def sample_poses(self, rng: np.random.Generator) -> dict[str, Pose]:
+        raise NotImplementedError
+
+    def initial_joints(self, rng: np.random.Generator) -> dict[str, float]:
         """Start positions of fixture joints (a drawer's opening), drawn after the poses."""
         return {}
 
