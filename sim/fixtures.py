@@ -223,3 +223,133 @@ class Button:
             "travel": self.travel,
             "graspable": False,
         }
+
+
+@dataclass(frozen=True)
+class Port:
+    """A socket fixed to the table: a housing with a rectangular hole (the socket) in its top face.
+
+    The socket runs along the housing's long (y) axis, centred, so the centre of the housing's top
+    face, which perception reports ("top"), is the centre of the socket's mouth. The top is a thin
+    faceplate overhanging the housing's sides: the sides the camera sees obliquely would otherwise
+    lie in perception's top-face band and pull the located centre ~0.5 mm toward the camera.
+    """
+
+    name: str = "usb_port"
+    colour: str = "black"
+    rgba: tuple[float, float, float, float] = (0.12, 0.12, 0.14, 1.0)
+    socket_half: tuple[float, float] = (0.0055, 0.0085)  # hole half extent (x, y)
+    depth: float = 0.014  # hole depth below the top face
+    outer_half: tuple[float, float] = (0.02, 0.03)
+    height: float = 0.03
+    plate: float = 0.002  # faceplate thickness
+    inset: float = 0.004  # how far the housing's sides stand back under the faceplate
+    kind: str = "usb_port"
+    locate: str = "top"
+    graspable: bool = False
+    anchor_geom: str | None = None
+
+    @property
+    def root(self) -> str:
+        return self.name
+
+    @property
+    def body(self) -> str:
+        return self.name
+
+    def xml(self) -> str:
+        (sx, sy), (hx, hy), H, D, P = self.socket_half, self.outer_half, self.height, self.depth, self.plate
+        n, c = self.name, _rgba(self.rgba)
+        bx, by = hx - self.inset, hy - self.inset  # the housing under the faceplate
+        zw, hw, zp = (H - D + H - P) / 2, (D - P) / 2, H - P / 2
+        geoms = [
+            # Below the socket, then its walls, then the faceplate around the mouth.
+            _box(f"{n}_geom", (bx, by, (H - D) / 2), (0, 0, (H - D) / 2), c),
+            _box(f"{n}_side0", ((bx - sx) / 2, by, hw), ((bx + sx) / 2, 0, zw), c),
+            _box(f"{n}_side1", ((bx - sx) / 2, by, hw), (-(bx + sx) / 2, 0, zw), c),
+            _box(f"{n}_end0", (sx, (by - sy) / 2, hw), (0, (by + sy) / 2, zw), c),
+            _box(f"{n}_end1", (sx, (by - sy) / 2, hw), (0, -(by + sy) / 2, zw), c),
+            _box(f"{n}_plate0", ((hx - sx) / 2, hy, P / 2), ((hx + sx) / 2, 0, zp), c),
+            _box(f"{n}_plate1", ((hx - sx) / 2, hy, P / 2), (-(hx + sx) / 2, 0, zp), c),
+            _box(f"{n}_plate2", (sx, (hy - sy) / 2, P / 2), (0, (hy + sy) / 2, zp), c),
+            _box(f"{n}_plate3", (sx, (hy - sy) / 2, P / 2), (0, -(hy + sy) / 2, zp), c),
+        ]
+        return f'\n    <body name="{n}" pos="0 0 0">{"".join(geoms)}</body>'
+
+    def contact_xml(self) -> str:
+        return ""  # one fixed body, no joints: nothing of its own to exclude
+
+    def to_dict(self) -> dict:
+        return {
+            "name": self.name,
+            "colour": self.colour,
+            "kind": self.kind,
+            "shape": "socket",
+            "size": [2 * self.outer_half[0], 2 * self.outer_half[1], self.height],
+            "socket_size": [2 * self.socket_half[0], 2 * self.socket_half[1], self.depth],
+            "graspable": False,
+        }
+
+
+@dataclass(frozen=True)
+class Particles:
+    """Loose beads standing in for a liquid: `count` spheres named `<name>_<i>`, no named entity.
+
+    They are in the model, but the world keeps them out of its entities (`entity = False`), so
+    perception, the skills and the planner never see or name them; success predicates read them through
+    GroundTruth.particle_positions. A scene places every bead at reset (its sample_poses names them).
+    Cheap contacts: priority makes the beads' own settings rule every contact they make: condim 1
+    (frictionless, so they flow like a liquid and cost one constraint row each); they never touch the
+    arm links. A frictionless sphere feels no torque, so each bead moves on three slide joints (x, y, z)
+    instead of a free joint: the same motion with half the dofs (the solver's cost grows with them).
+    The joints' damping is the tea's viscosity; it also brings a spilled bead to rest.
+    Their contacts are stiff (solref 0.005): with the default, a bead dropped 20 cm sank 11 mm into a
+    cup's floor and fell through it; now 1 mm.
+    """
+
+    name: str = "tea"
+    colour: str = "brown"
+    rgba: tuple[float, float, float, float] = (0.55, 0.3, 0.1, 1.0)
+    count: int = 20
+    radius: float = 0.005
+    mass: float = 0.0005  # ~ water: 0.52 g for a 1 cm bead
+    damping: float = 0.0025  # N s/m: a bead's speed decays with m/damping = 0.2 s
+    kind: str = "particles"
+    graspable: bool = False
+    entity = False  # a class attribute, not a field: the beads are never a scene entity
+
+    def bodies(self) -> list[str]:
+        return [f"{self.name}_{i}" for i in range(self.count)]
+
+    def xml(self) -> str:
+        c = _rgba(self.rgba)
+        out = []
+        for i, b in enumerate(self.bodies()):
+            # Parked in a row off the table until the scene places them. ref = the parking spot, so a
+            # joint's qpos is the bead's world coordinate; armature 0 overrides the arm joints' default.
+            park = (2.0 + 0.03 * i, -1.0, -0.75 + self.radius)
+            joints = "".join(
+                f'<joint name="{b}_{a}" type="slide" axis="{axis}" ref="{r:g}" limited="false" '
+                f'damping="{self.damping:g}" armature="0"/>'
+                for a, axis, r in zip("xyz", ("1 0 0", "0 1 0", "0 0 1"), park, strict=True)
+            )
+            out.append(
+                f'\n    <body name="{b}" pos="{park[0]:g} {park[1]:g} {park[2]:g}">{joints}'
+                f'<geom name="{b}_geom" type="sphere" size="{self.radius:g}" mass="{self.mass:g}" rgba="{c}" '
+                f'condim="1" priority="1" solref="0.005 1" {_COLLIDE}/></body>'
+            )
+        return "".join(out)
+
+    def contact_xml(self) -> str:
+        return ""
+
+    def to_dict(self) -> dict:
+        return {
+            "name": self.name,
+            "colour": self.colour,
+            "kind": self.kind,
+            "shape": "spheres",
+            "count": self.count,
+            "radius": self.radius,
+            "graspable": False,
+        }

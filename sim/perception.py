@@ -187,7 +187,6 @@ class Camera:
             seen.append(o)
         return seen
 
-
     def _table_residual(self, index: np.ndarray, depth: np.ndarray) -> float | None:
         """Frame quality: RMS height (m) of the bare table's points above its known plane.
 

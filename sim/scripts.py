@@ -76,4 +76,35 @@ SCRIPTS: dict[str, list[tuple[str, dict]]] = {
         ("place_in", {"object": "paper_2", "container": "paper_bin", "dx": 0.03, "dy": 0.0}),
         ("evaluate", {}),
     ],
+    # Hover 2 cm over the socket, then lower up to 4 cm: the force stop ends it on the socket floor (~3.4 cm).
+    "usb_plugging": [
+        ("locate", {"object": "usb_plug"}),
+        ("locate", {"object": "usb_port"}),
+        ("grasp", {"object": "usb_plug"}),
+        ("lift", {}),
+        ("approach", {"target": "usb_port", "height": 0.02}),
+        ("insert", {"object": "usb_plug", "depth": 0.04, "force": 8.0}),
+        ("release", {}),
+        ("lift", {"height": 0.1}),
+        ("home", {}),
+        ("evaluate", {}),
+    ],
+    # Grasped across its middle, lifted, then turned on end over the holder and lowered into it.
+    "pen_reorienting": [
+        ("locate", {"object": "pen"}),
+        ("locate", {"object": "pen_holder"}),
+        ("grasp", {"object": "pen"}),
+        ("lift", {}),
+        ("place_upright", {"object": "pen", "container": "pen_holder"}),
+        ("evaluate", {}),
+    ],
+    # The teapot stays in the gripper: pour tilts it over the cup and levels it again.
+    "tea_pouring": [
+        ("locate", {"object": "teapot"}),
+        ("locate", {"object": "cup"}),
+        ("grasp", {"object": "teapot"}),
+        ("lift", {}),
+        ("pour", {"object": "teapot", "target": "cup"}),
+        ("evaluate", {}),
+    ],
 }

@@ -20,6 +20,9 @@ class World:
         # is present in the scene: the scene's entities plus any prop injected this episode.
         self.model = mujoco.MjModel.from_xml_string(rm.build_mjcf(objects, width, height, props=True))
         self.data = mujoco.MjData(self.model)
+        # Loose particles (sim.fixtures.Particles, entity = False) are in the model but no entity.
+        loose = [o for o in objects if not getattr(o, "entity", True)]
+        objects = tuple(o for o in objects if getattr(o, "entity", True))
         self.scene_objects = {o.name: o for o in objects}
         self.props = {p.name: p for p in rm.PROPS}
         self.objects = dict(self.scene_objects)
@@ -45,6 +48,10 @@ class World:
         self.obj_qadr = {n: m.joint(f"{n}_joint").qposadr[0] for n in free_all}
         self.obj_vadr = {n: m.joint(f"{n}_joint").dofadr[0] for n in free_all}
         self.weld_id = {n: m.equality(rm.weld_name(n)).id for n in free_all}
+        # A bead moves on x, y, z slide joints (sim.fixtures.Particles): 3 qpos and 3 dofs from its first joint.
+        self.loose_qadr = {b: m.jnt_qposadr[m.body(b).jntadr[0]] for o in loose for b in o.bodies()}
+        self.loose_body = {o.name: np.array([m.body(b).id for b in o.bodies()]) for o in loose}
+        self.loose_vadr = {o.name: np.array([m.body(b).dofadr[0] for b in o.bodies()]) for o in loose}
         self.gripper_geoms = self._subtree_geoms(self.gripper_body)
         self.table_geom = m.geom(rm.TABLE_GEOM).id
         self.occluder_mocap = int(m.body_mocapid[m.body(rm.OCCLUDER).id])
@@ -83,7 +90,10 @@ class World:
         d.qpos[self.arm_qadr] = rm.HOME_Q
         d.qpos[self.finger_qadr] = d.qpos[self.finger_qadr_r] = rm.FINGER_OPEN
         for name, (pos, quat) in scene.sample_poses(rng).items():
-            if name in self.obj_qadr:
+            if name in self.loose_qadr:  # a bead: its slide joints' qpos is its world position
+                a = self.loose_qadr[name]
+                d.qpos[a : a + 3] = pos
+            elif name in self.obj_qadr:
                 a = self.obj_qadr[name]
                 d.qpos[a : a + 3] = pos
                 d.qpos[a + 3 : a + 7] = quat
@@ -177,6 +187,15 @@ class World:
 
     def joint_pos(self, joint: str) -> float:
         return float(self.data.qpos[self.model.joint(joint).qposadr[0]])
+
+    def particle_positions(self, name: str) -> np.ndarray:
+        """(n, 3) centres of the beads of a loose particle set (sim.fixtures.Particles)."""
+        return self.data.xpos[self.loose_body[name]].copy()
+
+    def particle_speeds(self, name: str) -> np.ndarray:
+        """(n,) linear speeds of the beads of a loose particle set (m/s)."""
+        v = self.data.qvel[self.loose_vadr[name][:, None] + np.arange(3)]
+        return np.linalg.norm(v, axis=1)
 
     def _geom_mask(self, geoms: frozenset[int]) -> np.ndarray:
         key = id(geoms)

@@ -37,8 +37,10 @@ from shared.predicates import SceneView
 log = logging.getLogger("fb.executor")
 
 MAX_PENDING_PROGRAMS = 256
-CARRYING_SKILLS = frozenset({"lift", "move_above", "move_to", "rotate", "tilt", "insert", "approach", "home", "pick"})
-RELEASING_SKILLS = frozenset({"release", "open_gripper", "place_on", "place_in"})
+CARRYING_SKILLS = frozenset(
+    {"lift", "move_above", "move_to", "rotate", "tilt", "pour", "insert", "approach", "home", "pick"}
+)
+RELEASING_SKILLS = frozenset({"release", "open_gripper", "place_on", "place_in", "place_upright"})
 MIN_VISIBLE_FRACTION = 0.6  # of the pixels seen at locate, for a perceived position to count
 POSTCHECK_S = 0.1  # simulated seconds after a carrying skill before its post-condition is read
 

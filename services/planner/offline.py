@@ -289,6 +289,50 @@ def sort_trash(m: re.Match[str], world: World) -> str:
         placed[bin_] = k + 1
         dx = -0.03 if k % 2 == 0 else 0.03  # two items side by side in each bin
         body += [f'grasp("{item}")', "lift()", f'place_in("{item}", "{bin_}", {dx}, 0.0)']
+    return _program(body, [_noisy([*bins, *items])])
+
+
+def plug_usb(m: re.Match[str], world: World) -> str:
+    _need(world.objects, "usb_plug", "usb_port")
+    plug, port = "usb_plug", "usb_port"
+    body = [
+        f'locate("{plug}")',
+        f'locate("{port}")',
+        f'grasp("{plug}")',
+        "lift()",
+        f'approach("{port}", 0.02)',  # 2 cm over the socket, squared to it
+        f'insert("{plug}", 0.04, 8.0)',  # the force stop ends it on the socket floor
+        "release()",
+        "lift(0.1)",
+        "home()",  # out of the camera's view, to check the result
+        # Seated, the plug stands over the socket with its centre ~1.4 cm above the housing top.
+        f'if not visible("{plug}") or not (abs(x(pose("{plug}")) - x(expected_pose("{port}"))) < 0.005 and '
+        f'abs(y(pose("{plug}")) - y(expected_pose("{port}"))) < 0.005 and '
+        f'z(pose("{plug}")) < z(expected_pose("{port}")) + 0.02):',
+        f'    escalate("{plug} is not seated in {port}")',
+    ]
+    return _program(body)
+
+
+def stand_pen(m: re.Match[str], world: World) -> str:
+    _need(world.objects, "pen", "pen_holder")
+    # Grasped across its middle from above, then turned on end over the holder and lowered into it.
+    # No displacement monitor: the pen leaves its located pose on purpose when it is stood up.
+    body = ['locate("pen")', 'locate("pen_holder")', 'grasp("pen")', "lift()", 'place_upright("pen", "pen_holder")']
+    return _program(body)
+
+
+# Words for the tea, the vessel it is in and the one it goes into.
+_TEA = r"(?:tea|water|contents|liquid|drink)"
+_POT = r"(?:teapot|tea\s*pot|pot|kettle|jug|pitcher)"
+_CUP = r"(?:(?:target|other|empty|blue|second)\s+)?(?:cup|mug|glass|teacup)"
+
+
+def pour_tea(m: re.Match[str], world: World) -> str:
+    _need(world.objects, "teapot", "cup")
+    # The teapot stays in the gripper: pour carries it beside the cup, tilts it until the tea has run out over
+    # the lip, and levels it again. The tea itself is no object the camera names, so nothing checks it here.
+    body = ['locate("teapot")', 'locate("cup")', 'grasp("teapot")', "lift()", 'pour("teapot", "cup")']
     return _program(body)
 
 
@@ -367,6 +411,46 @@ RULES: tuple[Rule, ...] = (
             r"(?:in|into)\s+(?:the\s+)?paper\s+bin",
         ),
         sort_trash,
+    ),
+    Rule(
+        "usb_plugging",
+        "plug in the usb",
+        _rx(
+            r"(?:plug|insert|connect|put|push|stick)\s+(?:in\s+)?(?:the\s+|a\s+)?usb(?:\s+(?:plug|cable|cord|connector|stick|drive))?"
+            r"(?:\s+in)?(?:\s+(?:in|into|to)\s+(?:the\s+)?(?:usb\s+)?(?:port|socket|slot))?",
+            r"(?:plug|insert|connect|put|push|stick)\s+(?:the\s+)?(?:plug|cable|connector)\s+(?:in|into|to)\s+(?:the\s+)?"
+            r"(?:usb\s+)?(?:port|socket|slot)",
+        ),
+        plug_usb,
+    ),
+    Rule(
+        "pen_reorienting",
+        "put the pen in the pen holder",
+        _rx(
+            r"(?:put|place|set|stand|stick|drop|return|move|insert)\s+(?:the\s+|a\s+|my\s+)?(?:pen|pencil|marker|biro)"
+            r"(?:\s+(?:back|up|upright|vertically|on\s+(?:its\s+)?end|standing))*\s+(?:in|into|inside)\s+"
+            r"(?:the\s+|its\s+|a\s+|my\s+)?(?:pen\s+|pencil\s+)?(?:holder|cup|pot|jar|tidy)"
+            r"(?:\s+(?:back|up|upright|vertically|on\s+(?:its\s+)?end|standing))*",
+            r"(?:stand|set|turn|flip|put)\s+(?:the\s+|a\s+|my\s+)?(?:pen|pencil|marker|biro)\s+"
+            r"(?:up(?:right)?|on\s+(?:its\s+)?end|vertical(?:ly)?)",
+            r"(?:reorient|re-orient|upend|right)\s+(?:the\s+|a\s+|my\s+)?(?:pen|pencil|marker|biro)"
+            r"(?:\s+(?:in|into)\s+(?:the\s+|its\s+|a\s+|my\s+)?(?:pen\s+|pencil\s+)?(?:holder|cup|pot|jar|tidy))?",
+        ),
+        stand_pen,
+    ),
+    Rule(
+        "tea_pouring",
+        "pour the tea into the cup",
+        _rx(
+            r"pour\s+(?:out\s+)?(?:the\s+|some\s+|all\s+the\s+)?" + _TEA + r"(?:\s+out)?"
+            r"(?:\s+(?:of|from)\s+(?:the\s+)?" + _POT + r")?(?:\s+(?:in|into|to)\s+(?:the\s+)?" + _CUP + ")?",
+            r"(?:pour|empty|tip)\s+(?:out\s+)?(?:the\s+)?" + _POT + r"(?:\s+out)?"
+            r"(?:\s+(?:in|into)\s+(?:the\s+)?" + _CUP + ")?",
+            r"fill\s+(?:up\s+)?(?:the\s+)?" + _CUP + r"(?:\s+up)?"
+            r"(?:\s+with\s+(?:the\s+)?" + _TEA + r"(?:\s+from\s+(?:the\s+)?" + _POT + ")?)?",
+            r"pour\s+(?:me\s+)?a\s+(?:cup|mug|glass)\s+of\s+(?:tea|water)",
+        ),
+        pour_tea,
     ),
 )
 

@@ -8,9 +8,12 @@ from sim.scenes import (  # noqa: F401
     block_stacking,
     button_pressing,
     drawer_closing,
+    pen_reorienting,
     shoes_packing,
+    tea_pouring,
     toy_storing,
     trash_sorting,
+    usb_plugging,
 )
 from sim.scenes.base import GroundTruth, Scene, SuccessCheck
 from sim.scenes.registry import UnknownScene, get_scene, register_scene, scene_names

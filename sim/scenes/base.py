@@ -37,6 +37,10 @@ class GroundTruth(Protocol):
 
     def tcp_pos(self) -> np.ndarray: ...
 
+    def particle_positions(self, name: str) -> np.ndarray: ...
+
+    def particle_speeds(self, name: str) -> np.ndarray: ...
+
 
 @dataclass
 class SuccessCheck:
@@ -109,7 +113,8 @@ class Scene:
             "name": self.name,
             "seed": seed,
             "target": self.target,
-            "objects": [o.to_dict() for o in self.objects],
+            # Loose particles (sim.fixtures.Particles) are in the world but no object anyone names.
+            "objects": [o.to_dict() for o in self.objects if getattr(o, "entity", True)],
             "time_limit": self.time_limit,
             "hold_duration": self.hold_duration,
         }

@@ -37,7 +37,7 @@ class BlockStacking(Scene):
 
     @classmethod
     def for_task(cls, target: str | None = None, instruction: str | None = None) -> Scene:
-        """"stack the green block on the red block": the first block named goes on the second."""
+        """ "stack the green block on the red block": the first block named goes on the second."""
         named = cls.named_in(instruction) if instruction else []
         top = target or (named[0] if named else None)
         base = next((n for n in named if n != (top or cls.default_target)), None)

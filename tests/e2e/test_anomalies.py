@@ -36,7 +36,11 @@ def records(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, dict
     try:
         cluster.wait_healthy()
         for name, (instruction, scene, inject) in CASES.items():
-            body = {"instruction": instruction, "scene": {"name": scene, "seed": 1}, "inject": [inject] if inject else []}
+            body = {
+                "instruction": instruction,
+                "scene": {"name": scene, "seed": 1},
+                "inject": [inject] if inject else [],
+            }
             accepted = httpx.post(f"{cluster.url}/tasks", json=body, timeout=10)
             assert accepted.status_code == 202, accepted.text
             out[name] = cluster.wait_task(accepted.json()["id"], timeout_s=150)

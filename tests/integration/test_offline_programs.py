@@ -23,6 +23,9 @@ INSTRUCTIONS = {
     "toy_storing": "put the toy in the storage box",
     "shoes_packing": "pack the shoes into the shoebox",
     "trash_sorting": "sort the trash",
+    "usb_plugging": "plug the usb cable into the socket",
+    "pen_reorienting": "put the pen in the pen holder",
+    "tea_pouring": "pour the tea into the cup",
 }
 SEEDS = range(10)
 

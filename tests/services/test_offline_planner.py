@@ -42,6 +42,26 @@ SKILLS = [
     SkillSpec(name="home", description=""),
     SkillSpec(name="release", description=""),
     SkillSpec(name="move_to", description="", params=[SkillParam(name=n, type="float") for n in "xyz"]),
+    SkillSpec(
+        name="approach",
+        description="",
+        params=[SkillParam(name="target", type="object"), SkillParam(name="height", type="float", required=False)],
+    ),
+    SkillSpec(
+        name="insert",
+        description="",
+        params=[
+            OBJ,
+            SkillParam(name="depth", type="float", required=False),
+            SkillParam(name="force", type="float", required=False),
+        ],
+    ),
+    SkillSpec(name="place_upright", description="", params=[OBJ, SkillParam(name="container", type="object")]),
+    SkillSpec(
+        name="pour",
+        description="",
+        params=[OBJ, SkillParam(name="target", type="object"), SkillParam(name="angle", type="float", required=False)],
+    ),
 ]
 # The scenes' object names, as robot-sim announces them.
 OBJECTS = {
@@ -52,6 +72,9 @@ OBJECTS = {
     "toy_storing": ["toy", "storage_box"],
     "shoes_packing": ["left_shoe", "right_shoe", "shoebox"],
     "trash_sorting": ["can_1", "can_2", "paper_1", "paper_2", "recycling_bin", "paper_bin"],
+    "usb_plugging": ["usb_plug", "usb_port"],
+    "pen_reorienting": ["pen", "pen_holder"],
+    "tea_pouring": ["teapot", "cup"],
 }
 PHRASINGS = {
     "block_picking": [
@@ -80,6 +103,35 @@ PHRASINGS = {
         "sort out the garbage",
         "sort the rubbish into the bins",
         "put the cans in the recycling bin and the paper in the paper bin",
+    ],
+    "usb_plugging": [
+        "plug in the usb",
+        "insert the usb plug into the port",
+        "plug the usb cable into the socket",
+        "connect the usb",
+        "Please connect the USB connector to the slot.",
+        "insert the plug into the socket",
+    ],
+    "pen_reorienting": [
+        "put the pen in the pen holder",
+        "stand the pen up in the holder",
+        "reorient the pen",
+        "place the pen upright in the cup",
+        "Put the pencil into the pencil pot.",
+        "please stand the marker upright in the cup",
+        "put the pen back in its holder",
+        "stand the pen up",
+    ],
+    "tea_pouring": [
+        "pour the tea into the cup",
+        "pour the tea",
+        "pour the contents of the teapot into the target cup",
+        "fill the cup",
+        "Fill the mug with tea.",
+        "please pour water into the glass",
+        "empty the teapot into the cup",
+        "pour me a cup of tea",
+        "fill up the glass with water from the kettle",
     ],
 }
 
@@ -184,3 +236,37 @@ def test_a_replan_sets_down_what_sits_on_the_base_first() -> None:
 def test_the_stack_program_checks_its_result() -> None:
     text = extract_program_text(program_for("stack the red block on the blue block", OBJECTS["block_stacking"]))
     assert 'escalate("red_block is not resting on blue_block")' in text
+
+
+def test_the_usb_program_approaches_the_port_then_inserts() -> None:
+    steps = [s for s, _ in skills_of("plug in the usb", OBJECTS["usb_plugging"])]
+    assert steps[steps.index("approach") + 1] == "insert"
+    text = extract_program_text(program_for("plug in the usb", OBJECTS["usb_plugging"]))
+    assert 'escalate("usb_plug is not seated in usb_port")' in text
+    with pytest.raises(PlannerRefused, match="no usb_port"):
+        program_for("connect the usb", ["usb_plug"])
+
+
+def test_the_pen_program_stands_the_pen_in_its_holder() -> None:
+    for phrase in PHRASINGS["pen_reorienting"]:
+        steps = skills_of(phrase, OBJECTS["pen_reorienting"])
+        assert steps[-1] == ("place_upright", {"object": "pen", "container": "pen_holder"}), phrase
+        assert [s for s, _ in steps[:3]] == ["locate", "locate", "grasp"]
+    with pytest.raises(PlannerRefused, match="no pen_holder"):
+        program_for("put the pen in the pen holder", ["pen"])
+    for other in ("put the pen on the table", "put the pen in the box", "pick up the pen"):
+        with pytest.raises(PlannerRefused):
+            program_for(other, OBJECTS["pen_reorienting"])
+
+
+def test_the_tea_program_pours_from_the_held_teapot() -> None:
+    for phrase in PHRASINGS["tea_pouring"]:
+        steps = skills_of(phrase, OBJECTS["tea_pouring"])
+        assert steps[-1] == ("pour", {"object": "teapot", "target": "cup"}), phrase
+        assert [s for s, _ in steps[:-1]] == ["locate", "locate", "grasp", "lift"]
+        assert steps[2] == ("grasp", {"object": "teapot"})
+    with pytest.raises(PlannerRefused, match="no cup"):
+        program_for("pour the tea into the cup", ["teapot"])
+    for other in ("pour the tea on the table", "fill the box", "drink the tea"):
+        with pytest.raises(PlannerRefused):
+            program_for(other, OBJECTS["tea_pouring"])

@@ -88,6 +88,27 @@ def _truth(bs: SimBrainstem, scene: str) -> bool:
             and all(_inside(bs, n, "paper_bin") for n in ("paper_1", "paper_2"))
             and s["holding"] is None
         )
+    if scene == "usb_plugging":
+        # The plug's centre on the socket's axis, its bottom 8 mm below the housing top.
+        port, plug = bs.world.objects["usb_port"], bs.world.objects["usb_plug"]
+        local = bs.world.object_xmat("usb_port").T @ (pos["usb_plug"] - bs.world.object_pos("usb_port"))
+        bottom = local[2] - plug.half_size[2]
+        return np.hypot(local[0], local[1]) < 0.002 and bottom < port.height - 0.008 and s["holding"] is None
+    if scene == "tea_pouring":
+        # 16 of the 20 beads' centres inside the cup's inner box, the teapot's centre above its rim.
+        cup, c = bs.world.objects["cup"], bs.world.object_pos("cup")
+        d = bs.world.particle_positions("tea") - c
+        inside = (np.abs(d[:, :2]) < cup.inner_half).all(axis=1) & (d[:, 2] > 0) & (d[:, 2] < cup.height)
+        return int(inside.sum()) >= 16 and pos["teapot"][2] > c[2] + cup.height
+    if scene == "pen_reorienting":
+        # The pen's long axis (body x, from its quaternion) within 32° of vertical, its lower end inside the cup.
+        w0, x, y, z = s["objects"]["pen"]["quat"]
+        axis = np.array([1 - 2 * (y * y + z * z), 2 * (x * y + w0 * z), 2 * (x * z - w0 * y)])
+        end = pos["pen"] - 0.07 * axis * np.sign(axis[2])
+        cup = bs.world.objects["pen_holder"]
+        local = bs.world.object_xmat("pen_holder").T @ (end - pos["pen_holder"])
+        inside = bool(np.all(np.abs(local[:2]) < cup.inner_half)) and 0 < local[2] < cup.height
+        return abs(axis[2]) > np.cos(np.radians(32)) and inside and s["holding"] is None
     raise AssertionError(f"no ground-truth check for {scene}")
 
 
