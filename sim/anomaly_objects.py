@@ -38,12 +38,33 @@ def move_entity(bs: SimBrainstem, name: str, xy: np.ndarray, dyaw: float = 0.0) 
             bs.grasped = None
         spec = w.objects[name]
         z = w.object_pos(name)[2] if w.object_bottom_z(name) < rm.TABLE_Z + 0.005 else rm.TABLE_Z + spec.half_size[2]
+        c0, contents = w.object_pos(name).copy(), _contents(w, name)
         w.set_free_pose(name, np.array([xy[0], xy[1], z]), _yawed(w.object_quat(name), dyaw))
+        # What it holds (the tea in a teapot) goes with it, as when a full vessel is slid across the table.
+        c, s = math.cos(dyaw), math.sin(dyaw)
+        Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        for qadr, vadr, p in contents:
+            w.data.qpos[qadr : qadr + 3] = w.object_pos(name) + Rz @ (p - c0)
+            w.data.qvel[vadr : vadr + 3] = 0.0
+        if contents:
+            w.forward()
     else:  # a fixture: its fixed root body moves in the model (reset puts it back)
         root = w.root_body[name]
         w.model.body_pos[root][:2] = xy
         w.model.body_quat[root] = _yawed(w.model.body_quat[root], dyaw)
         mujoco.mj_forward(w.model, w.data)
+
+
+def _contents(w: World, name: str) -> list[tuple[int, int, np.ndarray]]:
+    """Loose beads (sim.fixtures.Particles) inside a free object's bounding box: (qpos adr, dof adr, position)."""
+    c, R, half = w.object_pos(name), w.object_xmat(name), np.array(w.objects[name].half_size)
+    out = []
+    for bead, qadr in w.loose_qadr.items():
+        body = w.model.body(bead)
+        p = w.data.xpos[body.id].copy()
+        if np.all(np.abs(R.T @ (p - c)) <= half + 0.005):
+            out.append((int(qadr), int(body.dofadr[0]), p))
+    return out
 
 
 def _no(reason: str, obj: str | None = None) -> Injected:

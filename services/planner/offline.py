@@ -311,15 +311,17 @@ def plug_usb(m: re.Match[str], world: World) -> str:
         f'z(pose("{plug}")) < z(expected_pose("{port}")) + 0.02):',
         f'    escalate("{plug} is not seated in {port}")',
     ]
-    return _program(body)
+    placed = f'near(pose("{plug}"), expected_pose("{port}"), 0.04)'  # in the port: moved on purpose
+    return _program(body, [_noisy([plug, port]), _displaced(plug, unless=placed)])
 
 
 def stand_pen(m: re.Match[str], world: World) -> str:
     _need(world.objects, "pen", "pen_holder")
     # Grasped across its middle from above, then turned on end over the holder and lowered into it.
-    # No displacement monitor: the pen leaves its located pose on purpose when it is stood up.
+    # Its displacement monitor stands down once the pen is in the holder (it leaves its located pose on purpose).
     body = ['locate("pen")', 'locate("pen_holder")', 'grasp("pen")', "lift()", 'place_upright("pen", "pen_holder")']
-    return _program(body)
+    placed = 'near(pose("pen"), expected_pose("pen_holder"), 0.06)'  # stood in the holder: moved on purpose
+    return _program(body, [_noisy(["pen", "pen_holder"]), _displaced("pen", unless=placed)])
 
 
 # Words for the tea, the vessel it is in and the one it goes into.
@@ -333,7 +335,7 @@ def pour_tea(m: re.Match[str], world: World) -> str:
     # The teapot stays in the gripper: pour carries it beside the cup, tilts it until the tea has run out over
     # the lip, and levels it again. The tea itself is no object the camera names, so nothing checks it here.
     body = ['locate("teapot")', 'locate("cup")', 'grasp("teapot")', "lift()", 'pour("teapot", "cup")']
-    return _program(body)
+    return _program(body, [_noisy(["teapot", "cup"]), _displaced("teapot")])
 
 
 def _rx(*patterns: str) -> tuple[re.Pattern[str], ...]:

@@ -184,3 +184,20 @@ def test_pour_refuses_a_target_that_is_not_a_container(bs) -> None:
     _run(bs, SCRIPTS["block_stacking"][:5])  # holding the red block
     with pytest.raises(SkillRefused, match="not a container"):
         bs.start_skill("pour", {"object": "red_block", "target": "blue_block"})
+
+
+def test_a_displaced_teapot_carries_its_tea(bs) -> None:
+    bs.reset("tea_pouring", 2)
+    w = bs.world
+    before, pot0 = w.particle_positions("tea"), w.object_pos("teapot").copy()
+    label = bs.inject_now("object_displacement", {"object": "teapot"})
+    assert label["applied"]
+    shift = w.object_pos("teapot") - pot0
+    assert np.linalg.norm(shift[:2]) >= 0.03  # really moved
+    for _ in range(500):  # 1 s: nothing spills, everything settles in the teapot's new place
+        bs.tick()
+    after = w.particle_positions("tea")
+    half = np.array(w.objects["teapot"].half_size[:2])
+    local = (after - w.object_pos("teapot"))[:, :2] @ w.object_xmat("teapot")[:2, :2]
+    assert np.all(np.abs(local) <= half), local
+    assert np.linalg.norm((after - before).mean(0)[:2] - shift[:2]) < 0.01
