@@ -100,8 +100,12 @@ def _noisy(objects: list[str]) -> Monitor:
 
 
 def _nudged(obj: str, unless: str = "") -> Monitor:
-    """Pose deviation: the object turned or shifted by about a centimetre; its located pose is out of date."""
-    cond = _unless(f'not holding("{obj}") and moved("{obj}", {SHIFTED}) and depth_noise() < {NOISY}', unless)
+    """Pose deviation: the object turned or shifted by about a centimetre; its located pose is out of date.
+
+    Not while the gripper is at it: closing fingers centre an object between them, which shifts it as much.
+    """
+    cond = f'not holding("{obj}") and moved("{obj}", {SHIFTED}) and depth_noise() < {NOISY}'
+    cond = _unless(f'{cond} and not arm_over("{obj}", 0.1)', unless)
     return (f"{obj}_nudged", cond, [f'locate("{obj}")', "retry()"])
 
 
