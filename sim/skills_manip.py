@@ -331,8 +331,7 @@ def tilt(bs: SimBrainstem, angle: float) -> SkillGen:
     w = bs.world
     goal, R0 = w.tcp_pos(), w.tcp_mat()
     ax = R0[:, 0] / np.linalg.norm(R0[:, 0])  # about the finger-slide axis, through the tcp
-    K = np.array([[0, -ax[2], ax[1]], [ax[2], 0, -ax[0]], [-ax[1], ax[0], 0]])
-    R = (np.eye(3) + math.sin(angle) * K + (1 - math.cos(angle)) * K @ K) @ R0
+    R = _rotvec(ax * angle) @ R0
     res = bs.ik.solve(w.arm_q(), goal, R)
     if not res.ok:
         raise SkillRefused(f"tilt of {angle:g} rad is out of reach here ({res.pos_error * 1000:.1f} mm IK error)")
@@ -408,43 +407,11 @@ LINK_MIN_Z = 0.065  # the tilted wrist's links (origins; the thickest is 4.5 cm 
 _WRIST_LINKS = ("forearm_link", "wrist_1_link", "wrist_2_link", "wrist_3_link", rm.GRIPPER_BODY)
 
 
-def _about(ax: np.ndarray, angle: float) -> np.ndarray:
-    """Rotation by angle about the unit axis ax (Rodrigues)."""
-    K = np.array([[0, -ax[2], ax[1]], [ax[2], 0, -ax[0]], [-ax[1], ax[0], 0]])
-    return np.eye(3) + math.sin(angle) * K + (1 - math.cos(angle)) * K @ K
-
-
-def _turn(
-    bs: SimBrainstem, p: np.ndarray, R0: np.ndarray, a0: float, a1: float, duration: float
-) -> Generator[None, None, str | None]:
-    """Turn the tool about its finger axis (R0's x) through the fixed tcp p, from a0 to a1 rad (min-jerk),
-    IK every tick; returns None on arrival, else a failure reason."""
-    w = bs.world
-    ax = R0[:, 0]
-    q, t0, dt = w.arm_q(), w.time, bs.control_dt
-    while True:
-        tau = min(max((w.time + dt - t0) / duration, 0.0), 1.0)
-        a = a0 + tau**3 * (10 - 15 * tau + 6 * tau**2) * (a1 - a0)
-        res = bs.ik.solve(q, p, _about(ax, a) @ R0)
-        if not res.ok:
-            bs.hold_arm()
-            return f"the tilt leaves the reachable set at {math.degrees(a):.0f}°"
-        bs.command_arm(res.q + SERVO_LEAD * (res.q - q) / dt)
-        q = res.q
-        yield
-        if w.time >= t0 + duration:
-            err = float(np.linalg.norm(w.tcp_pos() - p))
-            if err < POS_TOL and float(np.max(np.abs(w.arm_qvel()))) < STILL_QVEL:
-                return None
-            if w.time > t0 + duration + SETTLE_TIMEOUT:
-                return f"tilt timed out {err * 1000:.1f} mm from its goal"
-
-
-def _lowest_link(bs: SimBrainstem, q: np.ndarray) -> float:
-    """Height of the lowest wrist-link origin at arm posture q (the IK model's kinematics)."""
+def _lowest_link(bs: SimBrainstem, q: np.ndarray, links: tuple[str, ...] = _WRIST_LINKS) -> float:
+    """Height of the lowest of these links' origins at arm posture q (the IK model's kinematics)."""
     bs.ik.fk(q)
     m, xpos = bs.ik.model, bs.ik.cfg.data.xpos
-    return float(min(xpos[m.body(b).id][2] for b in _WRIST_LINKS))
+    return float(min(xpos[m.body(b).id][2] for b in links))
 
 
 def _pour_plan(bs: SimBrainstem, g: dict, half: tuple, c: dict, angle: float, yaw: float) -> dict | str:
@@ -475,7 +442,7 @@ def _pour_plan(bs: SimBrainstem, g: dict, half: tuple, c: dict, angle: float, ya
             return why
         q0 = q = res.q
         for a in np.linspace(0.0, angle, 9)[1:]:
-            R = _about(R0[:, 0], a) @ R0
+            R = _rotvec(R0[:, 0] * a) @ R0
             res = bs.ik.solve(q, p, R)
             if not res.ok or float(np.max(np.abs(res.q - q))) > 0.6:
                 return why
@@ -523,14 +490,14 @@ def pour(bs: SimBrainstem, object: str, target: str, angle: float) -> SkillGen:
             code, why = yield from linear(bs, p, R0, FAST_SPEED)
             if code != "arrived":
                 return fail(f"lowering {object} to the pour height failed: {why}")
-        why = yield from _turn(bs, p, R0, 0.0, angle, forth)
-        if why:
+        code, why = yield from line_turn(bs, p, _rotvec(R0[:, 0] * angle) @ R0, forth)
+        if code != "arrived":
             return fail(f"tilting {object} over {target} failed: {why}")
         t0 = w.time
         while w.time - t0 < POUR_DWELL:
             yield
-        why = yield from _turn(bs, p, R0, angle, 0.0, back)
-        if why:
+        code, why = yield from line_turn(bs, p, R0, back)
+        if code != "arrived":
             return fail(f"levelling {object} after the pour failed: {why}")
         data = {"object": object, "target": target, "angle": angle, "direction": pl["u"][:2], "tcp": w.tcp_pos()}
         return ok(data)
@@ -625,13 +592,6 @@ def line_turn(
                 return ("failed", f"motion timed out {err * 1000:.1f} mm from its goal")
 
 
-def _links_low(bs: SimBrainstem, q: np.ndarray) -> float:
-    """Height of the lowest wrist-link origin at posture q (the IK model's kinematics)."""
-    bs.ik.fk(q)
-    m, xpos = bs.ik.model, bs.ik.cfg.data.xpos
-    return float(min(xpos[m.body(b).id][2] for b in _UPRIGHT_LINKS))
-
-
 def place_upright(bs: SimBrainstem, object: str, container: str) -> SkillGen:
     g = _held(bs, object)
     w = bs.world
@@ -685,12 +645,12 @@ def place_upright(bs: SimBrainstem, object: str, container: str) -> SkillGen:
                 if path is None:
                     continue
                 res = bs.ik.solve(path[1], low, R)
-                if res.ok and _links_low(bs, res.q) < rm.TABLE_Z + UPRIGHT_LINK_Z:
+                if res.ok and _lowest_link(bs, res.q, _UPRIGHT_LINKS) < rm.TABLE_Z + UPRIGHT_LINK_Z:
                     why = (
                         f"turning {object} upright over {container} from this arm posture would bring the wrist "
                         f"within {UPRIGHT_LINK_Z * 100:.0f} cm of the table; start with the tool pointing down"
                     )
-                if not res.ok or _links_low(bs, res.q) < rm.TABLE_Z + UPRIGHT_LINK_Z:
+                if not res.ok or _lowest_link(bs, res.q, _UPRIGHT_LINKS) < rm.TABLE_Z + UPRIGHT_LINK_Z:
                     continue
                 dist, angle = float(np.linalg.norm(above - rise)), float(np.linalg.norm(turn))
                 t = max(0.2, path[0], 1.875 * dist / FAST_SPEED, 1.875 * angle / UPRIGHT_TURN_SPEED)
