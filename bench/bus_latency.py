@@ -16,8 +16,7 @@ import sys
 import time
 from pathlib import Path
 
-from shared import keys
-from shared.bus import Envelope, ZenohBus
+from shared.bus import Envelope, ZenohBus, keys
 from shared.messages import ObjectPose, RobotState
 
 REPO = Path(__file__).resolve().parent.parent

@@ -17,8 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from shared import keys
-from shared.bus import ZenohBus
+from shared.bus import ZenohBus, keys
 from shared.messages import Heartbeat
 from shared.recording import read_recording, sequence_gaps
 

@@ -8,8 +8,8 @@ from typing import Literal
 from pydantic import Field, ValidationError, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from shared.bus.keys import chunk
 from shared.errors import ConfigError
-from shared.keys import chunk
 
 
 class Settings(BaseSettings):

@@ -4,11 +4,10 @@ from __future__ import annotations
 
 from services.anomaly_expert.core import diagnose
 from services.anomaly_expert.llm import LLMExpert
-from shared import keys
-from shared.bus import Bus
+from shared.bus import Bus, keys
+from shared.bus.service import run
+from shared.llm import OpenAIChat
 from shared.messages import DiagnoseRequest, Diagnosis
-from shared.openai_chat import OpenAIChat
-from shared.service import run
 from shared.settings import Settings
 
 # What a reorganized sequence may call (the brainstem's skills the rules use too).

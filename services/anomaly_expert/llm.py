@@ -14,8 +14,8 @@ from pydantic import ValidationError
 
 from services.anomaly_expert.core import diagnose
 from shared.errors import VLMError
+from shared.llm import OpenAIChat
 from shared.messages import DiagnoseRequest, Diagnosis
-from shared.openai_chat import OpenAIChat
 
 SYSTEM = """You are the local anomaly expert of a robot arm. A step of its program failed.
 Decide whether re-ordering or repeating skill calls can recover ("reorganize", with the steps to run in

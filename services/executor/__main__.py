@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from services.executor.core import Executor, ExecutorConfig
 from shared.bus import Bus
-from shared.service import run
+from shared.bus.service import run
 from shared.settings import Settings
 
 

@@ -8,8 +8,7 @@ import time
 import uuid
 from typing import Any
 
-from shared import keys
-from shared.bus import Bus, Envelope
+from shared.bus import Bus, Envelope, keys
 from shared.messages import SkillCancel, SkillGoal, SkillResult
 
 CANCEL_WAIT_S = 2.0  # how long a preempted skill may take to report that it stopped

@@ -10,10 +10,9 @@ from typing import Any
 
 from services.executor.actions import SkillClient
 from services.executor.het_runner import Anomaly, HetRunner
-from shared import keys
-from shared.bus import Bus, Envelope
+from services.executor.world import scene_view
+from shared.bus import Bus, Envelope, keys
 from shared.errors import BusError
-from shared.het import HetEditError, HetProgram, SkillNode, fresh_ids, replace_node
 from shared.messages import (
     AnomalyLabel,
     DiagnoseRequest,
@@ -32,7 +31,7 @@ from shared.messages import (
     TaskResult,
     TaskStatus,
 )
-from shared.predicates import SceneView
+from shared.program import HetEditError, HetProgram, SceneView, SkillNode, fresh_ids, replace_node
 
 log = logging.getLogger("fb.executor")
 
@@ -344,7 +343,7 @@ class Executor:
                 name=name, position=run.expected[name], pixels=run.located_pixels.get(name, 0)
             )
         scene = scene.model_copy(update={"objects": list(positions.values())})
-        return SceneView.from_messages(scene, self.state, expected=run.expected, located_scene=run.located_scene)
+        return scene_view(scene, self.state, expected=run.expected, located_scene=run.located_scene)
 
     def _anomaly_record(self, anomaly: Anomaly) -> dict[str, Any]:
         return {

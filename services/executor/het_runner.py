@@ -1,7 +1,7 @@
 """HELLO's state machine: a pre-order traversal of the HET with jumps, bounded loops, composite frames, and the
 program's monitors running concurrently (MAH tier 1). What the tree cannot handle is returned as an Anomaly.
 
-The traversal contract is the one documented in shared/het.py. This module imports nothing from Zenoh: skills,
+The traversal contract is the one documented in shared/program/tree.py. This module imports nothing from Zenoh: skills,
 the world view and events come in as callables, so the runner is tested in milliseconds.
 """
 
@@ -14,20 +14,23 @@ from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from shared.het import (
+from shared.messages import SkillResult
+from shared.program import (
     CallNode,
     EscalateNode,
+    EvaluationError,
     ExitNode,
     HetProgram,
     IfNode,
     JumpNode,
     LabelNode,
     Node,
+    ParamRef,
     RetryNode,
+    SceneView,
     SkillNode,
+    condition,
 )
-from shared.messages import SkillResult
-from shared.predicates import EvaluationError, ParamRef, SceneView, condition
 
 AnomalyKind = Literal[
     "skill_failed",

@@ -11,10 +11,9 @@ import uvicorn
 
 from services.gateway.app import create_app
 from services.gateway.deps import GatewayState
-from shared import keys
-from shared.bus import Bus, Envelope
+from shared.bus import Bus, Envelope, keys
+from shared.bus.service import run
 from shared.messages import ProgramMessage, RobotInfo, TaskEvent, TaskResult
-from shared.service import run
 from shared.settings import Settings
 
 log = logging.getLogger("fb.gateway")

@@ -5,10 +5,9 @@ from __future__ import annotations
 import logging
 
 from services.memory.core import TaskMemory
-from shared import keys
-from shared.bus import Bus, Envelope
+from shared.bus import Bus, Envelope, keys
+from shared.bus.service import run
 from shared.messages import ContextRequest, MemoryContext, TaskResult
-from shared.service import run
 from shared.settings import Settings
 
 log = logging.getLogger("fb.memory")

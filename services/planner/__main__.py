@@ -7,10 +7,9 @@ import logging
 
 from services.planner.backends import make_backend
 from services.planner.core import Planner
-from shared import keys
-from shared.bus import Bus, Envelope
+from shared.bus import Bus, Envelope, keys
+from shared.bus.service import run
 from shared.messages import PlanRequest, ProgramMessage
-from shared.service import run
 from shared.settings import Settings
 
 log = logging.getLogger("fb.planner")

@@ -10,8 +10,8 @@ from typing import Any, Protocol
 
 from services.planner import offline
 from shared.errors import ConfigError, VLMError
+from shared.llm import OpenAIChat, VLMAnswer
 from shared.messages import Observation, VLMRequest, VLMResponse
-from shared.openai_chat import OpenAIChat, VLMAnswer
 from shared.program import PROGRAM_SCHEMA
 from shared.recording import read_recording
 from shared.settings import Settings

@@ -7,10 +7,8 @@ import time
 
 from services.planner.backends import PlanContext, VLMBackend
 from services.planner.prompt import Replan, build_messages, without_image
-from shared import keys
-from shared.bus import Bus
+from shared.bus import Bus, keys
 from shared.errors import BusError, ProgramParseError, VLMError
-from shared.het_parser import parse_het
 from shared.messages import (
     ContextRequest,
     MemoryContext,
@@ -22,7 +20,7 @@ from shared.messages import (
     VLMRequest,
     VLMResponse,
 )
-from shared.program import extract_program_text
+from shared.program import extract_program_text, parse_het
 
 log = logging.getLogger("fb.planner")
 

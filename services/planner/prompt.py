@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from shared.messages import MemoryContext, Observation, SkillSpec
-from shared.predicates import predicate_signatures
+from shared.program import predicate_signatures
 
 SYSTEM = """You are the planning cortex of a robot arm with a parallel gripper above a table, seen by an overhead
 RGB-D camera. Write, in one answer, the whole program for the instruction: the execution tree and the monitors

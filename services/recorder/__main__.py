@@ -8,9 +8,8 @@ import logging
 import time
 
 from services.recorder.core import McapRecorder, new_recording_path
-from shared import keys
-from shared.bus import Bus, Envelope
-from shared.service import run
+from shared.bus import Bus, Envelope, keys
+from shared.bus.service import run
 from shared.settings import Settings
 
 log = logging.getLogger("fb.recorder")

@@ -7,7 +7,7 @@ import time
 from pathlib import Path
 
 from shared.bus import Bus
-from shared.bus_memory import key_matches
+from shared.bus.keys import key_matches
 from shared.recording import Recorded, read_recording
 
 

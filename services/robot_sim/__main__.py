@@ -14,8 +14,8 @@ import numpy as np
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; must be set before mujoco is imported
 
 from services.robot_sim import convert
-from shared import keys
-from shared.bus import Bus, Envelope
+from shared.bus import Bus, Envelope, keys
+from shared.bus.service import run
 from shared.errors import Refused
 from shared.messages import (
     AnomalyLabel,
@@ -32,7 +32,6 @@ from shared.messages import (
     SkillGoal,
     SkillResult,
 )
-from shared.service import run
 from shared.settings import Settings
 from sim import InjectionRefused, SimBrainstem, SkillOutcome, SkillRefused, UnknownScene
 from sim.anomalies import anomaly_names

@@ -9,9 +9,9 @@ import threading
 
 import zenoh
 
-from shared.bus import zenoh_config
+from shared.bus.service import setup_logging
+from shared.bus.zenoh_bus import zenoh_config
 from shared.errors import FrankenBotError
-from shared.service import setup_logging
 from shared.settings import load_settings
 
 log = logging.getLogger("fb.router")

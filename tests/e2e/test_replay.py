@@ -10,8 +10,7 @@ import httpx
 import pytest
 
 from services.recorder.replay import replay
-from shared import keys
-from shared.bus import Envelope, ZenohBus
+from shared.bus import Envelope, ZenohBus, keys
 from shared.messages import TaskEvent, TaskResult
 from shared.recording import read_recording
 from tests.e2e.cluster import Cluster

@@ -14,10 +14,8 @@ from services.executor.core import MIN_VISIBLE_FRACTION
 from services.executor.het_runner import HetRunner, RunEnd
 from services.planner.offline import program_for
 from services.robot_sim.convert import skill_spec
-from shared.het_parser import parse_het
 from shared.messages import SkillResult
-from shared.predicates import SceneView
-from shared.program import extract_program_text
+from shared.program import SceneView, extract_program_text, parse_het
 from sim import SimBrainstem
 
 MAX_TICKS_PER_SKILL = 10_000

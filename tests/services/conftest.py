@@ -6,7 +6,7 @@ from collections.abc import AsyncIterator
 
 import pytest
 
-from shared.bus_memory import MemoryHub
+from shared.bus import MemoryHub
 from tests.services.util import Probe
 
 

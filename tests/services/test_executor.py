@@ -11,10 +11,7 @@ import pytest
 
 from services.anomaly_expert.core import diagnose
 from services.executor.core import MAX_PENDING_PROGRAMS, Executor, ExecutorConfig
-from shared import keys
-from shared.bus import Envelope
-from shared.bus_memory import MemoryBus, MemoryHub
-from shared.het_parser import parse_het
+from shared.bus import Envelope, MemoryBus, MemoryHub, keys
 from shared.messages import (
     DiagnoseRequest,
     Diagnosis,
@@ -31,6 +28,7 @@ from shared.messages import (
     TaskRequest,
     TaskResult,
 )
+from shared.program import parse_het
 from tests.services.util import OBJECTS, ROBOT, SKILLS, Probe, eventually
 
 PICK = 'def main():\n    locate("red_block")\n    move_above("red_block")\n    grasp("red_block")\n    lift()\n'

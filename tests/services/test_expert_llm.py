@@ -11,8 +11,8 @@ from typing import Any
 import pytest
 
 from services.anomaly_expert.llm import LLMExpert, parse_diagnosis
+from shared.llm import OpenAIChat
 from shared.messages import DiagnoseRequest
-from shared.openai_chat import OpenAIChat
 
 REQ = DiagnoseRequest(task_id="t", skill="grasp", params={"object": "red_block"}, reason="nothing grasped")
 GOOD = {

@@ -14,11 +14,9 @@ import pytest
 from services.gateway.app import create_app
 from services.gateway.deps import GatewayState
 from services.gateway.routes.health import SERVICES
-from shared import keys
-from shared.bus import Envelope
-from shared.bus_memory import MemoryBus, MemoryHub
-from shared.het_parser import parse_het
+from shared.bus import Envelope, MemoryBus, MemoryHub, keys
 from shared.messages import ProgramMessage, RobotInfo, TaskEvent, TaskRequest, TaskResult
+from shared.program import parse_het
 from shared.settings import Settings
 from tests.services.util import OBJECTS, ROBOT, SKILLS, Probe, eventually
 

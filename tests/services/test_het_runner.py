@@ -16,10 +16,17 @@ from typing import Any
 import pytest
 
 from services.executor.het_runner import Anomaly, Detection, HetRunner, RunEnd
-from shared.het import DEFAULT_JUMP_BOUND, DEFAULT_WHILE_BOUND, HetProgram, IfNode, SkillNode, replace_node
-from shared.het_parser import parse_het
 from shared.messages import SkillParam, SkillResult, SkillSpec
-from shared.predicates import SceneView
+from shared.program import (
+    DEFAULT_JUMP_BOUND,
+    DEFAULT_WHILE_BOUND,
+    HetProgram,
+    IfNode,
+    SceneView,
+    SkillNode,
+    parse_het,
+    replace_node,
+)
 
 pytestmark = pytest.mark.timeout(10)
 

@@ -6,10 +6,8 @@ import pytest
 
 from services.planner.offline import RULES, program_for
 from shared.errors import PlannerRefused
-from shared.het import SkillNode
-from shared.het_parser import parse_het
 from shared.messages import SkillParam, SkillSpec
-from shared.program import extract_program_text
+from shared.program import SkillNode, extract_program_text, parse_het
 
 OBJ = SkillParam(name="object", type="object")
 SKILLS = [

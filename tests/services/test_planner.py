@@ -27,12 +27,8 @@ from services.planner.backends import (
 from services.planner.core import Planner
 from services.planner.prompt import build_messages, without_image
 from services.recorder.core import McapRecorder
-from shared import keys
-from shared.bus import Envelope, Meta
-from shared.bus_memory import MemoryBus, MemoryHub
+from shared.bus import Envelope, MemoryBus, MemoryHub, Meta, keys
 from shared.errors import ConfigError, PlannerRefused, VLMError
-from shared.het import HetProgram, SkillNode
-from shared.het_parser import parse_het
 from shared.messages import (
     ContextRequest,
     MemoryContext,
@@ -44,7 +40,7 @@ from shared.messages import (
     VLMRequest,
     VLMResponse,
 )
-from shared.program import PROGRAM_SCHEMA, extract_program_text
+from shared.program import PROGRAM_SCHEMA, HetProgram, SkillNode, extract_program_text, parse_het
 from shared.settings import Settings, load_settings
 from tests.services.util import OBJECTS, ROBOT, SKILLS, Probe, eventually
 

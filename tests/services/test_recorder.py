@@ -13,9 +13,7 @@ from mcap.reader import make_reader
 
 from services.recorder.core import McapRecorder
 from services.recorder.replay import replay, select
-from shared import keys
-from shared.bus import Envelope, Meta
-from shared.bus_memory import MemoryBus, MemoryHub
+from shared.bus import Envelope, MemoryBus, MemoryHub, Meta, keys
 from shared.messages import Heartbeat, Message, TaskEvent, TaskRequest, message_type
 from shared.recording import read_recording, sequence_gaps, summarize
 from tests.services.util import Probe

@@ -7,8 +7,7 @@ import time
 from collections.abc import Callable
 from typing import TypeVar
 
-from shared.bus import Envelope
-from shared.bus_memory import MemoryBus, MemoryHub
+from shared.bus import Envelope, MemoryBus, MemoryHub
 from shared.messages import Message, SkillParam, SkillSpec
 
 M = TypeVar("M", bound=Message)

@@ -15,9 +15,7 @@ from dataclasses import dataclass
 
 import pytest
 
-from shared import keys
-from shared.bus import Bus, Envelope, Meta, ZenohBus
-from shared.bus_memory import MemoryBus, MemoryHub
+from shared.bus import Bus, Envelope, MemoryBus, MemoryHub, Meta, ZenohBus, keys
 from shared.errors import BusTimeout, ConfigError, RemoteError
 from shared.messages import (
     LogEntry,

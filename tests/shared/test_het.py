@@ -13,8 +13,14 @@ from typing import Any
 import pytest
 
 from shared.errors import FrankenBotError, ProgramParseError
-from shared.het import (
+from shared.messages import SkillParam, SkillSpec
+from shared.program import (
+    DEFAULT_JUMP_BOUND,
+    DEFAULT_WHILE_BOUND,
+    BoolOp,
     CallNode,
+    Compare,
+    Const,
     EscalateNode,
     ExitNode,
     HetEditError,
@@ -23,6 +29,9 @@ from shared.het import (
     JumpNode,
     LabelNode,
     LoopBound,
+    Not,
+    ParamRef,
+    Pred,
     RetryNode,
     SkillNode,
     default_description,
@@ -31,22 +40,12 @@ from shared.het import (
     insert_after,
     insert_before,
     links,
+    parse_het,
     replace_node,
     to_text,
     validate,
 )
-from shared.het_parser import (
-    DEFAULT_EVERY,
-    DEFAULT_JUMP_BOUND,
-    DEFAULT_WHILE_BOUND,
-    MAX_BLOCK_DEPTH,
-    MAX_MONITORS,
-    MAX_PROGRAM_CHARS,
-    MAX_STATEMENTS,
-    parse_het,
-)
-from shared.messages import SkillParam, SkillSpec
-from shared.predicates import BoolOp, Compare, Const, Not, ParamRef, Pred
+from shared.program.parser.limits import DEFAULT_EVERY, MAX_BLOCK_DEPTH, MAX_MONITORS, MAX_PROGRAM_CHARS, MAX_STATEMENTS
 
 _OBJ = SkillParam(name="object", type="object")
 SKILLS = [
@@ -173,7 +172,6 @@ def test_the_sketch_text_is_deterministic_and_reads_back() -> None:
     )
     again = parse_het(to_text(p), skills, OBJECTS)
     assert to_text(again) == to_text(p)
-    assert p.to_text() == to_text(p)
 
 
 # ------------------------------------------------------------------ sequences, descriptions, positions

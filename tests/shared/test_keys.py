@@ -1,4 +1,4 @@
-"""Every key function in shared.keys yields a valid Zenoh key expression; ids that would break a key are refused."""
+"""Every key function in shared.bus.keys yields a valid Zenoh key expression; ids that would break a key are refused."""
 
 from __future__ import annotations
 
@@ -8,10 +8,10 @@ from collections.abc import Callable
 import pytest
 import zenoh
 
-from shared import keys
+from shared.bus import keys
 
 # Functions that read a key instead of building one (their parameter is named `key`).
-PARSERS = {"service_name_from_token", "task_id_of", "is_log_key"}
+PARSERS = {"service_name_from_token", "task_id_of", "is_log_key", "key_matches"}
 SAMPLE_CHUNK = "ur5e-1.a_B"
 SAMPLE_KEY = "fb/robot/ur5e-1/observe"
 BAD_CHUNKS = ["a/b", "*", "**", "", "$", "a$b", "a b", " ", "a\n", "a?b", "a#b", "é", "a*"]

@@ -9,9 +9,8 @@ import pytest
 from pydantic import BaseModel, ValidationError
 
 from shared import messages
-from shared.het import HetProgram
-from shared.het_parser import parse_het
 from shared.messages import FoxgloveTime, Message, SkillParam, SkillSpec, message_type, message_types
+from shared.program import HetProgram, parse_het
 
 # Values for fields whose validators the generic sample would not satisfy.
 OVERRIDES: dict[str, dict[str, Any]] = {"InjectSpec": {"at_s": None}}  # one trigger, not both

@@ -7,10 +7,8 @@ import math
 
 import pytest
 
-from shared.het import IfNode
-from shared.het_parser import parse_het
-from shared.messages import PerceivedObject, RobotState, SceneMetadata, SkillParam, SkillSpec
-from shared.predicates import (
+from shared.messages import SkillParam, SkillSpec
+from shared.program import (
     PREDICATES,
     Arith,
     BoolOp,
@@ -18,6 +16,7 @@ from shared.predicates import (
     Const,
     EvaluationError,
     Expr,
+    IfNode,
     Neg,
     Not,
     ParamRef,
@@ -26,6 +25,7 @@ from shared.predicates import (
     condition,
     evaluate,
     expr_text,
+    parse_het,
     predicate_signatures,
 )
 
@@ -194,21 +194,6 @@ def test_arithmetic_overflow_is_unknown() -> None:
     big = Arith(op="*", left=Const(value=1e300), right=Const(value=1e300))
     assert evaluate(big, WORLD) is None
     assert evaluate(Neg(operand=Const(value=2)), WORLD) == -2.0
-
-
-def test_a_scene_view_from_bus_messages() -> None:
-    scene = SceneMetadata(
-        robot="r1",
-        sim_time=1.0,
-        scene="stack",
-        objects=[PerceivedObject(name="red_block", position=(0.5, 0.1, 0.02), pixels=120)],
-    )
-    state = RobotState(robot="r1", sim_time=1.0, joints=[0.0] * 6, gripper=0.09, tcp=(0.4, 0.0, 0.3), holding=None)
-    view = SceneView.from_messages(scene, state, expected={"red_block": (0.5, 0.1, 0.02)})
-    assert view.positions == {"red_block": (0.5, 0.1, 0.02)}
-    assert (view.holding, view.gripper) == (None, 0.09)
-    assert evaluate(cond('visible("red_block") and not moved("red_block") and gripper_open()'), view) is True
-    assert SceneView.from_messages(scene).gripper is None
 
 
 # ------------------------------------------------------------------ text and signatures

@@ -7,10 +7,8 @@ import json
 import pytest
 
 from shared.errors import ProgramParseError
-from shared.het import SkillNode
-from shared.het_parser import parse_het
 from shared.messages import SkillSpec
-from shared.program import count_lines_of_code, extract_program_text
+from shared.program import SkillNode, count_lines_of_code, extract_program_text, parse_het
 
 SKILLS = [SkillSpec(name="release", description="open and let go"), SkillSpec(name="lift", description="up")]
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from services.gateway.deps import State
-from shared import keys
+from shared.bus import keys
 
 SERVICES = ("gateway", "planner", "executor", "anomaly-expert", "memory", "robot-sim", "recorder")
 

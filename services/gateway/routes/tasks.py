@@ -13,7 +13,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from services.gateway.book import TaskRecord
 from services.gateway.deps import State
-from shared import keys
+from shared.bus import keys
 from shared.messages import TERMINAL_STATUSES, InjectSpec, SceneSpec, TaskEvent, TaskRequest
 
 MAX_BODY_BYTES = 64 * 1024

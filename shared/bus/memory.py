@@ -8,23 +8,8 @@ from __future__ import annotations
 import asyncio
 from collections.abc import Awaitable, Callable
 
-from shared.bus import Bus, Envelope, Meta, Subscription
-
-
-def key_matches(key_expr: str, key: str) -> bool:
-    """Zenoh-style matching: '*' is one chunk, '**' any number of chunks (including none)."""
-    pattern, parts = key_expr.split("/"), key.split("/")
-
-    def match(i: int, j: int) -> bool:
-        if i == len(pattern):
-            return j == len(parts)
-        if pattern[i] == "**":
-            return any(match(i + 1, k) for k in range(j, len(parts) + 1))
-        if j == len(parts):
-            return False
-        return (pattern[i] == "*" or pattern[i] == parts[j]) and match(i + 1, j + 1)
-
-    return match(0, 0)
+from shared.bus.base import Bus, Envelope, Meta, Subscription
+from shared.bus.keys import key_matches
 
 
 class MemoryHub:

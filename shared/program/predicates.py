@@ -20,87 +20,17 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Annotated, Literal
+from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
-
-if TYPE_CHECKING:
-    from shared.messages import RobotState, SceneMetadata
+from shared.program.expr import Arith, BoolOp, Compare, Const, Expr, Literal_, Neg, Not, ParamRef, Pred
 
 Vec3 = tuple[float, float, float]
-Literal_ = str | int | float | bool
 Value = bool | float | str | Vec3 | None
 
 ArgKind = Literal["object", "number", "pose", "text"]
 ValueKind = Literal["bool", "number", "pose", "text"]
 
 DEFAULT_EXTENT = 0.05  # half-size (m) assumed for an object whose extents the scene does not give
-
-
-# ---------------------------------------------------------------- the expression tree
-class _Expr(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-
-class Const(_Expr):
-    kind: Literal["const"] = "const"
-    value: bool | int | float | str
-
-
-class ParamRef(_Expr):
-    """A parameter of the enclosing composite; bound when the composite is called."""
-
-    kind: Literal["param"] = "param"
-    name: str
-
-
-class Pred(_Expr):
-    """A call of an allowlisted predicate; `args` holds every argument of its signature (defaults filled in)."""
-
-    kind: Literal["pred"] = "pred"
-    name: str
-    args: list[Expr] = Field(default_factory=list)
-
-
-class Not(_Expr):
-    kind: Literal["not"] = "not"
-    operand: Expr
-
-
-class BoolOp(_Expr):
-    kind: Literal["boolop"] = "boolop"
-    op: Literal["and", "or"]
-    values: list[Expr]
-
-
-CompareOp = Literal["<", "<=", ">", ">=", "==", "!="]
-
-
-class Compare(_Expr):
-    """`left ops[0] comparators[0] ops[1] comparators[1] ...`, Python's chained comparison."""
-
-    kind: Literal["compare"] = "compare"
-    left: Expr
-    ops: list[CompareOp]
-    comparators: list[Expr]
-
-
-class Arith(_Expr):
-    kind: Literal["arith"] = "arith"
-    op: Literal["+", "-", "*", "/"]
-    left: Expr
-    right: Expr
-
-
-class Neg(_Expr):
-    kind: Literal["neg"] = "neg"
-    operand: Expr
-
-
-Expr = Annotated[Const | ParamRef | Pred | Not | BoolOp | Compare | Arith | Neg, Field(discriminator="kind")]
-
-for _cls in (Pred, Not, BoolOp, Compare, Arith, Neg):
-    _cls.model_rebuild()
 
 
 # ---------------------------------------------------------------- what the executor knows of the world
@@ -126,27 +56,6 @@ class SceneView:
     located_scene: Mapping[str, Mapping[str, Vec3]] = field(default_factory=dict)
     depth_noise: float | None = None
     tcp: Vec3 | None = None
-
-    @classmethod
-    def from_messages(
-        cls,
-        scene: SceneMetadata,
-        state: RobotState | None = None,
-        expected: Mapping[str, Vec3] | None = None,
-        extents: Mapping[str, Vec3] | None = None,
-        located_scene: Mapping[str, Mapping[str, Vec3]] | None = None,
-    ) -> SceneView:
-        """Positions from perception (`SceneMetadata`), held object and gripper opening from `RobotState`."""
-        return cls(
-            positions={o.name: tuple(o.position) for o in scene.objects},  # type: ignore[misc]
-            holding=state.holding if state is not None else None,
-            gripper=state.gripper if state is not None else None,
-            expected=dict(expected or {}),
-            extents=dict(extents or {}),
-            located_scene=dict(located_scene or {}),
-            depth_noise=scene.depth_noise,
-            tcp=tuple(state.tcp) if state is not None else None,  # type: ignore[arg-type]
-        )
 
 
 # ---------------------------------------------------------------- the allowlist
@@ -498,56 +407,3 @@ def evaluate(expr: Expr, world: SceneView, bindings: Mapping[str, Literal_] | No
 def condition(expr: Expr, world: SceneView, bindings: Mapping[str, Literal_] | None = None) -> bool:
     """An if/while/monitor condition: true only when the expression is True (unknown counts as false)."""
     return evaluate(expr, world, bindings) is True
-
-
-# ---------------------------------------------------------------- text
-_PREC = {"or": 1, "and": 2, "not": 3, "compare": 4, "+": 5, "-": 5, "*": 6, "/": 6, "neg": 7, "atom": 8}
-
-
-def _lit(v: Literal_) -> str:
-    return repr(v)
-
-
-def expr_text(expr: Expr) -> str:
-    """Deterministic source text of an expression, parseable back into the same expression."""
-    return _text(expr)[0]
-
-
-def _text(e: Expr) -> tuple[str, int]:
-    if isinstance(e, Const):
-        return _lit(e.value), _PREC["atom"]
-    if isinstance(e, ParamRef):
-        return e.name, _PREC["atom"]
-    if isinstance(e, Pred):
-        args = list(e.args)
-        spec = PREDICATES.get(e.name)
-        if spec is not None and len(args) == len(spec.args):
-            # trailing arguments equal to their defaults are left out: holding(), near(a, b)
-            while args and isinstance(args[-1], Const) and not spec.args[len(args) - 1].required:
-                d, v = spec.args[len(args) - 1].default, args[-1].value
-                if isinstance(v, bool) or v != d or type(v) is not type(d):
-                    break
-                args.pop()
-        return f"{e.name}({', '.join(_text(a)[0] for a in args)})", _PREC["atom"]
-    if isinstance(e, Not):
-        return "not " + _wrap(e.operand, _PREC["not"]), _PREC["not"]
-    if isinstance(e, BoolOp):
-        p = _PREC[e.op]
-        return f" {e.op} ".join(_wrap(v, p + 1) for v in e.values), p
-    if isinstance(e, Compare):
-        p = _PREC["compare"]
-        parts = [_wrap(e.left, p + 1)]
-        for op, c in zip(e.ops, e.comparators, strict=True):
-            parts += [op, _wrap(c, p + 1)]
-        return " ".join(parts), p
-    if isinstance(e, Arith):
-        p = _PREC[e.op]
-        return f"{_wrap(e.left, p)} {e.op} {_wrap(e.right, p + 1)}", p
-    if isinstance(e, Neg):
-        return "-" + _wrap(e.operand, _PREC["neg"]), _PREC["neg"]
-    raise EvaluationError(f"not an expression: {type(e).__name__}")
-
-
-def _wrap(e: Expr, min_prec: int) -> str:
-    s, p = _text(e)
-    return s if p >= min_prec else f"({s})"

@@ -11,8 +11,9 @@ import time
 from collections.abc import Awaitable, Callable
 from typing import Protocol
 
-from shared import keys
-from shared.bus import Bus, ZenohBus
+from shared.bus import keys
+from shared.bus.base import Bus
+from shared.bus.zenoh_bus import ZenohBus
 from shared.errors import FrankenBotError
 from shared.messages import Heartbeat
 from shared.settings import Settings, load_settings

@@ -185,3 +185,19 @@ def task_id_of(key: str) -> str:
     if len(parts) < 3 or parts[0] != ROOT or parts[1] not in ("task", "vlm"):
         raise ValueError(f"{key!r} is not a task key")
     return parts[2]
+
+
+def key_matches(key_expr: str, key: str) -> bool:
+    """Zenoh-style matching: '*' is one chunk, '**' any number of chunks (including none)."""
+    pattern, parts = key_expr.split("/"), key.split("/")
+
+    def match(i: int, j: int) -> bool:
+        if i == len(pattern):
+            return j == len(parts)
+        if pattern[i] == "**":
+            return any(match(i + 1, k) for k in range(j, len(parts) + 1))
+        if j == len(parts):
+            return False
+        return (pattern[i] == "*" or pattern[i] == parts[j]) and match(i + 1, j + 1)
+
+    return match(0, 0)

@@ -2,7 +2,7 @@
 
 An answer is either structured output, a JSON object whose "program" field holds the program (see
 PROGRAM_SCHEMA), or free text with the program in a fenced code block. The language itself (parsed with
-`ast` into a typed tree, never executed) is shared/het_parser.py.
+`ast` into a typed tree, never executed) is shared/program/parser.
 """
 
 from __future__ import annotations

@@ -1,0 +1,15 @@
+"""The bus FrankenBot services speak, over Eclipse Zenoh.
+
+- `base`: the asyncio interface (`Bus`), a received sample (`Envelope`) and its attachment (`Meta`);
+- `zenoh_bus`: the Zenoh implementation (client sessions connected to the router);
+- `memory`: its in-memory twin for fast unit tests (several buses share one `MemoryHub`);
+- `keys`: every key expression, built by functions, and Zenoh-style key matching;
+- `service`: the shell every service process runs in (settings, session, liveliness, heartbeat, signals).
+"""
+
+from shared.bus import keys
+from shared.bus.base import Bus, BusStats, Envelope, Meta, Subscription
+from shared.bus.memory import MemoryBus, MemoryHub
+from shared.bus.zenoh_bus import ZenohBus
+
+__all__ = ["Bus", "BusStats", "Envelope", "MemoryBus", "MemoryHub", "Meta", "Subscription", "ZenohBus", "keys"]

@@ -1,0 +1,141 @@
+"""The bus over Zenoh: client sessions connected to the router, with callbacks handed to the asyncio loop.
+
+Callbacks here only copy the sample's bytes and hand them to the event loop (`Subscription.feed_threadsafe`);
+they never block and never call Zenoh. Sessions are opened after start-up, never at import time.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import time
+from collections.abc import Awaitable, Callable
+from typing import Any
+
+import zenoh
+
+from shared.bus.base import Bus, Envelope, Meta, Subscription
+from shared.errors import BusError
+
+log = logging.getLogger("fb.bus")
+
+
+def zenoh_config(mode: str, endpoints: list[str]) -> Any:
+    """A Zenoh config: routers listen on `endpoints`, clients connect to them; multicast scouting off."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5("listen/endpoints" if mode == "router" else "connect/endpoints", json.dumps(endpoints))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    return conf
+
+
+async def open_zenoh(mode: str, endpoints: list[str], timeout_s: float) -> Any:
+    """Open a Zenoh session, retrying while the router is not up yet."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            return await asyncio.to_thread(zenoh.open, zenoh_config(mode, endpoints))
+        except zenoh.ZError as exc:
+            if time.monotonic() > deadline:
+                raise BusError(f"cannot reach the Zenoh router at {', '.join(endpoints)}: {exc}") from None
+            await asyncio.sleep(0.2)
+
+
+class ZenohBus(Bus):
+    """The bus over a Zenoh session (client mode, connected to the router)."""
+
+    def __init__(self, session: Any, service: str, instance: str | None = None) -> None:
+        super().__init__(service, instance)
+        self._session = session
+        self._loop = asyncio.get_running_loop()
+        self._publishers: dict[str, Any] = {}
+        self._entities: list[Any] = []
+        self._tasks: set[asyncio.Task[None]] = set()
+
+    @classmethod
+    async def connect(
+        cls, service: str, endpoints: list[str], timeout_s: float = 20.0, instance: str | None = None
+    ) -> ZenohBus:
+        session = await open_zenoh("client", endpoints, timeout_s)
+        return cls(session, service, instance)
+
+    def _put(self, key: str, payload: bytes, meta: Meta) -> None:
+        pub = self._publishers.get(key)
+        if pub is None:
+            # BLOCK: what the recorder must keep is never dropped under congestion.
+            pub = self._session.declare_publisher(
+                key,
+                encoding=zenoh.Encoding.APPLICATION_JSON,
+                congestion_control=zenoh.CongestionControl.BLOCK,
+            )
+            self._publishers[key] = pub
+        pub.put(payload, attachment=meta.to_bytes())
+
+    def _declare_subscriber(self, sub: Subscription) -> None:
+        def on_sample(sample: Any) -> None:
+            att = sample.attachment
+            env = Envelope(
+                key=str(sample.key_expr),
+                payload=sample.payload.to_bytes(),
+                meta=Meta.from_bytes(att.to_bytes() if att is not None else None),
+            )
+            sub.feed_threadsafe(env)
+
+        sub.native = self._session.declare_subscriber(sub.key_expr, on_sample)
+        self._entities.append(sub.native)
+
+    async def _get(self, key: str, payload: bytes, meta: Meta, timeout: float) -> tuple[bytes, bytes | None] | None:
+        def blocking_get() -> tuple[bytes, bytes | None] | None:
+            for reply in self._session.get(key, payload=payload, attachment=meta.to_bytes(), timeout=timeout):
+                if reply.ok is not None:
+                    att = reply.ok.attachment
+                    return reply.ok.payload.to_bytes(), att.to_bytes() if att is not None else None
+                # Our queryables answer errors as ErrorReply samples; an error reply is Zenoh's own, e.g.
+                # "Timeout" when the queryable did not answer in time: that is a BusTimeout, not a bad reply.
+                log.debug("error reply from %s: %r", key, reply.err.payload.to_bytes()[:200])
+            return None
+
+        return await asyncio.to_thread(blocking_get)
+
+    def _declare_queryable(self, key: str, answer: Callable[[bytes], Awaitable[tuple[bytes, Meta]]]) -> None:
+        loop = self._loop
+
+        async def respond(query: Any, payload: bytes) -> None:
+            try:
+                body, meta = await answer(payload)
+                query.reply(key, body, attachment=meta.to_bytes())
+            finally:
+                query.drop()  # finalizes the query: the asker stops waiting
+
+        def spawn(query: Any, payload: bytes) -> None:
+            task = loop.create_task(respond(query, payload))
+            self._tasks.add(task)
+            task.add_done_callback(self._tasks.discard)
+
+        def on_query(query: Any) -> None:
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            loop.call_soon_threadsafe(spawn, query, payload)
+
+        self._entities.append(self._session.declare_queryable(key, on_query))
+
+    def declare_token(self, key: str) -> None:
+        self._entities.append(self._session.liveliness().declare_token(key))
+
+    async def alive(self, key_expr: str, timeout: float = 1.0) -> list[str]:
+        def blocking() -> list[str]:
+            return [str(r.ok.key_expr) for r in self._session.liveliness().get(key_expr, timeout=timeout) if r.ok]
+
+        return await asyncio.to_thread(blocking)
+
+    def _close(self) -> None:
+        for entity in reversed(self._entities):
+            with contextlib.suppress(Exception):  # already undeclared by a closing session
+                entity.undeclare()
+        self._entities.clear()
+        for pub in self._publishers.values():
+            with contextlib.suppress(Exception):
+                pub.undeclare()
+        self._publishers.clear()
+        self._session.close()

@@ -1,0 +1,64 @@
+"""What the cortex (planner) is asked and answers: plan requests, programs, and each VLM call."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pydantic import Field
+
+from shared.messages.base import Message
+from shared.messages.brainstem import SkillSpec
+from shared.program.tree import HetProgram
+
+
+class PlanRequest(Message):
+    SCHEMA = "fb.PlanRequest"
+    task_id: str
+    robot: str
+    instruction: str
+    scene: str | None = None
+    skills: list[SkillSpec] = Field(default_factory=list)
+    objects: list[str] = Field(default_factory=list)
+    attempt: int = Field(default=1, ge=1, description="1: the task's plan; 2 and up: a replan (MAH tier 3)")
+    previous_program: str = Field(default="", description="the program that ran into the anomaly (replans)")
+    anomaly: str = Field(default="", description="what the local tiers could not handle (replans)")
+    history: list[str] = Field(default_factory=list, description="the nodes executed so far, in order (replans)")
+    calls_before: int = Field(default=0, ge=0, description="VLM calls this task has made already")
+
+
+class ProgramMessage(Message):
+    """The cortex's answer: a validated program, or why there is none."""
+
+    SCHEMA = "fb.Program"
+    task_id: str
+    ok: bool
+    attempt: int = Field(default=1, ge=1, description="answers the PlanRequest with this attempt")
+    text: str = ""
+    program: HetProgram | None = None
+    error: str = ""
+    vlm_calls: int = 0
+    generation_s: float = 0.0
+
+
+class VLMRequest(Message):
+    SCHEMA = "fb.VLMRequest"
+    task_id: str
+    call_index: int
+    backend: str
+    model: str
+    messages: list[dict[str, Any]]
+
+
+class VLMResponse(Message):
+    SCHEMA = "fb.VLMResponse"
+    task_id: str
+    call_index: int
+    backend: str
+    model: str
+    ok: bool
+    text: str = ""
+    error: str = ""
+    latency_s: float = 0.0
+    usage: dict[str, int] = Field(default_factory=dict)
+    attempts: int = Field(default=1, description="HTTP attempts behind this call, retries included")
+    response_format: str = Field(default="text", description="json_schema, json_object or text: how it answered")

@@ -1,0 +1,32 @@
+"""What the anomaly expert (MAH tier 2) is asked and answers: a diagnosis of one anomaly."""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import Field, field_validator
+
+from shared.messages.base import Message, Scalar
+
+
+class DiagnoseRequest(Message):
+    SCHEMA = "fb.DiagnoseRequest"
+    task_id: str
+    skill: str
+    params: dict[str, Scalar] = Field(default_factory=dict)
+    reason: str
+    held: str | None = Field(default=None, description="the object the gripper should be holding, if any")
+
+
+class Diagnosis(Message):
+    SCHEMA = "fb.Diagnosis"
+    action: Literal["retry", "reorganize", "escalate"]
+    reason: str
+    steps: list[dict[str, Any]] = Field(default_factory=list)
+
+    @field_validator("reason")
+    @classmethod
+    def _reason_not_empty(cls, v: str) -> str:
+        if not v.strip():
+            raise ValueError("a diagnosis must say why")
+        return v

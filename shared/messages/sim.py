@@ -1,0 +1,89 @@
+"""What only a simulator speaks of: loading a scene with a seed, anomaly injection and its ground-truth labels."""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, StrictInt, model_validator
+
+from shared.messages.base import Message, Scalar
+
+
+class SceneSpec(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    name: str = Field(min_length=1, max_length=64, description="a registered scene, e.g. block_picking")
+    seed: StrictInt = Field(default=0, ge=0, le=2**31 - 1, description="randomizes initial poses; a trial is a seed")
+    target: str | None = Field(default=None, max_length=64, description="the object the success predicate is about")
+
+
+ANOMALY_TYPES = (
+    "object_displacement",
+    "sensor_noise",
+    "pose_deviation",
+    "expected_collision",
+    "temporary_occlusion",
+    "gripper_slip",
+    "partial_drop",
+    "mid_task_obstruction",
+    "topology_change",
+    "cross_task_conflict",
+)
+
+
+class InjectSpec(BaseModel):
+    """An anomaly to inject in the simulator: after a skill's first completion, or at a simulated time."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    type: str = Field(min_length=1, max_length=64, description="one of the robot's anomaly types")
+    after: str | None = Field(default=None, max_length=64, description="fire right after this skill first completes")
+    at_s: float | None = Field(default=None, ge=0.0, le=3600.0, allow_inf_nan=False, description="simulated seconds")
+    params: dict[str, Scalar] = Field(default_factory=dict, description="magnitudes, object, ... (type-specific)")
+
+    @model_validator(mode="after")
+    def _one_trigger(self) -> InjectSpec:
+        if (self.after is None) == (self.at_s is None):
+            raise ValueError("give exactly one of 'after' (a skill name) or 'at_s' (simulated seconds)")
+        return self
+
+
+class ResetRequest(Message):
+    SCHEMA = "fb.ResetRequest"
+    scene: SceneSpec
+    inject: list[InjectSpec] = Field(default_factory=list, max_length=16)
+    task_id: str | None = None
+    instruction: str | None = Field(
+        default=None, max_length=4096, description="picks the success target when scene.target is not given"
+    )
+
+
+class InjectRequest(Message):
+    """Inject an anomaly now (the bus route, beside scheduling them with the task)."""
+
+    SCHEMA = "fb.InjectRequest"
+    type: str
+    params: dict[str, Scalar] = Field(default_factory=dict)
+    task_id: str | None = None
+
+
+class AnomalyLabel(Message):
+    """Ground truth of an injected anomaly: what, which class, when (simulated time)."""
+
+    SCHEMA = "fb.AnomalyLabel"
+    robot: str
+    task_id: str | None = None
+    type: str
+    cls: Literal["predictable", "recoverable", "complex"]
+    sim_time: float
+    object: str | None = None
+    details: dict[str, Any] = Field(default_factory=dict)
+    wall_time: float = Field(default_factory=time.time)
+
+
+class ResetReply(Message):
+    SCHEMA = "fb.ResetReply"
+    robot: str
+    scene: str
+    seed: int
+    objects: list[str]
+    time_limit_s: float
