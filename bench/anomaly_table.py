@@ -16,7 +16,7 @@ from typing import Any
 
 import httpx
 
-from tests.e2e.cluster import Cluster
+from services.cluster import Cluster
 
 STACK = ("stack the red block on the blue block", "block_stacking")
 PICK = ("pick up the red block", "block_picking")

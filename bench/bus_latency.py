@@ -11,15 +11,12 @@ import argparse
 import asyncio
 import os
 import statistics
-import subprocess
 import sys
 import time
-from pathlib import Path
 
+from services.cluster import REPO, router
 from shared.bus import Envelope, ZenohBus, keys
 from shared.messages import ObjectPose, RobotState
-
-REPO = Path(__file__).resolve().parent.parent
 
 
 def sample_state(i: int) -> RobotState:
@@ -94,24 +91,12 @@ def main() -> None:
     if args.publish:
         asyncio.run(publisher(args.publish, args.rate, args.seconds))
         return
-    from tests.conftest import free_port
-
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    router = subprocess.Popen(
-        [sys.executable, "-m", "services.router"],
-        cwd=REPO,
-        env={**os.environ, "FB_ZENOH_LISTEN": endpoint, "FB_LOG_LEVEL": "WARNING"},
-    )
-    try:
-        time.sleep(1.0)
+    with router() as endpoint:
         print(f"bus latency robot-sim -> executor, RobotState through a router on loopback ({args.seconds:.0f} s each)")
         for rate in (50.0, 1000.0):
             lat, lat_callback = asyncio.run(measure(endpoint, rate, args.seconds))
             report(f"{rate:.0f} Hz, in the executor's handler", lat, int(rate * args.seconds))
             report(f"{rate:.0f} Hz, in Zenoh's callback", lat_callback, int(rate * args.seconds))
-    finally:
-        router.terminate()
-        router.wait(timeout=10)
 
 
 if __name__ == "__main__":

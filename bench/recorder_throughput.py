@@ -17,11 +17,10 @@ import tempfile
 import time
 from pathlib import Path
 
+from services.cluster import REPO, free_port
 from shared.bus import ZenohBus, keys
 from shared.messages import Heartbeat
 from shared.recording import read_recording, sequence_gaps
-
-REPO = Path(__file__).resolve().parent.parent
 
 
 async def publish(endpoint: str, n: int) -> float:
@@ -42,8 +41,6 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--messages", type=int, default=50_000)
     args = ap.parse_args()
-    from tests.conftest import free_port
-
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with tempfile.TemporaryDirectory() as tmp:
         env = {

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import httpx
 
+from services.cluster import Cluster
 from shared.recording import summarize
-from tests.e2e.cluster import Cluster
 
 
 def run(realtime: bool, seeds: int) -> None:

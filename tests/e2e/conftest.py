@@ -7,8 +7,8 @@ from typing import Any
 import httpx
 import pytest
 
+from services.cluster import Cluster
 from shared.recording import read_recording
-from tests.e2e.cluster import Cluster
 
 TASK = {"instruction": "pick up the red block", "scene": {"name": "block_picking", "seed": 1}}
 

@@ -15,7 +15,7 @@ from typing import Any
 import httpx
 import pytest
 
-from tests.e2e.cluster import Cluster
+from services.cluster import Cluster
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(400)]
 

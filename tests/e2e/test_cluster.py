@@ -9,8 +9,8 @@ from typing import Any
 
 import pytest
 
+from services.cluster import SERVICES
 from shared.recording import Recorded, sequence_gaps, summarize
-from tests.e2e.cluster import SERVICES
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(300)]
 

@@ -9,11 +9,11 @@ from typing import Any
 import httpx
 import pytest
 
+from services.cluster import Cluster
 from services.recorder.replay import replay
 from shared.bus import Envelope, ZenohBus, keys
 from shared.messages import TaskEvent, TaskResult
 from shared.recording import read_recording
-from tests.e2e.cluster import Cluster
 from tests.e2e.conftest import TASK
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(240)]

@@ -1,20 +1,66 @@
-"""Starts the real cluster for end-to-end tests: deploy/Procfile under honcho, as `make up` does."""
+"""Starts FrankenBot on this machine for tests and benchmarks: a lone Zenoh router, or the whole cluster.
+
+`Cluster` runs deploy/Procfile under honcho, as `make up` does, on free ports and in a folder of its own;
+`router` runs `python -m services.router` alone. Nothing here is a service: it launches them.
+"""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import httpx
 
-from tests.conftest import REPO, free_port
-
+REPO = Path(__file__).resolve().parent.parent
 SERVICES = ("gateway", "planner", "executor", "anomaly-expert", "memory", "robot-sim", "recorder")
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def wait_for_port(port: int, proc: subprocess.Popen[bytes], timeout_s: float) -> None:
+    """Until something listens on `port` of 127.0.0.1; RuntimeError if `proc` exits first or time runs out."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise RuntimeError(f"the router exited with code {proc.returncode} before listening")
+        with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", port), timeout=0.2):
+            return
+        time.sleep(0.05)
+    raise RuntimeError(f"the router did not listen on port {port} within {timeout_s} s")
+
+
+@contextlib.contextmanager
+def router(timeout_s: float = 20.0) -> Iterator[str]:
+    """A `python -m services.router` process on a free loopback port, listening; yields its endpoint."""
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    env = {**os.environ, "FB_ZENOH_LISTEN": endpoint, "FB_LOG_LEVEL": "WARNING"}
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO), env.get("PYTHONPATH", "")) if p)
+    proc = subprocess.Popen([sys.executable, "-m", "services.router"], cwd=REPO, env=env)
+    try:
+        wait_for_port(port, proc, timeout_s=timeout_s)
+        yield endpoint
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(timeout=5)
 
 
 class Cluster:
