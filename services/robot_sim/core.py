@@ -1,0 +1,319 @@
+"""The brainstem's service core: steps MuJoCo in real time (or as fast as possible) and speaks the robot's keys.
+
+It publishes state, RGB-D frames and scene metadata (perception) at their rates, runs each skill goal as a
+preemptible action with feedback and a result, loads scenes with their injections, injects anomalies on
+request and publishes their ground-truth labels, and honours the emergency stop.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import os
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; must be set before mujoco is imported
+
+from services.robot_sim import convert
+from shared.bus import Bus, Envelope, keys
+from shared.errors import Refused
+from shared.messages import (
+    AnomalyLabel,
+    EStop,
+    InjectRequest,
+    Observation,
+    ObserveRequest,
+    ResetReply,
+    ResetRequest,
+    RobotInfo,
+    SceneMetadata,
+    SkillCancel,
+    SkillFeedback,
+    SkillGoal,
+    SkillResult,
+)
+from sim import InjectionRefused, SimBrainstem, SkillOutcome, SkillRefused, UnknownScene
+from sim.anomalies import anomaly_names
+
+log = logging.getLogger("fb.robot-sim")
+
+DEFAULT_SCENE = "block_picking"
+FRAME_ID = "overhead_camera"
+FEEDBACK_PERIOD_S = 0.25
+INFO_PERIOD_S = 2.0
+MAX_LAG_S = 0.5  # behind real time by more than this, the sim stops trying to catch up
+
+
+@dataclass(frozen=True)
+class RobotSimConfig:
+    """From the FB_ROBOT_ID and FB_SIM_* settings (their defaults are in shared/settings.py)."""
+
+    robot: str
+    width: int  # camera image, pixels
+    height: int
+    realtime: bool  # False: physics as fast as possible while a skill runs
+    state_hz: float
+    camera_hz: float  # RGB-D frames per simulated second; 0: none
+    scene_hz: float  # scene metadata (perception) per simulated second
+
+
+class RobotSim:
+    """The brainstem on the bus: MuJoCo paced against the wall clock, skills as preemptible goals."""
+
+    def __init__(self, bus: Bus, config: RobotSimConfig) -> None:
+        self.bus = bus
+        self.config = config
+        self.robot = config.robot
+        self.bs = SimBrainstem(config.width, config.height)
+        self.skills = [convert.skill_spec(d) for d in self.bs.skill_specs()]
+        self.goal: SkillGoal | None = None
+        self.task_id: str | None = None  # the task the current scene was loaded for (labels carry it)
+        self._goal_wall = 0.0
+        self._wake = asyncio.Event()
+        self._tasks: list[asyncio.Task[None]] = []
+        self._rebase()
+
+    def _rebase(self) -> None:
+        """Align the schedules with the sim clock (after start-up and every reset)."""
+        t = self.bs.world.time if self.bs._world is not None else 0.0
+        self._sim0, self._wall0 = t, time.monotonic()
+        self._next_state = t
+        self._next_camera = t
+        self._next_scene = t
+        self._next_feedback = t + FEEDBACK_PERIOD_S
+
+    async def start(self) -> None:
+        self.bs.reset(DEFAULT_SCENE, 0)
+        self._rebase()
+        self.bus.subscribe(keys.skill_goal(self.robot), self.on_goal)
+        self.bus.subscribe(keys.skill_cancel(self.robot), self.on_cancel)
+        self.bus.subscribe(keys.robot_estop(self.robot), self.on_estop)
+        self.bus.serve(keys.robot_inject(self.robot), InjectRequest, self.on_inject)
+        self.bus.serve(keys.robot_reset(self.robot), ResetRequest, self.on_reset)
+        self.bus.serve(keys.robot_observe(self.robot), ObserveRequest, self.on_observe)
+        self._tasks = [asyncio.create_task(self.physics_loop()), asyncio.create_task(self.info_loop())]
+        log.info(
+            "robot %s: scene %s, %s",
+            self.robot,
+            DEFAULT_SCENE,
+            "real time" if self.config.realtime else "as fast as possible",
+        )
+
+    async def stop(self) -> None:
+        for t in self._tasks:
+            t.cancel()
+        self.bs.close()
+
+    # -- skills (preemptible actions)
+    async def on_goal(self, env: Envelope) -> None:
+        goal = env.decode(SkillGoal)
+        if self.goal is not None:
+            await self._result(goal, "refused", f"skill {self.goal.skill!r} is still running; cancel it first")
+            return
+        try:
+            self.bs.start_skill(goal.skill, dict(goal.params))
+        except SkillRefused as exc:
+            await self._result(goal, "refused", exc.reason)
+            return
+        self.goal, self._goal_wall = goal, time.perf_counter()
+        self._next_feedback = self.bs.world.time + FEEDBACK_PERIOD_S
+        self._wake.set()
+
+    async def on_cancel(self, env: Envelope) -> None:
+        cancel = env.decode(SkillCancel)
+        if self.goal is not None and self.goal.goal_id == cancel.goal_id:
+            outcome = self.bs.cancel_skill()
+            if outcome is not None:
+                await self._finish(outcome)
+
+    async def _result(self, goal: SkillGoal, status: str, reason: str, outcome: SkillOutcome | None = None) -> None:
+        await self.bus.publish(
+            keys.skill_result(self.robot),
+            SkillResult(
+                goal_id=goal.goal_id,
+                skill=goal.skill,
+                status=status,  # type: ignore[arg-type]
+                reason=reason,
+                data=outcome.data if outcome else {},
+                sim_duration=outcome.sim_duration if outcome else 0.0,
+                wall_duration=time.perf_counter() - self._goal_wall if outcome else 0.0,
+                sim_time=self.bs.world.time,
+            ),
+        )
+
+    async def _finish(self, outcome: SkillOutcome) -> None:
+        goal, self.goal = self.goal, None
+        if goal is not None:
+            await self._result(goal, outcome.status, outcome.reason, outcome)
+
+    # -- queries
+    async def on_reset(self, req: ResetRequest) -> ResetReply:
+        if self.goal is not None:
+            outcome = self.bs.cancel_skill()
+            if outcome is not None:
+                await self._finish(outcome)
+        try:
+            info = self.bs.reset(req.scene.name, req.scene.seed, req.scene.target, req.instruction)
+            self.bs.schedule_injections([spec.model_dump(exclude_none=True) for spec in req.inject])
+        except (UnknownScene, InjectionRefused) as exc:
+            raise Refused(str(exc)) from None
+        except (KeyError, ValueError) as exc:  # e.g. a target the scene does not have
+            raise Refused(f"scene {req.scene.name!r} cannot be loaded: {exc}") from None
+        self.task_id = req.task_id
+        self._rebase()
+        await self.publish_info()
+        return ResetReply(
+            robot=self.robot,
+            scene=req.scene.name,
+            seed=req.scene.seed,
+            objects=[o["name"] for o in info["objects"]],
+            time_limit_s=float(info["time_limit"]),
+        )
+
+    async def on_inject(self, req: InjectRequest) -> AnomalyLabel:
+        try:
+            label = self.bs.inject_now(req.type, dict(req.params))
+        except InjectionRefused as exc:
+            raise Refused(str(exc)) from None
+        self.bs.pop_labels()  # published here, once
+        message = self._label(label, req.task_id or self.task_id)
+        await self.bus.publish(keys.robot_anomaly(self.robot), message)
+        return message
+
+    def _label(self, label: dict[str, Any], task_id: str | None) -> AnomalyLabel:
+        return AnomalyLabel(
+            robot=self.robot,
+            task_id=task_id,
+            type=label["type"],
+            cls=label["class"],
+            sim_time=float(label["sim_time"]),
+            object=label.get("object"),
+            details=label.get("details", {}),
+        )
+
+    async def _publish_labels(self) -> None:
+        for label in self.bs.pop_labels():
+            await self.bus.publish(keys.robot_anomaly(self.robot), self._label(label, self.task_id))
+
+    async def on_estop(self, env: Envelope) -> None:
+        stop = env.decode(EStop)
+        if stop.engaged:
+            outcome = self.bs.estop(stop.reason)
+            log.warning("emergency stop: %s", stop.reason or "no reason given")
+            if outcome is not None:
+                await self._finish(outcome)
+        elif self.bs.release_estop() is not None:
+            log.info("emergency stop released")
+
+    async def on_observe(self, req: ObserveRequest) -> Observation:
+        image, depth = None, None
+        if req.image:
+            rgb, depth = self.bs.render()
+            image = convert.rgb_message(self.bs.jpeg(rgb), FRAME_ID).data
+        return Observation(
+            robot=self.robot,
+            sim_time=self.bs.world.time,
+            scene=self.bs.scene.name,
+            objects=convert.perceived(self.bs.perceive(depth)),
+            image_jpeg_b64=image,
+            width=self.config.width,
+            height=self.config.height,
+        )
+
+    # -- streams
+    async def publish_info(self) -> None:
+        await self.bus.publish(
+            keys.robot_info(self.robot),
+            RobotInfo(
+                robot=self.robot,
+                scenes=self.bs.scenes,
+                skills=self.skills,
+                scene=self.bs.scene.name,
+                seed=self.bs._seed,
+                objects=list(self.bs.world.objects),
+                anomalies=anomaly_names(),
+            ),
+        )
+
+    async def info_loop(self) -> None:
+        while True:
+            await self.publish_info()
+            await asyncio.sleep(INFO_PERIOD_S)
+
+    async def _publish_due(self) -> None:
+        t = self.bs.world.time
+        if t >= self._next_state:
+            self._next_state += 1.0 / self.config.state_hz
+            await self.bus.publish(keys.robot_state(self.robot), convert.robot_state(self.robot, self.bs.state()))
+        depth = None
+        if self.config.camera_hz > 0 and t >= self._next_camera:
+            self._next_camera += 1.0 / self.config.camera_hz
+            depth = await self.publish_camera()
+        if t >= self._next_scene:
+            self._next_scene += 1.0 / self.config.scene_hz
+            await self.publish_scene(depth)  # a camera frame of this tick lends its depth to perception
+        if self.goal is not None and t >= self._next_feedback:
+            self._next_feedback += FEEDBACK_PERIOD_S
+            await self.bus.publish(
+                keys.skill_feedback(self.robot),
+                SkillFeedback(
+                    goal_id=self.goal.goal_id,
+                    skill=self.goal.skill,
+                    sim_time=t,
+                    elapsed_s=time.perf_counter() - self._goal_wall,
+                ),
+            )
+
+    async def publish_camera(self) -> np.ndarray:
+        """Publish one RGB-D frame; returns its depth, which perception of the same state may reuse."""
+        rgb, depth = self.bs.render()
+        now = time.time()
+        await self.bus.publish(keys.camera_rgb(self.robot), convert.rgb_message(self.bs.jpeg(rgb), FRAME_ID, now))
+        await self.bus.publish(keys.camera_depth(self.robot), convert.depth_message(depth, FRAME_ID, now))
+        return depth
+
+    async def publish_scene(self, depth: np.ndarray | None = None) -> None:
+        """Scene metadata s_t from perception over the frames: what the executor's monitors watch."""
+        await self.bus.publish(
+            keys.robot_scene(self.robot),
+            SceneMetadata(
+                robot=self.robot,
+                sim_time=self.bs.world.time,
+                scene=self.bs.scene.name,
+                objects=convert.perceived(self.bs.perceive(depth)),
+                depth_noise=self.bs.depth_noise(),
+            ),
+        )
+
+    async def physics_loop(self) -> None:
+        paced = True
+        while True:
+            # FB_SIM_REALTIME=0 runs as fast as possible while a skill runs; in between, the world goes on in
+            # real time (objects still fall, injected anomalies still unfold) instead of freezing.
+            should_pace = self.config.realtime or self.goal is None
+            if should_pace and not paced:
+                self._sim0, self._wall0 = self.bs.world.time, time.monotonic()
+            paced = should_pace
+            outcome = self.bs.tick()
+            if outcome is not None:
+                await self._finish(outcome)
+            await self._publish_labels()
+            await self._publish_due()
+            if paced:
+                ahead = (self.bs.world.time - self._sim0) - (time.monotonic() - self._wall0)
+                if ahead < -MAX_LAG_S:
+                    self._sim0, self._wall0 = self.bs.world.time, time.monotonic()
+                await self._sleep_or_wake(max(ahead, 0.0))
+            else:
+                await asyncio.sleep(0)  # let the bus's callbacks in between ticks
+
+    async def _sleep_or_wake(self, seconds: float) -> None:
+        """Sleep until the next tick is due, or until a goal arrives (fast mode starts it at once)."""
+        self._wake.clear()
+        with contextlib.suppress(TimeoutError):
+            await asyncio.wait_for(self._wake.wait(), seconds)
