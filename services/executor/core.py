@@ -1,4 +1,9 @@
-"""The cerebellum's task loop: reset the scene, ask the cortex for a program, run it, judge it from the simulator."""
+"""The cerebellum's task loop: reset the scene, ask the cortex for a program, run it, judge it from the simulator.
+
+This module is the executor's bus side (the robot's streams, task requests, programs, skill goals, events) and
+the loop that routes each anomaly to a tier; what it consults lives beside it: world.py (the world view),
+postconditions.py, tiers.py (tiers 2 and 3) and report.py (the anomaly records and the TaskResult).
+"""
 
 from __future__ import annotations
 
@@ -9,15 +14,15 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from services.executor.actions import SkillClient
-from services.executor.het_runner import Anomaly, HetRunner
-from services.executor.world import scene_view
+from services.executor.het_runner import HetRunner
+from services.executor.postconditions import POSTCHECK_S, Grip
+from services.executor.report import TaskReport
+from services.executor.tiers import Tiers
+from services.executor.world import Beliefs, world_view
 from shared.bus import Bus, Envelope, keys
 from shared.errors import BusError
 from shared.messages import (
     AnomalyLabel,
-    DiagnoseRequest,
-    Diagnosis,
-    PerceivedObject,
     PlanRequest,
     ProgramMessage,
     ResetReply,
@@ -31,17 +36,11 @@ from shared.messages import (
     TaskResult,
     TaskStatus,
 )
-from shared.program import HetEditError, HetProgram, SceneView, SkillNode, fresh_ids, replace_node
+from shared.program import HetProgram, SceneView
 
 log = logging.getLogger("fb.executor")
 
 MAX_PENDING_PROGRAMS = 256
-CARRYING_SKILLS = frozenset(
-    {"lift", "move_above", "move_to", "rotate", "tilt", "pour", "insert", "approach", "home", "pick"}
-)
-RELEASING_SKILLS = frozenset({"release", "open_gripper", "place_on", "place_in", "place_upright"})
-MIN_VISIBLE_FRACTION = 0.6  # of the pixels seen at locate, for a perceived position to count
-POSTCHECK_S = 0.1  # simulated seconds after a carrying skill before its post-condition is read
 
 
 @dataclass(frozen=True)
@@ -68,18 +67,11 @@ class Run:
     vlm_calls: int = 0
     attempt: int = 0
     program_text: str = ""
-    anomalies: list[dict[str, Any]] = field(default_factory=list)
-    timings: dict[str, float] = field(default_factory=dict)
     sim_s: float = 0.0
     history: list[str] = field(default_factory=list)
-    expected: dict[str, tuple[float, float, float]] = field(default_factory=dict)
-    tier1_seen: dict[int, int] = field(default_factory=dict)
-    labels: list[AnomalyLabel] = field(default_factory=list)
-    held: str | None = None  # the object the last successful grasp took, until a release
-    last_held: str | None = None  # the object a post-condition found missing
-    located_pixels: dict[str, int] = field(default_factory=dict)  # how much of each object its locate saw
-    located_at: dict[str, float] = field(default_factory=dict)  # simulated time of each object's last locate
-    located_scene: dict[str, dict[str, tuple[float, float, float]]] = field(default_factory=dict)  # seen then
+    beliefs: Beliefs = field(default_factory=Beliefs)  # what each locate learnt
+    grip: Grip = field(default_factory=Grip)  # what the gripper should hold
+    report: TaskReport = field(default_factory=TaskReport)  # anomalies, injections, timings
 
 
 class Executor:
@@ -130,7 +122,7 @@ class Executor:
     def _on_label(self, env: Envelope) -> None:
         label = env.decode(AnomalyLabel)
         if self.current is not None and label.task_id == self.current.req.task_id:
-            self.current.labels.append(label)
+            self.current.report.labels.append(label)
 
     def _on_request(self, env: Envelope) -> None:
         req = env.decode(TaskRequest)
@@ -194,22 +186,10 @@ class Executor:
         finally:
             for key in [k for k in self._programs if k[0] == req.task_id]:
                 del self._programs[key]
-            run.timings["total_s"] = time.time() - run.started
-            self._match_injections(run)
-            run.timings["sim_s"] = run.sim_s
-            result = TaskResult(
-                task_id=req.task_id,
-                robot=req.robot,
-                instruction=req.instruction,
-                status=status,  # type: ignore[arg-type]
-                reason=reason,
-                program=run.program_text,
-                vlm_calls=run.vlm_calls,
-                success=success,
-                timings=run.timings,
-                anomalies=run.anomalies,
-                injected=[lb.model_dump(mode="json") for lb in run.labels],
-            )
+            run.report.timings["total_s"] = time.time() - run.started
+            run.report.match_injections()
+            run.report.timings["sim_s"] = run.sim_s
+            result = run.report.result(req, status, reason, run.program_text, run.vlm_calls, success)
             await self.bus.publish(keys.task_result(req.task_id), result)
             await self.event(req.task_id, "status", reason or status, status=status)  # type: ignore[arg-type]
             log.info("task %s %s %s", req.task_id, status, reason)
@@ -222,41 +202,41 @@ class Executor:
         await self.event(req.task_id, "status", "asking the cortex for a program", status="planning")
         t_plan = time.time()
         program = await self._plan(run, info, objects)
-        run.timings["planning_s"] = time.time() - t_plan
+        run.report.timings["planning_s"] = time.time() - t_plan
         await self.event(req.task_id, "status", "running the program", status="running")
         t_exec = time.time()
         runner = self._runner(run, program)
-        tier2_left, replans_left = self.config.max_tier2, self.config.max_replans
+        tiers = Tiers(self.bus, self.config.max_tier2, self.config.max_replans, self.config.query_timeout_s)
         while True:
             end = await runner.run()
-            self._note_tier1(run, runner)
-            self._settle_open_anomalies(run, resolved=end.status != "anomaly")
+            run.report.note_tier1(runner)
+            run.report.settle_open_anomalies(resolved=end.status != "anomaly")
             if end.status != "anomaly":
                 break
             anomaly = end.anomaly
             assert anomaly is not None
-            record = self._anomaly_record(anomaly)
-            run.anomalies.append(record)
+            record = run.report.anomaly(anomaly, self.sim_time())
             # Tier 2: the local anomaly expert, when the failure is in the main traversal and it has a recovery.
-            if tier2_left > 0 and anomaly.node is not None and anomaly.node == runner.current:
-                edited = await self._tier2(run, runner, anomaly, record)
-                if edited:
-                    tier2_left -= 1
+            if tiers.local(anomaly, runner):
+                recovery = await tiers.recover(req.task_id, anomaly, runner.program, run.grip.last_held, record)
+                if recovery is not None:
+                    await self.event(req.task_id, "info", f"tier 2: {recovery.reason}", tier=2, steps=recovery.skills)
+                    record["open"] = True
+                    runner.resume(recovery.program, recovery.first)
                     continue
             # Tier 3: the cortex writes a new program for the scene as it is now.
             record["tier"] = 3
-            if replans_left <= 0:
+            if not tiers.replan():
                 raise TaskFailed(f"{anomaly.reason} (no local recovery, and no replans left)")
-            replans_left -= 1
             record["open"] = True
             t_replan = time.time()
             # Out of the camera's way first, so the cortex plans from a view of the whole scene.
             await self._skill(run, "home", {}, "before replanning: home")
             program = await self._plan(run, info, objects, anomaly=anomaly.reason, previous=run.program_text)
-            run.timings["replanning_s"] = run.timings.get("replanning_s", 0.0) + time.time() - t_replan
+            run.report.timings["replanning_s"] = run.report.timings.get("replanning_s", 0.0) + time.time() - t_replan
             runner = self._runner(run, program)
         verdict = await self._skill(run, "evaluate", {}, "evaluate")
-        run.timings["execution_s"] = time.time() - t_exec
+        run.report.timings["execution_s"] = time.time() - t_exec
         if verdict.status != "succeeded":
             return {"success": False, "reason": verdict.reason or "the success predicate does not hold", **verdict.data}
         return {"success": True, **verdict.data}
@@ -290,7 +270,7 @@ class Executor:
         except TimeoutError:
             raise TaskFailed(f"no program within {self.config.plan_timeout_s:g} s (is the planner running?)") from None
         run.vlm_calls += msg.vlm_calls
-        run.timings["generation_s"] = run.timings.get("generation_s", 0.0) + msg.generation_s
+        run.report.timings["generation_s"] = run.report.timings.get("generation_s", 0.0) + msg.generation_s
         if not msg.ok or msg.program is None:
             raise TaskFailed(msg.error or "the cortex sent no program")
         run.program_text = msg.text
@@ -329,119 +309,13 @@ class Executor:
         """The robot's simulated clock, from its latest state (0 before the first)."""
         return self.state.sim_time if self.state is not None else 0.0
 
+    def latest_scene(self) -> SceneMetadata:
+        """The latest scene metadata (an empty scene before the first)."""
+        return self.scene or SceneMetadata(robot=self.config.robot, sim_time=0.0, scene=None, objects=[])
+
     def world_view(self, run: Run) -> SceneView:
-        """What predicates see: perceived positions, the gripper's state, the poses recorded at each locate."""
-        scene = self.scene or SceneMetadata(robot=self.config.robot, sim_time=0.0, scene=None, objects=[])
-        # An object seen with far fewer pixels than when it was located is partly hidden (by the arm, most
-        # often): its position estimate is not trusted, so predicates over it are unknown rather than wrong.
-        trusted = [o for o in scene.objects if o.pixels >= MIN_VISIBLE_FRACTION * run.located_pixels.get(o.name, 0)]
-        # A locate newer than the last scene metadata is the freshest word on where that object is.
-        fresher = {n for n, t in run.located_at.items() if t > scene.sim_time}
-        positions = {o.name: o for o in trusted if o.name not in fresher}
-        for name in fresher:
-            positions[name] = PerceivedObject(
-                name=name, position=run.expected[name], pixels=run.located_pixels.get(name, 0)
-            )
-        scene = scene.model_copy(update={"objects": list(positions.values())})
-        return scene_view(scene, self.state, expected=run.expected, located_scene=run.located_scene)
-
-    def _anomaly_record(self, anomaly: Anomaly) -> dict[str, Any]:
-        return {
-            "type": anomaly.kind,
-            "node": anomaly.node,
-            "skill": anomaly.skill,
-            "reason": anomaly.reason,
-            "monitor": anomaly.monitor,
-            "tier": 2,
-            "resolved": False,
-            "detected_at": time.time(),
-            "detected_sim_s": self.sim_time(),
-        }
-
-    def _note_tier1(self, run: Run, runner: HetRunner) -> None:
-        """Monitors that fired and whose handler ran: anomalies resolved by tier 1."""
-        for d in runner.detections[run.tier1_seen.get(id(runner), 0) :]:
-            run.anomalies.append(
-                {
-                    "type": "monitor",
-                    "monitor": d.monitor,
-                    "node": d.node,
-                    "tier": 1,
-                    "resolved": d.handled,
-                    "detected_at": d.wall_time,
-                    "detected_sim_s": d.at,
-                    "penalty_s": d.handler_wall_s,
-                    "penalty_sim_s": d.handler_s,
-                }
-            )
-        run.tier1_seen[id(runner)] = len(runner.detections)
-
-    @staticmethod
-    def _match_injections(run: Run) -> None:
-        """Pair each anomaly the tiers saw with the injection before it: its type, class and detection latency."""
-        unmatched = sorted(run.labels, key=lambda lb: lb.wall_time)
-        for record in sorted(run.anomalies, key=lambda a: a.get("detected_at", 0.0)):
-            before = [lb for lb in unmatched if lb.wall_time <= record.get("detected_at", 0.0)]
-            if not before:
-                continue
-            label = before[-1]
-            unmatched.remove(label)
-            record["detector"] = record["type"]
-            record["type"] = label.type
-            record["class"] = label.cls
-            record["latency_s"] = record["detected_at"] - label.wall_time
-            record["latency_sim_s"] = record.get("detected_sim_s", label.sim_time) - label.sim_time
-
-    def _settle_open_anomalies(self, run: Run, resolved: bool) -> None:
-        """An anomaly handed to tier 2 or 3 is resolved once the program ran on without another one."""
-        for a in run.anomalies:
-            if a.get("tier") in (2, 3) and a.get("open"):
-                a["resolved"] = resolved
-                a.pop("open")
-
-    async def _tier2(self, run: Run, runner: HetRunner, anomaly: Anomaly, record: dict[str, Any]) -> bool:
-        try:
-            diagnosis = await self.bus.query(
-                keys.expert_diagnose(),
-                DiagnoseRequest(
-                    task_id=run.req.task_id,
-                    skill=anomaly.skill or anomaly.kind,
-                    params=anomaly.args,
-                    reason=anomaly.reason,
-                    held=run.last_held,
-                ),
-                Diagnosis,
-                self.config.query_timeout_s,
-            )
-        except BusError as exc:
-            diagnosis = Diagnosis(action="escalate", reason=f"the anomaly expert did not answer: {exc}")
-        record["diagnosis"] = diagnosis.reason
-        if diagnosis.action == "escalate" or not diagnosis.steps:
-            return False
-        program = runner.program
-        ids = fresh_ids(program, len(diagnosis.steps))
-        steps = [
-            SkillNode(
-                id=i, skill=str(st["skill"]), args=dict(st.get("args", {})), description=f"recovery: {st['skill']}"
-            )
-            for i, st in zip(ids, diagnosis.steps, strict=True)
-        ]
-        assert anomaly.node is not None
-        try:
-            edited = replace_node(program, anomaly.node, steps)
-        except HetEditError as exc:
-            record["diagnosis"] += f" (could not edit the tree: {exc})"
-            return False
-        await self.event(
-            run.req.task_id,
-            "info",
-            f"tier 2: {diagnosis.reason}",
-            tier=2,
-            steps=[st["skill"] for st in diagnosis.steps],
-        )
-        record["open"] = True
-        runner.resume(edited, ids[0])
-        return True
+        """What predicates see: trusted positions, the gripper's state, the poses recorded at each locate."""
+        return world_view(self.latest_scene(), self.state, run.beliefs)
 
     async def _prepare_scene(self, req: TaskRequest) -> list[str]:
         if req.scene is None:
@@ -475,28 +349,12 @@ class Executor:
 
         A slip or drop the program's monitors did not catch becomes a failure here, for tier 2.
         """
-        if skill == "grasp":
-            run.held = str(args.get("object"))
-            return result
-        if skill == "pick":  # grasp and lift in one: it must still hold what it grasped
-            run.held = str(args.get("object"))
-        if skill in RELEASING_SKILLS:
-            run.held = None
-            return result
-        if run.held is None or skill not in CARRYING_SKILLS or self.state is None:
+        if run.grip.to_check(skill, args) is None or self.state is None:
             return result  # (a robot that publishes no state cannot be checked)
         state = await self._state_after(result.sim_time + POSTCHECK_S)
-        if state is None or state.holding == run.held:
+        if state is None:
             return result
-        held, run.held = run.held, None
-        run.last_held = held
-        return result.model_copy(
-            update={
-                "status": "failed",
-                "reason": f"{held} is no longer held after {skill} (post-condition holding({held!r}) is false)",
-                "data": {**result.data, "held": held},
-            }
-        )
+        return run.grip.confirm(skill, result, state.holding)
 
     async def _state_after(self, sim_time: float, timeout_s: float = 2.0) -> RobotState | None:
         """The first robot state at or after `sim_time` (None if none comes within `timeout_s` of wall time)."""
@@ -517,12 +375,7 @@ class Executor:
         await self.event(task_id, "node", f"{label} started", node=label, skill=skill, args=args, state="started")
         result = await self.skills.run(skill, args, task_id, self.config.skill_timeout_s)
         run.sim_s += result.sim_duration
-        position = result.data.get("position")
-        if skill == "locate" and result.status == "succeeded" and isinstance(position, list) and len(position) == 3:
-            run.expected[str(args.get("object"))] = (float(position[0]), float(position[1]), float(position[2]))
-            run.located_pixels[str(args.get("object"))] = int(result.data.get("pixels", 0))
-            run.located_at[str(args.get("object"))] = result.sim_time
-            run.located_scene[str(args.get("object"))] = dict(self.world_view(run).positions)
+        run.beliefs.learn(skill, args, result, result.sim_time, self.latest_scene())
         if result.status == "succeeded":
             result = await self._check_held(run, skill, args, result)
         await self.event(

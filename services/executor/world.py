@@ -1,14 +1,88 @@
 """The executor's world view: what the program's predicates see, built from the robot's messages and the
-executor's own memory of each locate (the expected poses u_t of the paper)."""
+executor's own memory of each locate (the expected poses u_t of the paper).
+
+Pure, with no bus: the executor feeds it robot-sim's scene metadata and robot state, the integration harness
+the same messages built in-process from SimBrainstem's perception.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from typing import Any
 
-from shared.messages import RobotState, SceneMetadata
+from shared.messages import RobotState, SceneMetadata, SkillResult
 from shared.program import SceneView
 
 Vec3 = tuple[float, float, float]
+
+MIN_VISIBLE_FRACTION = 0.6  # of the pixels seen at locate, for a perceived position to count
+
+
+@dataclass(frozen=True)
+class Located:
+    """What one locate learnt of an object."""
+
+    position: Vec3  # where it was found: its expected pose from then on
+    pixels: int  # how much of it the camera saw
+    at: float  # simulated time of the locate
+    scene: dict[str, Vec3] = field(default_factory=dict)  # where everything the world view trusted was then
+
+
+@dataclass
+class Beliefs:
+    """What the locates of one task learnt, the last locate of each object."""
+
+    located: dict[str, Located] = field(default_factory=dict)
+
+    def expected(self) -> dict[str, Vec3]:
+        return {name: found.position for name, found in self.located.items()}
+
+    def located_scene(self) -> dict[str, dict[str, Vec3]]:
+        return {name: found.scene for name, found in self.located.items()}
+
+    def pixels(self, name: str) -> int:
+        """How much of `name` its last locate saw (0: never located)."""
+        found = self.located.get(name)
+        return found.pixels if found is not None else 0
+
+    def learn(self, skill: str, args: Mapping[str, Any], result: SkillResult, at: float, scene: SceneMetadata) -> None:
+        """Take in a skill's result: a successful locate is the freshest word on where its object is.
+
+        `at` is the simulated time of the result; `scene` the latest scene metadata, from which the positions of
+        everything else are kept as the world view trusts them right after this locate.
+        """
+        position = result.data.get("position")
+        if skill != "locate" or result.status != "succeeded" or not isinstance(position, list) or len(position) != 3:
+            return
+        name = str(args.get("object"))
+        found = Located(
+            position=(float(position[0]), float(position[1]), float(position[2])),
+            pixels=int(result.data.get("pixels", 0)),
+            at=at,
+        )
+        self.located[name] = found
+        self.located[name] = replace(found, scene=believed_positions(scene, self))
+
+
+def believed_positions(scene: SceneMetadata, beliefs: Beliefs) -> dict[str, Vec3]:
+    """Perceived positions as far as they are trusted, and a locate's where it is newer than the perception."""
+    located = beliefs.located
+    # An object seen with far fewer pixels than when it was located is partly hidden (by the arm, most often):
+    # its position estimate is not trusted, so predicates over it are unknown rather than wrong.
+    trusted = [o for o in scene.objects if o.pixels >= MIN_VISIBLE_FRACTION * beliefs.pixels(o.name)]
+    # A locate newer than the scene metadata is the freshest word on where that object is.
+    fresher = {name for name, found in located.items() if found.at > scene.sim_time}
+    positions: dict[str, Vec3] = {o.name: tuple(o.position) for o in trusted if o.name not in fresher}  # type: ignore[misc]
+    for name in fresher:
+        positions[name] = located[name].position
+    return positions
+
+
+def world_view(scene: SceneMetadata, state: RobotState | None, beliefs: Beliefs) -> SceneView:
+    """What predicates see: trusted positions, the gripper's state, the poses recorded at each locate."""
+    view = scene_view(scene, state, expected=beliefs.expected(), located_scene=beliefs.located_scene())
+    return replace(view, positions=believed_positions(scene, beliefs))
 
 
 def scene_view(
@@ -18,7 +92,7 @@ def scene_view(
     extents: Mapping[str, Vec3] | None = None,
     located_scene: Mapping[str, Mapping[str, Vec3]] | None = None,
 ) -> SceneView:
-    """Positions from perception (`SceneMetadata`), held object and gripper opening from `RobotState`."""
+    """Positions from perception (`SceneMetadata`) as they are, held object and gripper opening from `RobotState`."""
     return SceneView(
         positions={o.name: tuple(o.position) for o in scene.objects},  # type: ignore[misc]
         holding=state.holding if state is not None else None,
