@@ -1,7 +1,8 @@
 """The cortex's offline programs run by the real HET runner on the real MuJoCo brainstem, in one process.
 
-No bus here: the runner's skill port ticks SimBrainstem directly and its world view comes from perception,
-as the executor's does from robot-sim's scene metadata. The cluster tests cover the bus.
+No bus here: the runner's skill port ticks SimBrainstem directly, and its world view is the executor's own
+(services.executor.world) over the scene metadata and robot state robot-sim would publish. The cluster tests
+cover the bus.
 """
 
 from __future__ import annotations
@@ -10,15 +11,17 @@ import asyncio
 from dataclasses import dataclass, field
 from typing import Any
 
-from services.executor.core import MIN_VISIBLE_FRACTION
 from services.executor.het_runner import HetRunner, RunEnd
+from services.executor.world import Beliefs, world_view
 from services.planner.offline import program_for
+from services.robot_sim import convert
 from services.robot_sim.convert import skill_spec
-from shared.messages import SkillResult
+from shared.messages import SceneMetadata, SkillResult
 from shared.program import SceneView, extract_program_text, parse_het
 from sim import SimBrainstem
 
 MAX_TICKS_PER_SKILL = 10_000
+ROBOT = "sim"  # the robot id the in-process messages carry
 
 
 @dataclass
@@ -31,63 +34,58 @@ class Episode:
 
 
 class SimSkills:
-    """The executor's view of the brainstem, without the bus: skills, perception, the expected poses."""
+    """The executor's view of the brainstem, without the bus: skills, and the executor's world view over perception."""
 
-    def __init__(self, brain: SimBrainstem) -> None:
-        self.brain = brain
-        self.expected: dict[str, tuple[float, float, float]] = {}
-        self.located_scene: dict[str, dict[str, tuple[float, float, float]]] = {}
-        self.located_pixels: dict[str, int] = {}
+    def __init__(self, bs: SimBrainstem) -> None:
+        self.bs = bs
+        self.beliefs = Beliefs()  # what each locate learnt, as the executor keeps it
         self._view: tuple[float, SceneView] | None = None
         self.calls: list[str] = []
 
     async def run_skill(self, skill: str, args: dict[str, Any], label: str) -> SkillResult:
         self.calls.append(skill)
         try:
-            self.brain.start_skill(skill, dict(args))
+            self.bs.start_skill(skill, dict(args))
         except Exception as exc:  # SkillRefused: the brainstem's readable reason
             return SkillResult(goal_id=label, skill=skill, status="refused", reason=str(exc))
         try:
             for _ in range(MAX_TICKS_PER_SKILL):
-                outcome = self.brain.tick()
+                outcome = self.bs.tick()
                 if outcome is not None:
-                    if skill == "locate" and outcome.status == "succeeded":
-                        p = outcome.data["position"]
-                        self.expected[str(args["object"])] = (p[0], p[1], p[2])
-                        self.located_pixels[str(args["object"])] = int(outcome.data.get("pixels", 0))
-                        self._view = None
-                        self.located_scene[str(args["object"])] = dict(self.world().positions)
-                    return SkillResult(
+                    result = SkillResult(
                         goal_id=label, skill=skill, status=outcome.status, reason=outcome.reason, data=outcome.data
                     )
+                    if skill == "locate" and outcome.status == "succeeded":
+                        scene = self.scene()
+                        self.beliefs.learn(skill, args, result, self.bs.world.time, scene)
+                        self._see(scene)  # this tick's frame, seen with what the locate learnt
+                    return result
                 await asyncio.sleep(0)  # monitors run between ticks
         except asyncio.CancelledError:
-            self.brain.cancel_skill()
+            self.bs.cancel_skill()
             raise
-        self.brain.cancel_skill()
+        self.bs.cancel_skill()
         return SkillResult(goal_id=label, skill=skill, status="failed", reason="did not finish")
 
-    def world(self) -> SceneView:
-        """As the executor's world view: an object seen with far fewer pixels than at its locate is not trusted."""
-        t = self.brain.world.time
-        if self._view is not None and self._view[0] == t:
-            return self._view[1]  # the monitors of one tick share one frame
-        positions = {
-            o["name"]: tuple(o["position"])
-            for o in self.brain.perceive()
-            if o["pixels"] >= MIN_VISIBLE_FRACTION * self.located_pixels.get(o["name"], 0)
-        }
-        state = self.brain.state()
-        view = SceneView(
-            positions=positions,  # type: ignore[arg-type]
-            holding=state["holding"],
-            gripper=state["gripper_opening"],
-            tcp=tuple(state["tcp_position"]),  # type: ignore[arg-type]
-            expected=dict(self.expected),
-            located_scene=dict(self.located_scene),
-            depth_noise=self.brain.depth_noise(),
+    def scene(self) -> SceneMetadata:
+        """The scene metadata robot-sim would publish now: perception of the current state."""
+        return SceneMetadata(
+            robot=ROBOT,
+            sim_time=self.bs.world.time,
+            scene=self.bs.scene.name,
+            objects=convert.perceived(self.bs.perceive()),
+            depth_noise=self.bs.depth_noise(),
         )
-        self._view = (t, view)
+
+    def world(self) -> SceneView:
+        """The executor's world view (services.executor.world) over the scene metadata and state of now."""
+        if self._view is not None and self._view[0] == self.bs.world.time:
+            return self._view[1]  # the monitors of one tick share one frame
+        return self._see(self.scene())
+
+    def _see(self, scene: SceneMetadata) -> SceneView:
+        view = world_view(scene, convert.robot_state(ROBOT, self.bs.state()), self.beliefs)
+        self._view = (scene.sim_time, view)
         return view
 
 
@@ -95,13 +93,13 @@ async def _nothing(*_: Any, **__: Any) -> None:
     return None
 
 
-async def run_instruction(brain: SimBrainstem, scene: str, seed: int, instruction: str) -> Episode:
-    info = brain.reset(scene, seed)
+async def run_instruction(bs: SimBrainstem, scene: str, seed: int, instruction: str) -> Episode:
+    info = bs.reset(scene, seed)
     objects = [o["name"] for o in info["objects"]]
-    specs = [skill_spec(d) for d in brain.skill_specs() if d["name"] != "evaluate"]
+    specs = [skill_spec(d) for d in bs.skill_specs() if d["name"] != "evaluate"]
     text = extract_program_text(program_for(instruction, objects))
     program = parse_het(text, specs, objects)
-    port = SimSkills(brain)
+    port = SimSkills(bs)
     runner = HetRunner(program, port.run_skill, port.world, _nothing)
     end = await runner.run()
     verdict = await port.run_skill("evaluate", {}, "evaluate") if end.status != "anomaly" else None

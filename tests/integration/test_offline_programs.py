@@ -31,7 +31,7 @@ SEEDS = range(10)
 
 
 @pytest.fixture(scope="module")
-def brain() -> Iterator[SimBrainstem]:
+def bs() -> Iterator[SimBrainstem]:
     b = SimBrainstem()
     yield b
     b.close()
@@ -42,10 +42,10 @@ def test_every_registered_scene_has_an_instruction() -> None:
 
 
 @pytest.mark.parametrize("scene", sorted(INSTRUCTIONS))
-async def test_the_offline_program_succeeds_on_most_seeds(brain: SimBrainstem, scene: str) -> None:
+async def test_the_offline_program_succeeds_on_most_seeds(bs: SimBrainstem, scene: str) -> None:
     if scene not in scene_names():
         pytest.fail(f"{scene} is not registered")
-    results = [await run_instruction(brain, scene, seed, INSTRUCTIONS[scene]) for seed in SEEDS]
+    results = [await run_instruction(bs, scene, seed, INSTRUCTIONS[scene]) for seed in SEEDS]
     wins = [r.success.get("success") is True for r in results]
     report = [
         (seed, r.end.status, r.success.get("reason"), r.detections) for seed, r in zip(SEEDS, results, strict=True)
