@@ -26,7 +26,7 @@ Vec3 = tuple[float, float, float]
 
 
 @dataclass(frozen=True)
-class World:
+class PlannerView:
     """What the offline planner knows of the scene: its object names, what the camera sees, why it replans."""
 
     objects: list[str]
@@ -41,7 +41,7 @@ class Rule:
     name: str
     example: str
     patterns: tuple[re.Pattern[str], ...]
-    write: Callable[[re.Match[str], World], str]
+    write: Callable[[re.Match[str], PlannerView], str]
 
 
 def _need(objects: list[str], *names: str) -> None:
@@ -124,7 +124,7 @@ def _crowded(obj: str, unless: str = "") -> Monitor:
 
 
 # ---------------------------------------------------------------- the tasks
-def pick(m: re.Match[str], world: World) -> str:
+def pick(m: re.Match[str], world: PlannerView) -> str:
     objects = world.objects
     obj = _block(m["colour"], objects)
     body = [f'locate("{obj}")', f'move_above("{obj}")', f'grasp("{obj}")', "lift()"]
@@ -132,7 +132,7 @@ def pick(m: re.Match[str], world: World) -> str:
     return _program(body, monitors)
 
 
-def stack(m: re.Match[str], world: World) -> str:
+def stack(m: re.Match[str], world: PlannerView) -> str:
     objects = world.objects
     top, base = _block(m["top"], objects), _block(m["base"], objects)
     if top == base:
@@ -196,7 +196,7 @@ def stack(m: re.Match[str], world: World) -> str:
     return _program(body, monitors)
 
 
-def _pile_on(base: str, world: World) -> list[str]:
+def _pile_on(base: str, world: PlannerView) -> list[str]:
     """What the camera sees on top of `base`, topmost first (with `base` hidden: whatever stands raised)."""
     if base not in world.seen:
         raised = [(p[2], n) for n, p in world.seen.items() if not n.startswith("_") and p[2] > RAISED_Z]
@@ -214,7 +214,7 @@ def _pile_on(base: str, world: World) -> list[str]:
     return [name for _, name in sorted(on, reverse=True)]
 
 
-def _buried(obj: str, over: str, world: World) -> bool:
+def _buried(obj: str, over: str, world: PlannerView) -> bool:
     """`over` is on top of `obj`: the camera sees `over` and not `obj`, or sees `obj` under `over`."""
     if over not in world.seen:
         return False
@@ -230,7 +230,7 @@ RAISED_Z = 0.035  # a centre higher than this (m) is not resting on the table: i
 FREE_X, FREE_Y = (0.0, 0.35), (0.32, 0.60)
 
 
-def _free_spot(world: World) -> tuple[float, float]:
+def _free_spot(world: PlannerView) -> tuple[float, float]:
     grid = [
         (FREE_X[0] + (FREE_X[1] - FREE_X[0]) * i / 7, FREE_Y[0] + (FREE_Y[1] - FREE_Y[0]) * j / 7)
         for i in range(8)
@@ -242,20 +242,20 @@ def _free_spot(world: World) -> tuple[float, float]:
     return max(grid, key=lambda g: min((g[0] - s[0]) ** 2 + (g[1] - s[1]) ** 2 for s in seen))
 
 
-def close_drawer(m: re.Match[str], world: World) -> str:
+def close_drawer(m: re.Match[str], world: PlannerView) -> str:
     objects = world.objects
     _need(objects, "drawer")
     # Further than any opening: the push stops when the closed drawer blocks it.
     return _program(['locate("drawer")', 'push("drawer", 0.0, 0.2)'], [_noisy(["drawer"]), _hidden("drawer")])
 
 
-def press_button(m: re.Match[str], world: World) -> str:
+def press_button(m: re.Match[str], world: PlannerView) -> str:
     objects = world.objects
     _need(objects, "button")
     return _program(['locate("button")', 'press("button", 0.015)'], [_noisy(["button"]), _hidden("button")])
 
 
-def store_toy(m: re.Match[str], world: World) -> str:
+def store_toy(m: re.Match[str], world: PlannerView) -> str:
     objects = world.objects
     _need(objects, "toy", "storage_box")
     body = ['locate("toy")', 'locate("storage_box")', 'grasp("toy")', "lift()", 'place_in("toy", "storage_box")']
@@ -264,7 +264,7 @@ def store_toy(m: re.Match[str], world: World) -> str:
     return _program(body, [_noisy(["toy", "storage_box"])])
 
 
-def pack_shoes(m: re.Match[str], world: World) -> str:
+def pack_shoes(m: re.Match[str], world: PlannerView) -> str:
     objects = world.objects
     _need(objects, "left_shoe", "right_shoe", "shoebox")
     # Locate everything first: after a place, the arm hides the table's front from the overhead camera.
@@ -277,7 +277,7 @@ def pack_shoes(m: re.Match[str], world: World) -> str:
 SORTING = {"can": "recycling_bin", "bottle": "recycling_bin", "paper": "paper_bin", "cardboard": "paper_bin"}
 
 
-def sort_trash(m: re.Match[str], world: World) -> str:
+def sort_trash(m: re.Match[str], world: PlannerView) -> str:
     objects = world.objects
     bins_known = set(SORTING.values())
     items = [o for o in objects if o.split("_")[0] in SORTING and o not in bins_known]
@@ -296,7 +296,7 @@ def sort_trash(m: re.Match[str], world: World) -> str:
     return _program(body, [_noisy([*bins, *items])])
 
 
-def plug_usb(m: re.Match[str], world: World) -> str:
+def plug_usb(m: re.Match[str], world: PlannerView) -> str:
     _need(world.objects, "usb_plug", "usb_port")
     plug, port = "usb_plug", "usb_port"
     body = [
@@ -319,7 +319,7 @@ def plug_usb(m: re.Match[str], world: World) -> str:
     return _program(body, [_noisy([plug, port]), _displaced(plug, unless=placed)])
 
 
-def stand_pen(m: re.Match[str], world: World) -> str:
+def stand_pen(m: re.Match[str], world: PlannerView) -> str:
     _need(world.objects, "pen", "pen_holder")
     # Grasped across its middle from above, then turned on end over the holder and lowered into it.
     # Its displacement monitor stands down once the pen is in the holder (it leaves its located pose on purpose).
@@ -334,7 +334,7 @@ _POT = r"(?:teapot|tea\s*pot|pot|kettle|jug|pitcher)"
 _CUP = r"(?:(?:target|other|empty|blue|second)\s+)?(?:cup|mug|glass|teacup)"
 
 
-def pour_tea(m: re.Match[str], world: World) -> str:
+def pour_tea(m: re.Match[str], world: PlannerView) -> str:
     _need(world.objects, "teapot", "cup")
     # The teapot stays in the gripper: pour carries it beside the cup, tilts it until the tea has run out over
     # the lip, and levels it again. The tea itself is no object the camera names, so nothing checks it here.
@@ -468,7 +468,7 @@ def program_for(instruction: str, objects: list[str], seen: dict[str, Vec3] | No
         seen: the objects the camera sees now, with their positions (from the observation).
         anomaly: on a replan, what the local tiers could not handle; the program is written for the scene now.
     """
-    world = World(objects=objects, seen=dict(seen or {}), anomaly=anomaly)
+    world = PlannerView(objects=objects, seen=dict(seen or {}), anomaly=anomaly)
     for rule in RULES:
         for pattern in rule.patterns:
             match = pattern.match(instruction)

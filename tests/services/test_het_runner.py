@@ -57,7 +57,9 @@ OBJECTS = ["red_block", "green_block", "blue_block"]
 
 # ---------------------------------------------------------------- the fake world and robot
 @dataclass
-class World:
+class FakeWorld:
+    """The world the fake skills change: the runner's world view and clock read it."""
+
     positions: dict[str, Vec3] = field(
         default_factory=lambda: {"red_block": (0.5, 0.0, 0.02), "blue_block": (0.5, 0.3, 0.02)}
     )
@@ -74,7 +76,7 @@ class World:
         return self.t
 
 
-Effect = Callable[[World], None]
+Effect = Callable[[FakeWorld], None]
 
 
 def appear(name: str, at: Vec3 = (0.2, -0.2, 0.02)) -> Effect:
@@ -94,7 +96,7 @@ def tick(dt: float) -> Effect:
 
 
 def both(*effects: Effect) -> Effect:
-    def run(w: World) -> None:
+    def run(w: FakeWorld) -> None:
         for e in effects:
             e(w)
 
@@ -123,7 +125,7 @@ class Call:
 
 
 class Robot:
-    def __init__(self, world: World) -> None:
+    def __init__(self, world: FakeWorld) -> None:
         self.world = world
         self.calls: list[Call] = []
         self.scripts: dict[str, list[Step]] = {}
@@ -175,9 +177,9 @@ def parse(text: str) -> HetProgram:
 
 
 class Harness:
-    def __init__(self, program: str | HetProgram, world: World | None = None) -> None:
+    def __init__(self, program: str | HetProgram, world: FakeWorld | None = None) -> None:
         self.program = parse(program) if isinstance(program, str) else program
-        self.world = world or World()
+        self.world = world or FakeWorld()
         self.robot = Robot(self.world)
         self.events: list[tuple[str, str, dict[str, Any]]] = []
         self.runner = HetRunner(self.program, self.robot.run_skill, self.world.view, self.emit, clock=self.world.clock)
@@ -285,7 +287,7 @@ def main():
     ],
 )
 async def test_if_elif_else_takes_the_branch_the_world_selects(setup: Effect, first: tuple[str, Any]) -> None:
-    world = World()
+    world = FakeWorld()
     setup(world)
     h = Harness(BRANCHES, world)
     assert await h.run() == RunEnd("done")
@@ -372,7 +374,7 @@ async def test_a_while_loop_runs_until_its_condition_turns_false() -> None:
 
 
 async def test_a_while_loop_whose_condition_is_false_at_once_runs_nothing() -> None:
-    world = World(holding="red_block")
+    world = FakeWorld(holding="red_block")
     h = Harness(
         """
         def main():
@@ -548,7 +550,7 @@ async def test_a_jump_to_a_label_inside_a_loop_body_counts_from_zero() -> None:
                 grasp("red_block")
             lift()
         """,
-        World(holding="red_block"),
+        FakeWorld(holding="red_block"),
     )
     assert await h.run() == RunEnd("done")
     assert h.robot.names == ["grasp", "open_gripper", "grasp", "open_gripper", "grasp", "lift"]
@@ -672,7 +674,7 @@ async def test_composites_bind_their_parameters_and_return_to_the_caller() -> No
 
 
 async def test_a_composite_condition_reads_the_bound_parameter() -> None:
-    h = Harness(COMPOSITES, World(positions={"green_block": (0.1, 0.1, 0.02)}))
+    h = Harness(COMPOSITES, FakeWorld(positions={"green_block": (0.1, 0.1, 0.02)}))
     assert await h.run() == RunEnd("done")
     assert h.args() == [
         ("locate", RED),
@@ -731,7 +733,7 @@ async def test_exit_in_a_composite_ends_the_whole_program() -> None:
             check("red_block")
             lift()
         """,
-        World(holding="red_block"),
+        FakeWorld(holding="red_block"),
     )
     assert await h.run() == RunEnd("exit")
     assert h.robot.names == ["locate"]
@@ -751,7 +753,7 @@ async def test_exit_ends_the_program_and_runs_nothing_after_it() -> None:
     assert h.robot.names == ["locate"]
     assert any(d.get("state") == "exit" for _, _, d in h.events)
 
-    h = Harness(text, World(positions={}))
+    h = Harness(text, FakeWorld(positions={}))
     assert await h.run() == RunEnd("done")
     assert h.robot.names == ["locate", "grasp"]
 
@@ -1131,7 +1133,7 @@ async def test_two_monitors_each_run_their_own_handler() -> None:
             move_above("blue_block")
             place_on("red_block", "blue_block")
         """,
-        World(holding="red_block"),
+        FakeWorld(holding="red_block"),
     )
     h.robot.script("grasp", then=Step(effect=grab("red_block")))
     h.robot.script(
