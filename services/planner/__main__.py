@@ -6,10 +6,10 @@ import asyncio
 import logging
 
 from services.planner.backends import make_backend
-from services.planner.core import Planner
+from services.planner.core import Planner, program_reply
 from shared.bus import Bus, Envelope, keys
 from shared.bus.service import run
-from shared.messages import PlanRequest, ProgramMessage
+from shared.messages import PlanRequest
 from shared.settings import Settings
 
 log = logging.getLogger("fb.planner")
@@ -37,12 +37,7 @@ class PlannerService:
             result = await self.planner.plan(req)
         except Exception as exc:  # the task must fail with a reason, not wait forever for a program
             log.exception("planning %s failed", req.task_id)
-            result = ProgramMessage(
-                task_id=req.task_id,
-                attempt=req.attempt,
-                ok=False,
-                error=f"the planner failed: {type(exc).__name__}: {exc}",
-            )
+            result = program_reply(req, error=f"the planner failed: {type(exc).__name__}: {exc}")
         await self.bus.publish(keys.task_program(req.task_id), result)
         log.info(
             "task %s: %s after %d VLM call(s)", req.task_id, "program" if result.ok else result.error, result.vlm_calls

@@ -20,7 +20,7 @@ from shared.messages import (
     VLMRequest,
     VLMResponse,
 )
-from shared.program import extract_program_text, parse_het
+from shared.program import HetProgram, extract_program_text, parse_het
 
 log = logging.getLogger("fb.planner")
 
@@ -31,6 +31,28 @@ MAX_CALLS_PER_PLAN = 2  # the first answer, and one repair when it does not pars
 
 def program_skills(skills: list[SkillSpec]) -> list[SkillSpec]:
     return [s for s in skills if s.name not in EXECUTOR_ONLY_SKILLS]
+
+
+def program_reply(
+    req: PlanRequest,
+    vlm_calls: int = 0,
+    generation_s: float = 0.0,
+    *,
+    text: str = "",
+    program: HetProgram | None = None,
+    error: str = "",
+) -> ProgramMessage:
+    """The cortex's answer to `req`: ok with its program, or not ok with the error that says why there is none."""
+    return ProgramMessage(
+        task_id=req.task_id,
+        attempt=req.attempt,
+        ok=program is not None,
+        text=text,
+        program=program,
+        error=error,
+        vlm_calls=vlm_calls,
+        generation_s=generation_s,
+    )
 
 
 class Planner:
@@ -93,14 +115,7 @@ class Planner:
                 answer = await self.backend.complete(messages, ctx)
             except VLMError as exc:
                 await self.bus.publish(keys.vlm_response(req.task_id), VLMResponse(**base, ok=False, error=str(exc)))
-                return ProgramMessage(
-                    task_id=req.task_id,
-                    attempt=req.attempt,
-                    ok=False,
-                    error=str(exc),
-                    vlm_calls=calls,
-                    generation_s=time.perf_counter() - t0,
-                )
+                return program_reply(req, calls, time.perf_counter() - t0, error=str(exc))
             await self.bus.publish(
                 keys.vlm_response(req.task_id),
                 VLMResponse(
@@ -120,20 +135,5 @@ class Planner:
                 error = f"the program was rejected: {exc}"
                 repair = (answer.text, str(exc))
                 continue
-            return ProgramMessage(
-                task_id=req.task_id,
-                attempt=req.attempt,
-                ok=True,
-                text=text,
-                program=program,
-                vlm_calls=calls,
-                generation_s=time.perf_counter() - t0,
-            )
-        return ProgramMessage(
-            task_id=req.task_id,
-            attempt=req.attempt,
-            ok=False,
-            error=error,
-            vlm_calls=calls,
-            generation_s=time.perf_counter() - t0,
-        )
+            return program_reply(req, calls, time.perf_counter() - t0, text=text, program=program)
+        return program_reply(req, calls, time.perf_counter() - t0, error=error)

@@ -11,6 +11,7 @@ import pytest
 
 from services.anomaly_expert.core import diagnose
 from services.executor.core import MAX_PENDING_PROGRAMS, Executor, ExecutorConfig
+from services.planner.core import program_reply
 from shared.bus import Envelope, MemoryBus, MemoryHub, keys
 from shared.messages import (
     DiagnoseRequest,
@@ -97,16 +98,7 @@ class FakeRobot:
 
 
 def program_message(req: PlanRequest, text: str = PICK, vlm_calls: int = 1) -> ProgramMessage:
-    program = parse_het(text, SKILLS, req.objects)
-    return ProgramMessage(
-        task_id=req.task_id,
-        attempt=req.attempt,
-        ok=True,
-        text=text,
-        program=program,
-        vlm_calls=vlm_calls,
-        generation_s=0.01,
-    )
+    return program_reply(req, vlm_calls, 0.01, text=text, program=parse_het(text, SKILLS, req.objects))
 
 
 class FakePlanner:

@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import json
-import threading
 from collections.abc import Iterator
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
 
 import pytest
@@ -13,6 +11,7 @@ import pytest
 from services.anomaly_expert.llm import LLMExpert, parse_diagnosis
 from shared.llm import OpenAIChat
 from shared.messages import DiagnoseRequest
+from tests.services.util import FakeHTTP
 
 REQ = DiagnoseRequest(task_id="t", skill="grasp", params={"object": "red_block"}, reason="nothing grasped")
 GOOD = {
@@ -32,33 +31,20 @@ class SmallModel:
         self.content = json.dumps(GOOD)
         self.status = 200
         self.asked: list[dict[str, Any]] = []
-        model = self
+        self.http = FakeHTTP(self._post)
+        self.url = self.http.url
 
-        class Handler(BaseHTTPRequestHandler):
-            def log_message(self, *args: Any) -> None:
-                pass
-
-            def do_POST(self) -> None:
-                body = json.loads(self.rfile.read(int(self.headers.get("content-length", 0))))
-                model.asked.append(body)
-                reply = {"choices": [{"message": {"role": "assistant", "content": model.content}}], "usage": {}}
-                payload = json.dumps(reply).encode()
-                self.send_response(model.status)
-                self.send_header("content-length", str(len(payload)))
-                self.end_headers()
-                self.wfile.write(payload)
-
-        self.server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
-        threading.Thread(target=self.server.serve_forever, daemon=True).start()
-        self.url = f"http://127.0.0.1:{self.server.server_address[1]}/v1"
+    def _post(self, path: str, headers: dict[str, str], body: bytes) -> tuple[int, bytes, dict[str, str]]:
+        self.asked.append(json.loads(body))
+        reply = {"choices": [{"message": {"role": "assistant", "content": self.content}}], "usage": {}}
+        return self.status, json.dumps(reply).encode(), {}
 
 
 @pytest.fixture
 def small_model() -> Iterator[SmallModel]:
     m = SmallModel()
     yield m
-    m.server.shutdown()
-    m.server.server_close()
+    m.http.close()
 
 
 def expert(url: str) -> LLMExpert:

@@ -5,11 +5,9 @@ from __future__ import annotations
 
 import asyncio
 import json
-import threading
 import time
 from collections.abc import AsyncIterator, Iterator
 from dataclasses import dataclass, field
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Any
 
@@ -42,7 +40,7 @@ from shared.messages import (
 )
 from shared.program import PROGRAM_SCHEMA, HetProgram, SkillNode, extract_program_text, parse_het
 from shared.settings import Settings, load_settings
-from tests.services.util import OBJECTS, ROBOT, SKILLS, Probe, eventually
+from tests.services.util import OBJECTS, ROBOT, SKILLS, FakeHTTP, Probe, eventually
 
 IMAGE_B64 = "/9j/4AAQSkZJRgABAQ" * 10
 GOOD = (
@@ -376,6 +374,19 @@ def test_build_messages_without_observation_has_no_image() -> None:
 
 
 # ---------------------------------------------------------------- OpenAI backend against a real HTTP server
+# The modes whose answer is the same whatever was asked: HTTP errors and malformed completions.
+CANNED: dict[str, tuple[int, bytes]] = {
+    "400": (400, b'{"error": {"message": "bad request: unknown field"}}'),
+    "500": (500, b'{"error": {"message": "the model crashed"}}'),
+    "429": (429, b'{"error": {"message": "rate limit reached, retry in 20 s"}}'),
+    "malformed": (200, b'{"choices": [{"message": '),
+    "no choices": (200, b'{"id": "c1", "object": "chat.completion"}'),
+    "empty choices": (200, b'{"choices": []}'),
+    "null content": (200, b'{"choices": [{"message": {"role": "assistant", "content": null}}]}'),
+    "array": (200, b"[1, 2]"),
+}
+
+
 class FakeOpenAI:
     """POST /v1/chat/completions on 127.0.0.1, with a mode that picks the answer."""
 
@@ -383,34 +394,16 @@ class FakeOpenAI:
         self.mode = "ok"
         self.script: list[str] = []  # modes for the next requests, one each, before `mode` applies again
         self.requests: list[dict[str, Any]] = []
-        fake = self
+        self.http = FakeHTTP(self._post)
+        self.base_url = self.http.url
 
-        class Handler(BaseHTTPRequestHandler):
-            def log_message(self, *args: Any) -> None:
-                pass
-
-            def do_POST(self) -> None:
-                length = int(self.headers.get("content-length", 0))
-                body = self.rfile.read(length)
-                fake.requests.append({"path": self.path, "headers": dict(self.headers), "body": json.loads(body)})
-                status, payload = fake.answer(self.path)
-                try:
-                    self.send_response(status)
-                    self.send_header("content-type", "application/json")
-                    self.send_header("content-length", str(len(payload)))
-                    if status == 429:
-                        self.send_header("retry-after", "0.05")
-                    self.end_headers()
-                    self.wfile.write(payload)
-                except OSError:  # the client gave up (slow mode)
-                    pass
-
-        self.server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
-        self.server.daemon_threads = True
-        self.server.block_on_close = False  # type: ignore[attr-defined]
-        self.thread = threading.Thread(target=self.server.serve_forever, daemon=True)
-        self.thread.start()
-        self.base_url = f"http://127.0.0.1:{self.server.server_address[1]}/v1"
+    def _post(self, path: str, headers: dict[str, str], body: bytes) -> tuple[int, bytes, dict[str, str]]:
+        self.requests.append({"path": path, "headers": headers, "body": json.loads(body)})
+        status, payload = self.answer(path)
+        sent = {"content-type": "application/json"}
+        if status == 429:
+            sent["retry-after"] = "0.05"
+        return status, payload, sent
 
     def answer(self, path: str) -> tuple[int, bytes]:
         completion = {
@@ -427,24 +420,10 @@ class FakeOpenAI:
         if path != "/v1/chat/completions":
             return 404, b'{"error": "no such route"}'
         mode = self.script.pop(0) if self.script else self.mode
-        if mode == "400":
-            return 400, b'{"error": {"message": "bad request: unknown field"}}'
+        if mode in CANNED:
+            return CANNED[mode]
         if mode == "ok":
             return 200, json.dumps(completion).encode()
-        if mode == "500":
-            return 500, b'{"error": {"message": "the model crashed"}}'
-        if mode == "429":
-            return 429, b'{"error": {"message": "rate limit reached, retry in 20 s"}}'
-        if mode == "malformed":
-            return 200, b'{"choices": [{"message": '
-        if mode == "no choices":
-            return 200, b'{"id": "c1", "object": "chat.completion"}'
-        if mode == "empty choices":
-            return 200, b'{"choices": []}'
-        if mode == "null content":
-            return 200, b'{"choices": [{"message": {"role": "assistant", "content": null}}]}'
-        if mode == "array":
-            return 200, b"[1, 2]"
         if mode == "usage not a dict":
             return 200, json.dumps({**completion, "usage": "n/a"}).encode()
         if mode == "json":  # structured output: the program in a JSON object's field
@@ -461,8 +440,7 @@ class FakeOpenAI:
         raise AssertionError(mode)
 
     def close(self) -> None:
-        self.server.shutdown()
-        self.server.server_close()
+        self.http.close()
 
 
 @pytest.fixture(scope="module")

@@ -1,11 +1,14 @@
-"""Helpers for the service-core tests: a bus probe, a polling wait and the skill registry of a pick robot."""
+"""Helpers for the service-core tests: a bus probe, a polling wait, the skill registry of a pick robot, and a
+fake HTTP server for the OpenAI-compatible endpoints."""
 
 from __future__ import annotations
 
 import asyncio
+import threading
 import time
 from collections.abc import Callable
-from typing import TypeVar
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from typing import Any, TypeVar
 
 from shared.bus import Envelope, MemoryBus, MemoryHub
 from shared.messages import Message, SkillParam, SkillSpec
@@ -67,3 +70,40 @@ class Probe:
 
     def keys(self) -> list[str]:
         return [env.key for env in self.samples]
+
+
+# What a fake endpoint answers a POST (path, headers, body) with: status, payload, and headers beside content-length.
+Answer = Callable[[str, dict[str, str], bytes], tuple[int, bytes, dict[str, str]]]
+
+
+class FakeHTTP:
+    """A threaded HTTP server on 127.0.0.1 whose POSTs `answer` answers; `url` is its /v1 base."""
+
+    def __init__(self, answer: Answer) -> None:
+        class Handler(BaseHTTPRequestHandler):
+            def log_message(self, *args: Any) -> None:
+                pass
+
+            def do_POST(self) -> None:
+                body = self.rfile.read(int(self.headers.get("content-length", 0)))
+                status, payload, headers = answer(self.path, dict(self.headers), body)
+                try:
+                    self.send_response(status)
+                    for name, value in headers.items():
+                        self.send_header(name, value)
+                    self.send_header("content-length", str(len(payload)))
+                    self.end_headers()
+                    self.wfile.write(payload)
+                except OSError:  # the client gave up (a slow answer)
+                    pass
+
+        self.server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+        self.server.daemon_threads = True
+        self.server.block_on_close = False  # type: ignore[attr-defined]
+        self.thread = threading.Thread(target=self.server.serve_forever, daemon=True)
+        self.thread.start()
+        self.url = f"http://127.0.0.1:{self.server.server_address[1]}/v1"
+
+    def close(self) -> None:
+        self.server.shutdown()
+        self.server.server_close()
