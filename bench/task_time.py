@@ -52,6 +52,7 @@ def run(realtime: bool, seeds: int) -> None:
         )
 
 
+# Its printing and argparse head look like bus_latency's: each benchmark prints its own figures, nothing to share.
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seeds", type=int, default=3)

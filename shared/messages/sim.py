@@ -47,16 +47,22 @@ class InjectSpec(BaseModel):
         return self
 
 
+def injections() -> Any:
+    """The `inject` field of a task request and of a scene reset: the anomalies to inject, at most 16."""
+    return Field(default_factory=list, max_length=16)
+
+
 class ResetRequest(Message):
     SCHEMA = "fb.ResetRequest"
-    scene: SceneSpec
-    inject: list[InjectSpec] = Field(default_factory=list, max_length=16)
+    scene: SceneSpec  # required here; a task without a scene (TaskRequest.scene None) is never reset
+    inject: list[InjectSpec] = injections()
     task_id: str | None = None
     instruction: str | None = Field(
         default=None, max_length=4096, description="picks the success target when scene.target is not given"
     )
 
 
+# Shaped like SkillGoal (a name, its params, the task) but no goal: no goal id, no feedback, no result.
 class InjectRequest(Message):
     """Inject an anomaly now (the bus route, beside scheduling them with the task)."""
 

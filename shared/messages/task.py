@@ -8,7 +8,7 @@ from typing import Any, Literal
 from pydantic import Field
 
 from shared.messages.base import Message
-from shared.messages.sim import InjectSpec, SceneSpec
+from shared.messages.sim import InjectSpec, SceneSpec, injections
 
 TaskStatus = Literal["queued", "planning", "running", "succeeded", "failed", "cancelled"]
 
@@ -16,13 +16,14 @@ TaskStatus = Literal["queued", "planning", "running", "succeeded", "failed", "ca
 TERMINAL_STATUSES: frozenset[str] = frozenset({"succeeded", "failed", "cancelled"})
 
 
+# Its head is PlanRequest's (cortex.py) on purpose: the cortex is asked with a scene name, not the SceneSpec.
 class TaskRequest(Message):
     SCHEMA = "fb.TaskRequest"
     task_id: str
     instruction: str
     robot: str
     scene: SceneSpec | None = None
-    inject: list[InjectSpec] = Field(default_factory=list, max_length=16)
+    inject: list[InjectSpec] = injections()
     submitted_at: float = Field(default_factory=time.time)
 
 
@@ -38,6 +39,7 @@ class TaskEvent(Message):
     time: float = Field(default_factory=time.time)
 
 
+# Alike ResetReply (sim.py) in shape only: a few plain fields each, of different messages.
 class TaskResult(Message):
     SCHEMA = "fb.TaskResult"
     task_id: str

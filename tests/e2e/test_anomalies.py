@@ -61,35 +61,34 @@ def _injected(record: dict[str, Any], anomaly: str) -> dict[str, Any]:
     return label
 
 
-def test_a_displaced_block_is_handled_by_its_monitor(records: dict[str, dict[str, Any]]) -> None:
-    rec = records["object_displacement"]
+def _succeeded(records: dict[str, dict[str, Any]], case: str, vlm_calls: int) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The case's task record, succeeded after `vlm_calls` VLM calls, and the anomaly record of its injection."""
+    rec = records[case]
     assert rec["status"] == "succeeded", rec["reason"]
-    assert rec["vlm_calls"] == 1
+    assert rec["vlm_calls"] == vlm_calls
+    return rec, _handled(rec, case)
+
+
+def test_a_displaced_block_is_handled_by_its_monitor(records: dict[str, dict[str, Any]]) -> None:
+    rec, handled = _succeeded(records, "object_displacement", vlm_calls=1)
     label = _injected(rec, "object_displacement")
     assert label["cls"] == "predictable" and label["sim_time"] > 0
-    handled = _handled(rec, "object_displacement")
     assert (handled["tier"], handled["resolved"], handled["detector"]) == (1, True, "monitor")
     assert handled["latency_sim_s"] >= 0 and handled["penalty_sim_s"] >= 0
     assert "red_block" in rec["result"]["success"]["reason"]
 
 
 def test_a_slipped_block_is_picked_up_again_by_the_expert(records: dict[str, dict[str, Any]]) -> None:
-    rec = records["gripper_slip"]
-    assert rec["status"] == "succeeded", rec["reason"]
-    assert rec["vlm_calls"] == 1
+    rec, handled = _succeeded(records, "gripper_slip", vlm_calls=1)
     assert _injected(rec, "gripper_slip")["cls"] == "recoverable"
-    handled = _handled(rec, "gripper_slip")
     assert (handled["tier"], handled["resolved"]) == (2, True)
     assert "no longer held" in handled["reason"]
     assert rec["result"]["success"]["held"] is True
 
 
 def test_a_changed_structure_is_replanned_by_the_cortex(records: dict[str, dict[str, Any]]) -> None:
-    rec = records["topology_change"]
-    assert rec["status"] == "succeeded", rec["reason"]
-    assert rec["vlm_calls"] == 2
+    rec, handled = _succeeded(records, "topology_change", vlm_calls=2)
     assert _injected(rec, "topology_change")["cls"] == "complex"
-    handled = _handled(rec, "topology_change")
     assert (handled["tier"], handled["resolved"]) == (3, True)
     programs = [e for e in rec["events"] if e["kind"] == "program"]
     assert [p["data"]["attempt"] for p in programs] == [1, 2]
@@ -97,10 +96,7 @@ def test_a_changed_structure_is_replanned_by_the_cortex(records: dict[str, dict[
 
 
 def test_noisy_frames_are_waited_out_by_the_noise_monitor(records: dict[str, dict[str, Any]]) -> None:
-    rec = records["sensor_noise"]
-    assert rec["status"] == "succeeded", rec["reason"]
-    assert rec["vlm_calls"] == 1
-    handled = _handled(rec, "sensor_noise")
+    rec, handled = _succeeded(records, "sensor_noise", vlm_calls=1)
     assert (handled["tier"], handled["resolved"], handled["detector"]) == (1, True, "monitor")
     assert handled["monitor"] == "sensor_noisy"
     # The handler waits for clean frames: the penalty is about the rest of the noise window.

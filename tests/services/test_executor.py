@@ -13,7 +13,7 @@ from services.anomaly_expert.core import diagnose
 from services.executor.core import MAX_PENDING_PROGRAMS, Executor, ExecutorConfig
 from services.planner.core import program_reply
 from shared.bus import Envelope, MemoryBus, MemoryHub, keys
-from shared.messages import (
+from shared.messages import (  # the executor core's own messages (its import list alike): the fakes speak them
     DiagnoseRequest,
     Diagnosis,
     PlanRequest,
@@ -149,6 +149,11 @@ class Rig:
         req = TaskRequest(task_id=task_id, instruction=instruction, robot=robot, scene=scene)
         await self.gateway.publish(keys.task_request(task_id), req)
 
+    async def run(self, task_id: str = "t1", **request: Any) -> TaskResult:
+        """Submit a task and wait for its result."""
+        await self.submit(task_id, **request)
+        return await self.result(task_id)
+
     async def result(self, task_id: str = "t1", timeout: float = 3.0) -> TaskResult:
         key = keys.task_result(task_id)
         await eventually(lambda: self.probe.of(TaskResult, key), timeout, f"the result of {task_id}")
@@ -180,8 +185,7 @@ async def rig(hub: MemoryHub, probe: Probe) -> AsyncIterator[Rig]:
 
 async def test_a_task_runs_to_success(rig: Rig) -> None:
     planner = rig.planner(lambda req: [program_message(req)])
-    await rig.submit(scene=SceneSpec(name="block_picking", seed=4))
-    result = await rig.result()
+    result = await rig.run(scene=SceneSpec(name="block_picking", seed=4))
     assert result.status == "succeeded", result.reason
     assert result.reason == "" and result.vlm_calls == 1 and result.program == PICK
     assert result.robot == ROBOT and result.instruction == "pick red"
@@ -210,8 +214,7 @@ async def test_a_task_runs_to_success(rig: Rig) -> None:
 
 async def test_without_a_scene_the_robot_is_not_reset(rig: Rig) -> None:
     rig.planner(lambda req: [program_message(req)])
-    await rig.submit()
-    assert (await rig.result()).status == "succeeded"
+    assert (await rig.run()).status == "succeeded"
     assert rig.robot.resets == []
 
 
@@ -228,8 +231,7 @@ async def test_tasks_run_one_after_another(rig: Rig) -> None:
 async def test_evaluate_failing_fails_the_task_with_its_reason(rig: Rig) -> None:
     rig.planner(lambda req: [program_message(req)])
     rig.robot.script["evaluate"] = [("failed", "red_block is 0.01 m above the table, not 0.10 m")]
-    await rig.submit()
-    result = await rig.result()
+    result = await rig.run()
     assert result.status == "failed"
     assert result.reason == "red_block is 0.01 m above the table, not 0.10 m"
     assert result.success["success"] is False
@@ -240,16 +242,14 @@ async def test_evaluate_failing_fails_the_task_with_its_reason(rig: Rig) -> None
 async def test_planner_refusal_fails_the_task(rig: Rig) -> None:
     error = "the offline planner does not understand 'dance'"
     rig.planner(lambda req: [ProgramMessage(task_id=req.task_id, ok=False, error=error, vlm_calls=2)])
-    await rig.submit()
-    result = await rig.result()
+    result = await rig.run()
     assert (result.status, result.reason, result.vlm_calls) == ("failed", error, 2)
     assert rig.statuses() == ["planning", "failed"]
     assert rig.robot.goals == []
 
 
 async def test_no_planner_fails_the_task_in_time(rig: Rig) -> None:
-    await rig.submit()
-    result = await rig.result()
+    result = await rig.run()
     assert result.status == "failed"
     assert "no program within" in result.reason and "planner" in result.reason
     assert rig.robot.goals == []
@@ -257,8 +257,7 @@ async def test_no_planner_fails_the_task_in_time(rig: Rig) -> None:
 
 async def test_the_robot_not_answering_a_reset_fails_the_task(rig: Rig) -> None:
     await rig.robot.bus.close()  # its reset queryable is gone
-    await rig.submit(scene=SceneSpec(name="block_picking"))
-    result = await rig.result()
+    result = await rig.run(scene=SceneSpec(name="block_picking"))
     assert result.status == "failed"
     assert "could not load scene 'block_picking'" in result.reason
 
@@ -267,8 +266,7 @@ async def test_a_failed_grasp_is_recovered_by_the_expert(rig: Rig) -> None:
     rig.planner(lambda req: [program_message(req)])
     diagnosed = rig.expert()
     rig.robot.script["grasp"] = [("failed", "nothing between the fingers")]
-    await rig.submit()
-    result = await rig.result()
+    result = await rig.run()
     assert result.status == "succeeded", result.reason
     assert result.vlm_calls == 1  # tier 2 is local: no second VLM call
 
@@ -290,8 +288,7 @@ async def test_an_anomaly_the_expert_escalates_is_replanned_by_the_cortex(rig: R
     planner = rig.planner(lambda req: [program_message(req)])
     rig.expert()
     rig.robot.script["lift"] = [("refused", "tcp would leave the workspace (z 0.9 > 0.8)")]
-    await rig.submit()
-    result = await rig.result()
+    result = await rig.run()
     assert result.status == "succeeded", result.reason
     assert result.vlm_calls == 2  # the plan, and the tier-3 replan
     [anomaly] = result.anomalies
@@ -304,13 +301,18 @@ async def test_an_anomaly_the_expert_escalates_is_replanned_by_the_cortex(rig: R
     assert rig.robot.skills() == [*PICK_SKILLS, "home", *PICK_SKILLS, "evaluate"]  # home: a clear view to replan
 
 
-async def test_when_replans_run_out_the_task_fails_with_the_reason(rig: Rig) -> None:
+async def _keeps_failing(rig: Rig, skill: str, outcome: tuple[str, str], times: int) -> TaskResult:
+    """The pick program, with the expert, while `skill` answers `outcome` `times` times: the task fails."""
     rig.planner(lambda req: [program_message(req)])
     rig.expert()
-    rig.robot.script["lift"] = [("refused", "tcp would leave the workspace")] * 10
-    await rig.submit()
-    result = await rig.result()
+    rig.robot.script[skill] = [outcome] * times
+    result = await rig.run()
     assert result.status == "failed"
+    return result
+
+
+async def test_when_replans_run_out_the_task_fails_with_the_reason(rig: Rig) -> None:
+    result = await _keeps_failing(rig, "lift", ("refused", "tcp would leave the workspace"), 10)
     assert "tcp would leave the workspace" in result.reason and "no replans left" in result.reason
     assert result.vlm_calls == 1 + rig.executor.config.max_replans
     assert [a["tier"] for a in result.anomalies] == [3, 3, 3]
@@ -319,12 +321,7 @@ async def test_when_replans_run_out_the_task_fails_with_the_reason(rig: Rig) -> 
 
 
 async def test_tier2_recoveries_are_bounded_then_the_cortex_replans(rig: Rig) -> None:
-    rig.planner(lambda req: [program_message(req)])
-    rig.expert()
-    rig.robot.script["grasp"] = [("failed", "nothing between the fingers")] * 50
-    await rig.submit()
-    result = await rig.result()
-    assert result.status == "failed"
+    result = await _keeps_failing(rig, "grasp", ("failed", "nothing between the fingers"), 50)
     tiers = [a["tier"] for a in result.anomalies]
     config = rig.executor.config
     assert tiers.count(2) == config.max_tier2 and tiers.count(3) == config.max_replans + 1
@@ -334,8 +331,7 @@ async def test_tier2_recoveries_are_bounded_then_the_cortex_replans(rig: Rig) ->
 async def test_no_expert_goes_to_the_cortex(rig: Rig) -> None:
     rig.planner(lambda req: [program_message(req)])
     rig.robot.script["grasp"] = [("failed", "nothing between the fingers")]
-    await rig.submit()
-    result = await rig.result()
+    result = await rig.run()
     assert result.status == "succeeded" and result.vlm_calls == 2
     [anomaly] = result.anomalies
     assert anomaly["tier"] == 3 and "did not answer" in anomaly["diagnosis"]
@@ -347,8 +343,7 @@ async def test_a_program_arriving_before_its_request_is_used(rig: Rig) -> None:
     )
     await rig.gateway.publish(keys.task_program("t1"), early)  # replay order: no planner runs
     await asyncio.sleep(0.01)
-    await rig.submit()
-    result = await rig.result()
+    result = await rig.run()
     assert result.status == "succeeded", result.reason
     assert result.vlm_calls == 0 and result.program == PICK
     assert rig.robot.skills() == [*PICK_SKILLS, "evaluate"]
@@ -357,8 +352,7 @@ async def test_a_program_arriving_before_its_request_is_used(rig: Rig) -> None:
 async def test_a_second_program_for_the_same_task_is_ignored(rig: Rig) -> None:
     other = 'def main():\n    locate("blue_block")\n'
     rig.planner(lambda req: [program_message(req), program_message(req, other, vlm_calls=5)])
-    await rig.submit()
-    result = await rig.result()
+    result = await rig.run()
     assert result.status == "succeeded" and result.program == PICK and result.vlm_calls == 1
 
 
@@ -380,8 +374,7 @@ async def test_stray_programs_do_not_evict_the_running_task(rig: Rig) -> None:
         return [*stray, program_message(req)]
 
     rig.planner(answer)
-    await rig.submit()
-    result = await rig.result()
+    result = await rig.run()
     assert result.status == "succeeded", result.reason
 
 
@@ -390,8 +383,7 @@ async def test_a_block_lost_after_lift_is_picked_up_again_by_tier_2(rig: Rig) ->
     diagnosed = rig.expert()
     rig.robot.publish_state = True
     rig.robot.drops_after = {"lift": 1}
-    await rig.submit()
-    result = await rig.result()
+    result = await rig.run()
     assert result.status == "succeeded", result.reason
     assert result.vlm_calls == 1
     [req] = diagnosed
@@ -407,8 +399,7 @@ async def test_a_block_lost_by_the_composite_pick_goes_to_tier_2_too(rig: Rig) -
     diagnosed = rig.expert()
     rig.robot.publish_state = True
     rig.robot.drops_after = {"pick": 1}
-    await rig.submit()
-    result = await rig.result()
+    result = await rig.run()
     assert result.status == "succeeded", result.reason
     [req] = diagnosed
     assert (req.skill, req.held) == ("pick", "red_block") and "no longer held" in req.reason
@@ -419,7 +410,6 @@ async def test_a_block_lost_by_the_composite_pick_goes_to_tier_2_too(rig: Rig) -
 async def test_a_block_still_held_passes_the_post_condition(rig: Rig) -> None:
     rig.planner(lambda req: [program_message(req)])
     rig.robot.publish_state = True
-    await rig.submit()
-    result = await rig.result()
+    result = await rig.run()
     assert result.status == "succeeded" and result.anomalies == []
     assert rig.robot.skills() == [*PICK_SKILLS, "evaluate"]

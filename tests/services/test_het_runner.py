@@ -54,6 +54,18 @@ SKILLS = [
 ]
 OBJECTS = ["red_block", "green_block", "blue_block"]
 
+# The monitor most tier-1 tests run with: an intruder (the green block) comes into view.
+INTRUDER_MONITOR = """
+@monitor(every=0.01)
+def intruder():
+    return visible("green_block")
+"""
+
+
+def with_intruder(program: str) -> str:
+    """The intruder monitor, then `program` (indented as a test writes it)."""
+    return INTRUDER_MONITOR + textwrap.dedent(program)
+
 
 # ---------------------------------------------------------------- the fake world and robot
 @dataclass
@@ -333,6 +345,7 @@ async def test_an_if_with_an_empty_branch_falls_through() -> None:
 
 
 # ---------------------------------------------------------------- loops
+# (Each test writes out its own program and expected calls: alike in shape from test to test, on purpose.)
 async def test_a_for_loop_runs_exactly_n_times() -> None:
     h = Harness(
         """
@@ -557,6 +570,7 @@ async def test_a_jump_to_a_label_inside_a_loop_body_counts_from_zero() -> None:
 
 
 # ---------------------------------------------------------------- jumps
+# (Each test writes out its own program and expected calls: alike in shape from test to test, on purpose.)
 async def test_a_jump_to_a_label_repeats_until_the_condition_holds() -> None:
     h = Harness(
         """
@@ -641,6 +655,7 @@ async def test_jump_counts_are_per_jump_node() -> None:
 
 
 # ---------------------------------------------------------------- composites
+# (Each test writes out its own program and expected calls: alike in shape from test to test, on purpose.)
 COMPOSITES = """
 def pick(obj):
     locate(obj)
@@ -878,19 +893,17 @@ async def test_resume_inside_a_composite_in_a_loop_keeps_stack_and_counters() ->
 async def test_resume_after_an_exhausted_handler_runs_the_recovery() -> None:
     """handler_exhausted names runner.current, so the executor may replace that node and resume: it must run."""
     h = Harness(
-        """
-        @monitor(every=0.01)
-        def intruder():
-            return visible("green_block")
+        with_intruder(
+            """
+            @handler(intruder, max_runs=1)
+            def wait_it_out():
+                open_gripper()
 
-        @handler(intruder, max_runs=1)
-        def wait_it_out():
-            open_gripper()
-
-        def main():
-            move_above("red_block")
-            lift()
-        """
+            def main():
+                move_above("red_block")
+                lift()
+            """
+        )
     )
     h.robot.script("move_above", then=Step(effect=appear("green_block"), hang=True))
     anomaly = await h.anomaly("handler_exhausted")
@@ -911,11 +924,9 @@ async def test_resume_after_an_exhausted_handler_runs_the_recovery() -> None:
 
 
 # ---------------------------------------------------------------- monitors and handlers (tier 1)
-INTRUDER = """
-@monitor(every=0.01)
-def intruder():
-    return visible("green_block")
-
+INTRUDER = (
+    INTRUDER_MONITOR
+    + """
 @handler(intruder{runs})
 def clear_intruder():
 {handler}
@@ -926,6 +937,7 @@ def main():
     label("above")
     lift()
 """
+)
 
 
 def intruder(handler: str, runs: str = "") -> str:
@@ -965,41 +977,45 @@ async def test_a_handler_can_jump_to_a_label_of_main() -> None:
     assert h.runner.detections[0].handled
 
 
-async def test_a_handler_jump_to_main_unwinds_the_interrupted_composite() -> None:
-    h = Harness(
-        """
-        @monitor(every=0.01)
-        def intruder():
-            return visible("green_block")
+APPROACH_THEN_GRASP = """
+def approach(obj):
+    locate(obj)
+    move_above(obj)
 
+def main():
+    approach("red_block")
+    grasp("red_block")
+"""
+
+
+def intruder_in_approach(handler: str) -> Harness:
+    """The intruder comes while approach() moves above the red block, and goes at the handler's open_gripper().
+
+    `handler` is the intruder's handler, with the composites it calls.
+    """
+    h = Harness(with_intruder(handler) + APPROACH_THEN_GRASP)
+    h.robot.script("move_above", Step(effect=appear("green_block"), hang=True))
+    h.robot.script("open_gripper", Step(effect=vanish("green_block")))
+    return h
+
+
+async def test_a_handler_jump_to_main_unwinds_the_interrupted_composite() -> None:
+    h = intruder_in_approach(
+        """
         @handler(intruder)
         def restart():
             open_gripper()
             jump("main")
-
-        def approach(obj):
-            locate(obj)
-            move_above(obj)
-
-        def main():
-            approach("red_block")
-            grasp("red_block")
         """
     )
-    h.robot.script("move_above", Step(effect=appear("green_block"), hang=True))
-    h.robot.script("open_gripper", Step(effect=vanish("green_block")))
     assert await h.run() == RunEnd("done")
     # a stale approach frame would return to grasp a second time at the end of main
     assert h.robot.names == ["locate", "move_above", "open_gripper", "locate", "move_above", "grasp"]
 
 
 async def test_a_monitor_preempts_a_skill_inside_a_composite_and_the_composite_continues() -> None:
-    h = Harness(
+    h = intruder_in_approach(
         """
-        @monitor(every=0.01)
-        def intruder():
-            return visible("green_block")
-
         def shoo(obj):
             locate(obj)
             open_gripper()
@@ -1007,18 +1023,8 @@ async def test_a_monitor_preempts_a_skill_inside_a_composite_and_the_composite_c
         @handler(intruder)
         def clear():
             shoo("green_block")
-
-        def approach(obj):
-            locate(obj)
-            move_above(obj)
-
-        def main():
-            approach("red_block")
-            grasp("red_block")
         """
     )
-    h.robot.script("move_above", Step(effect=appear("green_block"), hang=True))
-    h.robot.script("open_gripper", Step(effect=vanish("green_block")))
     assert await h.run() == RunEnd("done")
     assert h.args() == [
         ("locate", RED),
@@ -1071,15 +1077,13 @@ async def test_a_monitor_that_keeps_firing_exhausts_its_handler() -> None:
 
 async def test_a_monitor_without_a_handler_is_a_no_handler_anomaly() -> None:
     h = Harness(
-        """
-        @monitor(every=0.01)
-        def intruder():
-            return visible("green_block")
-
-        def main():
-            move_above("red_block")
-            lift()
-        """
+        with_intruder(
+            """
+            def main():
+                move_above("red_block")
+                lift()
+            """
+        )
     )
     h.robot.script("move_above", Step(effect=appear("green_block"), hang=True))
     anomaly = await h.anomaly("no_handler")
@@ -1112,27 +1116,25 @@ async def test_a_monitor_that_never_fires_leaves_skills_alone() -> None:
 
 async def test_two_monitors_each_run_their_own_handler() -> None:
     h = Harness(
-        """
-        @monitor(every=0.01)
-        def intruder():
-            return visible("green_block")
+        with_intruder(
+            """
+            @monitor(every=0.01)
+            def dropped():
+                return not holding("red_block")
 
-        @monitor(every=0.01)
-        def dropped():
-            return not holding("red_block")
+            @handler(intruder)
+            def clear():
+                locate("green_block")
 
-        @handler(intruder)
-        def clear():
-            locate("green_block")
+            @handler(dropped)
+            def regrasp():
+                grasp("red_block")
 
-        @handler(dropped)
-        def regrasp():
-            grasp("red_block")
-
-        def main():
-            move_above("blue_block")
-            place_on("red_block", "blue_block")
-        """,
+            def main():
+                move_above("blue_block")
+                place_on("red_block", "blue_block")
+            """
+        ),
         FakeWorld(holding="red_block"),
     )
     h.robot.script("grasp", then=Step(effect=grab("red_block")))

@@ -9,57 +9,38 @@ from shared.errors import PlannerRefused
 from shared.messages import SkillParam, SkillSpec
 from shared.program import SkillNode, extract_program_text, parse_het
 
-OBJ = SkillParam(name="object", type="object")
+
+def _obj(name: str = "object") -> SkillParam:
+    return SkillParam(name=name, type="object")
+
+
+def _optional(*names: str) -> list[SkillParam]:
+    """Optional float parameters."""
+    return [SkillParam(name=n, type="float", required=False) for n in names]
+
+
+def _skill(name: str, *params: SkillParam) -> SkillSpec:
+    return SkillSpec(name=name, description="", params=list(params))
+
+
+OBJ = _obj()
 SKILLS = [
-    SkillSpec(name="locate", description="", params=[OBJ]),
-    SkillSpec(name="move_above", description="", params=[OBJ, SkillParam(name="height", type="float", required=False)]),
-    SkillSpec(name="grasp", description="", params=[OBJ]),
-    SkillSpec(name="lift", description="", params=[SkillParam(name="height", type="float", required=False)]),
-    SkillSpec(name="wait", description="", params=[SkillParam(name="seconds", type="float", required=False)]),
-    SkillSpec(name="place_on", description="", params=[OBJ, SkillParam(name="target", type="object")]),
-    SkillSpec(
-        name="place_in",
-        description="",
-        params=[
-            OBJ,
-            SkillParam(name="container", type="object"),
-            SkillParam(name="dx", type="float", required=False),
-            SkillParam(name="dy", type="float", required=False),
-        ],
-    ),
-    SkillSpec(
-        name="push",
-        description="",
-        params=[
-            OBJ,
-            SkillParam(name="dx", type="float", required=False),
-            SkillParam(name="dy", type="float", required=False),
-        ],
-    ),
-    SkillSpec(name="press", description="", params=[OBJ, SkillParam(name="depth", type="float", required=False)]),
-    SkillSpec(name="home", description=""),
-    SkillSpec(name="release", description=""),
-    SkillSpec(name="move_to", description="", params=[SkillParam(name=n, type="float") for n in "xyz"]),
-    SkillSpec(
-        name="approach",
-        description="",
-        params=[SkillParam(name="target", type="object"), SkillParam(name="height", type="float", required=False)],
-    ),
-    SkillSpec(
-        name="insert",
-        description="",
-        params=[
-            OBJ,
-            SkillParam(name="depth", type="float", required=False),
-            SkillParam(name="force", type="float", required=False),
-        ],
-    ),
-    SkillSpec(name="place_upright", description="", params=[OBJ, SkillParam(name="container", type="object")]),
-    SkillSpec(
-        name="pour",
-        description="",
-        params=[OBJ, SkillParam(name="target", type="object"), SkillParam(name="angle", type="float", required=False)],
-    ),
+    _skill("locate", OBJ),
+    _skill("move_above", OBJ, *_optional("height")),
+    _skill("grasp", OBJ),
+    _skill("lift", *_optional("height")),
+    _skill("wait", *_optional("seconds")),
+    _skill("place_on", OBJ, _obj("target")),
+    _skill("place_in", OBJ, _obj("container"), *_optional("dx", "dy")),
+    _skill("push", OBJ, *_optional("dx", "dy")),
+    _skill("press", OBJ, *_optional("depth")),
+    _skill("home"),
+    _skill("release"),
+    _skill("move_to", *[SkillParam(name=n, type="float") for n in "xyz"]),
+    _skill("approach", _obj("target"), *_optional("height")),
+    _skill("insert", OBJ, *_optional("depth", "force")),
+    _skill("place_upright", OBJ, _obj("container")),
+    _skill("pour", OBJ, _obj("target"), *_optional("angle")),
 ]
 # The scenes' object names, as robot-sim announces them.
 OBJECTS = {

@@ -674,6 +674,7 @@ def mon(cond: str) -> str:
     return f"@monitor(every=0.05)\ndef m():\n    return {cond}\n" + body("home()")
 
 
+# One row per rejected program (rows alike on purpose: each differs in the program, the position and the message).
 REJECTED: dict[str, tuple[str, tuple[int, int], str]] = {
     "unknown skill": (body("home()", 'fly("red_block")'), (3, 5), "unknown skill 'fly'"),
     "unknown object": (body('grasp("green_cup")'), (2, 11), "unknown object 'green_cup'"),
