@@ -8,6 +8,7 @@ from shared.bus.service import run
 from shared.settings import Settings
 
 
+# Shaped like the executor's make() on purpose: each shell maps the settings onto its own core's config.
 def make(bus: Bus, settings: Settings) -> RobotSim:
     return RobotSim(
         bus,
