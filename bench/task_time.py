@@ -15,8 +15,8 @@ from pathlib import Path
 
 import httpx
 
+from services.cluster import Cluster
 from shared.recording import summarize
-from tests.e2e.cluster import Cluster
 
 
 def run(realtime: bool, seeds: int) -> None:
@@ -52,6 +52,7 @@ def run(realtime: bool, seeds: int) -> None:
         )
 
 
+# Its printing and argparse head look like bus_latency's: each benchmark prints its own figures, nothing to share.
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seeds", type=int, default=3)
