@@ -12,10 +12,10 @@ from shared.messages import (
     CompressedImage,
     FoxgloveTime,
     ObjectPose,
+    ParamSpec,
     PerceivedObject,
     RawImage,
     RobotState,
-    SkillParam,
     SkillSpec,
 )
 
@@ -25,7 +25,7 @@ def skill_spec(d: dict[str, Any]) -> SkillSpec:
         name=d["name"],
         description=d["description"],
         params=[
-            SkillParam(
+            ParamSpec(
                 name=p["name"],
                 type=p["type"],
                 required=bool(p.get("required", False)),

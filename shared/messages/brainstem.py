@@ -51,13 +51,17 @@ class SceneMetadata(Message):
     )
 
 
-class SkillParam(Message):
-    SCHEMA = "fb.SkillParam"
+class ParamSpec(Message):
+    """One parameter of a skill (or of an anomaly type a simulator injects): its name, type, default, range."""
+
+    SCHEMA = "fb.ParamSpec"
     name: str
     type: Literal["object", "str", "float", "int", "bool"]
     required: bool = True
     default: Scalar = None
     description: str = ""
+    minimum: float | None = Field(default=None, description="smallest value a number may take (none: no bound)")
+    maximum: float | None = Field(default=None, description="largest value a number may take (none: no bound)")
 
 
 class SkillSpec(Message):
@@ -66,7 +70,7 @@ class SkillSpec(Message):
     SCHEMA = "fb.SkillSpec"
     name: str
     description: str
-    params: list[SkillParam] = Field(default_factory=list)
+    params: list[ParamSpec] = Field(default_factory=list)
 
 
 class RobotInfo(Message):

@@ -16,7 +16,7 @@ from typing import Any
 import pytest
 
 from services.executor.het_runner import Anomaly, Detection, HetRunner, RunEnd
-from shared.messages import SkillParam, SkillResult, SkillSpec
+from shared.messages import ParamSpec, SkillResult, SkillSpec
 from shared.program import (
     DEFAULT_JUMP_BOUND,
     DEFAULT_WHILE_BOUND,
@@ -36,12 +36,12 @@ RUN_S = 5.0  # no run in this file takes near this long
 Vec3 = tuple[float, float, float]
 
 
-def _skill(name: str, *params: SkillParam) -> SkillSpec:
+def _skill(name: str, *params: ParamSpec) -> SkillSpec:
     return SkillSpec(name=name, description=name, params=list(params))
 
 
-def _obj(name: str = "object") -> SkillParam:
-    return SkillParam(name=name, type="object")
+def _obj(name: str = "object") -> ParamSpec:
+    return ParamSpec(name=name, type="object")
 
 
 SKILLS = [
@@ -49,7 +49,7 @@ SKILLS = [
     _skill("move_above", _obj()),
     _skill("grasp", _obj()),
     _skill("place_on", _obj(), _obj("base")),
-    _skill("lift", SkillParam(name="height", type="float", required=False, default=0.15)),
+    _skill("lift", ParamSpec(name="height", type="float", required=False, default=0.15)),
     _skill("open_gripper"),
 ]
 OBJECTS = ["red_block", "green_block", "blue_block"]

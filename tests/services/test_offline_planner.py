@@ -6,25 +6,25 @@ import pytest
 
 from services.planner.offline import RULES, program_for
 from shared.errors import PlannerRefused
-from shared.messages import SkillParam, SkillSpec
+from shared.messages import ParamSpec, SkillSpec
 from shared.program import SkillNode, extract_program_text, parse_het
 
-OBJ = SkillParam(name="object", type="object")
+OBJ = ParamSpec(name="object", type="object")
 SKILLS = [
     SkillSpec(name="locate", description="", params=[OBJ]),
-    SkillSpec(name="move_above", description="", params=[OBJ, SkillParam(name="height", type="float", required=False)]),
+    SkillSpec(name="move_above", description="", params=[OBJ, ParamSpec(name="height", type="float", required=False)]),
     SkillSpec(name="grasp", description="", params=[OBJ]),
-    SkillSpec(name="lift", description="", params=[SkillParam(name="height", type="float", required=False)]),
-    SkillSpec(name="wait", description="", params=[SkillParam(name="seconds", type="float", required=False)]),
-    SkillSpec(name="place_on", description="", params=[OBJ, SkillParam(name="target", type="object")]),
+    SkillSpec(name="lift", description="", params=[ParamSpec(name="height", type="float", required=False)]),
+    SkillSpec(name="wait", description="", params=[ParamSpec(name="seconds", type="float", required=False)]),
+    SkillSpec(name="place_on", description="", params=[OBJ, ParamSpec(name="target", type="object")]),
     SkillSpec(
         name="place_in",
         description="",
         params=[
             OBJ,
-            SkillParam(name="container", type="object"),
-            SkillParam(name="dx", type="float", required=False),
-            SkillParam(name="dy", type="float", required=False),
+            ParamSpec(name="container", type="object"),
+            ParamSpec(name="dx", type="float", required=False),
+            ParamSpec(name="dy", type="float", required=False),
         ],
     ),
     SkillSpec(
@@ -32,33 +32,33 @@ SKILLS = [
         description="",
         params=[
             OBJ,
-            SkillParam(name="dx", type="float", required=False),
-            SkillParam(name="dy", type="float", required=False),
+            ParamSpec(name="dx", type="float", required=False),
+            ParamSpec(name="dy", type="float", required=False),
         ],
     ),
-    SkillSpec(name="press", description="", params=[OBJ, SkillParam(name="depth", type="float", required=False)]),
+    SkillSpec(name="press", description="", params=[OBJ, ParamSpec(name="depth", type="float", required=False)]),
     SkillSpec(name="home", description=""),
     SkillSpec(name="release", description=""),
-    SkillSpec(name="move_to", description="", params=[SkillParam(name=n, type="float") for n in "xyz"]),
+    SkillSpec(name="move_to", description="", params=[ParamSpec(name=n, type="float") for n in "xyz"]),
     SkillSpec(
         name="approach",
         description="",
-        params=[SkillParam(name="target", type="object"), SkillParam(name="height", type="float", required=False)],
+        params=[ParamSpec(name="target", type="object"), ParamSpec(name="height", type="float", required=False)],
     ),
     SkillSpec(
         name="insert",
         description="",
         params=[
             OBJ,
-            SkillParam(name="depth", type="float", required=False),
-            SkillParam(name="force", type="float", required=False),
+            ParamSpec(name="depth", type="float", required=False),
+            ParamSpec(name="force", type="float", required=False),
         ],
     ),
-    SkillSpec(name="place_upright", description="", params=[OBJ, SkillParam(name="container", type="object")]),
+    SkillSpec(name="place_upright", description="", params=[OBJ, ParamSpec(name="container", type="object")]),
     SkillSpec(
         name="pour",
         description="",
-        params=[OBJ, SkillParam(name="target", type="object"), SkillParam(name="angle", type="float", required=False)],
+        params=[OBJ, ParamSpec(name="target", type="object"), ParamSpec(name="angle", type="float", required=False)],
     ),
 ]
 # The scenes' object names, as robot-sim announces them.

@@ -8,7 +8,7 @@ from collections.abc import Callable
 from typing import TypeVar
 
 from shared.bus import Envelope, MemoryBus, MemoryHub
-from shared.messages import Message, SkillParam, SkillSpec
+from shared.messages import Message, ParamSpec, SkillSpec
 
 M = TypeVar("M", bound=Message)
 
@@ -17,7 +17,7 @@ OBJECTS = ["red_block", "green_block", "blue_block"]
 
 
 def _obj(description: str, name: str) -> SkillSpec:
-    return SkillSpec(name=name, description=description, params=[SkillParam(name="object", type="object")])
+    return SkillSpec(name=name, description=description, params=[ParamSpec(name="object", type="object")])
 
 
 SKILLS = [
@@ -27,13 +27,13 @@ SKILLS = [
     SkillSpec(
         name="lift",
         description="lift what the gripper holds",
-        params=[SkillParam(name="height", type="float", required=False, default=0.15)],
+        params=[ParamSpec(name="height", type="float", required=False, default=0.15)],
     ),
     SkillSpec(name="open_gripper", description="open the gripper"),
     SkillSpec(
         name="wait",
         description="hold still",
-        params=[SkillParam(name="seconds", type="float", required=False, default=0.5)],
+        params=[ParamSpec(name="seconds", type="float", required=False, default=0.5)],
     ),
     SkillSpec(name="evaluate", description="check the task's success predicate (executor only)"),
     _obj("locate, move above, grasp and lift an object", "pick"),

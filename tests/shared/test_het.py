@@ -13,7 +13,7 @@ from typing import Any
 import pytest
 
 from shared.errors import FrankenBotError, ProgramParseError
-from shared.messages import SkillParam, SkillSpec
+from shared.messages import ParamSpec, SkillSpec
 from shared.program import (
     DEFAULT_JUMP_BOUND,
     DEFAULT_WHILE_BOUND,
@@ -47,25 +47,25 @@ from shared.program import (
 )
 from shared.program.parser.limits import DEFAULT_EVERY, MAX_BLOCK_DEPTH, MAX_MONITORS, MAX_PROGRAM_CHARS, MAX_STATEMENTS
 
-_OBJ = SkillParam(name="object", type="object")
+_OBJ = ParamSpec(name="object", type="object")
 SKILLS = [
     SkillSpec(name="locate", description="find an object", params=[_OBJ]),
     SkillSpec(
         name="move_above",
         description="hover over an object",
-        params=[_OBJ, SkillParam(name="height", type="float", required=False, default=0.1)],
+        params=[_OBJ, ParamSpec(name="height", type="float", required=False, default=0.1)],
     ),
     SkillSpec(name="grasp", description="close on an object", params=[_OBJ]),
     SkillSpec(
         name="place_on",
         description="put the held object on another",
-        params=[_OBJ, SkillParam(name="target", type="object")],
+        params=[_OBJ, ParamSpec(name="target", type="object")],
     ),
     SkillSpec(
-        name="lift", description="raise", params=[SkillParam(name="height", type="float", required=False, default=0.15)]
+        name="lift", description="raise", params=[ParamSpec(name="height", type="float", required=False, default=0.15)]
     ),
-    SkillSpec(name="wait", description="pause", params=[SkillParam(name="steps", type="int")]),
-    SkillSpec(name="say", description="log a line", params=[SkillParam(name="text", type="str")]),
+    SkillSpec(name="wait", description="pause", params=[ParamSpec(name="steps", type="int")]),
+    SkillSpec(name="say", description="log a line", params=[ParamSpec(name="text", type="str")]),
     SkillSpec(name="release", description="open the gripper"),
     SkillSpec(name="home", description="go home"),
 ]

@@ -9,7 +9,7 @@ import pytest
 from pydantic import BaseModel, ValidationError
 
 from shared import messages
-from shared.messages import FoxgloveTime, Message, SkillParam, SkillSpec, message_type, message_types
+from shared.messages import FoxgloveTime, Message, ParamSpec, SkillSpec, message_type, message_types
 from shared.program import HetProgram, parse_het
 
 # Values for fields whose validators the generic sample would not satisfy.
@@ -46,10 +46,10 @@ def _sample_value(annotation: Any) -> Any:
 
 
 SAMPLE_PARAMS = [
-    SkillParam(name="object", type="object"),
-    SkillParam(name="h", type="float"),
-    SkillParam(name="n", type="int"),
-    SkillParam(name="b", type="bool"),
+    ParamSpec(name="object", type="object"),
+    ParamSpec(name="h", type="float"),
+    ParamSpec(name="n", type="int"),
+    ParamSpec(name="b", type="bool"),
 ]
 SAMPLE_PROGRAM = """
 @monitor(every=0.1)

@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from shared.messages import SkillParam, SkillSpec
+from shared.messages import ParamSpec, SkillSpec
 from shared.program import (
     PREDICATES,
     Arith,
@@ -31,7 +31,7 @@ from shared.program import (
 
 SKILLS = [
     SkillSpec(name="home", description="go home"),
-    SkillSpec(name="grasp", description="grasp", params=[SkillParam(name="object", type="object")]),
+    SkillSpec(name="grasp", description="grasp", params=[ParamSpec(name="object", type="object")]),
 ]
 
 # red_block stacked on blue_block; the bin's centre 0.3 m away; pen not visible; red moved 3 cm since located

@@ -20,7 +20,7 @@ from shared.program.tree import (
 
 
 class ParamSignature(Protocol):
-    """What the parser needs of a skill's parameter (the bus's SkillParam has it)."""
+    """What the parser needs of a skill's parameter (the bus's ParamSpec has it)."""
 
     @property
     def name(self) -> str: ...
