@@ -1,4 +1,17 @@
-"""FrankenBot simulation core: MuJoCo world, scenes, skills and the SimBrainstem API."""
+"""FrankenBot simulation core: the MuJoCo brainstem (a UR5e arm with a gripper and an RGB-D camera).
+
+- `brainstem`: SimBrainstem, the API the robot service drives (scenes, ticks, one preemptible skill at a time,
+  state, camera, e-stop, anomaly injection).
+- `world` (the MuJoCo model and data of one scene), `robot_model` (the arm's MJCF), `fixtures` (containers, a
+  drawer, a button, a socket, loose beads), `motion` (IK, joint trajectories, the workspace), `safety` (limits
+  on every arm command), `perception` (the camera: RGB-D, segmentation, what it sees of each object).
+- `beliefs`: what the skills know from perception (Belief per located object, the Grasp of the held one).
+- `params`: skill and anomaly parameters (the bus's ParamSpec) and their one validation.
+- `scenes/`: the ten tasks, registered with `@register_scene`.
+- `skills/`: the skill table and the skills by family (see its docstring).
+- `anomalies/`: the anomaly types, their table and the injection schedule (see its docstring).
+- `errors`, `jsonable`; `bench` and `scripts` (each scene's reference program).
+"""
 
 import os
 

@@ -1,7 +1,7 @@
 """SimBrainstem: the MuJoCo implementation of the brainstem API (scenes, ticks, skills, state, camera).
 
 Besides the skills it owns the safety layer (sim.safety: limits on every arm command, the
-arm-table contact stop, the emergency stop) and anomaly injection (sim.injection: scheduled or
+arm-table contact stop, the emergency stop) and anomaly injection (sim.anomalies.injection: scheduled or
 direct injections that fire inside tick(), with ground-truth labels).
 """
 
@@ -9,14 +9,17 @@ from __future__ import annotations
 
 from collections.abc import Generator
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
+from shared.messages import SkillSpec
 from sim import motion, perception
 from sim import robot_model as rm
+from sim.anomalies import anomaly_specs
+from sim.anomalies.injection import Injector
+from sim.beliefs import Belief, Grasp
 from sim.errors import InjectionRefused, SkillRefused
-from sim.injection import Injector
+from sim.jsonable import jsonable_dict
 from sim.motion import IKSolver, down_rotation
 from sim.perception import Camera
 from sim.safety import TableGuard, limit_command, speed_violation
@@ -39,7 +42,7 @@ class SkillOutcome:
             "name": self.name,
             "status": self.status,
             "reason": self.reason,
-            "data": _jsonable_dict(self.data),
+            "data": jsonable_dict(self.data),
             "sim_duration": self.sim_duration,
         }
 
@@ -67,8 +70,8 @@ class SimBrainstem:
         self._seed: int | None = None
         self._active: _Active | None = None
         self._tracker = HoldTracker(0.5)
-        self.beliefs: dict[str, dict] = {}
-        self.grasped: dict | None = None  # what grasp learnt about the held object, for placing
+        self.beliefs: dict[str, Belief] = {}  # what locate learnt of each object
+        self.grasped: Grasp | None = None  # what grasp learnt about the held object, for placing
         self.last_outcome: SkillOutcome | None = None
         self.last_params: dict | None = None  # arguments of the last skill started
         self._estop: str | None = None
@@ -161,18 +164,23 @@ class SimBrainstem:
         a = self._active
         assert a is not None
         self._active = None
-        out = SkillOutcome(a.name, status, reason, _jsonable_dict(data), self.world.time - a.t0)
+        out = SkillOutcome(a.name, status, reason, jsonable_dict(data), self.world.time - a.t0)
         self.last_outcome = out
         return out
 
     # ----- skills ----------------------------------------------------------------------------
     @staticmethod
-    def skill_specs() -> list[dict]:
+    def skill_specs() -> list[SkillSpec]:
         return skill_specs()
 
     @property
     def active_skill(self) -> str | None:
         return None if self._active is None else self._active.name
+
+    @property
+    def active_params(self) -> dict | None:
+        """Arguments of the running skill (None when none runs)."""
+        return None if self._active is None else self._active.params
 
     def start_skill(self, name: str, params: dict | None = None) -> None:
         """Validate and start a skill; raises SkillRefused(reason) without changing anything."""
@@ -181,15 +189,15 @@ class SimBrainstem:
             raise SkillRefused(f"emergency stop engaged: {self._estop}; call release_estop() first")
         if self._active is not None:
             raise SkillRefused(f"skill {self._active.name!r} is still running; cancel it first")
-        spec = SKILLS.get(name)
-        if spec is None:
+        sk = SKILLS.get(name)
+        if sk is None:
             raise SkillRefused(f"unknown skill {name!r}; known skills: {', '.join(SKILLS)}")
         if params is None:
             params = {}
         if not isinstance(params, dict):
             raise SkillRefused(f"parameters must be a mapping, got {type(params).__name__}")
-        args = validate_params(spec, params, list(w.objects))
-        gen = spec.start(self, **args)
+        args = validate_params(sk, params, list(w.objects))
+        gen = sk.start(self, **args)
         self._active = _Active(name, args, gen, w.time)
         self.last_params = args
 
@@ -251,7 +259,7 @@ class SimBrainstem:
 
     # ----- anomaly injection -----------------------------------------------------------------
     def schedule_injections(self, specs: list[dict]) -> None:
-        """Queue injections for this episode (see sim.injection); InjectionRefused if any is bad."""
+        """Queue injections for this episode (see sim.anomalies.injection); InjectionRefused if any is bad."""
         if self._world is None:
             raise InjectionRefused("no scene loaded: call reset(scene, seed) first")
         self.injector.schedule(specs)
@@ -273,14 +281,12 @@ class SimBrainstem:
 
     @staticmethod
     def anomaly_specs() -> list[dict]:
-        from sim.anomalies import anomaly_specs
-
         return anomaly_specs()
 
     def down(self, yaw: float) -> np.ndarray:
         return down_rotation(yaw)
 
-    def belief(self, obj: str) -> dict:
+    def belief(self, obj: str) -> Belief:
         if obj not in self.beliefs:
             raise SkillRefused(f"{obj} has not been located yet; call locate({obj!r}) first")
         return self.beliefs[obj]
@@ -302,7 +308,7 @@ class SimBrainstem:
             },
             "holding": w.holding(),
             "active_skill": self.active_skill,
-            "beliefs": _jsonable_dict(self.beliefs),
+            "beliefs": jsonable_dict({n: b.to_dict() for n, b in self.beliefs.items()}),
             "estop": self._estop,
             "safety_stop": self.safety_stop,
         }
@@ -330,7 +336,7 @@ class SimBrainstem:
         r["time"] = t
         r["time_limit"] = self.scene.time_limit
         r["time_exceeded"] = t > self.scene.time_limit
-        return _jsonable_dict(r)
+        return jsonable_dict(r)
 
     def close(self) -> None:
         for _, cam in self._worlds.values():
@@ -338,24 +344,3 @@ class SimBrainstem:
                 cam.close()
         self._worlds.clear()
         self._world = None
-
-
-def _jsonable_dict(d: dict) -> dict[str, Any]:
-    return {str(k): _jsonable(v) for k, v in d.items()}
-
-
-def _jsonable(x: object) -> object:
-    """Plain python floats/lists/dicts so the result goes straight into JSON."""
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, (np.floating, float)):
-        return float(x)
-    if isinstance(x, (np.bool_, bool)):
-        return bool(x)
-    if isinstance(x, (np.integer, int)):
-        return int(x)
-    return x

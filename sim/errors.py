@@ -1,9 +1,11 @@
-"""Exceptions raised by the simulation core."""
+"""Exceptions raised by the simulation core; all derive from FrankenBot's one root, FrankenBotError."""
 
 from __future__ import annotations
 
+from shared.errors import FrankenBotError
 
-class SimError(Exception):
+
+class SimError(FrankenBotError):
     """Base class for errors the brainstem reports to its caller."""
 
 
@@ -14,17 +16,21 @@ class UnknownScene(SimError, KeyError):
         return str(self.args[0]) if self.args else ""
 
 
-class SkillRefused(SimError):
+class Refusal(SimError):
+    """A request rejected before anything changed; `reason` says why, in words for the caller."""
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason
+
+
+class ParamError(Refusal):
+    """Arguments that do not fit their parameter specs (sim.params); skills and anomalies re-raise it as theirs."""
+
+
+class SkillRefused(Refusal):
     """A skill command was rejected before it started; `reason` says why."""
 
-    def __init__(self, reason: str) -> None:
-        super().__init__(reason)
-        self.reason = reason
 
-
-class InjectionRefused(SimError):
+class InjectionRefused(Refusal):
     """An anomaly injection spec was rejected before anything was scheduled; `reason` says why."""
-
-    def __init__(self, reason: str) -> None:
-        super().__init__(reason)
-        self.reason = reason

@@ -57,7 +57,7 @@ class World:
         self.occluder_mocap = int(m.body_mocapid[m.body(rm.OCCLUDER).id])
         self.occluder_geom = m.geom(f"{rm.OCCLUDER}_geom").id
         # Model fields that injections change at run time, restored at every reset.
-        self._model_defaults = {
+        self.model_defaults = {
             f: getattr(m, f).copy()
             for f in (
                 "geom_contype",
@@ -82,7 +82,7 @@ class World:
     # ----- episode setup -------------------------------------------------------------------
     def reset(self, scene: Scene, rng: np.random.Generator) -> None:
         m, d = self.model, self.data
-        for f, v in self._model_defaults.items():
+        for f, v in self.model_defaults.items():
             getattr(m, f)[:] = v
         self.objects = dict(self.scene_objects)
         self.free = [n for n, o in self.scene_objects.items() if isinstance(o, rm.ObjectSpec)]

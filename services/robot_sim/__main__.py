@@ -51,7 +51,7 @@ class RobotSimService:
         self.settings = settings
         self.robot = settings.robot_id
         self.brain = SimBrainstem(settings.sim_width, settings.sim_height)
-        self.skills = [convert.skill_spec(d) for d in self.brain.skill_specs()]
+        self.skills = self.brain.skill_specs()
         self.goal: SkillGoal | None = None
         self.task_id: str | None = None  # the task the current scene was loaded for (labels carry it)
         self._goal_wall = 0.0

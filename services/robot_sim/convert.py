@@ -12,29 +12,10 @@ from shared.messages import (
     CompressedImage,
     FoxgloveTime,
     ObjectPose,
-    ParamSpec,
     PerceivedObject,
     RawImage,
     RobotState,
-    SkillSpec,
 )
-
-
-def skill_spec(d: dict[str, Any]) -> SkillSpec:
-    return SkillSpec(
-        name=d["name"],
-        description=d["description"],
-        params=[
-            ParamSpec(
-                name=p["name"],
-                type=p["type"],
-                required=bool(p.get("required", False)),
-                default=p.get("default"),
-                description=p.get("description", ""),
-            )
-            for p in d.get("parameters", [])
-        ],
-    )
 
 
 def robot_state(robot: str, s: dict[str, Any]) -> RobotState:

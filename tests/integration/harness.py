@@ -13,7 +13,6 @@ from typing import Any
 from services.executor.core import MIN_VISIBLE_FRACTION
 from services.executor.het_runner import HetRunner, RunEnd
 from services.planner.offline import program_for
-from services.robot_sim.convert import skill_spec
 from shared.messages import SkillResult
 from shared.program import SceneView, extract_program_text, parse_het
 from sim import SimBrainstem
@@ -98,7 +97,7 @@ async def _nothing(*_: Any, **__: Any) -> None:
 async def run_instruction(brain: SimBrainstem, scene: str, seed: int, instruction: str) -> Episode:
     info = brain.reset(scene, seed)
     objects = [o["name"] for o in info["objects"]]
-    specs = [skill_spec(d) for d in brain.skill_specs() if d["name"] != "evaluate"]
+    specs = [s for s in brain.skill_specs() if s.name != "evaluate"]
     text = extract_program_text(program_for(instruction, objects))
     program = parse_het(text, specs, objects)
     port = SimSkills(brain)

@@ -12,6 +12,7 @@ import pytest
 
 from sim import InjectionRefused, SimBrainstem, anomaly_names
 from sim.anomalies import ANOMALIES
+from sim.beliefs import Belief
 from tests.sim.scripts import SCRIPTS
 
 PICK = SCRIPTS["block_picking"]
@@ -60,7 +61,7 @@ def case_object_displacement(bs: SimBrainstem) -> None:
     moved = np.linalg.norm(pos(bs, "red_block")[:2] - before[:2])
     assert lb["object"] == "red_block" and moved >= 0.03
     assert lb["details"]["distance"] == pytest.approx(moved, abs=1e-3)
-    assert np.linalg.norm(np.array(bs.beliefs["red_block"]["position"][:2]) - pos(bs, "red_block")[:2]) >= 0.03
+    assert np.linalg.norm(np.array(bs.beliefs["red_block"].position[:2]) - pos(bs, "red_block")[:2]) >= 0.03
     out = bs.run_skill("grasp", {"object": "red_block"})  # the stale belief makes the grasp miss
     assert out.status == "failed" and "nothing grasped" in out.reason
 
@@ -279,7 +280,9 @@ def test_after_fires_right_after_the_first_success_only(bs) -> None:
 def test_after_ignores_failed_completion(bs) -> None:
     bs.reset("block_picking", 0)
     bs.schedule_injections([{"type": "sensor_noise", "after": "grasp"}])
-    bs.beliefs["red_block"] = {"position": [0.1, 0.4, 0.02], "yaw": 0.0, "extent": [0.04, 0.04], "top": 0.04}
+    bs.beliefs["red_block"] = Belief(
+        position=[0.1, 0.4, 0.02], yaw=0.0, top=0.04, extent=[0.04, 0.04], bbox=[0.08, 0.38, 0.12, 0.42]
+    )
     bs.world.set_free_pose("red_block", np.array([0.35, 0.6, 0.02]))
     assert bs.run_skill("grasp", {"object": "red_block"}).status == "failed"
     assert bs.pop_labels() == []

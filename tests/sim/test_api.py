@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from shared.messages import ParamSpec
 from sim import SimBrainstem, SkillRefused, UnknownScene, skill_specs
 
 
@@ -107,7 +108,7 @@ def test_state_is_json_and_complete(bs) -> None:
 
 
 def test_skill_specs_describe_every_skill() -> None:
-    specs = {s["name"]: s for s in skill_specs()}
+    specs = {s.name: s for s in skill_specs()}
     for name in (
         "locate",
         "move_above",
@@ -120,15 +121,11 @@ def test_skill_specs_describe_every_skill() -> None:
         "home",
         "evaluate",
     ):
-        assert name in specs and specs[name]["description"]
-    assert specs["lift"]["parameters"][0] == {
-        "name": "height",
-        "type": "float",
-        "required": False,
-        "default": 0.15,
-        "description": "rise (m)",
-    }
-    json.dumps(list(specs.values()))
+        assert name in specs and specs[name].description
+    assert specs["lift"].params[0] == ParamSpec(
+        name="height", type="float", required=False, default=0.15, description="rise (m)"
+    )
+    json.dumps([s.model_dump() for s in specs.values()])
 
 
 def test_render_and_jpeg(bs) -> None:

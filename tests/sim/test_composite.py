@@ -13,11 +13,11 @@ from sim import SkillRefused, skill_specs
 
 
 def test_registered_with_descriptions_and_typed_parameters() -> None:
-    specs = {s["name"]: s for s in skill_specs()}
-    assert [p["name"] for p in specs["pick"]["parameters"]] == ["object", "height"]
-    assert [p["name"] for p in specs["pull"]["parameters"]] == ["object", "dx", "dy"]
-    assert [p["name"] for p in specs["wait"]["parameters"]] == ["seconds"]
-    assert all(specs[n]["description"] for n in ("pick", "pull", "wait"))
+    specs = {s.name: s for s in skill_specs()}
+    assert [p.name for p in specs["pick"].params] == ["object", "height"]
+    assert [p.name for p in specs["pull"].params] == ["object", "dx", "dy"]
+    assert [p.name for p in specs["wait"].params] == ["seconds"]
+    assert all(specs[n].description for n in ("pick", "pull", "wait"))
 
 
 def test_pick_locates_grasps_and_lifts_in_one_skill(bs) -> None:

@@ -14,12 +14,12 @@ NEW = ("place_on", "place_in", "push", "press", "insert", "rotate", "tilt")
 
 
 def test_new_skills_registered_with_typed_parameters() -> None:
-    specs = {s["name"]: s for s in skill_specs()}
+    specs = {s.name: s for s in skill_specs()}
     for name in NEW:
-        assert specs[name]["description"]
-        for p in specs[name]["parameters"]:
-            assert p["type"] in ("object", "str", "float", "int", "bool") and "description" in p
-    assert [p["name"] for p in specs["place_in"]["parameters"]] == ["object", "container", "dx", "dy"]
+        assert specs[name].description
+        for p in specs[name].params:
+            assert p.type in ("object", "str", "float", "int", "bool") and isinstance(p.description, str)
+    assert [p.name for p in specs["place_in"].params] == ["object", "container", "dx", "dy"]
 
 
 def _holding_red(bs) -> None:
@@ -62,8 +62,8 @@ def test_push_far_out_of_reach_refused(bs) -> None:
     bs.reset("drawer_closing", 0)
     assert bs.run_skill("locate", {"object": "drawer"}).status == "succeeded"
     b = bs.beliefs["drawer"]
-    b["position"][0] += 0.35 - b["position"][0]  # as if it had been seen at x = 0.35 m
-    b["bbox"] = [0.31, b["bbox"][1], 0.39, b["bbox"][3]]
+    b.position[0] += 0.35 - b.position[0]  # as if it had been seen at x = 0.35 m
+    b.bbox = [0.31, b.bbox[1], 0.39, b.bbox[3]]
     with pytest.raises(SkillRefused, match="outside the workspace"):
         bs.start_skill("push", {"object": "drawer", "dx": 0.3, "dy": 0.0})
 
@@ -96,7 +96,7 @@ def test_place_on_fails_without_support(bs) -> None:
 
 def test_insert_stops_on_contact(bs) -> None:
     _holding_red(bs)
-    z_table_contact = 0.04 + bs.grasped["tcp_above_centre"] - 0.02  # tcp when the block meets the table
+    z_table_contact = 0.04 + bs.grasped.tcp_above_centre - 0.02  # tcp when the block meets the table
     x, y, _ = bs.world.tcp_pos()
     assert bs.run_skill("move_to", {"x": x, "y": y, "z": 0.1}).status == "succeeded"
     out = bs.run_skill("insert", {"object": "red_block", "depth": 0.08, "force": 5.0})

@@ -10,7 +10,6 @@ import pytest
 
 from sim import SkillRefused, skill_specs
 from sim.scenes.pen_reorienting import HOLDER, PEN, UPRIGHT_TOL
-from sim.skills import _long_axis
 from tests.sim.scripts import SCRIPTS
 
 SCENE = "pen_reorienting"
@@ -57,11 +56,11 @@ def test_perception_finds_the_pens_long_axis(bs, seed: int) -> None:
     b = bs.beliefs["pen"]
     R = bs.world.object_xmat("pen")
     true_axis = math.atan2(R[1, 0], R[0, 0])
-    seen = _long_axis(b)
+    seen = b.long_axis()
     assert seen is not None
     assert abs((seen - true_axis + math.pi / 2) % math.pi - math.pi / 2) < math.radians(3)
-    assert max(b["extent"]) == pytest.approx(2 * HALF_LEN, abs=0.01)
-    assert np.linalg.norm(np.array(b["position"]) - bs.world.object_pos("pen")) < 0.004
+    assert max(b.extent) == pytest.approx(2 * HALF_LEN, abs=0.01)
+    assert np.linalg.norm(np.array(b.position) - bs.world.object_pos("pen")) < 0.004
 
 
 def test_not_done_at_start(bs) -> None:
@@ -132,9 +131,9 @@ def test_the_scripted_episode_stands_it_up(bs) -> None:
 
 
 def test_place_upright_is_registered() -> None:
-    spec = {s["name"]: s for s in skill_specs()}["place_upright"]
-    assert spec["description"]
-    assert [(p["name"], p["type"], p["required"]) for p in spec["parameters"]] == [
+    spec = {s.name: s for s in skill_specs()}["place_upright"]
+    assert spec.description
+    assert [(p.name, p.type, p.required) for p in spec.params] == [
         ("object", "object", True),
         ("container", "object", True),
     ]
@@ -158,7 +157,7 @@ def test_place_upright_refuses_with_reasons(bs) -> None:
     _holding_pen(bs)
     with pytest.raises(SkillRefused, match="not a container"):
         bs.start_skill("place_upright", {"object": "pen", "container": "pen"})
-    bs.beliefs["pen_holder"]["position"][0] = 0.62  # as if seen beyond the workspace
+    bs.beliefs["pen_holder"].position[0] = 0.62  # as if seen beyond the workspace
     with pytest.raises(SkillRefused, match="outside the workspace"):
         bs.start_skill("place_upright", {"object": "pen", "container": "pen_holder"})
     assert bs.active_skill is None and bs.world.holding() == "pen"

@@ -17,8 +17,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from sim.anomalies import AnomalyType, Effect, get_anomaly, validate_args
+from sim.anomalies.registry import AnomalyType, Effect, get_anomaly, validate_args
 from sim.errors import InjectionRefused
+from sim.jsonable import jsonable_dict
 from sim.skills import SKILLS
 
 if TYPE_CHECKING:
@@ -135,9 +136,7 @@ class Injector:
             "trigger": trigger,
             "applied": res.applied,
         }
-        from sim.brainstem import _jsonable_dict
-
-        label = _jsonable_dict(label)
+        label = jsonable_dict(label)
         self.injected.append(label)
         self._unread.append(label)
         return label

@@ -9,18 +9,17 @@ import mujoco
 import numpy as np
 
 from sim import robot_model as rm
-from sim.anomalies import AParam, Injected, register_anomaly, rounded
+from sim.anomalies.placement import centre, find_spot, focus_object, footprint, goal_site, is_clear, put_on
+from sim.anomalies.registry import Injected, register_anomaly, rounded
 from sim.fixtures import Container
-from sim.placement import centre, find_spot, focus_object, footprint, goal_site, is_clear, put_on
+from sim.params import entity, number
 from sim.scenes.base import yaw_quat
 
 if TYPE_CHECKING:
     from sim.brainstem import SimBrainstem
     from sim.world import World
 
-_OBJECT = AParam(
-    "object", "object", None, description="what to move (default: the current skill's object, else the target)"
-)
+_OBJECT = entity("object", "what to move (default: the current skill's object, else the target)", required=False)
 
 
 def _yawed(q: np.ndarray, dyaw: float) -> np.ndarray:
@@ -74,7 +73,7 @@ def _no(reason: str, obj: str | None = None) -> Injected:
 @register_anomaly(
     "object_displacement",
     cls="predictable",
-    params=(_OBJECT, AParam("distance", "float", 0.05, 0.03, 0.30, "how far it moves (m)")),
+    params=(_OBJECT, number("distance", 0.05, "how far it moves (m)", 0.03, 0.30)),
 )
 def object_displacement(bs: SimBrainstem, rng: np.random.Generator, object: str | None, distance: float) -> Injected:
     """An object is moved to a clear spot `distance` away on the table, in a seeded direction.
@@ -106,8 +105,8 @@ def object_displacement(bs: SimBrainstem, rng: np.random.Generator, object: str 
     cls="predictable",
     params=(
         _OBJECT,
-        AParam("angle_deg", "float", 8.0, 0.0, 30.0, "yaw change (degrees, sign seeded)"),
-        AParam("shift", "float", 0.01, 0.0, 0.03, "shift on the table (m, direction seeded)"),
+        number("angle_deg", 8.0, "yaw change (degrees, sign seeded)", 0.0, 30.0),
+        number("shift", 0.01, "shift on the table (m, direction seeded)", 0.0, 0.03),
     ),
 )
 def pose_deviation(
@@ -225,7 +224,7 @@ def _conflict_applicable(bs: SimBrainstem) -> str | None:
 @register_anomaly(
     "cross_task_conflict",
     cls="complex",
-    params=(AParam("object", "object", None, description="the intruding object (default: one of another task)"),),
+    params=(entity("object", "the intruding object (default: one of another task)", required=False),),
     applicable=_conflict_applicable,
     free_object=True,
 )

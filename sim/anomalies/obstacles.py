@@ -10,8 +10,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from sim import robot_model as rm
-from sim.anomalies import AParam, Injected, register_anomaly, rounded
-from sim.placement import centre, focus_object, footprint, goal_site, is_clear, put_on
+from sim.anomalies.placement import centre, focus_object, footprint, goal_site, is_clear, put_on
+from sim.anomalies.registry import Injected, register_anomaly, rounded
+from sim.params import entity, number
 
 if TYPE_CHECKING:
     from sim.brainstem import SimBrainstem
@@ -34,8 +35,8 @@ def _reach(spec: object, direction: np.ndarray, quat: np.ndarray) -> float:
     "expected_collision",
     cls="predictable",
     params=(
-        AParam("object", "object", None, description="what the obstacle appears beside (default: the focus object)"),
-        AParam("gap", "float", 0.003, 0.0, 0.05, "space between the object and the obstacle (m)"),
+        entity("object", "what the obstacle appears beside (default: the focus object)", required=False),
+        number("gap", 0.003, "space between the object and the obstacle (m)", 0.0, 0.05),
     ),
 )
 def expected_collision(bs: SimBrainstem, rng: np.random.Generator, object: str | None, gap: float) -> Injected:
@@ -78,7 +79,7 @@ def _has_goal(bs: SimBrainstem) -> str | None:
 @register_anomaly(
     "mid_task_obstruction",
     cls="recoverable",
-    params=(AParam("goal", "object", None, description="the place target (default: where the current work goes)"),),
+    params=(entity("goal", "the place target (default: where the current work goes)", required=False),),
     applicable=_has_goal,
 )
 def mid_task_obstruction(bs: SimBrainstem, rng: np.random.Generator, goal: str | None) -> Injected:

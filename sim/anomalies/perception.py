@@ -7,14 +7,15 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from sim import robot_model as rm
-from sim.anomalies import AParam, Effect, Injected, register_anomaly, rounded
+from sim.anomalies.placement import focus_object
+from sim.anomalies.registry import Effect, Injected, register_anomaly, rounded
+from sim.params import entity, number
 from sim.perception import SensorNoise
-from sim.placement import focus_object
 
 if TYPE_CHECKING:
     from sim.brainstem import SimBrainstem
 
-_DURATION = AParam("duration", "float", 2.0, 0.05, 60.0, "window length (s)")
+_DURATION = number("duration", 2.0, "window length (s)", 0.05, 60.0)
 OCCLUDER_ABOVE = 0.12  # m the plate hovers over the object's top
 OCCLUDER_MARGIN = 0.015  # m the plate overhangs the object's silhouette
 
@@ -24,9 +25,9 @@ OCCLUDER_MARGIN = 0.015  # m the plate overhangs the object's silhouette
     cls="predictable",
     params=(
         _DURATION,
-        AParam("depth_std", "float", 0.004, 0.0, 0.05, "per-pixel depth noise (m)"),
-        AParam("rgb_std", "float", 20.0, 0.0, 100.0, "per-channel colour noise (0-255)"),
-        AParam("jitter", "float", 0.01, 0.0, 0.05, "per-frame point-cloud offset, std per axis (m)"),
+        number("depth_std", 0.004, "per-pixel depth noise (m)", 0.0, 0.05),
+        number("rgb_std", 20.0, "per-channel colour noise (0-255)", 0.0, 100.0),
+        number("jitter", 0.01, "per-frame point-cloud offset, std per axis (m)", 0.0, 0.05),
     ),
 )
 def sensor_noise(
@@ -61,7 +62,7 @@ def _silhouette(bs: SimBrainstem, name: str, z_plate: float) -> tuple[np.ndarray
 @register_anomaly(
     "temporary_occlusion",
     cls="predictable",
-    params=(AParam("object", "object", None, description="what is hidden (default: the focus object)"), _DURATION),
+    params=(entity("object", "what is hidden (default: the focus object)", required=False), _DURATION),
 )
 def temporary_occlusion(bs: SimBrainstem, rng: np.random.Generator, object: str | None, duration: float) -> Injected:
     """For `duration`, a grey plate (the "occluder", which collides with nothing) hovers between the
@@ -82,7 +83,7 @@ def temporary_occlusion(bs: SimBrainstem, rng: np.random.Generator, object: str 
 
     def end() -> None:
         w.data.mocap_pos[w.occluder_mocap] = rm.OCCLUDER_PARK
-        w.model.geom_size[w.occluder_geom] = w._model_defaults["geom_size"][w.occluder_geom]
+        w.model.geom_size[w.occluder_geom] = w.model_defaults["geom_size"][w.occluder_geom]
         w.forward()
 
     details = {"plate_centre": rounded([*(lo + hi) / 2, z]), "plate_size": rounded(hi - lo), "duration": duration}

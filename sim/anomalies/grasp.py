@@ -13,7 +13,8 @@ from typing import TYPE_CHECKING
 import mujoco
 import numpy as np
 
-from sim.anomalies import AParam, Effect, Injected, register_anomaly, rounded
+from sim.anomalies.registry import Effect, Injected, register_anomaly, rounded
+from sim.params import number
 
 if TYPE_CHECKING:
     from sim.brainstem import SimBrainstem
@@ -35,8 +36,8 @@ def fingers_pass_through(w: World, on: bool) -> None:
         m.geom_contype[g] = 0
         m.geom_conaffinity[g] = 0
     else:
-        m.geom_contype[g] = w._model_defaults["geom_contype"][g]
-        m.geom_conaffinity[g] = w._model_defaults["geom_conaffinity"][g]
+        m.geom_contype[g] = w.model_defaults["geom_contype"][g]
+        m.geom_conaffinity[g] = w.model_defaults["geom_conaffinity"][g]
 
 
 def clear_of_fingers(w: World, name: str, gap: float = 0.003) -> bool:
@@ -77,8 +78,8 @@ def _let_go(bs: SimBrainstem, name: str, push: float) -> None:
     "gripper_slip",
     cls="recoverable",
     params=(
-        AParam("push", "float", 0.3, 0.0, 2.0, "downward speed the object leaves the hand with (m/s)"),
-        AParam("window", "float", 0.25, 0.05, 2.0, "minimum time the fingers let it through (s)"),
+        number("push", 0.3, "downward speed the object leaves the hand with (m/s)", 0.0, 2.0),
+        number("window", 0.25, "minimum time the fingers let it through (s)", 0.05, 2.0),
     ),
     applicable=_has_free,
 )
@@ -101,9 +102,9 @@ def gripper_slip(bs: SimBrainstem, rng: np.random.Generator, push: float, window
     "partial_drop",
     cls="recoverable",
     params=(
-        AParam("slide", "float", 0.015, 0.0, 0.03, "how far it first slides down in the grasp (m)"),
-        AParam("tilt_deg", "float", 20.0, 0.0, 45.0, "how far it first tips about the finger axis (degrees)"),
-        AParam("delay", "float", 0.3, 0.0, 3.0, "time it hangs askew before it drops (s)"),
+        number("slide", 0.015, "how far it first slides down in the grasp (m)", 0.0, 0.03),
+        number("tilt_deg", 20.0, "how far it first tips about the finger axis (degrees)", 0.0, 45.0),
+        number("delay", 0.3, "time it hangs askew before it drops (s)", 0.0, 3.0),
     ),
     applicable=_has_free,
 )

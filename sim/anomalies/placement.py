@@ -77,7 +77,7 @@ def find_spot(
 
 def skill_arg(bs: SimBrainstem, *keys: str) -> str | None:
     """A parameter of the running skill, else of the last one started (what it works on)."""
-    for params in (bs._active.params if bs._active is not None else None, bs.last_params):
+    for params in (bs.active_params, bs.last_params):
         if params:
             for k in keys:
                 v = params.get(k)

@@ -1,37 +1,26 @@
-"""Anomaly registry: `@register_anomaly(name, cls=...)` types with typed, ranged parameters.
+"""The anomaly table: `@register_anomaly(name, cls=...)` registers a type with typed, ranged parameters.
 
-An anomaly type is a function `apply(bs, rng, **args) -> Injected` that changes the simulation
-at once (and may leave an Effect that ends later, e.g. a noise window). Classes follow the paper
-(Table 2): predictable, recoverable, complex. The ten types live in sim.anomaly_* modules,
-imported at the bottom; sim.injection schedules them and writes the ground-truth labels.
+An anomaly type is a function `apply(bs, rng, **args) -> Injected` that changes the simulation at once (and
+may leave an Effect that ends later, e.g. a noise window). Classes follow the paper (Table 2): predictable,
+recoverable, complex. Parameters are the bus's ParamSpec (sim.params builds and checks them).
 """
 
 from __future__ import annotations
 
-import math
-import numbers
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from sim.errors import InjectionRefused
+from shared.messages import ParamSpec
+from sim.errors import InjectionRefused, ParamError
+from sim.params import check_names, check_values
 
 if TYPE_CHECKING:
     from sim.brainstem import SimBrainstem
 
 CLASSES = ("predictable", "recoverable", "complex")
-
-
-@dataclass(frozen=True)
-class AParam:
-    name: str
-    type: str  # "float" | "object" (a present scene object's name, or None for the default)
-    default: Any = None
-    lo: float | None = None
-    hi: float | None = None
-    description: str = ""
 
 
 @dataclass
@@ -60,7 +49,7 @@ class AnomalyType:
     name: str
     cls: str
     description: str
-    params: tuple[AParam, ...]
+    params: tuple[ParamSpec, ...]  # an object parameter left out (None) stands for a default choice
     apply: Callable[..., Injected]
     applicable: Callable[[SimBrainstem], str | None]  # None, or why the scene does not allow it
     free_object: bool = False  # the object parameter must name a free (graspable) object
@@ -76,7 +65,7 @@ class AnomalyType:
                     "name": p.name,
                     "type": p.type,
                     "default": p.default,
-                    "range": [p.lo, p.hi],
+                    "range": [p.minimum, p.maximum],
                     "description": p.description,
                 }
                 for p in self.params
@@ -94,7 +83,7 @@ def _always(bs: SimBrainstem) -> str | None:
 def register_anomaly(
     name: str,
     cls: str,
-    params: tuple[AParam, ...] = (),
+    params: tuple[ParamSpec, ...] = (),
     applicable: Callable[[SimBrainstem], str | None] = _always,
     free_object: bool = False,
 ) -> Callable[[Callable[..., Injected]], Callable[..., Injected]]:
@@ -132,43 +121,21 @@ def validate_args(at: AnomalyType, params: object, bs: SimBrainstem) -> dict:
         params = {}
     if not isinstance(params, dict):
         raise InjectionRefused(f"params of {at.name} must be a mapping, got {type(params).__name__}")
-    known = {p.name for p in at.params}
-    extra = sorted(set(params) - known)
-    if extra:
-        allowed = ", ".join(sorted(known)) or "none"
-        raise InjectionRefused(f"unknown parameter(s) {', '.join(extra)} for {at.name} (parameters: {allowed})")
-    why = at.applicable(bs)
-    if why:
-        raise InjectionRefused(f"{at.name} does not apply to scene {bs.scene.name}: {why}")
     w = bs.world
-    args: dict = {}
+    try:
+        check_names(at.params, params, at.name)
+        why = at.applicable(bs)
+        if why:
+            raise InjectionRefused(f"{at.name} does not apply to scene {bs.scene.name}: {why}")
+        args = check_values(at.params, params, at.name, w.objects)
+    except ParamError as e:
+        raise InjectionRefused(e.reason) from None
     for p in at.params:
-        v = params.get(p.name, p.default)
-        if p.type == "object":
-            if v is not None:
-                if not isinstance(v, str) or v not in w.objects:
-                    raise InjectionRefused(
-                        f"unknown object {v!r} for {at.name}; objects in this scene: {', '.join(w.objects)}"
-                    )
-                if at.free_object and v not in w.free:
-                    raise InjectionRefused(f"{at.name} needs a free (movable) object; {v} is fixed in place")
-        elif p.type == "float":
-            if isinstance(v, bool) or not isinstance(v, numbers.Real):
-                raise InjectionRefused(f"parameter {p.name!r} of {at.name} must be a number, got {v!r}")
-            v = float(v)
-            if not math.isfinite(v):
-                raise InjectionRefused(f"parameter {p.name!r} of {at.name} must be a finite number, got {v}")
-            if (p.lo is not None and v < p.lo) or (p.hi is not None and v > p.hi):
-                raise InjectionRefused(
-                    f"parameter {p.name!r} of {at.name} = {v:g} is out of range [{p.lo:g}, {p.hi:g}]"
-                )
-        args[p.name] = v
+        v = args[p.name]
+        if p.type == "object" and at.free_object and v is not None and v not in w.free:
+            raise InjectionRefused(f"{at.name} needs a free (movable) object; {v} is fixed in place")
     return args
 
 
 def rounded(v: np.ndarray | list) -> list[float]:
     return [round(float(x), 4) for x in v]
-
-
-# The anomaly types register themselves on import.
-from sim import anomaly_grasp, anomaly_objects, anomaly_obstacles, anomaly_perception  # noqa: E402,F401

@@ -1,0 +1,44 @@
+"""Skills built from the others: pick (locate, move above, grasp, lift).
+
+They validate what they can up front (SkillRefused with a reason) and then run the stages as one generator,
+one yield per control tick, so they can be cancelled at any tick; a stage that fails ends the skill with that
+stage's reason.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from sim.params import number
+from sim.skills.basic import PREGRASP_HEIGHT, check_graspable, grasp, lift, locate, move_above
+from sim.skills.registry import OBJECT, SkillGen, fail, in_range, ok, skill
+
+if TYPE_CHECKING:
+    from sim.brainstem import SimBrainstem
+
+
+@skill(
+    "pick",
+    "Locate the object, move above it, grasp it and lift it (the four skills in one).",
+    OBJECT,
+    number("height", 0.15, "lift (m)"),
+)
+def pick(bs: SimBrainstem, object: str, height: float) -> SkillGen:
+    check_graspable(bs, object)
+    in_range("height", height, 0.0, 0.5)
+
+    def run() -> SkillGen:
+        stages = (
+            ("locate", lambda: locate(bs, object)),
+            ("move_above", lambda: move_above(bs, object, PREGRASP_HEIGHT)),
+            ("grasp", lambda: grasp(bs, object)),
+            ("lift", lambda: lift(bs, height)),
+        )
+        data: dict = {}
+        for name, start in stages:
+            status, reason, data = yield from start()  # a stage's SkillRefused ends the skill, refused
+            if status != "succeeded":
+                return fail(f"pick: {name} failed: {reason}", data)
+        return ok({"object": object, "holding": bs.world.holding(), "tcp": bs.world.tcp_pos().tolist()})
+
+    return run()

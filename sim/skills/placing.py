@@ -1,0 +1,194 @@
+"""Skills that carry the held object to a located target: place it on top, drop it into a container, or bring it
+just above the target, turned square to it (a plug over its socket, before insert)."""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from sim.beliefs import Grasp
+from sim.errors import SkillRefused
+from sim.params import entity, number
+from sim.skills.primitives import (
+    CLEARANCE,
+    CONTACT_FORCE,
+    FAST_SPEED,
+    SETTLE_TIMEOUT,
+    STILL_QVEL,
+    check_container,
+    current_yaw,
+    descend,
+    force_above,
+    gripper,
+    held,
+    in_workspace,
+    linear,
+    open_wide_enough,
+    plan,
+    tcp_over_bottom,
+    track,
+    wrap,
+)
+from sim.skills.registry import OBJECT, SkillGen, fail, in_range, ok, skill
+
+if TYPE_CHECKING:
+    from sim.brainstem import SimBrainstem
+
+APPROACH_TOL = 0.0005  # an approach ends with the tcp this close to its goal: insertions have ~1.5 mm to spare
+
+
+def release_and_retreat(bs: SimBrainstem, g: Grasp, up: np.ndarray, R: np.ndarray) -> SkillGen:
+    w = bs.world
+    placed = w.welded
+    w.unweld()
+    bs.grasped = None
+    yield from gripper(bs, open_wide_enough(g))
+    code, why = yield from linear(bs, up, R, FAST_SPEED)
+    if code != "arrived":
+        return fail(f"{placed} released, but the retreat failed: {why}")
+    return ok({"placed": placed, "tcp": w.tcp_pos().tolist()})
+
+
+@skill(
+    "place_on",
+    "Carry the held object above the located target, lower it until it rests on top, release, retreat up.",
+    OBJECT,
+    entity("target", "located object to place it on"),
+)
+def place_on(bs: SimBrainstem, object: str, target: str) -> SkillGen:
+    g = held(bs, object)
+    if target == object:
+        raise SkillRefused("cannot place an object on itself")
+    t = bs.belief(target)
+    w = bs.world
+    h_off = tcp_over_bottom(bs, g)
+    # Turn the held object square to the target (cube faces every 90°).
+    yaw = current_yaw(bs) + wrap(t.yaw - (current_yaw(bs) + g.rel_yaw), math.pi / 2)
+    x, y = t.position[:2]
+    above = in_workspace(np.array([x, y, max(t.top + h_off + CLEARANCE, w.tcp_pos()[2])]))
+    low = in_workspace(np.array([x, y, t.top + h_off - 0.01]))
+    q_above = plan(bs, above, yaw)
+    R = bs.down(yaw)
+
+    def run() -> SkillGen:
+        why = yield from track(bs, q_above, above)
+        if why:
+            return fail(f"carry to above {target} failed: {why}")
+        code, why = yield from descend(bs, low, R, low[2] + 0.01)
+        if code == "failed":
+            return fail(f"lowering onto {target} failed: {why}")
+        if code == "arrived":
+            still = "still holding it" if w.welded == object else f"{object} is no longer in the gripper"
+            return fail(f"{object} met no support within 1 cm below the top of {target}; {still}")
+        return (yield from release_and_retreat(bs, g, above, R))
+
+    return run()
+
+
+@skill(
+    "place_in",
+    "Carry the held object above the located container's opening, lower it inside, release, retreat up.",
+    OBJECT,
+    entity("container", "located container"),
+    number("dx", 0.0, "drop point x offset from the opening centre (m)"),
+    number("dy", 0.0, "drop point y offset from the opening centre (m)"),
+)
+def place_in(bs: SimBrainstem, object: str, container: str, dx: float, dy: float) -> SkillGen:
+    g = held(bs, object)
+    w = bs.world
+    check_container(bs, container)
+    c = bs.belief(container)
+    x, y = c.position[0] + dx, c.position[1] + dy
+    x0, y0, x1, y1 = c.bbox
+    if not (x0 + 0.01 < x < x1 - 0.01 and y0 + 0.01 < y < y1 - 0.01):
+        raise SkillRefused(f"offset ({dx:g}, {dy:g}) m puts the drop point outside the opening of {container}")
+    yaw = current_yaw(bs)
+    # The container's long axis (any clear difference in its sides will do; square: either axis).
+    long_c = c.long_axis(1.03)
+    long_c = c.yaw if long_c is None else long_c
+    if g.long_axis_rel is not None:
+        # Line the held object's long axis up with the container's (either way round).
+        yaw += wrap(long_c - (yaw + g.long_axis_rel), math.pi)
+    else:
+        # Square it to the container; of the four such yaws, put the fingers across the offset
+        # (they open toward the centre and the neighbours, not into the near wall).
+        yaw += wrap(c.yaw - (yaw + g.rel_yaw), math.pi / 2)
+        if math.hypot(dx, dy) > 1e-3:
+            across = math.atan2(dy, dx) + math.pi / 2
+            yaw = min(
+                (yaw + k * math.pi / 2 for k in range(-2, 3)),
+                key=lambda a: (round(abs(wrap(a - across, math.pi)), 3), abs(a - current_yaw(bs))),
+            )
+    h_off = tcp_over_bottom(bs, g)
+    above = in_workspace(np.array([x, y, max(c.top + h_off + CLEARANCE, w.tcp_pos()[2])]))
+    low = in_workspace(np.array([x, y, max(c.floor_z() + h_off - 0.01, 0.016)]))
+    q_above = plan(bs, above, yaw)
+    R = bs.down(yaw)
+
+    def run() -> SkillGen:
+        why = yield from track(bs, q_above, above)
+        if why:
+            return fail(f"carry to above {container} failed: {why}")
+        code, why = yield from descend(bs, low, R, low[2] + 0.01)
+        if code == "failed":
+            return fail(f"lowering into {container} failed: {why}")
+        return (yield from release_and_retreat(bs, g, above, R))
+
+    return run()
+
+
+@skill(
+    "approach",
+    "Carry the held object to just above the located target, centred on it and turned square to it "
+    "(e.g. a plug over its socket, before insert).",
+    entity("target", "located object to approach"),
+    number("height", 0.02, "gap between the held object's bottom and the target's top (m)"),
+)
+def approach(bs: SimBrainstem, target: str, height: float) -> SkillGen:
+    in_range("height", height, 0.005, 0.25)
+    w = bs.world
+    g = bs.grasped
+    if w.welded is None or g is None:
+        raise SkillRefused(f"nothing is held; grasp something before approaching {target} with it")
+    obj = g.object
+    if target == obj:
+        raise SkillRefused(f"cannot approach {target} with itself")
+    t = bs.belief(target)
+    h_off = tcp_over_bottom(bs, g)
+    yaw = current_yaw(bs)
+    long_t = t.long_axis()
+    if g.long_axis_rel is not None and long_t is not None:
+        # Long axis on long axis (either way round): a connector into its socket.
+        yaw += wrap(long_t - (yaw + g.long_axis_rel), math.pi)
+    else:
+        yaw += wrap(t.yaw - (yaw + g.rel_yaw), math.pi / 2)
+    R = bs.down(yaw)
+    # Where the held object sits along the finger line, from the finger joints: the mirrored fingers
+    # give a little under the clamp (~0.6 mm), so it is not quite the tcp.
+    between = float(w.data.qpos[w.finger_qadr] - w.data.qpos[w.finger_qadr_r]) / 2
+    x, y = np.array(t.position[:2]) - R[:2, 0] * between
+    goal = in_workspace(np.array([x, y, t.top + h_off + height]))
+    above = in_workspace(np.array([x, y, max(goal[2], t.top + h_off + CLEARANCE, w.tcp_pos()[2])]))
+    q_above = plan(bs, above, yaw)
+    plan(bs, goal, yaw, q_start=q_above)  # refuse now if the end point is out of reach
+
+    def run() -> SkillGen:
+        why = yield from track(bs, q_above, above)
+        if why:
+            return fail(f"carry to above {target} failed: {why}")
+        code, why = yield from linear(bs, goal, R, FAST_SPEED, force_above(bs, CONTACT_FORCE))
+        if code != "arrived":
+            return fail(f"lowering {obj} toward {target} failed: {why}")
+        # Motions end within POS_TOL; an insertion needs the last half millimetre too.
+        t0 = w.time
+        while w.time - t0 < SETTLE_TIMEOUT:
+            err = float(np.linalg.norm(w.tcp_pos() - goal))
+            if err < APPROACH_TOL and float(np.max(np.abs(w.arm_qvel()))) < 0.2 * STILL_QVEL:
+                break
+            yield
+        err = float(np.linalg.norm(w.tcp_pos() - goal))
+        return ok({"object": obj, "target": target, "tcp": w.tcp_pos().tolist(), "error": err, "between": between})
+
+    return run()

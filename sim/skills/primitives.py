@@ -1,0 +1,228 @@
+"""The building blocks skills are made of: motions (IK goal, joint trajectory, guarded straight lines, turns,
+the fingers) and the checks many skills share (the workspace, what is held, what is a container).
+
+Motions are generators that yield once per control tick. Contact-driven steps are guarded Cartesian moves:
+a straight tcp line with IK every tick that stops as soon as the contact force on the gripper (and the held
+object) from the rest of the world passes a threshold.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Generator
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from sim import robot_model as rm
+from sim.beliefs import Grasp
+from sim.errors import SkillRefused
+from sim.motion import SERVO_LEAD, JointTrajectory, workspace_violation, yaw_of
+
+if TYPE_CHECKING:
+    from sim.brainstem import SimBrainstem
+
+POS_TOL = 0.005  # tcp within 5 mm of the goal ...
+STILL_QVEL = 0.05  # ... and every arm joint slower than this (rad/s) ends a motion
+SETTLE_TIMEOUT = 1.5  # s allowed after the trajectory ends before the motion fails
+PLACE_SPEED = 0.04  # m/s, guarded descents near contact
+FAST_SPEED = 0.2  # m/s, free-space straight moves
+CONTACT_FORCE = 2.0  # N: a placed object has touched its support
+FINGERTIP_BELOW_TCP = 0.015
+CLEARANCE = 0.05  # approach height above whatever is below the held object or the fingertips
+
+Outcome = Generator[None, None, tuple[str, str]]  # a guarded motion: ("arrived" | "stopped" | "failed", why)
+
+
+# ----- checks ------------------------------------------------------------------------------------
+def in_workspace(p: np.ndarray) -> np.ndarray:
+    """p, when it is a permitted tcp target; else SkillRefused with the reason."""
+    why = workspace_violation(p)
+    if why:
+        raise SkillRefused(why)
+    return p
+
+
+def current_yaw(bs: SimBrainstem) -> float:
+    return yaw_of(bs.world.tcp_mat())
+
+
+def wrap(a: float, period: float) -> float:
+    """a, wrapped into [-period/2, period/2)."""
+    return (a + period / 2) % period - period / 2
+
+
+def held(bs: SimBrainstem, obj: str) -> Grasp:
+    """The grasp of obj, when the gripper holds it; else SkillRefused."""
+    g = bs.grasped
+    if bs.world.welded != obj or g is None or g.object != obj:
+        raise SkillRefused(f"not holding {obj}; grasp it first (holding: {bs.world.welded or 'nothing'})")
+    return g
+
+
+def check_container(bs: SimBrainstem, name: str) -> None:
+    """SkillRefused unless the entity is a container (perception locates its opening)."""
+    spec = bs.world.objects[name]
+    if getattr(spec, "locate", "") != "opening":
+        raise SkillRefused(f"{name} is not a container (kind {getattr(spec, 'kind', '?')})")
+
+
+def tcp_over_bottom(bs: SimBrainstem, g: Grasp) -> float:
+    """How far (m) the tcp is above the bottom of the object it holds."""
+    return g.tcp_above_centre + bs.world.objects[g.object].half_size[2]
+
+
+# ----- joint-space motion ------------------------------------------------------------------------
+def plan(bs: SimBrainstem, pos: np.ndarray, yaw: float, q_start: np.ndarray | None = None) -> np.ndarray:
+    """Joint goal putting the tcp at pos, pointing down with the given yaw; SkillRefused if not."""
+    why = workspace_violation(pos)
+    if why:
+        raise SkillRefused(why)
+    res = bs.ik.solve(bs.world.arm_q() if q_start is None else q_start, pos, bs.down(yaw))
+    if not res.ok:
+        raise SkillRefused(
+            f"target ({pos[0]:.3f}, {pos[1]:.3f}, {pos[2]:.3f}) is out of reach: inverse kinematics "
+            f"left {res.pos_error * 1000:.1f} mm / {math.degrees(res.rot_error):.1f}° of error"
+        )
+    return res.q
+
+
+def track(bs: SimBrainstem, q_goal: np.ndarray, tcp_goal: np.ndarray) -> Generator[None, None, str | None]:
+    """Follow a speed-limited joint trajectory; returns None on arrival, else a failure reason."""
+    w = bs.world
+    traj = JointTrajectory(w.arm_q(), q_goal, w.time)
+    while True:
+        t = w.time
+        err = float(np.linalg.norm(w.tcp_pos() - tcp_goal))
+        if t >= traj.t_end and err < POS_TOL and float(np.max(np.abs(w.arm_qvel()))) < STILL_QVEL:
+            return None
+        if t > traj.t_end + SETTLE_TIMEOUT:
+            return f"motion timed out {err * 1000:.1f} mm from its goal"
+        # Aim where the trajectory will be when this control period ends (ctrl is held for it).
+        bs.command_arm(traj.command(t + bs.control_dt))
+        yield
+
+
+def gripper(bs: SimBrainstem, target: float, max_time: float = 1.0) -> Generator[None, None, None]:
+    """Drive the fingers toward target half-opening until they stop moving."""
+    w = bs.world
+    w.data.ctrl[w.grip_act] = target
+    t0 = w.time
+    while True:
+        yield
+        moving = abs(float(w.data.qvel[w.finger_vadr]))
+        if (w.time - t0 > 0.15 and moving < 0.005) or w.time - t0 > max_time:
+            return
+
+
+# ----- Cartesian motion --------------------------------------------------------------------------
+def _min_jerk_line(
+    bs: SimBrainstem,
+    goal: np.ndarray,
+    orientation: Callable[[float], np.ndarray],
+    duration: float,
+    stop: Callable[[], str | None] | None,
+    what: str,
+) -> Outcome:
+    """Straight tcp line to goal on one min-jerk timing over `duration`, the tool at orientation(s) at path
+    fraction s, IK every tick; stop() may end it early (the arm then holds where it is)."""
+    w = bs.world
+    p0, q = w.tcp_pos(), w.arm_q()
+    t0, dt = w.time, bs.control_dt
+    while True:
+        tau = min(max((w.time + dt - t0) / duration, 0.0), 1.0)
+        s = tau**3 * (10 - 15 * tau + 6 * tau**2)
+        res = bs.ik.solve(q, p0 + s * (goal - p0), orientation(s))
+        if not res.ok:
+            bs.hold_arm()
+            return ("failed", f"{what} leaves the reachable set at {np.round(p0 + s * (goal - p0), 3).tolist()}")
+        bs.command_arm(res.q + SERVO_LEAD * (res.q - q) / dt)
+        q = res.q
+        yield
+        if stop is not None:
+            why = stop()
+            if why:
+                bs.hold_arm()
+                return ("stopped", why)
+        if w.time >= t0 + duration:
+            err = float(np.linalg.norm(w.tcp_pos() - goal))
+            if err < POS_TOL and float(np.max(np.abs(w.arm_qvel()))) < STILL_QVEL:
+                return ("arrived", "")
+            if w.time > t0 + duration + SETTLE_TIMEOUT:
+                return ("failed", f"motion timed out {err * 1000:.1f} mm from its goal")
+
+
+def linear(
+    bs: SimBrainstem, goal: np.ndarray, R: np.ndarray, speed: float, stop: Callable[[], str | None] | None = None
+) -> Outcome:
+    """Straight tcp line to goal with the tool at R (min-jerk timing, peak speed `speed`), IK every tick.
+
+    Returns ("arrived", ""), ("stopped", why) when stop() fired (the arm then holds where it is)
+    or ("failed", why).
+    """
+    duration = max(0.2, 1.875 * float(np.linalg.norm(goal - bs.world.tcp_pos())) / speed)
+    return (yield from _min_jerk_line(bs, goal, lambda s: R, duration, stop, "straight path"))
+
+
+def line_turn(bs: SimBrainstem, goal: np.ndarray, R_goal: np.ndarray, duration: float) -> Outcome:
+    """Straight tcp line to goal while the tool turns to R_goal about one fixed axis, both on one
+    min-jerk timing over `duration`, IK every tick. Returns ("arrived", "") or ("failed", why)."""
+    R0 = bs.world.tcp_mat()
+    turn = rotvec_of(R0.T @ R_goal)
+    return (yield from _min_jerk_line(bs, goal, lambda s: R0 @ rotvec(s * turn), duration, None, "the turn"))
+
+
+def force_above(bs: SimBrainstem, limit: float) -> Callable[[], str | None]:
+    def stop() -> str | None:
+        f = bs.world.external_force()
+        return f"contact force {f:.1f} N > {limit:g} N" if f > limit else None
+
+    return stop
+
+
+def descend(bs: SimBrainstem, low: np.ndarray, R: np.ndarray, expect_z: float) -> Outcome:
+    """Guarded descent to low: quick to 2 cm above where contact is expected, then slow."""
+    w = bs.world
+    near = np.array([low[0], low[1], max(expect_z + 0.02, low[2])])
+    if w.tcp_pos()[2] > near[2] + 0.005:
+        code, why = yield from linear(bs, near, R, FAST_SPEED, force_above(bs, CONTACT_FORCE))
+        if code != "arrived":
+            return code, why
+    return (yield from linear(bs, low, R, PLACE_SPEED, force_above(bs, CONTACT_FORCE)))
+
+
+# ----- rotations and the arm's kinematics ----------------------------------------------------------
+def rotvec(v: np.ndarray) -> np.ndarray:
+    """Rotation matrix of the rotation vector v (Rodrigues)."""
+    a = float(np.linalg.norm(v))
+    if a < 1e-9:
+        return np.eye(3)
+    k = v / a
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + math.sin(a) * K + (1 - math.cos(a)) * K @ K
+
+
+def rotvec_of(R: np.ndarray) -> np.ndarray:
+    """Rotation vector of the rotation matrix R."""
+    a = math.acos(max(-1.0, min(1.0, (float(np.trace(R)) - 1) / 2)))
+    if a < 1e-9:
+        return np.zeros(3)
+    if a > math.pi - 1e-3:  # about a half turn: the axis from the symmetric part
+        M = (R + np.eye(3)) / 2
+        i = int(np.argmax(np.diag(M)))
+        return a * M[:, i] / math.sqrt(M[i, i])
+    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    return a * v / (2 * math.sin(a))
+
+
+def lowest_link(bs: SimBrainstem, q: np.ndarray, links: tuple[str, ...]) -> float:
+    """Height of the lowest of these links' origins at arm posture q (the IK model's kinematics)."""
+    bs.ik.fk(q)
+    m, xpos = bs.ik.model, bs.ik.cfg.data.xpos
+    return float(min(xpos[m.body(b).id][2] for b in links))
+
+
+def open_wide_enough(g: Grasp) -> float:
+    """Finger target that lets go of the held object: a little wider than it, never fully open (a full
+    opening would hit a container's walls)."""
+    return min(rm.FINGER_OPEN, g.opening / 2 + 0.006)
