@@ -28,8 +28,42 @@ def _rgba(rgba: tuple[float, float, float, float]) -> str:
     return " ".join(f"{v:g}" for v in rgba)
 
 
+def _describe(thing: Fixture | Particles, shape: str, **extra: object) -> dict:
+    """What the scene info says of a fixture (or of the beads): never graspable."""
+    return (
+        {"name": thing.name, "colour": thing.colour, "kind": thing.kind, "shape": shape} | extra | {"graspable": False}
+    )
+
+
+class Fixture:
+    """What every fixture shares: its entity body is named after it, and by default so is its root body."""
+
+    name: str
+    colour: str
+    kind: str
+
+    @property
+    def root(self) -> str:
+        return self.name
+
+    @property
+    def body(self) -> str:
+        return self.name
+
+    def contact_xml(self) -> str:
+        return ""  # nothing of its own to exclude from contact
+
+
+class JointedFixture(Fixture):
+    """A fixture with a moving part on a joint named `<name>_joint`."""
+
+    @property
+    def joint(self) -> str:
+        return f"{self.name}_joint"
+
+
 @dataclass(frozen=True)
-class Container:
+class Container(Fixture):
     """An open-topped box: a floor and four walls. inner_half is the inside half-extent (x, y)."""
 
     name: str
@@ -43,14 +77,6 @@ class Container:
     locate: str = "opening"
     graspable: bool = False
     anchor_geom: str | None = None
-
-    @property
-    def root(self) -> str:
-        return self.name
-
-    @property
-    def body(self) -> str:
-        return self.name
 
     @property
     def outer_half(self) -> tuple[float, float]:
@@ -69,22 +95,13 @@ class Container:
         ]
         return f'\n    <body name="{self.name}" pos="0 0 0">{"".join(geoms)}</body>'
 
-    def contact_xml(self) -> str:
-        return ""
-
     def to_dict(self) -> dict:
-        return {
-            "name": self.name,
-            "colour": self.colour,
-            "kind": self.kind,
-            "shape": "open_box",
-            "inner_size": [2 * self.inner_half[0], 2 * self.inner_half[1], self.height - self.floor],
-            "graspable": False,
-        }
+        inner = [2 * self.inner_half[0], 2 * self.inner_half[1], self.height - self.floor]
+        return _describe(self, "open_box", inner_size=inner)
 
 
 @dataclass(frozen=True)
-class Drawer:
+class Drawer(JointedFixture):
     """A cabinet (root, fixed) with a drawer on a slide joint opening toward -y of the cabinet frame.
 
     Joint `<name>_joint` measures the opening in metres: 0 closed, `travel` fully open.
@@ -101,14 +118,6 @@ class Drawer:
     @property
     def root(self) -> str:
         return "cabinet"
-
-    @property
-    def body(self) -> str:
-        return self.name
-
-    @property
-    def joint(self) -> str:
-        return f"{self.name}_joint"
 
     @property
     def anchor_geom(self) -> str:
@@ -154,19 +163,11 @@ class Drawer:
         return f'\n    <exclude body1="cabinet" body2="{self.name}"/>'
 
     def to_dict(self) -> dict:
-        return {
-            "name": self.name,
-            "colour": self.colour,
-            "kind": self.kind,
-            "shape": "drawer",
-            "travel": self.travel,
-            "opens_toward": "-y",
-            "graspable": False,
-        }
+        return _describe(self, "drawer", travel=self.travel, opens_toward="-y")
 
 
 @dataclass(frozen=True)
-class Button:
+class Button(JointedFixture):
     """A spring-loaded push button: a fixed housing with a cap on a vertical slide joint.
 
     Joint `<name>_joint` is 0 at rest and -travel fully pressed; the spring returns the cap.
@@ -185,14 +186,6 @@ class Button:
     @property
     def root(self) -> str:
         return f"{self.name}_base"
-
-    @property
-    def body(self) -> str:
-        return self.name
-
-    @property
-    def joint(self) -> str:
-        return f"{self.name}_joint"
 
     CAP_RADIUS, CAP_HALF, HOUSING_HALF = 0.022, 0.01, 0.015
 
@@ -215,18 +208,11 @@ class Button:
         return f'\n    <exclude body1="{self.root}" body2="{self.name}"/>'
 
     def to_dict(self) -> dict:
-        return {
-            "name": self.name,
-            "colour": self.colour,
-            "kind": self.kind,
-            "shape": "push_button",
-            "travel": self.travel,
-            "graspable": False,
-        }
+        return _describe(self, "push_button", travel=self.travel)
 
 
 @dataclass(frozen=True)
-class Port:
+class Port(Fixture):
     """A socket fixed to the table: a housing with a rectangular hole (the socket) in its top face.
 
     The socket runs along the housing's long (y) axis, centred, so the centre of the housing's top
@@ -249,14 +235,6 @@ class Port:
     graspable: bool = False
     anchor_geom: str | None = None
 
-    @property
-    def root(self) -> str:
-        return self.name
-
-    @property
-    def body(self) -> str:
-        return self.name
-
     def xml(self) -> str:
         (sx, sy), (hx, hy), H, D, P = self.socket_half, self.outer_half, self.height, self.depth, self.plate
         n, c = self.name, _rgba(self.rgba)
@@ -276,19 +254,10 @@ class Port:
         ]
         return f'\n    <body name="{n}" pos="0 0 0">{"".join(geoms)}</body>'
 
-    def contact_xml(self) -> str:
-        return ""  # one fixed body, no joints: nothing of its own to exclude
-
     def to_dict(self) -> dict:
-        return {
-            "name": self.name,
-            "colour": self.colour,
-            "kind": self.kind,
-            "shape": "socket",
-            "size": [2 * self.outer_half[0], 2 * self.outer_half[1], self.height],
-            "socket_size": [2 * self.socket_half[0], 2 * self.socket_half[1], self.depth],
-            "graspable": False,
-        }
+        size = [2 * self.outer_half[0], 2 * self.outer_half[1], self.height]
+        socket = [2 * self.socket_half[0], 2 * self.socket_half[1], self.depth]
+        return _describe(self, "socket", size=size, socket_size=socket)
 
 
 @dataclass(frozen=True)
@@ -341,15 +310,7 @@ class Particles:
         return "".join(out)
 
     def contact_xml(self) -> str:
-        return ""
+        return ""  # the beads are not a fixture, but robot_model asks every non-object for its exclusions
 
     def to_dict(self) -> dict:
-        return {
-            "name": self.name,
-            "colour": self.colour,
-            "kind": self.kind,
-            "shape": "spheres",
-            "count": self.count,
-            "radius": self.radius,
-            "graspable": False,
-        }
+        return _describe(self, "spheres", count=self.count, radius=self.radius)

@@ -1,18 +1,25 @@
-"""Parameters of skills and anomaly types: the bus's ParamSpec describes each; one check validates arguments.
+"""What skills and anomaly types declare: their parameters (the bus's ParamSpec) and their description.
 
 `number(...)` and `entity(...)` build the specs; `check_params(specs, given, owner, objects)` (or its two halves,
 `check_names` and `check_values`) returns the full argument dict with defaults filled in, or raises ParamError,
-which the skill and anomaly registries re-raise as SkillRefused and InjectionRefused.
+which the skill and anomaly registries re-raise as SkillRefused and InjectionRefused. `description(fn)` is the
+first paragraph of a registered function's docstring, the text the planner (or the injection API) shows.
 """
 
 from __future__ import annotations
 
+import inspect
 import math
 import numbers
-from collections.abc import Collection, Mapping, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 
 from shared.messages import ParamSpec
 from sim.errors import ParamError
+
+
+def description(fn: Callable[..., object]) -> str:
+    """The first paragraph of fn's docstring, on one line."""
+    return " ".join(inspect.cleandoc(fn.__doc__ or "").split("\n\n")[0].split())
 
 
 def number(
@@ -82,25 +89,27 @@ def _value(p: ParamSpec, v: object, owner: str, objects: Collection[str]) -> obj
         if v not in objects:
             raise ParamError(f"unknown object {v!r} for {owner}; objects in this scene: {', '.join(objects)}")
         return v
-    if p.type == "float":
+    if p.type == "str":
+        if not isinstance(v, str):
+            raise ParamError(f"{what} must be text, got {type(v).__name__} {v!r}")
+        return v
+    if p.type == "bool":
+        if not isinstance(v, bool):
+            raise ParamError(f"{what} must be true or false, got {type(v).__name__} {v!r}")
+        return v
+    x: float
+    if p.type == "int":
+        if isinstance(v, bool) or not isinstance(v, numbers.Integral):
+            raise ParamError(f"{what} must be an integer, got {type(v).__name__} {v!r}")
+        x = int(v)
+    else:  # "float"
         if isinstance(v, bool) or not isinstance(v, numbers.Real):
             raise ParamError(f"{what} must be a number, got {type(v).__name__} {v!r}")
         x = float(v)
         if not math.isfinite(x):
             raise ParamError(f"{what} must be a finite number, got {x}")
-        lo = -math.inf if p.minimum is None else p.minimum
-        hi = math.inf if p.maximum is None else p.maximum
-        if not lo <= x <= hi:
-            raise ParamError(f"{what} = {x:g} is out of range [{lo:g}, {hi:g}]")
-        return x
-    if p.type == "int":
-        if isinstance(v, bool) or not isinstance(v, numbers.Integral):
-            raise ParamError(f"{what} must be an integer, got {type(v).__name__} {v!r}")
-        return int(v)
-    if p.type == "bool":
-        if not isinstance(v, bool):
-            raise ParamError(f"{what} must be true or false, got {type(v).__name__} {v!r}")
-        return v
-    if not isinstance(v, str):
-        raise ParamError(f"{what} must be text, got {type(v).__name__} {v!r}")
-    return v
+    lo = -math.inf if p.minimum is None else p.minimum
+    hi = math.inf if p.maximum is None else p.maximum
+    if not lo <= x <= hi:
+        raise ParamError(f"{what} = {x:g} is out of range [{lo:g}, {hi:g}]")
+    return x

@@ -139,6 +139,7 @@ def _arm_xml() -> str:
     # Body offsets follow Menagerie's UR5e (matches the UR DH table d1 .1625, a2 -.425, a3 -.3922,
     # d4 .1333, d5 .0997, d6 .0996 to ~1 mm). gravcomp stands in for the controller's gravity
     # compensation that a real UR runs, so the position servos need no steady-state error budget.
+    # The links' XML has one shape on purpose: each link is spelled out with its own UR5e numbers.
     return f"""
     <body name="base" pos="0 0 {TABLE_Z}" quat="0 0 0 -1" gravcomp="1">
       <inertial mass="4.0" pos="0 0 0" diaginertia="0.00443 0.00443 0.0072"/>

@@ -98,6 +98,7 @@ def gripper_slip(bs: SimBrainstem, rng: np.random.Generator, push: float, window
     return Injected(name, {"released_at": rounded(pos), "tcp": rounded(w.tcp_pos()), "push": push}, effect=eff)
 
 
+# Registered like gripper_slip above (both need a held object); what differs is its own parameters and ranges.
 @register_anomaly(
     "partial_drop",
     cls="recoverable",

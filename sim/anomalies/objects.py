@@ -100,6 +100,7 @@ def object_displacement(bs: SimBrainstem, rng: np.random.Generator, object: str 
     return Injected(name, {"before": rounded(before), "after": rounded(after), "distance": round(moved, 4)})
 
 
+# A registration like every type's (cf. sensor_noise): what differs is its own parameters and ranges.
 @register_anomaly(
     "pose_deviation",
     cls="predictable",

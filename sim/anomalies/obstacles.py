@@ -1,6 +1,6 @@
 """Anomalies that bring a prop obstacle in: expected collision (beside the work) and mid-task
 obstruction (on the goal). The props are robot_model.PROPS, parked off the table until injected;
-from then on they are scene objects the brain can locate, push or grasp (obstacle_1, obstacle_2)."""
+from then on they are scene objects the skills can locate, push or grasp (obstacle_1, obstacle_2)."""
 
 from __future__ import annotations
 

@@ -20,6 +20,7 @@ OCCLUDER_ABOVE = 0.12  # m the plate hovers over the object's top
 OCCLUDER_MARGIN = 0.015  # m the plate overhangs the object's silhouette
 
 
+# A registration like every type's (cf. pose_deviation): what differs is its own parameters and ranges.
 @register_anomaly(
     "sensor_noise",
     cls="predictable",

@@ -15,7 +15,7 @@ import numpy as np
 
 from shared.messages import ParamSpec
 from sim.errors import InjectionRefused, ParamError
-from sim.params import check_names, check_values
+from sim.params import check_names, check_values, description
 
 if TYPE_CHECKING:
     from sim.brainstem import SimBrainstem
@@ -94,8 +94,7 @@ def register_anomaly(
     def deco(fn: Callable[..., Injected]) -> Callable[..., Injected]:
         if name in ANOMALIES and ANOMALIES[name].apply is not fn:
             raise ValueError(f"anomaly {name!r} registered twice")
-        doc = (fn.__doc__ or "").strip().split("\n\n")[0].replace("\n", " ")
-        ANOMALIES[name] = AnomalyType(name, cls, doc, params, fn, applicable, free_object)
+        ANOMALIES[name] = AnomalyType(name, cls, description(fn), params, fn, applicable, free_object)
         return fn
 
     return deco

@@ -55,7 +55,8 @@ Pose = tuple[np.ndarray, np.ndarray]  # (pos xyz, quat wxyz)
 
 
 class Scene:
-    """A task. Subclasses set the class attributes and implement sample_poses and check."""
+    """A task. Subclasses set the class attributes (time_limit and hold_duration only where a task differs from
+    the defaults here) and implement sample_poses and check."""
 
     name: ClassVar[str] = ""
     objects: ClassVar[tuple] = ()  # ObjectSpecs (free, graspable) and fixtures (sim.fixtures)

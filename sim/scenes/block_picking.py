@@ -18,26 +18,30 @@ X_RANGE = (0.0, 0.35)
 Y_RANGE = (0.32, 0.60)
 MIN_SEPARATION = 0.08
 
+# The three blocks of the block tasks (block_stacking lists them in another order).
+RED = ObjectSpec("red_block", "red", (0.85, 0.1, 0.1, 1.0))
+GREEN = ObjectSpec("green_block", "green", (0.1, 0.75, 0.15, 1.0))
+BLUE = ObjectSpec("blue_block", "blue", (0.1, 0.25, 0.9, 1.0))
+
+
+def sample_blocks(rng: np.random.Generator, blocks: tuple[ObjectSpec, ...]) -> dict[str, Pose]:
+    """The blocks on the table in the block area, apart from each other, each at a random yaw."""
+    xys = sample_separated_xy(rng, len(blocks), X_RANGE, Y_RANGE, MIN_SEPARATION)
+    poses: dict[str, Pose] = {}
+    for obj, xy in zip(blocks, xys, strict=True):
+        # A cube's yaw is only meaningful modulo 90°.
+        yaw = float(rng.uniform(0.0, np.pi / 2))
+        poses[obj.name] = (np.array([xy[0], xy[1], TABLE_Z + obj.half_size[2]]), yaw_quat(yaw))
+    return poses
+
 
 @register_scene("block_picking")
 class BlockPicking(Scene):
-    objects = (
-        ObjectSpec("red_block", "red", (0.85, 0.1, 0.1, 1.0)),
-        ObjectSpec("green_block", "green", (0.1, 0.75, 0.15, 1.0)),
-        ObjectSpec("blue_block", "blue", (0.1, 0.25, 0.9, 1.0)),
-    )
-    time_limit = 30.0
-    hold_duration = 0.5
+    objects = (RED, GREEN, BLUE)
     default_target = "red_block"
 
     def sample_poses(self, rng: np.random.Generator) -> dict[str, Pose]:
-        xys = sample_separated_xy(rng, len(self.objects), X_RANGE, Y_RANGE, MIN_SEPARATION)
-        poses: dict[str, Pose] = {}
-        for obj, xy in zip(self.objects, xys, strict=True):
-            # A cube's yaw is only meaningful modulo 90°.
-            yaw = float(rng.uniform(0.0, np.pi / 2))
-            poses[obj.name] = (np.array([xy[0], xy[1], TABLE_Z + obj.half_size[2]]), yaw_quat(yaw))
-        return poses
+        return sample_blocks(rng, self.objects)
 
     def check(self, gt: GroundTruth) -> SuccessCheck:
         target = self.target or self.default_target

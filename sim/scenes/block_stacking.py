@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim.robot_model import TABLE_Z, ObjectSpec
-from sim.scenes.base import GroundTruth, Pose, Scene, SuccessCheck, sample_separated_xy, yaw_quat
-from sim.scenes.block_picking import MIN_SEPARATION, X_RANGE, Y_RANGE
+from sim.scenes.base import GroundTruth, Pose, Scene, SuccessCheck
+from sim.scenes.block_picking import BLUE, GREEN, RED, sample_blocks
 from sim.scenes.registry import register_scene
 
 # robosuite Stack: cubeA lifted, touching cubeB and not grasped (robosuite/environments/
@@ -18,11 +17,7 @@ REST_TOL = 0.005
 
 @register_scene("block_stacking")
 class BlockStacking(Scene):
-    objects = (
-        ObjectSpec("red_block", "red", (0.85, 0.1, 0.1, 1.0)),
-        ObjectSpec("blue_block", "blue", (0.1, 0.25, 0.9, 1.0)),
-        ObjectSpec("green_block", "green", (0.1, 0.75, 0.15, 1.0)),
-    )
+    objects = (RED, BLUE, GREEN)
     time_limit = 40.0
     hold_duration = 1.0
     default_target = "red_block"
@@ -50,11 +45,7 @@ class BlockStacking(Scene):
         return super().info(seed) | {"base": self.base}
 
     def sample_poses(self, rng: np.random.Generator) -> dict[str, Pose]:
-        xys = sample_separated_xy(rng, len(self.objects), X_RANGE, Y_RANGE, MIN_SEPARATION)
-        return {
-            o.name: (np.array([xy[0], xy[1], TABLE_Z + o.half_size[2]]), yaw_quat(float(rng.uniform(0, np.pi / 2))))
-            for o, xy in zip(self.objects, xys, strict=True)
-        }
+        return sample_blocks(rng, self.objects)
 
     def check(self, gt: GroundTruth) -> SuccessCheck:
         top, base = self.target, self.base

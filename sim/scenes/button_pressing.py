@@ -23,7 +23,6 @@ class ButtonPressing(Scene):
     button = Button()
     objects = (button,)
     time_limit = 20.0
-    hold_duration = 0.5
     default_target = "button"
 
     def __init__(self, target: str | None = None) -> None:

@@ -22,8 +22,6 @@ CABINET_Y = (0.62, 0.68)
 class DrawerClosing(Scene):
     drawer = Drawer()
     objects = (drawer,)
-    time_limit = 30.0
-    hold_duration = 0.5
     default_target = "drawer"
 
     def sample_poses(self, rng: np.random.Generator) -> dict[str, Pose]:

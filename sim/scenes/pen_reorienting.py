@@ -86,8 +86,6 @@ def upright_in(gt: GroundTruth, obj: str, half_len: float, holder: Container) ->
 @register_scene("pen_reorienting")
 class PenReorienting(Scene):
     objects = (PEN, HOLDER)
-    time_limit = 30.0
-    hold_duration = 0.5
     default_target = "pen"
 
     def sample_poses(self, rng: np.random.Generator) -> dict[str, Pose]:

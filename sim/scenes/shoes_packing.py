@@ -23,7 +23,6 @@ SHOEBOX = Container("shoebox", "white", (0.9, 0.88, 0.82, 1.0), inner_half=(0.08
 class ShoesPacking(Scene):
     objects = (LEFT, RIGHT, SHOEBOX)
     time_limit = 45.0
-    hold_duration = 0.5
 
     def sample_poses(self, rng: np.random.Generator) -> dict[str, Pose]:
         box = rng.uniform(0.0, 0.22), rng.uniform(0.58, 0.65)

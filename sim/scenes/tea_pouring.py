@@ -56,7 +56,6 @@ def _inside(p: np.ndarray, radius: float, centre: np.ndarray, xmat: np.ndarray, 
 class TeaPouring(Scene):
     objects = (TEAPOT, CUP, TEA)
     time_limit = 40.0
-    hold_duration = 0.5
     default_target = "teapot"
 
     def sample_poses(self, rng: np.random.Generator) -> dict[str, Pose]:

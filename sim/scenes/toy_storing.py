@@ -32,8 +32,6 @@ def _pose(x: float, y: float, z: float, yaw: float = 0.0) -> Pose:
 @register_scene("toy_storing")
 class ToyStoring(Scene):
     objects = (TOY, STORAGE_BOX)
-    time_limit = 30.0
-    hold_duration = 0.5
     default_target = "toy"
 
     def sample_poses(self, rng: np.random.Generator) -> dict[str, Pose]:

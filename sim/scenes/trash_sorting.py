@@ -32,7 +32,6 @@ SORTING = {"can": "recycling_bin", "paper": "paper_bin"}
 class TrashSorting(Scene):
     objects = (*CANS, *PAPERS, RECYCLING, PAPER_BIN)
     time_limit = 80.0
-    hold_duration = 0.5
 
     def info(self, seed: int) -> dict:
         return super().info(seed) | {"sorting": dict(SORTING)}

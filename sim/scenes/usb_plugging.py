@@ -47,8 +47,6 @@ PORT_X, PORT_Y = (0.0, 0.30), (0.54, 0.64)
 @register_scene("usb_plugging")
 class UsbPlugging(Scene):
     objects = (PLUG, PORT)
-    time_limit = 30.0
-    hold_duration = 0.5
     default_target = "usb_plug"
 
     def sample_poses(self, rng: np.random.Generator) -> dict[str, Pose]:

@@ -25,8 +25,10 @@ FINGER_HALF_WIDTH = 0.012  # across the finger line (m)
 FINGER_MARGIN = 0.008  # clearance (m) from a neighbour's located footprint below which the grasp turns
 
 
-@skill("locate", "Find the object in the camera's segmentation and depth; store its position.", OBJECT)
+@skill("locate", OBJECT)
 def locate(bs: SimBrainstem, object: str) -> SkillGen:
+    """Find the object in the camera's segmentation and depth; store its position."""
+
     def run() -> SkillGen:
         seen = {o["name"]: o for o in bs.perceive()}
         if object not in seen:
@@ -45,13 +47,9 @@ def _track_to(bs: SimBrainstem, q: np.ndarray, goal: np.ndarray, data: dict | No
     return fail(why) if why else ok((data or {}) | {"tcp": bs.world.tcp_pos().tolist()})
 
 
-@skill(
-    "move_above",
-    "Move the tool above the located object, gripper down and aligned.",
-    OBJECT,
-    number("height", 0.10, "tcp height above the object centre (m)"),
-)
+@skill("move_above", OBJECT, number("height", 0.10, "tcp height above the object centre (m)"))
 def move_above(bs: SimBrainstem, object: str, height: float) -> SkillGen:
+    """Move the tool above the located object, gripper down and aligned."""
     in_range("height", height, 0.05, 0.5)
     b = bs.belief(object)
     yaw = closest_grasp_yaw(b.yaw, current_yaw(bs))
@@ -59,14 +57,9 @@ def move_above(bs: SimBrainstem, object: str, height: float) -> SkillGen:
     return _track_to(bs, plan(bs, goal, yaw), goal, {"object": object})
 
 
-@skill(
-    "move_to",
-    "Move the tool to a point (world frame, m), gripper pointing down.",
-    number("x"),
-    number("y"),
-    number("z"),
-)
+@skill("move_to", number("x"), number("y"), number("z"))
 def move_to(bs: SimBrainstem, x: float, y: float, z: float) -> SkillGen:
+    """Move the tool to a point (world frame, m), gripper pointing down."""
     goal = np.array([x, y, z])
     return _track_to(bs, plan(bs, goal, current_yaw(bs)), goal)
 
@@ -80,8 +73,9 @@ def check_graspable(bs: SimBrainstem, object: str) -> None:
         raise SkillRefused(f"{object} is not graspable (it is fixed in place)")
 
 
-@skill("grasp", "Open, descend onto the located object, close and check it is held.", OBJECT)
+@skill("grasp", OBJECT)
 def grasp(bs: SimBrainstem, object: str) -> SkillGen:
+    """Open, descend onto the located object, close and check it is held."""
     w = bs.world
     check_graspable(bs, object)
     b = bs.belief(object)
@@ -180,8 +174,10 @@ def finger_clearance(bs: SimBrainstem, object: str, b: Belief, yaw: float) -> tu
     return best, who
 
 
-@skill("release", "Let go of the held object and open the gripper.")
+@skill("release")
 def release(bs: SimBrainstem) -> SkillGen:
+    """Let go of the held object and open the gripper."""
+
     def run() -> SkillGen:
         held = bs.world.holding()
         bs.world.unweld()
@@ -192,8 +188,9 @@ def release(bs: SimBrainstem) -> SkillGen:
     return run()
 
 
-@skill("lift", "Raise the tool straight up.", number("height", 0.15, "rise (m)"))
+@skill("lift", number("height", 0.15, "rise (m)"))
 def lift(bs: SimBrainstem, height: float) -> SkillGen:
+    """Raise the tool straight up."""
     in_range("height", height, 0.0, 0.5)
     goal = bs.world.tcp_pos() + np.array([0.0, 0.0, height])
     q = plan(bs, goal, current_yaw(bs))
@@ -205,8 +202,10 @@ def lift(bs: SimBrainstem, height: float) -> SkillGen:
     return run()
 
 
-@skill("open_gripper", "Open the gripper fully (drops anything held).")
+@skill("open_gripper")
 def open_gripper(bs: SimBrainstem) -> SkillGen:
+    """Open the gripper fully (drops anything held)."""
+
     def run() -> SkillGen:
         # An open hand cannot hold anything, so the grasp weld goes too.
         bs.world.unweld()
@@ -217,8 +216,10 @@ def open_gripper(bs: SimBrainstem) -> SkillGen:
     return run()
 
 
-@skill("close_gripper", "Close the gripper.")
+@skill("close_gripper")
 def close_gripper(bs: SimBrainstem) -> SkillGen:
+    """Close the gripper."""
+
     def run() -> SkillGen:
         yield from gripper(bs, rm.FINGER_CLOSED)
         return ok({"opening": bs.world.gripper_opening(), "holding": bs.world.holding()})
@@ -226,19 +227,17 @@ def close_gripper(bs: SimBrainstem) -> SkillGen:
     return run()
 
 
-@skill("home", "Return the arm to its home pose.")
+@skill("home")
 def home(bs: SimBrainstem) -> SkillGen:
+    """Return the arm to its home pose."""
     q = np.array(rm.HOME_Q)
     goal, _ = bs.ik.fk(q)
     return _track_to(bs, q, goal)
 
 
-@skill(
-    "wait",
-    "Hold still for a while, e.g. until the view clears.",
-    number("seconds", 0.5, "how long (s, at most 10)"),
-)
+@skill("wait", number("seconds", 0.5, "how long (s, at most 10)"))
 def wait(bs: SimBrainstem, seconds: float) -> SkillGen:
+    """Hold still for a while, e.g. until the view clears."""
     in_range("seconds", seconds, 0.0, 10.0, "s")
 
     def run() -> SkillGen:
@@ -251,12 +250,9 @@ def wait(bs: SimBrainstem, seconds: float) -> SkillGen:
     return run()
 
 
-@skill(
-    "evaluate",
-    "Wait until the task's success condition has held long enough, or time out.",
-    number("timeout", 3.0, "sim seconds to wait"),
-)
+@skill("evaluate", number("timeout", 3.0, "sim seconds to wait"))
 def evaluate(bs: SimBrainstem, timeout: float) -> SkillGen:
+    """Wait until the task's success condition has held long enough, or time out."""
     in_range("timeout", timeout, 0.0, 60.0, "s")
 
     def run() -> SkillGen:
@@ -272,12 +268,9 @@ def evaluate(bs: SimBrainstem, timeout: float) -> SkillGen:
     return run()
 
 
-@skill(
-    "rotate",
-    "Turn the wrist about the vertical by angle (rad, + counter-clockwise seen from above).",
-    number("angle", description="rad"),
-)
+@skill("rotate", number("angle", description="rad"))
 def rotate(bs: SimBrainstem, angle: float) -> SkillGen:
+    """Turn the wrist about the vertical by angle (rad, + counter-clockwise seen from above)."""
     in_range("angle", angle, -math.pi, math.pi, "rad")
     goal = bs.world.tcp_pos()
     q = plan(bs, goal, current_yaw(bs) + angle)

@@ -17,13 +17,9 @@ if TYPE_CHECKING:
     from sim.brainstem import SimBrainstem
 
 
-@skill(
-    "pick",
-    "Locate the object, move above it, grasp it and lift it (the four skills in one).",
-    OBJECT,
-    number("height", 0.15, "lift (m)"),
-)
+@skill("pick", OBJECT, number("height", 0.15, "lift (m)"))
 def pick(bs: SimBrainstem, object: str, height: float) -> SkillGen:
+    """Locate the object, move above it, grasp it and lift it (the four skills in one)."""
     check_graspable(bs, object)
     in_range("height", height, 0.0, 0.5)
 

@@ -8,11 +8,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from shared.messages import ParamSpec
 from sim import robot_model as rm
 from sim.beliefs import Belief
 from sim.errors import SkillRefused
 from sim.params import number
 from sim.skills.basic import GRASP_OFFSET, PREGRASP_HEIGHT
+
+# Each family imports the building blocks it uses by name; the lists overlap, the code does not.
 from sim.skills.primitives import (
     CLEARANCE,
     FAST_SPEED,
@@ -23,6 +26,7 @@ from sim.skills.primitives import (
     held,
     in_workspace,
     linear,
+    move_through,
     plan,
     track,
 )
@@ -44,6 +48,10 @@ def hands_free(bs: SimBrainstem, doing: str) -> None:
         raise SkillRefused(f"holding {bs.world.welded}; release it before {doing}")
 
 
+def _stroke_params(what: str) -> tuple[ParamSpec, ParamSpec]:
+    return number("dx", 0.0, f"{what} x (m)"), number("dy", 0.0, f"{what} y (m)")
+
+
 def stroke(bs: SimBrainstem, object: str, dx: float, dy: float, what: str) -> tuple[Belief, np.ndarray, float]:
     """For a push or pull (`what`) of the located object by (dx, dy): its belief, the unit direction, the length."""
     hands_free(bs, f"{what}ing")
@@ -52,14 +60,9 @@ def stroke(bs: SimBrainstem, object: str, dx: float, dy: float, what: str) -> tu
     return bs.belief(object), np.array([dx, dy]) / d, d
 
 
-@skill(
-    "push",
-    "Push the located object by (dx, dy) with the closed fingers; stops early if it is blocked.",
-    OBJECT,
-    number("dx", 0.0, "push x (m)"),
-    number("dy", 0.0, "push y (m)"),
-)
+@skill("push", OBJECT, *_stroke_params("push"))
 def push(bs: SimBrainstem, object: str, dx: float, dy: float) -> SkillGen:
+    """Push the located object by (dx, dy) with the closed fingers; stops early if it is blocked."""
     w = bs.world
     b, u, d = stroke(bs, object, dx, dy, "push")
     ref = np.array(b.position)
@@ -87,10 +90,9 @@ def push(bs: SimBrainstem, object: str, dx: float, dy: float) -> SkillGen:
             return fail(f"push failed: {why}")
         travel = float((w.tcp_pos()[:2] - start[:2]) @ u) - 0.03
         back = w.tcp_pos() - np.array([*u * 0.03, 0.0])
-        for goal in (back, back + np.array([0.0, 0.0, 0.06])):
-            c2, why2 = yield from linear(bs, goal, R, FAST_SPEED)
-            if c2 != "arrived":
-                return fail(f"retreat after pushing failed: {why2}")
+        why2 = yield from move_through(bs, R, back, back + np.array([0.0, 0.0, 0.06]))
+        if why2 is not None:
+            return fail(f"retreat after pushing failed: {why2}")
         return ok({"object": object, "pushed": max(travel, 0.0), "blocked": code == "stopped", "stop": why})
 
     return run()
@@ -98,12 +100,12 @@ def push(bs: SimBrainstem, object: str, dx: float, dy: float) -> SkillGen:
 
 @skill(
     "press",
-    "Press down on the located object (a button) until the depth or the force is reached, then retract.",
     OBJECT,
     number("depth", 0.015, "how far below its top to press (m)"),
     number("force", 15.0, "stop early at this contact force (N)"),
 )
 def press(bs: SimBrainstem, object: str, depth: float, force: float) -> SkillGen:
+    """Press down on the located object (a button) until the depth or the force is reached, then retract."""
     in_range("depth", depth, 0.0, 0.05)
     in_range("force", force, 1.0, 40.0, "N")
     w = bs.world
@@ -129,8 +131,8 @@ def press(bs: SimBrainstem, object: str, depth: float, force: float) -> SkillGen
         while w.time - t0 < 0.3:  # dwell at the bottom
             yield
         pressed = top - (w.tcp_pos()[2] - FINGERTIP_BELOW_TCP)
-        c2, why2 = yield from linear(bs, above, R, FAST_SPEED)
-        if c2 != "arrived":
+        why2 = yield from move_through(bs, R, above)
+        if why2 is not None:
             return fail(f"retract failed: {why2}")
         return ok(
             {"object": object, "pressed_depth": float(pressed), "stopped_by": "force" if code == "stopped" else "depth"}
@@ -139,14 +141,15 @@ def press(bs: SimBrainstem, object: str, depth: float, force: float) -> SkillGen
     return run()
 
 
+# Declared like press above, a depth and a force; insert's own defaults and limits (it lowers the held object).
 @skill(
     "insert",
-    "Lower the held object straight down by depth, stopping on contact force; keeps holding it.",
     OBJECT,
     number("depth", 0.02, "how far to lower (m)"),
     number("force", 8.0, "stop at this contact force (N)"),
 )
 def insert(bs: SimBrainstem, object: str, depth: float, force: float) -> SkillGen:
+    """Lower the held object straight down by depth, stopping on contact force; keeps holding it."""
     held(bs, object)
     in_range("depth", depth, 0.0, 0.10)
     in_range("force", force, 0.5, 40.0, "N")
@@ -167,14 +170,9 @@ def insert(bs: SimBrainstem, object: str, depth: float, force: float) -> SkillGe
     return run()
 
 
-@skill(
-    "pull",
-    "Pinch the located object or handle with the fingers and drag it by (dx, dy), then let go and rise.",
-    OBJECT,
-    number("dx", 0.0, "pull x (m)"),
-    number("dy", 0.0, "pull y (m)"),
-)
+@skill("pull", OBJECT, *_stroke_params("pull"))
 def pull(bs: SimBrainstem, object: str, dx: float, dy: float) -> SkillGen:
+    """Pinch the located object or handle with the fingers and drag it by (dx, dy), then let go and rise."""
     w = bs.world
     b, u, d = stroke(bs, object, dx, dy, "pull")
     # Fingers close across the pull direction: the pads grip the sides of the handle (or object).
@@ -215,8 +213,8 @@ def pull(bs: SimBrainstem, object: str, dx: float, dy: float) -> SkillGen:
         left, right = w.pad_contacts(object)
         travel = float((w.tcp_pos()[:2] - start[:2]) @ u)
         yield from gripper(bs, rm.FINGER_OPEN)
-        c2, why2 = yield from linear(bs, w.tcp_pos() + np.array([0.0, 0.0, 0.06]), R, FAST_SPEED)
-        if c2 != "arrived":
+        why2 = yield from move_through(bs, R, w.tcp_pos() + np.array([0.0, 0.0, 0.06]))
+        if why2 is not None:
             return fail(f"retreat after pulling failed: {why2}")
         return ok(
             {

@@ -4,6 +4,7 @@ just above the target, turned square to it (a plug over its socket, before inser
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -25,6 +26,7 @@ from sim.skills.primitives import (
     held,
     in_workspace,
     linear,
+    move_through,
     open_wide_enough,
     plan,
     tcp_over_bottom,
@@ -45,30 +47,21 @@ def release_and_retreat(bs: SimBrainstem, g: Grasp, up: np.ndarray, R: np.ndarra
     w.unweld()
     bs.grasped = None
     yield from gripper(bs, open_wide_enough(g))
-    code, why = yield from linear(bs, up, R, FAST_SPEED)
-    if code != "arrived":
+    why = yield from move_through(bs, R, up)
+    if why is not None:
         return fail(f"{placed} released, but the retreat failed: {why}")
     return ok({"placed": placed, "tcp": w.tcp_pos().tolist()})
 
 
-@skill(
-    "place_on",
-    "Carry the held object above the located target, lower it until it rests on top, release, retreat up.",
-    OBJECT,
-    entity("target", "located object to place it on"),
-)
-def place_on(bs: SimBrainstem, object: str, target: str) -> SkillGen:
-    g = held(bs, object)
-    if target == object:
-        raise SkillRefused("cannot place an object on itself")
-    t = bs.belief(target)
+def _lower_and_release(
+    bs: SimBrainstem, g: Grasp, target: str, on_top: bool, xy: Sequence[float], yaw: float, top: float, low_z: float
+) -> SkillGen:
+    """Carry the held object over xy, clear of `top` (the target's top or rim), turned to yaw; lower it to
+    low_z until it meets its support (on_top: the target itself, within the last centimetre), let go and
+    retreat up. Planned now (SkillRefused if out of reach)."""
     w = bs.world
-    h_off = tcp_over_bottom(bs, g)
-    # Turn the held object square to the target (cube faces every 90°).
-    yaw = current_yaw(bs) + wrap(t.yaw - (current_yaw(bs) + g.rel_yaw), math.pi / 2)
-    x, y = t.position[:2]
-    above = in_workspace(np.array([x, y, max(t.top + h_off + CLEARANCE, w.tcp_pos()[2])]))
-    low = in_workspace(np.array([x, y, t.top + h_off - 0.01]))
+    above = in_workspace(np.array([*xy, max(top + tcp_over_bottom(bs, g) + CLEARANCE, w.tcp_pos()[2])]))
+    low = in_workspace(np.array([*xy, low_z]))
     q_above = plan(bs, above, yaw)
     R = bs.down(yaw)
 
@@ -78,26 +71,39 @@ def place_on(bs: SimBrainstem, object: str, target: str) -> SkillGen:
             return fail(f"carry to above {target} failed: {why}")
         code, why = yield from descend(bs, low, R, low[2] + 0.01)
         if code == "failed":
-            return fail(f"lowering onto {target} failed: {why}")
-        if code == "arrived":
-            still = "still holding it" if w.welded == object else f"{object} is no longer in the gripper"
-            return fail(f"{object} met no support within 1 cm below the top of {target}; {still}")
+            return fail(f"lowering {'onto' if on_top else 'into'} {target} failed: {why}")
+        if on_top and code == "arrived":
+            obj = g.object
+            still = "still holding it" if w.welded == obj else f"{obj} is no longer in the gripper"
+            return fail(f"{obj} met no support within 1 cm below the top of {target}; {still}")
         return (yield from release_and_retreat(bs, g, above, R))
 
     return run()
 
 
+@skill("place_on", OBJECT, entity("target", "located object to place it on"))
+def place_on(bs: SimBrainstem, object: str, target: str) -> SkillGen:
+    """Carry the held object above the located target, lower it until it rests on top, release, retreat up."""
+    g = held(bs, object)
+    if target == object:
+        raise SkillRefused("cannot place an object on itself")
+    t = bs.belief(target)
+    # Turn the held object square to the target (cube faces every 90°).
+    yaw = current_yaw(bs) + wrap(t.yaw - (current_yaw(bs) + g.rel_yaw), math.pi / 2)
+    low_z = t.top + tcp_over_bottom(bs, g) - 0.01
+    return _lower_and_release(bs, g, target, True, t.position[:2], yaw, t.top, low_z)
+
+
 @skill(
     "place_in",
-    "Carry the held object above the located container's opening, lower it inside, release, retreat up.",
     OBJECT,
     entity("container", "located container"),
     number("dx", 0.0, "drop point x offset from the opening centre (m)"),
     number("dy", 0.0, "drop point y offset from the opening centre (m)"),
 )
 def place_in(bs: SimBrainstem, object: str, container: str, dx: float, dy: float) -> SkillGen:
+    """Carry the held object above the located container's opening, lower it inside, release, retreat up."""
     g = held(bs, object)
-    w = bs.world
     check_container(bs, container)
     c = bs.belief(container)
     x, y = c.position[0] + dx, c.position[1] + dy
@@ -121,32 +127,19 @@ def place_in(bs: SimBrainstem, object: str, container: str, dx: float, dy: float
                 (yaw + k * math.pi / 2 for k in range(-2, 3)),
                 key=lambda a: (round(abs(wrap(a - across, math.pi)), 3), abs(a - current_yaw(bs))),
             )
-    h_off = tcp_over_bottom(bs, g)
-    above = in_workspace(np.array([x, y, max(c.top + h_off + CLEARANCE, w.tcp_pos()[2])]))
-    low = in_workspace(np.array([x, y, max(c.floor_z() + h_off - 0.01, 0.016)]))
-    q_above = plan(bs, above, yaw)
-    R = bs.down(yaw)
-
-    def run() -> SkillGen:
-        why = yield from track(bs, q_above, above)
-        if why:
-            return fail(f"carry to above {container} failed: {why}")
-        code, why = yield from descend(bs, low, R, low[2] + 0.01)
-        if code == "failed":
-            return fail(f"lowering into {container} failed: {why}")
-        return (yield from release_and_retreat(bs, g, above, R))
-
-    return run()
+    low_z = max(c.floor_z() + tcp_over_bottom(bs, g) - 0.01, 0.016)
+    return _lower_and_release(bs, g, container, False, (x, y), yaw, c.top, low_z)
 
 
 @skill(
     "approach",
-    "Carry the held object to just above the located target, centred on it and turned square to it "
-    "(e.g. a plug over its socket, before insert).",
     entity("target", "located object to approach"),
     number("height", 0.02, "gap between the held object's bottom and the target's top (m)"),
 )
 def approach(bs: SimBrainstem, target: str, height: float) -> SkillGen:
+    """Carry the held object to just above the located target, centred on it and turned square to it (e.g. a plug over
+    its socket, before insert).
+    """
     in_range("height", height, 0.005, 0.25)
     w = bs.world
     g = bs.grasped

@@ -41,12 +41,9 @@ LINK_MIN_Z = 0.065  # the tilted wrist's links (origins; the thickest is 4.5 cm 
 WRIST_LINKS = ("forearm_link", "wrist_1_link", "wrist_2_link", "wrist_3_link", rm.GRIPPER_BODY)
 
 
-@skill(
-    "tilt",
-    "Tilt the tool about the finger axis by angle (rad) in place, e.g. to pour; move_to levels it again.",
-    number("angle", description="rad"),
-)
+@skill("tilt", number("angle", description="rad"))
 def tilt(bs: SimBrainstem, angle: float) -> SkillGen:
+    """Tilt the tool about the finger axis by angle (rad) in place, e.g. to pour; move_to levels it again."""
     in_range("angle", angle, -2.0, 2.0, "rad")
     w = bs.world
     goal, R0 = w.tcp_pos(), w.tcp_mat()
@@ -121,13 +118,14 @@ def pour_plan(bs: SimBrainstem, g: Grasp, half: tuple, c: Belief, angle: float, 
 
 @skill(
     "pour",
-    "Carry the held vessel beside the located container, tilt it by angle (rad) so its contents run out "
-    "over the lip into the opening, hold, and level it again; keeps holding it.",
     OBJECT,
     entity("target", "located container to pour into"),
     number("angle", 1.9, "tilt from level (rad, 1.0 to 2.2; past 1.57 it empties)"),
 )
 def pour(bs: SimBrainstem, object: str, target: str, angle: float) -> SkillGen:
+    """Carry the held vessel beside the located container, tilt it by angle (rad) so its contents run out over the lip
+    into the opening, hold, and level it again; keeps holding it.
+    """
     g = held(bs, object)
     in_range("angle", angle, 1.0, 2.2, "rad")
     if target == object:

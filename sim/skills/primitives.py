@@ -172,6 +172,16 @@ def line_turn(bs: SimBrainstem, goal: np.ndarray, R_goal: np.ndarray, duration: 
     return (yield from _min_jerk_line(bs, goal, lambda s: R0 @ rotvec(s * turn), duration, None, "the turn"))
 
 
+def move_through(bs: SimBrainstem, R: np.ndarray, *goals: np.ndarray) -> Generator[None, None, str | None]:
+    """Free-space straight moves (FAST_SPEED, the tool at R) to each goal in turn; None once all arrived,
+    else why one did not."""
+    for goal in goals:
+        code, why = yield from linear(bs, goal, R, FAST_SPEED)
+        if code != "arrived":
+            return why
+    return None
+
+
 def force_above(bs: SimBrainstem, limit: float) -> Callable[[], str | None]:
     def stop() -> str | None:
         f = bs.world.external_force()

@@ -1,7 +1,8 @@
-"""The skill table: `@skill(name, description, *params)` registers a skill's start function under its bus spec.
+"""The skill table: `@skill(name, *params)` registers a skill's start function under its bus spec.
 
 A start function `(bs, **args)` validates synchronously (SkillRefused with a reason, before anything moves) and
-returns a generator that yields once per control tick and returns Done, (status, reason, data).
+returns a generator that yields once per control tick and returns Done, (status, reason, data). The first
+paragraph of its docstring is the skill's description: what the planner is told the skill does.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from typing import TypeVar
 
 from shared.messages import ParamSpec, SkillSpec
 from sim.errors import ParamError, SkillRefused
-from sim.params import check_params, entity
+from sim.params import check_params, description, entity
 
 # A skill generator yields once per control tick and returns (status, reason, data).
 Done = tuple[str, str, dict]
@@ -37,13 +38,15 @@ class Skill:
 SKILLS: dict[str, Skill] = {}
 
 
-def skill(name: str, description: str, *params: ParamSpec) -> Callable[[Start], Start]:
-    """Function decorator: `@skill("lift", "Raise the tool straight up.", number("height", 0.15, "rise (m)"))`."""
+def skill(name: str, *params: ParamSpec) -> Callable[[Start], Start]:
+    """Function decorator: `@skill("lift", number("height", 0.15, "rise (m)"))` on a function documented
+    "Raise the tool straight up."."""
 
     def register(start: Start) -> Start:
         if name in SKILLS and SKILLS[name].start is not start:
             raise ValueError(f"skill {name!r} registered twice")
-        SKILLS[name] = Skill(SkillSpec(name=name, description=description, params=list(params)), start)
+        spec = SkillSpec(name=name, description=description(start), params=list(params))
+        SKILLS[name] = Skill(spec, start)
         return start
 
     return register

@@ -28,6 +28,7 @@ from sim.skills.primitives import (
     line_turn,
     linear,
     lowest_link,
+    move_through,
     open_wide_enough,
     rotvec,
     rotvec_of,
@@ -71,15 +72,11 @@ def turning_path(
     return 1.875 * worst / UPRIGHT_SPEED_SHARE, q
 
 
-@skill(
-    "place_upright",
-    "Stand the held long object (grasped across its long axis, e.g. a pen) on end in the located "
-    "container: turn it so its long axis points down, lower it end first until it meets the floor, "
-    "release, back away.",
-    OBJECT,
-    entity("container", "located container (e.g. a cup)"),
-)
+@skill("place_upright", OBJECT, entity("container", "located container (e.g. a cup)"))
 def place_upright(bs: SimBrainstem, object: str, container: str) -> SkillGen:
+    """Stand the held long object (grasped across its long axis, e.g. a pen) on end in the located container: turn it so
+    its long axis points down, lower it end first until it meets the floor, release, back away.
+    """
     g = held(bs, object)
     w = bs.world
     check_container(bs, container)
@@ -164,10 +161,9 @@ def place_upright(bs: SimBrainstem, object: str, container: str) -> SkillGen:
         yield from gripper(bs, open_wide_enough(g))
         # Back off along the tool axis (the object leaves between the fingertips), then up.
         back = w.tcp_pos() - d * (FINGERTIP_BELOW_TCP + h + thick + 0.01)
-        for goal in (back, back + np.array([0.0, 0.0, CLEARANCE])):
-            c2, why2 = yield from linear(bs, goal, R, FAST_SPEED)
-            if c2 != "arrived":
-                return fail(f"{object} released in {container}, but backing away failed: {why2}")
+        why2 = yield from move_through(bs, R, back, back + np.array([0.0, 0.0, CLEARANCE]))
+        if why2 is not None:
+            return fail(f"{object} released in {container}, but backing away failed: {why2}")
         return ok({"placed": object, "container": container, "stopped_by": why or "depth", "tcp": w.tcp_pos()})
 
     return run()

@@ -15,9 +15,9 @@ from sim import SimBrainstem
 @pytest.fixture(scope="session")
 def bs() -> Iterator[SimBrainstem]:
     # One brainstem for the session: its renderer costs ~0.4 s to create. Every test resets it.
-    b = SimBrainstem()
-    yield b
-    b.close()
+    bs = SimBrainstem()
+    yield bs
+    bs.close()
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:

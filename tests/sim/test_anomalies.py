@@ -14,19 +14,10 @@ from sim import InjectionRefused, SimBrainstem, anomaly_names
 from sim.anomalies import ANOMALIES
 from sim.beliefs import Belief
 from tests.sim.scripts import SCRIPTS
+from tests.sim.util import run_program
 
 PICK = SCRIPTS["block_picking"]
 STACK = SCRIPTS["block_stacking"]
-
-
-def run(bs: SimBrainstem, program: list[tuple[str, dict]], upto: str | None = None) -> list:
-    """Run steps in order (stopping at a failure); with upto, stop after the first step so named."""
-    outs = []
-    for name, params in program:
-        outs.append(bs.run_skill(name, params, max_ticks=20000))
-        if outs[-1].status != "succeeded" or name == upto:
-            break
-    return outs
 
 
 def ticks(bs: SimBrainstem, n: int) -> None:
@@ -51,12 +42,29 @@ def one_label(bs: SimBrainstem, type_: str) -> dict:
     return lb
 
 
+def inject_after(
+    bs: SimBrainstem, scene: str, seed: int, type_: str, after: str, program: list, params: dict | None = None
+) -> dict:
+    """Reset, schedule one injection of type_ after the skill `after`, run program up to it: its one label."""
+    bs.reset(scene, seed)
+    bs.schedule_injections([{"type": type_, "after": after} | ({"params": params} if params else {})])
+    run_program(bs, program, upto=after)
+    return one_label(bs, type_)
+
+
+def assert_rests_on(bs: SimBrainstem, top: str, base: str, height: float) -> None:
+    """Once settled, top rests centred on base, its centre `height` above base's."""
+    ticks(bs, 25)
+    d = pos(bs, top) - pos(bs, base)
+    assert np.linalg.norm(d[:2]) < 0.005 and d[2] == pytest.approx(height, abs=0.003)
+
+
 # ----- one case per registered type: set up, inject, check on ground truth or perception --------
 def case_object_displacement(bs: SimBrainstem) -> None:
     bs.reset("block_picking", 1)
     bs.schedule_injections([{"type": "object_displacement", "after": "locate"}])
     before = pos(bs, "red_block")
-    run(bs, PICK, upto="locate")
+    run_program(bs, PICK, upto="locate")
     lb = one_label(bs, "object_displacement")
     moved = np.linalg.norm(pos(bs, "red_block")[:2] - before[:2])
     assert lb["object"] == "red_block" and moved >= 0.03
@@ -92,7 +100,7 @@ def case_pose_deviation(bs: SimBrainstem) -> None:
     bs.reset("block_picking", 3)
     bs.schedule_injections([{"type": "pose_deviation", "after": "locate", "params": {"angle_deg": 6.0}}])
     p0, y0 = pos(bs, "red_block"), yaw(bs, "red_block")
-    run(bs, PICK, upto="locate")
+    run_program(bs, PICK, upto="locate")
     lb = one_label(bs, "pose_deviation")
     dyaw = (yaw(bs, "red_block") - y0 + math.pi) % (2 * math.pi) - math.pi
     assert abs(math.degrees(dyaw)) == pytest.approx(6.0, abs=0.01)
@@ -104,7 +112,7 @@ def case_expected_collision(bs: SimBrainstem) -> None:
     bs.reset("block_picking", 4)
     assert "obstacle_1" not in bs.world.objects and "obstacle_1" not in {o["name"] for o in bs.perceive()}
     bs.schedule_injections([{"type": "expected_collision", "after": "move_above"}])
-    run(bs, PICK, upto="move_above")
+    run_program(bs, PICK, upto="move_above")
     lb = one_label(bs, "expected_collision")
     assert lb["object"] == "obstacle_1" and lb["details"]["beside"] == "red_block"
     w = bs.world
@@ -134,16 +142,9 @@ def case_temporary_occlusion(bs: SimBrainstem) -> None:
     assert bs.run_skill("locate", {"object": "red_block"}).status == "succeeded"
 
 
-def _held_red_block(bs: SimBrainstem, type_: str, seed: int) -> None:
-    bs.reset("block_picking", seed)
-    bs.schedule_injections([{"type": type_, "after": "lift"}])
-    run(bs, PICK, upto="lift")
-    assert bs.world.welded is None  # the injection took it
-
-
 def case_gripper_slip(bs: SimBrainstem) -> None:
-    _held_red_block(bs, "gripper_slip", 6)
-    lb = one_label(bs, "gripper_slip")
+    lb = inject_after(bs, "block_picking", 6, "gripper_slip", "lift", PICK)
+    assert bs.world.welded is None  # the injection took it
     z0 = lb["details"]["released_at"][2]
     ticks(bs, 50)
     assert lb["object"] == "red_block" and bs.world.holding() is None
@@ -152,10 +153,7 @@ def case_gripper_slip(bs: SimBrainstem) -> None:
 
 
 def case_partial_drop(bs: SimBrainstem) -> None:
-    bs.reset("block_picking", 7)
-    bs.schedule_injections([{"type": "partial_drop", "after": "lift", "params": {"delay": 0.4}}])
-    run(bs, PICK, upto="lift")
-    lb = one_label(bs, "partial_drop")
+    lb = inject_after(bs, "block_picking", 7, "partial_drop", "lift", PICK, {"delay": 0.4})
     w = bs.world
     assert w.welded == "red_block"  # still hanging in the fingers, lower and tipped
     held, slid = np.array(lb["details"]["held_at"]), np.array(lb["details"]["slid_to"])
@@ -168,36 +166,21 @@ def case_partial_drop(bs: SimBrainstem) -> None:
 
 
 def case_mid_task_obstruction(bs: SimBrainstem) -> None:
-    bs.reset("block_stacking", 1)
-    bs.schedule_injections([{"type": "mid_task_obstruction", "after": "lift"}])
-    run(bs, STACK, upto="lift")
-    lb = one_label(bs, "mid_task_obstruction")
+    lb = inject_after(bs, "block_stacking", 1, "mid_task_obstruction", "lift", STACK)
     assert lb["object"] == "obstacle_2" and lb["details"]["goal"] == "blue_block"
-    ticks(bs, 25)
-    d = pos(bs, "obstacle_2") - pos(bs, "blue_block")
-    assert np.linalg.norm(d[:2]) < 0.005 and d[2] == pytest.approx(0.02 + 0.04, abs=0.003)  # resting on it
+    assert_rests_on(bs, "obstacle_2", "blue_block", 0.02 + 0.04)
 
 
 def case_topology_change(bs: SimBrainstem) -> None:
-    bs.reset("block_stacking", 2)
-    bs.schedule_injections([{"type": "topology_change", "after": "locate"}])
-    run(bs, STACK, upto="locate")
-    lb = one_label(bs, "topology_change")
+    lb = inject_after(bs, "block_stacking", 2, "topology_change", "locate", STACK)
     assert "blue_block put on top of red_block" in lb["details"]["change"]
-    ticks(bs, 25)
-    d = pos(bs, "blue_block") - pos(bs, "red_block")
-    assert np.linalg.norm(d[:2]) < 0.005 and d[2] == pytest.approx(0.04, abs=0.003)  # the stack is reversed
+    assert_rests_on(bs, "blue_block", "red_block", 0.04)  # the stack is reversed
 
 
 def case_cross_task_conflict(bs: SimBrainstem) -> None:
-    bs.reset("block_stacking", 3)
-    bs.schedule_injections([{"type": "cross_task_conflict", "after": "lift"}])
-    run(bs, STACK, upto="lift")
-    lb = one_label(bs, "cross_task_conflict")
+    lb = inject_after(bs, "block_stacking", 3, "cross_task_conflict", "lift", STACK)
     assert lb["object"] == "green_block" and lb["details"]["goal"] == "blue_block"
-    ticks(bs, 25)
-    d = pos(bs, "green_block") - pos(bs, "blue_block")
-    assert np.linalg.norm(d[:2]) < 0.005 and d[2] == pytest.approx(0.04, abs=0.003)
+    assert_rests_on(bs, "green_block", "blue_block", 0.04)
 
 
 CASES: dict[str, Callable[[SimBrainstem], None]] = {
@@ -305,7 +288,7 @@ def test_reset_clears_schedule_and_props(bs) -> None:
     bs.schedule_injections([{"type": "object_displacement", "at_s": 0.1}])
     lb = bs.inject_now("expected_collision")
     seen = {o["name"]: o for o in bs.perceive()}
-    assert lb["object"] == "obstacle_1" and "obstacle_1" in seen  # the brain can see and locate it
+    assert lb["object"] == "obstacle_1" and "obstacle_1" in seen  # perception sees it: locate can find it
     assert np.linalg.norm(np.array(seen["obstacle_1"]["position"]) - pos(bs, "obstacle_1")) < 0.005
     bs.inject_now("temporary_occlusion")
     bs.reset("block_picking", 0)
@@ -377,7 +360,7 @@ def test_same_seed_script_and_injections_same_final_state(bs) -> None:
     for _ in range(2):
         bs.reset("block_stacking", 4)
         bs.schedule_injections(specs)
-        outs = run(bs, STACK)
+        outs = run_program(bs, STACK)
         ticks(bs, 20)
         finals.append((bs.world.data.qpos.copy(), bs.world.time, [o.reason for o in outs], bs.injected))
     assert finals[0][1] == finals[1][1] and finals[0][2] == finals[1][2]
@@ -389,9 +372,7 @@ def test_block_picking_topology_change_buries_the_target(bs) -> None:
     bs.reset("block_picking", 1)
     lb = bs.inject_now("topology_change")
     assert lb["details"]["change"].endswith("put on top of red_block")
-    ticks(bs, 25)
-    d = pos(bs, lb["object"]) - pos(bs, "red_block")
-    assert np.linalg.norm(d[:2]) < 0.005 and d[2] == pytest.approx(0.04, abs=0.003)
+    assert_rests_on(bs, lb["object"], "red_block", 0.04)
 
 
 def test_after_a_slip_the_fingers_grasp_again(bs: SimBrainstem) -> None:

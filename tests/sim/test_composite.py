@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from sim import SkillRefused, skill_specs
+from tests.sim.util import assert_arm_stops, cancel_after
 
 
 def test_registered_with_descriptions_and_typed_parameters() -> None:
@@ -82,14 +83,8 @@ def test_pull_opens_a_drawer_by_its_handle(bs, seed: int) -> None:
 def test_pull_is_preemptible(bs) -> None:
     bs.reset("drawer_closing", 0)
     assert bs.run_skill("locate", {"object": "drawer"}).status == "succeeded"
-    bs.start_skill("pull", {"object": "drawer", "dy": -0.05})
-    for _ in range(40):
-        assert bs.tick() is None
-    out = bs.cancel_skill()
-    assert out is not None and out.status == "cancelled"
-    for _ in range(25):
-        bs.tick()
-    assert max(abs(v) for v in bs.state()["joint_velocities"]) < 0.01
+    cancel_after(bs, "pull", {"object": "drawer", "dy": -0.05}, 40)
+    assert_arm_stops(bs)
 
 
 def test_wait_holds_still_for_its_time(bs) -> None:

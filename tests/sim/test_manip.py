@@ -9,6 +9,7 @@ import pytest
 
 from sim import SkillRefused, skill_specs
 from tests.sim.scripts import SCRIPTS
+from tests.sim.util import assert_arm_stops, cancel_after
 
 NEW = ("place_on", "place_in", "push", "press", "insert", "rotate", "tilt")
 
@@ -72,14 +73,8 @@ def test_push_is_preemptible(bs) -> None:
     bs.reset("drawer_closing", 1)
     q0 = bs.world.joint_pos("drawer_joint")
     assert bs.run_skill("locate", {"object": "drawer"}).status == "succeeded"
-    bs.start_skill("push", {"object": "drawer", "dy": 0.2})
-    for _ in range(60):
-        assert bs.tick() is None
-    out = bs.cancel_skill()
-    assert out is not None and out.status == "cancelled"
-    for _ in range(25):
-        bs.tick()
-    assert max(abs(v) for v in bs.state()["joint_velocities"]) < 0.01
+    cancel_after(bs, "push", {"object": "drawer", "dy": 0.2}, 60)
+    assert_arm_stops(bs)
     assert bs.world.joint_pos("drawer_joint") == pytest.approx(q0, abs=0.01)  # not closed yet
 
 

@@ -11,6 +11,7 @@ import pytest
 from sim import SkillRefused, skill_specs
 from sim.scenes.pen_reorienting import HOLDER, PEN, UPRIGHT_TOL
 from tests.sim.scripts import SCRIPTS
+from tests.sim.util import cancel_after
 
 SCENE = "pen_reorienting"
 HALF_LEN = PEN.half_size[0]
@@ -180,11 +181,7 @@ def test_place_upright_refuses_without_a_long_axis_or_room(bs) -> None:
 
 def test_place_upright_is_preemptible(bs) -> None:
     _holding_pen(bs, 2)
-    bs.start_skill("place_upright", {"object": "pen", "container": "pen_holder"})
-    for _ in range(60):
-        assert bs.tick() is None
-    out = bs.cancel_skill()
-    assert out is not None and out.status == "cancelled"
+    cancel_after(bs, "place_upright", {"object": "pen", "container": "pen_holder"}, 60)
     assert bs.world.holding() == "pen"  # cancelled mid-turn: still held
     q = bs.world.arm_q()
     for _ in range(25):

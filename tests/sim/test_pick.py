@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim import SimBrainstem, SkillOutcome
+from tests.sim.util import run_program
 
 PICK_SEQUENCE = [
     ("locate", {"object": "red_block"}),
@@ -15,22 +15,12 @@ PICK_SEQUENCE = [
 ]
 
 
-def run_program(b: SimBrainstem, program: list[tuple[str, dict]]) -> list[SkillOutcome]:
-    """Run skills in order, stopping at the first that does not succeed."""
-    outs = []
-    for name, params in program:
-        outs.append(b.run_skill(name, params))
-        if outs[-1].status != "succeeded":
-            break
-    return outs
-
-
 def test_pick_sequence_succeeds_on_ten_seeds(bs) -> None:
     wins = 0
     for seed in range(10):
         bs.reset("block_picking", seed)
         z0 = bs.state()["objects"]["red_block"]["position"][2]
-        outs = run_program(bs, PICK_SEQUENCE)
+        outs = run_program(bs, PICK_SEQUENCE, max_ticks=5000)
         z1 = bs.state()["objects"]["red_block"]["position"][2]
         if len(outs) == 5 and outs[-1].status == "succeeded" and z1 - z0 >= 0.04:
             wins += 1
@@ -42,7 +32,7 @@ def test_pick_sequence_succeeds_on_ten_seeds(bs) -> None:
 
 def test_pick_sequence_is_fast_in_sim_time(bs) -> None:
     bs.reset("block_picking", 0)
-    outs = run_program(bs, PICK_SEQUENCE)
+    outs = run_program(bs, PICK_SEQUENCE, max_ticks=5000)
     assert outs[-1].status == "succeeded"
     assert sum(o.sim_duration for o in outs) < 5.0
 
@@ -66,7 +56,7 @@ def test_grasping_nothing_fails_with_reason(bs) -> None:
 
 def test_evaluate_fails_when_never_lifted(bs) -> None:
     bs.reset("block_picking", 2)
-    outs = run_program(bs, PICK_SEQUENCE[:3])
+    outs = run_program(bs, PICK_SEQUENCE[:3], max_ticks=5000)
     assert [o.status for o in outs] == ["succeeded"] * 3
     ev = bs.run_skill("evaluate", {"timeout": 1.0})
     assert ev.status == "failed"
@@ -77,7 +67,7 @@ def test_evaluate_fails_when_never_lifted(bs) -> None:
 
 def test_release_drops_the_block(bs) -> None:
     bs.reset("block_picking", 3)
-    assert run_program(bs, PICK_SEQUENCE)[-1].status == "succeeded"
+    assert run_program(bs, PICK_SEQUENCE, max_ticks=5000)[-1].status == "succeeded"
     out = bs.run_skill("release")
     assert out.status == "succeeded" and out.data["released"] == "red_block"
     for _ in range(40):
@@ -88,7 +78,7 @@ def test_release_drops_the_block(bs) -> None:
 
 def _final_block(bs, seed: int) -> np.ndarray:
     bs.reset("block_picking", seed)
-    assert run_program(bs, PICK_SEQUENCE)[-1].status == "succeeded"
+    assert run_program(bs, PICK_SEQUENCE, max_ticks=5000)[-1].status == "succeeded"
     return np.array(bs.state()["objects"]["red_block"]["position"])
 
 

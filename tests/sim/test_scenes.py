@@ -12,17 +12,9 @@ import pytest
 from sim import SimBrainstem, scene_names
 from sim.fixtures import Container
 from tests.sim.scripts import SCRIPTS
+from tests.sim.util import run_program
 
 SEEDS = range(10)
-
-
-def run_program(b: SimBrainstem, program: list[tuple[str, dict]]) -> list:
-    outs = []
-    for name, params in program:
-        outs.append(b.run_skill(name, params, max_ticks=20000))
-        if outs[-1].status != "succeeded":
-            break
-    return outs
 
 
 # ----- conformance: every registered scene ------------------------------------------------------
