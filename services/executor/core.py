@@ -298,12 +298,18 @@ class Executor:
         )
 
     async def next_scene(self, every: float) -> None:
-        """Monitors look at each new scene metadata, at most once every `every` simulated seconds."""
+        """Monitors look at each new scene metadata, at most once every `every` simulated seconds.
+
+        A clock that went back is a new episode (the scene was reset): its first metadata is new, whatever its time.
+        """
         since = self.scene.sim_time if self.scene is not None else -1.0
+
+        def due() -> bool:
+            t = self.scene.sim_time if self.scene is not None else None
+            return t is not None and (t >= since + every - 1e-6 or t < since - 1e-6)
+
         async with self._scene_arrived:
-            await self._scene_arrived.wait_for(
-                lambda: self.scene is not None and self.scene.sim_time >= since + every - 1e-6
-            )
+            await self._scene_arrived.wait_for(due)
 
     def sim_time(self) -> float:
         """The robot's simulated clock, from its latest state (0 before the first)."""
@@ -330,6 +336,8 @@ class Executor:
             )
         except BusError as exc:
             raise TaskFailed(f"could not load scene {req.scene.name!r}: {exc}") from None
+        # What the robot said of the last episode is not about this one (its clock starts again at reset).
+        self.scene, self.state = None, None
         await self.event(req.task_id, "info", f"scene {reply.scene} seed {reply.seed} loaded", objects=reply.objects)
         return reply.objects
 

@@ -70,7 +70,7 @@ class RobotSim:
         self.config = config
         self.robot = config.robot
         self.bs = SimBrainstem(config.width, config.height)
-        self.skills = [convert.skill_spec(d) for d in self.bs.skill_specs()]
+        self.skills = self.bs.skill_specs()
         self.goal: SkillGoal | None = None
         self.task_id: str | None = None  # the task the current scene was loaded for (labels carry it)
         self._goal_wall = 0.0

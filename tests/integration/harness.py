@@ -15,7 +15,6 @@ from services.executor.het_runner import HetRunner, RunEnd
 from services.executor.world import Beliefs, world_view
 from services.planner.offline import program_for
 from services.robot_sim import convert
-from services.robot_sim.convert import skill_spec
 from shared.messages import SceneMetadata, SkillResult
 from shared.program import SceneView, extract_program_text, parse_het
 from sim import SimBrainstem
@@ -96,7 +95,7 @@ async def _nothing(*_: Any, **__: Any) -> None:
 async def run_instruction(bs: SimBrainstem, scene: str, seed: int, instruction: str) -> Episode:
     info = bs.reset(scene, seed)
     objects = [o["name"] for o in info["objects"]]
-    specs = [skill_spec(d) for d in bs.skill_specs() if d["name"] != "evaluate"]
+    specs = [s for s in bs.skill_specs() if s.name != "evaluate"]
     text = extract_program_text(program_for(instruction, objects))
     program = parse_het(text, specs, objects)
     port = SimSkills(bs)

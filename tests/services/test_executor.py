@@ -22,6 +22,7 @@ from shared.messages import (  # the executor core's own messages (its import li
     ResetRequest,
     RobotInfo,
     RobotState,
+    SceneMetadata,
     SceneSpec,
     SkillGoal,
     SkillResult,
@@ -413,3 +414,23 @@ async def test_a_block_still_held_passes_the_post_condition(rig: Rig) -> None:
     result = await rig.run()
     assert result.status == "succeeded" and result.anomalies == []
     assert rig.robot.skills() == [*PICK_SKILLS, "evaluate"]
+
+
+async def test_the_first_scene_of_a_new_episode_wakes_the_monitors() -> None:
+    """After a reset the robot's clock starts again: a monitor waiting for `since + every` of the last episode's
+    clock would sleep through the new one (a noise window of 2 s passed unseen this way)."""
+    hub = MemoryHub()
+    ex = Executor(MemoryBus(hub, "executor"), ExecutorConfig(robot=ROBOT))
+    await ex.start()
+    robot = MemoryBus(hub, "robot-sim")
+    try:
+        await robot.publish(keys.robot_scene(ROBOT), SceneMetadata(robot=ROBOT, sim_time=9.4, scene="s", objects=[]))
+        await eventually(lambda: ex.scene is not None)
+        waiting = asyncio.create_task(ex.next_scene(0.05))
+        await asyncio.sleep(0)
+        assert not waiting.done()
+        await robot.publish(keys.robot_scene(ROBOT), SceneMetadata(robot=ROBOT, sim_time=0.05, scene="s", objects=[]))
+        await asyncio.wait_for(waiting, 1.0)
+    finally:
+        await ex.stop()
+        await robot.close()

@@ -6,20 +6,20 @@ import pytest
 
 from services.planner.offline import RULES, program_for
 from shared.errors import PlannerRefused
-from shared.messages import SkillParam, SkillSpec
+from shared.messages import ParamSpec, SkillSpec
 from shared.program import SkillNode, extract_program_text, parse_het
 
 
-def _obj(name: str = "object") -> SkillParam:
-    return SkillParam(name=name, type="object")
+def _obj(name: str = "object") -> ParamSpec:
+    return ParamSpec(name=name, type="object")
 
 
-def _optional(*names: str) -> list[SkillParam]:
+def _optional(*names: str) -> list[ParamSpec]:
     """Optional float parameters."""
-    return [SkillParam(name=n, type="float", required=False) for n in names]
+    return [ParamSpec(name=n, type="float", required=False) for n in names]
 
 
-def _skill(name: str, *params: SkillParam) -> SkillSpec:
+def _skill(name: str, *params: ParamSpec) -> SkillSpec:
     return SkillSpec(name=name, description="", params=list(params))
 
 
@@ -36,7 +36,7 @@ SKILLS = [
     _skill("press", OBJ, *_optional("depth")),
     _skill("home"),
     _skill("release"),
-    _skill("move_to", *[SkillParam(name=n, type="float") for n in "xyz"]),
+    _skill("move_to", *[ParamSpec(name=n, type="float") for n in "xyz"]),
     _skill("approach", _obj("target"), *_optional("height")),
     _skill("insert", OBJ, *_optional("depth", "force")),
     _skill("place_upright", OBJ, _obj("container")),
