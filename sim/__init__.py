@@ -10,7 +10,8 @@
 - `scenes/`: the ten tasks, registered with `@register_scene`.
 - `skills/`: the skill table and the skills by family (see its docstring).
 - `anomalies/`: the anomaly types, their table and the injection schedule (see its docstring).
-- `errors`, `jsonable`; `bench` and `scripts` (each scene's reference program).
+- `errors`, `jsonable`; `bench` (physics and whole-loop speed per scene, running each task's reference program
+  from shared.tasks).
 """
 
 import os

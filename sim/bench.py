@@ -1,6 +1,6 @@
 """Benchmark: `python -m sim.bench [--scenes a,b] [--seed N]`.
 
-For each registered scene it runs that scene's program (sim.scripts) twice from the same seed:
+For each registered scene it runs that task's reference program (shared.tasks) twice from the same seed:
   1. without the camera: physics steps per second (time spent in mj_step only) and the control
      loop's real-time factor (skills + IK + physics);
   2. the whole loop a robot service runs: physics + control, perception at 20 Hz and an RGB-D
@@ -13,8 +13,9 @@ from __future__ import annotations
 import argparse
 import time
 
+from shared.tasks import reference_program
 from sim.brainstem import SimBrainstem  # sim/__init__ sets MUJOCO_GL=egl unless it is set
-from sim.scripts import SCRIPTS
+from sim.scenes import get_scene
 
 PERCEIVE_HZ, RENDER_HZ = 20.0, 10.0
 
@@ -38,7 +39,8 @@ def _run(bs: SimBrainstem, scene: str, seed: int, camera: bool) -> dict:
     ok = True
     t0 = time.perf_counter()
     try:
-        for name, params in SCRIPTS[scene]:
+        steps = [*reference_program(scene, [o.name for o in get_scene(scene).objects]), ("evaluate", {})]
+        for name, params in steps:
             bs.start_skill(name, params)
             out = None
             while out is None:

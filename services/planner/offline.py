@@ -12,6 +12,7 @@ import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+from shared import tasks
 from shared.errors import PlannerRefused
 
 NOT_UNDERSTOOD = (
@@ -124,10 +125,14 @@ def _crowded(obj: str, unless: str = "") -> Monitor:
 
 
 # ---------------------------------------------------------------- the tasks
+def _lines(calls: list[tasks.Call]) -> list[str]:
+    return [tasks.line(c) for c in calls]
+
+
 def pick(m: re.Match[str], world: PlannerView) -> str:
     objects = world.objects
     obj = _block(m["colour"], objects)
-    body = [f'locate("{obj}")', f'move_above("{obj}")', f'grasp("{obj}")', "lift()"]
+    body = _lines(tasks.pick(obj))
     monitors = [_noisy([obj]), _displaced(obj, approach=True), _nudged(obj), _hidden(obj), _crowded(obj)]
     return _program(body, monitors)
 
@@ -165,19 +170,20 @@ def stack(m: re.Match[str], world: PlannerView) -> str:
                 "release()",
                 "home()",
             ]
+    # The reference program, guarded: what picks up the block to stack is skipped while it is held (a replan
+    # may start with it in the gripper), and the base is checked once it is located.
+    locate_top, locate_base, *take, place = tasks.stack(top, base)
     body += [
         f'if not holding("{top}"):',
-        f'    locate("{top}")',
-        f'locate("{base}")',
+        f"    {tasks.line(locate_top)}",
+        tasks.line(locate_base),
         # The base block now sitting where the block to stack was located: more than re-locating can fix.
         f'if near(pose("{base}"), expected_pose("{top}"), 0.05) and '
         f'z(pose("{base}")) > z(expected_pose("{top}")) + 0.02:',
         f'    escalate("{base} is on top of {top}: the scene is not as planned")',
         f'if not holding("{top}"):',
-        f'    move_above("{top}")',
-        f'    grasp("{top}")',
-        "    lift()",
-        f'place_on("{top}", "{base}")',
+        *(f"    {line}" for line in _lines(take)),
+        tasks.line(place),
         "home()",  # out of the camera's view, to check the result
         f'if not (near(pose("{top}"), expected_pose("{base}"), 0.06) and '
         f'z(pose("{top}")) < z(expected_pose("{base}")) + 0.06):',
@@ -245,20 +251,19 @@ def _free_spot(world: PlannerView) -> tuple[float, float]:
 def close_drawer(m: re.Match[str], world: PlannerView) -> str:
     objects = world.objects
     _need(objects, "drawer")
-    # Further than any opening: the push stops when the closed drawer blocks it.
-    return _program(['locate("drawer")', 'push("drawer", 0.0, 0.2)'], [_noisy(["drawer"]), _hidden("drawer")])
+    return _program(_lines(tasks.close_drawer("drawer")), [_noisy(["drawer"]), _hidden("drawer")])
 
 
 def press_button(m: re.Match[str], world: PlannerView) -> str:
     objects = world.objects
     _need(objects, "button")
-    return _program(['locate("button")', 'press("button", 0.015)'], [_noisy(["button"]), _hidden("button")])
+    return _program(_lines(tasks.press_button("button")), [_noisy(["button"]), _hidden("button")])
 
 
 def store_toy(m: re.Match[str], world: PlannerView) -> str:
     objects = world.objects
     _need(objects, "toy", "storage_box")
-    body = ['locate("toy")', 'locate("storage_box")', 'grasp("toy")', "lift()", 'place_in("toy", "storage_box")']
+    body = _lines(tasks.store("toy", "storage_box"))
     # No displacement monitor: the fingers hide part of the toy on the way down, and the shifted centroid
     # of what stays visible would look like a displacement.
     return _program(body, [_noisy(["toy", "storage_box"])])
@@ -267,48 +272,25 @@ def store_toy(m: re.Match[str], world: PlannerView) -> str:
 def pack_shoes(m: re.Match[str], world: PlannerView) -> str:
     objects = world.objects
     _need(objects, "left_shoe", "right_shoe", "shoebox")
-    # Locate everything first: after a place, the arm hides the table's front from the overhead camera.
-    body = ['locate("shoebox")', 'locate("left_shoe")', 'locate("right_shoe")']
-    for shoe, dy in (("left_shoe", 0.032), ("right_shoe", -0.032)):
-        body += [f'grasp("{shoe}")', "lift()", f'place_in("{shoe}", "shoebox", 0.0, {dy})']
+    body = _lines(tasks.pack((("left_shoe", 0.032), ("right_shoe", -0.032)), "shoebox"))
     return _program(body, [_noisy(["shoebox", "left_shoe", "right_shoe"])])
-
-
-SORTING = {"can": "recycling_bin", "bottle": "recycling_bin", "paper": "paper_bin", "cardboard": "paper_bin"}
 
 
 def sort_trash(m: re.Match[str], world: PlannerView) -> str:
     objects = world.objects
-    bins_known = set(SORTING.values())
-    items = [o for o in objects if o.split("_")[0] in SORTING and o not in bins_known]
+    items = tasks.trash_items(objects)
     if not items:
         raise PlannerRefused(f"there is no trash to sort in the scene (objects: {', '.join(objects) or 'none'})")
-    bins = sorted({SORTING[o.split("_")[0]] for o in items})
+    bins = sorted(set(items.values()))
     _need(objects, *bins)
-    body = [f'locate("{b}")' for b in bins] + [f'locate("{o}")' for o in items]
-    placed: dict[str, int] = {}
-    for item in items:
-        bin_ = SORTING[item.split("_")[0]]
-        k = placed.get(bin_, 0)
-        placed[bin_] = k + 1
-        dx = -0.03 if k % 2 == 0 else 0.03  # two items side by side in each bin
-        body += [f'grasp("{item}")', "lift()", f'place_in("{item}", "{bin_}", {dx}, 0.0)']
-    return _program(body, [_noisy([*bins, *items])])
+    return _program(_lines(tasks.sort_trash(items)), [_noisy([*bins, *items])])
 
 
 def plug_usb(m: re.Match[str], world: PlannerView) -> str:
     _need(world.objects, "usb_plug", "usb_port")
     plug, port = "usb_plug", "usb_port"
     body = [
-        f'locate("{plug}")',
-        f'locate("{port}")',
-        f'grasp("{plug}")',
-        "lift()",
-        f'approach("{port}", 0.02)',  # 2 cm over the socket, squared to it
-        f'insert("{plug}", 0.04, 8.0)',  # the force stop ends it on the socket floor
-        "release()",
-        "lift(0.1)",
-        "home()",  # out of the camera's view, to check the result
+        *_lines(tasks.plug(plug, port)),  # ends at home, out of the camera's view, to check the result
         # Seated, the plug stands over the socket with its centre ~1.4 cm above the housing top.
         f'if not visible("{plug}") or not (abs(x(pose("{plug}")) - x(expected_pose("{port}"))) < 0.005 and '
         f'abs(y(pose("{plug}")) - y(expected_pose("{port}"))) < 0.005 and '
@@ -321,9 +303,8 @@ def plug_usb(m: re.Match[str], world: PlannerView) -> str:
 
 def stand_pen(m: re.Match[str], world: PlannerView) -> str:
     _need(world.objects, "pen", "pen_holder")
-    # Grasped across its middle from above, then turned on end over the holder and lowered into it.
     # Its displacement monitor stands down once the pen is in the holder (it leaves its located pose on purpose).
-    body = ['locate("pen")', 'locate("pen_holder")', 'grasp("pen")', "lift()", 'place_upright("pen", "pen_holder")']
+    body = _lines(tasks.stand_upright("pen", "pen_holder"))
     placed = 'near(pose("pen"), expected_pose("pen_holder"), 0.06)'  # stood in the holder: moved on purpose
     return _program(body, [_noisy(["pen", "pen_holder"]), _displaced("pen", unless=placed)])
 
@@ -336,9 +317,8 @@ _CUP = r"(?:(?:target|other|empty|blue|second)\s+)?(?:cup|mug|glass|teacup)"
 
 def pour_tea(m: re.Match[str], world: PlannerView) -> str:
     _need(world.objects, "teapot", "cup")
-    # The teapot stays in the gripper: pour carries it beside the cup, tilts it until the tea has run out over
-    # the lip, and levels it again. The tea itself is no object the camera names, so nothing checks it here.
-    body = ['locate("teapot")', 'locate("cup")', 'grasp("teapot")', "lift()", 'pour("teapot", "cup")']
+    # The tea itself is no object the camera names, so nothing checks it here.
+    body = _lines(tasks.pour("teapot", "cup"))
     return _program(body, [_noisy(["teapot", "cup"]), _displaced("teapot")])
 
 

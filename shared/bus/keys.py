@@ -93,41 +93,36 @@ def robot_observe(robot: str) -> str:
 
 
 # --- tasks ---
-ANY_TASK = ANY
-
-
-def _task(task: str) -> str:
-    """A task id, or ANY_TASK in a key expression that subscribes to every task."""
-    return task if task == ANY_TASK else chunk(task)
+ANY_TASK = ANY  # a task id, or ANY_TASK in a key expression that subscribes to every task
 
 
 def task_request(task: str) -> str:
-    return f"{ROOT}/task/{_task(task)}/request"
+    return f"{ROOT}/task/{_id(task)}/request"
 
 
 def task_event(task: str) -> str:
-    return f"{ROOT}/task/{_task(task)}/event"
+    return f"{ROOT}/task/{_id(task)}/event"
 
 
 def task_plan_request(task: str) -> str:
-    return f"{ROOT}/task/{_task(task)}/plan_request"
+    return f"{ROOT}/task/{_id(task)}/plan_request"
 
 
 def task_program(task: str) -> str:
-    return f"{ROOT}/task/{_task(task)}/program"
+    return f"{ROOT}/task/{_id(task)}/program"
 
 
 def task_result(task: str) -> str:
-    return f"{ROOT}/task/{_task(task)}/result"
+    return f"{ROOT}/task/{_id(task)}/result"
 
 
 # --- cortex ---
 def vlm_request(task: str) -> str:
-    return f"{ROOT}/vlm/{_task(task)}/request"
+    return f"{ROOT}/vlm/{_id(task)}/request"
 
 
 def vlm_response(task: str) -> str:
-    return f"{ROOT}/vlm/{_task(task)}/response"
+    return f"{ROOT}/vlm/{_id(task)}/response"
 
 
 # --- hippocampus, anomaly expert ---

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import pytest
 
-from services.planner.offline import RULES, program_for
+from services.planner.offline import RULES, Rule, program_for
 from shared.errors import PlannerRefused
 from shared.messages import ParamSpec, SkillSpec
-from shared.program import SkillNode, extract_program_text, parse_het
+from shared.program import IfNode, SkillNode, extract_program_text, parse_het
+from shared.tasks import reference_program
 
 
 def _obj(name: str = "object") -> ParamSpec:
@@ -249,3 +250,28 @@ def test_the_tea_program_pours_from_the_held_teapot() -> None:
     for other in ("pour the tea on the table", "fill the box", "drink the tea"):
         with pytest.raises(PlannerRefused):
             program_for(other, OBJECTS["tea_pouring"])
+
+
+def _every_call(instruction: str, objects: list[str]) -> list[tuple[str, dict[str, object]]]:
+    """Every skill call of main, branches included, in program order."""
+    program = parse_het(extract_program_text(program_for(instruction, objects)), SKILLS, objects)
+
+    def walk(start: str | None, stop: str | None = None) -> list[tuple[str, dict[str, object]]]:
+        out: list[tuple[str, dict[str, object]]] = []
+        for node in program.block(start, stop):
+            if isinstance(node, SkillNode):
+                out.append((node.skill, dict(node.args)))
+            if isinstance(node, IfNode):  # each branch up to where the two join again
+                out += walk(node.then, node.next) + walk(node.orelse, node.next)
+        return out
+
+    return walk(program.entry)
+
+
+@pytest.mark.parametrize("rule", RULES, ids=lambda r: r.name)
+def test_each_program_is_written_from_its_tasks_reference_program(rule: Rule) -> None:
+    """One home for each task's program (shared.tasks): the offline planner's holds its calls, in order."""
+    calls = iter(_every_call(rule.example, OBJECTS[rule.name]))
+    reference = reference_program(rule.name, OBJECTS[rule.name])
+    missing = [c for c in reference if not any(c == got for got in calls)]
+    assert not missing, f"{rule.name}: {missing}"

@@ -1,5 +1,14 @@
-"""The per-scene skill programs live in sim.scripts (the benchmark uses them too); re-exported here."""
+"""SCRIPTS[scene]: each task's reference program (shared.tasks) for the scene's objects, then `evaluate`."""
 
-from sim.scripts import SCRIPTS
+from shared.tasks import reference_program
+from sim.scenes import get_scene, scene_names
 
-__all__ = ["SCRIPTS"]
+
+def script(scene: str) -> list[tuple[str, dict]]:
+    objects = [o.name for o in get_scene(scene).objects]
+    return [*reference_program(scene, objects), ("evaluate", {})]
+
+
+SCRIPTS = {name: script(name) for name in scene_names()}
+
+__all__ = ["SCRIPTS", "script"]

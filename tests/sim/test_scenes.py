@@ -9,6 +9,7 @@ import re
 import numpy as np
 import pytest
 
+from shared.tasks import REFERENCE
 from sim import SimBrainstem, scene_names
 from sim.fixtures import Container
 from tests.sim.scripts import SCRIPTS
@@ -45,7 +46,7 @@ def test_scene_conformance(bs, scene: str) -> None:
 
 
 def test_every_scene_has_a_script() -> None:
-    assert set(SCRIPTS) == set(scene_names())
+    assert set(REFERENCE) == set(scene_names())  # every scene has its task's reference program, and only they
 
 
 # ----- ground truth, computed here from the simulator state (not from the scene's predicate) -----
