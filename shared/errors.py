@@ -28,6 +28,10 @@ class RemoteError(BusError):
         self.message = message
 
 
+class BoundaryError(BusError):
+    """A brain service tried to read the simulator's answer key (anything under fb/sim/**)."""
+
+
 class BadMessage(BusError):
     """A payload did not validate against its message model."""
 

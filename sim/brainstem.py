@@ -22,11 +22,17 @@ from sim.errors import InjectionRefused, SkillRefused
 from sim.jsonable import jsonable_dict
 from sim.motion import IKSolver, down_rotation
 from sim.perception import Camera
+from sim.referee import JUDGE_TIMEOUT_S, Judgement, Referee
 from sim.safety import TableGuard, limit_command, speed_violation
 from sim.scenes import get_scene, scene_names
 from sim.scenes.base import HoldTracker, Scene
 from sim.skills import SKILLS, Done, skill_specs, validate_params
 from sim.world import PHYSICS_DT, World
+
+# The gripper's object detection: a finger faster than this (m/s) is moving; within this (m, half-opening) of its
+# command it is at position; stopped further out, something stops it.
+FINGER_MOVING = 0.005
+FINGER_AT_TARGET = 0.0015
 
 
 @dataclass
@@ -124,6 +130,11 @@ class SimBrainstem:
         return self._scene
 
     @property
+    def seed(self) -> int | None:
+        """The seed the scene was loaded with (None before a reset)."""
+        return self._seed
+
+    @property
     def camera(self) -> Camera:
         name = self.scene.name
         w, cam = self._worlds[name]
@@ -200,6 +211,18 @@ class SimBrainstem:
         gen = sk.start(self, **args)
         self._active = _Active(name, args, gen, w.time)
         self.last_params = args
+
+    def judge(self, timeout: float = JUDGE_TIMEOUT_S, max_ticks: int = 5000) -> Judgement:
+        """Tick until the referee has judged the scene's success predicate (tests and scripts; the robot-sim
+        service runs its referee in its own loop)."""
+        referee = Referee(self)
+        referee.begin(None, timeout)
+        for _ in range(max_ticks):
+            verdict = referee.update()
+            if verdict is not None:
+                return verdict
+            self.tick()
+        raise RuntimeError(f"the referee did not judge within {max_ticks} ticks")
 
     def run_skill(self, name: str, params: dict | None = None, max_ticks: int = 5000) -> SkillOutcome:
         """Start a skill and tick until it finishes (scripts and tests; the service ticks itself)."""
@@ -292,8 +315,28 @@ class SimBrainstem:
         return self.beliefs[obj]
 
     # ----- observation -----------------------------------------------------------------------
-    def state(self) -> dict:
+    def gripper_signals(self) -> tuple[float, float, str]:
+        """What the gripper reports, as a Robotiq 2F-85 does: finger opening (m), the commanded opening (m), and
+        its object detection (gOBJ): "moving", "stopped_opening" (stopped by contact while opening),
+        "object_detected" (stopped by contact while closing, short of the commanded position) or "at_position".
+
+        From the finger joint alone (its position, speed and command), as a real gripper measures it.
+        """
         w = self.world
+        q, target = float(w.data.qpos[w.finger_qadr]), float(w.data.ctrl[w.grip_act])
+        speed = abs(float(w.data.qvel[w.finger_vadr]))
+        if speed > FINGER_MOVING:
+            status = "moving"
+        elif abs(q - target) <= FINGER_AT_TARGET:
+            status = "at_position"
+        else:
+            status = "object_detected" if q > target else "stopped_opening"
+        return 2.0 * q, 2.0 * target, status
+
+    def state(self) -> dict:
+        """The robot's state, and (under "objects" and "holding") the simulator's truth beside it."""
+        w = self.world
+        opening, target, status = self.gripper_signals()
         return {
             "time": w.time,
             "scene": self.scene.name,
@@ -301,7 +344,9 @@ class SimBrainstem:
             "joint_names": list(rm.ARM_JOINTS),
             "joint_positions": w.arm_q().tolist(),
             "joint_velocities": w.arm_qvel().tolist(),
-            "gripper_opening": w.gripper_opening(),
+            "gripper_opening": opening,
+            "gripper_target": target,
+            "gripper_status": status,
             "tcp_position": w.tcp_pos().tolist(),
             "objects": {
                 n: {"position": w.object_pos(n).tolist(), "quat": w.object_quat(n).tolist()} for n in w.objects

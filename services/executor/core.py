@@ -1,8 +1,11 @@
-"""The cerebellum's task loop: reset the scene, ask the cortex for a program, run it, judge it from the simulator.
+"""The cerebellum's task loop: begin the task on the robot, ask the cortex for a program, run it, report it.
+
+The brain's run ends when its program ends (`completed`), or fails with a reason; whether the task succeeded in
+the world is not the executor's to say (in simulation a referee judges it, apart from the brain).
 
 This module is the executor's bus side (the robot's streams, task requests, programs, skill goals, events) and
 the loop that routes each anomaly to a tier; what it consults lives beside it: world.py (the world view),
-postconditions.py, tiers.py (tiers 2 and 3) and report.py (the anomaly records and the TaskResult).
+postconditions.py, tiers.py (tiers 2 and 3) and report.py (the detections and the TaskResult).
 """
 
 from __future__ import annotations
@@ -22,15 +25,14 @@ from services.executor.world import Beliefs, world_view
 from shared.bus import Bus, Envelope, keys
 from shared.errors import BusError
 from shared.messages import (
-    AnomalyLabel,
+    BeginTask,
     PlanRequest,
     ProgramMessage,
-    ResetReply,
-    ResetRequest,
     RobotInfo,
     RobotState,
     SceneMetadata,
     SkillResult,
+    TaskBegun,
     TaskEvent,
     TaskRequest,
     TaskResult,
@@ -71,7 +73,7 @@ class Run:
     history: list[str] = field(default_factory=list)
     beliefs: Beliefs = field(default_factory=Beliefs)  # what each locate learnt
     grip: Grip = field(default_factory=Grip)  # what the gripper should hold
-    report: TaskReport = field(default_factory=TaskReport)  # anomalies, injections, timings
+    report: TaskReport = field(default_factory=TaskReport)  # detections, timings
 
 
 class Executor:
@@ -95,7 +97,6 @@ class Executor:
         self.bus.subscribe(keys.robot_info(self.config.robot), self._on_robot_info)
         self.bus.subscribe(keys.robot_scene(self.config.robot), self._on_scene)
         self.bus.subscribe(keys.robot_state(self.config.robot), self._on_state)
-        self.bus.subscribe(keys.robot_anomaly(self.config.robot), self._on_label)
         self.bus.subscribe(keys.task_request(keys.ANY_TASK), self._on_request)
         self.bus.subscribe(keys.task_program(keys.ANY_TASK), self._on_program)
         self._worker = asyncio.create_task(self._work())
@@ -118,11 +119,6 @@ class Executor:
         self.state = env.decode(RobotState)
         async with self._state_arrived:
             self._state_arrived.notify_all()
-
-    def _on_label(self, env: Envelope) -> None:
-        label = env.decode(AnomalyLabel)
-        if self.current is not None and label.task_id == self.current.req.task_id:
-            self.current.report.labels.append(label)
 
     def _on_request(self, env: Envelope) -> None:
         req = env.decode(TaskRequest)
@@ -165,20 +161,18 @@ class Executor:
     async def run_task(self, req: TaskRequest) -> TaskResult:
         run = Run(req)
         self.current = run
-        status: str = "failed"
+        outcome: str = "failed"
         reason = ""
-        success: dict[str, Any] = {}
         try:
             async with asyncio.timeout(self.config.task_timeout_s):
-                success = await self._run(run)
-            status = "succeeded" if success.get("success") else "failed"
-            reason = str(success.get("reason", ""))
+                await self._run(run)
+            outcome, reason = "completed", "the program ran to its end"
         except TaskFailed as exc:
             reason = str(exc)
         except TimeoutError:
             reason = f"the task took longer than {self.config.task_timeout_s:g} s"
         except asyncio.CancelledError:
-            status, reason = "cancelled", "the executor stopped"
+            outcome, reason = "cancelled", "the executor stopped"
             raise
         except Exception as exc:  # a bug must fail the task with a reason, not leave it running forever
             log.exception("task %s failed", req.task_id)
@@ -187,17 +181,17 @@ class Executor:
             for key in [k for k in self._programs if k[0] == req.task_id]:
                 del self._programs[key]
             run.report.timings["total_s"] = time.time() - run.started
-            run.report.match_injections()
             run.report.timings["sim_s"] = run.sim_s
-            result = run.report.result(req, status, reason, run.program_text, run.vlm_calls, success)
+            result = run.report.result(req, outcome, reason, run.program_text, run.vlm_calls)
             await self.bus.publish(keys.task_result(req.task_id), result)
-            await self.event(req.task_id, "status", reason or status, status=status)  # type: ignore[arg-type]
-            log.info("task %s %s %s", req.task_id, status, reason)
+            await self.event(req.task_id, "info", f"the brain's run {outcome}: {reason}", outcome=outcome)
+            log.info("task %s %s %s", req.task_id, outcome, reason)
         return result
 
-    async def _run(self, run: Run) -> dict[str, Any]:
+    async def _run(self, run: Run) -> None:
         req = run.req
-        objects = await self._prepare_scene(req)
+        objects = await self._begin(req)
+        run.report.objects = objects
         info = await self._robot()
         await self.event(req.task_id, "status", "asking the cortex for a program", status="planning")
         t_plan = time.time()
@@ -215,7 +209,7 @@ class Executor:
                 break
             anomaly = end.anomaly
             assert anomaly is not None
-            record = run.report.anomaly(anomaly, self.sim_time())
+            record = run.report.anomaly(anomaly, self.sim_time(), runner.program)
             # Tier 2: the local anomaly expert, when the failure is in the main traversal and it has a recovery.
             if tiers.local(anomaly, runner):
                 recovery = await tiers.recover(req.task_id, anomaly, runner.program, run.grip.last_held, record)
@@ -235,11 +229,7 @@ class Executor:
             program = await self._plan(run, info, objects, anomaly=anomaly.reason, previous=run.program_text)
             run.report.timings["replanning_s"] = run.report.timings.get("replanning_s", 0.0) + time.time() - t_replan
             runner = self._runner(run, program)
-        verdict = await self._skill(run, "evaluate", {}, "evaluate")
         run.report.timings["execution_s"] = time.time() - t_exec
-        if verdict.status != "succeeded":
-            return {"success": False, "reason": verdict.reason or "the success predicate does not hold", **verdict.data}
-        return {"success": True, **verdict.data}
 
     async def _plan(
         self, run: Run, info: RobotInfo, objects: list[str], anomaly: str = "", previous: str = ""
@@ -321,25 +311,23 @@ class Executor:
 
     def world_view(self, run: Run) -> SceneView:
         """What predicates see: trusted positions, the gripper's state, the poses recorded at each locate."""
-        return world_view(self.latest_scene(), self.state, run.beliefs)
+        return world_view(self.latest_scene(), self.state, run.beliefs, run.grip.holding(self.state))
 
-    async def _prepare_scene(self, req: TaskRequest) -> list[str]:
-        if req.scene is None:
-            info = await self._robot()
-            return info.objects
+    async def _begin(self, req: TaskRequest) -> list[str]:
+        """Tell the robot the task begins (a simulator loads the scene set up for it); the objects it can name."""
+        await self._robot()
         try:
-            reply = await self.bus.query(
-                keys.robot_reset(req.robot),
-                ResetRequest(scene=req.scene, inject=req.inject, task_id=req.task_id, instruction=req.instruction),
-                ResetReply,
-                self.config.query_timeout_s,
+            begun = await self.bus.query(
+                keys.robot_begin(req.robot), BeginTask(task_id=req.task_id), TaskBegun, self.config.query_timeout_s
             )
         except BusError as exc:
-            raise TaskFailed(f"could not load scene {req.scene.name!r}: {exc}") from None
-        # What the robot said of the last episode is not about this one (its clock starts again at reset).
+            raise TaskFailed(f"robot {req.robot} could not begin the task: {exc}") from None
+        # What the robot said before the task is not about it (a simulator's clock starts again at a reset).
         self.scene, self.state = None, None
-        await self.event(req.task_id, "info", f"scene {reply.scene} seed {reply.seed} loaded", objects=reply.objects)
-        return reply.objects
+        await self.event(
+            req.task_id, "info", f"task begun on {begun.robot} ({begun.scene or 'no scene'})", objects=begun.objects
+        )
+        return begun.objects
 
     async def _robot(self) -> RobotInfo:
         if self.robot_info is None:
@@ -362,7 +350,7 @@ class Executor:
         state = await self._state_after(result.sim_time + POSTCHECK_S)
         if state is None:
             return result
-        return run.grip.confirm(skill, result, state.holding)
+        return run.grip.confirm(skill, result, run.grip.holding(state))
 
     async def _state_after(self, sim_time: float, timeout_s: float = 2.0) -> RobotState | None:
         """The first robot state at or after `sim_time` (None if none comes within `timeout_s` of wall time)."""

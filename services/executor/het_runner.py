@@ -57,6 +57,7 @@ class Anomaly:
     skill: str | None = None
     args: dict[str, Any] = field(default_factory=dict)
     monitor: str | None = None
+    data: dict[str, Any] = field(default_factory=dict)  # the failed skill's result data
 
 
 @dataclass(frozen=True)
@@ -258,7 +259,7 @@ class HetRunner:
         if result.status == "succeeded":
             return node.next
         reason = result.reason or f"{node.skill} {result.status}"
-        raise _Stop(RunEnd("anomaly", Anomaly("skill_failed", reason, node.id, node.skill, args)))
+        raise _Stop(RunEnd("anomaly", Anomaly("skill_failed", reason, node.id, node.skill, args, data=result.data)))
 
     async def _if(self, node: IfNode, frame: Frame) -> str | None:
         try:

@@ -1,8 +1,10 @@
 """Post-conditions the executor checks after a skill: a skill that carries an object must still hold it.
 
-Pure: `Grip` follows what the gripper should hold from the skills that succeeded; the executor reads the
-robot's state a moment after a carrying skill and asks `Grip.confirm` whether the object is still there.
-A slip or drop the program's monitors did not catch becomes a failed skill here, for tier 2.
+Pure: `Grip` follows what the gripper should hold from the skills that succeeded (the brain's own memory of what
+the last grasp closed on), and `Grip.holding` says what it holds now from the gripper's signals alone: the
+fingers stopped by contact while closing, as a Robotiq 2F-85 reports it. The executor reads the robot's state a
+moment after a carrying skill and asks `Grip.confirm` whether the object is still there. A slip or drop the
+program's monitors did not catch becomes a failed skill here, for tier 2.
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from shared.messages import SkillResult
+from shared.messages import RobotState, SkillResult
 
 CARRYING_SKILLS = frozenset(
     {"lift", "move_above", "move_to", "rotate", "tilt", "pour", "insert", "approach", "home", "pick"}
@@ -24,6 +26,14 @@ POSTCHECK_S = 0.1  # simulated seconds after a carrying skill before its post-co
 class Grip:
     held: str | None = None  # the object the last successful grasp took, until a release
     last_held: str | None = None  # the object a post-condition found missing
+
+    def holding(self, state: RobotState | None) -> str | None:
+        """What the gripper holds now: the object the last grasp closed on, while the fingers say something is
+        between them. Moving fingers keep the last word (they settle within a few ticks); fingers at their
+        commanded position, or stopped while opening, hold nothing."""
+        if self.held is None or state is None:
+            return None
+        return self.held if state.gripper_status in ("object_detected", "moving") else None
 
     def to_check(self, skill: str, args: Mapping[str, Any]) -> str | None:
         """After `skill` succeeded: the object it must still hold, or None when there is nothing to check."""

@@ -79,23 +79,29 @@ def believed_positions(scene: SceneMetadata, beliefs: Beliefs) -> dict[str, Vec3
     return positions
 
 
-def world_view(scene: SceneMetadata, state: RobotState | None, beliefs: Beliefs) -> SceneView:
-    """What predicates see: trusted positions, the gripper's state, the poses recorded at each locate."""
-    view = scene_view(scene, state, expected=beliefs.expected(), located_scene=beliefs.located_scene())
+def world_view(
+    scene: SceneMetadata, state: RobotState | None, beliefs: Beliefs, holding: str | None = None
+) -> SceneView:
+    """What predicates see: trusted positions, the gripper's state, the poses recorded at each locate.
+
+    `holding`: what the gripper holds, as the executor knows it (postconditions.Grip.holding).
+    """
+    view = scene_view(scene, state, holding, expected=beliefs.expected(), located_scene=beliefs.located_scene())
     return replace(view, positions=believed_positions(scene, beliefs))
 
 
 def scene_view(
     scene: SceneMetadata,
     state: RobotState | None = None,
+    holding: str | None = None,
     expected: Mapping[str, Vec3] | None = None,
     extents: Mapping[str, Vec3] | None = None,
     located_scene: Mapping[str, Mapping[str, Vec3]] | None = None,
 ) -> SceneView:
-    """Positions from perception (`SceneMetadata`) as they are, held object and gripper opening from `RobotState`."""
+    """Positions from perception (`SceneMetadata`) as they are, the gripper's opening from `RobotState`."""
     return SceneView(
         positions={o.name: tuple(o.position) for o in scene.objects},  # type: ignore[misc]
-        holding=state.holding if state is not None else None,
+        holding=holding,
         gripper=state.gripper if state is not None else None,
         expected=dict(expected or {}),
         extents=dict(extents or {}),

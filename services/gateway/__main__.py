@@ -13,7 +13,7 @@ from services.gateway.app import create_app
 from services.gateway.deps import GatewayState
 from shared.bus import Bus, Envelope, keys
 from shared.bus.service import run
-from shared.messages import ProgramMessage, RobotInfo, TaskEvent, TaskResult
+from shared.messages import AnomalyLabel, ProgramMessage, RobotInfo, SimInfo, TaskEvent, TaskResult, Verdict
 from shared.settings import Settings
 
 log = logging.getLogger("fb.gateway")
@@ -41,6 +41,10 @@ class GatewayService:
     async def start(self) -> None:
         bus = self.state.bus
         bus.subscribe(keys.robot_info(keys.ANY), self.on_robot_info)
+        # The simulator's keys: for the task record (a referee's verdict, injections paired with detections).
+        bus.subscribe(keys.sim_info(keys.ANY), self.on_sim_info)
+        bus.subscribe(keys.sim_anomaly(keys.ANY), self.on_label)
+        bus.subscribe(keys.sim_verdict(keys.ANY), self.on_verdict)
         bus.subscribe(keys.task_event(keys.ANY_TASK), self.on_event)
         bus.subscribe(keys.task_program(keys.ANY_TASK), self.on_program)
         bus.subscribe(keys.task_result(keys.ANY_TASK), self.on_result)
@@ -54,6 +58,15 @@ class GatewayService:
 
     def on_robot_info(self, env: Envelope) -> None:
         self.state.announce(env.decode(RobotInfo))
+
+    def on_sim_info(self, env: Envelope) -> None:
+        self.state.announce(env.decode(SimInfo))
+
+    async def on_label(self, env: Envelope) -> None:
+        await self.state.book.on_label(env.decode(AnomalyLabel))
+
+    async def on_verdict(self, env: Envelope) -> None:
+        await self.state.book.on_verdict(env.decode(Verdict))
 
     async def on_event(self, env: Envelope) -> None:
         await self.state.book.on_event(env.decode(TaskEvent))

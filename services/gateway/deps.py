@@ -5,13 +5,13 @@ from __future__ import annotations
 import asyncio
 import contextlib
 from dataclasses import dataclass, field
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import Depends, Request
 
 from services.gateway.book import TaskBook
 from shared.bus import Bus
-from shared.messages import RobotInfo
+from shared.messages import RobotInfo, SimInfo
 from shared.settings import Settings
 
 ROBOT_INFO_WAIT_S = 3.0  # robot-sim announces itself every 2 s
@@ -23,26 +23,37 @@ class GatewayState:
     settings: Settings
     book: TaskBook = field(default_factory=TaskBook)
     robots: dict[str, RobotInfo] = field(default_factory=dict)
+    sims: dict[str, SimInfo] = field(default_factory=dict)  # what each simulated robot's simulator offers
     robot_wait_s: float = ROBOT_INFO_WAIT_S
     _announced: asyncio.Event = field(default_factory=asyncio.Event)
 
-    def announce(self, info: RobotInfo) -> None:
-        self.robots[info.robot] = info
+    def announce(self, info: RobotInfo | SimInfo) -> None:
+        if isinstance(info, RobotInfo):
+            self.robots[info.robot] = info
+        else:
+            self.sims[info.robot] = info
         self._announced.set()
         self._announced = asyncio.Event()
 
     async def robot(self, robot: str) -> RobotInfo | None:
         """The robot's latest announcement, waiting a little when none has come yet (right after start-up)."""
+        return await self._latest(self.robots, robot)
+
+    async def sim(self, robot: str) -> SimInfo | None:
+        """What the robot's simulator announced (None: the robot is not simulated, or not announced yet)."""
+        return await self._latest(self.sims, robot)
+
+    async def _latest(self, seen: dict[str, Any], robot: str) -> Any:
         deadline = asyncio.get_running_loop().time() + self.robot_wait_s
-        while robot not in self.robots:
-            if self.robots:  # others have announced themselves: this id is not one of them
+        while robot not in seen:
+            if seen:  # others have announced themselves: this id is not one of them
                 return None
             remaining = deadline - asyncio.get_running_loop().time()
             if remaining <= 0:
                 return None
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(self._announced.wait(), remaining)
-        return self.robots[robot]
+        return seen[robot]
 
 
 def get_state(request: Request) -> GatewayState:

@@ -26,7 +26,7 @@ class MemoryService:
     def on_result(self, env: Envelope) -> None:
         result = env.decode(TaskResult)
         self.memory.record(result)
-        log.info("remembered task %s (%s)", result.task_id, result.status)
+        log.info("remembered task %s (%s)", result.task_id, result.outcome)
 
     async def on_context(self, req: ContextRequest) -> MemoryContext:
         return self.memory.context(req.instruction, req.limit, req.robot)

@@ -57,10 +57,10 @@ class TaskMemory:
                 result.robot,
                 result.instruction,
                 result.program,
-                result.status,
+                result.outcome,  # the brain's own account: completed or failed (never the referee's verdict)
                 result.reason,
                 result.vlm_calls,
-                json.dumps(result.anomalies),
+                json.dumps(result.detections),
                 json.dumps(result.timings),
                 result.finished_at,
             ),
@@ -71,7 +71,7 @@ class TaskMemory:
         return int(self._db.execute("SELECT COUNT(*) FROM tasks").fetchone()[0])
 
     def context(self, instruction: str, limit: int = 5, robot: str | None = None) -> MemoryContext:
-        """The `limit` past tasks most similar to `instruction`; successes before failures, newest first."""
+        """The `limit` past tasks most similar to `instruction`; completed runs before failed ones, newest first."""
         sql = "SELECT task_id, instruction, program, status, reason, anomalies, finished_at FROM tasks"
         args: tuple[str, ...] = ()
         if robot:
@@ -80,7 +80,7 @@ class TaskMemory:
         rows = self._db.execute(sql + " ORDER BY finished_at DESC LIMIT 1000", args).fetchall()
         scored = [(similarity(instruction, r[1]), r) for r in rows]
         scored = [s for s in scored if s[0] > 0]
-        scored.sort(key=lambda s: (s[0], s[1][3] == "succeeded", s[1][6]), reverse=True)
+        scored.sort(key=lambda s: (s[0], s[1][3] == "completed", s[1][6]), reverse=True)
         entries = [
             MemoryEntry(
                 task_id=r[0],

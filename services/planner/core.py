@@ -16,7 +16,6 @@ from shared.messages import (
     ObserveRequest,
     PlanRequest,
     ProgramMessage,
-    SkillSpec,
     VLMRequest,
     VLMResponse,
 )
@@ -24,13 +23,7 @@ from shared.program import HetProgram, extract_program_text, parse_het
 
 log = logging.getLogger("fb.planner")
 
-# Skills the executor runs itself; a program may not call them.
-EXECUTOR_ONLY_SKILLS = frozenset({"evaluate"})
 MAX_CALLS_PER_PLAN = 2  # the first answer, and one repair when it does not parse
-
-
-def program_skills(skills: list[SkillSpec]) -> list[SkillSpec]:
-    return [s for s in skills if s.name not in EXECUTOR_ONLY_SKILLS]
 
 
 def program_reply(
@@ -87,7 +80,7 @@ class Planner:
         t0 = time.perf_counter()
         memory = await self._memory(req)
         observation = await self._observe(req)
-        skills = program_skills(req.skills)
+        skills = req.skills
         # Whatever the camera sees now can be named, e.g. an obstacle that appeared since the scene was loaded.
         objects = sorted(set(req.objects) | {o.name for o in observation.objects}) if observation else req.objects
         replan = Replan(req.previous_program, req.anomaly, req.history) if req.attempt > 1 else None

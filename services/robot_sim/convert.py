@@ -11,7 +11,6 @@ import numpy as np
 from shared.messages import (
     CompressedImage,
     FoxgloveTime,
-    ObjectPose,
     PerceivedObject,
     RawImage,
     RobotState,
@@ -19,15 +18,16 @@ from shared.messages import (
 
 
 def robot_state(robot: str, s: dict[str, Any]) -> RobotState:
+    """What the arm and the gripper report; the simulator's truth in `s` (objects, holding) stays out."""
     return RobotState(
         robot=robot,
         sim_time=s["time"],
         joints=s["joint_positions"],
         gripper=s["gripper_opening"],
+        gripper_target=s["gripper_target"],
+        gripper_status=s["gripper_status"],
         tcp=tuple(s["tcp_position"]),
-        holding=s["holding"],
         skill=s["active_skill"],
-        objects=[ObjectPose(name=n, pos=tuple(o["position"]), quat=tuple(o["quat"])) for n, o in s["objects"].items()],
     )
 
 

@@ -1,8 +1,10 @@
 """The brainstem's service core: steps MuJoCo in real time (or as fast as possible) and speaks the robot's keys.
 
-It publishes state, RGB-D frames and scene metadata (perception) at their rates, runs each skill goal as a
-preemptible action with feedback and a result, loads scenes with their injections, injects anomalies on
-request and publishes their ground-truth labels, and honours the emergency stop.
+As the robot (fb/robot/<r>/...), what a real UR5e, its gripper and camera would: state, RGB-D frames, scene
+metadata from perception, each skill goal as a preemptible action with feedback and a result, the e-stop, and
+the beginning of each task. As the simulator (fb/sim/<r>/..., which the brain never reads): the scene and
+anomalies set up for a task (loaded when the task begins), anomaly injection and its labels, the true poses, and
+the referee's verdict on each task once the brain's run has ended.
 """
 
 from __future__ import annotations
@@ -24,21 +26,30 @@ from shared.bus import Bus, Envelope, keys
 from shared.errors import Refused
 from shared.messages import (
     AnomalyLabel,
+    BeginTask,
     EStop,
     InjectRequest,
+    ObjectPose,
     Observation,
     ObserveRequest,
-    ResetReply,
-    ResetRequest,
     RobotInfo,
     SceneMetadata,
+    SetupReply,
+    SetupRequest,
+    SimInfo,
+    SimTruth,
     SkillCancel,
     SkillFeedback,
     SkillGoal,
     SkillResult,
+    TaskBegun,
+    TaskResult,
+    Verdict,
 )
-from sim import InjectionRefused, SimBrainstem, SkillOutcome, SkillRefused, UnknownScene
+from sim import SKILLS, InjectionRefused, SimBrainstem, SkillOutcome, SkillRefused, UnknownScene
 from sim.anomalies import anomaly_names
+from sim.referee import Judgement, Referee
+from sim.scenes import get_scene
 
 log = logging.getLogger("fb.robot-sim")
 
@@ -46,7 +57,9 @@ DEFAULT_SCENE = "block_picking"
 FRAME_ID = "overhead_camera"
 FEEDBACK_PERIOD_S = 0.25
 INFO_PERIOD_S = 2.0
+TRUTH_HZ = 10.0  # ground truth per simulated second, for the recorder and the referee's side
 MAX_LAG_S = 0.5  # behind real time by more than this, the sim stops trying to catch up
+MAX_PENDING_SETUPS = 256  # scenes set up for tasks that have not begun yet
 
 
 @dataclass(frozen=True)
@@ -72,7 +85,11 @@ class RobotSim:
         self.bs = SimBrainstem(config.width, config.height)
         self.skills = self.bs.skill_specs()
         self.goal: SkillGoal | None = None
-        self.task_id: str | None = None  # the task the current scene was loaded for (labels carry it)
+        self.task_id: str | None = None  # the task the current scene was set up for (labels, verdict carry it)
+        self.setups: dict[str, SetupRequest] = {}  # set up, not begun yet, by task id
+        self.referee = Referee(self.bs)
+        self.judged: list[str] = []  # the tasks already judged (the latest few)
+        self._judged = asyncio.Event()
         self._goal_wall = 0.0
         self._wake = asyncio.Event()
         self._tasks: list[asyncio.Task[None]] = []
@@ -85,6 +102,7 @@ class RobotSim:
         self._next_state = t
         self._next_camera = t
         self._next_scene = t
+        self._next_truth = t
         self._next_feedback = t + FEEDBACK_PERIOD_S
 
     async def start(self) -> None:
@@ -93,9 +111,11 @@ class RobotSim:
         self.bus.subscribe(keys.skill_goal(self.robot), self.on_goal)
         self.bus.subscribe(keys.skill_cancel(self.robot), self.on_cancel)
         self.bus.subscribe(keys.robot_estop(self.robot), self.on_estop)
-        self.bus.serve(keys.robot_inject(self.robot), InjectRequest, self.on_inject)
-        self.bus.serve(keys.robot_reset(self.robot), ResetRequest, self.on_reset)
+        self.bus.subscribe(keys.task_result(keys.ANY_TASK), self.on_task_result)
+        self.bus.serve(keys.robot_begin(self.robot), BeginTask, self.on_begin)
         self.bus.serve(keys.robot_observe(self.robot), ObserveRequest, self.on_observe)
+        self.bus.serve(keys.sim_setup(self.robot), SetupRequest, self.on_setup)
+        self.bus.serve(keys.sim_inject(self.robot), InjectRequest, self.on_inject)
         self._tasks = [asyncio.create_task(self.physics_loop()), asyncio.create_task(self.info_loop())]
         log.info(
             "robot %s: scene %s, %s",
@@ -151,30 +171,100 @@ class RobotSim:
         if goal is not None:
             await self._result(goal, outcome.status, outcome.reason, outcome)
 
-    # -- queries
-    async def on_reset(self, req: ResetRequest) -> ResetReply:
-        if self.goal is not None:
-            outcome = self.bs.cancel_skill()
-            if outcome is not None:
-                await self._finish(outcome)
+    # -- tasks: set up (simulator), begun (robot), judged (referee)
+    async def on_setup(self, req: SetupRequest) -> SetupReply:
+        """Keep a task's scene and anomalies until the task begins; refuse what cannot be loaded, now."""
         try:
-            info = self.bs.reset(req.scene.name, req.scene.seed, req.scene.target, req.instruction)
-            self.bs.schedule_injections([spec.model_dump(exclude_none=True) for spec in req.inject])
-        except (UnknownScene, InjectionRefused) as exc:
+            scene = get_scene(req.scene.name).for_task(req.scene.target, req.instruction)
+        except UnknownScene as exc:
             raise Refused(str(exc)) from None
         except (KeyError, ValueError) as exc:  # e.g. a target the scene does not have
             raise Refused(f"scene {req.scene.name!r} cannot be loaded: {exc}") from None
-        self.task_id = req.task_id
-        self._rebase()
-        await self.publish_info()
-        return ResetReply(
+        known = anomaly_names()
+        for i, spec in enumerate(req.inject):
+            if spec.type not in known:
+                raise Refused(f"injection {i}: unknown anomaly type {spec.type!r} (types: {', '.join(known)})")
+            if spec.after is not None and spec.after not in SKILLS:
+                raise Refused(f"injection {i}: 'after' must name a skill, got {spec.after!r}")
+        while len(self.setups) >= MAX_PENDING_SETUPS:
+            self.setups.pop(next(iter(self.setups)))  # the oldest never began (its executor was gone)
+        self.setups[req.task_id] = req
+        return SetupReply(
             robot=self.robot,
+            task_id=req.task_id,
             scene=req.scene.name,
             seed=req.scene.seed,
-            objects=[o["name"] for o in info["objects"]],
-            time_limit_s=float(info["time_limit"]),
+            objects=[o.name for o in scene.objects if getattr(o, "entity", True)],
+            time_limit_s=float(scene.time_limit),
         )
 
+    async def on_begin(self, req: BeginTask) -> TaskBegun:
+        """A task begins: the last one is judged first, then the scene set up for this one (if any) is loaded."""
+        await self._judge_last(req.task_id)
+        setup = self.setups.pop(req.task_id, None)
+        time_limit: float | None = None
+        if setup is None:
+            self.task_id = None  # no scene of its own: nothing for the referee to judge
+        else:
+            if self.goal is not None:
+                outcome = self.bs.cancel_skill()
+                if outcome is not None:
+                    await self._finish(outcome)
+            try:
+                info = self.bs.reset(setup.scene.name, setup.scene.seed, setup.scene.target, setup.instruction)
+                self.bs.schedule_injections([spec.model_dump(exclude_none=True) for spec in setup.inject])
+            except (UnknownScene, InjectionRefused) as exc:
+                raise Refused(str(exc)) from None
+            except (KeyError, ValueError) as exc:
+                raise Refused(f"scene {setup.scene.name!r} cannot be loaded: {exc}") from None
+            self.task_id = req.task_id
+            time_limit = float(info["time_limit"])
+            self._rebase()
+        await self.publish_info()
+        return TaskBegun(
+            robot=self.robot,
+            task_id=req.task_id,
+            objects=list(self.bs.world.objects),
+            scene=self.bs.scene.name,
+            time_limit_s=time_limit,
+        )
+
+    async def _judge_last(self, beginning: str) -> None:
+        """Before another task's scene is loaded, the task of the scene loaded now gets its verdict."""
+        last = self.task_id
+        if last is None or last == beginning or last in self.judged:
+            return
+        if not self.referee.active:
+            self.referee.begin(last)
+            self._wake.set()
+        while self.referee.active:
+            self._judged.clear()
+            await self._judged.wait()
+
+    async def on_task_result(self, env: Envelope) -> None:
+        """The brain's run of the task set up here has ended: the referee judges the scene now."""
+        result = env.decode(TaskResult)
+        if result.task_id == self.task_id and result.task_id not in self.judged and not self.referee.active:
+            self.referee.begin(result.task_id)
+            self._wake.set()
+
+    async def _publish_verdict(self, v: Judgement) -> None:
+        assert v.task_id is not None
+        self.judged = [*self.judged[-63:], v.task_id]
+        await self.bus.publish(
+            keys.sim_verdict(self.robot),
+            Verdict(
+                robot=self.robot,
+                task_id=v.task_id,
+                success=v.success,
+                reason=v.reason,
+                details=v.details,
+                sim_time=v.sim_time,
+            ),
+        )
+        self._judged.set()
+
+    # -- queries
     async def on_inject(self, req: InjectRequest) -> AnomalyLabel:
         try:
             label = self.bs.inject_now(req.type, dict(req.params))
@@ -182,7 +272,7 @@ class RobotSim:
             raise Refused(str(exc)) from None
         self.bs.pop_labels()  # published here, once
         message = self._label(label, req.task_id or self.task_id)
-        await self.bus.publish(keys.robot_anomaly(self.robot), message)
+        await self.bus.publish(keys.sim_anomaly(self.robot), message)
         return message
 
     def _label(self, label: dict[str, Any], task_id: str | None) -> AnomalyLabel:
@@ -193,12 +283,15 @@ class RobotSim:
             cls=label["class"],
             sim_time=float(label["sim_time"]),
             object=label.get("object"),
+            objects=list(label.get("objects", [])),
+            applied=bool(label.get("applied", True)),
+            trigger=dict(label.get("trigger", {})),
             details=label.get("details", {}),
         )
 
     async def _publish_labels(self) -> None:
         for label in self.bs.pop_labels():
-            await self.bus.publish(keys.robot_anomaly(self.robot), self._label(label, self.task_id))
+            await self.bus.publish(keys.sim_anomaly(self.robot), self._label(label, self.task_id))
 
     async def on_estop(self, env: Envelope) -> None:
         stop = env.decode(EStop)
@@ -230,12 +323,17 @@ class RobotSim:
         await self.bus.publish(
             keys.robot_info(self.robot),
             RobotInfo(
+                robot=self.robot, skills=self.skills, objects=list(self.bs.world.objects), scene=self.bs.scene.name
+            ),
+        )
+        await self.bus.publish(
+            keys.sim_info(self.robot),
+            SimInfo(
                 robot=self.robot,
                 scenes=self.bs.scenes,
-                skills=self.skills,
                 scene=self.bs.scene.name,
-                seed=self.bs._seed,
-                objects=list(self.bs.world.objects),
+                seed=self.bs.seed,
+                task_id=self.task_id,
                 anomalies=anomaly_names(),
             ),
         )
@@ -250,6 +348,9 @@ class RobotSim:
         if t >= self._next_state:
             self._next_state += 1.0 / self.config.state_hz
             await self.bus.publish(keys.robot_state(self.robot), convert.robot_state(self.robot, self.bs.state()))
+        if t >= self._next_truth:
+            self._next_truth += 1.0 / TRUTH_HZ
+            await self.publish_truth()
         depth = None
         if self.config.camera_hz > 0 and t >= self._next_camera:
             self._next_camera += 1.0 / self.config.camera_hz
@@ -268,6 +369,18 @@ class RobotSim:
                     elapsed_s=time.perf_counter() - self._goal_wall,
                 ),
             )
+
+    async def publish_truth(self) -> None:
+        """Where everything really is, on the simulator's keys only."""
+        w = self.bs.world
+        objects = [
+            ObjectPose(name=n, pos=tuple(w.object_pos(n)), quat=tuple(w.object_quat(n)))  # type: ignore[arg-type]
+            for n in w.objects
+        ]
+        await self.bus.publish(
+            keys.sim_truth(self.robot),
+            SimTruth(robot=self.robot, sim_time=w.time, task_id=self.task_id, objects=objects, held=w.welded),
+        )
 
     async def publish_camera(self) -> np.ndarray:
         """Publish one RGB-D frame; returns its depth, which perception of the same state may reuse."""
@@ -295,13 +408,16 @@ class RobotSim:
         while True:
             # FB_SIM_REALTIME=0 runs as fast as possible while a skill runs; in between, the world goes on in
             # real time (objects still fall, injected anomalies still unfold) instead of freezing.
-            should_pace = self.config.realtime or self.goal is None
+            should_pace = self.config.realtime or (self.goal is None and not self.referee.active)
             if should_pace and not paced:
                 self._sim0, self._wall0 = self.bs.world.time, time.monotonic()
             paced = should_pace
             outcome = self.bs.tick()
             if outcome is not None:
                 await self._finish(outcome)
+            verdict = self.referee.update()
+            if verdict is not None:
+                await self._publish_verdict(verdict)
             await self._publish_labels()
             await self._publish_due()
             if paced:

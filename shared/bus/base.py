@@ -24,7 +24,7 @@ from typing import Any, TypeVar
 from pydantic import ValidationError
 
 from shared.bus import keys
-from shared.errors import BadMessage, BusError, BusTimeout, FrankenBotError, RemoteError
+from shared.errors import BadMessage, BoundaryError, BusError, BusTimeout, FrankenBotError, RemoteError
 from shared.messages import ErrorReply, LogEntry, Message, QueryLog
 
 log = logging.getLogger("fb.bus")
@@ -163,6 +163,19 @@ class Bus(ABC):
         self.stats = BusStats()
         self._seq: dict[str, itertools.count[int]] = {}
         self._subs: list[Subscription] = []
+        # Every key expression this bus subscribed to, queried and served: what a service reads of the bus.
+        self.subscribed: list[str] = []
+        self.queried: list[str] = []
+        self.served: list[str] = []
+        self.is_brain = self.service in keys.BRAIN_SERVICES
+
+    def _check_boundary(self, key_expr: str, what: str) -> None:
+        """The brain never reads the simulator's answer key: refuse before anything is declared or asked."""
+        if self.is_brain and keys.is_sim_key(key_expr):
+            raise BoundaryError(
+                f"{self.service} may not {what} {key_expr!r}: fb/sim/** is the simulator's answer key, "
+                "which the brain never reads"
+            )
 
     @property
     def source(self) -> str:
@@ -186,6 +199,9 @@ class Bus(ABC):
     def _put(self, key: str, payload: bytes, meta: Meta) -> None: ...
 
     def subscribe(self, key_expr: str, handler: Handler) -> Subscription:
+        self._check_boundary(key_expr, "subscribe to")
+        if key_expr not in self.subscribed:
+            self.subscribed.append(key_expr)
         sub = Subscription(self, key_expr, handler)
         self._declare_subscriber(sub)
         self._subs.append(sub)
@@ -210,7 +226,10 @@ class Bus(ABC):
 
     # -- queries
     async def query(self, key: str, request: Message, reply_model: type[M], timeout: float) -> M:
-        """Ask the queryable at `key`; raise BusTimeout, RemoteError or BadMessage."""
+        """Ask the queryable at `key`; raise BusTimeout, RemoteError, BadMessage (or BoundaryError)."""
+        self._check_boundary(key, "query")
+        if key not in self.queried:
+            self.queried.append(key)
         raw = await self._get(key, request.to_bytes(), self._next_meta(key, request.schema_id()), timeout)
         if raw is None:
             raise BusTimeout(f"no answer from {key} within {timeout:.1f} s: is that service running?")
@@ -225,6 +244,8 @@ class Bus(ABC):
 
     def serve(self, key: str, request_model: type[M], handler: Callable[[M], Awaitable[Message]]) -> None:
         """Answer queries on `key`. Errors become ErrorReply messages, never tracebacks."""
+        self._check_boundary(key, "serve")  # a queryable receives the requests sent to its key
+        self.served.append(key)
 
         async def answer(payload: bytes) -> tuple[bytes, Meta]:
             t0 = time.perf_counter()

@@ -67,19 +67,14 @@ def skill_result(robot: str) -> str:
     return f"{ROOT}/robot/{_id(robot)}/skill/result"
 
 
-def robot_reset(robot: str) -> str:
-    """Queryable: load a scene with a seed."""
-    return f"{ROOT}/robot/{_id(robot)}/reset"
+def robot_begin(robot: str) -> str:
+    """Queryable: a task begins on this robot (in simulation, the scene set up for it is loaded now)."""
+    return f"{ROOT}/robot/{_id(robot)}/begin"
 
 
-def robot_inject(robot: str) -> str:
-    """Queryable: inject an anomaly now."""
-    return f"{ROOT}/robot/{_id(robot)}/inject"
-
-
-def robot_anomaly(robot: str) -> str:
-    """Ground-truth labels of injected anomalies."""
-    return f"{ROOT}/robot/{_id(robot)}/anomaly"
+def camera_calibration(robot: str) -> str:
+    """The camera's intrinsics and pose, as a camera driver publishes them."""
+    return f"{ROOT}/robot/{_id(robot)}/camera/calibration"
 
 
 def robot_estop(robot: str) -> str:
@@ -90,6 +85,47 @@ def robot_estop(robot: str) -> str:
 def robot_observe(robot: str) -> str:
     """Queryable: the current camera image plus perceived scene metadata."""
     return f"{ROOT}/robot/{_id(robot)}/observe"
+
+
+# --- the simulator: what only a simulator knows, for the referee, the recorder, the gateway and the benches ---
+# The brain (planner, executor, anomaly expert, memory) never subscribes to or queries anything under SIM_ALL.
+SIM_ALL = f"{ROOT}/sim/**"
+BRAIN_SERVICES = frozenset({"planner", "executor", "anomaly-expert", "memory"})
+
+
+def sim_setup(robot: str) -> str:
+    """Queryable: the scene (name, seed, target) and the anomalies to inject for a task, loaded when it begins."""
+    return f"{ROOT}/sim/{_id(robot)}/setup"
+
+
+def sim_inject(robot: str) -> str:
+    """Queryable: inject an anomaly now."""
+    return f"{ROOT}/sim/{_id(robot)}/inject"
+
+
+def sim_anomaly(robot: str) -> str:
+    """Ground-truth labels of injected anomalies."""
+    return f"{ROOT}/sim/{_id(robot)}/anomaly"
+
+
+def sim_truth(robot: str) -> str:
+    """Ground truth: true poses, what the grasp weld holds."""
+    return f"{ROOT}/sim/{_id(robot)}/truth"
+
+
+def sim_verdict(robot: str) -> str:
+    """The referee's verdict on each task: the scene's success predicate, judged after the brain's run."""
+    return f"{ROOT}/sim/{_id(robot)}/verdict"
+
+
+def sim_info(robot: str) -> str:
+    """What the simulator offers: its scenes, the scene loaded now, the anomaly types it can inject."""
+    return f"{ROOT}/sim/{_id(robot)}/info"
+
+
+def is_sim_key(key_expr: str) -> bool:
+    """Whether a key expression reaches anything under SIM_ALL (the answer key)."""
+    return key_intersects(key_expr, SIM_ALL)
 
 
 # --- tasks ---
@@ -168,9 +204,15 @@ def is_log_key(key: str) -> bool:
 
 
 def rpc_log(query_key: str) -> str:
-    """Where a queryable publishes each request/reply pair it served, so recordings hold them."""
+    """Where a queryable publishes each request/reply pair it served, so recordings hold them.
+
+    A simulator query's log stays under fb/sim/<robot>/ (fb/sim/<robot>/rpc/<rest>): it is the answer key too.
+    """
     if not query_key.startswith(ROOT + "/"):
         raise ValueError(f"{query_key!r} is not a FrankenBot key")
+    parts = query_key.split("/")
+    if len(parts) >= 4 and parts[1] == "sim":
+        return "/".join([ROOT, "sim", parts[2], "rpc", *parts[3:]])
     return f"{ROOT}/rpc/{query_key[len(ROOT) + 1 :]}"
 
 
@@ -196,3 +238,21 @@ def key_matches(key_expr: str, key: str) -> bool:
         return (pattern[i] == "*" or pattern[i] == parts[j]) and match(i + 1, j + 1)
 
     return match(0, 0)
+
+
+def key_intersects(a: str, b: str) -> bool:
+    """Whether two key expressions share at least one key ('*' is one chunk, '**' any number, none included)."""
+    pa, pb = a.split("/"), b.split("/")
+
+    def inter(i: int, j: int) -> bool:
+        if i == len(pa) and j == len(pb):
+            return True
+        if i < len(pa) and pa[i] == "**":
+            return inter(i + 1, j) or (j < len(pb) and inter(i, j + 1))
+        if j < len(pb) and pb[j] == "**":
+            return inter(i, j + 1) or (i < len(pa) and inter(i + 1, j))
+        if i == len(pa) or j == len(pb):
+            return False
+        return (pa[i] == pb[j] or pa[i] == "*" or pb[j] == "*") and inter(i + 1, j + 1)
+
+    return inter(0, 0)

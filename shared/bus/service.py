@@ -54,6 +54,9 @@ async def heartbeat_loop(bus: Bus, period_s: float) -> None:
                 started_at=started,
                 uptime_s=time.time() - started,
                 counters=dict(vars(bus.stats)),
+                subscribed=list(bus.subscribed),
+                queried=list(bus.queried),
+                served=list(bus.served),
             ),
         )
         await asyncio.sleep(period_s)

@@ -9,8 +9,9 @@ recorder and replay need; code imports the names from here.
 
 from shared.messages.base import Message, Quat, Scalar, Vec3, message_type, message_types
 from shared.messages.brainstem import (
+    BeginTask,
     EStop,
-    ObjectPose,
+    GripperStatus,
     Observation,
     ObserveRequest,
     ParamSpec,
@@ -24,6 +25,7 @@ from shared.messages.brainstem import (
     SkillResult,
     SkillSpec,
     SkillStatus,
+    TaskBegun,
 )
 from shared.messages.cortex import PlanRequest, ProgramMessage, VLMRequest, VLMResponse
 from shared.messages.expert import DiagnoseRequest, Diagnosis
@@ -35,16 +37,21 @@ from shared.messages.sim import (
     AnomalyLabel,
     InjectRequest,
     InjectSpec,
-    ResetReply,
-    ResetRequest,
+    ObjectPose,
     SceneSpec,
+    SetupReply,
+    SetupRequest,
+    SimInfo,
+    SimTruth,
+    Verdict,
 )
-from shared.messages.task import TERMINAL_STATUSES, TaskEvent, TaskRequest, TaskResult, TaskStatus
+from shared.messages.task import TERMINAL_STATUSES, Outcome, TaskEvent, TaskRequest, TaskResult, TaskStatus
 
 __all__ = [
     "ANOMALY_TYPES",
     "TERMINAL_STATUSES",
     "AnomalyLabel",
+    "BeginTask",
     "CompressedImage",
     "ContextRequest",
     "DiagnoseRequest",
@@ -52,6 +59,7 @@ __all__ = [
     "EStop",
     "ErrorReply",
     "FoxgloveTime",
+    "GripperStatus",
     "Heartbeat",
     "InjectRequest",
     "InjectSpec",
@@ -62,6 +70,7 @@ __all__ = [
     "ObjectPose",
     "Observation",
     "ObserveRequest",
+    "Outcome",
     "ParamSpec",
     "PerceivedObject",
     "PlanRequest",
@@ -69,19 +78,22 @@ __all__ = [
     "Quat",
     "QueryLog",
     "RawImage",
-    "ResetReply",
-    "ResetRequest",
     "RobotInfo",
     "RobotState",
     "Scalar",
     "SceneMetadata",
     "SceneSpec",
+    "SetupReply",
+    "SetupRequest",
+    "SimInfo",
+    "SimTruth",
     "SkillCancel",
     "SkillFeedback",
     "SkillGoal",
     "SkillResult",
     "SkillSpec",
     "SkillStatus",
+    "TaskBegun",
     "TaskEvent",
     "TaskRequest",
     "TaskResult",
@@ -89,6 +101,7 @@ __all__ = [
     "VLMRequest",
     "VLMResponse",
     "Vec3",
+    "Verdict",
     "message_type",
     "message_types",
 ]

@@ -6,14 +6,7 @@ from typing import Any, Literal
 
 from pydantic import Field
 
-from shared.messages.base import Message, Quat, Scalar, Vec3
-
-
-class ObjectPose(Message):
-    SCHEMA = "fb.ObjectPose"
-    name: str
-    pos: Vec3
-    quat: Quat
+from shared.messages.base import Message, Scalar, Vec3
 
 
 class PerceivedObject(Message):
@@ -26,16 +19,24 @@ class PerceivedObject(Message):
     yaw: float | None = Field(default=None, description="rotation about z in radians, where perception gives it")
 
 
+# The gripper's object detection, as a Robotiq 2F-85 reports it (gOBJ): 0 the fingers are moving; 1 they stopped
+# by contact while opening; 2 they stopped by contact while closing, short of the commanded position (an object is
+# between them); 3 they are at the commanded position (nothing between them when closing).
+GripperStatus = Literal["moving", "stopped_opening", "object_detected", "at_position"]
+
+
 class RobotState(Message):
+    """What the arm and the gripper report: joints, tool pose, finger opening and the object-detection status."""
+
     SCHEMA = "fb.RobotState"
     robot: str
     sim_time: float
     joints: list[float]
     gripper: float = Field(description="finger opening in metres")
+    gripper_target: float | None = Field(default=None, description="the commanded finger opening in metres")
+    gripper_status: GripperStatus = "at_position"
     tcp: Vec3
-    holding: str | None = None
     skill: str | None = None
-    objects: list[ObjectPose] = Field(default_factory=list, description="ground truth, not perception")
 
 
 class SceneMetadata(Message):
@@ -74,14 +75,29 @@ class SkillSpec(Message):
 
 
 class RobotInfo(Message):
+    """What the robot offers: its skills, and the objects its perception knows by name (its catalogue)."""
+
     SCHEMA = "fb.RobotInfo"
     robot: str
-    scenes: list[str]
     skills: list[SkillSpec]
-    scene: str | None = None
-    seed: int | None = None
     objects: list[str] = Field(default_factory=list)
-    anomalies: list[str] = Field(default_factory=list, description="anomaly types this robot can inject")
+    scene: str | None = Field(default=None, description="the name of the workcell's current setup, if it has one")
+
+
+class BeginTask(Message):
+    """A task begins on the robot: it may prepare (in simulation, the task's scene is loaded now)."""
+
+    SCHEMA = "fb.BeginTask"
+    task_id: str
+
+
+class TaskBegun(Message):
+    SCHEMA = "fb.TaskBegun"
+    robot: str
+    task_id: str
+    objects: list[str] = Field(default_factory=list, description="the objects its perception knows by name")
+    scene: str | None = None
+    time_limit_s: float | None = Field(default=None, description="how long the setup allows the task, if it says")
 
 
 class SkillGoal(Message):

@@ -18,6 +18,9 @@ class Heartbeat(Message):
     started_at: float
     uptime_s: float
     counters: dict[str, int] = Field(default_factory=dict)
+    subscribed: list[str] = Field(default_factory=list, description="every key expression it subscribed to")
+    queried: list[str] = Field(default_factory=list, description="every key it queried")
+    served: list[str] = Field(default_factory=list, description="every key it answers queries on")
 
 
 class LogEntry(Message):

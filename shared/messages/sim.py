@@ -1,4 +1,5 @@
-"""What only a simulator speaks of: loading a scene with a seed, anomaly injection and its ground-truth labels."""
+"""What only a simulator knows, on fb/sim/<robot>/... and nowhere else: the scene set up for a task, anomaly
+injection and its labels, the true poses, and the referee's verdict. The brain never reads any of it."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, StrictInt, model_validator
 
-from shared.messages.base import Message, Scalar
+from shared.messages.base import Message, Quat, Scalar, Vec3
 
 
 class SceneSpec(BaseModel):
@@ -48,18 +49,30 @@ class InjectSpec(BaseModel):
 
 
 def injections() -> Any:
-    """The `inject` field of a task request and of a scene reset: the anomalies to inject, at most 16."""
+    """The `inject` field of a task and of a simulator setup: the anomalies to inject, at most 16."""
     return Field(default_factory=list, max_length=16)
 
 
-class ResetRequest(Message):
-    SCHEMA = "fb.ResetRequest"
-    scene: SceneSpec  # required here; a task without a scene (TaskRequest.scene None) is never reset
+class SetupRequest(Message):
+    """The scene and anomalies of a task, loaded when the task begins on the robot (fb/robot/<r>/begin)."""
+
+    SCHEMA = "fb.SetupRequest"
+    task_id: str
+    scene: SceneSpec
     inject: list[InjectSpec] = injections()
-    task_id: str | None = None
     instruction: str | None = Field(
         default=None, max_length=4096, description="picks the success target when scene.target is not given"
     )
+
+
+class SetupReply(Message):
+    SCHEMA = "fb.SetupReply"
+    robot: str
+    task_id: str
+    scene: str
+    seed: int
+    objects: list[str]
+    time_limit_s: float
 
 
 # Shaped like SkillGoal (a name, its params, the task) but no goal: no goal id, no feedback, no result.
@@ -73,7 +86,7 @@ class InjectRequest(Message):
 
 
 class AnomalyLabel(Message):
-    """Ground truth of an injected anomaly: what, which class, when (simulated time)."""
+    """Ground truth of an injected anomaly: what, which class, when (simulated time), and what it concerns."""
 
     SCHEMA = "fb.AnomalyLabel"
     robot: str
@@ -82,14 +95,53 @@ class AnomalyLabel(Message):
     cls: Literal["predictable", "recoverable", "complex"]
     sim_time: float
     object: str | None = None
+    objects: list[str] = Field(
+        default_factory=list, description="every object it concerns (empty: the whole view, as sensor noise)"
+    )
+    applied: bool = Field(default=True, description="false: the injection found nothing to act on and did nothing")
+    trigger: dict[str, Any] = Field(default_factory=dict)
     details: dict[str, Any] = Field(default_factory=dict)
     wall_time: float = Field(default_factory=time.time)
 
 
-class ResetReply(Message):
-    SCHEMA = "fb.ResetReply"
+class SimInfo(Message):
+    """What the simulator offers, announced periodically."""
+
+    SCHEMA = "fb.SimInfo"
     robot: str
-    scene: str
-    seed: int
-    objects: list[str]
-    time_limit_s: float
+    scenes: list[str]
+    scene: str | None = None
+    seed: int | None = None
+    task_id: str | None = None
+    anomalies: list[str] = Field(default_factory=list, description="anomaly types this simulator can inject")
+
+
+class ObjectPose(Message):
+    SCHEMA = "fb.ObjectPose"
+    name: str
+    pos: Vec3
+    quat: Quat
+
+
+class SimTruth(Message):
+    """Ground truth: where every object really is, and what the grasp weld holds."""
+
+    SCHEMA = "fb.SimTruth"
+    robot: str
+    sim_time: float
+    task_id: str | None = None
+    objects: list[ObjectPose] = Field(default_factory=list)
+    held: str | None = Field(default=None, description="the object welded to the gripper, if any")
+
+
+class Verdict(Message):
+    """The referee's judgement of a task: the scene's success predicate (its hold included), after the brain's run."""
+
+    SCHEMA = "fb.Verdict"
+    robot: str
+    task_id: str
+    success: bool
+    reason: str = ""
+    details: dict[str, Any] = Field(default_factory=dict)
+    sim_time: float = 0.0
+    wall_time: float = Field(default_factory=time.time)

@@ -8,7 +8,6 @@ from typing import Any, Literal
 from pydantic import Field
 
 from shared.messages.base import Message
-from shared.messages.sim import InjectSpec, SceneSpec, injections
 
 TaskStatus = Literal["queued", "planning", "running", "succeeded", "failed", "cancelled"]
 
@@ -16,14 +15,14 @@ TaskStatus = Literal["queued", "planning", "running", "succeeded", "failed", "ca
 TERMINAL_STATUSES: frozenset[str] = frozenset({"succeeded", "failed", "cancelled"})
 
 
-# Its head is PlanRequest's (cortex.py) on purpose: the cortex is asked with a scene name, not the SceneSpec.
 class TaskRequest(Message):
+    """A task for the brain: what to do and on which robot. A simulator scene and the anomalies to inject go to the
+    simulator alone (SetupRequest on fb/sim/<robot>/setup), never to the brain."""
+
     SCHEMA = "fb.TaskRequest"
     task_id: str
     instruction: str
     robot: str
-    scene: SceneSpec | None = None
-    inject: list[InjectSpec] = injections()
     submitted_at: float = Field(default_factory=time.time)
 
 
@@ -39,18 +38,26 @@ class TaskEvent(Message):
     time: float = Field(default_factory=time.time)
 
 
-# Alike ResetReply (sim.py) in shape only: a few plain fields each, of different messages.
+Outcome = Literal["completed", "failed", "cancelled"]
+
+
 class TaskResult(Message):
+    """The brain's own account of a task: its program ran to the end (`completed`) or not, and what it detected.
+
+    Whether the task succeeded in the world is the referee's verdict (fb/sim/<robot>/verdict in simulation); the
+    gateway's task record holds both.
+    """
+
     SCHEMA = "fb.TaskResult"
     task_id: str
     robot: str
     instruction: str
-    status: Literal["succeeded", "failed", "cancelled"]
+    outcome: Outcome
     reason: str = ""
     program: str = ""
     vlm_calls: int = 0
-    success: dict[str, Any] = Field(default_factory=dict)
     timings: dict[str, float] = Field(default_factory=dict)
-    anomalies: list[dict[str, Any]] = Field(default_factory=list)
-    injected: list[dict[str, Any]] = Field(default_factory=list, description="ground-truth labels of injections")
+    detections: list[dict[str, Any]] = Field(
+        default_factory=list, description="each anomaly the brain detected: detector, objects, tier, resolved, times"
+    )
     finished_at: float = Field(default_factory=time.time)

@@ -18,7 +18,9 @@ from shared.program.predicates import (
     SceneView,
     condition,
     evaluate,
+    objects_in,
     predicate_signatures,
+    uses_predicate,
 )
 from shared.program.printer import call_text, default_description, describe, expr_text, statement_text, to_text
 from shared.program.tree import (
@@ -91,10 +93,12 @@ __all__ = [
     "insert_after",
     "insert_before",
     "links",
+    "objects_in",
     "parse_het",
     "predicate_signatures",
     "replace_node",
     "statement_text",
     "to_text",
+    "uses_predicate",
     "validate",
 ]

@@ -18,7 +18,7 @@ touches anything but its arguments.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -407,3 +407,43 @@ def evaluate(expr: Expr, world: SceneView, bindings: Mapping[str, Literal_] | No
 def condition(expr: Expr, world: SceneView, bindings: Mapping[str, Literal_] | None = None) -> bool:
     """An if/while/monitor condition: true only when the expression is True (unknown counts as false)."""
     return evaluate(expr, world, bindings) is True
+
+
+def subexpressions(expr: Expr) -> Iterator[Expr]:
+    """Every part of an expression, itself first, in source order."""
+    stack: list[Expr] = [expr]
+    while stack:
+        e = stack.pop()
+        yield e
+        if isinstance(e, Pred):
+            parts: list[Expr] = list(e.args)
+        elif isinstance(e, Not | Neg):
+            parts = [e.operand]
+        elif isinstance(e, BoolOp):
+            parts = list(e.values)
+        elif isinstance(e, Compare):
+            parts = [e.left, *e.comparators]
+        elif isinstance(e, Arith):
+            parts = [e.left, e.right]
+        else:
+            parts = []
+        stack.extend(reversed(parts))
+
+
+def objects_in(expr: Expr) -> list[str]:
+    """The object names a condition is about: the literal object (and pose) arguments of its predicates."""
+    found: list[str] = []
+    for e in subexpressions(expr):
+        spec = PREDICATES.get(e.name) if isinstance(e, Pred) else None
+        if spec is None or not isinstance(e, Pred):
+            continue
+        for a, arg in zip(spec.args, e.args, strict=False):
+            name = arg.value if isinstance(arg, Const) and isinstance(arg.value, str) else ""
+            if a.kind in ("object", "pose") and name and name not in found:
+                found.append(name)
+    return found
+
+
+def uses_predicate(expr: Expr, name: str) -> bool:
+    """Whether a condition calls the predicate `name` anywhere."""
+    return any(isinstance(e, Pred) and e.name == name for e in subexpressions(expr))

@@ -132,6 +132,7 @@ class Injector:
             "class": at.cls,
             "sim_time": self.bs.world.time,
             "object": res.object,
+            "objects": res.objects(),
             "details": res.details | {"params": dict(args)},
             "trigger": trigger,
             "applied": res.applied,

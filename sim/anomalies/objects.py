@@ -200,7 +200,7 @@ def topology_change(bs: SimBrainstem, rng: np.random.Generator) -> Injected:
         mode, obj = f"{near} put on top of {target}", near
     after = {n: rounded(centre(w, n)) for n in w.objects}
     moved = {n: {"before": before[n], "after": after[n]} for n in w.objects if before[n] != after[n]}
-    return Injected(obj, {"change": mode, "moved": moved})
+    return Injected(obj, {"change": mode, "moved": moved}, concerns=(obj, *moved, *([target] if target else [])))
 
 
 def _conflict_pairs(bs: SimBrainstem) -> tuple[str | None, list[str]]:
@@ -243,4 +243,4 @@ def cross_task_conflict(bs: SimBrainstem, rng: np.random.Generator, object: str 
         return _no(f"{name} is held", name)
     before = centre(w, name)
     after = put_on(w, name, goal)
-    return Injected(name, {"goal": goal, "before": rounded(before), "after": rounded(after)})
+    return Injected(name, {"goal": goal, "before": rounded(before), "after": rounded(after)}, concerns=(name, goal))

@@ -67,6 +67,7 @@ def expected_collision(bs: SimBrainstem, rng: np.random.Generator, object: str |
     return Injected(
         COLLISION_PROP,
         {"beside": name, "side": side, "position": rounded(pos), "gap": gap, "object_centre": rounded(c)},
+        concerns=(COLLISION_PROP, name),
     )
 
 
@@ -90,4 +91,5 @@ def mid_task_obstruction(bs: SimBrainstem, rng: np.random.Generator, goal: str |
     if g is None:
         return Injected(None, {"reason": "no goal site"}, applied=False)
     pos = put_on(w, OBSTRUCTION_PROP, g)
-    return Injected(OBSTRUCTION_PROP, {"goal": g, "position": rounded(pos), "goal_centre": rounded(centre(w, g))})
+    details = {"goal": g, "position": rounded(pos), "goal_centre": rounded(centre(w, g))}
+    return Injected(OBSTRUCTION_PROP, details, concerns=(OBSTRUCTION_PROP, g))

@@ -36,12 +36,20 @@ class Effect:
 
 @dataclass
 class Injected:
-    """What an anomaly did: the object it concerns, its magnitudes, and what it leaves running."""
+    """What an anomaly did: the object it concerns, its magnitudes, and what it leaves running.
+
+    `concerns`: every object the anomaly is about (an obstacle and what it obstructs, say), for pairing a
+    detection with it; empty means just `object` (or, with no object, the whole view, as sensor noise).
+    """
 
     object: str | None
     details: dict
     effect: Effect | None = None
     applied: bool = True
+    concerns: tuple[str, ...] = ()
+
+    def objects(self) -> list[str]:
+        return list(dict.fromkeys(self.concerns)) or ([self.object] if self.object else [])
 
 
 @dataclass(frozen=True)

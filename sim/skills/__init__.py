@@ -5,7 +5,7 @@
 - `primitives`: the building blocks (IK goals, joint trajectories, guarded straight lines, turns, the fingers)
   and the checks many skills share.
 - Families, imported here in this order, which is the order the skills are offered in: `basic` (locate, move,
-  grasp, lift, release, the gripper, home, wait, evaluate, rotate), `placing` (place_on, place_in, approach),
+  grasp, lift, release, the gripper, home, wait, rotate), `placing` (place_on, place_in, approach),
   `contact` (push, press, insert, pull), `pouring` (tilt, pour), `upright` (place_upright), `composite` (pick).
 """
 

@@ -1,4 +1,4 @@
-"""The basic skills of the arm and the gripper: locate, move, grasp, lift, let go, go home, wait, evaluate, rotate."""
+"""The basic skills of the arm and the gripper: locate, move, grasp, lift, let go, go home, wait, rotate."""
 
 from __future__ import annotations
 
@@ -110,15 +110,23 @@ def grasp(bs: SimBrainstem, object: str) -> SkillGen:
             if why:
                 return fail(f"grasp approach failed: {why}")
         yield from gripper(bs, rm.FINGER_CLOSED)
-        left, right = w.pad_contacts(object)
-        opening = w.gripper_opening()
-        data = {"object": object, "opening": opening, "left_pad_contact": left, "right_pad_contact": right}
+        opening, _, status = bs.gripper_signals()
+        data = {"object": object, "opening": opening, "gripper": status}
         if avoided is not None:
             data["avoided"] = avoided  # the fingers came down across the other side, clear of it
+        if status != "object_detected":
+            return fail(
+                f"nothing grasped: the fingers closed to {opening * 100:.1f} cm and detect no object "
+                f"(gripper {status})",
+                data,
+            )
+        # The simulator's side of a grasp (field notes): a weld holds what both pads really squeeze, so it does
+        # not creep out. What the robot reports is the fingers' signals alone; a slip or drop moves them too.
+        left, right = w.pad_contacts(object)
         if not (left and right):
             return fail(
-                f"nothing grasped: {object} is not between both pads after closing "
-                f"(left pad contact {left}, right pad contact {right}, opening {opening * 100:.1f} cm)",
+                f"nothing grasped: the fingers stopped at {opening * 100:.1f} cm, but not on {object} "
+                "(it does not hold when lifted)",
                 data,
             )
         w.weld(object)
@@ -179,7 +187,7 @@ def release(bs: SimBrainstem) -> SkillGen:
     """Let go of the held object and open the gripper."""
 
     def run() -> SkillGen:
-        held = bs.world.holding()
+        held = bs.grasped.object if bs.grasped is not None else None  # what this robot's grasp took
         bs.world.unweld()
         bs.grasped = None
         yield from gripper(bs, rm.FINGER_OPEN)
@@ -197,7 +205,7 @@ def lift(bs: SimBrainstem, height: float) -> SkillGen:
 
     def run() -> SkillGen:
         why = yield from track(bs, q, goal)
-        return fail(why) if why else ok({"tcp": bs.world.tcp_pos().tolist(), "holding": bs.world.holding()})
+        return fail(why) if why else ok({"tcp": bs.world.tcp_pos().tolist(), "gripper": bs.gripper_signals()[2]})
 
     return run()
 
@@ -222,7 +230,8 @@ def close_gripper(bs: SimBrainstem) -> SkillGen:
 
     def run() -> SkillGen:
         yield from gripper(bs, rm.FINGER_CLOSED)
-        return ok({"opening": bs.world.gripper_opening(), "holding": bs.world.holding()})
+        opening, _, status = bs.gripper_signals()
+        return ok({"opening": opening, "gripper": status})
 
     return run()
 
@@ -246,24 +255,6 @@ def wait(bs: SimBrainstem, seconds: float) -> SkillGen:
         while bs.world.time - t0 < seconds - 1e-9:
             yield
         return ok({"waited": bs.world.time - t0})
-
-    return run()
-
-
-@skill("evaluate", number("timeout", 3.0, "sim seconds to wait"))
-def evaluate(bs: SimBrainstem, timeout: float) -> SkillGen:
-    """Wait until the task's success condition has held long enough, or time out."""
-    in_range("timeout", timeout, 0.0, 60.0, "s")
-
-    def run() -> SkillGen:
-        t0 = bs.world.time
-        while True:
-            r = bs.success()
-            if r["success"]:
-                return ok(r)
-            if bs.world.time - t0 >= timeout:
-                return fail(r["reason"], r)
-            yield
 
     return run()
 

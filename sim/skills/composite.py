@@ -35,6 +35,6 @@ def pick(bs: SimBrainstem, object: str, height: float) -> SkillGen:
             status, reason, data = yield from start()  # a stage's SkillRefused ends the skill, refused
             if status != "succeeded":
                 return fail(f"pick: {name} failed: {reason}", data)
-        return ok({"object": object, "holding": bs.world.holding(), "tcp": bs.world.tcp_pos().tolist()})
+        return ok({"object": object, "gripper": bs.gripper_signals()[2], "tcp": bs.world.tcp_pos().tolist()})
 
     return run()

@@ -14,18 +14,17 @@ from services.executor.core import MAX_PENDING_PROGRAMS, Executor, ExecutorConfi
 from services.planner.core import program_reply
 from shared.bus import Envelope, MemoryBus, MemoryHub, keys
 from shared.messages import (  # the executor core's own messages (its import list alike): the fakes speak them
+    BeginTask,
     DiagnoseRequest,
     Diagnosis,
     PlanRequest,
     ProgramMessage,
-    ResetReply,
-    ResetRequest,
     RobotInfo,
     RobotState,
     SceneMetadata,
-    SceneSpec,
     SkillGoal,
     SkillResult,
+    TaskBegun,
     TaskEvent,
     TaskRequest,
     TaskResult,
@@ -38,45 +37,41 @@ PICK_SKILLS = ["locate", "move_above", "grasp", "lift"]
 
 
 class FakeRobot:
-    """The brainstem as the executor sees it: info, reset, and skills that answer from a script."""
+    """The brainstem as the executor sees it: info, the beginning of each task, and skills answering a script."""
 
     def __init__(self, hub: MemoryHub, robot: str = ROBOT) -> None:
         self.robot = robot
         self.bus = MemoryBus(hub, "robot-sim")
         self.goals: list[SkillGoal] = []
-        self.resets: list[ResetRequest] = []
+        self.begun: list[str] = []  # the task ids begun, in order
         # skill -> outcomes (status, reason) used in turn; a skill with none left succeeds
         self.script: dict[str, list[tuple[str, str]]] = {}
-        # When set, a RobotState follows each result: holding what `holding` says after that skill.
+        # When set, a RobotState follows each result: the gripper detects an object while `holding` is set.
         self.publish_state = False
         self.holding: str | None = None
         self.drops_after: dict[str, int] = {}  # skill -> how many of its completions lose the held object
         self.clock = 0.0
 
     async def start(self) -> None:
-        self.bus.serve(keys.robot_reset(self.robot), ResetRequest, self.on_reset)
+        self.bus.serve(keys.robot_begin(self.robot), BeginTask, self.on_begin)
         self.bus.subscribe(keys.skill_goal(self.robot), self.on_goal)
-        info = RobotInfo(
-            robot=self.robot, scenes=["block_picking"], skills=SKILLS, scene="block_picking", seed=0, objects=OBJECTS
-        )
+        info = RobotInfo(robot=self.robot, skills=SKILLS, scene="block_picking", objects=OBJECTS)
         await self.bus.publish(keys.robot_info(self.robot), info)
 
-    async def on_reset(self, req: ResetRequest) -> ResetReply:
-        self.resets.append(req)
-        return ResetReply(robot=self.robot, scene=req.scene.name, seed=req.scene.seed, objects=OBJECTS, time_limit_s=60)
+    async def on_begin(self, req: BeginTask) -> TaskBegun:
+        self.begun.append(req.task_id)
+        return TaskBegun(robot=self.robot, task_id=req.task_id, objects=OBJECTS, scene="block_picking")
 
     async def on_goal(self, env: Envelope) -> None:
         goal = env.decode(SkillGoal)
         self.goals.append(goal)
         outcomes = self.script.get(goal.skill) or []
         status, reason = outcomes.pop(0) if outcomes else ("succeeded", "")
-        data = {"success": True} if goal.skill == "evaluate" and status == "succeeded" else {}
         result = SkillResult(
             goal_id=goal.goal_id,
             skill=goal.skill,
             status=status,
             reason=reason,
-            data=data,
             sim_duration=0.25,  # type: ignore[arg-type]
         )
         self.clock += 0.25
@@ -91,8 +86,17 @@ class FakeRobot:
                 self.drops_after[goal.skill] -= 1
                 self.holding = None  # the block slipped out, right after the skill ended
             self.clock += 0.25
-            state = RobotState(robot=self.robot, sim_time=self.clock, joints=[0.0] * 6, gripper=0.0, tcp=(0, 0, 0))
-            await self.bus.publish(keys.robot_state(self.robot), state.model_copy(update={"holding": self.holding}))
+            # What a gripper reports: stopped on something while closing, or at its commanded position.
+            status = "object_detected" if self.holding else "at_position"
+            state = RobotState(
+                robot=self.robot,
+                sim_time=self.clock,
+                joints=[0.0] * 6,
+                gripper=0.04 if self.holding else 0.0,
+                gripper_status=status,
+                tcp=(0, 0, 0),
+            )
+            await self.bus.publish(keys.robot_state(self.robot), state)
 
     def skills(self) -> list[str]:
         return [g.skill for g in self.goals]
@@ -144,10 +148,8 @@ class Rig:
         self.closers.append(bus)
         return seen
 
-    async def submit(
-        self, task_id: str = "t1", robot: str = ROBOT, scene: SceneSpec | None = None, instruction: str = "pick red"
-    ) -> None:
-        req = TaskRequest(task_id=task_id, instruction=instruction, robot=robot, scene=scene)
+    async def submit(self, task_id: str = "t1", robot: str = ROBOT, instruction: str = "pick red") -> None:
+        req = TaskRequest(task_id=task_id, instruction=instruction, robot=robot)
         await self.gateway.publish(keys.task_request(task_id), req)
 
     async def run(self, task_id: str = "t1", **request: Any) -> TaskResult:
@@ -158,7 +160,7 @@ class Rig:
     async def result(self, task_id: str = "t1", timeout: float = 3.0) -> TaskResult:
         key = keys.task_result(task_id)
         await eventually(lambda: self.probe.of(TaskResult, key), timeout, f"the result of {task_id}")
-        await asyncio.sleep(0.01)  # the final status event follows the result
+        await asyncio.sleep(0.01)  # the final event follows the result
         [result] = self.probe.of(TaskResult, key)
         return result
 
@@ -184,26 +186,26 @@ async def rig(hub: MemoryHub, probe: Probe) -> AsyncIterator[Rig]:
         await bus.close()
 
 
-async def test_a_task_runs_to_success(rig: Rig) -> None:
+async def test_a_task_runs_to_its_end(rig: Rig) -> None:
     planner = rig.planner(lambda req: [program_message(req)])
-    result = await rig.run(scene=SceneSpec(name="block_picking", seed=4))
-    assert result.status == "succeeded", result.reason
-    assert result.reason == "" and result.vlm_calls == 1 and result.program == PICK
+    result = await rig.run()
+    assert result.outcome == "completed", result.reason
+    assert result.reason == "the program ran to its end" and result.vlm_calls == 1 and result.program == PICK
     assert result.robot == ROBOT and result.instruction == "pick red"
-    assert result.success == {"success": True}
     assert {"planning_s", "execution_s", "total_s"} <= set(result.timings)
     assert result.timings["total_s"] >= result.timings["execution_s"] >= 0
-    assert result.timings["sim_s"] == pytest.approx(0.25 * 5)
-    assert result.anomalies == []
+    assert result.timings["sim_s"] == pytest.approx(0.25 * 4)
+    assert result.detections == []
 
-    assert rig.statuses() == ["planning", "running", "succeeded"]
+    assert rig.statuses() == ["planning", "running"]  # succeeded or not is the referee's (or the outcome's) word
+    assert rig.events()[-1].data == {"outcome": "completed"}
     kinds = [e.kind for e in rig.events()]
     assert kinds.index("info") < kinds.index("program") < kinds.index("node")
     [program_event] = [e for e in rig.events() if e.kind == "program"]
     assert program_event.data["text"] == PICK and program_event.data["vlm_calls"] == 1
 
-    assert [(r.scene.name, r.scene.seed) for r in rig.robot.resets] == [("block_picking", 4)]
-    assert rig.robot.skills() == [*PICK_SKILLS, "evaluate"]
+    assert rig.robot.begun == ["t1"]
+    assert rig.robot.skills() == PICK_SKILLS
     assert [g.params for g in rig.robot.goals[:3]] == [{"object": "red_block"}] * 3
     assert {g.task_id for g in rig.robot.goals} == {"t1"}
 
@@ -213,54 +215,53 @@ async def test_a_task_runs_to_success(rig: Rig) -> None:
     assert [s.name for s in plan.skills] == [s.name for s in SKILLS]
 
 
-async def test_without_a_scene_the_robot_is_not_reset(rig: Rig) -> None:
-    rig.planner(lambda req: [program_message(req)])
-    assert (await rig.run()).status == "succeeded"
-    assert rig.robot.resets == []
+async def test_every_task_begins_on_the_robot_before_it_is_planned(rig: Rig) -> None:
+    planner = rig.planner(lambda req: [program_message(req)])
+    assert (await rig.run("t7")).outcome == "completed"
+    assert rig.robot.begun == ["t7"] and [r.task_id for r in planner.requests] == ["t7"]
 
 
 async def test_tasks_run_one_after_another(rig: Rig) -> None:
     rig.planner(lambda req: [program_message(req)])
     await rig.submit("t1")
     await rig.submit("t2")
-    assert (await rig.result("t1")).status == "succeeded"
-    assert (await rig.result("t2")).status == "succeeded"
+    assert (await rig.result("t1")).outcome == "completed"
+    assert (await rig.result("t2")).outcome == "completed"
     tasks = [g.task_id for g in rig.robot.goals]
-    assert tasks == ["t1"] * 5 + ["t2"] * 5
+    assert tasks == ["t1"] * 4 + ["t2"] * 4
+    assert rig.robot.begun == ["t1", "t2"]
 
 
-async def test_evaluate_failing_fails_the_task_with_its_reason(rig: Rig) -> None:
+async def test_the_brain_judges_nothing_it_cannot_see(rig: Rig) -> None:
+    """No success predicate is asked of the robot: the run's end is the program's end."""
     rig.planner(lambda req: [program_message(req)])
-    rig.robot.script["evaluate"] = [("failed", "red_block is 0.01 m above the table, not 0.10 m")]
     result = await rig.run()
-    assert result.status == "failed"
-    assert result.reason == "red_block is 0.01 m above the table, not 0.10 m"
-    assert result.success["success"] is False
-    assert rig.statuses() == ["planning", "running", "failed"]
-    assert rig.events()[-1].message == result.reason
+    assert result.outcome == "completed"
+    assert "evaluate" not in rig.robot.skills() and "success" not in result.model_dump()
+    assert rig.events()[-1].message == "the brain's run completed: the program ran to its end"
 
 
 async def test_planner_refusal_fails_the_task(rig: Rig) -> None:
     error = "the offline planner does not understand 'dance'"
     rig.planner(lambda req: [ProgramMessage(task_id=req.task_id, ok=False, error=error, vlm_calls=2)])
     result = await rig.run()
-    assert (result.status, result.reason, result.vlm_calls) == ("failed", error, 2)
-    assert rig.statuses() == ["planning", "failed"]
+    assert (result.outcome, result.reason, result.vlm_calls) == ("failed", error, 2)
+    assert rig.statuses() == ["planning"]
     assert rig.robot.goals == []
 
 
 async def test_no_planner_fails_the_task_in_time(rig: Rig) -> None:
     result = await rig.run()
-    assert result.status == "failed"
+    assert result.outcome == "failed"
     assert "no program within" in result.reason and "planner" in result.reason
     assert rig.robot.goals == []
 
 
-async def test_the_robot_not_answering_a_reset_fails_the_task(rig: Rig) -> None:
-    await rig.robot.bus.close()  # its reset queryable is gone
-    result = await rig.run(scene=SceneSpec(name="block_picking"))
-    assert result.status == "failed"
-    assert "could not load scene 'block_picking'" in result.reason
+async def test_the_robot_not_answering_the_beginning_fails_the_task(rig: Rig) -> None:
+    await rig.robot.bus.close()  # its begin queryable is gone
+    result = await rig.run()
+    assert result.outcome == "failed"
+    assert f"robot {ROBOT} could not begin the task" in result.reason
 
 
 async def test_a_failed_grasp_is_recovered_by_the_expert(rig: Rig) -> None:
@@ -268,7 +269,7 @@ async def test_a_failed_grasp_is_recovered_by_the_expert(rig: Rig) -> None:
     diagnosed = rig.expert()
     rig.robot.script["grasp"] = [("failed", "nothing between the fingers")]
     result = await rig.run()
-    assert result.status == "succeeded", result.reason
+    assert result.outcome == "completed", result.reason
     assert result.vlm_calls == 1  # tier 2 is local: no second VLM call
 
     [req] = diagnosed
@@ -276,11 +277,12 @@ async def test_a_failed_grasp_is_recovered_by_the_expert(rig: Rig) -> None:
     assert req.reason == "nothing between the fingers"
 
     recovery = ["open_gripper", "home", "locate", "move_above", "grasp"]
-    assert rig.robot.skills() == ["locate", "move_above", "grasp", *recovery, "lift", "evaluate"]
-    [anomaly] = result.anomalies
+    assert rig.robot.skills() == ["locate", "move_above", "grasp", *recovery, "lift"]
+    [anomaly] = result.detections
     assert anomaly["tier"] == 2 and anomaly["resolved"] is True
     assert anomaly["reason"] == "nothing between the fingers"
-    assert anomaly["skill"] == "grasp" and "re-locate" in anomaly["diagnosis"]
+    assert anomaly["name"] == "grasp" and "re-locate" in anomaly["diagnosis"]
+    assert (anomaly["detector"], anomaly["objects"]) == ("skill_failure", ["red_block"])
     labels = [str(e.data.get("node")) for e in rig.events() if e.kind == "node"]
     assert any("recovery: grasp" in label for label in labels), " | ".join(labels)
 
@@ -290,16 +292,16 @@ async def test_an_anomaly_the_expert_escalates_is_replanned_by_the_cortex(rig: R
     rig.expert()
     rig.robot.script["lift"] = [("refused", "tcp would leave the workspace (z 0.9 > 0.8)")]
     result = await rig.run()
-    assert result.status == "succeeded", result.reason
+    assert result.outcome == "completed", result.reason
     assert result.vlm_calls == 2  # the plan, and the tier-3 replan
-    [anomaly] = result.anomalies
+    [anomaly] = result.detections
     assert anomaly["tier"] == 3 and anomaly["resolved"] is True
     assert "outside the local rules" in anomaly["diagnosis"]
     first, replan = planner.requests
     assert (first.attempt, replan.attempt, replan.calls_before) == (1, 2, 1)
     assert "tcp would leave the workspace" in replan.anomaly and replan.previous_program == PICK
     assert any("lift" in h for h in replan.history)
-    assert rig.robot.skills() == [*PICK_SKILLS, "home", *PICK_SKILLS, "evaluate"]  # home: a clear view to replan
+    assert rig.robot.skills() == [*PICK_SKILLS, "home", *PICK_SKILLS]  # home: a clear view to replan
 
 
 async def _keeps_failing(rig: Rig, skill: str, outcome: tuple[str, str], times: int) -> TaskResult:
@@ -308,7 +310,7 @@ async def _keeps_failing(rig: Rig, skill: str, outcome: tuple[str, str], times: 
     rig.expert()
     rig.robot.script[skill] = [outcome] * times
     result = await rig.run()
-    assert result.status == "failed"
+    assert result.outcome == "failed"
     return result
 
 
@@ -316,14 +318,14 @@ async def test_when_replans_run_out_the_task_fails_with_the_reason(rig: Rig) -> 
     result = await _keeps_failing(rig, "lift", ("refused", "tcp would leave the workspace"), 10)
     assert "tcp would leave the workspace" in result.reason and "no replans left" in result.reason
     assert result.vlm_calls == 1 + rig.executor.config.max_replans
-    assert [a["tier"] for a in result.anomalies] == [3, 3, 3]
-    assert not any(a["resolved"] for a in result.anomalies)
-    assert "evaluate" not in rig.robot.skills()  # no evaluate after a failed step
+    assert [a["tier"] for a in result.detections] == [3, 3, 3]
+    assert not any(a["resolved"] for a in result.detections)
+    assert rig.robot.skills()[-1] == "lift"  # nothing runs after the step that failed for good
 
 
 async def test_tier2_recoveries_are_bounded_then_the_cortex_replans(rig: Rig) -> None:
     result = await _keeps_failing(rig, "grasp", ("failed", "nothing between the fingers"), 50)
-    tiers = [a["tier"] for a in result.anomalies]
+    tiers = [a["tier"] for a in result.detections]
     config = rig.executor.config
     assert tiers.count(2) == config.max_tier2 and tiers.count(3) == config.max_replans + 1
     assert result.vlm_calls == 1 + config.max_replans
@@ -333,8 +335,8 @@ async def test_no_expert_goes_to_the_cortex(rig: Rig) -> None:
     rig.planner(lambda req: [program_message(req)])
     rig.robot.script["grasp"] = [("failed", "nothing between the fingers")]
     result = await rig.run()
-    assert result.status == "succeeded" and result.vlm_calls == 2
-    [anomaly] = result.anomalies
+    assert result.outcome == "completed" and result.vlm_calls == 2
+    [anomaly] = result.detections
     assert anomaly["tier"] == 3 and "did not answer" in anomaly["diagnosis"]
 
 
@@ -345,16 +347,16 @@ async def test_a_program_arriving_before_its_request_is_used(rig: Rig) -> None:
     await rig.gateway.publish(keys.task_program("t1"), early)  # replay order: no planner runs
     await asyncio.sleep(0.01)
     result = await rig.run()
-    assert result.status == "succeeded", result.reason
+    assert result.outcome == "completed", result.reason
     assert result.vlm_calls == 0 and result.program == PICK
-    assert rig.robot.skills() == [*PICK_SKILLS, "evaluate"]
+    assert rig.robot.skills() == [*PICK_SKILLS]
 
 
 async def test_a_second_program_for_the_same_task_is_ignored(rig: Rig) -> None:
     other = 'def main():\n    locate("blue_block")\n'
     rig.planner(lambda req: [program_message(req), program_message(req, other, vlm_calls=5)])
     result = await rig.run()
-    assert result.status == "succeeded" and result.program == PICK and result.vlm_calls == 1
+    assert result.outcome == "completed" and result.program == PICK and result.vlm_calls == 1
 
 
 async def test_a_request_for_another_robot_is_ignored(rig: Rig) -> None:
@@ -364,7 +366,7 @@ async def test_a_request_for_another_robot_is_ignored(rig: Rig) -> None:
     assert planner.requests == [] and rig.events("elsewhere") == [] and rig.robot.goals == []
     assert not rig.probe.of(TaskResult)
     await rig.submit("here")  # the executor is still serving its own robot
-    assert (await rig.result("here")).status == "succeeded"
+    assert (await rig.result("here")).outcome == "completed"
     assert rig.events("elsewhere") == []
 
 
@@ -376,7 +378,7 @@ async def test_stray_programs_do_not_evict_the_running_task(rig: Rig) -> None:
 
     rig.planner(answer)
     result = await rig.run()
-    assert result.status == "succeeded", result.reason
+    assert result.outcome == "completed", result.reason
 
 
 async def test_a_block_lost_after_lift_is_picked_up_again_by_tier_2(rig: Rig) -> None:
@@ -385,14 +387,15 @@ async def test_a_block_lost_after_lift_is_picked_up_again_by_tier_2(rig: Rig) ->
     rig.robot.publish_state = True
     rig.robot.drops_after = {"lift": 1}
     result = await rig.run()
-    assert result.status == "succeeded", result.reason
+    assert result.outcome == "completed", result.reason
     assert result.vlm_calls == 1
     [req] = diagnosed
     assert (req.skill, req.held) == ("lift", "red_block") and "no longer held" in req.reason
     redo = ["open_gripper", "home", "locate", "move_above", "grasp", "lift"]
-    assert rig.robot.skills() == [*PICK_SKILLS, *redo, "evaluate"]
-    [anomaly] = result.anomalies
-    assert (anomaly["tier"], anomaly["resolved"], anomaly["skill"]) == (2, True, "lift")
+    assert rig.robot.skills() == [*PICK_SKILLS, *redo]
+    [anomaly] = result.detections
+    assert (anomaly["tier"], anomaly["resolved"], anomaly["name"]) == (2, True, "lift")
+    assert (anomaly["detector"], anomaly["objects"]) == ("postcondition", ["red_block"])
 
 
 async def test_a_block_lost_by_the_composite_pick_goes_to_tier_2_too(rig: Rig) -> None:
@@ -401,19 +404,20 @@ async def test_a_block_lost_by_the_composite_pick_goes_to_tier_2_too(rig: Rig) -
     rig.robot.publish_state = True
     rig.robot.drops_after = {"pick": 1}
     result = await rig.run()
-    assert result.status == "succeeded", result.reason
+    assert result.outcome == "completed", result.reason
     [req] = diagnosed
     assert (req.skill, req.held) == ("pick", "red_block") and "no longer held" in req.reason
-    [anomaly] = result.anomalies
-    assert (anomaly["tier"], anomaly["resolved"], anomaly["skill"]) == (2, True, "pick")
+    [anomaly] = result.detections
+    assert (anomaly["tier"], anomaly["resolved"], anomaly["name"]) == (2, True, "pick")
+    assert anomaly["detector"] == "postcondition"
 
 
 async def test_a_block_still_held_passes_the_post_condition(rig: Rig) -> None:
     rig.planner(lambda req: [program_message(req)])
     rig.robot.publish_state = True
     result = await rig.run()
-    assert result.status == "succeeded" and result.anomalies == []
-    assert rig.robot.skills() == [*PICK_SKILLS, "evaluate"]
+    assert result.outcome == "completed" and result.detections == []
+    assert rig.robot.skills() == [*PICK_SKILLS]
 
 
 async def test_the_first_scene_of_a_new_episode_wakes_the_monitors() -> None:

@@ -15,7 +15,19 @@ from services.gateway.app import create_app
 from services.gateway.deps import GatewayState
 from services.gateway.routes.health import SERVICES
 from shared.bus import Envelope, MemoryBus, MemoryHub, keys
-from shared.messages import ProgramMessage, RobotInfo, TaskEvent, TaskRequest, TaskResult
+from shared.errors import Refused
+from shared.messages import (
+    AnomalyLabel,
+    ProgramMessage,
+    RobotInfo,
+    SetupReply,
+    SetupRequest,
+    SimInfo,
+    TaskEvent,
+    TaskRequest,
+    TaskResult,
+    Verdict,
+)
 from shared.program import parse_het
 from shared.settings import Settings
 from tests.services.util import OBJECTS, ROBOT, SKILLS, Probe, eventually
@@ -23,23 +35,47 @@ from tests.services.util import OBJECTS, ROBOT, SKILLS, Probe, eventually
 PROGRAM = 'def main():\n    locate("red_block")\n    grasp("red_block")\n'
 
 
+class FakeSim:
+    """The simulator's side of robot-sim: it keeps each task's setup, refusing a target its scene lacks."""
+
+    def __init__(self, hub: MemoryHub) -> None:
+        self.bus = MemoryBus(hub, "robot-sim")
+        self.setups: list[SetupRequest] = []
+        self.bus.serve(keys.sim_setup(ROBOT), SetupRequest, self.on_setup)
+
+    async def on_setup(self, req: SetupRequest) -> SetupReply:
+        if req.scene.target not in (None, *OBJECTS):
+            raise Refused(f"scene {req.scene.name!r} has no {req.scene.target!r}")
+        self.setups.append(req)
+        return SetupReply(
+            robot=ROBOT,
+            task_id=req.task_id,
+            scene=req.scene.name,
+            seed=req.scene.seed,
+            objects=OBJECTS,
+            time_limit_s=30,
+        )
+
+
 @dataclass
 class Gateway:
     state: GatewayState
     client: httpx.AsyncClient
+    sim: FakeSim
 
 
 @pytest.fixture
 async def gw(hub: MemoryHub) -> AsyncIterator[Gateway]:
     bus = MemoryBus(hub, "gateway")
-    state = GatewayState(bus=bus, settings=Settings(robot_id=ROBOT))
-    state.robots[ROBOT] = RobotInfo(
-        robot=ROBOT, scenes=["block_picking"], skills=SKILLS[:3], objects=OBJECTS, anomalies=["gripper_slip"]
-    )
+    state = GatewayState(bus=bus, settings=Settings(robot_id=ROBOT, query_timeout_s=1.0))
+    state.robots[ROBOT] = RobotInfo(robot=ROBOT, skills=SKILLS[:3], objects=OBJECTS)
+    state.sims[ROBOT] = SimInfo(robot=ROBOT, scenes=["block_picking"], anomalies=["gripper_slip"])
+    sim = FakeSim(hub)
     transport = httpx.ASGITransport(app=create_app(state))
     async with httpx.AsyncClient(transport=transport, base_url="http://gateway") as client:
-        yield Gateway(state, client)
+        yield Gateway(state, client, sim)
     await bus.close()
+    await sim.bus.close()
 
 
 async def submit(gw: Gateway, instruction: str = "pick up the red block", **extra: Any) -> str:
@@ -62,7 +98,10 @@ async def test_post_task_is_accepted_and_published(gw: Gateway, probe: Probe) ->
     [req] = probe.of(TaskRequest, keys.task_request(task_id))
     assert req.instruction == "pick up the red block"  # stripped
     assert req.robot == ROBOT
-    assert req.scene is not None and (req.scene.name, req.scene.seed) == ("block_picking", 7)
+    assert not {"scene", "inject"} & set(req.model_dump())  # the brain gets the instruction alone
+    [setup] = gw.sim.setups  # the scene went to the simulator, before the task was published
+    assert (setup.task_id, setup.scene.name, setup.scene.seed) == (task_id, "block_picking", 7)
+    assert setup.instruction == "pick up the red block"
     [ev] = probe.of(TaskEvent, keys.task_event(task_id))
     assert (ev.kind, ev.status) == ("status", "queued")
 
@@ -106,6 +145,11 @@ BAD_BODIES = {
         {"instruction": "pick", "scene": {"name": "block_picking"}, "inject": [{"type": "meteor", "at_s": 1.0}]},
         422,
         ["cannot inject 'meteor'", "gripper_slip"],
+    ),
+    "a target the scene lacks": (
+        {"instruction": "pick", "scene": {"name": "block_picking", "target": "moon"}},
+        422,
+        ["simulator refuses", "moon"],
     ),
     "inject without a scene": (
         {"instruction": "pick", "inject": [{"type": "gripper_slip", "after": "lift"}]},
@@ -230,6 +274,20 @@ async def test_a_robot_announcing_itself_during_the_wait_is_used(gw: Gateway, sh
     assert resp.status_code == 202, resp.text
 
 
+async def test_a_scene_for_a_robot_with_no_simulator_is_refused(gw: Gateway, short_robot_wait: None) -> None:
+    gw.state.sims.clear()
+    resp = await gw.client.post("/tasks", json={"instruction": "pick", "scene": {"name": "block_picking"}})
+    assert resp.status_code == 422 and "not simulated" in resp.json()["error"]
+    assert (await gw.client.post("/tasks", json={"instruction": "pick"})).status_code == 202  # a real robot's task
+
+
+async def test_a_simulator_not_answering_the_setup_is_503(gw: Gateway, probe: Probe) -> None:
+    await gw.sim.bus.close()
+    resp = await gw.client.post("/tasks", json={"instruction": "pick", "scene": {"name": "block_picking"}})
+    assert resp.status_code == 503 and "did not answer" in resp.json()["error"], resp.text
+    assert not probe.of(TaskRequest) and gw.state.book.all() == []
+
+
 async def test_unknown_task_is_404(gw: Gateway) -> None:
     for path in ("/tasks/nope", "/tasks/nope/events"):
         resp = await gw.client.get(path)
@@ -250,27 +308,46 @@ def _wire_book(bus: MemoryBus, state: GatewayState) -> None:
     async def on_result(env: Envelope) -> None:
         await state.book.on_result(env.decode(TaskResult))
 
+    async def on_label(env: Envelope) -> None:
+        await state.book.on_label(env.decode(AnomalyLabel))
+
+    async def on_verdict(env: Envelope) -> None:
+        await state.book.on_verdict(env.decode(Verdict))
+
     bus.subscribe(keys.task_event(keys.ANY_TASK), on_event)
     bus.subscribe(keys.task_program(keys.ANY_TASK), on_program)
     bus.subscribe(keys.task_result(keys.ANY_TASK), on_result)
+    bus.subscribe(keys.sim_anomaly(keys.ANY), on_label)
+    bus.subscribe(keys.sim_verdict(keys.ANY), on_verdict)
 
 
-def _result(task_id: str, status: str = "succeeded", reason: str = "") -> TaskResult:
+GRASP_FAILED = {
+    "detector": "skill_failure",
+    "name": "grasp",
+    "objects": ["red_block"],
+    "node": "n3",
+    "tier": 2,
+    "resolved": True,
+    "detected_sim_s": 2.5,
+    "detected_at": 100.5,
+}
+
+
+def _result(task_id: str, outcome: str = "completed", reason: str = "") -> TaskResult:
     return TaskResult(
         task_id=task_id,
         robot=ROBOT,
         instruction="pick up the red block",
-        status=status,  # type: ignore[arg-type]
+        outcome=outcome,  # type: ignore[arg-type]
         reason=reason,
         program=PROGRAM,
         vlm_calls=1,
-        success={"success": status == "succeeded", "lifted_m": 0.12},
         timings={"planning_s": 0.5, "execution_s": 2.0, "total_s": 2.6},
-        anomalies=[{"node": "2:grasp('red_block')", "tier": 2, "resolved": True}],
+        detections=[GRASP_FAILED],
     )
 
 
-async def _lifecycle(pub: MemoryBus, task_id: str, final: str = "succeeded", reason: str = "") -> None:
+async def _lifecycle(pub: MemoryBus, task_id: str, final: str = "completed", reason: str = "") -> None:
     """What the executor and the planner publish for one task."""
 
     async def ev(kind: str, status: str | None = None, message: str = "", **data: Any) -> None:
@@ -289,7 +366,7 @@ async def _lifecycle(pub: MemoryBus, task_id: str, final: str = "succeeded", rea
     await ev("status", "running", "running the program")
     await ev("node", message="0:locate('red_block') succeeded")
     await pub.publish(keys.task_result(task_id), _result(task_id, final, reason))
-    await ev("status", final, reason or final)
+    await ev("info", None, f"the brain's run {final}: {reason}", outcome=final)
 
 
 async def test_lifecycle_from_bus_events(gw: Gateway, hub: MemoryHub) -> None:
@@ -304,8 +381,10 @@ async def test_lifecycle_from_bus_events(gw: Gateway, hub: MemoryHub) -> None:
     assert rec["status"] == "succeeded"
     assert rec["vlm_calls"] == 1
     assert rec["program"] == PROGRAM and rec["lines_of_code"] == 3
-    assert rec["result"] == {"status": "succeeded", "reason": "", "success": {"success": True, "lifted_m": 0.12}}
-    assert rec["anomalies"] == [{"node": "2:grasp('red_block')", "tier": 2, "resolved": True}]
+    outcome = {"outcome": "completed", "reason": ""}
+    assert rec["result"] == {"status": "succeeded", "reason": "", "outcome": outcome, "verdict": None}
+    assert rec["outcome"] == outcome and rec["verdict"] is None  # no scene: no referee, the outcome decides
+    assert rec["anomalies"] == [GRASP_FAILED] and rec["injected"] == []
     for k in ("submitted_at", "queued_at", "planning_at", "running_at", "succeeded_at", "generation_s", "planning_s"):
         assert k in rec["timings"], k
     assert rec["timings"]["execution_s"] == 2.0 and rec["timings"]["generation_s"] == 0.4
@@ -322,11 +401,11 @@ async def test_failed_task_keeps_its_reason(gw: Gateway, hub: MemoryHub) -> None
     _wire_book(gw.state.bus, gw.state)  # type: ignore[arg-type]
     task_id = await submit(gw)
     pub = MemoryBus(hub, "executor")
-    await _lifecycle(pub, task_id, final="failed", reason="red_block is not lifted")
+    await _lifecycle(pub, task_id, final="failed", reason="red_block is not held after lift")
     await eventually(lambda: gw.state.book.get(task_id).status == "failed", what="failed")  # type: ignore[union-attr]
     rec = (await gw.client.get(f"/tasks/{task_id}")).json()
-    assert rec["reason"] == "red_block is not lifted"
-    assert rec["result"]["status"] == "failed"
+    assert rec["reason"] == "red_block is not held after lift"
+    assert rec["result"]["status"] == "failed" and rec["outcome"]["outcome"] == "failed"
     await pub.close()
 
 
@@ -361,7 +440,7 @@ async def test_events_of_unknown_tasks_are_ignored(gw: Gateway) -> None:
 async def test_result_alone_makes_the_status_terminal(gw: Gateway) -> None:
     task_id = await submit(gw)
     await gw.state.book.on_event(TaskEvent(task_id=task_id, kind="status", status="running"))
-    await gw.state.book.on_result(_result(task_id, "succeeded"))
+    await gw.state.book.on_result(_result(task_id, "completed"))
     rec = gw.state.book.get(task_id)
     assert rec is not None and rec.status == "succeeded" and "succeeded_at" in rec.timings
     async with asyncio.timeout(2):  # the stream ends on the result, without the late status event
@@ -422,8 +501,9 @@ async def test_sse_of_a_finished_task_replays_and_ends(gw: Gateway, hub: MemoryH
     async with asyncio.timeout(5):
         resp = await gw.client.get(f"/tasks/{task_id}/events")
     events = parse_sse(resp.text)
-    assert [e["event"] for e in events] == ["status", "status", "status", "result"]
-    assert events[-1]["data"] == {"status": "failed", "reason": "m", "success": {"success": False, "lifted_m": 0.12}}
+    assert [e["event"] for e in events] == ["status", "status", "status", "status", "result"]
+    outcome = {"outcome": "failed", "reason": "m"}
+    assert events[-1]["data"] == {"status": "failed", "reason": "m", "outcome": outcome, "verdict": None}
 
 
 # ---------------------------------------------------------------- health
@@ -444,7 +524,7 @@ async def test_health_from_liveliness(gw: Gateway, hub: MemoryHub) -> None:
     assert services["planner"] == "down"
 
 
-async def test_injections_travel_with_the_task_request(gw: Gateway, probe: Probe) -> None:
+async def test_injections_go_to_the_simulator_never_to_the_brain(gw: Gateway, probe: Probe) -> None:
     body = {
         "instruction": "pick up the red block",
         "scene": {"name": "block_picking", "seed": 2},
@@ -453,7 +533,91 @@ async def test_injections_travel_with_the_task_request(gw: Gateway, probe: Probe
     resp = await gw.client.post("/tasks", json=body)
     assert resp.status_code == 202, resp.text
     await eventually(lambda: probe.of(TaskRequest), what="the request on the bus")
-    [req] = probe.of(TaskRequest)
-    assert [(i.type, i.after, i.at_s, i.params) for i in req.inject] == [
+    [setup] = gw.sim.setups
+    assert [(i.type, i.after, i.at_s, i.params) for i in setup.inject] == [
         ("gripper_slip", "lift", None, {"drop_height": 0.1})
     ]
+    assert all("inject" not in env.payload.decode() for env in probe.samples if not keys.is_sim_key(env.key))
+    rec = (await gw.client.get(f"/tasks/{resp.json()['id']}")).json()
+    assert rec["inject"][0]["type"] == "gripper_slip"  # the record keeps what was asked
+
+
+# ---------------------------------------------------------------- a referee's verdict, injections paired
+async def _simulated(gw: Gateway) -> str:
+    _wire_book(gw.state.bus, gw.state)  # type: ignore[arg-type]
+    return await submit(gw, scene={"name": "block_picking", "seed": 1})
+
+
+def _label(task_id: str, kind: str, objects: list[str], at: float = 2.0, applied: bool = True) -> AnomalyLabel:
+    cls = "predictable" if kind == "sensor_noise" else "recoverable"
+    return AnomalyLabel(
+        robot=ROBOT, task_id=task_id, type=kind, cls=cls, sim_time=at, objects=objects, applied=applied, wall_time=100.0
+    )  # type: ignore[arg-type]
+
+
+async def test_a_simulated_task_is_decided_by_the_referees_verdict(gw: Gateway, hub: MemoryHub) -> None:
+    task_id = await _simulated(gw)
+    pub, sim = MemoryBus(hub, "executor"), MemoryBus(hub, "robot-sim")
+    await _lifecycle(pub, task_id)  # the brain's run completed ...
+    await asyncio.sleep(0.02)
+    rec = gw.state.book.get(task_id)
+    assert rec is not None and rec.result is None and rec.status == "running"  # ... the referee has not spoken
+    verdict = Verdict(robot=ROBOT, task_id=task_id, success=False, reason="red_block is 0.01 m above the table")
+    await sim.publish(keys.sim_verdict(ROBOT), verdict)
+    await eventually(lambda: rec.result is not None, what="the record complete")
+    assert rec.status == "failed" and rec.reason == "red_block is 0.01 m above the table"
+    assert rec.outcome == {"outcome": "completed", "reason": ""} and rec.verdict is not None
+    assert rec.verdict["success"] is False and rec.events[-1]["status"] == "failed"
+    await pub.close()
+    await sim.close()
+
+
+async def test_the_world_succeeding_decides_even_when_the_brain_gave_up(gw: Gateway, hub: MemoryHub) -> None:
+    task_id = await _simulated(gw)
+    sim = MemoryBus(hub, "robot-sim")
+    await sim.publish(keys.sim_verdict(ROBOT), Verdict(robot=ROBOT, task_id=task_id, success=True, reason="lifted"))
+    await gw.state.book.on_result(_result(task_id, "failed", "stack check failed"))
+    rec = gw.state.book.get(task_id)
+    await eventually(lambda: rec is not None and rec.result is not None, what="the record complete")
+    assert (
+        rec is not None
+        and rec.status == "succeeded"
+        and rec.outcome == {"outcome": "failed", "reason": "stack check failed"}
+    )
+    await sim.close()
+
+
+async def test_no_verdict_in_time_fails_the_task_with_that_reason(gw: Gateway) -> None:
+    gw.state.book.verdict_wait_s = 0.05
+    task_id = await _simulated(gw)
+    await gw.state.book.on_result(_result(task_id))
+    rec = gw.state.book.get(task_id)
+    await eventually(lambda: rec is not None and rec.result is not None, what="the record complete")
+    assert rec is not None and rec.status == "failed" and "no verdict from the referee within 0.05 s" in rec.reason
+
+
+async def test_each_injection_is_paired_with_the_detection_about_it(gw: Gateway, hub: MemoryHub) -> None:
+    task_id = await _simulated(gw)
+    sim = MemoryBus(hub, "robot-sim")
+    for label in (
+        _label(task_id, "gripper_slip", ["red_block"], at=2.0),  # the grasp failure at 2.5 s is about it
+        _label(task_id, "object_displacement", ["blue_block"], at=1.0),  # nothing detected about blue_block
+        _label(task_id, "partial_drop", [], at=0.5, applied=False),  # nothing was held: it did nothing
+    ):
+        await sim.publish(keys.sim_anomaly(ROBOT), label)
+    await gw.state.book.on_result(_result(task_id))
+    await sim.publish(keys.sim_verdict(ROBOT), Verdict(robot=ROBOT, task_id=task_id, success=True))
+    rec = gw.state.book.get(task_id)
+    await eventually(lambda: rec is not None and rec.result is not None, what="the record complete")
+    assert rec is not None
+    drop, moved, slip = rec.injected
+    assert (drop["type"], drop["status"]) == ("partial_drop", "not_applied")
+    assert (moved["type"], moved["status"]) == ("object_displacement", "undetected")  # even though it succeeded
+    assert (slip["type"], slip["status"], slip["tier"], slip["detector"]) == (
+        "gripper_slip",
+        "detected",
+        2,
+        "skill_failure",
+    )
+    assert slip["latency_sim_s"] == pytest.approx(0.5) and slip["latency_s"] == pytest.approx(0.5)
+    await sim.close()

@@ -12,17 +12,18 @@ from shared.messages import TaskResult
 
 
 def result(
-    task_id: str, instruction: str, status: str = "succeeded", at: float = 1.0, robot: str = "ur5e-1"
+    task_id: str, instruction: str, outcome: str = "completed", at: float = 1.0, robot: str = "ur5e-1"
 ) -> TaskResult:
+    """The brain's own account of a run, as memory keeps it (never the referee's verdict)."""
     return TaskResult(
         task_id=task_id,
         robot=robot,
         instruction=instruction,
-        status=status,  # type: ignore[arg-type]
-        reason="" if status == "succeeded" else "it slipped",
+        outcome=outcome,  # type: ignore[arg-type]
+        reason="" if outcome == "completed" else "it slipped",
         program=f'def main():\n    locate("{task_id}")\n',
         vlm_calls=1,
-        anomalies=[{"node": "2:grasp", "tier": 2, "resolved": True}] if status == "failed" else [],
+        detections=[{"node": "2:grasp", "tier": 2, "resolved": True}] if outcome == "failed" else [],
         timings={"total_s": 2.5},
         finished_at=at,
     )
@@ -50,11 +51,11 @@ def test_similar_instructions_first_and_unrelated_left_out(memory: TaskMemory) -
     assert ctx.total_tasks == 4
     entry = ctx.entries[1]
     assert entry.instruction == "pick up the red block" and entry.program == 'def main():\n    locate("red")\n'
-    assert entry.status == "succeeded" and entry.finished_at == 1.0
+    assert entry.status == "completed" and entry.finished_at == 1.0
 
 
 def test_successes_before_failures(memory: TaskMemory) -> None:
-    memory.record(result("old-ok", "pick up the red block", "succeeded", at=1.0))
+    memory.record(result("old-ok", "pick up the red block", "completed", at=1.0))
     memory.record(result("new-fail", "pick up the red block", "failed", at=9.0))
     [first, second] = memory.context("pick up the red block").entries
     assert (first.task_id, second.task_id) == ("old-ok", "new-fail")
@@ -63,7 +64,7 @@ def test_successes_before_failures(memory: TaskMemory) -> None:
 
 def test_more_similar_beats_success(memory: TaskMemory) -> None:
     memory.record(result("fail-same", "pick up the red block", "failed"))
-    memory.record(result("ok-other", "pick up the blue block", "succeeded"))
+    memory.record(result("ok-other", "pick up the blue block", "completed"))
     assert [e.task_id for e in memory.context("pick up the red block").entries] == ["fail-same", "ok-other"]
 
 
@@ -85,9 +86,9 @@ def test_robot_filter(memory: TaskMemory) -> None:
 
 def test_recording_a_task_twice_replaces_it(memory: TaskMemory) -> None:
     memory.record(result("t1", "pick up the red block", "failed"))
-    memory.record(result("t1", "pick up the red block", "succeeded"))
+    memory.record(result("t1", "pick up the red block", "completed"))
     assert memory.count() == 1
-    assert memory.context("pick up the red block").entries[0].status == "succeeded"
+    assert memory.context("pick up the red block").entries[0].status == "completed"
 
 
 def test_persists_across_reopen(tmp_path: Path) -> None:

@@ -1,4 +1,8 @@
-"""The brainstem's service core on an in-memory bus, with the real MuJoCo brainstem behind it."""
+"""The brainstem's service core on an in-memory bus, with the real MuJoCo brainstem behind it.
+
+The robot's side (begin, skills, state, perception) and the simulator's (setup, truth, labels, the referee's
+verdict): the two never mix on a key.
+"""
 
 from __future__ import annotations
 
@@ -10,14 +14,22 @@ from services.robot_sim.core import RobotSim, RobotSimConfig
 from shared.bus import MemoryBus, MemoryHub, keys
 from shared.errors import RemoteError
 from shared.messages import (
-    ResetReply,
-    ResetRequest,
+    AnomalyLabel,
+    BeginTask,
+    InjectSpec,
     RobotInfo,
     RobotState,
     SceneMetadata,
     SceneSpec,
+    SetupReply,
+    SetupRequest,
+    SimInfo,
+    SimTruth,
     SkillGoal,
     SkillResult,
+    TaskBegun,
+    TaskResult,
+    Verdict,
 )
 from tests.services.util import ROBOT, Probe, eventually
 
@@ -36,34 +48,134 @@ async def robot_sim(hub: MemoryHub) -> AsyncIterator[RobotSim]:
     await sim.bus.close()
 
 
-async def test_a_reset_loads_the_scene_and_a_skill_goal_gets_its_result(
-    robot_sim: RobotSim, hub: MemoryHub, probe: Probe
+@pytest.fixture
+async def buses(hub: MemoryHub) -> AsyncIterator[tuple[MemoryBus, MemoryBus]]:
+    """The gateway (which sets a task up) and the executor (which begins it and runs its skills)."""
+    gateway, executor = MemoryBus(hub, "gateway"), MemoryBus(hub, "executor")
+    yield gateway, executor
+    await gateway.close()
+    await executor.close()
+
+
+async def _skill(executor: MemoryBus, probe: Probe, goal: SkillGoal) -> SkillResult:
+    n = len(probe.of(SkillResult, keys.skill_result(ROBOT)))
+    await executor.publish(keys.skill_goal(ROBOT), goal)
+    await eventually(lambda: len(probe.of(SkillResult, keys.skill_result(ROBOT))) > n, 60.0, f"{goal.skill}'s result")
+    return probe.of(SkillResult, keys.skill_result(ROBOT))[-1]
+
+
+async def test_a_task_set_up_is_loaded_when_it_begins_and_its_skills_get_results(
+    robot_sim: RobotSim, buses: tuple[MemoryBus, MemoryBus], probe: Probe
 ) -> None:
-    executor = MemoryBus(hub, "executor")
-    try:
-        req = ResetRequest(scene=SceneSpec(name="block_picking", seed=1), task_id="t1")
-        reply = await executor.query(keys.robot_reset(ROBOT), req, ResetReply, 30.0)
-        assert (reply.robot, reply.scene, reply.seed) == (ROBOT, "block_picking", 1)
-        assert "red_block" in reply.objects and reply.time_limit_s > 0
-        goal = SkillGoal(goal_id="g1", skill="locate", params={"object": "red_block"}, task_id="t1")
-        await executor.publish(keys.skill_goal(ROBOT), goal)
-        await eventually(lambda: probe.of(SkillResult, keys.skill_result(ROBOT)), 60.0, "the locate's result")
-        [result] = probe.of(SkillResult, keys.skill_result(ROBOT))
-        assert (result.goal_id, result.skill, result.status) == ("g1", "locate", "succeeded"), result.reason
-        assert len(result.data["position"]) == 3
-        assert any(info.scene == "block_picking" and info.seed == 1 for info in probe.of(RobotInfo))
-        assert probe.of(RobotState, keys.robot_state(ROBOT))
-        assert any(o.name == "red_block" for s in probe.of(SceneMetadata) for o in s.objects)
-    finally:
-        await executor.close()
+    gateway, executor = buses
+    setup = SetupRequest(task_id="t1", scene=SceneSpec(name="block_picking", seed=1))
+    reply = await gateway.query(keys.sim_setup(ROBOT), setup, SetupReply, 30.0)
+    assert (reply.robot, reply.task_id, reply.scene, reply.seed) == (ROBOT, "t1", "block_picking", 1)
+    assert "red_block" in reply.objects and reply.time_limit_s > 0
+    assert robot_sim.task_id is None  # nothing is loaded before the task begins
+
+    begun = await executor.query(keys.robot_begin(ROBOT), BeginTask(task_id="t1"), TaskBegun, 30.0)
+    assert (begun.task_id, begun.scene) == ("t1", "block_picking") and "red_block" in begun.objects
+    assert begun.time_limit_s == reply.time_limit_s and robot_sim.task_id == "t1"
+    result = await _skill(executor, probe, SkillGoal(goal_id="g1", skill="locate", params={"object": "red_block"}))
+    assert (result.goal_id, result.skill, result.status) == ("g1", "locate", "succeeded"), result.reason
+    assert len(result.data["position"]) == 3
+    assert any(o.name == "red_block" for s in probe.of(SceneMetadata) for o in s.objects)
+    assert any(info.scene == "block_picking" for info in probe.of(RobotInfo))
+    assert any(info.scene == "block_picking" and info.seed == 1 for info in probe.of(SimInfo))
+
+    # The robot's state is what a UR5e and a 2F-85 report; where things really are is on the simulator's key.
+    state = probe.of(RobotState, keys.robot_state(ROBOT))[-1]
+    assert state.gripper_status == "at_position" and state.gripper == pytest.approx(0.09, abs=0.002)
+    assert not {"holding", "objects"} & set(state.model_dump())
+    truth = probe.of(SimTruth, keys.sim_truth(ROBOT))[-1]
+    assert truth.task_id == "t1" and {o.name for o in truth.objects} >= {"red_block", "green_block", "blue_block"}
 
 
-async def test_a_scene_it_does_not_have_is_refused_with_the_reason(robot_sim: RobotSim, hub: MemoryHub) -> None:
-    executor = MemoryBus(hub, "executor")
-    try:
-        with pytest.raises(RemoteError, match="no_such_scene"):
-            await executor.query(
-                keys.robot_reset(ROBOT), ResetRequest(scene=SceneSpec(name="no_such_scene")), ResetReply, 30.0
-            )
-    finally:
-        await executor.close()
+async def test_the_referee_judges_once_the_brains_run_has_ended(
+    robot_sim: RobotSim, buses: tuple[MemoryBus, MemoryBus], probe: Probe
+) -> None:
+    gateway, executor = buses
+    setup = SetupRequest(task_id="t1", scene=SceneSpec(name="block_picking", seed=1), instruction="pick up red")
+    await gateway.query(keys.sim_setup(ROBOT), setup, SetupReply, 30.0)
+    await executor.query(keys.robot_begin(ROBOT), BeginTask(task_id="t1"), TaskBegun, 30.0)
+    for i, skill in enumerate(["locate", "move_above", "grasp", "lift"]):
+        params = {"object": "red_block"} if skill != "lift" else {}
+        result = await _skill(executor, probe, SkillGoal(goal_id=f"g{i}", skill=skill, params=params))
+        assert result.status == "succeeded", result.reason
+    state = probe.of(RobotState, keys.robot_state(ROBOT))[-1]
+    assert state.gripper_status == "object_detected"  # the fingers stopped on the block
+    assert not probe.of(Verdict)  # no verdict while the brain is running
+    done = TaskResult(task_id="t1", robot=ROBOT, instruction="pick up red", outcome="completed")
+    await executor.publish(keys.task_result("t1"), done)
+    await eventually(lambda: probe.of(Verdict, keys.sim_verdict(ROBOT)), 60.0, "the verdict")
+    [verdict] = probe.of(Verdict, keys.sim_verdict(ROBOT))
+    assert (verdict.task_id, verdict.success) == ("t1", True), verdict.reason
+    assert verdict.details["held_for"] == pytest.approx(verdict.details["hold_duration"], abs=0.05)
+
+
+async def test_the_next_task_begins_only_after_the_last_one_is_judged(
+    robot_sim: RobotSim, buses: tuple[MemoryBus, MemoryBus], probe: Probe
+) -> None:
+    gateway, executor = buses
+    for task in ("t1", "t2"):
+        setup = SetupRequest(task_id=task, scene=SceneSpec(name="block_picking", seed=2))
+        await gateway.query(keys.sim_setup(ROBOT), setup, SetupReply, 30.0)
+    await executor.query(keys.robot_begin(ROBOT), BeginTask(task_id="t1"), TaskBegun, 30.0)
+    # t1's result never came (its executor died, say): t2's beginning has t1 judged first, then loads t2.
+    await executor.query(keys.robot_begin(ROBOT), BeginTask(task_id="t2"), TaskBegun, 30.0)
+    [verdict] = probe.of(Verdict, keys.sim_verdict(ROBOT))
+    assert verdict.task_id == "t1" and verdict.success is False and "table" in verdict.reason
+    assert robot_sim.task_id == "t2"
+
+
+async def test_a_task_without_a_scene_of_its_own_is_not_judged(
+    robot_sim: RobotSim, buses: tuple[MemoryBus, MemoryBus], probe: Probe
+) -> None:
+    _, executor = buses
+    begun = await executor.query(keys.robot_begin(ROBOT), BeginTask(task_id="plain"), TaskBegun, 30.0)
+    assert begun.time_limit_s is None and robot_sim.task_id is None
+    await executor.publish(
+        keys.task_result("plain"), TaskResult(task_id="plain", robot=ROBOT, instruction="x", outcome="completed")
+    )
+    await executor.query(keys.robot_begin(ROBOT), BeginTask(task_id="next"), TaskBegun, 30.0)
+    assert not probe.of(Verdict)
+
+
+async def test_injection_labels_go_on_the_simulators_key_with_what_they_concern(
+    robot_sim: RobotSim, buses: tuple[MemoryBus, MemoryBus], probe: Probe
+) -> None:
+    gateway, executor = buses
+    inject = [InjectSpec(type="object_displacement", after="locate"), InjectSpec(type="gripper_slip", after="locate")]
+    setup = SetupRequest(task_id="t1", scene=SceneSpec(name="block_picking", seed=3), inject=inject)
+    await gateway.query(keys.sim_setup(ROBOT), setup, SetupReply, 30.0)
+    await executor.query(keys.robot_begin(ROBOT), BeginTask(task_id="t1"), TaskBegun, 30.0)
+    await _skill(executor, probe, SkillGoal(goal_id="g1", skill="locate", params={"object": "red_block"}))
+    await eventually(lambda: len(probe.of(AnomalyLabel, keys.sim_anomaly(ROBOT))) == 2, 30.0, "two labels")
+    moved, slip = probe.of(AnomalyLabel, keys.sim_anomaly(ROBOT))
+    assert moved.task_id == "t1" and moved.applied and moved.objects and moved.objects == [moved.object]
+    assert slip.type == "gripper_slip" and slip.applied is False  # nothing was held to slip
+    labelled = [e.key for e in probe.samples if e.meta is not None and e.meta.schema == AnomalyLabel.schema_id()]
+    assert labelled and all(keys.is_sim_key(k) for k in labelled)
+
+
+@pytest.mark.parametrize(
+    ("setup", "why"),
+    [
+        (SetupRequest(task_id="t", scene=SceneSpec(name="no_such_scene")), "no_such_scene"),
+        (SetupRequest(task_id="t", scene=SceneSpec(name="block_picking", target="moon")), "moon"),
+        (
+            SetupRequest(
+                task_id="t", scene=SceneSpec(name="block_picking"), inject=[InjectSpec(type="meteor", at_s=1.0)]
+            ),
+            "meteor",
+        ),
+    ],
+)
+async def test_a_setup_it_cannot_load_is_refused_with_the_reason(
+    robot_sim: RobotSim, buses: tuple[MemoryBus, MemoryBus], setup: SetupRequest, why: str
+) -> None:
+    gateway, _ = buses
+    with pytest.raises(RemoteError, match=why):
+        await gateway.query(keys.sim_setup(ROBOT), setup, SetupReply, 30.0)
+    assert robot_sim.setups == {}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from services.executor.postconditions import Grip
 from services.executor.world import MIN_VISIBLE_FRACTION, Beliefs, scene_view, world_view
 from shared.messages import PerceivedObject, RobotState, SceneMetadata, SkillResult
 from shared.program import evaluate
@@ -15,7 +16,7 @@ def test_a_scene_view_from_bus_messages() -> None:
         scene="stack",
         objects=[PerceivedObject(name="red_block", position=(0.5, 0.1, 0.02), pixels=120)],
     )
-    state = RobotState(robot="r1", sim_time=1.0, joints=[0.0] * 6, gripper=0.09, tcp=(0.4, 0.0, 0.3), holding=None)
+    state = RobotState(robot="r1", sim_time=1.0, joints=[0.0] * 6, gripper=0.09, tcp=(0.4, 0.0, 0.3))
     view = scene_view(scene, state, expected={"red_block": (0.5, 0.1, 0.02)})
     assert view.positions == {"red_block": (0.5, 0.1, 0.02)}
     assert (view.holding, view.gripper) == (None, 0.09)
@@ -60,7 +61,7 @@ def test_only_a_successful_locate_with_a_position_teaches_anything() -> None:
 def test_a_partly_hidden_object_is_not_trusted_and_a_fresher_locate_wins() -> None:
     beliefs = Beliefs()
     beliefs.learn("locate", {"object": "red_block"}, _located((0.5, 0.1, 0.02), 100), 2.0, _scene(1.0))
-    state = RobotState(robot="r1", sim_time=1.0, joints=[0.0] * 6, gripper=0.02, tcp=(0.5, 0.1, 0.1), holding=None)
+    state = RobotState(robot="r1", sim_time=1.0, joints=[0.0] * 6, gripper=0.02, tcp=(0.5, 0.1, 0.1))
     # perception from before the locate: the locate's position stands in for it
     assert world_view(_scene(1.9, red_block=((0.6, 0.1, 0.02), 100)), state, beliefs).positions == {
         "red_block": (0.5, 0.1, 0.02)
@@ -73,3 +74,23 @@ def test_a_partly_hidden_object_is_not_trusted_and_a_fresher_locate_wins() -> No
     assert seen.positions == {"red_block": (0.6, 0.1, 0.02), "cup": (0.1, 0.1, 0.05)}  # never located: trusted
     assert (seen.gripper, seen.tcp, seen.located_scene) == (0.02, (0.5, 0.1, 0.1), beliefs.located_scene())
     assert evaluate(cond('moved("red_block", 0.05)'), seen) is True
+
+
+def test_holding_comes_from_the_gripper_signals_and_the_brains_own_grasp() -> None:
+    """What a 2F-85 says (fingers stopped on something while closing), with what the last grasp closed on."""
+
+    def state(status: str) -> RobotState:
+        return RobotState(
+            robot="r1", sim_time=1.0, joints=[0.0] * 6, gripper=0.03, gripper_status=status, tcp=(0, 0, 0)
+        )  # type: ignore[arg-type]
+
+    grip = Grip()
+    assert grip.holding(state("object_detected")) is None  # no grasp: the brain does not know what it is
+    grip.to_check("grasp", {"object": "red_block"})
+    assert grip.holding(state("object_detected")) == "red_block"
+    assert grip.holding(state("moving")) == "red_block"  # the fingers settle: the last word stands
+    assert grip.holding(state("at_position")) is None  # closed all the way: nothing between them
+    assert grip.holding(state("stopped_opening")) is None
+    assert grip.holding(None) is None
+    grip.to_check("release", {})
+    assert grip.holding(state("object_detected")) is None

@@ -38,7 +38,6 @@ SKILLS = [
         description="hold still",
         params=[ParamSpec(name="seconds", type="float", required=False, default=0.5)],
     ),
-    SkillSpec(name="evaluate", description="check the task's success predicate (executor only)"),
     _obj("locate, move above, grasp and lift an object", "pick"),
 ]
 

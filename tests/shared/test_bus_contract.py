@@ -16,15 +16,15 @@ from dataclasses import dataclass
 import pytest
 
 from shared.bus import Bus, Envelope, MemoryBus, MemoryHub, Meta, ZenohBus, keys
-from shared.errors import BusTimeout, ConfigError, RemoteError
+from shared.errors import BoundaryError, BusTimeout, ConfigError, RemoteError
 from shared.messages import (
     LogEntry,
     Message,
     Observation,
     ObserveRequest,
     QueryLog,
-    ResetReply,
-    ResetRequest,
+    SetupReply,
+    SetupRequest,
     TaskEvent,
 )
 
@@ -283,7 +283,7 @@ async def test_a_strict_handler_on_everything_does_not_feed_on_its_own_log(pair:
 
     def strict(env: Envelope) -> None:
         inbox(env)
-        env.decode(ResetRequest)
+        env.decode(SetupRequest)
 
     pair.b.subscribe(keys.ALL, strict)
     await matched(pair.a, keys.task_event("probe-" + uid()), inbox)  # each probe is rejected once
@@ -336,18 +336,18 @@ async def test_query_and_serve_round_trip_with_a_query_log(pair: Pair) -> None:
     [(ConfigError, "ConfigError"), (RuntimeError, "internal")],
 )
 async def test_a_failing_handler_becomes_a_remote_error(pair: Pair, error: type[Exception], code: str) -> None:
-    key = keys.robot_reset("r-" + uid())
+    key = keys.sim_setup("r-" + uid())
     raise_ = error("scene 'moon' is unknown")
 
-    async def reset(req: ResetRequest) -> ResetReply:
+    async def reset(req: SetupRequest) -> SetupReply:
         raise raise_
 
     rpc = Inbox()
     pair.a.subscribe(keys.rpc_log(key), rpc)
     await matched(pair.b, keys.rpc_log(key), rpc)
-    pair.b.serve(key, ResetRequest, reset)
+    pair.b.serve(key, SetupRequest, reset)
     with pytest.raises(RemoteError) as info:
-        await served(pair.a, key, ResetRequest(scene={"name": "moon"}), ResetReply)
+        await served(pair.a, key, SetupRequest(task_id="t", scene={"name": "moon"}), SetupReply)
     assert info.value.code == code
     assert str(raise_) in info.value.message
     assert "Traceback" not in info.value.message
@@ -361,23 +361,23 @@ async def test_a_failing_handler_becomes_a_remote_error(pair: Pair, error: type[
 
 
 async def test_a_bad_request_is_refused_with_bad_request(pair: Pair) -> None:
-    key = keys.robot_reset("r-" + uid())
+    key = keys.sim_setup("r-" + uid())
 
-    async def reset(req: ResetRequest) -> ResetReply:
+    async def reset(req: SetupRequest) -> SetupReply:
         raise AssertionError("must not be called")
 
-    pair.b.serve(key, ResetRequest, reset)
+    pair.b.serve(key, SetupRequest, reset)
     with pytest.raises(RemoteError) as info:
-        await served(pair.a, key, ObserveRequest(image=True), ResetReply)
+        await served(pair.a, key, ObserveRequest(image=True), SetupReply)
     assert info.value.code == "bad_request"
-    assert "fb.ResetRequest" in info.value.message
+    assert "fb.SetupRequest" in info.value.message
 
 
 async def test_query_with_nobody_serving_times_out(pair: Pair) -> None:
-    key = keys.robot_reset("nobody-" + uid())
+    key = keys.sim_setup("nobody-" + uid())
     t0 = time.monotonic()
     with pytest.raises(BusTimeout, match=key):
-        await pair.a.query(key, ResetRequest(scene={"name": "x"}), ResetReply, timeout=0.5)
+        await pair.a.query(key, SetupRequest(task_id="t", scene={"name": "x"}), SetupReply, timeout=0.5)
     assert time.monotonic() - t0 < 0.5 + 2.0
 
 
@@ -451,3 +451,38 @@ def test_buses_refuse_ids_that_cannot_be_keys() -> None:
             MemoryBus(hub, bad)
         with pytest.raises(ValueError):
             MemoryBus(hub, "ok", bad or "a\n")
+
+
+# ------------------------------------------------------------------ the truth boundary
+@pytest.mark.parametrize("service", sorted(keys.BRAIN_SERVICES))
+@pytest.mark.parametrize("key_expr", [keys.SIM_ALL, keys.ALL, keys.sim_truth("ur5e-1"), "fb/*/ur5e-1/verdict", "**"])
+async def test_a_brain_service_cannot_read_the_simulators_answer_key(service: str, key_expr: str) -> None:
+    bus = MemoryBus(MemoryHub(), service)
+    try:
+        with pytest.raises(BoundaryError, match=r"fb/sim/\*\*"):
+            bus.subscribe(key_expr, lambda env: None)
+        with pytest.raises(BoundaryError):
+            await bus.query(keys.sim_setup("ur5e-1"), ObserveRequest(), Observation, 0.1)
+        with pytest.raises(BoundaryError):
+            bus.serve(key_expr, ObserveRequest, _never)
+        assert bus.subscribed == [] and bus.queried == [] and bus.served == []
+    finally:
+        await bus.close()
+
+
+@pytest.mark.parametrize("service", ["gateway", "recorder", "robot-sim", "bench"])
+async def test_the_referees_side_may_read_it(service: str) -> None:
+    bus = MemoryBus(MemoryHub(), service)
+    try:
+        bus.subscribe(keys.SIM_ALL, lambda env: None)
+        bus.subscribe(keys.ALL, lambda env: None)
+        assert bus.subscribed == [keys.SIM_ALL, keys.ALL]
+    finally:
+        await bus.close()
+
+
+def test_what_a_brain_reads_is_outside_the_answer_key() -> None:
+    for ok in (keys.robot_state("r"), keys.robot_scene("r"), keys.task_result(keys.ANY_TASK), keys.robot_begin("r")):
+        assert not keys.is_sim_key(ok), ok
+    for sim in (keys.sim_setup("r"), keys.sim_anomaly(keys.ANY), keys.rpc_log(keys.sim_setup("r")), "fb/*/r/truth"):
+        assert keys.is_sim_key(sim), sim

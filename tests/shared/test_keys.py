@@ -11,7 +11,7 @@ import zenoh
 from shared.bus import keys
 
 # Functions that read a key instead of building one (their parameter is named `key`).
-PARSERS = {"service_name_from_token", "task_id_of", "is_log_key", "key_matches"}
+PARSERS = {"service_name_from_token", "task_id_of", "is_log_key", "key_matches", "key_intersects", "is_sim_key"}
 SAMPLE_CHUNK = "ur5e-1.a_B"
 SAMPLE_KEY = "fb/robot/ur5e-1/observe"
 BAD_CHUNKS = ["a/b", "*", "**", "", "$", "a$b", "a b", " ", "a\n", "a?b", "a#b", "é", "a*"]

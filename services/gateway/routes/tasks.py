@@ -12,9 +12,18 @@ from fastapi.responses import JSONResponse, StreamingResponse
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from services.gateway.book import TaskRecord
-from services.gateway.deps import State
+from services.gateway.deps import GatewayState, State
 from shared.bus import keys
-from shared.messages import TERMINAL_STATUSES, InjectSpec, SceneSpec, TaskEvent, TaskRequest
+from shared.errors import BusError, BusTimeout, RemoteError
+from shared.messages import (
+    TERMINAL_STATUSES,
+    InjectSpec,
+    SceneSpec,
+    SetupReply,
+    SetupRequest,
+    TaskEvent,
+    TaskRequest,
+)
 
 MAX_BODY_BYTES = 64 * 1024
 KEEPALIVE_S = 10.0
@@ -81,7 +90,7 @@ async def read_body(request: Request) -> bytes | JSONResponse:
     "/tasks",
     status_code=202,
     response_model=TaskAccepted,
-    responses={400: {}, 413: {}, 415: {}, 422: {}},
+    responses={400: {}, 413: {}, 415: {}, 422: {}, 503: {}},
     openapi_extra={
         "requestBody": {"required": True, "content": {"application/json": {"schema": TaskCreate.model_json_schema()}}}
     },
@@ -111,24 +120,51 @@ async def create_task(request: Request, state: State) -> Any:
     if info is None:
         connected = ", ".join(sorted(state.robots)) or "none"
         return problem(422, f"robot {robot!r} is not connected (connected robots: {connected})")
-    if task.scene is not None and task.scene.name not in info.scenes:
-        return problem(422, f"unknown scene {task.scene.name!r} (scenes: {', '.join(info.scenes)})")
-    for spec in task.inject:
-        if spec.type not in info.anomalies:
-            known = ", ".join(info.anomalies) or "none"
-            return problem(422, f"robot {robot!r} cannot inject {spec.type!r} (it can inject: {known})")
     if task.inject and task.scene is None:
         return problem(422, "inject needs a scene: anomalies are scheduled when the scene is loaded")
     task_id = uuid.uuid4().hex[:12]
-    state.book.add(TaskRecord(id=task_id, status="queued", instruction=task.instruction, robot=robot, scene=task.scene))
+    if task.scene is not None:
+        refused = await set_up(state, robot, task_id, task)
+        if refused is not None:
+            return refused
+    record = TaskRecord(
+        id=task_id, status="queued", instruction=task.instruction, robot=robot, scene=task.scene, inject=task.inject
+    )
+    state.book.add(record)
+    # The brain gets the instruction alone: the scene and the anomalies went to the simulator (set_up).
     await state.bus.publish(
-        keys.task_request(task_id),
-        TaskRequest(task_id=task_id, instruction=task.instruction, robot=robot, scene=task.scene, inject=task.inject),
+        keys.task_request(task_id), TaskRequest(task_id=task_id, instruction=task.instruction, robot=robot)
     )
     await state.bus.publish(
         keys.task_event(task_id), TaskEvent(task_id=task_id, kind="status", status="queued", message="accepted")
     )
     return JSONResponse(status_code=202, content={"id": task_id, "status": "queued"})
+
+
+async def set_up(state: GatewayState, robot: str, task_id: str, task: TaskCreate) -> JSONResponse | None:
+    """Give the simulator the task's scene and anomalies (loaded when the task begins); a problem, or None."""
+    assert task.scene is not None
+    sim = await state.sim(robot)
+    if sim is None:
+        return problem(422, f"robot {robot!r} is not simulated: scene and inject apply to a simulator only")
+    if task.scene.name not in sim.scenes:
+        return problem(422, f"unknown scene {task.scene.name!r} (scenes: {', '.join(sim.scenes)})")
+    for spec in task.inject:
+        if spec.type not in sim.anomalies:
+            known = ", ".join(sim.anomalies) or "none"
+            return problem(422, f"robot {robot!r} cannot inject {spec.type!r} (it can inject: {known})")
+    setup = SetupRequest(task_id=task_id, scene=task.scene, inject=task.inject, instruction=task.instruction)
+    try:
+        await state.bus.query(keys.sim_setup(robot), setup, SetupReply, state.settings.query_timeout_s)
+    except RemoteError as exc:
+        return problem(422, f"the simulator refuses the task: {exc.message}")
+    except BusTimeout:
+        return problem(
+            503, f"robot-sim of {robot!r} did not answer the setup within {state.settings.query_timeout_s:g} s"
+        )
+    except BusError as exc:
+        return problem(503, f"the simulator could not be reached: {exc}")
+    return None
 
 
 @router.get("/tasks")
