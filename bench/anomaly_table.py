@@ -1,7 +1,10 @@
 """The paper's Table 2 for FrankenBot's MAH: each anomaly type injected on a task where it fits, over seeds.
 
-Starts the cluster (FB_SIM_REALTIME=0), runs each (type, task) on N seeds, and prints per type: successes,
-which tier handled the injected anomaly, detection latency (simulated and wall), time penalty, VLM calls.
+Starts the cluster (FB_SIM_REALTIME=0), runs each (type, task) on N seeds, and prints per type: successes (the
+referee's verdict), which tier detected the injected anomaly, how many were undetected or not applied, detection
+latency (simulated and wall), tier-1 time penalty, VLM calls. An injection counts as detected only when the
+gateway paired it with a detection about the same object (services/gateway/attribution.py): the brain is told
+nothing of what was injected.
 Usage: python -m bench.anomaly_table [--seeds 10] [--types gripper_slip,...]
 """
 
@@ -49,11 +52,12 @@ def main() -> None:
         cluster = Cluster(Path(tmp)).start()
         try:
             cluster.wait_healthy()
-            head = f"{'anomaly':<22}{'task':<16}{'ok':>6}  {'tiers':<18}"
+            head = f"{'anomaly':<22}{'task':<16}{'ok':>6}  {'detected by tier':<18}{'undet':>6}{'n/a':>5}"
             print(head + f"{'lat sim':>8}{'lat wall':>9}{'pen sim':>8}{'calls':>6}")
             for kind in types:
                 (instruction, scene), trigger = ROWS[kind]
-                ok, tiers, lat_sim, lat_wall, pen, calls = 0, Counter(), [], [], [], []
+                ok, tiers, lat_sim, lat_wall, pen, calls = 0, Counter[str](), [], [], [], []
+                undetected = not_applied = 0
                 for seed in range(args.seeds):
                     body = {
                         "instruction": instruction,
@@ -64,25 +68,31 @@ def main() -> None:
                     rec = cluster.wait_task(resp.json()["id"], timeout_s=200)
                     ok += rec["status"] == "succeeded"
                     calls.append(rec["vlm_calls"])
-                    paired = [a for a in rec["anomalies"] if a.get("type") == kind]
-                    if not paired:
-                        tiers["none"] += 1
+                    entries = [i for i in rec["injected"] if i["type"] == kind]
+                    a = entries[0] if entries else {"status": "undetected"}
+                    if a["status"] == "not_applied":
+                        not_applied += 1
                         continue
-                    a = paired[0]
+                    if a["status"] != "detected":
+                        undetected += 1
+                        continue
                     tiers[f"t{a['tier']}{'' if a['resolved'] else 'x'}"] += 1
                     lat_sim.append(a.get("latency_sim_s", float("nan")))
                     lat_wall.append(a.get("latency_s", float("nan")))
                     if "penalty_sim_s" in a:
                         pen.append(a["penalty_sim_s"])
-                tier_text = " ".join(f"{k}:{v}" for k, v in sorted(tiers.items()))
+                tier_text = " ".join(f"{k}:{v}" for k, v in sorted(tiers.items())) or "-"
                 print(
-                    f"{kind:<22}{scene:<16}{ok:>3}/{args.seeds:<2}  {tier_text:<18}{med(lat_sim):>8}{med(lat_wall):>9}"
-                    f"{med(pen):>8}{statistics.mean(calls):>6.1f}",
+                    f"{kind:<22}{scene:<16}{ok:>3}/{args.seeds:<2}  {tier_text:<18}{undetected:>6}{not_applied:>5}"
+                    f"{med(lat_sim):>8}{med(lat_wall):>9}{med(pen):>8}{statistics.mean(calls):>6.1f}",
                     flush=True,
                 )
         finally:
             cluster.stop()
-    print("tiers: tN = the tier that handled the injected anomaly (x: not resolved), none = no tier noticed it")
+    print(
+        "detected by tier: tN = the tier whose detection was about the injected anomaly (x: not resolved); "
+        "undet = no detection about it (a success all the same counts here); n/a = the injection did nothing"
+    )
 
 
 if __name__ == "__main__":

@@ -39,8 +39,7 @@ def _run(bs: SimBrainstem, scene: str, seed: int, camera: bool) -> dict:
     ok = True
     t0 = time.perf_counter()
     try:
-        steps = [*reference_program(scene, [o.name for o in get_scene(scene).objects]), ("evaluate", {})]
-        for name, params in steps:
+        for name, params in reference_program(scene, [o.name for o in get_scene(scene).objects]):
             bs.start_skill(name, params)
             out = None
             while out is None:
@@ -63,6 +62,7 @@ def _run(bs: SimBrainstem, scene: str, seed: int, camera: bool) -> dict:
             if out.status != "succeeded":
                 ok = False
                 break
+        ok = ok and bs.judge().success  # the referee, as after a task: the predicate held for its duration
     finally:
         del w.step  # back to the method
     wall = time.perf_counter() - t0
@@ -73,7 +73,7 @@ def _run(bs: SimBrainstem, scene: str, seed: int, camera: bool) -> dict:
         "steps_per_s": physics[1] / physics[0] if physics[0] else 0.0,
         "perceive_ms": 1000 * t_perceive / max(n_perceive, 1),
         "render_ms": 1000 * t_render / max(n_render, 1),
-        "ok": ok and bs.success()["success"],
+        "ok": ok,
     }
 
 

@@ -18,7 +18,7 @@ from typing import Any
 
 from services.executor.actions import SkillClient
 from services.executor.het_runner import HetRunner
-from services.executor.postconditions import POSTCHECK_S, Grip
+from services.executor.postconditions import GRIPPER_SETTLE_S, POSTCHECK_S, Grip
 from services.executor.report import TaskReport
 from services.executor.tiers import Tiers
 from services.executor.world import Beliefs, world_view
@@ -347,10 +347,19 @@ class Executor:
         """
         if run.grip.to_check(skill, args) is None or self.state is None:
             return result  # (a robot that publishes no state cannot be checked)
-        state = await self._state_after(result.sim_time + POSTCHECK_S)
+        state = await self._settled_state(result.sim_time + POSTCHECK_S)
         if state is None:
             return result
         return run.grip.confirm(skill, result, run.grip.holding(state))
+
+    async def _settled_state(self, sim_time: float) -> RobotState | None:
+        """The first state at or after `sim_time` whose fingers have stopped moving (a slipping object lets them
+        close: they settle on nothing a few tenths of a second later), or the one GRIPPER_SETTLE_S later."""
+        give_up = sim_time + GRIPPER_SETTLE_S
+        state = await self._state_after(sim_time)
+        while state is not None and state.gripper_status == "moving" and state.sim_time < give_up:
+            state = await self._state_after(state.sim_time + 1e-6)
+        return state
 
     async def _state_after(self, sim_time: float, timeout_s: float = 2.0) -> RobotState | None:
         """The first robot state at or after `sim_time` (None if none comes within `timeout_s` of wall time)."""

@@ -20,6 +20,7 @@ CARRYING_SKILLS = frozenset(
 )
 RELEASING_SKILLS = frozenset({"release", "open_gripper", "place_on", "place_in", "place_upright"})
 POSTCHECK_S = 0.1  # simulated seconds after a carrying skill before its post-condition is read
+GRIPPER_SETTLE_S = 1.0  # at most this much longer for the fingers to stop moving before it is read
 
 
 @dataclass

@@ -116,7 +116,7 @@ def grasp(bs: SimBrainstem, object: str) -> SkillGen:
             data["avoided"] = avoided  # the fingers came down across the other side, clear of it
         if status != "object_detected":
             return fail(
-                f"nothing grasped: the fingers closed to {opening * 100:.1f} cm and detect no object "
+                f"nothing grasped: the fingers closed to {opening * 100:.1f} cm with no {object} between them "
                 f"(gripper {status})",
                 data,
             )

@@ -1,5 +1,8 @@
 """The three anomaly tiers through the running cluster, each judged from the task record and the simulator.
 
+Whether the task succeeded is the referee's verdict; which tier handled an injection is the gateway's pairing of
+the simulator's label with the brain's detection about the same object (the brain is told nothing).
+
 Tier 1: a block displaced before its grasp, or noisy camera frames, are caught by the program's monitors
 (1 VLM call).
 Tier 2: a block that slips out after the lift is picked up again by the anomaly expert (1 VLM call).
@@ -50,15 +53,25 @@ def records(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, dict
 
 
 def _handled(record: dict[str, Any], anomaly: str) -> dict[str, Any]:
-    """The anomaly record paired with the injection of that type."""
-    matches = [a for a in record["anomalies"] if a.get("type") == anomaly]
-    assert len(matches) == 1, record["anomalies"]
-    return matches[0]
+    """The injection of that type, paired with the detection about it."""
+    entry = _injected(record, anomaly)
+    assert entry["status"] == "detected", (entry, record["anomalies"])
+    return entry
 
 
 def _injected(record: dict[str, Any], anomaly: str) -> dict[str, Any]:
     [label] = [i for i in record["injected"] if i["type"] == anomaly]
     return label
+
+
+def _detection(record: dict[str, Any], handled: dict[str, Any]) -> dict[str, Any]:
+    """The brain's own record of the detection an injection was paired with."""
+    [found] = [
+        d
+        for d in record["anomalies"]
+        if (d["detector"], d.get("name"), d["tier"]) == (handled["detector"], handled["name"], handled["tier"])
+    ][:1]
+    return found
 
 
 def _succeeded(records: dict[str, dict[str, Any]], case: str, vlm_calls: int) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -71,24 +84,24 @@ def _succeeded(records: dict[str, dict[str, Any]], case: str, vlm_calls: int) ->
 
 def test_a_displaced_block_is_handled_by_its_monitor(records: dict[str, dict[str, Any]]) -> None:
     rec, handled = _succeeded(records, "object_displacement", vlm_calls=1)
-    label = _injected(rec, "object_displacement")
-    assert label["cls"] == "predictable" and label["sim_time"] > 0
+    assert handled["class"] == "predictable" and handled["injected_sim_s"] > 0
     assert (handled["tier"], handled["resolved"], handled["detector"]) == (1, True, "monitor")
     assert handled["latency_sim_s"] >= 0 and handled["penalty_sim_s"] >= 0
-    assert "red_block" in rec["result"]["success"]["reason"]
+    assert set(_detection(rec, handled)["objects"]) & set(handled["objects"])  # about the block that was moved
+    assert "red_block" in rec["verdict"]["reason"]
 
 
 def test_a_slipped_block_is_picked_up_again_by_the_expert(records: dict[str, dict[str, Any]]) -> None:
     rec, handled = _succeeded(records, "gripper_slip", vlm_calls=1)
-    assert _injected(rec, "gripper_slip")["cls"] == "recoverable"
-    assert (handled["tier"], handled["resolved"]) == (2, True)
-    assert "no longer held" in handled["reason"]
-    assert rec["result"]["success"]["held"] is True
+    assert handled["class"] == "recoverable"
+    assert (handled["tier"], handled["resolved"], handled["detector"]) == (2, True, "postcondition")
+    assert "no longer held" in _detection(rec, handled)["reason"]  # the fingers closed on nothing: what tier 2 saw
+    assert rec["verdict"]["details"]["held"] is True
 
 
 def test_a_changed_structure_is_replanned_by_the_cortex(records: dict[str, dict[str, Any]]) -> None:
     rec, handled = _succeeded(records, "topology_change", vlm_calls=2)
-    assert _injected(rec, "topology_change")["cls"] == "complex"
+    assert handled["class"] == "complex"
     assert (handled["tier"], handled["resolved"]) == (3, True)
     programs = [e for e in rec["events"] if e["kind"] == "program"]
     assert [p["data"]["attempt"] for p in programs] == [1, 2]
@@ -96,24 +109,25 @@ def test_a_changed_structure_is_replanned_by_the_cortex(records: dict[str, dict[
 
 
 def test_noisy_frames_are_waited_out_by_the_noise_monitor(records: dict[str, dict[str, Any]]) -> None:
-    rec, handled = _succeeded(records, "sensor_noise", vlm_calls=1)
+    _, handled = _succeeded(records, "sensor_noise", vlm_calls=1)
     assert (handled["tier"], handled["resolved"], handled["detector"]) == (1, True, "monitor")
-    assert handled["monitor"] == "sensor_noisy"
+    assert handled["name"] == "sensor_noisy"
     # The handler waits for clean frames: the penalty is about the rest of the noise window.
-    label = _injected(rec, "sensor_noise")
-    assert handled["penalty_sim_s"] >= 0.5 * (label["details"]["until"] - label["sim_time"])
+    assert handled["penalty_sim_s"] >= 0.5 * (handled["details"]["until"] - handled["injected_sim_s"])
 
 
 def test_the_block_an_instruction_names_is_the_one_judged(records: dict[str, dict[str, Any]]) -> None:
     rec = records["green"]
     assert rec["status"] == "succeeded", rec["reason"]
-    assert "green_block" in rec["result"]["success"]["reason"]
+    assert "green_block" in rec["verdict"]["reason"]
 
 
 def test_every_anomaly_record_names_its_tier(records: dict[str, dict[str, Any]]) -> None:
     for rec in records.values():
         for a in rec["anomalies"]:
-            assert a["tier"] in (1, 2, 3) and isinstance(a["resolved"], bool)
+            assert a["tier"] in (1, 2, 3) and isinstance(a["resolved"], bool) and a["detector"]
+        for i in rec["injected"]:
+            assert i["status"] in ("detected", "undetected", "not_applied")
 
 
 def test_a_clean_task_has_no_anomalies(tmp_path: Path) -> None:

@@ -10,6 +10,7 @@ from typing import Any
 import pytest
 
 from services.cluster import SERVICES
+from shared.bus import keys
 from shared.recording import Recorded, sequence_gaps, summarize
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(300)]
@@ -30,24 +31,25 @@ def test_the_task_succeeds_with_one_vlm_call(episode: dict[str, Any]) -> None:
     assert rec["vlm_calls"] == 1
     statuses = [e["status"] for e in rec["events"] if e["kind"] == "status"]
     assert statuses == ["queued", "planning", "running", "succeeded"]
-    assert rec["result"]["success"]["success"] is True
-    assert rec["result"]["success"]["target"] == "red_block"
+    assert rec["verdict"]["success"] is True and rec["verdict"]["details"]["target"] == "red_block"
+    assert rec["outcome"] == {"outcome": "completed", "reason": "the program ran to its end"}
     for key in ("planning_s", "execution_s", "total_s", "generation_s"):
         assert rec["timings"][key] > 0
     assert 'grasp("red_block")' in rec["program"]
 
 
 def test_the_block_really_rose_in_the_simulator(episode: dict[str, Any]) -> None:
-    """Judged from the ground-truth poses robot-sim published, not from what the executor said."""
-    states = [m.json() for m in episode["messages"] if m.topic.endswith("/state")]
+    """Judged from the ground-truth poses robot-sim published on the simulator's key, not from what the executor
+    said; the robot's own state says only what a gripper says (its fingers stopped on something)."""
     task_start = next(m.log_time for m in episode["messages"] if m.topic.endswith("/skill/goal"))
-    red_z = [
-        next(o["pos"][2] for o in s["objects"] if o["name"] == "red_block")
-        for m, s in zip([m for m in episode["messages"] if m.topic.endswith("/state")], states, strict=True)
-        if m.log_time >= task_start
-    ]
+    truth = [m.json() for m in episode["messages"] if m.topic.endswith("/truth") and m.log_time >= task_start]
+    assert truth and all(m.topic.startswith("fb/sim/") for m in episode["messages"] if m.topic.endswith("/truth"))
+    red_z = [next(o["pos"][2] for o in t["objects"] if o["name"] == "red_block") for t in truth]
     assert max(red_z) - red_z[0] >= 0.04
-    assert any(s["holding"] == "red_block" for s in states)
+    assert any(t["held"] == "red_block" for t in truth)
+    states = [m.json() for m in episode["messages"] if m.topic.endswith("/state")]
+    assert any(s["gripper_status"] == "object_detected" for s in states)
+    assert not any({"holding", "objects"} & set(s) for s in states)
 
 
 def test_sse_streams_the_events_and_the_result(episode: dict[str, Any]) -> None:
@@ -95,7 +97,7 @@ def test_the_vlm_request_and_response_are_recorded(episode: dict[str, Any]) -> N
 def test_memory_stored_the_task_in_sqlite(episode: dict[str, Any]) -> None:
     db = sqlite3.connect(Path(episode["data_dir"]) / "memory.sqlite3")
     rows = db.execute("SELECT task_id, status, program FROM tasks").fetchall()
-    assert [(r[0], r[1]) for r in rows] == [(episode["task_id"], "succeeded")]
+    assert [(r[0], r[1]) for r in rows] == [(episode["task_id"], "completed")]  # the brain's outcome
     assert 'grasp("red_block")' in rows[0][2]
 
 
@@ -110,3 +112,17 @@ def test_schemas_describe_the_messages(episode: dict[str, Any]) -> None:
     for s in summary.schemas.values():
         assert s.encoding == "jsonschema"
         assert json.loads(s.data)["title"] == s.name
+
+
+def test_no_brain_process_read_the_simulators_answer_key(episode: dict[str, Any]) -> None:
+    """Each process's heartbeat lists every key expression it subscribed to, queried and served."""
+    beats: dict[str, dict[str, Any]] = {}
+    for m in episode["messages"]:
+        if m.topic.startswith("fb/heartbeat/"):
+            beat = m.json()
+            beats[beat["service"]] = beat
+    assert set(beats) >= keys.BRAIN_SERVICES, sorted(beats)
+    for service in keys.BRAIN_SERVICES:
+        read = [*beats[service]["subscribed"], *beats[service]["queried"], *beats[service]["served"]]
+        assert read and not [k for k in read if keys.is_sim_key(k)], (service, read)
+    assert any(keys.is_sim_key(k) for k in beats["gateway"]["subscribed"])  # the record's side does read it

@@ -12,7 +12,7 @@ import pytest
 from services.cluster import Cluster
 from services.recorder.replay import replay
 from shared.bus import Envelope, ZenohBus, keys
-from shared.messages import TaskEvent, TaskResult
+from shared.messages import SceneSpec, SetupReply, SetupRequest, TaskEvent, TaskResult, Verdict
 from shared.recording import read_recording
 from tests.e2e.conftest import TASK
 
@@ -42,6 +42,7 @@ async def test_replayed_episode_drives_the_executor_with_the_recorded_program(
             await _wait_alive(bus, {"robot-sim", "executor", "recorder"}, 90)
             events: list[TaskEvent] = []
             done: asyncio.Future[TaskResult] = asyncio.get_running_loop().create_future()
+            judged: asyncio.Future[Verdict] = asyncio.get_running_loop().create_future()
 
             def on_event(env: Envelope) -> None:
                 events.append(env.decode(TaskEvent))
@@ -50,12 +51,22 @@ async def test_replayed_episode_drives_the_executor_with_the_recorded_program(
                 if not done.done():
                     done.set_result(env.decode(TaskResult))
 
+            def on_verdict(env: Envelope) -> None:
+                verdict = env.decode(Verdict)
+                if verdict.task_id == tid and not judged.done():
+                    judged.set_result(verdict)
+
             bus.subscribe(keys.task_event(tid), on_event)
             bus.subscribe(keys.task_result(tid), on_result)
+            bus.subscribe(keys.sim_verdict(keys.ANY), on_verdict)
+            # As the gateway did for the recorded task: its scene goes to the simulator (a query, not a sample).
+            setup = SetupRequest(task_id=tid, scene=SceneSpec(**TASK["scene"]), instruction=str(TASK["instruction"]))
+            await bus.query(keys.sim_setup(episode["record"]["robot"]), setup, SetupReply, 30)
             await asyncio.sleep(0.5)  # subscriptions reach the router before the replay starts
             n = await replay(bus, episode["mcap"], topics=[keys.task_request(tid), keys.task_program(tid)], speed=0)
             assert n == 2
             result = await asyncio.wait_for(done, 120)
+            verdict = await asyncio.wait_for(judged, 60)
         finally:
             await bus.close()
     finally:
@@ -64,7 +75,8 @@ async def test_replayed_episode_drives_the_executor_with_the_recorded_program(
     assert len(program_events) == 1
     assert program_events[0].data["text"] == recorded_program
     assert result.program == recorded_program
-    assert result.status == "succeeded", (result, cluster.log())
+    assert result.outcome == "completed", (result, cluster.log())
+    assert verdict.success, (verdict, cluster.log())  # the referee judged the scene the replayed program left
     assert result.vlm_calls == 1  # the recorded episode's count, not a new call
 
 

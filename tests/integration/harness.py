@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from services.executor.het_runner import HetRunner, RunEnd
+from services.executor.postconditions import Grip
 from services.executor.world import Beliefs, world_view
 from services.planner.offline import program_for
 from services.robot_sim import convert
@@ -38,6 +39,7 @@ class SimSkills:
     def __init__(self, bs: SimBrainstem) -> None:
         self.bs = bs
         self.beliefs = Beliefs()  # what each locate learnt, as the executor keeps it
+        self.grip = Grip()  # what the last grasp closed on, as the executor keeps it
         self._view: tuple[float, SceneView] | None = None
         self.calls: list[str] = []
 
@@ -54,6 +56,8 @@ class SimSkills:
                     result = SkillResult(
                         goal_id=label, skill=skill, status=outcome.status, reason=outcome.reason, data=outcome.data
                     )
+                    if outcome.status == "succeeded":
+                        self.grip.to_check(skill, args)
                     if skill == "locate" and outcome.status == "succeeded":
                         scene = self.scene()
                         self.beliefs.learn(skill, args, result, self.bs.world.time, scene)
@@ -83,7 +87,8 @@ class SimSkills:
         return self._see(self.scene())
 
     def _see(self, scene: SceneMetadata) -> SceneView:
-        view = world_view(scene, convert.robot_state(ROBOT, self.bs.state()), self.beliefs)
+        state = convert.robot_state(ROBOT, self.bs.state())
+        view = world_view(scene, state, self.beliefs, self.grip.holding(state))
         self._view = (scene.sim_time, view)
         return view
 
@@ -95,14 +100,14 @@ async def _nothing(*_: Any, **__: Any) -> None:
 async def run_instruction(bs: SimBrainstem, scene: str, seed: int, instruction: str) -> Episode:
     info = bs.reset(scene, seed)
     objects = [o["name"] for o in info["objects"]]
-    specs = [s for s in bs.skill_specs() if s.name != "evaluate"]
     text = extract_program_text(program_for(instruction, objects))
-    program = parse_het(text, specs, objects)
+    program = parse_het(text, bs.skill_specs(), objects)
     port = SimSkills(bs)
     runner = HetRunner(program, port.run_skill, port.world, _nothing)
     end = await runner.run()
-    verdict = await port.run_skill("evaluate", {}, "evaluate") if end.status != "anomaly" else None
-    success = dict(verdict.data) if verdict is not None else {"success": False, "reason": str(end.anomaly)}
-    if verdict is not None and verdict.status != "succeeded":
-        success = {"success": False, "reason": verdict.reason, **verdict.data}
+    # The brain's run is over: the referee judges the scene (a run that ended in an anomaly fails, whatever it finds).
+    verdict = bs.judge() if end.status != "anomaly" else None
+    success = {"success": verdict.success, "reason": verdict.reason, **verdict.details} if verdict is not None else {}
+    if verdict is None:
+        success = {"success": False, "reason": str(end.anomaly)}
     return Episode(end=end, success=success, skills=port.calls, program=text, detections=len(runner.detections))

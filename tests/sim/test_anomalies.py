@@ -14,7 +14,7 @@ from sim import InjectionRefused, SimBrainstem, anomaly_names
 from sim.anomalies import ANOMALIES
 from sim.beliefs import Belief
 from tests.sim.scripts import SCRIPTS
-from tests.sim.util import run_program
+from tests.sim.util import referee, run_program
 
 PICK = SCRIPTS["block_picking"]
 STACK = SCRIPTS["block_stacking"]
@@ -149,7 +149,7 @@ def case_gripper_slip(bs: SimBrainstem) -> None:
     ticks(bs, 50)
     assert lb["object"] == "red_block" and bs.world.holding() is None
     assert z0 > 0.15 and pos(bs, "red_block")[2] < 0.03  # fell onto the table
-    assert bs.run_skill("evaluate", {"timeout": 0.2}).status == "failed"
+    assert referee(bs, 0.2).status == "failed"
 
 
 def case_partial_drop(bs: SimBrainstem) -> None:

@@ -119,9 +119,9 @@ def test_skill_specs_describe_every_skill() -> None:
         "open_gripper",
         "close_gripper",
         "home",
-        "evaluate",
     ):
         assert name in specs and specs[name].description
+    assert "evaluate" not in specs  # success is the referee's to judge, never a skill the brain calls
     assert specs["lift"].params[0] == ParamSpec(
         name="height", type="float", required=False, default=0.15, description="rise (m)"
     )

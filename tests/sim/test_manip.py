@@ -9,7 +9,7 @@ import pytest
 
 from sim import SkillRefused, skill_specs
 from tests.sim.scripts import SCRIPTS
-from tests.sim.util import assert_arm_stops, cancel_after
+from tests.sim.util import assert_arm_stops, cancel_after, referee
 
 NEW = ("place_on", "place_in", "push", "press", "insert", "rotate", "tilt")
 
@@ -124,4 +124,4 @@ def test_press_reports_depth(bs) -> None:
     out = bs.run_skill("press", {"object": "button", "depth": 0.006})
     assert out.status == "succeeded" and out.data["pressed_depth"] == pytest.approx(0.006, abs=0.002)
     assert bs.scene.max_depth == pytest.approx(0.006, abs=0.002)
-    assert bs.run_skill("evaluate", {"timeout": 0.5}).status == "failed"  # not past 2/3 of the travel
+    assert referee(bs, 0.5).status == "failed"  # not past 2/3 of the travel

@@ -11,7 +11,7 @@ import pytest
 from sim import SkillRefused, skill_specs
 from sim.scenes.pen_reorienting import HOLDER, PEN, UPRIGHT_TOL
 from tests.sim.scripts import SCRIPTS
-from tests.sim.util import cancel_after
+from tests.sim.util import cancel_after, step
 
 SCENE = "pen_reorienting"
 HALF_LEN = PEN.half_size[0]
@@ -120,7 +120,7 @@ def test_propped_against_the_holder_does_not_count(bs) -> None:
 def test_the_scripted_episode_stands_it_up(bs) -> None:
     bs.reset(SCENE, 6)
     for name, params in SCRIPTS[SCENE]:
-        out = bs.run_skill(name, params, max_ticks=20000)
+        out = step(bs, name, params)
         assert out.status == "succeeded", (name, out.reason)
     assert bs.success()["success"] is True
     assert bs.world.holding() is None

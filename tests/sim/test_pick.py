@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from tests.sim.util import run_program
+from tests.sim.util import JUDGE, referee, run_program
 
 PICK_SEQUENCE = [
     ("locate", {"object": "red_block"}),
     ("move_above", {"object": "red_block"}),
     ("grasp", {"object": "red_block"}),
     ("lift", {}),
-    ("evaluate", {}),
+    (JUDGE, {}),
 ]
 
 
@@ -50,15 +50,15 @@ def test_grasping_nothing_fails_with_reason(bs) -> None:
     assert "nothing grasped" in out.reason and "red_block" in out.reason
     assert bs.state()["holding"] is None
     assert bs.run_skill("lift", {}).status == "succeeded"
-    ev = bs.run_skill("evaluate", {"timeout": 1.0})
+    ev = referee(bs, 1.0)
     assert ev.status == "failed" and "red_block" in ev.reason
 
 
-def test_evaluate_fails_when_never_lifted(bs) -> None:
+def test_the_referee_fails_a_block_never_lifted(bs) -> None:
     bs.reset("block_picking", 2)
     outs = run_program(bs, PICK_SEQUENCE[:3], max_ticks=5000)
     assert [o.status for o in outs] == ["succeeded"] * 3
-    ev = bs.run_skill("evaluate", {"timeout": 1.0})
+    ev = referee(bs, 1.0)
     assert ev.status == "failed"
     assert "needs >= 4 cm" in ev.reason
     assert ev.sim_duration >= 1.0 - 1e-9

@@ -12,6 +12,7 @@ from sim.motion import JOINT_SPEED_LIMIT
 from sim.safety import COMMAND_RATE_MARGIN, SPEED_TRIP, limit_command
 from sim.world import World
 from tests.sim.scripts import SCRIPTS
+from tests.sim.util import JUDGE
 
 
 def test_joint_limits_clip_every_command() -> None:
@@ -57,6 +58,8 @@ def test_scripts_stay_within_the_speed_limit(bs) -> None:
     bs.reset("block_stacking", 0)
     top = 0.0
     for name, params in SCRIPTS["block_stacking"]:
+        if name == JUDGE:  # the referee moves nothing
+            continue
         bs.start_skill(name, params)
         while (out := bs.tick()) is None:
             top = max(top, float(np.max(np.abs(bs.world.arm_qvel()))))

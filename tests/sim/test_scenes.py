@@ -125,7 +125,7 @@ def test_script_succeeds_on_ten_seeds(bs, scene: str) -> None:
         truth = _truth(bs, scene)
         if done:
             # The predicate's verdict matches the ground truth read here.
-            assert truth, f"{scene} seed {seed}: evaluate succeeded but the state says otherwise"
+            assert truth, f"{scene} seed {seed}: the referee says succeeded but the state says otherwise"
             assert outs[-1].data["success"] is True
             assert bs.world.time <= bs.scene.time_limit
             wins += 1

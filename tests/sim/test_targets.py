@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 
 from sim.scenes import get_scene
+from tests.sim.util import referee
 
 
 @pytest.mark.parametrize(
@@ -40,6 +41,6 @@ def test_the_green_block_task_is_judged_about_the_green_block(bs) -> None:
     for skill in ("locate", "move_above", "grasp"):
         assert bs.run_skill(skill, {"object": "green_block"}).status == "succeeded"
     assert bs.run_skill("lift").status == "succeeded"
-    verdict = bs.run_skill("evaluate")
+    verdict = referee(bs)
     assert verdict.status == "succeeded", verdict.reason
     assert "green_block" in verdict.data["reason"]

@@ -11,13 +11,14 @@ from sim import SimBrainstem, SkillRefused
 from sim.scenes.base import GroundTruth
 from sim.scenes.tea_pouring import CUP, HALF_H, TEA, TeaPouring
 from tests.sim.scripts import SCRIPTS
+from tests.sim.util import referee, step
 
 HELD = SCRIPTS["tea_pouring"][:4]  # locate both, grasp the teapot, lift it
 
 
 def _run(bs: SimBrainstem, steps: list[tuple[str, dict]]) -> None:
     for name, params in steps:
-        out = bs.run_skill(name, params, max_ticks=20000)
+        out = step(bs, name, params)
         assert out.status == "succeeded", (name, out.reason)
 
 
@@ -67,7 +68,7 @@ def test_the_bead_layout_is_seeded() -> None:
 
 def test_the_scripted_pour_fills_the_cup_and_the_predicate_counts_beads(bs) -> None:
     bs.reset("tea_pouring", 1)
-    outs = [bs.run_skill(n, p, max_ticks=20000) for n, p in SCRIPTS["tea_pouring"]]
+    outs = [step(bs, n, p) for n, p in SCRIPTS["tea_pouring"]]
     assert all(o.status == "succeeded" for o in outs), [(o.name, o.reason) for o in outs]
     pour = outs[-2]
     assert pour.name == "pour" and np.hypot(*pour.data["direction"]) == pytest.approx(1.0)
@@ -91,7 +92,7 @@ def test_the_scripted_pour_fills_the_cup_and_the_predicate_counts_beads(bs) -> N
     # Dropped back in (below the held teapot), they count again: the predicate reads the state now.
     back = np.array([[c[0] - 0.04 + 0.02 * (k % 5), c[1] - 0.02 + 0.02 * (k // 5), 0.095] for k in range(len(out))])
     _put_beads(bs, out, back)
-    verdict = bs.run_skill("evaluate", {"timeout": 3.0})
+    verdict = referee(bs, 3.0)
     assert verdict.status == "succeeded", verdict.reason
     assert _in_cup(bs).sum() == 15 + len(out)
 

@@ -11,6 +11,7 @@ from sim import SkillRefused
 from sim.scenes.base import yaw_quat
 from sim.scenes.usb_plugging import PLUG, PORT, insertion
 from tests.sim.scripts import SCRIPTS
+from tests.sim.util import step
 
 SCENE = "usb_plugging"
 SCRIPT = SCRIPTS[SCENE]
@@ -18,7 +19,7 @@ SCRIPT = SCRIPTS[SCENE]
 
 def _run(bs, steps) -> None:
     for name, params in steps:
-        out = bs.run_skill(name, params, max_ticks=20000)
+        out = step(bs, name, params)
         assert out.status == "succeeded", (name, out.reason)
 
 

@@ -1,0 +1,182 @@
+"""What any brainstem provides (docs/brainstem.md), checked over the bus as the brain sees it.
+
+Parametrized by brainstem implementation: the MuJoCo simulation here. A driver for a real UR5e joins by adding
+its factory to BRAINSTEMS; everything below talks to it through the bus alone.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import itertools
+from collections.abc import AsyncIterator, Awaitable, Callable
+from dataclasses import dataclass
+from typing import Any, get_args
+
+import pytest
+
+from services.robot_sim.core import RobotSim, RobotSimConfig
+from shared.bus import Bus, MemoryBus, MemoryHub, keys
+from shared.messages import (
+    BeginTask,
+    EStop,
+    GripperStatus,
+    Observation,
+    ObserveRequest,
+    RobotInfo,
+    RobotState,
+    SceneMetadata,
+    SkillCancel,
+    SkillGoal,
+    SkillResult,
+    TaskBegun,
+)
+from tests.services.util import Probe, eventually
+
+pytestmark = [pytest.mark.sim, pytest.mark.timeout(180)]
+
+ROBOT = "arm-1"
+
+
+@dataclass
+class Brainstem:
+    robot: str
+    stop: Callable[[], Awaitable[None]]
+
+
+async def simulated(hub: MemoryHub) -> Brainstem:
+    config = RobotSimConfig(
+        robot=ROBOT, width=320, height=240, realtime=False, state_hz=50.0, camera_hz=5.0, scene_hz=20.0
+    )
+    sim = RobotSim(MemoryBus(hub, "robot-sim"), config)
+    await sim.start()
+
+    async def stop() -> None:
+        await sim.stop()
+        await sim.bus.close()
+
+    return Brainstem(ROBOT, stop)
+
+
+BRAINSTEMS: dict[str, Callable[[MemoryHub], Awaitable[Brainstem]]] = {"mujoco": simulated}
+
+
+@pytest.fixture
+def hub() -> MemoryHub:
+    return MemoryHub()
+
+
+@pytest.fixture(params=sorted(BRAINSTEMS))
+async def arm(request: pytest.FixtureRequest, hub: MemoryHub) -> AsyncIterator[Brainstem]:
+    b = await BRAINSTEMS[request.param](hub)
+    yield b
+    await b.stop()
+
+
+@pytest.fixture
+async def probe(hub: MemoryHub) -> AsyncIterator[Probe]:
+    p = Probe(hub)
+    yield p
+    await p.bus.close()
+
+
+@pytest.fixture
+async def brain(hub: MemoryHub) -> AsyncIterator[Bus]:
+    """The executor's bus: a brain service, so it cannot read the simulator's keys even by mistake."""
+    bus = MemoryBus(hub, "executor")
+    yield bus
+    await bus.close()
+
+
+async def _result(brain: Bus, probe: Probe, robot: str, skill: str, params: dict[str, Any], goal: str) -> SkillResult:
+    await brain.publish(keys.skill_goal(robot), SkillGoal(goal_id=goal, skill=skill, params=params))
+    key = keys.skill_result(robot)
+    await eventually(lambda: any(r.goal_id == goal for r in probe.of(SkillResult, key)), 60.0, f"{skill}'s result")
+    return next(r for r in probe.of(SkillResult, key) if r.goal_id == goal)
+
+
+async def test_it_announces_its_skills_and_the_objects_it_knows(arm: Brainstem, brain: Bus, probe: Probe) -> None:
+    await brain.query(keys.robot_begin(arm.robot), BeginTask(task_id="c1"), TaskBegun, 30.0)  # it announces anew
+    await eventually(lambda: probe.of(RobotInfo, keys.robot_info(arm.robot)), 10.0, "its info")
+    info = probe.of(RobotInfo, keys.robot_info(arm.robot))[-1]
+    names = {s.name for s in info.skills}
+    assert {"locate", "grasp", "release", "home"} <= names and info.objects
+    for spec in info.skills:
+        assert spec.description.strip(), spec.name
+        assert all(p.name and p.type in ("object", "str", "float", "int", "bool") for p in spec.params)
+
+
+async def test_its_state_is_what_an_arm_and_a_gripper_report(arm: Brainstem, probe: Probe) -> None:
+    await eventually(lambda: len(probe.of(RobotState, keys.robot_state(arm.robot))) >= 10, 30.0, "ten states")
+    states = probe.of(RobotState, keys.robot_state(arm.robot))
+    assert all(len(s.joints) == 6 and len(s.tcp) == 3 and s.gripper >= 0 for s in states)
+    assert {s.gripper_status for s in states} <= set(get_args(GripperStatus))
+    gaps = [b.sim_time - a.sim_time for a, b in itertools.pairwise(states)]
+    assert max(gaps) <= 0.05 + 1e-6  # at least 20 Hz of its clock
+    assert set(RobotState.model_fields) == {
+        "robot", "sim_time", "joints", "gripper", "gripper_target", "gripper_status", "tcp", "skill"
+    }  # fmt: skip
+
+
+async def test_it_publishes_what_its_perception_sees_at_20_hz(arm: Brainstem, probe: Probe) -> None:
+    await eventually(lambda: len(probe.of(SceneMetadata, keys.robot_scene(arm.robot))) >= 5, 30.0, "five scenes")
+    scenes = probe.of(SceneMetadata, keys.robot_scene(arm.robot))
+    assert all(o.pixels > 0 and len(o.position) == 3 for s in scenes for o in s.objects)
+    assert any(s.objects for s in scenes) and any(s.depth_noise is not None for s in scenes)
+    gaps = [b.sim_time - a.sim_time for a, b in itertools.pairwise(scenes)]
+    # 20 Hz on average; each one on the control tick at or after it is due (the simulation's tick: 20 ms)
+    assert sum(gaps) / len(gaps) <= 0.05 + 1e-3 and max(gaps) <= 0.05 + 0.02 + 1e-6
+
+
+async def test_an_observation_holds_an_image_and_the_perceived_objects(arm: Brainstem, brain: Bus) -> None:
+    obs = await brain.query(keys.robot_observe(arm.robot), ObserveRequest(), Observation, 30.0)
+    assert obs.image_jpeg_b64 and obs.width > 0 and obs.height > 0 and obs.objects
+
+
+async def test_a_skill_runs_as_an_action_with_a_result(arm: Brainstem, brain: Bus, probe: Probe) -> None:
+    begun = await brain.query(keys.robot_begin(arm.robot), BeginTask(task_id="c1"), TaskBegun, 30.0)
+    target = begun.objects[0]
+    result = await _result(brain, probe, arm.robot, "locate", {"object": target}, "g1")
+    assert result.status == "succeeded", result.reason
+    refused = await _result(brain, probe, arm.robot, "no_such_skill", {}, "g2")
+    assert refused.status == "refused" and "no_such_skill" in refused.reason
+    bad = await _result(brain, probe, arm.robot, "locate", {"object": "unicorn"}, "g3")
+    assert bad.status == "refused" and "unicorn" in bad.reason
+
+
+async def test_one_skill_at_a_time_and_a_cancel_stops_it(arm: Brainstem, brain: Bus, probe: Probe) -> None:
+    await brain.publish(keys.skill_goal(arm.robot), SkillGoal(goal_id="long", skill="wait", params={"seconds": 5.0}))
+    second = await _result(brain, probe, arm.robot, "home", {}, "second")
+    assert second.status == "refused" and "still running" in second.reason
+    await brain.publish(keys.skill_cancel(arm.robot), SkillCancel(goal_id="long"))
+    key = keys.skill_result(arm.robot)
+    await eventually(lambda: any(r.goal_id == "long" for r in probe.of(SkillResult, key)), 30.0, "the cancel")
+    assert next(r for r in probe.of(SkillResult, key) if r.goal_id == "long").status == "cancelled"
+
+
+async def test_the_emergency_stop_halts_and_refuses_until_released(arm: Brainstem, brain: Bus, probe: Probe) -> None:
+    await brain.publish(keys.skill_goal(arm.robot), SkillGoal(goal_id="w", skill="wait", params={"seconds": 5.0}))
+    await asyncio.sleep(0.05)
+    await brain.publish(keys.robot_estop(arm.robot), EStop(engaged=True, reason="test"))
+    key = keys.skill_result(arm.robot)
+    await eventually(lambda: any(r.goal_id == "w" for r in probe.of(SkillResult, key)), 30.0, "the halted skill")
+    halted = next(r for r in probe.of(SkillResult, key) if r.goal_id == "w")
+    assert halted.status == "failed" and "emergency stop" in halted.reason
+    refused = await _result(brain, probe, arm.robot, "home", {}, "after")
+    assert refused.status == "refused" and "emergency stop" in refused.reason
+    await brain.publish(keys.robot_estop(arm.robot), EStop(engaged=False))
+    again = await _result(brain, probe, arm.robot, "home", {}, "released")
+    assert again.status == "succeeded", again.reason
+
+
+async def test_nothing_it_tells_the_brain_comes_from_the_answer_key(arm: Brainstem, brain: Bus, probe: Probe) -> None:
+    """Every key it publishes the brain may read is under fb/robot/<r>/ (or a service key); what only a simulator
+    knows goes under fb/sim/<r>/ alone."""
+    await brain.query(keys.robot_begin(arm.robot), BeginTask(task_id="c1"), TaskBegun, 30.0)
+    await eventually(lambda: len(probe.of(RobotState, keys.robot_state(arm.robot))) >= 5, 30.0, "states")
+    robot_side = [e for e in probe.samples if e.key.startswith(f"fb/robot/{arm.robot}/")]
+    assert robot_side
+    for env in robot_side:
+        assert b'"holding"' not in env.payload and b'"held"' not in env.payload, env.key
+    others = {e.key for e in probe.samples if not e.key.startswith(f"fb/robot/{arm.robot}/")}
+    service = ("fb/heartbeat/", "fb/log/", "fb/rpc/robot/", f"fb/sim/{arm.robot}/")
+    assert all(k.startswith(service) for k in others), sorted(others)
