@@ -246,6 +246,7 @@ class Executor:
                 scene=info.scene,
                 skills=info.skills,
                 objects=objects,
+                workspace=info.workspace,
                 attempt=run.attempt,
                 previous_program=previous,
                 anomaly=anomaly,

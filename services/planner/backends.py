@@ -11,7 +11,7 @@ from typing import Any, Protocol
 from services.planner import offline
 from shared.errors import ConfigError, VLMError
 from shared.llm import OpenAIChat, VLMAnswer
-from shared.messages import Observation, VLMRequest, VLMResponse
+from shared.messages import Observation, VLMRequest, VLMResponse, Workspace
 from shared.program import PROGRAM_SCHEMA
 from shared.recording import read_recording
 from shared.settings import Settings
@@ -26,6 +26,7 @@ class PlanContext:
     call_index: int = 1  # this call's number within the task, replans and repairs included
     observation: Observation | None = None
     anomaly: str = ""  # set on a replan: what the local tiers could not handle
+    workspace: Workspace | None = None  # where the tool may go
 
 
 class VLMBackend(Protocol):
@@ -55,7 +56,7 @@ class OfflinePlanner:
     async def complete(self, messages: list[dict[str, Any]], ctx: PlanContext) -> VLMAnswer:
         t0 = time.perf_counter()
         seen = {o.name: o.position for o in ctx.observation.objects} if ctx.observation is not None else {}
-        text = offline.program_for(ctx.instruction, ctx.objects, seen, ctx.anomaly)
+        text = offline.program_for(ctx.instruction, ctx.objects, seen, ctx.anomaly, ctx.workspace)
         return VLMAnswer(text=text, latency_s=time.perf_counter() - t0)
 
     @staticmethod

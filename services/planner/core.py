@@ -88,7 +88,7 @@ class Planner:
         calls = 0
         error = ""
         while calls < MAX_CALLS_PER_PLAN:
-            messages = build_messages(req.instruction, skills, observation, memory, repair, replan)
+            messages = build_messages(req.instruction, skills, observation, memory, repair, replan, req.workspace)
             calls += 1
             ctx = PlanContext(
                 instruction=req.instruction,
@@ -96,6 +96,7 @@ class Planner:
                 call_index=req.calls_before + calls,
                 observation=observation,
                 anomaly=req.anomaly if replan else "",
+                workspace=req.workspace,
             )
             base = {
                 "task_id": req.task_id,

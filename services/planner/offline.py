@@ -8,12 +8,14 @@ that exist. Anything else is refused with a reason that says how to use a real V
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from shared import tasks
 from shared.errors import PlannerRefused
+from shared.messages import Workspace
 
 NOT_UNDERSTOOD = (
     "the offline planner does not understand {instruction!r} (it knows: {known}); set FB_VLM_BASE_URL to use a VLM"
@@ -33,6 +35,7 @@ class PlannerView:
     objects: list[str]
     seen: dict[str, Vec3] = field(default_factory=dict)
     anomaly: str = ""  # set on a replan (MAH tier 3)
+    workspace: Workspace | None = None  # where the robot's tool may go
 
 
 @dataclass(frozen=True)
@@ -232,20 +235,40 @@ def _buried(obj: str, over: str, world: PlannerView) -> bool:
 
 RAISED_Z = 0.035  # a centre higher than this (m) is not resting on the table: it stands on something
 
-# Where blocks start (sim/scenes): a free spot is looked for there, far from everything the camera sees.
-FREE_X, FREE_Y = (0.0, 0.35), (0.32, 0.60)
+# Free table for what must be set aside: inside the robot's workspace (its box and its reach, less a margin: the
+# far edge of the reach tilts the wrist), clear of everything the camera sees, and near the work.
+EDGE_MARGIN = 0.10  # m inside the workspace's box and reach
+MIN_REACH = 0.30  # m from the base axis: closer in, the arm folds over its own base
+CLEARANCE = 0.09  # m between the spot and the centre of anything seen (a block's footprint and the fingers)
+GRID = 15
 
 
 def _free_spot(world: PlannerView) -> tuple[float, float]:
+    """The free table nearest the perceived objects (their centroid), from the perceived scene and the robot's
+    workspace alone; with no workspace announced, around what the camera sees."""
+    seen = [(p[0], p[1]) for n, p in world.seen.items()]
+    ws = world.workspace
+    if ws is not None:
+        (x0, x1), (y0, y1), reach = ws.x, ws.y, ws.max_radius - EDGE_MARGIN
+        x0, x1, y0, y1 = x0 + EDGE_MARGIN, x1 - EDGE_MARGIN, y0 + EDGE_MARGIN, y1 - EDGE_MARGIN
+    else:
+        xs, ys = [q[0] for q in seen] or [0.0], [q[1] for q in seen] or [0.5]
+        (x0, x1), (y0, y1), reach = (min(xs) - 0.2, max(xs) + 0.2), (min(ys) - 0.2, max(ys) + 0.2), math.inf
     grid = [
-        (FREE_X[0] + (FREE_X[1] - FREE_X[0]) * i / 7, FREE_Y[0] + (FREE_Y[1] - FREE_Y[0]) * j / 7)
-        for i in range(8)
-        for j in range(8)
+        (x0 + (x1 - x0) * i / (GRID - 1), y0 + (y1 - y0) * j / (GRID - 1)) for i in range(GRID) for j in range(GRID)
     ]
-    seen = [(p[0], p[1]) for p in world.seen.values()]
+    grid = [g for g in grid if MIN_REACH <= math.hypot(*g) <= reach] or grid
     if not seen:
-        return grid[0]
-    return max(grid, key=lambda g: min((g[0] - s[0]) ** 2 + (g[1] - s[1]) ** 2 for s in seen))
+        return min(grid, key=lambda g: math.hypot(g[0] - (x0 + x1) / 2, g[1] - (y0 + y1) / 2))
+
+    def clearance(g: tuple[float, float]) -> float:
+        return min(math.hypot(g[0] - q[0], g[1] - q[1]) for q in seen)
+
+    cx, cy = sum(q[0] for q in seen) / len(seen), sum(q[1] for q in seen) / len(seen)
+    clear = [g for g in grid if clearance(g) >= CLEARANCE]
+    if not clear:  # a crowded table: the spot farthest from everything
+        return max(grid, key=clearance)
+    return min(clear, key=lambda g: math.hypot(g[0] - cx, g[1] - cy))
 
 
 def close_drawer(m: re.Match[str], world: PlannerView) -> str:
@@ -441,14 +464,21 @@ RULES: tuple[Rule, ...] = (
 )
 
 
-def program_for(instruction: str, objects: list[str], seen: dict[str, Vec3] | None = None, anomaly: str = "") -> str:
+def program_for(
+    instruction: str,
+    objects: list[str],
+    seen: dict[str, Vec3] | None = None,
+    anomaly: str = "",
+    workspace: Workspace | None = None,
+) -> str:
     """The program text (in a code fence) for a known instruction; PlannerRefused otherwise.
 
     Args:
         seen: the objects the camera sees now, with their positions (from the observation).
         anomaly: on a replan, what the local tiers could not handle; the program is written for the scene now.
+        workspace: where the robot's tool may go (its info); free table for what must be set aside is found in it.
     """
-    world = PlannerView(objects=objects, seen=dict(seen or {}), anomaly=anomaly)
+    world = PlannerView(objects=objects, seen=dict(seen or {}), anomaly=anomaly, workspace=workspace)
     for rule in RULES:
         for pattern in rule.patterns:
             match = pattern.match(instruction)

@@ -6,7 +6,7 @@ import json
 from dataclasses import dataclass
 from typing import Any
 
-from shared.messages import MemoryContext, Observation, SkillSpec
+from shared.messages import MemoryContext, Observation, SkillSpec, Workspace
 from shared.program import predicate_signatures
 
 SYSTEM = """You are the planning cortex of a robot arm with a parallel gripper above a table, seen by an overhead
@@ -58,14 +58,22 @@ def build_messages(
     memory: MemoryContext | None,
     repair: tuple[str, str] | None = None,
     replan: Replan | None = None,
+    workspace: Workspace | None = None,
 ) -> list[dict[str, Any]]:
     """OpenAI chat-completions messages; the camera image goes as an image content part.
 
     Args:
         repair: (previous answer, parse error) when asking the VLM to fix its program.
         replan: set when the local anomaly tiers gave up and the program must be rewritten for the scene now.
+        workspace: where the robot's tool may go; a target outside it is refused.
     """
     lines = ["Skills:", *(describe_skill(s) for s in skills)]
+    if workspace is not None:
+        lines += [
+            "",
+            f"Workspace (m, world frame; the robot refuses targets outside): x {list(workspace.x)}, "
+            f"y {list(workspace.y)}, z {list(workspace.z)}, at most {workspace.max_radius} m from the base axis.",
+        ]
     if observation is not None:
         objects = [{"name": o.name, "position_m": [round(x, 3) for x in o.position]} for o in observation.objects]
         lines += ["", f"Scene metadata (from the camera, scene {observation.scene!r}):", json.dumps(objects)]

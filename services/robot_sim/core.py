@@ -45,9 +45,12 @@ from shared.messages import (
     TaskBegun,
     TaskResult,
     Verdict,
+    Workspace,
 )
 from sim import SKILLS, InjectionRefused, SimBrainstem, SkillOutcome, SkillRefused, UnknownScene
 from sim.anomalies import anomaly_names
+from sim.motion import MAX_RADIUS
+from sim.motion import WORKSPACE as TOOL_BOX
 from sim.referee import Judgement, Referee
 from sim.scenes import get_scene
 
@@ -60,6 +63,7 @@ INFO_PERIOD_S = 2.0
 TRUTH_HZ = 10.0  # ground truth per simulated second, for the recorder and the referee's side
 MAX_LAG_S = 0.5  # behind real time by more than this, the sim stops trying to catch up
 MAX_PENDING_SETUPS = 256  # scenes set up for tasks that have not begun yet
+WORKSPACE = Workspace(x=TOOL_BOX["x"], y=TOOL_BOX["y"], z=TOOL_BOX["z"], max_radius=MAX_RADIUS)
 
 
 @dataclass(frozen=True)
@@ -323,7 +327,11 @@ class RobotSim:
         await self.bus.publish(
             keys.robot_info(self.robot),
             RobotInfo(
-                robot=self.robot, skills=self.skills, objects=list(self.bs.world.objects), scene=self.bs.scene.name
+                robot=self.robot,
+                skills=self.skills,
+                objects=list(self.bs.world.objects),
+                scene=self.bs.scene.name,
+                workspace=WORKSPACE,
             ),
         )
         await self.bus.publish(

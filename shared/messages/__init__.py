@@ -26,6 +26,7 @@ from shared.messages.brainstem import (
     SkillSpec,
     SkillStatus,
     TaskBegun,
+    Workspace,
 )
 from shared.messages.cortex import PlanRequest, ProgramMessage, VLMRequest, VLMResponse
 from shared.messages.expert import DiagnoseRequest, Diagnosis
@@ -102,6 +103,7 @@ __all__ = [
     "VLMResponse",
     "Vec3",
     "Verdict",
+    "Workspace",
     "message_type",
     "message_types",
 ]

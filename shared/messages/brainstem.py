@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from pydantic import Field
+from pydantic import BaseModel, ConfigDict, Field
 
 from shared.messages.base import Message, Scalar, Vec3
 
@@ -74,14 +74,25 @@ class SkillSpec(Message):
     params: list[ParamSpec] = Field(default_factory=list)
 
 
+class Workspace(BaseModel):
+    """Where the tool may go, world frame (m): a box and a reach from the base axis. The robot refuses the rest."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    x: tuple[float, float]
+    y: tuple[float, float]
+    z: tuple[float, float]
+    max_radius: float = Field(description="the farthest the tool reaches from the base axis, horizontally")
+
+
 class RobotInfo(Message):
-    """What the robot offers: its skills, and the objects its perception knows by name (its catalogue)."""
+    """What the robot offers: its skills, the objects its perception knows by name (its catalogue), its workspace."""
 
     SCHEMA = "fb.RobotInfo"
     robot: str
     skills: list[SkillSpec]
     objects: list[str] = Field(default_factory=list)
     scene: str | None = Field(default=None, description="the name of the workcell's current setup, if it has one")
+    workspace: Workspace | None = None
 
 
 class BeginTask(Message):

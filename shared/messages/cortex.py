@@ -7,7 +7,7 @@ from typing import Any
 from pydantic import Field
 
 from shared.messages.base import Message
-from shared.messages.brainstem import SkillSpec
+from shared.messages.brainstem import SkillSpec, Workspace
 from shared.program.tree import HetProgram
 
 
@@ -19,6 +19,7 @@ class PlanRequest(Message):
     scene: str | None = None
     skills: list[SkillSpec] = Field(default_factory=list)
     objects: list[str] = Field(default_factory=list)
+    workspace: Workspace | None = Field(default=None, description="where the tool may go (from the robot's info)")
     attempt: int = Field(default=1, ge=1, description="1: the task's plan; 2 and up: a replan (MAH tier 3)")
     previous_program: str = Field(default="", description="the program that ran into the anomaly (replans)")
     anomaly: str = Field(default="", description="what the local tiers could not handle (replans)")

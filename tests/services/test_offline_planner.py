@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import math
+import re
+
 import pytest
 
 from services.planner.offline import RULES, Rule, program_for
 from shared.errors import PlannerRefused
-from shared.messages import ParamSpec, SkillSpec
+from shared.messages import ParamSpec, SkillSpec, Workspace
 from shared.program import IfNode, SkillNode, extract_program_text, parse_het
 from shared.tasks import reference_program
 
@@ -275,3 +278,29 @@ def test_each_program_is_written_from_its_tasks_reference_program(rule: Rule) ->
     reference = reference_program(rule.name, OBJECTS[rule.name])
     missing = [c for c in reference if not any(c == got for got in calls)]
     assert not missing, f"{rule.name}: {missing}"
+
+
+def _set_aside_spots(text: str) -> list[tuple[float, float]]:
+    return [(float(x), float(y)) for x, y in re.findall(r"move_to\((-?[0-9.]+), (-?[0-9.]+), ", text)]
+
+
+@pytest.mark.parametrize(
+    "workspace",
+    [
+        Workspace(x=(-0.45, 0.55), y=(0.15, 0.80), z=(0.015, 0.6), max_radius=0.75),
+        Workspace(x=(0.2, 0.7), y=(-0.3, 0.3), z=(0.0, 0.5), max_radius=0.8),  # another cell: the spot follows it
+    ],
+)
+def test_a_replan_sets_things_aside_on_free_table_of_the_robots_workspace(workspace: Workspace) -> None:
+    """From the perceived scene and the workspace alone: nothing taken from where a scene spawns its objects."""
+    base = ((workspace.x[0] + workspace.x[1]) / 2, (workspace.y[0] + workspace.y[1]) / 2 + 0.1, 0.02)
+    seen = {
+        "blue_block": base,
+        "green_block": (base[0], base[1], 0.06),  # on the base: it must be set aside first
+        "red_block": (base[0] + 0.12, base[1], 0.02),
+    }
+    text = program_for("stack the red block on the blue block", OBJECTS["block_stacking"], seen, "blocked", workspace)
+    [(x, y)] = _set_aside_spots(text)
+    assert workspace.x[0] < x < workspace.x[1] and workspace.y[0] < y < workspace.y[1]
+    assert math.hypot(x, y) <= workspace.max_radius
+    assert min(math.hypot(x - p[0], y - p[1]) for p in seen.values()) >= 0.09
