@@ -120,6 +120,14 @@ def _hidden(obj: str, unless: str = "") -> Monitor:
     return (f"{obj}_hidden", cond, handler)
 
 
+def _guarded(target: str) -> Monitor:
+    """What the plan still depends on (the container, the socket, the cup): moved away from where it was located,
+    with the arm clear of it (an arm above a rim hides part of it and shifts what the camera makes of it), it is
+    located again, also while the arm carries something to it, before the interrupted step goes on."""
+    cond = f'moved("{target}", 0.03) and not arm_over("{target}", 0.2) and depth_noise() < {NOISY}'
+    return (f"{target}_moved", cond, [f'locate("{target}")', "retry()"])
+
+
 def _crowded(obj: str, unless: str = "") -> Monitor:
     """Expected collision: something came to stand beside the object to grasp since it was located. Locating
     it again lets the grasp see the neighbour and come down across the side that is clear."""
@@ -289,14 +297,14 @@ def store_toy(m: re.Match[str], world: PlannerView) -> str:
     body = _lines(tasks.store("toy", "storage_box"))
     # No displacement monitor: the fingers hide part of the toy on the way down, and the shifted centroid
     # of what stays visible would look like a displacement.
-    return _program(body, [_noisy(["toy", "storage_box"])])
+    return _program(body, [_noisy(["toy", "storage_box"]), _guarded("storage_box")])
 
 
 def pack_shoes(m: re.Match[str], world: PlannerView) -> str:
     objects = world.objects
     _need(objects, "left_shoe", "right_shoe", "shoebox")
     body = _lines(tasks.pack((("left_shoe", 0.032), ("right_shoe", -0.032)), "shoebox"))
-    return _program(body, [_noisy(["shoebox", "left_shoe", "right_shoe"])])
+    return _program(body, [_noisy(["shoebox", "left_shoe", "right_shoe"]), _guarded("shoebox")])
 
 
 def sort_trash(m: re.Match[str], world: PlannerView) -> str:
@@ -306,7 +314,7 @@ def sort_trash(m: re.Match[str], world: PlannerView) -> str:
         raise PlannerRefused(f"there is no trash to sort in the scene (objects: {', '.join(objects) or 'none'})")
     bins = sorted(set(items.values()))
     _need(objects, *bins)
-    return _program(_lines(tasks.sort_trash(items)), [_noisy([*bins, *items])])
+    return _program(_lines(tasks.sort_trash(items)), [_noisy([*bins, *items]), *(_guarded(b) for b in bins)])
 
 
 def plug_usb(m: re.Match[str], world: PlannerView) -> str:
@@ -321,7 +329,7 @@ def plug_usb(m: re.Match[str], world: PlannerView) -> str:
         f'    escalate("{plug} is not seated in {port}")',
     ]
     placed = f'near(pose("{plug}"), expected_pose("{port}"), 0.04)'  # in the port: moved on purpose
-    return _program(body, [_noisy([plug, port]), _displaced(plug, unless=placed)])
+    return _program(body, [_noisy([plug, port]), _displaced(plug, unless=placed), _guarded(port)])
 
 
 def stand_pen(m: re.Match[str], world: PlannerView) -> str:
@@ -329,7 +337,7 @@ def stand_pen(m: re.Match[str], world: PlannerView) -> str:
     # Its displacement monitor stands down once the pen is in the holder (it leaves its located pose on purpose).
     body = _lines(tasks.stand_upright("pen", "pen_holder"))
     placed = 'near(pose("pen"), expected_pose("pen_holder"), 0.06)'  # stood in the holder: moved on purpose
-    return _program(body, [_noisy(["pen", "pen_holder"]), _displaced("pen", unless=placed)])
+    return _program(body, [_noisy(["pen", "pen_holder"]), _displaced("pen", unless=placed), _guarded("pen_holder")])
 
 
 # Words for the tea, the vessel it is in and the one it goes into.
@@ -342,7 +350,7 @@ def pour_tea(m: re.Match[str], world: PlannerView) -> str:
     _need(world.objects, "teapot", "cup")
     # The tea itself is no object the camera names, so nothing checks it here.
     body = _lines(tasks.pour("teapot", "cup"))
-    return _program(body, [_noisy(["teapot", "cup"]), _displaced("teapot")])
+    return _program(body, [_noisy(["teapot", "cup"]), _displaced("teapot"), _guarded("cup")])
 
 
 def _rx(*patterns: str) -> tuple[re.Pattern[str], ...]:
