@@ -33,6 +33,9 @@ class Settings(BaseSettings):
     )
     sim_width: int = Field(320, ge=64, le=1280)
     sim_height: int = Field(240, ge=48, le=960)
+    perception: Literal["rgbd", "oracle"] = Field(
+        "rgbd", description="the sim's perception: the RGB-D pipeline, or the segmentation oracle"
+    )
     http_host: str = "127.0.0.1"
     http_port: int = Field(8000, ge=1, le=65535)
     vlm_base_url: str | None = Field(None, description="OpenAI-compatible endpoint; unset: the offline planner")

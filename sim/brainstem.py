@@ -58,8 +58,11 @@ class _Active:
 class SimBrainstem:
     """Simulated robot: load a scene, tick physics, run one preemptible skill at a time."""
 
-    def __init__(self, width: int = 320, height: int = 240, control_substeps: int = 10) -> None:
+    def __init__(
+        self, width: int = 320, height: int = 240, control_substeps: int = 10, perception: str = "rgbd"
+    ) -> None:
         self.width, self.height = width, height
+        self.perception = perception  # "rgbd": the RGB-D pipeline (sim.vision); "oracle": segmentation
         self.substeps = control_substeps
         self.control_dt = control_substeps * PHYSICS_DT
         self.ik = IKSolver()
@@ -128,7 +131,7 @@ class SimBrainstem:
         name = self.scene.name
         w, cam = self._worlds[name]
         if cam is None:  # created lazily and once per world: a Renderer costs ~0.4 s
-            cam = Camera(w, self.width, self.height)
+            cam = Camera(w, self.width, self.height, self.perception)
             self._worlds[name] = (w, cam)
         return cam
 

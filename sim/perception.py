@@ -1,21 +1,19 @@
-"""Overhead RGB-D camera: rendering, depth → point cloud, and object localisation from segmentation."""
+"""Overhead RGB-D camera: rendering, the robot's self-mask, calibration, and perception (RGB-D or the oracle)."""
 
 from __future__ import annotations
 
 import io
-import math
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 from PIL import Image
 
+from shared.messages import CameraCalibration
 from sim import robot_model as rm
+from sim.vision import Calibration, RGBDPerception, entry, table_rgb
+from sim.vision.geometry import describe
 from sim.world import World
-
-# Points within this distance of the highest point of an object's cloud count as its top face.
-TOP_FACE_BAND = 0.006
-_YAW_CANDIDATES = np.deg2rad(np.arange(0.0, 90.0, 1.0))
 
 
 @dataclass
@@ -33,31 +31,59 @@ class SensorNoise:
     rng: np.random.Generator
 
 
-class Camera:
-    """One mujoco.Renderer (costly to create, ~0.4 s) reused for RGB, depth and segmentation."""
+PERCEPTION_MODES = ("rgbd", "oracle")
 
-    def __init__(self, world: World, width: int, height: int) -> None:
+
+class Camera:
+    """One mujoco.Renderer (costly to create, ~0.4 s) reused for RGB, depth and the robot's mask.
+
+    mode "rgbd" (the default): perceive() runs the RGB-D pipeline (sim.vision) on the colour and depth frames,
+    with the calibration, the robot's own mask and the scene's object catalogue; "oracle": it reads each
+    object's pixels from the segmentation render (exact, untouched by sensor noise; for comparison).
+    One render pass gives both the colour and the depth frame of a state; it is kept until the state changes,
+    so render() and perceive() of the same state render once. Noise (SensorNoise) is drawn per frame taken.
+    """
+
+    def __init__(self, world: World, width: int, height: int, mode: str = "rgbd") -> None:
+        if mode not in PERCEPTION_MODES:
+            raise ValueError(f"unknown perception {mode!r}; one of {', '.join(PERCEPTION_MODES)}")
         self.world = world
+        self.mode = mode
         self.width, self.height = width, height
         self.renderer = mujoco.Renderer(world.model, height, width)
         self.cam_id = world.model.camera(rm.CAMERA).id
-        fovy = math.radians(float(world.model.cam_fovy[self.cam_id]))
-        self.f = 0.5 * height / math.tan(fovy / 2)
+        self.calib = Calibration.of(world.model, world.data, width, height)
+        self.f = self.calib.fx
         # Pixel (u, v) indexes a pixel whose centre is at u + 0.5 in image coordinates.
-        self.cx, self.cy = (width - 1) / 2, (height - 1) / 2
+        self.cx, self.cy = self.calib.cx, self.calib.cy
         u, v = np.meshgrid(np.arange(width), np.arange(height))
         self._u, self._v = u.astype(np.float64), v.astype(np.float64)
         geom_to_obj = np.full(world.model.ngeom, -1, dtype=np.int32)
         # Every entity the model holds, props included; perceive() reports only those present.
         self.obj_names = list(world.obj_body)
         self.noise: SensorNoise | None = None
-        self.depth_noise: float | None = None  # of the last perceive(): see _table_residual
+        self.depth_noise: float | None = None  # of the last perceive(): the table plane's residual
         for i, name in enumerate(self.obj_names):
             geom_to_obj[list(world.obj_geoms[name])] = i
         self._geom_to_obj = geom_to_obj
+        m = world.model
+        base = m.body("base").id
+        self._robot_geoms = np.flatnonzero(m.body_rootid[m.geom_bodyid] == base)
+        self._is_robot = np.zeros(m.ngeom + 1, dtype=bool)  # index -1 (no geom) reads the last: False
+        self._is_robot[self._robot_geoms] = True
+        self._cache_key: bytes | None = None
+        self._cache: list | None = None  # clean rgb (or None), depth, geom ids of _cache_key's state
+        self._last_rgb: tuple[bytes, np.ndarray] | None = None  # the last rgb() handed out, with its state
+        self._episode: tuple[int, float] = (id(world.objects), -1.0)
+        self.vision = RGBDPerception(self.calib, table_rgb(m)) if mode == "rgbd" else None
 
     def close(self) -> None:
         self.renderer.close()
+
+    # ----- frames ----------------------------------------------------------------------------
+    def _state_key(self) -> bytes:
+        d, m = self.world.data, self.world.model
+        return d.geom_xpos.tobytes() + d.geom_xmat.tobytes() + m.geom_size.tobytes()
 
     def _render(self, depth: bool = False, seg: bool = False) -> np.ndarray:
         r = self.renderer
@@ -74,32 +100,90 @@ class Camera:
             r.disable_depth_rendering()
             r.disable_segmentation_rendering()
 
+    def _render_geoms_and_depth(self) -> tuple[np.ndarray, np.ndarray]:
+        """One segmentation pass read twice: the geom id per pixel (-1: none) and the depth (m), as the
+        Renderer's own depth mode computes it (that mode renders with the segmentation flags too)."""
+        r = self.renderer
+        r.update_scene(self.world.data, camera=self.cam_id)
+        flags = r.scene.flags
+        saved = flags.copy()
+        flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
+        flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = True
+        flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = True
+        ctx = r._gl_context
+        if ctx is not None:
+            ctx.make_current()
+        H, W = self.height, self.width
+        seg_rgb, raw = np.empty((H, W, 3), dtype=np.uint8), np.empty((H, W), dtype=np.float32)
+        try:
+            mujoco.mjr_render(r._rect, r._scene, r._mjr_context)
+            mujoco.mjr_readPixels(seg_rgb, raw, r._rect, r._mjr_context)
+        finally:
+            np.copyto(flags, saved)
+        m = self.world.model
+        extent = m.stat.extent
+        far, near = np.float32(m.vis.map.zfar * extent), np.float32(m.vis.map.znear * extent)
+        c = np.float32(-0.5) * (-(far + near) / (far - near)) - np.float32(0.5)
+        d = np.float32(-0.5) * (-(np.float32(2) * far * near) / (far - near))
+        depth = (d / (raw.astype(np.float64) + c)).astype(np.float32)
+        segid = seg_rgb[..., 0].astype(np.int32) + (seg_rgb[..., 1].astype(np.int32) << 8)
+        segid += seg_rgb[..., 2].astype(np.int32) << 16
+        sc = r.scene
+        lut = np.full(sc.ngeom + 1, -1, dtype=np.int32)  # segid 0: background
+        for g in sc.geoms[: sc.ngeom]:
+            if g.segid != -1 and g.objtype == int(mujoco.mjtObj.mjOBJ_GEOM):
+                lut[g.segid + 1] = g.objid
+        geom = lut[np.minimum(segid, sc.ngeom)]
+        if ctx is not None:  # EGL and OSMesa read bottom-up
+            geom, depth = geom[::-1].copy(), depth[::-1].copy()
+        return geom, depth
+
+    def _frame(self) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
+        """Clean colour frame (None until asked for), depth and geom ids of the current state, kept until the
+        state changes: render() and perceive() of one state render once."""
+        key = self._state_key()
+        if self._cache is None or key != self._cache_key:
+            geom, depth = self._render_geoms_and_depth()
+            self._cache, self._cache_key = [None, depth, geom], key
+        return self._cache[0], self._cache[1], self._cache[2]
+
+    def _clean_rgb(self) -> np.ndarray:
+        rgb, _, _ = self._frame()
+        if rgb is None:
+            assert self._cache is not None
+            rgb = self._cache[0] = self._render()
+        return rgb
+
     def rgb(self) -> np.ndarray:
-        img = self._render()
+        img = self._clean_rgb().copy()
         n = self.noise
         if n is not None and n.rgb_std > 0:
             img = np.clip(img + n.rng.normal(0.0, n.rgb_std, img.shape), 0, 255).astype(np.uint8)
+        self._last_rgb = (self._cache_key or b"", img)
         return img
 
     def depth(self) -> np.ndarray:
-        d = self._render(depth=True).astype(np.float32)
+        d = self._frame()[1].copy()
         n = self.noise
         if n is not None and n.depth_std > 0:
             d = d + n.rng.normal(0.0, n.depth_std, d.shape).astype(np.float32)
         return d
 
+    def robot_mask(self) -> np.ndarray:
+        """Pixels of the robot itself (arm, gripper, fingers) at its current joint state: the self-filter.
+
+        Rendered from the robot's own model, as a real system masks its arm with its URDF and joint states;
+        of that render nothing but the robot's own geoms is read.
+        """
+        return self._is_robot[self._frame()[2]]
+
     def object_index_image(self) -> np.ndarray:
-        """Per pixel: index into obj_names of the scene object seen there, or -1."""
+        """Per pixel: index into obj_names of the scene object seen there, or -1 (ground truth: the oracle's)."""
         return self._geom_to_obj_image()[0]
 
     def _geom_to_obj_image(self) -> tuple[np.ndarray, np.ndarray]:
-        seg = self._render(seg=True)
-        ids, types = seg[..., 0], seg[..., 1]
-        out = np.full(ids.shape, -1, dtype=np.int32)
-        geom = np.full(ids.shape, -1, dtype=np.int32)
-        is_geom = (types == int(mujoco.mjtObj.mjOBJ_GEOM)) & (ids >= 0)
-        out[is_geom] = self._geom_to_obj[ids[is_geom]]
-        geom[is_geom] = ids[is_geom]
+        geom = self._frame()[2]
+        out = np.where(geom >= 0, self._geom_to_obj[geom], -1)
         return out, geom
 
     def point_cloud(self, depth: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
@@ -116,29 +200,52 @@ class Camera:
         R = d.cam_xmat[self.cam_id].reshape(3, 3)
         return p @ R.T + d.cam_xpos[self.cam_id]
 
+    def calibration(self, timestamp: float = 0.0, frame_id: str = "overhead_camera") -> tuple[CameraCalibration, dict]:
+        """What the camera's driver publishes: its intrinsics (foxglove.CameraCalibration) and the pose of its
+        optical frame in the world (x right, y down, z out of the lens; translation, rotation as x y z w)."""
+        return self.calib.message(timestamp, frame_id), self.calib.pose()
+
+    # ----- perception ------------------------------------------------------------------------
+    def _jitter(self) -> np.ndarray:
+        shift = np.zeros(3)
+        if self.noise is not None and self.noise.jitter > 0:
+            shift[:2] = self.noise.rng.normal(0.0, self.noise.jitter, 2)
+        return shift
+
     def perceive(self, depth: np.ndarray | None = None) -> list[dict]:
-        """Every visible scene object: its reference point, yaw, top-face extent, pixel count.
+        """Every visible scene object: its reference point, yaw, top-face extent, pixel count (sim.vision.geometry
+        gives the fields' meaning); containers ("opening") also their `floor`.
 
-        Method: the object's pixels (segmentation) are lifted to 3-D with depth; points within
-        TOP_FACE_BAND of the highest one form the top face. The reference point depends on the
-        object (its spec's `locate`): a free object's centre is the top face's x-y centroid at the
-        top height minus the known half-height (the visible side faces would bias a plain
-        centroid toward the camera); a button reports its top face; a drawer the centre of its
-        handle; a container the centre of its rim (x-y middle of the rim's extent) at rim height,
-        with `floor` the height of the lowest visible point inside. Yaw (mod 90°) is the
-        rotation that minimises the top face's bounding-box area; `extent` is the top face's
-        length along that yaw and across it; `bbox` its world x-y bounds.
-
-        depth: a depth frame of the current state the caller already rendered (render()), reused
-        instead of rendering another; it is taken as it is (with its sensor noise, if any).
+        depth: a depth frame of the current state the caller already rendered (render()), reused instead of
+        taking another; it is taken as it is (with its sensor noise, if any), with the colour frame of that
+        render. Without it, a new frame is taken (fresh noise, if any).
         """
+        if self.vision is None:
+            return self._perceive_oracle(depth)
+        w = self.world
+        episode = (id(w.objects), w.time)
+        if episode[0] != self._episode[0] or episode[1] < self._episode[1]:
+            self.vision.reset()  # a new episode (the world was reset): no track carries over
+        self._episode = episode
+        key = self._state_key()
+        if depth is not None and self._last_rgb is not None and self._last_rgb[0] == key:
+            rgb = self._last_rgb[1]
+        else:
+            rgb = self.rgb()
+        if depth is None:
+            depth = self.depth()
+        catalogue = [entry(spec, w.model) for spec in w.objects.values()]
+        seen = self.vision.perceive(rgb, depth, self.robot_mask(), catalogue, self._jitter())
+        self.depth_noise = self.vision.depth_noise
+        return seen
+
+    def _perceive_oracle(self, depth: np.ndarray | None) -> list[dict]:
+        """The oracle: each object's pixels from the segmentation render, lifted with depth."""
         index, geom = self._geom_to_obj_image()
         if depth is None:
             depth = self.depth()
         self.depth_noise = self._table_residual(index, depth)
-        shift = np.zeros(3)
-        if self.noise is not None and self.noise.jitter > 0:
-            shift[:2] = self.noise.rng.normal(0.0, self.noise.jitter, 2)
+        shift = self._jitter()
         seen = []
         m = self.world.model
         present = self.world.objects
@@ -156,35 +263,14 @@ class Camera:
             if anchor is not None and (geom == m.geom(anchor).id).sum() >= 4:
                 ref_mask = geom == m.geom(anchor).id
             p_all = self.point_cloud(depth, mask) + shift
-            p = p_all if ref_mask is mask else self.point_cloud(depth, ref_mask) + shift
-            top = p[p[:, 2] > p[:, 2].max() - TOP_FACE_BAND]
-            top_z = float(np.median(top[:, 2]))
-            xy = top[:, :2].mean(0)
+            p = None if ref_mask is mask else self.point_cloud(depth, ref_mask) + shift
             if mode == "centre":
-                z = top_z - spec.half_size[2]
+                half_z = spec.half_size[2]
             elif mode == "handle":
-                z = top_z - (float(m.geom_size[m.geom(anchor).id][2]) if anchor else 0.0)
-            elif mode == "opening":
-                xy = (top[:, :2].min(0) + top[:, :2].max(0)) / 2
-                z = top_z
-            else:  # "top"
-                z = top_z
-            yaw = _square_yaw(top[:, :2])
-            c, s_ = math.cos(yaw), math.sin(yaw)
-            rel = top[:, :2] - xy
-            along, across = rel @ np.array([c, s_]), rel @ np.array([-s_, c])
-            o = {
-                "name": name,
-                "position": [float(xy[0]), float(xy[1]), float(z)],
-                "yaw": yaw,
-                "pixels": n,
-                "top": top_z,
-                "extent": [float(np.ptp(along)), float(np.ptp(across))] if len(top) > 1 else [0.0, 0.0],
-                "bbox": [float(v) for v in (*top[:, :2].min(0), *top[:, :2].max(0))],
-            }
-            if mode == "opening":
-                o["floor"] = float(np.percentile(p_all[:, 2], 2))
-            seen.append(o)
+                half_z = float(m.geom_size[m.geom(anchor).id][2]) if anchor else 0.0
+            else:
+                half_z = 0.0
+            seen.append(describe(name, mode, half_z, n, p_all, p))
         return seen
 
     def _table_residual(self, index: np.ndarray, depth: np.ndarray) -> float | None:
@@ -205,18 +291,6 @@ class Camera:
 
 TABLE_BAND = 0.02
 MIN_TABLE_POINTS = 200
-
-
-def _square_yaw(xy: np.ndarray) -> float:
-    if len(xy) < 4:
-        return 0.0
-    c = xy - xy.mean(0)
-    cos, sin = np.cos(_YAW_CANDIDATES), np.sin(_YAW_CANDIDATES)
-    # Coordinates of every point in every candidate frame: (n_candidates, n_points).
-    a = np.outer(cos, c[:, 0]) + np.outer(sin, c[:, 1])
-    b = np.outer(-sin, c[:, 0]) + np.outer(cos, c[:, 1])
-    area = (a.max(1) - a.min(1)) * (b.max(1) - b.min(1))
-    return float(_YAW_CANDIDATES[int(np.argmin(area))])
 
 
 def jpeg(rgb: np.ndarray, quality: int = 85) -> bytes:

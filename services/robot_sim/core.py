@@ -60,6 +60,7 @@ class RobotSimConfig:
     state_hz: float
     camera_hz: float  # RGB-D frames per simulated second; 0: none
     scene_hz: float  # scene metadata (perception) per simulated second
+    perception: str = "rgbd"  # "rgbd": the RGB-D pipeline (sim.vision); "oracle": the segmentation render
 
 
 class RobotSim:
@@ -69,7 +70,7 @@ class RobotSim:
         self.bus = bus
         self.config = config
         self.robot = config.robot
-        self.bs = SimBrainstem(config.width, config.height)
+        self.bs = SimBrainstem(config.width, config.height, perception=config.perception)
         self.skills = self.bs.skill_specs()
         self.goal: SkillGoal | None = None
         self.task_id: str | None = None  # the task the current scene was loaded for (labels carry it)

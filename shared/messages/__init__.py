@@ -27,7 +27,7 @@ from shared.messages.brainstem import (
 )
 from shared.messages.cortex import PlanRequest, ProgramMessage, VLMRequest, VLMResponse
 from shared.messages.expert import DiagnoseRequest, Diagnosis
-from shared.messages.foxglove import CompressedImage, FoxgloveTime, RawImage
+from shared.messages.foxglove import CameraCalibration, CompressedImage, FoxgloveTime, RawImage
 from shared.messages.memory import ContextRequest, MemoryContext, MemoryEntry
 from shared.messages.service import ErrorReply, Heartbeat, LogEntry, QueryLog
 from shared.messages.sim import (
@@ -45,6 +45,7 @@ __all__ = [
     "ANOMALY_TYPES",
     "TERMINAL_STATUSES",
     "AnomalyLabel",
+    "CameraCalibration",
     "CompressedImage",
     "ContextRequest",
     "DiagnoseRequest",

@@ -34,6 +34,30 @@ class CompressedImage(Message):
     format: str = "jpeg"
 
 
+Mat3 = tuple[float, float, float, float, float, float, float, float, float]
+Mat3x4 = tuple[float, float, float, float, float, float, float, float, float, float, float, float]
+
+
+class CameraCalibration(Message):
+    """Camera intrinsics (pinhole, row-major matrices, ROS/OpenCV conventions); Foxglove's well-known schema.
+
+    K: the 3x3 camera matrix (fx 0 cx / 0 fy cy / 0 0 1); R: the rectification rotation (identity for one
+    camera); P: the 3x4 projection matrix; D: distortion coefficients of distortion_model (plumb_bob: k1 k2
+    t1 t2 k3). The camera's pose is the transform of frame_id, published apart.
+    """
+
+    SCHEMA = "foxglove.CameraCalibration"
+    timestamp: FoxgloveTime
+    frame_id: str
+    width: int
+    height: int
+    distortion_model: str = "plumb_bob"
+    D: list[float] = Field(default_factory=list)
+    K: Mat3
+    R: Mat3 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+    P: Mat3x4
+
+
 class RawImage(Message):
     """Camera depth frame (16UC1, millimetres); Foxglove's well-known schema."""
 

@@ -1,0 +1,94 @@
+"""Colour classes per pixel against the catalogue's colours, robust to the lighting.
+
+White balance: the table's known colour against its median pixel colour gives each channel's gain, so a
+catalogue rgba predicts what a lit upward face of that colour looks like (clipped at 255: bright whites all
+saturate). A pixel is compared by chromaticity (r, g, b over their sum: the same on a lit top face and on a
+shaded side) and, for greys and whites, whose chromaticity says nothing, by brightness against the lit
+prediction (so a shaded side of a white box is not taken for a black port). Catalogue colours that predict
+the same appearance share one class; the components of a shared class are told apart by size and position.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+SPECULAR = 0.03  # lit faces look this much (of full scale) brighter than albedo x gain
+CHROMA_TOL = 0.075  # largest chromaticity distance of a coloured class's pixel
+NEUTRAL_TOL = 0.035  # largest chromaticity distance of a grey or white pixel
+NEUTRAL_SPREAD = 0.05  # chromaticity spread (max - min) below which a colour is a grey or white
+COLOURED_BRIGHTNESS = (0.15, 1.4)  # brightness of a coloured class's pixel, over its lit prediction
+NEUTRAL_BRIGHTNESS = (0.78, 1.25)  # the same for greys and whites: lit faces only
+MERGE_CHROMA = 0.04  # catalogue colours this close in chromaticity and brightness share a class
+MERGE_BRIGHTNESS = 0.12
+
+
+@dataclass
+class ColourClass:
+    """Pixels of one appearance; `members` are the catalogue names that look like this."""
+
+    expected: np.ndarray  # (3,) predicted lit rgb, 0-255
+    neutral: bool
+    members: list[str] = field(default_factory=list)
+
+    @property
+    def chroma(self) -> np.ndarray:
+        return self.expected / max(float(self.expected.sum()), 1.0)
+
+    @property
+    def brightness(self) -> float:
+        return float(self.expected.sum())
+
+
+def predicted(rgb: tuple[float, float, float], gain: np.ndarray) -> np.ndarray:
+    """The rgb (0-255) a lit upward face of albedo `rgb` shows under per-channel `gain` (255 / unit albedo)."""
+    return np.minimum(255.0, gain * (np.asarray(rgb) + SPECULAR))
+
+
+def is_neutral(expected: np.ndarray) -> bool:
+    c = expected / max(float(expected.sum()), 1.0)
+    return float(c.max() - c.min()) < NEUTRAL_SPREAD
+
+
+def build_classes(colours: list[tuple[str, tuple[float, float, float]]], gain: np.ndarray) -> list[ColourClass]:
+    """Group (name, albedo) pairs into classes of indistinguishable appearance, in the order given."""
+    classes: list[ColourClass] = []
+    for name, rgb in colours:
+        e = predicted(rgb, gain)
+        c = e / max(float(e.sum()), 1.0)
+        for k in classes:
+            if (
+                np.linalg.norm(k.chroma - c) < MERGE_CHROMA
+                and abs(float(e.sum()) / k.brightness - 1.0) < MERGE_BRIGHTNESS
+            ):
+                k.members.append(name)
+                break
+        else:
+            classes.append(ColourClass(e, is_neutral(e), [name]))
+    return classes
+
+
+def classify(rgb: np.ndarray, classes: list[ColourClass], background: np.ndarray) -> np.ndarray:
+    """(N,) class index of each pixel of rgb (N, 3) (float, 0-255), or -1: no class, or closer to `background`
+    (the table's own colour) than to any class."""
+    s = rgb.sum(1)
+    chroma = rgb / np.maximum(s, 1.0)[:, None]
+    n = len(rgb)
+    best = np.full(n, -1, dtype=np.int32)
+    best_d = np.full(n, np.inf)
+    for i, k in enumerate(classes):
+        d = np.linalg.norm(chroma - k.chroma, axis=1)
+        b = s / k.brightness
+        if k.neutral:
+            lo, hi = NEUTRAL_BRIGHTNESS
+            ok = (d < NEUTRAL_TOL) & (b > lo) & (b < hi)
+            d = d + 0.1 * np.abs(np.log(np.maximum(b, 1e-3)))  # between two greys, the nearer brightness
+        else:
+            lo, hi = COLOURED_BRIGHTNESS
+            ok = (d < CHROMA_TOL) & (b > lo) & (b < hi)
+        take = ok & (d < best_d)
+        best[take], best_d[take] = i, d[take]
+    bg = background / max(float(background.sum()), 1.0)
+    best[np.linalg.norm(chroma - bg, axis=1) < best_d] = -1
+    return best

@@ -1,0 +1,292 @@
+"""A tabletop RGB-D pipeline: objects from the colour and depth images, the calibration and the catalogue.
+
+Per frame (RGBDPerception.perceive):
+ 1. lift every pixel to the world with the calibration; fit the table plane (RANSAC + least squares, sim.vision.
+    plane); depth_noise = the robust scatter of the points near it (the frame-quality signal);
+ 2. foreground = points more than max(FG_MIN, FG_SIGMAS sigma) above the plane, less the robot's own pixels
+    (the self-filter: a mask rendered from the robot's model at its joint state, grown by a pixel);
+    a noisy frame's depth is median-filtered and its colours smoothed first (sigma from the table itself);
+ 3. white balance from the table's pixels; a colour class per foreground pixel (sim.vision.colour);
+ 4. connected components per class; each matched to a catalogue entry of its class by size, height and,
+    for entries that look alike, position: a Hungarian assignment whose cost includes the distance to where
+    the entry was last seen (its track), so look-alikes keep their names from frame to frame; components
+    left over join an entry's if together they still fit its size (an object split by the arm across it);
+ 5. each entry's points through the same geometry as the oracle (sim.vision.geometry); a drawer's handle is
+    found by its own colour class next to the drawer.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+from scipy.optimize import linear_sum_assignment
+
+from sim.vision import colour, plane
+from sim.vision.calibration import Calibration
+from sim.vision.catalogue import Entry
+from sim.vision.geometry import TOP_FACE_BAND, describe
+
+FG_MIN = 0.004  # m above the table plane
+FG_SIGMAS = 2.5
+PLANE_STRIDE = 4  # the plane is fitted on every 4th pixel of every 4th row
+RESIDUAL_STRIDE = 3
+MIN_PIXELS = 6  # smaller components are speckle
+NOISY_DEPTH = 0.0015  # m: above this scatter the depth is median-filtered before the geometry
+NOISY_RGB = 6.0  # 0-255: above this scatter of the table's colour, colours are smoothed
+TRACK_SCALE = 0.03  # m of distance from its track that cost as much as one unit of mismatch
+TRACK_CAP = 8.0
+HEIGHT_SCALE = 0.02  # m: a never-seen entry prefers components whose top is at its resting height
+HANDLE_REACH = 0.04  # m: how far from the drawer's pixels its handle may be
+TINT_GAIN = 0.5  # the share of a white's blueness its shaded sides show (measured under the workcell's lights)
+TINT_SCALE = 0.002  # blueness (chromaticity) worth one unit of cost: a tint tells two whites apart
+TINT_REACH = 2  # pixels around a component whose shaded colour counts for its tint
+INFEASIBLE = 1e6
+
+
+@dataclass
+class Component:
+    cls: int
+    idx: np.ndarray  # flat pixel indices
+    p: np.ndarray  # (N, 3) world points
+    rgb: np.ndarray  # (3,) mean colour
+    tint: np.ndarray | None = None  # chromaticity of its unsaturated pixels and shaded sides (look-alikes)
+    _diameter: float | None = None
+
+    @property
+    def xy(self) -> np.ndarray:
+        return self.p[:, :2].mean(0)
+
+    @property
+    def top(self) -> float:
+        z = self.p[:, 2]
+        return float(np.partition(z, len(z) - min(3, len(z)))[len(z) - min(3, len(z))])
+
+    def diameter(self, other: Component | None = None) -> float:
+        """Twice the largest x-y distance of a point from the centroid: about the footprint's longest extent."""
+        if other is None and self._diameter is not None:
+            return self._diameter
+        xy = self.p[:, :2] if other is None else np.vstack([self.p[:, :2], other.p[:, :2]])
+        d = 2.0 * float(np.sqrt(((xy - xy.mean(0)) ** 2).sum(1).max()))
+        if other is None:
+            self._diameter = d
+        return d
+
+    def gap(self, other: Component) -> float:
+        """Distance between their x-y bounding boxes (0 when they overlap)."""
+        lo1, hi1 = self.p[:, :2].min(0), self.p[:, :2].max(0)
+        lo2, hi2 = other.p[:, :2].min(0), other.p[:, :2].max(0)
+        d = np.maximum(np.maximum(lo1 - hi2, lo2 - hi1), 0.0)
+        return float(np.hypot(d[0], d[1]))
+
+
+class RGBDPerception:
+    """Stateful per episode: the tracks (last seen position of each entry) carry names from frame to frame."""
+
+    def __init__(self, calib: Calibration, table_rgb: tuple[float, float, float]) -> None:
+        self.calib = calib
+        self._rays = calib.rays().reshape(-1, 3) @ calib.R.T  # world direction per pixel, per unit depth
+        self.table_rgb = np.asarray(table_rgb)
+        self.tracks: dict[str, np.ndarray] = {}
+        self.depth_noise: float | None = None
+        self.plane: plane.Plane | None = None
+
+    def reset(self) -> None:
+        self.tracks.clear()
+
+    def lift(self, depth: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        """(N, 3) world points of the pixels idx (flat indices) of a depth image (distance along the axis, m)."""
+        return self._rays[idx] * depth.reshape(-1)[idx, None].astype(np.float64) + self.calib.t
+
+    def perceive(
+        self, rgb: np.ndarray, depth: np.ndarray, robot: np.ndarray, catalogue: list[Entry], shift: np.ndarray
+    ) -> list[dict]:
+        H, W = depth.shape
+        robot = ndimage.binary_dilation(robot).reshape(-1)
+        strided = self._grid(H, W, PLANE_STRIDE)
+        sample = strided[~robot[strided]]
+        fit = plane.fit_plane(self.lift(depth, sample))
+        if fit is None:
+            self.depth_noise, self.plane = None, None
+            return []
+        pl = self.plane = fit[0]
+        # Height of every pixel above the plane: linear in its depth along its ray.
+        n = float(np.sqrt(1.0 + pl.a**2 + pl.b**2))
+        k = self._rays @ np.array([-pl.a, -pl.b, 1.0]) / n
+        k0 = (float(self.calib.t @ np.array([-pl.a, -pl.b, 1.0])) - pl.c) / n
+        h = depth.reshape(-1).astype(np.float64) * k + k0
+        resid = self._grid(H, W, RESIDUAL_STRIDE)
+        resid = resid[~robot[resid]]
+        sigma = plane.residual_sigma(h[resid])
+        self.depth_noise = sigma
+        sig = sigma or 0.0
+        noisy = sig > NOISY_DEPTH
+        if noisy:  # the geometry from a median-filtered depth; the threshold from the raw scatter
+            depth = ndimage.median_filter(depth, size=3)
+            h = depth.reshape(-1).astype(np.float64) * k + k0
+        fg = (h > max(FG_MIN, FG_SIGMAS * sig)) & ~robot
+        table = resid[np.abs(h[resid]) < max(0.003, 2 * sig)]
+        if len(table) < plane.MIN_TABLE_POINTS:
+            return []
+        flat = rgb.reshape(-1, 3)
+        tab = flat[table].astype(np.float64)
+        tab_med = np.median(tab, 0)
+        rgb_noisy = plane.MAD_TO_SIGMA * float(np.median(np.abs(tab - tab_med))) > NOISY_RGB
+        if rgb_noisy:
+            flat = ndimage.uniform_filter(rgb.astype(np.float32), size=(3, 3, 1)).reshape(-1, 3)
+            tab_med = np.median(flat[table].astype(np.float64), 0)
+        gain = tab_med / np.maximum(self.table_rgb, 1e-3)
+        entries = {e.name: e for e in catalogue}
+        colours = [(e.name, e.rgba) for e in catalogue] + [(e.part.name, e.part.rgba) for e in catalogue if e.part]
+        classes = colour.build_classes(colours, gain)
+        fg_idx = np.flatnonzero(fg)
+        labels = np.full(H * W, -1, dtype=np.int32)
+        labels[fg_idx] = colour.classify(
+            flat[fg_idx].astype(np.float64), classes, colour.predicted(tuple(self.table_rgb), gain)
+        )
+        comps = self._components(labels.reshape(H, W), len(classes), depth, flat)
+        if not rgb_noisy:
+            for c in comps:
+                if len(classes[c.cls].members) > 1:
+                    c.tint = _tint(c, labels.reshape(H, W), fg.reshape(H, W), flat.reshape(H, W, 3))
+        found = self._match(comps, classes, entries, gain)
+        seen = []
+        for e in catalogue:
+            if e.name not in found:
+                continue
+            parts = found[e.name]
+            pts = np.vstack([c.p for c in parts]) + shift
+            npx = sum(len(c.idx) for c in parts)
+            ref = None
+            if e.part is not None:
+                handle = self._handle(e, parts, comps, classes)
+                if handle is not None:
+                    ref, npx = handle.p + shift, npx + len(handle.idx)
+            band = max(TOP_FACE_BAND, 2.0 * sig) if noisy else TOP_FACE_BAND
+            seen.append(describe(e.name, e.locate, e.half_z, npx, pts, ref, band=band, robust=3 if noisy else 1))
+            self.tracks[e.name] = np.array(seen[-1]["position"])
+        return seen
+
+    _grids: dict[tuple[int, int, int], np.ndarray] = {}
+
+    @classmethod
+    def _grid(cls, H: int, W: int, stride: int) -> np.ndarray:
+        key = (H, W, stride)
+        if key not in cls._grids:
+            v, u = np.meshgrid(np.arange(0, H, stride), np.arange(0, W, stride), indexing="ij")
+            cls._grids[key] = (v * W + u).ravel()
+        return cls._grids[key]
+
+    def _components(self, labels: np.ndarray, n_classes: int, depth: np.ndarray, rgb: np.ndarray):
+        out: list[Component] = []
+        W = labels.shape[1]
+        eight = np.ones((3, 3))
+        for k in range(n_classes):
+            lab, n = ndimage.label(labels == k, structure=eight)
+            if n == 0:
+                continue
+            for i, sl in enumerate(ndimage.find_objects(lab)):
+                if sl is None:
+                    continue
+                rr, cc = np.nonzero(lab[sl] == i + 1)
+                if len(rr) < MIN_PIXELS:
+                    continue
+                idx = (rr + sl[0].start) * W + (cc + sl[1].start)
+                out.append(Component(k, idx, self.lift(depth, idx), rgb[idx].astype(np.float64).mean(0)))
+        return out
+
+    def _cost(self, c: Component, e: Entry, k: colour.ColourClass, gain: np.ndarray) -> float:
+        if c.diameter() > e.max_extent:
+            return INFEASIBLE
+        cost = 0.0
+        if len(k.members) > 1:  # look-alikes: the nearer predicted colour and tint, the size, the track
+            cost += float(np.linalg.norm(c.rgb - colour.predicted(e.rgba, gain))) / 20.0
+            if c.tint is not None:  # shaded sides keep about TINT_GAIN of a white's blueness (or yellowness)
+                tint = float(c.tint[2]) - 1.0 / 3.0
+                cost += min(abs(tint - TINT_GAIN * _blueness(e.rgba)) / TINT_SCALE, 4.0)
+        track = self.tracks.get(e.name)
+        if track is not None:
+            cost += min(float(np.linalg.norm(c.xy - track[:2])) / TRACK_SCALE, TRACK_CAP)
+        else:
+            cost += min(abs(c.top - e.rest_top) / HEIGHT_SCALE, 4.0)
+        # A speck of the right colour loses to the object itself: fewer pixels than its top face would show.
+        f = self.calib.fx / max(float(self.calib.t[2]) - c.top, 0.1)
+        expected = max(4.0 * e.half[0] * e.half[1] * 0.7 * f * f, MIN_PIXELS)
+        cost += min(max(0.0, float(np.log(expected / len(c.idx)))), 3.0)
+        return cost
+
+    def _match(self, comps: list[Component], classes, entries: dict[str, Entry], gain: np.ndarray):
+        found: dict[str, list[Component]] = {}
+        for k, cl in enumerate(classes):
+            names = [n for n in cl.members if n in entries]
+            mine = [c for c in comps if c.cls == k]
+            if not names or not mine:
+                continue
+            cost = np.array([[self._cost(c, entries[n], cl, gain) for n in names] for c in mine])
+            rows, cols = linear_sum_assignment(cost)
+            taken = set()
+            for r, j in zip(rows, cols, strict=True):
+                if cost[r, j] < INFEASIBLE:
+                    found[names[j]] = [mine[r]]
+                    taken.add(r)
+            # Leftovers: part of an assigned object (split by the arm across it), if together they still fit.
+            for r in sorted(set(range(len(mine))) - taken, key=lambda r: -len(mine[r].idx)):
+                c = mine[r]
+                best, best_gap = None, 0.03
+                for n in names:
+                    if n not in found:
+                        continue
+                    union = found[n][0] if len(found[n]) == 1 else _merged(found[n])
+                    g = min(c.gap(part) for part in found[n])
+                    if g < best_gap and c.diameter(union) <= entries[n].max_extent:
+                        best, best_gap = n, g
+                if best is not None:
+                    found[best].append(c)
+        return found
+
+    @staticmethod
+    def _handle(e: Entry, parts: list[Component], comps: list[Component], classes) -> Component | None:
+        assert e.part is not None
+        k = next((i for i, cl in enumerate(classes) if e.part.name in cl.members), None)
+        hx, hy, hz = e.part.half
+        reach = 2.0 * float(np.sqrt(hx * hx + hy * hy + hz * hz)) * 1.05 + 0.012
+        near = [
+            c
+            for c in comps
+            if c.cls == k and min(c.gap(part) for part in parts) < HANDLE_REACH and c.diameter() <= reach
+        ]
+        best = max(near, key=lambda c: len(c.idx), default=None)
+        return best if best is not None and len(best.idx) >= 4 else None
+
+
+def _merged(parts: list[Component]) -> Component:
+    return Component(
+        parts[0].cls, np.concatenate([c.idx for c in parts]), np.vstack([c.p for c in parts]), parts[0].rgb
+    )
+
+
+def _tint(c: Component, labels: np.ndarray, fg: np.ndarray, rgb: np.ndarray) -> np.ndarray | None:
+    """Mean chromaticity of a grey or white component's unsaturated pixels and of the unclassified foreground
+    around it (its shaded sides): saturated lit faces all read 255, but the sides keep the colour's tint."""
+    H, W = labels.shape
+    rr, cc = np.divmod(c.idx, W)
+    r0, r1 = max(rr.min() - TINT_REACH, 0), min(rr.max() + TINT_REACH + 1, H)
+    c0, c1 = max(cc.min() - TINT_REACH, 0), min(cc.max() + TINT_REACH + 1, W)
+    own = np.zeros((r1 - r0, c1 - c0), dtype=bool)
+    own[rr - r0, cc - c0] = True
+    near = ndimage.binary_dilation(own, iterations=TINT_REACH)
+    near &= fg[r0:r1, c0:c1] & ((labels[r0:r1, c0:c1] == -1) | own)
+    px = rgb[r0:r1, c0:c1][near].astype(np.float64)
+    px = px[(px.max(1) < 250) & (px.sum(1) > 60)]
+    if len(px) < 8:
+        return None
+    chroma = px / px.sum(1, keepdims=True)
+    # Pixels mixed with the (tan) table lean red over green; a grey's own tint keeps red and green equal.
+    chroma = chroma[(chroma.max(1) - chroma.min(1) < 0.08) & (np.abs(chroma[:, 0] - chroma[:, 1]) < 0.004)]
+    return chroma.mean(0) if len(chroma) >= 8 else None
+
+
+def _blueness(rgba: tuple[float, float, float]) -> float:
+    """Blue chromaticity above a grey's third: + bluish, - yellowish."""
+    return float(rgba[2]) / max(float(sum(rgba)), 1e-6) - 1.0 / 3.0

@@ -1,0 +1,82 @@
+"""The table plane from the depth image alone: RANSAC over a grid of points, then least squares on its inliers."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+RANSAC_HYPOTHESES = 48
+RANSAC_INLIER = 0.006  # m: a point this close to a hypothesis counts for it
+REFINE_MIN = 0.002  # m: the least-squares refit takes points within max(this, 3 sigma)
+TABLE_BAND = 0.02  # m: the frame-quality residual is taken over points this close to the plane
+MIN_TABLE_POINTS = 200
+MAD_TO_SIGMA = 1.4826
+
+
+@dataclass(frozen=True)
+class Plane:
+    """z = a x + b y + c in the world frame (the table is near horizontal, as the camera's pose says)."""
+
+    a: float
+    b: float
+    c: float
+
+    def height(self, p: np.ndarray) -> np.ndarray:
+        """Height of points (..., 3) above the plane, along its normal (m)."""
+        n = np.sqrt(1.0 + self.a * self.a + self.b * self.b)
+        return (p[..., 2] - self.a * p[..., 0] - self.b * p[..., 1] - self.c) / n
+
+
+def _lstsq(p: np.ndarray) -> Plane:
+    A = np.column_stack([p[:, 0], p[:, 1], np.ones(len(p))])
+    (a, b, c), *_ = np.linalg.lstsq(A, p[:, 2], rcond=None)
+    return Plane(float(a), float(b), float(c))
+
+
+def fit_plane(p: np.ndarray, seed: int = 0) -> tuple[Plane, float] | None:
+    """The dominant near-horizontal plane through points p (N, 3), and the robust sigma (m) of its inliers.
+
+    RANSAC (fixed seed: the same frame gives the same plane) over hypotheses from point triples, keeping the
+    one with most points within RANSAC_INLIER; then two least-squares refits on the points within
+    max(REFINE_MIN, 3 sigma), sigma from the median absolute residual. None when there are too few points.
+    """
+    if len(p) < MIN_TABLE_POINTS:
+        return None
+    rng = np.random.default_rng(seed)
+    tri = p[rng.integers(0, len(p), size=(RANSAC_HYPOTHESES, 3))]  # (H, 3, 3)
+    nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    ok = np.abs(nrm[:, 2]) > 0.9 * np.linalg.norm(nrm, axis=1) + 1e-12  # near horizontal only
+    if not ok.any():
+        return None
+    nrm, tri = nrm[ok], tri[ok]
+    nrm = nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
+    d = np.einsum("hk,hk->h", nrm, tri[:, 0])
+    counts = (np.abs(p @ nrm.T - d) < RANSAC_INLIER).sum(0)
+    best = int(np.argmax(counts))
+    inl = np.abs(p @ nrm[best] - d[best]) < RANSAC_INLIER
+    if inl.sum() < MIN_TABLE_POINTS // 2:
+        return None
+    plane = _lstsq(p[inl])
+    sigma = 0.0
+    for _ in range(2):
+        r = plane.height(p)
+        near = np.abs(r) < TABLE_BAND
+        sigma = MAD_TO_SIGMA * float(np.median(np.abs(r[near]))) if near.any() else 0.0
+        sel = np.abs(r) < max(REFINE_MIN, 3.0 * sigma)
+        if sel.sum() < 3:
+            break
+        plane = _lstsq(p[sel])
+    return plane, sigma
+
+
+def residual_sigma(h: np.ndarray) -> float | None:
+    """Frame quality: robust sigma (m) of the heights h of points near the plane (the bare table's scatter).
+
+    The median absolute residual over the points within TABLE_BAND, so the few object points near the table
+    (a container's floor) do not count; per-pixel depth noise shows up directly. None with too few points.
+    """
+    near = h[np.abs(h) < TABLE_BAND]
+    if len(near) < MIN_TABLE_POINTS:
+        return None
+    return MAD_TO_SIGMA * float(np.median(np.abs(near)))
