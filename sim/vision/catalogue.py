@@ -34,6 +34,7 @@ class Entry:
     rest_top: float  # height of its top standing on the table as it is meant to (m)
     half_z: float  # what geometry.describe subtracts from the top for "centre" / "handle"
     part: Part | None = None
+    fixed: bool = False  # a fixture: it stands on the table, so its top never rises above rest_top
 
     @property
     def max_extent(self) -> float:
@@ -56,17 +57,17 @@ def entry(spec: object, model: mujoco.MjModel) -> Entry:
         return Entry(name, rgba, (hx, hy, hz), locate, 2 * hz, hz)
     if isinstance(spec, fixtures.Container | fixtures.Port):
         (hx, hy), h = spec.outer_half, spec.height
-        return Entry(name, rgba, (hx, hy, h / 2), locate, h, 0.0)
+        return Entry(name, rgba, (hx, hy, h / 2), locate, h, 0.0, fixed=True)
     if isinstance(spec, fixtures.Button):
         r, h = spec.CAP_RADIUS, 2 * spec.HOUSING_HALF + 2 * spec.CAP_HALF + 0.002
-        return Entry(name, rgba, (r, r, spec.CAP_HALF), locate, h, 0.0)
+        return Entry(name, rgba, (r, r, spec.CAP_HALF), locate, h, 0.0, fixed=True)
     if isinstance(spec, fixtures.Drawer):
         g = model.geom(spec.anchor_geom).id
         size = model.geom_size[g]
         part = Part(spec.anchor_geom, _rgb(model.geom_rgba[g]), (float(size[0]), float(size[1]), float(size[2])))
         # The white drawer: as wide as its front, as deep as its tray pulled fully out.
         half = (spec.HALF_X, spec.HALF_Y + spec.travel / 2, spec.HEIGHT / 2)
-        return Entry(name, rgba, half, locate, spec.HEIGHT, part.half[2], part)
+        return Entry(name, rgba, half, locate, spec.HEIGHT, part.half[2], part, fixed=True)
     half = tuple(float(v) for v in getattr(spec, "half_size", (0.05, 0.05, 0.05)))
     return Entry(name, rgba, (half[0], half[1], half[2]), locate, 2 * half[2], half[2])
 

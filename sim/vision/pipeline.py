@@ -156,7 +156,12 @@ class RGBDPerception:
             if e.name not in found:
                 continue
             parts = found[e.name]
-            pts = np.vstack([c.p for c in parts]) + shift
+            pts = np.vstack([c.p for c in parts])
+            if e.fixed:  # nothing of a fixture is above its top: what is, is something on or in it
+                below = pts[:, 2] < self._table_z(pts) + e.rest_top + TOP_FACE_BAND
+                if below.sum() >= MIN_PIXELS:
+                    pts = pts[below]
+            pts = pts + shift
             npx = sum(len(c.idx) for c in parts)
             ref = None
             if e.part is not None:
@@ -167,6 +172,10 @@ class RGBDPerception:
             seen.append(describe(e.name, e.locate, e.half_z, npx, pts, ref, band=band, robust=3 if noisy else 1))
             self.tracks[e.name] = np.array(seen[-1]["position"])
         return seen
+
+    def _table_z(self, pts: np.ndarray) -> np.ndarray:
+        assert self.plane is not None
+        return self.plane.a * pts[:, 0] + self.plane.b * pts[:, 1] + self.plane.c
 
     _grids: dict[tuple[int, int, int], np.ndarray] = {}
 

@@ -1,0 +1,127 @@
+"""Perception benchmark: `python -m bench.perception [--seeds N] [--scenes a,b]`.
+
+For each registered scene and seed, both pipelines (the RGB-D one, the default, and the segmentation oracle) perceive
+the scene's first frame on clean frames, under `sensor_noise` (its default parameters, three noisy frames per seed)
+and under `temporary_occlusion` (the scene's focus object hidden by the plate). Against the simulator's ground truth
+(this is the referee's tool, so it may read it):
+  error   the distance (mm) of each correctly reported object from its true reference point (p50, p95);
+  missed  objects that are visible (at least MIN_VISIBLE pixels of them in the segmentation) but not reported;
+  false   names reported for something that is not that object (more than FALSE_DISTANCE from it: another object,
+          a look-alike's place) or for an object that is not in view at all.
+The reference point follows each object's `locate` mode, as perceive() reports it: a free object's centre, a
+container's rim centre, a button's or port's top-face centre, a drawer handle's centre.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from sim.brainstem import SimBrainstem  # sim/__init__ sets MUJOCO_GL=egl unless it is set
+from sim.fixtures import Button, Container, Drawer, Port
+from sim.world import World
+
+MIN_VISIBLE = 20  # pixels of an object in the segmentation for it to count as visible
+FALSE_DISTANCE = 0.05  # m: a reported position this far from the named object is not that object
+NOISY_FRAMES = 3
+CONDITIONS = ("clean", "sensor_noise", "temporary_occlusion")
+
+
+def reference_point(w: World, name: str) -> np.ndarray:
+    """Where perceive() should put the object, from ground truth."""
+    spec, p = w.objects[name], w.object_pos(name)
+    if isinstance(spec, Drawer):
+        return w.data.geom_xpos[w.model.geom(spec.anchor_geom).id].copy()
+    if isinstance(spec, Container | Port):
+        return p + w.object_xmat(name) @ np.array([0.0, 0.0, spec.height])
+    if isinstance(spec, Button):
+        g = w.model.geom(f"{name}_geom").id
+        return w.data.geom_xpos[g] + np.array([0.0, 0.0, spec.CAP_HALF])
+    return p
+
+
+def visible(bs: SimBrainstem) -> set[str]:
+    index = bs.camera.object_index_image()
+    names = bs.camera.obj_names
+    counts = np.bincount(index[index >= 0], minlength=len(names))
+    return {n for i, n in enumerate(names) if counts[i] >= MIN_VISIBLE and n in bs.world.objects}
+
+
+def score(bs: SimBrainstem, seen: list[dict], tally: dict) -> None:
+    w = bs.world
+    truth_visible = visible(bs)
+    index = bs.camera.object_index_image()
+    reported = {o["name"]: o for o in seen}
+    tally["objects"] += len(truth_visible)
+    tally["missed"] += len(truth_visible - set(reported))
+    for name, o in reported.items():
+        if name not in w.objects:
+            tally["false"] += 1
+            continue
+        err = float(np.linalg.norm(np.array(o["position"]) - reference_point(w, name)))
+        in_view = name in truth_visible or bool((index == bs.camera.obj_names.index(name)).any())
+        if err > FALSE_DISTANCE or not in_view:
+            tally["false"] += 1
+        else:
+            tally["errors"].append(1000 * err)
+
+
+def run(scenes: list[str], seeds: int) -> dict:
+    results: dict = {}
+    for mode in ("rgbd", "oracle"):
+        bs = SimBrainstem(perception=mode)
+        for scene in scenes:
+            for cond in CONDITIONS:
+                tally = results.setdefault((scene, mode, cond), {"objects": 0, "missed": 0, "false": 0, "errors": []})
+                t0 = time.perf_counter()
+                frames = 0
+                for seed in range(seeds):
+                    bs.reset(scene, seed)
+                    if cond != "clean":
+                        bs.inject_now(cond)
+                    for _ in range(NOISY_FRAMES if cond == "sensor_noise" else 1):
+                        score(bs, bs.perceive(), tally)
+                        frames += 1
+                tally["ms"] = 1000 * (time.perf_counter() - t0) / max(frames, 1)
+        bs.close()
+    return results
+
+
+def _fmt(xs: list[float], q: float) -> str:
+    return f"{np.percentile(xs, q):.1f}" if xs else "-"
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--scenes", default="", help="comma-separated scene names (default: all)")
+    a = ap.parse_args(argv)
+    bs = SimBrainstem()
+    scenes = [s for s in a.scenes.split(",") if s] or bs.scenes
+    bs.close()
+    results = run(scenes, a.seeds)
+    print(f"seeds 0-{a.seeds - 1}; error: mm from the true reference point; missed / false: counts over all frames")
+    head = ("scene", "condition", "pipeline", "visible", "p50 mm", "p95 mm", "missed", "false")
+    row = "{:<16} {:<20} {:<7} {:>7} {:>7} {:>7} {:>6} {:>6}"
+    print(row.format(*head))
+    totals: dict = {}
+    for scene in scenes:
+        for cond in CONDITIONS:
+            for mode in ("rgbd", "oracle"):
+                t = results[(scene, mode, cond)]
+                tot = totals.setdefault((cond, mode), {"objects": 0, "missed": 0, "false": 0, "errors": []})
+                for k in ("objects", "missed", "false"):
+                    tot[k] += t[k]
+                tot["errors"] += t["errors"]
+                e = t["errors"]
+                print(row.format(scene, cond, mode, t["objects"], _fmt(e, 50), _fmt(e, 95), t["missed"], t["false"]))
+    print()
+    for (cond, mode), t in totals.items():
+        e = t["errors"]
+        print(row.format("ALL", cond, mode, t["objects"], _fmt(e, 50), _fmt(e, 95), t["missed"], t["false"]))
+
+
+if __name__ == "__main__":
+    main()

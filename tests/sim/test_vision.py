@@ -1,0 +1,169 @@
+"""The RGB-D perception pipeline (sim.vision), the default, on real MuJoCo renders: it finds what the oracle finds,
+keeps look-alikes' names, never reports the robot, and degrades under noise and occlusion as a camera would."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+
+from bench.perception import reference_point, visible
+from shared.messages import CameraCalibration
+from sim import SimBrainstem, scene_names
+from sim.perception import Camera
+from sim.vision import entry, pipeline
+from tests.sim.scripts import SCRIPTS
+
+# The pipeline's own error on clean frames is about 1 mm (bench.perception); the oracle's is under 1 mm.
+NEAR_ORACLE = 0.004
+
+
+@pytest.fixture(scope="module")
+def oracle() -> Iterator[SimBrainstem]:
+    bs = SimBrainstem(perception="oracle")
+    yield bs
+    bs.close()
+
+
+def test_the_default_is_rgbd_and_the_oracle_stays_selectable(bs, oracle, monkeypatch) -> None:
+    from shared.settings import Settings
+
+    bs.reset("block_picking", 0)
+    oracle.reset("block_picking", 0)
+    assert bs.camera.mode == "rgbd" and oracle.camera.mode == "oracle"
+    assert Settings().perception == "rgbd"
+    monkeypatch.setenv("FB_PERCEPTION", "oracle")
+    assert Settings().perception == "oracle"
+    bad = SimBrainstem(perception="lidar")
+    bad.reset("block_picking", 0)
+    with pytest.raises(ValueError, match="unknown perception"):
+        bad.perceive()
+    bad.close()
+
+
+@pytest.mark.parametrize("scene", scene_names())
+def test_finds_every_visible_object_near_the_oracle(bs, oracle, scene: str) -> None:
+    for seed in (0, 1):
+        bs.reset(scene, seed)
+        oracle.reset(scene, seed)
+        mine = {o["name"]: o for o in bs.perceive()}
+        truth = {o["name"]: o for o in oracle.perceive()}
+        assert set(mine) == visible(oracle) == set(truth), f"{scene} seed {seed}"
+        for name, o in mine.items():
+            d = np.linalg.norm(np.array(o["position"]) - np.array(truth[name]["position"]))
+            assert d < NEAR_ORACLE, f"{scene} seed {seed} {name}: {d * 1000:.1f} mm from the oracle"
+            assert set(o) == set(truth[name])  # the same fields (floor for containers)
+            # Whites and greys count by their lit faces only (a white teapot's shaded inner walls look grey).
+            assert o["pixels"] > 0.3 * truth[name]["pixels"]
+        assert bs.depth_noise() is not None and bs.depth_noise() < 0.0005
+
+
+def test_look_alikes_keep_their_names_when_one_moves(bs, monkeypatch) -> None:
+    # Without the tint of their shaded sides the two white papers look exactly alike: only their tracks tell them.
+    monkeypatch.setattr(pipeline, "_tint", lambda *a: None)
+    for seed in (0, 1, 2):
+        bs.reset("trash_sorting", seed)
+        first = {o["name"]: np.array(o["position"]) for o in bs.perceive()}
+        # Whichever name each paper got at first sight, it keeps while paper_1 moves, a centimetre a frame.
+        at = {
+            n: min(("paper_1", "paper_2"), key=lambda t: np.linalg.norm(first[n] - bs.world.object_pos(t)))
+            for n in ("paper_1", "paper_2")
+        }
+        w = bs.world
+        step = np.array([0.01, 0.0, 0.0]) * (1 if w.object_pos("paper_1")[0] < w.object_pos("paper_2")[0] else -1)
+        for _ in range(4):
+            w.set_free_pose("paper_1", w.object_pos("paper_1") + step)
+            seen = {o["name"]: np.array(o["position"]) for o in bs.perceive()}
+            for name, body in at.items():
+                assert np.linalg.norm(seen[name][:2] - w.object_pos(body)[:2]) < 0.004, (seed, name)
+
+
+def test_look_alikes_are_named_by_their_tint_at_first_sight(bs) -> None:
+    for seed in range(5):
+        bs.reset("trash_sorting", seed)
+        seen = {o["name"]: np.array(o["position"]) for o in bs.perceive()}
+        for name in ("paper_1", "paper_2", "can_1"):
+            assert np.linalg.norm(seen[name][:2] - bs.world.object_pos(name)[:2]) < 0.004, (seed, name)
+
+
+def test_the_robot_is_never_reported_as_an_object(bs) -> None:
+    # While the arm works over the objects, every object reported is one the segmentation oracle sees in the
+    # same frame, and it is reported on that object's footprint (a partly hidden object's visible part may lie
+    # off its centre, for the oracle too).
+    for scene, seed in (("block_picking", 0), ("usb_plugging", 1), ("drawer_closing", 2)):
+        bs.reset(scene, seed)
+        referee = Camera(bs.world, bs.width, bs.height, "oracle")
+        checked = 0
+        for name, params in SCRIPTS[scene]:
+            bs.start_skill(name, params)
+            ticks = 0
+            while bs.active_skill is not None:
+                bs.tick()
+                ticks += 1
+                if ticks % 15:
+                    continue
+                truth = {o["name"]: o for o in referee.perceive()}
+                for o in bs.perceive():
+                    assert o["name"] in truth, f"{scene} during {name}: {o['name']} reported, not in view"
+                    hx, hy, _ = entry(bs.world.objects[o["name"]], bs.world.model).half
+                    err = np.linalg.norm(np.array(o["position"][:2]) - reference_point(bs.world, o["name"])[:2])
+                    assert err < max(hx, hy) + 0.01, f"{scene} during {name}: {o['name']} {err * 1000:.0f} mm off"
+                    checked += 1
+            assert bs.last_outcome is not None and bs.last_outcome.status == "succeeded", (scene, name)
+        referee.close()
+        assert checked > 10
+
+
+def test_noise_raises_depth_noise(bs) -> None:
+    bs.reset("block_picking", 2)
+    bs.perceive()
+    clean = bs.depth_noise()
+    assert clean is not None and clean < 0.0005
+    bs.inject_now("sensor_noise", {"duration": 1.0, "depth_std": 0.004})
+    seen = bs.perceive()
+    noisy = bs.depth_noise()
+    assert noisy is not None and noisy > 0.0015  # the planner's NOISY threshold
+    assert noisy == pytest.approx(0.004, rel=0.25)  # the frame's per-pixel depth noise, measured on the table
+    assert {o["name"] for o in seen} == {"red_block", "green_block", "blue_block"}  # degraded, still seen
+
+
+def test_an_occluded_object_is_missed_or_seen_by_fewer_pixels(bs) -> None:
+    bs.reset("block_picking", 5)
+    clean = {o["name"]: o for o in bs.perceive()}
+    bs.inject_now("temporary_occlusion", {"object": "red_block", "duration": 1.0})
+    hidden = {o["name"]: o for o in bs.perceive()}
+    assert "red_block" not in hidden  # the plate covers it whole
+    assert {"green_block", "blue_block"} <= set(hidden)
+    # The plate moved half over the block: the block is seen by fewer pixels, or not at all.
+    w = bs.world
+    w.data.mocap_pos[w.occluder_mocap][0] += w.model.geom_size[w.occluder_geom][0]
+    w.forward()
+    half = {o["name"]: o for o in bs.perceive()}
+    assert "red_block" not in half or half["red_block"]["pixels"] < 0.8 * clean["red_block"]["pixels"]
+
+
+def test_calibration_projects_objects_onto_their_pixels(bs) -> None:
+    bs.reset("block_picking", 0)
+    msg, pose = bs.camera.calibration(2.5)
+    assert isinstance(msg, CameraCalibration) and msg.SCHEMA == "foxglove.CameraCalibration"
+    assert (msg.width, msg.height) == (320, 240) and len(msg.K) == 9 and len(msg.P) == 12
+    fx, cx, fy, cy = msg.K[0], msg.K[2], msg.K[4], msg.K[5]
+    q = pose["rotation"]
+    x, y, z, w_ = q["x"], q["y"], q["z"], q["w"]
+    R = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w_), 2 * (x * z + y * w_)],
+            [2 * (x * y + z * w_), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w_)],
+            [2 * (x * z - y * w_), 2 * (y * z + x * w_), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+    t = np.array([pose["translation"][k] for k in "xyz"])
+    index = bs.camera.object_index_image()
+    for i, name in enumerate(bs.camera.obj_names):
+        if name not in bs.world.objects:
+            continue
+        top = bs.world.object_pos(name) + np.array([0.0, 0.0, 0.02])
+        p = R.T @ (top - t)  # optical frame: z out of the lens
+        u, v = fx * p[0] / p[2] + cx, fy * p[1] / p[2] + cy
+        assert index[round(v), round(u)] == i, name
