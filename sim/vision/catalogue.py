@@ -8,6 +8,7 @@ part's colour and size from the fixture's model. Nothing here says where anythin
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -47,8 +48,8 @@ def _rgb(rgba: tuple | np.ndarray) -> tuple[float, float, float]:
     return (float(rgba[0]), float(rgba[1]), float(rgba[2]))
 
 
-def entry(spec: object, model: mujoco.MjModel) -> Entry:
-    """The catalogue entry of one scene object (a free ObjectSpec or a fixture)."""
+def entry(spec: Any, model: mujoco.MjModel) -> Entry:
+    """The catalogue entry of one scene object (a free ObjectSpec or a fixture: anything with a name and rgba)."""
     name = str(spec.name)
     rgba = _rgb(spec.rgba)
     locate = str(getattr(spec, "locate", "centre"))
@@ -68,8 +69,8 @@ def entry(spec: object, model: mujoco.MjModel) -> Entry:
         # The white drawer: as wide as its front, as deep as its tray pulled fully out.
         half = (spec.HALF_X, spec.HALF_Y + spec.travel / 2, spec.HEIGHT / 2)
         return Entry(name, rgba, half, locate, spec.HEIGHT, part.half[2], part, fixed=True)
-    half = tuple(float(v) for v in getattr(spec, "half_size", (0.05, 0.05, 0.05)))
-    return Entry(name, rgba, (half[0], half[1], half[2]), locate, 2 * half[2], half[2])
+    hs = [float(v) for v in getattr(spec, "half_size", (0.05, 0.05, 0.05))]
+    return Entry(name, rgba, (hs[0], hs[1], hs[2]), locate, 2 * hs[2], hs[2])
 
 
 def table_rgb(model: mujoco.MjModel) -> tuple[float, float, float]:

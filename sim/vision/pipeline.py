@@ -42,6 +42,7 @@ HANDLE_REACH = 0.04  # m: how far from the drawer's pixels its handle may be
 TINT_GAIN = 0.5  # the share of a white's blueness its shaded sides show (measured under the workcell's lights)
 TINT_SCALE = 0.002  # blueness (chromaticity) worth one unit of cost: a tint tells two whites apart
 TINT_REACH = 2  # pixels around a component whose shaded colour counts for its tint
+GROW_HEIGHT = 0.005  # m: a rim pixel joins a component when this close to its neighbours' height
 INFEASIBLE = 1e6
 
 
@@ -145,7 +146,7 @@ class RGBDPerception:
         labels[fg_idx] = colour.classify(
             flat[fg_idx].astype(np.float64), classes, colour.predicted(tuple(self.table_rgb), gain)
         )
-        comps = self._components(labels.reshape(H, W), len(classes), depth, flat)
+        comps = self._components(labels.reshape(H, W), len(classes), depth, flat, fg, h)
         if not rgb_noisy:
             for c in comps:
                 if len(classes[c.cls].members) > 1:
@@ -187,9 +188,12 @@ class RGBDPerception:
             cls._grids[key] = (v * W + u).ravel()
         return cls._grids[key]
 
-    def _components(self, labels: np.ndarray, n_classes: int, depth: np.ndarray, rgb: np.ndarray):
+    def _components(self, labels: np.ndarray, n_classes: int, depth: np.ndarray, rgb: np.ndarray, fg, h):
+        """Connected pixels of each class, each grown by its unclassified rim (sim.vision.pipeline._grow)."""
         out: list[Component] = []
         W = labels.shape[1]
+        free = fg.reshape(labels.shape) & (labels == -1)
+        h = h.reshape(labels.shape)
         eight = np.ones((3, 3))
         for k in range(n_classes):
             lab, n = ndimage.label(labels == k, structure=eight)
@@ -202,7 +206,9 @@ class RGBDPerception:
                 if len(rr) < MIN_PIXELS:
                     continue
                 idx = (rr + sl[0].start) * W + (cc + sl[1].start)
-                out.append(Component(k, idx, self.lift(depth, idx), rgb[idx].astype(np.float64).mean(0)))
+                core_rgb = rgb[idx].astype(np.float64).mean(0)
+                idx = _grow(idx, labels, free, h)
+                out.append(Component(k, idx, self.lift(depth, idx), core_rgb))
         return out
 
     def _cost(self, c: Component, e: Entry, k: colour.ColourClass, gain: np.ndarray) -> float:
@@ -299,3 +305,23 @@ def _tint(c: Component, labels: np.ndarray, fg: np.ndarray, rgb: np.ndarray) -> 
 def _blueness(rgba: tuple[float, float, float]) -> float:
     """Blue chromaticity above a grey's third: + bluish, - yellowish."""
     return float(rgba[2]) / max(float(sum(rgba)), 1e-6) - 1.0 / 3.0
+
+
+def _grow(idx: np.ndarray, labels: np.ndarray, free: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """A component with the unclassified foreground pixels next to it at its own height (within GROW_HEIGHT of
+    its neighbours there): the rim pixels whose colour is mixed with what lies beyond the object's edge."""
+    H, W = labels.shape
+    rr, cc = np.divmod(idx, W)
+    r0, r1 = max(rr.min() - 1, 0), min(rr.max() + 2, H)
+    c0, c1 = max(cc.min() - 1, 0), min(cc.max() + 2, W)
+    own = np.zeros((r1 - r0, c1 - c0), dtype=bool)
+    own[rr - r0, cc - c0] = True
+    hh = h[r0:r1, c0:c1]
+    box = np.ones((3, 3))
+    count = ndimage.convolve(own.astype(np.float64), box, mode="constant")
+    mean_h = ndimage.convolve(np.where(own, hh, 0.0), box, mode="constant") / np.maximum(count, 1.0)
+    rim = (count > 0) & ~own & free[r0:r1, c0:c1] & (np.abs(hh - mean_h) < GROW_HEIGHT)
+    if not rim.any():
+        return idx
+    gr, gc = np.nonzero(rim)
+    return np.concatenate([idx, (gr + r0) * W + (gc + c0)])
