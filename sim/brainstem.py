@@ -97,7 +97,7 @@ class SimBrainstem:
             self._guards[scene] = TableGuard(self._worlds[scene][0])
         self._world, cam = self._worlds[scene]
         if cam is not None:
-            cam.noise = None
+            cam.reset()  # no noise, no tracks: a new episode
         self._guards[scene].reset()
         self._scene, self._seed = sc, int(seed)
         self._active = None

@@ -74,11 +74,17 @@ class Camera:
         self._cache_key: bytes | None = None
         self._cache: list | None = None  # clean rgb (or None), depth, geom ids of _cache_key's state
         self._last_rgb: tuple[bytes, np.ndarray] | None = None  # the last rgb() handed out, with its state
-        self._episode: tuple[int, float] = (id(world.objects), -1.0)
+        self._last_time = -1.0
         self.vision = RGBDPerception(self.calib, table_rgb(m)) if mode == "rgbd" else None
 
     def close(self) -> None:
         self.renderer.close()
+
+    def reset(self) -> None:
+        """A new episode: clean frames, and no object's track carries over."""
+        self.noise = None
+        if self.vision is not None:
+            self.vision.reset()
 
     # ----- frames ----------------------------------------------------------------------------
     def _state_key(self) -> bytes:
@@ -223,10 +229,9 @@ class Camera:
         if self.vision is None:
             return self._perceive_oracle(depth)
         w = self.world
-        episode = (id(w.objects), w.time)
-        if episode[0] != self._episode[0] or episode[1] < self._episode[1]:
-            self.vision.reset()  # a new episode (the world was reset): no track carries over
-        self._episode = episode
+        if w.time < self._last_time:  # time went back: the world was reset, a new episode
+            self.vision.reset()
+        self._last_time = w.time
         key = self._state_key()
         if depth is not None and self._last_rgb is not None and self._last_rgb[0] == key:
             rgb = self._last_rgb[1]
