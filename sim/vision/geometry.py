@@ -16,9 +16,11 @@ length along that yaw and across it; `bbox` its world x-y bounds.
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import numpy as np
+from scipy.spatial import ConvexHull, QhullError
 
 TOP_FACE_BAND = 0.006
 _YAW_CANDIDATES = np.deg2rad(np.arange(0.0, 90.0, 1.0))
@@ -76,6 +78,9 @@ def square_yaw(xy: np.ndarray) -> float:
     if len(xy) < 4:
         return 0.0
     c = xy - xy.mean(0)
+    if len(c) > 16:  # the bounding box of the points is that of their convex hull's vertices
+        with contextlib.suppress(QhullError):  # all on a line: keep them all
+            c = c[ConvexHull(c).vertices]
     # Coordinates of every point in every candidate frame: (n_candidates, n_points).
     a = np.outer(_COS, c[:, 0]) + np.outer(_SIN, c[:, 1])
     b = np.outer(-_SIN, c[:, 0]) + np.outer(_COS, c[:, 1])

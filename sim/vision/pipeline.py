@@ -30,7 +30,7 @@ from sim.vision.geometry import TOP_FACE_BAND, describe
 
 FG_MIN = 0.004  # m above the table plane
 FG_SIGMAS = 2.5
-PLANE_STRIDE = 4  # the plane is fitted on every 4th pixel of every 4th row
+PLANE_STRIDE = 6  # the plane is fitted on every 6th pixel of every 6th row
 RESIDUAL_STRIDE = 3
 MIN_PIXELS = 6  # smaller components are speckle
 NOISY_DEPTH = 0.0015  # m: above this scatter the depth is median-filtered before the geometry
@@ -55,14 +55,13 @@ class Component:
     tint: np.ndarray | None = None  # chromaticity of its unsaturated pixels and shaded sides (look-alikes)
     _diameter: float | None = None
 
-    @property
-    def xy(self) -> np.ndarray:
-        return self.p[:, :2].mean(0)
-
-    @property
-    def top(self) -> float:
+    def __post_init__(self) -> None:
+        xy = self.p[:, :2]
+        self.xy = xy.mean(0)
+        self.lo, self.hi = xy.min(0), xy.max(0)
         z = self.p[:, 2]
-        return float(np.partition(z, len(z) - min(3, len(z)))[len(z) - min(3, len(z))])
+        k = len(z) - min(3, len(z))
+        self.top = float(np.partition(z, k)[k])  # the third highest: a stray point above does not count
 
     def diameter(self, other: Component | None = None) -> float:
         """Twice the largest x-y distance of a point from the centroid: about the footprint's longest extent."""
@@ -76,9 +75,7 @@ class Component:
 
     def gap(self, other: Component) -> float:
         """Distance between their x-y bounding boxes (0 when they overlap)."""
-        lo1, hi1 = self.p[:, :2].min(0), self.p[:, :2].max(0)
-        lo2, hi2 = other.p[:, :2].min(0), other.p[:, :2].max(0)
-        d = np.maximum(np.maximum(lo1 - hi2, lo2 - hi1), 0.0)
+        d = np.maximum(np.maximum(self.lo - other.hi, other.lo - self.hi), 0.0)
         return float(np.hypot(d[0], d[1]))
 
 
@@ -104,7 +101,7 @@ class RGBDPerception:
         self, rgb: np.ndarray, depth: np.ndarray, robot: np.ndarray, catalogue: list[Entry], shift: np.ndarray
     ) -> list[dict]:
         H, W = depth.shape
-        robot = ndimage.binary_dilation(robot).reshape(-1)
+        robot = _dilate(robot).reshape(-1)
         strided = self._grid(H, W, PLANE_STRIDE)
         sample = strided[~robot[strided]]
         fit = plane.fit_plane(self.lift(depth, sample))
@@ -196,16 +193,19 @@ class RGBDPerception:
         h = h.reshape(labels.shape)
         eight = np.ones((3, 3))
         for k in range(n_classes):
-            lab, n = ndimage.label(labels == k, structure=eight)
-            if n == 0:
+            mask = labels == k
+            rows, cols = np.flatnonzero(mask.any(1)), np.flatnonzero(mask.any(0))
+            if len(rows) == 0:
                 continue
+            r0, c0 = rows[0], cols[0]  # label within the class's bounding box only
+            lab, _ = ndimage.label(mask[r0 : rows[-1] + 1, c0 : cols[-1] + 1], structure=eight)
             for i, sl in enumerate(ndimage.find_objects(lab)):
                 if sl is None:
                     continue
                 rr, cc = np.nonzero(lab[sl] == i + 1)
                 if len(rr) < MIN_PIXELS:
                     continue
-                idx = (rr + sl[0].start) * W + (cc + sl[1].start)
+                idx = (rr + sl[0].start + r0) * W + (cc + sl[1].start + c0)
                 core_rgb = rgb[idx].astype(np.float64).mean(0)
                 idx = _grow(idx, labels, free, h)
                 out.append(Component(k, idx, self.lift(depth, idx), core_rgb))
@@ -325,3 +325,14 @@ def _grow(idx: np.ndarray, labels: np.ndarray, free: np.ndarray, h: np.ndarray) 
         return idx
     gr, gc = np.nonzero(rim)
     return np.concatenate([idx, (gr + r0) * W + (gc + c0)])
+
+
+def _dilate(mask: np.ndarray) -> np.ndarray:
+    """Grown by one pixel (8-neighbourhood)."""
+    out = mask.copy()
+    out[1:] |= mask[:-1]
+    out[:-1] |= mask[1:]
+    row = out.copy()
+    out[:, 1:] |= row[:, :-1]
+    out[:, :-1] |= row[:, 1:]
+    return out

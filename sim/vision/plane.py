@@ -29,9 +29,16 @@ class Plane:
 
 
 def _lstsq(p: np.ndarray) -> Plane:
-    A = np.column_stack([p[:, 0], p[:, 1], np.ones(len(p))])
-    (a, b, c), *_ = np.linalg.lstsq(A, p[:, 2], rcond=None)
-    return Plane(float(a), float(b), float(c))
+    """Least squares z = a x + b y + c, by the normal equations (centred: well conditioned)."""
+    m = p.mean(0)
+    q = p - m
+    xx, xy, yy = q[:, 0] @ q[:, 0], q[:, 0] @ q[:, 1], q[:, 1] @ q[:, 1]
+    xz, yz = q[:, 0] @ q[:, 2], q[:, 1] @ q[:, 2]
+    det = xx * yy - xy * xy
+    if abs(det) < 1e-12:
+        return Plane(0.0, 0.0, float(m[2]))
+    a, b = (yy * xz - xy * yz) / det, (xx * yz - xy * xz) / det
+    return Plane(float(a), float(b), float(m[2] - a * m[0] - b * m[1]))
 
 
 def fit_plane(p: np.ndarray, seed: int = 0) -> tuple[Plane, float] | None:
