@@ -1,7 +1,7 @@
 """Perception benchmark: `python -m bench.perception [--seeds N] [--scenes a,b]`.
 
 For each registered scene and seed, both pipelines (the RGB-D one, the default, and the segmentation oracle) perceive
-the scene's first frame on clean frames, under `sensor_noise` (its default parameters, three noisy frames per seed)
+the scene's first frame on clean frames, under `sensor_noise` (its default parameters, five noisy frames per seed)
 and under `temporary_occlusion` (the scene's focus object hidden by the plate). Against the simulator's ground truth
 (this is the referee's tool, so it may read it):
   error   the distance (mm) of each correctly reported object from its true reference point (p50, p95);
@@ -25,7 +25,7 @@ from sim.world import World
 
 MIN_VISIBLE = 20  # pixels of an object in the segmentation for it to count as visible
 FALSE_DISTANCE = 0.05  # m: a reported position this far from the named object is not that object
-NOISY_FRAMES = 3
+NOISY_FRAMES = 5
 CONDITIONS = ("clean", "sensor_noise", "temporary_occlusion")
 
 

@@ -4,7 +4,8 @@
   state, camera, e-stop, anomaly injection).
 - `world` (the MuJoCo model and data of one scene), `robot_model` (the arm's MJCF), `fixtures` (containers, a
   drawer, a button, a socket, loose beads), `motion` (IK, joint trajectories, the workspace), `safety` (limits
-  on every arm command), `perception` (the camera: RGB-D, segmentation, what it sees of each object).
+  on every arm command), `perception` (the camera: its frames, calibration and what it sees of each object),
+  `vision/` (the RGB-D pipeline perception runs by default; see its docstring).
 - `beliefs`: what the skills know from perception (Belief per located object, the Grasp of the held one).
 - `params`: skill and anomaly parameters (the bus's ParamSpec) and their one validation.
 - `scenes/`: the ten tasks, registered with `@register_scene`.

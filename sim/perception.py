@@ -75,6 +75,7 @@ class Camera:
         self._cache: list | None = None  # clean rgb (or None), depth, geom ids of _cache_key's state
         self._last_rgb: tuple[bytes, np.ndarray] | None = None  # the last rgb() handed out, with its state
         self._last_time = -1.0
+        self._jitter_rng: tuple[SensorNoise, np.random.Generator] | None = None
         self.vision = RGBDPerception(self.calib, table_rgb(m)) if mode == "rgbd" else None
 
     def close(self) -> None:
@@ -213,9 +214,14 @@ class Camera:
 
     # ----- perception ------------------------------------------------------------------------
     def _jitter(self) -> np.ndarray:
+        """This frame's offset of the point cloud (x-y) under sensor noise. Drawn from a stream of its own,
+        seeded from the noise's at its first frame, so both pipelines see the same offsets frame by frame."""
         shift = np.zeros(3)
-        if self.noise is not None and self.noise.jitter > 0:
-            shift[:2] = self.noise.rng.normal(0.0, self.noise.jitter, 2)
+        n = self.noise
+        if n is not None and n.jitter > 0:
+            if self._jitter_rng is None or self._jitter_rng[0] is not n:
+                self._jitter_rng = (n, np.random.default_rng(int(n.rng.integers(2**32))))
+            shift[:2] = self._jitter_rng[1].normal(0.0, n.jitter, 2)
         return shift
 
     def perceive(self, depth: np.ndarray | None = None) -> list[dict]:
@@ -226,8 +232,9 @@ class Camera:
         taking another; it is taken as it is (with its sensor noise, if any), with the colour frame of that
         render. Without it, a new frame is taken (fresh noise, if any).
         """
+        shift = self._jitter()  # first: the noise's other draws do not shift its stream
         if self.vision is None:
-            return self._perceive_oracle(depth)
+            return self._perceive_oracle(depth, shift)
         w = self.world
         if w.time < self._last_time:  # time went back: the world was reset, a new episode
             self.vision.reset()
@@ -240,17 +247,16 @@ class Camera:
         if depth is None:
             depth = self.depth()
         catalogue = [entry(spec, w.model) for spec in w.objects.values()]
-        seen = self.vision.perceive(rgb, depth, self.robot_mask(), catalogue, self._jitter())
+        seen = self.vision.perceive(rgb, depth, self.robot_mask(), catalogue, shift)
         self.depth_noise = self.vision.depth_noise
         return seen
 
-    def _perceive_oracle(self, depth: np.ndarray | None) -> list[dict]:
+    def _perceive_oracle(self, depth: np.ndarray | None, shift: np.ndarray) -> list[dict]:
         """The oracle: each object's pixels from the segmentation render, lifted with depth."""
         index, geom = self._geom_to_obj_image()
         if depth is None:
             depth = self.depth()
         self.depth_noise = self._table_residual(index, depth)
-        shift = self._jitter()
         seen = []
         m = self.world.model
         present = self.world.objects

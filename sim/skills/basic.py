@@ -27,7 +27,7 @@ FINGER_MARGIN = 0.008  # clearance (m) from a neighbour's located footprint belo
 
 @skill("locate", OBJECT)
 def locate(bs: SimBrainstem, object: str) -> SkillGen:
-    """Find the object in the camera's segmentation and depth; store its position."""
+    """Find the object in the camera's colour and depth images; store its position."""
 
     def run() -> SkillGen:
         seen = {o["name"]: o for o in bs.perceive()}

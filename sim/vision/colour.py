@@ -20,6 +20,7 @@ NEUTRAL_TOL = 0.035  # largest chromaticity distance of a grey or white pixel
 NEUTRAL_SPREAD = 0.05  # chromaticity spread (max - min) below which a colour is a grey or white
 COLOURED_BRIGHTNESS = (0.15, 1.4)  # brightness of a coloured class's pixel, over its lit prediction
 NEUTRAL_BRIGHTNESS = (0.78, 1.25)  # the same for greys and whites: lit faces only
+NOISE_SIGMAS = 1.5
 MERGE_CHROMA = 0.04  # catalogue colours this close in chromaticity and brightness share a class
 MERGE_BRIGHTNESS = 0.12
 
@@ -69,9 +70,10 @@ def build_classes(colours: list[tuple[str, tuple[float, float, float]]], gain: n
     return classes
 
 
-def classify(rgb: np.ndarray, classes: list[ColourClass], background: np.ndarray) -> np.ndarray:
+def classify(rgb: np.ndarray, classes: list[ColourClass], background: np.ndarray, sigma: float = 0.0) -> np.ndarray:
     """(N,) class index of each pixel of rgb (N, 3) (float, 0-255), or -1: no class, or closer to `background`
-    (the table's own colour) than to any class."""
+    (the table's own colour) than to any class. sigma: the frame's colour noise (0-255 per channel), which
+    widens each class's tolerances by NOISE_SIGMAS of the scatter it makes at that class's brightness."""
     s = rgb.sum(1)
     chroma = rgb / np.maximum(s, 1.0)[:, None]
     n = len(rgb)
@@ -80,13 +82,14 @@ def classify(rgb: np.ndarray, classes: list[ColourClass], background: np.ndarray
     for i, k in enumerate(classes):
         d = np.linalg.norm(chroma - k.chroma, axis=1)
         b = s / k.brightness
+        widen = NOISE_SIGMAS * sigma * np.sqrt(3.0) / k.brightness  # chromaticity and brightness scatter
         if k.neutral:
             lo, hi = NEUTRAL_BRIGHTNESS
-            ok = (d < NEUTRAL_TOL) & (b > lo) & (b < hi)
+            ok = (d < NEUTRAL_TOL + widen) & (b > lo - widen) & (b < hi + widen)
             d = d + 0.1 * np.abs(np.log(np.maximum(b, 1e-3)))  # between two greys, the nearer brightness
         else:
             lo, hi = COLOURED_BRIGHTNESS
-            ok = (d < CHROMA_TOL) & (b > lo) & (b < hi)
+            ok = (d < CHROMA_TOL + widen) & (b > lo) & (b < hi + widen)
         take = ok & (d < best_d)
         best[take], best_d[take] = i, d[take]
     bg = background / max(float(background.sum()), 1.0)

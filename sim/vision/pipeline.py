@@ -130,10 +130,8 @@ class RGBDPerception:
         flat = rgb.reshape(-1, 3)
         tab = flat[table].astype(np.float64)
         tab_med = np.median(tab, 0)
-        rgb_noisy = plane.MAD_TO_SIGMA * float(np.median(np.abs(tab - tab_med))) > NOISY_RGB
-        if rgb_noisy:
-            flat = ndimage.uniform_filter(rgb.astype(np.float32), size=(3, 3, 1)).reshape(-1, 3)
-            tab_med = np.median(flat[table].astype(np.float64), 0)
+        rgb_sigma = plane.MAD_TO_SIGMA * float(np.median(np.abs(tab - tab_med)))  # per channel, 0-255
+        rgb_noisy = rgb_sigma > NOISY_RGB
         gain = tab_med / np.maximum(self.table_rgb, 1e-3)
         entries = {e.name: e for e in catalogue}
         colours = [(e.name, e.rgba) for e in catalogue] + [(e.part.name, e.part.rgba) for e in catalogue if e.part]
@@ -141,7 +139,7 @@ class RGBDPerception:
         fg_idx = np.flatnonzero(fg)
         labels = np.full(H * W, -1, dtype=np.int32)
         labels[fg_idx] = colour.classify(
-            flat[fg_idx].astype(np.float64), classes, colour.predicted(tuple(self.table_rgb), gain)
+            flat[fg_idx].astype(np.float64), classes, colour.predicted(tuple(self.table_rgb), gain), rgb_sigma
         )
         comps = self._components(labels.reshape(H, W), len(classes), depth, flat, fg, h)
         if not rgb_noisy:
