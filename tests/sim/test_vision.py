@@ -167,3 +167,15 @@ def test_calibration_projects_objects_onto_their_pixels(bs) -> None:
         p = R.T @ (top - t)  # optical frame: z out of the lens
         u, v = fx * p[0] / p[2] + cx, fy * p[1] / p[2] + cy
         assert index[round(v), round(u)] == i, name
+
+
+def test_the_perception_benchmark_prints_its_table(capsys) -> None:
+    from bench import perception as bench
+
+    bench.main(["--seeds", "1", "--scenes", "block_picking"])
+    out = capsys.readouterr().out
+    rows = [line.split() for line in out.splitlines() if line.startswith("block_picking")]
+    assert len(rows) == 6  # three conditions, two pipelines
+    clean = {r[2]: r for r in rows if r[1] == "clean"}
+    assert clean["rgbd"][3] == clean["oracle"][3] == "3"  # three blocks in view
+    assert clean["rgbd"][6:] == ["0", "0"]  # none missed, none false
