@@ -5,12 +5,15 @@ Per frame (RGBDPerception.perceive):
     plane); depth_noise = the robust scatter of the points near it (the frame-quality signal);
  2. foreground = points more than max(FG_MIN, FG_SIGMAS sigma) above the plane, less the robot's own pixels
     (the self-filter: a mask rendered from the robot's model at its joint state, grown by a pixel);
-    a noisy frame's depth is median-filtered and its colours smoothed first (sigma from the table itself);
- 3. white balance from the table's pixels; a colour class per foreground pixel (sim.vision.colour);
- 4. connected components per class; each matched to a catalogue entry of its class by size, height and,
-    for entries that look alike, position: a Hungarian assignment whose cost includes the distance to where
-    the entry was last seen (its track), so look-alikes keep their names from frame to frame; components
-    left over join an entry's if together they still fit its size (an object split by the arm across it);
+    a noisy frame's depth (sigma from the table itself) is median-filtered (3x3) for the geometry;
+ 3. white balance from the table's pixels; a colour class per foreground pixel (sim.vision.colour), its
+    tolerances widened by the colour noise measured on the table;
+ 4. connected components per class, each with its unclassified rim at its own height (edge pixels whose
+    colour is mixed with the table's); each matched to a catalogue entry of its class by size, height and,
+    for entries that look alike (two white papers), the tint of their shaded sides and their position: a
+    Hungarian assignment whose cost includes the distance to where the entry was last seen (its track), so
+    look-alikes keep their names from frame to frame; components left over join an entry's if together
+    they still fit its size (an object split by the arm across it);
  5. each entry's points through the same geometry as the oracle (sim.vision.geometry); a drawer's handle is
     found by its own colour class next to the drawer.
 """
@@ -34,7 +37,7 @@ PLANE_STRIDE = 6  # the plane is fitted on every 6th pixel of every 6th row
 RESIDUAL_STRIDE = 3
 MIN_PIXELS = 6  # smaller components are speckle
 NOISY_DEPTH = 0.0015  # m: above this scatter the depth is median-filtered before the geometry
-NOISY_RGB = 6.0  # 0-255: above this scatter of the table's colour, colours are smoothed
+NOISY_RGB = 6.0  # 0-255: above this scatter of the table's colour, a white's faint tint is not read
 TRACK_SCALE = 0.03  # m of distance from its track that cost as much as one unit of mismatch
 TRACK_CAP = 8.0
 HEIGHT_SCALE = 0.02  # m: a never-seen entry prefers components whose top is at its resting height
