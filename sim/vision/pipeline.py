@@ -95,6 +95,7 @@ class RGBDPerception:
 
     def reset(self) -> None:
         self.tracks.clear()
+        self.plane = None
 
     def lift(self, depth: np.ndarray, idx: np.ndarray) -> np.ndarray:
         """(N, 3) world points of the pixels idx (flat indices) of a depth image (distance along the axis, m)."""
@@ -107,7 +108,7 @@ class RGBDPerception:
         robot = _dilate(robot).reshape(-1)
         strided = self._grid(H, W, PLANE_STRIDE)
         sample = strided[~robot[strided]]
-        fit = plane.fit_plane(self.lift(depth, sample))
+        fit = plane.fit_plane(self.lift(depth, sample), prior=self.plane)
         if fit is None:
             self.depth_noise, self.plane = None, None
             return []

@@ -12,6 +12,7 @@ REFINE_MIN = 0.002  # m: the least-squares refit takes points within max(this, 3
 TABLE_BAND = 0.02  # m: the frame-quality residual is taken over points this close to the plane
 MIN_TABLE_POINTS = 200
 MAD_TO_SIGMA = 1.4826
+PRIOR_HOLDS = 0.5  # share of the points the last frame's plane must still hold to skip the search
 
 
 @dataclass(frozen=True)
@@ -41,15 +42,20 @@ def _lstsq(p: np.ndarray) -> Plane:
     return Plane(float(a), float(b), float(m[2] - a * m[0] - b * m[1]))
 
 
-def fit_plane(p: np.ndarray, seed: int = 0) -> tuple[Plane, float] | None:
+def fit_plane(p: np.ndarray, prior: Plane | None = None, seed: int = 0) -> tuple[Plane, float] | None:
     """The dominant near-horizontal plane through points p (N, 3), and the robust sigma (m) of its inliers.
 
     RANSAC (fixed seed: the same frame gives the same plane) over hypotheses from point triples, keeping the
-    one with most points within RANSAC_INLIER; then two least-squares refits on the points within
-    max(REFINE_MIN, 3 sigma), sigma from the median absolute residual. None when there are too few points.
+    one with most points within RANSAC_INLIER, unless the prior plane (the last frame's) still holds most
+    points; then two least-squares refits on the points within max(REFINE_MIN, 3 sigma), sigma from the
+    median absolute residual. None when there are too few points.
     """
     if len(p) < MIN_TABLE_POINTS:
         return None
+    if prior is not None:
+        inl = np.abs(prior.height(p)) < RANSAC_INLIER
+        if inl.sum() >= PRIOR_HOLDS * len(p):
+            return _refine(p, _lstsq(p[inl]))
     rng = np.random.default_rng(seed)
     tri = p[rng.integers(0, len(p), size=(RANSAC_HYPOTHESES, 3))]  # (H, 3, 3)
     nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
@@ -64,7 +70,10 @@ def fit_plane(p: np.ndarray, seed: int = 0) -> tuple[Plane, float] | None:
     inl = np.abs(p @ nrm[best] - d[best]) < RANSAC_INLIER
     if inl.sum() < MIN_TABLE_POINTS // 2:
         return None
-    plane = _lstsq(p[inl])
+    return _refine(p, _lstsq(p[inl]))
+
+
+def _refine(p: np.ndarray, plane: Plane) -> tuple[Plane, float]:
     sigma = 0.0
     for _ in range(2):
         r = plane.height(p)
