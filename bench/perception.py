@@ -1,7 +1,8 @@
 """Perception benchmark: `python -m bench.perception [--seeds N] [--scenes a,b]`.
 
 For each registered scene and seed, both pipelines (the RGB-D one, the default, and the segmentation oracle) perceive
-the scene's first frame on clean frames, under `sensor_noise` (its default parameters, five noisy frames per seed)
+the scene's first frame on clean frames, under `sensor_noise` (its default parameters, five noisy frames per seed),
+under the same noise after one clean frame (noise_after_clean: what the camera saw before carries names over)
 and under `temporary_occlusion` (the scene's focus object hidden by the plate). Against the simulator's ground truth
 (this is the referee's tool, so it may read it):
   error   the distance (mm) of each correctly reported object from its true reference point (p50, p95);
@@ -26,7 +27,8 @@ from sim.world import World
 MIN_VISIBLE = 20  # pixels of an object in the segmentation for it to count as visible
 FALSE_DISTANCE = 0.05  # m: a reported position this far from the named object is not that object
 NOISY_FRAMES = 5
-CONDITIONS = ("clean", "sensor_noise", "temporary_occlusion")
+# "noise_after_clean": one clean frame first (not scored), as when the noise starts after the objects were seen.
+CONDITIONS = ("clean", "sensor_noise", "noise_after_clean", "temporary_occlusion")
 
 
 def reference_point(w: World, name: str) -> np.ndarray:
@@ -79,9 +81,11 @@ def run(scenes: list[str], seeds: int) -> dict:
                 frames = 0
                 for seed in range(seeds):
                     bs.reset(scene, seed)
+                    if cond == "noise_after_clean":
+                        bs.perceive()
                     if cond != "clean":
-                        bs.inject_now(cond)
-                    for _ in range(NOISY_FRAMES if cond == "sensor_noise" else 1):
+                        bs.inject_now("sensor_noise" if cond == "noise_after_clean" else cond)
+                    for _ in range(1 if cond in ("clean", "temporary_occlusion") else NOISY_FRAMES):
                         score(bs, bs.perceive(), tally)
                         frames += 1
                 tally["ms"] = 1000 * (time.perf_counter() - t0) / max(frames, 1)

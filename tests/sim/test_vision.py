@@ -175,7 +175,7 @@ def test_the_perception_benchmark_prints_its_table(capsys) -> None:
     bench.main(["--seeds", "1", "--scenes", "block_picking"])
     out = capsys.readouterr().out
     rows = [line.split() for line in out.splitlines() if line.startswith("block_picking")]
-    assert len(rows) == 6  # three conditions, two pipelines
+    assert len(rows) == 8  # four conditions, two pipelines
     clean = {r[2]: r for r in rows if r[1] == "clean"}
     assert clean["rgbd"][3] == clean["oracle"][3] == "3"  # three blocks in view
     assert clean["rgbd"][6:] == ["0", "0"]  # none missed, none false
