@@ -12,6 +12,7 @@ from bench.perception import reference_point, visible
 from shared.messages import CameraCalibration
 from sim import SimBrainstem, scene_names
 from sim.perception import Camera
+from sim.skills import SKILLS
 from sim.vision import entry, pipeline
 from tests.sim.scripts import SCRIPTS
 
@@ -96,6 +97,8 @@ def test_the_robot_is_never_reported_as_an_object(bs) -> None:
         referee = Camera(bs.world, bs.width, bs.height, "oracle")
         checked = 0
         for name, params in SCRIPTS[scene]:
+            if name not in SKILLS:  # a step of the test program that is no skill of the robot (the referee's)
+                continue
             bs.start_skill(name, params)
             ticks = 0
             while bs.active_skill is not None:
