@@ -1,0 +1,340 @@
+"""A tabletop RGB-D pipeline: objects from the colour and depth images, the calibration and the catalogue.
+
+Per frame (RGBDPerception.perceive):
+ 1. lift every pixel to the world with the calibration; fit the table plane (RANSAC + least squares, sim.vision.
+    plane); depth_noise = the robust scatter of the points near it (the frame-quality signal);
+ 2. foreground = points more than max(FG_MIN, FG_SIGMAS sigma) above the plane, less the robot's own pixels
+    (the self-filter: a mask rendered from the robot's model at its joint state, grown by a pixel);
+    a noisy frame's depth (sigma from the table itself) is median-filtered (3x3) for the geometry;
+ 3. white balance from the table's pixels; a colour class per foreground pixel (sim.vision.colour), its
+    tolerances widened by the colour noise measured on the table;
+ 4. connected components per class, each with its unclassified rim at its own height (edge pixels whose
+    colour is mixed with the table's); each matched to a catalogue entry of its class by size, height and,
+    for entries that look alike (two white papers), the tint of their shaded sides and their position: a
+    Hungarian assignment whose cost includes the distance to where the entry was last seen (its track), so
+    look-alikes keep their names from frame to frame; components left over join an entry's if together
+    they still fit its size (an object split by the arm across it);
+ 5. each entry's points through the same geometry as the oracle (sim.vision.geometry); a drawer's handle is
+    found by its own colour class next to the drawer.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+from scipy.optimize import linear_sum_assignment
+
+from sim.vision import colour, plane
+from sim.vision.calibration import Calibration
+from sim.vision.catalogue import Entry
+from sim.vision.geometry import TOP_FACE_BAND, describe
+
+FG_MIN = 0.004  # m above the table plane
+FG_SIGMAS = 2.5
+PLANE_STRIDE = 6  # the plane is fitted on every 6th pixel of every 6th row
+RESIDUAL_STRIDE = 3
+MIN_PIXELS = 6  # smaller components are speckle
+NOISY_DEPTH = 0.0015  # m: above this scatter the depth is median-filtered before the geometry
+NOISY_RGB = 6.0  # 0-255: above this scatter of the table's colour, a white's faint tint is not read
+TRACK_SCALE = 0.03  # m of distance from its track that cost as much as one unit of mismatch
+TRACK_CAP = 8.0
+HEIGHT_SCALE = 0.02  # m: a never-seen entry prefers components whose top is at its resting height
+HANDLE_REACH = 0.04  # m: how far from the drawer's pixels its handle may be
+TINT_GAIN = 0.35  # the share of a white's blueness its shaded sides show (measured under the workcell's lights)
+TINT_SCALE = 0.002  # blueness (chromaticity) worth one unit of cost: a tint tells two whites apart
+TINT_REACH = 2  # pixels around a component whose shaded colour counts for its tint
+GROW_HEIGHT = 0.005  # m: a rim pixel joins a component when this close to its neighbours' height
+INFEASIBLE = 1e6
+
+
+@dataclass
+class Component:
+    cls: int
+    idx: np.ndarray  # flat pixel indices
+    p: np.ndarray  # (N, 3) world points
+    rgb: np.ndarray  # (3,) mean colour
+    tint: np.ndarray | None = None  # chromaticity of its unsaturated pixels and shaded sides (look-alikes)
+    _diameter: float | None = None
+
+    def __post_init__(self) -> None:
+        xy = self.p[:, :2]
+        self.xy = xy.mean(0)
+        self.lo, self.hi = xy.min(0), xy.max(0)
+        z = self.p[:, 2]
+        k = len(z) - min(3, len(z))
+        self.top = float(np.partition(z, k)[k])  # the third highest: a stray point above does not count
+
+    def diameter(self, other: Component | None = None) -> float:
+        """Twice the largest x-y distance of a point from the centroid: about the footprint's longest extent."""
+        if other is None and self._diameter is not None:
+            return self._diameter
+        xy = self.p[:, :2] if other is None else np.vstack([self.p[:, :2], other.p[:, :2]])
+        d = 2.0 * float(np.sqrt(((xy - xy.mean(0)) ** 2).sum(1).max()))
+        if other is None:
+            self._diameter = d
+        return d
+
+    def gap(self, other: Component) -> float:
+        """Distance between their x-y bounding boxes (0 when they overlap)."""
+        d = np.maximum(np.maximum(self.lo - other.hi, other.lo - self.hi), 0.0)
+        return float(np.hypot(d[0], d[1]))
+
+
+class RGBDPerception:
+    """Stateful per episode: the tracks (last seen position of each entry) carry names from frame to frame."""
+
+    def __init__(self, calib: Calibration, table_rgb: tuple[float, float, float]) -> None:
+        self.calib = calib
+        self._rays = calib.rays().reshape(-1, 3) @ calib.R.T  # world direction per pixel, per unit depth
+        self.table_rgb = np.asarray(table_rgb)
+        self.tracks: dict[str, np.ndarray] = {}
+        self.depth_noise: float | None = None
+        self.plane: plane.Plane | None = None
+
+    def reset(self) -> None:
+        self.tracks.clear()
+        self.plane = None
+
+    def lift(self, depth: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        """(N, 3) world points of the pixels idx (flat indices) of a depth image (distance along the axis, m)."""
+        return self._rays[idx] * depth.reshape(-1)[idx, None].astype(np.float64) + self.calib.t
+
+    def perceive(
+        self, rgb: np.ndarray, depth: np.ndarray, robot: np.ndarray, catalogue: list[Entry], shift: np.ndarray
+    ) -> list[dict]:
+        H, W = depth.shape
+        robot = _dilate(robot).reshape(-1)
+        strided = self._grid(H, W, PLANE_STRIDE)
+        sample = strided[~robot[strided]]
+        fit = plane.fit_plane(self.lift(depth, sample), prior=self.plane)
+        if fit is None:
+            self.depth_noise, self.plane = None, None
+            return []
+        pl = self.plane = fit[0]
+        # Height of every pixel above the plane: linear in its depth along its ray.
+        n = float(np.sqrt(1.0 + pl.a**2 + pl.b**2))
+        k = self._rays @ np.array([-pl.a, -pl.b, 1.0]) / n
+        k0 = (float(self.calib.t @ np.array([-pl.a, -pl.b, 1.0])) - pl.c) / n
+        h = depth.reshape(-1).astype(np.float64) * k + k0
+        resid = self._grid(H, W, RESIDUAL_STRIDE)
+        resid = resid[~robot[resid]]
+        sigma = plane.residual_sigma(h[resid])
+        self.depth_noise = sigma
+        sig = sigma or 0.0
+        noisy = sig > NOISY_DEPTH
+        if noisy:  # the geometry from a median-filtered depth; the threshold from the raw scatter
+            depth = ndimage.median_filter(depth, size=3)
+            h = depth.reshape(-1).astype(np.float64) * k + k0
+        fg = (h > max(FG_MIN, FG_SIGMAS * sig)) & ~robot
+        table = resid[np.abs(h[resid]) < max(0.003, 2 * sig)]
+        if len(table) < plane.MIN_TABLE_POINTS:
+            return []
+        flat = rgb.reshape(-1, 3)
+        tab = flat[table].astype(np.float64)
+        tab_med = np.median(tab, 0)
+        rgb_sigma = plane.MAD_TO_SIGMA * float(np.median(np.abs(tab - tab_med)))  # per channel, 0-255
+        rgb_noisy = rgb_sigma > NOISY_RGB
+        gain = tab_med / np.maximum(self.table_rgb, 1e-3)
+        entries = {e.name: e for e in catalogue}
+        colours = [(e.name, e.rgba) for e in catalogue] + [(e.part.name, e.part.rgba) for e in catalogue if e.part]
+        classes = colour.build_classes(colours, gain)
+        fg_idx = np.flatnonzero(fg)
+        labels = np.full(H * W, -1, dtype=np.int32)
+        labels[fg_idx] = colour.classify(
+            flat[fg_idx].astype(np.float64), classes, colour.predicted(tuple(self.table_rgb), gain), rgb_sigma
+        )
+        comps = self._components(labels.reshape(H, W), len(classes), depth, flat, fg, h)
+        if not rgb_noisy:
+            for c in comps:
+                if len(classes[c.cls].members) > 1:
+                    c.tint = _tint(c, labels.reshape(H, W), fg.reshape(H, W), flat.reshape(H, W, 3))
+        found = self._match(comps, classes, entries, gain)
+        seen = []
+        for e in catalogue:
+            if e.name not in found:
+                continue
+            parts = found[e.name]
+            pts = np.vstack([c.p for c in parts])
+            if e.fixed:  # nothing of a fixture is above its top: what is, is something on or in it
+                below = pts[:, 2] < self._table_z(pts) + e.rest_top + TOP_FACE_BAND
+                if below.sum() >= MIN_PIXELS:
+                    pts = pts[below]
+            pts = pts + shift
+            npx = sum(len(c.idx) for c in parts)
+            ref = None
+            if e.part is not None:
+                handle = self._handle(e, parts, comps, classes)
+                if handle is not None:
+                    ref, npx = handle.p + shift, npx + len(handle.idx)
+            band = max(TOP_FACE_BAND, 2.0 * sig) if noisy else TOP_FACE_BAND
+            seen.append(describe(e.name, e.locate, e.half_z, npx, pts, ref, band=band, robust=3 if noisy else 1))
+            self.tracks[e.name] = np.array(seen[-1]["position"])
+        return seen
+
+    def _table_z(self, pts: np.ndarray) -> np.ndarray:
+        assert self.plane is not None
+        return self.plane.a * pts[:, 0] + self.plane.b * pts[:, 1] + self.plane.c
+
+    _grids: dict[tuple[int, int, int], np.ndarray] = {}
+
+    @classmethod
+    def _grid(cls, H: int, W: int, stride: int) -> np.ndarray:
+        key = (H, W, stride)
+        if key not in cls._grids:
+            v, u = np.meshgrid(np.arange(0, H, stride), np.arange(0, W, stride), indexing="ij")
+            cls._grids[key] = (v * W + u).ravel()
+        return cls._grids[key]
+
+    def _components(self, labels: np.ndarray, n_classes: int, depth: np.ndarray, rgb: np.ndarray, fg, h):
+        """Connected pixels of each class, each grown by its unclassified rim (sim.vision.pipeline._grow)."""
+        out: list[Component] = []
+        W = labels.shape[1]
+        free = fg.reshape(labels.shape) & (labels == -1)
+        h = h.reshape(labels.shape)
+        eight = np.ones((3, 3))
+        for k in range(n_classes):
+            mask = labels == k
+            rows, cols = np.flatnonzero(mask.any(1)), np.flatnonzero(mask.any(0))
+            if len(rows) == 0:
+                continue
+            r0, c0 = rows[0], cols[0]  # label within the class's bounding box only
+            lab, _ = ndimage.label(mask[r0 : rows[-1] + 1, c0 : cols[-1] + 1], structure=eight)
+            for i, sl in enumerate(ndimage.find_objects(lab)):
+                if sl is None:
+                    continue
+                rr, cc = np.nonzero(lab[sl] == i + 1)
+                if len(rr) < MIN_PIXELS:
+                    continue
+                idx = (rr + sl[0].start + r0) * W + (cc + sl[1].start + c0)
+                core_rgb = rgb[idx].astype(np.float64).mean(0)
+                idx = _grow(idx, labels, free, h)
+                out.append(Component(k, idx, self.lift(depth, idx), core_rgb))
+        return out
+
+    def _cost(self, c: Component, e: Entry, k: colour.ColourClass, gain: np.ndarray) -> float:
+        if c.diameter() > e.max_extent:
+            return INFEASIBLE
+        cost = 0.0
+        if len(k.members) > 1:  # look-alikes: the nearer predicted colour and tint, the size, the track
+            cost += float(np.linalg.norm(c.rgb - colour.predicted(e.rgba, gain))) / 20.0
+            if c.tint is not None:  # shaded sides keep about TINT_GAIN of a white's blueness (or yellowness)
+                tint = float(c.tint[2]) - 1.0 / 3.0
+                cost += min(abs(tint - TINT_GAIN * _blueness(e.rgba)) / TINT_SCALE, 4.0)
+        track = self.tracks.get(e.name)
+        if track is not None:
+            cost += min(float(np.linalg.norm(c.xy - track[:2])) / TRACK_SCALE, TRACK_CAP)
+        else:
+            cost += min(abs(c.top - e.rest_top) / HEIGHT_SCALE, 4.0)
+        # A speck of the right colour loses to the object itself: fewer pixels than its top face would show.
+        f = self.calib.fx / max(float(self.calib.t[2]) - c.top, 0.1)
+        expected = max(4.0 * e.half[0] * e.half[1] * 0.7 * f * f, MIN_PIXELS)
+        cost += min(max(0.0, float(np.log(expected / len(c.idx)))), 3.0)
+        return cost
+
+    def _match(self, comps: list[Component], classes, entries: dict[str, Entry], gain: np.ndarray):
+        found: dict[str, list[Component]] = {}
+        for k, cl in enumerate(classes):
+            names = [n for n in cl.members if n in entries]
+            mine = [c for c in comps if c.cls == k]
+            if not names or not mine:
+                continue
+            cost = np.array([[self._cost(c, entries[n], cl, gain) for n in names] for c in mine])
+            rows, cols = linear_sum_assignment(cost)
+            taken = set()
+            for r, j in zip(rows, cols, strict=True):
+                if cost[r, j] < INFEASIBLE:
+                    found[names[j]] = [mine[r]]
+                    taken.add(r)
+            # Leftovers: part of an assigned object (split by the arm across it), if together they still fit.
+            for r in sorted(set(range(len(mine))) - taken, key=lambda r: -len(mine[r].idx)):
+                c = mine[r]
+                best, best_gap = None, 0.03
+                for n in names:
+                    if n not in found:
+                        continue
+                    union = found[n][0] if len(found[n]) == 1 else _merged(found[n])
+                    g = min(c.gap(part) for part in found[n])
+                    if g < best_gap and c.diameter(union) <= entries[n].max_extent:
+                        best, best_gap = n, g
+                if best is not None:
+                    found[best].append(c)
+        return found
+
+    @staticmethod
+    def _handle(e: Entry, parts: list[Component], comps: list[Component], classes) -> Component | None:
+        assert e.part is not None
+        k = next((i for i, cl in enumerate(classes) if e.part.name in cl.members), None)
+        hx, hy, hz = e.part.half
+        reach = 2.0 * float(np.sqrt(hx * hx + hy * hy + hz * hz)) * 1.05 + 0.012
+        near = [
+            c
+            for c in comps
+            if c.cls == k and min(c.gap(part) for part in parts) < HANDLE_REACH and c.diameter() <= reach
+        ]
+        best = max(near, key=lambda c: len(c.idx), default=None)
+        return best if best is not None and len(best.idx) >= 4 else None
+
+
+def _merged(parts: list[Component]) -> Component:
+    return Component(
+        parts[0].cls, np.concatenate([c.idx for c in parts]), np.vstack([c.p for c in parts]), parts[0].rgb
+    )
+
+
+def _tint(c: Component, labels: np.ndarray, fg: np.ndarray, rgb: np.ndarray) -> np.ndarray | None:
+    """Mean chromaticity of a grey or white component's unsaturated pixels and of the unclassified foreground
+    around it (its shaded sides): saturated lit faces all read 255, but the sides keep the colour's tint."""
+    H, W = labels.shape
+    rr, cc = np.divmod(c.idx, W)
+    r0, r1 = max(rr.min() - TINT_REACH, 0), min(rr.max() + TINT_REACH + 1, H)
+    c0, c1 = max(cc.min() - TINT_REACH, 0), min(cc.max() + TINT_REACH + 1, W)
+    own = np.zeros((r1 - r0, c1 - c0), dtype=bool)
+    own[rr - r0, cc - c0] = True
+    near = ndimage.binary_dilation(own, iterations=TINT_REACH)
+    near &= fg[r0:r1, c0:c1] & ((labels[r0:r1, c0:c1] == -1) | own)
+    px = rgb[r0:r1, c0:c1][near].astype(np.float64)
+    px = px[(px.max(1) < 250) & (px.sum(1) > 60)]
+    if len(px) < 8:
+        return None
+    chroma = px / px.sum(1, keepdims=True)
+    # Pixels mixed with the (tan) table lean red over green; a grey's own tint keeps red and green equal.
+    chroma = chroma[(chroma.max(1) - chroma.min(1) < 0.08) & (np.abs(chroma[:, 0] - chroma[:, 1]) < 0.004)]
+    return chroma.mean(0) if len(chroma) >= 8 else None
+
+
+def _blueness(rgba: tuple[float, float, float]) -> float:
+    """Blue chromaticity above a grey's third: + bluish, - yellowish."""
+    return float(rgba[2]) / max(float(sum(rgba)), 1e-6) - 1.0 / 3.0
+
+
+def _grow(idx: np.ndarray, labels: np.ndarray, free: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """A component with the unclassified foreground pixels next to it at its own height (within GROW_HEIGHT of
+    its neighbours there): the rim pixels whose colour is mixed with what lies beyond the object's edge."""
+    H, W = labels.shape
+    rr, cc = np.divmod(idx, W)
+    r0, r1 = max(rr.min() - 1, 0), min(rr.max() + 2, H)
+    c0, c1 = max(cc.min() - 1, 0), min(cc.max() + 2, W)
+    own = np.zeros((r1 - r0, c1 - c0), dtype=bool)
+    own[rr - r0, cc - c0] = True
+    hh = h[r0:r1, c0:c1]
+    box = np.ones((3, 3))
+    count = ndimage.convolve(own.astype(np.float64), box, mode="constant")
+    mean_h = ndimage.convolve(np.where(own, hh, 0.0), box, mode="constant") / np.maximum(count, 1.0)
+    rim = (count > 0) & ~own & free[r0:r1, c0:c1] & (np.abs(hh - mean_h) < GROW_HEIGHT)
+    if not rim.any():
+        return idx
+    gr, gc = np.nonzero(rim)
+    return np.concatenate([idx, (gr + r0) * W + (gc + c0)])
+
+
+def _dilate(mask: np.ndarray) -> np.ndarray:
+    """Grown by one pixel (8-neighbourhood)."""
+    out = mask.copy()
+    out[1:] |= mask[:-1]
+    out[:-1] |= mask[1:]
+    row = out.copy()
+    out[:, 1:] |= row[:, :-1]
+    out[:, :-1] |= row[:, 1:]
+    return out
