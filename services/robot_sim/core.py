@@ -28,6 +28,8 @@ from shared.messages import (
     AnomalyLabel,
     BeginTask,
     EStop,
+    FoxgloveTime,
+    FrameTransform,
     InjectRequest,
     ObjectPose,
     Observation,
@@ -347,8 +349,19 @@ class RobotSim:
             ),
         )
 
+    async def publish_calibration(self) -> None:
+        """The camera's intrinsics and its pose, as its driver and the cell's calibration would publish them."""
+        now = time.time()
+        calibration, pose = self.bs.camera.calibration(now, FRAME_ID)
+        await self.bus.publish(keys.camera_calibration(self.robot), calibration)
+        transform = FrameTransform(
+            timestamp=FoxgloveTime.from_seconds(now), parent_frame_id="world", child_frame_id=FRAME_ID, **pose
+        )
+        await self.bus.publish(keys.camera_transform(self.robot), transform)
+
     async def info_loop(self) -> None:
         while True:
+            await self.publish_calibration()
             await self.publish_info()
             await asyncio.sleep(INFO_PERIOD_S)
 

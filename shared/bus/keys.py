@@ -73,8 +73,13 @@ def robot_begin(robot: str) -> str:
 
 
 def camera_calibration(robot: str) -> str:
-    """The camera's intrinsics and pose, as a camera driver publishes them."""
+    """The camera's intrinsics, as a camera driver publishes them."""
     return f"{ROOT}/robot/{_id(robot)}/camera/calibration"
+
+
+def camera_transform(robot: str) -> str:
+    """The pose of the camera's optical frame in the world frame (its extrinsic calibration)."""
+    return f"{ROOT}/robot/{_id(robot)}/camera/transform"
 
 
 def robot_estop(robot: str) -> str:

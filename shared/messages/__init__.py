@@ -30,7 +30,7 @@ from shared.messages.brainstem import (
 )
 from shared.messages.cortex import PlanRequest, ProgramMessage, VLMRequest, VLMResponse
 from shared.messages.expert import DiagnoseRequest, Diagnosis
-from shared.messages.foxglove import CameraCalibration, CompressedImage, FoxgloveTime, RawImage
+from shared.messages.foxglove import CameraCalibration, CompressedImage, FoxgloveTime, FrameTransform, RawImage
 from shared.messages.memory import ContextRequest, MemoryContext, MemoryEntry
 from shared.messages.service import ErrorReply, Heartbeat, LogEntry, QueryLog
 from shared.messages.sim import (
@@ -61,6 +61,7 @@ __all__ = [
     "EStop",
     "ErrorReply",
     "FoxgloveTime",
+    "FrameTransform",
     "GripperStatus",
     "Heartbeat",
     "InjectRequest",

@@ -58,6 +58,32 @@ class CameraCalibration(Message):
     P: Mat3x4
 
 
+class Vector3(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    x: float
+    y: float
+    z: float
+
+
+class Quaternion(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    x: float
+    y: float
+    z: float
+    w: float
+
+
+class FrameTransform(Message):
+    """The pose of a child frame in its parent frame; Foxglove's well-known schema (the camera's, here)."""
+
+    SCHEMA = "foxglove.FrameTransform"
+    timestamp: FoxgloveTime
+    parent_frame_id: str
+    child_frame_id: str
+    translation: Vector3
+    rotation: Quaternion
+
+
 class RawImage(Message):
     """Camera depth frame (16UC1, millimetres); Foxglove's well-known schema."""
 

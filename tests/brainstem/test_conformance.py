@@ -18,7 +18,9 @@ from services.robot_sim.core import RobotSim, RobotSimConfig
 from shared.bus import Bus, MemoryBus, MemoryHub, keys
 from shared.messages import (
     BeginTask,
+    CameraCalibration,
     EStop,
+    FrameTransform,
     GripperStatus,
     Observation,
     ObserveRequest,
@@ -180,3 +182,15 @@ async def test_nothing_it_tells_the_brain_comes_from_the_answer_key(arm: Brainst
     others = {e.key for e in probe.samples if not e.key.startswith(f"fb/robot/{arm.robot}/")}
     service = ("fb/heartbeat/", "fb/log/", "fb/rpc/robot/", f"fb/sim/{arm.robot}/")
     assert all(k.startswith(service) for k in others), sorted(others)
+
+
+async def test_its_camera_is_calibrated_as_a_driver_publishes_it(arm: Brainstem, probe: Probe) -> None:
+    await eventually(lambda: probe.of(CameraCalibration, keys.camera_calibration(arm.robot)), 10.0, "calibration")
+    [cal] = probe.of(CameraCalibration, keys.camera_calibration(arm.robot))[:1]
+    fx, _, cx, _, fy, cy, *_ = cal.K
+    assert cal.width > 0 and cal.height > 0 and fx > 0 and fy > 0
+    assert 0 < cx < cal.width and 0 < cy < cal.height
+    await eventually(lambda: probe.of(FrameTransform, keys.camera_transform(arm.robot)), 10.0, "the camera's pose")
+    [pose] = probe.of(FrameTransform, keys.camera_transform(arm.robot))[:1]
+    q = pose.rotation
+    assert pose.child_frame_id == cal.frame_id and abs(q.x**2 + q.y**2 + q.z**2 + q.w**2 - 1) < 1e-6
