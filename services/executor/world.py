@@ -27,6 +27,7 @@ class Located:
     pixels: int  # how much of it the camera saw
     at: float  # simulated time of the locate
     scene: dict[str, Vec3] = field(default_factory=dict)  # where everything the world view trusted was then
+    extent: Vec3 | None = None  # its half-sizes as perceived then
 
 
 @dataclass
@@ -60,9 +61,23 @@ class Beliefs:
             position=(float(position[0]), float(position[1]), float(position[2])),
             pixels=int(result.data.get("pixels", 0)),
             at=at,
+            extent=_vec3(result.data.get("half_extents")),
         )
         self.located[name] = found
         self.located[name] = replace(found, scene=believed_positions(scene, self))
+
+
+def _vec3(v: Any) -> Vec3 | None:
+    if isinstance(v, list | tuple) and len(v) == 3 and all(isinstance(x, int | float) for x in v):
+        return (float(v[0]), float(v[1]), float(v[2]))
+    return None
+
+
+def believed_extents(scene: SceneMetadata, beliefs: Beliefs) -> dict[str, Vec3]:
+    """Each object's perceived half-sizes: as seen now, else as its last locate saw them."""
+    sizes = {name: found.extent for name, found in beliefs.located.items() if found.extent is not None}
+    sizes.update({o.name: o.extent for o in scene.objects if o.extent is not None})
+    return sizes
 
 
 def believed_positions(scene: SceneMetadata, beliefs: Beliefs) -> dict[str, Vec3]:
@@ -86,7 +101,14 @@ def world_view(
 
     `holding`: what the gripper holds, as the executor knows it (postconditions.Grip.holding).
     """
-    view = scene_view(scene, state, holding, expected=beliefs.expected(), located_scene=beliefs.located_scene())
+    view = scene_view(
+        scene,
+        state,
+        holding,
+        expected=beliefs.expected(),
+        extents=believed_extents(scene, beliefs),
+        located_scene=beliefs.located_scene(),
+    )
     return replace(view, positions=believed_positions(scene, beliefs))
 
 

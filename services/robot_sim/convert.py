@@ -33,7 +33,13 @@ def robot_state(robot: str, s: dict[str, Any]) -> RobotState:
 
 def perceived(objects: list[dict[str, Any]]) -> list[PerceivedObject]:
     return [
-        PerceivedObject(name=o["name"], position=tuple(o["position"]), pixels=o["pixels"], yaw=o.get("yaw"))
+        PerceivedObject(
+            name=o["name"],
+            position=tuple(o["position"]),
+            pixels=o["pixels"],
+            yaw=o.get("yaw"),
+            extent=tuple(o["half_extents"]) if o.get("half_extents") else None,
+        )
         for o in objects
     ]
 

@@ -17,6 +17,10 @@ class PerceivedObject(Message):
     position: Vec3
     pixels: int
     yaw: float | None = Field(default=None, description="rotation about z in radians, where perception gives it")
+    extent: Vec3 | None = Field(
+        default=None,
+        description="half-sizes (m) of its box along the world axes, as perceived (a container: its depth)",
+    )
 
 
 # The gripper's object detection, as a Robotiq 2F-85 reports it (gOBJ): 0 the fingers are moving; 1 they stopped

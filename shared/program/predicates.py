@@ -30,8 +30,6 @@ Value = bool | float | str | Vec3 | None
 ArgKind = Literal["object", "number", "pose", "text"]
 ValueKind = Literal["bool", "number", "pose", "text"]
 
-DEFAULT_EXTENT = 0.05  # half-size (m) assumed for an object whose extents the scene does not give
-
 
 # ---------------------------------------------------------------- what the executor knows of the world
 @dataclass(frozen=True)
@@ -42,7 +40,8 @@ class SceneView:
     holding: the object the gripper holds, or None.
     gripper: finger opening in metres, or None when unknown.
     expected: the pose the executor recorded for each object at its last `locate` (u_t of the paper).
-    extents: optional half-sizes (m) per object, used by `inside`; DEFAULT_EXTENT where absent.
+    extents: half-sizes (m) per object along the world axes, as perceived, used by `on_top` and `inside`; an
+        object without them makes those predicates unknown (no size is assumed).
     located_scene: per located object, where everything visible was when it was located.
     depth_noise: the frame's quality from perception (RMS depth residual on the table, m), None if unknown.
     tcp: the tool centre point's position from the robot state, None if unknown.
@@ -105,8 +104,10 @@ def _on_top(w: SceneView, a: str, b: str, xy_tol: float | None) -> Value:
     pa, pb = w.positions.get(a), w.positions.get(b)
     if pa is None or pb is None or xy_tol is None:
         return None
-    ha = w.extents.get(a, (DEFAULT_EXTENT,) * 3)[2]
-    hb = w.extents.get(b, (DEFAULT_EXTENT,) * 3)[2]
+    ea, eb = w.extents.get(a), w.extents.get(b)
+    if ea is None or eb is None:
+        return None
+    ha, hb = ea[2], eb[2]
     dz = pa[2] - pb[2]
     return math.hypot(pa[0] - pb[0], pa[1] - pb[1]) <= xy_tol and 0.0 < dz <= ha + hb + xy_tol
 
@@ -115,7 +116,9 @@ def _inside(w: SceneView, a: str, container: str, margin: float | None) -> Value
     pa, pc = w.positions.get(a), w.positions.get(container)
     if pa is None or pc is None or margin is None:
         return None
-    half = w.extents.get(container, (DEFAULT_EXTENT,) * 3)
+    half = w.extents.get(container)
+    if half is None:
+        return None
     return all(abs(pa[i] - pc[i]) <= half[i] + margin for i in range(3))
 
 

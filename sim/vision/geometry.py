@@ -69,8 +69,14 @@ def describe(
         "extent": [float(np.ptp(along)), float(np.ptp(across))] if len(top) > 1 else [0.0, 0.0],
         "bbox": [float(v) for v in (*top[:, :2].min(0), *top[:, :2].max(0))],
     }
-    if mode == "opening":
-        o["floor"] = float(np.percentile(p_all[:, 2], 2))
+    floor = float(np.percentile(p_all[:, 2], 2)) if mode == "opening" else None
+    if floor is not None:
+        o["floor"] = floor
+    # Half-sizes of its box along the world axes: the top face's x-y bounds, and the height it spans below its
+    # reference point (a free object's half height; a container's depth from rim to floor; a top: none).
+    lo, hi = top[:, :2].min(0), top[:, :2].max(0)
+    hz = top_z - floor if floor is not None else (half_z if mode == "centre" else 0.0)
+    o["half_extents"] = [float(hi[0] - lo[0]) / 2, float(hi[1] - lo[1]) / 2, float(max(hz, 0.0))]
     return o
 
 

@@ -94,3 +94,18 @@ def test_holding_comes_from_the_gripper_signals_and_the_brains_own_grasp() -> No
     assert grip.holding(None) is None
     grip.to_check("release", {})
     assert grip.holding(state("object_detected")) is None
+
+
+def test_sizes_come_from_perception_now_or_at_the_last_locate() -> None:
+    beliefs = Beliefs()
+    located = SkillResult(
+        goal_id="g",
+        skill="locate",
+        status="succeeded",
+        data={"position": [0.5, 0.1, 0.02], "pixels": 100, "half_extents": [0.021, 0.02, 0.02]},
+    )
+    beliefs.learn("locate", {"object": "red_block"}, located, 1.0, _scene(0.9))
+    box = PerceivedObject(name="bin", position=(0.2, 0.4, 0.1), pixels=900, extent=(0.1, 0.08, 0.09))
+    scene = SceneMetadata(robot="r1", sim_time=2.0, scene="s", objects=[box])
+    view = world_view(scene, None, beliefs)
+    assert view.extents == {"red_block": (0.021, 0.02, 0.02), "bin": (0.1, 0.08, 0.09)}

@@ -45,7 +45,12 @@ WORLD = SceneView(
     holding="red_block",
     gripper=0.04,
     expected={"red_block": (0.50, 0.07, 0.06), "blue_block": (0.50, 0.10, 0.02), "pen": (0.1, 0.1, 0.01)},
-    extents={"bin": (0.10, 0.10, 0.05)},
+    extents={
+        "bin": (0.10, 0.10, 0.05),
+        "red_block": (0.02, 0.02, 0.02),
+        "blue_block": (0.02, 0.02, 0.02),
+        "block_spare": (0.02, 0.02, 0.02),
+    },
 )
 
 
@@ -273,3 +278,14 @@ def test_depth_noise_gripper_pose_and_arm_over() -> None:
     assert value('arm_over("red_block")', w) is True  # 5 cm away horizontally, whatever the height
     assert value('arm_over("red_block", 0.04)', w) is False
     assert value('arm_over("red_block")', SceneView(positions=w.positions)) is None
+
+
+def test_on_top_and_inside_need_perceived_sizes_and_assume_none() -> None:
+    """No default size: an object whose extents perception did not give makes them unknown, not guessed."""
+    sizeless = SceneView(positions={"a": (0.5, 0.1, 0.06), "b": (0.5, 0.1, 0.02)})
+    assert evaluate(cond('on_top("a", "b")', ["a", "b"]), sizeless) is None
+    assert evaluate(cond('inside("a", "b")', ["a", "b"]), sizeless) is None
+    sized = SceneView(positions=sizeless.positions, extents={"a": (0.02, 0.02, 0.02), "b": (0.02, 0.02, 0.02)})
+    assert evaluate(cond('on_top("a", "b")', ["a", "b"]), sized) is True
+    apart = SceneView(positions={"a": (0.5, 0.1, 0.14), "b": (0.5, 0.1, 0.02)}, extents=sized.extents)
+    assert evaluate(cond('on_top("a", "b")', ["a", "b"]), apart) is False  # 12 cm above is not resting on it
