@@ -69,11 +69,15 @@ def trash_items(objects: Sequence[str]) -> dict[str, str]:
     return {o: SORTING[o.split("_")[0]] for o in objects if o.split("_")[0] in SORTING and o not in bins}
 
 
-def sort_trash(items: dict[str, str]) -> list[Call]:
-    """Every bin and item located first, then each item into its bin, two side by side in each."""
+def sort_trash(items: dict[str, str], placed: dict[str, int] | None = None) -> list[Call]:
+    """Every bin and item located first, then each item into its bin, two side by side in each.
+
+    Args:
+        placed: how many items each bin holds already (the next one goes into the next slot).
+    """
     bins = sorted(set(items.values()))
     calls: list[Call] = [("locate", {"object": name}) for name in (*bins, *items)]
-    placed: dict[str, int] = {}
+    placed = dict(placed or {})
     for item, bin_ in items.items():
         k = placed.get(bin_, 0)
         placed[bin_] = k + 1

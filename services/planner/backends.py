@@ -56,7 +56,9 @@ class OfflinePlanner:
     async def complete(self, messages: list[dict[str, Any]], ctx: PlanContext) -> VLMAnswer:
         t0 = time.perf_counter()
         seen = {o.name: o.position for o in ctx.observation.objects} if ctx.observation is not None else {}
-        text = offline.program_for(ctx.instruction, ctx.objects, seen, ctx.anomaly, ctx.workspace)
+        obs = ctx.observation.objects if ctx.observation is not None else []
+        extents = {o.name: o.extent for o in obs if o.extent is not None}
+        text = offline.program_for(ctx.instruction, ctx.objects, seen, ctx.anomaly, ctx.workspace, extents)
         return VLMAnswer(text=text, latency_s=time.perf_counter() - t0)
 
     @staticmethod

@@ -36,6 +36,7 @@ class PlannerView:
     seen: dict[str, Vec3] = field(default_factory=dict)
     anomaly: str = ""  # set on a replan (MAH tier 3)
     workspace: Workspace | None = None  # where the robot's tool may go
+    extents: dict[str, Vec3] = field(default_factory=dict)  # perceived half-sizes (a container's: its depth)
 
 
 @dataclass(frozen=True)
@@ -128,6 +129,15 @@ def _guarded(target: str) -> Monitor:
     return (f"{target}_moved", cond, [f'locate("{target}")', "retry()"])
 
 
+def _intruded(container: str, belongs: list[str]) -> Monitor:
+    """Something the plan does not put in the container came to lie in it (an obstacle, another task's object,
+    an item of the other bin): more than the tree can handle here, so the cortex rewrites the plan for the scene
+    now. Checked with the arm clear of the container and on a clean frame."""
+    allowed = ",".join(belongs)
+    cond = f'intruder("{container}", "{allowed}") and not arm_over("{container}", 0.2) and depth_noise() < {NOISY}'
+    return (f"{container}_intruded", cond, [f'escalate("something that does not belong is in {container}")'])
+
+
 def _crowded(obj: str, unless: str = "") -> Monitor:
     """Expected collision: something came to stand beside the object to grasp since it was located. Locating
     it again lets the grasp see the neighbour and come down across the side that is clear."""
@@ -170,17 +180,7 @@ def stack(m: re.Match[str], world: PlannerView) -> str:
         # Something sits on the base (an obstacle, another task's object, the block itself on top of it):
         # set each piece down elsewhere, topmost first.
         for piece in _pile_on(base, world):
-            x, y = _free_spot(world)
-            world.seen[f"_spot_{piece}"] = (x, y, 0.0)  # the next piece goes elsewhere
-            body += [
-                f'locate("{piece}")',
-                f'move_above("{piece}")',
-                f'grasp("{piece}")',
-                "lift()",
-                f"move_to({x:.3f}, {y:.3f}, 0.08)",
-                "release()",
-                "home()",
-            ]
+            body += _set_aside(piece, world)
     # The reference program, guarded: what picks up the block to stack is skipped while it is held (a replan
     # may start with it in the gripper), and the base is checked once it is located.
     locate_top, locate_base, *take, place = tasks.stack(top, base)
@@ -241,6 +241,63 @@ def _buried(obj: str, over: str, world: PlannerView) -> bool:
     return abs(ox - bx) < 0.03 and abs(oy - by) < 0.03 and bz > oz + 0.02
 
 
+def _set_aside(obj: str, world: PlannerView) -> list[str]:
+    """Take `obj` to free table (each set-aside spot is taken: the next one goes elsewhere)."""
+    x, y = _free_spot(world)
+    world.seen[f"_spot_{obj}"] = (x, y, 0.0)
+    return [
+        f'locate("{obj}")',
+        f'move_above("{obj}")',
+        f'grasp("{obj}")',
+        "lift()",
+        f"move_to({x:.3f}, {y:.3f}, 0.08)",
+        "release()",
+        "home()",
+    ]
+
+
+def _set_down_held(world: PlannerView) -> list[str]:
+    """A replan may start with something in the gripper: set it down on free table, so the hand is free for what
+    the scene needs first (the task locates it again)."""
+    x, y = _free_spot(world)
+    world.seen["_spot_held"] = (x, y, 0.0)
+    return ["if holding():", f"    move_to({x:.3f}, {y:.3f}, 0.08)", "    release()", "    home()"]
+
+
+def _in(obj: str, container: str, world: PlannerView) -> bool:
+    """The camera sees `obj` within the container's footprint."""
+    at, half, p = world.seen.get(container), world.extents.get(container), world.seen.get(obj)
+    if at is None or half is None or p is None:
+        return False
+    return abs(p[0] - at[0]) <= half[0] and abs(p[1] - at[1]) <= half[1]
+
+
+def _intruders(container: str, belongs: list[str], world: PlannerView) -> list[str]:
+    """What the camera sees in the container that the plan does not put there."""
+    return [
+        n
+        for n in world.seen
+        if not n.startswith("_") and n != container and n not in belongs and _in(n, container, world)
+    ]
+
+
+def _clear_containers(goals: dict[str, list[str]], world: PlannerView) -> list[str]:
+    """On a replan of a container task: set down what is held, then take out of each container, to free table,
+    what does not belong in it (one of the task's items in the wrong container is sorted again from there).
+
+    Args:
+        goals: each container of the task with the items that go in it; what is taken out of one is added to its
+            list (its monitor knew the container without it: what the plan takes out is no intruder).
+    """
+    body = _set_down_held(world)
+    for container, belongs in goals.items():
+        for obj in _intruders(container, belongs, world):
+            body += _set_aside(obj, world)
+            world.seen.pop(obj, None)  # on the table now, in no container
+            belongs.append(obj)
+    return body
+
+
 RAISED_Z = 0.035  # a centre higher than this (m) is not resting on the table: it stands on something
 
 # Free table for what must be set aside: inside the robot's workspace (its box and its reach, less a margin: the
@@ -253,8 +310,9 @@ GRID = 15
 
 def _free_spot(world: PlannerView) -> tuple[float, float]:
     """The free table nearest the perceived objects (their centroid), from the perceived scene and the robot's
-    workspace alone; with no workspace announced, around what the camera sees."""
-    seen = [(p[0], p[1]) for n, p in world.seen.items()]
+    workspace alone; with no workspace announced, around what the camera sees. Clearance counts from each object's
+    perceived footprint where perception gives its size (a container's walls), else from its centre."""
+    seen = [(p[0], p[1], world.extents.get(n, (0.0, 0.0, 0.0))) for n, p in world.seen.items()]
     ws = world.workspace
     if ws is not None:
         (x0, x1), (y0, y1), reach = ws.x, ws.y, ws.max_radius - EDGE_MARGIN
@@ -270,7 +328,7 @@ def _free_spot(world: PlannerView) -> tuple[float, float]:
         return min(grid, key=lambda g: math.hypot(g[0] - (x0 + x1) / 2, g[1] - (y0 + y1) / 2))
 
     def clearance(g: tuple[float, float]) -> float:
-        return min(math.hypot(g[0] - q[0], g[1] - q[1]) for q in seen)
+        return min(math.hypot(max(abs(g[0] - x) - h[0], 0.0), max(abs(g[1] - y) - h[1], 0.0)) for x, y, h in seen)
 
     cx, cy = sum(q[0] for q in seen) / len(seen), sum(q[1] for q in seen) / len(seen)
     clear = [g for g in grid if clearance(g) >= CLEARANCE]
@@ -294,17 +352,30 @@ def press_button(m: re.Match[str], world: PlannerView) -> str:
 def store_toy(m: re.Match[str], world: PlannerView) -> str:
     objects = world.objects
     _need(objects, "toy", "storage_box")
-    body = _lines(tasks.store("toy", "storage_box"))
+    body: list[str] = []
+    goals = {"storage_box": ["toy"]}
+    if world.anomaly:
+        body = _clear_containers(goals, world)
+    body += _lines(tasks.store("toy", "storage_box"))
     # No displacement monitor: the fingers hide part of the toy on the way down, and the shifted centroid
     # of what stays visible would look like a displacement.
-    return _program(body, [_noisy(["toy", "storage_box"]), _guarded("storage_box")])
+    monitors = [_noisy(["toy", "storage_box"]), _guarded("storage_box"), _intruded("storage_box", goals["storage_box"])]
+    return _program(body, monitors)
 
 
 def pack_shoes(m: re.Match[str], world: PlannerView) -> str:
     objects = world.objects
-    _need(objects, "left_shoe", "right_shoe", "shoebox")
-    body = _lines(tasks.pack((("left_shoe", 0.032), ("right_shoe", -0.032)), "shoebox"))
-    return _program(body, [_noisy(["shoebox", "left_shoe", "right_shoe"]), _guarded("shoebox")])
+    shoes = ["left_shoe", "right_shoe"]
+    _need(objects, *shoes, "shoebox")
+    body: list[str] = []
+    goals = {"shoebox": list(shoes)}
+    if world.anomaly:
+        body = _clear_containers(goals, world)
+    # On a replan, a shoe already in the box stays there.
+    todo = [(s, dy) for s, dy in zip(shoes, (0.032, -0.032), strict=True) if not _in(s, "shoebox", world)]
+    body += _lines(tasks.pack(todo, "shoebox")) if todo else []
+    monitors = [_noisy(["shoebox", *shoes]), _guarded("shoebox"), _intruded("shoebox", goals["shoebox"])]
+    return _program(body, monitors)
 
 
 def sort_trash(m: re.Match[str], world: PlannerView) -> str:
@@ -314,7 +385,18 @@ def sort_trash(m: re.Match[str], world: PlannerView) -> str:
         raise PlannerRefused(f"there is no trash to sort in the scene (objects: {', '.join(objects) or 'none'})")
     bins = sorted(set(items.values()))
     _need(objects, *bins)
-    return _program(_lines(tasks.sort_trash(items)), [_noisy([*bins, *items]), *(_guarded(b) for b in bins)])
+    goals = {b: [i for i, ib in items.items() if ib == b] for b in bins}
+    body: list[str] = []
+    if world.anomaly:
+        # On a replan: what does not belong in a bin comes out first; what is in its own bin stays there.
+        body = _clear_containers(goals, world)
+        placed = {b: sum(1 for i in goals[b] if _in(i, b, world)) for b in bins}
+        items = {i: b for i, b in items.items() if not _in(i, b, world)}
+        body += _lines(tasks.sort_trash(items, placed)) if items else []
+    else:
+        body += _lines(tasks.sort_trash(items))
+    monitors = [_noisy([*bins, *items]), *(_guarded(b) for b in bins), *(_intruded(b, goals[b]) for b in bins)]
+    return _program(body, monitors)
 
 
 def plug_usb(m: re.Match[str], world: PlannerView) -> str:
@@ -478,6 +560,7 @@ def program_for(
     seen: dict[str, Vec3] | None = None,
     anomaly: str = "",
     workspace: Workspace | None = None,
+    extents: dict[str, Vec3] | None = None,
 ) -> str:
     """The program text (in a code fence) for a known instruction; PlannerRefused otherwise.
 
@@ -485,8 +568,11 @@ def program_for(
         seen: the objects the camera sees now, with their positions (from the observation).
         anomaly: on a replan, what the local tiers could not handle; the program is written for the scene now.
         workspace: where the robot's tool may go (its info); free table for what must be set aside is found in it.
+        extents: the perceived half-sizes of what the camera sees (what lies in a container is found with them).
     """
-    world = PlannerView(objects=objects, seen=dict(seen or {}), anomaly=anomaly, workspace=workspace)
+    world = PlannerView(
+        objects=objects, seen=dict(seen or {}), anomaly=anomaly, workspace=workspace, extents=dict(extents or {})
+    )
     for rule in RULES:
         for pattern in rule.patterns:
             match = pattern.match(instruction)

@@ -158,6 +158,25 @@ def _new_neighbour(w: SceneView, obj: str, within: float | None) -> Value:
     return False
 
 
+def _intruder(w: SceneView, container: str, allowed: str | None) -> Value:
+    """Something the plan did not put there lies in the container: inside its perceived box, not held, not among
+    `allowed`, and not already there when the container was located."""
+    at, half, before = w.positions.get(container), w.extents.get(container), w.located_scene.get(container)
+    if at is None or half is None or before is None or allowed is None:
+        return None
+    ok = {container, *(a.strip() for a in allowed.split(",") if a.strip())}
+
+    def within(p: Vec3) -> bool:
+        return abs(p[0] - at[0]) <= half[0] and abs(p[1] - at[1]) <= half[1] and p[2] <= at[2] + half[2]
+
+    for name, p in w.positions.items():
+        if name in ok or name == w.holding or not within(p):
+            continue
+        if name not in before or not within(before[name]):
+            return True
+    return False
+
+
 def _depth_noise(w: SceneView) -> Value:
     return w.depth_noise
 
@@ -261,6 +280,14 @@ PREDICATES: dict[str, PredicateSpec] = {
             "bool",
             "something not held has come within `within` metres (horizontally) of the object since its last locate",
             _new_neighbour,
+        ),
+        PredicateSpec(
+            "intruder",
+            (PredArg("container", _O), PredArg("allowed", "text", False, "")),
+            "bool",
+            "something not held and not among `allowed` (comma-separated names) has come inside the container's "
+            "perceived box since its last locate",
+            _intruder,
         ),
         PredicateSpec(
             "depth_noise",

@@ -304,3 +304,47 @@ def test_a_replan_sets_things_aside_on_free_table_of_the_robots_workspace(worksp
     assert workspace.x[0] < x < workspace.x[1] and workspace.y[0] < y < workspace.y[1]
     assert math.hypot(x, y) <= workspace.max_radius
     assert min(math.hypot(x - p[0], y - p[1]) for p in seen.values()) >= 0.09
+
+
+def _grasped(text: str, objects: list[str]) -> list[str]:
+    program = parse_het(extract_program_text(text), SKILLS, objects)
+    return [n.args["object"] for n in program.nodes.values() if isinstance(n, SkillNode) and n.skill == "grasp"]
+
+
+BOX = {"storage_box": (0.19, 0.59, 0.07)}
+BOX_SIZE = {"storage_box": (0.15, 0.15, 0.07)}
+
+
+def test_a_replan_takes_out_of_the_container_what_does_not_belong_there() -> None:
+    objects = [*OBJECTS["toy_storing"], "obstacle_2"]
+    seen = {**BOX, "toy": (0.01, 0.30, 0.025), "obstacle_2": (0.19, 0.59, 0.046)}
+    text = program_for("put the toy in the box", objects, seen, "something is in storage_box", None, BOX_SIZE)
+    assert _grasped(text, objects) == ["obstacle_2", "toy"]
+    body = extract_program_text(text)
+    assert body.index("if holding():") < body.index('grasp("obstacle_2")')  # the hand is freed first
+    # What the replan takes out is no intruder to its own monitor; the spot it goes to is clear of the box's walls.
+    assert 'intruder("storage_box", "toy,obstacle_2")' in body
+    spots = _set_aside_spots(body)
+    assert len(spots) == 2 and all(abs(x - 0.19) > 0.15 + 0.09 or abs(y - 0.59) > 0.15 + 0.09 for x, y in spots)
+    # Without the container's perceived size nothing counts as in it: the program is the plain one.
+    assert _grasped(program_for("put the toy in the box", objects, seen, "again"), objects) == ["toy"]
+    # The first program watches the box for what does not belong in it.
+    assert 'intruder("storage_box", "toy")' in extract_program_text(program_for("put the toy in the box", objects))
+
+
+def test_a_trash_replan_sorts_again_what_lies_in_the_wrong_bin_and_leaves_what_is_sorted() -> None:
+    objects = OBJECTS["trash_sorting"]
+    bins = {"recycling_bin": (0.03, 0.61, 0.07), "paper_bin": (0.22, 0.60, 0.07)}
+    size = {b: (0.075, 0.075, 0.07) for b in bins}
+    seen = {
+        **bins,
+        "can_1": (0.01, 0.60, 0.035),  # sorted already
+        "paper_1": (0.04, 0.62, 0.024),  # in the recycling bin: another task's object
+        "can_2": (0.31, 0.38, 0.035),
+        "paper_2": (0.21, 0.31, 0.018),
+    }
+    text = program_for("sort the trash", objects, seen, "something is in recycling_bin", None, size)
+    assert _grasped(text, objects) == ["paper_1", "can_2", "paper_1", "paper_2"]
+    assert 'place_in("can_1"' not in extract_program_text(text)
+    # can_2 goes into the recycling bin's second slot, beside can_1.
+    assert 'place_in("can_2", "recycling_bin", 0.03' in extract_program_text(text)
