@@ -57,3 +57,14 @@ class PlannerRefused(VLMError):
 
 class Refused(FrankenBotError):
     """A request was understood and refused, with the reason (unknown scene, bad parameter, ...)."""
+
+
+class IntentError(FrankenBotError):
+    """An instruction not read as one known task in the scene: not understood (`understood` False: no known
+    phrasing, or one that may mean something else; `why` says which, where it can), or understood and impossible
+    in this scene (an object missing, a block on itself)."""
+
+    def __init__(self, message: str, understood: bool = False, why: str = "") -> None:
+        super().__init__(message)
+        self.understood = understood
+        self.why = why

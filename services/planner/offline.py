@@ -1,28 +1,27 @@
 """The embedded offline planner: rules that write FrankenBot programs for the tasks it knows, with no network.
 
-It answers in the same program language as a VLM (a fenced code block), so its answer goes through the same
-parser and validation. For each task it writes the tree and the monitors that guard it against the
-predictable anomalies of that task (MAH tier 1). Object names come from the scene, so it writes only names
-that exist. Anything else is refused with a reason that says how to use a real VLM.
+It reads each instruction as shared.intent reads it (the task, and the scene object in each of its roles), so
+every phrasing the normalizer understands, it understands too. It answers in the same program language as a VLM
+(a fenced code block), so its answer goes through the same parser and validation. For each task it writes the
+tree and the monitors that guard it against the predictable anomalies of that task (MAH tier 1). Object names
+come from the scene, so it writes only names that exist. Anything else is refused with a reason that says how to
+use a real VLM.
 """
 
 from __future__ import annotations
 
 import math
-import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from shared import tasks
-from shared.errors import PlannerRefused
+from shared import intent, tasks
+from shared.errors import IntentError, PlannerRefused
+from shared.intent import Signature
 from shared.messages import Workspace
 
 NOT_UNDERSTOOD = (
-    "the offline planner does not understand {instruction!r} (it knows: {known}); set FB_VLM_BASE_URL to use a VLM"
+    "the offline planner does not understand {instruction!r}{why} (it knows: {known}); set FB_VLM_BASE_URL to use a VLM"
 )
-
-BLOCK = r"(?:block|cube|brick)"
-CONTAINER = r"(?:box|bin|container|crate|case|chest)"
 
 
 Vec3 = tuple[float, float, float]
@@ -40,24 +39,19 @@ class PlannerView:
 
 @dataclass(frozen=True)
 class Rule:
-    """One task the offline planner knows: phrasings (regexes) and the program writer for a match."""
+    """One task the offline planner knows: the intent shared.intent reads its instructions as, and the program
+    writer for a signature of it."""
 
     name: str
     example: str
-    patterns: tuple[re.Pattern[str], ...]
-    write: Callable[[re.Match[str], PlannerView], str]
+    intent: str
+    write: Callable[[Signature, PlannerView], str]
 
 
 def _need(objects: list[str], *names: str) -> None:
     missing = [n for n in names if objects and n not in objects]
     if missing:
         raise PlannerRefused(f"there is no {', '.join(missing)} in the scene (objects: {', '.join(objects) or 'none'})")
-
-
-def _block(colour: str, objects: list[str]) -> str:
-    name = f"{colour.lower()}_block"
-    _need(objects, name)
-    return name
 
 
 Monitor = tuple[str, str, list[str]]  # name, condition, handler body
@@ -140,17 +134,15 @@ def _lines(calls: list[tasks.Call]) -> list[str]:
     return [tasks.line(c) for c in calls]
 
 
-def pick(m: re.Match[str], world: PlannerView) -> str:
-    objects = world.objects
-    obj = _block(m["colour"], objects)
+def pick(sig: Signature, world: PlannerView) -> str:
+    obj = sig.role("object")
     body = _lines(tasks.pick(obj))
     monitors = [_noisy([obj]), _displaced(obj, approach=True), _nudged(obj), _hidden(obj), _crowded(obj)]
     return _program(body, monitors)
 
 
-def stack(m: re.Match[str], world: PlannerView) -> str:
-    objects = world.objects
-    top, base = _block(m["top"], objects), _block(m["base"], objects)
+def stack(sig: Signature, world: PlannerView) -> str:
+    top, base = sig.role("top"), sig.role("base")
     if top == base:
         raise PlannerRefused(f"cannot stack {top} on itself")
     body: list[str] = []
@@ -279,19 +271,19 @@ def _free_spot(world: PlannerView) -> tuple[float, float]:
     return min(clear, key=lambda g: math.hypot(g[0] - cx, g[1] - cy))
 
 
-def close_drawer(m: re.Match[str], world: PlannerView) -> str:
+def close_drawer(sig: Signature, world: PlannerView) -> str:
     objects = world.objects
     _need(objects, "drawer")
     return _program(_lines(tasks.close_drawer("drawer")), [_noisy(["drawer"]), _hidden("drawer")])
 
 
-def press_button(m: re.Match[str], world: PlannerView) -> str:
+def press_button(sig: Signature, world: PlannerView) -> str:
     objects = world.objects
     _need(objects, "button")
     return _program(_lines(tasks.press_button("button")), [_noisy(["button"]), _hidden("button")])
 
 
-def store_toy(m: re.Match[str], world: PlannerView) -> str:
+def store_toy(sig: Signature, world: PlannerView) -> str:
     objects = world.objects
     _need(objects, "toy", "storage_box")
     body = _lines(tasks.store("toy", "storage_box"))
@@ -300,14 +292,14 @@ def store_toy(m: re.Match[str], world: PlannerView) -> str:
     return _program(body, [_noisy(["toy", "storage_box"]), _guarded("storage_box")])
 
 
-def pack_shoes(m: re.Match[str], world: PlannerView) -> str:
+def pack_shoes(sig: Signature, world: PlannerView) -> str:
     objects = world.objects
     _need(objects, "left_shoe", "right_shoe", "shoebox")
     body = _lines(tasks.pack((("left_shoe", 0.032), ("right_shoe", -0.032)), "shoebox"))
     return _program(body, [_noisy(["shoebox", "left_shoe", "right_shoe"]), _guarded("shoebox")])
 
 
-def sort_trash(m: re.Match[str], world: PlannerView) -> str:
+def sort_trash(sig: Signature, world: PlannerView) -> str:
     objects = world.objects
     items = tasks.trash_items(objects)
     if not items:
@@ -317,7 +309,7 @@ def sort_trash(m: re.Match[str], world: PlannerView) -> str:
     return _program(_lines(tasks.sort_trash(items)), [_noisy([*bins, *items]), *(_guarded(b) for b in bins)])
 
 
-def plug_usb(m: re.Match[str], world: PlannerView) -> str:
+def plug_usb(sig: Signature, world: PlannerView) -> str:
     _need(world.objects, "usb_plug", "usb_port")
     plug, port = "usb_plug", "usb_port"
     body = [
@@ -332,7 +324,7 @@ def plug_usb(m: re.Match[str], world: PlannerView) -> str:
     return _program(body, [_noisy([plug, port]), _displaced(plug, unless=placed), _guarded(port)])
 
 
-def stand_pen(m: re.Match[str], world: PlannerView) -> str:
+def stand_pen(sig: Signature, world: PlannerView) -> str:
     _need(world.objects, "pen", "pen_holder")
     # Its displacement monitor stands down once the pen is in the holder (it leaves its located pose on purpose).
     body = _lines(tasks.stand_upright("pen", "pen_holder"))
@@ -340,136 +332,26 @@ def stand_pen(m: re.Match[str], world: PlannerView) -> str:
     return _program(body, [_noisy(["pen", "pen_holder"]), _displaced("pen", unless=placed), _guarded("pen_holder")])
 
 
-# Words for the tea, the vessel it is in and the one it goes into.
-_TEA = r"(?:tea|water|contents|liquid|drink)"
-_POT = r"(?:teapot|tea\s*pot|pot|kettle|jug|pitcher)"
-_CUP = r"(?:(?:target|other|empty|blue|second)\s+)?(?:cup|mug|glass|teacup)"
-
-
-def pour_tea(m: re.Match[str], world: PlannerView) -> str:
+def pour_tea(sig: Signature, world: PlannerView) -> str:
     _need(world.objects, "teapot", "cup")
     # The tea itself is no object the camera names, so nothing checks it here.
     body = _lines(tasks.pour("teapot", "cup"))
     return _program(body, [_noisy(["teapot", "cup"]), _displaced("teapot"), _guarded("cup")])
 
 
-def _rx(*patterns: str) -> tuple[re.Pattern[str], ...]:
-    lead = r"^\s*(?:please\s+|can you\s+|could you\s+)?"
-    tail = r"\s*(?:please)?\s*[.!?]?\s*$"
-    return tuple(re.compile(lead + p + tail, re.IGNORECASE) for p in patterns)
-
-
-COLOUR = r"(?:the\s+|a\s+)?(?P<{}>[a-z]+)\s+" + BLOCK
-
 RULES: tuple[Rule, ...] = (
-    Rule(
-        "block_stacking",
-        "stack the red block on the blue block",
-        _rx(
-            r"(?:stack|put|place|set|move)\s+"
-            + COLOUR.format("top")
-            + r"\s+(?:on(?:\s+top\s+of)?|onto|upon|over)\s+"
-            + COLOUR.format("base"),
-        ),
-        stack,
-    ),
-    Rule(
-        "block_picking",
-        "pick up the red block",
-        _rx(
-            r"(?:pick\s+up|pick|lift|grab|grasp|take|raise|hold)\s+(?:up\s+)?"
-            + COLOUR.format("colour")
-            + r"(?:\s+up)?",
-        ),
-        pick,
-    ),
-    Rule(
-        "drawer_closing",
-        "close the drawer",
-        _rx(
-            r"(?:close|shut)\s+(?:the\s+)?drawer",
-            r"push\s+(?:the\s+)?drawer\s+(?:closed|shut|in)",
-        ),
-        close_drawer,
-    ),
-    Rule(
-        "button_pressing",
-        "press the button",
-        _rx(r"(?:press|push|hit|click|activate)\s+(?:the\s+)?(?:red\s+)?(?:button|switch)"),
-        press_button,
-    ),
-    Rule(
-        "toy_storing",
-        "put the toy in the box",
-        _rx(
-            r"(?:put|place|store|drop|move)\s+(?:the\s+)?toy\s+(?:away\s+)?(?:in|into|inside)\s+(?:the\s+)?(?:storage\s+)?"
-            + CONTAINER,
-            r"(?:store|put\s+away|tidy\s+up|stow)\s+(?:the\s+)?toy",
-            r"(?:put|place|store)\s+(?:the\s+)?toy\s+away",
-        ),
-        store_toy,
-    ),
-    Rule(
-        "shoes_packing",
-        "pack the shoes",
-        _rx(
-            r"pack\s+(?:the\s+|both\s+)?(?:two\s+)?shoes(?:\s+(?:in|into)\s+(?:the\s+)?(?:shoe\s*)?" + CONTAINER + ")?",
-            r"(?:put|place)\s+(?:the\s+|both\s+)?(?:two\s+)?shoes\s+(?:in|into|inside)\s+(?:the\s+)?(?:shoe\s*)?"
-            + CONTAINER,
-        ),
-        pack_shoes,
-    ),
-    Rule(
-        "trash_sorting",
-        "sort the trash",
-        _rx(
-            r"sort\s+(?:the\s+|out\s+the\s+|out\s+)?(?:trash|garbage|rubbish|waste|recycling)(?:\s+into\s+(?:the\s+)?bins)?",
-            r"(?:put|throw)\s+(?:the\s+)?cans\s+(?:in|into)\s+(?:the\s+)?recycling\s+bin\s+and\s+(?:the\s+)?paper\s+"
-            r"(?:in|into)\s+(?:the\s+)?paper\s+bin",
-        ),
-        sort_trash,
-    ),
-    Rule(
-        "usb_plugging",
-        "plug in the usb",
-        _rx(
-            r"(?:plug|insert|connect|put|push|stick)\s+(?:in\s+)?(?:the\s+|a\s+)?usb(?:\s+(?:plug|cable|cord|connector|stick|drive))?"
-            r"(?:\s+in)?(?:\s+(?:in|into|to)\s+(?:the\s+)?(?:usb\s+)?(?:port|socket|slot))?",
-            r"(?:plug|insert|connect|put|push|stick)\s+(?:the\s+)?(?:plug|cable|connector)\s+(?:in|into|to)\s+(?:the\s+)?"
-            r"(?:usb\s+)?(?:port|socket|slot)",
-        ),
-        plug_usb,
-    ),
-    Rule(
-        "pen_reorienting",
-        "put the pen in the pen holder",
-        _rx(
-            r"(?:put|place|set|stand|stick|drop|return|move|insert)\s+(?:the\s+|a\s+|my\s+)?(?:pen|pencil|marker|biro)"
-            r"(?:\s+(?:back|up|upright|vertically|on\s+(?:its\s+)?end|standing))*\s+(?:in|into|inside)\s+"
-            r"(?:the\s+|its\s+|a\s+|my\s+)?(?:pen\s+|pencil\s+)?(?:holder|cup|pot|jar|tidy)"
-            r"(?:\s+(?:back|up|upright|vertically|on\s+(?:its\s+)?end|standing))*",
-            r"(?:stand|set|turn|flip|put)\s+(?:the\s+|a\s+|my\s+)?(?:pen|pencil|marker|biro)\s+"
-            r"(?:up(?:right)?|on\s+(?:its\s+)?end|vertical(?:ly)?)",
-            r"(?:reorient|re-orient|upend|right)\s+(?:the\s+|a\s+|my\s+)?(?:pen|pencil|marker|biro)"
-            r"(?:\s+(?:in|into)\s+(?:the\s+|its\s+|a\s+|my\s+)?(?:pen\s+|pencil\s+)?(?:holder|cup|pot|jar|tidy))?",
-        ),
-        stand_pen,
-    ),
-    Rule(
-        "tea_pouring",
-        "pour the tea into the cup",
-        _rx(
-            r"pour\s+(?:out\s+)?(?:the\s+|some\s+|all\s+the\s+)?" + _TEA + r"(?:\s+out)?"
-            r"(?:\s+(?:of|from)\s+(?:the\s+)?" + _POT + r")?(?:\s+(?:in|into|to)\s+(?:the\s+)?" + _CUP + ")?",
-            r"(?:pour|empty|tip)\s+(?:out\s+)?(?:the\s+)?" + _POT + r"(?:\s+out)?"
-            r"(?:\s+(?:in|into)\s+(?:the\s+)?" + _CUP + ")?",
-            r"fill\s+(?:up\s+)?(?:the\s+)?" + _CUP + r"(?:\s+up)?"
-            r"(?:\s+with\s+(?:the\s+)?" + _TEA + r"(?:\s+from\s+(?:the\s+)?" + _POT + ")?)?",
-            r"pour\s+(?:me\s+)?a\s+(?:cup|mug|glass)\s+of\s+(?:tea|water)",
-        ),
-        pour_tea,
-    ),
+    Rule("block_stacking", "stack the red block on the blue block", "stack", stack),
+    Rule("block_picking", "pick up the red block", "pick", pick),
+    Rule("drawer_closing", "close the drawer", "close_drawer", close_drawer),
+    Rule("button_pressing", "press the button", "press_button", press_button),
+    Rule("toy_storing", "put the toy in the box", "store", store_toy),
+    Rule("shoes_packing", "pack the shoes", "pack", pack_shoes),
+    Rule("trash_sorting", "sort the trash", "sort_trash", sort_trash),
+    Rule("usb_plugging", "plug in the usb", "plug", plug_usb),
+    Rule("pen_reorienting", "put the pen in the pen holder", "stand_upright", stand_pen),
+    Rule("tea_pouring", "pour the tea into the cup", "pour", pour_tea),
 )
+WRITERS = {r.intent: r for r in RULES}
 
 
 def program_for(
@@ -487,10 +369,12 @@ def program_for(
         workspace: where the robot's tool may go (its info); free table for what must be set aside is found in it.
     """
     world = PlannerView(objects=objects, seen=dict(seen or {}), anomaly=anomaly, workspace=workspace)
-    for rule in RULES:
-        for pattern in rule.patterns:
-            match = pattern.match(instruction)
-            if match is not None:
-                return rule.write(match, world)
-    known = "; ".join(f"'{r.example}'" for r in RULES)
-    raise PlannerRefused(NOT_UNDERSTOOD.format(instruction=instruction, known=known))
+    try:
+        sig = intent.read(instruction, objects)
+    except IntentError as e:
+        if e.understood:
+            raise PlannerRefused(str(e)) from e
+        known = "; ".join(f"'{r.example}'" for r in RULES)
+        why = f" ({e.why})" if e.why else ""
+        raise PlannerRefused(NOT_UNDERSTOOD.format(instruction=instruction, why=why, known=known)) from e
+    return WRITERS[sig.intent].write(sig, world)
