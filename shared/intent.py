@@ -244,10 +244,12 @@ def _need(objects: Sequence[str], *names: str) -> None:
 
 
 def _blocks(objects: Sequence[str], *colours: str) -> list[str]:
-    """The scene's block of each colour (red_block, or red_cube or red_brick where the scene names it so)."""
+    """The scene's block of each colour (red_block, or red_cube or red_brick where the scene names it so); not
+    understood where the scene has two (red_block and red_block_2)."""
     names = []
     for colour in colours:
-        named = [f"{colour}_{noun}" for noun in ("block", "cube", "brick") if f"{colour}_{noun}" in objects]
+        kinds = {f"{colour}_{noun}" for noun in ("block", "cube", "brick")}
+        named = [o for o in objects if "_".join(w for w in o.split("_") if not w.isdigit()) in kinds]
         if len(named) > 1:
             raise _unsure(f"{' and '.join(named)} are both {colour} blocks")
         names.append(named[0] if named else f"{colour}_block")
@@ -262,25 +264,42 @@ def _unsure(why: str) -> IntentError:
 
 @dataclass(frozen=True)
 class _Noun:
-    """The words for one object of a task: phrases that can name only it, and words that may name other objects
-    too (a cup is the pen holder only where the scene has no cup)."""
+    """The words for one object of a task: phrases that name only it, unless the scene has another object of that
+    name (a cup where there is a red_cup too), and words that may name other objects too: a cup is the pen holder
+    only where the scene has no cup. A modifier before either ("the other cup") makes it the second kind."""
 
     target: str
     specific: tuple[str, ...]
     generic: tuple[str, ...] = ()
+    modifiers: tuple[str, ...] = ()
 
     def rx(self, group: str, generic: bool = True) -> str:
-        return _group(group, _any(*self.specific, *(self.generic if generic else ())))
+        nouns = _any(*self.specific, *(self.generic if generic else ()))
+        return _group(group, (_opt(_any(*self.modifiers)) if self.modifiers else "") + nouns)
 
     def resolve(self, match: re.Match[str], group: str, objects: Sequence[str]) -> str:
         """The target (also where the instruction leaves it unsaid), unless the words used may name another object
         of the scene."""
         phrase = (match.groupdict().get(group) or "").strip()
-        if phrase in self.generic:
-            others = [o for o in objects if o != self.target and phrase in o]
-            if others:
-                raise _unsure(f"{phrase!r} may name the {', '.join(others)} rather than the {self.target}")
+        if not phrase:
+            return self.target
+        word, others = phrase.split()[-1], [o for o in objects if o != self.target]
+        kin = {word, _noun(self.target)}
+        if phrase not in self.specific:  # the word in any name (a box may be the shoebox), or another of its kind
+            others = [o for o in others if word in o or _noun(o) in kin]
+        elif " " not in phrase:  # another of its kind: the cup may be the red_cup
+            others = [o for o in others if _noun(o) in kin]
+        else:  # the phrase as another name: the toy box may be a toy_box
+            others = [o for o in others if phrase.replace(" ", "") == o.replace("_", "")]
+        if others:
+            raise _unsure(f"{phrase!r} may name the {', '.join(dict.fromkeys(others))} rather than the {self.target}")
         return self.target
+
+
+def _noun(name: str) -> str:
+    """The noun of an object's name: its last word that is not a number (cup for red_cup, drawer for drawer_2)."""
+    words = [w for w in name.split("_") if not w.isdigit()]
+    return words[-1] if words else name
 
 
 def _qualified(qualifiers: Iterable[str], words: Iterable[str]) -> tuple[str, ...]:
@@ -292,7 +311,7 @@ _BOX_WORDS = ("box", "bin", "container", "crate", "case", "chest", "basket")
 _HOLDER_WORDS = ("holder", "cup", "pot", "jar", "tidy")
 _USB_WORDS = ("plug", "cable", "cord", "connector", "stick", "drive", "key")
 DRAWER = _Noun("drawer", ("drawer", "cabinet drawer"))
-BUTTON = _Noun("button", ("button", "red button"), ("switch",))
+BUTTON = _Noun("button", ("button",), ("switch",))
 STORAGE_BOX = _Noun("storage_box", _qualified(("storage", "toy"), _BOX_WORDS), _BOX_WORDS)
 SHOEBOX = _Noun("shoebox", (*_qualified(("shoe",), _BOX_WORDS), "their box"), _BOX_WORDS)
 PEN = _Noun("pen", ("pen",), ("pencil", "marker", "biro"))
@@ -300,7 +319,7 @@ PEN_HOLDER = _Noun("pen_holder", _qualified(("pen", "pencil"), _HOLDER_WORDS), _
 USB_PLUG = _Noun("usb_plug", ("usb", *(f"usb {w}" for w in _USB_WORDS)), ("plug", "cable", "connector"))
 USB_PORT = _Noun("usb_port", tuple(f"usb {w}" for w in ("port", "socket", "slot")), ("port", "socket", "slot"))
 TEAPOT = _Noun("teapot", ("teapot", "tea pot"), ("pot", "kettle", "jug", "pitcher"))
-CUP = _Noun("cup", ("cup", "teacup", "tea cup"), ("mug", "glass"))
+CUP = _Noun("cup", ("cup", "teacup", "tea cup"), ("mug", "glass"), ("target", "other", "empty", "blue", "second"))
 
 
 # ---------------------------------------------------------------- phrasings
@@ -359,6 +378,7 @@ def _close_drawer(m: re.Match[str], objects: Sequence[str]) -> Signature:
 @_rule(
     "press_button",
     _any("press", "push", "hit", "click", "activate", "tap", "press down", "push down", "depress")
+    + _opt(" red")  # the button's colour
     + BUTTON.rx("button")
     + _opt(" down"),
 )
@@ -495,7 +515,7 @@ def _stand_upright(m: re.Match[str], objects: Sequence[str]) -> Signature:
 
 
 _TEA = _any("tea", "water", "contents", "liquid", "drink")
-_CUP = _opt(_any("target", "other", "empty", "blue", "second")) + CUP.rx("cup")
+_CUP = CUP.rx("cup")
 
 
 @_rule(

@@ -9,6 +9,7 @@ import pytest
 
 from services.planner.offline import RULES, Rule, program_for
 from shared.errors import PlannerRefused
+from shared.intent import TASKS
 from shared.messages import ParamSpec, SkillSpec, Workspace
 from shared.program import IfNode, SkillNode, extract_program_text, parse_het
 from shared.tasks import reference_program
@@ -71,6 +72,7 @@ PHRASINGS = {
         "put the red cube on top of the blue cube",
         "place the green block onto the red block",
         "Could you stack the blue block on the green block?",
+        "place the red cube onto the blue one",
     ],
     "drawer_closing": ["close the drawer", "shut the drawer", "push the drawer closed", "Please close the drawer."],
     "button_pressing": ["press the button", "push the button", "hit the button!", "click the switch"],
@@ -86,6 +88,7 @@ PHRASINGS = {
         "sort out the garbage",
         "sort the rubbish into the bins",
         "put the cans in the recycling bin and the paper in the paper bin",
+        "put the rubbish in the right bins",
     ],
     "usb_plugging": [
         "plug in the usb",
@@ -128,6 +131,10 @@ def test_every_rule_has_phrasings_here() -> None:
     assert {r.name for r in RULES} == set(PHRASINGS)
 
 
+def test_every_intent_the_normalizer_reads_has_its_rule() -> None:
+    assert {r.intent: r.name for r in RULES} == TASKS
+
+
 @pytest.mark.parametrize(("scene", "instruction"), [(s, p) for s, ps in PHRASINGS.items() for p in ps])
 def test_each_phrasing_gives_a_valid_program(scene: str, instruction: str) -> None:
     steps = skills_of(instruction, OBJECTS[scene])
@@ -139,6 +146,8 @@ def test_each_phrasing_gives_a_valid_program(scene: str, instruction: str) -> No
 def test_stacking_names_the_blocks_of_the_instruction() -> None:
     steps = skills_of("put the green block onto the red block", OBJECTS["block_stacking"])
     assert ("place_on", {"object": "green_block", "target": "red_block"}) in steps
+    steps = skills_of("place the blue cube onto the red one", OBJECTS["block_stacking"])
+    assert ("place_on", {"object": "blue_block", "target": "red_block"}) in steps
 
 
 def test_trash_goes_to_the_bin_of_its_kind() -> None:
@@ -193,6 +202,13 @@ def test_pick_and_stack_programs_carry_monitors_for_the_predictable_anomalies() 
         ("stack the red block on the red block", OBJECTS["block_stacking"], ["on itself"]),
         ("close the drawer", OBJECTS["block_picking"], ["no drawer"]),
         ("sort the trash", OBJECTS["block_picking"], ["no trash"]),
+        (
+            "don't close the drawer",
+            OBJECTS["drawer_closing"],
+            ["does not understand", "a negation", "close the drawer"],
+        ),
+        ("unstack the red block from the blue block", OBJECTS["block_stacking"], ["does not understand", "'unstack'"]),
+        ("put the cans in the paper bin and the paper in the recycling bin", OBJECTS["trash_sorting"], ["paper_bin"]),
     ],
 )
 def test_what_it_cannot_do_is_refused_with_a_reason(instruction: str, objects: list[str], words: list[str]) -> None:
