@@ -9,7 +9,8 @@ container), the one error a reused program must never make. So negations, two st
 that are not the task's, words the scene could also read as another of its objects, and any word not in a
 phrasing are refused, never guessed past.
 
-The offline planner and memory read instructions here, so what one understands the other understands too.
+The offline planner reads instructions here, and so is memory's reuse to: then every phrasing one understands,
+the other understands too.
 """
 
 from __future__ import annotations
@@ -220,7 +221,7 @@ _NOT_COLOURS |= {"nearest", "closest", "far", "farthest", "biggest", "smallest",
 _NOT_COLOURS |= {"either", "neither", "no", "you", "their", "and", "or", "six", "seven", "eight", "nine", "ten"}
 _NOT_COLOURS |= _REFERENCES | _COUNTS
 # A colour with no noun after it ("stack the red on the blue") must be one of these: "on the table" is no block.
-COLOURS = ("red", "green", "blue", "yellow", "orange", "purple", "pink", "white", "black", "grey", "gray", "brown")
+_COLOURS = ("red", "green", "blue", "yellow", "orange", "purple", "pink", "white", "black", "grey", "gray", "brown")
 
 
 def _colour(name: str) -> str:
@@ -230,7 +231,7 @@ def _colour(name: str) -> str:
 
 def _bare_colour(name: str) -> str:
     """A block's colour with no noun after it: a colour word."""
-    return f" (?P<{name}>{'|'.join(COLOURS)})"
+    return f" (?P<{name}>{'|'.join(_COLOURS)})"
 
 
 # ---------------------------------------------------------------- objects
@@ -278,12 +279,16 @@ class _Noun:
         return _group(group, (_opt(_any(*self.modifiers)) if self.modifiers else "") + nouns)
 
     def resolve(self, match: re.Match[str], group: str, objects: Sequence[str]) -> str:
-        """The target (also where the instruction leaves it unsaid), unless the words used may name another object
-        of the scene."""
+        """The target (also where the instruction leaves it unsaid), unless the words used, or none, may name another
+        object of the scene."""
         phrase = (match.groupdict().get(group) or "").strip()
-        if not phrase:
+        others = [o for o in objects if o != self.target]
+        if not phrase:  # unsaid: another of its kind ("pour the tea" with two cups)
+            others = [o for o in others if _noun(o) == _noun(self.target)]
+            if others:
+                raise _unsure(f"the {self.target} goes unsaid, and the scene has {', '.join(others)} too")
             return self.target
-        word, others = phrase.split()[-1], [o for o in objects if o != self.target]
+        word = phrase.split()[-1]
         kin = {word, _noun(self.target)}
         if phrase not in self.specific:  # the word in any name (a box may be the shoebox), or another of its kind
             others = [o for o in others if word in o or _noun(o) in kin]
@@ -310,16 +315,17 @@ def _qualified(qualifiers: Iterable[str], words: Iterable[str]) -> tuple[str, ..
 _BOX_WORDS = ("box", "bin", "container", "crate", "case", "chest", "basket")
 _HOLDER_WORDS = ("holder", "cup", "pot", "jar", "tidy")
 _USB_WORDS = ("plug", "cable", "cord", "connector", "stick", "drive", "key")
-DRAWER = _Noun("drawer", ("drawer", "cabinet drawer"))
-BUTTON = _Noun("button", ("button",), ("switch",))
-STORAGE_BOX = _Noun("storage_box", _qualified(("storage", "toy"), _BOX_WORDS), _BOX_WORDS)
-SHOEBOX = _Noun("shoebox", (*_qualified(("shoe",), _BOX_WORDS), "their box"), _BOX_WORDS)
-PEN = _Noun("pen", ("pen",), ("pencil", "marker", "biro"))
-PEN_HOLDER = _Noun("pen_holder", _qualified(("pen", "pencil"), _HOLDER_WORDS), _HOLDER_WORDS)
-USB_PLUG = _Noun("usb_plug", ("usb", *(f"usb {w}" for w in _USB_WORDS)), ("plug", "cable", "connector"))
-USB_PORT = _Noun("usb_port", tuple(f"usb {w}" for w in ("port", "socket", "slot")), ("port", "socket", "slot"))
-TEAPOT = _Noun("teapot", ("teapot", "tea pot"), ("pot", "kettle", "jug", "pitcher"))
-CUP = _Noun("cup", ("cup", "teacup", "tea cup"), ("mug", "glass"), ("target", "other", "empty", "blue", "second"))
+_DRAWER = _Noun("drawer", ("drawer", "cabinet drawer"))
+_TOY = _Noun("toy", ("toy",))
+_BUTTON = _Noun("button", ("button",), ("switch",))
+_STORAGE_BOX = _Noun("storage_box", _qualified(("storage", "toy"), _BOX_WORDS), _BOX_WORDS)
+_SHOEBOX = _Noun("shoebox", (*_qualified(("shoe",), _BOX_WORDS), "their box"), _BOX_WORDS)
+_PEN = _Noun("pen", ("pen",), ("pencil", "marker", "biro"))
+_PEN_HOLDER = _Noun("pen_holder", _qualified(("pen", "pencil"), _HOLDER_WORDS), _HOLDER_WORDS)
+_USB_PLUG = _Noun("usb_plug", ("usb", *(f"usb {w}" for w in _USB_WORDS)), ("plug", "cable", "connector"))
+_USB_PORT = _Noun("usb_port", tuple(f"usb {w}" for w in ("port", "socket", "slot")), ("port", "socket", "slot"))
+_TEAPOT = _Noun("teapot", ("teapot", "tea pot"), ("pot", "kettle", "jug", "pitcher"))
+_CUP = _Noun("cup", ("cup", "teacup", "tea cup"), ("mug", "glass"), ("target", "other", "empty", "blue", "second"))
 
 
 # ---------------------------------------------------------------- phrasings
@@ -337,14 +343,14 @@ def _rule(intent: str, *patterns: str) -> Callable[[Build], Build]:
     return register
 
 
-BLOCK = _any("block", "cube", "brick")
-ON = _any("on", "onto", "on to", "on top of", "upon", "atop", "over")
-IN = _any("in", "into", "in to", "inside", "inside of")
+_BLOCK = _any("block", "cube", "brick")
+_ON = _any("on", "onto", "on to", "on top of", "upon", "atop", "over")
+_IN = _any("in", "into", "in to", "inside", "inside of")
 _PICK = _any("pick up", "pick", "lift up", "lift", "grab", "grasp", "take", "raise", "hold")
 _STACK = _any("stack", "put", "place", "set", "move")
 
 
-@_rule("pick", _PICK + _opt(" up") + _colour("colour") + BLOCK + _opt(" up"))
+@_rule("pick", _PICK + _opt(" up") + _colour("colour") + _BLOCK + _opt(" up"))
 def _pick(m: re.Match[str], objects: Sequence[str]) -> Signature:
     [block] = _blocks(objects, m["colour"])
     return Signature("pick", (("object", block),))
@@ -353,10 +359,10 @@ def _pick(m: re.Match[str], objects: Sequence[str]) -> Signature:
 @_rule(
     "stack",
     # "... on the blue block", "... onto the blue one", "... on the blue"
-    _STACK + _colour("top") + BLOCK + ON + (_colour("base") + _any("block", "cube", "brick", "one")),
-    _STACK + _colour("top") + BLOCK + ON + _bare_colour("base"),
+    _STACK + _colour("top") + _BLOCK + _ON + (_colour("base") + _any("block", "cube", "brick", "one")),
+    _STACK + _colour("top") + _BLOCK + _ON + _bare_colour("base"),
     # "stack the red on the blue": the verb says they are blocks
-    " stack" + _bare_colour("top") + ON + _bare_colour("base") + _opt(BLOCK),
+    " stack" + _bare_colour("top") + _ON + _bare_colour("base") + _opt(_BLOCK),
 )
 def _stack(m: re.Match[str], objects: Sequence[str]) -> Signature:
     top, base = _blocks(objects, m["top"], m["base"])
@@ -367,23 +373,23 @@ def _stack(m: re.Match[str], objects: Sequence[str]) -> Signature:
 
 @_rule(
     "close_drawer",
-    _any("close", "shut") + _opt(_any("open", "opened")) + DRAWER.rx("drawer") + _opt(_any("fully", "completely")),
-    _any("push", "slide", "shove") + DRAWER.rx("drawer") + _any("closed", "shut", "in"),
-    _any("push", "slide", "shove") + " in" + DRAWER.rx("drawer"),
+    _any("close", "shut") + _opt(_any("open", "opened")) + _DRAWER.rx("drawer") + _opt(_any("fully", "completely")),
+    _any("push", "slide", "shove") + _DRAWER.rx("drawer") + _any("closed", "shut", "in"),
+    _any("push", "slide", "shove") + " in" + _DRAWER.rx("drawer"),
 )
 def _close_drawer(m: re.Match[str], objects: Sequence[str]) -> Signature:
-    return _fixed("close_drawer", objects, ("drawer", DRAWER.resolve(m, "drawer", objects)))
+    return _fixed("close_drawer", objects, ("drawer", _DRAWER.resolve(m, "drawer", objects)))
 
 
 @_rule(
     "press_button",
     _any("press", "push", "hit", "click", "activate", "tap", "press down", "push down", "depress")
     + _opt(" red")  # the button's colour
-    + BUTTON.rx("button")
+    + _BUTTON.rx("button")
     + _opt(" down"),
 )
 def _press_button(m: re.Match[str], objects: Sequence[str]) -> Signature:
-    return _fixed("press_button", objects, ("button", BUTTON.resolve(m, "button", objects)))
+    return _fixed("press_button", objects, ("button", _BUTTON.resolve(m, "button", objects)))
 
 
 _AWAY = _opt(_any("away", "back"))
@@ -391,12 +397,18 @@ _AWAY = _opt(_any("away", "back"))
 
 @_rule(
     "store",
-    _any("put", "place", "store", "drop", "move", "stow") + _AWAY + " toy" + _AWAY + IN + STORAGE_BOX.rx("box"),
-    _any("store", "stow", "put away", "tidy up", "tidy away", "stow away") + " toy",
-    _any("put", "place", "store", "stow", "tidy") + " toy away",
+    _any("put", "place", "store", "drop", "move", "stow")
+    + _AWAY
+    + _TOY.rx("toy")
+    + _AWAY
+    + _IN
+    + _STORAGE_BOX.rx("box"),
+    _any("store", "stow", "put away", "tidy up", "tidy away", "stow away") + _TOY.rx("toy"),
+    _any("put", "place", "store", "stow", "tidy") + _TOY.rx("toy") + " away",
 )
 def _store(m: re.Match[str], objects: Sequence[str]) -> Signature:
-    return _fixed("store", objects, ("object", "toy"), ("container", STORAGE_BOX.resolve(m, "box", objects)))
+    toy, box = _TOY.resolve(m, "toy", objects), _STORAGE_BOX.resolve(m, "box", objects)
+    return _fixed("store", objects, ("object", toy), ("container", box))
 
 
 _SHOES = _opt(_any("both", "two", "pair of", "both of")) + " shoes"
@@ -405,27 +417,26 @@ _SHOES = _opt(_any("both", "two", "pair of", "both of")) + " shoes"
 @_rule(
     "pack",
     _any("pack", "pack up") + _SHOES + _opt(" away"),
-    _any("pack", "pack up", "put", "place", "move", "store") + _SHOES + _opt(" away") + IN + SHOEBOX.rx("box"),
+    _any("pack", "pack up", "put", "place", "move", "store") + _SHOES + _opt(" away") + _IN + _SHOEBOX.rx("box"),
 )
 def _pack(m: re.Match[str], objects: Sequence[str]) -> Signature:
-    box = SHOEBOX.resolve(m, "box", objects)
+    box = _SHOEBOX.resolve(m, "box", objects)
     return _fixed("pack", objects, ("left", "left_shoe"), ("right", "right_shoe"), ("container", box))
 
 
 _TRASH = _any("trash", "garbage", "rubbish", "waste", "recycling", "litter")
 _WHICH_BINS = _any("right", "correct", "proper", "appropriate", "respective", "matching", "their", "their own")
 _WHICH_BINS += _opt(" respective")
-_KIND = {"cans": "can", "tins": "can", "paper": "paper", "papers": "paper", "bottles": "bottle"}
-_KIND |= {"cardboard": "cardboard"}
+_KIND = dict(cans="can", tins="can", bottles="bottle", paper="paper", papers="paper", cardboard="cardboard")
 _BIN = {"recycling bin": "recycling_bin", "recycle bin": "recycling_bin", "paper bin": "paper_bin"}
 _THROW = _any("put", "throw", "place", "move", "drop", "sort")
 
 
 @_rule(
     "sort_trash",
-    " sort" + _opt(" out") + _TRASH + _opt(" out") + _opt(IN + _opt(_WHICH_BINS) + " bins"),
+    " sort" + _opt(" out") + _TRASH + _opt(" out") + _opt(_IN + _opt(_WHICH_BINS) + " bins"),
     # "put the rubbish in the right bins"; not "in the bins": that may be any bin
-    _THROW + _opt(" away") + _TRASH + IN + _WHICH_BINS + " bins",
+    _THROW + _opt(" away") + _TRASH + _IN + _WHICH_BINS + " bins",
 )
 def _sort_trash(m: re.Match[str], objects: Sequence[str]) -> Signature:
     return _trash(objects)
@@ -435,12 +446,12 @@ def _sort_trash(m: re.Match[str], objects: Sequence[str]) -> Signature:
     "sort_trash",
     _THROW
     + _group("k1", _any(*_KIND))
-    + IN
+    + _IN
     + _group("b1", _any(*_BIN))
     + " and"
     + _opt(_THROW)
     + _group("k2", _any(*_KIND))
-    + IN
+    + _IN
     + _group("b2", _any(*_BIN)),
 )
 def _sort_kinds(m: re.Match[str], objects: Sequence[str]) -> Signature:
@@ -486,11 +497,11 @@ _TO = _any("in", "into", "in to", "to")
 @_rule(
     "plug",
     # the USB named, the port may go unsaid; a bare "plug" or "cable" only with the port it goes in
-    _PLUG + _opt(" in") + USB_PLUG.rx("plug", generic=False) + _opt(" in") + _opt(_TO + USB_PORT.rx("port")),
-    _PLUG + USB_PLUG.rx("plug") + _TO + USB_PORT.rx("port"),
+    _PLUG + _opt(" in") + _USB_PLUG.rx("plug", generic=False) + _opt(" in") + _opt(_TO + _USB_PORT.rx("port")),
+    _PLUG + _USB_PLUG.rx("plug") + _TO + _USB_PORT.rx("port"),
 )
 def _plug(m: re.Match[str], objects: Sequence[str]) -> Signature:
-    plug, port = USB_PLUG.resolve(m, "plug", objects), USB_PORT.resolve(m, "port", objects)
+    plug, port = _USB_PLUG.resolve(m, "plug", objects), _USB_PORT.resolve(m, "port", objects)
     return _fixed("plug", objects, ("plug", plug), ("port", port))
 
 
@@ -501,21 +512,21 @@ _UPRIGHT = _any("back", "up", "upright", "vertically", "vertical", "on end", "st
 @_rule(
     "stand_upright",
     _any("put", "place", "set", "stand", "stick", "drop", "return", "move", "insert")
-    + PEN.rx("pen")
+    + _PEN.rx("pen")
     + f"(?:{_UPRIGHT})*"
-    + IN
-    + PEN_HOLDER.rx("holder")
+    + _IN
+    + _PEN_HOLDER.rx("holder")
     + f"(?:{_UPRIGHT})*",
-    _any("stand", "set", "turn", "flip", "put") + PEN.rx("pen") + _ON_END,
-    _any("reorient", "re orient", "upend", "right") + PEN.rx("pen") + _opt(IN + PEN_HOLDER.rx("holder")),
+    _any("stand", "set", "turn", "flip", "put") + _PEN.rx("pen") + _ON_END,
+    _any("reorient", "re orient", "upend", "right") + _PEN.rx("pen") + _opt(_IN + _PEN_HOLDER.rx("holder")),
 )
 def _stand_upright(m: re.Match[str], objects: Sequence[str]) -> Signature:
-    pen, holder = PEN.resolve(m, "pen", objects), PEN_HOLDER.resolve(m, "holder", objects)
+    pen, holder = _PEN.resolve(m, "pen", objects), _PEN_HOLDER.resolve(m, "holder", objects)
     return _fixed("stand_upright", objects, ("object", pen), ("holder", holder))
 
 
 _TEA = _any("tea", "water", "contents", "liquid", "drink")
-_CUP = CUP.rx("cup")
+_CUP_WORDS = _CUP.rx("cup")
 
 
 @_rule(
@@ -525,14 +536,14 @@ _CUP = CUP.rx("cup")
     + _opt(_any("some", "all", "all of"))
     + _TEA
     + _opt(" out")
-    + _opt(_any("of", "from", "out of") + TEAPOT.rx("pot"))
-    + _opt(_any("in", "into", "in to", "to") + _CUP),
-    _any("pour", "empty", "tip") + _opt(" out") + TEAPOT.rx("pot") + _opt(" out") + _opt(IN + _CUP),
-    " fill" + _opt(" up") + _CUP + _opt(" up") + _opt(" with" + _TEA + _opt(" from" + TEAPOT.rx("pot"))),
+    + _opt(_any("of", "from", "out of") + _TEAPOT.rx("pot"))
+    + _opt(_any("in", "into", "in to", "to") + _CUP_WORDS),
+    _any("pour", "empty", "tip") + _opt(" out") + _TEAPOT.rx("pot") + _opt(" out") + _opt(_IN + _CUP_WORDS),
+    " fill" + _opt(" up") + _CUP_WORDS + _opt(" up") + _opt(" with" + _TEA + _opt(" from" + _TEAPOT.rx("pot"))),
     " pour" + _opt(" me") + _any("cup", "mug", "glass") + " of" + _any("tea", "water"),
 )
 def _pour(m: re.Match[str], objects: Sequence[str]) -> Signature:
-    pot, cup = TEAPOT.resolve(m, "pot", objects), CUP.resolve(m, "cup", objects)
+    pot, cup = _TEAPOT.resolve(m, "pot", objects), _CUP.resolve(m, "cup", objects)
     return _fixed("pour", objects, ("vessel", pot), ("target", cup))
 
 

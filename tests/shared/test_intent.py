@@ -355,9 +355,11 @@ CASES: list[tuple[str, str, str | None]] = [
     ("pour the tea into the cup", "two_cups", NO),
     ("pour the tea into the other cup", "two_cups", NO),
     ("fill the mug", "two_cups", NO),
+    ("pour the tea", "two_cups", NO),  # into which cup?
     ("close the drawer", "two_drawers", NO),
     ("put the toy in the toy box", "toy_boxes", NO),
     ("put the toy in the storage box", "toy_boxes", STORE),
+    ("store the toy", "toy_boxes", NO),
     ("put the pen in the pen cup", "pen_cup", NO),
     ("put the pen in the pen holder", "pen_cup", PEN),
     # ---- nothing known
