@@ -5,5 +5,6 @@
 - `program/`: the program language the cortex writes (tree, predicates, parser, printer, edits);
 - `llm/`: the OpenAI-compatible chat client;
 - `settings.py` (FB_* settings), `errors.py` (the one error root), `tasks.py` (each task's reference program),
-  `recording.py` (reading MCAP recordings back).
+  `intent.py` (an instruction read as a task and the objects of its roles), `recording.py` (reading MCAP
+  recordings back).
 """
