@@ -5,7 +5,7 @@ referee's verdict), which tier detected the injected anomaly, how many were unde
 latency (simulated and wall), tier-1 time penalty, VLM calls. An injection counts as detected only when the
 gateway paired it with a detection about the same object (services/gateway/attribution.py): the brain is told
 nothing of what was injected.
-Usage: python -m bench.anomaly_table [--seeds 10] [--types gripper_slip,...]
+Usage: python -m bench.anomaly_table [--seeds 10] [--types gripper_slip,...] [--containers]
 """
 
 from __future__ import annotations
@@ -36,6 +36,14 @@ ROWS: dict[str, tuple[tuple[str, str], dict[str, Any]]] = {
     "topology_change": (STACK, {"after": "locate"}),
     "cross_task_conflict": (STACK, {"after": "lift"}),
 }
+# The same types on tasks with containers (--containers): what lands in a bin or box must come out of it again.
+TOY = ("put the toy in the box", "toy_storing")
+TRASH = ("sort the trash", "trash_sorting")
+CONTAINER_ROWS: list[tuple[str, tuple[str, str], dict[str, Any]]] = [
+    ("mid_task_obstruction", TOY, {"after": "lift"}),
+    ("mid_task_obstruction", TRASH, {"after": "lift"}),
+    ("cross_task_conflict", TRASH, {"after": "lift"}),
+]
 
 
 def med(xs: list[float]) -> str:
@@ -46,17 +54,23 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--types", default=",".join(ROWS))
+    ap.add_argument("--containers", action="store_true", help="also the container rows (toy_storing, trash_sorting)")
     args = ap.parse_args()
-    types = [t for t in args.types.split(",") if t]
+    rows = [(t, *ROWS[t]) for t in args.types.split(",") if t]
+    if args.containers:
+        rows += [r for r in CONTAINER_ROWS if r[0] in args.types.split(",")]
     with tempfile.TemporaryDirectory() as tmp:
         cluster = Cluster(Path(tmp)).start()
         try:
             cluster.wait_healthy()
             head = f"{'anomaly':<22}{'task':<16}{'ok':>6}  {'detected by tier':<18}{'undet':>6}{'n/a':>5}"
             print(head + f"{'lat sim':>8}{'lat wall':>9}{'pen sim':>8}{'calls':>6}")
-            for kind in types:
-                (instruction, scene), trigger = ROWS[kind]
-                ok, tiers, lat_sim, lat_wall, pen, calls = 0, Counter[str](), [], [], [], []
+            for kind, (instruction, scene), trigger in rows:
+                ok, tiers = 0, Counter[str]()
+                lat_sim: list[float] = []
+                lat_wall: list[float] = []
+                pen: list[float] = []
+                calls: list[int] = []
                 undetected = not_applied = 0
                 for seed in range(args.seeds):
                     body = {
@@ -69,7 +83,7 @@ def main() -> None:
                     ok += rec["status"] == "succeeded"
                     calls.append(rec["vlm_calls"])
                     entries = [i for i in rec["injected"] if i["type"] == kind]
-                    a = entries[0] if entries else {"status": "undetected"}
+                    a: dict[str, Any] = entries[0] if entries else {"status": "undetected"}
                     if a["status"] == "not_applied":
                         not_applied += 1
                         continue

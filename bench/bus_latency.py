@@ -16,7 +16,7 @@ import time
 
 from services.cluster import REPO, router
 from shared.bus import Envelope, ZenohBus, keys
-from shared.messages import ObjectPose, RobotState
+from shared.messages import RobotState
 
 
 def sample_state(i: int) -> RobotState:
@@ -26,7 +26,6 @@ def sample_state(i: int) -> RobotState:
         joints=[0.1 * j for j in range(6)],
         gripper=0.08,
         tcp=(0.1, 0.5, 0.3),
-        objects=[ObjectPose(name=f"obj{k}", pos=(0.1 * k, 0.5, 0.02), quat=(1, 0, 0, 0)) for k in range(3)],
     )
 
 
