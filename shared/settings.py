@@ -52,6 +52,11 @@ class Settings(BaseSettings):
     vlm_response_format: Literal["auto", "json_schema", "json_object", "text"] = Field(
         "auto", description="structured output: auto tries json_schema, falling back to text if refused"
     )
+    memory: Literal["on", "off"] = Field(
+        "on", description="the hippocampus: context in prompts and reuse of stored programs (off: the ablation)"
+    )
+    skill_pool: Literal["on", "off"] = Field("on", description="promoted skills in prompts and programs")
+    memory_prompt_tokens: int = Field(1500, ge=0, description="hard cap on the memory part of a prompt (tokens)")
     query_timeout_s: float = Field(10.0, gt=0)
     task_timeout_s: float = Field(300.0, gt=0)
     heartbeat_s: float = Field(1.0, gt=0)

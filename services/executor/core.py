@@ -38,7 +38,7 @@ from shared.messages import (
     TaskResult,
     TaskStatus,
 )
-from shared.program import HetProgram, SceneView
+from shared.program import HetProgram, SceneView, to_text
 
 log = logging.getLogger("fb.executor")
 
@@ -69,6 +69,8 @@ class Run:
     vlm_calls: int = 0
     attempt: int = 0
     program_text: str = ""
+    first_program: str = ""  # attempt 1's, printed in canonical form (what memory keeps)
+    plan_source: dict[str, Any] = field(default_factory=dict)  # where attempt 1's program came from
     sim_s: float = 0.0
     history: list[str] = field(default_factory=list)
     beliefs: Beliefs = field(default_factory=Beliefs)  # what each locate learnt
@@ -182,7 +184,14 @@ class Executor:
                 del self._programs[key]
             run.report.timings["total_s"] = time.time() - run.started
             run.report.timings["sim_s"] = run.sim_s
-            result = run.report.result(req, outcome, reason, run.program_text, run.vlm_calls)
+            result = run.report.result(req, outcome, reason, run.program_text, run.vlm_calls).model_copy(
+                update={
+                    "first_program": run.first_program,
+                    "attempts": run.attempt,
+                    "plan_source": run.plan_source,
+                    "objects": run.report.objects,
+                }
+            )
             await self.bus.publish(keys.task_result(req.task_id), result)
             await self.event(req.task_id, "info", f"the brain's run {outcome}: {reason}", outcome=outcome)
             log.info("task %s %s %s", req.task_id, outcome, reason)
@@ -265,6 +274,8 @@ class Executor:
         if not msg.ok or msg.program is None:
             raise TaskFailed(msg.error or "the cortex sent no program")
         run.program_text = msg.text
+        if run.attempt == 1:
+            run.first_program, run.plan_source = to_text(msg.program), dict(msg.plan_source)
         await self.event(
             req.task_id,
             "program",
@@ -274,6 +285,7 @@ class Executor:
             vlm_calls=run.vlm_calls,
             attempt=run.attempt,
             monitors=[m.name for m in msg.program.monitors],
+            plan_source=msg.plan_source,
         )
         return msg.program
 

@@ -49,6 +49,10 @@ class TaskRecord(BaseModel):
     reason: str = ""
     program: str = ""
     lines_of_code: int = 0
+    plan_source: dict[str, Any] = Field(
+        default_factory=dict,
+        description="where the first program came from: vlm (backend, model), memory (template, source task), replay",
+    )
     outcome: dict[str, Any] | None = Field(default=None, description="the brain's: its outcome and reason")
     verdict: dict[str, Any] | None = Field(default=None, description="the referee's, in simulation: success, reason")
     anomalies: list[dict[str, Any]] = Field(default_factory=list, description="what the brain detected, by tier")
@@ -108,6 +112,8 @@ class TaskBook:
         if ev.kind == "program":
             rec.program = str(ev.data.get("text", ""))
             rec.lines_of_code = int(ev.data.get("lines_of_code", 0))
+            if ev.data.get("attempt") == 1 and isinstance(ev.data.get("plan_source"), dict):
+                rec.plan_source = ev.data["plan_source"]
         await self._notify()
 
     async def on_program(self, msg: ProgramMessage) -> None:
@@ -123,6 +129,7 @@ class TaskBook:
         if rec is None:
             return
         rec.vlm_calls = res.vlm_calls
+        rec.plan_source = res.plan_source or rec.plan_source
         rec.program = res.program or rec.program
         rec.anomalies = res.detections
         rec.timings.update(res.timings)

@@ -19,12 +19,23 @@ class PlannerService:
     def __init__(self, bus: Bus, settings: Settings) -> None:
         self.bus = bus
         self.backend = make_backend(settings)
-        self.planner = Planner(bus, self.backend, settings.query_timeout_s)
+        self.planner = Planner(
+            bus,
+            self.backend,
+            settings.query_timeout_s,
+            memory=settings.memory == "on",
+            memory_tokens=settings.memory_prompt_tokens,
+        )
         self._tasks: set[asyncio.Task[None]] = set()
 
     async def start(self) -> None:
         self.bus.subscribe(keys.task_plan_request(keys.ANY_TASK), self.on_plan_request)
-        log.info("VLM backend: %s (%s)", self.backend.name, self.backend.model)
+        log.info(
+            "VLM backend: %s (%s); memory %s",
+            self.backend.name,
+            self.backend.model,
+            "on" if self.planner.memory else "off",
+        )
 
     def on_plan_request(self, env: Envelope) -> None:
         req = env.decode(PlanRequest)

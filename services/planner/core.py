@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import time
+from typing import Any
 
 from services.planner.backends import PlanContext, VLMBackend
 from services.planner.prompt import Replan, build_messages, without_image
@@ -16,6 +17,8 @@ from shared.messages import (
     ObserveRequest,
     PlanRequest,
     ProgramMessage,
+    ReuseAnswer,
+    ReuseRequest,
     VLMRequest,
     VLMResponse,
 )
@@ -24,6 +27,7 @@ from shared.program import HetProgram, extract_program_text, parse_het
 log = logging.getLogger("fb.planner")
 
 MAX_CALLS_PER_PLAN = 2  # the first answer, and one repair when it does not parse
+MEMORY_TOKENS = 1500  # the memory part of a prompt, at most
 
 
 def program_reply(
@@ -34,6 +38,7 @@ def program_reply(
     text: str = "",
     program: HetProgram | None = None,
     error: str = "",
+    source: dict[str, Any] | None = None,
 ) -> ProgramMessage:
     """The cortex's answer to `req`: ok with its program, or not ok with the error that says why there is none."""
     return ProgramMessage(
@@ -45,16 +50,32 @@ def program_reply(
         error=error,
         vlm_calls=vlm_calls,
         generation_s=generation_s,
+        plan_source=source or {"kind": "vlm"},
     )
 
 
 class Planner:
-    def __init__(self, bus: Bus, backend: VLMBackend, query_timeout_s: float) -> None:
+    def __init__(
+        self,
+        bus: Bus,
+        backend: VLMBackend,
+        query_timeout_s: float,
+        memory: bool = True,
+        memory_tokens: int = MEMORY_TOKENS,
+    ) -> None:
+        """Args:
+        memory: ask the hippocampus for context and for a stored program (off: the ablation without HIMM).
+        memory_tokens: the hard cap on the memory part of a prompt.
+        """
         self.bus = bus
         self.backend = backend
         self.query_timeout_s = query_timeout_s
+        self.memory = memory
+        self.memory_tokens = memory_tokens
 
     async def _memory(self, req: PlanRequest) -> MemoryContext | None:
+        if not self.memory:
+            return None
         try:
             return await self.bus.query(
                 keys.memory_context(),
@@ -75,20 +96,52 @@ class Planner:
             log.warning("planning %s without a camera image: %s", req.task_id, exc)
             return None
 
+    async def _reuse(self, req: PlanRequest, objects: list[str], t0: float) -> ProgramMessage | None:
+        """A task's first plan from a stored program, with no VLM call: only when memory has one for the
+        instruction's signature and it parses and checks against the skills and the scene now."""
+        if not self.memory or req.attempt > 1:
+            return None
+        try:
+            answer = await self.bus.query(
+                keys.memory_reuse(),
+                ReuseRequest(task_id=req.task_id, instruction=req.instruction, robot=req.robot, objects=objects),
+                ReuseAnswer,
+                self.query_timeout_s,
+            )
+        except BusError as exc:
+            log.warning("no reuse for %s: %s", req.task_id, exc)
+            return None
+        if not answer.program:
+            log.info("task %s: %s", req.task_id, answer.why)
+            return None
+        try:
+            program = parse_het(answer.program, req.skills, objects or None)
+        except ProgramParseError as exc:
+            log.warning("task %s: the stored program %s does not fit here: %s", req.task_id, answer.source, exc)
+            return None
+        source = {"kind": "memory", "signature": answer.signature, **answer.source}
+        return program_reply(req, 0, time.perf_counter() - t0, text=answer.program, program=program, source=source)
+
     async def plan(self, req: PlanRequest) -> ProgramMessage:
-        """One VLM call (two when the first program does not parse); every request and answer is published."""
+        """A stored program where memory has one (no call), else one VLM call (two when the first program does not
+        parse); every request and answer is published."""
         t0 = time.perf_counter()
-        memory = await self._memory(req)
         observation = await self._observe(req)
         skills = req.skills
         # Whatever the camera sees now can be named, e.g. an obstacle that appeared since the scene was loaded.
         objects = sorted(set(req.objects) | {o.name for o in observation.objects}) if observation else req.objects
+        reused = await self._reuse(req, objects, t0)
+        if reused is not None:
+            return reused
+        memory = await self._memory(req)
         replan = Replan(req.previous_program, req.anomaly, req.history) if req.attempt > 1 else None
         repair: tuple[str, str] | None = None
         calls = 0
         error = ""
         while calls < MAX_CALLS_PER_PLAN:
-            messages = build_messages(req.instruction, skills, observation, memory, repair, replan, req.workspace)
+            messages = build_messages(
+                req.instruction, skills, observation, memory, repair, replan, req.workspace, self.memory_tokens
+            )
             calls += 1
             ctx = PlanContext(
                 instruction=req.instruction,
@@ -129,5 +182,7 @@ class Planner:
                 error = f"the program was rejected: {exc}"
                 repair = (answer.text, str(exc))
                 continue
-            return program_reply(req, calls, time.perf_counter() - t0, text=text, program=program)
+            kind = "replay" if self.backend.name == "replay" else "vlm"
+            source = {"kind": kind, "backend": self.backend.name, "model": self.backend.model}
+            return program_reply(req, calls, time.perf_counter() - t0, text=text, program=program, source=source)
         return program_reply(req, calls, time.perf_counter() - t0, error=error)

@@ -128,7 +128,7 @@ def _intruded(container: str, belongs: list[str]) -> Monitor:
     an item of the other bin): more than the tree can handle here, so the cortex rewrites the plan for the scene
     now. Checked with the arm clear of the container and on a clean frame."""
     allowed = ",".join(belongs)
-    cond = f'intruder("{container}", "{allowed}") and not arm_over("{container}", 0.2) and depth_noise() < {NOISY}'
+    cond = f'stray_in("{container}", "{allowed}") and not arm_over("{container}", 0.2) and depth_noise() < {NOISY}'
     return (f"{container}_intruded", cond, [f'escalate("something that does not belong is in {container}")'])
 
 

@@ -59,6 +59,7 @@ def build_messages(
     repair: tuple[str, str] | None = None,
     replan: Replan | None = None,
     workspace: Workspace | None = None,
+    memory_tokens: int = 1500,
 ) -> list[dict[str, Any]]:
     """OpenAI chat-completions messages; the camera image goes as an image content part.
 
@@ -66,6 +67,7 @@ def build_messages(
         repair: (previous answer, parse error) when asking the VLM to fix its program.
         replan: set when the local anomaly tiers gave up and the program must be rewritten for the scene now.
         workspace: where the robot's tool may go; a target outside it is refused.
+        memory_tokens: the hard cap on the memory part (estimated tokens).
     """
     lines = ["Skills:", *(describe_skill(s) for s in skills)]
     if workspace is not None:
@@ -77,10 +79,8 @@ def build_messages(
     if observation is not None:
         objects = [{"name": o.name, "position_m": [round(x, 3) for x in o.position]} for o in observation.objects]
         lines += ["", f"Scene metadata (from the camera, scene {observation.scene!r}):", json.dumps(objects)]
-    if memory is not None and memory.entries:
-        lines += ["", "Memory: similar tasks done before (instruction, outcome, program):"]
-        for e in memory.entries:
-            lines += [f"* {e.instruction!r} -> {e.status}" + (f" ({e.reason})" if e.reason else ""), e.program.strip()]
+    if memory is not None:
+        lines += memory_lines(memory, memory_tokens)
     if replan is not None:
         lines += [
             "",
@@ -107,6 +107,42 @@ def build_messages(
             {"role": "user", "content": f"That program was rejected: {error}\nAnswer with the corrected program."},
         ]
     return messages
+
+
+def tokens(text: str) -> int:
+    """A token estimate that errs high for program text (about 3.5 characters a token)."""
+    return (len(text) * 2 + 6) // 7
+
+
+def memory_lines(memory: MemoryContext, cap_tokens: int) -> list[str]:
+    """The memory part of the prompt, within `cap_tokens`: short-term memory (newest first) first, then similar
+    tasks with their programs, most relevant first; what does not fit whole is left out."""
+    out: list[str] = []
+    used = 0
+
+    def add(block: list[str]) -> bool:
+        nonlocal used
+        cost = tokens("\n".join(block)) + 1
+        if used + cost > cap_tokens:
+            return False
+        out.extend(block)
+        used += cost
+        return True
+
+    if memory.recent:
+        head = ["", "Recent on this robot (newest first):"]
+        if add([*head, f"- {memory.recent[0]}"]):
+            for line in memory.recent[1:]:
+                if not add([f"- {line}"]):
+                    break
+    if memory.entries and add(["", "Memory: similar tasks done before (instruction, outcome, program):"]):
+        for e in memory.entries:
+            entry = [f"* {e.instruction!r} -> {e.status}" + (f" ({e.reason})" if e.reason else ""), e.program.strip()]
+            if not add(entry):
+                break
+    if out and out[-1].startswith("Memory:"):  # a heading with nothing under it
+        out = out[:-2]
+    return out
 
 
 def without_image(messages: list[dict[str, Any]]) -> list[dict[str, Any]]:

@@ -172,6 +172,11 @@ def memory_context() -> str:
     return f"{ROOT}/memory/context"
 
 
+def memory_reuse() -> str:
+    """Queryable: a stored program for an instruction, to run with no VLM call (or why there is none)."""
+    return f"{ROOT}/memory/reuse"
+
+
 def expert_diagnose() -> str:
     """Queryable: the local anomaly expert's diagnosis."""
     return f"{ROOT}/expert/diagnose"

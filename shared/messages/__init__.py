@@ -31,7 +31,7 @@ from shared.messages.brainstem import (
 from shared.messages.cortex import PlanRequest, ProgramMessage, VLMRequest, VLMResponse
 from shared.messages.expert import DiagnoseRequest, Diagnosis
 from shared.messages.foxglove import CameraCalibration, CompressedImage, FoxgloveTime, FrameTransform, RawImage
-from shared.messages.memory import ContextRequest, MemoryContext, MemoryEntry
+from shared.messages.memory import ContextRequest, MemoryContext, MemoryEntry, ReuseAnswer, ReuseRequest
 from shared.messages.service import ErrorReply, Heartbeat, LogEntry, QueryLog
 from shared.messages.sim import (
     ANOMALY_TYPES,
@@ -81,6 +81,8 @@ __all__ = [
     "Quat",
     "QueryLog",
     "RawImage",
+    "ReuseAnswer",
+    "ReuseRequest",
     "RobotInfo",
     "RobotState",
     "Scalar",

@@ -39,6 +39,10 @@ class ProgramMessage(Message):
     error: str = ""
     vlm_calls: int = 0
     generation_s: float = 0.0
+    plan_source: dict[str, Any] = Field(
+        default_factory=lambda: {"kind": "vlm"},
+        description="kind vlm (a model call), memory (a stored program: template, source task) or replay",
+    )
 
 
 class VLMRequest(Message):

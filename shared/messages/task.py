@@ -60,4 +60,8 @@ class TaskResult(Message):
     detections: list[dict[str, Any]] = Field(
         default_factory=list, description="each anomaly the brain detected: detector, objects, tier, resolved, times"
     )
+    first_program: str = Field(default="", description="the task's first program, printed in canonical form")
+    attempts: int = Field(default=1, ge=0, description="programs the cortex wrote: 1, plus one per replan")
+    plan_source: dict[str, Any] = Field(default_factory=dict, description="where the first program came from")
+    objects: list[str] = Field(default_factory=list, description="the names the robot's perception knew")
     finished_at: float = Field(default_factory=time.time)

@@ -158,7 +158,7 @@ def _new_neighbour(w: SceneView, obj: str, within: float | None) -> Value:
     return False
 
 
-def _intruder(w: SceneView, container: str, allowed: str | None) -> Value:
+def _stray_in(w: SceneView, container: str, allowed: str | None) -> Value:
     """Something the plan did not put there lies in the container: inside its perceived box, not held, not among
     `allowed`, and not already there when the container was located."""
     at, half, before = w.positions.get(container), w.extents.get(container), w.located_scene.get(container)
@@ -282,12 +282,12 @@ PREDICATES: dict[str, PredicateSpec] = {
             _new_neighbour,
         ),
         PredicateSpec(
-            "intruder",
+            "stray_in",
             (PredArg("container", _O), PredArg("allowed", "text", False, "")),
             "bool",
             "something not held and not among `allowed` (comma-separated names) has come inside the container's "
             "perceived box since its last locate",
-            _intruder,
+            _stray_in,
         ),
         PredicateSpec(
             "depth_noise",

@@ -339,13 +339,13 @@ def test_a_replan_takes_out_of_the_container_what_does_not_belong_there() -> Non
     body = extract_program_text(text)
     assert body.index("if holding():") < body.index('grasp("obstacle_2")')  # the hand is freed first
     # What the replan takes out is no intruder to its own monitor; the spot it goes to is clear of the box's walls.
-    assert 'intruder("storage_box", "toy,obstacle_2")' in body
+    assert 'stray_in("storage_box", "toy,obstacle_2")' in body
     spots = _set_aside_spots(body)
     assert len(spots) == 2 and all(abs(x - 0.19) > 0.15 + 0.09 or abs(y - 0.59) > 0.15 + 0.09 for x, y in spots)
     # Without the container's perceived size nothing counts as in it: the program is the plain one.
     assert _grasped(program_for("put the toy in the box", objects, seen, "again"), objects) == ["toy"]
     # The first program watches the box for what does not belong in it.
-    assert 'intruder("storage_box", "toy")' in extract_program_text(program_for("put the toy in the box", objects))
+    assert 'stray_in("storage_box", "toy")' in extract_program_text(program_for("put the toy in the box", objects))
 
 
 def test_a_trash_replan_sorts_again_what_lies_in_the_wrong_bin_and_leaves_what_is_sorted() -> None:

@@ -235,7 +235,7 @@ def test_the_predicate_list_for_prompts() -> None:
     assert any(line.startswith("distance(a: pose, b: pose) -> number") for line in lines)
     expected = {"holding", "visible", "near", "on_top", "inside", "distance", "pose", "expected_pose", "moved"}
     expected |= {"count", "gripper_open", "gripper_width", "x", "y", "z", "point", "abs"}
-    expected |= {"new_neighbour", "intruder", "depth_noise", "gripper_pose", "arm_over"}
+    expected |= {"new_neighbour", "stray_in", "depth_noise", "gripper_pose", "arm_over"}
     assert set(PREDICATES) == expected
 
 
@@ -270,27 +270,27 @@ def test_new_neighbour_is_something_that_came_near_since_the_locate() -> None:
     assert value('new_neighbour("red_block")', SceneView(positions=crowded)) is None
 
 
-def test_intruder_is_something_the_plan_did_not_put_in_the_container() -> None:
+def test_stray_in_is_something_the_plan_did_not_put_in_the_container() -> None:
     box = (0.2, 0.6, 0.07)
     scene = {"storage_box": box, "toy": (0.0, 0.3, 0.025)}
     kw = {"extents": {"storage_box": (0.15, 0.15, 0.07)}, "located_scene": {"storage_box": scene}}
-    assert value('intruder("storage_box", "toy")', SceneView(positions=scene, **kw)) is False
+    assert value('stray_in("storage_box", "toy")', SceneView(positions=scene, **kw)) is False
     # The planned item in the box is allowed; so is what is held (carried over the box on purpose).
     toy_in = {**scene, "toy": (0.22, 0.62, 0.025)}
-    assert value('intruder("storage_box", "toy")', SceneView(positions=toy_in, **kw)) is False
-    assert value('intruder("storage_box")', SceneView(positions=toy_in, **kw)) is True
-    assert value('intruder("storage_box")', SceneView(positions=toy_in, holding="toy", **kw)) is False
+    assert value('stray_in("storage_box", "toy")', SceneView(positions=toy_in, **kw)) is False
+    assert value('stray_in("storage_box")', SceneView(positions=toy_in, **kw)) is True
+    assert value('stray_in("storage_box")', SceneView(positions=toy_in, holding="toy", **kw)) is False
     obstacle = {**scene, "obstacle_2": (0.2, 0.6, 0.046)}
-    assert value('intruder("storage_box", "toy")', SceneView(positions=obstacle, **kw)) is True
-    assert value('intruder("storage_box", "toy, obstacle_2")', SceneView(positions=obstacle, **kw)) is False
+    assert value('stray_in("storage_box", "toy")', SceneView(positions=obstacle, **kw)) is True
+    assert value('stray_in("storage_box", "toy, obstacle_2")', SceneView(positions=obstacle, **kw)) is False
     # Beside the box is not in it; what was in it when it was located is not new; nothing is known before.
     beside = {**scene, "obstacle_2": (0.4, 0.6, 0.046)}
-    assert value('intruder("storage_box", "toy")', SceneView(positions=beside, **kw)) is False
+    assert value('stray_in("storage_box", "toy")', SceneView(positions=beside, **kw)) is False
     there = {**kw, "located_scene": {"storage_box": obstacle}}
-    assert value('intruder("storage_box", "toy")', SceneView(positions=obstacle, **there)) is False
-    assert value('intruder("storage_box", "toy")', SceneView(positions=obstacle)) is None
+    assert value('stray_in("storage_box", "toy")', SceneView(positions=obstacle, **there)) is False
+    assert value('stray_in("storage_box", "toy")', SceneView(positions=obstacle)) is None
     no_size = {"located_scene": kw["located_scene"]}
-    assert value('intruder("storage_box", "toy")', SceneView(positions=obstacle, **no_size)) is None
+    assert value('stray_in("storage_box", "toy")', SceneView(positions=obstacle, **no_size)) is None
 
 
 def test_depth_noise_gripper_pose_and_arm_over() -> None:
