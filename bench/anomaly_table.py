@@ -5,6 +5,7 @@ referee's verdict), which tier detected the injected anomaly, how many were unde
 latency (simulated and wall), tier-1 time penalty, VLM calls. An injection counts as detected only when the
 gateway paired it with a detection about the same object (services/gateway/attribution.py): the brain is told
 nothing of what was injected.
+Each trial is planned afresh (FB_MEMORY=off), so its VLM calls count what its anomaly cost, not what memory saved.
 Usage: python -m bench.anomaly_table [--seeds 10] [--types gripper_slip,...] [--containers]
 """
 
@@ -60,7 +61,7 @@ def main() -> None:
     if args.containers:
         rows += [r for r in CONTAINER_ROWS if r[0] in args.types.split(",")]
     with tempfile.TemporaryDirectory() as tmp:
-        cluster = Cluster(Path(tmp)).start()
+        cluster = Cluster(Path(tmp), env={"FB_MEMORY": "off"}).start()
         try:
             cluster.wait_healthy()
             head = f"{'anomaly':<22}{'task':<16}{'ok':>6}  {'detected by tier':<18}{'undet':>6}{'n/a':>5}"

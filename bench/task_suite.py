@@ -2,7 +2,8 @@
 
 Starts the cluster (FB_SIM_REALTIME=0), submits each task's example instruction on each seed, and prints per task
 the referee's successes, the brain's completed runs, VLM calls and the median time. Environment variables pass on
-to the cluster, so `FB_PERCEPTION=oracle python -m bench.task_suite` compares perception pipelines.
+to the cluster, so `FB_PERCEPTION=oracle python -m bench.task_suite` compares perception pipelines; with memory on
+(the default) a task's later seeds reuse its first program, `FB_MEMORY=off` plans each afresh.
 Usage: python -m bench.task_suite [--seeds 10] [--tasks block_picking,...]
 """
 

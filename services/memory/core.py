@@ -153,7 +153,7 @@ class TaskMemory:
             return
         sig = intent.signature(result.instruction, result.objects)
         if sig is not None:
-            self.templates.learn(sig, result.first_program, result.task_id, now)
+            self.templates.learn(sig, result.first_program, result.task_id, now, result.objects)
 
     def reuse(self, instruction: str, objects: list[str]) -> ReuseAnswer:
         """The stored program for the instruction's signature, its slots filled with the scene's objects now."""

@@ -14,11 +14,11 @@ from __future__ import annotations
 
 import re
 import sqlite3
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from shared.intent import Signature
 
-_STRING = re.compile(r'"((?:[^"\\]|\\.)*)"')
 _SLOT = re.compile(r"<([a-z][a-z0-9_]*)>")
 _SCENE_BOUND = re.compile(r"\b(?:move_to|point)\s*\(")
 
@@ -45,22 +45,23 @@ CREATE INDEX IF NOT EXISTS templates_shape ON templates(shape, status);
 """
 
 
-def slotted(program: str, sig: Signature) -> str | None:
-    """The program with each of the signature's objects, in every string literal, replaced by its role's slot;
-    None when it cannot be a template (it names a fixed position, or already holds slot-like text)."""
-    if _SCENE_BOUND.search(program):
+def slotted(program: str, sig: Signature, scene: Sequence[str] = ()) -> str | None:
+    """The program with each of the signature's objects replaced by its role's slot: in string literals, and in
+    the names of its monitors and handlers (`red_block_moved` becomes `<top>_moved`); None when it cannot be a
+    template: it names a fixed position, another object of the `scene` than its roles' (a template with the
+    green block fixed in it would misread a later task about the green block), or holds slot-like text."""
+    if _SCENE_BOUND.search(program) or _SLOT.search(program):
         return None
-    if any(_SLOT.search(m.group(1)) for m in _STRING.finditer(program)):
+    others = [n for n in scene if n not in dict((name, r) for r, name in sig.roles)]
+    if others and re.search(rf"(?<![A-Za-z0-9])({'|'.join(map(re.escape, others))})(?![A-Za-z0-9])", program):
         return None
     names = {name: role for role, name in sig.roles}
     if not names:
         return program
-    word = re.compile(r"\b(" + "|".join(re.escape(n) for n in sorted(names, key=len, reverse=True)) + r")\b")
-
-    def literal(m: re.Match[str]) -> str:
-        return '"' + word.sub(lambda w: f"<{names[w.group(1)]}>", m.group(1)) + '"'
-
-    return _STRING.sub(literal, program)
+    # A name, also as a part of an identifier between underscores, never inside a longer name (can_1 in can_10).
+    alternatives = "|".join(re.escape(n) for n in sorted(names, key=len, reverse=True))
+    word = re.compile(rf"(?<![A-Za-z0-9])({alternatives})(?![A-Za-z0-9])")
+    return word.sub(lambda w: f"<{names[w.group(1)]}>", program)
 
 
 def filled(template: str, sig: Signature) -> str:
@@ -106,10 +107,12 @@ class Templates:
         self._db.executescript(SCHEMA)
         self._db.commit()
 
-    def learn(self, sig: Signature, program: str, task_id: str, now: float) -> Template | None:
+    def learn(
+        self, sig: Signature, program: str, task_id: str, now: float, scene: Sequence[str] = ()
+    ) -> Template | None:
         """A task with this signature completed with `program` as its first program: store it as a template, or
         count one more success for the one it matches. None when the program cannot be a template."""
-        text = slotted(program, sig)
+        text = slotted(program, sig, scene)
         if text is None:
             return None
         self._db.execute(

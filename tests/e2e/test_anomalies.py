@@ -34,7 +34,9 @@ CASES = {
 
 @pytest.fixture(scope="module")
 def records(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, dict[str, Any]]]:
-    cluster = Cluster(tmp_path_factory.mktemp("anomalies")).start()
+    # Memory off: each case plans afresh, so its VLM calls count what its anomaly cost (tests/e2e/test_memory.py
+    # covers reuse).
+    cluster = Cluster(tmp_path_factory.mktemp("anomalies"), env={"FB_MEMORY": "off"}).start()
     out: dict[str, dict[str, Any]] = {}
     try:
         cluster.wait_healthy()

@@ -23,7 +23,7 @@ from services.planner.backends import (
     make_backend,
 )
 from services.planner.core import Planner
-from services.planner.prompt import build_messages, without_image
+from services.planner.prompt import build_messages, memory_lines, tokens, without_image
 from services.recorder.core import McapRecorder
 from shared.bus import Envelope, MemoryBus, MemoryHub, Meta, keys
 from shared.errors import ConfigError, PlannerRefused, VLMError
@@ -35,6 +35,8 @@ from shared.messages import (
     ObserveRequest,
     PerceivedObject,
     PlanRequest,
+    ReuseAnswer,
+    ReuseRequest,
     VLMRequest,
     VLMResponse,
 )
@@ -683,3 +685,76 @@ def test_settings_choose_structured_output_by_default(monkeypatch: pytest.Monkey
     monkeypatch.setenv("FB_VLM_RESPONSE_FORMAT", "xml")
     with pytest.raises(ConfigError, match="FB_VLM_RESPONSE_FORMAT"):
         load_settings()
+
+
+# ------------------------------------------------------------------ reuse of a stored program (no VLM call)
+STORED = 'def main():\n    locate("red_block")\n    pick("red_block")\n'
+
+
+@pytest_asyncio.fixture
+async def stored(hub: MemoryHub, services: dict[str, list[Any]]) -> AsyncIterator[dict[str, Any]]:
+    """Memory's reuse answer, settable by the test; the requests it got."""
+    state: dict[str, Any] = {"answer": ReuseAnswer(why="nothing stored"), "requests": []}
+    bus = MemoryBus(hub, "memory-reuse")
+
+    async def on_reuse(req: ReuseRequest) -> ReuseAnswer:
+        state["requests"].append(req)
+        return state["answer"]
+
+    bus.serve(keys.memory_reuse(), ReuseRequest, on_reuse)
+    yield state
+    await bus.close()
+
+
+async def test_a_stored_program_runs_with_no_vlm_call(hub: MemoryHub, stored: dict[str, Any]) -> None:
+    source = {"template": 3, "source_task": "old", "uses": 4, "successes": 4}
+    stored["answer"] = ReuseAnswer(program=STORED, signature="pick(object=red_block)", source=source)
+    backend = Scripted([GOOD])
+    msg = await Planner(MemoryBus(hub, "planner"), backend, query_timeout_s=1.0).plan(plan_request())
+    assert msg.ok and msg.vlm_calls == 0 and backend.calls == []
+    assert msg.plan_source == {"kind": "memory", "signature": "pick(object=red_block)", **source}
+    assert msg.program is not None and [c.skill for c in skill_nodes(msg.program)] == ["locate", "pick"]
+    [req] = stored["requests"]
+    assert req.instruction == "pick up the red block" and "red_block" in req.objects
+
+
+async def test_a_stored_program_that_does_not_fit_goes_to_the_vlm(hub: MemoryHub, stored: dict[str, Any]) -> None:
+    stored["answer"] = ReuseAnswer(program='def main():\n    locate("purple_block")\n', source={"template": 1})
+    backend = Scripted([GOOD])
+    msg = await Planner(MemoryBus(hub, "planner"), backend, query_timeout_s=1.0).plan(plan_request())
+    assert msg.ok and msg.vlm_calls == 1 and len(backend.calls) == 1
+    assert msg.plan_source == {"kind": "vlm", "backend": "scripted", "model": "script-1"}
+
+
+async def test_replans_and_memory_off_never_reuse(
+    hub: MemoryHub, stored: dict[str, Any], services: dict[str, list[Any]]
+) -> None:
+    stored["answer"] = ReuseAnswer(program=STORED, source={"template": 1})
+    replan = plan_request().model_copy(update={"attempt": 2, "anomaly": "red_block moved"})
+    msg = await Planner(MemoryBus(hub, "planner"), Scripted([GOOD]), query_timeout_s=1.0).plan(replan)
+    assert msg.vlm_calls == 1 and stored["requests"] == []
+    off = Planner(MemoryBus(hub, "planner-off"), Scripted([GOOD]), query_timeout_s=1.0, memory=False)
+    before = len(services["memory"])
+    msg = await off.plan(plan_request())
+    assert msg.vlm_calls == 1 and stored["requests"] == [] and len(services["memory"]) == before  # no context either
+
+
+def test_the_memory_part_of_the_prompt_has_a_hard_cap() -> None:
+    entries = [
+        MemoryEntry(
+            task_id=f"t{i}",
+            instruction="pick up the red block",
+            program=STORED * 20,
+            status="completed",
+            finished_at=float(i),
+        )
+        for i in range(50)
+    ]
+    ctx = MemoryContext(
+        entries=entries, total_tasks=50, recent=[f"t{i} 'pick up the red block' completed" for i in range(10)]
+    )
+    lines = memory_lines(ctx, 1500)
+    assert tokens("\n".join(lines)) <= 1500
+    assert "Recent on this robot (newest first):" in lines and sum(line.startswith("* ") for line in lines) >= 1
+    assert memory_lines(ctx, 0) == []
+    assert len(memory_lines(ctx, 100_000)) > len(lines)
