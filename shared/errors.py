@@ -68,3 +68,11 @@ class IntentError(FrankenBotError):
         super().__init__(message)
         self.understood = understood
         self.why = why
+
+
+class LessonNotFound(Refused):
+    """No lesson has the id asked for."""
+
+
+class TransitionRefused(Refused):
+    """A lesson cannot go from its status to the one asked for (approving a retired lesson, say)."""

@@ -56,6 +56,7 @@ class Settings(BaseSettings):
     task_timeout_s: float = Field(300.0, gt=0)
     heartbeat_s: float = Field(1.0, gt=0)
     log_level: str = "INFO"
+    memory_lessons: int = Field(5, ge=0, le=50, description="approved lessons in a prompt, newest decision first")
 
     @field_validator("robot_id")
     @classmethod

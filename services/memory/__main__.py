@@ -1,13 +1,24 @@
-"""Memory service: stores every task result from the bus and answers context queries."""
+"""Memory service: stores every task result from the bus, proposes lessons from it, and answers context queries
+and the lesson requests a person makes through the gateway."""
 
 from __future__ import annotations
 
 import logging
 
 from services.memory.core import TaskMemory
+from services.memory.lessons import LessonBook
 from shared.bus import Bus, Envelope, keys
 from shared.bus.service import run
-from shared.messages import ContextRequest, MemoryContext, TaskResult
+from shared.messages import (
+    ContextRequest,
+    Lesson,
+    LessonAdd,
+    LessonDecision,
+    LessonList,
+    LessonQuery,
+    MemoryContext,
+    TaskResult,
+)
 from shared.settings import Settings
 
 log = logging.getLogger("fb.memory")
@@ -17,21 +28,39 @@ class MemoryService:
     def __init__(self, bus: Bus, settings: Settings) -> None:
         self.bus = bus
         self.memory = TaskMemory(settings.data_dir / "memory.sqlite3")
+        self.lessons = LessonBook(settings.data_dir / "memory.sqlite3")
+        self.lessons_in_prompt = settings.memory_lessons
 
     async def start(self) -> None:
         self.bus.subscribe(keys.task_result(keys.ANY_TASK), self.on_result)
         self.bus.serve(keys.memory_context(), ContextRequest, self.on_context)
-        log.info("memory holds %d tasks", self.memory.count())
+        self.bus.serve(keys.memory_lessons_list(), LessonQuery, self.on_lessons)
+        self.bus.serve(keys.memory_lessons_add(), LessonAdd, self.on_add)
+        self.bus.serve(keys.memory_lessons_decide(), LessonDecision, self.on_decide)
+        log.info("memory holds %d tasks and %d lessons", self.memory.count(), self.lessons.count())
 
     def on_result(self, env: Envelope) -> None:
         result = env.decode(TaskResult)
         self.memory.record(result)
         log.info("remembered task %s (%s)", result.task_id, result.outcome)
+        for lesson in self.lessons.propose_from(result):
+            log.info("lesson %d (%s) has %d tasks as evidence", lesson.id, lesson.status, len(lesson.evidence))
 
     async def on_context(self, req: ContextRequest) -> MemoryContext:
-        return self.memory.context(req.instruction, req.limit, req.robot)
+        ctx = self.memory.context(req.instruction, req.limit, req.robot)
+        return ctx.model_copy(update={"lessons": self.lessons.approved(req.robot, self.lessons_in_prompt)})
+
+    async def on_lessons(self, req: LessonQuery) -> LessonList:
+        return LessonList(lessons=self.lessons.find(req.status, req.robot, req.limit))
+
+    async def on_add(self, req: LessonAdd) -> Lesson:
+        return self.lessons.add(req)
+
+    async def on_decide(self, req: LessonDecision) -> Lesson:
+        return self.lessons.decide(req.lesson_id, req.action, req.approver, req.note)
 
     async def stop(self) -> None:
+        self.lessons.close()
         self.memory.close()
 
 

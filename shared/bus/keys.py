@@ -172,6 +172,21 @@ def memory_context() -> str:
     return f"{ROOT}/memory/context"
 
 
+def memory_lessons_list() -> str:
+    """Queryable: the lessons, by status or robot."""
+    return f"{ROOT}/memory/lessons/list"
+
+
+def memory_lessons_add() -> str:
+    """Queryable: a lesson a person adds."""
+    return f"{ROOT}/memory/lessons/add"
+
+
+def memory_lessons_decide() -> str:
+    """Queryable: a person approves, rejects or retires a lesson."""
+    return f"{ROOT}/memory/lessons/decide"
+
+
 def expert_diagnose() -> str:
     """Queryable: the local anomaly expert's diagnosis."""
     return f"{ROOT}/expert/diagnose"

@@ -31,7 +31,19 @@ from shared.messages.brainstem import (
 from shared.messages.cortex import PlanRequest, ProgramMessage, VLMRequest, VLMResponse
 from shared.messages.expert import DiagnoseRequest, Diagnosis
 from shared.messages.foxglove import CameraCalibration, CompressedImage, FoxgloveTime, FrameTransform, RawImage
-from shared.messages.memory import ContextRequest, MemoryContext, MemoryEntry
+from shared.messages.memory import (
+    ContextRequest,
+    Lesson,
+    LessonAction,
+    LessonAdd,
+    LessonDecision,
+    LessonKind,
+    LessonList,
+    LessonQuery,
+    LessonStatus,
+    MemoryContext,
+    MemoryEntry,
+)
 from shared.messages.service import ErrorReply, Heartbeat, LogEntry, QueryLog
 from shared.messages.sim import (
     ANOMALY_TYPES,
@@ -66,6 +78,14 @@ __all__ = [
     "Heartbeat",
     "InjectRequest",
     "InjectSpec",
+    "Lesson",
+    "LessonAction",
+    "LessonAdd",
+    "LessonDecision",
+    "LessonKind",
+    "LessonList",
+    "LessonQuery",
+    "LessonStatus",
     "LogEntry",
     "MemoryContext",
     "MemoryEntry",

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Annotated, Any, Literal
 
-from pydantic import Field
+from pydantic import AfterValidator, Field
 
 from shared.messages.base import Message
 
@@ -31,3 +31,79 @@ class MemoryContext(Message):
     SCHEMA = "fb.MemoryContext"
     entries: list[MemoryEntry]
     total_tasks: int
+    lessons: list[Lesson] = Field(
+        default_factory=list, description="approved lessons for the prompt, each with its approver and time"
+    )
+
+
+# --- lifelong memory: lessons a person approves before they reach a prompt ---
+LessonStatus = Literal["proposed", "approved", "rejected", "retired"]
+LessonKind = Literal["failure", "replan", "person"]
+LessonAction = Literal["approve", "reject", "retire"]
+
+
+class Lesson(Message):
+    """What the robot learnt from its runs (or a person told it), and where a person stands on it."""
+
+    SCHEMA = "fb.Lesson"
+    id: int
+    text: str = Field(description="the lesson, as a prompt shows it")
+    kind: LessonKind = Field(description="failure, replan (proposed from a run), or person (added over HTTP)")
+    trigger: str = Field(default="", description="what went wrong")
+    fix: str = Field(default="", description="what fixed it; empty: nothing did")
+    evidence: list[str] = Field(default_factory=list, description="the ids of the tasks it was seen in, oldest first")
+    robot: str | None = Field(default=None, description="the robot it was seen on; None: every robot")
+    status: LessonStatus
+    proposed_by: str = Field(description="'memory' for a lesson proposed from a run, else the person who added it")
+    created_at: float
+    decided_by: str | None = Field(default=None, description="who approved, rejected or retired it last")
+    decided_at: float | None = None
+    note: str = Field(default="", description="the reason given with the last decision")
+
+
+def _filled(value: str) -> str:
+    if not value.strip():
+        raise ValueError("is empty")
+    return value.strip()
+
+
+Person = Annotated[str, AfterValidator(_filled), Field(max_length=100, description="a person's name")]
+Text = Annotated[str, AfterValidator(_filled), Field(max_length=500)]
+
+
+class LessonQuery(Message):
+    """Ask for lessons, newest first: all of them, or those with one status or of one robot."""
+
+    SCHEMA = "fb.LessonQuery"
+    status: LessonStatus | None = None
+    robot: str | None = None
+    limit: int = Field(default=200, ge=1, le=1000)
+
+
+class LessonList(Message):
+    SCHEMA = "fb.LessonList"
+    lessons: list[Lesson]
+
+
+class LessonAdd(Message):
+    """A lesson a person adds: approved at once when it names an approver, else proposed like any other."""
+
+    SCHEMA = "fb.LessonAdd"
+    text: Text
+    author: Person
+    approver: Person | None = None
+    robot: str | None = None
+    trigger: str = Field(default="", max_length=500)
+    fix: str = Field(default="", max_length=500)
+    evidence: list[str] = Field(default_factory=list, max_length=100)
+    note: str = Field(default="", max_length=500)
+
+
+class LessonDecision(Message):
+    """A person's decision on a lesson; the approver's name is required."""
+
+    SCHEMA = "fb.LessonDecision"
+    lesson_id: int
+    action: LessonAction
+    approver: Person
+    note: str = Field(default="", max_length=500)
