@@ -7,7 +7,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
 from services.gateway.deps import GatewayState
-from services.gateway.routes import health, tasks
+from services.gateway.routes import health, memory, tasks
 
 
 def create_app(state: GatewayState) -> FastAPI:
@@ -15,6 +15,7 @@ def create_app(state: GatewayState) -> FastAPI:
     app.state.gateway = state
     app.include_router(tasks.router)
     app.include_router(health.router)
+    app.include_router(memory.router)
 
     @app.exception_handler(RequestValidationError)
     async def readable_validation(_: Request, exc: RequestValidationError) -> JSONResponse:

@@ -230,7 +230,8 @@ class LessonBook:
 
     def find(self, status: LessonStatus | None = None, robot: str | None = None, limit: int = 200) -> list[Lesson]:
         """Lessons newest first, of one status or one robot (with those for every robot) when asked."""
-        sql, args = f"SELECT {_COLUMNS} FROM lessons WHERE 1", []
+        sql = f"SELECT {_COLUMNS} FROM lessons WHERE 1"
+        args: list[str] = []
         if status is not None:
             sql += " AND status = ?"
             args.append(status)
@@ -242,7 +243,8 @@ class LessonBook:
 
     def approved(self, robot: str | None = None, limit: int = 5) -> list[Lesson]:
         """The approved lessons a prompt gets, the most recently approved first; each carries approver and time."""
-        sql, args = f"SELECT {_COLUMNS} FROM lessons WHERE status = 'approved'", []
+        sql = f"SELECT {_COLUMNS} FROM lessons WHERE status = 'approved'"
+        args: list[str] = []
         if robot is not None:
             sql += " AND (robot = ? OR robot IS NULL)"
             args.append(robot)

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import json
+import time
 from dataclasses import dataclass
 from typing import Any
 
-from shared.messages import MemoryContext, Observation, SkillSpec, Workspace
+from shared.messages import Lesson, MemoryContext, Observation, SkillSpec, Workspace
 from shared.program import predicate_signatures
 
 SYSTEM = """You are the planning cortex of a robot arm with a parallel gripper above a table, seen by an overhead
@@ -40,6 +41,20 @@ text in its "program" field."""
 def describe_skill(spec: SkillSpec) -> str:
     params = ", ".join(f"{p.name}: {p.type}" + ("" if p.required else f" = {p.default!r}") for p in spec.params)
     return f"- {spec.name}({params}): {spec.description}"
+
+
+def lesson_block(lessons: list[Lesson]) -> list[str]:
+    """The prompt's lessons, one line each with who approved it and when (UTC date): a block of its own, so that a
+    cap on the memory part of the prompt can cut it as a whole or line by line. Only approved lessons are shown,
+    whatever memory sent; none: no block."""
+    approved = [lesson for lesson in lessons if lesson.status == "approved"]
+    if not approved:
+        return []
+    lines = ["Lessons (approved by a person):"]
+    for lesson in approved:
+        when = time.strftime("%Y-%m-%d", time.gmtime(lesson.decided_at)) if lesson.decided_at is not None else "?"
+        lines.append(f"- {lesson.text} (approved by {lesson.decided_by or '?'}, {when})")
+    return lines
 
 
 @dataclass(frozen=True)
@@ -81,6 +96,8 @@ def build_messages(
         lines += ["", "Memory: similar tasks done before (instruction, outcome, program):"]
         for e in memory.entries:
             lines += [f"* {e.instruction!r} -> {e.status}" + (f" ({e.reason})" if e.reason else ""), e.program.strip()]
+    if memory is not None and (lessons := lesson_block(memory.lessons)):
+        lines += ["", *lessons]
     if replan is not None:
         lines += [
             "",
