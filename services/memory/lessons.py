@@ -210,10 +210,8 @@ class LessonBook:
         target, sources = TRANSITIONS[action]
         lesson = self.get(lesson_id)
         if lesson.status not in sources:
-            takes = " or ".join(sorted(sources))
-            raise TransitionRefused(
-                f"lesson {lesson_id} is {lesson.status}: it cannot be {target} ({action} takes a {takes} lesson)"
-            )
+            takes = f"{action} takes a lesson that is {' or '.join(sorted(sources))}"
+            raise TransitionRefused(f"lesson {lesson_id} is {lesson.status}: it cannot be {target} ({takes})")
         self._db.execute(
             "UPDATE lessons SET status = ?, decided_by = ?, decided_at = ?, note = ? WHERE id = ?",
             (target, approver.strip(), self._clock(), note.strip(), lesson_id),
