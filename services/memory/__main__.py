@@ -54,10 +54,14 @@ class MemoryService:
         return LessonList(lessons=self.lessons.find(req.status, req.robot, req.limit))
 
     async def on_add(self, req: LessonAdd) -> Lesson:
-        return self.lessons.add(req)
+        lesson = self.lessons.add(req)
+        log.info("lesson %d added by %s (%s)", lesson.id, lesson.proposed_by, lesson.status)
+        return lesson
 
     async def on_decide(self, req: LessonDecision) -> Lesson:
-        return self.lessons.decide(req.lesson_id, req.action, req.approver, req.note)
+        lesson = self.lessons.decide(req.lesson_id, req.action, req.approver, req.note)
+        log.info("lesson %d %s by %s", lesson.id, lesson.status, lesson.decided_by)
+        return lesson
 
     async def stop(self) -> None:
         self.lessons.close()

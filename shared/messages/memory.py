@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import Any, Literal
 
-from pydantic import AfterValidator, Field
+from pydantic import Field, field_validator
 
 from shared.messages.base import Message
 
@@ -62,13 +62,10 @@ class Lesson(Message):
 
 
 def _filled(value: str) -> str:
+    """A name or a text a person gives: never blank."""
     if not value.strip():
         raise ValueError("is empty")
     return value.strip()
-
-
-Person = Annotated[str, AfterValidator(_filled), Field(max_length=100, description="a person's name")]
-Text = Annotated[str, AfterValidator(_filled), Field(max_length=500)]
 
 
 class LessonQuery(Message):
@@ -89,14 +86,19 @@ class LessonAdd(Message):
     """A lesson a person adds: approved at once when it names an approver, else proposed like any other."""
 
     SCHEMA = "fb.LessonAdd"
-    text: Text
-    author: Person
-    approver: Person | None = None
+    text: str = Field(max_length=500)
+    author: str = Field(max_length=100, description="the person who adds it")
+    approver: str | None = Field(default=None, max_length=100, description="set: approved at once in this name")
     robot: str | None = None
     trigger: str = Field(default="", max_length=500)
     fix: str = Field(default="", max_length=500)
     evidence: list[str] = Field(default_factory=list, max_length=100)
     note: str = Field(default="", max_length=500)
+
+    @field_validator("text", "author", "approver")
+    @classmethod
+    def _given(cls, v: str | None) -> str | None:
+        return None if v is None else _filled(v)
 
 
 class LessonDecision(Message):
@@ -105,5 +107,10 @@ class LessonDecision(Message):
     SCHEMA = "fb.LessonDecision"
     lesson_id: int
     action: LessonAction
-    approver: Person
+    approver: str = Field(max_length=100, description="the person who decides")
     note: str = Field(default="", max_length=500)
+
+    @field_validator("approver")
+    @classmethod
+    def _given(cls, v: str) -> str:
+        return _filled(v)
