@@ -17,6 +17,8 @@ from shared.messages import (
     LessonList,
     LessonQuery,
     MemoryContext,
+    ReuseAnswer,
+    ReuseRequest,
     TaskResult,
 )
 from shared.settings import Settings
@@ -34,10 +36,17 @@ class MemoryService:
     async def start(self) -> None:
         self.bus.subscribe(keys.task_result(keys.ANY_TASK), self.on_result)
         self.bus.serve(keys.memory_context(), ContextRequest, self.on_context)
+        self.bus.serve(keys.memory_reuse(), ReuseRequest, self.on_reuse)
         self.bus.serve(keys.memory_lessons_list(), LessonQuery, self.on_lessons)
         self.bus.serve(keys.memory_lessons_add(), LessonAdd, self.on_add)
         self.bus.serve(keys.memory_lessons_decide(), LessonDecision, self.on_decide)
-        log.info("memory holds %d tasks and %d lessons", self.memory.count(), self.lessons.count())
+        log.info(
+            "memory holds %d tasks, %d templates and %d lessons (full-text index: %s)",
+            self.memory.count(),
+            len(self.memory.templates.all()),
+            self.lessons.count(),
+            "FTS5" if self.memory.fts else "none, scanning",
+        )
 
     def on_result(self, env: Envelope) -> None:
         result = env.decode(TaskResult)
@@ -62,6 +71,11 @@ class MemoryService:
         lesson = self.lessons.decide(req.lesson_id, req.action, req.approver, req.note)
         log.info("lesson %d %s by %s", lesson.id, lesson.status, lesson.decided_by)
         return lesson
+
+    async def on_reuse(self, req: ReuseRequest) -> ReuseAnswer:
+        answer = self.memory.reuse(req.instruction, req.objects)
+        log.info("reuse for %s: %s", req.task_id or req.instruction, answer.source or answer.why)
+        return answer
 
     async def stop(self) -> None:
         self.lessons.close()

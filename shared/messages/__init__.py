@@ -43,6 +43,8 @@ from shared.messages.memory import (
     LessonStatus,
     MemoryContext,
     MemoryEntry,
+    ReuseAnswer,
+    ReuseRequest,
 )
 from shared.messages.service import ErrorReply, Heartbeat, LogEntry, QueryLog
 from shared.messages.sim import (
@@ -101,6 +103,8 @@ __all__ = [
     "Quat",
     "QueryLog",
     "RawImage",
+    "ReuseAnswer",
+    "ReuseRequest",
     "RobotInfo",
     "RobotState",
     "Scalar",

@@ -12,7 +12,7 @@ import pytest
 
 from services.memory.core import TaskMemory
 from services.memory.lessons import LessonBook, normalized
-from services.planner.prompt import build_messages
+from services.planner.prompt import build_messages, memory_lines, tokens
 from shared.errors import LessonNotFound, Refused, TransitionRefused
 from shared.messages import Lesson, LessonAdd, MemoryContext, TaskResult
 
@@ -293,6 +293,25 @@ def test_the_prompt_shows_approved_lessons_with_approver_and_date(book: LessonBo
     assert "another trouble" not in text
     no_lessons = build_messages("x", [], None, MemoryContext(entries=[], total_tasks=0))[1]["content"][0]["text"]
     assert "Lessons" not in no_lessons
+
+
+def test_lessons_head_the_memory_part_and_are_cut_line_by_line_under_its_cap(book: LessonBook) -> None:
+    for text in ("Lift cups slowly.", "Grasp mugs by the handle.", "Never stack on a wet block."):
+        book.add(LessonAdd(text=text, author="ana", approver="bo"))
+    recent = ["t1 'pick up the red block' completed"]
+    ctx = MemoryContext(entries=[], total_tasks=0, recent=recent, lessons=book.approved())
+    whole = memory_lines(ctx, 1500)
+    assert whole[:5] == [
+        "",
+        "Lessons (approved by a person):",
+        "- Never stack on a wet block. (approved by bo, 1970-01-01)",
+        "- Grasp mugs by the handle. (approved by bo, 1970-01-01)",
+        "- Lift cups slowly. (approved by bo, 1970-01-01)",
+    ]
+    assert whole[5:] == ["", "Recent on this robot (newest first):", "- t1 'pick up the red block' completed"]
+    two = tokens("\n".join(whole[:3])) + 1 + tokens(whole[3]) + 1  # room for the heading and two lessons
+    assert memory_lines(ctx, two) == whole[:4]
+    assert memory_lines(ctx, 3) == []  # not even the heading with one lesson
 
 
 def test_a_memory_context_of_before_lessons_still_validates() -> None:
