@@ -90,8 +90,8 @@ def where(detection: dict[str, Any]) -> str:
 class LessonBook:
     """The lessons in their own tables of the memory's SQLite file (`:memory:` for tests).
 
-    It opens its own connection and puts the file in WAL mode (which every connection to the file then uses), so
-    the task memory's connection is left as it is and a reader never waits for a writer.
+    It opens its own connection, so the task memory's is left as it is, and puts the file in WAL mode (which
+    every connection to the file then uses): a reader never waits for a writer.
     """
 
     def __init__(self, path: Path | str, clock: Callable[[], float] = time.time) -> None:
@@ -109,10 +109,9 @@ class LessonBook:
         """The lessons a run teaches, proposed or merged into a similar one that is not retired.
 
         A failed run teaches what ended it (its last tier-2 or tier-3 anomaly left unresolved, with the run's
-        reason); each
-        tier-3 replan teaches the anomaly it answered and whether the new program got past it. A cancelled or
-        plain completed run teaches nothing. A task already counted as a lesson's evidence is not counted again,
-        so a result published twice changes nothing.
+        reason); each tier-3 replan teaches the anomaly it answered and whether the new program got past it. A
+        cancelled run, or one completed without a replan, teaches nothing. A task already counted as a lesson's
+        evidence is not counted again, so a result published twice changes nothing.
         """
         if result.outcome == "cancelled":
             return []
