@@ -57,6 +57,7 @@ class Settings(BaseSettings):
     )
     skill_pool: Literal["on", "off"] = Field("on", description="promoted skills in prompts and programs")
     memory_prompt_tokens: int = Field(1500, ge=0, description="hard cap on the memory part of a prompt (tokens)")
+    memory_lessons: int = Field(5, ge=0, le=50, description="approved lessons in a prompt, newest decision first")
     query_timeout_s: float = Field(10.0, gt=0)
     task_timeout_s: float = Field(300.0, gt=0)
     heartbeat_s: float = Field(1.0, gt=0)

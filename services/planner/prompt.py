@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import json
+import time
 from dataclasses import dataclass
 from typing import Any
 
-from shared.messages import MemoryContext, Observation, SkillSpec, Workspace
+from shared.messages import Lesson, MemoryContext, Observation, SkillSpec, Workspace
 from shared.program import predicate_signatures
 
 SYSTEM = """You are the planning cortex of a robot arm with a parallel gripper above a table, seen by an overhead
@@ -40,6 +41,19 @@ text in its "program" field."""
 def describe_skill(spec: SkillSpec) -> str:
     params = ", ".join(f"{p.name}: {p.type}" + ("" if p.required else f" = {p.default!r}") for p in spec.params)
     return f"- {spec.name}({params}): {spec.description}"
+
+
+def lesson_block(lessons: list[Lesson]) -> list[str]:
+    """The prompt's lessons: a heading, then one line each with who approved it and when (UTC date). Only
+    approved lessons are shown, whatever memory sent; none: no block. memory_lines cuts it line by line."""
+    approved = [lesson for lesson in lessons if lesson.status == "approved"]
+    if not approved:
+        return []
+    lines = ["Lessons (approved by a person):"]
+    for lesson in approved:
+        when = time.strftime("%Y-%m-%d", time.gmtime(lesson.decided_at)) if lesson.decided_at is not None else "?"
+        lines.append(f"- {lesson.text} (approved by {lesson.decided_by or '?'}, {when})")
+    return lines
 
 
 @dataclass(frozen=True)
@@ -115,8 +129,9 @@ def tokens(text: str) -> int:
 
 
 def memory_lines(memory: MemoryContext, cap_tokens: int) -> list[str]:
-    """The memory part of the prompt, within `cap_tokens`: short-term memory (newest first) first, then similar
-    tasks with their programs, most relevant first; what does not fit whole is left out."""
+    """The memory part of the prompt, within `cap_tokens`: the approved lessons first (a person vouched for them,
+    and they are few and short), then short-term memory (newest first), then similar tasks with their programs,
+    most relevant first; what does not fit whole is left out."""
     out: list[str] = []
     used = 0
 
@@ -129,6 +144,11 @@ def memory_lines(memory: MemoryContext, cap_tokens: int) -> list[str]:
         used += cost
         return True
 
+    lessons = lesson_block(memory.lessons)
+    if lessons and add(["", *lessons[:2]]):
+        for line in lessons[2:]:
+            if not add([line]):
+                break
     if memory.recent:
         head = ["", "Recent on this robot (newest first):"]
         if add([*head, f"- {memory.recent[0]}"]):
