@@ -3,6 +3,7 @@ and the lesson requests a person makes through the gateway."""
 
 from __future__ import annotations
 
+import asyncio
 import logging
 
 from services.memory.core import TaskMemory
@@ -19,6 +20,8 @@ from shared.messages import (
     MemoryContext,
     ReuseAnswer,
     ReuseRequest,
+    SkillList,
+    SkillsRequest,
     TaskResult,
 )
 from shared.settings import Settings
@@ -29,7 +32,14 @@ log = logging.getLogger("fb.memory")
 class MemoryService:
     def __init__(self, bus: Bus, settings: Settings) -> None:
         self.bus = bus
-        self.memory = TaskMemory(settings.data_dir / "memory.sqlite3")
+        self.memory = TaskMemory(
+            settings.data_dir / "memory.sqlite3",
+            skill_pool=settings.skill_pool == "on",
+            promote_uses=settings.skill_promote_uses,
+            promote_rate=settings.skill_promote_rate,
+        )
+        self.summarize_s = settings.memory_summarize_s
+        self._upkeep: asyncio.Task[None] | None = None
         self.lessons = LessonBook(settings.data_dir / "memory.sqlite3")
         self.lessons_in_prompt = settings.memory_lessons
 
@@ -37,6 +47,8 @@ class MemoryService:
         self.bus.subscribe(keys.task_result(keys.ANY_TASK), self.on_result)
         self.bus.serve(keys.memory_context(), ContextRequest, self.on_context)
         self.bus.serve(keys.memory_reuse(), ReuseRequest, self.on_reuse)
+        self.bus.serve(keys.memory_skills(), SkillsRequest, self.on_skills)
+        self._upkeep = asyncio.create_task(self._summarize_every())
         self.bus.serve(keys.memory_lessons_list(), LessonQuery, self.on_lessons)
         self.bus.serve(keys.memory_lessons_add(), LessonAdd, self.on_add)
         self.bus.serve(keys.memory_lessons_decide(), LessonDecision, self.on_decide)
@@ -77,7 +89,19 @@ class MemoryService:
         log.info("reuse for %s: %s", req.task_id or req.instruction, answer.source or answer.why)
         return answer
 
+    async def on_skills(self, req: SkillsRequest) -> SkillList:
+        return self.memory.skills(req.include_templates)
+
+    async def _summarize_every(self) -> None:
+        while True:
+            await asyncio.sleep(self.summarize_s)
+            merged = self.memory.summarize()
+            if merged:
+                log.info("merged near-identical templates (kept, merged): %s", merged)
+
     async def stop(self) -> None:
+        if self._upkeep is not None:
+            self._upkeep.cancel()
         self.lessons.close()
         self.memory.close()
 

@@ -15,10 +15,11 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from services.memory.pool import SkillPool, composite, wilson_lower
 from services.memory.templates import Template, Templates, filled
 from shared import intent
 from shared.errors import IntentError
-from shared.messages import MemoryContext, MemoryEntry, ReuseAnswer, TaskResult
+from shared.messages import MemoryContext, MemoryEntry, MemoryFunction, ReuseAnswer, SkillList, TaskResult
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS tasks (
@@ -46,6 +47,7 @@ _FTS = "CREATE VIRTUAL TABLE IF NOT EXISTS tasks_fts USING fts5(task_id UNINDEXE
 FTS_CANDIDATES = 200  # tasks the full-text index proposes before ranking
 SCAN_CANDIDATES = 1000  # without it: the latest tasks scanned
 SHORT_TERM = 10  # entries per robot
+_LEARNED_DEF = re.compile(r"^def (learned_[a-z_]+_v[0-9]+)\(", re.MULTILINE)
 
 _WORD = re.compile(r"[a-z0-9]+")
 _STOP = frozenset({"the", "a", "an", "up", "to", "of", "on", "in", "and", "please"})
@@ -94,10 +96,15 @@ class TaskMemory:
         clock: Callable[[], float] = time.time,
         fts: bool | None = None,
         short_term_size: int = SHORT_TERM,
+        skill_pool: bool = True,
+        promote_uses: int = 6,
+        promote_rate: float = 0.9,
     ) -> None:
         """Args:
         clock: the time memory writes (tests pass their own).
         fts: use the full-text index (None: where the sqlite3 build has FTS5).
+        skill_pool: offer kept templates and learned skills to the cortex (off: the ablation).
+        promote_uses, promote_rate: a template is promoted to a skill after this many runs passing this share.
         """
         if str(path) != ":memory:":
             Path(path).parent.mkdir(parents=True, exist_ok=True)
@@ -112,6 +119,8 @@ class TaskMemory:
         self.clock = clock
         self.short_term_size = short_term_size
         self.templates = Templates(self._db)
+        self.pool = SkillPool(self._db, promote_uses, promote_rate)
+        self.skill_pool = skill_pool
 
     def record(self, result: TaskResult) -> None:
         self._db.execute(
@@ -144,16 +153,69 @@ class TaskMemory:
         self._learn(result, now)
 
     def _learn(self, result: TaskResult, now: float) -> None:
-        """A reused program's use counts for its template; a first program that completed becomes one."""
+        """A reused program's use counts for its template; a first program that completed becomes one; a learned
+        skill a program called counts the run for the skill; a template that meets the rule is promoted."""
+        ok = result.outcome == "completed"
+        for name in sorted(set(_LEARNED_DEF.findall(result.first_program))):
+            self.pool.used(name, ok)
         source = result.plan_source
+        template: Template | None = None
         if source.get("kind") == "memory" and isinstance(source.get("template"), int):
-            self.templates.used(source["template"], result.outcome == "completed", now)
-            return
-        if result.outcome != "completed" or result.attempts != 1 or not result.first_program:
-            return
-        sig = intent.signature(result.instruction, result.objects)
-        if sig is not None:
-            self.templates.learn(sig, result.first_program, result.task_id, now, result.objects)
+            template = self.templates.used(source["template"], ok, now, result.task_id)
+            if template is not None:
+                self.pool.template_used(template.id, ok)
+        elif ok and result.attempts == 1 and result.first_program:
+            sig = intent.signature(result.instruction, result.objects)
+            if sig is not None:
+                template = self.templates.learn(sig, result.first_program, result.task_id, now, result.objects)
+        if template is not None:
+            self.pool.consider(template, template.params, self.templates.tasks(template.id), now)
+
+    def summarize(self) -> list[tuple[int, int]]:
+        """The periodic upkeep: near-identical templates merged (no VLM call)."""
+        return self.templates.summarize()
+
+    def functions(self) -> list[MemoryFunction]:
+        """What the cortex may call: learned skills, then kept templates no skill was promoted from."""
+        if not self.skill_pool:
+            return []
+        skills = self.pool.active()
+        promoted = {s.template_id for s in skills} | {s.template_id for s in self.pool.all()}
+        out = [s.function() for s in skills]
+        for t in self.templates.kept():
+            if t.id in promoted:
+                continue
+            name = f"memo_{t.shape.split('(')[0]}_t{t.id}"
+            out.append(
+                MemoryFunction(
+                    name=name,
+                    kind="template",
+                    params=t.params,
+                    definition=composite(name, t.params, t.text),
+                    description=f"the program kept for {t.shape}",
+                    uses=t.uses,
+                    successes=t.successes,
+                    lower_bound=round(wilson_lower(t.successes, t.uses), 3),
+                    source_tasks=self.templates.tasks(t.id),
+                )
+            )
+        return out
+
+    def skills(self, include_templates: bool = True) -> SkillList:
+        """Every skill version with its statistics, and the templates with theirs."""
+        templates = []
+        if include_templates:
+            for t in self.templates.all():
+                templates.append(
+                    {
+                        **t.summary(),
+                        "shape": t.shape,
+                        "lower_bound": round(wilson_lower(t.successes, t.uses), 3),
+                        "recent": t.recent,
+                        "tasks": self.templates.tasks(t.id),
+                    }
+                )
+        return SkillList(skills=[s.function() for s in self.pool.all()], templates=templates)
 
     def reuse(self, instruction: str, objects: list[str]) -> ReuseAnswer:
         """The stored program for the instruction's signature, its slots filled with the scene's objects now."""
@@ -202,7 +264,9 @@ class TaskMemory:
             )
             for _, r in scored[:limit]
         ]
-        return MemoryContext(entries=entries, total_tasks=self.count(), recent=self.recent(robot))
+        return MemoryContext(
+            entries=entries, total_tasks=self.count(), recent=self.recent(robot), functions=self.functions()
+        )
 
     def _candidates(self, instruction: str, robot: str | None) -> list[tuple]:
         cols = "t.task_id, t.instruction, t.program, t.status, t.reason, t.anomalies, t.finished_at"

@@ -12,6 +12,7 @@ served (a wrong reuse costs more than a VLM call).
 
 from __future__ import annotations
 
+import json
 import re
 import sqlite3
 from collections.abc import Sequence
@@ -22,6 +23,9 @@ from shared.intent import Signature
 _SLOT = re.compile(r"<([a-z][a-z0-9_]*)>")
 _SCENE_BOUND = re.compile(r"\b(?:move_to|point)\s*\(")
 
+SOURCE_TASKS = 20  # task ids kept per template
+KEEP_USES = 3  # a template used this many times ...
+KEEP_WITHIN_S = 3600.0  # ... within this long is kept: offered to the cortex as a composite function
 DEMOTE_STREAK = 2  # failures in a row
 DEMOTE_WINDOW = 10  # last uses considered
 DEMOTE_BELOW = 0.7  # pass rate over that window
@@ -39,6 +43,9 @@ CREATE TABLE IF NOT EXISTS templates (
     status      TEXT NOT NULL DEFAULT 'active',
     created_at  REAL NOT NULL,
     last_used   REAL NOT NULL,
+    use_times   TEXT NOT NULL DEFAULT '[]',
+    kept_at     REAL,
+    tasks       TEXT NOT NULL DEFAULT '[]',
     UNIQUE (shape, text)
 );
 CREATE INDEX IF NOT EXISTS templates_shape ON templates(shape, status);
@@ -80,6 +87,13 @@ class Template:
     successes: int
     recent: str  # the last uses, oldest first: 1 passed, 0 failed
     status: str
+    kept_at: float | None = None
+
+    @property
+    def params(self) -> list[str]:
+        """Its slots, in the order of the signature shape (`stack(top, base)`)."""
+        inner = self.shape[self.shape.index("(") + 1 : -1]
+        return [p.strip() for p in inner.split(",") if p.strip()]
 
     def summary(self) -> dict[str, object]:
         return {
@@ -88,6 +102,7 @@ class Template:
             "uses": self.uses,
             "successes": self.successes,
             "status": self.status,
+            "kept": self.kept_at is not None,
         }
 
 
@@ -99,12 +114,29 @@ def demoted(recent: str) -> bool:
     return len(window) == DEMOTE_WINDOW and window.count("1") / DEMOTE_WINDOW < DEMOTE_BELOW
 
 
+_COLS = "id, shape, text, source_task, uses, successes, recent, status, kept_at"
+
+
+def near_identical(text: str) -> str:
+    """What two templates that differ only superficially share: numbers to 2 decimals, runs of blanks as one."""
+    text = re.sub(r"\d+\.\d+", lambda m: f"{float(m.group(0)):.2f}", text)
+    return re.sub(r"[ \t]+", " ", text).strip()
+
+
 class Templates:
     """The templates table on the memory's SQLite connection."""
 
     def __init__(self, db: sqlite3.Connection) -> None:
         self._db = db
         self._db.executescript(SCHEMA)
+        have = {r[1] for r in self._db.execute("PRAGMA table_info(templates)")}
+        for column, decl in (
+            ("use_times", "TEXT NOT NULL DEFAULT '[]'"),
+            ("kept_at", "REAL"),
+            ("tasks", "TEXT NOT NULL DEFAULT '[]'"),
+        ):
+            if column not in have:  # a file from before these columns
+                self._db.execute(f"ALTER TABLE templates ADD COLUMN {column} {decl}")
         self._db.commit()
 
     def learn(
@@ -122,26 +154,75 @@ class Templates:
         )
         row = self._db.execute("SELECT id FROM templates WHERE shape = ? AND text = ?", (sig.shape, text)).fetchone()
         self._db.commit()
-        return self.used(int(row[0]), True, now)
+        return self.used(int(row[0]), True, now, task_id)
 
-    def used(self, template_id: int, ok: bool, now: float) -> Template | None:
+    def used(self, template_id: int, ok: bool, now: float, task_id: str = "") -> Template | None:
         """A use of the template ended: passed (its run completed) or not; demote it by the rule."""
         t = self.get(template_id)
         if t is None:
             return None
+        if task_id:
+            tasks = [*self.tasks(template_id), task_id][-SOURCE_TASKS:]
+            self._db.execute("UPDATE templates SET tasks = ? WHERE id = ?", (json.dumps(tasks), template_id))
         recent = (t.recent + ("1" if ok else "0"))[-DEMOTE_WINDOW:]
         status = "demoted" if t.status == "demoted" or demoted(recent) else "active"
+        times = [*self._use_times(template_id)[-(KEEP_USES - 1) :], now]
+        kept = t.kept_at
+        if kept is None and len(times) >= KEEP_USES and times[-1] - times[0] <= KEEP_WITHIN_S:
+            kept = now
         self._db.execute(
-            "UPDATE templates SET uses = uses + 1, successes = successes + ?, recent = ?, status = ?, last_used = ? "
-            "WHERE id = ?",
-            (int(ok), recent, status, now, template_id),
+            "UPDATE templates SET uses = uses + 1, successes = successes + ?, recent = ?, status = ?, last_used = ?, "
+            "use_times = ?, kept_at = ? WHERE id = ?",
+            (int(ok), recent, status, now, json.dumps(times), kept, template_id),
         )
         self._db.commit()
         return self.get(template_id)
 
+    def tasks(self, template_id: int) -> list[str]:
+        """The latest tasks that ran it (its evidence), oldest first."""
+        row = self._db.execute("SELECT tasks FROM templates WHERE id = ?", (template_id,)).fetchone()
+        return [str(x) for x in json.loads(row[0])] if row else []
+
+    def _use_times(self, template_id: int) -> list[float]:
+        row = self._db.execute("SELECT use_times FROM templates WHERE id = ?", (template_id,)).fetchone()
+        return [float(x) for x in json.loads(row[0])] if row else []
+
+    def kept(self) -> list[Template]:
+        """The active templates kept for the prompt (used 3 times within an hour), most used first."""
+        rows = self._db.execute(
+            f"SELECT {_COLS} FROM templates WHERE kept_at IS NOT NULL AND status = 'active' ORDER BY successes DESC"
+        ).fetchall()
+        return [Template(*r) for r in rows]
+
+    def summarize(self) -> list[tuple[int, int]]:
+        """Merge near-identical templates of a shape into the oldest (their statistics added up); the merged ones
+        are gone. Local and deterministic: no VLM call. Returns (kept id, merged id) pairs."""
+        merged: list[tuple[int, int]] = []
+        groups: dict[tuple[str, str], Template] = {}
+        for t in self.all():
+            key = (t.shape, near_identical(t.text))
+            first = groups.setdefault(key, t)
+            if first.id == t.id:
+                continue
+            recent = (first.recent + t.recent)[-DEMOTE_WINDOW:]
+            times = sorted(self._use_times(first.id) + self._use_times(t.id))[-KEEP_USES:]
+            self._db.execute(
+                "UPDATE templates SET uses = uses + ?, successes = successes + ?, recent = ?, use_times = ?, "
+                "kept_at = COALESCE(kept_at, ?), last_used = MAX(last_used, (SELECT last_used FROM templates "
+                "WHERE id = ?)) WHERE id = ?",
+                (t.uses, t.successes, recent, json.dumps(times), t.kept_at, t.id, first.id),
+            )
+            self._db.execute("DELETE FROM templates WHERE id = ?", (t.id,))
+            merged.append((first.id, t.id))
+            refreshed = self.get(first.id)
+            if refreshed is not None:
+                groups[key] = refreshed
+        self._db.commit()
+        return merged
+
     def get(self, template_id: int) -> Template | None:
         row = self._db.execute(
-            "SELECT id, shape, text, source_task, uses, successes, recent, status FROM templates WHERE id = ?",
+            f"SELECT {_COLS} FROM templates WHERE id = ?",
             (template_id,),
         ).fetchone()
         return Template(*row) if row else None
@@ -149,7 +230,7 @@ class Templates:
     def best(self, sig: Signature) -> Template | None:
         """The active template for the signature's shape with the best record (then the most recently used)."""
         row = self._db.execute(
-            "SELECT id, shape, text, source_task, uses, successes, recent, status FROM templates "
+            f"SELECT {_COLS} FROM templates "
             "WHERE shape = ? AND status = 'active' ORDER BY successes * 1.0 / MAX(uses, 1) DESC, successes DESC, "
             "last_used DESC LIMIT 1",
             (sig.shape,),
@@ -157,7 +238,5 @@ class Templates:
         return Template(*row) if row else None
 
     def all(self) -> list[Template]:
-        rows = self._db.execute(
-            "SELECT id, shape, text, source_task, uses, successes, recent, status FROM templates ORDER BY id"
-        ).fetchall()
+        rows = self._db.execute(f"SELECT {_COLS} FROM templates ORDER BY id").fetchall()
         return [Template(*r) for r in rows]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import re
 import time
 from typing import Any
 
@@ -13,6 +14,7 @@ from shared.errors import BusError, ProgramParseError, VLMError
 from shared.messages import (
     ContextRequest,
     MemoryContext,
+    MemoryFunction,
     Observation,
     ObserveRequest,
     PlanRequest,
@@ -28,6 +30,18 @@ log = logging.getLogger("fb.planner")
 
 MAX_CALLS_PER_PLAN = 2  # the first answer, and one repair when it does not parse
 MEMORY_TOKENS = 1500  # the memory part of a prompt, at most
+
+
+_DEF = re.compile(r"^def ([A-Za-z_][A-Za-z0-9_]*)\(", re.MULTILINE)
+_CALL = re.compile(r"\b([A-Za-z_][A-Za-z0-9_]*)\(")
+
+
+def with_functions(text: str, functions: list[MemoryFunction]) -> str:
+    """The program with the definitions of the memory functions it calls and does not define appended, so the
+    parser checks those calls like any composite's."""
+    defined, called = set(_DEF.findall(text)), set(_CALL.findall(text))
+    extra = [f.definition.strip() for f in functions if f.name in called and f.name not in defined]
+    return text.rstrip() + "\n\n" + "\n\n".join(extra) + "\n" if extra else text
 
 
 def program_reply(
@@ -176,7 +190,7 @@ class Planner:
                 ),
             )
             try:
-                text = extract_program_text(answer.text)
+                text = with_functions(extract_program_text(answer.text), memory.functions if memory else [])
                 program = parse_het(text, skills, objects or None)
             except ProgramParseError as exc:
                 error = f"the program was rejected: {exc}"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -123,6 +124,9 @@ def build_messages(
     return messages
 
 
+_STEP = re.compile(r"^\s+([a-z_]+)\(", re.MULTILINE)  # a line that is a call: a step (conditions are not)
+
+
 def tokens(text: str) -> int:
     """A token estimate that errs high for program text (about 3.5 characters a token)."""
     return (len(text) * 2 + 6) // 7
@@ -155,6 +159,12 @@ def memory_lines(memory: MemoryContext, cap_tokens: int) -> list[str]:
             for line in memory.recent[1:]:
                 if not add([f"- {line}"]):
                     break
+    if memory.functions and add(["", "Functions from memory (call them like skills; their definitions are added):"]):
+        for f in memory.functions:
+            record = f"{f.successes}/{f.uses} runs passed, lower bound {f.lower_bound:.2f}"
+            steps = ", ".join(dict.fromkeys(_STEP.findall(f.definition.split("\n", 1)[-1])))
+            if not add([f"- {f.name}({', '.join(f.params)}): {f.description} ({record}); steps: {steps}"]):
+                break
     if memory.entries and add(["", "Memory: similar tasks done before (instruction, outcome, program):"]):
         for e in memory.entries:
             entry = [f"* {e.instruction!r} -> {e.status}" + (f" ({e.reason})" if e.reason else ""), e.program.strip()]

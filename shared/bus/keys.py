@@ -192,6 +192,11 @@ def memory_lessons_decide() -> str:
     return f"{ROOT}/memory/lessons/decide"
 
 
+def memory_skills() -> str:
+    """Queryable: the skill pool (every version, with its statistics) and the kept templates."""
+    return f"{ROOT}/memory/skills"
+
+
 def expert_diagnose() -> str:
     """Queryable: the local anomaly expert's diagnosis."""
     return f"{ROOT}/expert/diagnose"

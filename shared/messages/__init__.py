@@ -43,8 +43,11 @@ from shared.messages.memory import (
     LessonStatus,
     MemoryContext,
     MemoryEntry,
+    MemoryFunction,
     ReuseAnswer,
     ReuseRequest,
+    SkillList,
+    SkillsRequest,
 )
 from shared.messages.service import ErrorReply, Heartbeat, LogEntry, QueryLog
 from shared.messages.sim import (
@@ -91,6 +94,7 @@ __all__ = [
     "LogEntry",
     "MemoryContext",
     "MemoryEntry",
+    "MemoryFunction",
     "Message",
     "ObjectPose",
     "Observation",
@@ -117,9 +121,11 @@ __all__ = [
     "SkillCancel",
     "SkillFeedback",
     "SkillGoal",
+    "SkillList",
     "SkillResult",
     "SkillSpec",
     "SkillStatus",
+    "SkillsRequest",
     "TaskBegun",
     "TaskEvent",
     "TaskRequest",

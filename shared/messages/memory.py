@@ -34,6 +34,9 @@ class MemoryContext(Message):
     recent: list[str] = Field(
         default_factory=list, description="short-term memory: this robot's latest outcomes, anomalies, skill failures"
     )
+    functions: list[MemoryFunction] = Field(
+        default_factory=list, description="composite functions the cortex may call: kept templates, learned skills"
+    )
     lessons: list[Lesson] = Field(
         default_factory=list, description="approved lessons for the prompt, each with its approver and time"
     )
@@ -139,3 +142,36 @@ class LessonDecision(Message):
     @classmethod
     def _given(cls, v: str) -> str:
         return _filled(v)
+
+
+class MemoryFunction(Message):
+    """A composite function memory offers the cortex: a kept template or a promoted skill, with its record."""
+
+    SCHEMA = "fb.MemoryFunction"
+    name: str
+    kind: Literal["template", "skill"]
+    params: list[str] = Field(description="its object slots, in role order")
+    definition: str = Field(description="the composite's program text (def name(params): ...)")
+    description: str = ""
+    uses: int = 0
+    successes: int = 0
+    lower_bound: float = Field(default=0.0, description="95 % Wilson lower bound of its pass rate")
+    status: str = "active"
+    version: int | None = Field(default=None, description="a skill's version (immutable)")
+    source_tasks: list[str] = Field(default_factory=list)
+
+
+class SkillsRequest(Message):
+    SCHEMA = "fb.SkillsRequest"
+    include_templates: bool = True
+
+
+class SkillList(Message):
+    """The skill pool (every version, with its statistics) and the templates memory keeps."""
+
+    SCHEMA = "fb.SkillList"
+    skills: list[MemoryFunction]
+    templates: list[dict[str, Any]] = Field(default_factory=list)
+
+
+MemoryContext.model_rebuild()  # its `functions` names MemoryFunction, defined after it
