@@ -11,7 +11,7 @@ import asyncio
 import contextlib
 import time
 from collections.abc import Awaitable, Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 from shared.messages import SkillResult
@@ -81,6 +81,7 @@ class Detection:
     at: float  # the runner's clock when it fired
     node: str | None
     handled: bool = False
+    escalated: bool = False  # its handler handed the anomaly to the cortex: tier 3 books it, with this monitor
     handler_s: float = 0.0  # on the runner's clock (the executor's is simulated time)
     wall_time: float = field(default_factory=time.time)
     handler_wall_s: float = 0.0
@@ -349,6 +350,13 @@ class HetRunner:
                     self.current = out.target
                     del self.stack[1:]
                     break
+                except _Stop as stop:
+                    anomaly = stop.end.anomaly
+                    if anomaly is None or anomaly.kind != "escalate" or anomaly.monitor is not None:
+                        raise
+                    # The monitor detected it and its handler escalated: one anomaly, detected by this monitor.
+                    detection.escalated = True
+                    raise _Stop(replace(stop.end, anomaly=replace(anomaly, monitor=monitor))) from None
                 while current is None and len(stack) > 1:  # the end of a composite called from the handler
                     current = stack.pop().return_to
         finally:

@@ -47,7 +47,7 @@ class TaskReport:
         return record
 
     def _detector(self, anomaly: Anomaly, program: HetProgram) -> dict[str, Any]:
-        if anomaly.monitor is not None:  # a monitor with no handler, or one whose handler gave up
+        if anomaly.monitor is not None:  # a monitor with no handler, or one whose handler gave up or escalated
             return monitor_detector(anomaly.monitor, program)
         if anomaly.kind == "skill_failed" and "held" in anomaly.data:  # the post-condition holding(...) failed
             return {"detector": "postcondition", "name": anomaly.skill, "objects": [str(anomaly.data["held"])]}
@@ -67,6 +67,8 @@ class TaskReport:
     def note_tier1(self, runner: HetRunner) -> None:
         """Monitors that fired and whose handler ran: anomalies handled by tier 1."""
         for d in runner.detections[self.tier1_seen.get(id(runner), 0) :]:
+            if d.escalated:  # handed on by its handler: the tier-3 record is this detection
+                continue
             self.detections.append(
                 {
                     **monitor_detector(d.monitor, runner.program),

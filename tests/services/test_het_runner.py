@@ -1052,6 +1052,10 @@ async def test_a_handler_escalating_is_an_anomaly_outside_the_main_traversal() -
     anomaly = await h.anomaly("escalate")
     assert anomaly.reason == "cannot clear the table"
     assert anomaly.node != h.runner.current  # the executor goes to tier 3, not a tier-2 edit of main
+    # One anomaly, detected by the monitor and handed on by its handler: not also a tier-1 detection handled.
+    assert anomaly.monitor == "intruder"
+    [d] = h.runner.detections
+    assert d.monitor == "intruder" and d.escalated and not d.handled
 
 
 async def test_a_failing_skill_in_a_handler_does_not_name_the_current_node() -> None:

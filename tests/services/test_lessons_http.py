@@ -194,3 +194,24 @@ async def test_the_openapi_document_shows_the_bodies(stack: Stack) -> None:
     assert set(schemas["LessonCreate"]["required"]) == {"text", "author"}
     for action in ("approve", "reject", "retire"):
         assert f"/memory/lessons/{{lesson_id}}/{action}" in doc["paths"]
+
+
+async def test_the_skill_pool_over_http(stack: Stack, probe: Probe) -> None:
+    """GET /memory/skills: the templates and, once one is promoted, its skill with every statistic."""
+    program = 'def main():\n    locate(object="red_block")\n    pick(object="red_block")\n'
+    base = {"robot": ROBOT, "instruction": "pick up the red block", "outcome": "completed", "attempts": 1}
+    first = TaskResult(task_id="p0", first_program=program, objects=["red_block", "blue_block"], **base)
+    await probe.bus.publish(keys.task_result("p0"), first)
+    await eventually(lambda: stack.memory.memory.templates.all(), what="a template")
+    resp = await stack.client.get("/memory/skills")
+    assert resp.status_code == 200, resp.text
+    assert resp.json()["skills"] == [] and [t["shape"] for t in resp.json()["templates"]] == ["pick(object)"]
+    tid = resp.json()["templates"][0]["template"]
+    for i in range(1, 6):
+        used = first.model_copy(update={"task_id": f"p{i}", "plan_source": {"kind": "memory", "template": tid}})
+        await probe.bus.publish(keys.task_result(f"p{i}"), used)
+    await eventually(lambda: stack.memory.memory.pool.all(), what="a promotion")
+    [skill] = (await stack.client.get("/memory/skills", params={"templates": "false"})).json()["skills"]
+    assert skill["name"] == "learned_pick_v1" and skill["version"] == 1 and skill["status"] == "active"
+    assert skill["source_tasks"] == [f"p{i}" for i in range(6)] and skill["params"] == ["object"]
+    assert (await stack.client.get("/memory/skills", params={"templates": "false"})).json()["templates"] == []

@@ -1,5 +1,6 @@
 """GET /memory/lessons, POST /memory/lessons, POST /memory/lessons/{id}/approve|reject|retire: a person's say on
-the lessons memory proposes from failures and replans. Only approved lessons reach a prompt."""
+the lessons memory proposes from failures and replans (only approved lessons reach a prompt); GET /memory/skills:
+the skill pool and the templates, with their statistics."""
 
 from __future__ import annotations
 
@@ -22,6 +23,8 @@ from shared.messages import (
     LessonQuery,
     LessonStatus,
     Message,
+    SkillList,
+    SkillsRequest,
 )
 
 M = TypeVar("M", bound=Message)
@@ -133,3 +136,13 @@ async def reject_lesson(lesson_id: int, body: LessonVerdict, state: State) -> An
 async def retire_lesson(lesson_id: int, body: LessonVerdict, state: State) -> Any:
     """Retire an approved lesson that no longer holds: it leaves the prompts for good."""
     return await _decide(state, lesson_id, "retire", body)
+
+
+@router.get("/skills", response_model=SkillList, responses={503: ERRORS[503]})
+async def list_skills(
+    state: State,
+    templates: Annotated[bool, Query(description="also the templates, with their statistics")] = True,
+) -> Any:
+    """The skill pool: every version of every learned skill with its statistics (uses, passes, the Wilson lower
+    bound, status, source tasks), and the templates memory keeps."""
+    return await ask(state, keys.memory_skills(), SkillsRequest(include_templates=templates), SkillList)
