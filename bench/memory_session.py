@@ -60,46 +60,83 @@ PHRASINGS: dict[str, tuple[str, list[tuple[str, str]]]] = {
     ),
     "drawer": (
         "drawer_closing",
-        [("close the drawer", "close_drawer(drawer=drawer)"), ("push the drawer shut", "close_drawer(drawer=drawer)")],
+        [
+            (w, "close_drawer(drawer=drawer)")
+            for w in ("close the drawer", "push the drawer shut", "shut the drawer", "Please close the drawer.")
+        ],
     ),
     "button": (
         "button_pressing",
-        [("press the button", "press_button(button=button)"), ("hit the button!", "press_button(button=button)")],
+        [
+            (w, "press_button(button=button)")
+            for w in ("press the button", "hit the button!", "push the button", "click the switch")
+        ],
     ),
     "toy": (
         "toy_storing",
         [
-            ("put the toy in the box", "store(object=toy, container=storage_box)"),
-            ("store the toy", "store(object=toy, container=storage_box)"),
+            (w, "store(object=toy, container=storage_box)")
+            for w in (
+                "put the toy in the box",
+                "store the toy",
+                "place the toy into the storage bin",
+                "put the toy away",
+            )
         ],
     ),
     "shoes": (
         "shoes_packing",
         [
-            ("pack the shoes", "pack(left=left_shoe, right=right_shoe, container=shoebox)"),
-            ("put the shoes in the shoebox", "pack(left=left_shoe, right=right_shoe, container=shoebox)"),
+            (w, "pack(left=left_shoe, right=right_shoe, container=shoebox)")
+            for w in (
+                "pack the shoes",
+                "put the shoes in the box",
+                "pack both shoes into the shoebox",
+                "pack up the shoes",
+            )
         ],
     ),
-    "trash": ("trash_sorting", [("sort the trash", TRASH), ("put the rubbish in the right bins", TRASH)]),
+    "trash": (
+        "trash_sorting",
+        [
+            (w, TRASH)
+            for w in (
+                "sort the trash",
+                "put the rubbish in the right bins",
+                "sort out the garbage",
+                "sort the recycling",
+            )
+        ],
+    ),
     "usb": (
         "usb_plugging",
         [
-            ("plug in the usb", "plug(plug=usb_plug, port=usb_port)"),
-            ("insert the usb plug into the port", "plug(plug=usb_plug, port=usb_port)"),
+            (w, "plug(plug=usb_plug, port=usb_port)")
+            for w in ("plug in the usb", "insert the usb plug into the port", "connect the usb", "push the usb plug in")
         ],
     ),
     "pen": (
         "pen_reorienting",
         [
-            ("put the pen in the pen holder", "stand_upright(object=pen, holder=pen_holder)"),
-            ("stand the pen upright", "stand_upright(object=pen, holder=pen_holder)"),
+            (w, "stand_upright(object=pen, holder=pen_holder)")
+            for w in (
+                "put the pen in the pen holder",
+                "stand the pen up in the holder",
+                "put the pen in the holder",
+                "stand the pen upright",
+            )
         ],
     ),
     "tea": (
         "tea_pouring",
         [
-            ("pour the tea into the cup", "pour(vessel=teapot, target=cup)"),
-            ("fill the cup with tea", "pour(vessel=teapot, target=cup)"),
+            (w, "pour(vessel=teapot, target=cup)")
+            for w in (
+                "pour the tea into the cup",
+                "fill the cup with tea",
+                "pour the tea",
+                "pour tea from the teapot into the cup",
+            )
         ],
     ),
 }
@@ -124,7 +161,7 @@ def session(n: int, seed: int) -> list[Trial]:
     trials: list[Trial] = []
     for i in range(n):
         remaining = [t for t in order if t not in seen]
-        if remaining and (rng.random() < 0.35 or n - i <= len(remaining)):
+        if remaining and (not seen or rng.random() < 0.35 or n - i <= len(remaining)):
             task = remaining[0]
             instruction, key = PHRASINGS[task][1][0]
             kind = "first"
@@ -132,7 +169,7 @@ def session(n: int, seed: int) -> list[Trial]:
             task = rng.choice(list(seen))
             asked = seen[task]
             roll = rng.random()
-            if roll < 0.4:
+            if roll < 0.3:
                 instruction, key = rng.choice(asked)
                 kind = "repeat"
             else:

@@ -453,3 +453,16 @@ def test_refusals_say_why(instruction: str, scene: str, understood: bool, words:
     for word in words:
         assert word in str(info.value)
     assert signature(instruction, SCENES[scene]) is None
+
+
+def test_the_memory_benchs_phrasings_read_as_it_expects() -> None:
+    """bench.memory_session judges reuse by its own table of what each phrasing asks for: that table and the
+    normalizer agree (else the bench would count a right reuse wrong, or the other way round)."""
+    from bench.memory_session import PHRASINGS
+
+    short = {"block_picking": "blocks", "block_stacking": "blocks", "drawer_closing": "drawer"}
+    short |= {"button_pressing": "button", "toy_storing": "toy", "shoes_packing": "shoes", "trash_sorting": "trash"}
+    short |= {"usb_plugging": "usb", "pen_reorienting": "pen", "tea_pouring": "tea"}
+    for scene, pairs in PHRASINGS.values():
+        for instruction, key in pairs:
+            assert read(instruction, SCENES[short[scene]]).key == key, instruction
