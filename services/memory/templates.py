@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from shared.intent import Signature
 
 _SLOT = re.compile(r"<([a-z][a-z0-9_]*)>")
-_SCENE_BOUND = re.compile(r"\b(?:move_to|point)\s*\(")
+_SCENE_BOUND = re.compile(r"\b(?:move_to|place_at|point)\s*\(")
 
 SOURCE_TASKS = 20  # task ids kept per template
 KEEP_USES = 3  # a template used this many times ...

@@ -242,18 +242,20 @@ def _set_aside(obj: str, world: PlannerView) -> list[str]:
         f'move_above("{obj}")',
         f'grasp("{obj}")',
         "lift()",
-        f"move_to({x:.3f}, {y:.3f}, 0.08)",
-        "release()",
+        f'place_at("{obj}", {x:.3f}, {y:.3f})',
         "home()",
     ]
 
 
-def _set_down_held(world: PlannerView) -> list[str]:
-    """A replan may start with something in the gripper: set it down on free table, so the hand is free for what
-    the scene needs first (the task locates it again)."""
+def _set_down_held(items: list[str], world: PlannerView) -> list[str]:
+    """A replan may start with one of the task's items in the gripper: set it down on free table, so the hand is
+    free for what the scene needs first (the task locates it again)."""
     x, y = _free_spot(world)
     world.seen["_spot_held"] = (x, y, 0.0)
-    return ["if holding():", f"    move_to({x:.3f}, {y:.3f}, 0.08)", "    release()", "    home()"]
+    out: list[str] = []
+    for item in items:
+        out += [f'if holding("{item}"):', f'    place_at("{item}", {x:.3f}, {y:.3f})', "    home()"]
+    return out
 
 
 def _in(obj: str, container: str, world: PlannerView) -> bool:
@@ -281,7 +283,7 @@ def _clear_containers(goals: dict[str, list[str]], world: PlannerView) -> list[s
         goals: each container of the task with the items that go in it; what is taken out of one is added to its
             list (its monitor knew the container without it: what the plan takes out is no intruder).
     """
-    body = _set_down_held(world)
+    body = _set_down_held([i for items in goals.values() for i in items], world)
     for container, belongs in goals.items():
         for obj in _intruders(container, belongs, world):
             body += _set_aside(obj, world)

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from sim import robot_model as rm
 from sim.beliefs import Grasp
 from sim.errors import SkillRefused
 from sim.params import entity, number
@@ -38,6 +39,7 @@ from sim.skills.registry import OBJECT, SkillGen, fail, in_range, ok, skill
 if TYPE_CHECKING:
     from sim.brainstem import SimBrainstem
 
+SET_DOWN_GAP = 0.003  # m above the table where place_at lets go
 APPROACH_TOL = 0.0005  # an approach ends with the tcp this close to its goal: insertions have ~1.5 mm to spare
 
 
@@ -129,6 +131,21 @@ def place_in(bs: SimBrainstem, object: str, container: str, dx: float, dy: float
             )
     low_z = max(c.floor_z() + tcp_over_bottom(bs, g) - 0.01, 0.016)
     return _lower_and_release(bs, g, container, False, (x, y), yaw, c.top, low_z)
+
+
+@skill(
+    "place_at",
+    OBJECT,
+    number("x", description="where to set it down on the table (m, world frame)"),
+    number("y", description="where to set it down on the table (m, world frame)"),
+)
+def place_at(bs: SimBrainstem, object: str, x: float, y: float) -> SkillGen:
+    """Carry the held object above (x, y), lower it until it rests on the table, release, retreat up: setting
+    something down (to free the hand, to clear a spot) without dropping it."""
+    g = held(bs, object)
+    # Let go just above the table (pressed into it, a tall object tilts in the fingers and topples).
+    low_z = rm.TABLE_Z + tcp_over_bottom(bs, g) + SET_DOWN_GAP
+    return _lower_and_release(bs, g, "the table", False, (x, y), current_yaw(bs), rm.TABLE_Z, low_z)
 
 
 @skill(

@@ -42,6 +42,7 @@ SKILLS = [
     _skill("home"),
     _skill("release"),
     _skill("move_to", *[ParamSpec(name=n, type="float") for n in "xyz"]),
+    _skill("place_at", OBJ, *[ParamSpec(name=n, type="float") for n in "xy"]),
     _skill("approach", _obj("target"), *_optional("height")),
     _skill("insert", OBJ, *_optional("depth", "force")),
     _skill("place_upright", OBJ, _obj("container")),
@@ -297,7 +298,7 @@ def test_each_program_is_written_from_its_tasks_reference_program(rule: Rule) ->
 
 
 def _set_aside_spots(text: str) -> list[tuple[float, float]]:
-    return [(float(x), float(y)) for x, y in re.findall(r"move_to\((-?[0-9.]+), (-?[0-9.]+), ", text)]
+    return [(float(x), float(y)) for x, y in re.findall(r'place_at\("[a-z_0-9]+", (-?[0-9.]+), (-?[0-9.]+)\)', text)]
 
 
 @pytest.mark.parametrize(
@@ -337,7 +338,7 @@ def test_a_replan_takes_out_of_the_container_what_does_not_belong_there() -> Non
     text = program_for("put the toy in the box", objects, seen, "something is in storage_box", None, BOX_SIZE)
     assert _grasped(text, objects) == ["obstacle_2", "toy"]
     body = extract_program_text(text)
-    assert body.index("if holding():") < body.index('grasp("obstacle_2")')  # the hand is freed first
+    assert body.index('if holding("toy"):') < body.index('grasp("obstacle_2")')  # the hand is freed first
     # What the replan takes out is no intruder to its own monitor; the spot it goes to is clear of the box's walls.
     assert 'stray_in("storage_box", "toy,obstacle_2")' in body
     spots = _set_aside_spots(body)

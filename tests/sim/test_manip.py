@@ -125,3 +125,21 @@ def test_press_reports_depth(bs) -> None:
     assert out.status == "succeeded" and out.data["pressed_depth"] == pytest.approx(0.006, abs=0.002)
     assert bs.scene.max_depth == pytest.approx(0.006, abs=0.002)
     assert referee(bs, 0.5).status == "failed"  # not past 2/3 of the travel
+
+
+def test_place_at_sets_the_held_object_down_standing_where_asked(bs) -> None:
+    bs.reset("trash_sorting", 2)
+    for name, params in (("locate", {"object": "can_1"}), ("grasp", {"object": "can_1"}), ("lift", {})):
+        assert bs.run_skill(name, params).status == "succeeded"
+    r = bs.run_skill("place_at", {"object": "can_1", "x": 0.25, "y": 0.45})
+    assert r.status == "succeeded", r.reason
+    assert r.data["placed"] == "can_1" and bs.world.welded is None
+    for _ in range(100):
+        bs.tick()
+    w = bs.world
+    pos = w.data.xpos[w.model.body("can_1").id]
+    assert np.hypot(pos[0] - 0.25, pos[1] - 0.45) < 0.01 and abs(pos[2] - 0.035) < 0.003  # standing, not lying
+    _, _, status = bs.gripper_signals()
+    assert status != "object_detected"
+    with pytest.raises(SkillRefused, match="not holding"):
+        bs.start_skill("place_at", {"object": "can_1", "x": 0.25, "y": 0.45})
