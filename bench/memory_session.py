@@ -230,14 +230,15 @@ def run_session(trials: list[Trial], memory: str) -> tuple[list[dict[str, Any]],
     return out, extra
 
 
-def retrieval_latency(stored: int) -> dict[str, tuple[float, float]]:
-    """Context and reuse queries (p50, p95 in ms) against a file memory of `stored` tasks."""
+def retrieval_latency(stored: int, distinct: bool = False) -> dict[str, tuple[float, float]]:
+    """Context and reuse queries (p50, p95 in ms) against a file memory of `stored` tasks: the session's phrasings
+    repeated, or (distinct) each task's instruction made unique by a word of its own."""
     rng = random.Random(1)
     instructions = [w for _, pairs in PHRASINGS.values() for w, _ in pairs]
     with tempfile.TemporaryDirectory() as tmp:
         m = TaskMemory(Path(tmp) / "memory.sqlite3")
         for i in range(stored):
-            w = rng.choice(instructions)
+            w = rng.choice(instructions) + (f" spot{i}" if distinct else "")
             m.record(
                 TaskResult(
                     task_id=f"t{i}",
@@ -262,7 +263,8 @@ def retrieval_latency(stored: int) -> dict[str, tuple[float, float]]:
         fts = m.fts
         m.close()
     out = {k: (statistics.median(v), statistics.quantiles(v, n=20)[-1]) for k, v in times.items()}
-    print(f"retrieval at {stored} stored tasks (full-text index: {'FTS5' if fts else 'none'}):")
+    what = "each instruction distinct" if distinct else f"{len(instructions)} phrasings repeated"
+    print(f"retrieval at {stored} stored tasks, {what} (full-text index: {'FTS5' if fts else 'none'}):")
     for k, (p50, p95) in out.items():
         print(f"  {k:<8} p50 {p50:.2f} ms  p95 {p95:.2f} ms")
     return out
@@ -313,6 +315,7 @@ def main() -> None:
     for mode, (records, extra) in results.items():
         report(trials, records, extra, mode)
     retrieval_latency(args.stored)
+    retrieval_latency(args.stored, distinct=True)
 
 
 if __name__ == "__main__":

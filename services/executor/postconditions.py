@@ -18,7 +18,7 @@ from shared.messages import RobotState, SkillResult
 CARRYING_SKILLS = frozenset(
     {"lift", "move_above", "move_to", "rotate", "tilt", "pour", "insert", "approach", "home", "pick"}
 )
-RELEASING_SKILLS = frozenset({"release", "open_gripper", "place_on", "place_in", "place_upright"})
+RELEASING_SKILLS = frozenset({"release", "open_gripper", "place_on", "place_in", "place_at", "place_upright"})
 POSTCHECK_S = 0.1  # simulated seconds after a carrying skill before its post-condition is read
 GRIPPER_SETTLE_S = 1.0  # at most this much longer for the fingers to stop moving before it is read
 

@@ -8,6 +8,7 @@ in WAL mode, so readers never wait for the writer.
 
 from __future__ import annotations
 
+import functools
 import json
 import re
 import sqlite3
@@ -35,6 +36,13 @@ CREATE TABLE IF NOT EXISTS tasks (
     finished_at REAL NOT NULL
 );
 CREATE INDEX IF NOT EXISTS tasks_finished ON tasks(finished_at);
+CREATE INDEX IF NOT EXISTS tasks_by_instruction ON tasks(instruction, finished_at);
+CREATE TABLE IF NOT EXISTS instructions (
+    id      INTEGER PRIMARY KEY,
+    text    TEXT NOT NULL UNIQUE,
+    last_at REAL NOT NULL DEFAULT 0
+);
+DROP TABLE IF EXISTS tasks_fts;
 CREATE TABLE IF NOT EXISTS recent (
     id    INTEGER PRIMARY KEY,
     robot TEXT NOT NULL,
@@ -43,9 +51,10 @@ CREATE TABLE IF NOT EXISTS recent (
 );
 CREATE INDEX IF NOT EXISTS recent_robot ON recent(robot, id);
 """
-_FTS = "CREATE VIRTUAL TABLE IF NOT EXISTS tasks_fts USING fts5(task_id UNINDEXED, instruction)"
-FTS_CANDIDATES = 200  # tasks the full-text index proposes before ranking
-SCAN_CANDIDATES = 1000  # without it: the latest tasks scanned
+# The full-text index is over the distinct instructions (a robot repeats its tasks: far fewer than the tasks).
+_FTS = "CREATE VIRTUAL TABLE IF NOT EXISTS instructions_fts USING fts5(text)"
+FTS_CANDIDATES = 200  # instructions the full-text index proposes before ranking (newest first)
+MAX_PARTS = 100  # SELECTs in one compound statement (SQLite allows 500)
 SHORT_TERM = 10  # entries per robot
 _LEARNED_DEF = re.compile(r"^def (learned_[a-z_]+_v[0-9]+)\(", re.MULTILINE)
 
@@ -81,6 +90,17 @@ def short_term(result: TaskResult) -> list[str]:
     return lines
 
 
+@functools.lru_cache(maxsize=4096)
+def _words_of(text: str) -> frozenset[str]:
+    return frozenset(words(text))
+
+
+def _overlap(mine: set[str], text: str) -> float:
+    """`similarity` with the instruction's words taken once and the stored ones' cached."""
+    theirs = _words_of(text)
+    return len(mine & theirs) / len(mine | theirs) if mine and theirs else 0.0
+
+
 def similarity(a: str, b: str) -> float:
     """Jaccard overlap of the instructions' content words."""
     wa, wb = words(a), words(b)
@@ -113,8 +133,18 @@ class TaskMemory:
             self._db.execute("PRAGMA journal_mode=WAL")
         self._db.executescript(_SCHEMA)
         self.fts = has_fts5() if fts is None else fts
+        if "last_at" not in {r[1] for r in self._db.execute("PRAGMA table_info(instructions)")}:
+            self._db.execute("ALTER TABLE instructions ADD COLUMN last_at REAL NOT NULL DEFAULT 0")
+        self._db.execute(
+            "INSERT OR IGNORE INTO instructions (text, last_at) SELECT instruction, MAX(finished_at) FROM tasks "
+            "GROUP BY instruction"
+        )
         if self.fts:
             self._db.execute(_FTS)
+            indexed = self._db.execute("SELECT COUNT(*) FROM instructions_fts").fetchone()[0]
+            if indexed != self._db.execute("SELECT COUNT(*) FROM instructions").fetchone()[0]:
+                self._db.execute("DELETE FROM instructions_fts")
+                self._db.execute("INSERT INTO instructions_fts (rowid, text) SELECT id, text FROM instructions")
         self._db.commit()
         self.clock = clock
         self.short_term_size = short_term_size
@@ -138,9 +168,16 @@ class TaskMemory:
                 result.finished_at,
             ),
         )
-        if self.fts:
-            self._db.execute("DELETE FROM tasks_fts WHERE task_id = ?", (result.task_id,))
-            self._db.execute("INSERT INTO tasks_fts VALUES (?, ?)", (result.task_id, result.instruction))
+        cur = self._db.execute(
+            "INSERT OR IGNORE INTO instructions (text, last_at) VALUES (?, ?)", (result.instruction, result.finished_at)
+        )
+        if self.fts and cur.rowcount == 1:
+            self._db.execute(
+                "INSERT INTO instructions_fts (rowid, text) VALUES (?, ?)", (cur.lastrowid, result.instruction)
+            )
+        self._db.execute(
+            "UPDATE instructions SET last_at = MAX(last_at, ?) WHERE text = ?", (result.finished_at, result.instruction)
+        )
         now = self.clock()
         for line in short_term(result):
             self._db.execute("INSERT INTO recent (robot, at, text) VALUES (?,?,?)", (result.robot, now, line))
@@ -247,11 +284,23 @@ class TaskMemory:
         return int(self._db.execute("SELECT COUNT(*) FROM tasks").fetchone()[0])
 
     def context(self, instruction: str, limit: int = 5, robot: str | None = None) -> MemoryContext:
-        """The `limit` past tasks most similar to `instruction`; completed runs before failed ones, newest first."""
-        rows = self._candidates(instruction, robot)
-        scored = [(similarity(instruction, r[1]), r) for r in rows]
-        scored = [s for s in scored if s[0] > 0]
-        scored.sort(key=lambda s: (s[0], s[1][3] == "completed", s[1][6]), reverse=True)
+        """The `limit` past tasks most similar to `instruction`: the most similar instructions first (of equal
+        similarity, the most recently run), and of each instruction's tasks completed runs before failed ones,
+        newest first."""
+        mine = words(instruction)
+        ranked = sorted(
+            ((s, at, text) for text, at in self._similar_instructions(instruction) if (s := _overlap(mine, text)) > 0),
+            reverse=True,
+        )
+        scored: list[tuple[float, float, tuple]] = []  # type: ignore[type-arg]
+        i = 0
+        while i < len(ranked) and len(scored) < limit:  # an instruction may have no task of this robot's
+            batch = ranked[i : i + limit]
+            rows = self._latest([text for _, _, text in batch], robot, limit)
+            at = {text: (s, last) for s, last, text in batch}
+            scored += [(*at[r[1]], r) for r in rows]
+            i += limit
+        scored.sort(key=lambda x: (x[0], x[1], x[2][3] == "completed", x[2][6]), reverse=True)
         entries = [
             MemoryEntry(
                 task_id=r[0],
@@ -262,26 +311,46 @@ class TaskMemory:
                 anomalies=json.loads(r[5]),
                 finished_at=r[6],
             )
-            for _, r in scored[:limit]
+            for _, _, r in scored[:limit]
         ]
         return MemoryContext(
             entries=entries, total_tasks=self.count(), recent=self.recent(robot), functions=self.functions()
         )
 
-    def _candidates(self, instruction: str, robot: str | None) -> list[tuple]:
-        cols = "t.task_id, t.instruction, t.program, t.status, t.reason, t.anomalies, t.finished_at"
-        where, args = ("WHERE t.robot = ?", [robot]) if robot else ("", [])
+    def _latest(self, instructions: list[str], robot: str | None, per: int) -> list[tuple]:  # type: ignore[type-arg]
+        """Of each instruction's tasks (this robot's), the `per` first: completed before failed, newest first. One
+        statement, each part on the (instruction, finished_at) index."""
+        robot_sql, robot_args = (" AND robot = ?", [robot]) if robot else ("", [])
+        part = (
+            "SELECT * FROM (SELECT task_id, instruction, program, status, reason, anomalies, finished_at FROM tasks "
+            f"WHERE instruction = ?{robot_sql} ORDER BY status = 'completed' DESC, finished_at DESC LIMIT ?)"
+        )
+        rows: list[tuple] = []  # type: ignore[type-arg]
+        for k in range(0, len(instructions), MAX_PARTS):
+            chunk = instructions[k : k + MAX_PARTS]
+            args = [a for text in chunk for a in (text, *robot_args, per)]
+            rows += self._db.execute(" UNION ALL ".join([part] * len(chunk)), args).fetchall()
+        return rows
+
+    def _similar_instructions(self, instruction: str) -> list[tuple[str, float]]:
+        """Distinct instructions (with the time they last ran) having every content word of `instruction`, then
+        any, newest first (all of them without FTS5). Newest first lets the index stop early, where ranking every
+        match would not."""
         if not self.fts:
-            sql = f"SELECT {cols} FROM tasks t {where} ORDER BY t.finished_at DESC LIMIT {SCAN_CANDIDATES}"
-            return self._db.execute(sql, args).fetchall()
-        query = " OR ".join(f'"{w}"' for w in sorted(words(instruction)))
-        if not query:
+            return [(r[0], r[1]) for r in self._db.execute("SELECT text, last_at FROM instructions")]
+        terms = [f'"{w}"' for w in sorted(words(instruction))]
+        if not terms:
             return []
         sql = (
-            f"SELECT {cols} FROM tasks_fts f JOIN tasks t ON t.task_id = f.task_id "
-            f"WHERE tasks_fts MATCH ? {where.replace('WHERE', 'AND')} ORDER BY f.rank LIMIT {FTS_CANDIDATES}"
+            "SELECT i.text, i.last_at FROM instructions_fts f JOIN instructions i ON i.id = f.rowid "
+            "WHERE instructions_fts MATCH ? ORDER BY f.rowid DESC LIMIT ?"
         )
-        return self._db.execute(sql, [query, *args]).fetchall()
+        found = [(r[0], r[1]) for r in self._db.execute(sql, [" AND ".join(terms), FTS_CANDIDATES])]
+        if len(found) < FTS_CANDIDATES and len(terms) > 1:
+            have = {t for t, _ in found}
+            more = self._db.execute(sql, [" OR ".join(terms), FTS_CANDIDATES + len(found)])
+            found += [(r[0], r[1]) for r in more if r[0] not in have][: FTS_CANDIDATES - len(found)]
+        return found
 
     def close(self) -> None:
         self._db.close()
