@@ -72,6 +72,7 @@ def main() -> None:
                 lat_wall: list[float] = []
                 pen: list[float] = []
                 calls: list[int] = []
+                failures: list[str] = []
                 undetected = not_applied = 0
                 for seed in range(args.seeds):
                     body = {
@@ -82,6 +83,8 @@ def main() -> None:
                     resp = httpx.post(f"{cluster.url}/tasks", json=body, timeout=10)
                     rec = cluster.wait_task(resp.json()["id"], timeout_s=200)
                     ok += rec["status"] == "succeeded"
+                    if rec["status"] != "succeeded":
+                        failures.append(f"seed {seed}: {rec['reason'][:90]}")
                     calls.append(rec["vlm_calls"])
                     entries = [i for i in rec["injected"] if i["type"] == kind]
                     a: dict[str, Any] = entries[0] if entries else {"status": "undetected"}
@@ -102,6 +105,8 @@ def main() -> None:
                     f"{med(lat_sim):>8}{med(lat_wall):>9}{med(pen):>8}{statistics.mean(calls):>6.1f}",
                     flush=True,
                 )
+                for why in failures:
+                    print(f"    failed {why}", flush=True)
         finally:
             cluster.stop()
     print(
