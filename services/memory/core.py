@@ -17,6 +17,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from services.memory.pool import SkillPool, composite, wilson_lower
+from services.memory.sequences import Sequences
 from services.memory.templates import Template, Templates, filled
 from shared import intent
 from shared.errors import IntentError
@@ -150,6 +151,7 @@ class TaskMemory:
         self.short_term_size = short_term_size
         self.templates = Templates(self._db)
         self.pool = SkillPool(self._db, promote_uses, promote_rate)
+        self.sequences = Sequences(self._db)
         self.skill_pool = skill_pool
 
     def record(self, result: TaskResult) -> None:
@@ -205,6 +207,9 @@ class TaskMemory:
             sig = intent.signature(result.instruction, result.objects)
             if sig is not None:
                 template = self.templates.learn(sig, result.first_program, result.task_id, now, result.objects)
+        if ok and result.first_program:
+            sig = intent.signature(result.instruction, result.objects)
+            self.sequences.learn(result.first_program, result.objects, sig.intent if sig else result.instruction, now)
         if template is not None:
             self.pool.consider(template, template.params, self.templates.tasks(template.id), now)
 
@@ -234,6 +239,18 @@ class TaskMemory:
                     successes=t.successes,
                     lower_bound=round(wilson_lower(t.successes, t.uses), 3),
                     source_tasks=self.templates.tasks(t.id),
+                )
+            )
+        for seq in self.sequences.kept():
+            out.append(
+                MemoryFunction(
+                    name=seq.name,
+                    kind="template",
+                    params=seq.params,
+                    definition=seq.definition(),
+                    description=f"{seq.steps} steps that recur in {', '.join(seq.intents)} programs",
+                    uses=seq.uses,
+                    successes=seq.uses,
                 )
             )
         return out

@@ -8,7 +8,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from shared.messages import Lesson, MemoryContext, Observation, SkillSpec, Workspace
+from shared.messages import Lesson, MemoryContext, MemoryFunction, Observation, SkillSpec, Workspace
 from shared.program import predicate_signatures
 
 SYSTEM = """You are the planning cortex of a robot arm with a parallel gripper above a table, seen by an overhead
@@ -85,6 +85,10 @@ def build_messages(
         memory_tokens: the hard cap on the memory part (estimated tokens).
     """
     lines = ["Skills:", *(describe_skill(s) for s in skills)]
+    learned = [f for f in memory.functions if f.kind == "skill"] if memory is not None else []
+    lines += [
+        f"- {f.name}({', '.join(f'{p}: object' for p in f.params)}): {f.description} ({_record(f)})" for f in learned
+    ]
     if workspace is not None:
         lines += [
             "",
@@ -127,6 +131,10 @@ def build_messages(
 _STEP = re.compile(r"^\s+([a-z_]+)\(", re.MULTILINE)  # a line that is a call: a step (conditions are not)
 
 
+def _record(f: MemoryFunction) -> str:
+    return f"{f.successes}/{f.uses} runs passed, lower bound {f.lower_bound:.2f}"
+
+
 def tokens(text: str) -> int:
     """A token estimate that errs high for program text (about 3.5 characters a token)."""
     return (len(text) * 2 + 6) // 7
@@ -159,11 +167,11 @@ def memory_lines(memory: MemoryContext, cap_tokens: int) -> list[str]:
             for line in memory.recent[1:]:
                 if not add([f"- {line}"]):
                     break
-    if memory.functions and add(["", "Functions from memory (call them like skills; their definitions are added):"]):
-        for f in memory.functions:
-            record = f"{f.successes}/{f.uses} runs passed, lower bound {f.lower_bound:.2f}"
+    templates = [f for f in memory.functions if f.kind == "template"]  # learned skills are in the skill list
+    if templates and add(["", "Functions from memory (call them like skills; their definitions are added):"]):
+        for f in templates:
             steps = ", ".join(dict.fromkeys(_STEP.findall(f.definition.split("\n", 1)[-1])))
-            if not add([f"- {f.name}({', '.join(f.params)}): {f.description} ({record}); steps: {steps}"]):
+            if not add([f"- {f.name}({', '.join(f.params)}): {f.description} ({_record(f)}); steps: {steps}"]):
                 break
     if memory.entries and add(["", "Memory: similar tasks done before (instruction, outcome, program):"]):
         for e in memory.entries:

@@ -215,13 +215,83 @@ def test_the_composite_turns_slots_into_parameters() -> None:
     )
 
 
-def test_the_prompt_lists_memory_functions_with_their_record() -> None:
-    from services.planner.prompt import memory_lines
+def test_the_prompt_lists_learned_skills_with_the_skills_and_kept_templates_in_memory(clock: Clock) -> None:
+    from services.planner.prompt import build_messages, memory_lines
 
-    memory = TaskMemory(":memory:")
-    _promote(memory, "a")
-    lines = memory_lines(memory.context(STACK), 1500)
+    memory = TaskMemory(":memory:", clock=clock)
+    _promote(memory, "a")  # six runs within a minute: the template is kept, and promoted
+    _done(memory, "toy1", "put the toy in the box", TOY)  # steps shared by two tasks, three times
+    _done(memory, "shoes1", "pack the shoes", SHOES)
+    _done(memory, "toy2", "put the toy in the box", TOY)
+    ctx = memory.context(STACK)
     memory.close()
+    text = build_messages(STACK, SKILLS, None, ctx)[1]["content"][0]["text"]
+    skills_part = text.split("\n\n")[0]
+    assert "- learned_stack_v1(top: object, base: object): learned stack(top, base), version 1" in skills_part
+    assert "(0/0 runs passed, lower bound 0.00)" in skills_part
+    lines = memory_lines(ctx, 1500)
+    assert not any(x.startswith("- learned_") for x in lines)  # once, in the skill list
     assert "Functions from memory (call them like skills; their definitions are added):" in lines
-    [line] = [x for x in lines if x.startswith("- learned_stack_v1(top, base)")]
-    assert "0/0 runs passed" in line and "steps: locate, " in line
+    [steps] = [x for x in lines if x.startswith("- memo_steps_")]
+    assert "steps: locate, grasp, lift" in steps
+
+
+# ------------------------------------------------------------------ recurring sub-sequences of skill calls
+def _printed_for(instruction: str, objects: list[str]) -> str:
+    return to_text(parse_het(extract_program_text(program_for(instruction, objects)), SKILLS, objects))
+
+
+TOY = ["toy", "storage_box"]
+SHOES = ["left_shoe", "right_shoe", "shoebox"]
+
+
+def _done(m: TaskMemory, task_id: str, instruction: str, objects: list[str]) -> None:
+    program = _printed_for(instruction, objects)
+    fields = {"task_id": task_id, "robot": "ur5e-1", "instruction": instruction, "outcome": "completed"}
+    m.record(TaskResult.model_validate({**fields, "first_program": program, "attempts": 1, "objects": objects}))
+
+
+def test_steps_that_recur_in_two_tasks_within_an_hour_are_kept_as_a_function(clock: Clock, memory: TaskMemory) -> None:
+    _done(memory, "toy1", "put the toy in the box", TOY)
+    clock.now += 60
+    _done(memory, "shoes1", "pack the shoes", SHOES)
+    assert [f for f in memory.functions() if f.name.startswith("memo_steps_")] == []  # 2 uses so far
+    clock.now += 60
+    _done(memory, "toy2", "put the toy in the box", TOY)
+    [f] = [f for f in memory.functions() if f.name.startswith("memo_steps_")]
+    assert f.params == ["a", "b"] and "store" in f.description and "pack" in f.description
+    assert f.definition.splitlines()[1:] == [
+        "    locate(object=a)",
+        "    locate(object=b)",
+        "    grasp(object=a)",
+        "    lift()",
+    ]
+    # It parses as a composite a program may call, with the scene's objects for its parameters.
+    main = f'def main():\n    {f.name}(a="toy", b="storage_box")\n'
+    parse_het(with_functions(main, [f]), SKILLS, TOY)
+
+
+def test_steps_of_one_task_only_or_spread_over_more_than_an_hour_are_not_kept(clock: Clock, memory: TaskMemory) -> None:
+    for i in range(4):
+        _done(memory, f"toy{i}", "put the toy in the box", TOY)  # one task: its whole program's template
+    assert not [f for f in memory.functions() if f.name.startswith("memo_steps_")]
+    other = TaskMemory(":memory:", clock=clock)
+    for i, (instruction, objects) in enumerate([("put the toy in the box", TOY), ("pack the shoes", SHOES)] * 2):
+        clock.now += 1900  # any 3 uses span 3,800 s
+        _done(other, f"t{i}", instruction, objects)
+    assert not [f for f in other.functions() if f.name.startswith("memo_steps_")]
+    other.close()
+
+
+def test_the_top_level_calls_are_runs_broken_by_conditions() -> None:
+    from services.memory.sequences import abstract, top_level_calls
+
+    text = "def main():\n    locate(object='a_block')\n    if holding():\n        home()\n    lift()\n    home()\n"
+    assert top_level_calls(text) == [["locate(object='a_block')"], ["lift()", "home()"]]
+    assert abstract(
+        ["locate(object='red_block')", "place_on(object='red_block', target='blue_block')"], ["red_block", "blue_block"]
+    ) == (
+        "locate(object=a)\nplace_on(object=a, target=b)",
+        ["a", "b"],
+    )
+    assert abstract(["move_to(x=0.1, y=0.2, z=0.3)"], []) is None  # a fixed position belongs to one scene
