@@ -171,8 +171,19 @@ def stack(sig: Signature, world: PlannerView) -> str:
     elif world.anomaly:
         # Something sits on the base (an obstacle, another task's object, the block itself on top of it):
         # set each piece down elsewhere, topmost first.
-        for piece in _pile_on(base, world):
+        pile = _pile_on(base, world)
+        for piece in pile:
             body += _set_aside(piece, world)
+        if pile:
+            # A piece under the ones the camera saw is hidden until they are gone: whatever stands where the base
+            # was located once they are off is set aside too.
+            for other in [o for o in world.objects if o not in (top, base, *pile)]:
+                o, b = f'pose("{other}")', f'expected_pose("{base}")'
+                body += [
+                    f"if visible({other!r}) and abs(x({o}) - x({b})) < 0.03 and abs(y({o}) - y({b})) < 0.03 and "
+                    f"z({o}) > z({b}) + 0.02:".replace("'", '"'),
+                    *(f"    {line}" for line in _set_aside(other, world)),
+                ]
     # The reference program, guarded: what picks up the block to stack is skipped while it is held (a replan
     # may start with it in the gripper), and the base is checked once it is located.
     locate_top, locate_base, *take, place = tasks.stack(top, base)

@@ -365,3 +365,16 @@ def test_a_trash_replan_sorts_again_what_lies_in_the_wrong_bin_and_leaves_what_i
     assert 'place_in("can_1"' not in extract_program_text(text)
     # can_2 goes into the recycling bin's second slot, beside can_1.
     assert 'place_in("can_2", "recycling_bin", 0.03' in extract_program_text(text)
+
+
+def test_a_stack_replan_also_sets_aside_a_piece_the_pile_hid() -> None:
+    """Green under red on the base is hidden from the overhead camera: once red is off, whatever stands where the
+    base was located is set aside too (the condition is checked on the frame of then)."""
+    seen = {"red_block": (0.28, 0.44, 0.10), "blue_block": (0.262, 0.436, 0.02)}  # the base: a sliver of its side
+    instruction = "stack the red block on the blue block"
+    text = extract_program_text(program_for(instruction, OBJECTS["block_stacking"], seen, "red is not on blue"))
+    program = parse_het(text, SKILLS, OBJECTS["block_stacking"])
+    hidden = [n for n in program.nodes.values() if isinstance(n, IfNode) and "green_block" in str(n.cond)]
+    assert hidden, text
+    assert text.index('place_at("red_block"') < text.index('if visible("green_block")') < text.index("place_on(")
+    assert 'abs(x(pose("green_block")) - x(expected_pose("blue_block"))) < 0.03' in text
