@@ -211,11 +211,12 @@ def run_session(trials: list[Trial], memory: str) -> tuple[list[dict[str, Any]],
                 )
         finally:
             cluster.stop()
-        extra: dict[str, Any] = {"templates": Counter[str](), "prompt_tokens": []}
+        extra: dict[str, Any] = {"templates": Counter[str](), "skills": Counter[str](), "prompt_tokens": []}
         db = cluster.data_dir / "memory.sqlite3"
         if db.is_file():
             con = sqlite3.connect(db)
             extra["templates"] = Counter(r[0] for r in con.execute("SELECT status FROM templates"))
+            extra["skills"] = Counter(r[0] for r in con.execute("SELECT status FROM skills"))
             con.close()
         for f in cluster.recordings():
             for m in read_recording(f):
@@ -294,7 +295,8 @@ def report(trials: list[Trial], records: list[dict[str, Any]], extra: dict[str, 
     toks = extra["prompt_tokens"]
     print(
         f"  all: {statistics.mean(calls):.2f} VLM calls per task, success {ok}/{len(records)}, "
-        f"templates {dict(extra['templates']) or '{}'}, prompt tokens per request: "
+        f"templates {dict(extra['templates']) or '{}'}, skills {dict(extra['skills']) or '{}'}, "
+        "prompt tokens per request: "
         + (
             f"median {statistics.median(toks):.0f}, max {max(toks)} over {len(toks)} requests"
             if toks
