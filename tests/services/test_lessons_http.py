@@ -3,6 +3,7 @@ in-memory bus (the same over a real router and real HTTP: test_lessons_cluster.p
 
 from __future__ import annotations
 
+import json
 from collections.abc import AsyncIterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -215,3 +216,23 @@ async def test_the_skill_pool_over_http(stack: Stack, probe: Probe) -> None:
     assert skill["name"] == "learned_pick_v1" and skill["version"] == 1 and skill["status"] == "active"
     assert skill["source_tasks"] == [f"p{i}" for i in range(6)] and skill["params"] == ["object"]
     assert (await stack.client.get("/memory/skills", params={"templates": "false"})).json()["templates"] == []
+
+
+async def test_the_openapi_document_resolves_every_reference_and_options_names_every_method(stack: Stack) -> None:
+    import re
+
+    doc = (await stack.client.get("/openapi.json")).json()
+    refs = set(re.findall(r'"\$ref": ?"([^"]+)"', json.dumps(doc)))
+    schemas = doc["components"]["schemas"]
+    assert refs and all(r.startswith("#/components/schemas/") and r.rsplit("/", 1)[1] in schemas for r in refs)
+    assert {"TaskCreate", "SceneSpec", "InjectSpec"} <= set(schemas)
+    body = doc["paths"]["/tasks"]["post"]["requestBody"]["content"]["application/json"]["schema"]
+    assert body == {"$ref": "#/components/schemas/TaskCreate"}
+    for path, methods in {
+        "/tasks": "GET, OPTIONS, POST",
+        "/tasks/x1": "GET, OPTIONS",
+        "/memory/lessons/1/approve": "OPTIONS, POST",
+    }.items():
+        resp = await stack.client.options(path)
+        assert (resp.status_code, resp.headers["allow"]) == (204, methods), path
+    assert (await stack.client.options("/nowhere")).status_code == 404

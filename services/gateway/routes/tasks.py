@@ -52,6 +52,13 @@ class TaskCreate(BaseModel):
         return v.strip()
 
 
+def body_schemas() -> dict[str, Any]:
+    """TaskCreate and the models it refers to, as OpenAPI components (the body is read by hand, so FastAPI does
+    not add them itself)."""
+    schema = TaskCreate.model_json_schema(ref_template="#/components/schemas/{model}")
+    return {**schema.pop("$defs", {}), "TaskCreate": schema}
+
+
 class TaskAccepted(BaseModel):
     id: str
     status: str
@@ -92,7 +99,10 @@ async def read_body(request: Request) -> bytes | JSONResponse:
     response_model=TaskAccepted,
     responses={400: {}, 413: {}, 415: {}, 422: {}, 503: {}},
     openapi_extra={
-        "requestBody": {"required": True, "content": {"application/json": {"schema": TaskCreate.model_json_schema()}}}
+        "requestBody": {
+            "required": True,
+            "content": {"application/json": {"schema": {"$ref": "#/components/schemas/TaskCreate"}}},
+        }
     },
 )
 async def create_task(request: Request, state: State) -> Any:
