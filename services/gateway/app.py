@@ -27,6 +27,14 @@ def create_app(state: GatewayState) -> FastAPI:
         if app.openapi_schema is None:
             doc = default_openapi()
             doc.setdefault("components", {}).setdefault("schemas", {}).update(tasks.body_schemas())
+            accepted = doc["paths"]["/tasks"]["post"]["responses"]["202"]
+            accepted["links"] = {
+                name: {"operationId": op, "parameters": {"task_id": "$response.body#/id"}, "description": what}
+                for name, op, what in (
+                    ("GetTask", "get_task_tasks__task_id__get", "the task's record"),
+                    ("TaskEvents", "task_events_tasks__task_id__events_get", "the task's events, then its result"),
+                )
+            }
             app.openapi_schema = doc
         return app.openapi_schema
 
