@@ -184,13 +184,15 @@ class Executor:
                 del self._programs[key]
             run.report.timings["total_s"] = time.time() - run.started
             run.report.timings["sim_s"] = run.sim_s
-            result = run.report.result(req, outcome, reason, run.program_text, run.vlm_calls).model_copy(
-                update={
-                    "first_program": run.first_program,
-                    "attempts": run.attempt,
-                    "plan_source": run.plan_source,
-                    "objects": run.report.objects,
-                }
+            result = run.report.result(
+                req,
+                outcome,
+                reason,
+                run.program_text,
+                run.vlm_calls,
+                first_program=run.first_program,
+                attempts=run.attempt,
+                plan_source=run.plan_source,
             )
             await self.bus.publish(keys.task_result(req.task_id), result)
             await self.event(req.task_id, "info", f"the brain's run {outcome}: {reason}", outcome=outcome)

@@ -90,7 +90,19 @@ class TaskReport:
                 a["resolved"] = resolved
                 a.pop("open")
 
-    def result(self, req: TaskRequest, outcome: str, reason: str, program: str, vlm_calls: int) -> TaskResult:
+    def result(
+        self,
+        req: TaskRequest,
+        outcome: str,
+        reason: str,
+        program: str,
+        vlm_calls: int,
+        *,
+        first_program: str = "",
+        attempts: int = 1,
+        plan_source: dict[str, Any] | None = None,
+    ) -> TaskResult:
+        """The brain's account; first_program (canonical), attempts and plan_source are what memory learns from."""
         return TaskResult(
             task_id=req.task_id,
             robot=req.robot,
@@ -101,6 +113,10 @@ class TaskReport:
             vlm_calls=vlm_calls,
             timings=self.timings,
             detections=self.detections,
+            first_program=first_program,
+            attempts=attempts,
+            plan_source=plan_source or {},
+            objects=self.objects,
         )
 
 

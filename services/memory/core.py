@@ -104,8 +104,7 @@ def _overlap(mine: set[str], text: str) -> float:
 
 def similarity(a: str, b: str) -> float:
     """Jaccard overlap of the instructions' content words."""
-    wa, wb = words(a), words(b)
-    return len(wa & wb) / len(wa | wb) if wa and wb else 0.0
+    return _overlap(words(a), b)
 
 
 class TaskMemory:
@@ -198,17 +197,15 @@ class TaskMemory:
         for name in sorted(set(_LEARNED_DEF.findall(result.first_program))):
             self.pool.used(name, ok)
         source = result.plan_source
+        sig = intent.signature(result.instruction, result.objects) if ok and result.first_program else None
         template: Template | None = None
         if source.get("kind") == "memory" and isinstance(source.get("template"), int):
             template = self.templates.used(source["template"], ok, now, result.task_id)
             if template is not None:
                 self.pool.template_used(template.id, ok)
-        elif ok and result.attempts == 1 and result.first_program:
-            sig = intent.signature(result.instruction, result.objects)
-            if sig is not None:
-                template = self.templates.learn(sig, result.first_program, result.task_id, now, result.objects)
+        elif sig is not None and result.attempts == 1:
+            template = self.templates.learn(sig, result.first_program, result.task_id, now, result.objects)
         if ok and result.first_program:
-            sig = intent.signature(result.instruction, result.objects)
             self.sequences.learn(result.first_program, result.objects, sig.intent if sig else result.instruction, now)
         if template is not None:
             self.pool.consider(template, template.params, self.templates.tasks(template.id), now)
@@ -221,9 +218,9 @@ class TaskMemory:
         """What the cortex may call: learned skills, then kept templates no skill was promoted from."""
         if not self.skill_pool:
             return []
-        skills = self.pool.active()
-        promoted = {s.template_id for s in skills} | {s.template_id for s in self.pool.all()}
-        out = [s.function() for s in skills]
+        every = self.pool.all()
+        promoted = {s.template_id for s in every}
+        out = [s.function() for s in every if s.status == "active"]
         for t in self.templates.kept():
             if t.id in promoted:
                 continue

@@ -15,18 +15,9 @@ from shared.bus import Envelope, ZenohBus, keys
 from shared.messages import SceneSpec, SetupReply, SetupRequest, TaskEvent, TaskResult, Verdict
 from shared.recording import read_recording
 from tests.e2e.conftest import TASK
+from tests.services.util import wait_alive
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(240)]
-
-
-async def _wait_alive(bus: ZenohBus, services: set[str], timeout_s: float) -> None:
-    deadline = asyncio.get_running_loop().time() + timeout_s
-    while True:
-        up = {keys.service_name_from_token(k) for k in await bus.alive(keys.ALL_SERVICE_TOKENS)}
-        if services <= up:
-            return
-        assert asyncio.get_running_loop().time() < deadline, f"services not up: {services - up}"
-        await asyncio.sleep(0.3)
 
 
 async def test_replayed_episode_drives_the_executor_with_the_recorded_program(
@@ -39,7 +30,7 @@ async def test_replayed_episode_drives_the_executor_with_the_recorded_program(
     try:
         bus = await ZenohBus.connect("test", [cluster.endpoint], timeout_s=30)
         try:
-            await _wait_alive(bus, {"robot-sim", "executor", "recorder"}, 90)
+            await wait_alive(bus, {"robot-sim", "executor", "recorder"}, 90)
             events: list[TaskEvent] = []
             done: asyncio.Future[TaskResult] = asyncio.get_running_loop().create_future()
             judged: asyncio.Future[Verdict] = asyncio.get_running_loop().create_future()

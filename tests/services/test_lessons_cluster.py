@@ -14,20 +14,11 @@ import pytest
 from services.cluster import Cluster
 from shared.bus import ZenohBus, keys
 from shared.messages import ContextRequest, MemoryContext, TaskResult
+from tests.services.util import wait_alive
 
 pytestmark = [pytest.mark.bus, pytest.mark.timeout(120)]
 
 ROBOT = "ur5e-1"
-
-
-async def wait_alive(bus: ZenohBus, services: set[str], timeout_s: float) -> None:
-    deadline = asyncio.get_running_loop().time() + timeout_s
-    while True:
-        up = {keys.service_name_from_token(k) for k in await bus.alive(keys.ALL_SERVICE_TOKENS)}
-        if services <= up:
-            return
-        assert asyncio.get_running_loop().time() < deadline, f"services not up: {services - up}"
-        await asyncio.sleep(0.3)
 
 
 async def published_until_listed(bus: ZenohBus, http: httpx.AsyncClient, result: TaskResult) -> list[dict[str, Any]]:

@@ -10,7 +10,7 @@ from collections.abc import Callable
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any, TypeVar
 
-from shared.bus import Envelope, MemoryBus, MemoryHub
+from shared.bus import Envelope, MemoryBus, MemoryHub, ZenohBus, keys
 from shared.messages import Message, ParamSpec, SkillSpec
 
 M = TypeVar("M", bound=Message)
@@ -106,3 +106,14 @@ class FakeHTTP:
     def close(self) -> None:
         self.server.shutdown()
         self.server.server_close()
+
+
+async def wait_alive(bus: ZenohBus, services: set[str], timeout_s: float) -> None:
+    """Until every one of `services` has its liveliness token on the router (or fail after `timeout_s`)."""
+    deadline = asyncio.get_running_loop().time() + timeout_s
+    while True:
+        up = {keys.service_name_from_token(k) for k in await bus.alive(keys.ALL_SERVICE_TOKENS)}
+        if services <= up:
+            return
+        assert asyncio.get_running_loop().time() < deadline, f"services not up: {services - up}"
+        await asyncio.sleep(0.3)
