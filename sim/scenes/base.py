@@ -74,16 +74,21 @@ class Scene:
     def named_in(cls, instruction: str) -> list[str]:
         """The graspable objects an instruction names, in its order ("put the green cube on ..." -> green_block).
 
-        Names are matched as words ("green_block" as "green block"), with the usual synonyms of block.
+        Names are matched as words ("green_block" as "green block"), with the usual synonyms of block, and "the
+        green one" (or bare "green") where green begins the name of one object alone.
         """
         text = " " + re.sub(r"[^a-z0-9]+", " ", instruction.lower()) + " "
         text = re.sub(r" (?:cube|brick)s? ", " block ", text)
+        graspable = [o.name for o in cls.objects if getattr(o, "graspable", False)]
+        firsts = [n.split("_")[0] for n in graspable]
         found = []
-        for o in cls.objects:
-            if getattr(o, "graspable", False):
-                at = text.find(" " + o.name.replace("_", " ") + " ")
-                if at >= 0:
-                    found.append((at, o.name))
+        for name, first in zip(graspable, firsts, strict=True):
+            at = text.find(" " + name.replace("_", " ") + " ")
+            if at < 0 and "_" in name and firsts.count(first) == 1:  # "... on the blue one": blue_block
+                spots = (text.find(f" {first} {word} ") for word in ("one", "ones", "block", "piece"))
+                at = min((i for i in spots if i >= 0), default=text.find(f" {first} "))  # "stack blue on red"
+            if at >= 0:
+                found.append((at, name))
         return [name for _, name in sorted(found)]
 
     @classmethod

@@ -17,6 +17,9 @@ from tests.sim.util import referee
         ("block_stacking", "stack the blue block on the red block", "blue_block", "red_block"),
         ("block_stacking", "stack the green cube onto the blue cube", "green_block", "blue_block"),
         ("block_stacking", "stack the red block on the blue block", "red_block", "blue_block"),
+        ("block_stacking", "place the red cube onto the green one", "red_block", "green_block"),
+        ("block_stacking", "put the blue one on top of the red cube", "blue_block", "red_block"),
+        ("block_stacking", "stack green on red", "green_block", "red_block"),
         ("toy_storing", "put the toy in the box", "toy", None),
     ],
 )
