@@ -192,9 +192,11 @@ class TaskMemory:
 
     def _learn(self, result: TaskResult, now: float) -> None:
         """A reused program's use counts for its template; a first program that completed becomes one; a learned
-        skill a program called counts the run for the skill; a template that meets the rule is promoted."""
+        skill a program called counts the run for the skill (and the program is no new template: it is the skill's
+        use); a template that meets the rule is promoted."""
         ok = result.outcome == "completed"
-        for name in sorted(set(_LEARNED_DEF.findall(result.first_program))):
+        called = sorted(set(_LEARNED_DEF.findall(result.first_program)))
+        for name in called:
             self.pool.used(name, ok)
         source = result.plan_source
         sig = intent.signature(result.instruction, result.objects) if ok and result.first_program else None
@@ -203,9 +205,9 @@ class TaskMemory:
             template = self.templates.used(source["template"], ok, now, result.task_id)
             if template is not None:
                 self.pool.template_used(template.id, ok)
-        elif sig is not None and result.attempts == 1:
+        elif sig is not None and result.attempts == 1 and not called:  # a skill's call is the skill's use
             template = self.templates.learn(sig, result.first_program, result.task_id, now, result.objects)
-        if ok and result.first_program:
+        if ok and result.first_program and not called:
             self.sequences.learn(result.first_program, result.objects, sig.intent if sig else result.instruction, now)
         if template is not None:
             self.pool.consider(template, template.params, self.templates.tasks(template.id), now)

@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import re
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
 from services.planner import offline
 from shared.errors import ConfigError, VLMError
 from shared.llm import OpenAIChat, VLMAnswer
-from shared.messages import Observation, VLMRequest, VLMResponse, Workspace
+from shared.messages import MemoryFunction, Observation, VLMRequest, VLMResponse, Workspace
 from shared.program import PROGRAM_SCHEMA
 from shared.recording import read_recording
 from shared.settings import Settings
@@ -27,6 +27,7 @@ class PlanContext:
     observation: Observation | None = None
     anomaly: str = ""  # set on a replan: what the local tiers could not handle
     workspace: Workspace | None = None  # where the tool may go
+    skills: list[MemoryFunction] = field(default_factory=list)  # the learned skills the prompt offers
 
 
 class VLMBackend(Protocol):
@@ -58,7 +59,9 @@ class OfflinePlanner:
         seen = {o.name: o.position for o in ctx.observation.objects} if ctx.observation is not None else {}
         obs = ctx.observation.objects if ctx.observation is not None else []
         extents = {o.name: o.extent for o in obs if o.extent is not None}
-        text = offline.program_for(ctx.instruction, ctx.objects, seen, ctx.anomaly, ctx.workspace, extents)
+        text = offline.program_for(
+            ctx.instruction, ctx.objects, seen, ctx.anomaly, ctx.workspace, extents, learned=ctx.skills
+        )
         return VLMAnswer(text=text, latency_s=time.perf_counter() - t0)
 
     @staticmethod

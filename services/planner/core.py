@@ -164,6 +164,7 @@ class Planner:
                 observation=observation,
                 anomaly=req.anomaly if replan else "",
                 workspace=req.workspace,
+                skills=[f for f in memory.functions if f.kind == "skill"] if memory else [],
             )
             base = {
                 "task_id": req.task_id,

@@ -11,13 +11,13 @@ use a real VLM.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 from shared import intent, tasks
 from shared.errors import IntentError, PlannerRefused
 from shared.intent import Signature
-from shared.messages import Workspace
+from shared.messages import MemoryFunction, Workspace
 
 NOT_UNDERSTOOD = (
     "the offline planner does not understand {instruction!r}{why} (it knows: {known}); set FB_VLM_BASE_URL to use a VLM"
@@ -456,6 +456,7 @@ def program_for(
     anomaly: str = "",
     workspace: Workspace | None = None,
     extents: dict[str, Vec3] | None = None,
+    learned: Sequence[MemoryFunction] = (),
 ) -> str:
     """The program text (in a code fence) for a known instruction; PlannerRefused otherwise.
 
@@ -464,6 +465,8 @@ def program_for(
         anomaly: on a replan, what the local tiers could not handle; the program is written for the scene now.
         workspace: where the robot's tool may go (its info); free table for what must be set aside is found in it.
         extents: the perceived half-sizes of what the camera sees (what lies in a container is found with them).
+        learned: the skills the skill pool offers; a first program calls the task's own (its newest version) in
+            place of the steps it was learned from, as a VLM shown them may. A replan writes its steps out.
     """
     world = PlannerView(
         objects=objects, seen=dict(seen or {}), anomaly=anomaly, workspace=workspace, extents=dict(extents or {})
@@ -476,4 +479,29 @@ def program_for(
         known = "; ".join(f"'{r.example}'" for r in RULES)
         why = f" ({e.why})" if e.why else ""
         raise PlannerRefused(NOT_UNDERSTOOD.format(instruction=instruction, why=why, known=known)) from e
-    return WRITERS[sig.intent].write(sig, world)
+    text = WRITERS[sig.intent].write(sig, world)
+    skill = None if anomaly else _learned_for(sig, learned)
+    return _calling(text, skill, sig) if skill is not None else text
+
+
+def _learned_for(sig: Signature, learned: Sequence[MemoryFunction]) -> MemoryFunction | None:
+    """The newest active learned skill of the signature's intent whose parameters are its roles."""
+    roles = [role for role, _ in sig.roles]
+    fits = [
+        f
+        for f in learned
+        if f.kind == "skill"
+        and f.status == "active"
+        and f.name.startswith(f"learned_{sig.intent}_v")
+        and f.params == roles
+    ]
+    return max(fits, key=lambda f: f.version or 0, default=None)
+
+
+def _calling(text: str, skill: MemoryFunction, sig: Signature) -> str:
+    """The program with its main body replaced by one call of the learned skill (its monitors kept)."""
+    lines = text.splitlines()
+    start = lines.index("def main():")
+    end = next(i for i in range(start + 1, len(lines)) if not lines[i].startswith("    "))
+    args = ", ".join(f'"{name}"' for name in sig.objects)
+    return "\n".join([*lines[: start + 1], f"    {skill.name}({args})", *lines[end:]]) + "\n"

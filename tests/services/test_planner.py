@@ -14,6 +14,8 @@ from typing import Any
 import pytest
 import pytest_asyncio
 
+from services.memory.core import TaskMemory
+from services.planner import offline
 from services.planner.backends import (
     OfflinePlanner,
     OpenAIChatBackend,
@@ -37,10 +39,11 @@ from shared.messages import (
     PlanRequest,
     ReuseAnswer,
     ReuseRequest,
+    TaskResult,
     VLMRequest,
     VLMResponse,
 )
-from shared.program import PROGRAM_SCHEMA, HetProgram, SkillNode, extract_program_text, parse_het
+from shared.program import PROGRAM_SCHEMA, HetProgram, SkillNode, extract_program_text, parse_het, to_text
 from shared.settings import Settings, load_settings
 from tests.services.util import OBJECTS, ROBOT, SKILLS, FakeHTTP, Probe, eventually
 
@@ -264,6 +267,40 @@ async def test_plan_with_the_offline_planner(hub: MemoryHub, probe: Probe, servi
     assert len(probe.of(VLMRequest)) == 1 and len(probe.of(VLMResponse)) == 1
     assert probe.of(VLMResponse)[0].backend == "offline"
     await planner.bus.close()
+
+
+async def test_the_offline_planner_calls_a_learned_skill_memory_offers(hub: MemoryHub) -> None:
+    """The learned skill reaches the offline planner through memory's context, as it reaches a VLM's prompt; the
+    program calls it, and the planner appends its definition before the parser checks the call."""
+    memory = TaskMemory(":memory:")
+    pick = "pick up the red block"
+    first = to_text(parse_het(extract_program_text(offline.program_for(pick, OBJECTS)), SKILLS, OBJECTS))
+    for i in range(6):
+        source = {"kind": "vlm"} if i == 0 else {"kind": "memory", **memory.reuse(pick, OBJECTS).source}
+        memory.record(
+            TaskResult(
+                task_id=f"p{i}", robot=ROBOT, instruction=pick, outcome="completed", first_program=first,
+                attempts=1, objects=OBJECTS, plan_source=source,
+            )
+        )  # fmt: skip
+    fakes = MemoryBus(hub, "fakes")
+
+    async def context(req: ContextRequest) -> MemoryContext:
+        return memory.context(req.instruction, robot=req.robot)
+
+    async def no_reuse(req: ReuseRequest) -> ReuseAnswer:  # the stored program would be reused: not this time
+        return ReuseAnswer(why="not here")
+
+    fakes.serve(keys.memory_context(), ContextRequest, context)
+    fakes.serve(keys.memory_reuse(), ReuseRequest, no_reuse)
+    planner = Planner(MemoryBus(hub, "planner"), OfflinePlanner(), query_timeout_s=1.0, memory=True)
+    msg = await planner.plan(plan_request(instruction="grab the blue block"))
+    assert msg.ok and msg.vlm_calls == 1, msg.error
+    assert 'learned_pick_v1("blue_block")' in msg.text and "def learned_pick_v1(object):" in msg.text
+    assert msg.program is not None and "learned_pick_v1" in msg.program.functions
+    await planner.bus.close()
+    await fakes.close()
+    memory.close()
 
 
 async def test_plan_without_memory_and_camera(hub: MemoryHub) -> None:

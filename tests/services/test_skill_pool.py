@@ -112,6 +112,27 @@ def test_the_skills_composite_parses_and_a_call_is_checked_like_any_other() -> N
     memory.close()
 
 
+def test_the_offline_planner_calls_the_learned_skill_and_its_run_counts_for_the_skill(memory: TaskMemory) -> None:
+    _promote(memory, "t0")
+    learned = memory.functions()
+    other = "stack the green block on the red block"
+    text = extract_program_text(program_for(other, BLOCKS, learned=learned))
+    main = text[text.index("def main():") :]
+    assert main.splitlines()[:2] == ["def main():", '    learned_stack_v1("green_block", "red_block")']
+    assert text.count("@monitor") == extract_program_text(program_for(other, BLOCKS)).count("@monitor")  # kept
+    program = parse_het(with_functions(text, learned), SKILLS, BLOCKS)  # as the planner does
+    assert "learned_stack_v1" in program.functions
+    assert to_text(program).endswith("def main():\n    learned_stack_v1('green_block', 'red_block')\n")
+    # A replan writes its steps out; another task's skill, or one with other roles, is not called.
+    assert "learned_" not in program_for(other, BLOCKS, anomaly="the red block slipped", learned=learned)
+    assert "learned_" not in program_for("pick up the red block", BLOCKS, learned=learned)
+    # The run that called it counts for the skill alone: no new template is learned from it.
+    templates = len(memory.templates.all())
+    memory.record(run("t9", other, first_program=to_text(program)))
+    [skill] = memory.pool.all()
+    assert (skill.uses, skill.successes) == (1, 1) and len(memory.templates.all()) == templates
+
+
 def _promote(memory: TaskMemory, first: str, instruction: str = STACK) -> None:
     memory.record(run(first, instruction))
     for i in range(1, 6):
