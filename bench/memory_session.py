@@ -271,6 +271,14 @@ def retrieval_latency(stored: int, distinct: bool = False) -> dict[str, tuple[fl
     return out
 
 
+def main_lines(program: str) -> int:
+    """The lines of a program's main (its monitors and handlers, and the definitions it calls, left out)."""
+    lines = program.splitlines()
+    start = next((i for i, line in enumerate(lines) if line.startswith("def main(")), len(lines))
+    body = [line for line in lines[start + 1 :] if line.strip()]
+    return next((i for i, line in enumerate(body) if not line.startswith((" ", "\t"))), len(body))
+
+
 def report(trials: list[Trial], records: list[dict[str, Any]], extra: dict[str, Any], memory: str) -> None:
     by_kind: dict[str, list[tuple[Trial, dict[str, Any]]]] = defaultdict(list)
     for t, r in zip(trials, records, strict=True):
@@ -292,6 +300,14 @@ def report(trials: list[Trial], records: list[dict[str, Any]], extra: dict[str, 
         )
     calls = [r["vlm_calls"] for r in records]
     ok = sum(r["status"] == "succeeded" for r in records)
+    written = [r for r in records if (r.get("plan_source") or {}).get("kind") == "vlm" and r.get("program")]
+    calling = [r for r in written if "learned_" in r["program"]]
+    if written:
+        print(
+            f"  programs the cortex wrote: {len(written)}, {len(calling)} calling a learned skill "
+            f"({sum(r['status'] == 'succeeded' for r in calling)} succeeded); main's lines per program: median "
+            f"{statistics.median(main_lines(r['program']) for r in written):.0f}"
+        )
     toks = extra["prompt_tokens"]
     print(
         f"  all: {statistics.mean(calls):.2f} VLM calls per task, success {ok}/{len(records)}, "
