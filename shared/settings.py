@@ -44,6 +44,8 @@ class Settings(BaseSettings):
     expert_base_url: str | None = Field(None, description="the anomaly expert's LLM endpoint; unset: rules only")
     expert_model: str = "qwen2.5:1.5b"
     expert_api_key: str | None = None
+    expert_timeout_s: float = Field(60.0, gt=0, description="the expert's model: its answer's time limit per attempt")
+    expert_retries: int = Field(2, ge=0, le=10, description="the expert's model: retries after 429 / 5xx / timeouts")
     vlm: str | None = Field(None, description="replay:FILE answers from the VLM responses recorded in an MCAP")
     vlm_timeout_s: float = Field(60.0, gt=0)
     vlm_retries: int = Field(2, ge=0, le=10, description="retries after 429 / 5xx / timeouts")
@@ -62,7 +64,8 @@ class Settings(BaseSettings):
     skill_promote_rate: float = Field(0.9, gt=0, le=1, description="share of those runs that must have passed")
     memory_lessons: int = Field(5, ge=0, le=50, description="approved lessons in a prompt, newest decision first")
     query_timeout_s: float = Field(10.0, gt=0)
-    task_timeout_s: float = Field(300.0, gt=0)
+    task_timeout_s: float = Field(300.0, gt=0, description="a task's time limit, planning and replans included")
+    skill_timeout_s: float = Field(60.0, gt=0, description="one skill's time limit (wall time) before it is cancelled")
     heartbeat_s: float = Field(1.0, gt=0)
     log_level: str = "INFO"
 

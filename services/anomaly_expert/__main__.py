@@ -38,9 +38,9 @@ class AnomalyExpertService:
                 settings.expert_base_url,
                 settings.expert_model,
                 settings.expert_api_key,
-                settings.vlm_timeout_s,
+                settings.expert_timeout_s,
                 512,
-                retries=settings.vlm_retries,
+                retries=settings.expert_retries,
                 backoff_s=settings.vlm_backoff_s,
             )
             self.llm = LLMExpert(backend, EXPERT_SKILLS)

@@ -46,7 +46,7 @@ class SkillClient:
                 goal_id=goal_id,
                 skill=skill,
                 status="failed",
-                reason=f"{skill} gave no result within {timeout_s:g} s (is robot-sim running?)",
+                reason=f"{skill} gave no result within {timeout_s:g} s (FB_SKILL_TIMEOUT_S; is robot-sim running?)",
                 wall_duration=time.perf_counter() - t0,
             )
         except asyncio.CancelledError:

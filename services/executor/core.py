@@ -39,6 +39,7 @@ from shared.messages import (
     TaskStatus,
 )
 from shared.program import HetProgram, SceneView, to_text
+from shared.timeouts import PLAN_SETTINGS
 
 log = logging.getLogger("fb.executor")
 
@@ -49,7 +50,8 @@ MAX_PENDING_PROGRAMS = 256
 class ExecutorConfig:
     robot: str
     query_timeout_s: float = 10.0
-    plan_timeout_s: float = 150.0
+    plan_timeout_s: float = 150.0  # shared.timeouts.plan_budget_s: the planner's worst case
+    expert_timeout_s: float = 10.0  # shared.timeouts.expert_budget_s: the anomaly expert's worst case
     skill_timeout_s: float = 60.0
     task_timeout_s: float = 300.0
     max_tier2: int = 3  # local recoveries per task
@@ -172,7 +174,10 @@ class Executor:
         except TaskFailed as exc:
             reason = str(exc)
         except TimeoutError:
-            reason = f"the task took longer than {self.config.task_timeout_s:g} s"
+            reason = (
+                f"the task took longer than {self.config.task_timeout_s:g} s, planning and replans included "
+                f"({run.attempt} plan(s) asked for; raise FB_TASK_TIMEOUT_S)"
+            )
         except asyncio.CancelledError:
             outcome, reason = "cancelled", "the executor stopped"
             raise
@@ -211,7 +216,7 @@ class Executor:
         await self.event(req.task_id, "status", "running the program", status="running")
         t_exec = time.time()
         runner = self._runner(run, program)
-        tiers = Tiers(self.bus, self.config.max_tier2, self.config.max_replans, self.config.query_timeout_s)
+        tiers = Tiers(self.bus, self.config.max_tier2, self.config.max_replans, self.config.expert_timeout_s)
         while True:
             end = await runner.run()
             run.report.note_tier1(runner)
@@ -270,7 +275,10 @@ class Executor:
                 asyncio.shield(self._program_future(req.task_id, run.attempt)), self.config.plan_timeout_s
             )
         except TimeoutError:
-            raise TaskFailed(f"no program within {self.config.plan_timeout_s:g} s (is the planner running?)") from None
+            raise TaskFailed(
+                f"no program within {self.config.plan_timeout_s:g} s, the planner's worst case from "
+                f"{PLAN_SETTINGS} (is the planner running? a slow model: raise FB_VLM_TIMEOUT_S)"
+            ) from None
         run.vlm_calls += msg.vlm_calls
         run.report.timings["generation_s"] = run.report.timings.get("generation_s", 0.0) + msg.generation_s
         if not msg.ok or msg.program is None:

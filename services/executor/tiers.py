@@ -15,6 +15,7 @@ from shared.bus import Bus, keys
 from shared.errors import BusError
 from shared.messages import DiagnoseRequest, Diagnosis
 from shared.program import HetEditError, HetProgram, SkillNode, fresh_ids, replace_node
+from shared.timeouts import EXPERT_SETTINGS
 
 
 @dataclass(frozen=True)
@@ -30,11 +31,11 @@ class Recovery:
 class Tiers:
     """One task's budget of tier-2 recoveries and tier-3 replans, and the way to the anomaly expert."""
 
-    def __init__(self, bus: Bus, max_tier2: int, max_replans: int, query_timeout_s: float) -> None:
+    def __init__(self, bus: Bus, max_tier2: int, max_replans: int, expert_timeout_s: float) -> None:
         self.bus = bus
         self.tier2_left = max_tier2
         self.replans_left = max_replans
-        self.query_timeout_s = query_timeout_s
+        self.expert_timeout_s = expert_timeout_s
 
     def local(self, anomaly: Anomaly, runner: HetRunner) -> bool:
         """Tier 2 first: when the failure is in the main traversal (its node is the runner's current one)."""
@@ -58,10 +59,13 @@ class Tiers:
                     held=held,
                 ),
                 Diagnosis,
-                self.query_timeout_s,
+                self.expert_timeout_s,
             )
         except BusError as exc:
-            diagnosis = Diagnosis(action="escalate", reason=f"the anomaly expert did not answer: {exc}")
+            why = f"the anomaly expert did not answer: {exc}"
+            if "within" in str(exc):  # timed out, not refused: say which settings bound the wait
+                why += f" (the wait follows {EXPERT_SETTINGS}: a slow model needs a larger FB_EXPERT_TIMEOUT_S)"
+            diagnosis = Diagnosis(action="escalate", reason=why)
         record["diagnosis"] = diagnosis.reason
         if diagnosis.action == "escalate" or not diagnosis.steps:
             return None

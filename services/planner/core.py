@@ -25,10 +25,10 @@ from shared.messages import (
     VLMResponse,
 )
 from shared.program import HetProgram, extract_program_text, parse_het
+from shared.timeouts import MAX_CALLS_PER_PLAN
 
 log = logging.getLogger("fb.planner")
 
-MAX_CALLS_PER_PLAN = 2  # the first answer, and one repair when it does not parse
 MEMORY_TOKENS = 1500  # the memory part of a prompt, at most
 
 

@@ -14,6 +14,7 @@ from typing import Any
 import httpx
 
 from shared.errors import VLMError
+from shared.timeouts import MAX_RETRY_AFTER_S, llm_call_worst_s
 
 
 @dataclass(frozen=True)
@@ -26,7 +27,6 @@ class VLMAnswer:
 
 
 RETRYABLE_STATUS = frozenset({408, 409, 429, 500, 502, 503, 504})
-MAX_RETRY_AFTER_S = 30.0
 RESPONSE_FORMATS = ("auto", "json_schema", "json_object", "text")
 
 # A 400/422 whose message names one of these is a server that does not do structured output (vLLM without a
@@ -74,7 +74,13 @@ class OpenAIChat:
         self.retries = retries
         self.backoff_s = backoff_s
         headers = {"Authorization": f"Bearer {api_key}"} if api_key else {}
+        self.timeout_s = timeout_s
         self._client = httpx.AsyncClient(base_url=base_url, headers=headers, timeout=timeout_s)
+
+    @property
+    def worst_case_s(self) -> float:
+        """The longest complete() can take (shared.timeouts): what anyone waiting on this client must allow."""
+        return llm_call_worst_s(self.timeout_s, self.retries, self.backoff_s, self.response_format)
 
     def _delay(self, attempt: int, resp: httpx.Response | None) -> float:
         retry_after = resp.headers.get("retry-after") if resp is not None else None
@@ -113,8 +119,11 @@ class OpenAIChat:
         problem = ""
         for attempt in range(self.retries + 1):
             resp: httpx.Response | None = None
-            try:
-                resp = await self._client.post("/chat/completions", json=body)
+            try:  # httpx's timeout bounds each read, not the whole answer: this bounds the attempt
+                async with asyncio.timeout(self.timeout_s):
+                    resp = await self._client.post("/chat/completions", json=body)
+            except (TimeoutError, httpx.TimeoutException):
+                problem = f"VLM endpoint {self._client.base_url} gave no answer within {self.timeout_s:g} s per attempt"
             except httpx.HTTPError as exc:
                 problem = f"VLM endpoint {self._client.base_url} unreachable: {type(exc).__name__}: {exc}"
             else:

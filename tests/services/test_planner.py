@@ -556,7 +556,7 @@ async def test_openai_backend_drives_the_planner(
         ("empty choices", ["not a chat completion"]),
         ("null content", ["not a chat completion", "not a string"]),
         ("array", ["not a chat completion"]),
-        ("slow", ["unreachable", "Timeout"]),
+        ("slow", ["gave no answer within 0.3 s per attempt"]),
     ],
 )
 async def test_openai_backend_errors_are_vlm_errors(
