@@ -54,6 +54,9 @@ class Settings(BaseSettings):
     vlm_response_format: Literal["auto", "json_schema", "json_object", "text"] = Field(
         "auto", description="structured output: auto tries json_schema, falling back to text if refused"
     )
+    vlm_images: Literal["auto", "on", "off"] = Field(
+        "auto", description="the camera image in prompts: auto sends it until the endpoint refuses it (text-only)"
+    )
     memory: Literal["on", "off"] = Field(
         "on", description="the hippocampus: context in prompts and reuse of stored programs (off: the ablation)"
     )

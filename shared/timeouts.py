@@ -16,12 +16,14 @@ PLANNER_QUERIES = 3  # before its first call the planner asks the camera, memory
 OFFLINE_CALL_S = 10.0  # the embedded offline planner and the rule engine: milliseconds, bounded generously
 
 
-def llm_call_worst_s(timeout_s: float, retries: int, backoff_s: float, response_format: str = "text") -> float:
+def llm_call_worst_s(
+    timeout_s: float, retries: int, backoff_s: float, response_format: str = "text", images: str = "on"
+) -> float:
     """The longest one OpenAIChat.complete can take: each of its attempts is cut at `timeout_s`; between them it
     waits its back-off (doubling) or the server's Retry-After (capped); with "auto", a refusal of structured
-    output is followed by a second round in text."""
+    output is followed by a second round in text, and a refusal of the image by a second round without it."""
     waits = sum(max(backoff_s * 2**a, MAX_RETRY_AFTER_S) for a in range(retries))
-    rounds = 2 if response_format == "auto" else 1
+    rounds = (2 if response_format == "auto" else 1) * (2 if images == "auto" else 1)
     return rounds * ((retries + 1) * timeout_s + waits)
 
 
@@ -29,7 +31,7 @@ def vlm_call_worst_s(s: Settings) -> float:
     """One cortex call: the OpenAI-compatible client's worst case, or the embedded planner's bound."""
     if not s.vlm_base_url:
         return OFFLINE_CALL_S
-    return llm_call_worst_s(s.vlm_timeout_s, s.vlm_retries, s.vlm_backoff_s, s.vlm_response_format)
+    return llm_call_worst_s(s.vlm_timeout_s, s.vlm_retries, s.vlm_backoff_s, s.vlm_response_format, s.vlm_images)
 
 
 def plan_budget_s(s: Settings) -> float:

@@ -36,6 +36,10 @@ class VLMBackend(Protocol):
 
     async def complete(self, messages: list[dict[str, Any]], ctx: PlanContext) -> VLMAnswer: ...
 
+    def sends_images(self, messages: list[dict[str, Any]]) -> bool:
+        """Whether a request of these messages would carry the camera image."""
+        ...
+
     async def aclose(self) -> None: ...
 
 
@@ -63,6 +67,9 @@ class OfflinePlanner:
             ctx.instruction, ctx.objects, seen, ctx.anomaly, ctx.workspace, extents, learned=ctx.skills
         )
         return VLMAnswer(text=text, latency_s=time.perf_counter() - t0)
+
+    def sends_images(self, messages: list[dict[str, Any]]) -> bool:
+        return False  # it reads the scene's objects, not the image
 
     @staticmethod
     def program_for(instruction: str, objects: list[str]) -> str:
@@ -124,6 +131,9 @@ class ReplayBackend:
             raise VLMError(f"(recorded) {r['error']}")
         return VLMAnswer(text=r["text"], latency_s=0.0, usage=dict(r.get("usage") or {}))
 
+    def sends_images(self, messages: list[dict[str, Any]]) -> bool:
+        return False  # it sends nothing: the recorded answers come back
+
     async def aclose(self) -> None:
         pass
 
@@ -143,5 +153,6 @@ def make_backend(settings: Settings) -> VLMBackend:
             backoff_s=settings.vlm_backoff_s,
             response_format=settings.vlm_response_format,
             json_schema=PROGRAM_SCHEMA,
+            images=settings.vlm_images,
         )
     return OfflinePlanner()

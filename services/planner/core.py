@@ -172,7 +172,10 @@ class Planner:
                 "backend": self.backend.name,
                 "model": self.backend.model,
             }
-            await self.bus.publish(keys.vlm_request(req.task_id), VLMRequest(**base, messages=without_image(messages)))
+            image = self.backend.sends_images(messages)
+            await self.bus.publish(
+                keys.vlm_request(req.task_id), VLMRequest(**base, messages=without_image(messages), image=image)
+            )
             try:
                 answer = await self.backend.complete(messages, ctx)
             except VLMError as exc:
@@ -188,8 +191,12 @@ class Planner:
                     usage=answer.usage,
                     attempts=answer.attempts,
                     response_format=answer.response_format,
+                    image_sent=answer.image_sent,
+                    image_refused=answer.image_refused,
                 ),
             )
+            if answer.image_refused:
+                log.warning("task %s: the VLM endpoint refused the image; it gets text alone from now on", req.task_id)
             try:
                 text = with_functions(extract_program_text(answer.text), memory.functions if memory else [])
                 program = parse_het(text, skills, objects or None)
@@ -198,6 +205,11 @@ class Planner:
                 repair = (answer.text, str(exc))
                 continue
             kind = "replay" if self.backend.name == "replay" else "vlm"
-            source = {"kind": kind, "backend": self.backend.name, "model": self.backend.model}
+            source = {
+                "kind": kind,
+                "backend": self.backend.name,
+                "model": self.backend.model,
+                "image": answer.image_sent,
+            }
             return program_reply(req, calls, time.perf_counter() - t0, text=text, program=program, source=source)
         return program_reply(req, calls, time.perf_counter() - t0, error=error)

@@ -8,7 +8,7 @@ from __future__ import annotations
 import asyncio
 import re
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import httpx
@@ -24,6 +24,8 @@ class VLMAnswer:
     usage: dict[str, int] = field(default_factory=dict)
     attempts: int = 1  # HTTP attempts behind this one call (retries after 429 / 5xx / timeouts)
     response_format: str = "text"  # the output mode the server answered in: json_schema, json_object or text
+    image_sent: bool = False  # the answered request carried the camera image
+    image_refused: bool = False  # the endpoint refused the image part first; the answer is to the text alone
 
 
 RETRYABLE_STATUS = frozenset({408, 409, 429, 500, 502, 503, 504})
@@ -36,6 +38,36 @@ _UNSUPPORTED = re.compile(r"response_format|json_schema|json_object|structured|g
 
 class UnsupportedFormat(VLMError):
     """The endpoint refused the requested response_format (HTTP 400/422 naming it)."""
+
+
+_IMAGE_REFUSAL = re.compile(r"image|vision|multimodal|mmproj", re.IGNORECASE)
+IMAGE_MODES = ("auto", "on", "off")
+
+
+class ImagesRefused(VLMError):
+    """The endpoint refused the image part (an HTTP error whose message names images, vision, multimodal or an
+    mmproj): a text-only model."""
+
+
+def has_image(messages: list[dict[str, Any]]) -> bool:
+    return any(
+        isinstance(m.get("content"), list) and any(p.get("type") == "image_url" for p in m["content"]) for m in messages
+    )
+
+
+def text_only(messages: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The messages with every image part left out (a content that is only text becomes one string)."""
+    out = []
+    for m in messages:
+        content = m.get("content")
+        if isinstance(content, list):
+            parts = [p for p in content if p.get("type") != "image_url"]
+            if all(p.get("type") == "text" for p in parts):
+                content = "\n".join(str(p.get("text", "")) for p in parts)
+            else:
+                content = parts
+        out.append({**m, "content": content})
+    return out
 
 
 class OpenAIChat:
@@ -56,12 +88,19 @@ class OpenAIChat:
         backoff_s: float = 0.5,
         response_format: str = "text",
         json_schema: dict[str, Any] | None = None,
+        images: str = "on",
     ) -> None:
         """Args:
         response_format: "json_schema" asks for an answer matching `json_schema` (OpenAI structured output),
             "json_object" for any JSON object, "text" for free text; "auto" tries json_schema and falls back
             to text, for the rest of this client's life, when the server refuses it.
+        images: "on" sends the image parts, "off" leaves them out, "auto" sends them until the endpoint refuses
+            one, then asks again without it and leaves them out for the rest of this client's life.
         """
+        if images not in IMAGE_MODES:
+            raise ValueError(f"images must be one of {', '.join(IMAGE_MODES)}, got {images!r}")
+        self.images = images
+        self.images_now = images != "off"
         if response_format not in RESPONSE_FORMATS:
             raise ValueError(f"response_format must be one of {', '.join(RESPONSE_FORMATS)}, got {response_format!r}")
         if response_format in ("auto", "json_schema") and json_schema is None:
@@ -80,7 +119,7 @@ class OpenAIChat:
     @property
     def worst_case_s(self) -> float:
         """The longest complete() can take (shared.timeouts): what anyone waiting on this client must allow."""
-        return llm_call_worst_s(self.timeout_s, self.retries, self.backoff_s, self.response_format)
+        return llm_call_worst_s(self.timeout_s, self.retries, self.backoff_s, self.response_format, self.images)
 
     def _delay(self, attempt: int, resp: httpx.Response | None) -> float:
         retry_after = resp.headers.get("retry-after") if resp is not None else None
@@ -98,8 +137,24 @@ class OpenAIChat:
             return {"response_format": {"type": "json_object"}}
         return {}
 
+    def sends_images(self, messages: list[dict[str, Any]]) -> bool:
+        """Whether the next request of these messages carries an image part."""
+        return self.images_now and has_image(messages)
+
     async def complete(self, messages: list[dict[str, Any]]) -> VLMAnswer:
         t0 = time.perf_counter()
+        if not self.images_now:
+            messages = text_only(messages)
+        try:
+            return await self._formatted(messages, t0)
+        except ImagesRefused:
+            if self.images != "auto":
+                raise
+            self.images_now = False  # a text-only model: ask again without the image, and from now on
+            answer = await self._formatted(text_only(messages), t0)
+            return replace(answer, image_refused=True)
+
+    async def _formatted(self, messages: list[dict[str, Any]], t0: float) -> VLMAnswer:
         try:
             return await self._complete(messages, self._format_now, t0)
         except UnsupportedFormat:
@@ -135,10 +190,13 @@ class OpenAIChat:
                         usage=answer[1],
                         attempts=attempt + 1,
                         response_format=fmt,
+                        image_sent=has_image(messages),
                     )
                 problem = f"VLM endpoint answered HTTP {resp.status_code}: {resp.text[:300]}"
                 if fmt != "text" and resp.status_code in (400, 422) and _UNSUPPORTED.search(resp.text):
                     raise UnsupportedFormat(f"{problem} (response_format {fmt} not supported)")
+                if resp.status_code >= 400 and has_image(messages) and _IMAGE_REFUSAL.search(resp.text):
+                    raise ImagesRefused(f"{problem} (the image part refused: set FB_VLM_IMAGES=off for this model)")
                 if resp.status_code not in RETRYABLE_STATUS:
                     break
             if attempt < self.retries:

@@ -52,6 +52,7 @@ class VLMRequest(Message):
     backend: str
     model: str
     messages: list[dict[str, Any]]
+    image: bool = Field(default=False, description="the request carries the camera image (its copy here does not)")
 
 
 class VLMResponse(Message):
@@ -67,3 +68,7 @@ class VLMResponse(Message):
     usage: dict[str, int] = Field(default_factory=dict)
     attempts: int = Field(default=1, description="HTTP attempts behind this call, retries included")
     response_format: str = Field(default="text", description="json_schema, json_object or text: how it answered")
+    image_sent: bool = Field(default=False, description="the answered request carried the camera image")
+    image_refused: bool = Field(
+        default=False, description="the endpoint refused the image first: the answer is to the text alone"
+    )

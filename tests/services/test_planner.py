@@ -29,6 +29,7 @@ from services.planner.prompt import build_messages, memory_lines, tokens, withou
 from services.recorder.core import McapRecorder
 from shared.bus import Envelope, MemoryBus, MemoryHub, Meta, keys
 from shared.errors import ConfigError, PlannerRefused, VLMError
+from shared.llm.openai_chat import has_image, text_only
 from shared.messages import (
     ContextRequest,
     MemoryContext,
@@ -189,6 +190,9 @@ class Scripted:
         if isinstance(answer, Exception):
             raise answer
         return VLMAnswer(text=answer, latency_s=0.01, usage={"prompt_tokens": 10, "completion_tokens": 5})
+
+    def sends_images(self, messages: list[dict[str, Any]]) -> bool:
+        return False
 
     async def aclose(self) -> None:
         pass
@@ -473,6 +477,10 @@ class FakeOpenAI:
             if "response_format" in self.requests[-1]["body"]:
                 return 400, b'{"error": {"message": "response_format json_schema is not supported"}}'
             return 200, json.dumps(completion).encode()
+        if mode == "text only":  # llama.cpp's server with a model that has no vision projector
+            if has_image(self.requests[-1]["body"]["messages"]):
+                return 500, b'{"error": {"code": 500, "message": "image input is not supported - hint: mmproj"}}'
+            return 200, json.dumps(completion).encode()
         if mode == "slow":
             time.sleep(1.0)
             return 200, json.dumps(completion).encode()
@@ -497,10 +505,17 @@ def openai(fake_openai: FakeOpenAI) -> FakeOpenAI:
 
 
 def _backend(
-    server: FakeOpenAI, api_key: str | None = "sk-test", timeout_s: float = 5.0, retries: int = 0
+    server: FakeOpenAI, api_key: str | None = "sk-test", timeout_s: float = 5.0, retries: int = 0, images: str = "on"
 ) -> OpenAIChatBackend:
     return OpenAIChatBackend(
-        server.base_url, "gpt-test", api_key, timeout_s=timeout_s, max_tokens=256, retries=retries, backoff_s=0.01
+        server.base_url,
+        "gpt-test",
+        api_key,
+        timeout_s=timeout_s,
+        max_tokens=256,
+        retries=retries,
+        backoff_s=0.01,
+        images=images,
     )
 
 
@@ -532,6 +547,62 @@ async def test_openai_backend_normal_completion(openai: FakeOpenAI, shared_backe
     assert body["messages"] == messages
     [image] = [p for p in body["messages"][1]["content"] if p["type"] == "image_url"]
     assert image["image_url"]["url"] == f"data:image/jpeg;base64,{IMAGE_B64}"
+
+
+def _with_image() -> list[dict[str, Any]]:
+    obs = Observation(robot=ROBOT, sim_time=0.0, scene="block_picking", objects=[], image_jpeg_b64=IMAGE_B64)
+    return build_messages("pick up the red block", SKILLS, obs, None)
+
+
+@module_loop
+async def test_a_text_only_endpoint_is_asked_again_without_the_image_and_never_sent_one_again(
+    openai: FakeOpenAI, hub: MemoryHub
+) -> None:
+    probe = Probe(hub)  # on this test's loop (the module's)
+    openai.mode = "text only"
+    backend = _backend(openai, retries=2, images="auto")
+    planner = Planner(MemoryBus(hub, "planner"), backend, query_timeout_s=0.05)
+    try:
+        first = await backend.complete(_with_image(), CTX)
+        assert first.text == GOOD and first.image_refused and not first.image_sent
+        assert [has_image(r["body"]["messages"]) for r in openai.requests] == [True, False]  # no retry of the same
+        assert openai.requests[1]["body"]["messages"][1]["content"] == text_only(_with_image())[1]["content"]
+        assert isinstance(openai.requests[1]["body"]["messages"][1]["content"], str)  # the scene's text remains
+        assert not backend.sends_images(_with_image())
+        openai.requests.clear()
+        again = await backend.complete(_with_image(), CTX)
+        assert not again.image_refused and [has_image(r["body"]["messages"]) for r in openai.requests] == [False]
+        msg = await planner.plan(plan_request())  # the bus says it was not sent, and so does the plan's source
+        assert msg.ok and msg.plan_source["image"] is False
+        await asyncio.sleep(0.01)
+        assert [r.image for r in probe.of(VLMRequest)] == [False]
+        assert [r.image_sent for r in probe.of(VLMResponse)] == [False]
+    finally:
+        await backend.aclose()
+        await planner.bus.close()
+        await probe.bus.close()
+
+
+@module_loop
+async def test_images_on_fails_with_the_setting_named_and_off_never_sends_one(openai: FakeOpenAI) -> None:
+    openai.mode = "text only"
+    on = _backend(openai, retries=2, images="on")
+    try:
+        with pytest.raises(VLMError, match=r"image input is not supported.*FB_VLM_IMAGES=off"):
+            await on.complete(_with_image(), CTX)
+        assert len(openai.requests) == 1  # a refusal is not retried
+    finally:
+        await on.aclose()
+    openai.requests.clear()
+    openai.mode = "ok"
+    off = _backend(openai, images="off")
+    try:
+        answer = await off.complete(_with_image(), CTX)
+        assert not answer.image_sent and not has_image(openai.requests[0]["body"]["messages"])
+    finally:
+        await off.aclose()
+    with pytest.raises(ValueError, match="images must be one of"):
+        _backend(openai, images="sometimes")
 
 
 @module_loop
@@ -760,7 +831,7 @@ async def test_a_stored_program_that_does_not_fit_goes_to_the_vlm(hub: MemoryHub
     backend = Scripted([GOOD])
     msg = await Planner(MemoryBus(hub, "planner"), backend, query_timeout_s=1.0).plan(plan_request())
     assert msg.ok and msg.vlm_calls == 1 and len(backend.calls) == 1
-    assert msg.plan_source == {"kind": "vlm", "backend": "scripted", "model": "script-1"}
+    assert msg.plan_source == {"kind": "vlm", "backend": "scripted", "model": "script-1", "image": False}
 
 
 async def test_replans_and_memory_off_never_reuse(
