@@ -1,7 +1,8 @@
 """The anomaly expert's second backend: a small language model behind an OpenAI-compatible endpoint.
 
-It is sent the same diagnosis request as the rule engine and must answer with a JSON diagnosis. An answer
-that is not one (or no answer) falls back to the rule engine, and the diagnosis says so.
+It is sent the same diagnosis request as the rule engine and must answer with a JSON diagnosis. An answer that
+is not one, names a skill it may not call or an object the scene lacks, has no steps or is a plain retry (or no
+answer at all) falls back to the rule engine, and the diagnosis says which decided and why.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ def messages_for(req: DiagnoseRequest, skills: list[str]) -> list[dict[str, Any]
         "arguments": req.params,
         "reason": req.reason,
         "held_object": req.held,
+        "scene_objects": req.objects,
         "skills": skills,
     }
     return [{"role": "system", "content": SYSTEM}, {"role": "user", "content": json.dumps(detail)}]
@@ -53,8 +55,34 @@ def parse_diagnosis(text: str) -> Diagnosis:
     return diagnosis
 
 
+OBJECT_ARGS = ("object", "target", "container", "socket")  # the skill arguments that name a scene object
+
+
+def check_diagnosis(d: Diagnosis, req: DiagnoseRequest, skills: list[str]) -> None:
+    """ValueError unless the model's diagnosis is one the executor can act on: a recovery of allowed skills with
+    scalar arguments and only the scene's objects, or an escalation. A plain retry is refused: running the failed
+    step again unchanged is what just failed."""
+    if d.action == "escalate":
+        return
+    if d.action == "retry":
+        raise ValueError("a plain retry repeats what just failed")
+    if not d.steps:
+        raise ValueError("a recovery with no steps")
+    for step in d.steps:
+        skill = step.get("skill")
+        if skill not in skills:
+            raise ValueError(f"unknown skill {skill!r} (allowed: {', '.join(skills)})")
+        args = step.get("args", {})
+        for name, value in args.items():
+            if not isinstance(value, str | int | float | bool):
+                raise ValueError(f"{skill}'s argument {name} is not a plain value: {value!r}")
+            if name in OBJECT_ARGS and req.objects and value not in req.objects:
+                raise ValueError(f"{skill} names {value!r}, which is not in the scene ({', '.join(req.objects)})")
+
+
 class LLMExpert:
-    """Diagnoses with a language model; the rule engine answers whenever the model cannot."""
+    """Diagnoses with a language model; the rule engine answers whenever the model cannot, or answers something
+    the executor could not act on."""
 
     def __init__(self, backend: OpenAIChat, skills: list[str]) -> None:
         self.backend = backend
@@ -63,10 +91,14 @@ class LLMExpert:
     async def diagnose(self, req: DiagnoseRequest) -> Diagnosis:
         try:
             answer = await self.backend.complete(messages_for(req, self.skills))
-            return parse_diagnosis(answer.text)
+            diagnosis = parse_diagnosis(answer.text)
+            check_diagnosis(diagnosis, req, self.skills)
+            return diagnosis.model_copy(update={"decided_by": f"llm:{self.backend.model}"})
         except (VLMError, ValueError) as exc:
             fallback = diagnose(req)
-            return fallback.model_copy(update={"reason": f"{fallback.reason} (rules; the model failed: {exc})"})
+            return fallback.model_copy(
+                update={"reason": f"{fallback.reason} (rules; the model failed: {exc})", "model_refused": str(exc)}
+            )
 
     async def aclose(self) -> None:
         await self.backend.aclose()

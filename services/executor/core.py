@@ -228,7 +228,9 @@ class Executor:
             record = run.report.anomaly(anomaly, self.sim_time(), runner.program)
             # Tier 2: the local anomaly expert, when the failure is in the main traversal and it has a recovery.
             if tiers.local(anomaly, runner):
-                recovery = await tiers.recover(req.task_id, anomaly, runner.program, run.grip.last_held, record)
+                recovery = await tiers.recover(
+                    req.task_id, anomaly, runner.program, run.grip.last_held, record, objects
+                )
                 if recovery is not None:
                     await self.event(req.task_id, "info", f"tier 2: {recovery.reason}", tier=2, steps=recovery.skills)
                     record["open"] = True

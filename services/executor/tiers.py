@@ -42,7 +42,13 @@ class Tiers:
         return self.tier2_left > 0 and anomaly.node is not None and anomaly.node == runner.current
 
     async def recover(
-        self, task_id: str, anomaly: Anomaly, program: HetProgram, held: str | None, record: dict[str, Any]
+        self,
+        task_id: str,
+        anomaly: Anomaly,
+        program: HetProgram,
+        held: str | None,
+        record: dict[str, Any],
+        objects: list[str] | None = None,
     ) -> Recovery | None:
         """Ask the expert and edit its steps into `program` in place of the anomaly's node; None: go to tier 3.
 
@@ -57,6 +63,7 @@ class Tiers:
                     params=anomaly.args,
                     reason=anomaly.reason,
                     held=held,
+                    objects=list(objects or []),
                 ),
                 Diagnosis,
                 self.expert_timeout_s,
@@ -67,6 +74,9 @@ class Tiers:
                 why += f" (the wait follows {EXPERT_SETTINGS}: a slow model needs a larger FB_EXPERT_TIMEOUT_S)"
             diagnosis = Diagnosis(action="escalate", reason=why)
         record["diagnosis"] = diagnosis.reason
+        record["expert"] = diagnosis.decided_by
+        if diagnosis.model_refused:
+            record["expert_model_refused"] = diagnosis.model_refused
         if diagnosis.action == "escalate" or not diagnosis.steps:
             return None
         ids = fresh_ids(program, len(diagnosis.steps))

@@ -16,6 +16,7 @@ class DiagnoseRequest(Message):
     params: dict[str, Scalar] = Field(default_factory=dict)
     reason: str
     held: str | None = Field(default=None, description="the object the gripper should be holding, if any")
+    objects: list[str] = Field(default_factory=list, description="the scene's objects (a recovery may name these)")
 
 
 class Diagnosis(Message):
@@ -23,6 +24,8 @@ class Diagnosis(Message):
     action: Literal["retry", "reorganize", "escalate"]
     reason: str
     steps: list[dict[str, Any]] = Field(default_factory=list)
+    decided_by: str = Field(default="rules", description="rules, or the language model (llm:<model>) that decided")
+    model_refused: str = Field(default="", description="why the model's answer was not used, when the rules took over")
 
     @field_validator("reason")
     @classmethod

@@ -13,7 +13,13 @@ from shared.llm import OpenAIChat
 from shared.messages import DiagnoseRequest
 from tests.services.util import FakeHTTP
 
-REQ = DiagnoseRequest(task_id="t", skill="grasp", params={"object": "red_block"}, reason="nothing grasped")
+REQ = DiagnoseRequest(
+    task_id="t",
+    skill="grasp",
+    params={"object": "red_block"},
+    reason="nothing grasped",
+    objects=["red_block", "blue_block"],
+)
 GOOD = {
     "action": "reorganize",
     "reason": "the block was missed: look again and grasp",
@@ -57,9 +63,11 @@ async def test_the_model_s_diagnosis_is_used(small_model: SmallModel) -> None:
     await e.aclose()
     assert (d.action, d.reason) == ("reorganize", GOOD["reason"])
     assert [s["skill"] for s in d.steps] == ["locate", "grasp"]
+    assert d.decided_by == "llm:small" and d.model_refused == ""
     [asked] = small_model.asked
     detail = json.loads(asked["messages"][1]["content"])
     assert (detail["failed_skill"], detail["reason"]) == ("grasp", "nothing grasped")
+    assert detail["scene_objects"] == ["red_block", "blue_block"]
 
 
 @pytest.mark.parametrize(
@@ -72,6 +80,40 @@ async def test_a_bad_answer_falls_back_to_the_rules(small_model: SmallModel, con
     d = await e.diagnose(REQ)
     await e.aclose()
     assert d.action == "reorganize" and "rules; the model failed" in d.reason  # the grasp rule answered
+    assert d.decided_by == "rules" and d.model_refused
+
+
+def _step(skill: str, **args: object) -> dict[str, object]:
+    return {"skill": skill, "args": args}
+
+
+@pytest.mark.parametrize(
+    ("answer", "why"),
+    [
+        ({"action": "retry", "reason": "try again"}, "a plain retry"),
+        ({"action": "reorganize", "reason": "r", "steps": []}, "no steps"),
+        ({"action": "reorganize", "reason": "r", "steps": [_step("teleport", object="red_block")]}, "unknown skill"),
+        ({"action": "reorganize", "reason": "r", "steps": [_step("grasp", object="purple_block")]}, "not in the scene"),
+        ({"action": "reorganize", "reason": "r", "steps": [_step("grasp", object=["red_block"])]}, "plain value"),
+    ],
+)
+async def test_an_answer_the_executor_cannot_act_on_falls_back_to_the_rules(
+    small_model: SmallModel, answer: dict[str, object], why: str
+) -> None:
+    small_model.content = json.dumps(answer)
+    e = expert(small_model.url)
+    d = await e.diagnose(REQ)
+    await e.aclose()
+    assert d.decided_by == "rules" and why in d.model_refused, d.model_refused
+    assert d.action == "reorganize" and [s["skill"] for s in d.steps][-1] == "grasp"  # the grasp rule answered
+
+
+async def test_the_model_may_escalate(small_model: SmallModel) -> None:
+    small_model.content = json.dumps({"action": "escalate", "reason": "the block is gone: replan"})
+    e = expert(small_model.url)
+    d = await e.diagnose(REQ)
+    await e.aclose()
+    assert (d.action, d.decided_by) == ("escalate", "llm:small")
 
 
 async def test_an_unreachable_model_falls_back_to_the_rules() -> None:
