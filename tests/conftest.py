@@ -12,6 +12,16 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # before any test module imports mujo
 from services.cluster import router
 
 
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Tests marked local_llm run only when asked for by name (-m local_llm): `make test` never runs them."""
+    if "local_llm" in (config.getoption("markexpr") or ""):
+        return
+    kept = [i for i in items if i.get_closest_marker("local_llm") is None]
+    if len(kept) != len(items):
+        config.hook.pytest_deselected(items=[i for i in items if i not in kept])
+        items[:] = kept
+
+
 @pytest.fixture(scope="session")
 def zenoh_router() -> Iterator[str]:
     """A `python -m services.router` process on a free loopback port; yields its endpoint."""
