@@ -28,6 +28,8 @@ def robot_state(robot: str, s: dict[str, Any]) -> RobotState:
         gripper_status=s["gripper_status"],
         tcp=tuple(s["tcp_position"]),
         skill=s["active_skill"],
+        velocities=s["joint_velocities"],
+        estop=s["estop"],
     )
 
 

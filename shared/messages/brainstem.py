@@ -30,7 +30,8 @@ GripperStatus = Literal["moving", "stopped_opening", "object_detected", "at_posi
 
 
 class RobotState(Message):
-    """What the arm and the gripper report: joints, tool pose, finger opening and the object-detection status."""
+    """What the arm and the gripper report: joints and their speeds, tool pose, finger opening, the object-detection
+    status, and the emergency stop."""
 
     SCHEMA = "fb.RobotState"
     robot: str
@@ -41,6 +42,10 @@ class RobotState(Message):
     gripper_status: GripperStatus = "at_position"
     tcp: Vec3
     skill: str | None = None
+    velocities: list[float] | None = Field(
+        default=None, description="joint speeds in rad/s, as the arm's controller reports them (actual_qd)"
+    )
+    estop: str | None = Field(default=None, description="why the emergency stop is engaged; None when it is not")
 
 
 class SceneMetadata(Message):

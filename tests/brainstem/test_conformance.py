@@ -6,7 +6,6 @@ its factory to BRAINSTEMS; everything below talks to it through the bus alone.
 
 from __future__ import annotations
 
-import asyncio
 import itertools
 from collections.abc import AsyncIterator, Awaitable, Callable
 from dataclasses import dataclass
@@ -115,7 +114,8 @@ async def test_its_state_is_what_an_arm_and_a_gripper_report(arm: Brainstem, pro
     gaps = [b.sim_time - a.sim_time for a, b in itertools.pairwise(states)]
     assert max(gaps) <= 0.05 + 1e-6  # at least 20 Hz of its clock
     assert set(RobotState.model_fields) == {
-        "robot", "sim_time", "joints", "gripper", "gripper_target", "gripper_status", "tcp", "skill"
+        "robot", "sim_time", "joints", "gripper", "gripper_target", "gripper_status", "tcp", "skill", "velocities",
+        "estop",
     }  # fmt: skip
 
 
@@ -157,12 +157,17 @@ async def test_one_skill_at_a_time_and_a_cancel_stops_it(arm: Brainstem, brain: 
 
 async def test_the_emergency_stop_halts_and_refuses_until_released(arm: Brainstem, brain: Bus, probe: Probe) -> None:
     await brain.publish(keys.skill_goal(arm.robot), SkillGoal(goal_id="w", skill="wait", params={"seconds": 5.0}))
-    await asyncio.sleep(0.05)
+    states = keys.robot_state(arm.robot)
+    await eventually(lambda: any(s.skill == "wait" for s in probe.of(RobotState, states)), 30.0, "the skill running")
     await brain.publish(keys.robot_estop(arm.robot), EStop(engaged=True, reason="test"))
     key = keys.skill_result(arm.robot)
     await eventually(lambda: any(r.goal_id == "w" for r in probe.of(SkillResult, key)), 30.0, "the halted skill")
     halted = next(r for r in probe.of(SkillResult, key) if r.goal_id == "w")
     assert halted.status == "failed" and "emergency stop" in halted.reason
+    # Its state says so, and that the arm is still.
+    await eventually(lambda: probe.of(RobotState, states)[-1].estop == "test", 30.0, "the e-stop in its state")
+    stopped = probe.of(RobotState, states)[-1]
+    assert stopped.skill is None and stopped.velocities is not None and max(map(abs, stopped.velocities)) < 0.05
     refused = await _result(brain, probe, arm.robot, "home", {}, "after")
     assert refused.status == "refused" and "emergency stop" in refused.reason
     await brain.publish(keys.robot_estop(arm.robot), EStop(engaged=False))

@@ -1,0 +1,398 @@
+"""The brainstem's simulation side: MuJoCo stepped in real time (or as fast as possible), on robot-sim's own thread.
+
+Everything here runs on the one thread of worker.py and is the only code that touches the simulator (physics,
+IK, rendering, perception). It keeps the running skill goal, the referee, the publishing schedules and the
+pacing against the wall clock, and hands what it publishes to `emit`. It imports nothing of the bus but keys
+and messages: core.py turns bus samples and queries into calls of its methods.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; must be set before mujoco is imported
+
+from services.robot_sim import convert
+from shared.bus import keys
+from shared.errors import Refused
+from shared.messages import (
+    AnomalyLabel,
+    CameraCalibration,
+    EStop,
+    FoxgloveTime,
+    FrameTransform,
+    InjectRequest,
+    Message,
+    ObjectPose,
+    Observation,
+    ObserveRequest,
+    RobotInfo,
+    SceneMetadata,
+    SetupRequest,
+    SimInfo,
+    SimTruth,
+    SkillFeedback,
+    SkillGoal,
+    SkillResult,
+    TaskBegun,
+    Verdict,
+    Workspace,
+)
+from sim import InjectionRefused, SimBrainstem, SkillOutcome, SkillRefused, UnknownScene
+from sim.anomalies import anomaly_names
+from sim.motion import MAX_RADIUS
+from sim.motion import WORKSPACE as TOOL_BOX
+from sim.referee import Judgement, Referee
+
+DEFAULT_SCENE = "block_picking"
+FRAME_ID = "overhead_camera"
+FEEDBACK_PERIOD_S = 0.25
+TRUTH_HZ = 10.0  # ground truth per simulated second, for the recorder and the referee's side
+MAX_LAG_S = 0.5  # behind real time by more than this, the sim stops trying to catch up
+JUDGED_KEPT = 64  # the latest tasks judged, so none is judged twice
+WORKSPACE = Workspace(x=TOOL_BOX["x"], y=TOOL_BOX["y"], z=TOOL_BOX["z"], max_radius=MAX_RADIUS)
+
+Emit = Callable[[str, Message], None]
+
+
+@dataclass(frozen=True)
+class RobotSimConfig:
+    """From the FB_ROBOT_ID and FB_SIM_* settings (their defaults are in shared/settings.py)."""
+
+    robot: str
+    width: int  # camera image, pixels
+    height: int
+    realtime: bool  # False: physics as fast as possible while a skill runs
+    state_hz: float
+    camera_hz: float  # RGB-D frames per simulated second; 0: none
+    scene_hz: float  # scene metadata (perception) per simulated second
+    perception: str = "rgbd"  # "rgbd": the RGB-D pipeline (sim.vision); "oracle": the segmentation render
+
+
+@dataclass(frozen=True)
+class Announcement:
+    """What the robot announces every few seconds, as of the scene loaded now: served from here by the loop,
+    so the announcements never wait for the simulation (their timestamps are set when they are sent)."""
+
+    info: RobotInfo
+    sim_info: SimInfo
+    calibration: CameraCalibration
+    camera_pose: dict[str, Any]  # FrameTransform's translation and rotation
+
+    def info_messages(self) -> list[tuple[str, Message]]:
+        return [(keys.robot_info(self.info.robot), self.info), (keys.sim_info(self.sim_info.robot), self.sim_info)]
+
+    def camera_messages(self, robot: str, now: float) -> list[tuple[str, Message]]:
+        """The camera's intrinsics and its pose, as its driver and the cell's calibration would publish them."""
+        stamp = FoxgloveTime.from_seconds(now)
+        pose = self.camera_pose
+        transform = FrameTransform(timestamp=stamp, parent_frame_id="world", child_frame_id=FRAME_ID, **pose)
+        return [
+            (keys.camera_calibration(robot), self.calibration.model_copy(update={"timestamp": stamp})),
+            (keys.camera_transform(robot), transform),
+        ]
+
+
+class SimEngine:
+    """The simulated robot as robot-sim drives it: skills as goals with feedback and a result, the referee, the
+    e-stop, and the streams (state, RGB-D, scene metadata, truth, labels) on the simulated clock."""
+
+    def __init__(self, config: RobotSimConfig, emit: Emit) -> None:
+        self.config = config
+        self.robot = config.robot
+        self.emit = emit
+        self.bs = SimBrainstem(config.width, config.height, perception=config.perception)
+        self.skills = self.bs.skill_specs()
+        self.goal: SkillGoal | None = None
+        self.task_id: str | None = None  # the task the current scene was set up for (labels, verdict carry it)
+        self.referee = Referee(self.bs)
+        self.judged: list[str] = []  # the tasks already judged (the latest few)
+        self._goal_wall = 0.0
+        self._paced = True
+        self.bs.reset(DEFAULT_SCENE, 0)
+        self._rebase()
+        self.announcement = self._announcement()
+
+    def _rebase(self) -> None:
+        """Align the schedules with the sim clock (after start-up and every reset)."""
+        t = self.bs.world.time
+        self._sim0, self._wall0 = t, time.monotonic()
+        self._next_state = t
+        self._next_camera = t
+        self._next_scene = t
+        self._next_truth = t
+        self._next_feedback = t + FEEDBACK_PERIOD_S
+
+    def close(self) -> None:
+        self.bs.close()
+
+    # ----- pacing and the tick ---------------------------------------------------------------
+    def delay(self) -> float:
+        """Seconds of wall time until the next control tick is due; 0 when it is due now."""
+        # FB_SIM_REALTIME=0 runs as fast as possible while a skill runs (or the referee watches); in between, the
+        # world goes on in real time (objects still fall, injected anomalies still unfold) instead of freezing.
+        should_pace = self.config.realtime or (self.goal is None and not self.referee.active)
+        if should_pace and not self._paced:
+            self._sim0, self._wall0 = self.bs.world.time, time.monotonic()
+        self._paced = should_pace
+        if not should_pace:
+            return 0.0
+        ahead = (self.bs.world.time - self._sim0) - (time.monotonic() - self._wall0)
+        if ahead < -MAX_LAG_S:
+            self._sim0, self._wall0 = self.bs.world.time, time.monotonic()
+            return 0.0
+        return max(ahead, 0.0)
+
+    def tick(self) -> None:
+        """One control period: the skill and physics, the referee, labels, and whatever stream is due."""
+        outcome = self.bs.tick()
+        if outcome is not None:
+            self._finish(outcome)
+        verdict = self.referee.update()
+        if verdict is not None:
+            self._verdict(verdict)
+        for label in self.bs.pop_labels():
+            self.emit(keys.sim_anomaly(self.robot), self._label(label, self.task_id))
+        self._publish_due()
+
+    # ----- skills (preemptible actions) ------------------------------------------------------
+    def start_goal(self, goal: SkillGoal) -> None:
+        if self.goal is not None:
+            self._result(goal, "refused", f"skill {self.goal.skill!r} is still running; cancel it first")
+            return
+        try:
+            self.bs.start_skill(goal.skill, dict(goal.params))
+        except SkillRefused as exc:
+            self._result(goal, "refused", exc.reason)
+            return
+        self.goal, self._goal_wall = goal, time.perf_counter()
+        self._next_feedback = self.bs.world.time + FEEDBACK_PERIOD_S
+
+    def cancel(self, goal_id: str) -> None:
+        if self.goal is not None and self.goal.goal_id == goal_id:
+            outcome = self.bs.cancel_skill()
+            if outcome is not None:
+                self._finish(outcome)
+
+    def estop(self, stop: EStop) -> str | None:
+        """Engage or release the emergency stop; returns what changed, for the log ("engaged", "released")."""
+        if stop.engaged:
+            reason = stop.reason.strip() or "no reason given"
+            if self.bs.estopped == reason:
+                return None  # already engaged for this (the e-stop goes ahead of the queue and through it)
+            outcome = self.bs.estop(reason)
+            if outcome is not None:
+                self._finish(outcome)
+            return "engaged"
+        return "released" if self.bs.release_estop() is not None else None
+
+    def _result(self, goal: SkillGoal, status: str, reason: str, outcome: SkillOutcome | None = None) -> None:
+        self.emit(
+            keys.skill_result(self.robot),
+            SkillResult(
+                goal_id=goal.goal_id,
+                skill=goal.skill,
+                status=status,  # type: ignore[arg-type]
+                reason=reason,
+                data=outcome.data if outcome else {},
+                sim_duration=outcome.sim_duration if outcome else 0.0,
+                wall_duration=time.perf_counter() - self._goal_wall if outcome else 0.0,
+                sim_time=self.bs.world.time,
+            ),
+        )
+
+    def _finish(self, outcome: SkillOutcome) -> None:
+        goal, self.goal = self.goal, None
+        if goal is not None:
+            self._result(goal, outcome.status, outcome.reason, outcome)
+
+    # ----- tasks: begun (robot), judged (referee) --------------------------------------------
+    def judge_last(self, beginning: str) -> str | None:
+        """Before another task's scene is loaded, the task of the scene loaded now gets its verdict: the referee
+        starts on it (if it has not yet); returns that task's id, None when there is nothing to judge."""
+        last = self.task_id
+        if last is None or last == beginning or last in self.judged:
+            return None
+        if not self.referee.active:
+            self.referee.begin(last)
+        return last
+
+    def load(self, task_id: str, setup: SetupRequest | None) -> TaskBegun:
+        """A task begins: the scene set up for it (if any) is loaded. Refused if it cannot be."""
+        time_limit: float | None = None
+        if setup is None:
+            self.task_id = None  # no scene of its own: nothing for the referee to judge
+        else:
+            if self.goal is not None:
+                outcome = self.bs.cancel_skill()
+                if outcome is not None:
+                    self._finish(outcome)
+            try:
+                info = self.bs.reset(setup.scene.name, setup.scene.seed, setup.scene.target, setup.instruction)
+                self.bs.schedule_injections([spec.model_dump(exclude_none=True) for spec in setup.inject])
+            except (UnknownScene, InjectionRefused) as exc:
+                raise Refused(str(exc)) from None
+            except (KeyError, ValueError) as exc:
+                raise Refused(f"scene {setup.scene.name!r} cannot be loaded: {exc}") from None
+            self.task_id = task_id
+            time_limit = float(info["time_limit"])
+            self._rebase()
+        self.announcement = self._announcement()
+        for key, msg in self.announcement.info_messages():
+            self.emit(key, msg)
+        return TaskBegun(
+            robot=self.robot,
+            task_id=task_id,
+            objects=list(self.bs.world.objects),
+            scene=self.bs.scene.name,
+            time_limit_s=time_limit,
+        )
+
+    def task_ended(self, task_id: str) -> None:
+        """The brain's run of the task set up here has ended: the referee judges the scene now."""
+        if task_id == self.task_id and task_id not in self.judged and not self.referee.active:
+            self.referee.begin(task_id)
+
+    def _verdict(self, v: Judgement) -> None:
+        assert v.task_id is not None
+        self.judged = [*self.judged[-(JUDGED_KEPT - 1) :], v.task_id]
+        self.emit(
+            keys.sim_verdict(self.robot),
+            Verdict(
+                robot=self.robot,
+                task_id=v.task_id,
+                success=v.success,
+                reason=v.reason,
+                details=v.details,
+                sim_time=v.sim_time,
+            ),
+        )
+
+    # ----- queries ---------------------------------------------------------------------------
+    def inject(self, req: InjectRequest) -> AnomalyLabel:
+        try:
+            label = self.bs.inject_now(req.type, dict(req.params))
+        except InjectionRefused as exc:
+            raise Refused(str(exc)) from None
+        self.bs.pop_labels()  # published here, once
+        message = self._label(label, req.task_id or self.task_id)
+        self.emit(keys.sim_anomaly(self.robot), message)
+        return message
+
+    def _label(self, label: dict[str, Any], task_id: str | None) -> AnomalyLabel:
+        return AnomalyLabel(
+            robot=self.robot,
+            task_id=task_id,
+            type=label["type"],
+            cls=label["class"],
+            sim_time=float(label["sim_time"]),
+            object=label.get("object"),
+            objects=list(label.get("objects", [])),
+            applied=bool(label.get("applied", True)),
+            trigger=dict(label.get("trigger", {})),
+            details=label.get("details", {}),
+        )
+
+    def observe(self, req: ObserveRequest) -> Observation:
+        image, depth = None, None
+        if req.image:
+            rgb, depth = self.bs.render()
+            image = convert.rgb_message(self.bs.jpeg(rgb), FRAME_ID).data
+        return Observation(
+            robot=self.robot,
+            sim_time=self.bs.world.time,
+            scene=self.bs.scene.name,
+            objects=convert.perceived(self.bs.perceive(depth)),
+            image_jpeg_b64=image,
+            width=self.config.width,
+            height=self.config.height,
+        )
+
+    # ----- streams ---------------------------------------------------------------------------
+    def _announcement(self) -> Announcement:
+        calibration, pose = self.bs.camera.calibration(0.0, FRAME_ID)
+        return Announcement(
+            info=RobotInfo(
+                robot=self.robot,
+                skills=self.skills,
+                objects=list(self.bs.world.objects),
+                scene=self.bs.scene.name,
+                workspace=WORKSPACE,
+            ),
+            sim_info=SimInfo(
+                robot=self.robot,
+                scenes=self.bs.scenes,
+                scene=self.bs.scene.name,
+                seed=self.bs.seed,
+                task_id=self.task_id,
+                anomalies=anomaly_names(),
+            ),
+            calibration=calibration,
+            camera_pose=pose,
+        )
+
+    def _publish_due(self) -> None:
+        t = self.bs.world.time
+        if t >= self._next_state:
+            self._next_state += 1.0 / self.config.state_hz
+            self.emit(keys.robot_state(self.robot), convert.robot_state(self.robot, self.bs.state()))
+        if t >= self._next_truth:
+            self._next_truth += 1.0 / TRUTH_HZ
+            self._publish_truth()
+        depth = None
+        if self.config.camera_hz > 0 and t >= self._next_camera:
+            self._next_camera += 1.0 / self.config.camera_hz
+            depth = self._publish_camera()
+        if t >= self._next_scene:
+            self._next_scene += 1.0 / self.config.scene_hz
+            self._publish_scene(depth)  # a camera frame of this tick lends its depth to perception
+        if self.goal is not None and t >= self._next_feedback:
+            self._next_feedback += FEEDBACK_PERIOD_S
+            self.emit(
+                keys.skill_feedback(self.robot),
+                SkillFeedback(
+                    goal_id=self.goal.goal_id,
+                    skill=self.goal.skill,
+                    sim_time=t,
+                    elapsed_s=time.perf_counter() - self._goal_wall,
+                ),
+            )
+
+    def _publish_truth(self) -> None:
+        """Where everything really is, on the simulator's keys only."""
+        w = self.bs.world
+        objects = [
+            ObjectPose(name=n, pos=tuple(w.object_pos(n)), quat=tuple(w.object_quat(n)))  # type: ignore[arg-type]
+            for n in w.objects
+        ]
+        self.emit(
+            keys.sim_truth(self.robot),
+            SimTruth(robot=self.robot, sim_time=w.time, task_id=self.task_id, objects=objects, held=w.welded),
+        )
+
+    def _publish_camera(self) -> np.ndarray:
+        """Publish one RGB-D frame; returns its depth, which perception of the same state may reuse."""
+        rgb, depth = self.bs.render()
+        now = time.time()
+        self.emit(keys.camera_rgb(self.robot), convert.rgb_message(self.bs.jpeg(rgb), FRAME_ID, now))
+        self.emit(keys.camera_depth(self.robot), convert.depth_message(depth, FRAME_ID, now))
+        return depth
+
+    def _publish_scene(self, depth: np.ndarray | None = None) -> None:
+        """Scene metadata s_t from perception over the frames: what the executor's monitors watch."""
+        self.emit(
+            keys.robot_scene(self.robot),
+            SceneMetadata(
+                robot=self.robot,
+                sim_time=self.bs.world.time,
+                scene=self.bs.scene.name,
+                objects=convert.perceived(self.bs.perceive(depth)),
+                depth_noise=self.bs.depth_noise(),
+            ),
+        )
