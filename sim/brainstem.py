@@ -33,6 +33,8 @@ from sim.world import PHYSICS_DT, World
 # command it is at position; stopped further out, something stops it.
 FINGER_MOVING = 0.005
 FINGER_AT_TARGET = 0.0015
+CONTROL_SUBSTEPS = 10  # physics steps per control tick: a skill's generator advances once a tick (20 ms)
+CONTROL_DT = CONTROL_SUBSTEPS * PHYSICS_DT
 
 
 @dataclass
@@ -65,7 +67,7 @@ class SimBrainstem:
     """Simulated robot: load a scene, tick physics, run one preemptible skill at a time."""
 
     def __init__(
-        self, width: int = 320, height: int = 240, control_substeps: int = 10, perception: str = "rgbd"
+        self, width: int = 320, height: int = 240, control_substeps: int = CONTROL_SUBSTEPS, perception: str = "rgbd"
     ) -> None:
         self.width, self.height = width, height
         self.perception = perception  # "rgbd": the RGB-D pipeline (sim.vision); "oracle": segmentation
