@@ -148,7 +148,11 @@ class SimWorker(Generic[E]):
         built: asyncio.Future[E] = loop.create_future()
         self._thread = threading.Thread(target=self._main, args=(make, built), name=self._name, daemon=True)
         self._thread.start()
-        self.engine = await built
+        try:
+            self.engine = await built
+        except BaseException:
+            self._drain.cancel()
+            raise
         return self.engine
 
     def post(self, fn: Callable[[E], Any]) -> None:
@@ -160,6 +164,8 @@ class SimWorker(Generic[E]):
         """Run fn(engine) on the thread, after the commands before it; its result, or the exception it raised."""
         if self.error is not None:
             raise Refused(f"the simulation stopped after an internal error: {self.error}")
+        if self._stopping.is_set():
+            raise Refused("robot-sim is stopping")
         assert self._loop is not None, "start() first"
         future: asyncio.Future[T] = self._loop.create_future()
         self._pending.add(future)
@@ -221,6 +227,7 @@ class SimWorker(Generic[E]):
             log.exception("the simulation thread stopped")
             self.error = f"{type(exc).__name__}: {exc}"
         finally:
+            self._stopping.set()  # from here on, call() refuses at once
             for cmd in list(self._commands):
                 if cmd.future is not None:
                     self._reply(cmd.future, error=Refused(f"robot-sim is stopping ({self.error or 'shut down'})"))
