@@ -16,6 +16,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import os
 import time
 
 # the engine comes first: it sets MUJOCO_GL before MuJoCo is imported
@@ -58,12 +59,21 @@ class RobotSim:
         self.bus = bus
         self.config = config
         self.robot = config.robot
-        self.worker: SimWorker[SimEngine] = SimWorker(self._publish)
+        self.worker: SimWorker[SimEngine] = SimWorker(self._publish, on_error=self._simulation_failed)
         self.setups: dict[str, SetupRequest] = {}  # set up, not begun yet, by task id
         self.verdicts: list[str] = []  # the tasks whose verdict has been published (the latest few)
         self._verdict = asyncio.Event()
         self._engine: SimEngine | None = None
         self._tasks: list[asyncio.Task[None]] = []
+
+    @staticmethod
+    def _simulation_failed(why: str) -> None:
+        """The simulation thread died: a robot-sim that answers nothing must not look alive. The process ends at
+        once (its liveliness token goes with it, so tasks on it fail naming robot-sim) and the supervisor
+        starts a fresh one."""
+        log.critical("the simulation thread stopped (%s): robot-sim exits to be restarted", why)
+        logging.shutdown()
+        os._exit(70)  # EX_SOFTWARE
 
     @property
     def engine(self) -> SimEngine:

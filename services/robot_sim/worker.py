@@ -122,9 +122,14 @@ class _Command(Generic[E]):
 class SimWorker(Generic[E]):
     """The one thread that owns the engine: commands in order between control ticks, ticks when due."""
 
-    def __init__(self, publish: Publish, name: str = "robot-sim") -> None:
+    def __init__(
+        self, publish: Publish, name: str = "robot-sim", on_error: Callable[[str], None] | None = None
+    ) -> None:
+        """on_error(why) runs on the loop when the thread stops after an internal error (the service exits then,
+        so that its supervisor restarts it)."""
         self._publish = publish
         self._name = name
+        self._on_error = on_error
         self._commands: collections.deque[_Command[E]] = collections.deque()
         self._halts: collections.deque[Callable[[E], Any]] = collections.deque()
         self._wake = threading.Event()
@@ -226,6 +231,8 @@ class SimWorker(Generic[E]):
         except Exception as exc:  # a bug in physics or perception: logged, and every later command refused
             log.exception("the simulation thread stopped")
             self.error = f"{type(exc).__name__}: {exc}"
+            if self._on_error is not None:
+                self._loop.call_soon_threadsafe(self._on_error, self.error)
         finally:
             self._stopping.set()  # from here on, call() refuses at once
             for cmd in list(self._commands):

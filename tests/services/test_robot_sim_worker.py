@@ -120,3 +120,24 @@ async def test_a_tick_that_fails_stops_the_simulation_and_is_named_to_every_late
         await w.call(lambda e: e.run("query"))
     await w.stop()
     assert w.engine.closed
+
+
+async def test_a_failed_simulation_tells_its_service_so_that_the_process_can_end() -> None:
+    """robot-sim's on_error ends the process (a supervisor restarts it); here it records the reason instead."""
+    told: list[str] = []
+    noticed = asyncio.Event()
+
+    def on_error(why: str) -> None:
+        told.append(why)
+        noticed.set()
+
+    async def publish(key: str, msg: Message) -> None:
+        pass
+
+    w: SimWorker[Scripted] = SimWorker(publish, name="scripted", on_error=on_error)
+    engine = await w.start(Scripted)
+    engine.fail_tick = True
+    engine.due.set()
+    await asyncio.wait_for(noticed.wait(), 30)
+    assert len(told) == 1 and "the physics diverged" in told[0]
+    await w.stop()
