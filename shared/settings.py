@@ -24,7 +24,18 @@ class Settings(BaseSettings):
     instance: str = Field("", description="instance name; default: the process id")
     data_dir: Path = Path("data")
     record_dir: Path = Path("recordings")
-    record_flush_s: float = Field(1.0, gt=0)
+    record_flush_s: float = Field(
+        1.0, gt=0, le=60, description="how often the recorder writes its open chunk: about the most a crash loses"
+    )
+    record_chunk_kb: int = Field(
+        1024, ge=1, le=65536, description="MCAP chunk size (uncompressed KiB); a full chunk is written at once"
+    )
+    record_roll_mb: float = Field(
+        512.0, ge=0, description="a new recording file once the open one holds this; 0: never"
+    )
+    record_roll_s: float = Field(
+        3600.0, ge=0, description="a new recording file once the open one is this old; 0: never"
+    )
     sim_realtime: bool = True
     sim_state_hz: float = Field(50.0, ge=20.0, le=500.0)
     sim_camera_hz: float = Field(5.0, ge=0.0, le=30.0, description="RGB-D frames per simulated second; 0: none")

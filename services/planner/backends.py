@@ -13,7 +13,7 @@ from shared.errors import ConfigError, VLMError
 from shared.llm import OpenAIChat, VLMAnswer
 from shared.messages import Observation, VLMRequest, VLMResponse, Workspace
 from shared.program import PROGRAM_SCHEMA
-from shared.recording import read_recording
+from shared.recording import RecordingError, read_recordings, recording_files
 from shared.settings import Settings
 
 
@@ -86,7 +86,7 @@ def instruction_of(messages: list[dict[str, Any]]) -> str | None:
 
 
 class ReplayBackend:
-    """Answers from the VLM responses recorded in an MCAP, so a recorded episode re-runs deterministically.
+    """Answers from the VLM responses in MCAP recordings, so a recorded episode re-runs deterministically.
 
     A call is matched to a recorded one by its instruction and its call index within the task (1 for the
     first call, then repairs and replans); recorded answers for the same key are used in recorded order.
@@ -95,11 +95,13 @@ class ReplayBackend:
     name = "replay"
 
     def __init__(self, path: Path) -> None:
-        if not path.is_file():
-            raise ConfigError(f"FB_VLM=replay:{path}: no such recording")
+        try:  # a file, or a folder of the files a run rolled over to; one cut by a crash up to its last chunk
+            recorded = read_recordings(recording_files([path]))
+        except RecordingError as exc:
+            raise ConfigError(f"FB_VLM=replay:{path}: {exc}") from None
         requests: dict[tuple[str, int], dict[str, Any]] = {}
         self._answers: dict[tuple[str, int], list[dict[str, Any]]] = {}
-        for m in read_recording(path):
+        for m in recorded:
             if m.schema == VLMRequest.schema_id():
                 r = m.json()
                 requests[(r["task_id"], r["call_index"])] = r

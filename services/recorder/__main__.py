@@ -1,4 +1,8 @@
-"""Recorder service: subscribes to fb/** and writes every sample to a new MCAP file under FB_RECORD_DIR."""
+"""Recorder service: subscribes to fb/** and writes every sample to MCAP files under FB_RECORD_DIR.
+
+A new file each run and each roll-over (FB_RECORD_ROLL_MB, FB_RECORD_ROLL_S); the open chunk is written
+every FB_RECORD_FLUSH_S, which bounds what a crash loses; SIGTERM/SIGINT finish the file.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +11,7 @@ import contextlib
 import logging
 import time
 
-from services.recorder.core import McapRecorder, new_recording_path
+from services.recorder.core import RollingRecorder
 from shared.bus import Bus, Envelope, keys
 from shared.bus.service import run
 from shared.settings import Settings
@@ -22,7 +26,12 @@ class RecorderService:
     def __init__(self, bus: Bus, settings: Settings) -> None:
         self.bus = bus
         self.settings = settings
-        self.recorder = McapRecorder(new_recording_path(settings.record_dir))
+        self.recorder = RollingRecorder(
+            settings.record_dir,
+            roll_bytes=round(settings.record_roll_mb * 1024 * 1024),
+            roll_s=settings.record_roll_s,
+            chunk_bytes=settings.record_chunk_kb * 1024,
+        )
         self._flusher: asyncio.Task[None] | None = None
         self._last_sample = time.monotonic()
 
@@ -34,7 +43,9 @@ class RecorderService:
     def on_sample(self, env: Envelope) -> None:
         self._last_sample = time.monotonic()
         if not self.recorder.finished:
-            self.recorder.write(env)
+            rolled = self.recorder.write(env)
+            if rolled is not None:
+                log.info("rolled over to %s", rolled)
 
     async def _settle(self) -> None:
         """Keep recording what is still in flight: until the bus is quiet for QUIET_S (at most SETTLE_MAX_S)."""
@@ -55,10 +66,10 @@ class RecorderService:
         await self._settle()
         self.recorder.finish()
         log.info(
-            "finished %s: %d messages on %d channels",
+            "finished %s: %d messages in %d file(s)",
             self.recorder.path,
             self.recorder.messages,
-            self.recorder.channels,
+            len(self.recorder.paths),
         )
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import IO
 
@@ -16,15 +17,19 @@ UNKNOWN_SCHEMA = {"title": "fb.Unknown", "type": "object", "$comment": "payload 
 
 
 def new_recording_path(record_dir: Path, now: float | None = None) -> Path:
-    """A fresh file name for this run: fb-YYYYmmdd-HHMMSS[-N].mcap."""
+    """A fresh file name, by the time the file starts: fb-YYYYmmdd-HHMMSS-mmm.mcap (UTC, milliseconds).
+
+    Name order is time order, across runs and across the files one run rolls over to: a name that is
+    taken moves on to the next free millisecond, so a file never sorts before one made earlier.
+    """
     record_dir.mkdir(parents=True, exist_ok=True)
-    stamp = time.strftime("%Y%m%d-%H%M%S", time.localtime(now if now is not None else time.time()))
-    path = record_dir / f"fb-{stamp}.mcap"
-    n = 1
-    while path.exists():
-        path = record_dir / f"fb-{stamp}-{n}.mcap"
-        n += 1
-    return path
+    ms = round((now if now is not None else time.time()) * 1000)
+    while True:
+        stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime(ms // 1000))
+        path = record_dir / f"fb-{stamp}-{ms % 1000:03d}.mcap"
+        if not path.exists():
+            return path
+        ms += 1
 
 
 class McapRecorder:
@@ -34,11 +39,13 @@ class McapRecorder:
     stay contiguous within its channel; with one publisher per key that is one channel per key.
     """
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, chunk_bytes: int = 1024 * 1024, opened: float | None = None) -> None:
         self.path = path
+        self.opened = opened if opened is not None else time.time()
         self._file: IO[bytes] = path.open("wb")
-        self._writer = Writer(self._file, compression=CompressionType.ZSTD)
+        self._writer = Writer(self._file, chunk_size=chunk_bytes, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library="frankenbot")
+        self._file.flush()  # the header is on disk at once: a crash before the first flush leaves an MCAP file
         self._schemas: dict[str, int] = {}
         self._channels: dict[tuple[str, str], int] = {}
         self.messages = 0
@@ -80,9 +87,15 @@ class McapRecorder:
         self.messages += 1
 
     def flush(self) -> None:
-        """Close the open chunk and push it to disk, so a crash loses at most one flush period."""
-        self._writer.flush()
-        self._file.flush()
+        """Write the open chunk out, so a crash loses at most what arrived since (the OS keeps what is written)."""
+        if not self.finished:
+            self._writer.flush()
+            self._file.flush()
+
+    @property
+    def size(self) -> int:
+        """Bytes written to the file so far (the open chunk not counted)."""
+        return self._file.tell() if not self.finished else self.path.stat().st_size
 
     def finish(self) -> None:
         if not self.finished:
@@ -93,3 +106,72 @@ class McapRecorder:
     @property
     def channels(self) -> int:
         return len(self._channels)
+
+
+class RollingRecorder:
+    """The recorder's files: a new one once the open one holds `roll_bytes` or is `roll_s` old (0: never).
+
+    The check comes before each write, so a file is never empty and a quiet bus rolls nothing; a file
+    passes `roll_bytes` by less than one chunk. Each file is finished (summary, footer) when it rolls.
+    """
+
+    def __init__(
+        self,
+        record_dir: Path,
+        roll_bytes: int = 0,
+        roll_s: float = 0.0,
+        chunk_bytes: int = 1024 * 1024,
+        clock: Callable[[], float] = time.time,
+    ) -> None:
+        self.record_dir = record_dir
+        self.roll_bytes = roll_bytes
+        self.roll_s = roll_s
+        self.chunk_bytes = chunk_bytes
+        self.clock = clock
+        self.paths: list[Path] = []
+        self.earlier_messages = 0  # in the files rolled over from
+        self.current = self._open()
+
+    def _open(self) -> McapRecorder:
+        now = self.clock()
+        rec = McapRecorder(new_recording_path(self.record_dir, now), self.chunk_bytes, opened=now)
+        self.paths.append(rec.path)
+        return rec
+
+    def _due(self) -> bool:
+        cur = self.current
+        if cur.messages == 0:
+            return False
+        if self.roll_bytes > 0 and cur.size >= self.roll_bytes:
+            return True
+        return self.roll_s > 0 and self.clock() - cur.opened >= self.roll_s
+
+    def write(self, env: Envelope) -> Path | None:
+        """Record one sample; returns the new file's path when this sample started one."""
+        rolled = None
+        if self._due():
+            self.current.finish()
+            self.earlier_messages += self.current.messages
+            self.current = self._open()
+            rolled = self.current.path
+        self.current.write(env)
+        return rolled
+
+    def flush(self) -> None:
+        self.current.flush()
+
+    def finish(self) -> None:
+        self.current.finish()
+
+    @property
+    def finished(self) -> bool:
+        return self.current.finished
+
+    @property
+    def path(self) -> Path:
+        return self.current.path
+
+    @property
+    def messages(self) -> int:
+        """Messages recorded over every file of this run."""
+        return self.earlier_messages + self.current.messages

@@ -1,4 +1,5 @@
-"""The `frankenbot` command line: info on a recording, and clear errors for a missing or broken file."""
+"""The `frankenbot` command line: info on a recording (finished or cut), recover, and clear errors for a missing or
+broken file."""
 
 from __future__ import annotations
 
@@ -33,7 +34,7 @@ def test_info_prints_the_summary(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert out["messages"] == 3 and out["channels"] == 1 and out["topics"] == {"fb/task/t1/event": 3}
 
 
-@pytest.mark.parametrize("command", ["info", "replay"])
+@pytest.mark.parametrize("command", ["info", "replay", "recover"])
 def test_missing_file_is_exit_code_2(tmp_path: Path, capsys: pytest.CaptureFixture[str], command: str) -> None:
     missing = tmp_path / "nope.mcap"
     assert main([command, str(missing)]) == 2
@@ -53,11 +54,7 @@ def test_usage_errors_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
     assert "usage" in capsys.readouterr().err
 
 
-def broken_file(tmp_path: Path, kind: str) -> Path:
-    if kind == "not mcap":
-        path = tmp_path / "notes.mcap"
-        path.write_text("not an mcap file\n")
-        return path
+def cut_file(tmp_path: Path) -> Path:
     path = tmp_path / "live.mcap"
     rec = record(path, finish=False)
     rec.flush()
@@ -67,9 +64,55 @@ def broken_file(tmp_path: Path, kind: str) -> Path:
     return cut
 
 
-@pytest.mark.parametrize("kind", ["not mcap", "cut short"])
-def test_info_on_a_broken_file_is_a_message(tmp_path: Path, capsys: pytest.CaptureFixture[str], kind: str) -> None:
-    path = broken_file(tmp_path, kind)
+def test_info_on_a_file_that_is_not_mcap_is_a_message(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "notes.mcap"
+    path.write_text("not an mcap file\n")
     assert main(["info", str(path)]) == 1
     err = capsys.readouterr().err
-    assert err.startswith("frankenbot:") and str(path) in err
+    assert err.startswith("frankenbot:") and str(path) in err and "not an MCAP recording" in err
+
+
+def test_info_reads_a_cut_file_and_says_it_is_cut(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = cut_file(tmp_path)
+    assert main(["info", str(path)]) == 0
+    captured = capsys.readouterr()
+    out = json.loads(captured.out)
+    assert out["finished"] is False and "no footer" in out["cut"]["reason"]
+    assert out["messages"] == 3 and out["channels"] == 1 and out["topics"] == {"fb/task/t1/event": 3}
+    assert out["start"] == "1970-01-01T00:00:02.000+00:00" and out["end"] is not None
+    assert "cut short" in captured.err and f"frankenbot recover {path}" in captured.err
+
+
+def test_recover_writes_a_finished_copy(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = cut_file(tmp_path)
+    assert main(["recover", str(path)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    copy = tmp_path / "cut.recovered.mcap"
+    assert out["file"] == str(copy) and out["finished"] is True and out["messages"] == 3
+    assert out["source_cut"] is not None
+    assert main(["info", str(copy)]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["finished"] is True and info["messages"] == 3
+    assert main(["recover", str(path)]) == 1  # it will not overwrite
+    assert "exists already" in capsys.readouterr().err
+    assert main(["recover", str(path), "-o", str(tmp_path / "named.mcap")]) == 0
+    assert json.loads(capsys.readouterr().out)["messages"] == 3
+
+
+def test_recover_refuses_bad_outputs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = cut_file(tmp_path)
+    assert main(["recover", str(path), "-o", str(path)]) == 2
+    assert "another file" in capsys.readouterr().err
+    assert main(["recover", str(path), "-o", str(tmp_path / "no" / "such" / "dir.mcap")]) == 1
+    assert capsys.readouterr().err.startswith("frankenbot:")
+    notes = tmp_path / "notes.mcap"
+    notes.write_text("hello\n")
+    assert main(["recover", str(notes), "-o", str(tmp_path / "out.mcap")]) == 1
+    assert "not an MCAP recording" in capsys.readouterr().err
+    assert not (tmp_path / "out.mcap").exists() and not (tmp_path / "out.mcap.part").exists()
+
+
+def test_replay_refuses_a_negative_speed(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = cut_file(tmp_path)
+    assert main(["replay", str(path), "--speed", "-1"]) == 2
+    assert "--speed" in capsys.readouterr().err
