@@ -60,7 +60,8 @@ def test_sse_streams_the_events_and_the_result(episode: dict[str, Any]) -> None:
 
 
 def test_stop_is_clean_and_the_recording_is_finished(episode: dict[str, Any]) -> None:
-    summary = summarize(episode["mcap"])  # raises if the recorder never finished the file
+    summary = summarize(episode["mcap"])
+    assert summary["finished"], summary["cut"]  # the recorder wrote its summary and footer on the way out
     assert summary["messages"] == len(episode["messages"])
     assert summary["channels"] >= 20
     assert "stopped (rc=0)" in episode["log"]
