@@ -46,6 +46,9 @@ class McapRecorder:
         self._writer = Writer(self._file, chunk_size=chunk_bytes, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library="frankenbot")
         self._file.flush()  # the header is on disk at once: a crash before the first flush leaves an MCAP file
+        self._chunk_bytes = chunk_bytes
+        self._size = self._file.tell()
+        self._unsized = 0
         self._schemas: dict[str, int] = {}
         self._channels: dict[tuple[str, str], int] = {}
         self.messages = 0
@@ -85,21 +88,30 @@ class McapRecorder:
             sequence=(meta.seq if meta else 0) & 0xFFFFFFFF,
         )
         self.messages += 1
+        # The file grows a chunk at a time; its position is read again once a chunk's worth has arrived,
+        # not on every message.
+        self._unsized += len(env.payload)
+        if self._unsized >= self._chunk_bytes:
+            self._size = self._file.tell()
+            self._unsized = 0
 
     def flush(self) -> None:
         """Write the open chunk out, so a crash loses at most what arrived since (the OS keeps what is written)."""
         if not self.finished:
             self._writer.flush()
             self._file.flush()
+            self._size = self._file.tell()
+            self._unsized = 0
 
     @property
     def size(self) -> int:
-        """Bytes written to the file so far (the open chunk not counted)."""
-        return self._file.tell() if not self.finished else self.path.stat().st_size
+        """Bytes written to the file, as of the last flush or the last chunk's worth of messages."""
+        return self._size
 
     def finish(self) -> None:
         if not self.finished:
             self._writer.finish()
+            self._size = self._file.tell()
             self._file.close()
             self.finished = True
 
@@ -112,7 +124,7 @@ class RollingRecorder:
     """The recorder's files: a new one once the open one holds `roll_bytes` or is `roll_s` old (0: never).
 
     The check comes before each write, so a file is never empty and a quiet bus rolls nothing; a file
-    passes `roll_bytes` by less than one chunk. Each file is finished (summary, footer) when it rolls.
+    passes `roll_bytes` by about two chunks at most. Each file is finished (summary, footer) when it rolls.
     """
 
     def __init__(

@@ -362,7 +362,7 @@ def test_files_roll_over_by_size_within_a_chunk(tmp_path: Path) -> None:
     rec.finish()
     assert len(rec.paths) >= 3
     for p in rec.paths[:-1]:
-        assert 4000 <= p.stat().st_size < 4000 + 3000  # one chunk over at most, and the summary
+        assert 4000 <= p.stat().st_size < 4000 + 3 * 1000 + 1500  # two chunks over at most, and the summary
     counts = [summarize(p)["messages"] for p in rec.paths]
     assert sum(counts) == 200 and all(counts)
     assert len(read_recordings(rec.paths)) == 200
