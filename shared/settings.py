@@ -64,6 +64,12 @@ class Settings(BaseSettings):
     query_timeout_s: float = Field(10.0, gt=0)
     task_timeout_s: float = Field(300.0, gt=0)
     heartbeat_s: float = Field(1.0, gt=0)
+    bus_inbox: int = Field(10_000, ge=1, description="samples a subscription holds; past it the oldest is dropped")
+    bus_outbox: int = Field(10_000, ge=1, description="samples waiting to leave a service; past it publishing waits")
+    bus_max_payload_bytes: int = Field(
+        16 << 20, ge=64 << 10, description="a larger sample or query is malformed: counted and dropped"
+    )
+    bus_problem_log_s: float = Field(60.0, gt=0, description="each key's malformed samples are logged once per period")
     log_level: str = "INFO"
 
     @field_validator("robot_id")

@@ -2,7 +2,12 @@
 
 Zenoh's Python API is callback-based. Callbacks here only copy the sample's bytes and hand them to the
 event loop with `call_soon_threadsafe`; they never block and never call Zenoh. Each subscription feeds a
-queue drained by one task, so a handler sees samples in arrival order.
+bounded inbox drained by one task, so a handler sees samples in arrival order.
+
+Garbage on the bus is never fatal. A sample that is malformed (too large, an attachment that is not ours, a
+payload its handler's model refuses: bad JSON, another message type, missing fields) is counted on the key
+expression it came in on, logged at most once per `BusLimits.problem_log_s` per key, and dropped; a malformed
+query gets an ErrorReply. The counts go out in the service's heartbeat.
 """
 
 from __future__ import annotations
@@ -10,20 +15,23 @@ from __future__ import annotations
 import asyncio
 import collections
 import contextlib
+import dataclasses
 import inspect
 import itertools
 import json
 import logging
 import os
+import threading
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
-from typing import Any, TypeVar
+from typing import Any, Literal, TypeVar
 
 from pydantic import ValidationError
 
 from shared.bus import keys
+from shared.bus.limits import BusLimits, ProblemLog
 from shared.errors import BadMessage, BoundaryError, BusError, BusTimeout, FrankenBotError, RemoteError
 from shared.messages import ErrorReply, LogEntry, Message, QueryLog
 
@@ -32,6 +40,7 @@ log = logging.getLogger("fb.bus")
 M = TypeVar("M", bound=Message)
 Handler = Callable[["Envelope"], Awaitable[None] | None]
 QueryHandler = Callable[[Any], Awaitable[Message]]
+Answer = Callable[[bytes, bytes | None], Awaitable[tuple[bytes, "Meta"]]]  # a queryable's: payload, attachment
 
 
 @dataclass(frozen=True)
@@ -59,15 +68,45 @@ class Meta:
 
 @dataclass(frozen=True)
 class Envelope:
-    """One received sample: key, raw payload and attachment metadata."""
+    """One received sample: key, raw payload and attachment metadata.
+
+    `problem` says why the sample is malformed before any model reads it (an attachment that is not ours, a
+    payload over the size limit); such a sample never reaches a handler.
+    """
 
     key: str
     payload: bytes
     meta: Meta | None
     received_ns: int = field(default_factory=time.time_ns)
+    problem: str = ""
+
+    @classmethod
+    def received(cls, key: str, payload: bytes, attachment: bytes | None) -> Envelope:
+        """A sample as it came off the bus. No attachment is accepted (a foreign tool's put); an unreadable one is
+        a problem."""
+        meta = Meta.from_bytes(attachment)
+        problem = ""
+        if attachment and meta is None:
+            problem = f"{key}: the attachment is not a FrankenBot one (src, seq, ts, schema): {attachment[:80]!r}"
+        return cls(key=key, payload=payload, meta=meta, problem=problem)
+
+    def oversized(self, limit: int) -> Envelope:
+        """This sample without its payload, marked malformed for being over `limit` bytes."""
+        size = len(self.payload)
+        problem = f"{self.key}: a payload of {size} bytes is over the limit of {limit} (FB_BUS_MAX_PAYLOAD_BYTES)"
+        return dataclasses.replace(self, payload=b"", problem=problem)
 
     def decode(self, model: type[M]) -> M:
-        """Validate the payload as `model`, or raise BadMessage with a readable reason."""
+        """Validate the payload as `model`, or raise BadMessage with a readable reason.
+
+        A sample whose attachment names another message type is refused before its payload is read.
+        """
+        if self.problem:
+            raise BadMessage(self.problem)
+        if self.meta is not None and self.meta.schema:
+            name = self.meta.schema.partition("/")[0]
+            if name != model.SCHEMA:
+                raise BadMessage(f"{self.key}: a {self.meta.schema} where a {model.SCHEMA} belongs")
         try:
             return model.model_validate_json(self.payload)
         except ValidationError as exc:
@@ -79,25 +118,35 @@ class Envelope:
 
 @dataclass
 class BusStats:
+    """Totals since the bus opened; what the heartbeat's `counters` say (with `dropped`, summed over inboxes)."""
+
     published: int = 0
     received: int = 0
-    rejected: int = 0
+    rejected: int = 0  # malformed samples and queries, and handlers that failed
+    malformed: int = 0
+    handler_errors: int = 0
     queries_served: int = 0
 
 
 class Subscription:
-    """A handler fed in arrival order from an inbox, drained by one task; cancelled on close.
+    """A handler fed in arrival order from a bounded inbox, drained by one task; cancelled on close.
 
     Zenoh's callback thread appends to the inbox and wakes the loop once per batch, not once per sample:
-    a wake-up through the loop's self-pipe costs more than handling a small sample.
+    a wake-up through the loop's self-pipe costs more than handling a small sample. When the inbox is full
+    the oldest sample is dropped (a controller wants the newest state) and counted in `dropped`.
     """
 
-    def __init__(self, bus: Bus, key_expr: str, handler: Handler) -> None:
+    def __init__(self, bus: Bus, key_expr: str, handler: Handler, maxlen: int | None = None) -> None:
         self.key_expr = key_expr
+        self.maxlen = maxlen or bus.limits.inbox
+        self.dropped = 0  # written under the lock, by whichever thread feeds
         self._bus = bus
         self._handler = handler
+        self._max_payload = bus.limits.max_payload_bytes
         self._loop = asyncio.get_running_loop()
         self._inbox: collections.deque[Envelope] = collections.deque()
+        self._lock = threading.Lock()
+        self._dropped_logged = 0
         self._wake = asyncio.Event()
         self._wake_scheduled = False  # written by the callback thread, cleared on the loop
         self._idle = asyncio.Event()
@@ -105,15 +154,24 @@ class Subscription:
         self._task = self._loop.create_task(self._drain(), name=f"sub:{key_expr}")
         self.native: Any = None
 
+    def _push(self, env: Envelope) -> None:
+        if len(env.payload) > self._max_payload:
+            env = env.oversized(self._max_payload)  # its bytes are not kept while it waits
+        with self._lock:
+            if len(self._inbox) >= self.maxlen:
+                self._inbox.popleft()
+                self.dropped += 1
+            self._inbox.append(env)
+
     def feed(self, env: Envelope) -> None:
         """Hand a sample over, from the event loop's thread."""
-        self._inbox.append(env)
+        self._push(env)
         self._idle.clear()
         self._wake.set()
 
     def feed_threadsafe(self, env: Envelope) -> None:
         """Hand a sample over from any thread; never blocks, never calls Zenoh."""
-        self._inbox.append(env)
+        self._push(env)
         if not self._wake_scheduled:
             self._wake_scheduled = True
             self._loop.call_soon_threadsafe(self._on_wake)
@@ -129,24 +187,37 @@ class Subscription:
 
     async def _drain(self) -> None:
         while True:
-            if not self._inbox:
+            with self._lock:
+                env = self._inbox.popleft() if self._inbox else None
+                dropped = self.dropped
+            if dropped != self._dropped_logged and self._bus.problem_due("dropped", self.key_expr):
+                await self._bus.report(
+                    "warning",
+                    f"{self.key_expr}: {dropped - self._dropped_logged} samples dropped ({dropped} in all), its "
+                    f"inbox of {self.maxlen} (FB_BUS_INBOX) was full: the handler is slower than they arrive",
+                    self.key_expr,
+                )
+                self._dropped_logged = dropped
+            if env is None:
                 self._idle.set()
                 self._wake.clear()
                 await self._wake.wait()
                 continue
-            env = self._inbox.popleft()
             self._bus.stats.received += 1
+            if env.problem:
+                await self._bus.problem("malformed", self.key_expr, env.problem, key=env.key)
+                continue
             try:
                 result = self._handler(env)
                 if inspect.isawaitable(result):
                     await result
             except BadMessage as exc:
-                await self._bus.report("warning", str(exc), env.key)
+                await self._bus.problem("malformed", self.key_expr, str(exc), key=env.key)
             except asyncio.CancelledError:
                 raise
             except Exception as exc:  # a handler bug must not kill the subscription
-                log.exception("handler for %s failed", env.key)
-                await self._bus.report("error", f"handler failed on {env.key}: {type(exc).__name__}: {exc}", env.key)
+                message = f"handler failed on {env.key}: {type(exc).__name__}: {exc}"
+                await self._bus.problem("failed", self.key_expr, message, exc=exc, key=env.key)
 
     async def close(self) -> None:
         self._task.cancel()
@@ -157,10 +228,20 @@ class Subscription:
 class Bus(ABC):
     """What a service needs from the bus. ZenohBus is the real one; MemoryBus the fake."""
 
-    def __init__(self, service: str, instance: str | None = None) -> None:
+    def __init__(
+        self,
+        service: str,
+        instance: str | None = None,
+        limits: BusLimits | None = None,
+        clock: Callable[[], float] | None = None,
+    ) -> None:
         self.service = keys.chunk(service)
         self.instance = keys.chunk(instance or str(os.getpid()))
+        self.limits = limits or BusLimits()
         self.stats = BusStats()
+        # Malformed samples and queries by the key expression they came in on (a subscription's, or a served key).
+        self.malformed: dict[str, int] = {}
+        self._problems = ProblemLog(self.limits.problem_log_s, clock or time.monotonic)
         self._seq: dict[str, itertools.count[int]] = {}
         self._subs: list[Subscription] = []
         # Every key expression this bus subscribed to, queried and served: what a service reads of the bus.
@@ -192,17 +273,20 @@ class Bus(ABC):
 
     async def publish_raw(self, key: str, payload: bytes, schema: str) -> None:
         meta = self._next_meta(key, schema)
-        self._put(key, payload, meta)
+        await self._put(key, payload, meta)
         self.stats.published += 1
 
     @abstractmethod
-    def _put(self, key: str, payload: bytes, meta: Meta) -> None: ...
+    async def _put(self, key: str, payload: bytes, meta: Meta) -> None:
+        """Put a sample on the bus; may wait for room, never blocks the event loop."""
 
-    def subscribe(self, key_expr: str, handler: Handler) -> Subscription:
+    def subscribe(self, key_expr: str, handler: Handler, inbox: int | None = None) -> Subscription:
+        """Feed `handler` every sample on `key_expr`, in order, from an inbox of `inbox` samples (default:
+        the bus's limit). A BadMessage from the handler counts the sample as malformed."""
         self._check_boundary(key_expr, "subscribe to")
         if key_expr not in self.subscribed:
             self.subscribed.append(key_expr)
-        sub = Subscription(self, key_expr, handler)
+        sub = Subscription(self, key_expr, handler, inbox)
         self._declare_subscriber(sub)
         self._subs.append(sub)
         return sub
@@ -210,10 +294,52 @@ class Bus(ABC):
     @abstractmethod
     def _declare_subscriber(self, sub: Subscription) -> None: ...
 
-    async def report(self, level: str, message: str, key: str | None = None) -> None:
+    # -- problems with what was received
+    def dropped(self) -> dict[str, int]:
+        """Samples dropped from full inboxes, by key expression."""
+        out: dict[str, int] = {}
+        for sub in self._subs:
+            if sub.dropped:
+                out[sub.key_expr] = out.get(sub.key_expr, 0) + sub.dropped
+        return out
+
+    def counters(self) -> dict[str, int]:
+        """The heartbeat's counters: the totals of `stats`, and `dropped` summed over the inboxes."""
+        return {**vars(self.stats), "dropped": sum(self.dropped().values())}
+
+    async def problem(
+        self,
+        kind: Literal["malformed", "failed"],
+        key_expr: str,
+        message: str,
+        exc: BaseException | None = None,
+        key: str | None = None,
+    ) -> None:
+        """Count a problem with what came in on `key_expr` (the sample's own `key`, where there is one); log it
+        and publish a LogEntry only if none of this kind was logged for that key expression within the period."""
+        self.stats.rejected += 1
+        if kind == "malformed":
+            self.malformed[key_expr] = self.malformed.get(key_expr, 0) + 1
+            self.stats.malformed += 1
+        else:
+            self.stats.handler_errors += 1
+        unlogged = self._problems.due((kind, key_expr))
+        if unlogged is None:
+            return
+        if unlogged:
+            message += f" (and {unlogged} more on {key_expr} since the last report)"
+        if exc is not None:
+            log.error("%s", message, exc_info=exc)
+        await self.report("error" if kind == "failed" else "warning", message, key or key_expr, logged=exc is not None)
+
+    def problem_due(self, kind: str, key_expr: str) -> bool:
+        """Whether a problem of this kind on `key_expr` is to be logged now (once per period per key)."""
+        return self._problems.due((kind, key_expr)) is not None
+
+    async def report(self, level: str, message: str, key: str | None = None, logged: bool = False) -> None:
         """Log a problem with something received, and publish it so it is visible and recorded."""
-        self.stats.rejected += level != "info"
-        getattr(log, level)("%s", message)
+        if not logged:
+            getattr(log, level)("%s", message)
         if key is not None and keys.is_log_key(key):
             # A problem with a log entry is not published as another log entry: a handler on fb/** that
             # rejects log entries would otherwise feed itself forever.
@@ -227,49 +353,55 @@ class Bus(ABC):
     # -- queries
     async def query(self, key: str, request: Message, reply_model: type[M], timeout: float) -> M:
         """Ask the queryable at `key`; raise BusTimeout, RemoteError, BadMessage (or BoundaryError)."""
-        self._check_boundary(key, "query")
-        if key not in self.queried:
-            self.queried.append(key)
-        raw = await self._get(key, request.to_bytes(), self._next_meta(key, request.schema_id()), timeout)
-        if raw is None:
-            raise BusTimeout(f"no answer from {key} within {timeout:.1f} s: is that service running?")
-        env = Envelope(key=key, payload=raw[0], meta=Meta.from_bytes(raw[1]))
+        env = await self.query_raw(key, request.to_bytes(), request.schema_id(), timeout)
         if env.meta is not None and env.meta.schema == ErrorReply.schema_id():
             err = env.decode(ErrorReply)
             raise RemoteError(err.code, err.message)
         return env.decode(reply_model)
 
+    async def query_raw(self, key: str, payload: bytes, schema: str, timeout: float) -> Envelope:
+        """Ask the queryable at `key` with any payload; the reply as received. Raises BusTimeout."""
+        self._check_boundary(key, "query")
+        if key not in self.queried:
+            self.queried.append(key)
+        raw = await self._get(key, payload, self._next_meta(key, schema), timeout)
+        if raw is None:
+            raise BusTimeout(f"no answer from {key} within {timeout:.1f} s: is that service running?")
+        return Envelope.received(key, raw[0], raw[1])
+
     @abstractmethod
     async def _get(self, key: str, payload: bytes, meta: Meta, timeout: float) -> tuple[bytes, bytes | None] | None: ...
 
     def serve(self, key: str, request_model: type[M], handler: Callable[[M], Awaitable[Message]]) -> None:
-        """Answer queries on `key`. Errors become ErrorReply messages, never tracebacks."""
+        """Answer queries on `key`. Every query gets a reply: a malformed one an ErrorReply `bad_request` (counted
+        like a malformed sample), a failing handler an ErrorReply naming the error, never a traceback."""
         self._check_boundary(key, "serve")  # a queryable receives the requests sent to its key
         self.served.append(key)
 
-        async def answer(payload: bytes) -> tuple[bytes, Meta]:
+        async def answer(payload: bytes, attachment: bytes | None) -> tuple[bytes, Meta]:
             t0 = time.perf_counter()
-            env = Envelope(key=key, payload=payload, meta=None)
+            env = Envelope.received(key, payload, attachment)
+            if len(payload) > self.limits.max_payload_bytes:
+                env = env.oversized(self.limits.max_payload_bytes)
             request: Message | None = None
             try:
                 request = env.decode(request_model)
                 reply: Message = await handler(request)  # type: ignore[arg-type]
             except BadMessage as exc:
                 reply = ErrorReply(code="bad_request", message=str(exc))
-                await self.report("warning", str(exc), key)
+                await self.problem("malformed", key, str(exc))
             except FrankenBotError as exc:
                 reply = ErrorReply(code=type(exc).__name__, message=str(exc))
             except Exception as exc:
-                log.exception("query handler for %s failed", key)
                 reply = ErrorReply(code="internal", message=f"{type(exc).__name__}: {exc}")
-                await self.report("error", f"query handler for {key} failed: {exc}", key)
+                await self.problem("failed", key, f"query handler for {key} failed: {exc}", exc=exc)
             self.stats.queries_served += 1
             entry = QueryLog(
                 key=key,
                 request_schema=request_model.schema_id(),
                 request=request.model_dump(mode="json")
                 if request is not None
-                else {"raw": payload[:512].decode(errors="replace")},
+                else {"raw": env.payload[:512].decode(errors="replace")},
                 reply_schema=reply.schema_id(),
                 reply=_loggable(reply),
                 latency_s=time.perf_counter() - t0,
@@ -279,8 +411,13 @@ class Bus(ABC):
 
         self._declare_queryable(key, answer)
 
+    def error_reply(self, key: str, code: str, message: str) -> tuple[bytes, Meta]:
+        """An ErrorReply and its attachment, for a query that could not be answered otherwise."""
+        reply = ErrorReply(code=code, message=message)
+        return reply.to_bytes(), self._next_meta(key, reply.schema_id())
+
     @abstractmethod
-    def _declare_queryable(self, key: str, answer: Callable[[bytes], Awaitable[tuple[bytes, Meta]]]) -> None: ...
+    def _declare_queryable(self, key: str, answer: Answer) -> None: ...
 
     # -- liveliness
     @abstractmethod
@@ -293,8 +430,13 @@ class Bus(ABC):
     async def close(self) -> None:
         for sub in self._subs:
             await sub.close()
+        await self._flush()
         self._close()
         self._subs.clear()
+
+    @abstractmethod
+    async def _flush(self) -> None:
+        """Wait (a bounded time) until what was published has left."""
 
     @abstractmethod
     def _close(self) -> None: ...

@@ -6,10 +6,11 @@ Several MemoryBus instances share one MemoryHub, as several Zenoh sessions share
 from __future__ import annotations
 
 import asyncio
-from collections.abc import Awaitable, Callable
+from collections.abc import Callable
 
-from shared.bus.base import Bus, Envelope, Meta, Subscription
+from shared.bus.base import Answer, Bus, Envelope, Meta, Subscription
 from shared.bus.keys import key_matches
+from shared.bus.limits import BusLimits
 
 
 class MemoryHub:
@@ -17,18 +18,39 @@ class MemoryHub:
 
     def __init__(self) -> None:
         self.subscriptions: list[Subscription] = []
-        self.queryables: dict[str, Callable[[bytes], Awaitable[tuple[bytes, Meta]]]] = {}
+        self.queryables: dict[str, Answer] = {}
         self.tokens: dict[str, int] = {}
+
+    def put_raw(self, key: str, payload: bytes, attachment: bytes | None = None) -> None:
+        """What a foreign publisher puts on `key`: any bytes, any attachment or none (tests of bad input)."""
+        for sub in list(self.subscriptions):
+            if key_matches(sub.key_expr, key):
+                sub.feed(Envelope.received(key, payload, attachment))
+
+    async def ask_raw(self, key: str, payload: bytes, attachment: bytes | None = None) -> Envelope | None:
+        """What a foreign querier asking `key` gets back (None: no queryable there)."""
+        answer = next((a for k, a in self.queryables.items() if key_matches(k, key)), None)
+        if answer is None:
+            return None
+        body, meta = await answer(payload, attachment)
+        return Envelope.received(key, body, meta.to_bytes())
 
 
 class MemoryBus(Bus):
-    def __init__(self, hub: MemoryHub, service: str, instance: str | None = None) -> None:
-        super().__init__(service, instance or "mem")
+    def __init__(
+        self,
+        hub: MemoryHub,
+        service: str,
+        instance: str | None = None,
+        limits: BusLimits | None = None,
+        clock: Callable[[], float] | None = None,
+    ) -> None:
+        super().__init__(service, instance or "mem", limits, clock)
         self._hub = hub
         self._tokens: list[str] = []
-        self._queryables: list[tuple[str, Callable[[bytes], Awaitable[tuple[bytes, Meta]]]]] = []
+        self._queryables: list[tuple[str, Answer]] = []
 
-    def _put(self, key: str, payload: bytes, meta: Meta) -> None:
+    async def _put(self, key: str, payload: bytes, meta: Meta) -> None:
         for sub in list(self._hub.subscriptions):
             if key_matches(sub.key_expr, key):
                 sub.feed(Envelope(key=key, payload=payload, meta=meta))
@@ -41,12 +63,12 @@ class MemoryBus(Bus):
         if answer is None:
             return None
         try:
-            body, reply_meta = await asyncio.wait_for(answer(payload), timeout)
+            body, reply_meta = await asyncio.wait_for(answer(payload, meta.to_bytes()), timeout)
         except TimeoutError:
             return None
         return body, reply_meta.to_bytes()
 
-    def _declare_queryable(self, key: str, answer: Callable[[bytes], Awaitable[tuple[bytes, Meta]]]) -> None:
+    def _declare_queryable(self, key: str, answer: Answer) -> None:
         self._hub.queryables[key] = answer
         self._queryables.append((key, answer))
 
@@ -56,6 +78,9 @@ class MemoryBus(Bus):
 
     async def alive(self, key_expr: str, timeout: float = 1.0) -> list[str]:
         return sorted(k for k, n in self._hub.tokens.items() if n > 0 and key_matches(key_expr, k))
+
+    async def _flush(self) -> None:
+        """Nothing to wait for: a put is delivered before it returns."""
 
     def _close(self) -> None:
         for key in self._tokens:

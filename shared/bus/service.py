@@ -13,6 +13,7 @@ from typing import Protocol
 
 from shared.bus import keys
 from shared.bus.base import Bus
+from shared.bus.limits import BusLimits
 from shared.bus.zenoh_bus import ZenohBus
 from shared.errors import FrankenBotError
 from shared.messages import Heartbeat
@@ -53,7 +54,9 @@ async def heartbeat_loop(bus: Bus, period_s: float) -> None:
                 pid=os.getpid(),
                 started_at=started,
                 uptime_s=time.time() - started,
-                counters=dict(vars(bus.stats)),
+                counters=bus.counters(),
+                malformed=dict(bus.malformed),
+                dropped=bus.dropped(),
                 subscribed=list(bus.subscribed),
                 queried=list(bus.queried),
                 served=list(bus.served),
@@ -62,10 +65,24 @@ async def heartbeat_loop(bus: Bus, period_s: float) -> None:
         await asyncio.sleep(period_s)
 
 
+def bus_limits(settings: Settings) -> BusLimits:
+    """The bus's bounds, from the FB_BUS_* settings."""
+    return BusLimits(
+        inbox=settings.bus_inbox,
+        outbox=settings.bus_outbox,
+        max_payload_bytes=settings.bus_max_payload_bytes,
+        problem_log_s=settings.bus_problem_log_s,
+    )
+
+
 async def serve_forever(service: str, factory: CoreFactory, settings: Settings, stop: asyncio.Event) -> None:
     """Open the bus, start the core, declare liveliness, and run until `stop` is set."""
     bus = await ZenohBus.connect(
-        service, settings.endpoints("connect"), settings.zenoh_open_timeout_s, instance=settings.instance or None
+        service,
+        settings.endpoints("connect"),
+        settings.zenoh_open_timeout_s,
+        instance=settings.instance or None,
+        limits=bus_limits(settings),
     )
     core: Core | None = None
     beat: asyncio.Task[None] | None = None

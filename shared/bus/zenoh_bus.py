@@ -1,7 +1,8 @@
 """The bus over Zenoh: client sessions connected to the router, with callbacks handed to the asyncio loop.
 
 Callbacks here only copy the sample's bytes and hand them to the event loop (`Subscription.feed_threadsafe`);
-they never block and never call Zenoh. Sessions are opened after start-up, never at import time.
+they never block and never call Zenoh. Puts and query replies go out from a sender thread (shared/bus/sender.py),
+so a put blocked by congestion never blocks the loop. Sessions are opened after start-up, never at import time.
 """
 
 from __future__ import annotations
@@ -11,12 +12,14 @@ import contextlib
 import json
 import logging
 import time
-from collections.abc import Awaitable, Callable
+from collections.abc import Callable
 from typing import Any
 
 import zenoh
 
-from shared.bus.base import Bus, Envelope, Meta, Subscription
+from shared.bus.base import Answer, Bus, Envelope, Meta, Subscription
+from shared.bus.limits import BusLimits
+from shared.bus.sender import Sender
 from shared.errors import BusError
 
 log = logging.getLogger("fb.bus")
@@ -46,40 +49,59 @@ async def open_zenoh(mode: str, endpoints: list[str], timeout_s: float) -> Any:
 class ZenohBus(Bus):
     """The bus over a Zenoh session (client mode, connected to the router)."""
 
-    def __init__(self, session: Any, service: str, instance: str | None = None) -> None:
-        super().__init__(service, instance)
+    FLUSH_S = 2.0  # on close, how long what was published may take to leave
+
+    def __init__(
+        self,
+        session: Any,
+        service: str,
+        instance: str | None = None,
+        limits: BusLimits | None = None,
+        clock: Callable[[], float] | None = None,
+    ) -> None:
+        super().__init__(service, instance, limits, clock)
         self._session = session
         self._loop = asyncio.get_running_loop()
-        self._publishers: dict[str, Any] = {}
+        self._publishers: dict[str, Any] = {}  # used by the sender thread alone
         self._entities: list[Any] = []
         self._tasks: set[asyncio.Task[None]] = set()
+        self._sender = Sender(self._loop, self.limits.outbox, name=f"zenoh-send:{self.service}")
 
     @classmethod
     async def connect(
-        cls, service: str, endpoints: list[str], timeout_s: float = 20.0, instance: str | None = None
+        cls,
+        service: str,
+        endpoints: list[str],
+        timeout_s: float = 20.0,
+        instance: str | None = None,
+        limits: BusLimits | None = None,
+        clock: Callable[[], float] | None = None,
     ) -> ZenohBus:
         session = await open_zenoh("client", endpoints, timeout_s)
-        return cls(session, service, instance)
+        return cls(session, service, instance, limits, clock)
 
-    def _put(self, key: str, payload: bytes, meta: Meta) -> None:
-        pub = self._publishers.get(key)
-        if pub is None:
-            # BLOCK: what the recorder must keep is never dropped under congestion.
-            pub = self._session.declare_publisher(
-                key,
-                encoding=zenoh.Encoding.APPLICATION_JSON,
-                congestion_control=zenoh.CongestionControl.BLOCK,
-            )
-            self._publishers[key] = pub
-        pub.put(payload, attachment=meta.to_bytes())
+    async def _put(self, key: str, payload: bytes, meta: Meta) -> None:
+        attachment = meta.to_bytes()
+
+        def put() -> None:  # on the sender thread
+            pub = self._publishers.get(key)
+            if pub is None:
+                # BLOCK: what the recorder must keep is never dropped under congestion.
+                pub = self._session.declare_publisher(
+                    key,
+                    encoding=zenoh.Encoding.APPLICATION_JSON,
+                    congestion_control=zenoh.CongestionControl.BLOCK,
+                )
+                self._publishers[key] = pub
+            pub.put(payload, attachment=attachment)
+
+        await self._sender.send(put)
 
     def _declare_subscriber(self, sub: Subscription) -> None:
         def on_sample(sample: Any) -> None:
             att = sample.attachment
-            env = Envelope(
-                key=str(sample.key_expr),
-                payload=sample.payload.to_bytes(),
-                meta=Meta.from_bytes(att.to_bytes() if att is not None else None),
+            env = Envelope.received(
+                str(sample.key_expr), sample.payload.to_bytes(), att.to_bytes() if att is not None else None
             )
             sub.feed_threadsafe(env)
 
@@ -99,24 +121,36 @@ class ZenohBus(Bus):
 
         return await asyncio.to_thread(blocking_get)
 
-    def _declare_queryable(self, key: str, answer: Callable[[bytes], Awaitable[tuple[bytes, Meta]]]) -> None:
+    def _declare_queryable(self, key: str, answer: Answer) -> None:
         loop = self._loop
 
-        async def respond(query: Any, payload: bytes) -> None:
+        async def respond(query: Any, payload: bytes, attachment: bytes | None) -> None:
             try:
-                body, meta = await answer(payload)
-                query.reply(key, body, attachment=meta.to_bytes())
-            finally:
-                query.drop()  # finalizes the query: the asker stops waiting
+                body, meta = await answer(payload, attachment)
+            except asyncio.CancelledError:
+                query.drop()  # the bus is closing: the asker stops waiting
+                raise
+            except Exception as exc:  # answer() replies to every error itself; this is the last resort
+                log.exception("answering a query on %s failed", key)
+                body, meta = self.error_reply(key, "internal", f"{type(exc).__name__}: {exc}")
 
-        def spawn(query: Any, payload: bytes) -> None:
-            task = loop.create_task(respond(query, payload))
+            def reply() -> None:  # on the sender thread
+                try:
+                    query.reply(key, body, attachment=meta.to_bytes())
+                finally:
+                    query.drop()  # finalizes the query: the asker stops waiting
+
+            await self._sender.send(reply)
+
+        def spawn(query: Any, payload: bytes, attachment: bytes | None) -> None:
+            task = loop.create_task(respond(query, payload, attachment))
             self._tasks.add(task)
             task.add_done_callback(self._tasks.discard)
 
         def on_query(query: Any) -> None:
             payload = query.payload.to_bytes() if query.payload is not None else b""
-            loop.call_soon_threadsafe(spawn, query, payload)
+            attachment = query.attachment.to_bytes() if query.attachment is not None else None
+            loop.call_soon_threadsafe(spawn, query, payload, attachment)
 
         self._entities.append(self._session.declare_queryable(key, on_query))
 
@@ -129,7 +163,12 @@ class ZenohBus(Bus):
 
         return await asyncio.to_thread(blocking)
 
+    async def _flush(self) -> None:
+        if not await self._sender.flush(self.FLUSH_S):
+            log.warning("what %s published did not leave within %.1f s of closing", self.service, self.FLUSH_S)
+
     def _close(self) -> None:
+        self._sender.stop()
         for entity in reversed(self._entities):
             with contextlib.suppress(Exception):  # already undeclared by a closing session
                 entity.undeclare()

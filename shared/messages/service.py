@@ -17,7 +17,11 @@ class Heartbeat(Message):
     pid: int
     started_at: float
     uptime_s: float
-    counters: dict[str, int] = Field(default_factory=dict)
+    counters: dict[str, int] = Field(default_factory=dict, description="totals: published, received, malformed, ...")
+    malformed: dict[str, int] = Field(
+        default_factory=dict, description="malformed samples and queries dropped, by the key expression they came on"
+    )
+    dropped: dict[str, int] = Field(default_factory=dict, description="samples dropped from full inboxes, by key")
     subscribed: list[str] = Field(default_factory=list, description="every key expression it subscribed to")
     queried: list[str] = Field(default_factory=list, description="every key it queried")
     served: list[str] = Field(default_factory=list, description="every key it answers queries on")

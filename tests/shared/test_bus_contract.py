@@ -218,7 +218,8 @@ async def test_wildcards(pair: Pair) -> None:
 
 
 # ------------------------------------------------------------------ bad input
-async def test_a_bad_payload_is_reported_and_the_subscription_lives_on(pair: Pair) -> None:
+async def test_a_bad_payload_is_counted_reported_once_and_the_subscription_lives_on(pair: Pair) -> None:
+    """More on bad input (the period of the reports, every kind of garbage, queries) in test_bus_garbage.py."""
     decoded: list[TaskEvent] = []
 
     def handler(env: Envelope) -> None:
@@ -249,12 +250,13 @@ async def test_a_bad_payload_is_reported_and_the_subscription_lives_on(pair: Pai
         entries = [e.decode(LogEntry) for e in logs.on(log_key) if e.meta and e.meta.schema == LogEntry.schema_id()]
         return [m for m in entries if m.key == key]
 
-    await eventually(lambda: len(reports()) == 2, "two log entries")
-    for entry in reports():
-        assert entry.level == "warning"
-        assert (entry.service, entry.instance) == (pair.b.service, pair.b.instance)
-        assert "fb.TaskEvent" in entry.message and "Traceback" not in entry.message
+    await eventually(lambda: len(reports()) == 1, "a log entry")
+    entry = reports()[0]
+    assert entry.level == "warning"
+    assert (entry.service, entry.instance) == (pair.b.service, pair.b.instance)
+    assert "fb.TaskEvent" in entry.message and "Traceback" not in entry.message
     assert pair.b.stats.rejected == rejected + 2
+    assert pair.b.malformed == {key: 2}
 
 
 async def test_a_failing_handler_is_reported_and_the_subscription_lives_on(pair: Pair) -> None:
