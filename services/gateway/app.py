@@ -10,7 +10,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, Response
 
 from services.gateway.deps import GatewayState
-from services.gateway.routes import health, memory, tasks
+from services.gateway.routes import health, memory, metrics, tasks
 
 
 def create_app(state: GatewayState) -> FastAPI:
@@ -19,6 +19,7 @@ def create_app(state: GatewayState) -> FastAPI:
     app.include_router(tasks.router)
     app.include_router(health.router)
     app.include_router(memory.router)
+    app.include_router(metrics.routes(state))
 
     default_openapi = app.openapi
 
