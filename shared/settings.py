@@ -64,7 +64,8 @@ class Settings(BaseSettings):
     query_timeout_s: float = Field(10.0, gt=0)
     task_timeout_s: float = Field(300.0, gt=0)
     heartbeat_s: float = Field(1.0, gt=0)
-    bus_inbox: int = Field(10_000, ge=1, description="samples a subscription holds; past it the oldest is dropped")
+    bus_inbox: int = Field(100_000, ge=1, description="samples a subscription holds; past it the oldest is dropped")
+    bus_inbox_bytes: int = Field(256 << 20, ge=1 << 20, description="payload bytes a subscription holds, likewise")
     bus_outbox: int = Field(10_000, ge=1, description="samples waiting to leave a service; past it publishing waits")
     bus_max_payload_bytes: int = Field(
         16 << 20, ge=64 << 10, description="a larger sample or query is malformed: counted and dropped"

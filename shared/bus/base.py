@@ -133,13 +133,17 @@ class Subscription:
 
     Zenoh's callback thread appends to the inbox and wakes the loop once per batch, not once per sample:
     a wake-up through the loop's self-pipe costs more than handling a small sample. When the inbox is full
-    the oldest sample is dropped (a controller wants the newest state) and counted in `dropped`.
+    (in samples or in bytes) the oldest sample is dropped (a controller wants the newest state) and counted in
+    `dropped`.
     """
 
     def __init__(self, bus: Bus, key_expr: str, handler: Handler, maxlen: int | None = None) -> None:
         self.key_expr = key_expr
         self.maxlen = maxlen or bus.limits.inbox
+        self.max_bytes = bus.limits.inbox_bytes
         self.dropped = 0  # written under the lock, by whichever thread feeds
+        self._bytes = 0
+        self._closed = False
         self._bus = bus
         self._handler = handler
         self._max_payload = bus.limits.max_payload_bytes
@@ -158,10 +162,11 @@ class Subscription:
         if len(env.payload) > self._max_payload:
             env = env.oversized(self._max_payload)  # its bytes are not kept while it waits
         with self._lock:
-            if len(self._inbox) >= self.maxlen:
-                self._inbox.popleft()
-                self.dropped += 1
             self._inbox.append(env)
+            self._bytes += len(env.payload)
+            while len(self._inbox) > self.maxlen or (self._bytes > self.max_bytes and len(self._inbox) > 1):
+                self._bytes -= len(self._inbox.popleft().payload)
+                self.dropped += 1
 
     def feed(self, env: Envelope) -> None:
         """Hand a sample over, from the event loop's thread."""
@@ -171,10 +176,15 @@ class Subscription:
 
     def feed_threadsafe(self, env: Envelope) -> None:
         """Hand a sample over from any thread; never blocks, never calls Zenoh."""
+        if self._closed:
+            return  # Zenoh may still call back while the subscriber is being undeclared
         self._push(env)
         if not self._wake_scheduled:
             self._wake_scheduled = True
-            self._loop.call_soon_threadsafe(self._on_wake)
+            try:
+                self._loop.call_soon_threadsafe(self._on_wake)
+            except RuntimeError:  # the loop has closed under a late sample
+                self._closed = True
 
     def _on_wake(self) -> None:
         self._wake_scheduled = False
@@ -189,12 +199,15 @@ class Subscription:
         while True:
             with self._lock:
                 env = self._inbox.popleft() if self._inbox else None
+                if env is not None:
+                    self._bytes -= len(env.payload)
                 dropped = self.dropped
             if dropped != self._dropped_logged and self._bus.problem_due("dropped", self.key_expr):
                 await self._bus.report(
                     "warning",
-                    f"{self.key_expr}: {dropped - self._dropped_logged} samples dropped ({dropped} in all), its "
-                    f"inbox of {self.maxlen} (FB_BUS_INBOX) was full: the handler is slower than they arrive",
+                    f"{self.key_expr}: {dropped - self._dropped_logged} samples dropped ({dropped} in all), its inbox "
+                    f"({self.maxlen} samples, FB_BUS_INBOX; {self.max_bytes} bytes, FB_BUS_INBOX_BYTES) was full: "
+                    "the handler is slower than they arrive",
                     self.key_expr,
                 )
                 self._dropped_logged = dropped
@@ -220,6 +233,7 @@ class Subscription:
                 await self._bus.problem("failed", self.key_expr, message, exc=exc, key=env.key)
 
     async def close(self) -> None:
+        self._closed = True
         self._task.cancel()
         with contextlib.suppress(asyncio.CancelledError):
             await self._task

@@ -15,12 +15,14 @@ class BusLimits:
 
     Attributes:
         inbox: samples waiting per subscription; past it the oldest is dropped and counted.
+        inbox_bytes: payload bytes waiting per subscription; past it too the oldest is dropped and counted.
         outbox: samples waiting to be put on Zenoh; past it `publish` waits (the event loop does not).
         max_payload_bytes: a larger sample is malformed, counted and dropped before any handler sees it.
         problem_log_s: each key's malformed samples and failed handlers are logged at most once per period.
     """
 
-    inbox: int = 10_000
+    inbox: int = 100_000
+    inbox_bytes: int = 256 * MiB
     outbox: int = 10_000
     max_payload_bytes: int = 16 * MiB
     problem_log_s: float = 60.0

@@ -25,7 +25,7 @@ class Sender:
         self._loop = loop
         self._maxlen = max(1, maxlen)
         self._queue: collections.deque[Callable[[], None]] = collections.deque()
-        self._cv = threading.Condition()
+        self._cv = threading.Condition(threading.Lock())
         self._full = False  # a coroutine waits for room; both flags are read and written under _cv
         self._stopping = False
         self._room = asyncio.Event()  # set and cleared on the loop only
@@ -79,14 +79,14 @@ class Sender:
                     self._cv.wait()
                 if not self._queue:
                     return
-                fn = self._queue.popleft()
-                wake = self._full and len(self._queue) <= self._maxlen // 2
-                if wake:
-                    self._full = False
+                batch, self._queue = self._queue, collections.deque()  # one lock per batch, not per put
+                wake = self._full
+                self._full = False
             if wake:
                 with contextlib.suppress(RuntimeError):  # the loop has closed
                     self._loop.call_soon_threadsafe(self._room.set)
-            try:
-                fn()
-            except Exception:  # one failed put must not stop the ones after it
-                log.exception("a put to Zenoh failed")
+            for fn in batch:
+                try:
+                    fn()
+                except Exception:  # one failed put must not stop the ones after it
+                    log.exception("a put to Zenoh failed")

@@ -69,6 +69,7 @@ def bus_limits(settings: Settings) -> BusLimits:
     """The bus's bounds, from the FB_BUS_* settings."""
     return BusLimits(
         inbox=settings.bus_inbox,
+        inbox_bytes=settings.bus_inbox_bytes,
         outbox=settings.bus_outbox,
         max_payload_bytes=settings.bus_max_payload_bytes,
         problem_log_s=settings.bus_problem_log_s,

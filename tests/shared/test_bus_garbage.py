@@ -295,3 +295,25 @@ async def test_a_blocked_put_holds_the_sender_thread_not_the_loop() -> None:
     finally:
         gate.set()
         sender.stop()
+
+
+async def test_an_inbox_is_bounded_in_bytes_too() -> None:
+    hub = MemoryHub()
+    bus = MemoryBus(hub, "svc", limits=BusLimits(inbox=1000, inbox_bytes=3500))
+    talker = MemoryBus(hub, "talker")
+    gate = asyncio.Event()
+    handled: list[int] = []
+
+    async def slow(env: Envelope) -> None:
+        await gate.wait()
+        handled.append(int(env.decode(TaskEvent).message.split()[0]))
+
+    key = keys.task_event("t")
+    bus.subscribe(key, slow)
+    for i in range(10):  # about 1 kB each, all in before the handler runs
+        await talker.publish(key, TaskEvent(task_id="t", kind="info", message=f"{i} " + "x" * 1000))
+    gate.set()
+    await eventually(lambda: len(handled) + bus.dropped().get(key, 0) == 10, "every sample handled or dropped")
+    assert handled == [7, 8, 9] and bus.dropped() == {key: 7}
+    await bus.close()
+    await talker.close()
