@@ -28,6 +28,8 @@ class Sender:
         self._cv = threading.Condition(threading.Lock())
         self._full = False  # a coroutine waits for room; both flags are read and written under _cv
         self._stopping = False
+        self._queued = 0  # written on the loop only
+        self._done = 0  # written on the sender thread only
         self._room = asyncio.Event()  # set and cleared on the loop only
         self._room.set()
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
@@ -41,11 +43,17 @@ class Sender:
                     return
                 if len(self._queue) < self._maxlen:
                     self._queue.append(fn)
+                    self._queued += 1
                     self._cv.notify()
                     return
                 self._full = True
                 self._room.clear()
             await self._room.wait()
+
+    @property
+    def pending(self) -> int:
+        """How many of the callables given have not run yet."""
+        return self._queued - self._done
 
     async def flush(self, timeout_s: float) -> bool:
         """Wait until everything queued so far has been sent; False if that took longer than `timeout_s`."""
@@ -90,3 +98,4 @@ class Sender:
                     fn()
                 except Exception:  # one failed put must not stop the ones after it
                     log.exception("a put to Zenoh failed")
+                self._done += 1

@@ -119,6 +119,8 @@ class ZenohBus(Bus):
                 log.debug("error reply from %s: %r", key, reply.err.payload.to_bytes()[:200])
             return None
 
+        if self._sender.pending:  # what this bus published before asking goes out before the query does
+            await self._sender.flush(timeout)
         return await asyncio.to_thread(blocking_get)
 
     def _declare_queryable(self, key: str, answer: Answer) -> None:

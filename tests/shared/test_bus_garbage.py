@@ -317,3 +317,18 @@ async def test_an_inbox_is_bounded_in_bytes_too() -> None:
     assert handled == [7, 8, 9] and bus.dropped() == {key: 7}
     await bus.close()
     await talker.close()
+
+
+async def test_the_sender_counts_what_has_not_gone_yet() -> None:
+    sender = Sender(asyncio.get_running_loop(), maxlen=10, name="test-sender")
+    gate = threading.Event()
+    try:
+        await sender.send(lambda: gate.wait(WAIT_S) and None)
+        await sender.send(lambda: None)
+        assert sender.pending == 2
+        gate.set()
+        assert await sender.flush(WAIT_S)
+        assert sender.pending == 0
+    finally:
+        gate.set()
+        sender.stop()
