@@ -15,6 +15,7 @@ from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass
 
 import pytest
+import zenoh
 
 from shared.bus import Bus, Envelope, MemoryBus, MemoryHub, ZenohBus, keys
 from shared.bus.limits import BusLimits, ProblemLog
@@ -55,7 +56,7 @@ async def pair(request: pytest.FixtureRequest) -> AsyncIterator[Pair]:
         session = a._session  # type: ignore[attr-defined]
 
         def put_raw(key: str, payload: bytes, attachment: bytes | None) -> None:
-            session.put(key, payload, attachment=attachment)
+            session.put(key, payload, attachment=attachment, congestion_control=zenoh.CongestionControl.BLOCK)
     else:
         hub = MemoryHub()
         a, b = MemoryBus(hub, "svc-a"), MemoryBus(hub, "svc-b", limits=LIMITS, clock=clock)
@@ -327,8 +328,8 @@ async def test_the_sender_counts_what_has_not_gone_yet() -> None:
         await sender.send(lambda: None)
         assert sender.pending == 2
         gate.set()
-        assert await sender.flush(WAIT_S)
-        assert sender.pending == 0
+        assert await sender.flush(WAIT_S)  # everything before the flush has run...
+        await eventually(lambda: sender.pending == 0, "the count")  # ...and the flush's own marker is counted
     finally:
         gate.set()
         sender.stop()
