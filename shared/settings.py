@@ -81,6 +81,13 @@ class Settings(BaseSettings):
     task_timeout_s: float = Field(300.0, gt=0, description="a task's time limit, planning and replans included")
     skill_timeout_s: float = Field(60.0, gt=0, description="one skill's time limit (wall time) before it is cancelled")
     heartbeat_s: float = Field(1.0, gt=0)
+    bus_inbox: int = Field(100_000, ge=1, description="samples a subscription holds; past it the oldest is dropped")
+    bus_inbox_bytes: int = Field(256 << 20, ge=1 << 20, description="payload bytes a subscription holds, likewise")
+    bus_outbox: int = Field(10_000, ge=1, description="samples waiting to leave a service; past it publishing waits")
+    bus_max_payload_bytes: int = Field(
+        16 << 20, ge=64 << 10, description="a larger sample or query is malformed: counted and dropped"
+    )
+    bus_problem_log_s: float = Field(60.0, gt=0, description="each key's malformed samples are logged once per period")
     log_level: str = "INFO"
 
     @field_validator("robot_id")
