@@ -38,6 +38,14 @@ class Settings(BaseSettings):
     )
     http_host: str = "127.0.0.1"
     http_port: int = Field(8000, ge=1, le=65535)
+    api_key: str | None = Field(
+        None,
+        min_length=16,
+        description="the bearer key every gateway request that changes something needs; unset: loopback only",
+    )
+    task_result_grace_s: float = Field(
+        60.0, gt=0, description="past FB_TASK_TIMEOUT_S, how long the gateway waits for a running task's result"
+    )
     vlm_base_url: str | None = Field(None, description="OpenAI-compatible endpoint; unset: the offline planner")
     vlm_model: str = "gpt-4o"
     vlm_api_key: str | None = None
@@ -75,6 +83,11 @@ class Settings(BaseSettings):
     @classmethod
     def _instance_is_key_chunk(cls, v: str) -> str:
         return chunk(v) if v else v
+
+    @field_validator("api_key", mode="before")
+    @classmethod
+    def _api_key(cls, v: object) -> object:
+        return None if isinstance(v, str) and not v.strip() else v
 
     @field_validator("vlm_base_url", "expert_base_url")
     @classmethod

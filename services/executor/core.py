@@ -33,6 +33,7 @@ from shared.messages import (
     SceneMetadata,
     SkillResult,
     TaskBegun,
+    TaskCancel,
     TaskEvent,
     TaskRequest,
     TaskResult,
@@ -43,6 +44,7 @@ from shared.program import HetProgram, SceneView, to_text
 log = logging.getLogger("fb.executor")
 
 MAX_PENDING_PROGRAMS = 256
+MAX_KNOWN_TASKS = 4096  # task ids remembered, so a request sent again (a gateway's restart) runs once
 
 
 @dataclass(frozen=True)
@@ -65,6 +67,7 @@ class Run:
     """What the executor knows about the task it is running."""
 
     req: TaskRequest
+    cancelled: str = ""  # why it was cancelled (fb/task/<id>/cancel), once it is
     started: float = field(default_factory=time.time)
     vlm_calls: int = 0
     attempt: int = 0
@@ -93,6 +96,8 @@ class Executor:
         self._state_arrived = asyncio.Condition()
         self.state: RobotState | None = None
         self._worker: asyncio.Task[None] | None = None
+        self._running: asyncio.Task[TaskResult] | None = None
+        self._known: dict[str, str] = {}  # task id -> "" (queued or run) or why it was cancelled, oldest first
 
     async def start(self) -> None:
         self.skills.start()
@@ -101,6 +106,7 @@ class Executor:
         self.bus.subscribe(keys.robot_state(self.config.robot), self._on_state)
         self.bus.subscribe(keys.task_request(keys.ANY_TASK), self._on_request)
         self.bus.subscribe(keys.task_program(keys.ANY_TASK), self._on_program)
+        self.bus.subscribe(keys.task_cancel(keys.ANY_TASK), self._on_cancel)
         self._worker = asyncio.create_task(self._work())
 
     async def stop(self) -> None:
@@ -124,8 +130,31 @@ class Executor:
 
     def _on_request(self, env: Envelope) -> None:
         req = env.decode(TaskRequest)
-        if req.robot == self.config.robot:  # another robot's executor takes the others
-            self._queue.put_nowait(req)
+        if req.robot != self.config.robot:  # another robot's executor takes the others
+            return
+        if req.task_id in self._known:
+            log.info("task %s is already queued, running or done here: not queued again", req.task_id)
+            return
+        self._remember(req.task_id, "")
+        self._queue.put_nowait(req)
+
+    def _remember(self, task_id: str, cancelled: str) -> None:
+        self._known[task_id] = cancelled
+        while len(self._known) > MAX_KNOWN_TASKS:
+            self._known.pop(next(iter(self._known)))
+
+    def _on_cancel(self, env: Envelope) -> None:
+        """Cancel a task: the one running is stopped now (its skill goal cancelled), a queued one never runs."""
+        cancel = env.decode(TaskCancel)
+        reason = cancel.reason or "cancelled"
+        run, running = self.current, self._running
+        if run is not None and run.req.task_id == cancel.task_id and running is not None and not running.done():
+            if not run.cancelled:
+                run.cancelled = reason
+                log.info("cancelling task %s: %s", cancel.task_id, reason)
+                running.cancel(reason)
+        elif self._known.get(cancel.task_id, "") == "":
+            self._remember(cancel.task_id, reason)  # queued (or not come yet): skipped when its turn comes
 
     def _program_future(self, task_id: str, attempt: int) -> asyncio.Future[ProgramMessage]:
         fut = self._programs.get((task_id, attempt))
@@ -150,7 +179,19 @@ class Executor:
     async def _work(self) -> None:
         while True:
             req = await self._queue.get()
-            await self.run_task(req)
+            if self._known.get(req.task_id):
+                log.info("task %s was cancelled before it began: skipped", req.task_id)
+                continue
+            # Its own asyncio task, so that cancelling it (fb/task/<id>/cancel) leaves this loop running.
+            self._running = asyncio.create_task(self.run_task(req))
+            try:
+                await asyncio.shield(self._running)
+            except asyncio.CancelledError:
+                if not self._running.done():  # the executor stops: the task with it
+                    self._running.cancel()
+                raise
+            finally:
+                self.current = None
 
     async def event(
         self, task_id: str, kind: str, message: str = "", status: TaskStatus | None = None, **data: Any
@@ -174,8 +215,10 @@ class Executor:
         except TimeoutError:
             reason = f"the task took longer than {self.config.task_timeout_s:g} s"
         except asyncio.CancelledError:
-            outcome, reason = "cancelled", "the executor stopped"
-            raise
+            outcome, reason = "cancelled", run.cancelled or "the executor stopped"
+            if not run.cancelled:
+                raise
+            asyncio.current_task().uncancel()  # type: ignore[union-attr]  # cancelled on request: it ends here
         except Exception as exc:  # a bug must fail the task with a reason, not leave it running forever
             log.exception("task %s failed", req.task_id)
             reason = f"executor error: {type(exc).__name__}: {exc}"

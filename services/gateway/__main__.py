@@ -4,16 +4,21 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import ipaddress
 import logging
 from collections.abc import Iterator
 
 import uvicorn
 
 from services.gateway.app import create_app
+from services.gateway.book import TaskBook
 from services.gateway.deps import GatewayState
-from shared.bus import Bus, Envelope, keys
+from services.gateway.feed import subscribe
+from services.gateway.lifelines import Lifelines
+from services.gateway.store import TaskStore
+from shared.bus import Bus
 from shared.bus.service import run
-from shared.messages import AnomalyLabel, ProgramMessage, RobotInfo, SimInfo, TaskEvent, TaskResult, Verdict
+from shared.errors import ConfigError
 from shared.settings import Settings
 
 log = logging.getLogger("fb.gateway")
@@ -25,9 +30,29 @@ class _Server(uvicorn.Server):
         yield
 
 
+def loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
 class GatewayService:
     def __init__(self, bus: Bus, settings: Settings) -> None:
-        self.state = GatewayState(bus=bus, settings=settings)
+        if settings.api_key is None and not loopback(settings.http_host):
+            raise ConfigError(
+                f"FB_HTTP_HOST={settings.http_host} would open the gateway beyond this machine with no key: "
+                "set FB_API_KEY (every request that changes something then needs it), or listen on 127.0.0.1"
+            )
+        book = TaskBook(
+            TaskStore(settings.data_dir / "gateway.sqlite3"),
+            result_wait_s=settings.task_timeout_s + settings.task_result_grace_s,
+            result_wait_is="FB_TASK_TIMEOUT_S + FB_TASK_RESULT_GRACE_S",
+        )
+        self.state = GatewayState(bus=bus, settings=settings, book=book)
+        self.lifelines = Lifelines(self.state)
         config = uvicorn.Config(
             create_app(self.state),
             host=settings.http_host,
@@ -39,48 +64,23 @@ class GatewayService:
         self._serving: asyncio.Task[None] | None = None
 
     async def start(self) -> None:
-        bus = self.state.bus
-        bus.subscribe(keys.robot_info(keys.ANY), self.on_robot_info)
-        # The simulator's keys: for the task record (a referee's verdict, injections paired with detections).
-        bus.subscribe(keys.sim_info(keys.ANY), self.on_sim_info)
-        bus.subscribe(keys.sim_anomaly(keys.ANY), self.on_label)
-        bus.subscribe(keys.sim_verdict(keys.ANY), self.on_verdict)
-        bus.subscribe(keys.task_event(keys.ANY_TASK), self.on_event)
-        bus.subscribe(keys.task_program(keys.ANY_TASK), self.on_program)
-        bus.subscribe(keys.task_result(keys.ANY_TASK), self.on_result)
+        restored = self.state.book.restore()
+        subscribe(self.state, self.lifelines)
+        await self.lifelines.start()
         self._serving = asyncio.create_task(self.server.serve())
         while not self.server.started:
             if self._serving.done():
                 self._serving.result()  # raises why uvicorn could not start
                 raise SystemExit(f"gateway could not listen on {self.server.config.host}:{self.server.config.port}")
             await asyncio.sleep(0.05)
-        log.info("HTTP on http://%s:%d", self.server.config.host, self.server.config.port)
-
-    def on_robot_info(self, env: Envelope) -> None:
-        self.state.announce(env.decode(RobotInfo))
-
-    def on_sim_info(self, env: Envelope) -> None:
-        self.state.announce(env.decode(SimInfo))
-
-    async def on_label(self, env: Envelope) -> None:
-        await self.state.book.on_label(env.decode(AnomalyLabel))
-
-    async def on_verdict(self, env: Envelope) -> None:
-        await self.state.book.on_verdict(env.decode(Verdict))
-
-    async def on_event(self, env: Envelope) -> None:
-        await self.state.book.on_event(env.decode(TaskEvent))
-
-    async def on_program(self, env: Envelope) -> None:
-        await self.state.book.on_program(env.decode(ProgramMessage))
-
-    async def on_result(self, env: Envelope) -> None:
-        await self.state.book.on_result(env.decode(TaskResult))
+        log.info("HTTP on http://%s:%d (%d tasks restored)", self.server.config.host, self.server.config.port, restored)
 
     async def stop(self) -> None:
         self.server.should_exit = True
         if self._serving is not None:
             await self._serving
+        await self.lifelines.stop()
+        self.state.book.close()
 
 
 if __name__ == "__main__":

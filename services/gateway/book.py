@@ -1,26 +1,33 @@
-"""The gateway's book of tasks: each record built from the bus events of its task.
+"""The gateway's book of tasks: each record built from the bus events of its task, kept in SQLite (store.py).
 
 A record holds the brain's `outcome` (its program ran to the end, or failed with a reason) and, for a task run in
 simulation, the referee's `verdict` (the scene's success predicate, from fb/sim/<robot>/verdict). Its `status` is
 `succeeded`/`failed` from the verdict where a referee judges the task, else from the outcome. The injections
 the simulator labelled are paired with the brain's detections here (attribution.py), outside the brain.
+
+A record with a `result` is final: nothing received later changes its status or its reason. The book also ends
+tasks itself (`finish`): a cancelled one, one whose service died under it, one whose result never came.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import time
 from collections import OrderedDict
+from dataclasses import dataclass, field
 from typing import Any
 
 from pydantic import BaseModel, Field
 
 from services.gateway.attribution import pair
+from services.gateway.store import TaskStore
 from shared.messages import (
     TERMINAL_STATUSES,
     AnomalyLabel,
     InjectSpec,
+    PlanRequest,
     ProgramMessage,
     SceneSpec,
     TaskEvent,
@@ -68,24 +75,119 @@ class TaskRecord(BaseModel):
         """Whether a referee judges this task (it runs in a simulated scene)."""
         return self.scene is not None
 
+    @property
+    def final(self) -> bool:
+        return self.result is not None
+
+
+@dataclass
+class Track:
+    """What the book keeps of a task beside its record: what the record waits for, and who runs it."""
+
+    result: TaskResult | None = None
+    verdict: Verdict | None = None
+    labels: list[AnomalyLabel] = field(default_factory=list)
+    executor: str = ""  # the source ("executor/<instance>") of the first event the executor published about it
+    picked_up_at: float | None = None  # when that first event came
+    plans: set[int] = field(default_factory=set)  # attempts the executor asked the cortex for, with no program yet
+    stored: int = 0  # events already in the store
+
+    def dumps(self) -> str:
+        return json.dumps(
+            {
+                "result": self.result.model_dump(mode="json") if self.result else None,
+                "verdict": self.verdict.model_dump(mode="json") if self.verdict else None,
+                "labels": [lb.model_dump(mode="json") for lb in self.labels],
+                "executor": self.executor,
+                "picked_up_at": self.picked_up_at,
+                "plans": sorted(self.plans),
+            }
+        )
+
+    @classmethod
+    def loads(cls, text: str, stored: int) -> Track:
+        d = json.loads(text)
+        return cls(
+            result=TaskResult.model_validate(d["result"]) if d.get("result") else None,
+            verdict=Verdict.model_validate(d["verdict"]) if d.get("verdict") else None,
+            labels=[AnomalyLabel.model_validate(lb) for lb in d.get("labels", [])],
+            executor=str(d.get("executor", "")),
+            picked_up_at=d.get("picked_up_at"),
+            plans=set(d.get("plans", [])),
+            stored=stored,
+        )
+
 
 class TaskBook:
-    def __init__(self, verdict_wait_s: float = VERDICT_WAIT_S) -> None:
+    def __init__(
+        self,
+        store: TaskStore | None = None,
+        verdict_wait_s: float = VERDICT_WAIT_S,
+        result_wait_s: float | None = None,
+        result_wait_is: str = "",
+    ) -> None:
+        """Args:
+        store: where records are kept (None: in memory only).
+        verdict_wait_s: after the brain's result, how long a simulated task waits for the referee's verdict.
+        result_wait_s: how long after an executor picked a task up the book waits for its result before it
+            fails the task (None: for ever); `result_wait_is` names the settings it comes from, for the reason.
+        """
         self._tasks: OrderedDict[str, TaskRecord] = OrderedDict()
+        self._track: dict[str, Track] = {}
         self._changed = asyncio.Condition()
-        self._labels: dict[str, list[AnomalyLabel]] = {}
-        self._results: dict[str, TaskResult] = {}
-        self._verdicts: dict[str, Verdict] = {}
         self._waits: dict[str, asyncio.Task[None]] = {}
+        self._deadlines: dict[str, asyncio.Task[None]] = {}
+        self._store = store
         self.verdict_wait_s = verdict_wait_s
+        self.result_wait_s = result_wait_s
+        self.result_wait_is = result_wait_is
 
+    # -- the store
+    def restore(self) -> int:
+        """Read back every task the store holds (after a restart); the number of tasks read."""
+        if self._store is None:
+            return 0
+        for record, book, events in self._store.load():
+            rec = TaskRecord.model_validate_json(record)
+            rec.events = [json.loads(ev) for ev in events]
+            self._tasks[rec.id] = rec
+            self._track[rec.id] = Track.loads(book, stored=len(rec.events))
+        for rec in self._tasks.values():
+            track = self._track[rec.id]
+            if not rec.final and track.result is not None and rec.judged and track.verdict is None:
+                self._waits[rec.id] = asyncio.create_task(self._await_verdict(rec.id))
+            if not rec.final and track.picked_up_at is not None:
+                self._await_result(rec.id, track.picked_up_at)
+        return len(self._tasks)
+
+    def _save(self, rec: TaskRecord) -> None:
+        if self._store is None:
+            return
+        track = self._track[rec.id]
+        body = rec.model_dump_json(exclude={"events"})
+        fresh = [json.dumps(ev) for ev in rec.events[track.stored :]]
+        self._store.save(
+            rec.id, rec.timings.get("submitted_at", 0.0), rec.status, body, track.dumps(), track.stored, fresh
+        )
+        track.stored = len(rec.events)
+
+    def close(self) -> None:
+        for wait in [*self._waits.values(), *self._deadlines.values()]:
+            wait.cancel()
+        if self._store is not None:
+            self._store.close()
+
+    # -- reading
     def add(self, record: TaskRecord) -> None:
         record.timings["submitted_at"] = time.time()
         self._tasks[record.id] = record
+        self._track[record.id] = Track()
+        self._save(record)
         while len(self._tasks) > MAX_TASKS:
             old, _ = self._tasks.popitem(last=False)
-            for store in (self._labels, self._results, self._verdicts):
-                store.pop(old, None)
+            self._track.pop(old, None)
+            if self._store is not None:
+                self._store.delete(old)
 
     def get(self, task_id: str) -> TaskRecord | None:
         return self._tasks.get(task_id)
@@ -93,34 +195,67 @@ class TaskBook:
     def all(self) -> list[TaskRecord]:
         return list(self._tasks.values())
 
+    def track(self, task_id: str) -> Track | None:
+        return self._track.get(task_id)
+
+    def queued(self) -> list[TaskRecord]:
+        """The tasks no executor has picked up yet (none has said anything about them), oldest first."""
+        return [r for r in self._tasks.values() if not r.final and self._track[r.id].picked_up_at is None]
+
+    def picked_up(self) -> list[TaskRecord]:
+        """The tasks an executor has picked up that have not ended."""
+        return [r for r in self._tasks.values() if not r.final and self._track[r.id].picked_up_at is not None]
+
     async def _notify(self) -> None:
         async with self._changed:
             self._changed.notify_all()
 
-    async def on_event(self, ev: TaskEvent) -> None:
+    async def wait_change(self, timeout: float) -> None:
+        async with self._changed:
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self._changed.wait(), timeout)
+
+    # -- what the bus says
+    async def on_event(self, ev: TaskEvent, source: str = "") -> None:
+        """An event of a task; `source` is its publisher ("executor/<instance>"), from the sample's attachment."""
         rec = self._tasks.get(ev.task_id)
         if rec is None:
             return  # a task submitted through another gateway
+        track = self._track[rec.id]
         if len(rec.events) < MAX_EVENTS_PER_TASK:
             rec.events.append(ev.model_dump(mode="json"))
-        if ev.status is not None and _RANK[ev.status] > _RANK[rec.status]:  # events of two publishers may cross
-            rec.status = ev.status
+        if ev.status != "queued" and track.picked_up_at is None and not rec.final:
+            # Only the gateway says `queued`: anything else comes from the executor that picked the task up.
+            track.picked_up_at, track.executor = time.time(), source
+            self._await_result(rec.id, track.picked_up_at)
+        if ev.status is not None and not rec.final and _RANK[ev.status] > _RANK[rec.status]:
+            rec.status = ev.status  # events of two publishers may cross: the status never goes back
         if ev.status is not None:
             rec.timings.setdefault(f"{ev.status}_at", ev.time)
-            if ev.status in TERMINAL_STATUSES and ev.status != "succeeded":
+            if ev.status in TERMINAL_STATUSES and ev.status != "succeeded" and not rec.final:
                 rec.reason = ev.message
         if ev.kind == "program":
             rec.program = str(ev.data.get("text", ""))
             rec.lines_of_code = int(ev.data.get("lines_of_code", 0))
             if ev.data.get("attempt") == 1 and isinstance(ev.data.get("plan_source"), dict):
                 rec.plan_source = ev.data["plan_source"]
+        self._save(rec)
         await self._notify()
+
+    async def on_plan_request(self, req: PlanRequest) -> None:
+        """The executor asked the cortex for a program: the task waits for the planner until the program comes."""
+        rec = self._tasks.get(req.task_id)
+        if rec is not None and not rec.final:
+            self._track[rec.id].plans.add(req.attempt)
+            self._save(rec)
 
     async def on_program(self, msg: ProgramMessage) -> None:
         rec = self._tasks.get(msg.task_id)
         if rec is not None:
+            self._track[rec.id].plans.discard(msg.attempt)
             rec.vlm_calls = max(rec.vlm_calls, msg.vlm_calls)
             rec.timings["generation_s"] = msg.generation_s
+            self._save(rec)
             await self._notify()
 
     async def on_result(self, res: TaskResult) -> None:
@@ -128,14 +263,19 @@ class TaskBook:
         rec = self._tasks.get(res.task_id)
         if rec is None:
             return
+        track = self._track[rec.id]
+        track.plans.clear()
+        deadline = self._deadlines.pop(rec.id, None)
+        if deadline is not None:
+            deadline.cancel()
         rec.vlm_calls = res.vlm_calls
         rec.plan_source = res.plan_source or rec.plan_source
         rec.program = res.program or rec.program
         rec.anomalies = res.detections
         rec.timings.update(res.timings)
         rec.outcome = {"outcome": res.outcome, "reason": res.reason}
-        self._results[res.task_id] = res
-        if rec.judged and res.task_id not in self._verdicts:
+        track.result = res
+        if rec.judged and track.verdict is None and res.outcome != "cancelled" and not rec.final:
             self._waits[res.task_id] = asyncio.create_task(self._await_verdict(res.task_id))
         await self._complete(rec)
 
@@ -143,36 +283,60 @@ class TaskBook:
         rec = self._tasks.get(label.task_id or "")
         if rec is None:
             return
-        labels = self._labels.setdefault(rec.id, [])
+        labels = self._track[rec.id].labels
         if len(labels) < MAX_LABELS_PER_TASK:
             labels.append(label)
         rec.injected = pair(labels, rec.anomalies)
+        self._save(rec)
         await self._notify()
 
     async def on_verdict(self, verdict: Verdict) -> None:
         rec = self._tasks.get(verdict.task_id)
         if rec is None:
             return
-        self._verdicts[verdict.task_id] = verdict
+        self._track[rec.id].verdict = verdict
         rec.verdict = {"success": verdict.success, "reason": verdict.reason, "details": verdict.details}
         wait = self._waits.pop(verdict.task_id, None)
         if wait is not None:
             wait.cancel()
         await self._complete(rec)
 
+    def _await_result(self, task_id: str, picked_up_at: float) -> None:
+        """Fail the task if its result has not come `result_wait_s` after it was picked up."""
+        if self.result_wait_s is None:
+            return
+        wait_s = self.result_wait_s
+
+        async def expire() -> None:
+            await asyncio.sleep(max(0.0, picked_up_at + wait_s - time.time()))
+            self._deadlines.pop(task_id, None)
+            rec = self._tasks.get(task_id)
+            if rec is not None and self._track[task_id].result is None:
+                why = f" ({self.result_wait_is})" if self.result_wait_is else ""
+                await self.finish(
+                    task_id, "failed", f"no result from the executor within {wait_s:g} s of its start{why}"
+                )
+
+        self._deadlines[task_id] = asyncio.create_task(expire())
+
     async def _await_verdict(self, task_id: str) -> None:
         await asyncio.sleep(self.verdict_wait_s)
         self._waits.pop(task_id, None)
         rec = self._tasks.get(task_id)
-        if rec is not None and rec.result is None:
+        if rec is not None and not rec.final:
             rec.verdict = {"success": False, "reason": f"no verdict from the referee within {self.verdict_wait_s:g} s"}
             await self._complete(rec, verdict_lost=True)
 
     async def _complete(self, rec: TaskRecord, verdict_lost: bool = False) -> None:
-        """Status and result, once everything the record waits for is in."""
-        res = self._results.get(rec.id)
-        verdict = self._verdicts.get(rec.id)
-        if res is None or (rec.judged and verdict is None and not verdict_lost):
+        """Status and result, once everything the record waits for is in (a final record keeps its own)."""
+        track = self._track[rec.id]
+        res, verdict = track.result, track.verdict
+        if (
+            rec.final
+            or res is None
+            or (rec.judged and verdict is None and not verdict_lost and res.outcome != "cancelled")
+        ):
+            self._save(rec)
             await self._notify()
             return
         if res.outcome == "cancelled":
@@ -187,17 +351,26 @@ class TaskBook:
         else:
             status = "succeeded" if res.outcome == "completed" else "failed"
             reason = "" if status == "succeeded" else res.reason
+        await self.finish(rec.id, status, reason)
+
+    async def finish(self, task_id: str, status: TaskStatus, reason: str) -> TaskRecord | None:
+        """End a task now with `status` and `reason` (nothing later changes them); None if it is unknown or final."""
+        rec = self._tasks.get(task_id)
+        if rec is None or rec.final:
+            return None
         rec.reason = reason
-        rec.injected = pair(self._labels.get(rec.id, []), rec.anomalies)
+        rec.injected = pair(self._track[rec.id].labels, rec.anomalies)
         rec.result = {"status": status, "reason": reason, "outcome": rec.outcome, "verdict": rec.verdict}
         rec.status = status  # the result is final even if a status event is late or lost
         rec.timings.setdefault(f"{status}_at", time.time())
+        self._track[rec.id].plans.clear()
         if len(rec.events) < MAX_EVENTS_PER_TASK:  # the record's own last word, in its event list
-            final = TaskEvent(task_id=rec.id, kind="status", status=status, message=reason or status)
-            rec.events.append(final.model_dump(mode="json"))
+            last = TaskEvent(task_id=rec.id, kind="status", status=status, message=reason or status)
+            rec.events.append(last.model_dump(mode="json"))
+        for pending in (self._waits, self._deadlines):
+            wait = pending.pop(task_id, None)
+            if wait is not None and wait is not asyncio.current_task():
+                wait.cancel()
+        self._save(rec)
         await self._notify()
-
-    async def wait_change(self, timeout: float) -> None:
-        async with self._changed:
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(self._changed.wait(), timeout)
+        return rec

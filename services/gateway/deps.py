@@ -1,4 +1,4 @@
-"""Dependencies of the HTTP routes: the bus, the task book and what robots have announced."""
+"""Dependencies of the HTTP routes: the bus, the task book, what robots have announced and which services are alive."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from fastapi import Depends, Request
 
 from services.gateway.book import TaskBook
 from shared.bus import Bus
-from shared.messages import RobotInfo, SimInfo
+from shared.messages import EStop, RobotInfo, RobotState, SimInfo
 from shared.settings import Settings
 
 ROBOT_INFO_WAIT_S = 3.0  # robot-sim announces itself every 2 s
@@ -24,12 +24,18 @@ class GatewayState:
     book: TaskBook = field(default_factory=TaskBook)
     robots: dict[str, RobotInfo] = field(default_factory=dict)
     sims: dict[str, SimInfo] = field(default_factory=dict)  # what each simulated robot's simulator offers
+    sources: dict[str, str] = field(default_factory=dict)  # robot -> who announces it ("robot-sim/<instance>")
+    states: dict[str, RobotState] = field(default_factory=dict)  # each robot's latest state
+    estops: dict[str, EStop] = field(default_factory=dict)  # the latest e-stop command seen for each robot
+    alive: set[str] = field(default_factory=set)  # the services alive now, "<service>/<instance>", from liveliness
     robot_wait_s: float = ROBOT_INFO_WAIT_S
     _announced: asyncio.Event = field(default_factory=asyncio.Event)
 
-    def announce(self, info: RobotInfo | SimInfo) -> None:
+    def announce(self, info: RobotInfo | SimInfo, source: str = "") -> None:
         if isinstance(info, RobotInfo):
             self.robots[info.robot] = info
+            if source:
+                self.sources[info.robot] = source
         else:
             self.sims[info.robot] = info
         self._announced.set()
@@ -54,6 +60,14 @@ class GatewayState:
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(self._announced.wait(), remaining)
         return seen[robot]
+
+    def is_alive(self, service: str) -> bool:
+        """Whether some instance of `service` holds its liveliness token now."""
+        return any(s.split("/", 1)[0] == service for s in self.alive)
+
+    def robot_connected(self, robot: str) -> bool:
+        """Whether the service that announces `robot` is alive now."""
+        return self.sources.get(robot, "") in self.alive
 
 
 def get_state(request: Request) -> GatewayState:

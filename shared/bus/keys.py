@@ -157,6 +157,11 @@ def task_result(task: str) -> str:
     return f"{ROOT}/task/{_id(task)}/result"
 
 
+def task_cancel(task: str) -> str:
+    """Cancel a task: the executor drops it from its queue, or stops it (and the skill it runs) now."""
+    return f"{ROOT}/task/{_id(task)}/cancel"
+
+
 # --- cortex ---
 def vlm_request(task: str) -> str:
     return f"{ROOT}/vlm/{_id(task)}/request"

@@ -19,6 +19,13 @@ class MemoryHub:
         self.subscriptions: list[Subscription] = []
         self.queryables: dict[str, Callable[[bytes], Awaitable[tuple[bytes, Meta]]]] = {}
         self.tokens: dict[str, int] = {}
+        self.watchers: list[tuple[str, Callable[[str, bool], None]]] = []
+
+    def _changed(self, key: str, alive: bool) -> None:
+        loop = asyncio.get_running_loop()
+        for key_expr, on_change in list(self.watchers):
+            if key_matches(key_expr, key):
+                loop.call_soon(on_change, key, alive)
 
 
 class MemoryBus(Bus):
@@ -26,6 +33,7 @@ class MemoryBus(Bus):
         super().__init__(service, instance or "mem")
         self._hub = hub
         self._tokens: list[str] = []
+        self._watches: list[tuple[str, Callable[[str, bool], None]]] = []
         self._queryables: list[tuple[str, Callable[[bytes], Awaitable[tuple[bytes, Meta]]]]] = []
 
     def _put(self, key: str, payload: bytes, meta: Meta) -> None:
@@ -53,6 +61,15 @@ class MemoryBus(Bus):
     def declare_token(self, key: str) -> None:
         self._hub.tokens[key] = self._hub.tokens.get(key, 0) + 1
         self._tokens.append(key)
+        if self._hub.tokens[key] == 1:
+            self._hub._changed(key, True)
+
+    def watch_alive(self, key_expr: str, on_change: Callable[[str, bool], None]) -> None:
+        """As ZenohBus.watch_alive: the tokens alive now, then each change, delivered on the loop."""
+        self._watches.append((key_expr, on_change))
+        self._hub.watchers.append(self._watches[-1])
+        for key in [k for k, n in self._hub.tokens.items() if n > 0 and key_matches(key_expr, k)]:
+            asyncio.get_running_loop().call_soon(on_change, key, True)
 
     async def alive(self, key_expr: str, timeout: float = 1.0) -> list[str]:
         return sorted(k for k, n in self._hub.tokens.items() if n > 0 and key_matches(key_expr, k))
@@ -60,7 +77,10 @@ class MemoryBus(Bus):
     def _close(self) -> None:
         for key in self._tokens:
             self._hub.tokens[key] -= 1
+            if self._hub.tokens[key] == 0:
+                self._hub._changed(key, False)
         self._tokens.clear()
+        self._hub.watchers = [w for w in self._hub.watchers if all(w is not mine for mine in self._watches)]
         for key, answer in self._queryables:
             # Only our own: another bus may have declared a queryable on the same key since.
             if self._hub.queryables.get(key) is answer:

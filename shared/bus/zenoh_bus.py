@@ -123,6 +123,15 @@ class ZenohBus(Bus):
     def declare_token(self, key: str) -> None:
         self._entities.append(self._session.liveliness().declare_token(key))
 
+    def watch_alive(self, key_expr: str, on_change: Callable[[str, bool], None]) -> None:
+        """Call `on_change(key, alive)` on the loop for each token alive now (history), then each appearing or gone."""
+
+        def on_sample(sample: Any) -> None:
+            alive = sample.kind == zenoh.SampleKind.PUT
+            self._loop.call_soon_threadsafe(on_change, str(sample.key_expr), alive)
+
+        self._entities.append(self._session.liveliness().declare_subscriber(key_expr, on_sample, history=True))
+
     async def alive(self, key_expr: str, timeout: float = 1.0) -> list[str]:
         def blocking() -> list[str]:
             return [str(r.ok.key_expr) for r in self._session.liveliness().get(key_expr, timeout=timeout) if r.ok]

@@ -63,7 +63,15 @@ from shared.messages.sim import (
     SimTruth,
     Verdict,
 )
-from shared.messages.task import TERMINAL_STATUSES, Outcome, TaskEvent, TaskRequest, TaskResult, TaskStatus
+from shared.messages.task import (
+    TERMINAL_STATUSES,
+    Outcome,
+    TaskCancel,
+    TaskEvent,
+    TaskRequest,
+    TaskResult,
+    TaskStatus,
+)
 
 __all__ = [
     "ANOMALY_TYPES",
@@ -127,6 +135,7 @@ __all__ = [
     "SkillStatus",
     "SkillsRequest",
     "TaskBegun",
+    "TaskCancel",
     "TaskEvent",
     "TaskRequest",
     "TaskResult",

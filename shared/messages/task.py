@@ -38,6 +38,15 @@ class TaskEvent(Message):
     time: float = Field(default_factory=time.time)
 
 
+class TaskCancel(Message):
+    """Cancel a task (an operator's DELETE /tasks/{id}, or a service it needs died): queued, it never runs; running,
+    the executor cancels the skill goal it runs and ends the task `cancelled`."""
+
+    SCHEMA = "fb.TaskCancel"
+    task_id: str
+    reason: str = ""
+
+
 Outcome = Literal["completed", "failed", "cancelled"]
 
 

@@ -148,7 +148,7 @@ BAD_BODIES = {
     ),
     "a target the scene lacks": (
         {"instruction": "pick", "scene": {"name": "block_picking", "target": "moon"}},
-        422,
+        409,
         ["simulator refuses", "moon"],
     ),
     "inject without a scene": (

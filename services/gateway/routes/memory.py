@@ -6,12 +6,12 @@ from __future__ import annotations
 
 from typing import Annotated, Any, TypeVar
 
-from fastapi import APIRouter, Query
+from fastapi import APIRouter, Path, Query
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from services.gateway.deps import GatewayState, State
-from services.gateway.routes.tasks import problem
+from services.gateway.routes.tasks import NOT_BLANK, problem
 from shared.bus import keys
 from shared.errors import BusError, BusTimeout, RemoteError
 from shared.messages import (
@@ -31,6 +31,8 @@ M = TypeVar("M", bound=Message)
 
 router = APIRouter(prefix="/memory", tags=["memory"])
 
+LessonId = Annotated[int, Path(ge=1, le=2**63 - 1, description="the lesson's id")]  # an SQLite integer
+
 # What the memory service's typed errors become over HTTP; any other error it reports is a 502.
 STATUS_OF_ERROR = {"LessonNotFound": 404, "TransitionRefused": 409, "Refused": 422, "bad_request": 422}
 ERRORS: dict[int | str, dict[str, Any]] = {
@@ -46,9 +48,11 @@ class LessonCreate(BaseModel):
     approver's name; without one it is proposed, like the lessons memory proposes itself."""
 
     model_config = ConfigDict(extra="forbid")
-    text: str = Field(max_length=500, description="the lesson, as a prompt will show it")
-    author: str = Field(max_length=100, description="the person who adds it")
-    approver: str | None = Field(default=None, max_length=100, description="set: approved at once in this name")
+    text: str = Field(max_length=500, json_schema_extra=NOT_BLANK, description="the lesson, as a prompt will show it")
+    author: str = Field(max_length=100, json_schema_extra=NOT_BLANK, description="the person who adds it")
+    approver: str | None = Field(
+        default=None, max_length=100, json_schema_extra=NOT_BLANK, description="set: approved at once in this name"
+    )
     robot: str | None = Field(default=None, description="the robot it is about; default: every robot")
     trigger: str = Field(default="", max_length=500, description="what went wrong")
     fix: str = Field(default="", max_length=500, description="what fixed it")
@@ -74,7 +78,7 @@ class LessonVerdict(BaseModel):
     """The body of POST /memory/lessons/{id}/approve, /reject and /retire."""
 
     model_config = ConfigDict(extra="forbid")
-    approver: str = Field(max_length=100, description="the person who decides (required)")
+    approver: str = Field(max_length=100, json_schema_extra=NOT_BLANK, description="the person who decides (required)")
     note: str = Field(default="", max_length=500, description="why")
 
     @field_validator("approver")
@@ -120,20 +124,20 @@ async def _decide(state: GatewayState, lesson_id: int, action: LessonAction, bod
 
 
 @router.post("/lessons/{lesson_id}/approve", response_model=Lesson, responses=ERRORS)
-async def approve_lesson(lesson_id: int, body: LessonVerdict, state: State) -> Any:
+async def approve_lesson(lesson_id: LessonId, body: LessonVerdict, state: State) -> Any:
     """Approve a proposed (or an earlier rejected) lesson: from now on it reaches prompts."""
     return await _decide(state, lesson_id, "approve", body)
 
 
 @router.post("/lessons/{lesson_id}/reject", response_model=Lesson, responses=ERRORS)
-async def reject_lesson(lesson_id: int, body: LessonVerdict, state: State) -> Any:
+async def reject_lesson(lesson_id: LessonId, body: LessonVerdict, state: State) -> Any:
     """Reject a proposed lesson: it never reaches a prompt (unless approved later), and the same trouble seen again
     adds to its evidence instead of being proposed again."""
     return await _decide(state, lesson_id, "reject", body)
 
 
 @router.post("/lessons/{lesson_id}/retire", response_model=Lesson, responses=ERRORS)
-async def retire_lesson(lesson_id: int, body: LessonVerdict, state: State) -> Any:
+async def retire_lesson(lesson_id: LessonId, body: LessonVerdict, state: State) -> Any:
     """Retire an approved lesson that no longer holds: it leaves the prompts for good."""
     return await _decide(state, lesson_id, "retire", body)
 

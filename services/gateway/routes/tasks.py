@@ -1,7 +1,8 @@
-"""POST /tasks, GET /tasks, GET /tasks/{id}, GET /tasks/{id}/events (Server-Sent Events)."""
+"""POST /tasks, GET /tasks, GET /tasks/{id}, GET /tasks/{id}/events (Server-Sent Events), DELETE /tasks/{id}."""
 
 from __future__ import annotations
 
+import asyncio
 import json
 import uuid
 from collections.abc import AsyncIterator
@@ -11,7 +12,7 @@ from fastapi import APIRouter, Request
 from fastapi.responses import JSONResponse, StreamingResponse
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from services.gateway.book import TaskRecord
+from services.gateway.book import TaskBook, TaskRecord
 from services.gateway.deps import GatewayState, State
 from shared.bus import keys
 from shared.errors import BusError, BusTimeout, RemoteError
@@ -21,6 +22,7 @@ from shared.messages import (
     SceneSpec,
     SetupReply,
     SetupRequest,
+    TaskCancel,
     TaskEvent,
     TaskRequest,
 )
@@ -30,12 +32,18 @@ KEEPALIVE_S = 10.0
 
 router = APIRouter()
 
+NOT_BLANK = {"pattern": r"\S"}  # JSON Schema: at least one character that is not white space
+
 
 class TaskCreate(BaseModel):
     """The body of POST /tasks."""
 
     model_config = ConfigDict(extra="forbid")
-    instruction: str = Field(max_length=2000, description="what the robot should do, e.g. 'pick up the red block'")
+    instruction: str = Field(
+        max_length=2000,
+        json_schema_extra=NOT_BLANK,  # the document says what _not_blank checks (pattern would check first, tersely)
+        description="what the robot should do, e.g. 'pick up the red block'",
+    )
     robot: str | None = Field(default=None, description="robot id; default: the configured robot")
     scene: SceneSpec | None = Field(default=None, description="simulator scene to load first, with its seed")
     inject: list[InjectSpec] = Field(
@@ -54,9 +62,19 @@ class TaskCreate(BaseModel):
 
 def body_schemas() -> dict[str, Any]:
     """TaskCreate and the models it refers to, as OpenAPI components (the body is read by hand, so FastAPI does
-    not add them itself)."""
+    not add them itself), with the rules the validators check written into the schemas: an injection names exactly
+    one of `after` and `at_s`; a task with injections has a scene."""
     schema = TaskCreate.model_json_schema(ref_template="#/components/schemas/{model}")
-    return {**schema.pop("$defs", {}), "TaskCreate": schema}
+    defs = schema.pop("$defs", {})
+    schema["anyOf"] = [
+        {"properties": {"inject": {"maxItems": 0}}},
+        {"required": ["scene"], "properties": {"scene": {"type": "object"}}},
+    ]
+    defs["InjectSpec"]["anyOf"] = [
+        {"required": ["after"], "properties": {"after": {"type": "string"}, "at_s": {"type": "null"}}},
+        {"required": ["at_s"], "properties": {"at_s": {"type": "number"}, "after": {"type": "null"}}},
+    ]
+    return {**defs, "TaskCreate": schema}
 
 
 class TaskAccepted(BaseModel):
@@ -97,7 +115,14 @@ async def read_body(request: Request) -> bytes | JSONResponse:
     "/tasks",
     status_code=202,
     response_model=TaskAccepted,
-    responses={400: {}, 413: {}, 415: {}, 422: {}, 503: {}},
+    responses={
+        400: {"description": "the body is not JSON"},
+        409: {"description": "the simulator refuses the task's scene (a target it does not have, ...)"},
+        413: {"description": "the body is over 64 KiB"},
+        415: {"description": "the body is not JSON (content type)"},
+        422: {"description": "a field is missing or wrong; an unknown robot, scene or anomaly type"},
+        503: {"description": "the simulator did not answer the setup"},
+    },
     openapi_extra={
         "requestBody": {
             "required": True,
@@ -166,8 +191,8 @@ async def set_up(state: GatewayState, robot: str, task_id: str, task: TaskCreate
     setup = SetupRequest(task_id=task_id, scene=task.scene, inject=task.inject, instruction=task.instruction)
     try:
         await state.bus.query(keys.sim_setup(robot), setup, SetupReply, state.settings.query_timeout_s)
-    except RemoteError as exc:
-        return problem(422, f"the simulator refuses the task: {exc.message}")
+    except RemoteError as exc:  # the request is well formed; the simulator's scene cannot take it
+        return problem(409, f"the simulator refuses the task: {exc.message}")
     except BusTimeout:
         return problem(
             503, f"robot-sim of {robot!r} did not answer the setup within {state.settings.query_timeout_s:g} s"
@@ -175,6 +200,46 @@ async def set_up(state: GatewayState, robot: str, task_id: str, task: TaskCreate
     except BusError as exc:
         return problem(503, f"the simulator could not be reached: {exc}")
     return None
+
+
+@router.delete(
+    "/tasks/{task_id}",
+    response_model=TaskRecord,
+    responses={404: {"description": "no task has that id"}, 409: {"description": "the task has already ended"}},
+)
+async def cancel_task(task_id: str, state: State) -> Any:
+    """Cancel a queued task (it never runs) or a running one: the executor cancels the skill it runs, so the arm
+    stops, and the task ends `cancelled`. The record stays; a task that has ended is a 409."""
+    book = state.book
+    rec, track = book.get(task_id), book.track(task_id)
+    if rec is None or track is None:
+        return problem(404, f"no task {task_id!r} (GET /tasks lists them)")
+    if rec.final:
+        return problem(
+            409, f"task {task_id} has already ended ({rec.status}): only a queued or running task can be cancelled"
+        )
+    reason = "cancelled by an operator (DELETE /tasks/{id})"
+    await state.bus.publish(keys.task_cancel(task_id), TaskCancel(task_id=task_id, reason=reason))
+    if track.picked_up_at is None:
+        await book.finish(task_id, "cancelled", reason)  # the executor drops it when it comes to it
+    else:
+        await confirmed(book, rec, state.settings.query_timeout_s)
+        await book.finish(
+            task_id, "cancelled", f"{reason}; the executor did not confirm within {state.settings.query_timeout_s:g} s"
+        )
+    if rec.status != "cancelled":
+        return problem(409, f"task {task_id} ended ({rec.status}) before it could be cancelled")
+    return rec
+
+
+async def confirmed(book: TaskBook, rec: TaskRecord, timeout_s: float) -> None:
+    """Until the record is final (the executor's result came), or `timeout_s` has passed."""
+    deadline = asyncio.get_running_loop().time() + timeout_s
+    while not rec.final:
+        remaining = deadline - asyncio.get_running_loop().time()
+        if remaining <= 0:
+            return
+        await book.wait_change(remaining)
 
 
 @router.get("/tasks")

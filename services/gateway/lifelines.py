@@ -1,0 +1,159 @@
+"""What the gateway does when a service comes or goes, from the services' Zenoh liveliness tokens.
+
+A task whose service dies under it ends `failed` with a reason naming the service: the executor that ran it; the
+robot-sim that drives its robot; the planner, while the task waits for a program (a task that does not need the
+planner at that moment runs on). The executor is told to drop the task (fb/task/<id>/cancel), so it moves on.
+Tasks no executor has picked up stay `queued`: when an executor appears they are sent to it again (an executor
+ignores a task it already has), and when a robot-sim appears their scenes are set up on it again. Both also happen
+when the gateway starts, so the tasks it restored from its SQLite file run as if it had never stopped.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections.abc import Coroutine
+from typing import Any
+
+from services.gateway.book import TaskRecord
+from services.gateway.deps import GatewayState
+from shared.bus import keys
+from shared.errors import BusError, RemoteError
+from shared.messages import PlanRequest, SetupReply, SetupRequest, TaskCancel, TaskRequest
+
+log = logging.getLogger("fb.gateway")
+
+
+def source_of(token: str) -> str:
+    """'<service>/<instance>' of a liveliness token key fb/svc/<service>/<instance>."""
+    parts = token.split("/")
+    if len(parts) != 4 or parts[:2] != [keys.ROOT, "svc"]:
+        raise ValueError(f"{token!r} is not a service token key")
+    return f"{parts[2]}/{parts[3]}"
+
+
+class Lifelines:
+    def __init__(self, state: GatewayState) -> None:
+        self.state = state
+        self._changes: asyncio.Queue[tuple[str, bool]] = asyncio.Queue()
+        self._worker: asyncio.Task[None] | None = None
+        self._tasks: set[asyncio.Task[None]] = set()
+
+    async def start(self) -> None:
+        """Watch the tokens, then act on who is alive now (a snapshot: the watch's history has no end marker)."""
+        bus = self.state.bus
+        watch = getattr(bus, "watch_alive", None)  # ZenohBus and MemoryBus have it
+        if watch is None:
+            raise BusError(f"{type(bus).__name__} cannot watch liveliness tokens")
+        watch(keys.ALL_SERVICE_TOKENS, lambda key, alive: self._changes.put_nowait((key, alive)))
+        self.state.alive |= {source_of(k) for k in await bus.alive(keys.ALL_SERVICE_TOKENS)}
+        await self._orphans()
+        if self.state.is_alive("executor"):
+            await self.requeue()
+        if self.state.is_alive("robot-sim"):
+            self._spawn(self.set_up_again())
+        self._worker = asyncio.create_task(self._work())
+
+    async def stop(self) -> None:
+        for task in [self._worker, *self._tasks]:
+            if task is not None:
+                task.cancel()
+
+    def _spawn(self, coro: Coroutine[Any, Any, None]) -> None:
+        task = asyncio.create_task(coro)
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+
+    async def _work(self) -> None:
+        while True:
+            key, alive = await self._changes.get()
+            try:
+                source = source_of(key)
+            except ValueError:
+                log.warning("ignoring a liveliness token that is not a service's: %r", key)
+                continue
+            if alive and source not in self.state.alive:
+                self.state.alive.add(source)
+                await self._appeared(source)
+            elif not alive and source in self.state.alive:
+                self.state.alive.discard(source)
+                await self._gone(source)
+
+    async def _appeared(self, source: str) -> None:
+        service = source.split("/", 1)[0]
+        log.info("%s is up", source)
+        if service == "executor":
+            await self.requeue()
+        elif service == "robot-sim":
+            self._spawn(self.set_up_again())
+
+    async def _gone(self, source: str) -> None:
+        service = source.split("/", 1)[0]
+        log.warning("%s is gone (its liveliness token was withdrawn)", source)
+        book = self.state.book
+        for rec in book.picked_up():
+            track = book.track(rec.id)
+            assert track is not None
+            if service == "executor" and track.executor == source:
+                await self.fail(
+                    rec, f"the executor ({source}) died while it ran the task: its liveliness token is gone"
+                )
+            elif service == "robot-sim" and self.state.sources.get(rec.robot) == source:
+                await self.fail(
+                    rec, f"robot-sim ({source}), which drives {rec.robot}, died while the task ran: its token is gone"
+                )
+            elif service == "planner" and track.plans and not self.state.is_alive("planner"):
+                await self.fail(rec, f"the planner ({source}) died while the task waited for its program")
+
+    async def _orphans(self) -> None:
+        """At start: the tasks restored as running whose executor, or awaited planner, is not alive any more."""
+        book = self.state.book
+        for rec in book.picked_up():
+            track = book.track(rec.id)
+            assert track is not None
+            if track.executor and track.executor not in self.state.alive:
+                await self.fail(
+                    rec, f"the executor that ran it ({track.executor}) is gone: it stopped while the gateway was down"
+                )
+            elif track.plans and not self.state.is_alive("planner"):
+                await self.fail(rec, "no planner is alive: the task waited for its program while the gateway was down")
+
+    async def on_plan_request(self, req: PlanRequest) -> None:
+        """A program asked for while no planner is alive would never come: the task fails now."""
+        rec = self.state.book.get(req.task_id)
+        if rec is not None and not rec.final and not self.state.is_alive("planner"):
+            await self.fail(rec, "no planner is alive: nobody can write the task's program (is the planner running?)")
+
+    async def fail(self, rec: TaskRecord, reason: str) -> None:
+        if await self.state.book.finish(rec.id, "failed", reason) is None:
+            return
+        log.warning("task %s failed: %s", rec.id, reason)
+        try:
+            await self.state.bus.publish(keys.task_cancel(rec.id), TaskCancel(task_id=rec.id, reason=reason))
+        except BusError as exc:
+            log.warning("could not tell the executor to drop task %s: %s", rec.id, exc)
+
+    async def requeue(self) -> None:
+        """Send every task still queued to the executors again, oldest first."""
+        for rec in self.state.book.queued():
+            request = TaskRequest(
+                task_id=rec.id,
+                instruction=rec.instruction,
+                robot=rec.robot,
+                submitted_at=rec.timings.get("submitted_at", 0.0),
+            )
+            await self.state.bus.publish(keys.task_request(rec.id), request)
+
+    async def set_up_again(self) -> None:
+        """Give the simulators the scenes of the tasks still queued (a robot-sim that restarted lost them)."""
+        timeout = self.state.settings.query_timeout_s
+        for rec in self.state.book.queued():
+            if rec.scene is None:
+                continue
+            setup = SetupRequest(task_id=rec.id, scene=rec.scene, inject=rec.inject, instruction=rec.instruction)
+            try:
+                await self.state.bus.query(keys.sim_setup(rec.robot), setup, SetupReply, timeout)
+            except RemoteError as exc:
+                await self.fail(rec, f"the simulator refuses the task's scene now: {exc.message}")
+            except BusError as exc:
+                log.warning("task %s: its scene could not be set up again on %s: %s", rec.id, rec.robot, exc)

@@ -1,0 +1,116 @@
+"""GET /robots: each robot as it announces itself (state, skills, scenes, anomaly types); POST /robots/{id}/estop
+and /release: the emergency stop, on fb/robot/<id>/estop."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Body
+from pydantic import BaseModel, ConfigDict, Field
+
+from services.gateway.deps import GatewayState, State
+from services.gateway.routes.tasks import problem
+from shared.bus import keys
+from shared.errors import BusError
+from shared.messages import EStop, RobotState, SkillSpec, Workspace
+
+router = APIRouter(prefix="/robots", tags=["robots"])
+
+
+class Simulator(BaseModel):
+    """What a simulated robot's simulator offers."""
+
+    scenes: list[str] = Field(description="the scenes POST /tasks may name")
+    anomalies: list[str] = Field(description="the anomaly types POST /tasks may inject")
+    scene: str | None = Field(default=None, description="the scene loaded now")
+    seed: int | None = None
+    task_id: str | None = Field(default=None, description="the task the loaded scene was set up for")
+
+
+class EStopState(BaseModel):
+    engaged: bool = Field(description="whether the last e-stop command on the bus engaged it")
+    reason: str = ""
+
+
+class Robot(BaseModel):
+    """One robot, from what it and its simulator announce."""
+
+    id: str
+    connected: bool = Field(description="whether the service that announces it is alive now")
+    scene: str | None = Field(default=None, description="the workcell's current setup")
+    objects: list[str] = Field(default_factory=list, description="the objects its perception knows by name")
+    skills: list[SkillSpec] = Field(default_factory=list)
+    workspace: Workspace | None = None
+    state: RobotState | None = Field(default=None, description="its latest state: joints, tool, gripper, skill")
+    estop: EStopState
+    task: str | None = Field(default=None, description="the task it runs now")
+    simulator: Simulator | None = Field(default=None, description="none: a real robot")
+
+
+class EStopBody(BaseModel):
+    """The optional body of POST /robots/{id}/estop and /release."""
+
+    model_config = ConfigDict(extra="forbid")
+    reason: str = Field(default="", max_length=500, description="why, for the log and the recording")
+
+
+OptionalReason = Annotated[EStopBody | None, Body()]
+
+
+def view(state: GatewayState, robot: str) -> Robot:
+    info, sim, estop = state.robots[robot], state.sims.get(robot), state.estops.get(robot)
+    running = next((r.id for r in state.book.picked_up() if r.robot == robot), None)
+    return Robot(
+        id=robot,
+        connected=state.robot_connected(robot),
+        scene=info.scene,
+        objects=info.objects,
+        skills=info.skills,
+        workspace=info.workspace,
+        state=state.states.get(robot),
+        estop=EStopState(engaged=estop.engaged, reason=estop.reason) if estop else EStopState(engaged=False),
+        task=running,
+        simulator=Simulator(
+            scenes=sim.scenes, anomalies=sim.anomalies, scene=sim.scene, seed=sim.seed, task_id=sim.task_id
+        )
+        if sim
+        else None,
+    )
+
+
+@router.get("", response_model=list[Robot])
+async def list_robots(state: State) -> Any:
+    """Every robot that has announced itself, in id order."""
+    return [view(state, robot) for robot in sorted(state.robots)]
+
+
+ESTOP_ERRORS: dict[int | str, dict[str, Any]] = {
+    404: {"description": "no robot has that id"},
+    503: {"description": "the command could not be published"},
+}
+
+
+async def command(state: GatewayState, robot: str, engaged: bool, body: EStopBody | None) -> Any:
+    if robot not in state.robots:
+        known = ", ".join(sorted(state.robots)) or "none"
+        return problem(404, f"no robot {robot!r} (robots: {known})")
+    reason = body.reason if body is not None else ""
+    stop = EStop(engaged=engaged, reason=reason or ("engaged" if engaged else "released") + " over HTTP")
+    try:
+        await state.bus.publish(keys.robot_estop(robot), stop)
+    except BusError as exc:
+        return problem(503, f"the e-stop command could not be published: {exc}")
+    state.estops[robot] = stop  # as the bus will tell us too; at once, so the answer shows it
+    return view(state, robot)
+
+
+@router.post("/{robot_id}/estop", response_model=Robot, responses=ESTOP_ERRORS)
+async def engage_estop(robot_id: str, state: State, body: OptionalReason = None) -> Any:
+    """Engage the robot's emergency stop: every motion halts at once, and every skill is refused until released."""
+    return await command(state, robot_id, True, body)
+
+
+@router.post("/{robot_id}/release", response_model=Robot, responses=ESTOP_ERRORS)
+async def release_estop(robot_id: str, state: State, body: OptionalReason = None) -> Any:
+    """Release the robot's emergency stop."""
+    return await command(state, robot_id, False, body)
