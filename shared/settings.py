@@ -43,6 +43,9 @@ class Settings(BaseSettings):
         min_length=16,
         description="the bearer key every gateway request that changes something needs; unset: loopback only",
     )
+    sse_max_s: float = Field(
+        300.0, gt=0, description="how long one event stream lasts at most (EventSource reconnects with Last-Event-ID)"
+    )
     task_result_grace_s: float = Field(
         60.0, gt=0, description="past FB_TASK_TIMEOUT_S, how long the gateway waits for a running task's result"
     )

@@ -185,13 +185,18 @@ async def test_bad_task_bodies_are_4xx_with_a_readable_error(gw: Gateway, probe:
     assert gw.state.book.all() == []
 
 
-@pytest.mark.parametrize("seed", ["3", True, 2.0, None])
+@pytest.mark.parametrize("seed", ["3", True, 2.5, None])
 async def test_seed_must_be_a_json_integer(gw: Gateway, seed: object) -> None:
     resp = await gw.client.post(
         "/tasks", json={"instruction": "pick", "scene": {"name": "block_picking", "seed": seed}}
     )
     assert resp.status_code == 422, resp.text
     assert "seed" in resp.json()["error"]
+
+
+async def test_a_seed_written_with_a_point_zero_is_that_integer(gw: Gateway) -> None:
+    await submit(gw, scene={"name": "block_picking", "seed": 2.0})
+    assert gw.sim.setups[-1].scene.seed == 2
 
 
 @pytest.mark.parametrize(

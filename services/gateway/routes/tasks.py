@@ -6,13 +6,14 @@ import asyncio
 import json
 import uuid
 from collections.abc import AsyncIterator
-from typing import Any
+from typing import Annotated, Any
 
-from fastapi import APIRouter, Request
+from fastapi import APIRouter, Header, Request
 from fastapi.responses import JSONResponse, StreamingResponse
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic.json_schema import JsonDict
 
-from services.gateway.book import TaskBook, TaskRecord
+from services.gateway.book import MAX_EVENTS_PER_TASK, TaskBook, TaskRecord
 from services.gateway.deps import GatewayState, State
 from shared.bus import keys
 from shared.errors import BusError, BusTimeout, RemoteError
@@ -32,7 +33,7 @@ KEEPALIVE_S = 10.0
 
 router = APIRouter()
 
-NOT_BLANK = {"pattern": r"\S"}  # JSON Schema: at least one character that is not white space
+NOT_BLANK: JsonDict = {"pattern": r"\S"}  # JSON Schema: at least one character that is not white space
 
 
 class TaskCreate(BaseModel):
@@ -51,6 +52,14 @@ class TaskCreate(BaseModel):
         max_length=16,
         description='anomalies to inject in the simulator, e.g. [{"type": "gripper_slip", "after": "lift"}]',
     )
+
+    @field_validator("scene", mode="before")
+    @classmethod
+    def _whole_seed(cls, v: Any) -> Any:
+        """A seed written 2.0 is the integer 2, as JSON Schema's `integer` (and the document) says; 2.5 is not."""
+        if isinstance(v, dict) and isinstance(v.get("seed"), float) and v["seed"].is_integer():
+            return {**v, "seed": int(v["seed"])}
+        return v
 
     @field_validator("instruction")
     @classmethod
@@ -263,26 +272,44 @@ def sse(event: str, data: Any, event_id: int) -> str:
 @router.get(
     "/tasks/{task_id}/events",
     response_class=StreamingResponse,
-    responses={200: {"content": {"text/event-stream": {}}}, 404: {}},
+    responses={200: {"content": {"text/event-stream": {}}}, 404: {"description": "no task has that id"}},
 )
-async def task_events(task_id: str, state: State) -> Any:
-    """The task's events as they happen (those so far first), then its result; the stream then ends."""
+async def task_events(
+    task_id: str,
+    state: State,
+    last_event_id: Annotated[
+        int,
+        Header(
+            alias="Last-Event-ID",
+            ge=0,
+            le=MAX_EVENTS_PER_TASK + 1,
+            description="the id of the last event received: the stream resumes after it (0: from the first)",
+        ),
+    ] = 0,
+) -> Any:
+    """The task's events as they happen (those so far first, numbered from 1), then its result; the stream then
+    ends. A stream lasts at most FB_SSE_MAX_S: a client (EventSource) reconnects with Last-Event-ID and resumes
+    after it."""
     rec = state.book.get(task_id)
     if rec is None:
         return problem(404, f"no task {task_id!r} (POST /tasks creates one)")
+    until = asyncio.get_running_loop().time() + state.settings.sse_max_s
 
     async def stream() -> AsyncIterator[str]:
-        sent = 0
+        sent = last_event_id  # events 1..sent have been received
         while True:
             while sent < len(rec.events):
                 ev = rec.events[sent]
-                yield sse(str(ev.get("kind", "event")), ev, sent)
                 sent += 1
+                yield sse(str(ev.get("kind", "event")), ev, sent)
             if rec.status in TERMINAL_STATUSES and rec.result is not None:
-                yield sse("result", rec.result, sent)
+                yield sse("result", rec.result, sent + 1)
+                return
+            left = until - asyncio.get_running_loop().time()
+            if left <= 0:
                 return
             before = len(rec.events)
-            await state.book.wait_change(timeout=KEEPALIVE_S)
+            await state.book.wait_change(timeout=min(KEEPALIVE_S, left))
             if len(rec.events) == before and rec.result is None:
                 yield ": keepalive\n\n"  # proxies close idle streams
 
