@@ -22,9 +22,11 @@ from shared.messages import (  # the executor core's own messages (its import li
     RobotInfo,
     RobotState,
     SceneMetadata,
+    SkillCancel,
     SkillGoal,
     SkillResult,
     TaskBegun,
+    TaskCancel,
     TaskEvent,
     TaskRequest,
     TaskResult,
@@ -51,10 +53,14 @@ class FakeRobot:
         self.holding: str | None = None
         self.drops_after: dict[str, int] = {}  # skill -> how many of its completions lose the held object
         self.clock = 0.0
+        self.holds: set[str] = set()  # skills that run until they are cancelled
+        self.cancelled: list[str] = []  # the goal ids cancelled while they ran
+        self._held: dict[str, SkillGoal] = {}
 
     async def start(self) -> None:
         self.bus.serve(keys.robot_begin(self.robot), BeginTask, self.on_begin)
         self.bus.subscribe(keys.skill_goal(self.robot), self.on_goal)
+        self.bus.subscribe(keys.skill_cancel(self.robot), self.on_cancel)
         info = RobotInfo(robot=self.robot, skills=SKILLS, scene="block_picking", objects=OBJECTS)
         await self.bus.publish(keys.robot_info(self.robot), info)
 
@@ -62,9 +68,19 @@ class FakeRobot:
         self.begun.append(req.task_id)
         return TaskBegun(robot=self.robot, task_id=req.task_id, objects=OBJECTS, scene="block_picking")
 
+    async def on_cancel(self, env: Envelope) -> None:
+        goal = self._held.pop(env.decode(SkillCancel).goal_id, None)
+        if goal is not None:  # the arm stops: the goal ends cancelled
+            self.cancelled.append(goal.goal_id)
+            result = SkillResult(goal_id=goal.goal_id, skill=goal.skill, status="cancelled", reason="cancelled")
+            await self.bus.publish(keys.skill_result(self.robot), result)
+
     async def on_goal(self, env: Envelope) -> None:
         goal = env.decode(SkillGoal)
         self.goals.append(goal)
+        if goal.skill in self.holds:
+            self._held[goal.goal_id] = goal
+            return
         outcomes = self.script.get(goal.skill) or []
         status, reason = outcomes.pop(0) if outcomes else ("succeeded", "")
         result = SkillResult(
@@ -229,6 +245,51 @@ async def test_tasks_run_one_after_another(rig: Rig) -> None:
     assert (await rig.result("t2")).outcome == "completed"
     tasks = [g.task_id for g in rig.robot.goals]
     assert tasks == ["t1"] * 4 + ["t2"] * 4
+    assert rig.robot.begun == ["t1", "t2"]
+
+
+async def cancel(rig: Rig, task_id: str, reason: str = "cancelled by an operator") -> None:
+    await rig.gateway.publish(keys.task_cancel(task_id), TaskCancel(task_id=task_id, reason=reason))
+
+
+async def test_a_running_task_cancelled_stops_its_skill_and_the_next_task_runs(rig: Rig) -> None:
+    rig.planner(lambda req: [program_message(req)])
+    rig.robot.holds = {"grasp"}
+    await rig.submit("t1")
+    await rig.submit("t2")
+    await eventually(lambda: "grasp" in rig.robot.skills(), what="the grasp running")
+    rig.robot.holds = set()
+    await cancel(rig, "t1")
+    result = await rig.result("t1")
+    assert result.outcome == "cancelled" and result.reason == "cancelled by an operator"
+    [grasp] = [g for g in rig.robot.goals if g.skill == "grasp" and g.task_id == "t1"]
+    assert rig.robot.cancelled == [grasp.goal_id]  # the skill goal was cancelled: the arm stopped
+    assert (await rig.result("t2")).outcome == "completed"  # the executor went on with the next one
+    assert rig.robot.begun == ["t1", "t2"]
+
+
+async def test_a_queued_task_cancelled_never_runs(rig: Rig) -> None:
+    rig.planner(lambda req: [program_message(req)])
+    rig.robot.holds = {"lift"}
+    await rig.submit("t1")
+    await eventually(lambda: "lift" in rig.robot.skills(), what="t1 lifting")
+    await rig.submit("t2")
+    await cancel(rig, "t2")
+    await rig.submit("t3")
+    rig.robot.holds = set()
+    await cancel(rig, "t1")
+    assert (await rig.result("t1")).outcome == "cancelled"
+    assert (await rig.result("t3")).outcome == "completed"
+    assert rig.robot.begun == ["t1", "t3"] and not rig.probe.of(TaskResult, keys.task_result("t2"))
+
+
+async def test_a_task_sent_again_runs_once(rig: Rig) -> None:
+    rig.planner(lambda req: [program_message(req)])
+    await rig.submit("t1")
+    assert (await rig.result("t1")).outcome == "completed"
+    await rig.submit("t1")  # a gateway that restarted sends the tasks it still holds as queued again
+    await rig.submit("t2")
+    assert (await rig.result("t2")).outcome == "completed"
     assert rig.robot.begun == ["t1", "t2"]
 
 
