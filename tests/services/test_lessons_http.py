@@ -230,11 +230,11 @@ async def test_the_openapi_document_resolves_every_reference_and_options_names_e
     assert body == {"$ref": "#/components/schemas/TaskCreate"}
     operations = {o["operationId"] for ops in doc["paths"].values() for o in ops.values()}
     links = doc["paths"]["/tasks"]["post"]["responses"]["202"]["links"]
-    assert set(links) == {"GetTask", "TaskEvents"} and all(v["operationId"] in operations for v in links.values())
+    assert set(links) == {"GetTask", "TaskEvents", "CancelTask"} and all(v["operationId"] in operations for v in links.values())
     assert all(v["parameters"] == {"task_id": "$response.body#/id"} for v in links.values())
     for path, methods in {
         "/tasks": "GET, OPTIONS, POST",
-        "/tasks/x1": "GET, OPTIONS",
+        "/tasks/x1": "DELETE, GET, OPTIONS",
         "/memory/lessons/1/approve": "OPTIONS, POST",
     }.items():
         resp = await stack.client.options(path)
