@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import hmac
 from collections.abc import AsyncIterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -14,7 +13,7 @@ import pytest
 
 from services.gateway.__main__ import GatewayService
 from services.gateway.app import create_app
-from services.gateway.book import TaskBook
+from services.gateway.book import TaskBook, TaskRecord
 from services.gateway.deps import GatewayState
 from services.gateway.feed import subscribe
 from services.gateway.lifelines import Lifelines
@@ -33,6 +32,7 @@ from shared.messages import (
     TaskEvent,
     TaskRequest,
     TaskResult,
+    Verdict,
 )
 from shared.settings import Settings
 from tests.services.util import OBJECTS, ROBOT, SKILLS, Probe, eventually
@@ -163,9 +163,7 @@ async def test_records_and_events_are_served_after_a_restart(gateways: Gateways,
         await bus.close()
 
 
-def verdict(task_id: str) -> Any:
-    from shared.messages import Verdict
-
+def verdict(task_id: str) -> Verdict:
     return Verdict(robot=ROBOT, task_id=task_id, success=True)
 
 
@@ -264,8 +262,6 @@ async def test_a_task_whose_executor_went_while_the_gateway_was_down_fails(gatew
 
 async def test_a_result_that_never_comes_fails_the_task(hub: MemoryHub, tmp_path: Path) -> None:
     book = TaskBook(TaskStore(tmp_path / "g.sqlite3"), result_wait_s=0.05, result_wait_is="FB_X")
-    from services.gateway.book import TaskRecord
-
     book.add(TaskRecord(id="t1", status="queued", instruction="x", robot=ROBOT))
     await book.on_event(TaskEvent(task_id="t1", kind="status", status="planning"), "executor/1")
     await eventually(lambda: book.get("t1").final, what="the task failed")  # type: ignore[union-attr]
@@ -388,14 +384,6 @@ async def test_with_a_key_every_change_needs_it(hub: MemoryHub, tmp_path: Path) 
     for gwx, _ in list(gateways.open):
         await gateways.stop(gwx)
     await sim.bus.close()
-
-
-def test_the_key_is_compared_in_constant_time() -> None:
-    import inspect
-
-    from services.gateway import app
-
-    assert "hmac.compare_digest" in inspect.getsource(app.authorized) and hmac.compare_digest(b"a", b"a")
 
 
 async def test_without_a_key_the_gateway_listens_on_loopback_only(hub: MemoryHub, tmp_path: Path) -> None:

@@ -230,7 +230,9 @@ async def test_the_openapi_document_resolves_every_reference_and_options_names_e
     assert body == {"$ref": "#/components/schemas/TaskCreate"}
     operations = {o["operationId"] for ops in doc["paths"].values() for o in ops.values()}
     links = doc["paths"]["/tasks"]["post"]["responses"]["202"]["links"]
-    assert set(links) == {"GetTask", "TaskEvents", "CancelTask"} and all(v["operationId"] in operations for v in links.values())
+    assert set(links) == {"GetTask", "TaskEvents", "CancelTask"} and all(
+        v["operationId"] in operations for v in links.values()
+    )
     assert all(v["parameters"] == {"task_id": "$response.body#/id"} for v in links.values())
     for path, methods in {
         "/tasks": "GET, OPTIONS, POST",
