@@ -176,6 +176,7 @@ class TaskBook:
             wait.cancel()
         if self._store is not None:
             self._store.close()
+            self._store = None  # what still comes in is kept in memory only
 
     # -- reading
     def add(self, record: TaskRecord) -> None:
@@ -186,6 +187,10 @@ class TaskBook:
         while len(self._tasks) > MAX_TASKS:
             old, _ = self._tasks.popitem(last=False)
             self._track.pop(old, None)
+            for pending in (self._waits, self._deadlines):
+                wait = pending.pop(old, None)
+                if wait is not None:
+                    wait.cancel()
             if self._store is not None:
                 self._store.delete(old)
 

@@ -296,7 +296,7 @@ async def task_events(
     until = asyncio.get_running_loop().time() + state.settings.sse_max_s
 
     async def stream() -> AsyncIterator[str]:
-        sent = last_event_id  # events 1..sent have been received
+        sent = min(last_event_id, len(rec.events))  # events 1..sent have been received
         while True:
             while sent < len(rec.events):
                 ev = rec.events[sent]
