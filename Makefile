@@ -4,6 +4,8 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
 export MUJOCO_GL ?= egl
+# supervisord keeps its socket, pid file and log in the data dir (deploy/supervisord.conf); the services read it too.
+export FB_DATA_DIR ?= data
 
 .PHONY: up test test-fast check lint typecheck bench clean
 
@@ -13,17 +15,19 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[dev]'
 	@touch $(STAMP)
 
-up: $(STAMP)  ## start the router and every service; Ctrl-C stops them all
-	$(VENV)/bin/honcho -f deploy/Procfile -d . start
+up: $(STAMP)  ## start the router and every service under supervisord; Ctrl-C stops them all
+	@mkdir -p "$(FB_DATA_DIR)"
+	$(VENV)/bin/supervisord -c deploy/supervisord.conf
 
-# The ladder: fast unit tests first, then the real router and simulator, then the whole cluster.
+# The ladder: fast unit tests first, then the real router and simulator, then the whole cluster, then its crashes.
 test: $(STAMP)
-	$(PY) -m pytest -m "not bus and not sim and not e2e" -q
-	$(PY) -m pytest -m "(bus or sim) and not e2e" -q
-	$(PY) -m pytest -m "e2e" -q
+	$(PY) -m pytest -m "not bus and not sim and not e2e and not chaos" -q
+	$(PY) -m pytest -m "(bus or sim) and not e2e and not chaos" -q
+	$(PY) -m pytest -m "e2e and not chaos" -q
+	$(PY) -m pytest -m chaos -q
 
 test-fast: $(STAMP)
-	$(PY) -m pytest -m "not bus and not sim and not e2e" -q
+	$(PY) -m pytest -m "not bus and not sim and not e2e and not chaos" -q
 
 check: lint typecheck test  ## what a change should pass before it is committed
 

@@ -1,26 +1,54 @@
 """Starts FrankenBot on this machine for tests and benchmarks: a lone Zenoh router, or the whole cluster.
 
-`Cluster` runs deploy/Procfile under honcho, as `make up` does, on free ports and in a folder of its own;
-`router` runs `python -m services.router` alone. Nothing here is a service: it launches them.
+`Cluster` runs deploy/supervisord.conf under supervisord, as `make up` does, on free ports and in a folder of its
+own (a subset of the processes from a copy of the config without the others); `router` runs `python -m
+services.router` alone. Nothing here is a service: it launches them.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import re
 import signal
 import socket
 import subprocess
 import sys
 import time
+import xmlrpc.client
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import httpx
+from supervisor.xmlrpc import SupervisorTransport
 
 REPO = Path(__file__).resolve().parent.parent
 SERVICES = ("gateway", "planner", "executor", "anomaly-expert", "memory", "robot-sim", "recorder")
+PROCESSES = ("router", *SERVICES)
+CONFIG = REPO / "deploy" / "supervisord.conf"
+_SECTION = re.compile(r"^\[([^\]]+)\][ \t]*$", re.MULTILINE)
+_SOCKET_MAX = 100  # a unix socket's path must fit sockaddr_un (108 bytes on Linux)
+
+
+def programs(text: str) -> list[str]:
+    """The names of the programs a supervisord config defines."""
+    return [m.group(1).removeprefix("program:") for m in _SECTION.finditer(text) if m.group(1).startswith("program:")]
+
+
+def config_subset(text: str, keep: tuple[str, ...]) -> str:
+    """The supervisord config `text` with only the programs named in `keep`; ValueError names an unknown one."""
+    unknown = sorted(set(keep) - set(programs(text)))
+    if unknown:
+        raise ValueError(f"no program {', '.join(unknown)} in {CONFIG.name}: its programs are {programs(text)}")
+    sections = list(_SECTION.finditer(text))
+    ends = [m.start() for m in sections[1:]] + [len(text)]
+    parts = [text[: sections[0].start()] if sections else text]
+    for m, end in zip(sections, ends, strict=True):
+        name = m.group(1)
+        if not name.startswith("program:") or name.removeprefix("program:") in keep:
+            parts.append(text[m.start() : end])
+    return "".join(parts)
 
 
 def free_port() -> int:
@@ -64,7 +92,7 @@ def router(timeout_s: float = 20.0) -> Iterator[str]:
 
 
 class Cluster:
-    """The Procfile's processes (all, or the ones named) on free ports, with their own data and record dirs."""
+    """The supervised processes (all, or the ones named) on free ports, with their own data and record dirs."""
 
     def __init__(
         self, tmp: Path, processes: tuple[str, ...] = (), realtime: bool = False, env: dict[str, str] | None = None
@@ -78,6 +106,8 @@ class Cluster:
         self.record_dir = tmp / "recordings"
         self.data_dir = tmp / "data"
         self.log_path = tmp / "cluster.log"
+        self.socket = self.data_dir / "supervisord.sock"  # where the config puts it: in FB_DATA_DIR
+        self.config = tmp / "supervisord.conf" if processes else CONFIG
         self.env = {
             **os.environ,
             "FB_ZENOH_CONNECT": self.endpoint,
@@ -93,20 +123,77 @@ class Cluster:
         self.proc: subprocess.Popen[bytes] | None = None
 
     def start(self) -> Cluster:
-        honcho = Path(sys.executable).parent / "honcho"
-        self._log = self.log_path.open("wb")
+        """supervisord in the foreground, as `make up` runs it, its output (and every process's) in cluster.log."""
+        if len(str(self.socket)) > _SOCKET_MAX:
+            raise ValueError(f"{self.socket} is too long a path for a unix socket: give the cluster a shorter folder")
+        self.data_dir.mkdir(parents=True, exist_ok=True)
+        if self.processes:
+            self.config.write_text(config_subset(CONFIG.read_text(), self.processes))
+        supervisord = Path(sys.executable).parent / "supervisord"
+        self._log = self.log_path.open("ab")  # appended to: the processes write to the same file (/dev/stdout)
         self.proc = subprocess.Popen(
-            [str(honcho), "-f", "deploy/Procfile", "-d", str(REPO), "start", *self.processes],
+            [str(supervisord), "-c", str(self.config)],
             cwd=REPO,
             env=self.env,
             stdout=self._log,
             stderr=subprocess.STDOUT,
-            start_new_session=True,  # our SIGINT goes to honcho alone, as Ctrl-C would to `make up`
+            start_new_session=True,  # our SIGINT goes to supervisord alone, as Ctrl-C would to `make up`
         )
         return self
 
     def log(self) -> str:
+        """The end of what supervisord and every process printed."""
         return self.log_path.read_text(errors="replace")[-6000:]
+
+    def supervisor_log(self) -> str:
+        """supervisord's own log, whole: each process spawned, exited (and how), restarted, stopped."""
+        return (self.data_dir / "supervisord.log").read_text(errors="replace")
+
+    def supervisor(self) -> Any:
+        """supervisord's XML-RPC interface over its unix socket, as supervisorctl speaks to it."""
+        transport = SupervisorTransport(None, None, f"unix://{self.socket}")
+        return xmlrpc.client.ServerProxy("http://127.0.0.1", transport=transport).supervisor
+
+    def info(self, process: str) -> dict[str, Any]:
+        """supervisord's record of one process: statename (RUNNING, STARTING, BACKOFF, ...), pid (0: none), ..."""
+        return self.supervisor().getProcessInfo(process)  # type: ignore[no-any-return]
+
+    def kill(self, process: str) -> int:
+        """SIGKILL to the process (its pid from supervisord), as a crash would; returns the pid it had."""
+        pid = int(self.info(process)["pid"])
+        if pid <= 0:
+            raise RuntimeError(f"{process} has no process to kill: {self.info(process)['statename']}")
+        os.kill(pid, signal.SIGKILL)
+        return pid
+
+    def wait_up(self, process: str, not_pid: int = 0, timeout_s: float = 60.0) -> int:
+        """Until `process` runs with a pid other than `not_pid` and is there for the others: the router listening,
+        a service `up` in the gateway's /health (when the cluster has a gateway). Returns its pid."""
+        deadline = time.monotonic() + timeout_s
+        last: Any = None
+        while time.monotonic() < deadline:
+            assert self.proc is not None and self.proc.poll() is None, f"cluster exited early:\n{self.log()}"
+            with contextlib.suppress(OSError, xmlrpc.client.Error):
+                last = self.info(process)
+                pid = int(last["pid"])
+                if pid > 0 and pid != not_pid and last["statename"] in ("STARTING", "RUNNING") and self._there(process):
+                    return pid
+            time.sleep(0.1)
+        raise AssertionError(f"{process} not back within {timeout_s} s (last: {last}):\n{self.log()}")
+
+    def _there(self, process: str) -> bool:
+        if process == "router":
+            with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", self.router_port), timeout=0.2):
+                return True
+            return False
+        if self.processes and "gateway" not in self.processes:
+            return True  # nobody to ask: supervisord's word is all there is
+        with contextlib.suppress(httpx.HTTPError, ValueError, KeyError):
+            return bool(httpx.get(f"{self.url}/health", timeout=3).json()["services"][process] == "up")
+        return False
+
+    def health(self) -> dict[str, Any]:
+        return httpx.get(f"{self.url}/health", timeout=3).json()  # type: ignore[no-any-return]
 
     def wait_healthy(self, timeout_s: float = 90.0) -> dict[str, Any]:
         deadline = time.monotonic() + timeout_s
@@ -114,7 +201,7 @@ class Cluster:
         while time.monotonic() < deadline:
             assert self.proc is not None and self.proc.poll() is None, f"cluster exited early:\n{self.log()}"
             try:
-                last = httpx.get(f"{self.url}/health", timeout=3).json()
+                last = self.health()
                 if all(v == "up" for v in last["services"].values()):
                     return last  # type: ignore[no-any-return]
             except (httpx.HTTPError, ValueError, KeyError):
@@ -132,9 +219,12 @@ class Cluster:
             time.sleep(0.2)
         raise AssertionError(f"task {task_id} not finished within {timeout_s} s: {rec}\n{self.log()}")
 
-    def stop(self, timeout_s: float = 30.0) -> int:
-        """SIGINT to honcho, as Ctrl-C to `make up`; returns its exit code once every process is gone."""
+    def stop(self, timeout_s: float = 60.0) -> int:
+        """SIGINT to supervisord, as Ctrl-C to `make up`; returns its exit code once every process is gone."""
         assert self.proc is not None
+        pids: list[int] = []
+        with contextlib.suppress(OSError, xmlrpc.client.Error):
+            pids = [int(p["pid"]) for p in self.supervisor().getAllProcessInfo() if int(p["pid"]) > 0]
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGINT)
             try:
@@ -142,9 +232,29 @@ class Cluster:
             except subprocess.TimeoutExpired:
                 os.killpg(self.proc.pid, signal.SIGKILL)
                 self.proc.wait(timeout=5)
-                raise AssertionError(f"cluster did not stop within {timeout_s} s:\n{self.log()}") from None
+                left = self._kill_ours(pids)
+                raise AssertionError(
+                    f"cluster did not stop within {timeout_s} s (left: {left}):\n{self.log()}"
+                ) from None
         self._log.close()
+        left = self._kill_ours(pids)  # supervisord waits for its processes: none should be left
+        assert not left, f"processes {left} outlived supervisord:\n{self.log()}"
         return self.proc.returncode
+
+    def _kill_ours(self, pids: list[int]) -> list[int]:
+        """SIGKILL to each of `pids` that is still one of this cluster's processes; returns those that were."""
+        mark = f"FB_DATA_DIR={self.data_dir}".encode()
+        left = []
+        for pid in pids:
+            try:
+                ours = mark in Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
+            except OSError:
+                continue  # gone
+            if ours:  # not another process that got the pid since
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(pid, signal.SIGKILL)
+                    left.append(pid)
+        return left
 
     def recordings(self) -> list[Path]:
         return sorted(self.record_dir.glob("*.mcap"))

@@ -20,6 +20,9 @@ class Settings(BaseSettings):
     zenoh_connect: str = Field("tcp/127.0.0.1:7447", description="router endpoint(s), comma-separated")
     zenoh_listen: str = Field("tcp/127.0.0.1:7447", description="where the router listens")
     zenoh_open_timeout_s: float = Field(20.0, gt=0, description="how long a service waits for the router")
+    zenoh_retry_max_s: float = Field(
+        1.0, gt=0, le=60, description="longest wait between a client's tries to reach its router again once it is lost"
+    )
     robot_id: str = "ur5e-1"
     instance: str = Field("", description="instance name; default: the process id")
     data_dir: Path = Path("data")
@@ -64,6 +67,9 @@ class Settings(BaseSettings):
     query_timeout_s: float = Field(10.0, gt=0)
     task_timeout_s: float = Field(300.0, gt=0)
     heartbeat_s: float = Field(1.0, gt=0)
+    health_restarting_s: float = Field(
+        60.0, gt=0, description="how long /health calls a service that was up and is gone `restarting`, then `down`"
+    )
     log_level: str = "INFO"
 
     @field_validator("robot_id")

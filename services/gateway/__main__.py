@@ -11,6 +11,7 @@ import uvicorn
 
 from services.gateway.app import create_app
 from services.gateway.deps import GatewayState
+from services.gateway.presence import Presence
 from shared.bus import Bus, Envelope, keys
 from shared.bus.service import run
 from shared.messages import AnomalyLabel, ProgramMessage, RobotInfo, SimInfo, TaskEvent, TaskResult, Verdict
@@ -28,8 +29,11 @@ class _Server(uvicorn.Server):
 class GatewayService:
     def __init__(self, bus: Bus, settings: Settings) -> None:
         self.state = GatewayState(bus=bus, settings=settings)
+        app = create_app(self.state)
+        # /health's memory of each service (restarts, who was up): from the start, not from the first /health.
+        self.presence = app.state.presence = Presence(settings.health_restarting_s)
         config = uvicorn.Config(
-            create_app(self.state),
+            app,
             host=settings.http_host,
             port=settings.http_port,
             log_level="warning",
@@ -40,6 +44,7 @@ class GatewayService:
 
     async def start(self) -> None:
         bus = self.state.bus
+        self.presence.watch(bus)
         bus.subscribe(keys.robot_info(keys.ANY), self.on_robot_info)
         # The simulator's keys: for the task record (a referee's verdict, injections paired with detections).
         bus.subscribe(keys.sim_info(keys.ANY), self.on_sim_info)

@@ -223,6 +223,9 @@ def heartbeat(service: str, instance: str) -> str:
     return f"{ROOT}/heartbeat/{chunk(service)}/{chunk(instance)}"
 
 
+ALL_HEARTBEATS = f"{ROOT}/heartbeat/*/*"
+
+
 def log(service: str, instance: str) -> str:
     """Errors a service reports about what it received (bad messages, refused requests)."""
     return f"{ROOT}/log/{chunk(service)}/{chunk(instance)}"

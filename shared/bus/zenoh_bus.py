@@ -22,21 +22,35 @@ from shared.errors import BusError
 log = logging.getLogger("fb.bus")
 
 
-def zenoh_config(mode: str, endpoints: list[str]) -> Any:
-    """A Zenoh config: routers listen on `endpoints`, clients connect to them; multicast scouting off."""
+def zenoh_config(mode: str, endpoints: list[str], retry_max_s: float | None = None) -> Any:
+    """A Zenoh config: routers listen on `endpoints`, clients connect to them; multicast scouting off.
+
+    A client whose router went away reconnects by itself, trying its endpoints again at growing intervals: at most
+    `retry_max_s` apart (None: the FB_ZENOH_RETRY_MAX_S setting), so that a restarted router has every session
+    back within about that time of its return. With Zenoh's own cap (4 s), a router back 3.9 s after it died had
+    its clients back at 7 s. Subscriptions, queryables and liveliness tokens are declared again on reconnect.
+    """
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("listen/endpoints" if mode == "router" else "connect/endpoints", json.dumps(endpoints))
     conf.insert_json5("scouting/multicast/enabled", "false")
+    if mode == "client":
+        if retry_max_s is None:
+            from shared.settings import load_settings  # here, not at import: shared.settings imports shared.bus
+
+            retry_max_s = load_settings().zenoh_retry_max_s
+        max_ms = max(1, round(retry_max_s * 1000))
+        retry = {"period_init_ms": min(1000, max_ms), "period_max_ms": max_ms, "period_increase_factor": 2}
+        conf.insert_json5("connect/retry", json.dumps(retry))
     return conf
 
 
-async def open_zenoh(mode: str, endpoints: list[str], timeout_s: float) -> Any:
+async def open_zenoh(mode: str, endpoints: list[str], timeout_s: float, retry_max_s: float | None = None) -> Any:
     """Open a Zenoh session, retrying while the router is not up yet."""
     deadline = time.monotonic() + timeout_s
     while True:
         try:
-            return await asyncio.to_thread(zenoh.open, zenoh_config(mode, endpoints))
+            return await asyncio.to_thread(zenoh.open, zenoh_config(mode, endpoints, retry_max_s))
         except zenoh.ZError as exc:
             if time.monotonic() > deadline:
                 raise BusError(f"cannot reach the Zenoh router at {', '.join(endpoints)}: {exc}") from None
@@ -56,9 +70,14 @@ class ZenohBus(Bus):
 
     @classmethod
     async def connect(
-        cls, service: str, endpoints: list[str], timeout_s: float = 20.0, instance: str | None = None
+        cls,
+        service: str,
+        endpoints: list[str],
+        timeout_s: float = 20.0,
+        instance: str | None = None,
+        retry_max_s: float | None = None,
     ) -> ZenohBus:
-        session = await open_zenoh("client", endpoints, timeout_s)
+        session = await open_zenoh("client", endpoints, timeout_s, retry_max_s)
         return cls(session, service, instance)
 
     def _put(self, key: str, payload: bytes, meta: Meta) -> None:

@@ -41,4 +41,5 @@ def episode(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
         "messages": list(read_recording(files[0])),
         "data_dir": cluster.data_dir,
         "log": cluster.log(),
+        "supervisor_log": cluster.supervisor_log(),
     }

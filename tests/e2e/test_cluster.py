@@ -17,7 +17,11 @@ pytestmark = [pytest.mark.e2e, pytest.mark.timeout(300)]
 
 
 def test_health_lists_every_service_up(episode: dict[str, Any]) -> None:
-    assert episode["health"] == {"services": {name: "up" for name in SERVICES}}
+    health = episode["health"]
+    assert health["services"] == {name: "up" for name in SERVICES}
+    assert {name: (d["status"], d["restarts"]) for name, d in health["detail"].items()} == {
+        name: ("up", 0) for name in SERVICES
+    }
 
 
 def test_bad_input_is_refused_with_a_reason(episode: dict[str, Any]) -> None:
@@ -63,9 +67,11 @@ def test_stop_is_clean_and_the_recording_is_finished(episode: dict[str, Any]) ->
     summary = summarize(episode["mcap"])  # raises if the recorder never finished the file
     assert summary["messages"] == len(episode["messages"])
     assert summary["channels"] >= 20
-    assert "stopped (rc=0)" in episode["log"]
-    for name in SERVICES:
-        assert f"{name}.1 stopped (rc=0)" in episode["log"], episode["log"]
+    assert episode["exit_code"] == 0
+    events = episode["supervisor_log"]
+    for name in ("router", *SERVICES):  # each stopped by supervisord, none had died before
+        assert f"stopped: {name} (exit status 0)" in events, events
+        assert f"exited: {name}" not in events, events
 
 
 def test_every_service_published_without_gaps(episode: dict[str, Any]) -> None:

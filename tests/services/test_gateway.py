@@ -521,7 +521,7 @@ async def test_health_from_liveliness(gw: Gateway, hub: MemoryHub) -> None:
     assert {v for v in services.values()} == {"up", "down"}
     await planner.close()
     services = (await gw.client.get("/health")).json()["services"]
-    assert services["planner"] == "down"
+    assert services["planner"] == "restarting"  # it was up and is gone (tests/services/test_health.py)
 
 
 async def test_injections_go_to_the_simulator_never_to_the_brain(gw: Gateway, probe: Probe) -> None:

@@ -45,7 +45,8 @@ async def test_a_failed_run_becomes_a_lesson_a_person_approves_and_the_planner_g
             await bus.close()
     finally:
         cluster.stop()
-    assert "memory.1 stopped (rc=0)" in cluster.log(), cluster.log()  # it ran on after the bad requests
+    events = cluster.supervisor_log()  # it ran on after the bad requests, until the stop
+    assert "stopped: memory (exit status 0)" in events and "exited: memory" not in events, events
     assert (cluster.data_dir / "memory.sqlite3").is_file()
 
 

@@ -1,0 +1,104 @@
+"""What the gateway has seen of each service since it started: up, restarting or down, and how often it restarted.
+
+Whether a service is there now is Zenoh liveliness: each service declares a token, and the router withdraws it the
+moment the service's session is gone (a crash included). What liveliness cannot say is whether a missing service was
+ever there, or how many times it came back. An incarnation is a service's instance name (its token's last part, the
+process id unless FB_INSTANCE names it) with the process id and start time its heartbeats carry: an incarnation the
+gateway has not seen before, of a service it had seen, is a restart. (Two instances of one service that run side by
+side count as one restart.) The counts are the gateway's own, from its start; they do not depend on what restarts
+the processes (supervisord under `make up`, or anything else).
+"""
+
+from __future__ import annotations
+
+import time
+from collections import OrderedDict
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import Literal
+
+from shared.bus import Bus, Envelope, keys
+from shared.messages import Heartbeat
+
+Status = Literal["up", "restarting", "down"]
+
+KEPT_INCARNATIONS = 16  # per service: the recent ones, so a late heartbeat of an old one is not a restart
+
+
+@dataclass
+class Seen:
+    """One service as the gateway has seen it."""
+
+    restarts: int = 0
+    pid: int | None = None
+    last_seen: float = 0.0  # the clock's time of its last heartbeat or token
+    # instance name -> (pid, started_at) of its heartbeats; None while only its token has been seen
+    incarnations: OrderedDict[str, tuple[int, float] | None] = field(default_factory=OrderedDict)
+
+    def incarnation(self, instance: str, process: tuple[int, float] | None) -> None:
+        """Note an incarnation seen; a new one, after others, is a restart."""
+        if instance not in self.incarnations:
+            self.restarts += bool(self.incarnations)
+        elif process is None:
+            return  # its token again
+        elif self.incarnations[instance] not in (None, process):  # the same name, another process
+            self.restarts += 1
+        self.incarnations[instance] = process
+        self.incarnations.move_to_end(instance)
+        while len(self.incarnations) > KEPT_INCARNATIONS:
+            self.incarnations.popitem(last=False)
+
+
+@dataclass(frozen=True)
+class ServiceState:
+    status: Status
+    restarts: int
+    pid: int | None
+    last_seen_s: float | None  # how long ago it was last seen up
+
+
+class Presence:
+    """Services seen, their incarnations and restarts; `state` joins that with the tokens alive now."""
+
+    def __init__(self, restarting_s: float, clock: Callable[[], float] = time.monotonic) -> None:
+        self.restarting_s = restarting_s
+        self._clock = clock
+        self._seen: dict[str, Seen] = {}
+
+    def watch(self, bus: Bus) -> None:
+        """Follow every service's heartbeat on `bus`."""
+        bus.subscribe(keys.ALL_HEARTBEATS, self.on_heartbeat)
+
+    def on_heartbeat(self, env: Envelope) -> None:
+        self.heartbeat(env.decode(Heartbeat))
+
+    def heartbeat(self, beat: Heartbeat) -> None:
+        seen = self._seen.setdefault(beat.service, Seen())
+        seen.incarnation(beat.instance, (beat.pid, beat.started_at))
+        seen.pid = beat.pid
+        seen.last_seen = self._clock()
+
+    def state(self, services: Iterable[str], alive: Iterable[str]) -> dict[str, ServiceState]:
+        """Each of `services`: up when one of its tokens is in `alive` (token keys); restarting when it was up
+        within `restarting_s` and is gone now; down otherwise (never seen, or gone for longer)."""
+        now = self._clock()
+        up = set()
+        for token in alive:
+            try:
+                name = keys.service_name_from_token(token)
+            except ValueError:
+                continue  # not a service token: nothing to count
+            up.add(name)
+            here = self._seen.setdefault(name, Seen())
+            here.incarnation(token.rsplit("/", 1)[1], None)
+            here.last_seen = now
+        out = {}
+        for name in services:
+            seen = self._seen.get(name)
+            if seen is None:
+                out[name] = ServiceState(status="down", restarts=0, pid=None, last_seen_s=None)
+                continue
+            gone_s = now - seen.last_seen
+            status: Status = "up" if name in up else "restarting" if gone_s <= self.restarting_s else "down"
+            out[name] = ServiceState(status=status, restarts=seen.restarts, pid=seen.pid, last_seen_s=round(gone_s, 3))
+        return out
