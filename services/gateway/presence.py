@@ -35,18 +35,21 @@ class Seen:
     # instance name -> (pid, started_at) of its heartbeats; None while only its token has been seen
     incarnations: OrderedDict[str, tuple[int, float] | None] = field(default_factory=OrderedDict)
 
-    def incarnation(self, instance: str, process: tuple[int, float] | None) -> None:
-        """Note an incarnation seen; a new one, after others, is a restart."""
+    def incarnation(self, instance: str, process: tuple[int, float] | None) -> bool:
+        """Note an incarnation seen (a new one, after others, is a restart); whether it is the latest."""
         if instance not in self.incarnations:
             self.restarts += bool(self.incarnations)
-        elif process is None:
-            return  # its token again
-        elif self.incarnations[instance] not in (None, process):  # the same name, another process
+        elif process is None or self.incarnations[instance] in (None, process):
+            if process is not None:
+                self.incarnations[instance] = process  # the first heartbeat of a token seen before
+            return next(reversed(self.incarnations)) == instance
+        else:  # the same name, another process
             self.restarts += 1
+            del self.incarnations[instance]
         self.incarnations[instance] = process
-        self.incarnations.move_to_end(instance)
         while len(self.incarnations) > KEPT_INCARNATIONS:
             self.incarnations.popitem(last=False)
+        return True
 
 
 @dataclass(frozen=True)
@@ -74,8 +77,8 @@ class Presence:
 
     def heartbeat(self, beat: Heartbeat) -> None:
         seen = self._seen.setdefault(beat.service, Seen())
-        seen.incarnation(beat.instance, (beat.pid, beat.started_at))
-        seen.pid = beat.pid
+        if seen.incarnation(beat.instance, (beat.pid, beat.started_at)):
+            seen.pid = beat.pid
         seen.last_seen = self._clock()
 
     def state(self, services: Iterable[str], alive: Iterable[str]) -> dict[str, ServiceState]:

@@ -1,0 +1,120 @@
+"""Chaos: kill -9 each process of a running cluster, one at a time, and check that supervisord brings it back, that
+/health calls it `restarting` (never `down`) until it is `up` again, and that after the router's death every service
+reconnects by itself and the next task succeeds. No timing is asserted: every wait polls with a generous deadline."""
+
+from __future__ import annotations
+
+import configparser
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+
+from services.cluster import CONFIG, SERVICES, Cluster
+
+pytestmark = [pytest.mark.chaos, pytest.mark.timeout(600)]
+
+TASK = {"instruction": "pick up the red block", "scene": {"name": "block_picking", "seed": 1}}
+# The gateway last: killing it resets what /health remembers (it is the gateway's memory).
+KILL_ORDER = tuple(sorted(SERVICES, key=lambda s: s == "gateway"))
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Cluster]:
+    cluster = Cluster(tmp_path_factory.mktemp("chaos")).start()
+    try:
+        cluster.wait_healthy(timeout_s=180)
+        yield cluster
+    finally:
+        cluster.stop()
+
+
+def health_until_back(cluster: Cluster, service: str, old_pid: int, timeout_s: float = 90.0) -> list[str]:
+    """The service's /health status, polled from the kill until it is up as a new process; the statuses seen."""
+    deadline = time.monotonic() + timeout_s
+    seen: list[str] = []
+    while time.monotonic() < deadline:
+        try:
+            health = cluster.health()
+        except (httpx.HTTPError, ValueError):  # the gateway itself is restarting
+            time.sleep(0.1)
+            continue
+        status, pid = health["services"][service], health["detail"][service]["pid"]
+        seen.append(status)
+        if status == "up" and pid not in (None, old_pid):
+            return seen
+        time.sleep(0.05)
+    raise AssertionError(f"{service} not up again within {timeout_s} s; /health said {seen[-5:]}:\n{cluster.log()}")
+
+
+@pytest.mark.parametrize("service", KILL_ORDER)
+def test_a_service_killed_with_sigkill_is_restarted(cluster: Cluster, service: str) -> None:
+    before = cluster.wait_healthy(timeout_s=120)["detail"][service]
+    old = cluster.kill(service)
+    if service == "gateway":
+        new = cluster.wait_up(service, not_pid=old, timeout_s=90)
+    else:
+        seen = health_until_back(cluster, service, old)
+        assert set(seen) <= {"restarting", "up"}, seen  # it was up, so it is never `down` meanwhile
+        new = cluster.wait_up(service, not_pid=old, timeout_s=30)
+    after = cluster.wait_healthy(timeout_s=120)
+    assert new != old
+    events = cluster.supervisor_log()
+    assert f"exited: {service} (terminated by SIGKILL; not expected)" in events, events
+    assert f"spawned: '{service}' with pid {new}" in events, events
+    if service == "gateway":  # a new gateway: it has seen every other service once, as they run now
+        assert all(d["restarts"] == 0 for d in after["detail"].values()), after
+    else:
+        assert after["detail"][service]["restarts"] == before["restarts"] + 1, (before, after)
+        assert after["detail"][service]["pid"] == new
+
+
+def test_after_the_router_dies_every_service_reconnects_and_the_next_task_succeeds(cluster: Cluster) -> None:
+    before = cluster.wait_healthy(timeout_s=120)
+    pids = {name: cluster.info(name)["pid"] for name in SERVICES}
+    old = cluster.kill("router")
+    cluster.wait_up("router", not_pid=old, timeout_s=60)
+    after = cluster.wait_healthy(timeout_s=60)
+    # They reconnected: the same processes, not restarted ones, and /health counts no restart.
+    assert {name: cluster.info(name)["pid"] for name in SERVICES} == pids, cluster.supervisor_log()
+    assert {n: d["restarts"] for n, d in after["detail"].items()} == {
+        n: d["restarts"] for n, d in before["detail"].items()
+    }, (before, after)
+    accepted = httpx.post(f"{cluster.url}/tasks", json=TASK, timeout=10)
+    assert accepted.status_code == 202, accepted.text
+    record = cluster.wait_task(accepted.json()["id"], timeout_s=240)
+    assert record["status"] == "succeeded", (record, cluster.log())
+
+
+def test_a_service_that_cannot_start_is_retried_with_backoff_then_given_up(tmp_path: Path) -> None:
+    """A bad setting: memory exits 2 at once, every time. supervisord retries it startretries times, then gives up."""
+    cluster = Cluster(tmp_path, processes=("memory",), env={"FB_MEMORY_LESSONS": "999"}).start()
+    try:
+        wait_state(cluster, "memory", "FATAL", timeout_s=180)
+    finally:
+        cluster.stop()
+    events = cluster.supervisor_log()
+    assert "gave up: memory entered FATAL state, too many start retries too quickly" in events, events
+    conf = configparser.RawConfigParser()
+    conf.read(CONFIG)
+    retries = conf.getint("program:memory", "startretries")
+    assert events.count("spawned: 'memory'") == 1 + retries, events
+    assert events.count("exited: memory (exit status 2; not expected)") == 1 + retries, events
+    assert "FB_MEMORY_LESSONS" in cluster.log()  # the reason, in the terminal
+
+
+def wait_state(cluster: Cluster, process: str, state: str, timeout_s: float) -> dict[str, Any]:
+    deadline = time.monotonic() + timeout_s
+    info: dict[str, Any] = {}
+    while time.monotonic() < deadline:
+        try:
+            info = cluster.info(process)
+        except OSError:  # supervisord not listening yet
+            info = {}
+        if info.get("statename") == state:
+            return info
+        time.sleep(0.2)
+    raise AssertionError(f"{process} not {state} within {timeout_s} s: {info}\n{cluster.log()}")

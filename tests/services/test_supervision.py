@@ -1,0 +1,64 @@
+"""deploy/supervisord.conf as supervisord reads it: the one list of the processes, each restarted when it dies, backed
+off when it crash-loops, stopped with its process group; and the subset of it that Cluster runs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+from supervisor.datatypes import RestartUnconditionally
+from supervisor.options import ServerOptions
+
+from services.cluster import CONFIG, PROCESSES, config_subset, programs
+
+
+def realized(path: Path, data_dir: Path, monkeypatch: pytest.MonkeyPatch) -> ServerOptions:
+    """supervisord's own reading of a config file, with FB_DATA_DIR set as the Makefile and Cluster set it."""
+    monkeypatch.setenv("FB_DATA_DIR", str(data_dir))
+    options = ServerOptions()
+    options.realize(args=["-c", str(path)])
+    return options
+
+
+def processes(options: ServerOptions) -> dict[str, Any]:
+    return {p.name: p for group in options.process_group_configs for p in group.process_configs}
+
+
+def test_every_process_is_supervised_alike(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    options = realized(CONFIG, tmp_path, monkeypatch)
+    procs = processes(options)
+    assert set(procs) == set(PROCESSES) and sorted(programs(CONFIG.read_text())) == sorted(PROCESSES)
+    for name, p in procs.items():
+        assert p.command == f".venv/bin/python -m services.{name.replace('-', '_')}"
+        assert p.autostart and p.autorestart is RestartUnconditionally, name  # whatever way it exits
+        assert p.startsecs >= 1 and p.startretries >= 3, name  # a crash loop backs off, then gives up
+        assert p.stopasgroup and p.killasgroup and p.stopwaitsecs >= 5, name
+        assert p.stdout_logfile == "/dev/stdout" and p.stdout_logfile_maxbytes == 0 and p.redirect_stderr, name
+    # The router first and last; the recorder stops after the services, so it records them to the end.
+    order = sorted(procs, key=lambda n: procs[n].priority)
+    assert order[0] == "router" and order[1] == "recorder" and order[-1] == "gateway"
+    assert options.nodaemon  # in the foreground: Ctrl-C on `make up` reaches it
+    assert options.logfile == str(tmp_path / "supervisord.log")
+    [server] = options.server_configs
+    assert server["file"] == str(tmp_path / "supervisord.sock") and server["chmod"] == 0o700
+
+
+def test_the_caller_s_environment_reaches_the_services(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A process inherits supervisord's environment, so every FB_* of the caller reaches it; the config adds only
+    unbuffered output (the processes' lines reach the terminal as they are written) and sets no FB_* of its own."""
+    procs = processes(realized(CONFIG, tmp_path, monkeypatch))
+    assert all(p.environment == {"PYTHONUNBUFFERED": "1"} for p in procs.values())
+
+
+def test_a_subset_keeps_the_named_programs_and_everything_else(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    sub = tmp_path / "supervisord.conf"
+    sub.write_text(config_subset(CONFIG.read_text(), ("router", "memory", "gateway")))
+    options = realized(sub, tmp_path, monkeypatch)
+    assert set(processes(options)) == {"router", "memory", "gateway"}
+    full = processes(realized(CONFIG, tmp_path, monkeypatch))
+    assert processes(options)["memory"].startretries == full["memory"].startretries
+    with pytest.raises(ValueError, match="no program routr"):
+        config_subset(CONFIG.read_text(), ("routr",))
