@@ -51,9 +51,7 @@ def test_the_caller_s_environment_reaches_the_services(tmp_path: Path, monkeypat
     assert all(p.environment == {"PYTHONUNBUFFERED": "1"} for p in procs.values())
 
 
-def test_a_subset_keeps_the_named_programs_and_everything_else(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
+def test_a_subset_keeps_the_named_programs_and_everything_else(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     sub = tmp_path / "supervisord.conf"
     sub.write_text(config_subset(CONFIG.read_text(), ("router", "memory", "gateway")))
     options = realized(sub, tmp_path, monkeypatch)
