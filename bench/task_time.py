@@ -1,6 +1,6 @@
 """Time from POST /tasks to succeeded through the whole cluster, in real time and with FB_SIM_REALTIME=0.
 
-Starts the cluster from deploy/Procfile (as `make up` does) in a temporary folder, runs the block task on a
+Starts the cluster from deploy/supervisord.conf (as `make up` does) in a temporary folder, runs the block task on a
 few seeds, stops it, and prints the median and each run, plus the messages and channels of the recording.
 Usage: python -m bench.task_time [--seeds 3]
 """

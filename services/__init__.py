@@ -1,4 +1,4 @@
-"""FrankenBot's services: each its own process on the Zenoh bus, started by deploy/Procfile.
+"""FrankenBot's services: each its own process on the Zenoh bus, supervised as deploy/supervisord.conf lists them.
 
 One package per process (router, gateway, planner, executor, anomaly_expert, memory, robot_sim, recorder),
 each with a short `__main__.py` that reads the settings, builds the service's core and runs it in the
