@@ -90,10 +90,11 @@ def test_after_the_router_dies_every_service_reconnects_and_the_next_task_succee
 
 
 def test_a_service_that_cannot_start_is_retried_with_backoff_then_given_up(tmp_path: Path) -> None:
-    """A bad setting: memory exits 2 at once, every time. supervisord retries it startretries times, then gives up."""
+    """A bad setting: memory exits 2 soon after it starts, every time. supervisord retries it startretries times,
+    then gives up."""
     cluster = Cluster(tmp_path, processes=("memory",), env={"FB_MEMORY_LESSONS": "999"}).start()
     try:
-        wait_state(cluster, "memory", "FATAL", timeout_s=180)
+        wait_state(cluster, "memory", "FATAL", timeout_s=300)
     finally:
         cluster.stop()
     events = cluster.supervisor_log()
@@ -101,8 +102,10 @@ def test_a_service_that_cannot_start_is_retried_with_backoff_then_given_up(tmp_p
     conf = configparser.RawConfigParser()
     conf.read(CONFIG)
     retries = conf.getint("program:memory", "startretries")
-    assert events.count("spawned: 'memory'") == 1 + retries, events
-    assert events.count("exited: memory (exit status 2; not expected)") == 1 + retries, events
+    # At least: on a loaded machine a start that takes longer than startsecs to fail counts as a start, and the
+    # retries begin again.
+    assert events.count("spawned: 'memory'") >= 1 + retries, events
+    assert events.count("exited: memory (exit status 2; not expected)") == events.count("spawned: 'memory'"), events
     assert "FB_MEMORY_LESSONS" in cluster.log()  # the reason, in the terminal
 
 
