@@ -12,6 +12,7 @@ import uvicorn
 from services.gateway.app import create_app
 from services.gateway.deps import GatewayState
 from services.gateway.presence import Presence
+from services.gateway.routes.health import SERVICES
 from shared.bus import Bus, Envelope, keys
 from shared.bus.service import run
 from shared.messages import AnomalyLabel, ProgramMessage, RobotInfo, SimInfo, TaskEvent, TaskResult, Verdict
@@ -31,7 +32,7 @@ class GatewayService:
         self.state = GatewayState(bus=bus, settings=settings)
         app = create_app(self.state)
         # /health's memory of each service (restarts, who was up): from the start, not from the first /health.
-        self.presence = app.state.presence = Presence(settings.health_restarting_s)
+        self.presence = app.state.presence = Presence(SERVICES, settings.health_restarting_s)
         config = uvicorn.Config(
             app,
             host=settings.http_host,

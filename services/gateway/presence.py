@@ -61,9 +61,13 @@ class ServiceState:
 
 
 class Presence:
-    """Services seen, their incarnations and restarts; `state` joins that with the tokens alive now."""
+    """The named services as seen: incarnations and restarts; `state` joins that with the tokens alive now. What
+    other sessions announce (a benchmark's, a test's) is not kept, so nothing on the bus makes this grow."""
 
-    def __init__(self, restarting_s: float, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self, services: Iterable[str], restarting_s: float, clock: Callable[[], float] = time.monotonic
+    ) -> None:
+        self.services = tuple(services)
         self.restarting_s = restarting_s
         self._clock = clock
         self._seen: dict[str, Seen] = {}
@@ -76,14 +80,16 @@ class Presence:
         self.heartbeat(env.decode(Heartbeat))
 
     def heartbeat(self, beat: Heartbeat) -> None:
+        if beat.service not in self.services:
+            return
         seen = self._seen.setdefault(beat.service, Seen())
         if seen.incarnation(beat.instance, (beat.pid, beat.started_at)):
             seen.pid = beat.pid
         seen.last_seen = self._clock()
 
-    def state(self, services: Iterable[str], alive: Iterable[str]) -> dict[str, ServiceState]:
-        """Each of `services`: up when one of its tokens is in `alive` (token keys); restarting when it was up
-        within `restarting_s` and is gone now; down otherwise (never seen, or gone for longer)."""
+    def state(self, alive: Iterable[str]) -> dict[str, ServiceState]:
+        """Each service: up when one of its tokens is in `alive` (token keys); restarting when it was up within
+        `restarting_s` and is gone now; down otherwise (never seen, or gone for longer)."""
         now = self._clock()
         up = set()
         for token in alive:
@@ -91,12 +97,14 @@ class Presence:
                 name = keys.service_name_from_token(token)
             except ValueError:
                 continue  # not a service token: nothing to count
+            if name not in self.services:
+                continue
             up.add(name)
             here = self._seen.setdefault(name, Seen())
             here.incarnation(token.rsplit("/", 1)[1], None)
             here.last_seen = now
         out = {}
-        for name in services:
+        for name in self.services:
             seen = self._seen.get(name)
             if seen is None:
                 out[name] = ServiceState(status="down", restarts=0, pid=None, last_seen_s=None)

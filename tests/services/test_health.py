@@ -38,48 +38,50 @@ def token(service: str, instance: str) -> str:
 
 def test_never_seen_is_down_alive_is_up_gone_is_restarting_then_down() -> None:
     clock = Clock()
-    p = Presence(restarting_s=60, clock=clock)
-    assert p.state(["executor"], [])["executor"].status == "down"
-    up = p.state(["executor"], [token("executor", "41")])["executor"]
+    p = Presence(SERVICES, restarting_s=60, clock=clock)
+    assert p.state([])["executor"].status == "down"
+    up = p.state([token("executor", "41")])["executor"]
     assert (up.status, up.restarts, up.last_seen_s) == ("up", 0, 0.0)
     clock.now += 2
-    gone = p.state(["executor"], [])["executor"]
+    gone = p.state([])["executor"]
     assert (gone.status, gone.restarts, gone.last_seen_s) == ("restarting", 0, 2.0)
     clock.now += 58
-    assert p.state(["executor"], [])["executor"].status == "restarting"
+    assert p.state([])["executor"].status == "restarting"
     clock.now += 1  # gone for longer than restarting_s: it is not coming back by itself
-    assert p.state(["executor"], [])["executor"].status == "down"
-    back = p.state(["executor"], [token("executor", "42")])["executor"]
+    assert p.state([])["executor"].status == "down"
+    back = p.state([token("executor", "42")])["executor"]
     assert (back.status, back.restarts) == ("up", 1)  # another instance (pid) than the one seen
 
 
 def test_a_new_process_is_a_restart_and_the_same_one_again_is_not() -> None:
     clock = Clock()
-    p = Presence(restarting_s=60, clock=clock)
+    p = Presence(SERVICES, restarting_s=60, clock=clock)
     p.heartbeat(beat("planner", 7, 100.0))
     p.heartbeat(beat("planner", 7, 100.0))
-    p.state(["planner"], [token("planner", "7")])  # its token: the same incarnation
-    assert p.state(["planner"], [token("planner", "7")])["planner"].restarts == 0
+    p.state([token("planner", "7")])  # its token: the same incarnation
+    assert p.state([token("planner", "7")])["planner"].restarts == 0
     p.heartbeat(beat("planner", 9, 130.0))
     p.heartbeat(beat("planner", 7, 100.0))  # a late heartbeat of the old process is not another restart
-    state = p.state(["planner"], [token("planner", "9")])["planner"]
+    state = p.state([token("planner", "9")])["planner"]
     assert (state.status, state.restarts, state.pid) == ("up", 1, 9)
 
 
 def test_a_named_instance_restarted_under_the_same_name_counts_by_its_pid_and_start() -> None:
-    p = Presence(restarting_s=60, clock=Clock())
-    p.state(["memory"], [token("memory", "hippo")])  # the token first: no process known yet
+    p = Presence(SERVICES, restarting_s=60, clock=Clock())
+    p.state([token("memory", "hippo")])  # the token first: no process known yet
     p.heartbeat(beat("memory", 5, 10.0, instance="hippo"))  # its first heartbeat: the same incarnation
-    assert p.state(["memory"], [])["memory"].restarts == 0
+    assert p.state([])["memory"].restarts == 0
     p.heartbeat(beat("memory", 6, 20.0, instance="hippo"))  # FB_INSTANCE=hippo again, another process
     p.heartbeat(beat("memory", 6, 25.0, instance="hippo"))  # the pid reused by a third start
-    assert p.state(["memory"], [token("memory", "hippo")])["memory"].restarts == 2
+    assert p.state([token("memory", "hippo")])["memory"].restarts == 2
 
 
-def test_what_is_not_a_service_token_is_ignored() -> None:
-    p = Presence(restarting_s=60, clock=Clock())
-    state = p.state(SERVICES, ["fb/svc/recorder", "fb/other/x/y"])
-    assert {s.status for s in state.values()} == {"down"}
+def test_what_is_not_a_listed_service_s_token_is_ignored() -> None:
+    p = Presence(SERVICES, restarting_s=60, clock=Clock())
+    state = p.state(["fb/svc/recorder", "fb/other/x/y", token("bench", "1")])
+    assert {s.status for s in state.values()} == {"down"} and set(state) == set(SERVICES)
+    p.heartbeat(beat("bench", 5, 1.0))  # a session /health does not list: not kept, so nothing makes it grow
+    assert "bench" not in p._seen
 
 
 async def health_when(client: httpx.AsyncClient, cond: Callable[[dict[str, Any]], bool]) -> dict[str, Any]:

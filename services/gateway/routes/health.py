@@ -37,7 +37,7 @@ def presence(request: Request, state: State) -> Presence:
     starts watching at its first /health."""
     found: Presence | None = getattr(request.app.state, "presence", None)
     if found is None:
-        found = Presence(state.settings.health_restarting_s)
+        found = Presence(SERVICES, state.settings.health_restarting_s)
         found.watch(state.bus)
         request.app.state.presence = found
     return found
@@ -46,7 +46,7 @@ def presence(request: Request, state: State) -> Presence:
 @router.get("/health", response_model=Health)
 async def health(request: Request, state: State) -> Health:
     tokens = await state.bus.alive(keys.ALL_SERVICE_TOKENS, timeout=1.0)
-    seen = presence(request, state).state(SERVICES, tokens)
+    seen = presence(request, state).state(tokens)
     return Health(
         services={name: s.status for name, s in seen.items()},
         detail={name: ServiceHealth(**asdict(s)) for name, s in seen.items()},
