@@ -15,6 +15,8 @@ from services.gateway.book import TaskBook
 from services.gateway.deps import GatewayState
 from services.gateway.feed import subscribe
 from services.gateway.lifelines import Lifelines
+from services.gateway.presence import Presence
+from services.gateway.routes.health import SERVICES
 from services.gateway.store import TaskStore
 from shared.bus import Bus
 from shared.bus.service import run
@@ -53,8 +55,11 @@ class GatewayService:
         )
         self.state = GatewayState(bus=bus, settings=settings, book=book)
         self.lifelines = Lifelines(self.state)
+        app = create_app(self.state)
+        # /health's memory of each service (restarts, who was up): from the start, not from the first /health.
+        self.presence = app.state.presence = Presence(SERVICES, settings.health_restarting_s)
         config = uvicorn.Config(
-            create_app(self.state),
+            app,
             host=settings.http_host,
             port=settings.http_port,
             log_level="warning",
@@ -65,6 +70,7 @@ class GatewayService:
 
     async def start(self) -> None:
         restored = self.state.book.restore()
+        self.presence.watch(self.state.bus)
         subscribe(self.state, self.lifelines)
         await self.lifelines.start()
         self._serving = asyncio.create_task(self.server.serve())
