@@ -1,15 +1,16 @@
-"""Every module of shared/, services/, sim/ and bench/ imports alone, each in a fresh interpreter.
+"""Every module of shared/, services/, sim/ and bench/ imports alone: none of the project's modules imported before.
 
-An import circle, or a module that works only after another one was imported, fails here by name. The
-interpreters run in parallel, a few per core, so the whole check takes seconds.
+An import circle, or a module that works only after another one was imported, fails here by name. One
+interpreter imports the third-party libraries once (MuJoCo, NumPy, FastAPI, Zenoh ... take seconds), then forks a
+child per module; each child starts with none of the project's modules loaded and imports one.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -19,6 +20,47 @@ pytestmark = pytest.mark.sim
 
 REPO = Path(__file__).resolve().parent.parent
 PACKAGES = ("shared", "services", "sim", "bench")
+THIRD_PARTY = (
+    "numpy", "mujoco", "mink", "pydantic", "pydantic_settings", "fastapi", "starlette", "uvicorn", "httpx",
+    "zenoh", "mcap", "prometheus_client", "scipy",
+)  # fmt: skip
+
+# Run in a fresh interpreter: preload the libraries, then one forked child per module, a few at a time.
+FORKER = """
+import importlib, json, os, sys, traceback
+for lib in json.loads(sys.argv[1]):
+    try:
+        importlib.import_module(lib)
+    except ImportError:
+        pass
+assert not any(m.split(".")[0] in {"shared", "services", "sim", "bench"} for m in sys.modules), "preloaded ours"
+names, width, running, failed = json.loads(sys.argv[2]), 2 * (os.cpu_count() or 2), {}, {}
+def reap():
+    pid, status = os.wait()
+    name, r = running.pop(pid)
+    err = os.read(r, 1 << 16).decode(errors="replace").strip()
+    os.close(r)
+    if status != 0:
+        failed[name] = err.splitlines()[-1] if err else f"exit status {status}"
+for name in names:
+    while len(running) >= width:
+        reap()
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:
+        os.close(r)
+        try:
+            importlib.import_module(name)
+        except BaseException:
+            os.write(w, traceback.format_exc().encode()[-4000:])
+            os._exit(1)
+        os._exit(0)
+    os.close(w)
+    running[pid] = (name, r)
+while running:
+    reap()
+print(json.dumps(failed))
+"""
 
 
 def module_names() -> list[str]:
@@ -34,14 +76,6 @@ def module_names() -> list[str]:
     return names
 
 
-def _import_alone(module: str) -> tuple[str, int, str]:
-    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-    proc = subprocess.run(
-        [sys.executable, "-c", f"import {module}"], cwd=REPO, env=env, capture_output=True, text=True, timeout=120
-    )
-    return module, proc.returncode, proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else ""
-
-
 def test_the_list_covers_every_package() -> None:
     names = module_names()
     for pkg in PACKAGES:
@@ -49,8 +83,28 @@ def test_the_list_covers_every_package() -> None:
     assert "shared.program.parser.toplevel" in names and "services.executor.core" in names
 
 
-def test_every_module_imports_alone_in_a_fresh_interpreter() -> None:
-    with ThreadPoolExecutor(max_workers=2 * (os.cpu_count() or 2)) as pool:
-        results = list(pool.map(_import_alone, module_names()))
-    failed = [f"{m}: {err}" for m, rc, err in results if rc != 0]
-    assert not failed, "modules that do not import alone:\n" + "\n".join(failed)
+def test_every_module_imports_alone() -> None:
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    args = [json.dumps(THIRD_PARTY), json.dumps(module_names())]
+    proc = subprocess.run(
+        [sys.executable, "-c", FORKER, *args], cwd=REPO, env=env, capture_output=True, text=True, timeout=280
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    failed = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert not failed, "modules that do not import alone:\n" + "\n".join(f"{m}: {e}" for m, e in failed.items())
+
+
+def test_a_module_that_needs_another_imported_first_is_caught(tmp_path: Path) -> None:
+    """The check can fail: a package whose module uses a sibling it never imports is named."""
+    pkg = tmp_path / "shared_probe"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("import shared_probe\nVALUE = shared_probe.b.VALUE\n")  # b only as a side effect
+    (pkg / "b.py").write_text("VALUE = 1\n")
+    env = {**os.environ, "PYTHONPATH": str(tmp_path)}
+    proc = subprocess.run(
+        [sys.executable, "-c", FORKER, "[]", json.dumps(["shared_probe.b", "shared_probe.a"])],
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    failed = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert list(failed) == ["shared_probe.a"] and "AttributeError" in failed["shared_probe.a"]

@@ -1,4 +1,7 @@
-"""Over every registered scene: the offline planner's program, run by the HET runner, succeeds on >= 8 of 10 seeds."""
+"""Over every registered scene: the offline planner's program, run by the HET runner, succeeds on >= 4 of 5 seeds.
+
+Five seeds keep the suite short (a trash-sorting episode is ~15 s of perception at the cluster's 20 Hz); the
+success rates over more seeds are the benchmark's (python -m bench.task_suite)."""
 
 from __future__ import annotations
 
@@ -27,7 +30,7 @@ INSTRUCTIONS = {
     "pen_reorienting": "put the pen in the pen holder",
     "tea_pouring": "pour the tea into the cup",
 }
-SEEDS = range(10)
+SEEDS = range(5)
 
 
 @pytest.fixture(scope="module")
@@ -50,5 +53,5 @@ async def test_the_offline_program_succeeds_on_most_seeds(bs: SimBrainstem, scen
     report = [
         (seed, r.end.status, r.success.get("reason"), r.detections) for seed, r in zip(SEEDS, results, strict=True)
     ]
-    print(f"{scene}: {sum(wins)}/10, monitors fired {sum(r.detections for r in results)} times without any anomaly")
-    assert sum(wins) >= 8, report
+    print(f"{scene}: {sum(wins)}/{len(SEEDS)}, monitors fired {sum(r.detections for r in results)} times, no anomaly")
+    assert sum(wins) >= len(SEEDS) - 1, report

@@ -118,6 +118,9 @@ async def test_queries_are_answered_and_an_estop_stops_the_arm_during_a_long_mot
     await eventually(lambda: watch.result("refused"), WAIT_S, "the refusal")
     assert watch.result("refused").status == "refused"  # type: ignore[union-attr]
     await brain.publish(keys.robot_estop(ROBOT), EStop(engaged=False))
+    # Samples on two keys keep no order between them: the goal goes once the state says the release was applied.
+    released = len(watch.states)
+    await eventually(lambda: any(s.estop is None for s in watch.states[released:]), WAIT_S, "the release")
     await brain.publish(keys.skill_goal(ROBOT), SkillGoal(goal_id="home", skill="home"))
     await eventually(lambda: watch.result("home"), WAIT_S, "home after the release")
     assert watch.result("home").status == "succeeded", watch.result("home")  # type: ignore[union-attr]
