@@ -1,6 +1,8 @@
-"""Chaos: kill -9 each process of a running cluster, one at a time, and check that supervisord brings it back, that
-/health calls it `restarting` (never `down`) until it is `up` again, and that after the router's death every service
-reconnects by itself and the next task succeeds. No timing is asserted: every wait polls with a generous deadline."""
+"""Chaos: kill -9 each process of a running cluster in the middle of a task, one at a time, and check that
+supervisord brings it back, that /health calls it `restarting` (never `down`) until it is `up` again, that the task
+under the kill keeps its record and ends failed naming what died (or goes on), that the recording the recorder's
+kill cut reads, and that the next task succeeds; and that after the router's death every service reconnects by
+itself and the next task succeeds. No timing is asserted: every wait polls with a generous deadline."""
 
 from __future__ import annotations
 
@@ -14,10 +16,14 @@ import httpx
 import pytest
 
 from services.cluster import CONFIG, SERVICES, Cluster
+from shared.recording import summarize
 
 pytestmark = [pytest.mark.chaos, pytest.mark.timeout(600)]
 
 TASK = {"instruction": "pick up the red block", "scene": {"name": "block_picking", "seed": 1}}
+# Long enough to be killed in the middle of: planned, then a dozen skills.
+LONG_TASK = {"instruction": "stack the red block on the blue block", "scene": {"name": "block_stacking", "seed": 2}}
+KILLS_THE_TASK = ("executor", "robot-sim")  # the task's runner and its robot: without them it cannot go on
 # The gateway last: killing it resets what /health remembers (it is the gateway's memory).
 KILL_ORDER = tuple(sorted(SERVICES, key=lambda s: s == "gateway"))
 
@@ -50,9 +56,37 @@ def health_until_back(cluster: Cluster, service: str, old_pid: int, timeout_s: f
     raise AssertionError(f"{service} not up again within {timeout_s} s; /health said {seen[-5:]}:\n{cluster.log()}")
 
 
+def _running(cluster: Cluster, timeout_s: float = 120.0) -> str:
+    """A task submitted and seen running (planned, its first skill under way): its id."""
+    accepted = httpx.post(f"{cluster.url}/tasks", json=LONG_TASK, timeout=10)
+    assert accepted.status_code == 202, accepted.text
+    task_id: str = accepted.json()["id"]
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        rec = httpx.get(f"{cluster.url}/tasks/{task_id}", timeout=5).json()
+        assert rec["status"] not in ("succeeded", "failed", "cancelled"), f"it ended before the kill: {rec}"
+        if rec["status"] == "running" and any(e.get("kind") == "node" for e in rec.get("events", [])):
+            return task_id
+        time.sleep(0.05)
+    raise AssertionError(f"task {task_id} not running within {timeout_s} s:\n{cluster.log()}")
+
+
+def _record(cluster: Cluster, task_id: str, timeout_s: float = 90.0) -> dict[str, Any]:
+    """The task's record, read as soon as the gateway answers (it may be the one restarting)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            return httpx.get(f"{cluster.url}/tasks/{task_id}", timeout=5).json()  # type: ignore[no-any-return]
+        except httpx.HTTPError:
+            assert time.monotonic() < deadline, f"no record of {task_id} within {timeout_s} s"
+            time.sleep(0.1)
+
+
 @pytest.mark.parametrize("service", KILL_ORDER)
-def test_a_service_killed_with_sigkill_is_restarted(cluster: Cluster, service: str) -> None:
+def test_a_service_killed_mid_task_is_restarted_and_costs_that_task_at_most(cluster: Cluster, service: str) -> None:
     before = cluster.wait_healthy(timeout_s=120)["detail"][service]
+    recordings = set(cluster.recordings())
+    task_id = _running(cluster)
     old = cluster.kill(service)
     if service == "gateway":
         new = cluster.wait_up(service, not_pid=old, timeout_s=90)
@@ -70,6 +104,25 @@ def test_a_service_killed_with_sigkill_is_restarted(cluster: Cluster, service: s
     else:
         assert after["detail"][service]["restarts"] == before["restarts"] + 1, (before, after)
         assert after["detail"][service]["pid"] == new
+
+    # The task under the kill: its record is there; it ended, failed naming what died, or it went on.
+    record = _record(cluster, task_id)
+    assert record["id"] == task_id and record["instruction"] == LONG_TASK["instruction"], record
+    if service != "gateway":  # a gateway that was down when the result came learns it only at its deadline
+        record = cluster.wait_task(task_id, timeout_s=240)
+        if service in KILLS_THE_TASK:
+            assert record["status"] == "failed" and service in record["reason"], record
+        elif record["status"] != "succeeded":
+            assert service in record["reason"], record
+    if service == "recorder":  # the recording cut by the kill reads up to its last flushed chunk
+        [cut] = [p for p in recordings if summarize(p)["cut"] is not None] or [None]
+        assert cut is not None, [summarize(p) for p in recordings]
+        assert summarize(cut)["messages"] > 0
+    # The next task succeeds.
+    accepted = httpx.post(f"{cluster.url}/tasks", json=TASK, timeout=10)
+    assert accepted.status_code == 202, accepted.text
+    nxt = cluster.wait_task(accepted.json()["id"], timeout_s=240)
+    assert nxt["status"] == "succeeded", (nxt, cluster.log())
 
 
 def test_after_the_router_dies_every_service_reconnects_and_the_next_task_succeeds(cluster: Cluster) -> None:
