@@ -1,7 +1,7 @@
-"""Over every registered scene: the offline planner's program, run by the HET runner, succeeds on >= 4 of 5 seeds.
+"""Over every registered scene: the offline planner's program, run by the HET runner, succeeds on all seeds but one.
 
-Five seeds keep the suite short (a trash-sorting episode is ~15 s of perception at the cluster's 20 Hz); the
-success rates over more seeds are the benchmark's (python -m bench.task_suite)."""
+Five seeds (trash sorting three) keep the suite short: a trash-sorting episode is ~15 s of perception at the
+cluster's 20 Hz. The success rates over more seeds are the benchmark's (python -m bench.task_suite)."""
 
 from __future__ import annotations
 
@@ -31,6 +31,8 @@ INSTRUCTIONS = {
     "tea_pouring": "pour the tea into the cup",
 }
 SEEDS = range(5)
+# Trash sorting's episodes are the longest (four items, two bins): three of its seeds here, ten in the bench.
+SEEDS_OF = {"trash_sorting": range(3)}
 
 
 @pytest.fixture(scope="module")
@@ -48,10 +50,11 @@ def test_every_registered_scene_has_an_instruction() -> None:
 async def test_the_offline_program_succeeds_on_most_seeds(bs: SimBrainstem, scene: str) -> None:
     if scene not in scene_names():
         pytest.fail(f"{scene} is not registered")
-    results = [await run_instruction(bs, scene, seed, INSTRUCTIONS[scene]) for seed in SEEDS]
+    seeds = SEEDS_OF.get(scene, SEEDS)
+    results = [await run_instruction(bs, scene, seed, INSTRUCTIONS[scene]) for seed in seeds]
     wins = [r.success.get("success") is True for r in results]
     report = [
-        (seed, r.end.status, r.success.get("reason"), r.detections) for seed, r in zip(SEEDS, results, strict=True)
+        (seed, r.end.status, r.success.get("reason"), r.detections) for seed, r in zip(seeds, results, strict=True)
     ]
-    print(f"{scene}: {sum(wins)}/{len(SEEDS)}, monitors fired {sum(r.detections for r in results)} times, no anomaly")
-    assert sum(wins) >= len(SEEDS) - 1, report
+    print(f"{scene}: {sum(wins)}/{len(seeds)}, monitors fired {sum(r.detections for r in results)} times, no anomaly")
+    assert sum(wins) >= len(seeds) - 1, report
