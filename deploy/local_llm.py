@@ -121,7 +121,8 @@ def serve() -> None:
     port = os.environ.get("FB_LOCAL_LLM_PORT", "8081")
     threads = os.environ.get("FB_LOCAL_LLM_THREADS", "2")
     args = [str(SERVER), "-m", str(MODEL), "--host", "127.0.0.1", "--port", port, "-c", "8192", "-t", threads]
-    os.execv(str(SERVER), [*args, "--chat-template", "gemma", "--alias", "gemma3-270m"])
+    # --jinja: the chat template the GGUF carries (the built-in "gemma" template lost the prompt: 3 tokens read).
+    os.execv(str(SERVER), [*args, "--jinja", "--alias", "gemma3-270m"])
 
 
 def main() -> None:
