@@ -88,8 +88,10 @@ async def test_a_task_set_up_is_loaded_when_it_begins_and_its_skills_get_results
     state = probe.of(RobotState, keys.robot_state(ROBOT))[-1]
     assert state.gripper_status == "at_position" and state.gripper == pytest.approx(0.09, abs=0.002)
     assert not {"holding", "objects"} & set(state.model_dump())
-    truth = probe.of(SimTruth, keys.sim_truth(ROBOT))[-1]
-    assert truth.task_id == "t1" and {o.name for o in truth.objects} >= {"red_block", "green_block", "blue_block"}
+    # Truth comes at its own rate (10 per simulated second): the task's arrives in time.
+    await eventually(lambda: any(t.task_id == "t1" for t in probe.of(SimTruth, keys.sim_truth(ROBOT))), 60.0, "truth")
+    truth = next(t for t in probe.of(SimTruth, keys.sim_truth(ROBOT)) if t.task_id == "t1")
+    assert {o.name for o in truth.objects} >= {"red_block", "green_block", "blue_block"}
 
 
 async def test_the_referee_judges_once_the_brains_run_has_ended(
