@@ -28,6 +28,7 @@ import httpx
 
 from services.cluster import Cluster
 from services.memory.core import TaskMemory
+from services.memory.pool import main_body
 from services.planner.prompt import tokens
 from shared.messages import TaskResult
 from shared.recording import read_recording
@@ -273,10 +274,7 @@ def retrieval_latency(stored: int, distinct: bool = False) -> dict[str, tuple[fl
 
 def main_lines(program: str) -> int:
     """The lines of a program's main (its monitors and handlers, and the definitions it calls, left out)."""
-    lines = program.splitlines()
-    start = next((i for i, line in enumerate(lines) if line.startswith("def main(")), len(lines))
-    body = [line for line in lines[start + 1 :] if line.strip()]
-    return next((i for i, line in enumerate(body) if not line.startswith((" ", "\t"))), len(body))
+    return sum(1 for line in main_body(program) if line.strip())
 
 
 def report(trials: list[Trial], records: list[dict[str, Any]], extra: dict[str, Any], memory: str) -> None:

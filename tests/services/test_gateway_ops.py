@@ -234,12 +234,18 @@ async def test_a_task_waiting_for_its_program_fails_when_the_planner_dies(gatewa
         await bus.close()
 
 
-async def test_a_running_task_fails_when_its_robot_sim_dies(gateways: Gateways, hub: MemoryHub) -> None:
+async def running_task(gateways: Gateways, hub: MemoryHub) -> tuple[Gw, Sim, Service, str]:
+    """A gateway with a robot, an executor, and a task the executor reports running."""
     gw, sim = await with_robot(gateways, hub)
     executor = Service(hub, "executor")
     task_id = await gw.submit()
     await executor.event(task_id, "running")
     await eventually(lambda: gw.record(task_id).status == "running", what="running")
+    return gw, sim, executor, task_id
+
+
+async def test_a_running_task_fails_when_its_robot_sim_dies(gateways: Gateways, hub: MemoryHub) -> None:
+    gw, sim, executor, task_id = await running_task(gateways, hub)
     await sim.bus.close()
     await eventually(lambda: gw.record(task_id).final, what="the task failed")
     assert f"robot-sim (robot-sim/mem), which drives {ROBOT}, died" in gw.record(task_id).reason
@@ -247,11 +253,7 @@ async def test_a_running_task_fails_when_its_robot_sim_dies(gateways: Gateways, 
 
 
 async def test_a_task_whose_executor_went_while_the_gateway_was_down_fails(gateways: Gateways, hub: MemoryHub) -> None:
-    gw, sim = await with_robot(gateways, hub)
-    executor = Service(hub, "executor")
-    task_id = await gw.submit()
-    await executor.event(task_id, "running")
-    await eventually(lambda: gw.record(task_id).status == "running", what="running")
+    gw, sim, executor, task_id = await running_task(gateways, hub)
     await gateways.stop(gw)
     await executor.bus.close()
     again = await gateways.start()
@@ -289,11 +291,7 @@ async def test_cancelling_a_queued_task(gateways: Gateways, hub: MemoryHub, prob
 
 
 async def test_cancelling_a_running_task_waits_for_the_executor(gateways: Gateways, hub: MemoryHub) -> None:
-    gw, sim = await with_robot(gateways, hub)
-    executor = Service(hub, "executor")
-    task_id = await gw.submit()
-    await executor.event(task_id, "running")
-    await eventually(lambda: gw.record(task_id).status == "running", what="running")
+    gw, sim, executor, task_id = await running_task(gateways, hub)
 
     async def on_cancel(env: Envelope) -> None:  # what the executor does: stop the skill, report the run cancelled
         cancel = env.decode(TaskCancel)
@@ -315,11 +313,7 @@ async def test_cancelling_a_running_task_waits_for_the_executor(gateways: Gatewa
 async def test_a_running_task_the_executor_does_not_confirm_is_cancelled_all_the_same(
     gateways: Gateways, hub: MemoryHub
 ) -> None:
-    gw, sim = await with_robot(gateways, hub)
-    executor = Service(hub, "executor")
-    task_id = await gw.submit()
-    await executor.event(task_id, "running")
-    await eventually(lambda: gw.record(task_id).status == "running", what="running")
+    gw, sim, executor, task_id = await running_task(gateways, hub)
     resp = await gw.client.delete(f"/tasks/{task_id}")
     assert resp.status_code == 200 and resp.json()["status"] == "cancelled"
     assert "the executor did not confirm within 1 s" in resp.json()["reason"]

@@ -10,7 +10,6 @@ from __future__ import annotations
 import asyncio
 import threading
 import time
-import uuid
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass
 
@@ -23,8 +22,8 @@ from shared.bus.sender import Sender
 from shared.bus.service import heartbeat_loop
 from shared.errors import RemoteError
 from shared.messages import ErrorReply, Heartbeat, LogEntry, Observation, ObserveRequest, SkillGoal, TaskEvent
+from tests.shared.test_bus_contract import WAIT_S, eventually, uid
 
-WAIT_S = 5.0
 LIMITS = BusLimits(inbox=5, outbox=100, max_payload_bytes=64 << 10, problem_log_s=60.0)
 
 
@@ -66,18 +65,6 @@ async def pair(request: pytest.FixtureRequest) -> AsyncIterator[Pair]:
     finally:
         await a.close()
         await b.close()
-
-
-def uid() -> str:
-    return uuid.uuid4().hex[:10]
-
-
-async def eventually(check: Callable[[], bool], what: str, timeout: float = WAIT_S) -> None:
-    deadline = time.monotonic() + timeout
-    while not check():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        await asyncio.sleep(0.005)
 
 
 class Decoder:
