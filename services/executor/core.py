@@ -35,8 +35,10 @@ from shared.messages import (
     TaskBegun,
     TaskCancel,
     TaskEvent,
+    TaskQuery,
     TaskRequest,
     TaskResult,
+    TaskStanding,
     TaskStatus,
 )
 from shared.program import HetProgram, SceneView, to_text
@@ -46,6 +48,7 @@ log = logging.getLogger("fb.executor")
 
 MAX_PENDING_PROGRAMS = 256
 MAX_KNOWN_TASKS = 4096  # task ids remembered, so a request sent again (a gateway's restart) runs once
+MAX_RESULTS_KEPT = 256  # the latest results, for a gateway that was down when they were published
 
 
 @dataclass(frozen=True)
@@ -100,6 +103,7 @@ class Executor:
         self._worker: asyncio.Task[None] | None = None
         self._running: asyncio.Task[TaskResult] | None = None
         self._known: dict[str, str] = {}  # task id -> "" (queued or run) or why it was cancelled, oldest first
+        self._results: dict[str, TaskResult] = {}  # the latest results, oldest first
 
     async def start(self) -> None:
         self.skills.start()
@@ -109,6 +113,7 @@ class Executor:
         self.bus.subscribe(keys.task_request(keys.ANY_TASK), self._on_request)
         self.bus.subscribe(keys.task_program(keys.ANY_TASK), self._on_program)
         self.bus.subscribe(keys.task_cancel(keys.ANY_TASK), self._on_cancel)
+        self.bus.serve(keys.executor_tasks(self.config.robot), TaskQuery, self.on_task_query)
         self._worker = asyncio.create_task(self._work())
 
     async def stop(self) -> None:
@@ -157,6 +162,18 @@ class Executor:
                 running.cancel(reason)
         elif self._known.get(cancel.task_id, "") == "":
             self._remember(cancel.task_id, reason)  # queued (or not come yet): skipped when its turn comes
+
+    async def on_task_query(self, query: TaskQuery) -> TaskStanding:
+        """How a task stands here; a gateway that restarted asks, since a result published while it was down is lost
+        to it (samples are not kept on the bus)."""
+        task_id = query.task_id
+        if task_id in self._results:
+            return TaskStanding(task_id=task_id, standing="ended", result=self._results[task_id])
+        if self.current is not None and self.current.req.task_id == task_id:
+            return TaskStanding(task_id=task_id, standing="running")
+        if self._known.get(task_id) == "":
+            return TaskStanding(task_id=task_id, standing="queued")
+        return TaskStanding(task_id=task_id, standing="unknown")
 
     def _program_future(self, task_id: str, attempt: int) -> asyncio.Future[ProgramMessage]:
         fut = self._programs.get((task_id, attempt))
@@ -242,6 +259,9 @@ class Executor:
                 attempts=run.attempt,
                 plan_source=run.plan_source,
             )
+            self._results[req.task_id] = result
+            while len(self._results) > MAX_RESULTS_KEPT:
+                self._results.pop(next(iter(self._results)))
             await self.bus.publish(keys.task_result(req.task_id), result)
             await self.event(req.task_id, "info", f"the brain's run {outcome}: {reason}", outcome=outcome)
             log.info("task %s %s %s", req.task_id, outcome, reason)

@@ -43,6 +43,10 @@ VERDICT_WAIT_S = 30.0  # after the brain's result, how long a simulated task wai
 _RANK = {"queued": 0, "planning": 1, "running": 2, "succeeded": 3, "failed": 3, "cancelled": 3}
 
 
+def _same_label(a: AnomalyLabel, b: AnomalyLabel) -> bool:
+    return (a.type, a.sim_time, a.object, a.objects) == (b.type, b.sim_time, b.object, b.objects)
+
+
 class TaskRecord(BaseModel):
     """What GET /tasks/{id} answers."""
 
@@ -289,6 +293,8 @@ class TaskBook:
         if rec is None:
             return
         labels = self._track[rec.id].labels
+        if any(_same_label(label, had) for had in labels):  # had live, and again from a catch-up after a restart
+            return
         if len(labels) < MAX_LABELS_PER_TASK:
             labels.append(label)
         rec.injected = pair(labels, rec.anomalies)

@@ -5,7 +5,9 @@ robot-sim that drives its robot; the planner, while the task waits for a program
 planner at that moment runs on). The executor is told to drop the task (fb/task/<id>/cancel), so it moves on.
 Tasks no executor has picked up stay `queued`: when an executor appears they are sent to it again (an executor
 ignores a task it already has), and when a robot-sim appears their scenes are set up on it again. Both also happen
-when the gateway starts, so the tasks it restored from its SQLite file run as if it had never stopped.
+when the gateway starts, so the tasks it restored from its SQLite file run as if it had never stopped; and for
+each task it restored as running, it asks the executor how the task stands, and the simulator what it injected
+and judged: a result, labels or verdict published while the gateway was down would otherwise be lost to it.
 """
 
 from __future__ import annotations
@@ -19,7 +21,16 @@ from services.gateway.book import TaskRecord
 from services.gateway.deps import GatewayState
 from shared.bus import keys
 from shared.errors import BusError, RemoteError
-from shared.messages import PlanRequest, SetupReply, SetupRequest, TaskCancel, TaskRequest
+from shared.messages import (
+    PlanRequest,
+    SetupReply,
+    SetupRequest,
+    TaskCancel,
+    TaskQuery,
+    TaskRefereed,
+    TaskRequest,
+    TaskStanding,
+)
 
 log = logging.getLogger("fb.gateway")
 
@@ -47,7 +58,7 @@ class Lifelines:
             raise BusError(f"{type(bus).__name__} cannot watch liveliness tokens")
         watch(keys.ALL_SERVICE_TOKENS, lambda key, alive: self._changes.put_nowait((key, alive)))
         self.state.alive |= {source_of(k) for k in await bus.alive(keys.ALL_SERVICE_TOKENS)}
-        await self._orphans()
+        self._spawn(self.catch_up())
         if self.state.is_alive("executor"):
             await self.requeue()
         if self.state.is_alive("robot-sim"):
@@ -105,17 +116,60 @@ class Lifelines:
             elif service == "planner" and track.plans and not self.state.is_alive("planner"):
                 await self.fail(rec, f"the planner ({source}) died while the task waited for its program")
 
-    async def _orphans(self) -> None:
-        """At start: the tasks restored as running whose executor, or awaited planner, is not alive any more."""
-        book = self.state.book
+    async def catch_up(self) -> None:
+        """At start, for each task restored as running: what it missed while the gateway was down (the bus keeps no
+        samples), and whether what ran it is still there. Its executor is asked how it stands (the result, if it
+        ended); the simulator, what it injected and judged. A liveliness snapshot taken just after the gateway's
+        session opened can lack a service that is alive, so the executor's answer decides, not the snapshot."""
+        book, bus, timeout = self.state.book, self.state.bus, self.state.settings.query_timeout_s
         for rec in book.picked_up():
             track = book.track(rec.id)
             assert track is not None
-            if track.executor and track.executor not in self.state.alive:
-                await self.fail(
-                    rec, f"the executor that ran it ({track.executor}) is gone: it stopped while the gateway was down"
-                )
-            elif track.plans and not self.state.is_alive("planner"):
+            if track.result is None and track.executor:
+                try:
+                    standing = await bus.query(
+                        keys.executor_tasks(rec.robot), TaskQuery(task_id=rec.id), TaskStanding, timeout
+                    )
+                except BusError as exc:
+                    if track.executor not in self.state.alive:
+                        await self.fail(
+                            rec,
+                            f"the executor that ran it ({track.executor}) is gone: it stopped while the gateway was "
+                            f"down (asked how the task stands: {exc})",
+                        )
+                        continue
+                    log.warning("task %s: could not ask its executor how it stands: %s", rec.id, exc)
+                else:
+                    if standing.standing == "ended" and standing.result is not None:
+                        log.info("task %s ended while the gateway was down: %s", rec.id, standing.result.outcome)
+                        await book.on_result(standing.result)
+                    elif standing.standing == "unknown":
+                        await self.fail(
+                            rec,
+                            f"the executor that ran it ({track.executor}) is gone: the executor of {rec.robot} now "
+                            "does not know the task (it restarted while the gateway was down)",
+                        )
+                        continue
+            if rec.judged and not rec.final:
+                try:
+                    refereed = await bus.query(
+                        keys.sim_refereed(rec.robot), TaskQuery(task_id=rec.id), TaskRefereed, timeout
+                    )
+                except BusError as exc:  # the verdict's own wait decides
+                    log.warning("task %s: could not ask the simulator what it injected and judged: %s", rec.id, exc)
+                    continue
+                for label in refereed.labels:
+                    await book.on_label(label)
+                if refereed.verdict is not None:
+                    await book.on_verdict(refereed.verdict)
+        # A task that waited for its program while no planner lives would wait in vain. Asked after the queries
+        # above, when the liveliness watch has had time to report the services that are alive.
+        planners = {
+            s for s in {source_of(k) for k in await bus.alive(keys.ALL_SERVICE_TOKENS)} if s.startswith("planner/")
+        }
+        for rec in book.picked_up():
+            track = book.track(rec.id)
+            if track is not None and track.plans and not planners and not self.state.is_alive("planner"):
                 await self.fail(rec, "no planner is alive: the task waited for its program while the gateway was down")
 
     async def on_plan_request(self, req: PlanRequest) -> None:

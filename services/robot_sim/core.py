@@ -37,6 +37,8 @@ from shared.messages import (
     SkillCancel,
     SkillGoal,
     TaskBegun,
+    TaskQuery,
+    TaskRefereed,
     TaskResult,
     Verdict,
 )
@@ -97,6 +99,7 @@ class RobotSim:
         self.bus.serve(keys.robot_observe(self.robot), ObserveRequest, self.on_observe)
         self.bus.serve(keys.sim_setup(self.robot), SetupRequest, self.on_setup)
         self.bus.serve(keys.sim_inject(self.robot), InjectRequest, self.on_inject)
+        self.bus.serve(keys.sim_refereed(self.robot), TaskQuery, self.on_refereed_query)
         self._tasks = [asyncio.create_task(self.info_loop())]
         log.info(
             "robot %s: scene %s, %s",
@@ -190,6 +193,9 @@ class RobotSim:
 
     async def on_observe(self, req: ObserveRequest) -> Observation:
         return await self.worker.call(lambda e: e.observe(req))
+
+    async def on_refereed_query(self, query: TaskQuery) -> TaskRefereed:
+        return await self.worker.call(lambda e: e.refereed(query.task_id))
 
     # -- announcements
     async def info_loop(self) -> None:

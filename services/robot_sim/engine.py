@@ -41,6 +41,7 @@ from shared.messages import (
     SkillGoal,
     SkillResult,
     TaskBegun,
+    TaskRefereed,
     Verdict,
     Workspace,
 )
@@ -55,7 +56,7 @@ FRAME_ID = "overhead_camera"
 FEEDBACK_PERIOD_S = 0.25
 TRUTH_HZ = 10.0  # ground truth per simulated second, for the recorder and the referee's side
 MAX_LAG_S = 0.5  # behind real time by more than this, the sim stops trying to catch up
-JUDGED_KEPT = 64  # the latest tasks judged, so none is judged twice
+JUDGED_KEPT = 64  # the latest tasks judged, so none is judged twice (and their verdicts can be asked for)
 WORKSPACE = Workspace(x=TOOL_BOX["x"], y=TOOL_BOX["y"], z=TOOL_BOX["z"], max_radius=MAX_RADIUS)
 
 Emit = Callable[[str, Message], None]
@@ -112,7 +113,8 @@ class SimEngine:
         self.goal: SkillGoal | None = None
         self.task_id: str | None = None  # the task the current scene was set up for (labels, verdict carry it)
         self.referee = Referee(self.bs)
-        self.judged: list[str] = []  # the tasks already judged (the latest few)
+        self.judged: dict[str, Verdict] = {}  # the latest tasks judged and their verdicts, oldest first
+        self.labels: dict[str, list[AnomalyLabel]] = {}  # the latest tasks' injections, oldest first
         self._goal_wall = 0.0
         self._paced = True
         self.bs.reset(DEFAULT_SCENE, 0)
@@ -158,7 +160,7 @@ class SimEngine:
         if verdict is not None:
             self._verdict(verdict)
         for label in self.bs.pop_labels():
-            self.emit(keys.sim_anomaly(self.robot), self._label(label, self.task_id))
+            self._emit_label(self._label(label, self.task_id))
         self._publish_due()
 
     # ----- skills (preemptible actions) ------------------------------------------------------
@@ -261,18 +263,22 @@ class SimEngine:
 
     def _verdict(self, v: Judgement) -> None:
         assert v.task_id is not None
-        self.judged = [*self.judged[-(JUDGED_KEPT - 1) :], v.task_id]
-        self.emit(
-            keys.sim_verdict(self.robot),
-            Verdict(
-                robot=self.robot,
-                task_id=v.task_id,
-                success=v.success,
-                reason=v.reason,
-                details=v.details,
-                sim_time=v.sim_time,
-            ),
+        verdict = Verdict(
+            robot=self.robot,
+            task_id=v.task_id,
+            success=v.success,
+            reason=v.reason,
+            details=v.details,
+            sim_time=v.sim_time,
         )
+        self.judged[v.task_id] = verdict
+        while len(self.judged) > JUDGED_KEPT:
+            self.judged.pop(next(iter(self.judged)))
+        self.emit(keys.sim_verdict(self.robot), verdict)
+
+    def refereed(self, task_id: str) -> TaskRefereed:
+        """A task's injections and verdict, as published (for a gateway that was down when they were)."""
+        return TaskRefereed(task_id=task_id, labels=self.labels.get(task_id, []), verdict=self.judged.get(task_id))
 
     # ----- queries ---------------------------------------------------------------------------
     def inject(self, req: InjectRequest) -> AnomalyLabel:
@@ -282,8 +288,15 @@ class SimEngine:
             raise Refused(str(exc)) from None
         self.bs.pop_labels()  # published here, once
         message = self._label(label, req.task_id or self.task_id)
-        self.emit(keys.sim_anomaly(self.robot), message)
+        self._emit_label(message)
         return message
+
+    def _emit_label(self, label: AnomalyLabel) -> None:
+        if label.task_id is not None:
+            self.labels.setdefault(label.task_id, []).append(label)
+            while len(self.labels) > JUDGED_KEPT:
+                self.labels.pop(next(iter(self.labels)))
+        self.emit(keys.sim_anomaly(self.robot), label)
 
     def _label(self, label: dict[str, Any], task_id: str | None) -> AnomalyLabel:
         return AnomalyLabel(

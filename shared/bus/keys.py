@@ -113,6 +113,11 @@ def sim_anomaly(robot: str) -> str:
     return f"{ROOT}/sim/{_id(robot)}/anomaly"
 
 
+def sim_refereed(robot: str) -> str:
+    """Queryable: a task's injections and verdict, lately published (for a gateway that was down when they were)."""
+    return f"{ROOT}/sim/{_id(robot)}/refereed"
+
+
 def sim_truth(robot: str) -> str:
     """Ground truth: true poses, what the grasp weld holds."""
     return f"{ROOT}/sim/{_id(robot)}/truth"
@@ -155,6 +160,11 @@ def task_program(task: str) -> str:
 
 def task_result(task: str) -> str:
     return f"{ROOT}/task/{_id(task)}/result"
+
+
+def executor_tasks(robot: str) -> str:
+    """Queryable: how a task stands with the robot's executor (queued, running, ended with its result)."""
+    return f"{ROOT}/executor/{_id(robot)}/tasks"
 
 
 def task_cancel(task: str) -> str:

@@ -61,6 +61,7 @@ from shared.messages.sim import (
     SetupRequest,
     SimInfo,
     SimTruth,
+    TaskRefereed,
     Verdict,
 )
 from shared.messages.task import (
@@ -68,8 +69,10 @@ from shared.messages.task import (
     Outcome,
     TaskCancel,
     TaskEvent,
+    TaskQuery,
     TaskRequest,
     TaskResult,
+    TaskStanding,
     TaskStatus,
 )
 
@@ -137,8 +140,11 @@ __all__ = [
     "TaskBegun",
     "TaskCancel",
     "TaskEvent",
+    "TaskQuery",
+    "TaskRefereed",
     "TaskRequest",
     "TaskResult",
+    "TaskStanding",
     "TaskStatus",
     "VLMRequest",
     "VLMResponse",

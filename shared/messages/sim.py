@@ -145,3 +145,13 @@ class Verdict(Message):
     details: dict[str, Any] = Field(default_factory=dict)
     sim_time: float = 0.0
     wall_time: float = Field(default_factory=time.time)
+
+
+class TaskRefereed(Message):
+    """What the simulator knows of a task lately run on it: the anomalies injected into it and, once judged, the
+    referee's verdict. A gateway that was down while they were published asks for them (fb/sim/<robot>/verdicts)."""
+
+    SCHEMA = "fb.TaskRefereed"
+    task_id: str
+    labels: list[AnomalyLabel] = Field(default_factory=list)
+    verdict: Verdict | None = None

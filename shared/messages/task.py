@@ -74,3 +74,20 @@ class TaskResult(Message):
     plan_source: dict[str, Any] = Field(default_factory=dict, description="where the first program came from")
     objects: list[str] = Field(default_factory=list, description="the names the robot's perception knew")
     finished_at: float = Field(default_factory=time.time)
+
+
+class TaskQuery(Message):
+    """Ask who ran a task how it stands: the gateway asks after its own restart, for results it was down for."""
+
+    SCHEMA = "fb.TaskQuery"
+    task_id: str
+
+
+class TaskStanding(Message):
+    """How a task stands with the executor asked: `unknown` (never had it, or forgot it), `queued`, `running`, or
+    `ended` with its result (the one published on fb/task/<id>/result)."""
+
+    SCHEMA = "fb.TaskStanding"
+    task_id: str
+    standing: Literal["unknown", "queued", "running", "ended"]
+    result: TaskResult | None = None

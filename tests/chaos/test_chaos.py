@@ -6,6 +6,7 @@ itself and the next task succeeds. No timing is asserted: every wait polls with 
 
 from __future__ import annotations
 
+import asyncio
 import configparser
 import time
 from collections.abc import Iterator
@@ -16,6 +17,8 @@ import httpx
 import pytest
 
 from services.cluster import CONFIG, SERVICES, Cluster
+from shared.bus import ZenohBus, keys
+from shared.messages import TaskQuery, TaskRefereed, TaskStanding
 from shared.recording import summarize
 
 pytestmark = [pytest.mark.chaos, pytest.mark.timeout(600)]
@@ -108,8 +111,10 @@ def test_a_service_killed_mid_task_is_restarted_and_costs_that_task_at_most(clus
     # The task under the kill: its record is there; it ended, failed naming what died, or it went on.
     record = _record(cluster, task_id)
     assert record["id"] == task_id and record["instruction"] == LONG_TASK["instruction"], record
-    if service != "gateway":  # a gateway that was down when the result came learns it only at its deadline
-        record = cluster.wait_task(task_id, timeout_s=240)
+    record = cluster.wait_task(task_id, timeout_s=240)
+    if service == "gateway":  # it was back before the task ended, or asked how it ended (the next test)
+        assert record["status"] == "succeeded", (record["reason"], record["verdict"], record["outcome"])
+    else:
         if service in KILLS_THE_TASK:
             assert record["status"] == "failed" and service in record["reason"], record
         elif record["status"] != "succeeded":
@@ -123,6 +128,39 @@ def test_a_service_killed_mid_task_is_restarted_and_costs_that_task_at_most(clus
     assert accepted.status_code == 202, accepted.text
     nxt = cluster.wait_task(accepted.json()["id"], timeout_s=240)
     assert nxt["status"] == "succeeded", (nxt, cluster.log())
+
+
+async def _until_ended_and_judged(cluster: Cluster, robot: str, task_id: str, timeout_s: float = 240.0) -> None:
+    """Ask the executor and the simulator, as the gateway would, until the task has ended and been judged."""
+    bus = await ZenohBus.connect("test", [cluster.endpoint], timeout_s=30)
+    try:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            query = TaskQuery(task_id=task_id)
+            standing = await bus.query(keys.executor_tasks(robot), query, TaskStanding, 10)
+            refereed = await bus.query(keys.sim_refereed(robot), query, TaskRefereed, 10)
+            if standing.standing == "ended" and refereed.verdict is not None:
+                return
+            await asyncio.sleep(0.2)
+        raise AssertionError(f"task {task_id} not ended and judged within {timeout_s} s:\n{cluster.log()}")
+    finally:
+        await bus.close()
+
+
+def test_a_gateway_down_when_its_task_ends_learns_the_result_when_it_is_back(cluster: Cluster) -> None:
+    cluster.wait_healthy(timeout_s=120)
+    task_id = _running(cluster)
+    robot = httpx.get(f"{cluster.url}/tasks/{task_id}", timeout=5).json()["robot"]
+    cluster.supervisor().stopProcess("gateway")  # down, and not restarted, until the task has ended and been judged
+    try:
+        asyncio.run(_until_ended_and_judged(cluster, robot, task_id))
+    finally:
+        cluster.supervisor().startProcess("gateway")
+    cluster.wait_up("gateway", timeout_s=90)
+    # Its own deadline for the result is minutes away: what it has now, it asked for.
+    record = cluster.wait_task(task_id, timeout_s=30)
+    assert record["status"] == "succeeded", record
+    assert record["outcome"]["outcome"] == "completed" and record["verdict"]["success"] is True, record
 
 
 def test_after_the_router_dies_every_service_reconnects_and_the_next_task_succeeds(cluster: Cluster) -> None:

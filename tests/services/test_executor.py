@@ -28,8 +28,10 @@ from shared.messages import (  # the executor core's own messages (its import li
     TaskBegun,
     TaskCancel,
     TaskEvent,
+    TaskQuery,
     TaskRequest,
     TaskResult,
+    TaskStanding,
 )
 from shared.program import parse_het
 from tests.services.util import OBJECTS, ROBOT, SKILLS, Probe, eventually
@@ -286,7 +288,12 @@ async def test_a_queued_task_cancelled_never_runs(rig: Rig) -> None:
 async def test_a_task_sent_again_runs_once(rig: Rig) -> None:
     rig.planner(lambda req: [program_message(req)])
     await rig.submit("t1")
-    assert (await rig.result("t1")).outcome == "completed"
+    result = await rig.result("t1")
+    assert result.outcome == "completed"
+    # A gateway that restarted asks how the tasks it holds stand: this one ended, with its result.
+    ask = lambda t: rig.gateway.query(keys.executor_tasks(ROBOT), TaskQuery(task_id=t), TaskStanding, 5.0)  # noqa: E731
+    assert await ask("t1") == TaskStanding(task_id="t1", standing="ended", result=result)
+    assert (await ask("t0")).standing == "unknown"
     await rig.submit("t1")  # a gateway that restarted sends the tasks it still holds as queued again
     await rig.submit("t2")
     assert (await rig.result("t2")).outcome == "completed"

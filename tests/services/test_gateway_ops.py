@@ -21,6 +21,7 @@ from services.gateway.store import TaskStore
 from shared.bus import Envelope, MemoryBus, MemoryHub, keys
 from shared.errors import ConfigError
 from shared.messages import (
+    AnomalyLabel,
     EStop,
     PlanRequest,
     RobotInfo,
@@ -30,8 +31,11 @@ from shared.messages import (
     SimInfo,
     TaskCancel,
     TaskEvent,
+    TaskQuery,
+    TaskRefereed,
     TaskRequest,
     TaskResult,
+    TaskStanding,
     Verdict,
 )
 from shared.settings import Settings
@@ -167,6 +171,47 @@ def verdict(task_id: str) -> Verdict:
     return Verdict(robot=ROBOT, task_id=task_id, success=True)
 
 
+async def test_a_result_labels_and_verdict_published_while_the_gateway_was_down_are_asked_for(
+    gateways: Gateways, hub: MemoryHub
+) -> None:
+    gw, sim = await with_robot(gateways, hub)
+    task_id = await gw.submit(scene={"name": "block_picking", "seed": 3})
+    unknown = await gw.submit()
+    executor = Service(hub, "executor")
+    for t in (task_id, unknown):
+        await executor.event(t, "running")
+    await eventually(lambda: gw.record(unknown).status == "running", what="both picked up")
+    await gateways.stop(gw)
+
+    # While the gateway is down: the task ends, an anomaly was injected, the referee judges; nobody hears it.
+    result = TaskResult(task_id=task_id, robot=ROBOT, instruction="pick up the red block", outcome="completed")
+    label = AnomalyLabel(robot=ROBOT, task_id=task_id, type="gripper_slip", cls="recoverable", sim_time=4.0)
+    asked: list[str] = []
+
+    async def standing(q: TaskQuery) -> TaskStanding:
+        asked.append(q.task_id)
+        if q.task_id == task_id:
+            return TaskStanding(task_id=q.task_id, standing="ended", result=result)
+        return TaskStanding(task_id=q.task_id, standing="unknown")
+
+    async def refereed(q: TaskQuery) -> TaskRefereed:
+        return TaskRefereed(task_id=q.task_id, labels=[label], verdict=verdict(q.task_id))
+
+    executor.bus.serve(keys.executor_tasks(ROBOT), TaskQuery, standing)
+    sim.bus.serve(keys.sim_refereed(ROBOT), TaskQuery, refereed)
+    again = await gateways.start()
+    await eventually(lambda: again.record(task_id).final and again.record(unknown).final, what="both ended")
+    rec = again.record(task_id)
+    assert rec.status == "succeeded" and rec.outcome == {"outcome": "completed", "reason": ""}, rec
+    assert [i["type"] for i in rec.injected] == ["gripper_slip"]
+    assert sorted(asked) == sorted([task_id, unknown])
+    assert again.record(unknown).status == "failed" and "does not know the task" in again.record(unknown).reason
+    await again.state.book.on_label(label)  # the same label heard live as well: counted once
+    assert len(again.state.book.track(task_id).labels) == 1  # type: ignore[union-attr]
+    for bus in (executor.bus, sim.bus):
+        await bus.close()
+
+
 async def test_queued_tasks_are_sent_again_when_the_gateway_restarts(
     gateways: Gateways, hub: MemoryHub, probe: Probe
 ) -> None:
@@ -257,9 +302,37 @@ async def test_a_task_whose_executor_went_while_the_gateway_was_down_fails(gatew
     await gateways.stop(gw)
     await executor.bus.close()
     again = await gateways.start()
+    await eventually(lambda: again.record(task_id).final, what="the task failed once its executor did not answer")
     rec = again.record(task_id)
     assert rec.status == "failed" and "executor/mem" in rec.reason and "while the gateway was down" in rec.reason
     await sim.bus.close()
+
+
+async def test_a_task_that_waited_for_its_program_fails_if_no_planner_is_back(
+    gateways: Gateways, hub: MemoryHub
+) -> None:
+    gw, sim = await with_robot(gateways, hub)
+    planner, executor = Service(hub, "planner"), Service(hub, "executor")
+    task_id = await gw.submit()
+    await executor.event(task_id, "planning")
+    plan = PlanRequest(task_id=task_id, robot=ROBOT, instruction="pick up the red block", scene=None, skills=[])
+    await executor.bus.publish(keys.task_plan_request(task_id), plan)
+    await eventually(lambda: gw.state.book.track(task_id).plans == {1}, what="the plan request seen")  # type: ignore[union-attr]
+    await gateways.stop(gw)
+    await planner.bus.close()
+
+    async def planning(q: TaskQuery) -> TaskStanding:
+        return TaskStanding(task_id=q.task_id, standing="running")
+
+    executor.bus.serve(keys.executor_tasks(ROBOT), TaskQuery, planning)
+    again = await gateways.start()
+    await eventually(lambda: again.record(task_id).final, what="the task failed")
+    assert (
+        "no planner is alive: the task waited for its program while the gateway was down"
+        in again.record(task_id).reason
+    )
+    for bus in (executor.bus, sim.bus):
+        await bus.close()
 
 
 async def test_a_result_that_never_comes_fails_the_task(hub: MemoryHub, tmp_path: Path) -> None:

@@ -28,6 +28,8 @@ from shared.messages import (
     SkillGoal,
     SkillResult,
     TaskBegun,
+    TaskQuery,
+    TaskRefereed,
     TaskResult,
     Verdict,
 )
@@ -114,6 +116,11 @@ async def test_the_referee_judges_once_the_brains_run_has_ended(
     [verdict] = probe.of(Verdict, keys.sim_verdict(ROBOT))
     assert (verdict.task_id, verdict.success) == ("t1", True), verdict.reason
     assert verdict.details["held_for"] == pytest.approx(verdict.details["hold_duration"], abs=0.05)
+    # A gateway that was down when it came asks for it.
+    refereed = await gateway.query(keys.sim_refereed(ROBOT), TaskQuery(task_id="t1"), TaskRefereed, 30.0)
+    assert refereed.verdict == verdict and refereed.labels == []
+    unknown = await gateway.query(keys.sim_refereed(ROBOT), TaskQuery(task_id="t9"), TaskRefereed, 30.0)
+    assert unknown.verdict is None and unknown.labels == []
 
 
 async def test_the_next_task_begins_only_after_the_last_one_is_judged(
@@ -159,6 +166,8 @@ async def test_injection_labels_go_on_the_simulators_key_with_what_they_concern(
     assert slip.type == "gripper_slip" and slip.applied is False  # nothing was held to slip
     labelled = [e.key for e in probe.samples if e.meta is not None and e.meta.schema == AnomalyLabel.schema_id()]
     assert labelled and all(keys.is_sim_key(k) for k in labelled)
+    refereed = await gateway.query(keys.sim_refereed(ROBOT), TaskQuery(task_id="t1"), TaskRefereed, 30.0)
+    assert refereed.labels == [moved, slip] and refereed.verdict is None  # not judged: the brain still runs it
 
 
 @pytest.mark.parametrize(
