@@ -49,7 +49,16 @@ class AnomalyExpertService:
         self.bus.serve(keys.expert_diagnose(), DiagnoseRequest, self.on_diagnose)
 
     async def on_diagnose(self, req: DiagnoseRequest) -> Diagnosis:
-        return await self.llm.diagnose(req) if self.llm is not None else diagnose(req)
+        if self.llm is not None:
+            return await self.llm.diagnose(req)
+        if req.backend == "llm":
+            return Diagnosis(
+                action="escalate",
+                reason="no language model is configured for the anomaly expert (FB_EXPERT_BASE_URL)",
+                decided_by="none",
+                model_refused="no model configured",
+            )
+        return diagnose(req)
 
     async def stop(self) -> None:
         if self.llm is not None:

@@ -95,6 +95,11 @@ class LLMExpert:
             check_diagnosis(diagnosis, req, self.skills)
             return diagnosis.model_copy(update={"decided_by": f"llm:{self.backend.model}"})
         except (VLMError, ValueError) as exc:
+            if req.backend == "llm":  # the model alone: nothing to fall back on
+                why = f"the model's answer cannot be used: {exc}"
+                return Diagnosis(
+                    action="escalate", reason=why, decided_by=f"llm:{self.backend.model}", model_refused=str(exc)
+                )
             fallback = diagnose(req)
             return fallback.model_copy(
                 update={"reason": f"{fallback.reason} (rules; the model failed: {exc})", "model_refused": str(exc)}

@@ -11,6 +11,8 @@ postconditions.py, tiers.py (tiers 2 and 3) and report.py (the detections and th
 from __future__ import annotations
 
 import asyncio
+import dataclasses
+import json
 import logging
 import time
 from dataclasses import dataclass, field
@@ -26,6 +28,7 @@ from shared.bus import Bus, Envelope, keys
 from shared.errors import BusError
 from shared.messages import (
     BeginTask,
+    Handling,
     PlanRequest,
     ProgramMessage,
     RobotInfo,
@@ -41,7 +44,7 @@ from shared.messages import (
     TaskStanding,
     TaskStatus,
 )
-from shared.program import HetProgram, SceneView, to_text
+from shared.program import HetProgram, SceneView, SkillNode, to_text
 from shared.timeouts import PLAN_SETTINGS
 
 log = logging.getLogger("fb.executor")
@@ -49,6 +52,34 @@ log = logging.getLogger("fb.executor")
 MAX_PENDING_PROGRAMS = 256
 MAX_KNOWN_TASKS = 4096  # task ids remembered, so a request sent again (a gateway's restart) runs once
 MAX_RESULTS_KEPT = 256  # the latest results, for a gateway that was down when they were published
+ROLLBACKS = 3  # rollback handling: the failed step again, at most this many times per task
+MAX_STEPS = 60  # stepwise programs: skill calls per task, at most
+
+
+def required(program: HetProgram | None) -> HetProgram:
+    """A program where one must come (the planner sends `done` only to a stepwise run; _plan checks it)."""
+    assert program is not None
+    return program
+
+
+def calls_in(program: HetProgram) -> str:
+    """The skill calls of a (stepwise) program, as text: 'locate("red_block")'."""
+    calls = [
+        f"{n.skill}({', '.join(json.dumps(v) for v in n.args.values())})"
+        for n in program.nodes.values()
+        if isinstance(n, SkillNode)
+    ]
+    return "; ".join(calls) or "(no skill call)"
+
+
+def shaped(program: HetProgram, handling: Handling) -> HetProgram:
+    """The program as the task's handling runs it: open loop, without its monitors and handlers; rollback, replan
+    and expert, with its monitors (they detect) but without their handlers (tier 1 handles nothing)."""
+    if handling == "open_loop" and (program.monitors or program.handlers):
+        return program.model_copy(update={"monitors": [], "handlers": {}})
+    if handling in ("rollback", "replan", "expert") and program.handlers:
+        return program.model_copy(update={"handlers": {}})
+    return program
 
 
 @dataclass(frozen=True)
@@ -274,12 +305,17 @@ class Executor:
         info = await self._robot()
         await self.event(req.task_id, "status", "asking the cortex for a program", status="planning")
         t_plan = time.time()
-        program = await self._plan(run, info, objects)
+        if req.brain.programs == "stepwise":
+            await self._run_stepwise(run, info, objects)
+            return
+        program = shaped(required(await self._plan(run, info, objects)), req.brain.handling)
         run.report.timings["planning_s"] = time.time() - t_plan
         await self.event(req.task_id, "status", "running the program", status="running")
         t_exec = time.time()
         runner = self._runner(run, program)
         tiers = Tiers(self.bus, self.config.max_tier2, self.config.max_replans, self.config.expert_timeout_s)
+        handling = req.brain.handling
+        rollbacks_left = ROLLBACKS
         while True:
             end = await runner.run()
             run.report.note_tier1(runner)
@@ -289,16 +325,40 @@ class Executor:
             anomaly = end.anomaly
             assert anomaly is not None
             record = run.report.anomaly(anomaly, self.sim_time(), runner.program)
-            # Tier 2: the local anomaly expert, when the failure is in the main traversal and it has a recovery.
-            if tiers.local(anomaly, runner):
+            if handling == "open_loop":  # what single-shot code generation does: the first failure ends the task
+                record["tier"] = 0
+                raise TaskFailed(f"{anomaly.reason} (open loop: no monitors, no recovery)")
+            if handling == "rollback":  # the step that failed again, from where the arm is, with no diagnosis
+                record["tier"] = 0
+                at = anomaly.node or runner.current
+                if rollbacks_left <= 0 or at is None:
+                    raise TaskFailed(f"{anomaly.reason} (rolled back {ROLLBACKS} times: no rollbacks left)")
+                rollbacks_left -= 1
+                record["open"] = True
+                await self.event(req.task_id, "info", f"rollback: {at} again", tier=0, node=at)
+                runner.resume(runner.program, at)
+                continue
+            # Tier 2: the local anomaly expert, when the failure is in the main traversal and it has a recovery;
+            # with `expert` handling, for every anomaly and from its language model alone.
+            if handling == "expert" and anomaly.node is None and runner.current is not None:
+                anomaly = dataclasses.replace(anomaly, node=runner.current)
+            if handling in ("mah", "expert") and tiers.local(anomaly, runner):
                 recovery = await tiers.recover(
-                    req.task_id, anomaly, runner.program, run.grip.last_held, record, objects
+                    req.task_id,
+                    anomaly,
+                    runner.program,
+                    run.grip.last_held,
+                    record,
+                    objects,
+                    backend="llm" if handling == "expert" else "auto",
                 )
                 if recovery is not None:
                     await self.event(req.task_id, "info", f"tier 2: {recovery.reason}", tier=2, steps=recovery.skills)
                     record["open"] = True
                     runner.resume(recovery.program, recovery.first)
                     continue
+            if handling == "expert":
+                raise TaskFailed(f"{anomaly.reason} (the expert's model had no recovery: {record.get('diagnosis')})")
             # Tier 3: the cortex writes a new program for the scene as it is now.
             record["tier"] = 3
             if not tiers.replan():
@@ -307,14 +367,56 @@ class Executor:
             t_replan = time.time()
             # Out of the camera's way first, so the cortex plans from a view of the whole scene.
             await self._skill(run, "home", {}, "before replanning: home")
-            program = await self._plan(run, info, objects, anomaly=anomaly.reason, previous=run.program_text)
+            replanned = await self._plan(run, info, objects, anomaly=anomaly.reason, previous=run.program_text)
+            program = shaped(required(replanned), handling)
             run.report.timings["replanning_s"] = run.report.timings.get("replanning_s", 0.0) + time.time() - t_replan
             runner = self._runner(run, program)
         run.report.timings["execution_s"] = time.time() - t_exec
 
+    async def _run_stepwise(self, run: Run, info: RobotInfo, objects: list[str]) -> None:
+        """What ReAct-style controllers do: the cortex picks one skill call at a time, from the scene now and what
+        was done; each step, and each failure, is one call. No tree, no monitors, no local tiers."""
+        req = run.req
+        done: list[str] = []  # the calls made, in order, each with its outcome
+        failure = ""
+        failures = 0
+        run.report.timings["planning_s"] = 0.0
+        t_exec = time.time()
+        await self.event(req.task_id, "status", "running step by step", status="running")
+        for _ in range(MAX_STEPS):
+            t_step = time.time()
+            program = await self._plan(run, info, objects, anomaly=failure, history=done)
+            run.report.timings["planning_s"] += time.time() - t_step
+            if program is None:  # the cortex says it is done
+                run.report.timings["execution_s"] = time.time() - t_exec
+                return
+            runner = self._runner(run, shaped(program, "open_loop"))
+            end = await runner.run()
+            step = calls_in(program)
+            if end.status != "anomaly":
+                done.append(step)
+                failure = ""
+                continue
+            assert end.anomaly is not None
+            record = run.report.anomaly(end.anomaly, self.sim_time(), runner.program)
+            record["tier"] = 3  # the cortex decides what comes next
+            failures += 1
+            if failures > self.config.max_replans + ROLLBACKS:
+                raise TaskFailed(f"{end.anomaly.reason} (step by step: {failures} failed steps)")
+            record["open"] = True
+            done.append(f"{step}  # failed: {end.anomaly.reason}")
+            failure = end.anomaly.reason
+        raise TaskFailed(f"step by step: no end after {MAX_STEPS} steps (the cortex never said the task is done)")
+
     async def _plan(
-        self, run: Run, info: RobotInfo, objects: list[str], anomaly: str = "", previous: str = ""
-    ) -> HetProgram:
+        self,
+        run: Run,
+        info: RobotInfo,
+        objects: list[str],
+        anomaly: str = "",
+        previous: str = "",
+        history: list[str] | None = None,
+    ) -> HetProgram | None:
         """Ask the cortex (one PlanRequest; the planner may call the VLM twice to repair); count its calls."""
         req = run.req
         run.attempt += 1
@@ -331,8 +433,11 @@ class Executor:
                 attempt=run.attempt,
                 previous_program=previous,
                 anomaly=anomaly,
-                history=run.history,
+                history=run.history if history is None else history,
                 calls_before=run.vlm_calls,
+                programs=req.brain.programs,
+                memory=req.brain.memory,
+                skill_pool=req.brain.skill_pool,
             ),
         )
         try:
@@ -346,6 +451,11 @@ class Executor:
             ) from None
         run.vlm_calls += msg.vlm_calls
         run.report.timings["generation_s"] = run.report.timings.get("generation_s", 0.0) + msg.generation_s
+        if msg.ok and msg.done:
+            if req.brain.programs != "stepwise":
+                raise TaskFailed("the cortex answered 'done' where a program was asked for (only a stepwise run asks)")
+            await self.event(req.task_id, "info", "the cortex says the task is done", vlm_calls=run.vlm_calls)
+            return None
         if not msg.ok or msg.program is None:
             raise TaskFailed(msg.error or "the cortex sent no program")
         run.program_text = msg.text

@@ -86,7 +86,7 @@ class TaskReport:
     def settle_open_anomalies(self, resolved: bool) -> None:
         """An anomaly handed to tier 2 or 3 is resolved once the program ran on without another one."""
         for a in self.detections:
-            if a.get("tier") in (2, 3) and a.get("open"):
+            if a.get("open"):
                 a["resolved"] = resolved
                 a.pop("open")
 

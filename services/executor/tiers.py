@@ -8,7 +8,7 @@ program, this module only counts the replans left.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 from services.executor.het_runner import Anomaly, HetRunner
 from shared.bus import Bus, keys
@@ -49,6 +49,7 @@ class Tiers:
         held: str | None,
         record: dict[str, Any],
         objects: list[str] | None = None,
+        backend: Literal["auto", "llm"] = "auto",
     ) -> Recovery | None:
         """Ask the expert and edit its steps into `program` in place of the anomaly's node; None: go to tier 3.
 
@@ -64,6 +65,7 @@ class Tiers:
                     reason=anomaly.reason,
                     held=held,
                     objects=list(objects or []),
+                    backend=backend,
                 ),
                 Diagnosis,
                 self.expert_timeout_s,

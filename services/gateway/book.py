@@ -26,6 +26,7 @@ from services.gateway.store import TaskStore
 from shared.messages import (
     TERMINAL_STATUSES,
     AnomalyLabel,
+    BrainOptions,
     InjectSpec,
     PlanRequest,
     ProgramMessage,
@@ -56,6 +57,7 @@ class TaskRecord(BaseModel):
     robot: str
     scene: SceneSpec | None = None
     inject: list[InjectSpec] = Field(default_factory=list)
+    brain: BrainOptions = Field(default_factory=BrainOptions, description="how the brain runs it (POST /tasks)")
     vlm_calls: int = 0
     reason: str = ""
     program: str = ""

@@ -195,6 +195,7 @@ class Lifelines:
                 instruction=rec.instruction,
                 robot=rec.robot,
                 submitted_at=rec.timings.get("submitted_at", 0.0),
+                brain=rec.brain,
             )
             await self.state.bus.publish(keys.task_request(rec.id), request)
 

@@ -28,6 +28,8 @@ class PlanContext:
     anomaly: str = ""  # set on a replan: what the local tiers could not handle
     workspace: Workspace | None = None  # where the tool may go
     skills: list[MemoryFunction] = field(default_factory=list)  # the learned skills the prompt offers
+    programs: str = "tree"  # tree, flat (skill calls only) or stepwise (the next call alone)
+    done: list[str] = field(default_factory=list)  # stepwise: the calls made so far, each failed one marked
 
 
 class VLMBackend(Protocol):
@@ -63,9 +65,14 @@ class OfflinePlanner:
         seen = {o.name: o.position for o in ctx.observation.objects} if ctx.observation is not None else {}
         obs = ctx.observation.objects if ctx.observation is not None else []
         extents = {o.name: o.extent for o in obs if o.extent is not None}
-        text = offline.program_for(
-            ctx.instruction, ctx.objects, seen, ctx.anomaly, ctx.workspace, extents, learned=ctx.skills
-        )
+        if ctx.programs == "stepwise":
+            text = offline.next_step(ctx.instruction, ctx.objects, ctx.done, seen, ctx.workspace, extents)
+        else:
+            text = offline.program_for(
+                ctx.instruction, ctx.objects, seen, ctx.anomaly, ctx.workspace, extents, learned=ctx.skills
+            )
+            if ctx.programs == "flat":
+                text = offline.flat_program(text)
         return VLMAnswer(text=text, latency_s=time.perf_counter() - t0)
 
     def sends_images(self, messages: list[dict[str, Any]]) -> bool:

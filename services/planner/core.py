@@ -24,7 +24,7 @@ from shared.messages import (
     VLMRequest,
     VLMResponse,
 )
-from shared.program import HetProgram, extract_program_text, parse_het
+from shared.program import HetProgram, extract_program_text, flat_violation, parse_het
 from shared.timeouts import MAX_CALLS_PER_PLAN
 
 log = logging.getLogger("fb.planner")
@@ -32,6 +32,7 @@ log = logging.getLogger("fb.planner")
 MEMORY_TOKENS = 1500  # the memory part of a prompt, at most
 
 
+DONE = re.compile(r"(def main\(\):\s*)?done\(\)")  # a stepwise answer: the task is complete
 _DEF = re.compile(r"^def ([A-Za-z_][A-Za-z0-9_]*)\(", re.MULTILINE)
 _CALL = re.compile(r"\b([A-Za-z_][A-Za-z0-9_]*)\(")
 
@@ -88,7 +89,7 @@ class Planner:
         self.memory_tokens = memory_tokens
 
     async def _memory(self, req: PlanRequest) -> MemoryContext | None:
-        if not self.memory:
+        if not (self.memory and req.memory) or req.programs == "stepwise":
             return None
         try:
             return await self.bus.query(
@@ -113,7 +114,7 @@ class Planner:
     async def _reuse(self, req: PlanRequest, objects: list[str], t0: float) -> ProgramMessage | None:
         """A task's first plan from a stored program, with no VLM call: only when memory has one for the
         instruction's signature and it parses and checks against the skills and the scene now."""
-        if not self.memory or req.attempt > 1:
+        if not (self.memory and req.memory) or req.attempt > 1 or req.programs == "stepwise":
             return None
         try:
             answer = await self.bus.query(
@@ -133,6 +134,9 @@ class Planner:
         except ProgramParseError as exc:
             log.warning("task %s: the stored program %s does not fit here: %s", req.task_id, answer.source, exc)
             return None
+        if req.programs == "flat" and flat_violation(program) is not None:
+            log.info("task %s: the stored program %s is a tree; a flat one is asked for", req.task_id, answer.source)
+            return None
         source = {"kind": "memory", "signature": answer.signature, **answer.source}
         return program_reply(req, 0, time.perf_counter() - t0, text=answer.program, program=program, source=source)
 
@@ -148,13 +152,24 @@ class Planner:
         if reused is not None:
             return reused
         memory = await self._memory(req)
+        if memory is not None and not req.skill_pool:  # the ablation without the skill pool: nothing to call
+            memory = memory.model_copy(update={"functions": []})
         replan = Replan(req.previous_program, req.anomaly, req.history) if req.attempt > 1 else None
         repair: tuple[str, str] | None = None
         calls = 0
         error = ""
         while calls < MAX_CALLS_PER_PLAN:
             messages = build_messages(
-                req.instruction, skills, observation, memory, repair, replan, req.workspace, self.memory_tokens
+                req.instruction,
+                skills,
+                observation,
+                memory,
+                repair,
+                replan if req.programs != "stepwise" else None,
+                req.workspace,
+                self.memory_tokens,
+                programs=req.programs,
+                done=req.history,
             )
             calls += 1
             ctx = PlanContext(
@@ -165,6 +180,8 @@ class Planner:
                 anomaly=req.anomaly if replan else "",
                 workspace=req.workspace,
                 skills=[f for f in memory.functions if f.kind == "skill"] if memory else [],
+                programs=req.programs,
+                done=list(req.history) if req.programs == "stepwise" else [],
             )
             base = {
                 "task_id": req.task_id,
@@ -197,19 +214,26 @@ class Planner:
             )
             if answer.image_refused:
                 log.warning("task %s: the VLM endpoint refused the image; it gets text alone from now on", req.task_id)
-            try:
-                text = with_functions(extract_program_text(answer.text), memory.functions if memory else [])
-                program = parse_het(text, skills, objects or None)
-            except ProgramParseError as exc:
-                error = f"the program was rejected: {exc}"
-                repair = (answer.text, str(exc))
-                continue
-            kind = "replay" if self.backend.name == "replay" else "vlm"
             source = {
-                "kind": kind,
+                "kind": "replay" if self.backend.name == "replay" else "vlm",
                 "backend": self.backend.name,
                 "model": self.backend.model,
                 "image": answer.image_sent,
             }
+            if req.programs == "stepwise" and DONE.fullmatch(extract_program_text(answer.text).strip()):
+                reply = program_reply(req, calls, time.perf_counter() - t0, text="done()", source=source)
+                return reply.model_copy(update={"ok": True, "done": True})
+            try:
+                text = with_functions(extract_program_text(answer.text), memory.functions if memory else [])
+                program = parse_het(text, skills, objects or None)
+                if req.programs != "tree":
+                    why = flat_violation(program, max_calls=1 if req.programs == "stepwise" else None)
+                    if why is not None:
+                        shape = "one skill call" if req.programs == "stepwise" else "a flat sequence of skill calls"
+                        raise ProgramParseError(f"{shape} is asked for, and {why}")
+            except ProgramParseError as exc:
+                error = f"the program was rejected: {exc}"
+                repair = (answer.text, str(exc))
+                continue
             return program_reply(req, calls, time.perf_counter() - t0, text=text, program=program, source=source)
         return program_reply(req, calls, time.perf_counter() - t0, error=error)

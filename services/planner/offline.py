@@ -505,3 +505,66 @@ def _calling(text: str, skill: MemoryFunction, sig: Signature) -> str:
     end = next(i for i in range(start + 1, len(lines)) if not lines[i].startswith("    "))
     args = ", ".join(f'"{name}"' for name in sig.objects)
     return "\n".join([*lines[: start + 1], f"    {skill.name}({args})", *lines[end:]]) + "\n"
+
+
+def flat_program(text: str) -> str:
+    """The program as a flat sequence of skill calls (what the ablation without the tree runs): its monitors and
+    handlers gone, its checks (`if ...:` and their bodies, `escalate`) dropped, except the guards of a block not
+    held yet (`if not holding(...)`), whose steps are kept: a first program starts with nothing in the gripper."""
+    return _program(flat_calls(text))
+
+
+def flat_calls(text: str) -> list[str]:
+    """main's skill calls of a program in the offline planner's own layout, flattened as flat_program says."""
+    lines = text.splitlines()
+    start = lines.index("def main():")
+    body: list[str] = []
+    for line in lines[start + 1 :]:
+        if not line.startswith("    "):
+            break
+        body.append(line[4:])
+    out: list[str] = []
+    skip_deeper_than: int | None = None
+    for line in body:
+        indent, code = len(line) - len(line.lstrip()), line.strip()
+        if not code or code.startswith("#"):
+            continue
+        if skip_deeper_than is not None and indent > skip_deeper_than:
+            continue
+        skip_deeper_than = None
+        if code.startswith("if not holding(") and code.endswith(":"):
+            continue  # the guard's steps run (dedented below)
+        if code.startswith(("if ", "elif ", "else", "for ", "while ")):
+            skip_deeper_than = indent
+            continue
+        if code.startswith(("escalate(", "label(", "jump(", "exit(")):
+            continue
+        out.append(code)
+    return out
+
+
+STEP_FAILED = "  # failed: "  # how a stepwise history marks a call that failed, and why
+
+
+def next_step(
+    instruction: str,
+    objects: list[str],
+    done: Sequence[str],
+    seen: dict[str, Vec3] | None = None,
+    workspace: Workspace | None = None,
+    extents: dict[str, Vec3] | None = None,
+) -> str:
+    """The next skill call of a stepwise run (a program of that one call), or 'done()' when the task's steps are
+    all done. The steps are those of the flat program for the scene now, written afresh after the latest failure
+    (for the scene as that failure left it): the calls done since that failure are the steps already taken."""
+    since = 0
+    failure = ""
+    for entry in reversed(done):
+        if STEP_FAILED in entry:
+            failure = entry.split(STEP_FAILED, 1)[1]
+            break
+        since += 1
+    calls = flat_calls(program_for(instruction, objects, seen, failure, workspace, extents))
+    if since >= len(calls):
+        return "```python\ndone()\n```\n"
+    return _program([calls[since]])

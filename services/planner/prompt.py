@@ -39,6 +39,12 @@ Answer with the program in one ```python code block; when the answer must be a J
 text in its "program" field."""
 
 
+FLAT = """Write main() as a flat sequence of skill calls only: no if/elif/else, loops, labels, jumps, exit,
+escalate, composite functions, monitors or handlers."""
+STEPWISE = """Choose only the next step: answer with a main() of exactly one skill call, for the scene as it is now and
+what was done so far; answer `done()` alone when the instruction is complete."""
+
+
 def describe_skill(spec: SkillSpec) -> str:
     params = ", ".join(f"{p.name}: {p.type}" + ("" if p.required else f" = {p.default!r}") for p in spec.params)
     return f"- {spec.name}({params}): {spec.description}"
@@ -75,6 +81,8 @@ def build_messages(
     replan: Replan | None = None,
     workspace: Workspace | None = None,
     memory_tokens: int = 1500,
+    programs: str = "tree",
+    done: list[str] | None = None,
 ) -> list[dict[str, Any]]:
     """OpenAI chat-completions messages; the camera image goes as an image content part.
 
@@ -83,6 +91,8 @@ def build_messages(
         replan: set when the local anomaly tiers gave up and the program must be rewritten for the scene now.
         workspace: where the robot's tool may go; a target outside it is refused.
         memory_tokens: the hard cap on the memory part (estimated tokens).
+        programs: tree (the whole tree with its monitors), flat (skill calls only) or stepwise (the next call).
+        done: stepwise, the calls made so far (a failed one says why).
     """
     lines = ["Skills:", *(describe_skill(s) for s in skills)]
     learned = [f for f in memory.functions if f.kind == "skill"] if memory is not None else []
@@ -111,6 +121,10 @@ def build_messages(
             "Done so far: " + ("; ".join(replan.history[-30:]) or "nothing"),
             "Write a new program that completes the instruction from the scene as it is now.",
         ]
+    if programs == "flat":
+        lines += ["", FLAT]
+    elif programs == "stepwise":
+        lines += ["", "Done so far: " + ("; ".join((done or [])[-30:]) or "nothing"), STEPWISE]
     lines += ["", f"Instruction: {instruction}"]
     content: list[dict[str, Any]] = [{"type": "text", "text": "\n".join(lines)}]
     if observation is not None and observation.image_jpeg_b64:

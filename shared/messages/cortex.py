@@ -8,6 +8,7 @@ from pydantic import Field
 
 from shared.messages.base import Message
 from shared.messages.brainstem import SkillSpec, Workspace
+from shared.messages.task import Programs
 from shared.program.tree import HetProgram
 
 
@@ -25,6 +26,11 @@ class PlanRequest(Message):
     anomaly: str = Field(default="", description="what the local tiers could not handle (replans)")
     history: list[str] = Field(default_factory=list, description="the nodes executed so far, in order (replans)")
     calls_before: int = Field(default=0, ge=0, description="VLM calls this task has made already")
+    programs: Programs = Field(
+        default="tree", description="tree (with monitors), flat (skill calls only), stepwise (the next call alone)"
+    )
+    memory: bool = Field(default=True, description="false: no stored program reused, no memory in the prompt")
+    skill_pool: bool = Field(default=True, description="false: no learned skill offered or called")
 
 
 class ProgramMessage(Message):
@@ -33,6 +39,7 @@ class ProgramMessage(Message):
     SCHEMA = "fb.Program"
     task_id: str
     ok: bool
+    done: bool = Field(default=False, description="stepwise: the cortex says the task is done (no program)")
     attempt: int = Field(default=1, ge=1, description="answers the PlanRequest with this attempt")
     text: str = ""
     program: HetProgram | None = None

@@ -17,6 +17,11 @@ class DiagnoseRequest(Message):
     reason: str
     held: str | None = Field(default=None, description="the object the gripper should be holding, if any")
     objects: list[str] = Field(default_factory=list, description="the scene's objects (a recovery may name these)")
+    backend: Literal["auto", "llm"] = Field(
+        default="auto",
+        description="auto: the language model if one is configured, the rules where it cannot answer; llm: the model "
+        "alone (no model, or an answer that cannot be used: escalate)",
+    )
 
 
 class Diagnosis(Message):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from typing import Any, Literal
 
-from pydantic import Field
+from pydantic import BaseModel, ConfigDict, Field
 
 from shared.messages.base import Message
 
@@ -13,6 +13,35 @@ TaskStatus = Literal["queued", "planning", "running", "succeeded", "failed", "ca
 
 
 TERMINAL_STATUSES: frozenset[str] = frozenset({"succeeded", "failed", "cancelled"})
+
+
+Handling = Literal["mah", "open_loop", "rollback", "replan", "expert"]
+Programs = Literal["tree", "flat", "stepwise"]
+
+
+class BrainOptions(BaseModel):
+    """How the brain runs one task: FrankenBot as built (the default), or one of the simpler ways of driving the
+    same robot that the benchmarks compare it with. Configuration of the brain, not knowledge of the world."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    handling: Handling = Field(
+        default="mah",
+        description="mah: the three tiers (monitors and their handlers, the anomaly expert, replanning); "
+        "open_loop: no monitors and no tiers, the first failure ends the task; rollback: on an anomaly, the failed "
+        "step again, up to 3 times, no diagnosis; replan: every anomaly goes to the cortex; expert: every anomaly "
+        "goes to the anomaly expert's language model alone",
+    )
+    programs: Programs = Field(
+        default="tree",
+        description="tree: the cortex writes the whole tree with its monitors; flat: a plain sequence of skill calls "
+        "(no if, loops, jumps, functions or monitors); stepwise: the cortex picks one skill call at a time",
+    )
+    memory: bool = Field(default=True, description="the hippocampus: stored programs reused, context in prompts")
+    skill_pool: bool = Field(default=True, description="learned skills offered in prompts and programs")
+
+    @property
+    def default(self) -> bool:
+        return self == BrainOptions()
 
 
 class TaskRequest(Message):
@@ -24,6 +53,7 @@ class TaskRequest(Message):
     instruction: str
     robot: str
     submitted_at: float = Field(default_factory=time.time)
+    brain: BrainOptions = Field(default_factory=BrainOptions)
 
 
 class TaskEvent(Message):

@@ -23,6 +23,7 @@ from shared.program.predicates import (
     uses_predicate,
 )
 from shared.program.printer import call_text, default_description, describe, expr_text, statement_text, to_text
+from shared.program.shape import flat_violation
 from shared.program.tree import (
     DEFAULT_HANDLER_RUNS,
     DEFAULT_JUMP_BOUND,
@@ -89,6 +90,7 @@ __all__ = [
     "evaluate",
     "expr_text",
     "extract_program_text",
+    "flat_violation",
     "fresh_ids",
     "insert_after",
     "insert_before",

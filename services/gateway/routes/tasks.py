@@ -19,6 +19,7 @@ from shared.bus import keys
 from shared.errors import BusError, BusTimeout, RemoteError
 from shared.messages import (
     TERMINAL_STATUSES,
+    BrainOptions,
     InjectSpec,
     SceneSpec,
     SetupReply,
@@ -51,6 +52,11 @@ class TaskCreate(BaseModel):
         default_factory=list,
         max_length=16,
         description='anomalies to inject in the simulator, e.g. [{"type": "gripper_slip", "after": "lift"}]',
+    )
+    brain: BrainOptions = Field(
+        default_factory=BrainOptions,
+        description="how the brain runs the task: FrankenBot as built (the default) or a baseline the benchmarks "
+        'compare it with, e.g. {"handling": "open_loop"}',
     )
 
     @field_validator("scene", mode="before")
@@ -172,12 +178,19 @@ async def create_task(request: Request, state: State) -> Any:
         if refused is not None:
             return refused
     record = TaskRecord(
-        id=task_id, status="queued", instruction=task.instruction, robot=robot, scene=task.scene, inject=task.inject
+        id=task_id,
+        status="queued",
+        instruction=task.instruction,
+        robot=robot,
+        scene=task.scene,
+        inject=task.inject,
+        brain=task.brain,
     )
     state.book.add(record)
     # The brain gets the instruction alone: the scene and the anomalies went to the simulator (set_up).
     await state.bus.publish(
-        keys.task_request(task_id), TaskRequest(task_id=task_id, instruction=task.instruction, robot=robot)
+        keys.task_request(task_id),
+        TaskRequest(task_id=task_id, instruction=task.instruction, robot=robot, brain=task.brain),
     )
     await state.bus.publish(
         keys.task_event(task_id), TaskEvent(task_id=task_id, kind="status", status="queued", message="accepted")
