@@ -1,0 +1,844 @@
+"""The paper's three tables, reproduced in simulation through the real cluster, with baselines and ablations.
+
+Every trial is a task sent to the gateway (POST /tasks) of a cluster started as `make up` starts it
+(services.cluster, FB_SIM_REALTIME=0), judged by the simulator's referee, with the injection paired to the
+brain's detections by the gateway (outside the brain). The systems differ only in the task's `brain` options:
+
+- Table 1, task success: the ten tasks on N seeds, clean and disturbed (each disturbed trial draws, from its seed,
+  whether one anomaly that fits the task is injected, which, and after which skill), for FrankenBot (full), open
+  loop (the same first program without its monitors, the tiers off: the first failure ends the task, what
+  single-shot code generation as in Code as Policies does) and step-wise (the cortex picks one skill call at a
+  time, one call per step and per failure, what ReAct-style controllers such as ROSA do).
+- Table 2, anomaly handling: each anomaly type on a task where it fits, N seeds, under naive rollback, full replan,
+  local LLM (every anomaly to the anomaly expert's model alone: "not run" without a reachable model) and MAH;
+  the time penalty is against a clean run of the same task and seed.
+- Table 3, ablation: one session of tasks with repeats, on a fresh cluster (fresh memory) per configuration: full,
+  without HIMM (memory off), without the tree (flat programs, anomalies to replanning), without the skill pool.
+- The error breakdown: each failed trial in one class.
+
+The offline planner answers in milliseconds where a hosted VLM takes seconds: time figures are shown measured,
+and again with a modelled VLM latency per call (MODEL_LATENCY), labelled as modelled. Tables 1 and 2 plan each
+trial afresh (memory off), so calls count what the trial cost; Table 3 shows what memory saves.
+
+Usage: python -m bench.tables [--seeds 3] [--tables 1,2,3] [--out DIR] [--expert-url URL]
+Output in bench/results/<UTC date-time>/: table1.md, table2.md, table3.md, errors.md, PNG plots, trials.jsonl
+(one row per trial, its recordings' paths included) and run.json (commit, machine, settings).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import random
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections import Counter, defaultdict
+from collections.abc import Callable, Iterable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+from bench import paper
+from bench.memory_session import session
+from bench.task_suite import EXAMPLES, wilson
+from services.cluster import Cluster
+from services.planner.prompt import tokens
+from shared.recording import read_recordings, recording_files
+
+RESULTS = Path(__file__).resolve().parent / "results"
+TASKS = list(paper.TABLE1)  # the paper's order
+CAMERA_OFF = {"FB_SIM_CAMERA_HZ": "0"}  # no subscriber of the brain reads the camera stream: it is not rendered
+
+# What a hosted VLM costs per call, modelled (the offline planner answers in milliseconds): a fixed round trip,
+# prompt processing and generation. GPT-4o-class figures, stated so they can be changed.
+MODEL_LATENCY = {"per_call_s": 1.0, "prompt_tok_per_s": 2000.0, "completion_tok_per_s": 60.0}
+
+
+def modelled_latency_s(calls: int, prompt_tokens: int, completion_tokens: int) -> float:
+    m = MODEL_LATENCY
+    return (
+        calls * m["per_call_s"] + prompt_tokens / m["prompt_tok_per_s"] + completion_tokens / m["completion_tok_per_s"]
+    )
+
+
+# Where each type fits (its task and the skill after which it fires), as bench.anomaly_table injects it.
+STACK, PICK = "block_stacking", "block_picking"
+TABLE2_ROWS: dict[str, tuple[str, str]] = {
+    "object_displacement": (STACK, "locate"),
+    "sensor_noise": (STACK, "locate"),
+    "pose_deviation": (STACK, "locate"),
+    "expected_collision": (PICK, "locate"),
+    "temporary_occlusion": (PICK, "locate"),
+    "gripper_slip": (PICK, "lift"),
+    "partial_drop": (PICK, "grasp"),
+    "mid_task_obstruction": (STACK, "lift"),
+    "topology_change": (STACK, "locate"),
+    "cross_task_conflict": (STACK, "lift"),
+}
+CLASSES = {
+    "predictable": [
+        "object_displacement",
+        "sensor_noise",
+        "pose_deviation",
+        "expected_collision",
+        "temporary_occlusion",
+    ],
+    "recoverable": ["gripper_slip", "partial_drop", "mid_task_obstruction"],
+    "complex": ["topology_change", "cross_task_conflict"],
+}
+# Table 1's disturbed condition: the anomalies that fit each task, with the skill after which each fires.
+_ANY = [("object_displacement", "locate"), ("sensor_noise", "locate")]
+_HELD = [("gripper_slip", "lift"), ("partial_drop", "grasp")]
+FITS: dict[str, list[tuple[str, str]]] = {
+    PICK: [
+        *_ANY,
+        ("pose_deviation", "locate"),
+        ("expected_collision", "locate"),
+        ("temporary_occlusion", "locate"),
+        *_HELD,
+    ],
+    STACK: [
+        *_ANY,
+        ("pose_deviation", "locate"),
+        *_HELD,
+        ("mid_task_obstruction", "lift"),
+        ("topology_change", "locate"),
+    ],
+    "drawer_closing": [*_ANY, ("pose_deviation", "locate")],
+    "button_pressing": [*_ANY, ("pose_deviation", "locate")],
+    "toy_storing": [*_ANY, *_HELD, ("mid_task_obstruction", "lift")],
+    "shoes_packing": [*_ANY, *_HELD],
+    "trash_sorting": [*_ANY, ("gripper_slip", "lift"), ("cross_task_conflict", "lift")],
+    "usb_plugging": [*_ANY, ("gripper_slip", "lift")],
+    "pen_reorienting": [*_ANY, ("gripper_slip", "lift")],
+    "tea_pouring": [*_ANY, ("gripper_slip", "lift")],
+}
+DISTURB_P = 0.75  # a disturbed trial injects one anomaly with this probability
+
+T1_SYSTEMS: dict[str, dict[str, Any]] = {
+    "full": {},
+    "open_loop": {"handling": "open_loop"},
+    "stepwise": {"programs": "stepwise"},
+}
+T2_STRATEGIES: dict[str, dict[str, Any]] = {
+    "rollback": {"handling": "rollback"},
+    "replan": {"handling": "replan"},
+    "expert": {"handling": "expert"},
+    "mah": {},
+}
+T3_CONFIGS: dict[str, dict[str, Any]] = {
+    "full": {},
+    "no_memory": {"memory": False},
+    "no_tree": {"programs": "flat", "handling": "replan"},
+    "no_skill_pool": {"skill_pool": False},
+}
+LABELS = {
+    "full": "FrankenBot (full)",
+    "open_loop": "open loop",
+    "stepwise": "step-wise",
+    "rollback": "naive rollback",
+    "replan": "full replan",
+    "expert": "local LLM",
+    "mah": "MAH",
+    "no_memory": "w/o HIMM",
+    "no_tree": "w/o tree",
+    "no_skill_pool": "w/o skill pool",
+}
+ERROR_CLASSES = [
+    "planning refused",
+    "program rejected",
+    "perception",
+    "skill execution",
+    "anomaly undetected",
+    "anomaly unresolved",
+    "time limit",
+]
+
+
+@dataclass
+class Trial:
+    table: str
+    system: str
+    task: str
+    seed: int
+    instruction: str
+    condition: str = "clean"
+    inject: dict[str, Any] | None = None
+    brain: dict[str, Any] = field(default_factory=dict)
+    cluster: str = "main"
+    kind: str = ""  # table 3: first, repeat, paraphrase, variant
+
+    def body(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"instruction": self.instruction, "scene": {"name": self.task, "seed": self.seed}}
+        if self.inject:
+            out["inject"] = [self.inject]
+        if self.brain:
+            out["brain"] = self.brain
+        return out
+
+
+def disturbance(task: str, seed: int) -> dict[str, Any] | None:
+    """Table 1's disturbed condition, drawn from the trial's seed: an anomaly that fits the task, or none."""
+    rng = random.Random(f"table1/{task}/{seed}")
+    if rng.random() >= DISTURB_P:
+        return None
+    kind, after = rng.choice(FITS[task])
+    return {"type": kind, "after": after}
+
+
+def plan_trials(
+    tables: set[str],
+    seeds: int,
+    expert: bool,
+    tasks: list[str] | None = None,
+    types: list[str] | None = None,
+    session_len: int | None = None,
+) -> list[Trial]:
+    """Every trial of the tables asked for: tasks (Table 1) and types (Table 2) default to all; the session
+    (Table 3) has 10 + 5 x seeds tasks unless session_len says."""
+    trials: list[Trial] = []
+    if "1" in tables:
+        for task in tasks or TASKS:
+            for seed in range(seeds):
+                for condition in ("clean", "disturbed"):
+                    inject = disturbance(task, seed) if condition == "disturbed" else None
+                    for system, brain in T1_SYSTEMS.items():
+                        trials.append(
+                            Trial(
+                                "1", system, task, seed, EXAMPLES[task], condition, inject, {**brain, "memory": False}
+                            )
+                        )
+    if "2" in tables:
+        for kind, (task, after) in TABLE2_ROWS.items():
+            if types is not None and kind not in types:
+                continue
+            for seed in range(seeds):
+                trials.append(Trial("2", "clean", task, seed, EXAMPLES[task], brain={"memory": False}))
+                for strategy, brain in T2_STRATEGIES.items():
+                    if strategy == "expert" and not expert:
+                        continue
+                    inject = {"type": kind, "after": after}
+                    t = Trial(
+                        "2", strategy, task, seed, EXAMPLES[task], "disturbed", inject, {**brain, "memory": False}
+                    )
+                    t.cluster = "expert" if strategy == "expert" else "main"
+                    trials.append(t)
+        # the clean runs are shared by the rows of a task and seed: once each
+        seen: set[tuple[str, int]] = set()
+        kept = []
+        for t in trials:
+            if t.table == "2" and t.system == "clean":
+                if (t.task, t.seed) in seen:
+                    continue
+                seen.add((t.task, t.seed))
+            kept.append(t)
+        trials = kept
+    if "3" in tables:
+        steps = session(session_len or 10 + 5 * seeds, seed=0)
+        for name, options in T3_CONFIGS.items():
+            for s in steps:
+                trials.append(
+                    Trial("3", name, s.scene, s.index, s.instruction, brain=options, cluster=f"t3-{name}", kind=s.kind)
+                )
+    return trials
+
+
+# ---------------------------------------------------------------- running
+def classify(rec: dict[str, Any]) -> str | None:
+    """The error class of a failed trial (None: it succeeded)."""
+    if rec["status"] == "succeeded":
+        return None
+    reason = (rec.get("reason") or "").lower()
+    if "longer than" in reason or "no result from the executor within" in reason:
+        return "time limit"
+    if not rec.get("program"):
+        return "program rejected" if "rejected" in reason else "planning refused"
+    injected = [i for i in rec.get("injected", []) if i.get("status") != "not_applied"]
+    if any(i.get("status") != "detected" for i in injected):
+        return "anomaly undetected"
+    if injected:
+        return "anomaly unresolved"
+    if "locate" in reason or "not visible" in reason or "cannot see" in reason:
+        return "perception"
+    return "skill execution"
+
+
+class Runner:
+    """The clusters the trials need, started on first use, each in its own folder under the results."""
+
+    def __init__(self, out: Path, expert_url: str | None) -> None:
+        self.out = out
+        self.expert_url = expert_url
+        self.clusters: dict[str, Cluster] = {}
+
+    def cluster(self, name: str) -> Cluster:
+        if name not in self.clusters:
+            for other in list(self.clusters):  # one at a time: the machine's cores go to the trial
+                self.stop(other)
+            env = dict(CAMERA_OFF)
+            if name == "expert":
+                assert self.expert_url is not None
+                env["FB_EXPERT_BASE_URL"] = self.expert_url
+            # A short folder of its own (supervisord's socket path is bounded); its recordings move to the results.
+            cluster = Cluster(Path(tempfile.mkdtemp(prefix="fb-bench-")), env=env).start()
+            cluster.wait_healthy(timeout_s=180)
+            self.clusters[name] = cluster
+        return self.clusters[name]
+
+    def stop(self, name: str) -> tuple[str, str]:
+        """Stop the cluster; its recordings go to <out>/recordings/<name>. Returns (old, new) folder."""
+        cluster = self.clusters.pop(name)
+        cluster.stop()
+        dest = self.out / "recordings" / name
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        if cluster.record_dir.exists():
+            shutil.move(str(cluster.record_dir), dest)
+        shutil.rmtree(cluster.tmp, ignore_errors=True)
+        return str(cluster.record_dir), str(dest)
+
+    def close(self) -> None:
+        for name in list(self.clusters):
+            self.stop(name)
+
+    def run(self, trial: Trial) -> dict[str, Any]:
+        cluster = self.cluster(trial.cluster)
+        t0 = time.monotonic()
+        resp = httpx.post(f"{cluster.url}/tasks", json=trial.body(), timeout=30)
+        if resp.status_code != 202:
+            raise RuntimeError(f"the gateway refused {trial.body()}: {resp.status_code} {resp.text}")
+        rec = cluster.wait_task(resp.json()["id"], timeout_s=400)
+        wall = time.monotonic() - t0
+        return row(trial, rec, wall, cluster)
+
+
+def row(trial: Trial, rec: dict[str, Any], wall: float, cluster: Cluster) -> dict[str, Any]:
+    timings = rec.get("timings") or {}
+    injected = (rec.get("injected") or [{}])[0] if trial.inject else None
+    return {
+        **asdict(trial),
+        "task_id": rec["id"],
+        "status": rec["status"],
+        "success": rec["status"] == "succeeded",
+        "reason": rec.get("reason", ""),
+        "error": classify(rec),
+        "injected": injected,
+        "detections": [
+            {k: a.get(k) for k in ("detector", "name", "objects", "tier", "resolved")} for a in rec.get("anomalies", [])
+        ],
+        "wall_s": wall,
+        "sim_s": timings.get("sim_s"),
+        "generation_s": timings.get("generation_s", 0.0),
+        "planning_s": timings.get("planning_s", 0.0),
+        "execution_s": timings.get("execution_s"),
+        "vlm_calls": rec.get("vlm_calls", 0),
+        "lines_of_code": rec.get("lines_of_code", 0),
+        "plan_source": (rec.get("plan_source") or {}).get("kind"),
+        "recordings": [],
+    }
+
+
+def add_tokens(rows: list[dict[str, Any]], record_dir: Path) -> None:
+    """Each trial's prompt and completion tokens (estimated from the texts: the offline planner reports none),
+    from the VLM requests and responses its cluster recorded; and the recording files that hold its samples."""
+    files = recording_files([record_dir]) if record_dir.exists() else []
+    prompt: Counter[str] = Counter()
+    completion: Counter[str] = Counter()
+    where: dict[str, set[str]] = defaultdict(set)
+    for f in files:
+        for m in read_recordings([f]):
+            parts = m.topic.split("/")
+            if len(parts) == 4 and parts[:2] == ["fb", "vlm"]:
+                data = m.json()
+                if parts[3] == "request":
+                    prompt[parts[2]] += sum(tokens(_text(msg["content"])) for msg in data.get("messages", []))
+                elif parts[3] == "response" and data.get("ok"):
+                    completion[parts[2]] += tokens(data.get("text", ""))
+                where[parts[2]].add(str(f))
+            elif len(parts) >= 3 and parts[:2] == ["fb", "task"]:
+                where[parts[2]].add(str(f))
+    for r in rows:
+        r["prompt_tokens"] = prompt[r["task_id"]]
+        r["completion_tokens"] = completion[r["task_id"]]
+        r["recordings"] = sorted(where.get(r["task_id"], set()))
+        r["modelled_vlm_s"] = modelled_latency_s(r["vlm_calls"], r["prompt_tokens"], r["completion_tokens"])
+
+
+def _text(content: Any) -> str:
+    if isinstance(content, str):
+        return content
+    return "\n".join(p.get("text", "") for p in content if isinstance(p, dict) and p.get("type") == "text")
+
+
+def reachable(url: str | None) -> bool:
+    if not url:
+        return False
+    try:
+        return httpx.get(url.rstrip("/") + "/models", timeout=5).status_code == 200
+    except httpx.HTTPError:
+        return False
+
+
+def run_all(
+    trials: list[Trial], runner: Runner, progress: Callable[[int, int, Trial, dict[str, Any]], None]
+) -> list[dict[str, Any]]:
+    """The trials, cluster by cluster (in the order each cluster first comes); each cluster's rows get their
+    tokens and recordings once it is done."""
+    clusters = list(dict.fromkeys(t.cluster for t in trials))
+    order = sorted(trials, key=lambda t: clusters.index(t.cluster))
+    rows: list[dict[str, Any]] = []
+    for name in clusters:
+        mine = [t for t in order if t.cluster == name]
+        done: list[dict[str, Any]] = []
+        try:
+            for trial in mine:
+                r = runner.run(trial)
+                done.append(r)
+                rows.append(r)
+                progress(len(rows), len(order), trial, r)
+            add_tokens(done, runner.clusters[name].record_dir)
+        finally:
+            if name in runner.clusters:
+                old, new = runner.stop(name)
+                for r in done:
+                    r["recordings"] = [p.replace(old, new, 1) for p in r["recordings"]]
+    return rows
+
+
+# ---------------------------------------------------------------- tables
+def pct(k: int, n: int) -> str:
+    return f"{k}/{n} ({100 * k / n:.0f} %)" if n else "-"
+
+
+def interval(k: int, n: int) -> str:
+    lo, hi = wilson(k, n)
+    return f"[{lo:.2f}, {hi:.2f}]" if n else "-"
+
+
+def mean(xs: Iterable[float | None]) -> float | None:
+    vals = [x for x in xs if x is not None and not math.isnan(x)]
+    return statistics.mean(vals) if vals else None
+
+
+def med(xs: Iterable[float | None]) -> float | None:
+    vals = [x for x in xs if x is not None and not math.isnan(x)]
+    return statistics.median(vals) if vals else None
+
+
+def f1(x: float | None, unit: str = "") -> str:
+    return "-" if x is None else f"{x:.1f}{unit}"
+
+
+def table1(rows: list[dict[str, Any]]) -> str:
+    t1 = [r for r in rows if r["table"] == "1"]
+    out = [
+        "# Table 1: task success (simulation)",
+        "",
+        "Each task on the same seeds and trials for each system; disturbed trials inject, by their seed, one anomaly "
+        "that fits the task (or none). Success is the referee's verdict; the interval is the 95 % Wilson interval. "
+        "Time is the trial's wall time (submit to verdict) with the offline planner, and again with a modelled VLM "
+        f"latency per call ({MODEL_LATENCY['per_call_s']:g} s + prompt tokens / {MODEL_LATENCY['prompt_tok_per_s']:g} "
+        f"+ completion tokens / {MODEL_LATENCY['completion_tok_per_s']:g} per second; modelled). Calls and tokens "
+        "are per trial (tokens estimated from the texts).",
+        "",
+        "- **open loop**: the same first program with its monitors removed and the tiers off; the first failure ends "
+        "the task (single-shot code generation, as in Code as Policies).",
+        "- **step-wise**: the cortex picks one skill call at a time from the scene and the history, one call per step "
+        "and per failure (ReAct-style controllers, as in ROSA).",
+        "- The paper's baselines, VoxPoser and ReKep, are other systems and are not run here; its column is its own "
+        "real-robot FrankenBot figure (10 trials per task; VoxPoser 46 %, ReKep 55 % overall there).",
+        "",
+    ]
+    head = (
+        "| task | system | success | 95 % interval | time s | time s (modelled VLM) | calls | tokens "
+        "| paper (real robot) |"
+    )
+    for condition in ("clean", "disturbed"):
+        out += [f"## {condition}", "", head, "|---|---|---|---|---|---|---|---|---|"]
+        for task in [*TASKS, "**all**"]:
+            for system in T1_SYSTEMS:
+                rs = [
+                    r
+                    for r in t1
+                    if task in (r["task"], "**all**") and r["system"] == system and r["condition"] == condition
+                ]
+                if not rs:
+                    continue
+                theirs = ""
+                if system == "full":
+                    ok, ptime = paper.TABLE1.get(task, (sum(v[0] for v in paper.TABLE1.values()), None))
+                    theirs = f"{ok}/10, {ptime:g} s" if ptime is not None else f"{ok}/100"
+                out.append(f"| {task} | {LABELS[system]} | {_t1_cells(rs)} | {theirs} |")
+        out.append("")
+    return "\n".join(out)
+
+
+def _t1_cells(rs: list[dict[str, Any]]) -> str:
+    k, n = sum(r["success"] for r in rs), len(rs)
+    wall = mean(r["wall_s"] for r in rs)
+    modelled = mean(r["wall_s"] + r["modelled_vlm_s"] for r in rs)
+    calls = mean(r["vlm_calls"] for r in rs)
+    toks = mean(r["prompt_tokens"] + r["completion_tokens"] for r in rs)
+    return f"{pct(k, n)} | {interval(k, n)} | {f1(wall)} | {f1(modelled)} | {f1(calls)} | {f1(toks)}"
+
+
+def penalties(rows: list[dict[str, Any]]) -> dict[str, dict[str, float | None]]:
+    """Per trial of Table 2: its time penalty against the clean run of the same task and seed."""
+    clean = {(r["task"], r["seed"]): r for r in rows if r["table"] == "2" and r["system"] == "clean"}
+    out: dict[str, dict[str, float | None]] = {}
+    for r in rows:
+        c = clean.get((r["task"], r["seed"]))
+        if r["table"] != "2" or r["system"] == "clean" or c is None:
+            continue
+        sim = r["sim_s"] - c["sim_s"] if r["sim_s"] is not None and c["sim_s"] is not None else None
+        wall = r["wall_s"] - c["wall_s"]
+        model = wall + r["modelled_vlm_s"] - c["modelled_vlm_s"]
+        out[r["task_id"]] = {"sim": sim, "wall": wall, "modelled": model}
+    return out
+
+
+def table2(rows: list[dict[str, Any]], expert_note: str) -> str:
+    pen = penalties(rows)
+    t2 = [r for r in rows if r["table"] == "2" and r["system"] != "clean"]
+    out = [
+        "# Table 2: anomaly handling (simulation)",
+        "",
+        "Each type injected on a task where it fits, on N seeds, under four strategies. SR: the referee's success. "
+        "Detected: the injection paired with a detection about the thing injected, by the gateway (outside the "
+        "brain); an undetected injection is a failure of detection even where the task succeeds. Δt: the time "
+        "penalty against the clean run of the same task and seed, in simulated seconds, wall seconds, and wall "
+        "seconds with the modelled VLM latency per call (modelled). Medians.",
+        "",
+        "- **naive rollback**: on a detected anomaly, the step that failed again from where the arm is, up to 3 "
+        "times, no diagnosis.",
+        "- **full replan**: every detected anomaly straight to the cortex (tier 3).",
+        f"- **local LLM**: every anomaly to the anomaly expert's language model alone. {expert_note}",
+        "- **MAH**: the three tiers.",
+        "- paper: its real-robot SR and Δt for the same type and strategy.",
+        "",
+        "| class | anomaly | task | strategy | SR | detected | Δt sim s | Δt wall s | Δt wall s (modelled VLM) "
+        "| calls | paper SR, Δt |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for cls, kinds in CLASSES.items():
+        for kind in kinds:
+            task = TABLE2_ROWS[kind][0]
+            for strategy in T2_STRATEGIES:
+                rs = [r for r in t2 if r["inject"]["type"] == kind and r["system"] == strategy]
+                psr, pdt = paper.TABLE2[kind][strategy]
+                theirs = f"{psr:.0%}, {'N/A' if pdt is None else f'{pdt:g} s'}"
+                if not rs:
+                    out.append(f"| {cls} | {kind} | {task} | {LABELS[strategy]} | not run | | | | | | {theirs} |")
+                    continue
+                k = sum(r["success"] for r in rs)
+                det = sum((r["injected"] or {}).get("status") == "detected" for r in rs)
+                applied = sum((r["injected"] or {}).get("status") != "not_applied" for r in rs)
+                p = [pen[r["task_id"]] for r in rs if r["task_id"] in pen]
+                out.append(
+                    f"| {cls} | {kind} | {task} | {LABELS[strategy]} | {pct(k, len(rs))} | {det}/{applied} | "
+                    f"{f1(med(x['sim'] for x in p))} | {f1(med(x['wall'] for x in p))} | "
+                    f"{f1(med(x['modelled'] for x in p))} | "
+                    f"{f1(mean(r['vlm_calls'] for r in rs))} | {theirs} |"
+                )
+    return "\n".join(out) + "\n"
+
+
+def table3(rows: list[dict[str, Any]]) -> str:
+    t3 = [r for r in rows if r["table"] == "3"]
+    n = len({r["seed"] for r in t3})
+    kinds = Counter(r["kind"] for r in t3 if r["system"] == "full")
+    out = [
+        "# Table 3: ablation (simulation)",
+        "",
+        f"One session of {n} tasks ({', '.join(f'{v} {k}' for k, v in kinds.items())}), each configuration on a "
+        "fresh cluster (empty memory). Success: the referee's; calls per task; lines of code per program the cortex "
+        "wrote (main and its monitors, as the record counts them); generation: the time planning took per task "
+        "(and with the modelled VLM latency, modelled); execution: the time the program ran.",
+        "",
+        "- **w/o HIMM**: no stored program reused, no memory in prompts (FB_MEMORY=off for the task).",
+        "- **w/o tree**: programs restricted to a flat sequence of skill calls (no if, loops, jumps, composites or "
+        "monitors); anomalies go to replanning.",
+        "- **w/o skill pool**: no learned skill or kept template offered or called.",
+        "",
+        "| configuration | success | 95 % interval | VLM calls / task | LOC / program | generation s "
+        "| generation s (modelled VLM) | execution s | paper (real robot) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name in T3_CONFIGS:
+        rs = [r for r in t3 if r["system"] == name]
+        if not rs:
+            continue
+        k = sum(r["success"] for r in rs)
+        written = [r["lines_of_code"] for r in rs if r["plan_source"] == "vlm" and r["lines_of_code"]]
+        sr, calls, loc, gen, exe = paper.TABLE3[name]
+        out.append(
+            f"| {LABELS[name]} | {pct(k, len(rs))} | {interval(k, len(rs))} | {f1(mean(r['vlm_calls'] for r in rs))} | "
+            f"{f1(mean(written))} | {f1(mean(r['generation_s'] for r in rs))} | "
+            f"{f1(mean(r['generation_s'] + r['modelled_vlm_s'] for r in rs))} | "
+            f"{f1(mean(r['execution_s'] for r in rs))} | "
+            f"{sr:.0%}, {calls:g} calls, {loc} LOC, {gen:g} / {exe:g} s |"
+        )
+    return "\n".join(out) + "\n"
+
+
+def errors(rows: list[dict[str, Any]]) -> tuple[str, Counter[str]]:
+    failed = [r for r in rows if r["error"]]
+    counts = Counter(r["error"] for r in failed)
+    out = [
+        "# Error breakdown",
+        "",
+        f"Every failed trial of this run ({len(failed)} of {len(rows)}), in one class: the planner refused, its "
+        "program was rejected, perception (a locate that failed), a skill that failed, an injected anomaly not "
+        "detected, one detected and not resolved, the time limit.",
+        "",
+        "| class | failed trials | share |",
+        "|---|---|---|",
+    ]
+    for c in ERROR_CLASSES:
+        out.append(f"| {c} | {counts[c]} | {counts[c] / len(failed):.0%} |" if failed else f"| {c} | 0 | - |")
+    out += [
+        "",
+        "## By table and system",
+        "",
+        "| table | system | " + " | ".join(ERROR_CLASSES) + " |",
+        "|---|---|" + "---|" * len(ERROR_CLASSES),
+    ]
+    for (table, system), group in sorted(_groups(failed).items()):
+        each = Counter(r["error"] for r in group)
+        cells = " | ".join(str(each[e]) for e in ERROR_CLASSES)
+        out.append(f"| {table} | {LABELS.get(system, system)} | {cells} |")
+    out += ["", "## Each failure", ""]
+    out += [
+        f"- table {r['table']} {r['system']} {r['task']} seed {r['seed']} ({r['error']}): {r['reason'][:160]}"
+        for r in failed
+    ]
+    return "\n".join(out) + "\n", counts
+
+
+def _groups(rows: list[dict[str, Any]]) -> dict[tuple[str, str], list[dict[str, Any]]]:
+    out: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
+    for r in rows:
+        out[(r["table"], r["system"])].append(r)
+    return out
+
+
+# ---------------------------------------------------------------- plots
+def plots(rows: list[dict[str, Any]], counts: Counter[str], out: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    made: list[Path] = []
+    t1 = [r for r in rows if r["table"] == "1"]
+    if t1:
+        fig, axes = plt.subplots(1, 2, figsize=(13, 4.5), sharey=True)
+        for ax, condition in zip(axes, ("clean", "disturbed"), strict=True):
+            width = 0.8 / len(T1_SYSTEMS)
+            for i, system in enumerate(T1_SYSTEMS):
+                xs, ys, lo, hi = [], [], [], []
+                for j, task in enumerate(TASKS):
+                    rs = [r for r in t1 if r["task"] == task and r["system"] == system and r["condition"] == condition]
+                    if not rs:
+                        continue
+                    k, n = sum(r["success"] for r in rs), len(rs)
+                    a, b = wilson(k, n)
+                    xs.append(j + (i - 1) * width)
+                    ys.append(k / n)
+                    lo.append(k / n - a)
+                    hi.append(b - k / n)
+                ax.bar(xs, ys, width, yerr=[lo, hi], capsize=2, label=LABELS[system])
+            ax.set_xticks(range(len(TASKS)), [t.replace("_", "\n") for t in TASKS], fontsize=7)
+            ax.set_title(f"Table 1, {condition}: success (95 % Wilson interval)")
+            ax.set_ylim(0, 1.05)
+        axes[0].set_ylabel("success rate")
+        axes[1].legend(fontsize=8)
+        fig.tight_layout()
+        made.append(out / "table1_success.png")
+        fig.savefig(made[-1], dpi=110)
+        plt.close(fig)
+    t2 = [r for r in rows if r["table"] == "2" and r["system"] != "clean"]
+    if t2:
+        kinds = [k for ks in CLASSES.values() for k in ks]
+        strategies = list(T2_STRATEGIES)
+        grid = [[math.nan] * len(strategies) for _ in kinds]
+        for i, kind in enumerate(kinds):
+            for j, s in enumerate(strategies):
+                rs = [r for r in t2 if r["inject"]["type"] == kind and r["system"] == s]
+                if rs:
+                    grid[i][j] = sum(r["success"] for r in rs) / len(rs)
+        fig, ax = plt.subplots(figsize=(6.5, 6))
+        im = ax.imshow(grid, vmin=0, vmax=1, cmap="RdYlGn", aspect="auto")
+        ax.set_xticks(range(len(strategies)), [LABELS[s] for s in strategies])
+        ax.set_yticks(range(len(kinds)), kinds)
+        for i in range(len(kinds)):
+            for j in range(len(strategies)):
+                ax.text(
+                    j,
+                    i,
+                    "not run" if math.isnan(grid[i][j]) else f"{grid[i][j]:.0%}",
+                    ha="center",
+                    va="center",
+                    fontsize=8,
+                )
+        fig.colorbar(im, label="success rate")
+        ax.set_title("Table 2: success per anomaly type and strategy")
+        fig.tight_layout()
+        made.append(out / "table2_success.png")
+        fig.savefig(made[-1], dpi=110)
+        plt.close(fig)
+    t3 = [r for r in rows if r["table"] == "3"]
+    if t3:
+        fig, ax = plt.subplots(figsize=(8, 4))
+        for name in T3_CONFIGS:
+            rs = sorted((r for r in t3 if r["system"] == name), key=lambda r: r["seed"])
+            if rs:
+                ax.plot([r["seed"] for r in rs], _running_mean([r["vlm_calls"] for r in rs]), label=LABELS[name])
+        ax.set_xlabel("task in the session")
+        ax.set_ylabel("VLM calls per task (running mean)")
+        ax.set_title("Table 3: calls per task across the session")
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        made.append(out / "table3_calls.png")
+        fig.savefig(made[-1], dpi=110)
+        plt.close(fig)
+    if counts:
+        fig, ax = plt.subplots(figsize=(7, 3.5))
+        ax.barh(ERROR_CLASSES, [counts[c] for c in ERROR_CLASSES])
+        ax.invert_yaxis()
+        ax.set_xlabel("failed trials")
+        ax.set_title("Error breakdown")
+        fig.tight_layout()
+        made.append(out / "errors.png")
+        fig.savefig(made[-1], dpi=110)
+        plt.close(fig)
+    return made
+
+
+def _running_mean(xs: list[int]) -> list[float]:
+    total, out = 0, []
+    for i, x in enumerate(xs, 1):
+        total += x
+        out.append(total / i)
+    return out
+
+
+# ---------------------------------------------------------------- main
+def git_commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def write(out: Path, rows: list[dict[str, Any]], settings: dict[str, Any], expert_note: str) -> list[Path]:
+    out.mkdir(parents=True, exist_ok=True)
+    with (out / "trials.jsonl").open("w") as f:
+        for r in rows:
+            f.write(json.dumps(r) + "\n")
+    tables = {r["table"] for r in rows}
+    written = []
+    if "1" in tables:
+        (out / "table1.md").write_text(table1(rows))
+        written.append(out / "table1.md")
+    if "2" in tables:
+        (out / "table2.md").write_text(table2(rows, expert_note))
+        written.append(out / "table2.md")
+    if "3" in tables:
+        (out / "table3.md").write_text(table3(rows))
+        written.append(out / "table3.md")
+    text, counts = errors(rows)
+    (out / "errors.md").write_text(text)
+    written.append(out / "errors.md")
+    written += plots(rows, counts, out)
+    (out / "run.json").write_text(json.dumps(settings, indent=2) + "\n")
+    return written
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--tables", default="1,2,3")
+    ap.add_argument("--out", type=Path, default=None, help="default: bench/results/<UTC date-time>")
+    ap.add_argument(
+        "--expert-url",
+        default=os.environ.get("FB_BENCH_EXPERT_URL"),
+        help="the local model's OpenAI-compatible endpoint for the local-LLM column (e.g. http://127.0.0.1:8081/v1)",
+    )
+    ap.add_argument("--tasks", default=None, help="Table 1's tasks, comma-separated (default: all ten)")
+    ap.add_argument("--types", default=None, help="Table 2's anomaly types, comma-separated (default: all ten)")
+    ap.add_argument("--session", type=int, default=None, help="Table 3's session length (default: 10 + 5 x seeds)")
+    ap.add_argument("--latest", action="store_true", help="also copy the results to bench/results/latest")
+    args = ap.parse_args(argv)
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    out = args.out or RESULTS / stamp
+    expert = reachable(args.expert_url)
+    if expert:
+        expert_note = f"Its model: the endpoint {args.expert_url}."
+    elif args.expert_url:
+        expert_note = f"Not run: no model answered at {args.expert_url}."
+    else:
+        expert_note = "Not run: no local model was reachable (give --expert-url; `make local-llm` builds one)."
+    trials = plan_trials(
+        set(args.tables.split(",")),
+        args.seeds,
+        expert,
+        tasks=args.tasks.split(",") if args.tasks else None,
+        types=args.types.split(",") if args.types else None,
+        session_len=args.session,
+    )
+    print(f"{len(trials)} trials, {args.seeds} seeds, tables {args.tables}; results in {out}", flush=True)
+    t0 = time.monotonic()
+
+    def progress(k: int, n: int, trial: Trial, r: dict[str, Any]) -> None:
+        elapsed = time.monotonic() - t0
+        left = elapsed / k * (n - k)
+        inj = f" +{trial.inject['type']}" if trial.inject else ""
+        print(
+            f"[{k}/{n}] {elapsed / 60:5.1f} min, ~{left / 60:.1f} min left | T{trial.table} {trial.system:<13} "
+            f"{trial.task:<16} seed {trial.seed}{inj}: {r['status']}, {r['vlm_calls']} calls, {r['wall_s']:.1f} s",
+            flush=True,
+        )
+
+    runner = Runner(out, args.expert_url if expert else None)
+    try:
+        rows = run_all(trials, runner, progress)
+    finally:
+        runner.close()
+    settings = {
+        "commit": git_commit(),
+        "utc": stamp,
+        "seeds": args.seeds,
+        "tables": args.tables,
+        "trials": len(rows),
+        "elapsed_s": round(time.monotonic() - t0, 1),
+        "machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "python": sys.version.split()[0]},
+        "load_average_end": os.getloadavg(),
+        "cluster_env": CAMERA_OFF,
+        "expert_url": args.expert_url if expert else None,
+        "modelled_vlm_latency": MODEL_LATENCY,
+        "disturb_p": DISTURB_P,
+    }
+    for path in write(out, rows, settings, expert_note):
+        print(f"wrote {path}")
+    for name in ("table1.md", "table2.md", "table3.md", "errors.md"):
+        if (out / name).exists():
+            print("\n" + (out / name).read_text())
+    if args.latest:
+        latest = RESULTS / "latest"
+        shutil.rmtree(latest, ignore_errors=True)
+        shutil.copytree(out, latest, ignore=shutil.ignore_patterns("recordings"))
+        print(f"copied to {latest}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
