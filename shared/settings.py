@@ -60,6 +60,9 @@ class Settings(BaseSettings):
     sse_max_s: float = Field(
         300.0, gt=0, description="how long one event stream lasts at most (EventSource reconnects with Last-Event-ID)"
     )
+    camera_sse_hz: float = Field(
+        4.0, gt=0, le=30.0, description="the most camera frames per second GET /robots/{id}/camera pushes to a viewer"
+    )
     task_result_grace_s: float = Field(
         60.0, gt=0, description="past FB_TASK_TIMEOUT_S, how long the gateway waits for a running task's result"
     )

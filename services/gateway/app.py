@@ -13,7 +13,7 @@ from fastapi.responses import JSONResponse, Response
 from starlette.exceptions import HTTPException
 
 from services.gateway.deps import GatewayState
-from services.gateway.routes import health, memory, metrics, robots, tasks
+from services.gateway.routes import dashboard, health, live, memory, metrics, robots, tasks
 
 SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
 BEARER = "bearer"  # the security scheme's name in the document
@@ -34,6 +34,9 @@ def create_app(state: GatewayState) -> FastAPI:
     app.include_router(memory.router)
     app.include_router(metrics.routes(state))
     app.include_router(robots.router)
+    app.include_router(live.router)
+    app.include_router(dashboard.router)
+    dashboard.mount_static(app)
     key = state.settings.api_key
 
     default_openapi = app.openapi

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import itertools
 import json
 import time
 from collections import OrderedDict
@@ -34,11 +35,16 @@ from shared.messages import (
     TaskResult,
     TaskStatus,
     Verdict,
+    VLMRequest,
+    VLMResponse,
 )
 
 MAX_TASKS = 10_000
 MAX_EVENTS_PER_TASK = 2_000
 MAX_LABELS_PER_TASK = 64
+MAX_VLM_CALLS_PER_TASK = 32
+VLM_TEXT_CHARS = 8000  # of each message of a VLM request, and of its answer, kept in the record
+CLOCKED = frozenset({"planning", "running"})  # a task's events get the robot's clock once its scene is loaded
 VERDICT_WAIT_S = 30.0  # after the brain's result, how long a simulated task waits for the referee's verdict
 _RANK = {"queued": 0, "planning": 1, "running": 2, "succeeded": 3, "failed": 3, "cancelled": 3}
 
@@ -67,8 +73,19 @@ class TaskRecord(BaseModel):
         default_factory=list, description="the injections, each paired with the detection about it (or not)"
     )
     timings: dict[str, float] = Field(default_factory=dict)
+    node_lines: dict[str, int] = Field(
+        default_factory=dict, description="the line of the latest program's text each of its nodes comes from"
+    )
+    vlm: list[dict[str, Any]] = Field(
+        default_factory=list,
+        description="each VLM call of the cortex: the request's messages (their text), the answer, its token usage",
+    )
     result: dict[str, Any] | None = None
-    events: list[dict[str, Any]] = Field(default_factory=list)
+    events: list[dict[str, Any]] = Field(
+        default_factory=list,
+        description="what happened, in order; once the task is planning or running, each event's `sim_time` is the "
+        "robot's clock (its latest state) when the gateway received it",
+    )
 
     @property
     def judged(self) -> bool:
@@ -200,6 +217,10 @@ class TaskBook:
     def all(self) -> list[TaskRecord]:
         return list(self._tasks.values())
 
+    def latest(self, n: int) -> list[TaskRecord]:
+        """The `n` tasks submitted last, oldest first."""
+        return list(itertools.islice(reversed(self._tasks.values()), n))[::-1]
+
     def track(self, task_id: str) -> Track | None:
         return self._track.get(task_id)
 
@@ -221,14 +242,19 @@ class TaskBook:
                 await asyncio.wait_for(self._changed.wait(), timeout)
 
     # -- what the bus says
-    async def on_event(self, ev: TaskEvent, source: str = "") -> None:
-        """An event of a task; `source` is its publisher ("executor/<instance>"), from the sample's attachment."""
+    async def on_event(self, ev: TaskEvent, source: str = "", sim_time: float | None = None) -> None:
+        """An event of a task; `source` is its publisher ("executor/<instance>"), from the sample's attachment;
+        `sim_time` the robot's clock now, kept with the event once the task's scene is loaded (the clock starts
+        again at a scene load: before, it is the last episode's)."""
         rec = self._tasks.get(ev.task_id)
         if rec is None:
             return  # a task submitted through another gateway
         track = self._track[rec.id]
         if len(rec.events) < MAX_EVENTS_PER_TASK:
-            rec.events.append(ev.model_dump(mode="json"))
+            booked = ev.model_dump(mode="json")
+            if sim_time is not None and not rec.final and (rec.status in CLOCKED or ev.status in CLOCKED):
+                booked["sim_time"] = sim_time
+            rec.events.append(booked)
         if ev.status != "queued" and track.picked_up_at is None and not rec.final:
             # Only the gateway says `queued`: anything else comes from the executor that picked the task up.
             track.picked_up_at, track.executor = time.time(), source
@@ -260,6 +286,8 @@ class TaskBook:
             self._track[rec.id].plans.discard(msg.attempt)
             rec.vlm_calls = max(rec.vlm_calls, msg.vlm_calls)
             rec.timings["generation_s"] = msg.generation_s
+            if msg.ok and msg.program is not None:
+                rec.node_lines = {node_id: node.line for node_id, node in msg.program.nodes.items() if node.line}
             self._save(rec)
             await self._notify()
 
@@ -283,6 +311,57 @@ class TaskBook:
         if rec.judged and track.verdict is None and res.outcome != "cancelled" and not rec.final:
             self._waits[res.task_id] = asyncio.create_task(self._await_verdict(res.task_id))
         await self._complete(rec)
+
+    async def on_vlm_request(self, req: VLMRequest) -> None:
+        """A VLM call the cortex makes for a task: its messages' text (the image is not on the bus)."""
+        rec = self._tasks.get(req.task_id)
+        call = self._vlm_call(rec, req.call_index) if rec is not None else None
+        if rec is None or call is None:
+            return
+        call.update(
+            backend=req.backend,
+            model=req.model,
+            image=req.image,
+            request=[{"role": str(m.get("role", "")), "text": message_text(m.get("content"))} for m in req.messages],
+            requested_at=time.time(),
+        )
+        self._save(rec)
+        await self._notify()
+
+    async def on_vlm_response(self, res: VLMResponse) -> None:
+        """The answer to a VLM call: its text, token usage and latency, or the error."""
+        rec = self._tasks.get(res.task_id)
+        call = self._vlm_call(rec, res.call_index) if rec is not None else None
+        if rec is None or call is None:
+            return
+        call.update(
+            backend=res.backend,
+            model=res.model,
+            ok=res.ok,
+            answer=clip(res.text),
+            error=res.error,
+            latency_s=res.latency_s,
+            usage=dict(res.usage),
+            attempts=res.attempts,
+            response_format=res.response_format,
+            image_sent=res.image_sent,
+            image_refused=res.image_refused,
+            answered_at=time.time(),
+        )
+        self._save(rec)
+        await self._notify()
+
+    @staticmethod
+    def _vlm_call(rec: TaskRecord, index: int) -> dict[str, Any] | None:
+        """The record's entry for the call with this index (request and answer may come in either order); None
+        when it is new and the record holds MAX_VLM_CALLS_PER_TASK calls already."""
+        known = next((c for c in rec.vlm if c["call"] == index), None)
+        if known is not None or len(rec.vlm) >= MAX_VLM_CALLS_PER_TASK:
+            return known
+        fresh: dict[str, Any] = {"call": index}
+        rec.vlm.append(fresh)
+        rec.vlm.sort(key=lambda c: int(c["call"]))
+        return fresh
 
     async def on_label(self, label: AnomalyLabel) -> None:
         rec = self._tasks.get(label.task_id or "")
@@ -379,3 +458,22 @@ class TaskBook:
         self._save(rec)
         await self._notify()
         return rec
+
+
+def clip(text: str, limit: int = VLM_TEXT_CHARS) -> str:
+    """`text`, cut to `limit` characters with a note of what was left out."""
+    return text if len(text) <= limit else f"{text[:limit]}\n[... {len(text) - limit} more characters]"
+
+
+def message_text(content: Any) -> str:
+    """The text of a chat message's content: a string, or its parts (an image part is written [image])."""
+    if isinstance(content, str):
+        return clip(content)
+    if isinstance(content, list):
+        parts = [
+            str(p.get("text", "")) if p.get("type") == "text" else f"[{p.get('type', 'part')}]"
+            for p in content
+            if isinstance(p, dict)
+        ]
+        return clip("\n".join(parts))
+    return ""

@@ -10,6 +10,7 @@ from typing import Annotated, Any
 from fastapi import Depends, Request
 
 from services.gateway.book import TaskBook
+from services.gateway.camera import Cameras
 from shared.bus import Bus
 from shared.messages import EStop, RobotInfo, RobotState, SimInfo
 from shared.settings import Settings
@@ -28,6 +29,7 @@ class GatewayState:
     states: dict[str, RobotState] = field(default_factory=dict)  # each robot's latest state
     estops: dict[str, EStop] = field(default_factory=dict)  # the latest e-stop command seen for each robot
     alive: set[str] = field(default_factory=set)  # the services alive now, "<service>/<instance>", from liveliness
+    cameras: Cameras = field(default_factory=Cameras)  # each robot's latest camera frame
     robot_wait_s: float = ROBOT_INFO_WAIT_S
     _announced: asyncio.Event = field(default_factory=asyncio.Event)
 

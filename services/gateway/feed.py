@@ -1,4 +1,5 @@
-"""What the gateway reads from the bus: robots' announcements, states and e-stops, and every task's samples."""
+"""What the gateway reads from the bus: robots' announcements, states, e-stops and camera frames, and every task's
+samples (its VLM calls included)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ from services.gateway.lifelines import Lifelines
 from shared.bus import Envelope, keys
 from shared.messages import (
     AnomalyLabel,
+    CompressedImage,
     EStop,
     PlanRequest,
     ProgramMessage,
@@ -16,6 +18,8 @@ from shared.messages import (
     TaskEvent,
     TaskResult,
     Verdict,
+    VLMRequest,
+    VLMResponse,
 )
 
 
@@ -47,8 +51,20 @@ def subscribe(state: GatewayState, lifelines: Lifelines) -> None:
     async def on_verdict(env: Envelope) -> None:
         await book.on_verdict(env.decode(Verdict))
 
+    def on_camera(env: Envelope) -> None:
+        state.cameras.put(env.key.split("/")[2], env.decode(CompressedImage))  # fb/robot/<robot>/camera/rgb
+
     async def on_event(env: Envelope) -> None:
-        await book.on_event(env.decode(TaskEvent), source(env))
+        ev = env.decode(TaskEvent)
+        rec = book.get(ev.task_id)
+        robot_state = state.states.get(rec.robot) if rec is not None else None
+        await book.on_event(ev, source(env), robot_state.sim_time if robot_state is not None else None)
+
+    async def on_vlm_request(env: Envelope) -> None:
+        await book.on_vlm_request(env.decode(VLMRequest))
+
+    async def on_vlm_response(env: Envelope) -> None:
+        await book.on_vlm_response(env.decode(VLMResponse))
 
     async def on_plan_request(env: Envelope) -> None:
         req = env.decode(PlanRequest)
@@ -64,6 +80,7 @@ def subscribe(state: GatewayState, lifelines: Lifelines) -> None:
     bus.subscribe(keys.robot_info(keys.ANY), on_robot_info)
     bus.subscribe(keys.robot_state(keys.ANY), on_state)
     bus.subscribe(keys.robot_estop(keys.ANY), on_estop)
+    bus.subscribe(keys.camera_rgb(keys.ANY), on_camera)
     # The simulator's keys: for the task record (a referee's verdict, injections paired with detections).
     bus.subscribe(keys.sim_info(keys.ANY), on_sim_info)
     bus.subscribe(keys.sim_anomaly(keys.ANY), on_label)
@@ -72,3 +89,5 @@ def subscribe(state: GatewayState, lifelines: Lifelines) -> None:
     bus.subscribe(keys.task_plan_request(keys.ANY_TASK), on_plan_request)
     bus.subscribe(keys.task_program(keys.ANY_TASK), on_program)
     bus.subscribe(keys.task_result(keys.ANY_TASK), on_result)
+    bus.subscribe(keys.vlm_request(keys.ANY_TASK), on_vlm_request)
+    bus.subscribe(keys.vlm_response(keys.ANY_TASK), on_vlm_response)

@@ -1,15 +1,19 @@
 """GET /robots: each robot as it announces itself (state, skills, scenes, anomaly types); POST /robots/{id}/estop
-and /release: the emergency stop, on fb/robot/<id>/estop."""
+and /release: the emergency stop, on fb/robot/<id>/estop; GET /robots/{id}/camera.jpg: its latest camera frame, and
+GET /robots/{id}/camera: its frames as Server-Sent Events."""
 
 from __future__ import annotations
 
+import asyncio
+from collections.abc import AsyncIterator
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Body
+from fastapi.responses import Response, StreamingResponse
 from pydantic import BaseModel, ConfigDict, Field
 
 from services.gateway.deps import GatewayState, State
-from services.gateway.routes.tasks import problem
+from services.gateway.routes.tasks import KEEPALIVE_S, problem, sse
 from shared.bus import keys
 from shared.errors import BusError
 from shared.messages import EStop, RobotState, SkillSpec, Workspace
@@ -78,6 +82,11 @@ def view(state: GatewayState, robot: str) -> Robot:
     )
 
 
+def unknown_robot(state: GatewayState, robot: str) -> Any:
+    known = ", ".join(sorted(state.robots)) or "none"
+    return problem(404, f"no robot {robot!r} (robots: {known})")
+
+
 @router.get("", response_model=list[Robot])
 async def list_robots(state: State) -> Any:
     """Every robot that has announced itself, in id order."""
@@ -92,8 +101,7 @@ ESTOP_ERRORS: dict[int | str, dict[str, Any]] = {
 
 async def command(state: GatewayState, robot: str, engaged: bool, body: EStopBody | None) -> Any:
     if robot not in state.robots:
-        known = ", ".join(sorted(state.robots)) or "none"
-        return problem(404, f"no robot {robot!r} (robots: {known})")
+        return unknown_robot(state, robot)
     reason = body.reason if body is not None else ""
     stop = EStop(engaged=engaged, reason=reason or ("engaged" if engaged else "released") + " over HTTP")
     try:
@@ -114,3 +122,53 @@ async def engage_estop(robot_id: str, state: State, body: OptionalReason = None)
 async def release_estop(robot_id: str, state: State, body: OptionalReason = None) -> Any:
     """Release the robot's emergency stop."""
     return await command(state, robot_id, False, body)
+
+
+@router.get(
+    "/{robot_id}/camera.jpg",
+    response_class=Response,
+    responses={
+        200: {"content": {"image/jpeg": {}}, "description": "the latest frame of the robot's camera"},
+        404: {"description": "no robot has that id, or its camera has sent no frame yet"},
+    },
+)
+async def camera_frame(robot_id: str, state: State) -> Any:
+    """The latest frame of the robot's camera (fb/robot/<id>/camera/rgb), as it came: a JPEG."""
+    frame = state.cameras.latest(robot_id)
+    if frame is None:
+        if robot_id not in state.robots:
+            return unknown_robot(state, robot_id)
+        return problem(404, f"the camera of {robot_id!r} has sent no frame yet")
+    return Response(content=frame.jpeg, media_type="image/jpeg", headers={"Cache-Control": "no-store"})
+
+
+@router.get(
+    "/{robot_id}/camera",
+    response_class=StreamingResponse,
+    responses={200: {"content": {"text/event-stream": {}}}, 404: {"description": "no robot has that id"}},
+)
+async def camera_frames(robot_id: str, state: State) -> Any:
+    """The robot's camera frames as they come, as Server-Sent Events: `frame` events with `jpeg` (base64), `time`
+    (the camera's stamp) and `seq`, at most FB_CAMERA_SSE_HZ a second (the newest frame at each turn; a frame the
+    same as the last one sent is left out). A stream lasts at most FB_SSE_MAX_S; EventSource reconnects."""
+    if robot_id not in state.robots and state.cameras.latest(robot_id) is None:
+        return unknown_robot(state, robot_id)
+    period = 1.0 / state.settings.camera_sse_hz
+    loop = asyncio.get_running_loop()
+    until = loop.time() + state.settings.sse_max_s
+
+    async def stream() -> AsyncIterator[str]:
+        seen, last, sent = 0, "", 0
+        while (left := until - loop.time()) > 0:
+            frame = await state.cameras.newer(robot_id, seen, min(KEEPALIVE_S, left))
+            if frame is None:
+                yield ": keepalive\n\n"
+                continue
+            seen = frame.seq
+            if frame.data == last:
+                continue
+            last, sent = frame.data, sent + 1
+            yield sse("frame", {"robot": robot_id, "seq": frame.seq, "time": frame.time, "jpeg": frame.data}, sent)
+            await asyncio.sleep(min(period, max(0.0, until - loop.time())))  # the rate a viewer gets
+
+    return StreamingResponse(stream(), media_type="text/event-stream", headers={"Cache-Control": "no-cache"})

@@ -251,9 +251,14 @@ async def confirmed(book: TaskBook, rec: TaskRecord, timeout_s: float) -> None:
         await book.wait_change(remaining)
 
 
+def task_line(rec: TaskRecord) -> dict[str, Any]:
+    """A task in one line, as GET /tasks and GET /events list it."""
+    return {"id": rec.id, "status": rec.status, "instruction": rec.instruction}
+
+
 @router.get("/tasks")
 async def list_tasks(state: State) -> list[dict[str, Any]]:
-    return [{"id": r.id, "status": r.status, "instruction": r.instruction} for r in state.book.all()]
+    return [task_line(r) for r in state.book.all()]
 
 
 @router.get("/tasks/{task_id}", response_model=TaskRecord, responses={404: {}})
