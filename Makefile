@@ -7,7 +7,7 @@ export MUJOCO_GL ?= egl
 # supervisord keeps its socket, pid file and log in the data dir (deploy/supervisord.conf); the services read it too.
 export FB_DATA_DIR ?= data
 
-.PHONY: up test test-fast check lint typecheck bench clean local-llm test-local-llm
+.PHONY: up test test-fast check lint typecheck bench clean local-llm test-local-llm browser
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -19,8 +19,17 @@ up: $(STAMP)  ## start the router and every service under supervisord; Ctrl-C st
 	@mkdir -p "$(FB_DATA_DIR)"
 	$(VENV)/bin/supervisord -c deploy/supervisord.conf
 
+# Debian's Chromium and its chromedriver (one source package: their versions match) for the dashboard's browser test;
+# nothing to do once both are there.
+SUDO := $(shell [ "$$(id -u)" -eq 0 ] || echo sudo)
+browser:
+	@command -v chromium >/dev/null && command -v chromedriver >/dev/null || { \
+	  echo "installing Debian's chromium and chromium-driver"; \
+	  $(SUDO) apt-get update -qq && \
+	  $(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends chromium chromium-driver; }
+
 # The ladder: fast unit tests first, then the real router and simulator, then the whole cluster, then its crashes.
-test: $(STAMP)
+test: $(STAMP) browser
 	$(PY) -m pytest -m "not bus and not sim and not e2e and not chaos" -q -n 2
 	$(PY) -m pytest -m "(bus or sim) and not e2e and not chaos" -q -n 2
 	$(PY) -m pytest -m "e2e and not chaos" -q

@@ -193,7 +193,7 @@ async function submitTask(event) {
   status.textContent = "submitting…";
   try {
     const accepted = await api("POST", "/tasks", taskBody());
-    status.textContent = `task ${accepted.id} ${accepted.status}`;
+    status.textContent = `submitted task ${accepted.id}`;
     if (!state.tasks.has(accepted.id)) {
       state.tasks.set(accepted.id, { id: accepted.id, status: accepted.status, instruction: $("instruction").value });
     }
