@@ -3,9 +3,10 @@ two come from one source package, so their versions always match; nothing is dow
 with the API key set.
 
 Through the page alone: a task is refused without the key and its error shown; with the key pasted, a block pick
-with a gripper slip after the lift is submitted through the form, followed live (the camera image changes and the
-running node is highlighted while it runs) and shown succeeded, with the injection on the timeline and the tier
-that handled it. The e-stop and cancel buttons act on the cluster. A screenshot is saved in the test's folder.
+with a gripper slip after the lift is submitted through the form and followed live (the camera image changes, the
+running node is highlighted and the tier-2 decision reaches the timeline while it runs), then shown succeeded with
+the injection on the timeline and the tier that handled it. The e-stop and cancel buttons act on the cluster. A
+screenshot is saved in the test's folder.
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ return {
   final: task.dataset.final === 'true',
   frame: document.getElementById('camera-img').getAttribute('src') || '',
   now: now ? now.textContent : null,
+  live_tiers: [...document.querySelectorAll('#timeline-list li[data-kind="tier"]')].map((li) => li.dataset.tier),
 };
 """
 
@@ -129,6 +131,7 @@ def test_a_task_submitted_through_the_form_is_followed_to_its_verdict(
     assert len(frames) >= 2, f"the camera image did not change while the task ran ({len(running)} looks)"
     highlighted = {s["now"].strip() for s in running if s["now"]}
     assert highlighted & {'grasp("red_block")', "lift()"}, highlighted  # main's steps, lit as they ran
+    assert any(s["live_tiers"] == ["2"] for s in running)  # the expert's decision, on the timeline as it came
 
     # The timeline: the injection, the tier that handled it (the expert: tier 2), and the referee's verdict.
     [slip] = page.find_elements(By.CSS_SELECTOR, '#timeline-list li[data-kind="injection"][data-type="gripper_slip"]')

@@ -604,9 +604,7 @@ function boot() {
     fillForm();
   });
   renderRobots();
-  refreshRobots().then(() => {
-    if (!state.cameraRobot) watchCamera(state.robot);
-  });
+  refreshRobots();
   openLive();
   if (location.hash.length > 1) select(decodeURIComponent(location.hash.slice(1)));
 }
