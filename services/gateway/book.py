@@ -314,27 +314,21 @@ class TaskBook:
 
     async def on_vlm_request(self, req: VLMRequest) -> None:
         """A VLM call the cortex makes for a task: its messages' text (the image is not on the bus)."""
-        rec = self._tasks.get(req.task_id)
-        call = self._vlm_call(rec, req.call_index) if rec is not None else None
-        if rec is None or call is None:
-            return
-        call.update(
+        await self._vlm(
+            req.task_id,
+            req.call_index,
             backend=req.backend,
             model=req.model,
             image=req.image,
             request=[{"role": str(m.get("role", "")), "text": message_text(m.get("content"))} for m in req.messages],
             requested_at=time.time(),
         )
-        self._save(rec)
-        await self._notify()
 
     async def on_vlm_response(self, res: VLMResponse) -> None:
         """The answer to a VLM call: its text, token usage and latency, or the error."""
-        rec = self._tasks.get(res.task_id)
-        call = self._vlm_call(rec, res.call_index) if rec is not None else None
-        if rec is None or call is None:
-            return
-        call.update(
+        await self._vlm(
+            res.task_id,
+            res.call_index,
             backend=res.backend,
             model=res.model,
             ok=res.ok,
@@ -348,6 +342,13 @@ class TaskBook:
             image_refused=res.image_refused,
             answered_at=time.time(),
         )
+
+    async def _vlm(self, task_id: str, index: int, **fields: Any) -> None:
+        rec = self._tasks.get(task_id)
+        call = self._vlm_call(rec, index) if rec is not None else None
+        if rec is None or call is None:
+            return
+        call.update(fields)
         self._save(rec)
         await self._notify()
 
