@@ -7,7 +7,7 @@ export MUJOCO_GL ?= egl
 # supervisord keeps its socket, pid file and log in the data dir (deploy/supervisord.conf); the services read it too.
 export FB_DATA_DIR ?= data
 
-.PHONY: up test test-fast check lint typecheck bench clean local-llm test-local-llm browser
+.PHONY: up test test-fast check lint typecheck bench bench-full bench-micro clean local-llm test-local-llm browser
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -47,7 +47,15 @@ lint: $(STAMP)
 typecheck: $(STAMP)
 	$(VENV)/bin/mypy
 
+# The paper's three tables through the real cluster (bench/tables.py): quick, 3 seeds; full, 10 seeds, kept as
+# bench/results/latest. FB_BENCH_EXPERT_URL (e.g. a `make local-llm` server) runs Table 2's local-LLM column.
 bench: $(STAMP)
+	$(PY) -m bench.tables --seeds 3
+
+bench-full: $(STAMP)
+	$(PY) -m bench.tables --seeds 10 --latest
+
+bench-micro: $(STAMP)  ## the bus, the recorder and one task's time
 	$(PY) -m bench.bus_latency
 	$(PY) -m bench.recorder_throughput
 	$(PY) -m bench.task_time

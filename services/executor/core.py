@@ -392,6 +392,7 @@ class Executor:
                 return
             runner = self._runner(run, shaped(program, "open_loop"))
             end = await runner.run()
+            run.report.settle_open_anomalies(resolved=end.status != "anomaly")  # the step after a failure
             step = calls_in(program)
             if end.status != "anomaly":
                 done.append(step)

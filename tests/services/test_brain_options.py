@@ -1,0 +1,224 @@
+"""The brain options a task may carry (POST /tasks `brain`): the baselines and ablations the benchmarks compare
+FrankenBot with, run by the executor over the in-memory bus, and written by the offline planner."""
+
+# ruff: noqa: F811  (the executor tests' `rig` fixture, imported, is each test's argument)
+
+from __future__ import annotations
+
+from typing import Any
+
+import pytest
+
+from services.anomaly_expert.__main__ import AnomalyExpertService
+from services.planner import offline
+from services.planner.backends import OfflinePlanner, PlanContext
+from services.planner.core import Planner
+from shared.bus import MemoryBus, MemoryHub, keys
+from shared.messages import (
+    BrainOptions,
+    DiagnoseRequest,
+    Diagnosis,
+    PlanRequest,
+    ProgramMessage,
+    TaskRequest,
+    TaskResult,
+)
+from shared.program import flat_violation, parse_het
+from shared.settings import Settings
+from sim import skill_specs
+from tests.services.test_executor import PICK, PICK_SKILLS, Rig, program_message, rig  # noqa: F401
+from tests.services.util import OBJECTS, ROBOT, SKILLS
+
+GUARDED = """@monitor(every=0.05)
+def red_moved():
+    return moved("red_block", 0.03)
+
+@handler(red_moved, max_runs=3)
+def relocate():
+    locate("red_block")
+    retry()
+
+def main():
+    locate("red_block")
+    move_above("red_block")
+    grasp("red_block")
+    lift()
+"""
+
+
+async def run_with(rig: Rig, brain: dict[str, Any], task_id: str = "t1") -> TaskResult:
+    req = TaskRequest(task_id=task_id, instruction="pick red", robot=ROBOT, brain=BrainOptions(**brain))
+    await rig.gateway.publish(keys.task_request(task_id), req)
+    return await rig.result(task_id)
+
+
+# ---------------------------------------------------------------- handling
+async def test_open_loop_runs_without_monitors_and_its_first_failure_ends_the_task(rig: Rig) -> None:
+    planner = rig.planner(lambda req: [program_message(req, GUARDED)])
+    diagnosed = rig.expert()
+    rig.robot.script["grasp"] = [("failed", "nothing between the fingers")]
+    result = await run_with(rig, {"handling": "open_loop"})
+    assert result.outcome == "failed" and "open loop" in result.reason and "nothing between" in result.reason
+    assert diagnosed == [] and len(planner.requests) == 1  # no tier 2, no tier 3
+    assert rig.robot.skills() == ["locate", "move_above", "grasp"]
+    [anomaly] = result.detections
+    assert anomaly["tier"] == 0 and anomaly["resolved"] is False
+    [program] = [e for e in rig.events() if e.kind == "program"]
+    assert program.data["monitors"] == ["red_moved"]  # what the cortex wrote; the run dropped it
+
+
+async def test_rollback_runs_the_failed_step_again_without_a_diagnosis(rig: Rig) -> None:
+    rig.planner(lambda req: [program_message(req)])
+    diagnosed = rig.expert()
+    rig.robot.script["grasp"] = [("failed", "nothing between the fingers")] * 2
+    result = await run_with(rig, {"handling": "rollback"})
+    assert result.outcome == "completed", result.reason
+    assert rig.robot.skills() == ["locate", "move_above", "grasp", "grasp", "grasp", "lift"]
+    assert diagnosed == [] and result.vlm_calls == 1
+    # the first rollback did not resolve it (the step failed again), the second did
+    assert [(a["tier"], a["resolved"]) for a in result.detections] == [(0, False), (0, True)]
+
+
+async def test_rollback_gives_up_after_three(rig: Rig) -> None:
+    rig.planner(lambda req: [program_message(req)])
+    rig.robot.script["grasp"] = [("failed", "nothing between the fingers")] * 10
+    result = await run_with(rig, {"handling": "rollback"})
+    assert result.outcome == "failed" and "rolled back 3 times" in result.reason
+    assert rig.robot.skills().count("grasp") == 4
+
+
+async def test_full_replan_sends_every_anomaly_to_the_cortex(rig: Rig) -> None:
+    planner = rig.planner(lambda req: [program_message(req)])
+    diagnosed = rig.expert()
+    rig.robot.script["grasp"] = [("failed", "nothing between the fingers")]
+    result = await run_with(rig, {"handling": "replan"})
+    assert result.outcome == "completed", result.reason
+    assert diagnosed == [] and [r.attempt for r in planner.requests] == [1, 2]
+    assert [a["tier"] for a in result.detections] == [3]
+
+
+async def test_expert_handling_asks_the_model_alone_and_fails_without_a_recovery(rig: Rig) -> None:
+    rig.planner(lambda req: [program_message(req)])
+    diagnosed = rig.expert(lambda req: Diagnosis(action="escalate", reason="the model had nothing", decided_by="x"))
+    rig.robot.script["grasp"] = [("failed", "nothing between the fingers")]
+    result = await run_with(rig, {"handling": "expert"})
+    assert result.outcome == "failed" and "the expert's model had no recovery" in result.reason
+    [req] = diagnosed
+    assert req.backend == "llm"
+
+
+async def test_the_expert_without_a_model_refuses_a_model_only_request(hub: MemoryHub) -> None:
+    service = AnomalyExpertService(MemoryBus(hub, "anomaly-expert"), Settings())
+    req = DiagnoseRequest(
+        task_id="t", skill="grasp", params={"object": "red_block"}, reason="nothing between the fingers", backend="llm"
+    )
+    answer = await service.on_diagnose(req)
+    assert answer.action == "escalate" and "FB_EXPERT_BASE_URL" in answer.reason
+    rules = await service.on_diagnose(req.model_copy(update={"backend": "auto"}))
+    assert rules.action != "escalate" and rules.decided_by == "rules"
+
+
+# ---------------------------------------------------------------- step by step
+def stepper(steps: list[str]) -> Any:
+    """A cortex that answers each stepwise request with the next of `steps`, then done."""
+
+    def answer(req: PlanRequest) -> list[ProgramMessage]:
+        assert req.programs == "stepwise"
+        k = sum(1 for h in req.history if "# failed" not in h)
+        if k >= len(steps):
+            return [ProgramMessage(task_id=req.task_id, ok=True, done=True, attempt=req.attempt, vlm_calls=1)]
+        return [program_message(req, f"def main():\n    {steps[k]}\n")]
+
+    return answer
+
+
+async def test_stepwise_asks_for_one_call_at_a_time_until_the_cortex_says_done(rig: Rig) -> None:
+    planner = rig.planner(stepper(['locate("red_block")', 'move_above("red_block")', 'grasp("red_block")', "lift()"]))
+    result = await run_with(rig, {"programs": "stepwise"})
+    assert result.outcome == "completed", result.reason
+    assert rig.robot.skills() == PICK_SKILLS
+    assert result.vlm_calls == 5  # four steps, and the one that says it is done
+    assert [len(r.history) for r in planner.requests] == [0, 1, 2, 3, 4]
+    assert planner.requests[-1].history[-1] == "lift()"
+
+
+async def test_stepwise_tells_the_cortex_what_failed(rig: Rig) -> None:
+    planner = rig.planner(stepper(['locate("red_block")', 'grasp("red_block")']))
+    rig.robot.script["grasp"] = [("failed", "nothing between the fingers")]
+    result = await run_with(rig, {"programs": "stepwise"})
+    assert result.outcome == "completed", result.reason
+    failed = planner.requests[2]
+    assert failed.anomaly == "nothing between the fingers"
+    assert failed.history == ['locate("red_block")', 'grasp("red_block")  # failed: nothing between the fingers']
+    [anomaly] = result.detections
+    assert anomaly["tier"] == 3 and anomaly["resolved"] is True
+
+
+async def test_done_is_refused_where_a_whole_program_was_asked_for(rig: Rig) -> None:
+    rig.planner(lambda req: [ProgramMessage(task_id=req.task_id, ok=True, done=True, vlm_calls=1)])
+    result = await run_with(rig, {})
+    assert result.outcome == "failed" and "only a stepwise run asks" in result.reason
+
+
+# ---------------------------------------------------------------- the offline planner's shapes
+def test_a_flat_program_keeps_the_steps_and_drops_the_checks_and_monitors() -> None:
+    objects = ["red_block", "blue_block", "green_block"]
+    tree = offline.program_for("stack the red block on the blue block", objects)
+    flat = offline.flat_program(tree)
+    program = parse_het(flat.split("```python\n", 1)[1].split("```", 1)[0], skill_specs(), objects)
+    assert flat_violation(program) is None
+    assert offline.flat_calls(flat) == [
+        'locate("red_block")',
+        'locate("blue_block")',
+        'move_above("red_block")',
+        'grasp("red_block")',
+        "lift()",
+        'place_on("red_block", "blue_block")',
+        "home()",
+    ]
+    assert flat_violation(parse_het(tree.split("```python\n", 1)[1].split("```", 1)[0], skill_specs(), objects))
+
+
+@pytest.mark.parametrize(
+    ("text", "why"),
+    [
+        (GUARDED, "monitors"),
+        ('def main():\n    if visible("red_block"):\n        lift()\n', "not a skill call"),
+        ("def go():\n    lift()\n\ndef main():\n    go()\n", "defines functions"),
+    ],
+)
+def test_what_is_not_flat_says_why(text: str, why: str) -> None:
+    assert why in (flat_violation(parse_het(text, SKILLS, OBJECTS)) or "")
+
+
+def test_the_next_step_follows_the_flat_program_and_starts_again_after_a_failure() -> None:
+    step = lambda done: offline.next_step("pick up the red block", OBJECTS, done)  # noqa: E731
+    assert 'locate("red_block")' in step([])
+    assert 'grasp("red_block")' in step(['locate("red_block")', 'move_above("red_block")'])
+    assert "done()" in step(['locate("red_block")', 'move_above("red_block")', 'grasp("red_block")', "lift()"])
+    assert 'locate("red_block")' in step(['locate("red_block")', 'move_above("red_block")  # failed: it moved'])
+
+
+async def test_the_planner_asks_again_when_a_tree_comes_where_a_flat_program_is_asked_for(hub: MemoryHub) -> None:
+    class TreeFirst(OfflinePlanner):
+        calls = 0
+        prompts: list[list[dict[str, Any]]] = []
+
+        async def complete(self, messages: list[dict[str, Any]], ctx: PlanContext) -> Any:
+            TreeFirst.calls += 1
+            TreeFirst.prompts.append(messages)
+            answer = await super().complete(messages, ctx)
+            if TreeFirst.calls == 1:  # a VLM that ignored the instruction: the whole tree
+                ctx = PlanContext(**{**ctx.__dict__, "programs": "tree"})
+                answer = await super().complete(messages, ctx)
+            return answer
+
+    planner = Planner(MemoryBus(hub, "planner"), TreeFirst(), query_timeout_s=0.2, memory=False)
+    req = PlanRequest(
+        task_id="t1", robot=ROBOT, instruction="pick up the red block", skills=SKILLS, objects=OBJECTS, programs="flat"
+    )
+    msg = await planner.plan(req)
+    assert msg.ok and msg.vlm_calls == 2, msg.error
+    assert msg.program is not None and flat_violation(msg.program) is None
+    prompt = TreeFirst.prompts[0][-1]["content"][0]["text"]
+    assert "flat sequence of skill calls only" in prompt

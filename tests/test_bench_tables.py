@@ -1,0 +1,104 @@
+"""bench.tables without a cluster: what each trial is, how a failure is classified, what the tables say of rows
+(the rows as bench.tables writes them from the gateway's records), and that the plots are drawn."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from bench import tables
+
+
+def rec(status: str = "succeeded", reason: str = "", program: str = "def main(): ...", **extra: Any) -> dict[str, Any]:
+    return {"status": status, "reason": reason, "program": program, "injected": [], **extra}
+
+
+def test_failures_fall_in_one_class_each() -> None:
+    assert tables.classify(rec()) is None
+    assert tables.classify(rec("failed", "the task took longer than 300 s")) == "time limit"
+    assert tables.classify(rec("failed", "the offline planner does not understand", program="")) == "planning refused"
+    assert tables.classify(rec("failed", "the program was rejected: line 2", program="")) == "program rejected"
+    undetected = rec("failed", "red_block is not resting", injected=[{"status": "undetected"}])
+    assert tables.classify(undetected) == "anomaly undetected"
+    unresolved = rec("failed", "no replans left", injected=[{"status": "detected", "tier": 3}])
+    assert tables.classify(unresolved) == "anomaly unresolved"
+    assert tables.classify(rec("failed", "locate failed: red_block is not visible")) == "perception"
+    assert tables.classify(rec("failed", "push stopped short")) == "skill execution"
+    nothing_done = rec("failed", "push stopped short", injected=[{"status": "not_applied"}])
+    assert tables.classify(nothing_done) == "skill execution"
+
+
+def test_the_trials_of_a_quick_run() -> None:
+    trials = tables.plan_trials({"1", "2", "3"}, seeds=1, expert=False)
+    t1 = [t for t in trials if t.table == "1"]
+    assert len(t1) == 10 * 2 * 3 and all(t.brain["memory"] is False for t in t1)
+    disturbed = {(t.task, t.seed): t.inject for t in t1 if t.condition == "disturbed"}
+    same = [t.inject for t in t1 if t.condition == "disturbed" and (t.task, t.seed) == ("block_picking", 0)]
+    assert len(same) == 3 and same.count(same[0]) == 3  # every system gets the same disturbance
+    for (task, _), inject in disturbed.items():
+        assert inject is None or (inject["type"], inject["after"]) in tables.FITS[task]
+    t2 = [t for t in trials if t.table == "2"]
+    assert {t.system for t in t2} == {"clean", "rollback", "replan", "mah"}  # no model: no local-LLM trials
+    assert len([t for t in t2 if t.system == "clean"]) == 2  # one per task and seed, shared by the types
+    t3 = [t for t in trials if t.table == "3"]
+    assert {t.cluster for t in t3} == {f"t3-{n}" for n in tables.T3_CONFIGS}
+    with_model = tables.plan_trials({"2"}, seeds=1, expert=True)
+    assert {t.cluster for t in with_model if t.system == "expert"} == {"expert"}
+
+
+def row(table: str, system: str, task: str, seed: int, **extra: Any) -> dict[str, Any]:
+    base = {
+        "table": table,
+        "system": system,
+        "task": task,
+        "seed": seed,
+        "condition": "clean",
+        "inject": None,
+        "kind": "first",
+        "task_id": f"{table}-{system}-{task}-{seed}-{extra.get('condition', '')}",
+        "status": "succeeded",
+        "success": True,
+        "reason": "",
+        "error": None,
+        "injected": None,
+        "wall_s": 5.0,
+        "sim_s": 3.0,
+        "generation_s": 0.1,
+        "execution_s": 4.0,
+        "vlm_calls": 1,
+        "lines_of_code": 20,
+        "plan_source": "vlm",
+        "prompt_tokens": 2000,
+        "completion_tokens": 100,
+        "modelled_vlm_s": tables.modelled_latency_s(1, 2000, 100),
+    }
+    return {**base, **extra}
+
+
+def test_the_tables_from_rows(tmp_path: Path) -> None:
+    slip = {"type": "gripper_slip", "after": "lift"}
+    rows = [
+        row("1", "full", "block_picking", 0),
+        row("1", "open_loop", "block_picking", 0, success=False, status="failed", error="anomaly unresolved"),
+        row("2", "clean", "block_picking", 0),
+        row("2", "mah", "block_picking", 0, inject=slip, injected={"status": "detected"}, wall_s=7.5, sim_s=5.0),
+        row("2", "rollback", "block_picking", 0, inject=slip, injected={"status": "undetected"}, success=False),
+        row("3", "full", "block_picking", 0),
+        row("3", "no_tree", "block_picking", 0, lines_of_code=6),
+    ]
+    one = tables.table1(rows)
+    assert "| block_picking | FrankenBot (full) | 1/1 (100 %) |" in one and "9/10, 7.2 s" in one
+    assert "| block_picking | open loop | 0/1 (0 %) |" in one
+    two = tables.table2(rows, "Not run: no local model was reachable.")
+    assert "| recoverable | gripper_slip | block_picking | MAH | 1/1 (100 %) | 1/1 | 2.0 | 2.5 | 2.5 |" in two
+    assert "| recoverable | gripper_slip | block_picking | local LLM | not run |" in two
+    assert "| recoverable | gripper_slip | block_picking | naive rollback | 0/1 (0 %) | 0/1 |" in two
+    three = tables.table3(rows)
+    assert "| w/o tree | 1/1 (100 %) |" in three and "| 6.0 |" in three
+    text, counts = tables.errors(rows)
+    assert counts["anomaly unresolved"] == 1 and "| anomaly unresolved | 1 | 100% |" in text
+    written = tables.write(tmp_path, rows, {"seeds": 1}, "Not run.")
+    names = {p.name for p in written}
+    assert {"table1.md", "table2.md", "table3.md", "errors.md", "table1_success.png", "table2_success.png"} <= names
+    assert all(p.stat().st_size > 0 for p in written)
+    assert (tmp_path / "trials.jsonl").read_text().count("\n") == len(rows)
