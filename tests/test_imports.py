@@ -83,11 +83,12 @@ def test_the_list_covers_every_package() -> None:
     assert "shared.program.parser.toplevel" in names and "services.executor.core" in names
 
 
+@pytest.mark.timeout(600)  # a loaded machine: 190 children, each importing its module (45 s when quiet)
 def test_every_module_imports_alone() -> None:
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     args = [json.dumps(THIRD_PARTY), json.dumps(module_names())]
     proc = subprocess.run(
-        [sys.executable, "-c", FORKER, *args], cwd=REPO, env=env, capture_output=True, text=True, timeout=280
+        [sys.executable, "-c", FORKER, *args], cwd=REPO, env=env, capture_output=True, text=True, timeout=570
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     failed = json.loads(proc.stdout.strip().splitlines()[-1])
