@@ -38,9 +38,11 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections import Counter, defaultdict
 from collections.abc import Callable, Iterable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -204,7 +206,7 @@ def plan_trials(
     session_len: int | None = None,
 ) -> list[Trial]:
     """Every trial of the tables asked for: tasks (Table 1) and types (Table 2) default to all; the session
-    (Table 3) has 10 + 5 x seeds tasks unless session_len says."""
+    (Table 3) has 10 + 2 x seeds tasks unless session_len says."""
     trials: list[Trial] = []
     if "1" in tables:
         for task in tasks or TASKS:
@@ -243,7 +245,7 @@ def plan_trials(
             kept.append(t)
         trials = kept
     if "3" in tables:
-        steps = session(session_len or 10 + 5 * seeds, seed=0)
+        steps = session(session_len or 10 + 2 * seeds, seed=0)
         for name, options in T3_CONFIGS.items():
             for s in steps:
                 trials.append(
@@ -273,24 +275,36 @@ def classify(rec: dict[str, Any]) -> str | None:
 
 
 class Runner:
-    """The clusters the trials need, started on first use, each in its own folder under the results."""
+    """The clusters the trials need, one at a time, started on first use; `robots` robots in each cluster whose
+    trials may run side by side (Tables 1 and 2; a Table 3 session runs in its order, on one robot)."""
 
-    def __init__(self, out: Path, expert_url: str | None) -> None:
+    def __init__(self, out: Path, expert_url: str | None, robots: int = 1) -> None:
         self.out = out
         self.expert_url = expert_url
+        self.robots = robots
         self.clusters: dict[str, Cluster] = {}
+
+    def robots_of(self, name: str) -> list[str]:
+        n = 1 if name.startswith("t3-") else self.robots
+        return [f"ur5e-{i}" for i in range(1, n + 1)]
 
     def cluster(self, name: str) -> Cluster:
         if name not in self.clusters:
-            for other in list(self.clusters):  # one at a time: the machine's cores go to the trial
+            for other in list(self.clusters):  # one at a time: the machine's cores go to the trials
                 self.stop(other)
             env = dict(CAMERA_OFF)
             if name == "expert":
                 assert self.expert_url is not None
                 env["FB_EXPERT_BASE_URL"] = self.expert_url
+            robots = self.robots_of(name)
             # A short folder of its own (supervisord's socket path is bounded); its recordings move to the results.
-            cluster = Cluster(Path(tempfile.mkdtemp(prefix="fb-bench-")), env=env).start()
+            cluster = Cluster(Path(tempfile.mkdtemp(prefix="fb-bench-")), env=env, robots=tuple(robots[1:])).start()
             cluster.wait_healthy(timeout_s=180)
+            deadline = time.monotonic() + 120
+            while {r["id"] for r in httpx.get(f"{cluster.url}/robots", timeout=10).json()} < set(robots):
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f"robots {robots} not all connected within 120 s:\n{cluster.log()}")
+                time.sleep(0.5)
             self.clusters[name] = cluster
         return self.clusters[name]
 
@@ -309,18 +323,19 @@ class Runner:
         for name in list(self.clusters):
             self.stop(name)
 
-    def run(self, trial: Trial) -> dict[str, Any]:
+    def run(self, trial: Trial, robot: str) -> dict[str, Any]:
         cluster = self.cluster(trial.cluster)
         t0 = time.monotonic()
-        resp = httpx.post(f"{cluster.url}/tasks", json=trial.body(), timeout=30)
+        body = {**trial.body(), "robot": robot}
+        resp = httpx.post(f"{cluster.url}/tasks", json=body, timeout=30)
         if resp.status_code != 202:
-            raise RuntimeError(f"the gateway refused {trial.body()}: {resp.status_code} {resp.text}")
+            raise RuntimeError(f"the gateway refused {body}: {resp.status_code} {resp.text}")
         rec = cluster.wait_task(resp.json()["id"], timeout_s=400)
         wall = time.monotonic() - t0
-        return row(trial, rec, wall, cluster)
+        return {**row(trial, rec, wall), "robot": robot}
 
 
-def row(trial: Trial, rec: dict[str, Any], wall: float, cluster: Cluster) -> dict[str, Any]:
+def row(trial: Trial, rec: dict[str, Any], wall: float) -> dict[str, Any]:
     timings = rec.get("timings") or {}
     injected = (rec.get("injected") or [{}])[0] if trial.inject else None
     return {
@@ -390,26 +405,40 @@ def reachable(url: str | None) -> bool:
 def run_all(
     trials: list[Trial], runner: Runner, progress: Callable[[int, int, Trial, dict[str, Any]], None]
 ) -> list[dict[str, Any]]:
-    """The trials, cluster by cluster (in the order each cluster first comes); each cluster's rows get their
-    tokens and recordings once it is done."""
+    """The trials, cluster by cluster (in the order each cluster first comes), each of its robots taking the next
+    trial as it is free; each cluster's rows get their tokens and recordings once it is done."""
     clusters = list(dict.fromkeys(t.cluster for t in trials))
-    order = sorted(trials, key=lambda t: clusters.index(t.cluster))
+    total = len(trials)
     rows: list[dict[str, Any]] = []
+    lock = threading.Lock()
     for name in clusters:
-        mine = [t for t in order if t.cluster == name]
+        queue = [t for t in trials if t.cluster == name]
         done: list[dict[str, Any]] = []
+
+        def work(robot: str, queue: list[Trial] = queue, done: list[dict[str, Any]] = done) -> None:
+            while True:
+                with lock:
+                    if not queue:
+                        return
+                    trial = queue.pop(0)
+                r = runner.run(trial, robot)
+                with lock:
+                    done.append(r)
+                    rows.append(r)
+                    progress(len(rows), total, trial, r)
+
         try:
-            for trial in mine:
-                r = runner.run(trial)
-                done.append(r)
-                rows.append(r)
-                progress(len(rows), len(order), trial, r)
+            runner.cluster(name)
+            robots = runner.robots_of(name)
+            with ThreadPoolExecutor(len(robots)) as pool:
+                for f in [pool.submit(work, robot) for robot in robots]:
+                    f.result()
             add_tokens(done, runner.clusters[name].record_dir)
         finally:
             if name in runner.clusters:
                 old, new = runner.stop(name)
                 for r in done:
-                    r["recordings"] = [p.replace(old, new, 1) for p in r["recordings"]]
+                    r["recordings"] = [p.replace(old, new, 1) for p in r.get("recordings", [])]
     return rows
 
 
@@ -775,7 +804,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--tasks", default=None, help="Table 1's tasks, comma-separated (default: all ten)")
     ap.add_argument("--types", default=None, help="Table 2's anomaly types, comma-separated (default: all ten)")
-    ap.add_argument("--session", type=int, default=None, help="Table 3's session length (default: 10 + 5 x seeds)")
+    ap.add_argument("--session", type=int, default=None, help="Table 3's session length (default: 10 + 2 x seeds)")
+    ap.add_argument(
+        "--robots", type=int, default=2, help="robots per cluster for Tables 1 and 2, each trial on one (default 2)"
+    )
     ap.add_argument("--latest", action="store_true", help="also copy the results to bench/results/latest")
     args = ap.parse_args(argv)
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
@@ -808,7 +840,7 @@ def main(argv: list[str] | None = None) -> int:
             flush=True,
         )
 
-    runner = Runner(out, args.expert_url if expert else None)
+    runner = Runner(out, args.expert_url if expert else None, robots=args.robots)
     try:
         rows = run_all(trials, runner, progress)
     finally:
@@ -823,6 +855,7 @@ def main(argv: list[str] | None = None) -> int:
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "python": sys.version.split()[0]},
         "load_average_end": os.getloadavg(),
         "cluster_env": CAMERA_OFF,
+        "robots": args.robots,
         "expert_url": args.expert_url if expert else None,
         "modelled_vlm_latency": MODEL_LATENCY,
         "disturb_p": DISTURB_P,

@@ -51,6 +51,23 @@ def config_subset(text: str, keep: tuple[str, ...]) -> str:
     return "".join(parts)
 
 
+ROBOT_PROGRAMS = ("robot-sim", "executor")  # what each robot of a fleet runs; the other services serve them all
+
+
+def with_robots(text: str, robots: tuple[str, ...]) -> str:
+    """The config `text` with a robot-sim and an executor more for each robot id in `robots` (a fleet: the other
+    services serve every robot); program names robot-sim-<id> and executor-<id>."""
+    sections = list(_SECTION.finditer(text))
+    ends = [m.start() for m in sections[1:]] + [len(text)]
+    body = {m.group(1): text[m.start() : end] for m, end in zip(sections, ends, strict=True)}
+    extra = []
+    for robot in robots:
+        for name in ROBOT_PROGRAMS:
+            section = body[f"program:{name}"].replace(f"[program:{name}]", f"[program:{name}-{robot}]", 1)
+            extra.append(section.rstrip("\n") + f'\nenvironment=FB_ROBOT_ID="{robot}"\n\n')
+    return text.rstrip("\n") + "\n\n" + "".join(extra)
+
+
 def free_port() -> int:
     """A TCP port on 127.0.0.1 that nothing listens on right now."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
@@ -95,10 +112,17 @@ class Cluster:
     """The supervised processes (all, or the ones named) on free ports, with their own data and record dirs."""
 
     def __init__(
-        self, tmp: Path, processes: tuple[str, ...] = (), realtime: bool = False, env: dict[str, str] | None = None
+        self,
+        tmp: Path,
+        processes: tuple[str, ...] = (),
+        realtime: bool = False,
+        env: dict[str, str] | None = None,
+        robots: tuple[str, ...] = (),
     ) -> None:
+        """robots: ids of more robots beside the configured one, each with a robot-sim and an executor of its own."""
         self.tmp = tmp
         self.processes = processes
+        self.robots = robots
         self.router_port = free_port()
         self.http_port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.router_port}"
@@ -107,7 +131,7 @@ class Cluster:
         self.data_dir = tmp / "data"
         self.log_path = tmp / "cluster.log"
         self.socket = self.data_dir / "supervisord.sock"  # where the config puts it: in FB_DATA_DIR
-        self.config = tmp / "supervisord.conf" if processes else CONFIG
+        self.config = tmp / "supervisord.conf" if processes or robots else CONFIG
         self.env = {
             **os.environ,
             "FB_ZENOH_CONNECT": self.endpoint,
@@ -127,8 +151,9 @@ class Cluster:
         if len(str(self.socket)) > _SOCKET_MAX:
             raise ValueError(f"{self.socket} is too long a path for a unix socket: give the cluster a shorter folder")
         self.data_dir.mkdir(parents=True, exist_ok=True)
-        if self.processes:
-            self.config.write_text(config_subset(CONFIG.read_text(), self.processes))
+        if self.processes or self.robots:
+            text = config_subset(CONFIG.read_text(), self.processes) if self.processes else CONFIG.read_text()
+            self.config.write_text(with_robots(text, self.robots))
         supervisord = Path(sys.executable).parent / "supervisord"
         self._log = self.log_path.open("ab")  # appended to: the processes write to the same file (/dev/stdout)
         self.proc = subprocess.Popen(
