@@ -10,7 +10,7 @@ import pytest
 from supervisor.datatypes import RestartUnconditionally
 from supervisor.options import ServerOptions
 
-from services.cluster import CONFIG, PROCESSES, config_subset, programs
+from services.cluster import CONFIG, PROCESSES, config_subset, programs, with_robots
 
 
 def realized(path: Path, data_dir: Path, monkeypatch: pytest.MonkeyPatch) -> ServerOptions:
@@ -60,3 +60,15 @@ def test_a_subset_keeps_the_named_programs_and_everything_else(tmp_path: Path, m
     assert processes(options)["memory"].startretries == full["memory"].startretries
     with pytest.raises(ValueError, match="no program routr"):
         config_subset(CONFIG.read_text(), ("routr",))
+
+
+def test_a_fleet_adds_a_robot_sim_and_an_executor_per_robot(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    fleet = tmp_path / "supervisord.conf"
+    fleet.write_text(with_robots(CONFIG.read_text(), ("ur5e-2", "ur5e-3")))
+    got = processes(realized(fleet, tmp_path, monkeypatch))
+    assert set(got) == {*PROCESSES, "robot-sim-ur5e-2", "executor-ur5e-2", "robot-sim-ur5e-3", "executor-ur5e-3"}
+    assert got["executor-ur5e-3"].environment == {**(got["executor"].environment or {}), "FB_ROBOT_ID": "ur5e-3"}
+    assert got["robot-sim-ur5e-2"].command == got["robot-sim"].command and "FB_ROBOT_ID" not in (
+        got["robot-sim"].environment or {}
+    )
+    assert got["executor-ur5e-2"].autorestart == got["executor"].autorestart
