@@ -476,7 +476,8 @@ def table1(rows: list[dict[str, Any]]) -> str:
         "Time is the trial's wall time (submit to verdict) with the offline planner, and again with a modelled VLM "
         f"latency per call ({MODEL_LATENCY['per_call_s']:g} s + prompt tokens / {MODEL_LATENCY['prompt_tok_per_s']:g} "
         f"+ completion tokens / {MODEL_LATENCY['completion_tok_per_s']:g} per second; modelled). Calls and tokens "
-        "are per trial (tokens estimated from the texts).",
+        "are per trial (tokens estimated from the texts). Injected: how many trials had an anomaly injected, in how "
+        "many it did anything (applied), and in how many the gateway paired it with a detection about it.",
         "",
         "- **open loop**: the same first program with its monitors removed and the tiers off; the first failure ends "
         "the task (single-shot code generation, as in Code as Policies).",
@@ -488,10 +489,10 @@ def table1(rows: list[dict[str, Any]]) -> str:
     ]
     head = (
         "| task | system | success | 95 % interval | time s | time s (modelled VLM) | calls | tokens "
-        "| paper (real robot) |"
+        "| injected: applied / detected | paper (real robot) |"
     )
     for condition in ("clean", "disturbed"):
-        out += [f"## {condition}", "", head, "|---|---|---|---|---|---|---|---|---|"]
+        out += [f"## {condition}", "", head, "|---|---|---|---|---|---|---|---|---|---|"]
         for task in [*TASKS, "**all**"]:
             for system in T1_SYSTEMS:
                 rs = [
@@ -516,7 +517,11 @@ def _t1_cells(rs: list[dict[str, Any]]) -> str:
     modelled = mean(r["wall_s"] + r["modelled_vlm_s"] for r in rs)
     calls = mean(r["vlm_calls"] for r in rs)
     toks = mean(r["prompt_tokens"] + r["completion_tokens"] for r in rs)
-    return f"{pct(k, n)} | {interval(k, n)} | {f1(wall)} | {f1(modelled)} | {f1(calls)} | {f1(toks)}"
+    injected = [r["injected"] or {} for r in rs if r["inject"]]
+    applied = sum(i.get("status") != "not_applied" for i in injected)
+    detected = sum(i.get("status") == "detected" for i in injected)
+    anomalies = f"{len(injected)}: {applied} / {detected}" if injected else "-"
+    return f"{pct(k, n)} | {interval(k, n)} | {f1(wall)} | {f1(modelled)} | {f1(calls)} | {f1(toks)} | {anomalies}"
 
 
 def penalties(rows: list[dict[str, Any]]) -> dict[str, dict[str, float | None]]:
