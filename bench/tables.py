@@ -813,9 +813,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--robots", type=int, default=2, help="robots per cluster for Tables 1 and 2, each trial on one (default 2)"
     )
+    ap.add_argument(
+        "--render", type=Path, default=None, help="write the tables and plots again from a trials(.partial).jsonl"
+    )
     ap.add_argument("--latest", action="store_true", help="also copy the results to bench/results/latest")
     args = ap.parse_args(argv)
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    if args.render is not None:  # the recordings' tokens are in the rows already (a partial run: none)
+        rows = [json.loads(line) for line in args.render.read_text().splitlines() if line.strip()]
+        for r in rows:
+            r.setdefault("prompt_tokens", 0)
+            r.setdefault("completion_tokens", 0)
+            r.setdefault("modelled_vlm_s", modelled_latency_s(r["vlm_calls"], 0, 0))
+        note = "Rendered again from the trials of an earlier run."
+        for path in write(args.out or args.render.parent, rows, {"rendered_from": str(args.render)}, note):
+            print(f"wrote {path}")
+        return 0
     out = args.out or RESULTS / stamp
     expert = reachable(args.expert_url)
     if expert:
@@ -835,7 +848,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{len(trials)} trials, {args.seeds} seeds, tables {args.tables}; results in {out}", flush=True)
     t0 = time.monotonic()
 
+    out.mkdir(parents=True, exist_ok=True)
+    partial = out / "trials.partial.jsonl"  # each trial as it ends: a run cut short keeps what it did
+
     def progress(k: int, n: int, trial: Trial, r: dict[str, Any]) -> None:
+        with partial.open("a") as f:
+            f.write(json.dumps(r) + "\n")
         elapsed = time.monotonic() - t0
         left = elapsed / k * (n - k)
         inj = f" +{trial.inject['type']}" if trial.inject else ""
