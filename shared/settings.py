@@ -109,6 +109,9 @@ class Settings(BaseSettings):
         60.0, gt=0, description="how long /health calls a service that was up and is gone `restarting`, then `down`"
     )
     log_level: str = "INFO"
+    log_bus_rate: float = Field(
+        20.0, ge=0, le=10_000, description="log lines per second a service publishes on fb/log/<service>; 0: none"
+    )
 
     @field_validator("robot_id")
     @classmethod

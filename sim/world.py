@@ -70,6 +70,7 @@ class World:
         }
         self.welded: str | None = None
         self._masks: dict[int, tuple[frozenset[int], np.ndarray]] = {}
+        self._shapes: dict[str, list[int]] = {}
 
     def _subtree_geoms(self, body: int) -> frozenset[int]:
         m = self.model
@@ -196,6 +197,41 @@ class World:
         """(n,) linear speeds of the beads of a loose particle set (m/s)."""
         v = self.data.qvel[self.loose_vadr[name][:, None] + np.arange(3)]
         return np.linalg.norm(v, axis=1)
+
+    def shapes(self) -> dict[str, list[dict]]:
+        """Every scene entity's geoms where they really are, for a 3-D view of the truth: its MuJoCo type name,
+        size (MJCF half sizes), world position, orientation (w x y z) and colour; loose beads under their set's
+        name. A fixture's whole body (its root's subtree) is drawn, not only its perceivable part."""
+        m, d = self.model, self.data
+        out: dict[str, list[dict]] = {}
+        quat = np.zeros(4)
+        for name in [*self.objects, *self.loose_body]:
+            shapes = []
+            for g in self._shape_geoms(name):
+                mujoco.mju_mat2Quat(quat, d.geom_xmat[g])
+                shapes.append(
+                    {
+                        "type": mujoco.mjtGeom(int(m.geom_type[g])).name.removeprefix("mjGEOM_").lower(),
+                        "size": m.geom_size[g].tolist(),
+                        "pos": d.geom_xpos[g].tolist(),
+                        "quat": quat.tolist(),
+                        "rgba": m.geom_rgba[g].tolist(),
+                    }
+                )
+            out[name] = shapes
+        return out
+
+    def _shape_geoms(self, name: str) -> list[int]:
+        """The geoms shapes() draws for an entity or a bead set, found once per world."""
+        geoms = self._shapes.get(name)
+        if geoms is None:
+            if name in self.loose_body:
+                bodies = set(self.loose_body[name].tolist())
+                found = frozenset(g for g in range(self.model.ngeom) if int(self.model.geom_bodyid[g]) in bodies)
+            else:
+                found = self._subtree_geoms(self.root_body.get(name, self.obj_body[name]))
+            geoms = self._shapes[name] = sorted(found)
+        return geoms
 
     def _geom_mask(self, geoms: frozenset[int]) -> np.ndarray:
         key = id(geoms)

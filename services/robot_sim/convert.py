@@ -3,18 +3,48 @@
 from __future__ import annotations
 
 import base64
+import math
 import time
 from typing import Any
 
 import numpy as np
 
 from shared.messages import (
+    Color,
     CompressedImage,
+    CubePrimitive,
+    CylinderPrimitive,
     FoxgloveTime,
+    FrameTransform,
+    KeyValuePair,
     PerceivedObject,
+    Pose,
+    Quaternion,
     RawImage,
     RobotState,
+    SceneEntity,
+    SceneEntityDeletion,
+    SceneUpdate,
+    SpherePrimitive,
+    TextPrimitive,
+    Vector3,
 )
+from sim.frames import WORLD, Frame
+
+# Perceived objects are drawn half transparent in the colour their name says, else in this one.
+PERCEIVED_RGBA = (0.2, 0.8, 0.9, 0.5)
+COLOUR_WORDS = {
+    "red": (0.9, 0.15, 0.15),
+    "green": (0.15, 0.75, 0.2),
+    "blue": (0.15, 0.35, 0.9),
+    "yellow": (0.95, 0.85, 0.1),
+    "orange": (1.0, 0.5, 0.05),
+    "purple": (0.55, 0.2, 0.7),
+}
+DEFAULT_HALF_EXTENT = (0.02, 0.02, 0.02)  # an object perception gives no extent for is drawn as a 4 cm box
+LABEL_RGBA = Color(r=1.0, g=1.0, b=1.0, a=1.0)
+LABEL_SIZE = 12.0  # pixels (scale invariant)
+LABEL_LIFT = 0.04  # m above the object's top
 
 
 def robot_state(robot: str, s: dict[str, Any]) -> RobotState:
@@ -66,3 +96,117 @@ def depth_message(depth_m: np.ndarray, frame_id: str, wall: float | None = None)
         step=2 * w,
         data=base64.b64encode(mm.tobytes()).decode(),
     )
+
+
+def transforms(frames: list[Frame], stamp: FoxgloveTime) -> list[FrameTransform]:
+    """The arm's frames (sim.frames) as Foxglove's transforms, each child in its parent's frame."""
+    return [
+        FrameTransform(
+            timestamp=stamp,
+            parent_frame_id=f.parent,
+            child_frame_id=f.child,
+            translation=Vector3(x=f.translation[0], y=f.translation[1], z=f.translation[2]),
+            rotation=Quaternion(x=f.rotation[0], y=f.rotation[1], z=f.rotation[2], w=f.rotation[3]),
+        )
+        for f in frames
+    ]
+
+
+def _pose(pos: Any, quat_wxyz: Any = (1.0, 0.0, 0.0, 0.0)) -> Pose:
+    w, x, y, z = (float(v) for v in quat_wxyz)
+    return Pose(
+        position=Vector3(x=float(pos[0]), y=float(pos[1]), z=float(pos[2])),
+        orientation=Quaternion(x=x, y=y, z=z, w=w),
+    )
+
+
+def _label(name: str, pos: Any, top: float) -> TextPrimitive:
+    return TextPrimitive(
+        pose=_pose((pos[0], pos[1], top + LABEL_LIFT)), font_size=LABEL_SIZE, color=LABEL_RGBA, text=name
+    )
+
+
+def _scene(entities: list[SceneEntity], stamp: FoxgloveTime) -> SceneUpdate:
+    """The whole scene anew: every entity of the topic is deleted first, so an object gone from view goes too."""
+    return SceneUpdate(deletions=[SceneEntityDeletion(timestamp=stamp, type=1)], entities=entities)
+
+
+def perceived_colour(name: str) -> Color:
+    words = name.lower().split("_")
+    rgb = next((COLOUR_WORDS[w] for w in words if w in COLOUR_WORDS), PERCEIVED_RGBA[:3])
+    return Color(r=rgb[0], g=rgb[1], b=rgb[2], a=PERCEIVED_RGBA[3])
+
+
+def perceived_scene(objects: list[PerceivedObject], stamp: FoxgloveTime) -> SceneUpdate:
+    """What perception sees, as boxes with their names: each at its perceived position and yaw, sized by its
+    perceived extent (a 4 cm box where there is none)."""
+    entities = []
+    for o in objects:
+        half = o.extent or DEFAULT_HALF_EXTENT
+        yaw = o.yaw or 0.0
+        quat = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+        cube = CubePrimitive(
+            pose=_pose(o.position, quat),
+            size=Vector3(x=2 * half[0], y=2 * half[1], z=2 * half[2]),
+            color=perceived_colour(o.name),
+        )
+        entities.append(
+            SceneEntity(
+                timestamp=stamp,
+                frame_id=WORLD,
+                id=o.name,
+                cubes=[cube],
+                texts=[_label(o.name, o.position, o.position[2] + half[2])],
+                metadata=[KeyValuePair(key="pixels", value=str(o.pixels))],
+            )
+        )
+    return _scene(entities, stamp)
+
+
+def truth_scene(shapes: dict[str, list[dict[str, Any]]], stamp: FoxgloveTime) -> SceneUpdate:
+    """Where everything really is (World.shapes): each entity's boxes, cylinders and spheres, in their colours.
+
+    MuJoCo's sizes are half sizes (a capsule is drawn as the cylinder that bounds it); planes and meshes are not
+    drawn.
+    """
+    entities = []
+    for name, geoms in shapes.items():
+        cubes, cylinders, spheres = [], [], []
+        top = -math.inf
+        for g in geoms:
+            kind, size, pos, quat = g["type"], g["size"], g["pos"], g["quat"]
+            color = Color(r=g["rgba"][0], g=g["rgba"][1], b=g["rgba"][2], a=g["rgba"][3])
+            pose = _pose(pos, quat)
+            if kind == "box":
+                cubes.append(
+                    CubePrimitive(pose=pose, size=Vector3(x=2 * size[0], y=2 * size[1], z=2 * size[2]), color=color)
+                )
+                top = max(top, pos[2] + max(size))
+            elif kind in ("cylinder", "capsule"):
+                length = 2 * size[1] + (2 * size[0] if kind == "capsule" else 0.0)
+                dims = Vector3(x=2 * size[0], y=2 * size[0], z=length)
+                cylinders.append(CylinderPrimitive(pose=pose, size=dims, color=color))
+                top = max(top, pos[2] + max(size[0], length / 2))
+            elif kind in ("sphere", "ellipsoid"):
+                radii = size if kind == "ellipsoid" else (size[0], size[0], size[0])
+                spheres.append(
+                    SpherePrimitive(
+                        pose=pose, size=Vector3(x=2 * radii[0], y=2 * radii[1], z=2 * radii[2]), color=color
+                    )
+                )
+                top = max(top, pos[2] + max(radii))
+        if not (cubes or cylinders or spheres):
+            continue
+        middle = np.mean([g["pos"] for g in geoms], axis=0)
+        entities.append(
+            SceneEntity(
+                timestamp=stamp,
+                frame_id=WORLD,
+                id=name,
+                cubes=cubes,
+                cylinders=cylinders,
+                spheres=spheres,
+                texts=[_label(name, middle, top)],
+            )
+        )
+    return _scene(entities, stamp)

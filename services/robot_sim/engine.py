@@ -47,6 +47,7 @@ from shared.messages import (
 )
 from sim import InjectionRefused, SimBrainstem, SkillOutcome, SkillRefused, UnknownScene
 from sim.anomalies import anomaly_names
+from sim.frames import ArmFrames
 from sim.motion import MAX_RADIUS
 from sim.motion import WORKSPACE as TOOL_BOX
 from sim.referee import Judgement, Referee
@@ -55,6 +56,7 @@ DEFAULT_SCENE = "block_picking"
 FRAME_ID = "overhead_camera"
 FEEDBACK_PERIOD_S = 0.25
 TRUTH_HZ = 10.0  # ground truth per simulated second, for the recorder and the referee's side
+VIZ_HZ = 10.0  # the arm's frames and the perceived scene as 3-D (Foxglove) messages, per simulated second
 MAX_LAG_S = 0.5  # behind real time by more than this, the sim stops trying to catch up
 JUDGED_KEPT = 64  # the latest tasks judged, so none is judged twice (and their verdicts can be asked for)
 WORKSPACE = Workspace(x=TOOL_BOX["x"], y=TOOL_BOX["y"], z=TOOL_BOX["z"], max_radius=MAX_RADIUS)
@@ -118,6 +120,7 @@ class SimEngine:
         self._goal_wall = 0.0
         self._paced = True
         self.bs.reset(DEFAULT_SCENE, 0)
+        self.frames = ArmFrames(self.bs.world.model)  # the arm is the same in every scene's model
         self._rebase()
         self.announcement = self._announcement()
 
@@ -129,6 +132,8 @@ class SimEngine:
         self._next_camera = t
         self._next_scene = t
         self._next_truth = t
+        self._next_frames = t
+        self._next_scene_3d = t
         self._next_feedback = t + FEEDBACK_PERIOD_S
 
     def close(self) -> None:
@@ -358,6 +363,9 @@ class SimEngine:
         if t >= self._next_truth:
             self._next_truth += 1.0 / TRUTH_HZ
             self._publish_truth()
+        if t >= self._next_frames:
+            self._next_frames += 1.0 / VIZ_HZ
+            self._publish_frames()
         depth = None
         if self.config.camera_hz > 0 and t >= self._next_camera:
             self._next_camera += 1.0 / self.config.camera_hz
@@ -377,8 +385,16 @@ class SimEngine:
                 ),
             )
 
+    def _publish_frames(self) -> None:
+        """The arm's links and tool, posed from its joint readings and finger opening (what its driver reports)."""
+        w = self.bs.world
+        opening, _, _ = self.bs.gripper_signals()
+        stamp = FoxgloveTime.from_seconds(time.time())
+        for msg in convert.transforms(self.frames.frames(w.arm_q().tolist(), opening), stamp):
+            self.emit(keys.robot_transforms(self.robot), msg)
+
     def _publish_truth(self) -> None:
-        """Where everything really is, on the simulator's keys only."""
+        """Where everything really is, on the simulator's keys only: poses, and the same as a 3-D scene."""
         w = self.bs.world
         objects = [
             ObjectPose(name=n, pos=tuple(w.object_pos(n)), quat=tuple(w.object_quat(n)))  # type: ignore[arg-type]
@@ -388,6 +404,8 @@ class SimEngine:
             keys.sim_truth(self.robot),
             SimTruth(robot=self.robot, sim_time=w.time, task_id=self.task_id, objects=objects, held=w.welded),
         )
+        stamp = FoxgloveTime.from_seconds(time.time())
+        self.emit(keys.sim_truth_3d(self.robot), convert.truth_scene(w.shapes(), stamp))
 
     def _publish_camera(self) -> np.ndarray:
         """Publish one RGB-D frame; returns its depth, which perception of the same state may reuse."""
@@ -398,14 +416,21 @@ class SimEngine:
         return depth
 
     def _publish_scene(self, depth: np.ndarray | None = None) -> None:
-        """Scene metadata s_t from perception over the frames: what the executor's monitors watch."""
+        """Scene metadata s_t from perception over the frames: what the executor's monitors watch; and, at VIZ_HZ,
+        the same objects as boxes for a 3-D view."""
+        t = self.bs.world.time
+        objects = convert.perceived(self.bs.perceive(depth))
         self.emit(
             keys.robot_scene(self.robot),
             SceneMetadata(
                 robot=self.robot,
-                sim_time=self.bs.world.time,
+                sim_time=t,
                 scene=self.bs.scene.name,
-                objects=convert.perceived(self.bs.perceive(depth)),
+                objects=objects,
                 depth_noise=self.bs.depth_noise(),
             ),
         )
+        if t >= self._next_scene_3d:
+            self._next_scene_3d += 1.0 / VIZ_HZ
+            stamp = FoxgloveTime.from_seconds(time.time())
+            self.emit(keys.robot_scene_3d(self.robot), convert.perceived_scene(objects, stamp))

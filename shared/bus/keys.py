@@ -82,6 +82,16 @@ def camera_transform(robot: str) -> str:
     return f"{ROOT}/robot/{_id(robot)}/camera/transform"
 
 
+def robot_transforms(robot: str) -> str:
+    """The pose of each of the arm's links and of its tool (foxglove.FrameTransform), from the joints it reports."""
+    return f"{ROOT}/robot/{_id(robot)}/tf"
+
+
+def robot_scene_3d(robot: str) -> str:
+    """The perceived objects as boxes with their names (foxglove.SceneUpdate), for a 3-D view."""
+    return f"{ROOT}/robot/{_id(robot)}/scene_3d"
+
+
 def robot_estop(robot: str) -> str:
     """Emergency stop: engage or release."""
     return f"{ROOT}/robot/{_id(robot)}/estop"
@@ -121,6 +131,11 @@ def sim_refereed(robot: str) -> str:
 def sim_truth(robot: str) -> str:
     """Ground truth: true poses, what the grasp weld holds."""
     return f"{ROOT}/sim/{_id(robot)}/truth"
+
+
+def sim_truth_3d(robot: str) -> str:
+    """Ground truth as a 3-D scene (foxglove.SceneUpdate): every object's true shape and pose."""
+    return f"{ROOT}/sim/{_id(robot)}/truth_3d"
 
 
 def sim_verdict(robot: str) -> str:
@@ -244,6 +259,11 @@ ALL_HEARTBEATS = f"{ROOT}/heartbeat/*/*"
 def log(service: str, instance: str) -> str:
     """Errors a service reports about what it received (bad messages, refused requests)."""
     return f"{ROOT}/log/{chunk(service)}/{chunk(instance)}"
+
+
+def service_log(service: str) -> str:
+    """A service's own log lines (Python logging, foxglove.Log), every instance of it on one key."""
+    return f"{ROOT}/log/{chunk(service)}"
 
 
 def is_log_key(key: str) -> bool:

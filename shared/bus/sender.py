@@ -17,6 +17,14 @@ from collections.abc import Callable
 
 log = logging.getLogger("fb.bus")
 
+_thread = threading.local()
+
+
+def on_sender_thread() -> bool:
+    """Whether the caller runs on a bus's sender thread: what it logs is not sent through a bus again (a failed
+    put that logs would otherwise queue another put)."""
+    return bool(getattr(_thread, "sender", False))
+
 
 class Sender:
     """Runs the callables it is given on one thread, in the order given."""
@@ -81,6 +89,7 @@ class Sender:
         self._thread.join(timeout_s)
 
     def _run(self) -> None:
+        _thread.sender = True
         while True:
             with self._cv:
                 while not self._queue and not self._stopping:

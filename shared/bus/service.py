@@ -1,4 +1,5 @@
-"""The shell every service runs in: settings, bus session, liveliness token, heartbeat, clean shutdown on signals."""
+"""The shell every service runs in: settings, bus session, liveliness token, heartbeat, its log lines on the bus,
+clean shutdown on signals."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from typing import Protocol
 from shared.bus import keys
 from shared.bus.base import Bus
 from shared.bus.limits import BusLimits
+from shared.bus.logs import BusLogHandler
 from shared.bus.zenoh_bus import ZenohBus
 from shared.errors import FrankenBotError
 from shared.messages import Heartbeat
@@ -87,6 +89,9 @@ async def serve_forever(service: str, factory: CoreFactory, settings: Settings, 
     )
     core: Core | None = None
     beat: asyncio.Task[None] | None = None
+    logs = BusLogHandler(bus, settings.log_bus_rate) if settings.log_bus_rate > 0 else None
+    if logs is not None:
+        logging.getLogger().addHandler(logs)  # the service's log lines go on fb/log/<service> too
     try:
         made = factory(bus, settings)
         core = await made if asyncio.iscoroutine(made) else made  # type: ignore[assignment]
@@ -101,6 +106,9 @@ async def serve_forever(service: str, factory: CoreFactory, settings: Settings, 
             beat.cancel()
         if core is not None:
             await core.stop()
+        if logs is not None:
+            logging.getLogger().removeHandler(logs)
+            await logs.stop()
         await bus.close()
         log.info("%s stopped", service)
 

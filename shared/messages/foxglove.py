@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -74,7 +75,8 @@ class Quaternion(BaseModel):
 
 
 class FrameTransform(Message):
-    """The pose of a child frame in its parent frame; Foxglove's well-known schema (the camera's, here)."""
+    """The pose of a child frame in its parent frame; Foxglove's well-known schema: the camera's, the arm's links
+    and its tool."""
 
     SCHEMA = "foxglove.FrameTransform"
     timestamp: FoxgloveTime
@@ -95,3 +97,122 @@ class RawImage(Message):
     encoding: str = "16UC1"
     step: int
     data: str = Field(description="base64 of little-endian uint16 depth in millimetres")
+
+
+# --- logs ---
+LogLevel = Literal[0, 1, 2, 3, 4, 5]  # unknown, debug, info, warning, error, fatal
+
+
+class Log(Message):
+    """One line of a service's log; Foxglove's well-known schema, so the Log panel shows it."""
+
+    SCHEMA = "foxglove.Log"
+    timestamp: FoxgloveTime
+    level: LogLevel
+    message: str
+    name: str = Field(description="the service and the logger that wrote it, e.g. 'executor fb.executor'")
+    file: str
+    line: int = Field(ge=0)
+
+
+# --- 3-D scenes ---
+class Duration(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    sec: int = 0
+    nsec: int = Field(default=0, ge=0, le=999_999_999)
+
+
+class Pose(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    position: Vector3
+    orientation: Quaternion
+
+
+class Color(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    r: float
+    g: float
+    b: float
+    a: float
+
+
+class KeyValuePair(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    key: str
+    value: str
+
+
+class CubePrimitive(BaseModel):
+    """A box: its centre's pose and its size along each of its axes."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    pose: Pose
+    size: Vector3
+    color: Color
+
+
+class SpherePrimitive(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    pose: Pose
+    size: Vector3
+    color: Color
+
+
+class CylinderPrimitive(BaseModel):
+    """A cylinder along its z axis (a cone where the scales differ); size is its bounding box."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    pose: Pose
+    size: Vector3
+    bottom_scale: float = 1.0
+    top_scale: float = 1.0
+    color: Color
+
+
+class TextPrimitive(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    pose: Pose
+    billboard: bool = True
+    font_size: float
+    scale_invariant: bool = True
+    color: Color
+    text: str
+
+
+class SceneEntity(BaseModel):
+    """One named thing in a 3-D scene, made of primitives posed in `frame_id`.
+
+    Foxglove's schema requires every primitive list; the arrows, lines, triangles and models FrankenBot never
+    draws stay empty.
+    """
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    timestamp: FoxgloveTime
+    frame_id: str
+    id: str
+    lifetime: Duration = Field(default_factory=Duration, description="0: until replaced or deleted")
+    frame_locked: bool = False
+    metadata: list[KeyValuePair] = Field(default_factory=list)
+    arrows: list[dict[str, Any]] = Field(default_factory=list)
+    cubes: list[CubePrimitive] = Field(default_factory=list)
+    spheres: list[SpherePrimitive] = Field(default_factory=list)
+    cylinders: list[CylinderPrimitive] = Field(default_factory=list)
+    lines: list[dict[str, Any]] = Field(default_factory=list)
+    triangles: list[dict[str, Any]] = Field(default_factory=list)
+    texts: list[TextPrimitive] = Field(default_factory=list)
+    models: list[dict[str, Any]] = Field(default_factory=list)
+
+
+class SceneEntityDeletion(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    timestamp: FoxgloveTime
+    type: Literal[0, 1] = Field(description="0: the entity named `id`; 1: every entity of the topic")
+    id: str = ""
+
+
+class SceneUpdate(Message):
+    """Entities to draw in Foxglove's 3-D view (and deletions first); Foxglove's well-known schema."""
+
+    SCHEMA = "foxglove.SceneUpdate"
+    deletions: list[SceneEntityDeletion] = Field(default_factory=list)
+    entities: list[SceneEntity] = Field(default_factory=list)
