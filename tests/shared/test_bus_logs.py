@@ -4,6 +4,7 @@ its notice, and that publishing a line never logs another one, never waits and n
 from __future__ import annotations
 
 import asyncio
+import json
 import logging
 import threading
 from collections.abc import AsyncIterator, Iterator
@@ -16,6 +17,7 @@ from shared.bus.base import Meta
 from shared.bus.logs import QUEUE, BusLogHandler, foxglove_level, source_file
 from shared.bus.sender import Sender
 from shared.messages import Log, TaskEvent
+from tests.foxglove import problems
 from tests.shared.test_bus_contract import eventually, uid
 
 
@@ -79,6 +81,8 @@ async def test_a_line_carries_its_level_logger_file_line_and_traceback(setup: Se
     assert error.level == 4 and error.message.startswith("locate failed\nTraceback")
     assert "ValueError: no such block" in error.message
     assert handler.published == 2 and handler.left_out == 0
+    for line in setup.lines:  # as it went on the bus, it is a Foxglove log message
+        assert problems("foxglove.Log", json.loads(line.to_bytes())) == []
     await handler.stop()
 
 
