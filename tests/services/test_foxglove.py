@@ -101,11 +101,12 @@ async def test_a_pick_in_3d_conforms_to_foxgloves_schemas(robot_sim: RobotSim, h
         keys.camera_transform(ROBOT),
     }
 
-    # The arm: one transform per link and the tool at each publication, chained from the world.
-    frames = probe.of(FrameTransform, keys.robot_transforms(ROBOT))
-    children = [f.child_frame_id for f in frames]
-    assert children[: len(LINKS) + 1] == [*LINKS, TOOL]
-    assert len(frames) % (len(LINKS) + 1) == 0
+    # The arm: one transform per link and the tool at each publication, chained from the world. (The probe may
+    # have come in the middle of the first publication: from the first base on.)
+    children = [f.child_frame_id for f in probe.of(FrameTransform, keys.robot_transforms(ROBOT))]
+    children = children[children.index(LINKS[0]) :]
+    whole = len(children) // (len(LINKS) + 1)
+    assert whole > 10 and children[: whole * (len(LINKS) + 1)] == [*LINKS, TOOL] * whole
 
     # Perceived (robot key): a named box for each object perception reported in the same tick (sent just before).
     pairs: list[tuple[SceneMetadata, SceneUpdate]] = []
@@ -113,8 +114,7 @@ async def test_a_pick_in_3d_conforms_to_foxgloves_schemas(robot_sim: RobotSim, h
     for env in probe.samples:
         if env.key == keys.robot_scene(ROBOT):
             scene = env.decode(SceneMetadata)
-        elif env.key == keys.robot_scene_3d(ROBOT):
-            assert scene is not None
+        elif env.key == keys.robot_scene_3d(ROBOT) and scene is not None:
             pairs.append((scene, env.decode(SceneUpdate)))
     assert pairs and all(u.deletions[0].type == 1 for _, u in pairs)  # each update replaces the last
     seen, last = next(p for p in reversed(pairs) if p[0].objects)
@@ -126,10 +126,15 @@ async def test_a_pick_in_3d_conforms_to_foxgloves_schemas(robot_sim: RobotSim, h
         if obj.extent is not None:
             assert (cube.size.x, cube.size.y, cube.size.z) == pytest.approx([2 * h for h in obj.extent])
 
-    # Truth (simulator key): each true pose drawn where SimTruth of the same tick says the object is.
-    truths = probe.of(SimTruth, keys.sim_truth(ROBOT))
-    drawn = probe.of(SceneUpdate, keys.sim_truth_3d(ROBOT))
-    truth, update = list(zip(truths, drawn, strict=False))[-1]  # one of each per tick, in that order
+    # Truth (simulator key): each true pose drawn where SimTruth of the same tick (sent just before) says it is.
+    truths: list[tuple[SimTruth, SceneUpdate]] = []
+    truth: SimTruth | None = None
+    for env in probe.samples:
+        if env.key == keys.sim_truth(ROBOT):
+            truth = env.decode(SimTruth)
+        elif env.key == keys.sim_truth_3d(ROBOT) and truth is not None:
+            truths.append((truth, env.decode(SceneUpdate)))
+    truth, update = truths[-1]
     red = next(o for o in truth.objects if o.name == "red_block")
     cube = next(e for e in update.entities if e.id == "red_block").cubes[0]
     assert (cube.pose.position.x, cube.pose.position.y, cube.pose.position.z) == pytest.approx(red.pos)
