@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from services import foxglove_layout
 from services.console import (
     EXIT_FAILED,
     EXIT_INTERRUPTED,
@@ -55,6 +56,19 @@ def _info(args: argparse.Namespace) -> int:
             f"complete chunk, and `frankenbot recover {args.file}` writes a finished copy",
             file=sys.stderr,
         )
+    return 0
+
+
+def _layout(args: argparse.Namespace) -> int:
+    """deploy/foxglove-layout.json fitted to the recording: its robot, its tasks' event topics."""
+    topics = list(summarize(args.file)["topics"])
+    text = json.dumps(foxglove_layout.fitted(foxglove_layout.load(), topics), indent=2) + "\n"
+    if args.output is None:
+        sys.stdout.write(text)
+        return 0
+    args.output.write_text(text)
+    tasks = foxglove_layout.task_ids(topics)
+    print(f"wrote {args.output}: {len(tasks)} task(s) in {args.file}" + (f", the last {tasks[-1]}" if tasks else ""))
     return 0
 
 
@@ -258,6 +272,11 @@ def main(argv: list[str] | None = None) -> int:
     rc = sub.add_parser("recover", help="write a finished copy of a recording cut short by a crash")
     rc.add_argument("file", type=Path)
     rc.add_argument("-o", "--output", type=Path, help="where to write it (default: FILE's name .recovered.mcap)")
+    lay = sub.add_parser(
+        "layout", help="the Foxglove layout of deploy/ for a recording (its robot, its tasks' event topics)"
+    )
+    lay.add_argument("file", type=Path)
+    lay.add_argument("-o", "--output", type=Path, help="write it here (default: print it)")
     args = parser.parse_args(argv)
     if args.command in GATEWAY_COMMANDS:
         return _gateway_command(args)
@@ -273,6 +292,8 @@ def main(argv: list[str] | None = None) -> int:
             return asyncio.run(_replay(args))
         if args.command == "recover":
             return _recover(args)
+        if args.command == "layout":
+            return _layout(args)
         return _info(args)
     except (FrankenBotError, OSError) as exc:  # OSError: an output folder that does not exist, a full disk
         print(f"frankenbot: {exc}", file=sys.stderr)

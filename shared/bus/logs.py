@@ -72,11 +72,11 @@ class BusLogHandler(logging.Handler):
         self._loop = asyncio.get_running_loop()
         self._wake = asyncio.Event()
         self._scheduled = False
-        self._closed = False
+        self._stopped = False  # (not logging.Handler's own _closed, which logging.config sets on every handler)
         self._task = self._loop.create_task(_publishing_context(self._drain), name=f"logs:{self.key}")
 
     def emit(self, record: logging.LogRecord) -> None:
-        if self._closed or _publishing.get() or on_sender_thread():
+        if self._stopped or _publishing.get() or on_sender_thread():
             return
         try:
             entry = Log(
@@ -107,7 +107,7 @@ class BusLogHandler(logging.Handler):
         try:
             self._loop.call_soon_threadsafe(self._on_wake)
         except RuntimeError:  # the loop has closed
-            self._closed = True
+            self._stopped = True
 
     def _on_wake(self) -> None:
         with self._lock:
@@ -153,7 +153,7 @@ class BusLogHandler(logging.Handler):
 
     async def stop(self) -> None:
         """Publish what is queued (for CLOSE_S at most, with a last notice of what was left out), then stop."""
-        self._closed = True
+        self._stopped = True
         self._task.cancel()
         with contextlib.suppress(asyncio.CancelledError):
             await self._task

@@ -12,6 +12,9 @@ import pytest
 from services.cluster import SERVICES
 from shared.bus import keys
 from shared.recording import Recorded, sequence_gaps, summarize
+from sim.frames import LINKS, TOOL, Frame
+from tests.foxglove import check_recording
+from tests.sim.test_frames import compose
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(300)]
 
@@ -22,6 +25,61 @@ def test_health_lists_every_service_up(episode: dict[str, Any]) -> None:
     assert {name: (d["status"], d["restarts"]) for name, d in health["detail"].items()} == {
         name: ("up", 0) for name in SERVICES
     }
+
+
+def test_frankenbot_run_followed_the_task_to_its_success_and_exited_0(episode: dict[str, Any]) -> None:
+    cli, tid = episode["cli"], episode["task_id"]
+    assert cli.returncode == 0, (cli.stdout, cli.stderr)
+    assert cli.stderr == ""
+    lines = cli.stdout.splitlines()
+    assert lines[0] == f"task {tid} queued: pick up the red block"
+    assert "planning: asking the cortex for a program" in lines and "running: running the program" in lines
+    live = [line for line in lines if line.startswith("[")]
+    grasping = [line for line in live if line.startswith("[running] | ") and "grasp('red_block')" in line]
+    assert grasping and all("| anomalies 0 | VLM calls 1 |" in line for line in grasping), live
+    assert lines[-1].startswith(f"task {tid} succeeded | VLM calls 1 | anomalies 0 | ")
+
+
+def test_the_recording_holds_the_3d_scene_logs_and_camera_as_foxglove_reads_them(episode: dict[str, Any]) -> None:
+    """Every message of every Foxglove channel conforms to Foxglove's published schema; the channels a 3-D view,
+    an image panel and a log panel need are all there."""
+    checked = check_recording(episode["mcap"])
+    robot = "ur5e-1"
+    topics = {topic: schema for schema, topic in checked}
+    expected = {
+        keys.robot_transforms(robot): "foxglove.FrameTransform",
+        keys.camera_transform(robot): "foxglove.FrameTransform",
+        keys.robot_scene_3d(robot): "foxglove.SceneUpdate",
+        keys.sim_truth_3d(robot): "foxglove.SceneUpdate",
+        keys.camera_rgb(robot): "foxglove.CompressedImage",
+        keys.camera_depth(robot): "foxglove.RawImage",
+        keys.camera_calibration(robot): "foxglove.CameraCalibration",
+        **{keys.service_log(name): "foxglove.Log" for name in SERVICES},
+    }
+    assert {t: topics.get(t) for t in expected} == expected
+    logs = [m.json() for m in episode["messages"] if m.topic == keys.service_log("executor")]
+    assert any("executor up" in line["message"] for line in logs)
+    assert any(f"task {episode['task_id']} completed" in line["message"] for line in logs)
+
+
+def test_the_recorded_frames_put_the_tool_where_the_robot_says_it_is(episode: dict[str, Any]) -> None:
+    """The last transforms of the arm, chained from the world, end at the tool point of the last robot state (the
+    arm holds still once the task is over)."""
+    msgs = episode["messages"]
+    frames = [m.json() for m in msgs if m.topic == keys.robot_transforms("ur5e-1")]
+    last = frames[-(len(LINKS) + 1) :]
+    assert [f["child_frame_id"] for f in last] == [*LINKS, TOOL]
+    poses = compose([_frame(f["parent_frame_id"], f["child_frame_id"], f["translation"], f["rotation"]) for f in last])
+    state = next(m.json() for m in reversed(msgs) if m.topic == keys.robot_state("ur5e-1"))
+    assert poses[TOOL][0] == pytest.approx(state["tcp"], abs=1e-3)
+    truth = next(m.json() for m in reversed(msgs) if m.topic == keys.sim_truth_3d("ur5e-1"))
+    perceived = next(m.json() for m in reversed(msgs) if m.topic == keys.robot_scene_3d("ur5e-1"))
+    assert {e["id"] for e in truth["entities"]} == {"red_block", "green_block", "blue_block"}
+    assert {e["id"] for e in perceived["entities"]} <= {"red_block", "green_block", "blue_block"}
+
+
+def _frame(parent: str, child: str, t: dict[str, float], r: dict[str, float]) -> Frame:
+    return Frame(parent, child, (t["x"], t["y"], t["z"]), (r["x"], r["y"], r["z"], r["w"]))
 
 
 def test_bad_input_is_refused_with_a_reason(episode: dict[str, Any]) -> None:

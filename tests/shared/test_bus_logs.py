@@ -217,3 +217,12 @@ async def test_logging_never_waits_for_the_bus(logger: logging.Logger) -> None:
 async def test_a_rate_of_zero_is_refused(setup: Setup) -> None:
     with pytest.raises(ValueError, match="FB_LOG_BUS_RATE=0"):
         BusLogHandler(setup.bus, 0.0)
+
+
+async def test_a_logging_reconfiguration_does_not_silence_it(setup: Setup) -> None:
+    """logging.config (uvicorn runs it in the gateway) closes every handler there is and leaves them attached."""
+    handler = attach(setup)
+    handler.close()  # what logging.config.dictConfig does to each handler
+    setup.logger.warning("after the reconfiguration")
+    await eventually(lambda: len(setup.lines) == 1, "the line")
+    await handler.stop()
