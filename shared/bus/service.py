@@ -102,6 +102,7 @@ async def serve_forever(service: str, factory: CoreFactory, settings: Settings, 
         log.info("%s up (instance %s, router %s)", service, bus.instance, settings.zenoh_connect)
         await stop.wait()
     finally:
+        log.info("%s stopping", service)  # still on the bus (and in a recording: the recorder stops last)
         if beat is not None:
             beat.cancel()
         if core is not None:

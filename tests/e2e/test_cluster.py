@@ -57,9 +57,14 @@ def test_the_recording_holds_the_3d_scene_logs_and_camera_as_foxglove_reads_them
         **{keys.service_log(name): "foxglove.Log" for name in SERVICES},
     }
     assert {t: topics.get(t) for t in expected} == expected
-    logs = [m.json() for m in episode["messages"] if m.topic == keys.service_log("executor")]
-    assert any("executor up" in line["message"] for line in logs)
-    assert any(f"task {episode['task_id']} completed" in line["message"] for line in logs)
+    logs = {
+        name: [m.json()["message"] for m in episode["messages"] if m.topic == keys.service_log(name)]
+        for name in SERVICES
+    }
+    assert f"task {episode['task_id']} completed the program ran to its end" in logs["executor"]
+    for name, lines in logs.items():  # each said it was stopping while the recorder, which stops last, still ran
+        said = "recorder up" if name == "recorder" else f"{name} stopping"  # (the recorder: once it records)
+        assert any(line.startswith(said) for line in lines), (name, lines)
 
 
 def test_the_recorded_frames_put_the_tool_where_the_robot_says_it_is(episode: dict[str, Any]) -> None:
