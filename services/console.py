@@ -177,7 +177,9 @@ class Progress:
         if ev.event == "status" and d.get("status"):
             changed = d["status"] != self.status
             self.status = str(d["status"])
-            return f"{self.status}: {message}" if changed or ev.id == 1 else None
+            if not (changed or ev.id == 1):
+                return None
+            return f"{self.status}: {message}" if message and message != self.status else self.status
         if ev.event == "node":
             state = data.get("state", "")
             if state == "handler":
@@ -219,38 +221,36 @@ class Progress:
 
 
 class Display:
-    """Progress on a terminal: the live line redrawn in place, notes above it; elsewhere (a pipe, a log) each new
-    live line and each note on a line of its own."""
+    """Progress on a terminal: the live line redrawn in place, notes above it; elsewhere (a pipe, a log) each note
+    and each live line that says something new (not the clock alone) on a line of its own."""
 
     def __init__(self, out: TextIO) -> None:
         self.out = out
         self.tty = out.isatty()
-        self._last = ""
+        self._drawn = False  # a terminal: the live line is on screen, the cursor at its end
+        self._last = ""  # elsewhere: the last live line written, without its clock
 
     def note(self, text: str) -> None:
-        self._clear()
+        if self._drawn:
+            self.out.write("\r\x1b[2K")
+            self._drawn = False
         self.out.write(f"{text}\n")
         self.out.flush()
-        self._last = ""
 
     def live(self, line: str) -> None:
         if self.tty:
             self.out.write(f"\r\x1b[2K{line}")
-            self.out.flush()
-            self._last = line
-            return
-        key = line.rsplit(" | ", 1)[0]  # not a new line for the clock alone
-        if key != self._last:
+            self._drawn = True
+        else:
+            key = line.rsplit(" | ", 1)[0]
+            if key == self._last:
+                return
             self.out.write(f"{line}\n")
-            self.out.flush()
             self._last = key
-
-    def _clear(self) -> None:
-        if self.tty and self._last:
-            self.out.write("\r\x1b[2K")
+        self.out.flush()
 
     def end(self) -> None:
-        if self.tty and self._last:
+        if self._drawn:
             self.out.write("\n")
             self.out.flush()
-        self._last = ""
+            self._drawn = False

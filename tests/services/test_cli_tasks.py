@@ -4,6 +4,7 @@ and clear errors for a gateway that refuses or is not there. tests/e2e runs `fra
 
 from __future__ import annotations
 
+import io
 import json
 import threading
 from collections.abc import Iterator
@@ -14,7 +15,7 @@ import pytest
 
 from services.cli import main
 from services.cluster import free_port
-from services.console import Event, Progress, parse_sse
+from services.console import Display, Event, Progress, parse_sse
 
 TASK = "9cfa04353fc2"
 
@@ -298,3 +299,39 @@ def test_a_replan_counts_as_a_tier_3_anomaly() -> None:
     note = p.update(Event("program", 9, {"message": "attempt 2: 4 nodes", "data": {"vlm_calls": 2, "attempt": 2}}))
     assert note == "anomaly (tier 3): the cortex wrote a new program (attempt 2: 4 nodes)"
     assert p.anomalies == {3: 1} and p.calls == 2
+
+
+class Terminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_on_a_terminal_the_live_line_is_redrawn_in_place_and_notes_go_above_it() -> None:
+    out = Terminal()
+    display = Display(out)
+    display.live("[running] | a | anomalies 0 | VLM calls 1 | 1.0 s")
+    display.live("[running] | b | anomalies 0 | VLM calls 1 | 1.5 s")
+    display.note("anomaly (tier 1): monitor fired")
+    display.live("[running] | b | anomalies 1 (tier 1: 1) | VLM calls 1 | 2.0 s")
+    display.end()
+    assert out.getvalue() == (
+        "\r\x1b[2K[running] | a | anomalies 0 | VLM calls 1 | 1.0 s"
+        "\r\x1b[2K[running] | b | anomalies 0 | VLM calls 1 | 1.5 s"
+        "\r\x1b[2Kanomaly (tier 1): monitor fired\n"
+        "\r\x1b[2K[running] | b | anomalies 1 (tier 1: 1) | VLM calls 1 | 2.0 s\n"
+    )
+
+
+def test_in_a_pipe_a_live_line_is_written_only_when_it_says_something_new() -> None:
+    out = io.StringIO()
+    display = Display(out)
+    display.live("[running] | a | anomalies 0 | VLM calls 1 | 1.0 s")
+    display.note("a note")
+    display.live("[running] | a | anomalies 0 | VLM calls 1 | 1.2 s")  # the clock alone: not again
+    display.live("[running] | b | anomalies 0 | VLM calls 1 | 1.5 s")
+    display.end()
+    assert out.getvalue().splitlines() == [
+        "[running] | a | anomalies 0 | VLM calls 1 | 1.0 s",
+        "a note",
+        "[running] | b | anomalies 0 | VLM calls 1 | 1.5 s",
+    ]
