@@ -29,6 +29,7 @@ from shared.messages import FoxgloveTime, Log
 BURST_S = 5.0  # a burst of this many seconds' worth of lines passes the rate at once
 QUEUE = 1000  # lines waiting for the loop; past it a line is left out
 CLOSE_S = 1.0  # on close, how long the lines still queued may take to go out
+MAX_CHARS = 16_384  # a longer line (a prompt, a long traceback) is cut, and says by how much
 _ROOT = Path(__file__).resolve().parents[2]
 _publishing: contextvars.ContextVar[bool] = contextvars.ContextVar("fb_log_publishing", default=False)
 
@@ -39,6 +40,12 @@ def foxglove_level(levelno: int) -> int:
         if levelno >= threshold:
             return level
     return 1 if levelno >= logging.DEBUG else 0
+
+
+def _cut(text: str) -> str:
+    if len(text) <= MAX_CHARS:
+        return text
+    return f"{text[:MAX_CHARS]}... ({len(text) - MAX_CHARS} more characters)"
 
 
 def source_file(pathname: str) -> str:
@@ -82,7 +89,7 @@ class BusLogHandler(logging.Handler):
             entry = Log(
                 timestamp=FoxgloveTime.from_seconds(record.created),
                 level=foxglove_level(record.levelno),  # type: ignore[arg-type]
-                message=self._format.format(record),
+                message=_cut(self._format.format(record)),
                 name=record.name,
                 file=source_file(record.pathname),
                 line=max(0, record.lineno),

@@ -14,7 +14,7 @@ import pytest
 
 from shared.bus import Envelope, MemoryBus, MemoryHub, keys
 from shared.bus.base import Meta
-from shared.bus.logs import QUEUE, BusLogHandler, foxglove_level, source_file
+from shared.bus.logs import MAX_CHARS, QUEUE, BusLogHandler, foxglove_level, source_file
 from shared.bus.sender import Sender
 from shared.messages import Log, TaskEvent
 from tests.foxglove import problems
@@ -225,4 +225,12 @@ async def test_a_logging_reconfiguration_does_not_silence_it(setup: Setup) -> No
     handler.close()  # what logging.config.dictConfig does to each handler
     setup.logger.warning("after the reconfiguration")
     await eventually(lambda: len(setup.lines) == 1, "the line")
+    await handler.stop()
+
+
+async def test_a_very_long_line_is_cut_and_says_by_how_much(setup: Setup) -> None:
+    handler = attach(setup)
+    setup.logger.info("x" * (MAX_CHARS + 10))
+    await eventually(lambda: len(setup.lines) == 1, "the line")
+    assert setup.lines[0].message == "x" * MAX_CHARS + "... (10 more characters)"
     await handler.stop()
