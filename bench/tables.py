@@ -34,6 +34,7 @@ import os
 import platform
 import random
 import shutil
+import sqlite3
 import statistics
 import subprocess
 import sys
@@ -54,6 +55,7 @@ from bench.memory_session import session
 from bench.task_suite import EXAMPLES, wilson
 from services.cluster import Cluster
 from services.planner.prompt import tokens
+from shared.messages import BrainOptions
 from shared.recording import read_recordings, recording_files
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -361,6 +363,33 @@ def row(trial: Trial, rec: dict[str, Any], wall: float) -> dict[str, Any]:
     }
 
 
+def rows_from_gateway(db: Path, pending: list[Trial]) -> list[dict[str, Any]]:
+    """The rows of the trials a cluster's gateway ended, read from its SQLite file (a run cut short: what it did),
+    each record matched to the first trial in `pending` of the same task, seed, instruction, injection and brain
+    (which leaves `pending`)."""
+    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+    records = [json.loads(r) for (r,) in con.execute("SELECT record FROM tasks ORDER BY submitted_at, rowid")]
+    con.close()
+    rows = []
+    for rec in records:
+        if rec["status"] not in ("succeeded", "failed", "cancelled") or not rec.get("scene"):
+            continue
+        inject = [(i["type"], i.get("after")) for i in rec.get("inject", [])]
+        brain = BrainOptions(**rec.get("brain", {}))
+        for t in pending:
+            if (
+                (t.task, t.seed, t.instruction) == (rec["scene"]["name"], rec["scene"]["seed"], rec["instruction"])
+                and inject == ([(t.inject["type"], t.inject["after"])] if t.inject else [])
+                and BrainOptions(**t.brain) == brain
+            ):
+                pending.remove(t)
+                timings = rec.get("timings", {})
+                wall = timings.get(f"{rec['status']}_at", 0.0) - timings.get("submitted_at", 0.0)
+                rows.append({**row(t, rec, wall), "robot": rec["robot"]})
+                break
+    return rows
+
+
 def add_tokens(rows: list[dict[str, Any]], record_dir: Path) -> None:
     """Each trial's prompt and completion tokens (estimated from the texts: the offline planner reports none),
     from the VLM requests and responses its cluster recorded; and the recording files that hold its samples."""
@@ -380,10 +409,10 @@ def add_tokens(rows: list[dict[str, Any]], record_dir: Path) -> None:
                 where[parts[2]].add(str(f))
             elif len(parts) >= 3 and parts[:2] == ["fb", "task"]:
                 where[parts[2]].add(str(f))
-    for r in rows:
-        r["prompt_tokens"] = prompt[r["task_id"]]
-        r["completion_tokens"] = completion[r["task_id"]]
-        r["recordings"] = sorted(where.get(r["task_id"], set()))
+    for r in rows:  # added up: a trial's samples may be in more than one folder given
+        r["prompt_tokens"] = r.get("prompt_tokens", 0) + prompt[r["task_id"]]
+        r["completion_tokens"] = r.get("completion_tokens", 0) + completion[r["task_id"]]
+        r["recordings"] = sorted({*r.get("recordings", []), *where.get(r["task_id"], set())})
         r["modelled_vlm_s"] = modelled_latency_s(r["vlm_calls"], r["prompt_tokens"], r["completion_tokens"])
 
 
@@ -814,6 +843,15 @@ def main(argv: list[str] | None = None) -> int:
         "--robots", type=int, default=2, help="robots per cluster for Tables 1 and 2, each trial on one (default 2)"
     )
     ap.add_argument(
+        "--from-gateway",
+        nargs="+",
+        type=Path,
+        default=None,
+        help="rows from the gateways' SQLite files of a run cut short (the trials planned by the other arguments), "
+        "with --recordings for the tokens",
+    )
+    ap.add_argument("--recordings", nargs="*", type=Path, default=[], help="with --from-gateway: the recordings")
+    ap.add_argument(
         "--render", type=Path, default=None, help="write the tables and plots again from a trials(.partial).jsonl"
     )
     ap.add_argument("--latest", action="store_true", help="also copy the results to bench/results/latest")
@@ -830,6 +868,28 @@ def main(argv: list[str] | None = None) -> int:
             print(f"wrote {path}")
         return 0
     out = args.out or RESULTS / stamp
+    if args.from_gateway:
+        planned = plan_trials(
+            set(args.tables.split(",")),
+            args.seeds,
+            reachable(args.expert_url),
+            tasks=args.tasks.split(",") if args.tasks else None,
+            types=args.types.split(",") if args.types else None,
+            session_len=args.session,
+        )
+        rows = []
+        for db in args.from_gateway:
+            rows += rows_from_gateway(db, planned)
+        for rec_dir in args.recordings:
+            add_tokens(rows, rec_dir)
+        for r in rows:
+            r.setdefault("prompt_tokens", 0)
+            r.setdefault("completion_tokens", 0)
+            r.setdefault("modelled_vlm_s", modelled_latency_s(r["vlm_calls"], 0, 0))
+        settings = {"from_gateway": [str(p) for p in args.from_gateway], "planned": len(planned), "ended": len(rows)}
+        for path in write(out, rows, settings, "Not run in this run."):
+            print(f"wrote {path}")
+        return 0
     expert = reachable(args.expert_url)
     if expert:
         expert_note = f"Its model: the endpoint {args.expert_url}."
