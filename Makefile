@@ -15,9 +15,11 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[dev]'
 	@touch $(STAMP)
 
+# FB_LOCAL_LLM=expert (or 1), cortex or both: the local model (`make local-llm`) runs too, and serves those parts.
 up: $(STAMP)  ## start the router and every service under supervisord; Ctrl-C stops them all
 	@mkdir -p "$(FB_DATA_DIR)"
-	$(VENV)/bin/supervisord -c deploy/supervisord.conf
+	@local="$$($(PY) deploy/local_llm.py env)" && eval "$$local" && \
+		echo "$(VENV)/bin/supervisord -c deploy/supervisord.conf" && exec $(VENV)/bin/supervisord -c deploy/supervisord.conf
 
 # The ladder: fast unit tests first, then the real router and simulator, then the whole cluster, then its crashes.
 test: $(STAMP)

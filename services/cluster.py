@@ -1,7 +1,8 @@
 """Starts FrankenBot on this machine for tests and benchmarks: a lone Zenoh router, or the whole cluster.
 
 `Cluster` runs deploy/supervisord.conf under supervisord, as `make up` does, on free ports and in a folder of its
-own (a subset of the processes from a copy of the config without the others); `router` runs `python -m
+own (a subset of the processes from a copy of the config without the others), with the local model as the expert,
+the cortex or both when asked (`local_llm`, as FB_LOCAL_LLM for `make up`); `router` runs `python -m
 services.router` alone. Nothing here is a service: it launches them.
 """
 
@@ -23,9 +24,12 @@ from typing import Any
 import httpx
 from supervisor.xmlrpc import SupervisorTransport
 
+from deploy.local_llm import base_url, role_env
+
 REPO = Path(__file__).resolve().parent.parent
 SERVICES = ("gateway", "planner", "executor", "anomaly-expert", "memory", "robot-sim", "recorder")
 PROCESSES = ("router", *SERVICES)
+OPTIONAL = ("local-llm",)  # started only when asked for: the local model (FB_LOCAL_LLM)
 CONFIG = REPO / "deploy" / "supervisord.conf"
 _SECTION = re.compile(r"^\[([^\]]+)\][ \t]*$", re.MULTILINE)
 _SOCKET_MAX = 100  # a unix socket's path must fit sockaddr_un (108 bytes on Linux)
@@ -95,10 +99,17 @@ class Cluster:
     """The supervised processes (all, or the ones named) on free ports, with their own data and record dirs."""
 
     def __init__(
-        self, tmp: Path, processes: tuple[str, ...] = (), realtime: bool = False, env: dict[str, str] | None = None
+        self,
+        tmp: Path,
+        processes: tuple[str, ...] = (),
+        realtime: bool = False,
+        env: dict[str, str] | None = None,
+        local_llm: str = "",
     ) -> None:
+        """local_llm: "expert", "cortex" or "both" run the local model (on a free port) for those parts; ValueError
+        when it is not built. The caller's own FB_LOCAL_LLM is not read: a test or bench says what it wants."""
         self.tmp = tmp
-        self.processes = processes
+        self.processes = (*processes, *OPTIONAL) if processes and local_llm else processes
         self.router_port = free_port()
         self.http_port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.router_port}"
@@ -120,6 +131,11 @@ class Cluster:
             "PYTHONUNBUFFERED": "1",
             **(env or {}),
         }
+        self.local_llm_url = ""
+        if local_llm:
+            self.env["FB_LOCAL_LLM_PORT"] = str(free_port())
+            self.local_llm_url = base_url(self.env["FB_LOCAL_LLM_PORT"])
+        self.env.update(role_env({**self.env, "FB_LOCAL_LLM": local_llm}))
         self.proc: subprocess.Popen[bytes] | None = None
 
     def start(self) -> Cluster:
@@ -182,6 +198,8 @@ class Cluster:
         raise AssertionError(f"{process} not back within {timeout_s} s (last: {last}):\n{self.log()}")
 
     def _there(self, process: str) -> bool:
+        if process == "local-llm":
+            return self.local_llm_ready()
         if process == "router":
             with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", self.router_port), timeout=0.2):
                 return True
@@ -195,19 +213,29 @@ class Cluster:
     def health(self) -> dict[str, Any]:
         return httpx.get(f"{self.url}/health", timeout=3).json()  # type: ignore[no-any-return]
 
+    def local_llm_ready(self) -> bool:
+        """The local model's server answers its /health with 200 (the model loaded); True when there is none."""
+        if not self.local_llm_url:
+            return True
+        with contextlib.suppress(httpx.HTTPError):
+            return httpx.get(f"{self.local_llm_url.removesuffix('/v1')}/health", timeout=3).status_code == 200
+        return False
+
     def wait_healthy(self, timeout_s: float = 90.0) -> dict[str, Any]:
+        """Until every service is up in /health, and the local model (when it runs) answers."""
         deadline = time.monotonic() + timeout_s
         last: Any = None
         while time.monotonic() < deadline:
             assert self.proc is not None and self.proc.poll() is None, f"cluster exited early:\n{self.log()}"
             try:
                 last = self.health()
-                if all(v == "up" for v in last["services"].values()):
+                if all(v == "up" for v in last["services"].values()) and self.local_llm_ready():
                     return last  # type: ignore[no-any-return]
             except (httpx.HTTPError, ValueError, KeyError):
                 pass
             time.sleep(0.3)
-        raise AssertionError(f"cluster not healthy within {timeout_s} s (last /health: {last}):\n{self.log()}")
+        local = f"; local model at {self.local_llm_url} ready: {self.local_llm_ready()}" if self.local_llm_url else ""
+        raise AssertionError(f"cluster not healthy within {timeout_s} s (last /health: {last}{local}):\n{self.log()}")
 
     def wait_task(self, task_id: str, timeout_s: float = 120.0) -> dict[str, Any]:
         deadline = time.monotonic() + timeout_s

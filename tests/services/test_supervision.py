@@ -10,12 +10,14 @@ import pytest
 from supervisor.datatypes import RestartUnconditionally
 from supervisor.options import ServerOptions
 
-from services.cluster import CONFIG, PROCESSES, config_subset, programs
+from services.cluster import CONFIG, OPTIONAL, PROCESSES, config_subset, programs
 
 
-def realized(path: Path, data_dir: Path, monkeypatch: pytest.MonkeyPatch) -> ServerOptions:
-    """supervisord's own reading of a config file, with FB_DATA_DIR set as the Makefile and Cluster set it."""
+def realized(path: Path, data_dir: Path, monkeypatch: pytest.MonkeyPatch, local_llm: str = "false") -> ServerOptions:
+    """supervisord's own reading of a config file, with FB_DATA_DIR and FB_LOCAL_LLM_AUTOSTART set as the Makefile
+    and Cluster set them."""
     monkeypatch.setenv("FB_DATA_DIR", str(data_dir))
+    monkeypatch.setenv("FB_LOCAL_LLM_AUTOSTART", local_llm)
     options = ServerOptions()
     options.realize(args=["-c", str(path)])
     return options
@@ -28,20 +30,30 @@ def processes(options: ServerOptions) -> dict[str, Any]:
 def test_every_process_is_supervised_alike(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     options = realized(CONFIG, tmp_path, monkeypatch)
     procs = processes(options)
-    assert set(procs) == set(PROCESSES) and sorted(programs(CONFIG.read_text())) == sorted(PROCESSES)
+    assert set(procs) == {*PROCESSES, *OPTIONAL} and sorted(programs(CONFIG.read_text())) == sorted(procs)
     for name, p in procs.items():
-        assert p.command == f".venv/bin/python -m services.{name.replace('-', '_')}"
-        assert p.autostart and p.autorestart is RestartUnconditionally, name  # whatever way it exits
+        if name in PROCESSES:
+            assert p.command == f".venv/bin/python -m services.{name.replace('-', '_')}"
+        assert p.autostart == (name in PROCESSES) and p.autorestart is RestartUnconditionally, name
         assert p.startsecs >= 1 and p.startretries >= 3, name  # a crash loop backs off, then gives up
         assert p.stopasgroup and p.killasgroup and p.stopwaitsecs >= 5, name
         assert p.stdout_logfile == "/dev/stdout" and p.stdout_logfile_maxbytes == 0 and p.redirect_stderr, name
     # The router first and last; the recorder stops after the services, so it records them to the end.
+    # The local model before the services that ask it, and after them when stopping.
     order = sorted(procs, key=lambda n: procs[n].priority)
-    assert order[0] == "router" and order[1] == "recorder" and order[-1] == "gateway"
+    assert order[0] == "router" and order[1] == "recorder" and order[2] == "local-llm" and order[-1] == "gateway"
     assert options.nodaemon  # in the foreground: Ctrl-C on `make up` reaches it
     assert options.logfile == str(tmp_path / "supervisord.log")
     [server] = options.server_configs
     assert server["file"] == str(tmp_path / "supervisord.sock") and server["chmod"] == 0o700
+
+
+def test_the_local_model_starts_when_asked(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """FB_LOCAL_LLM_AUTOSTART (`make up` derives it from FB_LOCAL_LLM) starts it; it runs the server of
+    deploy/local_llm.py, which refuses to start when no model is built."""
+    procs = processes(realized(CONFIG, tmp_path, monkeypatch, local_llm="true"))
+    assert procs["local-llm"].autostart and procs["local-llm"].command == ".venv/bin/python deploy/local_llm.py serve"
+    assert all(p.autostart for p in procs.values())
 
 
 def test_the_caller_s_environment_reaches_the_services(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
