@@ -71,6 +71,12 @@ class Settings(BaseSettings):
     expert_api_key: str | None = None
     expert_timeout_s: float = Field(60.0, gt=0, description="the expert's model: its answer's time limit per attempt")
     expert_retries: int = Field(2, ge=0, le=10, description="the expert's model: retries after 429 / 5xx / timeouts")
+    expert_max_tokens: int = Field(
+        192, ge=16, description="the expert's model: its answer's length limit (a diagnosis of up to 6 steps: ~120)"
+    )
+    expert_response_format: Literal["auto", "json_schema", "json_object", "text"] = Field(
+        "auto", description="the expert's model: auto asks for a diagnosis that fits its schema, falling back to text"
+    )
     vlm: str | None = Field(None, description="replay:FILE answers from the VLM responses recorded in an MCAP")
     vlm_timeout_s: float = Field(60.0, gt=0)
     vlm_retries: int = Field(2, ge=0, le=10, description="retries after 429 / 5xx / timeouts")

@@ -42,7 +42,10 @@ def plan_budget_s(s: Settings) -> float:
 def expert_budget_s(s: Settings) -> float:
     """How long the executor waits for a diagnosis: the expert's model call (its rules answer at once), plus the
     query's own margin."""
-    model = llm_call_worst_s(s.expert_timeout_s, s.expert_retries, s.vlm_backoff_s) if s.expert_base_url else 0.0
+    if s.expert_base_url:
+        model = llm_call_worst_s(s.expert_timeout_s, s.expert_retries, s.vlm_backoff_s, s.expert_response_format)
+    else:
+        model = 0.0
     return model + s.query_timeout_s
 
 

@@ -3,30 +3,12 @@
 from __future__ import annotations
 
 from services.anomaly_expert.core import diagnose
-from services.anomaly_expert.llm import LLMExpert
+from services.anomaly_expert.llm import DIAGNOSIS_SCHEMA, EXPERT_SKILLS, LLMExpert
 from shared.bus import Bus, keys
 from shared.bus.service import run
 from shared.llm import OpenAIChat
 from shared.messages import DiagnoseRequest, Diagnosis
 from shared.settings import Settings
-
-# What a reorganized sequence may call (the brainstem's skills the rules use too).
-EXPERT_SKILLS = [
-    "locate",
-    "move_above",
-    "move_to",
-    "grasp",
-    "pick",
-    "release",
-    "lift",
-    "open_gripper",
-    "home",
-    "wait",
-    "place_on",
-    "place_in",
-    "approach",
-    "insert",
-]
 
 
 class AnomalyExpertService:
@@ -39,9 +21,11 @@ class AnomalyExpertService:
                 settings.expert_model,
                 settings.expert_api_key,
                 settings.expert_timeout_s,
-                512,
+                settings.expert_max_tokens,
                 retries=settings.expert_retries,
                 backoff_s=settings.vlm_backoff_s,
+                response_format=settings.expert_response_format,
+                json_schema=DIAGNOSIS_SCHEMA,
             )
             self.llm = LLMExpert(backend, EXPERT_SKILLS)
 

@@ -1,14 +1,19 @@
 """The anomaly expert's second backend: a small language model behind an OpenAI-compatible endpoint.
 
-It is sent the same diagnosis request as the rule engine and must answer with a JSON diagnosis. An answer that
-is not one, names a skill it may not call or an object the scene lacks, has no steps or is a plain retry (or no
-answer at all) falls back to the rule engine, and the diagnosis says which decided and why.
+It is sent a short account of the failed step and asked for a diagnosis that fits a JSON schema made for the
+request: its actions, the skills it may call with the scene's objects as their arguments, at most six steps and a
+short reason. A server with structured output (llama.cpp's grammar, vLLM, OpenAI) can then write nothing else, and
+the answer stays short enough for a small model on a CPU. An answer that is not a diagnosis, names a skill it may
+not call or an object the scene lacks, has no steps, is a plain retry, or does not redo the failed step (after
+picking up again what was lost), or no answer at all, falls back to the rule engine; the diagnosis says which
+decided and why.
 """
 
 from __future__ import annotations
 
 import json
 import re
+from collections.abc import Mapping
 from typing import Any
 
 from pydantic import ValidationError
@@ -18,25 +23,107 @@ from shared.errors import VLMError
 from shared.llm import OpenAIChat
 from shared.messages import DiagnoseRequest, Diagnosis
 
-SYSTEM = """You are the local anomaly expert of a robot arm. A step of its program failed.
-Decide whether re-ordering or repeating skill calls can recover ("reorganize", with the steps to run in
-place of the failed one), whether simply running it again will do ("retry"), or whether the planner must
-write a new program ("escalate"). Answer with one JSON object only:
-{"action": "reorganize" | "retry" | "escalate", "reason": "...", "steps": [{"skill": "...", "args": {...}}]}"""
+# What a recovery may call, and each call's required arguments: "object" names one of the scene's objects,
+# "number" is a number (the brainstem's skills the rules use too; optional arguments are left to their defaults).
+EXPERT_SKILLS: dict[str, dict[str, str]] = {
+    "locate": {"object": "object"},
+    "move_above": {"object": "object"},
+    "move_to": {"x": "number", "y": "number", "z": "number"},
+    "grasp": {"object": "object"},
+    "pick": {"object": "object"},
+    "release": {},
+    "lift": {},
+    "open_gripper": {},
+    "home": {},
+    "wait": {},
+    "place_on": {"object": "object", "target": "object"},
+    "place_in": {"object": "object", "container": "object"},
+    "approach": {"target": "object"},
+    "insert": {"object": "object"},
+}
+MAX_STEPS = 6  # the rules' longest recovery: open, home, locate, move above, grasp, redo
+MAX_REASON = 60  # characters: a reason is one short clause
+GRASPS = ("grasp", "pick")
+
+# The worked examples teach the answer's shape and the way back to a lost object (a small model copies them);
+# none is the slip or drop of the benchmarks. Fixed text: the server caches it between requests.
+SYSTEM = """A step of a robot arm's program failed. Answer with one line of JSON: the skill calls to run in place \
+of the failed step (reorganize), or escalate when the program must be planned anew.
+To pick up an object again (a grasp that missed, an object lost while carried): open_gripper, home, locate it, \
+move_above it, grasp it, then redo the failed step.
+
+failed: grasp(object="green_cup"): nothing grasped; holding: nothing; objects: green_cup, plate.
+{"action":"reorganize","steps":[{"skill":"open_gripper","args":{}},{"skill":"home","args":{}},\
+{"skill":"locate","args":{"object":"green_cup"}},{"skill":"move_above","args":{"object":"green_cup"}},\
+{"skill":"grasp","args":{"object":"green_cup"}}],"reason":"green_cup missed: grasp again"}
+
+failed: move_above(object="plate"): green_cup is no longer held after move_above; holding: green_cup; \
+objects: green_cup, plate.
+{"action":"reorganize","steps":[{"skill":"open_gripper","args":{}},{"skill":"home","args":{}},\
+{"skill":"locate","args":{"object":"green_cup"}},{"skill":"move_above","args":{"object":"green_cup"}},\
+{"skill":"grasp","args":{"object":"green_cup"}},{"skill":"move_above","args":{"object":"plate"}}],\
+"reason":"green_cup fell: pick it up again"}
+
+failed: place_on(object="green_cup", target="plate"): the plate is out of reach; holding: green_cup; \
+objects: green_cup, plate.
+{"action":"escalate","reason":"the plate is out of reach: plan anew"}"""
 
 _JSON = re.compile(r"\{.*\}", re.DOTALL)
 
 
-def messages_for(req: DiagnoseRequest, skills: list[str]) -> list[dict[str, Any]]:
-    detail = {
-        "failed_skill": req.skill,
-        "arguments": req.params,
-        "reason": req.reason,
-        "held_object": req.held,
-        "scene_objects": req.objects,
-        "skills": skills,
+def call_text(skill: str, params: Mapping[str, Any]) -> str:
+    return f"{skill}({', '.join(f'{k}={json.dumps(v)}' for k, v in params.items())})"
+
+
+def messages_for(req: DiagnoseRequest) -> list[dict[str, Any]]:
+    """The system prompt (always the same) and one line on this failure, in the examples' form."""
+    line = (
+        f"failed: {call_text(req.skill, req.params)}: {req.reason}; holding: {req.held or 'nothing'}; "
+        f"objects: {', '.join(req.objects) or 'unknown'}."
+    )
+    return [{"role": "system", "content": SYSTEM}, {"role": "user", "content": line}]
+
+
+def diagnosis_schema(req: DiagnoseRequest, skills: Mapping[str, Mapping[str, str]]) -> dict[str, Any]:
+    """The JSON schema of a diagnosis of `req` (OpenAI's {"name", "schema"}): its action, at most MAX_STEPS calls
+    of `skills` whose object arguments are the scene's objects (or the failed step exactly as it was), a short
+    reason. Not strict: OpenAI's strict mode refuses the length limits that keep a small model's answer short."""
+    name = {"type": "string", "enum": list(req.objects)} if req.objects else {"type": "string", "maxLength": 40}
+    kinds = {"object": name, "number": {"type": "number"}}
+    calls: list[dict[str, Any]] = [
+        {
+            "type": "object",
+            "properties": {
+                "skill": {"const": skill},
+                "args": {
+                    "type": "object",
+                    "properties": {a: kinds[k] for a, k in args.items()},
+                    "required": list(args),
+                    "additionalProperties": False,
+                },
+            },
+            "required": ["skill", "args"],
+            "additionalProperties": False,
+        }
+        for skill, args in skills.items()
+    ]
+    if req.skill in skills:  # the failed step again, its arguments as they were (the optional ones too)
+        calls.append({"const": {"skill": req.skill, "args": dict(req.params)}})
+    schema = {
+        "type": "object",
+        "properties": {
+            "action": {"type": "string", "enum": ["reorganize", "escalate"]},
+            "steps": {"type": "array", "items": {"anyOf": calls}, "maxItems": MAX_STEPS},
+            "reason": {"type": "string", "minLength": 1, "maxLength": MAX_REASON},
+        },
+        "required": ["action", "steps", "reason"],
+        "additionalProperties": False,
     }
-    return [{"role": "system", "content": SYSTEM}, {"role": "user", "content": json.dumps(detail)}]
+    return {"name": "frankenbot_diagnosis", "strict": False, "schema": schema}
+
+
+# The client's own schema, for a call that brings none: any scene, every skill.
+DIAGNOSIS_SCHEMA = diagnosis_schema(DiagnoseRequest(task_id="-", skill="-", reason="-"), EXPERT_SKILLS)
 
 
 def parse_diagnosis(text: str) -> Diagnosis:
@@ -58,10 +145,16 @@ def parse_diagnosis(text: str) -> Diagnosis:
 OBJECT_ARGS = ("object", "target", "container", "socket")  # the skill arguments that name a scene object
 
 
-def check_diagnosis(d: Diagnosis, req: DiagnoseRequest, skills: list[str]) -> None:
+def _names(params: Mapping[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in params.items() if k in OBJECT_ARGS}
+
+
+def check_diagnosis(d: Diagnosis, req: DiagnoseRequest, skills: Mapping[str, Any]) -> None:
     """ValueError unless the model's diagnosis is one the executor can act on: a recovery of allowed skills with
     scalar arguments and only the scene's objects, or an escalation. A plain retry is refused: running the failed
-    step again unchanged is what just failed."""
+    step again unchanged is what just failed. The steps replace the failed one, so they must run it again (with
+    the same objects), and after a loss pick up the lost object before that: else the program goes on without
+    what the step was for."""
     if d.action == "escalate":
         return
     if d.action == "retry":
@@ -78,19 +171,29 @@ def check_diagnosis(d: Diagnosis, req: DiagnoseRequest, skills: list[str]) -> No
                 raise ValueError(f"{skill}'s argument {name} is not a plain value: {value!r}")
             if name in OBJECT_ARGS and req.objects and value not in req.objects:
                 raise ValueError(f"{skill} names {value!r}, which is not in the scene ({', '.join(req.objects)})")
+    failed = call_text(req.skill, _names(req.params))
+    redo = [
+        i for i, s in enumerate(d.steps) if s["skill"] == req.skill and _names(s.get("args", {})) == _names(req.params)
+    ]
+    if not redo:
+        raise ValueError(f"the recovery does not redo the failed step {failed}")
+    lost = req.held if req.held and "no longer held" in req.reason and req.skill not in GRASPS else None
+    before = d.steps[: redo[-1]]
+    if lost is not None and not any(s["skill"] in GRASPS and s.get("args", {}).get("object") == lost for s in before):
+        raise ValueError(f"the recovery does not grasp {lost} again before it redoes {failed}")
 
 
 class LLMExpert:
     """Diagnoses with a language model; the rule engine answers whenever the model cannot, or answers something
     the executor could not act on."""
 
-    def __init__(self, backend: OpenAIChat, skills: list[str]) -> None:
+    def __init__(self, backend: OpenAIChat, skills: Mapping[str, Mapping[str, str]]) -> None:
         self.backend = backend
         self.skills = skills
 
     async def diagnose(self, req: DiagnoseRequest) -> Diagnosis:
         try:
-            answer = await self.backend.complete(messages_for(req, self.skills))
+            answer = await self.backend.complete_with_schema(messages_for(req), diagnosis_schema(req, self.skills))
             diagnosis = parse_diagnosis(answer.text)
             check_diagnosis(diagnosis, req, self.skills)
             return diagnosis.model_copy(update={"decided_by": f"llm:{self.backend.model}"})

@@ -7,6 +7,7 @@ program, this module only counts the replans left.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -54,6 +55,7 @@ class Tiers:
 
         The expert's reason (and why its steps could not be edited in) goes into the anomaly's `record`.
         """
+        t0 = time.monotonic()
         try:
             diagnosis = await self.bus.query(
                 keys.expert_diagnose(),
@@ -72,7 +74,8 @@ class Tiers:
             why = f"the anomaly expert did not answer: {exc}"
             if "within" in str(exc):  # timed out, not refused: say which settings bound the wait
                 why += f" (the wait follows {EXPERT_SETTINGS}: a slow model needs a larger FB_EXPERT_TIMEOUT_S)"
-            diagnosis = Diagnosis(action="escalate", reason=why)
+            diagnosis = Diagnosis(action="escalate", reason=why, decided_by="none")
+        record["expert_s"] = round(time.monotonic() - t0, 3)  # the wait for the decision (wall time)
         record["diagnosis"] = diagnosis.reason
         record["expert"] = diagnosis.decided_by
         if diagnosis.model_refused:

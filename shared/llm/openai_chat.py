@@ -93,7 +93,8 @@ class OpenAIChat:
         """Args:
         response_format: "json_schema" asks for an answer matching `json_schema` (OpenAI structured output),
             "json_object" for any JSON object, "text" for free text; "auto" tries json_schema and falls back
-            to text, for the rest of this client's life, when the server refuses it.
+            to text, for the rest of this client's life, when the server refuses it. A call may bring a schema
+            of its own (complete_with_schema), one made for its request.
         images: "on" sends the image parts, "off" leaves them out, "auto" sends them until the endpoint refuses
             one, then asks again without it and leaves them out for the rest of this client's life.
         """
@@ -130,9 +131,9 @@ class OpenAIChat:
                 pass  # an HTTP date: fall back to our own backoff
         return self.backoff_s * (2**attempt)
 
-    def _format_body(self, fmt: str) -> dict[str, Any]:
+    def _format_body(self, fmt: str, json_schema: dict[str, Any] | None) -> dict[str, Any]:
         if fmt == "json_schema":
-            return {"response_format": {"type": "json_schema", "json_schema": self.json_schema}}
+            return {"response_format": {"type": "json_schema", "json_schema": json_schema or self.json_schema}}
         if fmt == "json_object":
             return {"response_format": {"type": "json_object"}}
         return {}
@@ -142,34 +143,45 @@ class OpenAIChat:
         return self.images_now and has_image(messages)
 
     async def complete(self, messages: list[dict[str, Any]]) -> VLMAnswer:
+        return await self.complete_with_schema(messages, None)
+
+    async def complete_with_schema(
+        self, messages: list[dict[str, Any]], json_schema: dict[str, Any] | None
+    ) -> VLMAnswer:
+        """complete(), with `json_schema` (OpenAI's {"name", "schema"}) in place of the client's own for this call,
+        when it asks for structured output: a schema made for the request."""
         t0 = time.perf_counter()
         if not self.images_now:
             messages = text_only(messages)
         try:
-            return await self._formatted(messages, t0)
+            return await self._formatted(messages, json_schema, t0)
         except ImagesRefused:
             if self.images != "auto":
                 raise
             self.images_now = False  # a text-only model: ask again without the image, and from now on
-            answer = await self._formatted(text_only(messages), t0)
+            answer = await self._formatted(text_only(messages), json_schema, t0)
             return replace(answer, image_refused=True)
 
-    async def _formatted(self, messages: list[dict[str, Any]], t0: float) -> VLMAnswer:
+    async def _formatted(
+        self, messages: list[dict[str, Any]], json_schema: dict[str, Any] | None, t0: float
+    ) -> VLMAnswer:
         try:
-            return await self._complete(messages, self._format_now, t0)
+            return await self._complete(messages, self._format_now, json_schema, t0)
         except UnsupportedFormat:
             if self.response_format != "auto":
                 raise
             self._format_now = "text"  # this server does not do it: stop asking
-            return await self._complete(messages, "text", t0)
+            return await self._complete(messages, "text", None, t0)
 
-    async def _complete(self, messages: list[dict[str, Any]], fmt: str, t0: float) -> VLMAnswer:
+    async def _complete(
+        self, messages: list[dict[str, Any]], fmt: str, json_schema: dict[str, Any] | None, t0: float
+    ) -> VLMAnswer:
         body = {
             "model": self.model,
             "messages": messages,
             "max_tokens": self.max_tokens,
             "temperature": 0,
-            **self._format_body(fmt),
+            **self._format_body(fmt, json_schema),
         }
         problem = ""
         for attempt in range(self.retries + 1):

@@ -24,7 +24,10 @@ class Diagnosis(Message):
     action: Literal["retry", "reorganize", "escalate"]
     reason: str
     steps: list[dict[str, Any]] = Field(default_factory=list)
-    decided_by: str = Field(default="rules", description="rules, or the language model (llm:<model>) that decided")
+    decided_by: str = Field(
+        default="rules",
+        description="rules, or the language model (llm:<model>) that decided; none: the expert did not answer",
+    )
     model_refused: str = Field(default="", description="why the model's answer was not used, when the rules took over")
 
     @field_validator("reason")

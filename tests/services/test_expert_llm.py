@@ -8,7 +8,7 @@ from typing import Any
 
 import pytest
 
-from services.anomaly_expert.llm import LLMExpert, parse_diagnosis
+from services.anomaly_expert.llm import DIAGNOSIS_SCHEMA, EXPERT_SKILLS, MAX_STEPS, LLMExpert, parse_diagnosis
 from shared.llm import OpenAIChat
 from shared.messages import DiagnoseRequest
 from tests.services.util import FakeHTTP
@@ -36,12 +36,15 @@ class SmallModel:
     def __init__(self) -> None:
         self.content = json.dumps(GOOD)
         self.status = 200
+        self.refuse_format = False  # answer 400 naming response_format, as a server without structured output
         self.asked: list[dict[str, Any]] = []
         self.http = FakeHTTP(self._post)
         self.url = self.http.url
 
     def _post(self, path: str, headers: dict[str, str], body: bytes) -> tuple[int, bytes, dict[str, str]]:
         self.asked.append(json.loads(body))
+        if self.refuse_format and "response_format" in self.asked[-1]:
+            return 400, b'{"error": "response_format is not supported"}', {}
         reply = {"choices": [{"message": {"role": "assistant", "content": self.content}}], "usage": {}}
         return self.status, json.dumps(reply).encode(), {}
 
@@ -53,8 +56,14 @@ def small_model() -> Iterator[SmallModel]:
     m.http.close()
 
 
-def expert(url: str) -> LLMExpert:
-    return LLMExpert(OpenAIChat(url, "small", None, 2.0, 256, retries=0), ["locate", "grasp"])
+SKILLS = {name: EXPERT_SKILLS[name] for name in ("locate", "grasp", "lift", "open_gripper")}
+
+
+def expert(url: str, response_format: str = "auto") -> LLMExpert:
+    backend = OpenAIChat(
+        url, "small", None, 2.0, 192, retries=0, response_format=response_format, json_schema=DIAGNOSIS_SCHEMA
+    )
+    return LLMExpert(backend, SKILLS)
 
 
 async def test_the_model_s_diagnosis_is_used(small_model: SmallModel) -> None:
@@ -65,22 +74,37 @@ async def test_the_model_s_diagnosis_is_used(small_model: SmallModel) -> None:
     assert [s["skill"] for s in d.steps] == ["locate", "grasp"]
     assert d.decided_by == "llm:small" and d.model_refused == ""
     [asked] = small_model.asked
-    detail = json.loads(asked["messages"][1]["content"])
-    assert (detail["failed_skill"], detail["reason"]) == ("grasp", "nothing grasped")
-    assert detail["scene_objects"] == ["red_block", "blue_block"]
+    assert asked["messages"][1]["content"] == (
+        'failed: grasp(object="red_block"): nothing grasped; holding: nothing; objects: red_block, blue_block.'
+    )
+    assert asked["max_tokens"] == 192
 
 
-@pytest.mark.parametrize(
-    ("content", "status"),
-    [("I think you should retry.", 200), ('{"action": "dance", "reason": "x"}', 200), ("{}", 500)],
-)
-async def test_a_bad_answer_falls_back_to_the_rules(small_model: SmallModel, content: str, status: int) -> None:
-    small_model.content, small_model.status = content, status
+async def test_the_answer_is_asked_for_in_a_schema_of_this_scene_and_these_skills(small_model: SmallModel) -> None:
+    """Structured output: the server can write nothing but a short diagnosis naming the scene's objects."""
+    e = expert(small_model.url)
+    await e.diagnose(REQ)
+    await e.aclose()
+    [asked] = small_model.asked
+    schema = asked["response_format"]["json_schema"]["schema"]
+    assert asked["response_format"]["type"] == "json_schema"
+    assert schema["properties"]["action"]["enum"] == ["reorganize", "escalate"]  # a plain retry is refused anyway
+    steps = schema["properties"]["steps"]
+    assert steps["maxItems"] == MAX_STEPS
+    calls = steps["items"]["anyOf"]
+    assert [c["properties"]["skill"]["const"] for c in calls[:-1]] == list(SKILLS)
+    assert calls[0]["properties"]["args"]["properties"]["object"]["enum"] == ["red_block", "blue_block"]
+    assert calls[-1] == {"const": {"skill": "grasp", "args": {"object": "red_block"}}}  # the failed step as it was
+
+
+async def test_a_server_without_structured_output_is_asked_again_in_text(small_model: SmallModel) -> None:
+    small_model.refuse_format = True
     e = expert(small_model.url)
     d = await e.diagnose(REQ)
     await e.aclose()
-    assert d.action == "reorganize" and "rules; the model failed" in d.reason  # the grasp rule answered
-    assert d.decided_by == "rules" and d.model_refused
+    first, second = small_model.asked
+    assert "response_format" in first and "response_format" not in second
+    assert d.decided_by == "llm:small"
 
 
 def _step(skill: str, **args: object) -> dict[str, object]:
@@ -95,6 +119,8 @@ def _step(skill: str, **args: object) -> dict[str, object]:
         ({"action": "reorganize", "reason": "r", "steps": [_step("teleport", object="red_block")]}, "unknown skill"),
         ({"action": "reorganize", "reason": "r", "steps": [_step("grasp", object="purple_block")]}, "not in the scene"),
         ({"action": "reorganize", "reason": "r", "steps": [_step("grasp", object=["red_block"])]}, "plain value"),
+        ({"action": "reorganize", "reason": "r", "steps": [_step("locate", object="red_block")]}, "does not redo"),
+        ({"action": "reorganize", "reason": "r", "steps": [_step("grasp", object="blue_block")]}, "does not redo"),
     ],
 )
 async def test_an_answer_the_executor_cannot_act_on_falls_back_to_the_rules(
@@ -106,6 +132,48 @@ async def test_an_answer_the_executor_cannot_act_on_falls_back_to_the_rules(
     await e.aclose()
     assert d.decided_by == "rules" and why in d.model_refused, d.model_refused
     assert d.action == "reorganize" and [s["skill"] for s in d.steps][-1] == "grasp"  # the grasp rule answered
+
+
+SLIP = DiagnoseRequest(
+    task_id="t",
+    skill="lift",
+    reason="red_block is no longer held after lift (post-condition holding('red_block') is false)",
+    held="red_block",
+    objects=["red_block", "blue_block"],
+)
+
+
+@pytest.mark.parametrize(
+    ("steps", "why"),
+    [
+        ([_step("open_gripper"), _step("locate", object="red_block")], "does not redo the failed step lift()"),
+        ([_step("open_gripper"), _step("lift")], "does not grasp red_block again before it redoes lift()"),
+        ([_step("lift"), _step("grasp", object="red_block")], "does not grasp red_block again before it redoes"),
+    ],
+)
+async def test_a_recovery_from_a_loss_must_pick_it_up_and_redo_the_step(
+    small_model: SmallModel, steps: list[dict[str, object]], why: str
+) -> None:
+    small_model.content = json.dumps({"action": "reorganize", "reason": "r", "steps": steps})
+    e = expert(small_model.url)
+    d = await e.diagnose(SLIP)
+    await e.aclose()
+    assert d.decided_by == "rules" and why in d.model_refused, d.model_refused
+    assert [s["skill"] for s in d.steps] == ["open_gripper", "home", "locate", "move_above", "grasp", "lift"]
+
+
+async def test_a_recovery_from_a_loss_that_picks_it_up_and_redoes_the_step_is_used(small_model: SmallModel) -> None:
+    steps = [
+        _step("open_gripper"),
+        _step("locate", object="red_block"),
+        _step("grasp", object="red_block"),
+        _step("lift"),
+    ]
+    small_model.content = json.dumps({"action": "reorganize", "reason": "fell: again", "steps": steps})
+    e = expert(small_model.url)
+    d = await e.diagnose(SLIP)
+    await e.aclose()
+    assert d.decided_by == "llm:small" and d.steps == steps
 
 
 async def test_the_model_may_escalate(small_model: SmallModel) -> None:

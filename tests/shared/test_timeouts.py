@@ -49,6 +49,14 @@ def test_the_executor_waits_longer_than_the_planner_and_the_expert_can_take() ->
     assert cfg.skill_timeout_s == slow.skill_timeout_s and cfg.task_timeout_s == slow.task_timeout_s
 
 
+def test_the_wait_for_the_expert_allows_for_its_text_fallback() -> None:
+    """The expert asks for structured output first ("auto"): a server that refuses it is asked again in text."""
+    s = Settings(expert_base_url="http://127.0.0.1:9/v1", expert_timeout_s=20, expert_retries=0, query_timeout_s=5)
+    assert s.expert_response_format == "auto" and expert_budget_s(s) == 2 * 20 + 5
+    text = Settings(**{**s.model_dump(), "expert_response_format": "text"})
+    assert expert_budget_s(text) == 20 + 5
+
+
 class Trickle(BaseHTTPRequestHandler):
     """Answers 200 and then one byte every 0.05 s for a long time: each read is quick, the answer never ends."""
 
@@ -100,8 +108,10 @@ async def test_tier_two_waits_for_a_slow_expert_as_long_as_its_budget() -> None:
     short: dict[str, Any] = {}
     assert await Tiers(bus, 1, 1, expert_timeout_s=0.05).recover("t1", anomaly, program, None, short) is None
     assert "did not answer" in short["diagnosis"] and "FB_EXPERT_TIMEOUT_S" in short["diagnosis"]
+    assert short["expert"] == "none" and short["expert_s"] > 0  # nobody decided; how long it was waited for
     covered: dict[str, Any] = {}
     assert await Tiers(bus, 1, 1, expert_timeout_s=10.0).recover("t1", anomaly, program, None, covered) is None
     assert covered["diagnosis"] == "the model's answer"
+    assert covered["expert"] == "rules" and covered["expert_s"] > 0
     await bus.close()
     await expert.close()
