@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import statistics
 import tempfile
 from collections import Counter
@@ -69,7 +70,7 @@ def run_task(cluster: Cluster, body: dict[str, Any], timeout_s: float) -> dict[s
 def why_rules(refused: str) -> str:
     """What kind of failure made the rules decide: no answer from the model, or an answer the checks refused."""
     if refused.startswith("VLM endpoint"):
-        return "no answer: " + refused.split(":")[0].removeprefix("VLM endpoint ")[:60]
+        return "no answer: " + re.sub(r"^VLM endpoint \S+ ", "", refused)[:60]
     return refused.split(" (allowed")[0].split(" (post-condition")[0][:70]
 
 

@@ -34,6 +34,7 @@ SERVER = HOME / "bin" / "llama-server"
 MODEL = HOME / "models" / "gemma3-270m-q4_k_m.gguf"
 ALIAS = "gemma3-270m"  # the model name the server answers to
 DEFAULT_PORT = "8081"
+LOCAL_EXPERT_TIMEOUT_S = "180"  # a diagnosis (~80 tokens) at 1-2 tokens/s on two busy cores, its prompt cached
 # FB_LOCAL_LLM: which brain parts ask the local model (unset, empty, 0 or off: none).
 ROLES: dict[str, tuple[str, ...]] = {
     "": (),
@@ -165,7 +166,13 @@ def role_env(environ: Mapping[str, str]) -> dict[str, str]:
                 f"FB_LOCAL_LLM={mode} points {var} at the local model, but it is set to {theirs}: unset one"
             )
         out[var], out[model] = url, ALIAS
+    # One long attempt rather than retries: a local generation cut by its timeout would only start over on the
+    # same cores. The caller's own settings win.
+    if "expert" in roles:
+        out["FB_EXPERT_TIMEOUT_S"] = environ.get("FB_EXPERT_TIMEOUT_S") or LOCAL_EXPERT_TIMEOUT_S
+        out["FB_EXPERT_RETRIES"] = environ.get("FB_EXPERT_RETRIES") or "0"
     if "cortex" in roles:
+        out["FB_VLM_RETRIES"] = environ.get("FB_VLM_RETRIES") or "0"
         if environ.get("FB_VLM", "").strip():
             raise ValueError(f"FB_LOCAL_LLM={mode} makes the local model the cortex, but FB_VLM is set: unset one")
         out["FB_VLM_IMAGES"] = environ.get("FB_VLM_IMAGES") or "off"  # a text-only model: no refused round first

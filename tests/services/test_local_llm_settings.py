@@ -36,12 +36,17 @@ def test_each_part_asked_is_pointed_at_the_local_server(mode: str, expert: bool,
     assert (env.get("FB_EXPERT_BASE_URL") == url, env.get("FB_EXPERT_MODEL") == local_llm.ALIAS) == (expert, expert)
     assert (env.get("FB_VLM_BASE_URL") == url, env.get("FB_VLM_MODEL") == local_llm.ALIAS) == (cortex, cortex)
     assert ("FB_VLM_IMAGES" in env) == cortex and env.get("FB_VLM_IMAGES", "off") == "off"  # it is text-only
+    # One long attempt, no retries: a retried local generation only starts over on the same cores.
+    assert (env.get("FB_EXPERT_TIMEOUT_S"), env.get("FB_EXPERT_RETRIES")) == (("180", "0") if expert else (None, None))
+    assert env.get("FB_VLM_RETRIES") == ("0" if cortex else None)
 
 
 @pytest.mark.usefixtures("built")
 def test_the_callers_own_settings_are_kept_or_refused() -> None:
-    env = local_llm.role_env({"FB_LOCAL_LLM": "cortex", "FB_VLM_IMAGES": "auto"})
-    assert env["FB_VLM_IMAGES"] == "auto"
+    env = local_llm.role_env({"FB_LOCAL_LLM": "cortex", "FB_VLM_IMAGES": "auto", "FB_VLM_RETRIES": "2"})
+    assert (env["FB_VLM_IMAGES"], env["FB_VLM_RETRIES"]) == ("auto", "2")
+    env = local_llm.role_env({"FB_LOCAL_LLM": "expert", "FB_EXPERT_TIMEOUT_S": "30", "FB_EXPERT_RETRIES": "1"})
+    assert (env["FB_EXPERT_TIMEOUT_S"], env["FB_EXPERT_RETRIES"]) == ("30", "1")
     same = {"FB_LOCAL_LLM": "expert", "FB_EXPERT_BASE_URL": "http://127.0.0.1:8081/v1/"}
     assert local_llm.role_env(same)["FB_EXPERT_BASE_URL"] == "http://127.0.0.1:8081/v1"
     with pytest.raises(ValueError, match=r"but it is set to https://example\.org/v1: unset one"):
