@@ -16,13 +16,17 @@ import pytest
 from deploy.local_llm import ALIAS, built
 from services.cluster import Cluster
 
-pytestmark = [pytest.mark.local_llm, pytest.mark.timeout(900)]
+pytestmark = [pytest.mark.local_llm, pytest.mark.timeout(1800)]
+# Time enough for an answer on two busy cores (here, at times, under a token per second): this checks that the
+# model answers and is checked, not how fast (bench.local_llm measures that).
+EXPERT_TIMEOUT_S = "600"
 
 
 def test_a_slip_with_the_supervised_local_model_as_the_expert(tmp_path: Path) -> None:
     if not built():
         pytest.fail("no local model: run `make local-llm` first")
-    cluster = Cluster(tmp_path, env={"FB_MEMORY": "off"}, local_llm="expert").start()
+    env = {"FB_MEMORY": "off", "FB_EXPERT_TIMEOUT_S": EXPERT_TIMEOUT_S}
+    cluster = Cluster(tmp_path, env=env, local_llm="expert").start()
     try:
         cluster.wait_healthy(timeout_s=180)  # the services, and the model's server answering
         assert cluster.info("local-llm")["statename"] == "RUNNING"
@@ -33,12 +37,12 @@ def test_a_slip_with_the_supervised_local_model_as_the_expert(tmp_path: Path) ->
         }
         accepted = httpx.post(f"{cluster.url}/tasks", json=body, timeout=10)
         assert accepted.status_code == 202, accepted.text
-        rec = cluster.wait_task(accepted.json()["id"], timeout_s=600)
+        rec = cluster.wait_task(accepted.json()["id"], timeout_s=1500)
     finally:
         cluster.stop()
     [slip] = [a for a in rec["anomalies"] if "expert" in a]
     print(f"\nexpert: {slip['expert']} in {slip['expert_s']} s; refused: {slip.get('expert_model_refused', '')!r}")
     assert slip["expert"] == f"llm:{ALIAS}" or (slip["expert"] == "rules" and slip["expert_model_refused"])
-    assert not slip.get("expert_model_refused", "").startswith("VLM endpoint"), "the model gave no answer in time"
+    assert not slip.get("expert_model_refused", "").startswith("VLM endpoint"), "the model gave no answer"
     assert rec["status"] == "succeeded", rec
     assert "stopped: local-llm (exit status 0)" in cluster.supervisor_log()
