@@ -466,8 +466,9 @@ def run_all(
         finally:
             if name in runner.clusters:
                 old, new = runner.stop(name)
-                for r in done:
-                    r["recordings"] = [p.replace(old, new, 1) for p in r.get("recordings", [])]
+                for r in done:  # relative to the results folder, where they now are
+                    moved = [p.replace(old, new, 1) for p in r.get("recordings", [])]
+                    r["recordings"] = [os.path.relpath(p, runner.out) for p in moved]
     return rows
 
 
