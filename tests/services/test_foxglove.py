@@ -80,6 +80,10 @@ async def test_a_pick_in_3d_conforms_to_foxgloves_schemas(robot_sim: RobotSim, h
             await eventually(lambda n=i: len(probe.of(SkillResult)) > n, 60.0, f"{skill}'s result")
             assert probe.of(SkillResult)[-1].status == "succeeded", probe.of(SkillResult)[-1].reason
         await eventually(lambda: probe.of(SceneUpdate, keys.sim_truth_3d(ROBOT)), 10.0, "the truth in 3-D")
+        # The camera's calibration and pose come every few seconds of wall time (robot-sim's info loop): a pick run
+        # faster than that, after the first ones went by before the probe listened, has not seen them yet.
+        for key in (keys.camera_calibration(ROBOT), keys.camera_transform(ROBOT)):
+            await eventually(lambda k=key: any(e.key == k for e in probe.samples), 30.0, key)
     finally:
         await gateway.close()
         await brain.close()
