@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, StrictBool
 
 from shared.messages.base import Message
 
@@ -36,8 +36,9 @@ class BrainOptions(BaseModel):
         description="tree: the cortex writes the whole tree with its monitors; flat: a plain sequence of skill calls "
         "(no if, loops, jumps, functions or monitors); stepwise: the cortex picks one skill call at a time",
     )
-    memory: bool = Field(default=True, description="the hippocampus: stored programs reused, context in prompts")
-    skill_pool: bool = Field(default=True, description="learned skills offered in prompts and programs")
+    # strict: 0 or "yes" is not a boolean (the OpenAPI document says boolean, and the gateway must hold to it)
+    memory: StrictBool = Field(default=True, description="the hippocampus: stored programs reused, context in prompts")
+    skill_pool: StrictBool = Field(default=True, description="learned skills offered in prompts and programs")
 
     @property
     def default(self) -> bool:

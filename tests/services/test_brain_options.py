@@ -222,3 +222,9 @@ async def test_the_planner_asks_again_when_a_tree_comes_where_a_flat_program_is_
     assert msg.program is not None and flat_violation(msg.program) is None
     prompt = TreeFirst.prompts[0][-1]["content"][0]["text"]
     assert "flat sequence of skill calls only" in prompt
+
+
+@pytest.mark.parametrize("bad", [{"skill_pool": 0}, {"memory": "yes"}, {"handling": "panic"}, {"extra": 1}])
+def test_brain_options_refuse_what_the_document_does_not_allow(bad: dict[str, Any]) -> None:
+    with pytest.raises(ValueError):
+        BrainOptions(**bad)
