@@ -51,6 +51,7 @@ from typing import Any
 import httpx
 
 from bench import paper
+from bench.anomaly_table import ROWS
 from bench.memory_session import session
 from bench.task_suite import EXAMPLES, wilson
 from services.cluster import Cluster
@@ -74,19 +75,10 @@ def modelled_latency_s(calls: int, prompt_tokens: int, completion_tokens: int) -
     )
 
 
-# Where each type fits (its task and the skill after which it fires), as bench.anomaly_table injects it.
+# Where each type fits (its task and the skill after which it fires): bench.anomaly_table's rows.
 STACK, PICK = "block_stacking", "block_picking"
 TABLE2_ROWS: dict[str, tuple[str, str]] = {
-    "object_displacement": (STACK, "locate"),
-    "sensor_noise": (STACK, "locate"),
-    "pose_deviation": (STACK, "locate"),
-    "expected_collision": (PICK, "locate"),
-    "temporary_occlusion": (PICK, "locate"),
-    "gripper_slip": (PICK, "lift"),
-    "partial_drop": (PICK, "grasp"),
-    "mid_task_obstruction": (STACK, "lift"),
-    "topology_change": (STACK, "locate"),
-    "cross_task_conflict": (STACK, "lift"),
+    kind: (scene, str(trigger["after"])) for kind, ((_, scene), trigger) in ROWS.items()
 }
 CLASSES = {
     "predictable": [
