@@ -269,8 +269,9 @@ def classify(rec: dict[str, Any]) -> str | None:
 
 
 class Runner:
-    """The clusters the trials need, one at a time, started on first use; `robots` robots in each cluster whose
-    trials may run side by side (Tables 1 and 2; a Table 3 session runs in its order, on one robot)."""
+    """The clusters the trials need, started on first use; `robots` robots in each cluster whose trials may run
+    side by side (Tables 1 and 2). A Table 3 session runs in its order on one robot of a cluster of its own: up to
+    `robots` of those run at once, so as many simulations run at a time either way."""
 
     def __init__(self, out: Path, expert_url: str | None, robots: int = 1) -> None:
         self.out = out
@@ -282,9 +283,11 @@ class Runner:
         n = 1 if name.startswith("t3-") else self.robots
         return [f"ur5e-{i}" for i in range(1, n + 1)]
 
-    def cluster(self, name: str) -> Cluster:
+    def cluster(self, name: str, beside: Iterable[str] = ()) -> Cluster:
+        """The cluster `name`, started if it is not up; any other cluster up, except those `beside` it, is stopped
+        first (the machine's cores go to the trials)."""
         if name not in self.clusters:
-            for other in list(self.clusters):  # one at a time: the machine's cores go to the trials
+            for other in [c for c in self.clusters if c not in set(beside)]:
                 self.stop(other)
             env = dict(CAMERA_OFF)
             if name == "expert":
@@ -318,7 +321,7 @@ class Runner:
             self.stop(name)
 
     def run(self, trial: Trial, robot: str) -> dict[str, Any]:
-        cluster = self.cluster(trial.cluster)
+        cluster = self.clusters.get(trial.cluster) or self.cluster(trial.cluster)
         t0 = time.monotonic()
         body = {**trial.body(), "robot": robot}
         resp = httpx.post(f"{cluster.url}/tasks", json=body, timeout=30)
@@ -423,20 +426,35 @@ def reachable(url: str | None) -> bool:
         return False
 
 
+def waves(clusters: list[str], runner: Runner) -> list[list[str]]:
+    """The clusters in the order they first come, in groups that run at once: a cluster of several robots alone,
+    consecutive one-robot clusters (Table 3's sessions) up to `runner.robots` together."""
+    out: list[list[str]] = []
+    for name in clusters:
+        single = len(runner.robots_of(name)) == 1
+        if out and single and len(out[-1]) < runner.robots and all(len(runner.robots_of(c)) == 1 for c in out[-1]):
+            out[-1].append(name)
+        else:
+            out.append([name])
+    return out
+
+
 def run_all(
     trials: list[Trial], runner: Runner, progress: Callable[[int, int, Trial, dict[str, Any]], None]
 ) -> list[dict[str, Any]]:
-    """The trials, cluster by cluster (in the order each cluster first comes), each of its robots taking the next
-    trial as it is free; each cluster's rows get their tokens and recordings once it is done."""
-    clusters = list(dict.fromkeys(t.cluster for t in trials))
+    """The trials, wave by wave (waves()): each robot of a wave's clusters takes its cluster's next trial as it is
+    free; each cluster's rows get their tokens and recordings once its wave is done."""
     total = len(trials)
     rows: list[dict[str, Any]] = []
     lock = threading.Lock()
-    for name in clusters:
-        queue = [t for t in trials if t.cluster == name]
-        done: list[dict[str, Any]] = []
+    for wave in waves(list(dict.fromkeys(t.cluster for t in trials)), runner):
+        queues = {name: [t for t in trials if t.cluster == name] for name in wave}
+        done: dict[str, list[dict[str, Any]]] = {name: [] for name in wave}
 
-        def work(robot: str, queue: list[Trial] = queue, done: list[dict[str, Any]] = done) -> None:
+        def work(
+            name: str, robot: str, queues: dict[str, list[Trial]] = queues, done: dict[str, list[dict]] = done
+        ) -> None:
+            queue = queues[name]
             while True:
                 with lock:
                     if not queue:
@@ -444,23 +462,26 @@ def run_all(
                     trial = queue.pop(0)
                 r = runner.run(trial, robot)
                 with lock:
-                    done.append(r)
+                    done[name].append(r)
                     rows.append(r)
                     progress(len(rows), total, trial, r)
 
         try:
-            runner.cluster(name)
-            robots = runner.robots_of(name)
-            with ThreadPoolExecutor(len(robots)) as pool:
-                for f in [pool.submit(work, robot) for robot in robots]:
+            for name in wave:
+                runner.cluster(name, beside=wave)
+            jobs = [(name, robot) for name in wave for robot in runner.robots_of(name)]
+            with ThreadPoolExecutor(len(jobs)) as pool:
+                for f in [pool.submit(work, name, robot) for name, robot in jobs]:
                     f.result()
-            add_tokens(done, runner.clusters[name].record_dir)
+            for name in wave:
+                add_tokens(done[name], runner.clusters[name].record_dir)
         finally:
-            if name in runner.clusters:
-                old, new = runner.stop(name)
-                for r in done:  # relative to the results folder, where they now are
-                    moved = [p.replace(old, new, 1) for p in r.get("recordings", [])]
-                    r["recordings"] = [os.path.relpath(p, runner.out) for p in moved]
+            for name in wave:
+                if name in runner.clusters:
+                    old, new = runner.stop(name)
+                    for r in done[name]:  # relative to the results folder, where they now are
+                        moved = [p.replace(old, new, 1) for p in r.get("recordings", [])]
+                        r["recordings"] = [os.path.relpath(p, runner.out) for p in moved]
     return rows
 
 

@@ -259,13 +259,23 @@ class Cluster:
         raise AssertionError(f"cluster not healthy within {timeout_s} s (last /health: {last}{local}):\n{self.log()}")
 
     def wait_task(self, task_id: str, timeout_s: float = 120.0) -> dict[str, Any]:
+        """The task's record once it has ended with its result. It follows the task's event stream (which ends with
+        the result) rather than asking again and again: a record is large, and a busy machine has better uses for
+        the time; a stream cut short (the gateway restarted, FB_SSE_MAX_S) is opened again."""
         deadline = time.monotonic() + timeout_s
         rec: dict[str, Any] = {}
         while time.monotonic() < deadline:
             rec = httpx.get(f"{self.url}/tasks/{task_id}", timeout=5).json()
             if rec["status"] in ("succeeded", "failed", "cancelled") and rec.get("result") is not None:
                 return rec
-            time.sleep(0.2)
+            left = deadline - time.monotonic()
+            read = httpx.Timeout(5.0, read=max(min(left, 15.0), 0.1))  # the gateway sends a keep-alive every 10 s
+            events = f"{self.url}/tasks/{task_id}/events"
+            with contextlib.suppress(httpx.HTTPError), httpx.stream("GET", events, timeout=read) as reply:
+                for line in reply.iter_lines():
+                    if line.startswith("event: result") or time.monotonic() > deadline:
+                        break
+            time.sleep(0.05)  # a stream that ended at once (the gateway going down): not again at once
         raise AssertionError(f"task {task_id} not finished within {timeout_s} s: {rec}\n{self.log()}")
 
     def stop(self, timeout_s: float = 60.0) -> int:

@@ -45,6 +45,13 @@ class Settings(BaseSettings):
     sim_scene_hz: float = Field(
         20.0, ge=1.0, le=50.0, description="scene metadata (perception) per simulated second: the monitors' input"
     )
+    sim_rest_scene_hz: float = Field(
+        2.0,
+        ge=0.5,
+        le=50.0,
+        description="scene metadata per simulated second while no task's run is going on and no skill moves "
+        "(between tasks, while the referee judges one): no monitor watches then, and perception is most of the cost",
+    )
     sim_width: int = Field(320, ge=64, le=1280)
     sim_height: int = Field(240, ge=48, le=960)
     perception: Literal["rgbd", "oracle"] = Field(

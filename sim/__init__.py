@@ -19,6 +19,10 @@ import os
 
 # Headless offscreen rendering (design §5); must be set before mujoco is first imported.
 os.environ.setdefault("MUJOCO_GL", "egl")
+# Mesa's software rasterizer (llvmpipe, what EGL gives without a GPU) renders on the calling thread rather than on
+# helper threads: as fast for one frame, and about a third less CPU per frame (no hand-over), which the other
+# processes on a busy machine get. Read by Mesa only; a GPU's driver ignores it.
+os.environ.setdefault("LP_NUM_THREADS", "0")
 
 from sim.anomalies import anomaly_names, register_anomaly
 from sim.brainstem import SimBrainstem, SkillOutcome

@@ -51,6 +51,15 @@ class Camera:
         self.mode = mode
         self.width, self.height = width, height
         self.renderer = mujoco.Renderer(world.model, height, width)
+        # The segmentation pass (geom ids and depth) on a context of its own without multisampling: MuJoCo renders
+        # segmentation unsampled anyway, so its ids and depth are the same bit for bit, and the multisampled
+        # buffer's resolve (half its cost on a software renderer) is not paid. The colour frame keeps its samples.
+        quality = world.model.vis.quality
+        samples, quality.offsamples = quality.offsamples, 0
+        try:
+            self.seg_renderer = mujoco.Renderer(world.model, height, width)
+        finally:
+            quality.offsamples = samples
         self.cam_id = world.model.camera(rm.CAMERA).id
         self.calib = Calibration.of(world.model, world.data, width, height)
         self.f = self.calib.fx
@@ -80,6 +89,7 @@ class Camera:
 
     def close(self) -> None:
         self.renderer.close()
+        self.seg_renderer.close()
 
     def reset(self) -> None:
         """A new episode: clean frames, and no object's track carries over."""
@@ -110,7 +120,7 @@ class Camera:
     def _render_geoms_and_depth(self) -> tuple[np.ndarray, np.ndarray]:
         """One segmentation pass read twice: the geom id per pixel (-1: none) and the depth (m), as the
         Renderer's own depth mode computes it (that mode renders with the segmentation flags too)."""
-        r = self.renderer
+        r = self.seg_renderer
         r.update_scene(self.world.data, camera=self.cam_id)
         flags = r.scene.flags
         saved = flags.copy()

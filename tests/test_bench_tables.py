@@ -102,3 +102,54 @@ def test_the_tables_from_rows(tmp_path: Path) -> None:
     assert {"table1.md", "table2.md", "table3.md", "errors.md", "table1_success.png", "table2_success.png"} <= names
     assert all(p.stat().st_size > 0 for p in written)
     assert (tmp_path / "trials.jsonl").read_text().count("\n") == len(rows)
+
+
+class FakeCluster:
+    def __init__(self, name: str) -> None:
+        self.record_dir = Path("/nonexistent") / name  # no recordings: no tokens to add
+
+
+class FakeRunner(tables.Runner):
+    """Runner's scheduling with clusters that are only names: records which clusters were up at each trial."""
+
+    def __init__(self, out: Path) -> None:
+        super().__init__(out, None, robots=2)
+        self.up_at: dict[str, set[str]] = {}
+        self.stopped: list[str] = []
+
+    def cluster(self, name: str, beside: Any = ()) -> Any:
+        if name not in self.clusters:
+            for other in [c for c in self.clusters if c not in set(beside)]:
+                self.stop(other)
+            self.clusters[name] = FakeCluster(name)  # type: ignore[assignment]
+        return self.clusters[name]
+
+    def stop(self, name: str) -> tuple[str, str]:
+        self.clusters.pop(name)
+        self.stopped.append(name)
+        return "/old", "/new"
+
+    def run(self, trial: tables.Trial, robot: str) -> dict[str, Any]:
+        assert trial.cluster in self.clusters, f"{trial.cluster} is not up"
+        self.up_at[f"{trial.cluster}/{trial.seed}"] = set(self.clusters)
+        task_id = f"{trial.cluster}-{trial.seed}"
+        return {"cluster": trial.cluster, "seed": trial.seed, "robot": robot, "task_id": task_id, "vlm_calls": 1}
+
+
+def test_table_3s_one_robot_sessions_run_two_at_a_time_each_in_its_order(tmp_path: Path) -> None:
+    runner = FakeRunner(tmp_path)
+    names = ["main", "t3-full", "t3-no_memory", "t3-no_tree", "expert"]
+    assert tables.waves(names, runner) == [["main"], ["t3-full", "t3-no_memory"], ["t3-no_tree"], ["expert"]]
+    trials = [tables.Trial("1", "full", "block_picking", s, "pick up the red block", cluster="main") for s in range(3)]
+    for name in names[1:4]:
+        trials += [tables.Trial("3", "full", "block_picking", s, "x", cluster=name) for s in range(4)]
+    rows = tables.run_all(trials, runner, lambda k, n, t, r: None)
+    assert len(rows) == len(trials)
+    for name in names[1:4]:  # a session keeps its order, on its one robot
+        mine = [r for r in rows if r["cluster"] == name]
+        assert [r["seed"] for r in mine] == [0, 1, 2, 3] and {r["robot"] for r in mine} == {"ur5e-1"}
+    assert {r["robot"] for r in rows if r["cluster"] == "main"} <= {"ur5e-1", "ur5e-2"}
+    assert runner.up_at["t3-full/0"] == runner.up_at["t3-no_memory/3"] == {"t3-full", "t3-no_memory"}
+    assert runner.up_at["t3-no_tree/0"] == {"t3-no_tree"}
+    assert all("main" not in up for key, up in runner.up_at.items() if key.startswith("t3-"))
+    assert runner.clusters == {} and sorted(runner.stopped) == sorted(names[:4])

@@ -20,6 +20,7 @@ def make(bus: Bus, settings: Settings) -> RobotSim:
             state_hz=settings.sim_state_hz,
             camera_hz=settings.sim_camera_hz,
             scene_hz=settings.sim_scene_hz,
+            rest_scene_hz=settings.sim_rest_scene_hz,
             perception=settings.perception,
         ),
     )

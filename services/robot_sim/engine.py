@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; must be set before mujoco is imported
+os.environ.setdefault("LP_NUM_THREADS", "0")  # llvmpipe on this thread: less CPU per frame (sim/__init__)
 
 from services.robot_sim import convert
 from shared.bus import keys
@@ -76,6 +77,7 @@ class RobotSimConfig:
     camera_hz: float  # RGB-D frames per simulated second; 0: none
     scene_hz: float  # scene metadata (perception) per simulated second
     perception: str = "rgbd"  # "rgbd": the RGB-D pipeline (sim.vision); "oracle": the segmentation render
+    rest_scene_hz: float = 2.0  # scene metadata at rest: no task's run going on, no skill moving (see _scene_hz)
 
 
 @dataclass(frozen=True)
@@ -114,6 +116,7 @@ class SimEngine:
         self.skills = self.bs.skill_specs()
         self.goal: SkillGoal | None = None
         self.task_id: str | None = None  # the task the current scene was set up for (labels, verdict carry it)
+        self.running: str | None = None  # the task whose brain's run is going on here (from begin to its end)
         self.referee = Referee(self.bs)
         self.judged: dict[str, Verdict] = {}  # the latest tasks judged and their verdicts, oldest first
         self.labels: dict[str, list[AnomalyLabel]] = {}  # the latest tasks' injections, oldest first
@@ -180,6 +183,7 @@ class SimEngine:
             return
         self.goal, self._goal_wall = goal, time.perf_counter()
         self._next_feedback = self.bs.world.time + FEEDBACK_PERIOD_S
+        self._next_scene = min(self._next_scene, self.bs.world.time)  # from rest: a scene at once
 
     def cancel(self, goal_id: str) -> None:
         if self.goal is not None and self.goal.goal_id == goal_id:
@@ -226,6 +230,7 @@ class SimEngine:
         last = self.task_id
         if last is None or last == beginning or last in self.judged:
             return None
+        self.running = None  # its run is over (its result never came): the robot is at rest until `beginning` loads
         if not self.referee.active:
             self.referee.begin(last)
         return last
@@ -250,6 +255,8 @@ class SimEngine:
             self.task_id = task_id
             time_limit = float(info["time_limit"])
             self._rebase()
+        self.running = task_id
+        self._next_scene = min(self._next_scene, self.bs.world.time)  # from rest: a scene at once
         self.announcement = self._announcement()
         for key, msg in self.announcement.info_messages():
             self.emit(key, msg)
@@ -263,6 +270,8 @@ class SimEngine:
 
     def task_ended(self, task_id: str) -> None:
         """The brain's run of the task set up here has ended: the referee judges the scene now."""
+        if task_id == self.running:
+            self.running = None
         if task_id == self.task_id and task_id not in self.judged and not self.referee.active:
             self.referee.begin(task_id)
 
@@ -371,7 +380,7 @@ class SimEngine:
             self._next_camera += 1.0 / self.config.camera_hz
             depth = self._publish_camera()
         if t >= self._next_scene:
-            self._next_scene += 1.0 / self.config.scene_hz
+            self._next_scene += 1.0 / self._scene_hz()
             self._publish_scene(depth)  # a camera frame of this tick lends its depth to perception
         if self.goal is not None and t >= self._next_feedback:
             self._next_feedback += FEEDBACK_PERIOD_S
@@ -384,6 +393,14 @@ class SimEngine:
                     elapsed_s=time.perf_counter() - self._goal_wall,
                 ),
             )
+
+    def _scene_hz(self) -> float:
+        """Perception's rate: FB_SIM_SCENE_HZ while a task's run is going on (its monitors watch) or a skill moves;
+        at rest, FB_SIM_REST_SCENE_HZ: between tasks and while the referee judges one (from the simulator's truth),
+        nobody acts on what the camera sees, and perception is most of what a simulated second costs."""
+        if self.running is not None or self.goal is not None:
+            return self.config.scene_hz
+        return min(self.config.rest_scene_hz, self.config.scene_hz)
 
     def _publish_frames(self) -> None:
         """The arm's links and tool, posed from its joint readings and finger opening (what its driver reports)."""

@@ -16,7 +16,7 @@ import collections
 import contextlib
 import logging
 import threading
-from collections.abc import Awaitable, Callable
+from collections.abc import Awaitable, Callable, Iterator
 from typing import Any, Generic, Protocol, TypeVar
 
 from shared.errors import Refused
@@ -60,18 +60,39 @@ class Outbox:
         self._room = threading.Condition()
         self._wake = asyncio.Event()
         self._scheduled = False
+        self._batching = False
         self._closed = False
         self.published = 0
 
     def put(self, item: tuple[str, Message] | Callable[[], None]) -> None:
-        """From the simulation thread; waits while the outbox is full (until the loop drains it, or close)."""
+        """From the simulation thread; waits while the outbox is full (until the loop drains it, or close).
+        Within a batch (batch()), the loop is woken at its end, or when the outbox is full."""
         with self._room:
             while len(self._items) >= self._limit and not self._closed:
+                self._schedule_locked()
                 self._room.wait(0.1)
             self._items.append(item)
-            if self._scheduled:
+            if self._batching:
                 return
-            self._scheduled = True
+            self._schedule_locked()
+
+    @contextlib.contextmanager
+    def batch(self) -> Iterator[None]:
+        """What the thread puts inside wakes the loop once, at the end: one control tick's messages, one wake-up
+        (each wake-up is a write to the loop's pipe and a hand-over of the GIL)."""
+        self._batching = True
+        try:
+            yield
+        finally:
+            with self._room:
+                self._batching = False
+                if self._items:
+                    self._schedule_locked()
+
+    def _schedule_locked(self) -> None:
+        if self._scheduled:
+            return
+        self._scheduled = True
         with contextlib.suppress(RuntimeError):  # the loop has closed: nothing is left to hand this to
             self._loop.call_soon_threadsafe(self._on_wake)
 
@@ -253,7 +274,9 @@ class SimWorker(Generic[E]):
                 self._wake.clear()
                 continue
             self._run_halts(engine)
-            engine.tick()
+            assert self._outbox is not None
+            with self._outbox.batch():
+                engine.tick()
             self.ticks += 1
 
     def _run_halts(self, engine: E) -> None:

@@ -119,12 +119,20 @@ async def test_its_state_is_what_an_arm_and_a_gripper_report(arm: Brainstem, pro
     }  # fmt: skip
 
 
-async def test_it_publishes_what_its_perception_sees_at_20_hz(arm: Brainstem, probe: Probe) -> None:
-    await eventually(lambda: len(probe.of(SceneMetadata, keys.robot_scene(arm.robot))) >= 5, 30.0, "five scenes")
-    scenes = probe.of(SceneMetadata, keys.robot_scene(arm.robot))
+async def test_it_publishes_what_its_perception_sees_at_20_hz_while_a_task_runs(
+    arm: Brainstem, brain: Bus, probe: Probe
+) -> None:
+    key = keys.robot_scene(arm.robot)
+    await eventually(lambda: len(probe.of(SceneMetadata, key)) >= 2, 30.0, "two scenes at rest")
+    rest = probe.of(SceneMetadata, key)
+    assert rest[1].sim_time - rest[0].sim_time <= 0.5 + 0.02 + 1e-6  # at rest: at least 2 Hz of its clock
+    await brain.query(keys.robot_begin(arm.robot), BeginTask(task_id="c1"), TaskBegun, 30.0)
+    since = len(probe.of(SceneMetadata, key))
+    await eventually(lambda: len(probe.of(SceneMetadata, key)) >= since + 6, 30.0, "six scenes while a task runs")
+    scenes = probe.of(SceneMetadata, key)[since:]
     assert all(o.pixels > 0 and len(o.position) == 3 for s in scenes for o in s.objects)
     assert any(s.objects for s in scenes) and any(s.depth_noise is not None for s in scenes)
-    gaps = [b.sim_time - a.sim_time for a, b in itertools.pairwise(scenes)]
+    gaps = [b.sim_time - a.sim_time for a, b in itertools.pairwise(scenes[1:])]  # the first may still be at rest
     # 20 Hz on average; each one on the control tick at or after it is due (the simulation's tick: 20 ms)
     assert sum(gaps) / len(gaps) <= 0.05 + 1e-3 and max(gaps) <= 0.05 + 0.02 + 1e-6
 

@@ -12,6 +12,7 @@ import pytest
 
 from services.robot_sim.core import RobotSim, RobotSimConfig
 from shared.bus import MemoryBus, MemoryHub, keys
+from sim.referee import JUDGE_TIMEOUT_S
 from shared.errors import RemoteError
 from shared.messages import (
     AnomalyLabel,
@@ -121,6 +122,27 @@ async def test_the_referee_judges_once_the_brains_run_has_ended(
     assert refereed.verdict == verdict and refereed.labels == []
     unknown = await gateway.query(keys.sim_refereed(ROBOT), TaskQuery(task_id="t9"), TaskRefereed, 30.0)
     assert unknown.verdict is None and unknown.labels == []
+
+
+async def test_perception_runs_at_20_hz_while_the_brain_runs_and_at_rest_while_the_referee_judges(
+    robot_sim: RobotSim, buses: tuple[MemoryBus, MemoryBus], probe: Probe
+) -> None:
+    gateway, executor = buses
+    setup = SetupRequest(task_id="t1", scene=SceneSpec(name="block_picking", seed=1), instruction="pick up red")
+    await gateway.query(keys.sim_setup(ROBOT), setup, SetupReply, 30.0)
+    await executor.query(keys.robot_begin(ROBOT), BeginTask(task_id="t1"), TaskBegun, 30.0)
+    key = keys.robot_scene(ROBOT)
+    await eventually(lambda: len(probe.of(SceneMetadata, key)) >= 12, 30.0, "scenes while the task runs")
+    done = TaskResult(task_id="t1", robot=ROBOT, instruction="pick up red", outcome="completed")
+    await executor.publish(keys.task_result("t1"), done)  # the block was never lifted: the referee waits 3 s
+    await eventually(lambda: probe.of(Verdict, keys.sim_verdict(ROBOT)), 60.0, "the verdict")
+    [verdict] = probe.of(Verdict, keys.sim_verdict(ROBOT))
+    assert verdict.success is False
+    scenes = [s.sim_time for s in probe.of(SceneMetadata, key)]
+    running = scenes[1:12]  # the first may still be at rest
+    assert max(b - a for a, b in zip(running, running[1:], strict=False)) <= 0.05 + 0.02 + 1e-6
+    judging = [t for t in scenes if verdict.sim_time - JUDGE_TIMEOUT_S + 0.1 < t <= verdict.sim_time]
+    assert 3 <= len(judging) <= JUDGE_TIMEOUT_S / 0.5 + 1, judging  # 2 Hz of its clock (20 Hz: 60 of them)
 
 
 async def test_the_next_task_begins_only_after_the_last_one_is_judged(
