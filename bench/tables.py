@@ -439,11 +439,39 @@ def waves(clusters: list[str], runner: Runner) -> list[list[str]]:
     return out
 
 
+def same_run(trial: Trial) -> tuple[str, str]:
+    """What a trial sends, and where: two trials alike in this are one run (a disturbed trial whose draw injects
+    nothing is its seed's clean trial; Table 2's clean run of a task and seed is Table 1's full clean one)."""
+    return trial.cluster, json.dumps(trial.body(), sort_keys=True)
+
+
+def shared_rows(trials: list[Trial], rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The rows of the trials that were not run because a trial alike (same_run) was: its row, as theirs."""
+    fields = list(Trial.__dataclass_fields__)
+    ran = {same_run(Trial(**{f: r[f] for f in fields})): r for r in rows}
+    have = {(*same_run(Trial(**{f: r[f] for f in fields})), r["table"], r["system"], r["condition"]) for r in rows}
+    out = []
+    for t in trials:
+        key = same_run(t)
+        if key in ran and (*key, t.table, t.system, t.condition) not in have:
+            first = ran[key]
+            like = f"T{first['table']} {first['system']} {first['condition']}"
+            out.append({**first, **asdict(t), "same_run_as": like})
+            have.add((*key, t.table, t.system, t.condition))
+    return out
+
+
 def run_all(
     trials: list[Trial], runner: Runner, progress: Callable[[int, int, Trial, dict[str, Any]], None]
 ) -> list[dict[str, Any]]:
     """The trials, wave by wave (waves()): each robot of a wave's clusters takes its cluster's next trial as it is
-    free; each cluster's rows get their tokens and recordings once its wave is done."""
+    free; each cluster's rows get their tokens and recordings once its wave is done. Trials alike (same_run) run
+    once, and share the row (marked `same_run_as`)."""
+    every, trials, seen = trials, [], set()
+    for t in every:  # the first of each kind
+        if same_run(t) not in seen:
+            seen.add(same_run(t))
+            trials.append(t)
     total = len(trials)
     rows: list[dict[str, Any]] = []
     lock = threading.Lock()
@@ -482,7 +510,7 @@ def run_all(
                     for r in done[name]:  # relative to the results folder, where they now are
                         moved = [p.replace(old, new, 1) for p in r.get("recordings", [])]
                         r["recordings"] = [os.path.relpath(p, runner.out) for p in moved]
-    return rows
+    return rows + shared_rows(every, rows)
 
 
 # ---------------------------------------------------------------- tables
@@ -515,7 +543,8 @@ def table1(rows: list[dict[str, Any]]) -> str:
         "# Table 1: task success (simulation)",
         "",
         "Each task on the same seeds and trials for each system; disturbed trials inject, by their seed, one anomaly "
-        "that fits the task (or none). Success is the referee's verdict; the interval is the 95 % Wilson interval. "
+        "that fits the task (or none: that trial is the clean one of its seed, run once and counted in both). "
+        "Success is the referee's verdict; the interval is the 95 % Wilson interval. "
         "Time is the trial's wall time (submit to verdict) with the offline planner, and again with a modelled VLM "
         f"latency per call ({MODEL_LATENCY['per_call_s']:g} s + prompt tokens / {MODEL_LATENCY['prompt_tok_per_s']:g} "
         f"+ completion tokens / {MODEL_LATENCY['completion_tok_per_s']:g} per second; modelled). Calls and tokens "
@@ -591,7 +620,8 @@ def table2(rows: list[dict[str, Any]], expert_note: str) -> str:
         "Each type injected on a task where it fits, on N seeds, under four strategies. SR: the referee's success. "
         "Detected: the injection paired with a detection about the thing injected, by the gateway (outside the "
         "brain); an undetected injection is a failure of detection even where the task succeeds. Δt: the time "
-        "penalty against the clean run of the same task and seed, in simulated seconds, wall seconds, and wall "
+        "penalty against the clean run of the same task and seed (Table 1's full clean run of it, where there is one), "
+        "in simulated seconds, wall seconds, and wall "
         "seconds with the modelled VLM latency per call (modelled). Medians.",
         "",
         "- **naive rollback**: on a detected anomaly, the step that failed again from where the arm is, up to 3 "
@@ -891,7 +921,7 @@ def main(argv: list[str] | None = None) -> int:
             types=args.types.split(",") if args.types else None,
             session_len=args.session,
         )
-        rows = []
+        rows, every = [], list(planned)
         for db in args.from_gateway:
             rows += rows_from_gateway(db, planned)
         for rec_dir in args.recordings:
@@ -900,6 +930,7 @@ def main(argv: list[str] | None = None) -> int:
             r.setdefault("prompt_tokens", 0)
             r.setdefault("completion_tokens", 0)
             r.setdefault("modelled_vlm_s", modelled_latency_s(r["vlm_calls"], 0, 0))
+        rows += shared_rows(every, rows)
         settings = {"from_gateway": [str(p) for p in args.from_gateway], "planned": len(planned), "ended": len(rows)}
         for path in write(out, rows, settings, "Not run in this run."):
             print(f"wrote {path}")

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -116,6 +117,7 @@ class FakeRunner(tables.Runner):
         super().__init__(out, None, robots=2)
         self.up_at: dict[str, set[str]] = {}
         self.stopped: list[str] = []
+        self.ran: list[tables.Trial] = []
 
     def cluster(self, name: str, beside: Any = ()) -> Any:
         if name not in self.clusters:
@@ -132,8 +134,9 @@ class FakeRunner(tables.Runner):
     def run(self, trial: tables.Trial, robot: str) -> dict[str, Any]:
         assert trial.cluster in self.clusters, f"{trial.cluster} is not up"
         self.up_at[f"{trial.cluster}/{trial.seed}"] = set(self.clusters)
-        task_id = f"{trial.cluster}-{trial.seed}"
-        return {"cluster": trial.cluster, "seed": trial.seed, "robot": robot, "task_id": task_id, "vlm_calls": 1}
+        self.ran.append(trial)
+        task_id = f"{trial.cluster}-{trial.seed}-{len(self.ran)}"
+        return {**asdict(trial), "robot": robot, "task_id": task_id, "vlm_calls": 1}
 
 
 def test_table_3s_one_robot_sessions_run_two_at_a_time_each_in_its_order(tmp_path: Path) -> None:
@@ -144,7 +147,7 @@ def test_table_3s_one_robot_sessions_run_two_at_a_time_each_in_its_order(tmp_pat
     for name in names[1:4]:
         trials += [tables.Trial("3", "full", "block_picking", s, "x", cluster=name) for s in range(4)]
     rows = tables.run_all(trials, runner, lambda k, n, t, r: None)
-    assert len(rows) == len(trials)
+    assert len(rows) == len(trials) == len(runner.ran)
     for name in names[1:4]:  # a session keeps its order, on its one robot
         mine = [r for r in rows if r["cluster"] == name]
         assert [r["seed"] for r in mine] == [0, 1, 2, 3] and {r["robot"] for r in mine} == {"ur5e-1"}
@@ -153,3 +156,22 @@ def test_table_3s_one_robot_sessions_run_two_at_a_time_each_in_its_order(tmp_pat
     assert runner.up_at["t3-no_tree/0"] == {"t3-no_tree"}
     assert all("main" not in up for key, up in runner.up_at.items() if key.startswith("t3-"))
     assert runner.clusters == {} and sorted(runner.stopped) == sorted(names[:4])
+
+
+def test_trials_alike_run_once_and_share_their_row(tmp_path: Path) -> None:
+    runner = FakeRunner(tmp_path)
+    trials = tables.plan_trials({"1", "2"}, seeds=1, expert=False, tasks=["block_picking"], types=["gripper_slip"])
+    clean = next(t for t in trials if t.table == "2" and t.system == "clean")
+    assert tables.same_run(clean) == tables.same_run(
+        next(t for t in trials if (t.table, t.system, t.condition) == ("1", "full", "clean"))
+    )
+    instruction = "pick up the red block"
+    nothing = tables.Trial("1", "full", "block_picking", 0, instruction, "disturbed", brain={"memory": False})
+    trials.append(nothing)  # a disturbed draw that injects nothing: its seed's clean trial
+    rows = tables.run_all(trials, runner, lambda k, n, t, r: None)
+    assert len(runner.ran) == len(trials) - 2 and len(rows) == len(trials)
+    by = {(r["table"], r["system"], r["condition"], r["task"]): r for r in rows}
+    t2_clean = by[("2", "clean", "clean", "block_picking")]
+    t1_clean = by[("1", "full", "clean", "block_picking")]
+    assert t2_clean["task_id"] == t1_clean["task_id"] and t2_clean["same_run_as"] == "T1 full clean"
+    assert "same_run_as" not in t1_clean

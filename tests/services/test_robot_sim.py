@@ -6,13 +6,13 @@ verdict): the two never mix on a key.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import AsyncIterator
 
 import pytest
 
 from services.robot_sim.core import RobotSim, RobotSimConfig
 from shared.bus import MemoryBus, MemoryHub, keys
-from sim.referee import JUDGE_TIMEOUT_S
 from shared.errors import RemoteError
 from shared.messages import (
     AnomalyLabel,
@@ -34,6 +34,7 @@ from shared.messages import (
     TaskResult,
     Verdict,
 )
+from sim.referee import JUDGE_TIMEOUT_S
 from tests.services.util import ROBOT, Probe, eventually
 
 pytestmark = [pytest.mark.sim, pytest.mark.timeout(120)]
@@ -140,7 +141,7 @@ async def test_perception_runs_at_20_hz_while_the_brain_runs_and_at_rest_while_t
     assert verdict.success is False
     scenes = [s.sim_time for s in probe.of(SceneMetadata, key)]
     running = scenes[1:12]  # the first may still be at rest
-    assert max(b - a for a, b in zip(running, running[1:], strict=False)) <= 0.05 + 0.02 + 1e-6
+    assert max(b - a for a, b in itertools.pairwise(running)) <= 0.05 + 0.02 + 1e-6
     judging = [t for t in scenes if verdict.sim_time - JUDGE_TIMEOUT_S + 0.1 < t <= verdict.sim_time]
     assert 3 <= len(judging) <= JUDGE_TIMEOUT_S / 0.5 + 1, judging  # 2 Hz of its clock (20 Hz: 60 of them)
 
