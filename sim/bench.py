@@ -5,7 +5,9 @@ For each registered scene it runs that task's reference program (shared.tasks) t
      loop's real-time factor (skills + IK + physics);
   2. the whole loop a robot service runs: physics + control, perception at 20 Hz and an RGB-D
      frame at 10 Hz (the perception tick that coincides with a frame reuses its depth image).
-Real-time factor = simulated seconds / wall-clock seconds (above 1: faster than real time).
+Real-time factor = simulated seconds / wall-clock seconds (above 1: faster than real time). CPU per simulated
+second: the process's CPU time (every thread's, the software renderer's included) over the simulated time, which
+a busy machine stretches less than the wall clock.
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ def _run(bs: SimBrainstem, scene: str, seed: int, camera: bool) -> dict:
     n_perceive = n_render = 0
     t_perceive = t_render = 0.0
     ok = True
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         for name, params in reference_program(scene, [o.name for o in get_scene(scene).objects]):
             bs.start_skill(name, params)
@@ -65,8 +67,9 @@ def _run(bs: SimBrainstem, scene: str, seed: int, camera: bool) -> dict:
         ok = ok and bs.judge().success  # the referee, as after a task: the predicate held for its duration
     finally:
         del w.step  # back to the method
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     return {
+        "cpu_per_sim_s": cpu / w.time,
         "sim_s": w.time,
         "wall_s": wall,
         "rtf": w.time / wall,
@@ -87,8 +90,11 @@ def main(argv: list[str] | None = None) -> None:
     bs = SimBrainstem(a.width, a.height)
     scenes = [s for s in a.scenes.split(",") if s] or bs.scenes
     print(f"{a.width}x{a.height}, perception {PERCEIVE_HZ:g} Hz, RGB-D {RENDER_HZ:g} Hz, seed {a.seed}")
-    head = ("scene", "sim s", "physics steps/s", "RTF no camera", "RTF full loop", "perceive ms", "RGB-D ms", "ok")
-    print("{:<16} {:>6} {:>16} {:>14} {:>14} {:>12} {:>9} {:>4}".format(*head))
+    head = (
+        "scene", "sim s", "physics steps/s", "RTF no camera", "RTF full loop", "CPU s/sim s", "perceive ms", "RGB-D ms",
+        "ok",
+    )  # fmt: skip
+    print("{:<16} {:>6} {:>16} {:>14} {:>14} {:>12} {:>12} {:>9} {:>4}".format(*head))
     for scene in scenes:
         bs.reset(scene, a.seed)
         bs.render()  # the renderer is created once per scene, outside the timing
@@ -96,7 +102,8 @@ def main(argv: list[str] | None = None) -> None:
         full = _run(bs, scene, a.seed, camera=True)
         print(
             f"{scene:<16} {bare['sim_s']:>6.1f} {bare['steps_per_s']:>16,.0f} {bare['rtf']:>14.1f} "
-            f"{full['rtf']:>14.1f} {full['perceive_ms']:>12.1f} {full['render_ms']:>9.1f} "
+            f"{full['rtf']:>14.1f} {full['cpu_per_sim_s']:>12.2f} {full['perceive_ms']:>12.1f} "
+            f"{full['render_ms']:>9.1f} "
             f"{'yes' if bare['ok'] and full['ok'] else 'NO':>4}"
         )
     bs.close()
