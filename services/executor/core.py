@@ -370,6 +370,10 @@ class Executor:
             replanned = await self._plan(run, info, objects, anomaly=anomaly.reason, previous=run.program_text)
             program = shaped(required(replanned), handling)
             run.report.timings["replanning_s"] = run.report.timings.get("replanning_s", 0.0) + time.time() - t_replan
+            # The new program is written for the scene as it is now: what the old one's locates expected is not its
+            # expectation (a monitor of where an object was would fire at once, and again after every replan, on
+            # the very change that was replanned for). Its own locates set its expected poses.
+            run.beliefs = Beliefs()
             runner = self._runner(run, program)
         run.report.timings["execution_s"] = time.time() - t_exec
 

@@ -17,7 +17,7 @@ from shared.recording import read_recording
 TASK = {"instruction": "pick up the red block", "scene": {"name": "block_picking", "seed": 1}}
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")  # test_cluster and test_replay look at the same one
 def episode(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     """One block task through the whole cluster, then a clean stop; what the tests below look at."""
     cluster = Cluster(tmp_path_factory.mktemp("cluster")).start()

@@ -12,7 +12,6 @@ Tier 3: a structure changed under the plan is replanned by the cortex (2 VLM cal
 from __future__ import annotations
 
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 import httpx
@@ -20,7 +19,7 @@ import pytest
 
 from services.cluster import Cluster
 
-pytestmark = [pytest.mark.e2e, pytest.mark.timeout(400)]
+pytestmark = [pytest.mark.e2e, pytest.mark.timeout(600)]  # the first test waits for seven tasks
 
 STACK = "stack the red block on the blue block"
 CASES = {
@@ -29,7 +28,10 @@ CASES = {
     "topology_change": (STACK, "block_stacking", {"type": "topology_change", "after": "locate"}),
     "sensor_noise": (STACK, "block_stacking", {"type": "sensor_noise", "after": "locate"}),
     "green": ("pick up the green block", "block_picking", None),  # no anomaly: judged about the green block
+    "red_again": ("pick up the red block", "block_picking", None),  # gripper_slip's task again, memory off
+    "clean_stack": (STACK, "block_stacking", None),
 }
+SEEDS = {"red_again": 2, "clean_stack": 3}  # the others: seed 1
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +45,7 @@ def records(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, dict
         for name, (instruction, scene, inject) in CASES.items():
             body = {
                 "instruction": instruction,
-                "scene": {"name": scene, "seed": 1},
+                "scene": {"name": scene, "seed": SEEDS.get(name, 1)},
                 "inject": [inject] if inject else [],
             }
             accepted = httpx.post(f"{cluster.url}/tasks", json=body, timeout=10)
@@ -132,14 +134,16 @@ def test_every_anomaly_record_names_its_tier(records: dict[str, dict[str, Any]])
             assert i["status"] in ("detected", "undetected", "not_applied")
 
 
-def test_a_clean_task_has_no_anomalies(tmp_path: Path) -> None:
+def test_a_clean_task_has_no_anomalies(records: dict[str, dict[str, Any]]) -> None:
     """The monitors of the stacking program do not fire on a run without injections."""
-    cluster = Cluster(tmp_path).start()
-    try:
-        cluster.wait_healthy()
-        body = {"instruction": STACK, "scene": {"name": "block_stacking", "seed": 3}}
-        rec = cluster.wait_task(httpx.post(f"{cluster.url}/tasks", json=body, timeout=10).json()["id"])
-    finally:
-        cluster.stop()
+    rec = records["clean_stack"]
     assert rec["status"] == "succeeded", rec["reason"]
     assert (rec["vlm_calls"], rec["anomalies"], rec["injected"]) == (1, [], [])
+
+
+def test_with_memory_off_every_task_costs_its_call(records: dict[str, dict[str, Any]]) -> None:
+    """FB_MEMORY=off: a task done before (gripper_slip's, clean_stack's) is planned again (test_memory: reuse)."""
+    for case in ("gripper_slip", "red_again", "object_displacement", "clean_stack"):
+        rec = records[case]
+        assert rec["vlm_calls"] >= 1 and rec["plan_source"]["kind"] == "vlm", (case, rec["plan_source"])
+    assert records["red_again"]["status"] == "succeeded" and records["red_again"]["vlm_calls"] == 1

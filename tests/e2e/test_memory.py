@@ -1,5 +1,5 @@
 """The hippocampus through the whole cluster: a task done before is done again with no VLM call, also in other words
-and after the whole cluster restarted; with FB_MEMORY=off every task costs its call."""
+and after the whole cluster restarted (tests/e2e/test_anomalies.py: with FB_MEMORY=off every task costs its call)."""
 
 from __future__ import annotations
 
@@ -47,14 +47,3 @@ def test_a_repeat_costs_no_vlm_call_also_after_a_restart(tmp_path: Path) -> None
         assert after["plan_source"]["kind"] == "memory"
     finally:
         cluster.stop()
-
-
-def test_with_memory_off_every_task_costs_its_call(tmp_path: Path) -> None:
-    cluster = Cluster(tmp_path, env={"FB_MEMORY": "off"}).start()
-    try:
-        cluster.wait_healthy()
-        records = [run(cluster, "pick up the red block", seed) for seed in (1, 2)]
-    finally:
-        cluster.stop()
-    assert [r["vlm_calls"] for r in records] == [1, 1]
-    assert all(r["plan_source"]["kind"] == "vlm" for r in records)

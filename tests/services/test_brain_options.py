@@ -5,6 +5,7 @@ FrankenBot with, run by the executor over the in-memory bus, and written by the 
 
 from __future__ import annotations
 
+import asyncio
 from typing import Any
 
 import pytest
@@ -20,6 +21,7 @@ from shared.messages import (
     Diagnosis,
     PlanRequest,
     ProgramMessage,
+    SceneMetadata,
     TaskRequest,
     TaskResult,
 )
@@ -27,7 +29,7 @@ from shared.program import flat_violation, parse_het
 from shared.settings import Settings
 from sim import skill_specs
 from tests.services.test_executor import PICK, PICK_SKILLS, Rig, program_message, rig  # noqa: F401
-from tests.services.util import OBJECTS, ROBOT, SKILLS
+from tests.services.util import OBJECTS, ROBOT, SKILLS, eventually
 
 GUARDED = """@monitor(every=0.05)
 def red_moved():
@@ -95,6 +97,44 @@ async def test_full_replan_sends_every_anomaly_to_the_cortex(rig: Rig) -> None:
     assert result.outcome == "completed", result.reason
     assert diagnosed == [] and [r.attempt for r in planner.requests] == [1, 2]
     assert [a["tier"] for a in result.detections] == [3]
+
+
+async def test_a_replanned_program_expects_nothing_of_the_old_ones_locates(rig: Rig) -> None:
+    """The red block is displaced during the approach: its monitor fires and the cortex replans. The new program's
+    monitor compares with the new program's own locate, not the old one's (else it fires at once, on the change
+    that was replanned for, until the replans run out)."""
+    planner = rig.planner(lambda req: [program_message(req, GUARDED)])
+    robot = rig.robot
+    robot.found["red_block"] = (0.5, 0.0, 0.02)
+    robot.hold_once.add("move_above")  # the approach runs until the monitor stops it
+
+    async def scene(t: float, x: float) -> None:
+        red = {"name": "red_block", "position": (x, 0.0, 0.02), "pixels": 100}
+        frame = SceneMetadata(robot=ROBOT, sim_time=t, scene="s", objects=[red])  # type: ignore[list-item]
+        await robot.bus.publish(keys.robot_scene(ROBOT), frame)
+
+    await scene(0.1, 0.5)
+    req = TaskRequest(task_id="t1", instruction="pick red", robot=ROBOT, brain=BrainOptions(handling="replan"))
+    await rig.gateway.publish(keys.task_request("t1"), req)
+    await eventually(lambda: robot.skills()[-1:] == ["move_above"], 3.0, "the approach")
+    robot.found["red_block"] = (0.6, 0.0, 0.02)
+    robot.hold_once.add("locate")  # the new program's locate takes a while: frames come in meanwhile
+    for i in range(1, 40):  # the block is 10 cm away from now on, in every frame
+        await scene(robot.clock + 0.05 * i, 0.6)
+        await asyncio.sleep(0.005)
+        if robot.skills()[-1:] == ["locate"]:
+            break
+    await eventually(lambda: robot.skills()[-1:] == ["locate"], 3.0, "the new program's locate")
+    for i in range(1, 6):  # while it locates, its monitor looks at five frames
+        await scene(robot.clock + 0.05 * i, 0.6)
+        await asyncio.sleep(0.01)
+    assert len(robot.cancelled) == 1, "the new program's monitor fired on where the old program's locate saw it"
+    await robot.finish("locate")
+    result = await rig.result("t1")
+    assert result.outcome == "completed", result.reason
+    assert [r.attempt for r in planner.requests] == [1, 2]
+    assert [(a["tier"], a["resolved"]) for a in result.detections] == [(1, False), (3, True)]  # fired, replanned
+    assert robot.skills() == ["locate", "move_above", "home", *PICK_SKILLS]
 
 
 async def test_expert_handling_asks_the_model_alone_and_fails_without_a_recovery(rig: Rig) -> None:

@@ -56,6 +56,8 @@ class FakeRobot:
         self.drops_after: dict[str, int] = {}  # skill -> how many of its completions lose the held object
         self.clock = 0.0
         self.holds: set[str] = set()  # skills that run until they are cancelled
+        self.hold_once: set[str] = set()  # skills whose next goal runs until it is cancelled (then they answer)
+        self.found: dict[str, tuple[float, float, float]] = {}  # where locate finds an object (its result's data)
         self.cancelled: list[str] = []  # the goal ids cancelled while they ran
         self._held: dict[str, SkillGoal] = {}
 
@@ -80,16 +82,19 @@ class FakeRobot:
     async def on_goal(self, env: Envelope) -> None:
         goal = env.decode(SkillGoal)
         self.goals.append(goal)
-        if goal.skill in self.holds:
+        if goal.skill in self.holds or goal.skill in self.hold_once:
+            self.hold_once.discard(goal.skill)
             self._held[goal.goal_id] = goal
             return
         outcomes = self.script.get(goal.skill) or []
         status, reason = outcomes.pop(0) if outcomes else ("succeeded", "")
+        at = self.found.get(str(goal.params.get("object"))) if goal.skill == "locate" else None
         result = SkillResult(
             goal_id=goal.goal_id,
             skill=goal.skill,
             status=status,
             reason=reason,
+            data={"position": list(at), "pixels": 100} if at is not None and status == "succeeded" else {},
             sim_duration=0.25,  # type: ignore[arg-type]
         )
         self.clock += 0.25
@@ -115,6 +120,16 @@ class FakeRobot:
                 tcp=(0, 0, 0),
             )
             await self.bus.publish(keys.robot_state(self.robot), state)
+
+    async def finish(self, skill: str) -> None:
+        """The held goal of `skill` ends as succeeded (a locate with what `found` says of its object)."""
+        [goal] = [g for g in self._held.values() if g.skill == skill]
+        del self._held[goal.goal_id]
+        at = self.found.get(str(goal.params.get("object")))
+        self.clock += 0.25
+        data = {"position": list(at), "pixels": 100} if at is not None else {}
+        result = SkillResult(goal_id=goal.goal_id, skill=skill, status="succeeded", data=data, sim_time=self.clock)
+        await self.bus.publish(keys.skill_result(self.robot), result)
 
     def skills(self) -> list[str]:
         return [g.skill for g in self.goals]
