@@ -50,6 +50,23 @@ return {
 """
 
 
+# The timeline, the verdict and the first VLM call, read in one go.
+TIMELINE = """
+const items = (kind) => [...document.querySelectorAll(`#timeline-list li[data-kind="${kind}"]`)].map((li) => ({
+  type: li.dataset.type || '', tier: li.dataset.tier || '', text: li.textContent,
+}));
+const svg = document.querySelector('#timeline svg');
+const call = document.querySelector('#vlm details[data-call="1"]');
+return {
+  injections: items('injection'),
+  detections: items('detection'),
+  svg: svg ? svg.textContent : '',
+  verdict: document.getElementById('verdict').textContent,
+  first_call: call ? call.textContent.trim() : '',
+};
+"""
+
+
 def browser_paths() -> tuple[str, str]:
     chromium, driver = shutil.which("chromium"), shutil.which("chromedriver")
     if chromium is None or driver is None:
@@ -133,14 +150,21 @@ def test_a_task_submitted_through_the_form_is_followed_to_its_verdict(
     assert highlighted & {'grasp("red_block")', "lift()"}, highlighted  # main's steps, lit as they ran
     assert any(s["live_tiers"] == ["2"] for s in running)  # the expert's decision, on the timeline as it came
 
-    # The timeline: the injection, the tier that handled it (the expert: tier 2), and the referee's verdict.
-    [slip] = page.find_elements(By.CSS_SELECTOR, '#timeline-list li[data-kind="injection"][data-type="gripper_slip"]')
-    assert slip.get_attribute("data-tier") == "2" and "tier 2" in slip.text and "detected" in slip.text
-    assert "gripper_slip → T2" in page.find_element(By.CSS_SELECTOR, "#timeline svg").text
-    [detection] = page.find_elements(By.CSS_SELECTOR, '#timeline-list li[data-kind="detection"]')
-    assert detection.get_attribute("data-tier") == "2" and "postcondition lift" in detection.text
-    assert page.find_element(By.ID, "verdict").text.startswith("success: red_block lifted")
-    assert page.find_element(By.CSS_SELECTOR, '#vlm details[data-call="1"]').text.startswith("call 1: offline")
+    # The timeline: the injection, the tier that handled it (the expert: tier 2), and the referee's verdict. Read in
+    # one go, as the page shows it once it is complete: the page redraws the timeline as the last events come, and
+    # an element found before a redraw is gone after it.
+    def complete(p: WebDriver) -> dict[str, Any] | bool:
+        shown = p.execute_script(TIMELINE)
+        return shown if shown["injections"] and shown["detections"] and shown["verdict"] else False
+
+    shown = wait(page, "the complete timeline", complete)
+    [slip] = [i for i in shown["injections"] if i["type"] == "gripper_slip"]
+    assert slip["tier"] == "2" and "tier 2" in slip["text"] and "detected" in slip["text"], slip
+    assert "gripper_slip → T2" in shown["svg"]
+    [detection] = shown["detections"]
+    assert detection["tier"] == "2" and "postcondition lift" in detection["text"], detection
+    assert shown["verdict"].startswith("success: red_block lifted"), shown["verdict"]
+    assert shown["first_call"].startswith("call 1: offline"), shown["first_call"]
 
     shot = tmp_path / "dashboard.png"
     assert page.save_screenshot(str(shot)) and shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
