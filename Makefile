@@ -32,8 +32,8 @@ browser:
 
 # The ladder: fast unit tests first, then the real router and simulator, then the whole cluster, then its crashes.
 test: $(STAMP) browser
-	$(PY) -m pytest -m "not bus and not sim and not e2e and not chaos" -q -n 2
-	$(PY) -m pytest -m "(bus or sim) and not e2e and not chaos" -q -n 2
+	$(PY) -m pytest -m "not bus and not sim and not e2e and not chaos" -q -n 2 --dist worksteal
+	$(PY) -m pytest -m "(bus or sim) and not e2e and not chaos" -q -n 2 --dist worksteal
 	$(PY) -m pytest -m "e2e and not chaos" -q
 	$(PY) -m pytest -m chaos -q
 
