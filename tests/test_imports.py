@@ -20,25 +20,11 @@ pytestmark = pytest.mark.sim
 
 REPO = Path(__file__).resolve().parent.parent
 PACKAGES = ("shared", "services", "sim", "bench")
+# scipy's submodules too: perception's, a third of what each simulator module's child imported.
 THIRD_PARTY = (
-    "numpy",
-    "mujoco",
-    "mink",
-    "pydantic",
-    "pydantic_settings",
-    "fastapi",
-    "starlette",
-    "uvicorn",
-    "httpx",
-    "zenoh",
-    "mcap",
-    "prometheus_client",
-    "scipy",
-    "scipy.optimize",
-    "scipy.ndimage",
-    "scipy.spatial",
-    "PIL.Image",
-)  # fmt: skip  (scipy's submodules: perception's, a third of what each simulator module's child imported)
+    "numpy", "mujoco", "mink", "pydantic", "pydantic_settings", "fastapi", "starlette", "uvicorn", "httpx",
+    "zenoh", "mcap", "prometheus_client", "scipy", "scipy.optimize", "scipy.ndimage", "scipy.spatial", "PIL.Image",
+)  # fmt: skip
 
 # Run in a fresh interpreter: preload the libraries, then one forked child per module, a few at a time.
 FORKER = """
