@@ -448,8 +448,12 @@ def same_run(trial: Trial) -> tuple[str, str]:
 def shared_rows(trials: list[Trial], rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """The rows of the trials that were not run because a trial alike (same_run) was: its row, as theirs."""
     fields = list(Trial.__dataclass_fields__)
-    ran = {same_run(Trial(**{f: r[f] for f in fields})): r for r in rows}
-    have = {(*same_run(Trial(**{f: r[f] for f in fields})), r["table"], r["system"], r["condition"]) for r in rows}
+    ran: dict[tuple[str, str], dict[str, Any]] = {}
+    have: set[tuple[str, ...]] = set()  # the run's key and the row's table, system and condition
+    for r in rows:
+        key = same_run(Trial(**{f: r[f] for f in fields}))
+        ran.setdefault(key, r)
+        have.add((*key, r["table"], r["system"], r["condition"]))
     out = []
     for t in trials:
         key = same_run(t)

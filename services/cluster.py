@@ -9,6 +9,7 @@ services.router` alone. Nothing here is a service: it launches them.
 from __future__ import annotations
 
 import contextlib
+import itertools
 import os
 import re
 import signal
@@ -25,6 +26,7 @@ import httpx
 from supervisor.xmlrpc import SupervisorTransport
 
 from deploy.local_llm import base_url, role_env
+from services.console import parse_sse
 
 REPO = Path(__file__).resolve().parent.parent
 SERVICES = ("gateway", "planner", "executor", "anomaly-expert", "memory", "robot-sim", "recorder")
@@ -272,9 +274,8 @@ class Cluster:
             read = httpx.Timeout(5.0, read=max(min(left, 15.0), 0.1))  # the gateway sends a keep-alive every 10 s
             events = f"{self.url}/tasks/{task_id}/events"
             with contextlib.suppress(httpx.HTTPError), httpx.stream("GET", events, timeout=read) as reply:
-                for line in reply.iter_lines():
-                    if line.startswith("event: result") or time.monotonic() > deadline:
-                        break
+                lines = itertools.takewhile(lambda _: time.monotonic() < deadline, reply.iter_lines())
+                next((ev for ev in parse_sse(lines) if ev.event == "result"), None)
             time.sleep(0.05)  # a stream that ended at once (the gateway going down): not again at once
         raise AssertionError(f"task {task_id} not finished within {timeout_s} s: {rec}\n{self.log()}")
 

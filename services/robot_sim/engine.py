@@ -17,7 +17,6 @@ from typing import Any
 import numpy as np
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; must be set before mujoco is imported
-os.environ.setdefault("LP_NUM_THREADS", "0")  # llvmpipe on this thread: less CPU per frame (sim/__init__)
 
 from services.robot_sim import convert
 from shared.bus import keys

@@ -142,31 +142,28 @@ class KeyValuePair(BaseModel):
     value: str
 
 
-class CubePrimitive(BaseModel):
+class _Solid(BaseModel):
+    """What Foxglove's solid primitives share: the pose of their centre, their size along each axis, a colour."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    pose: Pose
+    size: Vector3
+    color: Color
+
+
+class CubePrimitive(_Solid):
     """A box: its centre's pose and its size along each of its axes."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
-    pose: Pose
-    size: Vector3
-    color: Color
+
+class SpherePrimitive(_Solid):
+    """An ellipsoid: size is its diameter along each axis."""
 
 
-class SpherePrimitive(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
-    pose: Pose
-    size: Vector3
-    color: Color
-
-
-class CylinderPrimitive(BaseModel):
+class CylinderPrimitive(_Solid):
     """A cylinder along its z axis (a cone where the scales differ); size is its bounding box."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
-    pose: Pose
-    size: Vector3
     bottom_scale: float = 1.0
     top_scale: float = 1.0
-    color: Color
 
 
 class TextPrimitive(BaseModel):

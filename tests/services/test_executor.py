@@ -88,13 +88,12 @@ class FakeRobot:
             return
         outcomes = self.script.get(goal.skill) or []
         status, reason = outcomes.pop(0) if outcomes else ("succeeded", "")
-        at = self.found.get(str(goal.params.get("object"))) if goal.skill == "locate" else None
         result = SkillResult(
             goal_id=goal.goal_id,
             skill=goal.skill,
             status=status,
             reason=reason,
-            data={"position": list(at), "pixels": 100} if at is not None and status == "succeeded" else {},
+            data=self._found(goal) if status == "succeeded" else {},
             sim_duration=0.25,  # type: ignore[arg-type]
         )
         self.clock += 0.25
@@ -125,11 +124,15 @@ class FakeRobot:
         """The held goal of `skill` ends as succeeded (a locate with what `found` says of its object)."""
         [goal] = [g for g in self._held.values() if g.skill == skill]
         del self._held[goal.goal_id]
-        at = self.found.get(str(goal.params.get("object")))
         self.clock += 0.25
-        data = {"position": list(at), "pixels": 100} if at is not None else {}
+        data = self._found(goal)
         result = SkillResult(goal_id=goal.goal_id, skill=skill, status="succeeded", data=data, sim_time=self.clock)
         await self.bus.publish(keys.skill_result(self.robot), result)
+
+    def _found(self, goal: SkillGoal) -> dict[str, Any]:
+        """A successful locate's data: where `found` says its object is (nothing for other skills)."""
+        at = self.found.get(str(goal.params.get("object"))) if goal.skill == "locate" else None
+        return {"position": list(at), "pixels": 100} if at is not None else {}
 
     def skills(self) -> list[str]:
         return [g.skill for g in self.goals]

@@ -9,7 +9,7 @@ from collections.abc import AsyncIterator
 
 import pytest
 
-from services.robot_sim.core import RobotSim, RobotSimConfig
+from services.robot_sim.core import RobotSim
 from shared.bus import MemoryBus, MemoryHub, keys
 from shared.messages import (
     BeginTask,
@@ -27,6 +27,7 @@ from shared.messages import (
 )
 from sim.frames import LINKS, TOOL
 from tests.foxglove import problems, vendored
+from tests.services.test_robot_sim import running_robot_sim
 from tests.services.util import ROBOT, Probe, eventually
 
 FOXGLOVE = sorted(name for name in message_types() if name.startswith("foxglove."))
@@ -56,14 +57,8 @@ def test_the_check_refuses_what_breaks_a_schema() -> None:
 
 @pytest.fixture
 async def robot_sim(hub: MemoryHub) -> AsyncIterator[RobotSim]:
-    config = RobotSimConfig(
-        robot=ROBOT, width=320, height=240, realtime=False, state_hz=50.0, camera_hz=5.0, scene_hz=20.0
-    )
-    sim = RobotSim(MemoryBus(hub, "robot-sim"), config)
-    await sim.start()
-    yield sim
-    await sim.stop()
-    await sim.bus.close()
+    async with running_robot_sim(hub, camera_hz=5.0) as sim:
+        yield sim
 
 
 @pytest.mark.sim

@@ -6,6 +6,7 @@ verdict): the two never mix on a key.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 from collections.abc import AsyncIterator
 
@@ -40,16 +41,25 @@ from tests.services.util import ROBOT, Probe, eventually
 pytestmark = [pytest.mark.sim, pytest.mark.timeout(120)]
 
 
-@pytest.fixture
-async def robot_sim(hub: MemoryHub) -> AsyncIterator[RobotSim]:
+@contextlib.asynccontextmanager
+async def running_robot_sim(hub: MemoryHub, camera_hz: float = 0.0) -> AsyncIterator[RobotSim]:
+    """robot-sim's core on the in-memory bus, as fast as it can run, with perception at 20 Hz."""
     config = RobotSimConfig(
-        robot=ROBOT, width=320, height=240, realtime=False, state_hz=50.0, camera_hz=0.0, scene_hz=20.0
+        robot=ROBOT, width=320, height=240, realtime=False, state_hz=50.0, camera_hz=camera_hz, scene_hz=20.0
     )
     sim = RobotSim(MemoryBus(hub, "robot-sim"), config)
     await sim.start()
-    yield sim
-    await sim.stop()
-    await sim.bus.close()
+    try:
+        yield sim
+    finally:
+        await sim.stop()
+        await sim.bus.close()
+
+
+@pytest.fixture
+async def robot_sim(hub: MemoryHub) -> AsyncIterator[RobotSim]:
+    async with running_robot_sim(hub) as sim:
+        yield sim
 
 
 @pytest.fixture
@@ -59,6 +69,13 @@ async def buses(hub: MemoryHub) -> AsyncIterator[tuple[MemoryBus, MemoryBus]]:
     yield gateway, executor
     await gateway.close()
     await executor.close()
+
+
+async def _begin_block_picking(gateway: MemoryBus, executor: MemoryBus) -> None:
+    """Task t1 ("pick up red") set up on block_picking, seed 1, and begun."""
+    setup = SetupRequest(task_id="t1", scene=SceneSpec(name="block_picking", seed=1), instruction="pick up red")
+    await gateway.query(keys.sim_setup(ROBOT), setup, SetupReply, 30.0)
+    await executor.query(keys.robot_begin(ROBOT), BeginTask(task_id="t1"), TaskBegun, 30.0)
 
 
 async def _skill(executor: MemoryBus, probe: Probe, goal: SkillGoal) -> SkillResult:
@@ -102,9 +119,7 @@ async def test_the_referee_judges_once_the_brains_run_has_ended(
     robot_sim: RobotSim, buses: tuple[MemoryBus, MemoryBus], probe: Probe
 ) -> None:
     gateway, executor = buses
-    setup = SetupRequest(task_id="t1", scene=SceneSpec(name="block_picking", seed=1), instruction="pick up red")
-    await gateway.query(keys.sim_setup(ROBOT), setup, SetupReply, 30.0)
-    await executor.query(keys.robot_begin(ROBOT), BeginTask(task_id="t1"), TaskBegun, 30.0)
+    await _begin_block_picking(gateway, executor)
     for i, skill in enumerate(["locate", "move_above", "grasp", "lift"]):
         params = {"object": "red_block"} if skill != "lift" else {}
         result = await _skill(executor, probe, SkillGoal(goal_id=f"g{i}", skill=skill, params=params))
@@ -129,9 +144,7 @@ async def test_perception_runs_at_20_hz_while_the_brain_runs_and_at_rest_while_t
     robot_sim: RobotSim, buses: tuple[MemoryBus, MemoryBus], probe: Probe
 ) -> None:
     gateway, executor = buses
-    setup = SetupRequest(task_id="t1", scene=SceneSpec(name="block_picking", seed=1), instruction="pick up red")
-    await gateway.query(keys.sim_setup(ROBOT), setup, SetupReply, 30.0)
-    await executor.query(keys.robot_begin(ROBOT), BeginTask(task_id="t1"), TaskBegun, 30.0)
+    await _begin_block_picking(gateway, executor)
     key = keys.robot_scene(ROBOT)
     await eventually(lambda: len(probe.of(SceneMetadata, key)) >= 12, 30.0, "scenes while the task runs")
     done = TaskResult(task_id="t1", robot=ROBOT, instruction="pick up red", outcome="completed")
