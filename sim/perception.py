@@ -40,8 +40,11 @@ class Camera:
     mode "rgbd" (the default): perceive() runs the RGB-D pipeline (sim.vision) on the colour and depth frames,
     with the calibration, the robot's own mask and the scene's object catalogue; "oracle": it reads each
     object's pixels from the segmentation render (exact, untouched by sensor noise; for comparison).
-    One render pass gives both the colour and the depth frame of a state; it is kept until the state changes,
-    so render() and perceive() of the same state render once. Noise (SensorNoise) is drawn per frame taken.
+    The frames of a state are kept until the state changes, so render() and perceive() of the same state render
+    once. Perception's own colour pass leaves the robot's geoms out (robot_model.ROBOT_GEOM_GROUP), a third of its
+    cost: the pipeline reads no pixel of the robot's mask grown by one pixel, which covers the pixels the robot's
+    edges blend into (on every frame of the ten scenes' reference programs it reports the same, to the bit, with
+    the whole frame and without the robot). Noise (SensorNoise) is drawn per frame taken.
     """
 
     def __init__(self, world: World, width: int, height: int, mode: str = "rgbd") -> None:
@@ -60,6 +63,8 @@ class Camera:
             self.seg_renderer = mujoco.Renderer(world.model, height, width)
         finally:
             quality.offsamples = samples
+        self._without_robot = mujoco.MjvOption()
+        self._without_robot.geomgroup[rm.ROBOT_GEOM_GROUP] = 0
         self.cam_id = world.model.camera(rm.CAMERA).id
         self.calib = Calibration.of(world.model, world.data, width, height)
         self.f = self.calib.fx
@@ -81,7 +86,9 @@ class Camera:
         self._is_robot = np.zeros(m.ngeom + 1, dtype=bool)  # index -1 (no geom) reads the last: False
         self._is_robot[self._robot_geoms] = True
         self._cache_key: bytes | None = None
-        self._cache: list | None = None  # clean rgb (or None), depth, geom ids of _cache_key's state
+        # Of _cache_key's state: the clean rgb and the clean rgb without the robot (None until asked for), depth,
+        # geom ids.
+        self._cache: list | None = None
         self._last_rgb: tuple[bytes, np.ndarray] | None = None  # the last rgb() handed out, with its state
         self._last_time = -1.0
         self._jitter_rng: tuple[SensorNoise, np.random.Generator] | None = None
@@ -102,9 +109,9 @@ class Camera:
         d, m = self.world.data, self.world.model
         return d.geom_xpos.tobytes() + d.geom_xmat.tobytes() + m.geom_size.tobytes()
 
-    def _render(self, depth: bool = False, seg: bool = False) -> np.ndarray:
+    def _render(self, depth: bool = False, seg: bool = False, robot: bool = True) -> np.ndarray:
         r = self.renderer
-        r.update_scene(self.world.data, camera=self.cam_id)
+        r.update_scene(self.world.data, camera=self.cam_id, scene_option=None if robot else self._without_robot)
         # Shadows are off in the model (no light casts one); the flag makes it explicit.
         r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
         if depth:
@@ -155,32 +162,41 @@ class Camera:
             geom, depth = geom[::-1].copy(), depth[::-1].copy()
         return geom, depth
 
-    def _frame(self) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
-        """Clean colour frame (None until asked for), depth and geom ids of the current state, kept until the
-        state changes: render() and perceive() of one state render once."""
+    def _frame(self) -> tuple[np.ndarray, np.ndarray]:
+        """Depth and geom ids of the current state, kept (with its colour frames) until the state changes:
+        render() and perceive() of one state render once."""
         key = self._state_key()
         if self._cache is None or key != self._cache_key:
             geom, depth = self._render_geoms_and_depth()
-            self._cache, self._cache_key = [None, depth, geom], key
-        return self._cache[0], self._cache[1], self._cache[2]
+            self._cache, self._cache_key = [None, None, depth, geom], key
+        return self._cache[2], self._cache[3]
 
-    def _clean_rgb(self) -> np.ndarray:
-        rgb, _, _ = self._frame()
-        if rgb is None:
-            assert self._cache is not None
-            rgb = self._cache[0] = self._render()
-        return rgb
+    def _clean_rgb(self, robot: bool = True) -> np.ndarray:
+        """The clean colour frame of the current state; robot=False: perception's, without the robot (the whole
+        frame when one of this state was rendered already: it is the same wherever perception looks)."""
+        self._frame()
+        c = self._cache
+        assert c is not None
+        if robot and c[0] is None:
+            c[0] = self._render()
+        elif c[0] is None and c[1] is None:
+            c[1] = self._render(robot=False)
+        return c[0] if c[0] is not None else c[1]
 
-    def rgb(self) -> np.ndarray:
-        img = self._clean_rgb().copy()
+    def _noisy(self, clean: np.ndarray) -> np.ndarray:
+        img = clean.copy()
         n = self.noise
         if n is not None and n.rgb_std > 0:
             img = np.clip(img + n.rng.normal(0.0, n.rgb_std, img.shape), 0, 255).astype(np.uint8)
+        return img
+
+    def rgb(self) -> np.ndarray:
+        img = self._noisy(self._clean_rgb())
         self._last_rgb = (self._cache_key or b"", img)
         return img
 
     def depth(self) -> np.ndarray:
-        d = self._frame()[1].copy()
+        d = self._frame()[0].copy()
         n = self.noise
         if n is not None and n.depth_std > 0:
             d = d + n.rng.normal(0.0, n.depth_std, d.shape).astype(np.float32)
@@ -192,14 +208,14 @@ class Camera:
         Rendered from the robot's own model, as a real system masks its arm with its URDF and joint states;
         of that render nothing but the robot's own geoms is read.
         """
-        return self._is_robot[self._frame()[2]]
+        return self._is_robot[self._frame()[1]]
 
     def object_index_image(self) -> np.ndarray:
         """Per pixel: index into obj_names of the scene object seen there, or -1 (ground truth: the oracle's)."""
         return self._geom_to_obj_image()[0]
 
     def _geom_to_obj_image(self) -> tuple[np.ndarray, np.ndarray]:
-        geom = self._frame()[2]
+        geom = self._frame()[1]
         out = np.where(geom >= 0, self._geom_to_obj[geom], -1)
         return out, geom
 
@@ -253,7 +269,7 @@ class Camera:
         if depth is not None and self._last_rgb is not None and self._last_rgb[0] == key:
             rgb = self._last_rgb[1]
         else:
-            rgb = self.rgb()
+            rgb = self._noisy(self._clean_rgb(robot=False))
         if depth is None:
             depth = self.depth()
         catalogue = [entry(spec, w.model) for spec in w.objects.values()]

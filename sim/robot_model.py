@@ -43,6 +43,9 @@ RIGHT_PAD = "right_pad"
 # up = world +y). It sits on the +x side of the home pose so the parked arm does not hide the blocks.
 CAMERA_POS = (0.18, 0.45, 1.0)
 CAMERA_FOVY = 50.0
+# The robot's own geoms (arm, gripper, fingers) are drawn in this geom group, the rest in group 0; both are
+# visible by default. Perception's colour pass leaves the robot out (sim.perception: its pixels are masked).
+ROBOT_GEOM_GROUP = 1
 
 # Collision bits: arm links touch objects and the table top, never each other (no self contact,
 # which keeps the cheap capsule approximations from jamming the joints); gripper, table and
@@ -141,7 +144,7 @@ def _arm_xml() -> str:
     # compensation that a real UR runs, so the position servos need no steady-state error budget.
     # The links' XML has one shape on purpose: each link is spelled out with its own UR5e numbers.
     return f"""
-    <body name="base" pos="0 0 {TABLE_Z}" quat="0 0 0 -1" gravcomp="1">
+    <body name="base" childclass="robot" pos="0 0 {TABLE_Z}" quat="0 0 0 -1" gravcomp="1">
       <inertial mass="4.0" pos="0 0 0" diaginertia="0.00443 0.00443 0.0072"/>
       <geom type="cylinder" size="0.075 0.045" pos="0 0 0.045" rgba="0.3 0.3 0.32 1" {_ARM_COLLIDE}/>
       <body name="shoulder_link" pos="0 0 0.163" gravcomp="1">
@@ -300,6 +303,7 @@ def build_mjcf(objects: tuple = (), width: int = 320, height: int = 240, props: 
     <joint armature="0.1" range="-6.28319 6.28319"/>
     <default class="big"><joint axis="0 1 0" damping="80"/></default>
     <default class="small"><joint axis="0 1 0" damping="10"/></default>
+    <default class="robot"><geom group="{ROBOT_GEOM_GROUP}"/></default>
   </default>
   <worldbody>
     <light pos="0.1 0.4 2.5" dir="0 0 -1" directional="true" castshadow="false"

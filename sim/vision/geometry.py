@@ -22,8 +22,11 @@ import math
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
+from sim.vision.plane import median
+
 TOP_FACE_BAND = 0.006
 _YAW_CANDIDATES = np.deg2rad(np.arange(0.0, 90.0, 1.0))
+HULL_ABOVE = 400  # points: fewer are cheaper to rotate all than to reduce to their hull first
 _COS, _SIN = np.cos(_YAW_CANDIDATES), np.sin(_YAW_CANDIDATES)
 
 
@@ -47,7 +50,7 @@ def describe(
         k = len(p) - min(robust, len(p))
         zmax = np.partition(z_all, k)[k]
         top = p[(z_all > zmax - band) & (z_all < zmax + band)]
-    top_z = float(np.median(top[:, 2]))
+    top_z = median(top[:, 2])
     xy = top[:, :2].mean(0)
     if mode in ("centre", "handle"):
         z = top_z - half_z
@@ -84,7 +87,7 @@ def square_yaw(xy: np.ndarray) -> float:
     if len(xy) < 4:
         return 0.0
     c = xy - xy.mean(0)
-    if len(c) > 16:  # the bounding box of the points is that of their convex hull's vertices
+    if len(c) > HULL_ABOVE:  # the bounding box of the points is that of their convex hull's vertices
         with contextlib.suppress(QhullError):  # all on a line: keep them all
             c = c[ConvexHull(c).vertices]
     # Coordinates of every point in every candidate frame: (n_candidates, n_points).

@@ -133,8 +133,8 @@ class RGBDPerception:
             return []
         flat = rgb.reshape(-1, 3)
         tab = flat[table].astype(np.float64)
-        tab_med = np.median(tab, 0)
-        rgb_sigma = plane.MAD_TO_SIGMA * float(np.median(np.abs(tab - tab_med)))  # per channel, 0-255
+        tab_med = np.array([plane.median(tab[:, i]) for i in range(3)])
+        rgb_sigma = plane.MAD_TO_SIGMA * plane.median(np.abs(tab - tab_med).reshape(-1))  # per channel, 0-255
         rgb_noisy = rgb_sigma > NOISY_RGB
         gain = tab_med / np.maximum(self.table_rgb, 1e-3)
         entries = {e.name: e for e in catalogue}
@@ -194,13 +194,14 @@ class RGBDPerception:
         free = fg.reshape(labels.shape) & (labels == -1)
         h = h.reshape(labels.shape)
         eight = np.ones((3, 3))
+        classified = np.flatnonzero(labels.reshape(-1) >= 0)
+        of_class = labels.reshape(-1)[classified]
         for k in range(n_classes):
-            mask = labels == k
-            rows, cols = np.flatnonzero(mask.any(1)), np.flatnonzero(mask.any(0))
-            if len(rows) == 0:
+            rr, cc = np.divmod(classified[of_class == k], W)
+            if len(rr) == 0:
                 continue
-            r0, c0 = rows[0], cols[0]  # label within the class's bounding box only
-            lab, _ = ndimage.label(mask[r0 : rows[-1] + 1, c0 : cols[-1] + 1], structure=eight)
+            r0, c0 = rr.min(), cc.min()  # label within the class's bounding box only
+            lab, _ = ndimage.label(labels[r0 : rr.max() + 1, c0 : cc.max() + 1] == k, structure=eight)
             for i, sl in enumerate(ndimage.find_objects(lab)):
                 if sl is None:
                     continue
@@ -319,14 +320,26 @@ def _grow(idx: np.ndarray, labels: np.ndarray, free: np.ndarray, h: np.ndarray) 
     own = np.zeros((r1 - r0, c1 - c0), dtype=bool)
     own[rr - r0, cc - c0] = True
     hh = h[r0:r1, c0:c1]
-    box = np.ones((3, 3))
-    count = ndimage.convolve(own.astype(np.float64), box, mode="constant")
-    mean_h = ndimage.convolve(np.where(own, hh, 0.0), box, mode="constant") / np.maximum(count, 1.0)
+    count = _box3(own.astype(np.float64))
+    mean_h = _box3(np.where(own, hh, 0.0)) / np.maximum(count, 1.0)
     rim = (count > 0) & ~own & free[r0:r1, c0:c1] & (np.abs(hh - mean_h) < GROW_HEIGHT)
     if not rim.any():
         return idx
     gr, gc = np.nonzero(rim)
     return np.concatenate([idx, (gr + r0) * W + (gc + c0)])
+
+
+def _box3(a: np.ndarray) -> np.ndarray:
+    """The sum over each element's 3x3 neighbourhood (zero outside): ndimage.convolve with a box of ones, as nine
+    shifted adds, a fraction of its cost on a component's small window."""
+    H, W = a.shape
+    p = np.zeros((H + 2, W + 2))
+    p[1:-1, 1:-1] = a
+    out = np.zeros((H, W))
+    for i in range(3):
+        for j in range(3):
+            out += p[i : i + H, j : j + W]
+    return out
 
 
 def _dilate(mask: np.ndarray) -> np.ndarray:

@@ -15,6 +15,17 @@ MAD_TO_SIGMA = 1.4826
 PRIOR_HOLDS = 0.5  # share of the points the last frame's plane must still hold to skip the search
 
 
+def median(x: np.ndarray) -> float:
+    """np.median of a 1-D array without NaNs, as it computes it (the middle value, or the mean of the middle
+    two), for a fraction of its overhead."""
+    n = len(x)
+    k = n // 2
+    if n % 2:
+        return float(np.partition(x, k)[k])
+    part = np.partition(x, (k - 1, k))
+    return float((part[k - 1] + part[k]) / 2.0)
+
+
 @dataclass(frozen=True)
 class Plane:
     """z = a x + b y + c in the world frame (the table is near horizontal, as the camera's pose says)."""
@@ -78,7 +89,7 @@ def _refine(p: np.ndarray, plane: Plane) -> tuple[Plane, float]:
     for _ in range(2):
         r = plane.height(p)
         near = np.abs(r) < TABLE_BAND
-        sigma = MAD_TO_SIGMA * float(np.median(np.abs(r[near]))) if near.any() else 0.0
+        sigma = MAD_TO_SIGMA * median(np.abs(r[near])) if near.any() else 0.0
         sel = np.abs(r) < max(REFINE_MIN, 3.0 * sigma)
         if sel.sum() < 3:
             break
@@ -95,4 +106,4 @@ def residual_sigma(h: np.ndarray) -> float | None:
     near = h[np.abs(h) < TABLE_BAND]
     if len(near) < MIN_TABLE_POINTS:
         return None
-    return MAD_TO_SIGMA * float(np.median(np.abs(near)))
+    return MAD_TO_SIGMA * median(np.abs(near))

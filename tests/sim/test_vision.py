@@ -118,6 +118,57 @@ def test_the_robot_is_never_reported_as_an_object(bs) -> None:
         assert checked > 10
 
 
+def test_perceptions_colour_frame_leaves_the_robot_out_and_what_it_reports_stays(bs) -> None:
+    # The camera's published frame shows the arm; perception's own colour pass leaves it out, which changes
+    # nothing the pipeline reads: the pixels that differ lie on the robot's mask grown by a pixel (all but a
+    # few rim pixels of thin parts), and both frames give the same report.
+    bs.reset("block_picking", 0)
+    cam = bs.camera
+    checked = 0
+    for name, params in SCRIPTS["block_picking"]:
+        if name not in SKILLS:
+            continue
+        bs.start_skill(name, params)
+        ticks = 0
+        while bs.active_skill is not None:
+            bs.tick()
+            ticks += 1
+            if ticks % 15:
+                continue
+            whole, without = cam._clean_rgb(), cam._render(robot=False)
+            grown = pipeline._dilate(cam.robot_mask())
+            changed = (whole != without).any(2)
+            assert changed[grown].sum() > 50, "the arm is in view and in the camera's frame"
+            assert (changed & ~grown).sum() <= 3
+            depth, mask = cam.depth(), cam.robot_mask()
+            catalogue = [entry(spec, bs.world.model) for spec in bs.world.objects.values()]
+            a = pipeline.RGBDPerception(cam.calib, cam.vision.table_rgb).perceive(
+                whole, depth, mask, catalogue, np.zeros(3)
+            )
+            b = pipeline.RGBDPerception(cam.calib, cam.vision.table_rgb).perceive(
+                without, depth, mask, catalogue, np.zeros(3)
+            )
+            assert [o["name"] for o in a] == [o["name"] for o in b]
+            for x, y in zip(a, b, strict=True):
+                assert x["position"] == y["position"] and x["yaw"] == y["yaw"], x["name"]
+            checked += 1
+    assert checked >= 5
+
+
+def test_the_vision_helpers_compute_what_numpy_and_scipy_do() -> None:
+    from scipy import ndimage
+
+    from sim.vision.plane import median
+
+    rng = np.random.default_rng(0)
+    for n in (1, 2, 3, 10, 11, 400):
+        x = rng.normal(size=n)
+        assert median(x) == float(np.median(x))
+        grid = rng.normal(size=(n % 7 + 1, n % 5 + 2))
+        box = ndimage.convolve(grid, np.ones((3, 3)), mode="constant")
+        np.testing.assert_allclose(pipeline._box3(grid), box, rtol=0, atol=1e-12)
+
+
 def test_noise_raises_depth_noise(bs) -> None:
     bs.reset("block_picking", 2)
     bs.perceive()
