@@ -20,6 +20,22 @@ from tests.sim.scripts import SCRIPTS
 NEAR_ORACLE = 0.004
 
 
+def _while_the_arm_works(bs: SimBrainstem, scene: str, every: int = 15) -> Iterator[str]:
+    """Runs the scene's test script from where `bs` is, yielding the running skill's name every `every` control
+    ticks; each skill must succeed."""
+    for name, params in SCRIPTS[scene]:
+        if name not in SKILLS:  # a step of the test program that is no skill of the robot (the referee's)
+            continue
+        bs.start_skill(name, params)
+        ticks = 0
+        while bs.active_skill is not None:
+            bs.tick()
+            ticks += 1
+            if ticks % every == 0:
+                yield name
+        assert bs.last_outcome is not None and bs.last_outcome.status == "succeeded", (scene, name)
+
+
 @pytest.fixture(scope="module")
 def oracle() -> Iterator[SimBrainstem]:
     bs = SimBrainstem(perception="oracle")
@@ -96,24 +112,14 @@ def test_the_robot_is_never_reported_as_an_object(bs) -> None:
         bs.reset(scene, seed)
         referee = Camera(bs.world, bs.width, bs.height, "oracle")
         checked = 0
-        for name, params in SCRIPTS[scene]:
-            if name not in SKILLS:  # a step of the test program that is no skill of the robot (the referee's)
-                continue
-            bs.start_skill(name, params)
-            ticks = 0
-            while bs.active_skill is not None:
-                bs.tick()
-                ticks += 1
-                if ticks % 15:
-                    continue
-                truth = {o["name"]: o for o in referee.perceive()}
-                for o in bs.perceive():
-                    assert o["name"] in truth, f"{scene} during {name}: {o['name']} reported, not in view"
-                    hx, hy, _ = entry(bs.world.objects[o["name"]], bs.world.model).half
-                    err = np.linalg.norm(np.array(o["position"][:2]) - reference_point(bs.world, o["name"])[:2])
-                    assert err < max(hx, hy) + 0.01, f"{scene} during {name}: {o['name']} {err * 1000:.0f} mm off"
-                    checked += 1
-            assert bs.last_outcome is not None and bs.last_outcome.status == "succeeded", (scene, name)
+        for name in _while_the_arm_works(bs, scene):
+            truth = {o["name"]: o for o in referee.perceive()}
+            for o in bs.perceive():
+                assert o["name"] in truth, f"{scene} during {name}: {o['name']} reported, not in view"
+                hx, hy, _ = entry(bs.world.objects[o["name"]], bs.world.model).half
+                err = np.linalg.norm(np.array(o["position"][:2]) - reference_point(bs.world, o["name"])[:2])
+                assert err < max(hx, hy) + 0.01, f"{scene} during {name}: {o['name']} {err * 1000:.0f} mm off"
+                checked += 1
         referee.close()
         assert checked > 10
 
@@ -125,33 +131,24 @@ def test_perceptions_colour_frame_leaves_the_robot_out_and_what_it_reports_stays
     bs.reset("block_picking", 0)
     cam = bs.camera
     checked = 0
-    for name, params in SCRIPTS["block_picking"]:
-        if name not in SKILLS:
-            continue
-        bs.start_skill(name, params)
-        ticks = 0
-        while bs.active_skill is not None:
-            bs.tick()
-            ticks += 1
-            if ticks % 15:
-                continue
-            whole, without = cam._clean_rgb(), cam._render(robot=False)
-            grown = pipeline._dilate(cam.robot_mask())
-            changed = (whole != without).any(2)
-            assert changed[grown].sum() > 50, "the arm is in view and in the camera's frame"
-            assert (changed & ~grown).sum() <= 3
-            depth, mask = cam.depth(), cam.robot_mask()
-            catalogue = [entry(spec, bs.world.model) for spec in bs.world.objects.values()]
-            a = pipeline.RGBDPerception(cam.calib, cam.vision.table_rgb).perceive(
-                whole, depth, mask, catalogue, np.zeros(3)
-            )
-            b = pipeline.RGBDPerception(cam.calib, cam.vision.table_rgb).perceive(
-                without, depth, mask, catalogue, np.zeros(3)
-            )
-            assert [o["name"] for o in a] == [o["name"] for o in b]
-            for x, y in zip(a, b, strict=True):
-                assert x["position"] == y["position"] and x["yaw"] == y["yaw"], x["name"]
-            checked += 1
+    for _ in _while_the_arm_works(bs, "block_picking"):
+        whole, without = cam._clean_rgb(), cam._render(robot=False)
+        grown = pipeline._dilate(cam.robot_mask())
+        changed = (whole != without).any(2)
+        assert changed[grown].sum() > 50, "the arm is in view and in the camera's frame"
+        assert (changed & ~grown).sum() <= 3
+        depth, mask = cam.depth(), cam.robot_mask()
+        catalogue = [entry(spec, bs.world.model) for spec in bs.world.objects.values()]
+        a = pipeline.RGBDPerception(cam.calib, cam.vision.table_rgb).perceive(
+            whole, depth, mask, catalogue, np.zeros(3)
+        )
+        b = pipeline.RGBDPerception(cam.calib, cam.vision.table_rgb).perceive(
+            without, depth, mask, catalogue, np.zeros(3)
+        )
+        assert [o["name"] for o in a] == [o["name"] for o in b]
+        for x, y in zip(a, b, strict=True):
+            assert x["position"] == y["position"] and x["yaw"] == y["yaw"], x["name"]
+        checked += 1
     assert checked >= 5
 
 
