@@ -4,7 +4,8 @@ For each registered scene it runs that task's reference program (shared.tasks) t
   1. without the camera: physics steps per second (time spent in mj_step only) and the control
      loop's real-time factor (skills + IK + physics);
   2. the whole loop a robot service runs: physics + control, perception at 20 Hz and an RGB-D
-     frame at 10 Hz (the perception tick that coincides with a frame reuses its depth image).
+     frame at --rgbd-hz (default 10; the perception tick that coincides with a frame reuses it;
+     0: none, as bench.tables runs the cluster, FB_SIM_CAMERA_HZ=0).
 Real-time factor = simulated seconds / wall-clock seconds (above 1: faster than real time). CPU per simulated
 second: the process's CPU time (every thread's, the software renderer's included) over the simulated time, which
 a busy machine stretches less than the wall clock.
@@ -19,10 +20,10 @@ from shared.tasks import reference_program
 from sim.brainstem import SimBrainstem  # sim/__init__ sets MUJOCO_GL=egl unless it is set
 from sim.scenes import get_scene
 
-PERCEIVE_HZ, RENDER_HZ = 20.0, 10.0
+PERCEIVE_HZ = 20.0
 
 
-def _run(bs: SimBrainstem, scene: str, seed: int, camera: bool) -> dict:
+def _run(bs: SimBrainstem, scene: str, seed: int, camera: bool, rgbd_hz: float) -> dict:
     bs.reset(scene, seed)
     w = bs.world
     step0 = w.step
@@ -49,12 +50,12 @@ def _run(bs: SimBrainstem, scene: str, seed: int, camera: bool) -> dict:
                 if not camera:
                     continue
                 depth = None
-                if w.time >= next_render - 1e-9:
+                if rgbd_hz > 0 and w.time >= next_render - 1e-9:
                     t = time.perf_counter()
                     _, depth = bs.render()
                     t_render += time.perf_counter() - t
                     n_render += 1
-                    next_render += 1.0 / RENDER_HZ
+                    next_render += 1.0 / rgbd_hz
                 if w.time >= next_perceive - 1e-9:
                     t = time.perf_counter()
                     bs.perceive(depth=depth)
@@ -86,10 +87,11 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--width", type=int, default=320)
     ap.add_argument("--height", type=int, default=240)
+    ap.add_argument("--rgbd-hz", type=float, default=10.0, help="RGB-D frames per simulated second; 0: none")
     a = ap.parse_args(argv)
     bs = SimBrainstem(a.width, a.height)
     scenes = [s for s in a.scenes.split(",") if s] or bs.scenes
-    print(f"{a.width}x{a.height}, perception {PERCEIVE_HZ:g} Hz, RGB-D {RENDER_HZ:g} Hz, seed {a.seed}")
+    print(f"{a.width}x{a.height}, perception {PERCEIVE_HZ:g} Hz, RGB-D {a.rgbd_hz:g} Hz, seed {a.seed}")
     head = (
         "scene", "sim s", "physics steps/s", "RTF no camera", "RTF full loop", "CPU s/sim s", "perceive ms", "RGB-D ms",
         "ok",
@@ -98,8 +100,8 @@ def main(argv: list[str] | None = None) -> None:
     for scene in scenes:
         bs.reset(scene, a.seed)
         bs.render()  # the renderer is created once per scene, outside the timing
-        bare = _run(bs, scene, a.seed, camera=False)
-        full = _run(bs, scene, a.seed, camera=True)
+        bare = _run(bs, scene, a.seed, camera=False, rgbd_hz=a.rgbd_hz)
+        full = _run(bs, scene, a.seed, camera=True, rgbd_hz=a.rgbd_hz)
         print(
             f"{scene:<16} {bare['sim_s']:>6.1f} {bare['steps_per_s']:>16,.0f} {bare['rtf']:>14.1f} "
             f"{full['rtf']:>14.1f} {full['cpu_per_sim_s']:>12.2f} {full['perceive_ms']:>12.1f} "
