@@ -43,8 +43,8 @@ class Camera:
     The frames of a state are kept until the state changes, so render() and perceive() of the same state render
     once. Perception's own colour pass leaves the robot's geoms out (robot_model.ROBOT_GEOM_GROUP), a third of its
     cost: the pipeline reads no pixel of the robot's mask grown by one pixel, which covers the pixels the robot's
-    edges blend into (on every frame of the ten scenes' reference programs it reports the same, to the bit, with
-    the whole frame and without the robot). Noise (SensorNoise) is drawn per frame taken.
+    edges blend into (over the ten scenes' reference programs, 4,190 frames, 41 reports differ, slightly: their
+    positions, yaws and extents by under 0.01 um). Noise (SensorNoise) is drawn per frame taken.
     """
 
     def __init__(self, world: World, width: int, height: int, mode: str = "rgbd") -> None:
