@@ -34,6 +34,16 @@ class SensorNoise:
 PERCEPTION_MODES = ("rgbd", "oracle")
 
 
+@dataclass
+class _Frames:
+    """The clean frames of one state: depth and geom ids at once, the colour frames when first asked for."""
+
+    depth: np.ndarray
+    geom: np.ndarray
+    rgb: np.ndarray | None = None
+    rgb_without_robot: np.ndarray | None = None
+
+
 class Camera:
     """One mujoco.Renderer (costly to create, ~0.4 s) reused for RGB, depth and the robot's mask.
 
@@ -86,9 +96,7 @@ class Camera:
         self._is_robot = np.zeros(m.ngeom + 1, dtype=bool)  # index -1 (no geom) reads the last: False
         self._is_robot[self._robot_geoms] = True
         self._cache_key: bytes | None = None
-        # Of _cache_key's state: the clean rgb and the clean rgb without the robot (None until asked for), depth,
-        # geom ids.
-        self._cache: list | None = None
+        self._cache: _Frames | None = None  # of _cache_key's state
         self._last_rgb: tuple[bytes, np.ndarray] | None = None  # the last rgb() handed out, with its state
         self._last_time = -1.0
         self._jitter_rng: tuple[SensorNoise, np.random.Generator] | None = None
@@ -109,20 +117,13 @@ class Camera:
         d, m = self.world.data, self.world.model
         return d.geom_xpos.tobytes() + d.geom_xmat.tobytes() + m.geom_size.tobytes()
 
-    def _render(self, depth: bool = False, seg: bool = False, robot: bool = True) -> np.ndarray:
+    def _render(self, robot: bool = True) -> np.ndarray:
+        """A colour frame of the current state (robot=False: without the robot's geoms)."""
         r = self.renderer
         r.update_scene(self.world.data, camera=self.cam_id, scene_option=None if robot else self._without_robot)
         # Shadows are off in the model (no light casts one); the flag makes it explicit.
         r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
-        if depth:
-            r.enable_depth_rendering()
-        elif seg:
-            r.enable_segmentation_rendering()
-        try:
-            return r.render().copy()
-        finally:
-            r.disable_depth_rendering()
-            r.disable_segmentation_rendering()
+        return r.render().copy()
 
     def _render_geoms_and_depth(self) -> tuple[np.ndarray, np.ndarray]:
         """One segmentation pass read twice: the geom id per pixel (-1: none) and the depth (m), as the
@@ -168,8 +169,8 @@ class Camera:
         key = self._state_key()
         if self._cache is None or key != self._cache_key:
             geom, depth = self._render_geoms_and_depth()
-            self._cache, self._cache_key = [None, None, depth, geom], key
-        return self._cache[2], self._cache[3]
+            self._cache, self._cache_key = _Frames(depth, geom), key
+        return self._cache.depth, self._cache.geom
 
     def _clean_rgb(self, robot: bool = True) -> np.ndarray:
         """The clean colour frame of the current state; robot=False: perception's, without the robot (the whole
@@ -177,11 +178,13 @@ class Camera:
         self._frame()
         c = self._cache
         assert c is not None
-        if robot and c[0] is None:
-            c[0] = self._render()
-        elif c[0] is None and c[1] is None:
-            c[1] = self._render(robot=False)
-        return c[0] if c[0] is not None else c[1]
+        if c.rgb is None and robot:
+            c.rgb = self._render()
+        if c.rgb is not None:
+            return c.rgb
+        if c.rgb_without_robot is None:
+            c.rgb_without_robot = self._render(robot=False)
+        return c.rgb_without_robot
 
     def _noisy(self, clean: np.ndarray) -> np.ndarray:
         img = clean.copy()
