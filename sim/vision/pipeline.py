@@ -83,7 +83,8 @@ class Component:
 
 
 class RGBDPerception:
-    """Stateful per episode: the tracks (last seen position of each entry) carry names from frame to frame."""
+    """Stateful per episode: the tracks (where each entry was last seen: x, y and its top) carry names from frame to
+    frame."""
 
     def __init__(self, calib: Calibration, table_rgb: tuple[float, float, float]) -> None:
         self.calib = calib
@@ -170,7 +171,8 @@ class RGBDPerception:
                     ref, npx = handle.p + shift, npx + len(handle.idx)
             band = max(TOP_FACE_BAND, 2.0 * sig) if noisy else TOP_FACE_BAND
             seen.append(describe(e.name, e.locate, e.half_z, npx, pts, ref, band=band, robust=3 if noisy else 1))
-            self.tracks[e.name] = np.array(seen[-1]["position"])
+            xy = seen[-1]["position"][:2]
+            self.tracks[e.name] = np.array([xy[0], xy[1], max(c.top for c in parts)])
         return seen
 
     def _table_z(self, pts: np.ndarray) -> np.ndarray:
@@ -224,8 +226,9 @@ class RGBDPerception:
                 tint = float(c.tint[2]) - 1.0 / 3.0
                 cost += min(abs(tint - TINT_GAIN * _blueness(e.rgba)) / TINT_SCALE, 4.0)
         track = self.tracks.get(e.name)
-        if track is not None:
-            cost += min(float(np.linalg.norm(c.xy - track[:2])) / TRACK_SCALE, TRACK_CAP)
+        if track is not None:  # in 3-D: what rises from where a resting object was seen is likelier what was lifted
+            far = np.hypot(np.linalg.norm(c.xy - track[:2]), c.top - track[2])
+            cost += min(float(far) / TRACK_SCALE, TRACK_CAP)
         else:
             cost += min(abs(c.top - e.rest_top) / HEIGHT_SCALE, 4.0)
         # A speck of the right colour loses to the object itself: fewer pixels than its top face would show.

@@ -104,6 +104,24 @@ def test_look_alikes_are_named_by_their_tint_at_first_sight(bs) -> None:
             assert np.linalg.norm(seen[name][:2] - bs.world.object_pos(name)[:2]) < 0.004, (seed, name)
 
 
+def test_a_carried_object_does_not_take_the_name_of_a_look_alike_it_hides(bs) -> None:
+    # trash_sorting seed 5: the silver can looks like the two white papers (all three saturate), and the arm
+    # carrying it to the bin hides paper_2. A sliver of the can's top showing 20 cm above the table is nearer, in
+    # x and y, to where paper_2 was seen than to the can's last sighting; it must not take paper_2's name (which
+    # then stays on the can, and the can's on paper_2: a "stray" in the bin, a replan, grasps of the wrong thing).
+    bs.reset("trash_sorting", 5)
+    steps = []
+    for name in _while_the_arm_works(bs, "trash_sorting", every=3):
+        steps = steps if steps and steps[-1] == name else [*steps, name]
+        if steps.count("grasp") == 2:  # can_1 is in the bin; the second can's grasp begins
+            break
+        for o in bs.perceive():
+            if o["name"] in ("can_1", "paper_1", "paper_2"):
+                err = np.linalg.norm(np.array(o["position"][:2]) - reference_point(bs.world, o["name"])[:2])
+                assert err < 0.032, f"during {name}: {o['name']} reported {err * 100:.0f} cm from it"
+    assert steps.count("place_in") == 1
+
+
 def test_the_robot_is_never_reported_as_an_object(bs) -> None:
     # While the arm works over the objects, every object reported is one the segmentation oracle sees in the
     # same frame, and it is reported on that object's footprint (a partly hidden object's visible part may lie
