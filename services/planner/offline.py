@@ -351,7 +351,7 @@ def close_drawer(sig: Signature, world: PlannerView) -> str:
 def press_button(sig: Signature, world: PlannerView) -> str:
     objects = world.objects
     _need(objects, "button")
-    return _program(_lines(tasks.press_button("button")), [_noisy(["button"]), _hidden("button")])
+    return _program(_lines(tasks.press_button("button")), [_noisy(["button"]), _hidden("button"), _guarded("button")])
 
 
 def store_toy(sig: Signature, world: PlannerView) -> str:

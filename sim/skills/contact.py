@@ -40,6 +40,7 @@ PUSH_FORCE = 30.0  # N: the pushed thing is blocked (a drawer at its end stop)
 TOOL_RADIUS = 0.012  # half width of the closed fingers
 PULL_FORCE = 80.0  # N: the pinch itself presses ~25 N on the pads; more than this is a blocked pull
 PINCH_OFFSET = 0.004  # m the pinch point sits toward the pull side (clear of what a handle is mounted on)
+PRESS_FELT = 0.5  # N: a press that never felt this much pushed on nothing (a button's spring gives ~3 N a cm)
 
 
 def hands_free(bs: SimBrainstem, doing: str) -> None:
@@ -105,7 +106,9 @@ def push(bs: SimBrainstem, object: str, dx: float, dy: float) -> SkillGen:
     number("force", 15.0, "stop early at this contact force (N)"),
 )
 def press(bs: SimBrainstem, object: str, depth: float, force: float) -> SkillGen:
-    """Press down on the located object (a button) until the depth or the force is reached, then retract."""
+    """Press down on the located object (a button) until the depth or the force is reached, then retract. Fails
+    when the wrist never felt PRESS_FELT on the way down and at the bottom: there was nothing to press there (the
+    button moved since it was located)."""
     in_range("depth", depth, 0.0, 0.05)
     in_range("force", force, 1.0, 40.0, "N")
     w = bs.world
@@ -124,16 +127,28 @@ def press(bs: SimBrainstem, object: str, depth: float, force: float) -> SkillGen
         why = yield from track(bs, q_above, above)
         if why:
             return fail(f"approach failed: {why}")
-        code, why = yield from linear(bs, bottom, R, 0.04, force_above(bs, force))
+        limit, felt = force_above(bs, force), [0.0]
+
+        def stop() -> str | None:
+            felt[0] = max(felt[0], w.external_force())
+            return limit()
+
+        code, why = yield from linear(bs, bottom, R, 0.04, stop)
         if code == "failed":
             return fail(f"press failed: {why}")
         t0 = w.time
         while w.time - t0 < 0.3:  # dwell at the bottom
+            felt[0] = max(felt[0], w.external_force())
             yield
         pressed = top - (w.tcp_pos()[2] - FINGERTIP_BELOW_TCP)
         why2 = yield from move_through(bs, R, above)
         if why2 is not None:
             return fail(f"retract failed: {why2}")
+        if felt[0] < PRESS_FELT:
+            return fail(
+                f"pressed nothing: no resistance under the fingers at ({x:.3f}, {y:.3f}) down to {depth * 100:.1f} cm "
+                f"below where {object}'s top was located (at most {felt[0]:.1f} N)"
+            )
         return ok(
             {"object": object, "pressed_depth": float(pressed), "stopped_by": "force" if code == "stopped" else "depth"}
         )

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from sim import SkillRefused, skill_specs
+from sim.anomalies.objects import move_entity
 from tests.sim.scripts import SCRIPTS
 from tests.sim.util import assert_arm_stops, cancel_after, referee
 
@@ -125,6 +126,18 @@ def test_press_reports_depth(bs) -> None:
     assert out.status == "succeeded" and out.data["pressed_depth"] == pytest.approx(0.006, abs=0.002)
     assert bs.scene.max_depth == pytest.approx(0.006, abs=0.002)
     assert referee(bs, 0.5).status == "failed"  # not past 2/3 of the travel
+
+
+def test_press_where_the_button_no_longer_is_fails_for_feeling_nothing(bs) -> None:
+    bs.reset("button_pressing", 4)
+    assert bs.run_skill("locate", {"object": "button"}).status == "succeeded"
+    move_entity(bs, "button", bs.world.object_pos("button")[:2] + np.array([0.06, 0.0]))  # since it was located
+    out = bs.run_skill("press", {"object": "button"})
+    assert out.status == "failed" and "pressed nothing" in out.reason, out.reason
+    assert bs.scene.max_depth == pytest.approx(0.0, abs=0.001)
+    assert bs.run_skill("home", {}).status == "succeeded"  # out of the camera's way, as a replan begins
+    assert bs.run_skill("locate", {"object": "button"}).status == "succeeded"  # where it is now: pressed there
+    assert bs.run_skill("press", {"object": "button"}).status == "succeeded"
 
 
 def test_place_at_sets_the_held_object_down_standing_where_asked(bs) -> None:
