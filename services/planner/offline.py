@@ -175,13 +175,15 @@ def stack(sig: Signature, world: PlannerView) -> str:
         for piece in pile:
             body += _set_aside(piece, world)
         if pile:
-            # A piece under the ones the camera saw is hidden until they are gone: whatever stands where the base
-            # was located once they are off is set aside too.
+            # A piece under the ones the camera saw is hidden until they are gone: whatever stands raised where the
+            # pile stood once they are off is set aside too. Where, in numbers from this view: the new program's
+            # expected poses are its own locates' (the executor starts it afresh), and the base is not located yet.
+            bx, by, _ = world.seen[pile[-1]]
             for other in [o for o in world.objects if o not in (top, base, *pile)]:
-                o, b = f'pose("{other}")', f'expected_pose("{base}")'
+                o = f'pose("{other}")'
                 body += [
-                    f"if visible({other!r}) and abs(x({o}) - x({b})) < 0.03 and abs(y({o}) - y({b})) < 0.03 and "
-                    f"z({o}) > z({b}) + 0.02:".replace("'", '"'),
+                    f'if visible("{other}") and abs(x({o}) - {bx:.3f}) < 0.03 and abs(y({o}) - {by:.3f}) < 0.03 and '
+                    f"z({o}) > {RAISED_Z}:",
                     *(f"    {line}" for line in _set_aside(other, world)),
                 ]
     # The reference program, guarded: what picks up the block to stack is skipped while it is held (a replan

@@ -377,4 +377,5 @@ def test_a_stack_replan_also_sets_aside_a_piece_the_pile_hid() -> None:
     hidden = [n for n in program.nodes.values() if isinstance(n, IfNode) and "green_block" in str(n.cond)]
     assert hidden, text
     assert text.index('place_at("red_block"') < text.index('if visible("green_block")') < text.index("place_on(")
-    assert 'abs(x(pose("green_block")) - x(expected_pose("blue_block"))) < 0.03' in text
+    # Where the pile stood, in numbers: the replanned program's expected poses are only its own locates'.
+    assert 'abs(x(pose("green_block")) - 0.280) < 0.03' in text and "expected_pose" not in str(hidden[0].cond)
