@@ -127,18 +127,14 @@ def press(bs: SimBrainstem, object: str, depth: float, force: float) -> SkillGen
         why = yield from track(bs, q_above, above)
         if why:
             return fail(f"approach failed: {why}")
-        limit, felt = force_above(bs, force), [0.0]
-
-        def stop() -> str | None:
-            felt[0] = max(felt[0], w.external_force())
-            return limit()
-
+        felt = [0.0]  # the largest contact force, on the way down and at the bottom
+        stop = force_above(bs, force, felt)
         code, why = yield from linear(bs, bottom, R, 0.04, stop)
         if code == "failed":
             return fail(f"press failed: {why}")
         t0 = w.time
         while w.time - t0 < 0.3:  # dwell at the bottom
-            felt[0] = max(felt[0], w.external_force())
+            stop()
             yield
         pressed = top - (w.tcp_pos()[2] - FINGERTIP_BELOW_TCP)
         why2 = yield from move_through(bs, R, above)

@@ -182,9 +182,13 @@ def move_through(bs: SimBrainstem, R: np.ndarray, *goals: np.ndarray) -> Generat
     return None
 
 
-def force_above(bs: SimBrainstem, limit: float) -> Callable[[], str | None]:
+def force_above(bs: SimBrainstem, limit: float, peak: list[float] | None = None) -> Callable[[], str | None]:
+    """A stop condition: the contact force above limit. peak: a one-element list that keeps the largest force read."""
+
     def stop() -> str | None:
         f = bs.world.external_force()
+        if peak is not None:
+            peak[0] = max(peak[0], f)
         return f"contact force {f:.1f} N > {limit:g} N" if f > limit else None
 
     return stop
