@@ -63,16 +63,10 @@ class Camera:
         self.world = world
         self.mode = mode
         self.width, self.height = width, height
+        # One context for both passes (colour; geom ids and depth), unsampled as the model says (robot_model:
+        # offsamples 0): each pixel is the surface at its centre, as the segmentation pass has it, and a
+        # multisampled colour pass costs about 2.5 times as much on a software renderer.
         self.renderer = mujoco.Renderer(world.model, height, width)
-        # The segmentation pass (geom ids and depth) on a context of its own without multisampling: MuJoCo renders
-        # segmentation unsampled anyway, so its ids and depth are the same bit for bit, and the multisampled
-        # buffer's resolve (half its cost on a software renderer) is not paid. The colour frame keeps its samples.
-        quality = world.model.vis.quality
-        samples, quality.offsamples = quality.offsamples, 0
-        try:
-            self.seg_renderer = mujoco.Renderer(world.model, height, width)
-        finally:
-            quality.offsamples = samples
         self._without_robot = mujoco.MjvOption()
         self._without_robot.geomgroup[rm.ROBOT_GEOM_GROUP] = 0
         self.cam_id = world.model.camera(rm.CAMERA).id
@@ -104,7 +98,6 @@ class Camera:
 
     def close(self) -> None:
         self.renderer.close()
-        self.seg_renderer.close()
 
     def reset(self) -> None:
         """A new episode: clean frames, and no object's track carries over."""
@@ -128,7 +121,7 @@ class Camera:
     def _render_geoms_and_depth(self) -> tuple[np.ndarray, np.ndarray]:
         """One segmentation pass read twice: the geom id per pixel (-1: none) and the depth (m), as the
         Renderer's own depth mode computes it (that mode renders with the segmentation flags too)."""
-        r = self.seg_renderer
+        r = self.renderer
         r.update_scene(self.world.data, camera=self.cam_id)
         flags = r.scene.flags
         saved = flags.copy()

@@ -296,7 +296,7 @@ def build_mjcf(objects: tuple = (), width: int = 320, height: int = 240, props: 
   <option timestep="0.002" integrator="implicitfast" cone="elliptic" impratio="10"/>
   <visual>
     <global offwidth="{max(width, 640)}" offheight="{max(height, 480)}"/>
-    <quality shadowsize="0" offsamples="2"/>
+    <quality shadowsize="0" offsamples="0"/>
     <headlight ambient="0.25 0.25 0.25" diffuse="0.3 0.3 0.3" specular="0 0 0"/>
   </visual>
   <default>

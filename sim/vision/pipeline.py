@@ -42,7 +42,10 @@ TRACK_SCALE = 0.03  # m of distance from its track that cost as much as one unit
 TRACK_CAP = 8.0
 HEIGHT_SCALE = 0.02  # m: a never-seen entry prefers components whose top is at its resting height
 HANDLE_REACH = 0.04  # m: how far from the drawer's pixels its handle may be
-TINT_GAIN = 0.35  # the share of a white's blueness its shaded sides show (measured under the workcell's lights)
+HANDLE_SHOWN = 0.3  # a handle shows at least this share of its top face's pixels (less: a dark corner, not it)
+# The share of a white's blueness its shaded sides show: all of it (shading scales the channels alike, and an
+# unsampled frame mixes no table into a side's pixels; measured 0.9-1.05 on trash_sorting's papers and cans).
+TINT_GAIN = 1.0
 TINT_SCALE = 0.002  # blueness (chromaticity) worth one unit of cost: a tint tells two whites apart
 TINT_REACH = 2  # pixels around a component whose shaded colour counts for its tint
 GROW_HEIGHT = 0.005  # m: a rim pixel joins a component when this close to its neighbours' height
@@ -166,7 +169,7 @@ class RGBDPerception:
             npx = sum(len(c.idx) for c in parts)
             ref = None
             if e.part is not None:
-                handle = self._handle(e, parts, comps, classes)
+                handle = self._handle(e, parts, comps, classes, W)
                 if handle is not None:
                     ref, npx = handle.p + shift, npx + len(handle.idx)
             band = max(TOP_FACE_BAND, 2.0 * sig) if noisy else TOP_FACE_BAND
@@ -232,9 +235,7 @@ class RGBDPerception:
         else:
             cost += min(abs(c.top - e.rest_top) / HEIGHT_SCALE, 4.0)
         # A speck of the right colour loses to the object itself: fewer pixels than its top face would show.
-        f = self.calib.fx / max(float(self.calib.t[2]) - c.top, 0.1)
-        expected = max(4.0 * e.half[0] * e.half[1] * 0.7 * f * f, MIN_PIXELS)
-        cost += min(max(0.0, float(np.log(expected / len(c.idx)))), 3.0)
+        cost += min(max(0.0, float(np.log(self._top_pixels(e.half, c) / len(c.idx)))), 3.0)
         return cost
 
     def _match(self, comps: list[Component], classes, entries: dict[str, Entry], gain: np.ndarray):
@@ -266,19 +267,47 @@ class RGBDPerception:
                     found[best].append(c)
         return found
 
-    @staticmethod
-    def _handle(e: Entry, parts: list[Component], comps: list[Component], classes) -> Component | None:
+    def _handle(self, e: Entry, parts: list[Component], comps: list[Component], classes, W: int) -> Component | None:
         assert e.part is not None
         k = next((i for i, cl in enumerate(classes) if e.part.name in cl.members), None)
         hx, hy, hz = e.part.half
         reach = 2.0 * float(np.sqrt(hx * hx + hy * hy + hz * hz)) * 1.05 + 0.012
-        near = [
-            c
-            for c in comps
-            if c.cls == k and min(c.gap(part) for part in parts) < HANDLE_REACH and c.diameter() <= reach
-        ]
+        near = []
+        for c in comps:
+            if c.cls != k or min(c.gap(part) for part in parts) >= HANDLE_REACH:
+                continue
+            if c.diameter() > reach:  # a face in its own shade, seen edge-on, can be a strip of the handle's colour
+                c = _core(c, W)  # touching it: the handle is what is left without strips a pixel or two wide
+            if (
+                c is not None
+                and c.diameter() <= reach
+                and len(c.idx) >= HANDLE_SHOWN * self._top_pixels(e.part.half, c)
+            ):
+                near.append(c)
         best = max(near, key=lambda c: len(c.idx), default=None)
         return best if best is not None and len(best.idx) >= 4 else None
+
+    def _top_pixels(self, half: tuple[float, float, float], c: Component) -> float:
+        """About how many pixels a top face of these half extents shows at the component's height."""
+        f = self.calib.fx / max(float(self.calib.t[2]) - c.top, 0.1)
+        return max(4.0 * half[0] * half[1] * 0.7 * f * f, MIN_PIXELS)
+
+
+def _core(c: Component, W: int) -> Component | None:
+    """The largest piece of a component eroded by a pixel (3x3): strips up to two pixels wide are gone, and what
+    touched a blob wider than that no longer does. None if fewer than 4 pixels are left."""
+    rr, cc = np.divmod(c.idx, W)
+    r0, c0 = rr.min(), cc.min()
+    mask = np.zeros((rr.max() - r0 + 1, cc.max() - c0 + 1), dtype=bool)
+    mask[rr - r0, cc - c0] = True
+    eight = np.ones((3, 3), dtype=bool)
+    lab, n = ndimage.label(ndimage.binary_erosion(mask, structure=eight), structure=eight)
+    if n == 0:
+        return None
+    keep = lab[rr - r0, cc - c0] == 1 + int(np.argmax(np.bincount(lab.ravel())[1:]))
+    if keep.sum() < 4:
+        return None
+    return Component(c.cls, c.idx[keep], c.p[keep], c.rgb)
 
 
 def _merged(parts: list[Component]) -> Component:

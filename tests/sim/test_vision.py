@@ -13,7 +13,7 @@ from shared.messages import CameraCalibration
 from sim import SimBrainstem, scene_names
 from sim.perception import Camera
 from sim.skills import SKILLS
-from sim.vision import entry, pipeline
+from sim.vision import colour, entry, pipeline
 from tests.sim.scripts import SCRIPTS
 
 # The pipeline's own error on clean frames is about 1 mm (bench.perception); the oracle's is under 1 mm.
@@ -120,6 +120,53 @@ def test_a_carried_object_does_not_take_the_name_of_a_look_alike_it_hides(bs) ->
                 err = np.linalg.norm(np.array(o["position"][:2]) - reference_point(bs.world, o["name"])[:2])
                 assert err < 0.032, f"during {name}: {o['name']} reported {err * 100:.0f} cm from it"
     assert steps.count("place_in") == 1
+
+
+def test_the_drawer_handle_is_found_where_a_dark_strip_of_the_front_touches_it(bs) -> None:
+    # drawer_closing seed 1: the drawer front's own face, unlit and seen edge-on, is a strip of the handle's dark
+    # grey one or two pixels wide along the front, touching the handle: one component too wide to be the handle.
+    # Its core, the strip eroded away, is the handle.
+    bs.reset("drawer_closing", 1)
+    cam = bs.camera
+    vision = pipeline.RGBDPerception(cam.calib, cam.vision.table_rgb)
+    handles = []
+    real = vision._handle
+
+    def spy(e, parts, comps, classes, W):
+        k = next(i for i, cl in enumerate(classes) if e.part.name in cl.members)
+        handles.extend(c for c in comps if c.cls == k)
+        return real(e, parts, comps, classes, W)
+
+    vision._handle = spy  # type: ignore[method-assign]
+    catalogue = [entry(spec, bs.world.model) for spec in bs.world.objects.values()]
+    (drawer,) = vision.perceive(cam.rgb(), cam.depth(), cam.robot_mask(), catalogue, np.zeros(3))
+    e = entry(bs.world.objects["drawer"], bs.world.model)
+    hx, hy, hz = e.part.half  # type: ignore[union-attr]
+    assert max(c.diameter() for c in handles) > 2 * np.sqrt(hx * hx + hy * hy + hz * hz) * 1.05 + 0.012
+    err = np.linalg.norm(np.array(drawer["position"]) - reference_point(bs.world, "drawer"))
+    assert err < 0.004, f"{err * 1000:.0f} mm from the handle"
+
+
+def test_a_dark_speck_beside_the_drawer_is_not_taken_for_its_handle(bs) -> None:
+    # With the handle under the fingers, what is left of its colour near the drawer is a cabinet corner in its
+    # own shade: a few pixels, a third of what the handle's top face shows. The drawer is then located without it.
+    bs.reset("drawer_closing", 1)
+    cam = bs.camera
+    e = entry(bs.world.objects["drawer"], bs.world.model)
+    assert e.part is not None
+    classes = [colour.ColourClass(np.array([60.0, 60.0, 66.0]), True, [e.part.name])]
+    front = pipeline.Component(
+        1, np.arange(400), np.c_[np.linspace(0.1, 0.3, 400), np.full(400, 0.45), np.full(400, 0.09)], np.zeros(3)
+    )
+
+    def blob(n: int, side: float) -> pipeline.Component:
+        u, v = np.meshgrid(np.linspace(0, side, n), np.linspace(0, side / 2, n))
+        p = np.c_[0.2 + u.ravel(), 0.43 - v.ravel(), np.full(n * n, 0.063)]
+        return pipeline.Component(0, np.arange(n * n), p, np.zeros(3))
+
+    speck, handle = blob(4, 0.012), blob(9, 0.045)
+    assert cam.vision._handle(e, [front], [speck], classes, bs.width) is None
+    assert cam.vision._handle(e, [front], [speck, handle], classes, bs.width) is handle
 
 
 def test_the_robot_is_never_reported_as_an_object(bs) -> None:
