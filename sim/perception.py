@@ -36,12 +36,14 @@ PERCEPTION_MODES = ("rgbd", "oracle")
 
 @dataclass
 class _Frames:
-    """The clean frames of one state: depth and geom ids at once, the colour frames when first asked for."""
+    """The clean frames of one state: perception's colour frame (without the robot), the depth and the robot's own
+    mask at once; the camera's colour frame and the geom ids when first asked for."""
 
     depth: np.ndarray
-    geom: np.ndarray
+    robot: np.ndarray
+    rgb_without_robot: np.ndarray
     rgb: np.ndarray | None = None
-    rgb_without_robot: np.ndarray | None = None
+    geom: np.ndarray | None = None
 
 
 class Camera:
@@ -52,9 +54,8 @@ class Camera:
     object's pixels from the segmentation render (exact, untouched by sensor noise; for comparison).
     The frames of a state are kept until the state changes, so render() and perceive() of the same state render
     once. Perception's own colour pass leaves the robot's geoms out (robot_model.ROBOT_GEOM_GROUP), a third of its
-    cost: the pipeline reads no pixel of the robot's mask grown by one pixel, which covers the pixels the robot's
-    edges blend into (over the ten scenes' reference programs, 4,190 frames, 41 reports differ, slightly: their
-    positions, yaws and extents by under 0.01 um). Noise (SensorNoise) is drawn per frame taken.
+    cost: the pipeline reads no pixel of the robot's mask grown by one pixel; the same pass gives the depth, and a
+    pass of the robot alone its mask (_frame). Noise (SensorNoise) is drawn per frame taken.
     """
 
     def __init__(self, world: World, width: int, height: int, mode: str = "rgbd") -> None:
@@ -69,6 +70,9 @@ class Camera:
         self.renderer = mujoco.Renderer(world.model, height, width)
         self._without_robot = mujoco.MjvOption()
         self._without_robot.geomgroup[rm.ROBOT_GEOM_GROUP] = 0
+        self._robot_only = mujoco.MjvOption()
+        self._robot_only.geomgroup[:] = 0
+        self._robot_only.geomgroup[rm.ROBOT_GEOM_GROUP] = 1
         self.cam_id = world.model.camera(rm.CAMERA).id
         self.calib = Calibration.of(world.model, world.data, width, height)
         self.f = self.calib.fx
@@ -86,9 +90,9 @@ class Camera:
         self._geom_to_obj = geom_to_obj
         m = world.model
         base = m.body("base").id
-        self._robot_geoms = np.flatnonzero(m.body_rootid[m.geom_bodyid] == base)
-        self._is_robot = np.zeros(m.ngeom + 1, dtype=bool)  # index -1 (no geom) reads the last: False
-        self._is_robot[self._robot_geoms] = True
+        # The two passes of a frame split the scene by geom group: the robot's geoms must be that group, all of it.
+        if not np.array_equal(m.body_rootid[m.geom_bodyid] == base, m.geom_group == rm.ROBOT_GEOM_GROUP):
+            raise ValueError(f"the robot's geoms are not exactly geom group {rm.ROBOT_GEOM_GROUP} of the model")
         self._cache_key: bytes | None = None
         self._cache: _Frames | None = None  # of _cache_key's state
         self._last_rgb: tuple[bytes, np.ndarray] | None = None  # the last rgb() handed out, with its state
@@ -110,74 +114,87 @@ class Camera:
         d, m = self.world.data, self.world.model
         return d.geom_xpos.tobytes() + d.geom_xmat.tobytes() + m.geom_size.tobytes()
 
-    def _render(self, robot: bool = True) -> np.ndarray:
-        """A colour frame of the current state (robot=False: without the robot's geoms)."""
+    def _pass(self, option: mujoco.MjvOption | None, segment: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """One render of the current state with these geoms shown: its colour (segment: each geom's id as a colour,
+        unlit) and its depth buffer, bottom-up as EGL and OSMesa read them."""
         r = self.renderer
-        r.update_scene(self.world.data, camera=self.cam_id, scene_option=None if robot else self._without_robot)
-        # Shadows are off in the model (no light casts one); the flag makes it explicit.
-        r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
-        return r.render().copy()
-
-    def _render_geoms_and_depth(self) -> tuple[np.ndarray, np.ndarray]:
-        """One segmentation pass read twice: the geom id per pixel (-1: none) and the depth (m), as the
-        Renderer's own depth mode computes it (that mode renders with the segmentation flags too)."""
-        r = self.renderer
-        r.update_scene(self.world.data, camera=self.cam_id)
+        r.update_scene(self.world.data, camera=self.cam_id, scene_option=option)
         flags = r.scene.flags
         saved = flags.copy()
+        # Shadows are off in the model (no light casts one); the flag makes it explicit.
         flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
-        flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = True
-        flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = True
+        flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = segment
+        flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = segment
         ctx = r._gl_context
         if ctx is not None:
             ctx.make_current()
-        H, W = self.height, self.width
-        seg_rgb, raw = np.empty((H, W, 3), dtype=np.uint8), np.empty((H, W), dtype=np.float32)
+        rgb = np.empty((self.height, self.width, 3), dtype=np.uint8)
+        raw = np.empty((self.height, self.width), dtype=np.float32)
         try:
             mujoco.mjr_render(r._rect, r._scene, r._mjr_context)
-            mujoco.mjr_readPixels(seg_rgb, raw, r._rect, r._mjr_context)
+            mujoco.mjr_readPixels(rgb, raw, r._rect, r._mjr_context)
         finally:
             np.copyto(flags, saved)
+        return rgb, raw
+
+    def _metres(self, raw: np.ndarray) -> np.ndarray:
+        """Depth (m along the optical axis) from a depth buffer, as the Renderer's own depth mode computes it."""
         m = self.world.model
         extent = m.stat.extent
         far, near = np.float32(m.vis.map.zfar * extent), np.float32(m.vis.map.znear * extent)
         c = np.float32(-0.5) * (-(far + near) / (far - near)) - np.float32(0.5)
         d = np.float32(-0.5) * (-(np.float32(2) * far * near) / (far - near))
-        depth = (d / (raw.astype(np.float64) + c)).astype(np.float32)
+        return (d / (raw.astype(np.float64) + c)).astype(np.float32)
+
+    def _render(self, robot: bool = True) -> np.ndarray:
+        """A colour frame of the current state (robot=False: without the robot's geoms)."""
+        return self._pass(None if robot else self._without_robot)[0][::-1].copy()
+
+    def _render_geoms_and_depth(self) -> tuple[np.ndarray, np.ndarray]:
+        """One segmentation pass of the whole scene read twice: the geom id per pixel (-1: none) and the depth (m)."""
+        seg_rgb, raw = self._pass(None, segment=True)
+        depth = self._metres(raw)
         segid = seg_rgb[..., 0].astype(np.int32) + (seg_rgb[..., 1].astype(np.int32) << 8)
         segid += seg_rgb[..., 2].astype(np.int32) << 16
-        sc = r.scene
+        sc = self.renderer.scene
         lut = np.full(sc.ngeom + 1, -1, dtype=np.int32)  # segid 0: background
         for g in sc.geoms[: sc.ngeom]:
             if g.segid != -1 and g.objtype == int(mujoco.mjtObj.mjOBJ_GEOM):
                 lut[g.segid + 1] = g.objid
         geom = lut[np.minimum(segid, sc.ngeom)]
-        if ctx is not None:  # EGL and OSMesa read bottom-up
-            geom, depth = geom[::-1].copy(), depth[::-1].copy()
-        return geom, depth
+        return geom[::-1].copy(), depth[::-1].copy()
 
-    def _frame(self) -> tuple[np.ndarray, np.ndarray]:
-        """Depth and geom ids of the current state, kept (with its colour frames) until the state changes:
-        render() and perceive() of one state render once."""
+    def _frame(self) -> _Frames:
+        """The frames of the current state, kept until the state changes (render() and perceive() of one state
+        render once). Two passes: the scene without the robot (perception's colour frame and the depth behind the
+        robot) and the robot alone (unlit); the robot's pixels are where it is nearer than the scene (the depth
+        buffer is reversed: nearer is larger), and the depth is the nearer of the two. Both are what one pass of
+        the whole scene gives, to the bit (over the reference programs of four scenes, 553 frames), and the
+        robot-alone pass costs half of a whole segmentation pass."""
         key = self._state_key()
         if self._cache is None or key != self._cache_key:
-            geom, depth = self._render_geoms_and_depth()
-            self._cache, self._cache_key = _Frames(depth, geom), key
-        return self._cache.depth, self._cache.geom
+            rgb, scene = self._pass(self._without_robot)
+            arm = self._pass(self._robot_only, segment=True)[1]
+            robot = arm > scene
+            depth = self._metres(np.where(robot, arm, scene))
+            self._cache = _Frames(depth[::-1].copy(), robot[::-1].copy(), rgb[::-1].copy())
+            self._cache_key = key
+        return self._cache
+
+    def _geoms(self) -> np.ndarray:
+        """The geom id per pixel of the current state (-1: none): the segmentation oracle's and the referee's."""
+        c = self._frame()
+        if c.geom is None:
+            c.geom = self._render_geoms_and_depth()[0]
+        return c.geom
 
     def _clean_rgb(self, robot: bool = True) -> np.ndarray:
         """The clean colour frame of the current state; robot=False: perception's, without the robot (the whole
         frame when one of this state was rendered already: it is the same wherever perception looks)."""
-        self._frame()
-        c = self._cache
-        assert c is not None
+        c = self._frame()
         if c.rgb is None and robot:
             c.rgb = self._render()
-        if c.rgb is not None:
-            return c.rgb
-        if c.rgb_without_robot is None:
-            c.rgb_without_robot = self._render(robot=False)
-        return c.rgb_without_robot
+        return c.rgb if c.rgb is not None else c.rgb_without_robot
 
     def _noisy(self, clean: np.ndarray) -> np.ndarray:
         img = clean.copy()
@@ -192,7 +209,7 @@ class Camera:
         return img
 
     def depth(self) -> np.ndarray:
-        d = self._frame()[0].copy()
+        d = self._frame().depth.copy()
         n = self.noise
         if n is not None and n.depth_std > 0:
             d = d + n.rng.normal(0.0, n.depth_std, d.shape).astype(np.float32)
@@ -204,14 +221,14 @@ class Camera:
         Rendered from the robot's own model, as a real system masks its arm with its URDF and joint states;
         of that render nothing but the robot's own geoms is read.
         """
-        return self._is_robot[self._frame()[1]]
+        return self._frame().robot
 
     def object_index_image(self) -> np.ndarray:
         """Per pixel: index into obj_names of the scene object seen there, or -1 (ground truth: the oracle's)."""
         return self._geom_to_obj_image()[0]
 
     def _geom_to_obj_image(self) -> tuple[np.ndarray, np.ndarray]:
-        geom = self._frame()[1]
+        geom = self._geoms()
         out = np.where(geom >= 0, self._geom_to_obj[geom], -1)
         return out, geom
 

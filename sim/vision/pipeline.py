@@ -273,11 +273,12 @@ class RGBDPerception:
         hx, hy, hz = e.part.half
         reach = 2.0 * float(np.sqrt(hx * hx + hy * hy + hz * hz)) * 1.05 + 0.012
         near = []
-        for c in comps:
-            if c.cls != k or min(c.gap(part) for part in parts) >= HANDLE_REACH:
+        for comp in comps:
+            if comp.cls != k or min(comp.gap(part) for part in parts) >= HANDLE_REACH:
                 continue
-            if c.diameter() > reach:  # a face in its own shade, seen edge-on, can be a strip of the handle's colour
-                c = _core(c, W)  # touching it: the handle is what is left without strips a pixel or two wide
+            # A face in its own shade, seen edge-on, can be a strip of the handle's colour touching it: the handle is
+            # then what is left without strips a pixel or two wide.
+            c = _core(comp, W) if comp.diameter() > reach else comp
             if (
                 c is not None
                 and c.diameter() <= reach

@@ -12,6 +12,7 @@ from bench.perception import reference_point, visible
 from shared.messages import CameraCalibration
 from sim import SimBrainstem, scene_names
 from sim.perception import Camera
+from sim.robot_model import ROBOT_GEOM_GROUP
 from sim.skills import SKILLS
 from sim.vision import colour, entry, pipeline
 from tests.sim.scripts import SCRIPTS
@@ -187,6 +188,23 @@ def test_the_robot_is_never_reported_as_an_object(bs) -> None:
                 checked += 1
         referee.close()
         assert checked > 10
+
+
+def test_a_frames_two_passes_give_the_whole_scenes_depth_and_robot_mask(bs) -> None:
+    # A frame is rendered as the scene without the robot and the robot alone; its depth and the robot's mask are
+    # those of one segmentation pass of the whole scene, to the bit, while the arm moves over the objects.
+    bs.reset("block_picking", 0)
+    cam = bs.camera
+    arm = np.flatnonzero(bs.world.model.geom_group == ROBOT_GEOM_GROUP)
+    checked = 0
+    for _ in _while_the_arm_works(bs, "block_picking"):
+        geom, depth = cam._render_geoms_and_depth()
+        robot = np.isin(geom, arm)
+        assert robot.sum() > 50
+        np.testing.assert_array_equal(cam.robot_mask(), robot)
+        np.testing.assert_array_equal(cam.depth(), depth)
+        checked += 1
+    assert checked >= 5
 
 
 def test_perceptions_colour_frame_leaves_the_robot_out_and_what_it_reports_stays(bs) -> None:
