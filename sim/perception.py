@@ -64,8 +64,8 @@ class Camera:
         self.world = world
         self.mode = mode
         self.width, self.height = width, height
-        # One context for both passes (colour; geom ids and depth), unsampled as the model says (robot_model:
-        # offsamples 0): each pixel is the surface at its centre, as the segmentation pass has it, and a
+        # One context for every pass (the scene without the robot, the robot alone, the segmentation on demand),
+        # unsampled as the model says (robot_model: offsamples 0): each pixel is the surface at its centre, and a
         # multisampled colour pass costs about 2.5 times as much on a software renderer.
         self.renderer = mujoco.Renderer(world.model, height, width)
         self._without_robot = mujoco.MjvOption()
@@ -218,8 +218,8 @@ class Camera:
     def robot_mask(self) -> np.ndarray:
         """Pixels of the robot itself (arm, gripper, fingers) at its current joint state: the self-filter.
 
-        Rendered from the robot's own model, as a real system masks its arm with its URDF and joint states;
-        of that render nothing but the robot's own geoms is read.
+        Rendered from the robot's own model alone, as a real system masks its arm with its URDF and joint states:
+        the pixels where the robot is nearer than the rest of the scene (_frame).
         """
         return self._frame().robot
 
