@@ -505,8 +505,10 @@ class Executor:
             await self._scene_arrived.wait_for(due)
 
     def sim_time(self) -> float:
-        """The robot's simulated clock, from its latest state (0 before the first)."""
-        return self.state.sim_time if self.state is not None else 0.0
+        """The robot's simulated clock: the latest time it reported, in its state or its scene metadata (0 before
+        either). Both streams come from its clock, each on its own: a monitor that fires on a frame stamps its
+        detection no earlier than that frame, though the state of the same instant may not have arrived yet."""
+        return max((m.sim_time for m in (self.state, self.scene) if m is not None), default=0.0)
 
     def latest_scene(self) -> SceneMetadata:
         """The latest scene metadata (an empty scene before the first)."""

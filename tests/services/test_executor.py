@@ -524,3 +524,30 @@ async def test_the_first_scene_of_a_new_episode_wakes_the_monitors() -> None:
     finally:
         await ex.stop()
         await robot.close()
+
+
+async def test_the_robots_clock_is_the_latest_it_reported_on_either_stream() -> None:
+    """A monitor that fires on a frame stamps its detection with the robot's clock: no earlier than that frame,
+    though the state of the same instant may come after it (an injection at 0.10 s seen on the frame of 0.10 s
+    counted as detected before it, at the state's 0.08 s, and so as undetected)."""
+    hub = MemoryHub()
+    ex = Executor(MemoryBus(hub, "executor"), ExecutorConfig(robot=ROBOT))
+    await ex.start()
+    robot = MemoryBus(hub, "robot-sim")
+    try:
+        assert ex.sim_time() == 0.0
+        state = RobotState(
+            robot=ROBOT, sim_time=0.08, joints=[0.0] * 6, gripper=0.0, gripper_status="at_position", tcp=(0, 0, 0)
+        )
+        await robot.publish(keys.robot_state(ROBOT), state)
+        await eventually(lambda: ex.state is not None)
+        assert ex.sim_time() == 0.08
+        await robot.publish(keys.robot_scene(ROBOT), SceneMetadata(robot=ROBOT, sim_time=0.1, scene="s", objects=[]))
+        await eventually(lambda: ex.scene is not None)
+        assert ex.sim_time() == 0.1
+        await robot.publish(keys.robot_state(ROBOT), state.model_copy(update={"sim_time": 0.12}))
+        await eventually(lambda: ex.state is not None and ex.state.sim_time == 0.12)
+        assert ex.sim_time() == 0.12
+    finally:
+        await ex.stop()
+        await robot.close()
