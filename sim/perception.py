@@ -114,9 +114,11 @@ class Camera:
         d, m = self.world.data, self.world.model
         return d.geom_xpos.tobytes() + d.geom_xmat.tobytes() + m.geom_size.tobytes()
 
-    def _pass(self, option: mujoco.MjvOption | None, segment: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    def _pass(
+        self, option: mujoco.MjvOption | None, segment: bool = False, colour: bool = True
+    ) -> tuple[np.ndarray, np.ndarray]:
         """One render of the current state with these geoms shown: its colour (segment: each geom's id as a colour,
-        unlit) and its depth buffer, bottom-up as EGL and OSMesa read them."""
+        unlit; colour=False: not read, an empty array) and its depth buffer, bottom-up as EGL and OSMesa read them."""
         r = self.renderer
         r.update_scene(self.world.data, camera=self.cam_id, scene_option=option)
         flags = r.scene.flags
@@ -128,11 +130,11 @@ class Camera:
         ctx = r._gl_context
         if ctx is not None:
             ctx.make_current()
-        rgb = np.empty((self.height, self.width, 3), dtype=np.uint8)
+        rgb = np.empty((self.height, self.width, 3) if colour else (0, 0, 3), dtype=np.uint8)
         raw = np.empty((self.height, self.width), dtype=np.float32)
         try:
             mujoco.mjr_render(r._rect, r._scene, r._mjr_context)
-            mujoco.mjr_readPixels(rgb, raw, r._rect, r._mjr_context)
+            mujoco.mjr_readPixels(rgb if colour else None, raw, r._rect, r._mjr_context)
         finally:
             np.copyto(flags, saved)
         return rgb, raw
@@ -174,7 +176,7 @@ class Camera:
         key = self._state_key()
         if self._cache is None or key != self._cache_key:
             rgb, scene = self._pass(self._without_robot)
-            arm = self._pass(self._robot_only, segment=True)[1]
+            arm = self._pass(self._robot_only, segment=True, colour=False)[1]
             robot = arm > scene
             depth = self._metres(np.where(robot, arm, scene))
             self._cache = _Frames(depth[::-1].copy(), robot[::-1].copy(), rgb[::-1].copy())

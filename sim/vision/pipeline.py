@@ -169,7 +169,7 @@ class RGBDPerception:
             npx = sum(len(c.idx) for c in parts)
             ref = None
             if e.part is not None:
-                handle = self._handle(e, parts, comps, classes, W)
+                handle = self._handle(e, parts, comps, classes, (H, W))
                 if handle is not None:
                     ref, npx = handle.p + shift, npx + len(handle.idx)
             band = max(TOP_FACE_BAND, 2.0 * sig) if noisy else TOP_FACE_BAND
@@ -267,7 +267,9 @@ class RGBDPerception:
                     found[best].append(c)
         return found
 
-    def _handle(self, e: Entry, parts: list[Component], comps: list[Component], classes, W: int) -> Component | None:
+    def _handle(
+        self, e: Entry, parts: list[Component], comps: list[Component], classes, shape: tuple[int, ...]
+    ) -> Component | None:
         assert e.part is not None
         k = next((i for i, cl in enumerate(classes) if e.part.name in cl.members), None)
         hx, hy, hz = e.part.half
@@ -278,7 +280,7 @@ class RGBDPerception:
                 continue
             # A face in its own shade, seen edge-on, can be a strip of the handle's colour touching it: the handle is
             # then what is left without strips a pixel or two wide.
-            c = _core(comp, W) if comp.diameter() > reach else comp
+            c = _core(comp, shape) if comp.diameter() > reach else comp
             if (
                 c is not None
                 and c.diameter() <= reach
@@ -294,17 +296,15 @@ class RGBDPerception:
         return max(4.0 * half[0] * half[1] * 0.7 * f * f, MIN_PIXELS)
 
 
-def _core(c: Component, W: int) -> Component | None:
+def _core(c: Component, shape: tuple[int, ...]) -> Component | None:
     """The largest piece of a component eroded by a pixel (3x3): strips up to two pixels wide are gone, and what
     touched a blob wider than that no longer does. None if fewer than 4 pixels are left."""
-    rr, cc = np.divmod(c.idx, W)
-    r0, c0 = rr.min(), cc.min()
-    mask = np.zeros((rr.max() - r0 + 1, cc.max() - c0 + 1), dtype=bool)
-    mask[rr - r0, cc - c0] = True
+    mask, r0, _, c0, _ = _window(c.idx, shape, 0)
     eight = np.ones((3, 3), dtype=bool)
     lab, n = ndimage.label(ndimage.binary_erosion(mask, structure=eight), structure=eight)
     if n == 0:
         return None
+    rr, cc = np.divmod(c.idx, shape[1])
     keep = lab[rr - r0, cc - c0] == 1 + int(np.argmax(np.bincount(lab.ravel())[1:]))
     if keep.sum() < 4:
         return None
@@ -320,12 +320,7 @@ def _merged(parts: list[Component]) -> Component:
 def _tint(c: Component, labels: np.ndarray, fg: np.ndarray, rgb: np.ndarray) -> np.ndarray | None:
     """Mean chromaticity of a grey or white component's unsaturated pixels and of the unclassified foreground
     around it (its shaded sides): saturated lit faces all read 255, but the sides keep the colour's tint."""
-    H, W = labels.shape
-    rr, cc = np.divmod(c.idx, W)
-    r0, r1 = max(rr.min() - TINT_REACH, 0), min(rr.max() + TINT_REACH + 1, H)
-    c0, c1 = max(cc.min() - TINT_REACH, 0), min(cc.max() + TINT_REACH + 1, W)
-    own = np.zeros((r1 - r0, c1 - c0), dtype=bool)
-    own[rr - r0, cc - c0] = True
+    own, r0, r1, c0, c1 = _window(c.idx, labels.shape, TINT_REACH)
     near = ndimage.binary_dilation(own, iterations=TINT_REACH)
     near &= fg[r0:r1, c0:c1] & ((labels[r0:r1, c0:c1] == -1) | own)
     px = rgb[r0:r1, c0:c1][near].astype(np.float64)
@@ -346,12 +341,8 @@ def _blueness(rgba: tuple[float, float, float]) -> float:
 def _grow(idx: np.ndarray, labels: np.ndarray, free: np.ndarray, h: np.ndarray) -> np.ndarray:
     """A component with the unclassified foreground pixels next to it at its own height (within GROW_HEIGHT of
     its neighbours there): the rim pixels whose colour is mixed with what lies beyond the object's edge."""
-    H, W = labels.shape
-    rr, cc = np.divmod(idx, W)
-    r0, r1 = max(rr.min() - 1, 0), min(rr.max() + 2, H)
-    c0, c1 = max(cc.min() - 1, 0), min(cc.max() + 2, W)
-    own = np.zeros((r1 - r0, c1 - c0), dtype=bool)
-    own[rr - r0, cc - c0] = True
+    W = labels.shape[1]
+    own, r0, r1, c0, c1 = _window(idx, labels.shape, 1)
     hh = h[r0:r1, c0:c1]
     count = _box3(own.astype(np.float64))
     mean_h = _box3(np.where(own, hh, 0.0)) / np.maximum(count, 1.0)
@@ -360,6 +351,18 @@ def _grow(idx: np.ndarray, labels: np.ndarray, free: np.ndarray, h: np.ndarray) 
         return idx
     gr, gc = np.nonzero(rim)
     return np.concatenate([idx, (gr + r0) * W + (gc + c0)])
+
+
+def _window(idx: np.ndarray, shape: tuple[int, ...], pad: int) -> tuple[np.ndarray, int, int, int, int]:
+    """The pixels idx (flat indices into an image of `shape`) as a mask of their bounding box grown by `pad`, within
+    the image: (mask, r0, r1, c0, c1), the window being rows r0:r1 and columns c0:c1."""
+    H, W = shape[:2]
+    rr, cc = np.divmod(idx, W)
+    r0, r1 = max(int(rr.min()) - pad, 0), min(int(rr.max()) + pad + 1, H)
+    c0, c1 = max(int(cc.min()) - pad, 0), min(int(cc.max()) + pad + 1, W)
+    own = np.zeros((r1 - r0, c1 - c0), dtype=bool)
+    own[rr - r0, cc - c0] = True
+    return own, r0, r1, c0, c1
 
 
 def _box3(a: np.ndarray) -> np.ndarray:
