@@ -96,13 +96,15 @@ async def test_queries_are_answered_and_an_estop_stops_the_arm_during_a_long_mot
     assert obs.objects and obs.scene == "block_picking"
     begun = await brain.query(keys.robot_begin(ROBOT), BeginTask(task_id="plain"), TaskBegun, WAIT_S)
     assert begun.scene == "block_picking"
+    assert watch.result("back") is None  # both answered while the move ran
 
     await brain.publish(keys.robot_estop(ROBOT), EStop(engaged=True, reason="operator"))
     await eventually(lambda: watch.result("back"), WAIT_S, "the halted move's result")
     halted = watch.result("back")
     assert halted is not None and halted.status == "failed" and "emergency stop: operator" in halted.reason
-    # The answers came while it moved: the move was still running when the e-stop came, after them.
-    assert obs.sim_time < halted.sim_time
+    # The answers came while it moved: the move was still running when the e-stop came, after them (a control tick
+    # serves what arrived in the order it arrived, so the last answer and the e-stop may share a tick).
+    assert obs.sim_time <= halted.sim_time
 
     # The arm comes to rest and stays there; its state says the e-stop is engaged.
     await eventually(lambda: watch.states[-1].estop == "operator" and speed(watch.states[-1]) < STILL, WAIT_S, "rest")
