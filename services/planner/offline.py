@@ -77,8 +77,18 @@ def _displaced(obj: str, unless: str = "", approach: bool = False) -> Monitor:
     cond = f'not holding("{obj}") and moved("{obj}", 0.03)'
     if unless:
         cond = f"{cond} and not {unless}"
-    handler = [f'locate("{obj}")', *([f'move_above("{obj}")'] if approach else []), "retry()"]
+    handler = [*_relocate(obj), *([f'move_above("{obj}")'] if approach else []), "retry()"]
     return (f"{obj}_moved", cond, handler)
+
+
+def _relocate(obj: str) -> list[str]:
+    """Locate the object again, taking the arm out of the camera's view first where the object is out of sight.
+
+    A handler starts where the preempted motion stopped, which can be above where the object was located: seen
+    from the camera, the arm then hides an object moved a few centimetres from there (a late monitor, a displaced
+    block), and a locate without a pixel of it fails.
+    """
+    return [f'if not visible("{obj}"):', "    home()", f'locate("{obj}")']
 
 
 # A clean frame's table lies within ~0.4 mm of its plane; a noisy sensor's (sim: 4 mm by default) does not.
@@ -105,7 +115,7 @@ def _nudged(obj: str, unless: str = "") -> Monitor:
     """
     cond = f'not holding("{obj}") and moved("{obj}", {SHIFTED}) and depth_noise() < {NOISY}'
     cond = _unless(f'{cond} and not arm_over("{obj}", 0.1)', unless)
-    return (f"{obj}_nudged", cond, [f'locate("{obj}")', "retry()"])
+    return (f"{obj}_nudged", cond, [*_relocate(obj), "retry()"])
 
 
 def _hidden(obj: str, unless: str = "") -> Monitor:
@@ -120,7 +130,7 @@ def _guarded(target: str) -> Monitor:
     with the arm clear of it (an arm above a rim hides part of it and shifts what the camera makes of it), it is
     located again, also while the arm carries something to it, before the interrupted step goes on."""
     cond = f'moved("{target}", 0.03) and not arm_over("{target}", 0.2) and depth_noise() < {NOISY}'
-    return (f"{target}_moved", cond, [f'locate("{target}")', "retry()"])
+    return (f"{target}_moved", cond, [*_relocate(target), "retry()"])
 
 
 def _intruded(container: str, belongs: list[str]) -> Monitor:
@@ -136,7 +146,7 @@ def _crowded(obj: str, unless: str = "") -> Monitor:
     """Expected collision: something came to stand beside the object to grasp since it was located. Locating
     it again lets the grasp see the neighbour and come down across the side that is clear."""
     cond = _unless(f'not holding("{obj}") and new_neighbour("{obj}", 0.065)', unless)
-    return (f"{obj}_crowded", cond, [f'locate("{obj}")', "retry()"])
+    return (f"{obj}_crowded", cond, [*_relocate(obj), "retry()"])
 
 
 # ---------------------------------------------------------------- the tasks

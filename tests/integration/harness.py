@@ -36,8 +36,11 @@ class Episode:
 class SimSkills:
     """The executor's view of the brainstem, without the bus: skills, and the executor's world view over perception."""
 
-    def __init__(self, bs: SimBrainstem) -> None:
+    def __init__(self, bs: SimBrainstem, cancel_lag_s: float = 0.0) -> None:
+        """cancel_lag_s: simulated seconds the motion goes on once the runner cancels a skill, as on a loaded
+        machine where the cancel reaches a simulation running faster than real time late."""
         self.bs = bs
+        self.cancel_lag_s = cancel_lag_s
         self.beliefs = Beliefs()  # what each locate learnt, as the executor keeps it
         self.grip = Grip()  # what the last grasp closed on, as the executor keeps it
         self._view: tuple[float, SceneView] | None = None
@@ -65,6 +68,9 @@ class SimSkills:
                     return result
                 await asyncio.sleep(0)  # monitors run between ticks
         except asyncio.CancelledError:
+            until = self.bs.world.time + self.cancel_lag_s
+            while self.bs.world.time < until and self.bs.tick() is None:
+                pass
             self.bs.cancel_skill()
             raise
         self.bs.cancel_skill()
@@ -97,12 +103,23 @@ async def _nothing(*_: Any, **__: Any) -> None:
     return None
 
 
-async def run_instruction(bs: SimBrainstem, scene: str, seed: int, instruction: str) -> Episode:
+async def run_instruction(
+    bs: SimBrainstem,
+    scene: str,
+    seed: int,
+    instruction: str,
+    inject: list[dict[str, Any]] | None = None,
+    cancel_lag_s: float = 0.0,
+) -> Episode:
+    """One episode of the offline program. inject: the simulator's injections (specs, as POST /tasks takes them);
+    cancel_lag_s: see SimSkills."""
     info = bs.reset(scene, seed)
+    if inject:
+        bs.schedule_injections(inject)
     objects = [o["name"] for o in info["objects"]]
     text = extract_program_text(program_for(instruction, objects))
     program = parse_het(text, bs.skill_specs(), objects)
-    port = SimSkills(bs)
+    port = SimSkills(bs, cancel_lag_s)
     runner = HetRunner(program, port.run_skill, port.world, _nothing)
     end = await runner.run()
     # The brain's run is over: the referee judges the scene (a run that ended in an anomaly fails, whatever it finds).

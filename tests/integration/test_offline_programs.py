@@ -58,3 +58,26 @@ async def test_the_offline_program_succeeds_on_most_seeds(bs: SimBrainstem, scen
     ]
     print(f"{scene}: {sum(wins)}/{len(seeds)}, monitors fired {sum(r.detections for r in results)} times, no anomaly")
     assert sum(wins) >= len(seeds) - 1, report
+
+
+async def test_a_block_displaced_and_handled_late_is_located_again_out_of_the_arms_way(bs: SimBrainstem) -> None:
+    """The block to stack is moved 5 cm once located; its monitor fires at once, but the motion towards where the
+    block was goes on for 0.6 s more before the cancel stops it (a loaded machine, the simulation ahead of the
+    brain). From there the arm hides the block from the camera: the handler takes the arm out of the view before
+    it locates the block again, and tier 1 resolves it. The program ends without an anomaly (no replan), and the
+    referee finds the red block on the blue one."""
+    ep = await run_instruction(
+        bs,
+        "block_stacking",
+        1,
+        INSTRUCTIONS["block_stacking"],
+        inject=[{"type": "object_displacement", "after": "locate", "params": {"object": "red_block"}}],
+        cancel_lag_s=0.6,
+    )
+    [label] = bs.injected
+    assert label["details"]["distance"] >= 0.03, label  # far enough for the `moved` monitor
+    assert ep.end.status == "done", ep.end
+    assert ep.detections >= 1
+    # The handler's first skill: home, the block being out of sight under the arm; then it is located again.
+    assert ep.skills[:6] == ["locate", "locate", "move_above", "home", "locate", "move_above"], ep.skills
+    assert ep.success["success"] is True, ep.success

@@ -33,6 +33,7 @@ SKILLS = [
         params=[ParamSpec(name="height", type="float", required=False, default=0.15)],
     ),
     SkillSpec(name="open_gripper", description="open the gripper"),
+    SkillSpec(name="home", description="move the arm to its home pose, out of the camera's view of the table"),
     SkillSpec(
         name="wait",
         description="hold still",
