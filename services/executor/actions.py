@@ -29,15 +29,19 @@ class SkillClient:
         if fut is not None and not fut.done():
             fut.set_result(result)
 
-    async def run(self, skill: str, params: dict[str, Any], task_id: str | None, timeout_s: float) -> SkillResult:
-        """Start a skill and wait for its result; after `timeout_s` it is cancelled and reported failed."""
+    async def run(
+        self, skill: str, params: dict[str, Any], task_id: str | None, timeout_s: float, watch: bool = True
+    ) -> SkillResult:
+        """Start a skill and wait for its result; after `timeout_s` it is cancelled and reported failed. watch: the
+        caller looks at the scene while it runs (SkillGoal.watch)."""
         goal_id = uuid.uuid4().hex[:12]
         fut: asyncio.Future[SkillResult] = asyncio.get_running_loop().create_future()
         self._pending[goal_id] = fut
         t0 = time.perf_counter()
         try:
             await self.bus.publish(
-                keys.skill_goal(self.robot), SkillGoal(goal_id=goal_id, skill=skill, params=params, task_id=task_id)
+                keys.skill_goal(self.robot),
+                SkillGoal(goal_id=goal_id, skill=skill, params=params, task_id=task_id, watch=watch),
             )
             return await asyncio.wait_for(asyncio.shield(fut), timeout_s)
         except TimeoutError:

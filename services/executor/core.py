@@ -481,14 +481,17 @@ class Executor:
 
     def _runner(self, run: Run, program: HetProgram) -> HetRunner:
         async def run_skill(skill: str, args: dict[str, Any], label: str) -> SkillResult:
-            return await self._skill(run, skill, args, label)
+            # Only monitors look at the scene while a skill moves: a program without any (open loop, a step-wise
+            # step, a flat sequence) reads it between skills, and the robot need not perceive at its full rate.
+            return await self._skill(run, skill, args, label, watch=bool(runner.program.monitors))
 
         async def emit(kind: str, message: str, **data: Any) -> None:
             await self.event(run.req.task_id, kind, message, **data)
 
-        return HetRunner(
+        runner = HetRunner(
             program, run_skill, lambda: self.world_view(run), emit, clock=self.sim_time, next_world=self.next_scene
         )
+        return runner
 
     async def next_scene(self, every: float) -> None:
         """Monitors look at each new scene metadata, at most once every `every` simulated seconds.
@@ -579,11 +582,11 @@ class Executor:
             return None
         return self.state
 
-    async def _skill(self, run: Run, skill: str, args: dict[str, Any], label: str) -> SkillResult:
+    async def _skill(self, run: Run, skill: str, args: dict[str, Any], label: str, watch: bool = True) -> SkillResult:
         task_id = run.req.task_id
         run.history.append(label)
         await self.event(task_id, "node", f"{label} started", node=label, skill=skill, args=args, state="started")
-        result = await self.skills.run(skill, args, task_id, self.config.skill_timeout_s)
+        result = await self.skills.run(skill, args, task_id, self.config.skill_timeout_s, watch)
         run.sim_s += result.sim_duration
         run.beliefs.learn(skill, args, result, result.sim_time, self.latest_scene())
         if result.status == "succeeded":

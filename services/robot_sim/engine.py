@@ -220,6 +220,9 @@ class SimEngine:
     def _finish(self, outcome: SkillOutcome) -> None:
         goal, self.goal = self.goal, None
         if goal is not None:
+            if not goal.watch:  # perceived at the rest rate while it moved: the scene it left, ahead of its result
+                self._publish_scene()
+                self._next_scene = self.bs.world.time + 1.0 / self._scene_hz()
             self._result(goal, outcome.status, outcome.reason, outcome)
 
     # ----- tasks: begun (robot), judged (referee) --------------------------------------------
@@ -394,12 +397,15 @@ class SimEngine:
             )
 
     def _scene_hz(self) -> float:
-        """Perception's rate: FB_SIM_SCENE_HZ while a task's run is going on (its monitors watch) or a skill moves;
-        at rest, FB_SIM_REST_SCENE_HZ: between tasks and while the referee judges one (from the simulator's truth),
-        nobody acts on what the camera sees, and perception is most of what a simulated second costs."""
-        if self.running is not None or self.goal is not None:
-            return self.config.scene_hz
-        return min(self.config.rest_scene_hz, self.config.scene_hz)
+        """Perception's rate: FB_SIM_SCENE_HZ while a task's run is going on or a watched skill moves (monitors
+        look at every scene); at rest, FB_SIM_REST_SCENE_HZ: between tasks, while the referee judges one (from the
+        simulator's truth), and while a skill the brain does not watch moves (SkillGoal.watch false: a program
+        without monitors, which reads the scene between skills), nobody acts on what the camera sees, and
+        perception is most of what a simulated second costs."""
+        rest = min(self.config.rest_scene_hz, self.config.scene_hz)
+        if self.goal is not None:
+            return self.config.scene_hz if self.goal.watch else rest
+        return self.config.scene_hz if self.running is not None else rest
 
     def _publish_frames(self) -> None:
         """The arm's links and tool, posed from its joint readings and finger opening (what its driver reports)."""

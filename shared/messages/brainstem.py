@@ -128,6 +128,11 @@ class SkillGoal(Message):
     skill: str
     params: dict[str, Scalar] = Field(default_factory=dict)
     task_id: str | None = None
+    watch: bool = Field(
+        default=True,
+        description="the brain watches the scene while the skill runs (its program's monitors do): perception at its "
+        "full rate; false: at its rest rate, and the scene as the skill left it just ahead of the result",
+    )
 
 
 class SkillCancel(Message):

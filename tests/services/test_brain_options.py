@@ -69,6 +69,19 @@ async def test_open_loop_runs_without_monitors_and_its_first_failure_ends_the_ta
     assert program.data["monitors"] == ["red_moved"]  # what the cortex wrote; the run dropped it
 
 
+async def test_only_a_run_with_monitors_asks_the_robot_to_watch_its_skills(rig: Rig) -> None:
+    """Monitors look at the scene while a skill moves; a run without them reads it between skills only, so its
+    goals tell the robot it need not perceive at the full rate meanwhile (SkillGoal.watch)."""
+    rig.planner(lambda req: [program_message(req, GUARDED)])
+    for task_id, brain in (("full", {}), ("open", {"handling": "open_loop"})):
+        first = len(rig.robot.goals)
+        result = await run_with(rig, brain, task_id)
+        assert result.outcome == "completed", result.reason
+        goals = rig.robot.goals[first:]
+        assert [g.skill for g in goals] == PICK_SKILLS
+        assert {g.watch for g in goals} == {task_id == "full"}, goals
+
+
 async def test_rollback_runs_the_failed_step_again_without_a_diagnosis(rig: Rig) -> None:
     rig.planner(lambda req: [program_message(req)])
     diagnosed = rig.expert()

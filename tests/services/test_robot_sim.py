@@ -159,6 +159,34 @@ async def test_perception_runs_at_20_hz_while_the_brain_runs_and_at_rest_while_t
     assert 3 <= len(judging) <= JUDGE_TIMEOUT_S / 0.5 + 1, judging  # 2 Hz of its clock (20 Hz: 60 of them)
 
 
+async def test_a_skill_the_brain_does_not_watch_is_perceived_at_rest_and_its_last_scene_comes_ahead_of_its_result(
+    robot_sim: RobotSim, buses: tuple[MemoryBus, MemoryBus], probe: Probe
+) -> None:
+    """A program without monitors reads the scene between skills only: while its skill moves, perception runs at
+    the rest rate (2 per simulated second, not 20), and the scene of the tick the skill ended arrives before
+    the result, so what the program checks next is what the skill left. A watched skill is perceived at 20 Hz."""
+    gateway, executor = buses
+    await _begin_block_picking(gateway, executor)
+    key = keys.robot_scene(ROBOT)
+    await _skill(executor, probe, SkillGoal(goal_id="l", skill="locate", params={"object": "red_block"}))
+    rates = {}
+    for goal_id, watch in (("unwatched", False), ("watched", True)):
+        first = len(probe.samples)
+        goal = SkillGoal(goal_id=goal_id, skill="move_above", params={"object": "red_block"}, watch=watch)
+        result = await _skill(executor, probe, goal)
+        assert result.status == "succeeded", result.reason
+        seen = probe.samples[first:]
+        [at] = [i for i, env in enumerate(seen) if env.key == keys.skill_result(ROBOT)]
+        scenes = [env.decode(SceneMetadata).sim_time for env in seen[:at] if env.key == key]
+        start = result.sim_time - result.sim_duration
+        during = [t for t in scenes if start < t < result.sim_time]
+        rates[goal_id] = len(during) / result.sim_duration
+        if not watch:
+            assert scenes and scenes[-1] == pytest.approx(result.sim_time), (scenes, result.sim_time)
+            await _skill(executor, probe, SkillGoal(goal_id="back", skill="home"))
+    assert rates["unwatched"] <= 2.5 and rates["watched"] >= 15, rates
+
+
 async def test_the_next_task_begins_only_after_the_last_one_is_judged(
     robot_sim: RobotSim, buses: tuple[MemoryBus, MemoryBus], probe: Probe
 ) -> None:
