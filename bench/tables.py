@@ -305,6 +305,16 @@ class Runner:
             self.clusters[name] = cluster
         return self.clusters[name]
 
+    def open(self, names: list[str]) -> None:
+        """The clusters `names` up, and no other: the others are stopped first, and those not up start side by side
+        (a start is mostly its processes' imports, which both cores share)."""
+        for other in [c for c in self.clusters if c not in names]:
+            self.stop(other)
+        with ThreadPoolExecutor(len(names)) as pool:
+            futures = [pool.submit(self.cluster, name, names) for name in names]
+        for f in futures:
+            f.result()  # the first that failed raises (the ones that started are up: run_all stops them)
+
     def stop(self, name: str) -> tuple[str, str]:
         """Stop the cluster; its recordings go to <out>/recordings/<name>. Returns (old, new) folder."""
         cluster = self.clusters.pop(name)
@@ -499,8 +509,7 @@ def run_all(
                     progress(len(rows), total, trial, r)
 
         try:
-            for name in wave:
-                runner.cluster(name, beside=wave)
+            runner.open(wave)
             jobs = [(name, robot) for name in wave for robot in runner.robots_of(name)]
             with ThreadPoolExecutor(len(jobs)) as pool:
                 for f in [pool.submit(work, name, robot) for name, robot in jobs]:

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import threading
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -175,3 +176,20 @@ def test_trials_alike_run_once_and_share_their_row(tmp_path: Path) -> None:
     t1_clean = by[("1", "full", "clean", "block_picking")]
     assert t2_clean["task_id"] == t1_clean["task_id"] and t2_clean["same_run_as"] == "T1 full clean"
     assert "same_run_as" not in t1_clean
+
+
+def test_the_clusters_of_a_wave_start_side_by_side(tmp_path: Path) -> None:
+    """Table 3's two sessions of a wave: their clusters start at once (each waits here until the other starts too,
+    which a start after the other's never sees), and a cluster of the wave before is stopped first."""
+    both = threading.Barrier(2, timeout=30)
+
+    class Starting(FakeRunner):
+        def cluster(self, name: str, beside: Any = ()) -> Any:
+            if name.startswith("t3-"):
+                both.wait()
+            return super().cluster(name, beside)
+
+    runner = Starting(tmp_path)
+    runner.open(["main"])
+    runner.open(["t3-full", "t3-no_memory"])
+    assert set(runner.clusters) == {"t3-full", "t3-no_memory"} and runner.stopped == ["main"]
