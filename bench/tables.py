@@ -558,9 +558,12 @@ def table1(rows: list[dict[str, Any]]) -> str:
         "Each task on the same seeds and trials for each system; disturbed trials inject, by their seed, one anomaly "
         "that fits the task (or none: that trial is the clean one of its seed, run once and counted in both). "
         "Success is the referee's verdict; the interval is the 95 % Wilson interval. "
-        "Time is the trial's wall time (submit to verdict) with the offline planner, and again with a modelled VLM "
-        f"latency per call ({MODEL_LATENCY['per_call_s']:g} s + prompt tokens / {MODEL_LATENCY['prompt_tok_per_s']:g} "
-        f"+ completion tokens / {MODEL_LATENCY['completion_tok_per_s']:g} per second; modelled). Calls and tokens "
+        "Time is the robot's: its skills' simulated seconds and the planning's wall seconds (the offline planner's "
+        "milliseconds; the simulation runs faster than real time, and its wall time says how fast the simulator "
+        "was, which is not the same for every system: it perceives less while no monitor watches), and again with a "
+        f"modelled VLM latency per call instead ({MODEL_LATENCY['per_call_s']:g} s + prompt tokens / "
+        f"{MODEL_LATENCY['prompt_tok_per_s']:g} + completion tokens / {MODEL_LATENCY['completion_tok_per_s']:g} per "
+        "second; modelled). Calls and tokens "
         "are per trial (tokens estimated from the texts). Injected: how many trials had an anomaly injected, in how "
         "many it did anything (applied), and in how many the gateway paired it with a detection about it.",
         "",
@@ -573,7 +576,7 @@ def table1(rows: list[dict[str, Any]]) -> str:
         "",
     ]
     head = (
-        "| task | system | success | 95 % interval | time s | time s (modelled VLM) | calls | tokens "
+        "| task | system | success | 95 % interval | robot time s | robot time s (modelled VLM) | calls | tokens "
         "| injected: applied / detected | paper (real robot) |"
     )
     for condition in ("clean", "disturbed"):
@@ -598,15 +601,24 @@ def table1(rows: list[dict[str, Any]]) -> str:
 
 def _t1_cells(rs: list[dict[str, Any]]) -> str:
     k, n = sum(r["success"] for r in rs), len(rs)
-    wall = mean(r["wall_s"] for r in rs)
-    modelled = mean(r["wall_s"] + r["modelled_vlm_s"] for r in rs)
+    robot = mean(robot_s(r) for r in rs)
+    modelled = mean(robot_s(r, modelled=True) for r in rs)
     calls = mean(r["vlm_calls"] for r in rs)
     toks = mean(r["prompt_tokens"] + r["completion_tokens"] for r in rs)
     injected = [r["injected"] or {} for r in rs if r["inject"]]
     applied = sum(i.get("status") != "not_applied" for i in injected)
     detected = sum(i.get("status") == "detected" for i in injected)
     anomalies = f"{len(injected)}: {applied} / {detected}" if injected else "-"
-    return f"{pct(k, n)} | {interval(k, n)} | {f1(wall)} | {f1(modelled)} | {f1(calls)} | {f1(toks)} | {anomalies}"
+    return f"{pct(k, n)} | {interval(k, n)} | {f1(robot)} | {f1(modelled)} | {f1(calls)} | {f1(toks)} | {anomalies}"
+
+
+def robot_s(r: dict[str, Any], modelled: bool = False) -> float | None:
+    """A trial's time on the robot's clock: its skills' simulated seconds plus the planning's wall seconds; modelled:
+    with the modelled VLM latency of its calls in place of the generation's own (None: no simulated time)."""
+    if r.get("sim_s") is None:
+        return None
+    t = r["sim_s"] + (r.get("planning_s") or 0.0)
+    return t - (r.get("generation_s") or 0.0) + r["modelled_vlm_s"] if modelled else t
 
 
 def penalties(rows: list[dict[str, Any]]) -> dict[str, dict[str, float | None]]:
@@ -681,7 +693,8 @@ def table3(rows: list[dict[str, Any]]) -> str:
         f"One session of {n} tasks ({', '.join(f'{v} {k}' for k, v in kinds.items())}), each configuration on a "
         "fresh cluster (empty memory). Success: the referee's; calls per task; lines of code per program the cortex "
         "wrote (main and its monitors, as the record counts them); generation: the time planning took per task "
-        "(and with the modelled VLM latency, modelled); execution: the time the program ran.",
+        "(and with the modelled VLM latency, modelled); execution: the simulated seconds its skills took (the "
+        "robot's time; the simulation's wall time depends on how much it perceives, less without monitors).",
         "",
         "- **w/o HIMM**: no stored program reused, no memory in prompts (FB_MEMORY=off for the task).",
         "- **w/o tree**: programs restricted to a flat sequence of skill calls (no if, loops, jumps, composites or "
@@ -689,7 +702,7 @@ def table3(rows: list[dict[str, Any]]) -> str:
         "- **w/o skill pool**: no learned skill or kept template offered or called.",
         "",
         "| configuration | success | 95 % interval | VLM calls / task | LOC / program | generation s "
-        "| generation s (modelled VLM) | execution s | paper (real robot) |",
+        "| generation s (modelled VLM) | execution s (simulated) | paper (real robot) |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for name in T3_CONFIGS:
@@ -703,7 +716,7 @@ def table3(rows: list[dict[str, Any]]) -> str:
             f"| {LABELS[name]} | {pct(k, len(rs))} | {interval(k, len(rs))} | {f1(mean(r['vlm_calls'] for r in rs))} | "
             f"{f1(mean(written))} | {f1(mean(r['generation_s'] for r in rs))} | "
             f"{f1(mean(r['generation_s'] + r['modelled_vlm_s'] for r in rs))} | "
-            f"{f1(mean(r['execution_s'] for r in rs))} | "
+            f"{f1(mean(r['sim_s'] for r in rs))} | "
             f"{sr:.0%}, {calls:g} calls, {loc} LOC, {gen:g} / {exe:g} s |"
         )
     return "\n".join(out) + "\n"
@@ -883,6 +896,15 @@ def write(out: Path, rows: list[dict[str, Any]], settings: dict[str, Any], exper
     return written
 
 
+def expert_note(url: str | None, reached: bool) -> str:
+    """What Table 2 says of its local-LLM column."""
+    if reached:
+        return f"Its model: the endpoint {url}."
+    if url:
+        return f"Not run: no model answered at {url}."
+    return "Not run: no local model was reachable (give --expert-url; `make local-llm` builds one)."
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", type=int, default=3)
@@ -920,8 +942,12 @@ def main(argv: list[str] | None = None) -> int:
             r.setdefault("prompt_tokens", 0)
             r.setdefault("completion_tokens", 0)
             r.setdefault("modelled_vlm_s", modelled_latency_s(r["vlm_calls"], 0, 0))
-        note = "Rendered again from the trials of an earlier run."
-        for path in write(args.out or args.render.parent, rows, {"rendered_from": str(args.render)}, note):
+        # The run's own settings (its commit, elapsed time, machine) stay, with when and by what it was rendered.
+        beside = args.render.parent / "run.json"
+        settings = json.loads(beside.read_text()) if beside.exists() else {}
+        note = expert_note(settings.get("expert_url"), settings.get("expert_url") is not None)
+        settings |= {"rendered_from": args.render.name, "rendered_by": git_commit(), "rendered_utc": stamp}
+        for path in write(args.out or args.render.parent, rows, settings, note):
             print(f"wrote {path}")
         return 0
     out = args.out or RESULTS / stamp
@@ -949,12 +975,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"wrote {path}")
         return 0
     expert = reachable(args.expert_url)
-    if expert:
-        expert_note = f"Its model: the endpoint {args.expert_url}."
-    elif args.expert_url:
-        expert_note = f"Not run: no model answered at {args.expert_url}."
-    else:
-        expert_note = "Not run: no local model was reachable (give --expert-url; `make local-llm` builds one)."
+    note = expert_note(args.expert_url, expert)
     trials = plan_trials(
         set(args.tables.split(",")),
         args.seeds,
@@ -1001,7 +1022,7 @@ def main(argv: list[str] | None = None) -> int:
         "modelled_vlm_latency": MODEL_LATENCY,
         "disturb_p": DISTURB_P,
     }
-    for path in write(out, rows, settings, expert_note):
+    for path in write(out, rows, settings, note):
         print(f"wrote {path}")
     for name in ("table1.md", "table2.md", "table3.md", "errors.md"):
         if (out / name).exists():

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 import threading
 from dataclasses import asdict
 from pathlib import Path
@@ -66,6 +67,7 @@ def row(table: str, system: str, task: str, seed: int, **extra: Any) -> dict[str
         "wall_s": 5.0,
         "sim_s": 3.0,
         "generation_s": 0.1,
+        "planning_s": 0.2,
         "execution_s": 4.0,
         "vlm_calls": 1,
         "lines_of_code": 20,
@@ -90,6 +92,10 @@ def test_the_tables_from_rows(tmp_path: Path) -> None:
     ]
     one = tables.table1(rows)
     assert "| block_picking | FrankenBot (full) | 1/1 (100 %) |" in one and "9/10, 7.2 s" in one
+    # The robot's time: 3 s of skills and 0.2 of planning (not the 5 s the simulation took on the wall clock); with
+    # the modelled VLM latency in place of the 0.1 s generation.
+    modelled = 3.2 - 0.1 + tables.modelled_latency_s(1, 2000, 100)
+    assert f"| [0.21, 1.00] | 3.2 | {modelled:.1f} |" in one
     assert "| block_picking | open loop | 0/1 (0 %) |" in one
     two = tables.table2(rows, "Not run: no local model was reachable.")
     assert "| recoverable | gripper_slip | block_picking | MAH | 1/1 (100 %) | 1/1 | 2.0 | 2.5 | 2.5 |" in two
@@ -97,6 +103,8 @@ def test_the_tables_from_rows(tmp_path: Path) -> None:
     assert "| recoverable | gripper_slip | block_picking | naive rollback | 0/1 (0 %) | 0/1 |" in two
     three = tables.table3(rows)
     assert "| w/o tree | 1/1 (100 %) |" in three and "| 6.0 |" in three
+    no_tree = next(line for line in three.splitlines() if line.startswith("| w/o tree"))
+    assert no_tree.split(" | ")[7] == "3.0"  # execution: the skills' simulated seconds (not the 4.0 s on the wall)
     text, counts = tables.errors(rows)
     assert counts["anomaly unresolved"] == 1 and "| anomaly unresolved | 1 | 100% |" in text
     written = tables.write(tmp_path, rows, {"seeds": 1}, "Not run.")
@@ -193,3 +201,13 @@ def test_the_clusters_of_a_wave_start_side_by_side(tmp_path: Path) -> None:
     runner.open(["main"])
     runner.open(["t3-full", "t3-no_memory"])
     assert set(runner.clusters) == {"t3-full", "t3-no_memory"} and runner.stopped == ["main"]
+
+
+def test_a_run_rendered_again_keeps_its_settings_and_says_so(tmp_path: Path) -> None:
+    rows = [row("1", "full", "block_picking", 0), row("2", "clean", "block_picking", 0)]
+    tables.write(tmp_path, rows, {"commit": "abc", "elapsed_s": 12.5, "expert_url": None}, "Not run.")
+    assert tables.main(["--render", str(tmp_path / "trials.jsonl")]) == 0
+    settings = json.loads((tmp_path / "run.json").read_text())
+    assert settings["commit"] == "abc" and settings["elapsed_s"] == 12.5
+    assert settings["rendered_from"] == "trials.jsonl" and settings["rendered_by"]
+    assert "no local model was reachable" in (tmp_path / "table2.md").read_text()
