@@ -22,7 +22,7 @@ import math
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
-from sim.vision.plane import median
+from sim.vision.plane import median, percentile
 
 TOP_FACE_BAND = 0.006
 _YAW_CANDIDATES = np.deg2rad(np.arange(0.0, 90.0, 1.0))
@@ -52,10 +52,11 @@ def describe(
         top = p[(z_all > zmax - band) & (z_all < zmax + band)]
     top_z = median(top[:, 2])
     xy = top[:, :2].mean(0)
+    lo, hi = top[:, :2].min(0), top[:, :2].max(0)
     if mode in ("centre", "handle"):
         z = top_z - half_z
     elif mode == "opening":
-        xy = (top[:, :2].min(0) + top[:, :2].max(0)) / 2
+        xy = (lo + hi) / 2
         z = top_z
     else:  # "top"
         z = top_z
@@ -70,14 +71,13 @@ def describe(
         "pixels": int(pixels),
         "top": top_z,
         "extent": [float(np.ptp(along)), float(np.ptp(across))] if len(top) > 1 else [0.0, 0.0],
-        "bbox": [float(v) for v in (*top[:, :2].min(0), *top[:, :2].max(0))],
+        "bbox": [float(v) for v in (*lo, *hi)],
     }
-    floor = float(np.percentile(p_all[:, 2], 2)) if mode == "opening" else None
+    floor = percentile(p_all[:, 2], 2) if mode == "opening" else None
     if floor is not None:
         o["floor"] = floor
     # Half-sizes of its box along the world axes: the top face's x-y bounds, and the height it spans below its
     # reference point (a free object's half height; a container's depth from rim to floor; a top: none).
-    lo, hi = top[:, :2].min(0), top[:, :2].max(0)
     hz = top_z - floor if floor is not None else (half_z if mode == "centre" else 0.0)
     o["half_extents"] = [float(hi[0] - lo[0]) / 2, float(hi[1] - lo[1]) / 2, float(max(hz, 0.0))]
     return o

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,6 +25,20 @@ def median(x: np.ndarray) -> float:
         return float(np.partition(x, k)[k])
     part = np.partition(x, (k - 1, k))
     return float((part[k - 1] + part[k]) / 2.0)
+
+
+def percentile(x: np.ndarray, q: float) -> float:
+    """np.percentile(x, q) of a 1-D array without NaNs, as it computes it by default (linear: the order statistics
+    either side of (n - 1) q / 100 and numpy's interpolation between them), for a fraction of its overhead."""
+    n = len(x)
+    v = (n - 1) * (q / 100)
+    if v >= n - 1:
+        return float(x.max())
+    lo = math.floor(v)
+    part = np.partition(x, (lo, lo + 1))
+    a, b = float(part[lo]), float(part[lo + 1])
+    t, diff = v - lo, b - a
+    return a + diff * t if t < 0.5 else b - diff * (1 - t)
 
 
 @dataclass(frozen=True)

@@ -238,12 +238,15 @@ def test_perceptions_colour_frame_leaves_the_robot_out_and_what_it_reports_stays
 def test_the_vision_helpers_compute_what_numpy_and_scipy_do() -> None:
     from scipy import ndimage
 
-    from sim.vision.plane import median
+    from sim.vision.plane import median, percentile
 
     rng = np.random.default_rng(0)
-    for n in (1, 2, 3, 10, 11, 400):
+    for n in (1, 2, 3, 10, 11, 51, 400, 1000):
         x = rng.normal(size=n)
         assert median(x) == float(np.median(x))
+        for q in (0, 2, 25, 50, 97.5, 100):
+            assert percentile(x, q) == float(np.percentile(x, q)), (n, q)
+        assert percentile(np.round(x, 1), 2) == float(np.percentile(np.round(x, 1), 2))  # ties
         grid = rng.normal(size=(n % 7 + 1, n % 5 + 2))
         box = ndimage.convolve(grid, np.ones((3, 3)), mode="constant")
         np.testing.assert_allclose(pipeline._box3(grid), box, rtol=0, atol=1e-12)
