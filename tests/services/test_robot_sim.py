@@ -184,7 +184,7 @@ async def test_a_skill_the_brain_does_not_watch_is_perceived_at_rest_and_its_las
         if not watch:
             assert scenes and scenes[-1] == pytest.approx(result.sim_time), (scenes, result.sim_time)
             await _skill(executor, probe, SkillGoal(goal_id="back", skill="home"))
-    assert rates["unwatched"] <= 2.5 and rates["watched"] >= 15, rates
+    assert rates["unwatched"] <= 5 and rates["watched"] >= 15, rates  # 2 (and the one at its start) against 20
 
 
 async def test_the_next_task_begins_only_after_the_last_one_is_judged(
