@@ -59,6 +59,14 @@ class SkillClient:
             await self.cancel(goal_id, "preempted")
             with contextlib.suppress(TimeoutError, asyncio.CancelledError):
                 await asyncio.wait_for(asyncio.shield(fut), CANCEL_WAIT_S)
+            if fut.done() and fut.result().status == "succeeded":
+                # The robot had finished it when the cancel came (a loaded machine, a short step): the step is
+                # done, and the caller is told so. Run again, it might not be the same (a grasp that closed on its
+                # object is refused a second time).
+                task = asyncio.current_task()
+                if task is not None:
+                    task.uncancel()
+                return fut.result()
             raise
         finally:
             self._pending.pop(goal_id, None)

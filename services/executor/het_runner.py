@@ -249,12 +249,14 @@ class HetRunner:
             if not call.done():
                 call.cancel()  # the skill client cancels the goal on the robot: a monitor stops a motion mid-way
                 try:
-                    await call
+                    late = await call
                 except asyncio.CancelledError:
                     task = asyncio.current_task()
                     if task is not None and task.cancelling():
                         raise  # the run itself was cancelled meanwhile, not just the skill
-                return node.id  # re-run from its start after the handler's retry()
+                    return node.id  # re-run from its start after the handler's retry()
+                # The robot had finished the step when the cancel reached it: after the handler, the next one.
+                return node.next if late.status == "succeeded" else node.id
             fired.cancel()
         result = await call
         if result.status == "succeeded":

@@ -8,6 +8,7 @@ cover the bus.
 from __future__ import annotations
 
 import asyncio
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -19,6 +20,7 @@ from services.robot_sim import convert
 from shared.messages import SceneMetadata, SkillResult
 from shared.program import SceneView, extract_program_text, parse_het
 from sim import SimBrainstem
+from sim.brainstem import SkillOutcome
 
 MAX_TICKS_PER_SKILL = 10_000
 ROBOT = "sim"  # the robot id the in-process messages carry
@@ -56,25 +58,36 @@ class SimSkills:
             for _ in range(MAX_TICKS_PER_SKILL):
                 outcome = self.bs.tick()
                 if outcome is not None:
-                    result = SkillResult(
-                        goal_id=label, skill=skill, status=outcome.status, reason=outcome.reason, data=outcome.data
-                    )
-                    if outcome.status == "succeeded":
-                        self.grip.to_check(skill, args)
-                    if skill == "locate" and outcome.status == "succeeded":
-                        scene = self.scene()
-                        self.beliefs.learn(skill, args, result, self.bs.world.time, scene)
-                        self._see(scene)  # this tick's frame, seen with what the locate learnt
-                    return result
+                    return self._ended(skill, args, label, outcome)
                 await asyncio.sleep(0)  # monitors run between ticks
         except asyncio.CancelledError:
             until = self.bs.world.time + self.cancel_lag_s
-            while self.bs.world.time < until and self.bs.tick() is None:
-                pass
+            outcome = None
+            while self.bs.world.time < until and outcome is None:
+                outcome = self.bs.tick()
+            if outcome is not None and outcome.status == "succeeded":
+                # It finished before the cancel came: done, as the executor's skill client reports it.
+                task = asyncio.current_task()
+                if task is not None:
+                    task.uncancel()
+                return self._ended(skill, args, label, outcome)
             self.bs.cancel_skill()
             raise
         self.bs.cancel_skill()
         return SkillResult(goal_id=label, skill=skill, status="failed", reason="did not finish")
+
+    def _ended(self, skill: str, args: dict[str, Any], label: str, outcome: SkillOutcome) -> SkillResult:
+        """The result of a skill that ended, with what the executor learns from it (the grip, a locate's pose)."""
+        result = SkillResult(
+            goal_id=label, skill=skill, status=outcome.status, reason=outcome.reason, data=outcome.data
+        )
+        if outcome.status == "succeeded":
+            self.grip.to_check(skill, args)
+        if skill == "locate" and outcome.status == "succeeded":
+            scene = self.scene()
+            self.beliefs.learn(skill, args, result, self.bs.world.time, scene)
+            self._see(scene)  # this tick's frame, seen with what the locate learnt
+        return result
 
     def scene(self) -> SceneMetadata:
         """The scene metadata robot-sim would publish now: perception of the current state."""
@@ -110,9 +123,12 @@ async def run_instruction(
     instruction: str,
     inject: list[dict[str, Any]] | None = None,
     cancel_lag_s: float = 0.0,
+    sim_paced: bool = False,
 ) -> Episode:
     """One episode of the offline program. inject: the simulator's injections (specs, as POST /tasks takes them);
-    cancel_lag_s: see SimSkills."""
+    cancel_lag_s: see SimSkills. sim_paced: the monitors look every `every` simulated seconds, as the executor's do
+    (one look a scene), not every `every` seconds of the wall clock (fewer frames on a fast machine, more on a slow
+    one): what they see then does not depend on the machine."""
     info = bs.reset(scene, seed)
     if inject:
         bs.schedule_injections(inject)
@@ -120,7 +136,16 @@ async def run_instruction(
     text = extract_program_text(program_for(instruction, objects))
     program = parse_het(text, bs.skill_specs(), objects)
     port = SimSkills(bs, cancel_lag_s)
-    runner = HetRunner(program, port.run_skill, port.world, _nothing)
+
+    async def next_world(every: float) -> None:
+        since = bs.world.time
+        while bs.world.time < since + every - 1e-9:
+            await asyncio.sleep(0)  # the skill port ticks meanwhile
+
+    clock = (lambda: bs.world.time) if sim_paced else time.monotonic
+    runner = HetRunner(
+        program, port.run_skill, port.world, _nothing, clock=clock, next_world=next_world if sim_paced else None
+    )
     end = await runner.run()
     # The brain's run is over: the referee judges the scene (a run that ended in an anomaly fails, whatever it finds).
     verdict = bs.judge() if end.status != "anomaly" else None

@@ -73,6 +73,7 @@ async def test_a_block_displaced_and_handled_late_is_located_again_out_of_the_ar
         INSTRUCTIONS["block_stacking"],
         inject=[{"type": "object_displacement", "after": "locate", "params": {"object": "red_block"}}],
         cancel_lag_s=0.6,
+        sim_paced=True,
     )
     [label] = bs.injected
     assert label["details"]["distance"] >= 0.03, label  # far enough for the `moved` monitor

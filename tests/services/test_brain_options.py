@@ -69,6 +69,26 @@ async def test_open_loop_runs_without_monitors_and_its_first_failure_ends_the_ta
     assert program.data["monitors"] == ["red_moved"]  # what the cortex wrote; the run dropped it
 
 
+async def test_a_step_the_robot_finished_before_the_cancel_came_is_not_run_again(rig: Rig) -> None:
+    """A monitor fires during the approach, but the robot had finished it when the cancel reached it (a loaded
+    machine): it reports success, the handler runs, and the program goes on with the step after the approach."""
+    rig.planner(lambda req: [program_message(req, GUARDED)])
+    robot = rig.robot
+    robot.found["red_block"] = (0.5, 0.0, 0.02)
+    robot.hold_once.add("move_above")
+    robot.finished_first.add("move_above")
+    await rig.submit("t1")
+    await eventually(lambda: robot.skills()[-1:] == ["move_above"], 3.0, "the approach")
+    robot.found["red_block"] = (0.6, 0.0, 0.02)  # moved 10 cm: the monitor fires on the next frame
+    red = {"name": "red_block", "position": (0.6, 0.0, 0.02), "pixels": 100}
+    frame = SceneMetadata(robot=ROBOT, sim_time=robot.clock + 0.1, scene="s", objects=[red])  # type: ignore[list-item]
+    await robot.bus.publish(keys.robot_scene(ROBOT), frame)
+    result = await rig.result("t1")
+    assert result.outcome == "completed", result.reason
+    assert robot.skills() == ["locate", "move_above", "locate", "grasp", "lift"]  # not a second approach
+    assert len(robot.cancelled) == 1 and [d["tier"] for d in result.detections] == [1]
+
+
 async def test_only_a_run_with_monitors_asks_the_robot_to_watch_its_skills(rig: Rig) -> None:
     """Monitors look at the scene while a skill moves; a run without them reads it between skills only, so its
     goals tell the robot it need not perceive at the full rate meanwhile (SkillGoal.watch)."""

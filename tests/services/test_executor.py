@@ -59,6 +59,7 @@ class FakeRobot:
         self.hold_once: set[str] = set()  # skills whose next goal runs until it is cancelled (then they answer)
         self.found: dict[str, tuple[float, float, float]] = {}  # where locate finds an object (its result's data)
         self.cancelled: list[str] = []  # the goal ids cancelled while they ran
+        self.finished_first: set[str] = set()  # skills whose held goal had finished when its cancel came
         self._held: dict[str, SkillGoal] = {}
 
     async def start(self) -> None:
@@ -74,9 +75,11 @@ class FakeRobot:
 
     async def on_cancel(self, env: Envelope) -> None:
         goal = self._held.pop(env.decode(SkillCancel).goal_id, None)
-        if goal is not None:  # the arm stops: the goal ends cancelled
+        if goal is not None:  # the arm stops: the goal ends cancelled (or it had just succeeded)
             self.cancelled.append(goal.goal_id)
-            result = SkillResult(goal_id=goal.goal_id, skill=goal.skill, status="cancelled", reason="cancelled")
+            done = goal.skill in self.finished_first
+            status, reason = ("succeeded", "") if done else ("cancelled", "cancelled")
+            result = SkillResult(goal_id=goal.goal_id, skill=goal.skill, status=status, reason=reason)  # type: ignore[arg-type]
             await self.bus.publish(keys.skill_result(self.robot), result)
 
     async def on_goal(self, env: Envelope) -> None:
