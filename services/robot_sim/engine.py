@@ -8,6 +8,7 @@ and messages: core.py turns bus samples and queries into calls of its methods.
 
 from __future__ import annotations
 
+import collections
 import os
 import time
 from collections.abc import Callable
@@ -59,6 +60,7 @@ TRUTH_HZ = 10.0  # ground truth per simulated second, for the recorder and the r
 VIZ_HZ = 10.0  # the arm's frames and the perceived scene as 3-D (Foxglove) messages, per simulated second
 MAX_LAG_S = 0.5  # behind real time by more than this, the sim stops trying to catch up
 JUDGED_KEPT = 64  # the latest tasks judged, so none is judged twice (and their verdicts can be asked for)
+EARLY_CANCELS_KEPT = 64  # cancels of goals not (yet) running, so a goal its cancel overtook is not started
 WORKSPACE = Workspace(x=TOOL_BOX["x"], y=TOOL_BOX["y"], z=TOOL_BOX["z"], max_radius=MAX_RADIUS)
 
 Emit = Callable[[str, Message], None]
@@ -121,6 +123,9 @@ class SimEngine:
         self.labels: dict[str, list[AnomalyLabel]] = {}  # the latest tasks' injections, oldest first
         self._goal_wall = 0.0
         self._paced = True
+        # A goal and its cancel come on two keys, and the cancel can overtake it (a monitor that fires as the skill
+        # starts): the ids of goals cancelled while not running, so that such a goal, when it comes, ends at once.
+        self._early_cancels: collections.deque[str] = collections.deque(maxlen=EARLY_CANCELS_KEPT)
         self.bs.reset(DEFAULT_SCENE, 0)
         self.frames = ArmFrames(self.bs.world.model)  # the arm is the same in every scene's model
         self._rebase()
@@ -172,6 +177,10 @@ class SimEngine:
 
     # ----- skills (preemptible actions) ------------------------------------------------------
     def start_goal(self, goal: SkillGoal) -> None:
+        if goal.goal_id in self._early_cancels:
+            self._early_cancels.remove(goal.goal_id)
+            self._result(goal, "cancelled", "cancelled before it started (its cancel came first)")
+            return
         if self.goal is not None:
             self._result(goal, "refused", f"skill {self.goal.skill!r} is still running; cancel it first")
             return
@@ -189,6 +198,8 @@ class SimEngine:
             outcome = self.bs.cancel_skill()
             if outcome is not None:
                 self._finish(outcome)
+        else:  # not running: it may not have come yet (or it has ended, and its id comes no more)
+            self._early_cancels.append(goal_id)
 
     def estop(self, stop: EStop) -> str | None:
         """Engage or release the emergency stop; returns what changed, for the log ("engaged", "released")."""

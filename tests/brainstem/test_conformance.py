@@ -163,6 +163,12 @@ async def test_one_skill_at_a_time_and_a_cancel_stops_it(arm: Brainstem, brain: 
     assert next(r for r in probe.of(SkillResult, key) if r.goal_id == "long").status == "cancelled"
 
 
+async def test_a_cancel_that_comes_before_its_goal_cancels_it(arm: Brainstem, brain: Bus, probe: Probe) -> None:
+    await brain.publish(keys.skill_cancel(arm.robot), SkillCancel(goal_id="overtaken"))
+    result = await _result(brain, probe, arm.robot, "wait", {"seconds": 5.0}, "overtaken")
+    assert result.status == "cancelled" and result.sim_duration == 0.0, result
+
+
 async def test_the_emergency_stop_halts_and_refuses_until_released(arm: Brainstem, brain: Bus, probe: Probe) -> None:
     await brain.publish(keys.skill_goal(arm.robot), SkillGoal(goal_id="w", skill="wait", params={"seconds": 5.0}))
     states = keys.robot_state(arm.robot)

@@ -27,6 +27,7 @@ from shared.messages import (
     SetupRequest,
     SimInfo,
     SimTruth,
+    SkillCancel,
     SkillGoal,
     SkillResult,
     TaskBegun,
@@ -185,6 +186,32 @@ async def test_a_skill_the_brain_does_not_watch_is_perceived_at_rest_and_its_las
             assert scenes and scenes[-1] == pytest.approx(result.sim_time), (scenes, result.sim_time)
             await _skill(executor, probe, SkillGoal(goal_id="back", skill="home"))
     assert rates["unwatched"] <= 5 and rates["watched"] >= 15, rates  # 2 (and the one at its start) against 20
+
+
+async def test_a_cancel_that_overtakes_its_goal_still_cancels_it(
+    robot_sim: RobotSim, buses: tuple[MemoryBus, MemoryBus], probe: Probe
+) -> None:
+    """A goal and its cancel come on two keys: a monitor that fires as a skill starts sends the cancel just after
+    the goal, and the cancel may be handled first. The goal, when it comes, is not started: it ends cancelled, and
+    the arm stays where it was."""
+    gateway, executor = buses
+    await _begin_block_picking(gateway, executor)
+    await _skill(executor, probe, SkillGoal(goal_id="l", skill="locate", params={"object": "red_block"}))
+    states = keys.robot_state(ROBOT)
+    before = probe.of(RobotState, states)[-1].joints
+    await executor.publish(keys.skill_cancel(ROBOT), SkillCancel(goal_id="early", reason="preempted"))
+    goal = SkillGoal(goal_id="early", skill="move_above", params={"object": "red_block"})
+    result = await _skill(executor, probe, goal)
+    assert (result.goal_id, result.status) == ("early", "cancelled"), result
+    assert "before it started" in result.reason and result.sim_duration == 0.0
+    n = len(probe.of(RobotState, states))
+    await eventually(lambda: len(probe.of(RobotState, states)) > n + 5, 30.0, "states after the result")
+    assert probe.of(RobotState, states)[-1].joints == pytest.approx(before, abs=1e-3)  # it never moved
+    # The next goal of that robot runs as any other.
+    again = await _skill(
+        executor, probe, SkillGoal(goal_id="later", skill="move_above", params={"object": "red_block"})
+    )
+    assert again.status == "succeeded", again.reason
 
 
 async def test_the_next_task_begins_only_after_the_last_one_is_judged(
