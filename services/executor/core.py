@@ -582,11 +582,32 @@ class Executor:
             return None
         return self.state
 
+    async def _scene_after(self, sim_time: float, timeout_s: float = 1.0) -> None:
+        """Until the scene metadata of `sim_time` or later has come. A skill nobody watched is perceived at the rest
+        rate while it moves, and the scene it left is sent just ahead of its result; but it travels on a key of its
+        own, and may be handled after the result: the program's next check must not see the scene of before."""
+        try:
+            async with self._scene_arrived:
+                await asyncio.wait_for(
+                    self._scene_arrived.wait_for(
+                        lambda: self.scene is None or self.scene.sim_time >= sim_time - 1e-9  # None: a reset
+                    ),
+                    timeout_s,
+                )
+        except TimeoutError:
+            log.warning(
+                "no scene metadata after t=%.2f s: the program goes on with the one of t=%.2f s",
+                sim_time,
+                self.scene.sim_time if self.scene is not None else -1.0,
+            )
+
     async def _skill(self, run: Run, skill: str, args: dict[str, Any], label: str, watch: bool = True) -> SkillResult:
         task_id = run.req.task_id
         run.history.append(label)
         await self.event(task_id, "node", f"{label} started", node=label, skill=skill, args=args, state="started")
         result = await self.skills.run(skill, args, task_id, self.config.skill_timeout_s, watch)
+        if not watch and self.scene is not None:
+            await self._scene_after(result.sim_time)
         run.sim_s += result.sim_duration
         run.beliefs.learn(skill, args, result, result.sim_time, self.latest_scene())
         if result.status == "succeeded":

@@ -14,7 +14,7 @@ from services.anomaly_expert.__main__ import AnomalyExpertService
 from services.planner import offline
 from services.planner.backends import OfflinePlanner, PlanContext
 from services.planner.core import Planner
-from shared.bus import MemoryBus, MemoryHub, keys
+from shared.bus import Envelope, MemoryBus, MemoryHub, keys
 from shared.messages import (
     BrainOptions,
     DiagnoseRequest,
@@ -22,6 +22,7 @@ from shared.messages import (
     PlanRequest,
     ProgramMessage,
     SceneMetadata,
+    SkillResult,
     TaskRequest,
     TaskResult,
 )
@@ -87,6 +88,45 @@ async def test_a_step_the_robot_finished_before_the_cancel_came_is_not_run_again
     assert result.outcome == "completed", result.reason
     assert robot.skills() == ["locate", "move_above", "locate", "grasp", "lift"]  # not a second approach
     assert len(robot.cancelled) == 1 and [d["tier"] for d in result.detections] == [1]
+
+
+CHECKS_THE_SCENE = """def main():
+    locate("red_block")
+    if visible("green_block"):
+        open_gripper()
+    lift()
+"""
+
+
+async def test_after_a_skill_nobody_watched_the_program_checks_the_scene_it_left(rig: Rig) -> None:
+    """The scene the skill left comes on its own key, and may be handled after the skill's result: the executor
+    waits for it before the program's next check (here, the green block came into view during the locate)."""
+    rig.planner(lambda req: [program_message(req, CHECKS_THE_SCENE)])
+    robot = rig.robot
+    robot.hold_once.add("locate")
+    scenes = MemoryBus(rig.hub, "perception")
+    rig.closers.append(scenes)
+
+    async def scene(t: float, names: list[str]) -> None:
+        objects = [{"name": n, "position": (0.5, 0.0, 0.02), "pixels": 100} for n in names]
+        frame = SceneMetadata(robot=ROBOT, sim_time=t, scene="s", objects=objects)  # type: ignore[arg-type]
+        await scenes.publish(keys.robot_scene(ROBOT), frame)
+
+    async def on_result(env: Envelope) -> None:  # the scene each skill left, handled after its result
+        result = env.decode(SkillResult)
+        await asyncio.sleep(0.05)
+        await scene(result.sim_time, ["red_block", "green_block"])
+
+    scenes.subscribe(keys.skill_result(ROBOT), on_result)
+    req = TaskRequest(task_id="t1", instruction="pick red", robot=ROBOT, brain=BrainOptions(handling="open_loop"))
+    await rig.gateway.publish(keys.task_request("t1"), req)
+    await eventually(lambda: robot.skills() == ["locate"], 3.0, "the locate")
+    await scene(robot.clock, ["red_block"])  # as it starts
+    await eventually(lambda: rig.executor.scene is not None, 3.0, "the first scene")
+    await robot.finish("locate")
+    result = await rig.result("t1")
+    assert result.outcome == "completed", result.reason
+    assert robot.skills() == ["locate", "open_gripper", "lift"]
 
 
 async def test_only_a_run_with_monitors_asks_the_robot_to_watch_its_skills(rig: Rig) -> None:
