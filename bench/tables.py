@@ -896,7 +896,7 @@ def write(out: Path, rows: list[dict[str, Any]], settings: dict[str, Any], exper
     return written
 
 
-def expert_note(url: str | None, reached: bool) -> str:
+def local_llm_note(url: str | None, reached: bool) -> str:
     """What Table 2 says of its local-LLM column."""
     if reached:
         return f"Its model: the endpoint {url}."
@@ -945,7 +945,7 @@ def main(argv: list[str] | None = None) -> int:
         # The run's own settings (its commit, elapsed time, machine) stay, with when and by what it was rendered.
         beside = args.render.parent / "run.json"
         settings = json.loads(beside.read_text()) if beside.exists() else {}
-        note = expert_note(settings.get("expert_url"), settings.get("expert_url") is not None)
+        note = local_llm_note(settings.get("expert_url"), settings.get("expert_url") is not None)
         settings |= {"rendered_from": args.render.name, "rendered_by": git_commit(), "rendered_utc": stamp}
         for path in write(args.out or args.render.parent, rows, settings, note):
             print(f"wrote {path}")
@@ -975,7 +975,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"wrote {path}")
         return 0
     expert = reachable(args.expert_url)
-    note = expert_note(args.expert_url, expert)
+    note = local_llm_note(args.expert_url, expert)
     trials = plan_trials(
         set(args.tables.split(",")),
         args.seeds,

@@ -15,6 +15,7 @@ import dataclasses
 import json
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -92,6 +93,17 @@ class ExecutorConfig:
     task_timeout_s: float = 300.0
     max_tier2: int = 3  # local recoveries per task
     max_replans: int = 2  # tier-3 VLM replans per task
+
+
+async def _until(arrived: asyncio.Condition, ready: Callable[[], bool], timeout_s: float) -> bool:
+    """Wait on `arrived` (notified at each message of its stream) until `ready()`; False if not within `timeout_s`
+    of wall time."""
+    try:
+        async with arrived:
+            await asyncio.wait_for(arrived.wait_for(ready), timeout_s)
+    except TimeoutError:
+        return False
+    return True
 
 
 class TaskFailed(Exception):
@@ -571,13 +583,9 @@ class Executor:
 
     async def _state_after(self, sim_time: float, timeout_s: float = 2.0) -> RobotState | None:
         """The first robot state at or after `sim_time` (None if none comes within `timeout_s` of wall time)."""
-        try:
-            async with self._state_arrived:
-                await asyncio.wait_for(
-                    self._state_arrived.wait_for(lambda: self.state is not None and self.state.sim_time >= sim_time),
-                    timeout_s,
-                )
-        except TimeoutError:
+        if not await _until(
+            self._state_arrived, lambda: self.state is not None and self.state.sim_time >= sim_time, timeout_s
+        ):
             log.warning("no robot state after t=%.2f s: post-condition not checked", sim_time)
             return None
         return self.state
@@ -586,15 +594,10 @@ class Executor:
         """Until the scene metadata of `sim_time` or later has come. A skill nobody watched is perceived at the rest
         rate while it moves, and the scene it left is sent just ahead of its result; but it travels on a key of its
         own, and may be handled after the result: the program's next check must not see the scene of before."""
-        try:
-            async with self._scene_arrived:
-                await asyncio.wait_for(
-                    self._scene_arrived.wait_for(
-                        lambda: self.scene is None or self.scene.sim_time >= sim_time - 1e-9  # None: a reset
-                    ),
-                    timeout_s,
-                )
-        except TimeoutError:
+        # (None: the episode was reset meanwhile)
+        if not await _until(
+            self._scene_arrived, lambda: self.scene is None or self.scene.sim_time >= sim_time - 1e-9, timeout_s
+        ):
             log.warning(
                 "no scene metadata after t=%.2f s: the program goes on with the one of t=%.2f s",
                 sim_time,
