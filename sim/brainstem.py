@@ -12,15 +12,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from shared.arm.kinematics import IKSolver
+from shared.arm.poses import down_rotation
+from shared.arm.workspace import WORKSPACE
 from shared.messages import SkillSpec
-from sim import motion, perception
+from sim import perception
 from sim import robot_model as rm
 from sim.anomalies import anomaly_specs
 from sim.anomalies.injection import Injector
 from sim.beliefs import Belief, Grasp
 from sim.errors import InjectionRefused, SkillRefused
 from sim.jsonable import jsonable_dict
-from sim.motion import IKSolver, down_rotation
 from sim.perception import Camera
 from sim.referee import JUDGE_TIMEOUT_S, Judgement, Referee
 from sim.safety import TableGuard, limit_command, speed_violation
@@ -119,7 +121,7 @@ class SimBrainstem:
         self._tracker = HoldTracker(sc.hold_duration)
         self._tracker.update(sc.check(self._world), self._world.time)
         info = sc.info(int(seed))
-        info.update(control_dt=self.control_dt, workspace={k: list(v) for k, v in motion.WORKSPACE.items()})
+        info.update(control_dt=self.control_dt, workspace={k: list(v) for k, v in WORKSPACE.items()})
         return info
 
     @property

@@ -2,11 +2,11 @@
 
 Every arm command goes through `limit_command`: it is clipped to the joint ranges and
 rate-limited so the commanded joint targets move no faster than the speed limit
-(motion.JOINT_SPEED_LIMIT, with a small margin for the servo lead the trajectories add). Only
+(shared.arm.kinematics.JOINT_SPEED_LIMIT, with a small margin for the servo lead the trajectories add). Only
 SimBrainstem.hold_arm (the current position: it can only brake) bypasses the rate limit. The
 trajectories are timed to the limit too; `speed_violation` is the last line: a joint measured
 faster than SPEED_TRIP times its limit (a servo overshoot, a push) stops the motion. Workspace
-limits on tool targets are checked by the skills when they plan (motion.workspace_violation)
+limits on tool targets are checked by the skills when they plan (shared.arm.workspace.workspace_violation)
 and refuse with a reason.
 
 An arm link (any geom of the arm and gripper body except the fingers, whose contacts are intended)
@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim.motion import JOINT_SPEED_LIMIT
+from shared.arm.kinematics import JOINT_SPEED_LIMIT
 from sim.robot_model import ARM_JOINTS
 from sim.world import World
 

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from shared.arm.frames import WORLD, Frame
 from shared.messages import (
     Color,
     CompressedImage,
@@ -29,7 +30,6 @@ from shared.messages import (
     TextPrimitive,
     Vector3,
 )
-from sim.frames import WORLD, Frame
 
 # Perceived objects are drawn half transparent in the colour their name says, else in this one.
 PERCEIVED_RGBA = (0.2, 0.8, 0.9, 0.5)
@@ -99,7 +99,7 @@ def depth_message(depth_m: np.ndarray, frame_id: str, wall: float | None = None)
 
 
 def transforms(frames: list[Frame], stamp: FoxgloveTime) -> list[FrameTransform]:
-    """The arm's frames (sim.frames) as Foxglove's transforms, each child in its parent's frame."""
+    """The arm's frames (shared.arm.frames) as Foxglove's transforms, each child in its parent's frame."""
     return [
         FrameTransform(
             timestamp=stamp,

@@ -20,6 +20,9 @@ import numpy as np
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; must be set before mujoco is imported
 
 from services.robot_sim import convert
+from shared.arm.frames import ArmFrames
+from shared.arm.workspace import MAX_RADIUS
+from shared.arm.workspace import WORKSPACE as TOOL_BOX
 from shared.bus import keys
 from shared.errors import Refused
 from shared.messages import (
@@ -48,9 +51,6 @@ from shared.messages import (
 )
 from sim import InjectionRefused, SimBrainstem, SkillOutcome, SkillRefused, UnknownScene
 from sim.anomalies import anomaly_names
-from sim.frames import ArmFrames
-from sim.motion import MAX_RADIUS
-from sim.motion import WORKSPACE as TOOL_BOX
 from sim.referee import Judgement, Referee
 
 DEFAULT_SCENE = "block_picking"

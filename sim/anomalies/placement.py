@@ -7,9 +7,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from shared.arm.workspace import MAX_RADIUS, WORKSPACE
 from sim import robot_model as rm
 from sim.fixtures import Button, Container, Drawer
-from sim.motion import MAX_RADIUS, WORKSPACE
 
 if TYPE_CHECKING:
     from sim.brainstem import SimBrainstem

@@ -7,10 +7,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from shared.arm.poses import closest_grasp_yaw
 from sim import robot_model as rm
 from sim.beliefs import Belief, Grasp
 from sim.errors import SkillRefused
-from sim.motion import closest_grasp_yaw
 from sim.params import number
 from sim.skills.primitives import current_yaw, gripper, plan, track
 from sim.skills.registry import OBJECT, SkillGen, fail, in_range, ok, skill

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from shared.arm.poses import wrap
 from sim import robot_model as rm
 from sim.beliefs import Grasp
 from sim.errors import SkillRefused
@@ -32,7 +33,6 @@ from sim.skills.primitives import (
     plan,
     tcp_over_bottom,
     track,
-    wrap,
 )
 from sim.skills.registry import OBJECT, SkillGen, fail, in_range, ok, skill
 

@@ -9,10 +9,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from shared.arm.kinematics import JOINT_SPEED_LIMIT
+from shared.arm.poses import rotvec
+from shared.arm.workspace import workspace_violation
 from sim import robot_model as rm
 from sim.beliefs import Belief, Grasp
 from sim.errors import SkillRefused
-from sim.motion import JOINT_SPEED_LIMIT, workspace_violation
 from sim.params import entity, number
 from sim.skills.primitives import (
     FAST_SPEED,
@@ -23,7 +25,6 @@ from sim.skills.primitives import (
     linear,
     lowest_link,
     plan,
-    rotvec,
     track,
 )
 from sim.skills.registry import OBJECT, SkillGen, fail, in_range, ok, skill

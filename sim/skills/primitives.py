@@ -14,10 +14,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from shared.arm.poses import rotvec, rotvec_of, yaw_of
+from shared.arm.workspace import workspace_violation
 from sim import robot_model as rm
 from sim.beliefs import Grasp
 from sim.errors import SkillRefused
-from sim.motion import SERVO_LEAD, JointTrajectory, workspace_violation, yaw_of
+from sim.motion import SERVO_LEAD, JointTrajectory
 
 if TYPE_CHECKING:
     from sim.brainstem import SimBrainstem
@@ -45,11 +47,6 @@ def in_workspace(p: np.ndarray) -> np.ndarray:
 
 def current_yaw(bs: SimBrainstem) -> float:
     return yaw_of(bs.world.tcp_mat())
-
-
-def wrap(a: float, period: float) -> float:
-    """a, wrapped into [-period/2, period/2)."""
-    return (a + period / 2) % period - period / 2
 
 
 def held(bs: SimBrainstem, obj: str) -> Grasp:
@@ -206,34 +203,9 @@ def descend(bs: SimBrainstem, low: np.ndarray, R: np.ndarray, expect_z: float) -
 
 
 # ----- rotations and the arm's kinematics ----------------------------------------------------------
-def rotvec(v: np.ndarray) -> np.ndarray:
-    """Rotation matrix of the rotation vector v (Rodrigues)."""
-    a = float(np.linalg.norm(v))
-    if a < 1e-9:
-        return np.eye(3)
-    k = v / a
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + math.sin(a) * K + (1 - math.cos(a)) * K @ K
-
-
-def rotvec_of(R: np.ndarray) -> np.ndarray:
-    """Rotation vector of the rotation matrix R."""
-    a = math.acos(max(-1.0, min(1.0, (float(np.trace(R)) - 1) / 2)))
-    if a < 1e-9:
-        return np.zeros(3)
-    if a > math.pi - 1e-3:  # about a half turn: the axis from the symmetric part
-        M = (R + np.eye(3)) / 2
-        i = int(np.argmax(np.diag(M)))
-        return a * M[:, i] / math.sqrt(M[i, i])
-    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    return a * v / (2 * math.sin(a))
-
-
 def lowest_link(bs: SimBrainstem, q: np.ndarray, links: tuple[str, ...]) -> float:
     """Height of the lowest of these links' origins at arm posture q (the IK model's kinematics)."""
-    bs.ik.fk(q)
-    m, xpos = bs.ik.model, bs.ik.cfg.data.xpos
-    return float(min(xpos[m.body(b).id][2] for b in links))
+    return bs.ik.lowest(q, links)
 
 
 def open_wide_enough(g: Grasp) -> float:

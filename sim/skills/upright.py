@@ -11,9 +11,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from shared.arm.kinematics import JOINT_SPEED_LIMIT
+from shared.arm.poses import rotvec, rotvec_of
+from shared.arm.workspace import workspace_violation
 from sim import robot_model as rm
 from sim.errors import SkillRefused
-from sim.motion import JOINT_SPEED_LIMIT, workspace_violation
 from sim.params import entity
 from sim.skills.primitives import (
     CLEARANCE,
@@ -30,8 +32,6 @@ from sim.skills.primitives import (
     lowest_link,
     move_through,
     open_wide_enough,
-    rotvec,
-    rotvec_of,
 )
 from sim.skills.registry import OBJECT, SkillGen, fail, ok, skill
 

@@ -10,9 +10,9 @@ from typing import Any
 import pytest
 
 from services.cluster import SERVICES
+from shared.arm.frames import LINKS, TOOL, Frame
 from shared.bus import keys
 from shared.recording import Recorded, sequence_gaps, summarize
-from sim.frames import LINKS, TOOL, Frame
 from tests.foxglove import check_recording
 from tests.sim.test_frames import compose
 

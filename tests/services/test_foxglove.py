@@ -10,6 +10,7 @@ from collections.abc import AsyncIterator
 import pytest
 
 from services.robot_sim.core import RobotSim
+from shared.arm.frames import LINKS, TOOL
 from shared.bus import MemoryBus, MemoryHub, keys
 from shared.messages import (
     BeginTask,
@@ -25,7 +26,6 @@ from shared.messages import (
     TaskBegun,
     message_types,
 )
-from sim.frames import LINKS, TOOL
 from tests.foxglove import problems, vendored
 from tests.services.test_robot_sim import running_robot_sim
 from tests.services.util import ROBOT, Probe, eventually

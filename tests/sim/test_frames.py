@@ -1,4 +1,4 @@
-"""The arm's frames from its joint readings (sim.frames) are where MuJoCo puts its bodies, for any joints and
+"""The arm's frames from its joint readings (shared.arm.frames) are where MuJoCo puts its bodies, for any joints and
 finger opening: the transforms a 3-D view draws are the arm's, computed as a driver would, from the model alone."""
 
 from __future__ import annotations
@@ -7,8 +7,8 @@ import mujoco
 import numpy as np
 import pytest
 
+from shared.arm.frames import LINKS, TOOL, WORLD, ArmFrames, Frame
 from sim import SimBrainstem
-from sim.frames import LINKS, TOOL, WORLD, ArmFrames, Frame
 
 pytestmark = pytest.mark.sim
 

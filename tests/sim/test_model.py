@@ -8,8 +8,8 @@ import mujoco
 import numpy as np
 import pytest
 
+from shared.arm.kinematics import IKSolver
 from sim import robot_model as rm
-from sim.motion import IKSolver
 from sim.scenes import get_scene
 from sim.world import World
 

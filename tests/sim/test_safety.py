@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from shared.arm.kinematics import JOINT_SPEED_LIMIT
 from sim import SkillRefused
 from sim import robot_model as rm
-from sim.motion import JOINT_SPEED_LIMIT
 from sim.safety import COMMAND_RATE_MARGIN, SPEED_TRIP, limit_command
 from sim.world import World
 from tests.sim.scripts import SCRIPTS

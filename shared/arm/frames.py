@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from sim import robot_model as rm
+from shared.arm import model as rm
 
 WORLD = "world"
 TOOL = "tcp"
