@@ -57,6 +57,9 @@ class Settings(BaseSettings):
     perception: Literal["rgbd", "oracle"] = Field(
         "rgbd", description="the sim's perception: the RGB-D pipeline, or the segmentation oracle"
     )
+    known_objects: Path | None = Field(
+        None, description="the file of objects perception can name (shared/known_objects.json's form); unset: that one"
+    )
     http_host: str = "127.0.0.1"
     http_port: int = Field(8000, ge=1, le=65535)
     api_key: str | None = Field(

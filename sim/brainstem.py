@@ -246,8 +246,8 @@ class SimBrainstem:
         if self._active is None:
             return None
         self._active.gen.close()
-        if self.world.welded is None:
-            self.grasped = None
+        if self.gripper_signals()[2] != "object_detected":
+            self.grasped = None  # nothing between the fingers: whatever a grasp took is not held
         self.hold_arm()
         return self._finish("cancelled", "cancelled by request", {})
 

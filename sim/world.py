@@ -254,6 +254,10 @@ class World:
         left, right = bool(np.any(other == self.pad_geoms[0])), bool(np.any(other == self.pad_geoms[1]))
         return left, right
 
+    def squeezed(self) -> str | None:
+        """The loose object both finger pads touch, if one is (the simulator's: what a weld may hold)."""
+        return next((n for n in self.free if all(self.pad_contacts(n))), None)
+
     def touching(self, a: str, b: str | None = None) -> bool:
         """Whether entity a touches entity b (default: any part of the gripper)."""
         pairs = self._contacts()

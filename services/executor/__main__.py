@@ -22,6 +22,7 @@ def config(settings: Settings) -> ExecutorConfig:
         expert_timeout_s=expert_budget_s(settings),
         skill_timeout_s=settings.skill_timeout_s,
         task_timeout_s=settings.task_timeout_s,
+        known_objects=settings.known_objects,
     )
 
 

@@ -17,6 +17,7 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from services.executor.actions import SkillClient
@@ -25,11 +26,14 @@ from services.executor.postconditions import GRIPPER_SETTLE_S, POSTCHECK_S, Grip
 from services.executor.report import TaskReport
 from services.executor.tiers import Tiers
 from services.executor.world import Beliefs, world_view
+from shared import known_objects
 from shared.bus import Bus, Envelope, keys
 from shared.errors import BusError
 from shared.messages import (
     BeginTask,
     Handling,
+    Observation,
+    ObserveRequest,
     PlanRequest,
     ProgramMessage,
     RobotInfo,
@@ -93,6 +97,7 @@ class ExecutorConfig:
     task_timeout_s: float = 300.0
     max_tier2: int = 3  # local recoveries per task
     max_replans: int = 2  # tier-3 VLM replans per task
+    known_objects: Path | None = None  # the file of objects perception can name (None: shared/known_objects.json)
 
 
 async def _until(arrived: asyncio.Condition, ready: Callable[[], bool], timeout_s: float) -> bool:
@@ -443,7 +448,6 @@ class Executor:
                 task_id=req.task_id,
                 robot=req.robot,
                 instruction=req.instruction,
-                scene=info.scene,
                 skills=info.skills,
                 objects=objects,
                 workspace=info.workspace,
@@ -527,7 +531,7 @@ class Executor:
 
     def latest_scene(self) -> SceneMetadata:
         """The latest scene metadata (an empty scene before the first)."""
-        return self.scene or SceneMetadata(robot=self.config.robot, sim_time=0.0, scene=None, objects=[])
+        return self.scene or SceneMetadata(robot=self.config.robot, sim_time=0.0, objects=[])
 
     def world_view(self, run: Run) -> SceneView:
         """What predicates see: trusted positions, the gripper's state, the poses recorded at each locate."""
@@ -544,10 +548,23 @@ class Executor:
             raise TaskFailed(f"robot {req.robot} could not begin the task: {exc}") from None
         # What the robot said before the task is not about it (a simulator's clock starts again at a reset).
         self.scene, self.state = None, None
-        await self.event(
-            req.task_id, "info", f"task begun on {begun.robot} ({begun.scene or 'no scene'})", objects=begun.objects
-        )
-        return begun.objects
+        # What the brain can name in this task: the known objects its instruction names, and what perception sees
+        # on the table now (one observation: a query's answer is of now, where a streamed scene may be the last
+        # task's). Nothing comes from the robot's side of a scene.
+        named = known_objects.load(self.config.known_objects).named_in(req.instruction)
+        try:
+            seen = await self.bus.query(
+                keys.robot_observe(req.robot), ObserveRequest(image=False), Observation, self.config.query_timeout_s
+            )
+            visible = [o.name for o in seen.objects if o.name not in named]
+        except BusError as exc:
+            log.warning(
+                "task %s: no observation at its beginning (%s): it names what its instruction names", req.task_id, exc
+            )
+            visible = []
+        objects = [*named, *visible]
+        await self.event(req.task_id, "info", f"task begun on {begun.robot}", objects=objects)
+        return objects
 
     async def _robot(self) -> RobotInfo:
         if self.robot_info is None:

@@ -107,7 +107,7 @@ def build_messages(
         ]
     if observation is not None:
         objects = [{"name": o.name, "position_m": [round(x, 3) for x in o.position]} for o in observation.objects]
-        lines += ["", f"Scene metadata (from the camera, scene {observation.scene!r}):", json.dumps(objects)]
+        lines += ["", "Scene metadata (from the camera):", json.dumps(objects)]
     if memory is not None:
         lines += memory_lines(memory, memory_tokens)
     if replan is not None:

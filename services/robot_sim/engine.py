@@ -250,7 +250,6 @@ class SimEngine:
 
     def load(self, task_id: str, setup: SetupRequest | None) -> TaskBegun:
         """A task begins: the scene set up for it (if any) is loaded. Refused if it cannot be."""
-        time_limit: float | None = None
         if setup is None:
             self.task_id = None  # no scene of its own: nothing for the referee to judge
         else:
@@ -259,14 +258,13 @@ class SimEngine:
                 if outcome is not None:
                     self._finish(outcome)
             try:
-                info = self.bs.reset(setup.scene.name, setup.scene.seed, setup.scene.target, setup.instruction)
+                self.bs.reset(setup.scene.name, setup.scene.seed, setup.scene.target, setup.instruction)
                 self.bs.schedule_injections([spec.model_dump(exclude_none=True) for spec in setup.inject])
             except (UnknownScene, InjectionRefused) as exc:
                 raise Refused(str(exc)) from None
             except (KeyError, ValueError) as exc:
                 raise Refused(f"scene {setup.scene.name!r} cannot be loaded: {exc}") from None
             self.task_id = task_id
-            time_limit = float(info["time_limit"])
             self._rebase()
         self.running = task_id
         self._next_scene = min(self._next_scene, self.bs.world.time)  # from rest: a scene at once
@@ -276,9 +274,7 @@ class SimEngine:
         return TaskBegun(
             robot=self.robot,
             task_id=task_id,
-            objects=list(self.bs.world.objects),
-            scene=self.bs.scene.name,
-            time_limit_s=time_limit,
+            sim_time=self.bs.world.time,
         )
 
     def task_ended(self, task_id: str) -> None:
@@ -347,7 +343,6 @@ class SimEngine:
         return Observation(
             robot=self.robot,
             sim_time=self.bs.world.time,
-            scene=self.bs.scene.name,
             objects=convert.perceived(self.bs.perceive(depth)),
             image_jpeg_b64=image,
             width=self.config.width,
@@ -361,8 +356,6 @@ class SimEngine:
             info=RobotInfo(
                 robot=self.robot,
                 skills=self.skills,
-                objects=list(self.bs.world.objects),
-                scene=self.bs.scene.name,
                 workspace=WORKSPACE,
             ),
             sim_info=SimInfo(
@@ -458,7 +451,6 @@ class SimEngine:
             SceneMetadata(
                 robot=self.robot,
                 sim_time=t,
-                scene=self.bs.scene.name,
                 objects=objects,
                 depth_noise=self.bs.depth_noise(),
             ),

@@ -52,9 +52,9 @@ class SceneMetadata(Message):
     """Low-dimensional scene metadata s_t from perception over the camera frames."""
 
     SCHEMA = "fb.SceneMetadata"
+    VERSION = 2
     robot: str
     sim_time: float
-    scene: str | None
     objects: list[PerceivedObject]
     depth_noise: float | None = Field(
         default=None, description="frame quality: RMS residual (m) of the bare table's points from its plane"
@@ -94,13 +94,13 @@ class Workspace(BaseModel):
 
 
 class RobotInfo(Message):
-    """What the robot offers: its skills, the objects its perception knows by name (its catalogue), its workspace."""
+    """What the robot offers: its skills and its workspace. Nothing of a scene: what is on the table the brain
+    learns from perception, what the task is from its instruction."""
 
     SCHEMA = "fb.RobotInfo"
+    VERSION = 2
     robot: str
     skills: list[SkillSpec]
-    objects: list[str] = Field(default_factory=list)
-    scene: str | None = Field(default=None, description="the name of the workcell's current setup, if it has one")
     workspace: Workspace | None = None
 
 
@@ -112,12 +112,13 @@ class BeginTask(Message):
 
 
 class TaskBegun(Message):
+    """The robot is ready for the task: its clock reads sim_time (a simulator's starts again at a reset)."""
+
     SCHEMA = "fb.TaskBegun"
+    VERSION = 2
     robot: str
     task_id: str
-    objects: list[str] = Field(default_factory=list, description="the objects its perception knows by name")
-    scene: str | None = None
-    time_limit_s: float | None = Field(default=None, description="how long the setup allows the task, if it says")
+    sim_time: float = 0.0
 
 
 class SkillGoal(Message):
@@ -181,9 +182,9 @@ class Observation(Message):
     """What the cortex sees before it plans: the camera image and the perceived objects."""
 
     SCHEMA = "fb.Observation"
+    VERSION = 2
     robot: str
     sim_time: float
-    scene: str | None
     objects: list[PerceivedObject]
     image_jpeg_b64: str | None = None
     width: int = 0

@@ -14,10 +14,10 @@ from shared.program.tree import HetProgram
 
 class PlanRequest(Message):
     SCHEMA = "fb.PlanRequest"
+    VERSION = 2
     task_id: str
     robot: str
     instruction: str
-    scene: str | None = None
     skills: list[SkillSpec] = Field(default_factory=list)
     objects: list[str] = Field(default_factory=list)
     workspace: Workspace | None = Field(default=None, description="where the tool may go (from the robot's info)")

@@ -12,7 +12,7 @@ from sim import robot_model as rm
 from sim.beliefs import Belief, Grasp
 from sim.errors import SkillRefused
 from sim.params import number
-from sim.skills.primitives import current_yaw, gripper, plan, track
+from sim.skills.primitives import current_yaw, gripper, hands_free, known, plan, track
 from sim.skills.registry import OBJECT, SkillGen, fail, in_range, ok, skill
 
 if TYPE_CHECKING:
@@ -66,17 +66,15 @@ def move_to(bs: SimBrainstem, x: float, y: float, z: float) -> SkillGen:
 
 def check_graspable(bs: SimBrainstem, object: str) -> None:
     """SkillRefused when the hand is full or the object is fixed in place."""
-    w = bs.world
-    if w.welded is not None:
-        raise SkillRefused(f"already holding {w.welded}; release it first")
-    if not getattr(w.objects[object], "graspable", True):
-        raise SkillRefused(f"{object} is not graspable (it is fixed in place)")
+    hands_free(bs, f"grasping {object}")
+    k = known(object)
+    if k is not None and k.kind != "object":
+        raise SkillRefused(f"{object} is not graspable (a {k.kind}, fixed in place)")
 
 
 @skill("grasp", OBJECT)
 def grasp(bs: SimBrainstem, object: str) -> SkillGen:
     """Open, descend onto the located object, close and check it is held."""
-    w = bs.world
     check_graspable(bs, object)
     b = bs.belief(object)
     long_axis = b.long_axis()
@@ -120,16 +118,9 @@ def grasp(bs: SimBrainstem, object: str) -> SkillGen:
                 f"(gripper {status})",
                 data,
             )
-        # The simulator's side of a grasp (field notes): a weld holds what both pads really squeeze, so it does
-        # not creep out. What the robot reports is the fingers' signals alone; a slip or drop moves them too.
-        left, right = w.pad_contacts(object)
-        if not (left and right):
-            return fail(
-                f"nothing grasped: the fingers stopped at {opening * 100:.1f} cm, but not on {object} "
-                "(it does not hold when lifted)",
-                data,
-            )
-        w.weld(object)
+        # The fingers stopped on something: the robot takes it for the object it came down on. Whether it holds
+        # it shows in what follows (the object rises with the tool in the camera's frames, the fingers stay
+        # apart), as on a real arm.
         # What the robot knows of the grasp (from its belief, not ground truth), for placing later.
         bs.grasped = Grasp(
             object=object,
@@ -188,7 +179,6 @@ def release(bs: SimBrainstem) -> SkillGen:
 
     def run() -> SkillGen:
         held = bs.grasped.object if bs.grasped is not None else None  # what this robot's grasp took
-        bs.world.unweld()
         bs.grasped = None
         yield from gripper(bs, rm.FINGER_OPEN)
         return ok({"released": held})
@@ -215,9 +205,7 @@ def open_gripper(bs: SimBrainstem) -> SkillGen:
     """Open the gripper fully (drops anything held)."""
 
     def run() -> SkillGen:
-        # An open hand cannot hold anything, so the grasp weld goes too.
-        bs.world.unweld()
-        bs.grasped = None
+        bs.grasped = None  # an open hand holds nothing
         yield from gripper(bs, rm.FINGER_OPEN)
         return ok({"opening": bs.world.gripper_opening()})
 

@@ -23,6 +23,8 @@ from sim.skills.primitives import (
     current_yaw,
     force_above,
     gripper,
+    gripper_holds,
+    hands_free,
     held,
     in_workspace,
     linear,
@@ -41,12 +43,6 @@ TOOL_RADIUS = 0.012  # half width of the closed fingers
 PULL_FORCE = 80.0  # N: the pinch itself presses ~25 N on the pads; more than this is a blocked pull
 PINCH_OFFSET = 0.004  # m the pinch point sits toward the pull side (clear of what a handle is mounted on)
 PRESS_FELT = 0.5  # N: a press that never felt this much pushed on nothing (a button's spring gives ~3 N a cm)
-
-
-def hands_free(bs: SimBrainstem, doing: str) -> None:
-    """SkillRefused while the gripper holds something."""
-    if bs.world.welded is not None:
-        raise SkillRefused(f"holding {bs.world.welded}; release it before {doing}")
 
 
 def _stroke_params(what: str) -> tuple[ParamSpec, ParamSpec]:
@@ -212,16 +208,19 @@ def pull(bs: SimBrainstem, object: str, dx: float, dy: float) -> SkillGen:
         if code != "arrived":
             return fail(f"could not come down around {object}: {why or 'stopped'}")
         yield from gripper(bs, rm.FINGER_CLOSED)
-        left, right = w.pad_contacts(object)
-        if not (left and right):
+        opening, _, status = bs.gripper_signals()
+        if status != "object_detected":
             yield from gripper(bs, rm.FINGER_OPEN)
-            return fail(f"could not pinch {object} (left pad contact {left}, right pad contact {right})")
+            return fail(
+                f"could not pinch {object}: the fingers closed to {opening * 100:.1f} cm with nothing between them "
+                f"(gripper {status})"
+            )
         start = w.tcp_pos()
         code, why = yield from linear(bs, end, R, PUSH_SPEED, force_above(bs, PULL_FORCE))
         if code == "failed":
             yield from gripper(bs, rm.FINGER_OPEN)
             return fail(f"pull failed: {why}")
-        left, right = w.pad_contacts(object)
+        held_on = gripper_holds(bs)  # the fingers still stopped on it: the pinch held to the end
         travel = float((w.tcp_pos()[:2] - start[:2]) @ u)
         yield from gripper(bs, rm.FINGER_OPEN)
         why2 = yield from move_through(bs, R, w.tcp_pos() + np.array([0.0, 0.0, 0.06]))
@@ -231,7 +230,7 @@ def pull(bs: SimBrainstem, object: str, dx: float, dy: float) -> SkillGen:
             {
                 "object": object,
                 "pulled": travel,
-                "held_to_the_end": bool(left and right),
+                "held_to_the_end": held_on,
                 "blocked": code == "stopped",
                 "stop": why,
             }

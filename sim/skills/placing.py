@@ -25,6 +25,7 @@ from sim.skills.primitives import (
     descend,
     force_above,
     gripper,
+    gripper_holds,
     held,
     in_workspace,
     linear,
@@ -45,8 +46,7 @@ APPROACH_TOL = 0.0005  # an approach ends with the tcp this close to its goal: i
 
 def release_and_retreat(bs: SimBrainstem, g: Grasp, up: np.ndarray, R: np.ndarray) -> SkillGen:
     w = bs.world
-    placed = w.welded
-    w.unweld()
+    placed = g.object
     bs.grasped = None
     yield from gripper(bs, open_wide_enough(g))
     why = yield from move_through(bs, R, up)
@@ -76,7 +76,11 @@ def _lower_and_release(
             return fail(f"lowering {'onto' if on_top else 'into'} {target} failed: {why}")
         if on_top and code == "arrived":
             obj = g.object
-            still = "still holding it" if w.welded == obj else f"{obj} is no longer in the gripper"
+            still = (
+                "the gripper still reports it between the fingers"
+                if gripper_holds(bs)
+                else "the gripper no longer reports anything between the fingers"
+            )
             return fail(f"{obj} met no support within 1 cm below the top of {target}; {still}")
         return (yield from release_and_retreat(bs, g, above, R))
 
@@ -160,7 +164,7 @@ def approach(bs: SimBrainstem, target: str, height: float) -> SkillGen:
     in_range("height", height, 0.005, 0.25)
     w = bs.world
     g = bs.grasped
-    if w.welded is None or g is None:
+    if g is None or not gripper_holds(bs):
         raise SkillRefused(f"nothing is held; grasp something before approaching {target} with it")
     obj = g.object
     if target == obj:

@@ -20,6 +20,7 @@ from sim.skills.primitives import (
     FAST_SPEED,
     check_container,
     current_yaw,
+    half_size,
     held,
     line_turn,
     linear,
@@ -134,7 +135,7 @@ def pour(bs: SimBrainstem, object: str, target: str, angle: float) -> SkillGen:
     w = bs.world
     check_container(bs, target)
     c = bs.belief(target)
-    half = w.objects[object].half_size
+    half = half_size(bs, object)
     # Of the pour directions every 45°, the reachable one from lowest down that moves the arm least.
     yaws = [current_yaw(bs) + k * 2 * math.pi / POUR_DIRECTIONS for k in range(POUR_DIRECTIONS)]
     found = [pour_plan(bs, g, half, c, angle, yaw) for yaw in yaws]

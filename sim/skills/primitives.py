@@ -14,8 +14,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from shared import known_objects
 from shared.arm.poses import rotvec, rotvec_of, yaw_of
 from shared.arm.workspace import workspace_violation
+from shared.known_objects import KnownObject
 from sim import robot_model as rm
 from sim.beliefs import Grasp
 from sim.errors import SkillRefused
@@ -52,21 +54,43 @@ def current_yaw(bs: SimBrainstem) -> float:
 def held(bs: SimBrainstem, obj: str) -> Grasp:
     """The grasp of obj, when the gripper holds it; else SkillRefused."""
     g = bs.grasped
-    if bs.world.welded != obj or g is None or g.object != obj:
-        raise SkillRefused(f"not holding {obj}; grasp it first (holding: {bs.world.welded or 'nothing'})")
+    if g is None or g.object != obj:
+        last = f"the last grasp took {g.object}" if g is not None else "nothing has been grasped"
+        raise SkillRefused(f"not holding {obj}; grasp it first ({last})")
+    opening, _, status = bs.gripper_signals()
+    if status != "object_detected":
+        raise SkillRefused(
+            f"not holding {obj}: the gripper reports nothing between its fingers ({status}, {opening * 100:.1f} cm)"
+        )
     return g
 
 
+def known(name: str) -> KnownObject | None:
+    """What the known-objects file says of an object (None: perception does not know it by name)."""
+    return known_objects.load().get(name)
+
+
+def half_size(bs: SimBrainstem, name: str) -> tuple[float, float, float]:
+    """An object's half extents standing as it is meant to: the known-objects file's, else what its locate saw
+    (its top face, and its top's height above the table)."""
+    k = known(name)
+    if k is not None:
+        return k.half
+    b = bs.belief(name)
+    return (b.extent[0] / 2, b.extent[1] / 2, max(b.top - rm.TABLE_Z, 0.01) / 2)
+
+
 def check_container(bs: SimBrainstem, name: str) -> None:
-    """SkillRefused unless the entity is a container (perception locates its opening)."""
-    spec = bs.world.objects[name]
-    if getattr(spec, "locate", "") != "opening":
-        raise SkillRefused(f"{name} is not a container (kind {getattr(spec, 'kind', '?')})")
+    """SkillRefused unless the object is a known container (perception locates its opening)."""
+    k = known(name)
+    if k is None or k.locate != "opening":
+        what = f"a known {k.kind}" if k is not None else "not a known object"
+        raise SkillRefused(f"{name} is not a container ({what})")
 
 
 def tcp_over_bottom(bs: SimBrainstem, g: Grasp) -> float:
     """How far (m) the tcp is above the bottom of the object it holds."""
-    return g.tcp_above_centre + bs.world.objects[g.object].half_size[2]
+    return g.tcp_above_centre + half_size(bs, g.object)[2]
 
 
 # ----- joint-space motion ------------------------------------------------------------------------
@@ -101,15 +125,43 @@ def track(bs: SimBrainstem, q_goal: np.ndarray, tcp_goal: np.ndarray) -> Generat
 
 
 def gripper(bs: SimBrainstem, target: float, max_time: float = 1.0) -> Generator[None, None, None]:
-    """Drive the fingers toward target half-opening until they stop moving."""
+    """Drive the fingers toward target half-opening until they stop moving.
+
+    The simulator's side of a grip (FIELD-NOTES): fingers that stop closing on a loose object both pads squeeze
+    weld it to the gripper, so it does not creep out; opening lets go of it. The skills never see this: they
+    read the gripper's signals, as a real robot's would.
+    """
     w = bs.world
+    closing = target < float(w.data.qpos[w.finger_qadr])
+    if not closing:
+        w.unweld()
     w.data.ctrl[w.grip_act] = target
     t0 = w.time
     while True:
         yield
         moving = abs(float(w.data.qvel[w.finger_vadr]))
         if (w.time - t0 > 0.15 and moving < 0.005) or w.time - t0 > max_time:
-            return
+            break
+    if closing and w.welded is None and bs.gripper_signals()[2] == "object_detected":
+        squeezed = w.squeezed()
+        if squeezed is not None:
+            w.weld(squeezed)
+
+
+def gripper_holds(bs: SimBrainstem) -> bool:
+    """Whether the gripper reports an object between its fingers (gOBJ: stopped by contact while closing)."""
+    return bs.gripper_signals()[2] == "object_detected"
+
+
+def hands_free(bs: SimBrainstem, doing: str) -> None:
+    """SkillRefused while the gripper reports an object between its fingers."""
+    if gripper_holds(bs):
+        opening = bs.gripper_signals()[0]
+        what = bs.grasped.object if bs.grasped is not None else "something"
+        raise SkillRefused(
+            f"the gripper holds {what} (its fingers stopped closing at {opening * 100:.1f} cm); "
+            f"release it before {doing}"
+        )
 
 
 # ----- Cartesian motion --------------------------------------------------------------------------

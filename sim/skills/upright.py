@@ -25,6 +25,7 @@ from sim.skills.primitives import (
     check_container,
     descend,
     gripper,
+    half_size,
     held,
     in_workspace,
     line_turn,
@@ -83,7 +84,7 @@ def place_upright(bs: SimBrainstem, object: str, container: str) -> SkillGen:
     if g.long_axis_rel is None:
         raise SkillRefused(f"{object} has no long axis to stand it on (its top face looked about square)")
     c = bs.belief(container)
-    hx, hy, hz = w.objects[object].half_size
+    hx, hy, hz = half_size(bs, object)
     half_len, thick = max(hx, hy), max(min(hx, hy), hz)
     if 2 * thick > min(c.extent) - 0.01:
         raise SkillRefused(f"{object} ({2 * thick * 100:.1f} cm thick) does not fit the opening of {container}")
@@ -156,7 +157,6 @@ def place_upright(bs: SimBrainstem, object: str, container: str) -> SkillGen:
         code, why = yield from descend(bs, low, R, floor + half_len)
         if code == "failed":
             return fail(f"lowering {object} into {container} failed: {why}")
-        w.unweld()
         bs.grasped = None
         yield from gripper(bs, open_wide_enough(g))
         # Back off along the tool axis (the object leaves between the fingertips), then up.

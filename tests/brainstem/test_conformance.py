@@ -95,12 +95,15 @@ async def _result(brain: Bus, probe: Probe, robot: str, skill: str, params: dict
     return next(r for r in probe.of(SkillResult, key) if r.goal_id == goal)
 
 
-async def test_it_announces_its_skills_and_the_objects_it_knows(arm: Brainstem, brain: Bus, probe: Probe) -> None:
+async def test_it_announces_its_skills_and_nothing_of_a_scene(arm: Brainstem, brain: Bus, probe: Probe) -> None:
     await brain.query(keys.robot_begin(arm.robot), BeginTask(task_id="c1"), TaskBegun, 30.0)  # it announces anew
     await eventually(lambda: probe.of(RobotInfo, keys.robot_info(arm.robot)), 10.0, "its info")
     info = probe.of(RobotInfo, keys.robot_info(arm.robot))[-1]
     names = {s.name for s in info.skills}
-    assert {"locate", "grasp", "release", "home"} <= names and info.objects
+    assert {"locate", "grasp", "release", "home"} <= names
+    # No scene name, no object list: what is on the table the brain learns from perception.
+    assert set(RobotInfo.model_fields) == {"robot", "skills", "workspace"}
+    assert set(TaskBegun.model_fields) == {"robot", "task_id", "sim_time"}
     for spec in info.skills:
         assert spec.description.strip(), spec.name
         assert all(p.name and p.type in ("object", "str", "float", "int", "bool") for p in spec.params)
@@ -143,8 +146,9 @@ async def test_an_observation_holds_an_image_and_the_perceived_objects(arm: Brai
 
 
 async def test_a_skill_runs_as_an_action_with_a_result(arm: Brainstem, brain: Bus, probe: Probe) -> None:
-    begun = await brain.query(keys.robot_begin(arm.robot), BeginTask(task_id="c1"), TaskBegun, 30.0)
-    target = begun.objects[0]
+    await brain.query(keys.robot_begin(arm.robot), BeginTask(task_id="c1"), TaskBegun, 30.0)
+    obs = await brain.query(keys.robot_observe(arm.robot), ObserveRequest(image=False), Observation, 30.0)
+    target = obs.objects[0].name  # something its camera sees
     result = await _result(brain, probe, arm.robot, "locate", {"object": target}, "g1")
     assert result.status == "succeeded", result.reason
     refused = await _result(brain, probe, arm.robot, "no_such_skill", {}, "g2")

@@ -54,7 +54,7 @@ async def check_reconnect(cluster: Cluster, a: ZenohBus, b: ZenohBus) -> None:
     a.subscribe(keys.log("svc-b", b.instance), on_log)
 
     async def observe(_: ObserveRequest) -> Observation:
-        return Observation(robot="r", sim_time=2.5, scene=None, objects=[])
+        return Observation(robot="r", sim_time=2.5, objects=[])
 
     query_key = keys.robot_observe("chaos-r")
     a.serve(query_key, ObserveRequest, observe)

@@ -94,7 +94,6 @@ class SimSkills:
         return SceneMetadata(
             robot=ROBOT,
             sim_time=self.bs.world.time,
-            scene=self.bs.scene.name,
             objects=convert.perceived(self.bs.perceive()),
             depth_noise=self.bs.depth_noise(),
         )

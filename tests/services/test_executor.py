@@ -17,6 +17,9 @@ from shared.messages import (  # the executor core's own messages (its import li
     BeginTask,
     DiagnoseRequest,
     Diagnosis,
+    Observation,
+    ObserveRequest,
+    PerceivedObject,
     PlanRequest,
     ProgramMessage,
     RobotInfo,
@@ -64,14 +67,20 @@ class FakeRobot:
 
     async def start(self) -> None:
         self.bus.serve(keys.robot_begin(self.robot), BeginTask, self.on_begin)
+        self.bus.serve(keys.robot_observe(self.robot), ObserveRequest, self.on_observe)
         self.bus.subscribe(keys.skill_goal(self.robot), self.on_goal)
         self.bus.subscribe(keys.skill_cancel(self.robot), self.on_cancel)
-        info = RobotInfo(robot=self.robot, skills=SKILLS, scene="block_picking", objects=OBJECTS)
+        info = RobotInfo(robot=self.robot, skills=SKILLS)
         await self.bus.publish(keys.robot_info(self.robot), info)
 
     async def on_begin(self, req: BeginTask) -> TaskBegun:
         self.begun.append(req.task_id)
-        return TaskBegun(robot=self.robot, task_id=req.task_id, objects=OBJECTS, scene="block_picking")
+        return TaskBegun(robot=self.robot, task_id=req.task_id)
+
+    async def on_observe(self, req: ObserveRequest) -> Observation:
+        """What its camera sees: the three blocks in a row."""
+        seen = [PerceivedObject(name=n, position=(0.1 * i, 0.5, 0.02), pixels=200) for i, n in enumerate(OBJECTS)]
+        return Observation(robot=self.robot, sim_time=self.clock, objects=seen)
 
     async def on_cancel(self, env: Envelope) -> None:
         goal = self._held.pop(env.decode(SkillCancel).goal_id, None)
@@ -250,7 +259,7 @@ async def test_a_task_runs_to_its_end(rig: Rig) -> None:
 
     [plan] = planner.requests
     assert plan.task_id == "t1" and plan.robot == ROBOT and plan.instruction == "pick red"
-    assert plan.objects == OBJECTS and plan.scene == "block_picking"
+    assert plan.objects == OBJECTS  # what the camera saw: the instruction names none
     assert [s.name for s in plan.skills] == [s.name for s in SKILLS]
 
 
@@ -517,12 +526,12 @@ async def test_the_first_scene_of_a_new_episode_wakes_the_monitors() -> None:
     await ex.start()
     robot = MemoryBus(hub, "robot-sim")
     try:
-        await robot.publish(keys.robot_scene(ROBOT), SceneMetadata(robot=ROBOT, sim_time=9.4, scene="s", objects=[]))
+        await robot.publish(keys.robot_scene(ROBOT), SceneMetadata(robot=ROBOT, sim_time=9.4, objects=[]))
         await eventually(lambda: ex.scene is not None)
         waiting = asyncio.create_task(ex.next_scene(0.05))
         await asyncio.sleep(0)
         assert not waiting.done()
-        await robot.publish(keys.robot_scene(ROBOT), SceneMetadata(robot=ROBOT, sim_time=0.05, scene="s", objects=[]))
+        await robot.publish(keys.robot_scene(ROBOT), SceneMetadata(robot=ROBOT, sim_time=0.05, objects=[]))
         await asyncio.wait_for(waiting, 1.0)
     finally:
         await ex.stop()
@@ -545,7 +554,7 @@ async def test_the_robots_clock_is_the_latest_it_reported_on_either_stream() -> 
         await robot.publish(keys.robot_state(ROBOT), state)
         await eventually(lambda: ex.state is not None)
         assert ex.sim_time() == 0.08
-        await robot.publish(keys.robot_scene(ROBOT), SceneMetadata(robot=ROBOT, sim_time=0.1, scene="s", objects=[]))
+        await robot.publish(keys.robot_scene(ROBOT), SceneMetadata(robot=ROBOT, sim_time=0.1, objects=[]))
         await eventually(lambda: ex.scene is not None)
         assert ex.sim_time() == 0.1
         await robot.publish(keys.robot_state(ROBOT), state.model_copy(update={"sim_time": 0.12}))

@@ -68,7 +68,7 @@ class Gateway:
 async def gw(hub: MemoryHub) -> AsyncIterator[Gateway]:
     bus = MemoryBus(hub, "gateway")
     state = GatewayState(bus=bus, settings=Settings(robot_id=ROBOT, query_timeout_s=1.0))
-    state.robots[ROBOT] = RobotInfo(robot=ROBOT, skills=SKILLS[:3], objects=OBJECTS)
+    state.robots[ROBOT] = RobotInfo(robot=ROBOT, skills=SKILLS[:3])
     state.sims[ROBOT] = SimInfo(robot=ROBOT, scenes=["block_picking"], anomalies=["gripper_slip"])
     sim = FakeSim(hub)
     transport = httpx.ASGITransport(app=create_app(state))

@@ -125,7 +125,7 @@ class Sim(Service):
         )
 
     async def announce(self) -> None:
-        await self.bus.publish(keys.robot_info(ROBOT), RobotInfo(robot=ROBOT, skills=SKILLS, objects=OBJECTS))
+        await self.bus.publish(keys.robot_info(ROBOT), RobotInfo(robot=ROBOT, skills=SKILLS))
         sim = SimInfo(robot=ROBOT, scenes=["block_picking"], anomalies=["gripper_slip"], scene="block_picking")
         await self.bus.publish(keys.sim_info(ROBOT), sim)
 
@@ -263,7 +263,7 @@ async def test_a_task_waiting_for_its_program_fails_when_the_planner_dies(gatewa
     planner, executor = Service(hub, "planner"), Service(hub, "executor")
     task_id = await gw.submit()
     await executor.event(task_id, "planning")
-    plan = PlanRequest(task_id=task_id, robot=ROBOT, instruction="pick up the red block", scene=None, skills=[])
+    plan = PlanRequest(task_id=task_id, robot=ROBOT, instruction="pick up the red block", skills=[])
     await executor.bus.publish(keys.task_plan_request(task_id), plan)
     await eventually(lambda: gw.state.book.track(task_id).plans == {1}, what="the plan request seen")  # type: ignore[union-attr]
     await planner.bus.close()
@@ -315,7 +315,7 @@ async def test_a_task_that_waited_for_its_program_fails_if_no_planner_is_back(
     planner, executor = Service(hub, "planner"), Service(hub, "executor")
     task_id = await gw.submit()
     await executor.event(task_id, "planning")
-    plan = PlanRequest(task_id=task_id, robot=ROBOT, instruction="pick up the red block", scene=None, skills=[])
+    plan = PlanRequest(task_id=task_id, robot=ROBOT, instruction="pick up the red block", skills=[])
     await executor.bus.publish(keys.task_plan_request(task_id), plan)
     await eventually(lambda: gw.state.book.track(task_id).plans == {1}, what="the plan request seen")  # type: ignore[union-attr]
     await gateways.stop(gw)
@@ -402,7 +402,8 @@ async def test_robots_list_what_each_robot_announced(gateways: Gateways, hub: Me
     await eventually(lambda: ROBOT in gw.state.states, what="the state seen")
     [robot] = (await gw.client.get("/robots")).json()
     assert robot["id"] == ROBOT and robot["connected"] is True
-    assert [s["name"] for s in robot["skills"]] == [s.name for s in SKILLS] and robot["objects"] == OBJECTS
+    assert [s["name"] for s in robot["skills"]] == [s.name for s in SKILLS]
+    assert "objects" not in robot and robot["scene"] == "block_picking"  # the setup's name, from the simulator
     assert robot["simulator"]["scenes"] == ["block_picking"] and robot["simulator"]["anomalies"] == ["gripper_slip"]
     assert robot["state"]["skill"] == "lift" and robot["state"]["sim_time"] == 1.5
     assert robot["estop"] == {"engaged": False, "reason": ""} and robot["task"] is None

@@ -57,9 +57,7 @@ BAD = "```python\ndef main(:\n    locate('red_block')\n```"
 
 
 def plan_request(task_id: str = "t1", instruction: str = "pick up the red block") -> PlanRequest:
-    return PlanRequest(
-        task_id=task_id, robot=ROBOT, instruction=instruction, scene="block_picking", skills=SKILLS, objects=OBJECTS
-    )
+    return PlanRequest(task_id=task_id, robot=ROBOT, instruction=instruction, skills=SKILLS, objects=OBJECTS)
 
 
 def skill_nodes(program: HetProgram) -> list[SkillNode]:
@@ -218,9 +216,7 @@ async def services(hub: MemoryHub) -> AsyncIterator[dict[str, list[Any]]]:
     async def on_observe(req: ObserveRequest) -> Observation:
         seen["observe"].append(req)
         objs = [PerceivedObject(name="red_block", position=(0.41234, -0.1, 0.02), pixels=300)]
-        return Observation(
-            robot=ROBOT, sim_time=1.0, scene="block_picking", objects=objs, image_jpeg_b64=IMAGE_B64, width=8, height=8
-        )
+        return Observation(robot=ROBOT, sim_time=1.0, objects=objs, image_jpeg_b64=IMAGE_B64, width=8, height=8)
 
     bus.serve(keys.memory_context(), ContextRequest, on_context)
     bus.serve(keys.robot_observe(ROBOT), ObserveRequest, on_observe)
@@ -248,7 +244,7 @@ async def test_plan_with_memory_and_camera(hub: MemoryHub, probe: Probe, service
     user = messages[1]["content"]
     assert {"type": "image_url", "image_url": {"url": f"data:image/jpeg;base64,{IMAGE_B64}"}} in user
     text = user[0]["text"]
-    assert "0.412" in text and "block_picking" in text
+    assert "0.412" in text and "block_picking" not in text  # the camera's objects, and no scene's name
     assert "'pick up the red block' -> succeeded" in text
     assert "Instruction: pick up the red block" in text
     assert "evaluate" not in text  # executor-only skill is not offered
@@ -390,7 +386,7 @@ async def test_plan_offline_refusal_is_a_failed_program(hub: MemoryHub) -> None:
 
 # ---------------------------------------------------------------- prompt
 def test_build_messages_carries_the_image_and_without_image_strips_it() -> None:
-    obs = Observation(robot=ROBOT, sim_time=0.0, scene="block_picking", objects=[], image_jpeg_b64=IMAGE_B64)
+    obs = Observation(robot=ROBOT, sim_time=0.0, objects=[], image_jpeg_b64=IMAGE_B64)
     messages = build_messages("pick up the red block", SKILLS[:4], obs, None)
     assert messages[0]["role"] == "system" and "def main():" in messages[0]["content"]
     parts = messages[1]["content"]
@@ -534,7 +530,7 @@ async def shared_backend(fake_openai: FakeOpenAI) -> AsyncIterator[OpenAIChatBac
 
 @module_loop
 async def test_openai_backend_normal_completion(openai: FakeOpenAI, shared_backend: OpenAIChatBackend) -> None:
-    obs = Observation(robot=ROBOT, sim_time=0.0, scene="block_picking", objects=[], image_jpeg_b64=IMAGE_B64)
+    obs = Observation(robot=ROBOT, sim_time=0.0, objects=[], image_jpeg_b64=IMAGE_B64)
     messages = build_messages("pick up the red block", SKILLS, obs, None)
     answer = await shared_backend.complete(messages, CTX)
     assert answer.text == GOOD and answer.latency_s > 0
@@ -550,7 +546,7 @@ async def test_openai_backend_normal_completion(openai: FakeOpenAI, shared_backe
 
 
 def _with_image() -> list[dict[str, Any]]:
-    obs = Observation(robot=ROBOT, sim_time=0.0, scene="block_picking", objects=[], image_jpeg_b64=IMAGE_B64)
+    obs = Observation(robot=ROBOT, sim_time=0.0, objects=[], image_jpeg_b64=IMAGE_B64)
     return build_messages("pick up the red block", SKILLS, obs, None)
 
 

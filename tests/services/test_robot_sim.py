@@ -97,13 +97,13 @@ async def test_a_task_set_up_is_loaded_when_it_begins_and_its_skills_get_results
     assert robot_sim.task_id is None  # nothing is loaded before the task begins
 
     begun = await executor.query(keys.robot_begin(ROBOT), BeginTask(task_id="t1"), TaskBegun, 30.0)
-    assert (begun.task_id, begun.scene) == ("t1", "block_picking") and "red_block" in begun.objects
-    assert begun.time_limit_s == reply.time_limit_s and robot_sim.task_id == "t1"
+    assert begun.task_id == "t1" and robot_sim.task_id == "t1"
+    # The brain hears nothing of the scene: no name, no object list, no time limit (those are the referee's).
+    assert set(TaskBegun.model_fields) == {"robot", "task_id", "sim_time"} and begun.sim_time == 0.0
     result = await _skill(executor, probe, SkillGoal(goal_id="g1", skill="locate", params={"object": "red_block"}))
     assert (result.goal_id, result.skill, result.status) == ("g1", "locate", "succeeded"), result.reason
     assert len(result.data["position"]) == 3
     assert any(o.name == "red_block" for s in probe.of(SceneMetadata) for o in s.objects)
-    assert any(info.scene == "block_picking" for info in probe.of(RobotInfo))
     assert any(info.scene == "block_picking" and info.seed == 1 for info in probe.of(SimInfo))
 
     # The robot's state is what a UR5e and a 2F-85 report; where things really are is on the simulator's key.
@@ -233,8 +233,8 @@ async def test_a_task_without_a_scene_of_its_own_is_not_judged(
     robot_sim: RobotSim, buses: tuple[MemoryBus, MemoryBus], probe: Probe
 ) -> None:
     _, executor = buses
-    begun = await executor.query(keys.robot_begin(ROBOT), BeginTask(task_id="plain"), TaskBegun, 30.0)
-    assert begun.time_limit_s is None and robot_sim.task_id is None
+    await executor.query(keys.robot_begin(ROBOT), BeginTask(task_id="plain"), TaskBegun, 30.0)
+    assert robot_sim.task_id is None
     await executor.publish(
         keys.task_result("plain"), TaskResult(task_id="plain", robot=ROBOT, instruction="x", outcome="completed")
     )

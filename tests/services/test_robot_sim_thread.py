@@ -93,9 +93,9 @@ async def test_queries_are_answered_and_an_estop_stops_the_arm_during_a_long_mot
     )
     # While it moves: a query that needs the simulation, and one that does not touch the running skill.
     obs = await brain.query(keys.robot_observe(ROBOT), ObserveRequest(image=False), Observation, WAIT_S)
-    assert obs.objects and obs.scene == "block_picking"
+    assert obs.objects  # what its camera sees, mid-motion
     begun = await brain.query(keys.robot_begin(ROBOT), BeginTask(task_id="plain"), TaskBegun, WAIT_S)
-    assert begun.scene == "block_picking"
+    assert begun.task_id == "plain"
     assert watch.result("back") is None  # both answered while the move ran
 
     await brain.publish(keys.robot_estop(ROBOT), EStop(engaged=True, reason="operator"))

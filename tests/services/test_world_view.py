@@ -13,7 +13,6 @@ def test_a_scene_view_from_bus_messages() -> None:
     scene = SceneMetadata(
         robot="r1",
         sim_time=1.0,
-        scene="stack",
         objects=[PerceivedObject(name="red_block", position=(0.5, 0.1, 0.02), pixels=120)],
     )
     state = RobotState(robot="r1", sim_time=1.0, joints=[0.0] * 6, gripper=0.09, tcp=(0.4, 0.0, 0.3))
@@ -26,7 +25,7 @@ def test_a_scene_view_from_bus_messages() -> None:
 
 def _scene(t: float, **objects: tuple[tuple[float, float, float], int]) -> SceneMetadata:
     seen = [PerceivedObject(name=n, position=p, pixels=px) for n, (p, px) in objects.items()]
-    return SceneMetadata(robot="r1", sim_time=t, scene="stack", objects=seen)
+    return SceneMetadata(robot="r1", sim_time=t, objects=seen)
 
 
 def _located(position: tuple[float, float, float], pixels: int) -> SkillResult:
@@ -106,6 +105,6 @@ def test_sizes_come_from_perception_now_or_at_the_last_locate() -> None:
     )
     beliefs.learn("locate", {"object": "red_block"}, located, 1.0, _scene(0.9))
     box = PerceivedObject(name="bin", position=(0.2, 0.4, 0.1), pixels=900, extent=(0.1, 0.08, 0.09))
-    scene = SceneMetadata(robot="r1", sim_time=2.0, scene="s", objects=[box])
+    scene = SceneMetadata(robot="r1", sim_time=2.0, objects=[box])
     view = world_view(scene, None, beliefs)
     assert view.extents == {"red_block": (0.021, 0.02, 0.02), "bin": (0.1, 0.08, 0.09)}

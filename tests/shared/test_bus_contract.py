@@ -303,7 +303,7 @@ async def test_query_and_serve_round_trip_with_a_query_log(pair: Pair) -> None:
 
     async def observe(req: ObserveRequest) -> Observation:
         seen.append(req)
-        return Observation(robot="r", sim_time=1.25, scene="tabletop", objects=[], image_jpeg_b64="x" * 5000)
+        return Observation(robot="r", sim_time=1.25, objects=[], image_jpeg_b64="x" * 5000)
 
     rpc = Inbox()
     pair.a.subscribe(keys.rpc_log(key), rpc)
@@ -312,7 +312,7 @@ async def test_query_and_serve_round_trip_with_a_query_log(pair: Pair) -> None:
     pair.b.serve(key, ObserveRequest, observe)
     reply = await served(pair.a, key, ObserveRequest(image=False), Observation)
     assert isinstance(reply, Observation)
-    assert reply.sim_time == 1.25 and reply.scene == "tabletop" and reply.image_jpeg_b64 == "x" * 5000
+    assert reply.sim_time == 1.25 and reply.image_jpeg_b64 == "x" * 5000
     assert seen[-1] == ObserveRequest(image=False)
 
     again = await pair.a.query(key, ObserveRequest(image=True), Observation, timeout=2.0)
@@ -390,7 +390,7 @@ async def test_a_slow_handler_times_out(pair: Pair) -> None:
     async def slow(req: ObserveRequest) -> Observation:
         if not req.image:
             await asyncio.wait_for(gate.wait(), 2.0)
-        return Observation(robot="r", sim_time=0.0, scene=None, objects=[])
+        return Observation(robot="r", sim_time=0.0, objects=[])
 
     pair.b.serve(key, ObserveRequest, slow)
     await served(pair.a, key, ObserveRequest(image=True), Observation)  # reachable

@@ -156,7 +156,7 @@ async def test_garbage_on_a_queryable_gets_a_readable_error_at_once(pair: Pair) 
 
     async def observe(req: ObserveRequest) -> Observation:
         asked.append(req)
-        return Observation(robot="r", sim_time=0.0, scene=None, objects=[])
+        return Observation(robot="r", sim_time=0.0, objects=[])
 
     pair.b.serve(key, ObserveRequest, observe)
     deadline = time.monotonic() + WAIT_S

@@ -41,8 +41,7 @@ class Robot(BaseModel):
 
     id: str
     connected: bool = Field(description="whether the service that announces it is alive now")
-    scene: str | None = Field(default=None, description="the workcell's current setup")
-    objects: list[str] = Field(default_factory=list, description="the objects its perception knows by name")
+    scene: str | None = Field(default=None, description="the simulator's current setup (none: a real robot)")
     skills: list[SkillSpec] = Field(default_factory=list)
     workspace: Workspace | None = None
     state: RobotState | None = Field(default=None, description="its latest state: joints, tool, gripper, skill")
@@ -67,8 +66,7 @@ def view(state: GatewayState, robot: str) -> Robot:
     return Robot(
         id=robot,
         connected=state.robot_connected(robot),
-        scene=info.scene,
-        objects=info.objects,
+        scene=sim.scene if sim else None,
         skills=info.skills,
         workspace=info.workspace,
         state=state.states.get(robot),
