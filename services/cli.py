@@ -24,7 +24,7 @@ from services.console import (
     gateway_url,
 )
 from services.recorder.replay import replay
-from shared.bus import ZenohBus
+from shared.bus import Role, ZenohBus
 from shared.errors import FrankenBotError
 from shared.recording import recording_files, recover, recovered_path, summarize
 from shared.settings import load_settings
@@ -33,7 +33,10 @@ from shared.settings import load_settings
 async def _replay(args: argparse.Namespace) -> int:
     files = recording_files(args.paths)  # a missing file fails here, before the bus is opened
     settings = load_settings()
-    bus = await ZenohBus.connect("replay", settings.endpoints("connect"), settings.zenoh_open_timeout_s)
+    # A brain's bus: what a replay sends is what the brain may read (services/recorder/replay.py).
+    bus = await ZenohBus.connect(
+        "replay", settings.endpoints("connect"), settings.zenoh_open_timeout_s, role=Role.BRAIN
+    )
     try:
         await asyncio.sleep(args.wait)  # let subscribers' interests reach the router before the first sample
         n = await replay(bus, files, args.topic or None, args.speed)

@@ -29,7 +29,7 @@ class RemoteError(BusError):
 
 
 class BoundaryError(BusError):
-    """A brain service tried to read the simulator's answer key (anything under fb/sim/**)."""
+    """A brain service tried to touch the simulator's answer key (a key expression that intersects fb/sim/**)."""
 
 
 class BadMessage(BusError):

@@ -12,7 +12,7 @@ import datetime
 import json
 import os
 import struct
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -24,6 +24,7 @@ from mcap.records import Channel, DataEnd, Header, Message, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
+from shared.bus.keys import SIM_ALL, is_sim_key
 from shared.errors import FrankenBotError
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -145,10 +146,12 @@ class RecordingReader:
             if isinstance(record, Message):
                 yield self.channels[record.channel_id], record
 
-    def recorded(self) -> Iterator[Recorded]:
-        """Every readable message as a `Recorded`, in file order."""
+    def recorded(self, topics: Callable[[str], bool] | None = None) -> Iterator[Recorded]:
+        """Every readable message as a `Recorded`, in file order; with `topics`, only those on a topic it keeps
+        (decided on the channel, before the message becomes a Recorded)."""
         for channel, message in self.messages():
-            yield _recorded(channel, message)
+            if topics is None or topics(channel.topic):
+                yield _recorded(channel, message)
 
 
 def _why(good: int, size: int, data_end: bool, exc: Exception) -> str:
@@ -202,11 +205,38 @@ def recording_files(paths: Iterable[Path]) -> list[Path]:
     return files
 
 
-def read_recordings(paths: Sequence[Path]) -> list[Recorded]:
-    """Every readable message of several recordings (rolled files of one run, say), merged in log-time order."""
+class BrainTopics:
+    """A topic filter for `read_recordings` that keeps what the brain may read: nothing that intersects fb/sim/**
+    (the simulator's answer key, which a recording holds like any other key). It counts what it left, by topic,
+    so that a reader can say so (`summary`)."""
+
+    def __init__(self) -> None:
+        self.left: dict[str, int] = {}
+
+    def __call__(self, topic: str) -> bool:
+        if is_sim_key(topic):
+            self.left[topic] = self.left.get(topic, 0) + 1
+            return False
+        return True
+
+    def summary(self) -> str:
+        """What was left in the recordings, in words ('' when nothing was)."""
+        if not self.left:
+            return ""
+        topics = sorted(self.left)
+        listed = ", ".join(topics[:8]) + (" ..." if len(topics) > 8 else "")
+        return (
+            f"left {sum(self.left.values())} messages on {len(topics)} topics under {SIM_ALL} (the simulator's "
+            f"answer key) in the recording: {listed}"
+        )
+
+
+def read_recordings(paths: Sequence[Path], topics: Callable[[str], bool] | None = None) -> list[Recorded]:
+    """Every readable message of several recordings (rolled files of one run, say), merged in log-time order;
+    with `topics`, only the messages on a topic it keeps."""
     messages: list[Recorded] = []
     for path in paths:
-        messages.extend(RecordingReader(path).recorded())
+        messages.extend(RecordingReader(path).recorded(topics))
     messages.sort(key=lambda m: m.log_time)
     return messages
 

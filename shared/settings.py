@@ -64,6 +64,12 @@ class Settings(BaseSettings):
         min_length=16,
         description="the bearer key every gateway request that changes something needs; unset: loopback only",
     )
+    referee_key: str | None = Field(
+        None,
+        min_length=16,
+        description="the key robot-sim seals verdicts and injection labels with, and the gateway checks them with; "
+        "unset: FB_DATA_DIR/referee.key (shared.bus.seal)",
+    )
     sse_max_s: float = Field(
         300.0, gt=0, description="how long one event stream lasts at most (EventSource reconnects with Last-Event-ID)"
     )

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from services.anomaly_expert.core import diagnose
 from services.anomaly_expert.llm import DIAGNOSIS_SCHEMA, EXPERT_SKILLS, LLMExpert
-from shared.bus import Bus, keys
+from shared.bus import Bus, Role, keys
 from shared.bus.service import run
 from shared.llm import OpenAIChat
 from shared.messages import DiagnoseRequest, Diagnosis
@@ -12,6 +12,8 @@ from shared.settings import Settings
 
 
 class AnomalyExpertService:
+    ROLE = Role.BRAIN
+
     def __init__(self, bus: Bus, settings: Settings) -> None:
         self.bus = bus
         self.llm: LLMExpert | None = None

@@ -39,4 +39,4 @@ def make(bus: Bus, settings: Settings) -> Executor:
 
 
 if __name__ == "__main__":
-    run("executor", make)
+    run("executor", make, Executor.ROLE)

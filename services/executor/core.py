@@ -25,7 +25,7 @@ from services.executor.postconditions import GRIPPER_SETTLE_S, POSTCHECK_S, Grip
 from services.executor.report import TaskReport
 from services.executor.tiers import Tiers
 from services.executor.world import Beliefs, world_view
-from shared.bus import Bus, Envelope, keys
+from shared.bus import Bus, Envelope, Role, keys
 from shared.errors import BusError
 from shared.messages import (
     BeginTask,
@@ -130,6 +130,8 @@ class Run:
 
 
 class Executor:
+    ROLE = Role.BRAIN
+
     def __init__(self, bus: Bus, config: ExecutorConfig) -> None:
         self.bus = bus
         self.config = config

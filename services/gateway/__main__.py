@@ -18,7 +18,7 @@ from services.gateway.lifelines import Lifelines
 from services.gateway.presence import Presence
 from services.gateway.routes.health import SERVICES
 from services.gateway.store import TaskStore
-from shared.bus import Bus
+from shared.bus import Bus, Role
 from shared.bus.service import run
 from shared.errors import ConfigError
 from shared.settings import Settings
@@ -42,6 +42,8 @@ def loopback(host: str) -> bool:
 
 
 class GatewayService:
+    ROLE = Role.OBSERVER  # the referee's side: it keeps each task's verdict and injections with its record
+
     def __init__(self, bus: Bus, settings: Settings) -> None:
         if settings.api_key is None and not loopback(settings.http_host):
             raise ConfigError(

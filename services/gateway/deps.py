@@ -11,7 +11,9 @@ from fastapi import Depends, Request
 
 from services.gateway.book import TaskBook
 from services.gateway.camera import Cameras
-from shared.bus import Bus
+from shared.bus import Bus, Envelope
+from shared.bus.seal import Seal, referee_key
+from shared.errors import BadMessage
 from shared.messages import EStop, RobotInfo, RobotState, SimInfo
 from shared.settings import Settings
 
@@ -31,6 +33,8 @@ class GatewayState:
     alive: set[str] = field(default_factory=set)  # the services alive now, "<service>/<instance>", from liveliness
     cameras: Cameras = field(default_factory=Cameras)  # each robot's latest camera frame
     robot_wait_s: float = ROBOT_INFO_WAIT_S
+    seal: Seal | None = None  # the simulator's seal (None: from the settings, when first needed)
+    unsealed: dict[str, int] = field(default_factory=dict)  # verdicts and labels refused, by key
     _announced: asyncio.Event = field(default_factory=asyncio.Event)
 
     def announce(self, info: RobotInfo | SimInfo, source: str = "") -> None:
@@ -62,6 +66,16 @@ class GatewayState:
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(self._announced.wait(), remaining)
         return seen[robot]
+
+    def check_sealed(self, env: Envelope) -> None:
+        """Take a verdict or an injection label only from the simulator: one its seal does not check is counted
+        (`unsealed`, on /metrics) and refused with a BadMessage, which the bus counts and logs as malformed."""
+        if self.seal is None:
+            self.seal = Seal(referee_key(self.settings.referee_key, self.settings.data_dir))
+        why = self.seal.problem(env)
+        if why:
+            self.unsealed[env.key] = self.unsealed.get(env.key, 0) + 1
+            raise BadMessage(f"{env.key}: refused, not the simulator's: {why}")
 
     def is_alive(self, service: str) -> bool:
         """Whether some instance of `service` holds its liveliness token now."""

@@ -45,10 +45,13 @@ def subscribe(state: GatewayState, lifelines: Lifelines) -> None:
     def on_estop(env: Envelope) -> None:
         state.estops[env.key.split("/")[2]] = env.decode(EStop)  # fb/robot/<robot>/estop
 
+    # A verdict or a label is taken from the simulator alone: sealed with its key (shared.bus.seal).
     async def on_label(env: Envelope) -> None:
+        state.check_sealed(env)
         await book.on_label(env.decode(AnomalyLabel))
 
     async def on_verdict(env: Envelope) -> None:
+        state.check_sealed(env)
         await book.on_verdict(env.decode(Verdict))
 
     def on_camera(env: Envelope) -> None:

@@ -20,7 +20,7 @@ from typing import Any
 from services.gateway.book import TaskRecord
 from services.gateway.deps import GatewayState
 from shared.bus import keys
-from shared.errors import BusError, RemoteError
+from shared.errors import BadMessage, BusError, RemoteError
 from shared.messages import (
     PlanRequest,
     SetupReply,
@@ -153,8 +153,15 @@ class Lifelines:
             if rec.judged and not rec.final:
                 try:
                     refereed = await bus.query(
-                        keys.sim_refereed(rec.robot), TaskQuery(task_id=rec.id), TaskRefereed, timeout
+                        keys.sim_refereed(rec.robot),
+                        TaskQuery(task_id=rec.id),
+                        TaskRefereed,
+                        timeout,
+                        check=self.state.check_sealed,  # the simulator's answer alone
                     )
+                except BadMessage as exc:
+                    log.warning("task %s: %s", rec.id, exc)
+                    continue
                 except BusError as exc:  # the verdict's own wait decides
                     log.warning("task %s: could not ask the simulator what it injected and judged: %s", rec.id, exc)
                     continue

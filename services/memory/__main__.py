@@ -8,7 +8,7 @@ import logging
 
 from services.memory.core import TaskMemory
 from services.memory.lessons import LessonBook
-from shared.bus import Bus, Envelope, keys
+from shared.bus import Bus, Envelope, Role, keys
 from shared.bus.service import run
 from shared.messages import (
     ContextRequest,
@@ -30,6 +30,8 @@ log = logging.getLogger("fb.memory")
 
 
 class MemoryService:
+    ROLE = Role.BRAIN
+
     def __init__(self, bus: Bus, settings: Settings) -> None:
         self.bus = bus
         self.memory = TaskMemory(

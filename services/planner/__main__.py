@@ -7,7 +7,7 @@ import logging
 
 from services.planner.backends import make_backend
 from services.planner.core import Planner, program_reply
-from shared.bus import Bus, Envelope, keys
+from shared.bus import Bus, Envelope, Role, keys
 from shared.bus.service import run
 from shared.messages import PlanRequest
 from shared.settings import Settings
@@ -16,6 +16,8 @@ log = logging.getLogger("fb.planner")
 
 
 class PlannerService:
+    ROLE = Role.BRAIN
+
     def __init__(self, bus: Bus, settings: Settings) -> None:
         self.bus = bus
         self.backend = make_backend(settings)

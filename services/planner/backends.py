@@ -13,7 +13,7 @@ from shared.errors import ConfigError, VLMError
 from shared.llm import OpenAIChat, VLMAnswer
 from shared.messages import MemoryFunction, Observation, VLMRequest, VLMResponse, Workspace
 from shared.program import PROGRAM_SCHEMA
-from shared.recording import RecordingError, read_recordings, recording_files
+from shared.recording import BrainTopics, RecordingError, read_recordings, recording_files
 from shared.settings import Settings
 
 
@@ -113,7 +113,7 @@ class ReplayBackend:
 
     def __init__(self, path: Path) -> None:
         try:  # a file, or a folder of the files a run rolled over to; one cut by a crash up to its last chunk
-            recorded = read_recordings(recording_files([path]))
+            recorded = read_recordings(recording_files([path]), BrainTopics())  # never fb/sim/**
         except RecordingError as exc:
             raise ConfigError(f"FB_VLM=replay:{path}: {exc}") from None
         requests: dict[tuple[str, int], dict[str, Any]] = {}

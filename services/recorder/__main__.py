@@ -12,7 +12,7 @@ import logging
 import time
 
 from services.recorder.core import RollingRecorder
-from shared.bus import Bus, Envelope, keys
+from shared.bus import Bus, Envelope, Role, keys
 from shared.bus.service import run
 from shared.settings import Settings
 
@@ -23,6 +23,8 @@ SETTLE_MAX_S = 5.0  # ...or after this long at most
 
 
 class RecorderService:
+    ROLE = Role.OBSERVER  # it records fb/**, the answer key included
+
     def __init__(self, bus: Bus, settings: Settings) -> None:
         self.bus = bus
         self.settings = settings

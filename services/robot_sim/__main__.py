@@ -27,4 +27,4 @@ def make(bus: Bus, settings: Settings) -> RobotSim:
 
 
 if __name__ == "__main__":
-    run("robot-sim", make)
+    run("robot-sim", make, RobotSim.ROLE)

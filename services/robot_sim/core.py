@@ -22,7 +22,7 @@ import time
 # the engine comes first: it sets MUJOCO_GL before MuJoCo is imported
 from services.robot_sim.engine import DEFAULT_SCENE, RobotSimConfig, SimEngine
 from services.robot_sim.worker import SimWorker
-from shared.bus import Bus, Envelope, keys
+from shared.bus import Bus, Envelope, Role, keys
 from shared.errors import Refused
 from shared.messages import (
     AnomalyLabel,
@@ -56,6 +56,8 @@ MAX_PENDING_SETUPS = 256  # scenes set up for tasks that have not begun yet
 
 class RobotSim:
     """The brainstem on the bus: MuJoCo on its own thread, skills as preemptible goals."""
+
+    ROLE = Role.SIMULATOR  # fb/sim/** is its own
 
     def __init__(self, bus: Bus, config: RobotSimConfig) -> None:
         self.bus = bus

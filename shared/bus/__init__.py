@@ -6,6 +6,7 @@
 - `limits`: the bus's bounds (`BusLimits`: inbox, outbox, largest payload) and the once-per-period problem log;
 - `sender`: the thread a Zenoh bus puts from, so a put blocked by congestion never blocks the event loop;
 - `keys`: every key expression, built by functions, and Zenoh-style key matching;
+- `roles`: what a service is to the truth boundary (`Role`: brain, simulator, observer) and the boundary's check;
 - `service`: the shell every service process runs in (settings, session, liveliness, heartbeat, signals).
 """
 
@@ -13,6 +14,7 @@ from shared.bus import keys
 from shared.bus.base import Bus, BusStats, Envelope, Meta, Subscription
 from shared.bus.limits import BusLimits
 from shared.bus.memory import MemoryBus, MemoryHub
+from shared.bus.roles import Role
 from shared.bus.zenoh_bus import ZenohBus
 
 __all__ = [
@@ -23,6 +25,7 @@ __all__ = [
     "MemoryBus",
     "MemoryHub",
     "Meta",
+    "Role",
     "Subscription",
     "ZenohBus",
     "keys",

@@ -30,9 +30,11 @@ from typing import Any, Literal, TypeVar
 
 from pydantic import ValidationError
 
-from shared.bus import keys
+from shared.bus import keys, roles
 from shared.bus.limits import BusLimits, ProblemLog
-from shared.errors import BadMessage, BoundaryError, BusError, BusTimeout, FrankenBotError, RemoteError
+from shared.bus.roles import Role
+from shared.bus.seal import Seal
+from shared.errors import BadMessage, BusError, BusTimeout, FrankenBotError, RemoteError
 from shared.messages import ErrorReply, LogEntry, Message, QueryLog
 
 log = logging.getLogger("fb.bus")
@@ -45,15 +47,20 @@ Answer = Callable[[bytes, bytes | None], Awaitable[tuple[bytes, "Meta"]]]  # a q
 
 @dataclass(frozen=True)
 class Meta:
-    """The attachment on every sample: who sent it, its per-publisher sequence number, when, and its schema."""
+    """The attachment on every sample: who sent it, its per-publisher sequence number, when, and its schema; the
+    simulator's seal on what it sends under fb/sim/** (shared.bus.seal)."""
 
     source: str
     seq: int
     ts_ns: int
     schema: str
+    seal: str = ""
 
     def to_bytes(self) -> bytes:
-        return json.dumps({"src": self.source, "seq": self.seq, "ts": self.ts_ns, "schema": self.schema}).encode()
+        d: dict[str, Any] = {"src": self.source, "seq": self.seq, "ts": self.ts_ns, "schema": self.schema}
+        if self.seal:
+            d["seal"] = self.seal
+        return json.dumps(d).encode()
 
     @classmethod
     def from_bytes(cls, raw: bytes | None) -> Meta | None:
@@ -61,7 +68,13 @@ class Meta:
             return None
         try:
             d = json.loads(raw)
-            return cls(source=str(d["src"]), seq=int(d["seq"]), ts_ns=int(d["ts"]), schema=str(d.get("schema", "")))
+            return cls(
+                source=str(d["src"]),
+                seq=int(d["seq"]),
+                ts_ns=int(d["ts"]),
+                schema=str(d.get("schema", "")),
+                seal=str(d.get("seal", "")),
+            )
         except (ValueError, KeyError, TypeError):
             return None
 
@@ -240,7 +253,13 @@ class Subscription:
 
 
 class Bus(ABC):
-    """What a service needs from the bus. ZenohBus is the real one; MemoryBus the fake."""
+    """What a service needs from the bus. ZenohBus is the real one; MemoryBus the fake.
+
+    `role` is the service's (its class's ROLE, as the service shell passes it); a bus opened without one is a
+    brain's. A brain's bus refuses, with a BoundaryError naming the service and the key expression, to
+    subscribe to, query, serve, publish on, or use liveliness on anything that intersects fb/sim/**: every
+    way to the bus goes through one of those methods, and each checks before it declares, sends or asks.
+    """
 
     def __init__(
         self,
@@ -248,6 +267,7 @@ class Bus(ABC):
         instance: str | None = None,
         limits: BusLimits | None = None,
         clock: Callable[[], float] | None = None,
+        role: Role = Role.BRAIN,
     ) -> None:
         self.service = keys.chunk(service)
         self.instance = keys.chunk(instance or str(os.getpid()))
@@ -262,23 +282,28 @@ class Bus(ABC):
         self.subscribed: list[str] = []
         self.queried: list[str] = []
         self.served: list[str] = []
-        self.is_brain = self.service in keys.BRAIN_SERVICES
+        self.role = Role(role)
+        # The simulator's seal (shared.bus.seal): set, every sample put and reply served under fb/sim/** is sealed.
+        self.sealer: Seal | None = None
+
+    @property
+    def is_brain(self) -> bool:
+        return self.role is Role.BRAIN
 
     def _check_boundary(self, key_expr: str, what: str) -> None:
-        """The brain never reads the simulator's answer key: refuse before anything is declared or asked."""
-        if self.is_brain and keys.is_sim_key(key_expr):
-            raise BoundaryError(
-                f"{self.service} may not {what} {key_expr!r}: fb/sim/** is the simulator's answer key, "
-                "which the brain never reads"
-            )
+        """The brain never reads or writes the simulator's answer key: refuse before anything is declared or sent."""
+        roles.check(self.service, self.role, key_expr, what)
 
     @property
     def source(self) -> str:
         return f"{self.service}/{self.instance}"
 
-    def _next_meta(self, key: str, schema: str) -> Meta:
+    def _next_meta(self, key: str, schema: str, payload: bytes | None = None) -> Meta:
         counter = self._seq.setdefault(key, itertools.count())
-        return Meta(source=self.source, seq=next(counter), ts_ns=time.time_ns(), schema=schema)
+        seal = ""
+        if self.sealer is not None and payload is not None and keys.is_sim_key(key):
+            seal = self.sealer.sign(key, schema, payload)
+        return Meta(source=self.source, seq=next(counter), ts_ns=time.time_ns(), schema=schema, seal=seal)
 
     # -- publish / subscribe
     async def publish(self, key: str, msg: Message) -> None:
@@ -286,7 +311,8 @@ class Bus(ABC):
         await self.publish_raw(key, msg.to_bytes(), msg.schema_id())
 
     async def publish_raw(self, key: str, payload: bytes, schema: str) -> None:
-        meta = self._next_meta(key, schema)
+        self._check_boundary(key, "publish on")
+        meta = self._next_meta(key, schema, payload)
         await self._put(key, payload, meta)
         self.stats.published += 1
 
@@ -365,9 +391,19 @@ class Bus(ABC):
             log.exception("could not publish a log entry")
 
     # -- queries
-    async def query(self, key: str, request: Message, reply_model: type[M], timeout: float) -> M:
-        """Ask the queryable at `key`; raise BusTimeout, RemoteError, BadMessage (or BoundaryError)."""
+    async def query(
+        self,
+        key: str,
+        request: Message,
+        reply_model: type[M],
+        timeout: float,
+        check: Callable[[Envelope], None] | None = None,
+    ) -> M:
+        """Ask the queryable at `key`; raise BusTimeout, RemoteError, BadMessage (or BoundaryError). `check` sees
+        the reply as received, before anything reads it, and may refuse it (with a BadMessage, say)."""
         env = await self.query_raw(key, request.to_bytes(), request.schema_id(), timeout)
+        if check is not None:
+            check(env)
         if env.meta is not None and env.meta.schema == ErrorReply.schema_id():
             err = env.decode(ErrorReply)
             raise RemoteError(err.code, err.message)
@@ -421,25 +457,44 @@ class Bus(ABC):
                 latency_s=time.perf_counter() - t0,
             )
             await self.publish(keys.rpc_log(key), entry)
-            return reply.to_bytes(), self._next_meta(key, reply.schema_id())
+            body = reply.to_bytes()
+            return body, self._next_meta(key, reply.schema_id(), body)
 
         self._declare_queryable(key, answer)
 
     def error_reply(self, key: str, code: str, message: str) -> tuple[bytes, Meta]:
         """An ErrorReply and its attachment, for a query that could not be answered otherwise."""
         reply = ErrorReply(code=code, message=message)
-        return reply.to_bytes(), self._next_meta(key, reply.schema_id())
+        body = reply.to_bytes()
+        return body, self._next_meta(key, reply.schema_id(), body)
 
     @abstractmethod
     def _declare_queryable(self, key: str, answer: Answer) -> None: ...
 
     # -- liveliness
-    @abstractmethod
-    def declare_token(self, key: str) -> None: ...
+    def declare_token(self, key: str) -> None:
+        """Declare a liveliness token on `key`, alive until the bus closes."""
+        self._check_boundary(key, "declare a liveliness token on")
+        self._declare_token(key)
 
     @abstractmethod
+    def _declare_token(self, key: str) -> None: ...
+
+    def watch_alive(self, key_expr: str, on_change: Callable[[str, bool], None]) -> None:
+        """Call `on_change(key, alive)` on the loop for each token alive now (history), then each appearing or gone."""
+        self._check_boundary(key_expr, "watch the liveliness of")
+        self._watch_alive(key_expr, on_change)
+
+    @abstractmethod
+    def _watch_alive(self, key_expr: str, on_change: Callable[[str, bool], None]) -> None: ...
+
     async def alive(self, key_expr: str, timeout: float = 1.0) -> list[str]:
         """Keys of the liveliness tokens alive now."""
+        self._check_boundary(key_expr, "ask the liveliness of")
+        return await self._alive(key_expr, timeout)
+
+    @abstractmethod
+    async def _alive(self, key_expr: str, timeout: float) -> list[str]: ...
 
     async def close(self) -> None:
         for sub in self._subs:

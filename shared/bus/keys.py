@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import re
 
+import zenoh
+
 ROOT = "fb"
 ALL = f"{ROOT}/**"
 
@@ -103,8 +105,10 @@ def robot_observe(robot: str) -> str:
 
 
 # --- the simulator: what only a simulator knows, for the referee, the recorder, the gateway and the benches ---
-# The brain (planner, executor, anomaly expert, memory) never subscribes to or queries anything under SIM_ALL.
+# The brain never subscribes to, queries, serves, publishes or watches anything under SIM_ALL (shared.bus.roles).
 SIM_ALL = f"{ROOT}/sim/**"
+# The brain's processes by name, for what checks a running cluster by its heartbeats (the e2e tests). The bus
+# never reads it: a service's role is its class's (shared.bus.roles), whatever its name.
 BRAIN_SERVICES = frozenset({"planner", "executor", "anomaly-expert", "memory"})
 
 
@@ -149,8 +153,10 @@ def sim_info(robot: str) -> str:
 
 
 def is_sim_key(key_expr: str) -> bool:
-    """Whether a key expression reaches anything under SIM_ALL (the answer key)."""
-    return key_intersects(key_expr, SIM_ALL)
+    """Whether a key expression reaches anything under SIM_ALL (the answer key), as Zenoh decides it: its chunk
+    wildcards (`fb/s$*/**`) included, which `key_intersects` does not know. Raises zenoh.ZError on a key
+    expression Zenoh refuses."""
+    return bool(zenoh.KeyExpr(key_expr).intersects(zenoh.KeyExpr(SIM_ALL)))
 
 
 # --- tasks ---

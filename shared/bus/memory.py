@@ -11,6 +11,7 @@ from collections.abc import Callable
 from shared.bus.base import Answer, Bus, Envelope, Meta, Subscription
 from shared.bus.keys import key_matches
 from shared.bus.limits import BusLimits
+from shared.bus.roles import Role
 
 
 class MemoryHub:
@@ -51,8 +52,9 @@ class MemoryBus(Bus):
         instance: str | None = None,
         limits: BusLimits | None = None,
         clock: Callable[[], float] | None = None,
+        role: Role = Role.BRAIN,
     ) -> None:
-        super().__init__(service, instance or "mem", limits, clock)
+        super().__init__(service, instance or "mem", limits, clock, role)
         self._hub = hub
         self._tokens: list[str] = []
         self._watches: list[tuple[str, Callable[[str, bool], None]]] = []
@@ -80,20 +82,20 @@ class MemoryBus(Bus):
         self._hub.queryables[key] = answer
         self._queryables.append((key, answer))
 
-    def declare_token(self, key: str) -> None:
+    def _declare_token(self, key: str) -> None:
         self._hub.tokens[key] = self._hub.tokens.get(key, 0) + 1
         self._tokens.append(key)
         if self._hub.tokens[key] == 1:
             self._hub._changed(key, True)
 
-    def watch_alive(self, key_expr: str, on_change: Callable[[str, bool], None]) -> None:
-        """As ZenohBus.watch_alive: the tokens alive now, then each change, delivered on the loop."""
+    def _watch_alive(self, key_expr: str, on_change: Callable[[str, bool], None]) -> None:
+        """As ZenohBus's: the tokens alive now, then each change, delivered on the loop."""
         self._watches.append((key_expr, on_change))
         self._hub.watchers.append(self._watches[-1])
         for key in [k for k, n in self._hub.tokens.items() if n > 0 and key_matches(key_expr, k)]:
             asyncio.get_running_loop().call_soon(on_change, key, True)
 
-    async def alive(self, key_expr: str, timeout: float = 1.0) -> list[str]:
+    async def _alive(self, key_expr: str, timeout: float) -> list[str]:
         return sorted(k for k, n in self._hub.tokens.items() if n > 0 and key_matches(key_expr, k))
 
     async def _flush(self) -> None:

@@ -16,8 +16,10 @@ from shared.bus import keys
 from shared.bus.base import Bus
 from shared.bus.limits import BusLimits
 from shared.bus.logs import BusLogHandler
+from shared.bus.roles import Role, role_of
+from shared.bus.seal import Seal, referee_key
 from shared.bus.zenoh_bus import ZenohBus
-from shared.errors import FrankenBotError
+from shared.errors import ConfigError, FrankenBotError
 from shared.messages import Heartbeat
 from shared.settings import Settings, load_settings
 
@@ -25,7 +27,8 @@ log = logging.getLogger("fb.service")
 
 
 class Core(Protocol):
-    """What a service hands the shell: started once the bus is up, stopped before it closes."""
+    """What a service hands the shell: started once the bus is up, stopped before it closes. Its class declares
+    its `ROLE` (shared.bus.roles), which its bus is opened with."""
 
     async def start(self) -> None: ...
 
@@ -78,15 +81,37 @@ def bus_limits(settings: Settings) -> BusLimits:
     )
 
 
-async def serve_forever(service: str, factory: CoreFactory, settings: Settings, stop: asyncio.Event) -> None:
-    """Open the bus, start the core, declare liveliness, and run until `stop` is set."""
+async def connect(service: str, role: Role, settings: Settings) -> ZenohBus:
+    """The bus a service process runs on, with its role; the simulator's seals what it sends under fb/sim/**
+    (shared.bus.seal), for the gateway to know it is the simulator's."""
+    sealer = Seal(referee_key(settings.referee_key, settings.data_dir)) if role is Role.SIMULATOR else None
     bus = await ZenohBus.connect(
         service,
         settings.endpoints("connect"),
         settings.zenoh_open_timeout_s,
         instance=settings.instance or None,
         limits=bus_limits(settings),
+        role=role,
     )
+    bus.sealer = sealer
+    return bus
+
+
+async def serve_forever(
+    service: str, factory: CoreFactory, settings: Settings, stop: asyncio.Event, role: Role | None = None
+) -> None:
+    """Open the bus with the service's role, start the core, declare liveliness, and run until `stop` is set.
+
+    The role is `role`, or else the factory's (a service class's ROLE); a factory that declares none is refused
+    (a ConfigError) before the bus is opened: guessing would either hold the simulator to the brain's rule or
+    free a brain from it.
+    """
+    if role is None:
+        try:
+            role = role_of(factory)
+        except ValueError as exc:
+            raise ConfigError(f"{service}: {exc}") from None
+    bus = await connect(service, role, settings)
     core: Core | None = None
     beat: asyncio.Task[None] | None = None
     logs = BusLogHandler(bus, settings.log_bus_rate) if settings.log_bus_rate > 0 else None
@@ -99,7 +124,7 @@ async def serve_forever(service: str, factory: CoreFactory, settings: Settings, 
         await core.start()
         bus.declare_token(keys.service_token(bus.service, bus.instance))
         beat = asyncio.create_task(heartbeat_loop(bus, settings.heartbeat_s))
-        log.info("%s up (instance %s, router %s)", service, bus.instance, settings.zenoh_connect)
+        log.info("%s up (a %s, instance %s, router %s)", service, role, bus.instance, settings.zenoh_connect)
         await stop.wait()
     finally:
         log.info("%s stopping", service)  # still on the bus (and in a recording: the recorder stops last)
@@ -114,8 +139,9 @@ async def serve_forever(service: str, factory: CoreFactory, settings: Settings, 
         log.info("%s stopped", service)
 
 
-def run(service: str, factory: CoreFactory) -> None:
-    """Entry point of a service process: exits 2 on bad settings, 1 when the bus cannot be reached."""
+def run(service: str, factory: CoreFactory, role: Role | None = None) -> None:
+    """Entry point of a service process: exits 2 on bad settings, 1 when the bus cannot be reached or the
+    service declares no role. `role`: for a factory that is a function, the role of the class it makes."""
     try:
         settings = load_settings()
     except FrankenBotError as exc:
@@ -128,7 +154,7 @@ def run(service: str, factory: CoreFactory) -> None:
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, stop.set)
-        await serve_forever(service, factory, settings, stop)
+        await serve_forever(service, factory, settings, stop, role)
 
     try:
         asyncio.run(main())

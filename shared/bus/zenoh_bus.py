@@ -19,6 +19,7 @@ import zenoh
 
 from shared.bus.base import Answer, Bus, Envelope, Meta, Subscription
 from shared.bus.limits import BusLimits
+from shared.bus.roles import Role
 from shared.bus.sender import Sender
 from shared.errors import BusError
 
@@ -72,8 +73,9 @@ class ZenohBus(Bus):
         instance: str | None = None,
         limits: BusLimits | None = None,
         clock: Callable[[], float] | None = None,
+        role: Role = Role.BRAIN,
     ) -> None:
-        super().__init__(service, instance, limits, clock)
+        super().__init__(service, instance, limits, clock, role)
         self._session = session
         self._loop = asyncio.get_running_loop()
         self._publishers: dict[str, Any] = {}  # used by the sender thread alone
@@ -91,9 +93,10 @@ class ZenohBus(Bus):
         limits: BusLimits | None = None,
         clock: Callable[[], float] | None = None,
         retry_max_s: float | None = None,
+        role: Role = Role.BRAIN,
     ) -> ZenohBus:
         session = await open_zenoh("client", endpoints, timeout_s, retry_max_s)
-        return cls(session, service, instance, limits, clock)
+        return cls(session, service, instance, limits, clock, role)
 
     async def _put(self, key: str, payload: bytes, meta: Meta) -> None:
         attachment = meta.to_bytes()
@@ -171,11 +174,10 @@ class ZenohBus(Bus):
 
         self._entities.append(self._session.declare_queryable(key, on_query))
 
-    def declare_token(self, key: str) -> None:
+    def _declare_token(self, key: str) -> None:
         self._entities.append(self._session.liveliness().declare_token(key))
 
-    def watch_alive(self, key_expr: str, on_change: Callable[[str, bool], None]) -> None:
-        """Call `on_change(key, alive)` on the loop for each token alive now (history), then each appearing or gone."""
+    def _watch_alive(self, key_expr: str, on_change: Callable[[str, bool], None]) -> None:
 
         def on_sample(sample: Any) -> None:
             alive = sample.kind == zenoh.SampleKind.PUT
@@ -183,7 +185,7 @@ class ZenohBus(Bus):
 
         self._entities.append(self._session.liveliness().declare_subscriber(key_expr, on_sample, history=True))
 
-    async def alive(self, key_expr: str, timeout: float = 1.0) -> list[str]:
+    async def _alive(self, key_expr: str, timeout: float) -> list[str]:
         def blocking() -> list[str]:
             return [str(r.ok.key_expr) for r in self._session.liveliness().get(key_expr, timeout=timeout) if r.ok]
 

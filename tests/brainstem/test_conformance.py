@@ -48,7 +48,7 @@ async def simulated(hub: MemoryHub) -> Brainstem:
     config = RobotSimConfig(
         robot=ROBOT, width=320, height=240, realtime=False, state_hz=50.0, camera_hz=5.0, scene_hz=20.0
     )
-    sim = RobotSim(MemoryBus(hub, "robot-sim"), config)
+    sim = RobotSim(MemoryBus(hub, "robot-sim", role=RobotSim.ROLE), config)
     await sim.start()
 
     async def stop() -> None:

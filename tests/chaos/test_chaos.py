@@ -17,7 +17,7 @@ import httpx
 import pytest
 
 from services.cluster import CONFIG, SERVICES, Cluster
-from shared.bus import ZenohBus, keys
+from shared.bus import Role, ZenohBus, keys
 from shared.messages import TaskQuery, TaskRefereed, TaskStanding
 from shared.recording import summarize
 
@@ -132,7 +132,7 @@ def test_a_service_killed_mid_task_is_restarted_and_costs_that_task_at_most(clus
 
 async def _until_ended_and_judged(cluster: Cluster, robot: str, task_id: str, timeout_s: float = 240.0) -> None:
     """Ask the executor and the simulator, as the gateway would, until the task has ended and been judged."""
-    bus = await ZenohBus.connect("test", [cluster.endpoint], timeout_s=30)
+    bus = await ZenohBus.connect("test", [cluster.endpoint], timeout_s=30, role=Role.OBSERVER)
     try:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:

@@ -11,7 +11,7 @@ import pytest
 
 from services.cluster import Cluster
 from services.recorder.replay import replay
-from shared.bus import Envelope, ZenohBus, keys
+from shared.bus import Envelope, Role, ZenohBus, keys
 from shared.messages import SceneSpec, SetupReply, SetupRequest, TaskEvent, TaskResult, Verdict
 from shared.recording import read_recording
 from tests.e2e.conftest import TASK
@@ -28,7 +28,7 @@ async def test_replayed_episode_drives_the_executor_with_the_recorded_program(
     # No planner and no gateway: the only program the executor can get is the recorded one.
     cluster = Cluster(tmp_path, processes=("router", "robot-sim", "executor", "recorder")).start()
     try:
-        bus = await ZenohBus.connect("test", [cluster.endpoint], timeout_s=30)
+        bus = await ZenohBus.connect("test", [cluster.endpoint], timeout_s=30, role=Role.OBSERVER)
         try:
             await wait_alive(bus, {"robot-sim", "executor", "recorder"}, 90)
             events: list[TaskEvent] = []

@@ -10,11 +10,15 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import zenoh
+
 from services.anomaly_expert.__main__ import AnomalyExpertService
 from services.executor.__main__ import make as make_executor
+from services.executor.core import Executor
 from services.memory.__main__ import MemoryService
 from services.planner.__main__ import PlannerService
-from shared.bus import MemoryBus, MemoryHub, keys
+from shared.bus import MemoryBus, MemoryHub, Role, keys
+from shared.bus.roles import role_of
 from shared.messages import TaskRequest, TaskResult
 from shared.settings import Settings
 from tests.services.test_executor import FakeRobot
@@ -26,19 +30,23 @@ FACTORIES: dict[str, Any] = {
     "anomaly-expert": AnomalyExpertService,
     "memory": MemoryService,
 }
+CLASSES: dict[str, Any] = {**FACTORIES, "executor": Executor}  # what declares each one's role
+SIM = zenoh.KeyExpr(keys.SIM_ALL)
 
 
 async def test_no_brain_service_reads_anything_under_fb_sim(hub: MemoryHub, probe: Probe, tmp_path: Path) -> None:
     assert set(FACTORIES) == keys.BRAIN_SERVICES
     settings = Settings(robot_id=ROBOT, data_dir=tmp_path, query_timeout_s=0.5)
-    buses = {name: MemoryBus(hub, name) for name in FACTORIES}
+    # Each bus with its class's role, as the service shell opens it: the role the rule applies to.
+    buses = {name: MemoryBus(hub, name, role=role_of(CLASSES[name])) for name in FACTORIES}
+    assert all(bus.role is Role.BRAIN for bus in buses.values())
     cores = [FACTORIES[name](bus, settings) for name, bus in buses.items()]
     for core in cores:
         await core.start()
     robot = FakeRobot(hub)
     await robot.start()
     robot.script["grasp"] = [("failed", "nothing between the fingers")]  # tier 2: the expert is asked
-    gateway = MemoryBus(hub, "gateway")
+    gateway = MemoryBus(hub, "gateway", role=Role.OBSERVER)
     try:
         await gateway.publish(
             keys.task_request("t1"), TaskRequest(task_id="t1", instruction="pick up the red block", robot=ROBOT)
@@ -58,5 +66,5 @@ async def test_no_brain_service_reads_anything_under_fb_sim(hub: MemoryHub, prob
     assert all(read.values()), read  # each did read the bus: the check below is not vacuous
     assert keys.robot_begin(ROBOT) in buses["executor"].queried and keys.expert_diagnose() in buses["executor"].queried
     assert keys.memory_context() in buses["planner"].queried
-    leaks = {name: [k for k in ks if keys.is_sim_key(k)] for name, ks in read.items()}
+    leaks = {name: [k for k in ks if zenoh.KeyExpr(k).intersects(SIM)] for name, ks in read.items()}  # Zenoh's say
     assert not any(leaks.values()), leaks

@@ -22,7 +22,7 @@ from services.gateway.deps import GatewayState
 from services.gateway.feed import subscribe
 from services.gateway.lifelines import Lifelines
 from services.gateway.routes.dashboard import STATIC
-from shared.bus import MemoryBus, MemoryHub, keys
+from shared.bus import MemoryBus, MemoryHub, Role, keys
 from shared.messages import (
     CompressedImage,
     EStop,
@@ -53,14 +53,14 @@ class Gateway:
 @pytest.fixture
 async def gw(hub: MemoryHub) -> AsyncIterator[Gateway]:
     """The gateway's app fed by its real subscriptions; streams last 0.5 s, so a test reads each one whole."""
-    bus = MemoryBus(hub, "gateway")
+    bus = MemoryBus(hub, "gateway", role=Role.OBSERVER)
     state = GatewayState(
         bus=bus, settings=Settings(robot_id=ROBOT, query_timeout_s=1.0, sse_max_s=0.5, camera_sse_hz=20)
     )
     state.robots[ROBOT] = RobotInfo(robot=ROBOT, skills=SKILLS[:3], objects=OBJECTS)
     state.sims[ROBOT] = SimInfo(robot=ROBOT, scenes=["block_picking"], anomalies=["gripper_slip"])
     subscribe(state, Lifelines(state))
-    others = MemoryBus(hub, "robot-sim")
+    others = MemoryBus(hub, "robot-sim", role=Role.SIMULATOR)
     transport = httpx.ASGITransport(app=create_app(state))
     async with httpx.AsyncClient(transport=transport, base_url="http://gateway") as client:
         yield Gateway(state, client, others)

@@ -11,7 +11,7 @@ import pytest
 
 from services.robot_sim.core import RobotSim
 from shared.arm.frames import LINKS, TOOL
-from shared.bus import MemoryBus, MemoryHub, keys
+from shared.bus import MemoryBus, MemoryHub, Role, keys
 from shared.messages import (
     BeginTask,
     FrameTransform,
@@ -64,7 +64,7 @@ async def robot_sim(hub: MemoryHub) -> AsyncIterator[RobotSim]:
 @pytest.mark.sim
 @pytest.mark.timeout(120)
 async def test_a_pick_in_3d_conforms_to_foxgloves_schemas(robot_sim: RobotSim, hub: MemoryHub, probe: Probe) -> None:
-    gateway, brain = MemoryBus(hub, "gateway"), MemoryBus(hub, "executor")
+    gateway, brain = MemoryBus(hub, "gateway", role=Role.OBSERVER), MemoryBus(hub, "executor")
     try:
         setup = SetupRequest(task_id="t1", scene=SceneSpec(name="block_picking", seed=1))
         await gateway.query(keys.sim_setup(ROBOT), setup, SetupReply, 30.0)

@@ -14,7 +14,7 @@ import pytest
 from services.gateway.app import create_app
 from services.gateway.deps import GatewayState
 from services.gateway.routes.health import SERVICES
-from shared.bus import Envelope, MemoryBus, MemoryHub, keys
+from shared.bus import Envelope, MemoryBus, MemoryHub, Role, keys
 from shared.errors import Refused
 from shared.messages import (
     AnomalyLabel,
@@ -30,7 +30,7 @@ from shared.messages import (
 )
 from shared.program import parse_het
 from shared.settings import Settings
-from tests.services.util import OBJECTS, ROBOT, SKILLS, Probe, eventually
+from tests.services.util import OBJECTS, ROBOT, SEAL, SKILLS, Probe, eventually, simulator
 
 PROGRAM = 'def main():\n    locate("red_block")\n    grasp("red_block")\n'
 
@@ -39,7 +39,7 @@ class FakeSim:
     """The simulator's side of robot-sim: it keeps each task's setup, refusing a target its scene lacks."""
 
     def __init__(self, hub: MemoryHub) -> None:
-        self.bus = MemoryBus(hub, "robot-sim")
+        self.bus = simulator(hub)
         self.setups: list[SetupRequest] = []
         self.bus.serve(keys.sim_setup(ROBOT), SetupRequest, self.on_setup)
 
@@ -66,8 +66,8 @@ class Gateway:
 
 @pytest.fixture
 async def gw(hub: MemoryHub) -> AsyncIterator[Gateway]:
-    bus = MemoryBus(hub, "gateway")
-    state = GatewayState(bus=bus, settings=Settings(robot_id=ROBOT, query_timeout_s=1.0))
+    bus = MemoryBus(hub, "gateway", role=Role.OBSERVER)
+    state = GatewayState(bus=bus, settings=Settings(robot_id=ROBOT, query_timeout_s=1.0), seal=SEAL)
     state.robots[ROBOT] = RobotInfo(robot=ROBOT, skills=SKILLS[:3], objects=OBJECTS)
     state.sims[ROBOT] = SimInfo(robot=ROBOT, scenes=["block_picking"], anomalies=["gripper_slip"])
     sim = FakeSim(hub)
@@ -562,7 +562,7 @@ def _label(task_id: str, kind: str, objects: list[str], at: float = 2.0, applied
 
 async def test_a_simulated_task_is_decided_by_the_referees_verdict(gw: Gateway, hub: MemoryHub) -> None:
     task_id = await _simulated(gw)
-    pub, sim = MemoryBus(hub, "executor"), MemoryBus(hub, "robot-sim")
+    pub, sim = MemoryBus(hub, "executor"), simulator(hub)
     await _lifecycle(pub, task_id)  # the brain's run completed ...
     await asyncio.sleep(0.02)
     rec = gw.state.book.get(task_id)
@@ -579,7 +579,7 @@ async def test_a_simulated_task_is_decided_by_the_referees_verdict(gw: Gateway, 
 
 async def test_the_world_succeeding_decides_even_when_the_brain_gave_up(gw: Gateway, hub: MemoryHub) -> None:
     task_id = await _simulated(gw)
-    sim = MemoryBus(hub, "robot-sim")
+    sim = simulator(hub)
     await sim.publish(keys.sim_verdict(ROBOT), Verdict(robot=ROBOT, task_id=task_id, success=True, reason="lifted"))
     await gw.state.book.on_result(_result(task_id, "failed", "stack check failed"))
     rec = gw.state.book.get(task_id)
@@ -603,7 +603,7 @@ async def test_no_verdict_in_time_fails_the_task_with_that_reason(gw: Gateway) -
 
 async def test_each_injection_is_paired_with_the_detection_about_it(gw: Gateway, hub: MemoryHub) -> None:
     task_id = await _simulated(gw)
-    sim = MemoryBus(hub, "robot-sim")
+    sim = simulator(hub)
     for label in (
         _label(task_id, "gripper_slip", ["red_block"], at=2.0),  # the grasp failure at 2.5 s is about it
         _label(task_id, "object_displacement", ["blue_block"], at=1.0),  # nothing detected about blue_block

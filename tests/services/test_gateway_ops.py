@@ -18,7 +18,7 @@ from services.gateway.deps import GatewayState
 from services.gateway.feed import subscribe
 from services.gateway.lifelines import Lifelines
 from services.gateway.store import TaskStore
-from shared.bus import Envelope, MemoryBus, MemoryHub, keys
+from shared.bus import Envelope, MemoryBus, MemoryHub, Role, keys
 from shared.errors import ConfigError
 from shared.messages import (
     AnomalyLabel,
@@ -39,7 +39,7 @@ from shared.messages import (
     Verdict,
 )
 from shared.settings import Settings
-from tests.services.util import OBJECTS, ROBOT, SKILLS, Probe, eventually
+from tests.services.util import OBJECTS, ROBOT, SEAL, SKILLS, Probe, eventually, simulator
 
 KEY = "a-key-of-thirty-two-characters!!"
 
@@ -65,7 +65,7 @@ class Service:
     """A service's bus on the hub: its liveliness token, and what it publishes."""
 
     def __init__(self, hub: MemoryHub, name: str) -> None:
-        self.bus = MemoryBus(hub, name)
+        self.bus = simulator(hub) if name == "robot-sim" else MemoryBus(hub, name)
         self.bus.declare_token(keys.service_token(name, self.bus.instance))
 
     async def event(self, task_id: str, status: str | None = None, kind: str = "status") -> None:
@@ -82,8 +82,8 @@ class Gateways:
         self.open: list[tuple[Gw, httpx.AsyncClient]] = []
 
     async def start(self) -> Gw:
-        bus = MemoryBus(self.hub, "gateway", instance=f"g{len(self.open)}")
-        state = GatewayState(bus=bus, settings=self.settings, book=TaskBook(TaskStore(self.path)))
+        bus = MemoryBus(self.hub, "gateway", instance=f"g{len(self.open)}", role=Role.OBSERVER)
+        state = GatewayState(bus=bus, settings=self.settings, book=TaskBook(TaskStore(self.path)), seal=SEAL)
         state.robot_wait_s = 0.2
         state.book.restore()
         lifelines = Lifelines(state)
@@ -454,7 +454,7 @@ async def test_with_a_key_every_change_needs_it(hub: MemoryHub, tmp_path: Path) 
 
 
 async def test_without_a_key_the_gateway_listens_on_loopback_only(hub: MemoryHub, tmp_path: Path) -> None:
-    bus = MemoryBus(hub, "gateway")
+    bus = MemoryBus(hub, "gateway", role=Role.OBSERVER)
     with pytest.raises(ConfigError, match="FB_API_KEY"):
         GatewayService(bus, Settings(http_host="0.0.0.0", data_dir=tmp_path))
     GatewayService(bus, Settings(http_host="0.0.0.0", data_dir=tmp_path, api_key=KEY)).state.book.close()

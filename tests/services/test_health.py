@@ -15,7 +15,7 @@ from services.gateway.app import create_app
 from services.gateway.deps import GatewayState
 from services.gateway.presence import Presence
 from services.gateway.routes.health import SERVICES
-from shared.bus import MemoryBus, MemoryHub, keys
+from shared.bus import MemoryBus, MemoryHub, Role, keys
 from shared.messages import Heartbeat
 from shared.settings import Settings
 
@@ -97,7 +97,7 @@ async def health_when(client: httpx.AsyncClient, cond: Callable[[dict[str, Any]]
 
 @pytest.fixture
 async def client(hub: MemoryHub) -> AsyncIterator[httpx.AsyncClient]:
-    bus = MemoryBus(hub, "gateway")
+    bus = MemoryBus(hub, "gateway", role=Role.OBSERVER)
     state = GatewayState(bus=bus, settings=Settings())
     transport = httpx.ASGITransport(app=create_app(state))
     async with httpx.AsyncClient(transport=transport, base_url="http://gateway") as c:

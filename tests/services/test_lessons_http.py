@@ -15,7 +15,7 @@ import pytest
 from services.gateway.app import create_app
 from services.gateway.deps import GatewayState
 from services.memory.__main__ import MemoryService
-from shared.bus import MemoryBus, MemoryHub, keys
+from shared.bus import MemoryBus, MemoryHub, Role, keys
 from shared.errors import RemoteError
 from shared.messages import ContextRequest, LessonDecision, LessonQuery, MemoryContext, TaskResult
 from shared.settings import Settings
@@ -49,7 +49,7 @@ async def client_for(bus: MemoryBus, timeout_s: float) -> httpx.AsyncClient:
 async def stack(hub: MemoryHub, tmp_path: Path) -> AsyncIterator[Stack]:
     memory = MemoryService(MemoryBus(hub, "memory"), Settings(robot_id=ROBOT, data_dir=tmp_path))
     await memory.start()
-    bus = MemoryBus(hub, "gateway")
+    bus = MemoryBus(hub, "gateway", role=Role.OBSERVER)
     async with await client_for(bus, 1.0) as client:
         yield Stack(client, memory)
     await bus.close()
@@ -164,7 +164,7 @@ async def test_a_decision_its_status_does_not_allow_is_409(stack: Stack) -> None
 
 
 async def test_no_memory_service_is_503(hub: MemoryHub) -> None:
-    bus = MemoryBus(hub, "gateway")
+    bus = MemoryBus(hub, "gateway", role=Role.OBSERVER)
     try:
         async with await client_for(bus, 0.2) as client:
             resp = await client.get("/memory/lessons")

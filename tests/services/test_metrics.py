@@ -12,7 +12,7 @@ from prometheus_client.parser import text_string_to_metric_families
 from services.gateway.app import create_app
 from services.gateway.book import TaskRecord
 from services.gateway.deps import GatewayState
-from shared.bus import MemoryBus, MemoryHub, keys
+from shared.bus import MemoryBus, MemoryHub, Role, keys
 from shared.messages import Heartbeat, SkillResult, TaskResult, VLMResponse
 from shared.settings import Settings
 from tests.services.util import ROBOT, eventually
@@ -29,7 +29,7 @@ def samples(text: str) -> dict[tuple[str, tuple[tuple[str, str], ...]], float]:
 
 @pytest.fixture
 async def gateway(hub: MemoryHub) -> AsyncIterator[tuple[GatewayState, httpx.AsyncClient, MemoryBus]]:
-    state = GatewayState(bus=MemoryBus(hub, "gateway"), settings=Settings(robot_id=ROBOT))
+    state = GatewayState(bus=MemoryBus(hub, "gateway", role=Role.OBSERVER), settings=Settings(robot_id=ROBOT))
     others = MemoryBus(hub, "others")
     transport = httpx.ASGITransport(app=create_app(state))
     async with httpx.AsyncClient(transport=transport, base_url="http://gateway") as client:

@@ -14,7 +14,7 @@ from mcap.reader import make_reader
 
 from services.recorder.core import McapRecorder, RollingRecorder, new_recording_path
 from services.recorder.replay import replay, select
-from shared.bus import Envelope, MemoryBus, MemoryHub, Meta, keys
+from shared.bus import Envelope, MemoryBus, MemoryHub, Meta, Role, keys
 from shared.messages import Heartbeat, Message, TaskEvent, TaskRequest, message_type
 from shared.recording import (
     RecordingError,
@@ -434,7 +434,7 @@ def test_select_without_topics_keeps_all(recording: tuple[Path, Feed]) -> None:
 async def test_replay_at_recorded_speed_keeps_the_spacing(recording: tuple[Path, Feed], hub: MemoryHub) -> None:
     path, _ = recording  # 13 samples over 120 ms
     times: list[float] = []
-    sink = MemoryBus(hub, "sink")
+    sink = MemoryBus(hub, "sink", role=Role.OBSERVER)
     sink.subscribe("fb/**", lambda env: times.append(time.monotonic()))
     bus = MemoryBus(hub, "replay")
     t0 = time.monotonic()

@@ -13,7 +13,7 @@ from collections.abc import AsyncIterator
 import pytest
 
 from services.robot_sim.core import RobotSim, RobotSimConfig
-from shared.bus import MemoryBus, MemoryHub, keys
+from shared.bus import MemoryBus, MemoryHub, Role, keys
 from shared.errors import RemoteError
 from shared.messages import (
     AnomalyLabel,
@@ -48,7 +48,7 @@ async def running_robot_sim(hub: MemoryHub, camera_hz: float = 0.0) -> AsyncIter
     config = RobotSimConfig(
         robot=ROBOT, width=320, height=240, realtime=False, state_hz=50.0, camera_hz=camera_hz, scene_hz=20.0
     )
-    sim = RobotSim(MemoryBus(hub, "robot-sim"), config)
+    sim = RobotSim(MemoryBus(hub, "robot-sim", role=RobotSim.ROLE), config)
     await sim.start()
     try:
         yield sim
@@ -66,7 +66,7 @@ async def robot_sim(hub: MemoryHub) -> AsyncIterator[RobotSim]:
 @pytest.fixture
 async def buses(hub: MemoryHub) -> AsyncIterator[tuple[MemoryBus, MemoryBus]]:
     """The gateway (which sets a task up) and the executor (which begins it and runs its skills)."""
-    gateway, executor = MemoryBus(hub, "gateway"), MemoryBus(hub, "executor")
+    gateway, executor = MemoryBus(hub, "gateway", role=Role.OBSERVER), MemoryBus(hub, "executor")
     yield gateway, executor
     await gateway.close()
     await executor.close()

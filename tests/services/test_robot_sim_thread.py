@@ -9,7 +9,7 @@ from collections.abc import AsyncIterator
 import pytest
 
 from services.robot_sim.core import RobotSim, RobotSimConfig
-from shared.bus import ZenohBus, keys
+from shared.bus import Role, ZenohBus, keys
 from shared.messages import (
     BeginTask,
     EStop,
@@ -52,7 +52,7 @@ def speed(state: RobotState) -> float:
 
 @pytest.fixture
 async def robot_sim(zenoh_router: str) -> AsyncIterator[RobotSim]:
-    bus = await ZenohBus.connect("robot-sim", [zenoh_router], 20)
+    bus = await ZenohBus.connect("robot-sim", [zenoh_router], 20, role=Role.SIMULATOR)
     config = RobotSimConfig(
         robot=ROBOT, width=320, height=240, realtime=True, state_hz=50.0, camera_hz=5.0, scene_hz=20
     )

@@ -10,12 +10,23 @@ from collections.abc import Callable
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any, TypeVar
 
-from shared.bus import Envelope, MemoryBus, MemoryHub, ZenohBus, keys
+from shared.bus import Envelope, MemoryBus, MemoryHub, Role, ZenohBus, keys
+from shared.bus.seal import Seal
 from shared.messages import Message, ParamSpec, SkillSpec
 
 M = TypeVar("M", bound=Message)
 
 ROBOT = "ur5e-1"
+SEAL = Seal(b"the tests' referee key")  # the simulator's seal, shared by the tests' gateways and simulators
+
+
+def simulator(hub: MemoryHub, instance: str | None = None) -> MemoryBus:
+    """A robot-sim's bus, sealed as the service shell seals it (shared.bus.seal), so a gateway takes its verdicts."""
+    bus = MemoryBus(hub, "robot-sim", instance, role=Role.SIMULATOR)
+    bus.sealer = SEAL
+    return bus
+
+
 OBJECTS = ["red_block", "green_block", "blue_block"]
 
 
@@ -56,7 +67,7 @@ class Probe:
     """A MemoryBus on the hub that keeps every sample matching its key expression."""
 
     def __init__(self, hub: MemoryHub, key_expr: str = "fb/**") -> None:
-        self.bus = MemoryBus(hub, "probe")
+        self.bus = MemoryBus(hub, "probe", role=Role.OBSERVER)
         self.samples: list[Envelope] = []
         self.bus.subscribe(key_expr, self.samples.append)
 

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import pytest
 
-from shared.bus import Bus, Envelope, MemoryBus, MemoryHub, Meta, ZenohBus, keys
-from shared.errors import BoundaryError, BusTimeout, ConfigError, RemoteError
+from shared.bus import Bus, Envelope, MemoryBus, MemoryHub, Meta, Role, ZenohBus, keys
+from shared.errors import BusTimeout, ConfigError, RemoteError
 from shared.messages import (
     LogEntry,
     Message,
@@ -33,7 +33,8 @@ WAIT_S = 5.0  # how long anything may take to arrive on loopback before a test f
 
 @dataclass
 class Pair:
-    """Two buses of two services on one hub or router: `a` usually publishes or asks, `b` subscribes or serves."""
+    """Two buses of two services on one hub or router: `a` usually publishes or asks, `b` subscribes or serves.
+    Both are observers: the contract is the same for every role, and the truth boundary has its own tests."""
 
     kind: str
     a: Bus
@@ -52,15 +53,15 @@ async def pair(backend: tuple[str, str | None]) -> AsyncIterator[Pair]:
     kind, endpoint = backend
     if kind == "zenoh":
         assert endpoint is not None
-        a: Bus = await ZenohBus.connect("svc-a", [endpoint], 10)
+        a: Bus = await ZenohBus.connect("svc-a", [endpoint], 10, role=Role.OBSERVER)
         try:
-            b: Bus = await ZenohBus.connect("svc-b", [endpoint], 10)
+            b: Bus = await ZenohBus.connect("svc-b", [endpoint], 10, role=Role.OBSERVER)
         except BaseException:
             await a.close()
             raise
     else:
         hub = MemoryHub()
-        a, b = MemoryBus(hub, "svc-a"), MemoryBus(hub, "svc-b")
+        a, b = MemoryBus(hub, "svc-a", role=Role.OBSERVER), MemoryBus(hub, "svc-b", role=Role.OBSERVER)
     try:
         yield Pair(kind, a, b)
     finally:
@@ -455,36 +456,4 @@ def test_buses_refuse_ids_that_cannot_be_keys() -> None:
             MemoryBus(hub, "ok", bad or "a\n")
 
 
-# ------------------------------------------------------------------ the truth boundary
-@pytest.mark.parametrize("service", sorted(keys.BRAIN_SERVICES))
-@pytest.mark.parametrize("key_expr", [keys.SIM_ALL, keys.ALL, keys.sim_truth("ur5e-1"), "fb/*/ur5e-1/verdict", "**"])
-async def test_a_brain_service_cannot_read_the_simulators_answer_key(service: str, key_expr: str) -> None:
-    bus = MemoryBus(MemoryHub(), service)
-    try:
-        with pytest.raises(BoundaryError, match=r"fb/sim/\*\*"):
-            bus.subscribe(key_expr, lambda env: None)
-        with pytest.raises(BoundaryError):
-            await bus.query(keys.sim_setup("ur5e-1"), ObserveRequest(), Observation, 0.1)
-        with pytest.raises(BoundaryError):
-            bus.serve(key_expr, ObserveRequest, _never)
-        assert bus.subscribed == [] and bus.queried == [] and bus.served == []
-    finally:
-        await bus.close()
-
-
-@pytest.mark.parametrize("service", ["gateway", "recorder", "robot-sim", "bench"])
-async def test_the_referees_side_may_read_it(service: str) -> None:
-    bus = MemoryBus(MemoryHub(), service)
-    try:
-        bus.subscribe(keys.SIM_ALL, lambda env: None)
-        bus.subscribe(keys.ALL, lambda env: None)
-        assert bus.subscribed == [keys.SIM_ALL, keys.ALL]
-    finally:
-        await bus.close()
-
-
-def test_what_a_brain_reads_is_outside_the_answer_key() -> None:
-    for ok in (keys.robot_state("r"), keys.robot_scene("r"), keys.task_result(keys.ANY_TASK), keys.robot_begin("r")):
-        assert not keys.is_sim_key(ok), ok
-    for sim in (keys.sim_setup("r"), keys.sim_anomaly(keys.ANY), keys.rpc_log(keys.sim_setup("r")), "fb/*/r/truth"):
-        assert keys.is_sim_key(sim), sim
+# The truth boundary (what a brain's bus refuses) has its own tests: tests/shared/test_truth_boundary.py.

@@ -8,6 +8,8 @@
   each skill result;
 - `fb_bus_malformed_total{service,key}`, `fb_bus_dropped_total{service,key}`: from every service's heartbeat,
   summed over the service's incarnations, so a restart does not reset them;
+- `fb_unsealed_total{key}`: verdicts and injection labels the gateway refused, by key, for not being sealed by
+  the simulator (shared.bus.seal): a session that is not robot-sim published or answered them;
 - `fb_service_restarts_total{service}`: incarnations of a service (a new pid or start time in its heartbeat)
   seen after its first. A service run as several instances at once counts each one after the first.
 """
@@ -129,6 +131,12 @@ class BusMetrics(Collector):
         yield malformed
         yield dropped
         yield restarts
+        unsealed = CounterMetricFamily(
+            "fb_unsealed", "verdicts and injection labels refused: not sealed by the simulator", labels=["key"]
+        )
+        for key, n in sorted(self.state.unsealed.items()):
+            unsealed.add_metric([key], n)
+        yield unsealed
 
 
 def routes(state: GatewayState) -> APIRouter:
