@@ -40,4 +40,4 @@ def make(bus: Bus, settings: Settings) -> Executor:
 
 
 if __name__ == "__main__":
-    run("executor", make)
+    run("executor", make, Executor.ROLE)

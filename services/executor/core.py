@@ -27,7 +27,7 @@ from services.executor.report import TaskReport
 from services.executor.tiers import Tiers
 from services.executor.world import Beliefs, world_view
 from shared import known_objects
-from shared.bus import Bus, Envelope, keys
+from shared.bus import Bus, Envelope, Role, keys
 from shared.errors import BusError
 from shared.messages import (
     BeginTask,
@@ -135,6 +135,8 @@ class Run:
 
 
 class Executor:
+    ROLE = Role.BRAIN
+
     def __init__(self, bus: Bus, config: ExecutorConfig) -> None:
         self.bus = bus
         self.config = config

@@ -31,5 +31,5 @@ def test_a_bad_file_gets_a_readable_error(text: str, expect: str) -> None:
 
 
 def test_a_missing_file_says_so(tmp_path) -> None:
-    with pytest.raises(ConfigError, match="known objects file .*missing.json"):
+    with pytest.raises(ConfigError, match=r"known objects file .*missing\.json"):
         known_objects.load(tmp_path / "missing.json")
