@@ -113,7 +113,7 @@ class ReplayBackend:
 
     def __init__(self, path: Path) -> None:
         try:  # a file, or a folder of the files a run rolled over to; one cut by a crash up to its last chunk
-            recorded = read_recordings(recording_files([path]), BrainTopics())  # never fb/sim/**
+            recorded = read_recordings(recording_files([path]), BrainTopics())  # the brain's topics only
         except RecordingError as exc:
             raise ConfigError(f"FB_VLM=replay:{path}: {exc}") from None
         requests: dict[tuple[str, int], dict[str, Any]] = {}
