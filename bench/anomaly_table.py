@@ -2,9 +2,10 @@
 
 Starts the cluster (FB_SIM_REALTIME=0), runs each (type, task) on N seeds, and prints per type: successes (the
 referee's verdict), which tier detected the injected anomaly, how many were undetected or not applied, detection
-latency (simulated and wall), tier-1 time penalty, VLM calls. An injection counts as detected only when the
-gateway paired it with a detection about the same object (services/gateway/attribution.py): the brain is told
-nothing of what was injected.
+latency (simulated, from the injection's effect, and wall), tier-1 time penalty, VLM calls. An injection counts as
+detected only when the gateway paired it with a detection about the thing injected, of a kind that can see it,
+within that kind's window (services/gateway/attribution.py, sightings.py): the brain is told nothing of what was
+injected.
 Each trial is planned afresh (FB_MEMORY=off), so its VLM calls count what its anomaly cost, not what memory saved.
 Usage: python -m bench.anomaly_table [--seeds 10] [--types gripper_slip,...] [--containers]
 """

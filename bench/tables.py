@@ -546,6 +546,25 @@ def med(xs: Iterable[float | None]) -> float | None:
     return statistics.median(vals) if vals else None
 
 
+def percentile(xs: Iterable[float | None], q: float) -> float | None:
+    """The q-th percentile (0-100) of the numbers given, interpolated between the two nearest ranks as numpy's
+    default does (None: no numbers)."""
+    vals = sorted(x for x in xs if x is not None and not math.isnan(x))
+    if not vals:
+        return None
+    k = (len(vals) - 1) * q / 100
+    lo = math.floor(k)
+    hi = min(lo + 1, len(vals) - 1)
+    return vals[lo] + (vals[hi] - vals[lo]) * (k - lo)
+
+
+def latency_cell(rs: list[dict[str, Any]]) -> str:
+    """p50 and p95 of the detection latency (simulated s from the injection's effect) over the paired injections."""
+    lat = [(r["injected"] or {}).get("latency_sim_s") for r in rs if (r["injected"] or {}).get("status") == "detected"]
+    p50, p95 = percentile(lat, 50), percentile(lat, 95)
+    return "-" if p50 is None or p95 is None else f"{p50:.2f}, {p95:.2f}"
+
+
 def f1(x: float | None, unit: str = "") -> str:
     return "-" if x is None else f"{x:.1f}{unit}"
 
@@ -647,7 +666,9 @@ def table2(rows: list[dict[str, Any]], expert_note: str) -> str:
         "brain); an undetected injection is a failure of detection even where the task succeeds. Δt: the time "
         "penalty against the clean run of the same task and seed (Table 1's full clean run of it, where there is one), "
         "in simulated seconds, wall seconds, and wall "
-        "seconds with the modelled VLM latency per call (modelled). Medians.",
+        "seconds with the modelled VLM latency per call (modelled). Medians. Latency: of the paired detections, "
+        "simulated seconds from the injection's effect to the detection, p50 and p95 (services/gateway/sightings.py "
+        "says which detections can see each type, and within what window).",
         "",
         "- **naive rollback**: on a detected anomaly, the step that failed again from where the arm is, up to 3 "
         "times, no diagnosis.",
@@ -656,9 +677,9 @@ def table2(rows: list[dict[str, Any]], expert_note: str) -> str:
         "- **MAH**: the three tiers.",
         "- paper: its real-robot SR and Δt for the same type and strategy.",
         "",
-        "| class | anomaly | task | strategy | SR | detected | Δt sim s | Δt wall s | Δt wall s (modelled VLM) "
-        "| calls | paper SR, Δt |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| class | anomaly | task | strategy | SR | detected | latency sim s p50, p95 | Δt sim s | Δt wall s "
+        "| Δt wall s (modelled VLM) | calls | paper SR, Δt |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for cls, kinds in CLASSES.items():
         for kind in kinds:
@@ -668,7 +689,7 @@ def table2(rows: list[dict[str, Any]], expert_note: str) -> str:
                 psr, pdt = paper.TABLE2[kind][strategy]
                 theirs = f"{psr:.0%}, {'N/A' if pdt is None else f'{pdt:g} s'}"
                 if not rs:
-                    out.append(f"| {cls} | {kind} | {task} | {LABELS[strategy]} | not run | | | | | | {theirs} |")
+                    out.append(f"| {cls} | {kind} | {task} | {LABELS[strategy]} | not run | | | | | | | {theirs} |")
                     continue
                 k = sum(r["success"] for r in rs)
                 det = sum((r["injected"] or {}).get("status") == "detected" for r in rs)
@@ -676,7 +697,7 @@ def table2(rows: list[dict[str, Any]], expert_note: str) -> str:
                 p = [pen[r["task_id"]] for r in rs if r["task_id"] in pen]
                 out.append(
                     f"| {cls} | {kind} | {task} | {LABELS[strategy]} | {pct(k, len(rs))} | {det}/{applied} | "
-                    f"{f1(med(x['sim'] for x in p))} | {f1(med(x['wall'] for x in p))} | "
+                    f"{latency_cell(rs)} | {f1(med(x['sim'] for x in p))} | {f1(med(x['wall'] for x in p))} | "
                     f"{f1(med(x['modelled'] for x in p))} | "
                     f"{f1(mean(r['vlm_calls'] for r in rs))} | {theirs} |"
                 )

@@ -85,7 +85,16 @@ def test_the_tables_from_rows(tmp_path: Path) -> None:
         row("1", "full", "block_picking", 0),
         row("1", "open_loop", "block_picking", 0, success=False, status="failed", error="anomaly unresolved"),
         row("2", "clean", "block_picking", 0),
-        row("2", "mah", "block_picking", 0, inject=slip, injected={"status": "detected"}, wall_s=7.5, sim_s=5.0),
+        row(
+            "2",
+            "mah",
+            "block_picking",
+            0,
+            inject=slip,
+            injected={"status": "detected", "latency_sim_s": 0.22},
+            wall_s=7.5,
+            sim_s=5.0,
+        ),
         row("2", "rollback", "block_picking", 0, inject=slip, injected={"status": "undetected"}, success=False),
         row("3", "full", "block_picking", 0),
         row("3", "no_tree", "block_picking", 0, lines_of_code=6),
@@ -98,9 +107,11 @@ def test_the_tables_from_rows(tmp_path: Path) -> None:
     assert f"| [0.21, 1.00] | 3.2 | {modelled:.1f} |" in one
     assert "| block_picking | open loop | 0/1 (0 %) |" in one
     two = tables.table2(rows, "Not run: no local model was reachable.")
-    assert "| recoverable | gripper_slip | block_picking | MAH | 1/1 (100 %) | 1/1 | 2.0 | 2.5 | 2.5 |" in two
+    assert (
+        "| recoverable | gripper_slip | block_picking | MAH | 1/1 (100 %) | 1/1 | 0.22, 0.22 | 2.0 | 2.5 | 2.5 |" in two
+    )
     assert "| recoverable | gripper_slip | block_picking | local LLM | not run |" in two
-    assert "| recoverable | gripper_slip | block_picking | naive rollback | 0/1 (0 %) | 0/1 |" in two
+    assert "| recoverable | gripper_slip | block_picking | naive rollback | 0/1 (0 %) | 0/1 | - |" in two
     three = tables.table3(rows)
     assert "| w/o tree | 1/1 (100 %) |" in three and "| 6.0 |" in three
     no_tree = next(line for line in three.splitlines() if line.startswith("| w/o tree"))
@@ -112,6 +123,16 @@ def test_the_tables_from_rows(tmp_path: Path) -> None:
     assert {"table1.md", "table2.md", "table3.md", "errors.md", "table1_success.png", "table2_success.png"} <= names
     assert all(p.stat().st_size > 0 for p in written)
     assert (tmp_path / "trials.jsonl").read_text().count("\n") == len(rows)
+
+
+def test_table_2s_latency_is_p50_and_p95_over_the_paired_detections_only() -> None:
+    lat = [0.1, 0.2, 0.3, 0.4, 5.0]
+    rows: list[dict[str, Any]] = [{"injected": {"status": "detected", "latency_sim_s": x}} for x in lat]
+    rows += [{"injected": {"status": "undetected", "unpaired": [{"latency_sim_s": 30.0}]}}, {"injected": None}]
+    # p95 of five: 95 % of the way from the lowest to the highest rank, between 0.4 and 5.0
+    assert tables.latency_cell(rows) == f"0.30, {0.4 + 0.8 * 4.6:.2f}"
+    assert tables.percentile([2.0], 95) == 2.0 and tables.percentile([None, float("nan")], 50) is None
+    assert tables.latency_cell(rows[5:]) == "-"
 
 
 class FakeCluster:

@@ -3,7 +3,8 @@
 A record holds the brain's `outcome` (its program ran to the end, or failed with a reason) and, for a task run in
 simulation, the referee's `verdict` (the scene's success predicate, from fb/sim/<robot>/verdict). Its `status` is
 `succeeded`/`failed` from the verdict where a referee judges the task, else from the outcome. The injections
-the simulator labelled are paired with the brain's detections here (attribution.py), outside the brain.
+the simulator labelled are paired with the brain's detections here (attribution.py), outside the brain: for
+that, the book keeps what each monitor of the task's programs fires about (the objects of its firing condition).
 
 A record with a `result` is final: nothing received later changes its status or its reason. The book also ends
 tasks itself (`finish`): a cancelled one, one whose service died under it, one whose result never came.
@@ -39,6 +40,7 @@ from shared.messages import (
     VLMRequest,
     VLMResponse,
 )
+from shared.program import firing_objects
 
 MAX_TASKS = 10_000
 MAX_EVENTS_PER_TASK = 2_000
@@ -113,6 +115,9 @@ class Track:
     executor: str = ""  # the source ("executor/<instance>") of the first event the executor published about it
     picked_up_at: float | None = None  # when that first event came
     plans: set[int] = field(default_factory=set)  # attempts the executor asked the cortex for, with no program yet
+    # Each monitor of the task's programs by name -> the objects its firing condition tests (a name that two
+    # programs of the task use: what either tests), for pairing its detections with injections.
+    monitors: dict[str, list[str]] = field(default_factory=dict)
     stored: int = 0  # events already in the store
 
     def dumps(self) -> str:
@@ -124,6 +129,7 @@ class Track:
                 "executor": self.executor,
                 "picked_up_at": self.picked_up_at,
                 "plans": sorted(self.plans),
+                "monitors": self.monitors,
             }
         )
 
@@ -137,6 +143,7 @@ class Track:
             executor=str(d.get("executor", "")),
             picked_up_at=d.get("picked_up_at"),
             plans=set(d.get("plans", [])),
+            monitors={str(k): [str(o) for o in v] for k, v in (d.get("monitors") or {}).items()},
             stored=stored,
         )
 
@@ -289,11 +296,15 @@ class TaskBook:
     async def on_program(self, msg: ProgramMessage) -> None:
         rec = self._tasks.get(msg.task_id)
         if rec is not None:
-            self._track[rec.id].plans.discard(msg.attempt)
+            track = self._track[rec.id]
+            track.plans.discard(msg.attempt)
             rec.vlm_calls = max(rec.vlm_calls, msg.vlm_calls)
             rec.timings["generation_s"] = msg.generation_s
             if msg.ok and msg.program is not None:
                 rec.node_lines = {node_id: node.line for node_id, node in msg.program.nodes.items() if node.line}
+                for m in msg.program.monitors:
+                    known = track.monitors.setdefault(m.name, [])
+                    known += [o for o in firing_objects(m.cond) if o not in known]
             self._save(rec)
             await self._notify()
 
@@ -379,7 +390,7 @@ class TaskBook:
             return
         if len(labels) < MAX_LABELS_PER_TASK:
             labels.append(label)
-        rec.injected = pair(labels, rec.anomalies)
+        rec.injected = pair(labels, rec.anomalies, self._track[rec.id].monitors)
         self._save(rec)
         await self._notify()
 
@@ -452,11 +463,12 @@ class TaskBook:
         if rec is None or rec.final:
             return None
         rec.reason = reason
-        rec.injected = pair(self._track[rec.id].labels, rec.anomalies)
+        track = self._track[rec.id]
+        rec.injected = pair(track.labels, rec.anomalies, track.monitors)
         rec.result = {"status": status, "reason": reason, "outcome": rec.outcome, "verdict": rec.verdict}
         rec.status = status  # the result is final even if a status event is late or lost
         rec.timings.setdefault(f"{status}_at", time.time())
-        self._track[rec.id].plans.clear()
+        track.plans.clear()
         if len(rec.events) < MAX_EVENTS_PER_TASK:  # the record's own last word, in its event list
             last = TaskEvent(task_id=rec.id, kind="status", status=status, message=reason or status)
             rec.events.append(last.model_dump(mode="json"))

@@ -5,9 +5,11 @@
   world (`SceneView`) and the pure evaluator.
 - `parser`: program text -> HetProgram (source checks, expressions, statements, the top level).
 - `printer`: HetProgram -> program text; `edits`: tier-2 runtime edits of a tree.
+- `about`: what a monitor is about (the objects its firing condition tests, not its `unless` clause).
 - `answer`: the program out of a VLM's answer (structured JSON or a fenced block) and its size.
 """
 
+from shared.program.about import firing_objects
 from shared.program.answer import PROGRAM_SCHEMA, count_lines_of_code, extract_program_text
 from shared.program.edits import HetEditError, fresh_ids, insert_after, insert_before, replace_node
 from shared.program.expr import Arith, BoolOp, Compare, Const, Expr, Neg, Not, ParamRef, Pred
@@ -90,6 +92,7 @@ __all__ = [
     "evaluate",
     "expr_text",
     "extract_program_text",
+    "firing_objects",
     "flat_violation",
     "fresh_ids",
     "insert_after",
