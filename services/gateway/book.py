@@ -4,7 +4,8 @@ A record holds the brain's `outcome` (its program ran to the end, or failed with
 simulation, the referee's `verdict` (the scene's success predicate, from fb/sim/<robot>/verdict). Its `status` is
 `succeeded`/`failed` from the verdict where a referee judges the task, else from the outcome. The injections
 the simulator labelled are paired with the brain's detections here (attribution.py), outside the brain: for
-that, the book keeps what each monitor of the task's programs fires about (the objects of its firing condition).
+that, the book keeps what each monitor of the task's programs fires about (the objects of its firing condition;
+a name two programs of the task use: what either fires about).
 
 A record with a `result` is final: nothing received later changes its status or its reason. The book also ends
 tasks itself (`finish`): a cancelled one, one whose service died under it, one whose result never came.
@@ -115,9 +116,7 @@ class Track:
     executor: str = ""  # the source ("executor/<instance>") of the first event the executor published about it
     picked_up_at: float | None = None  # when that first event came
     plans: set[int] = field(default_factory=set)  # attempts the executor asked the cortex for, with no program yet
-    # Each monitor of the task's programs by name -> the objects its firing condition tests (a name that two
-    # programs of the task use: what either tests), for pairing its detections with injections.
-    monitors: dict[str, list[str]] = field(default_factory=dict)
+    monitors: dict[str, list[str]] = field(default_factory=dict)  # of its programs: name -> what it fires about
     stored: int = 0  # events already in the store
 
     def dumps(self) -> str:
