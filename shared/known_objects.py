@@ -48,7 +48,12 @@ class KnownObject(BaseModel):
     rest_top: float = Field(gt=0, description="the height of its top standing on the table (m)")
     half_z: float = Field(ge=0, description="what is subtracted from the top seen for a centre or a handle (m)")
     fixed: bool = Field(default=False, description="a fixture: it stands on the table, its top never rises")
-    part: Part | None = None
+    part: Part | None = Field(default=None, description="the part perception locates it by (a drawer's handle)")
+    body: Part | None = Field(
+        default=None,
+        description="the rest of it, in a colour of its own (a drawer's cabinet, a button's housing): perception "
+        "counts what it sees of it as this object's, never as something unknown",
+    )
 
 
 class KnownObjects(BaseModel):

@@ -214,7 +214,8 @@ class SimBrainstem:
             params = {}
         if not isinstance(params, dict):
             raise SkillRefused(f"parameters must be a mapping, got {type(params).__name__}")
-        args = validate_params(sk, params, list(w.objects))
+        # What a skill may name: what perception can (the known objects, and the unknown ones it has seen).
+        args = validate_params(sk, params, self.camera.nameable())
         gen = sk.start(self, **args)
         self._active = _Active(name, args, gen, w.time)
         self.last_params = args

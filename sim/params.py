@@ -87,7 +87,8 @@ def _value(p: ParamSpec, v: object, owner: str, objects: Collection[str]) -> obj
         if not isinstance(v, str):
             raise ParamError(f"{what} must be an object name, got {v!r}")
         if v not in objects:
-            raise ParamError(f"unknown object {v!r} for {owner}; objects in this scene: {', '.join(objects)}")
+            named = "objects it can name" if owner.startswith("skill") else "objects in this scene"
+            raise ParamError(f"unknown object {v!r} for {owner}; {named}: {', '.join(objects)}")
         return v
     if p.type == "str":
         if not isinstance(v, str):

@@ -11,7 +11,7 @@ from PIL import Image
 
 from shared.messages import CameraCalibration
 from sim import robot_model as rm
-from sim.vision import Calibration, RGBDPerception, entry, table_rgb
+from sim.vision import Calibration, RGBDPerception, known_catalogue, table_rgb
 from sim.vision.geometry import describe
 from sim.world import World
 
@@ -50,7 +50,7 @@ class Camera:
     """One mujoco.Renderer (costly to create, ~0.4 s) reused for RGB, depth and the robot's mask.
 
     mode "rgbd" (the default): perceive() runs the RGB-D pipeline (sim.vision) on the colour and depth frames,
-    with the calibration, the robot's own mask and the scene's object catalogue; "oracle": it reads each
+    with the calibration, the robot's own mask and the known objects' catalogue; "oracle": it reads each
     object's pixels from the segmentation render (exact, untouched by sensor noise; for comparison).
     The frames of a state are kept until the state changes, so render() and perceive() of the same state render
     once. Perception's own colour pass leaves the robot's geoms out (robot_model.ROBOT_GEOM_GROUP), a third of its
@@ -99,13 +99,22 @@ class Camera:
         self._last_time = -1.0
         self._jitter_rng: tuple[SensorNoise, np.random.Generator] | None = None
         self.vision = RGBDPerception(self.calib, table_rgb(m)) if mode == "rgbd" else None
+        # What it can name: the known objects, the same for every scene (never what the simulator adds).
+        self.catalogue = known_catalogue()
+        self._oracle_unknown: dict[str, str] = {}  # the oracle's: a simulator name -> the unknown name it reports
 
     def close(self) -> None:
         self.renderer.close()
 
+    def nameable(self) -> list[str]:
+        """The names perceive() may report: the known objects, then each unknown seen in this episode."""
+        unknown = self.vision.unknowns.tracks if self.vision is not None else self._oracle_unknown.values()
+        return [e.name for e in self.catalogue] + list(unknown)
+
     def reset(self) -> None:
         """A new episode: clean frames, and no object's track carries over."""
         self.noise = None
+        self._oracle_unknown.clear()
         if self.vision is not None:
             self.vision.reset()
 
@@ -287,8 +296,7 @@ class Camera:
             rgb = self._noisy(self._clean_rgb(robot=False))
         if depth is None:
             depth = self.depth()
-        catalogue = [entry(spec, w.model) for spec in w.objects.values()]
-        seen = self.vision.perceive(rgb, depth, self.robot_mask(), catalogue, shift)
+        seen = self.vision.perceive(rgb, depth, self.robot_mask(), self.catalogue, shift)
         self.depth_noise = self.vision.depth_noise
         return seen
 
@@ -322,8 +330,17 @@ class Camera:
                 half_z = float(m.geom_size[m.geom(anchor).id][2]) if anchor else 0.0
             else:
                 half_z = 0.0
-            seen.append(describe(name, mode, half_z, n, p_all, p))
+            seen.append(describe(self._oracle_name(name), mode, half_z, n, p_all, p))
         return seen
+
+    def _oracle_name(self, name: str) -> str:
+        """What the oracle calls an object: its name if it is a known object, else an unknown's of its own (an
+        injected obstacle is unknown_1 to the brain, whichever perception runs)."""
+        if any(e.name == name for e in self.catalogue):
+            return name
+        if name not in self._oracle_unknown:
+            self._oracle_unknown[name] = f"unknown_{len(self._oracle_unknown) + 1}"
+        return self._oracle_unknown[name]
 
     def _table_residual(self, index: np.ndarray, depth: np.ndarray) -> float | None:
         """Frame quality: RMS height (m) of the bare table's points above its known plane.

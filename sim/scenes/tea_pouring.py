@@ -32,7 +32,7 @@ INNER = HALF_W - WALL  # the teapot's inside half width
 # RLBench's pour_from_cup_to_cup pours 20 drops too; 1 cm beads lie in one layer on the teapot's floor.
 TEA = Particles("tea", count=20, radius=0.005)
 # The target: a wide cup (13 cm inside, 7 cm deep), so a pour from the lip lands inside.
-CUP = Container("cup", "blue", (0.2, 0.35, 0.8, 1.0), inner_half=(0.065, 0.065), height=0.07, kind="cup")
+CUP = Container("cup", "teal", (0.1, 0.55, 0.55, 1.0), inner_half=(0.065, 0.065), height=0.07, kind="cup")
 
 # At least 80 % of the tea in the cup (the task's definition; RLBench's pour_from_cup_to_cup asks all 20
 # drops inside the target cup's success sensor), every bead and the teapot at rest (REST_SPEED, as the

@@ -6,7 +6,7 @@ segmentation oracle in sim.perception), pipeline (the whole frame to objects, wi
 """
 
 from sim.vision.calibration import Calibration
-from sim.vision.catalogue import Entry, entry, table_rgb
+from sim.vision.catalogue import Entry, entry, known_catalogue, table_rgb
 from sim.vision.pipeline import RGBDPerception
 
-__all__ = ["Calibration", "Entry", "RGBDPerception", "entry", "table_rgb"]
+__all__ = ["Calibration", "Entry", "RGBDPerception", "entry", "known_catalogue", "table_rgb"]

@@ -15,7 +15,9 @@ Per frame (RGBDPerception.perceive):
     look-alikes keep their names from frame to frame; components left over join an entry's if together
     they still fit its size (an object split by the arm across it);
  5. each entry's points through the same geometry as the oracle (sim.vision.geometry); a drawer's handle is
-    found by its own colour class next to the drawer.
+    found by its own colour class next to the drawer;
+ 6. what is left of the foreground that no known object explains, in patches: each an unknown object
+    (sim.vision.unknown), `unknown_<n>`, its number kept from frame to frame by where it was.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from sim.vision import colour, plane
 from sim.vision.calibration import Calibration
 from sim.vision.catalogue import Entry
 from sim.vision.geometry import TOP_FACE_BAND, describe
+from sim.vision.unknown import Claim, Unknowns
 
 FG_MIN = 0.004  # m above the table plane
 FG_SIGMAS = 2.5
@@ -41,7 +44,14 @@ NOISY_RGB = 6.0  # 0-255: above this scatter of the table's colour, a white's fa
 TRACK_SCALE = 0.03  # m of distance from its track that cost as much as one unit of mismatch
 TRACK_CAP = 8.0
 HEIGHT_SCALE = 0.02  # m: a never-seen entry prefers components whose top is at its resting height
+FIRST_SIGHT_HEIGHT = 0.015  # m: ... and takes none whose top is further from it
+FIRST_SIGHT_PIXELS = 0.35  # ... nor one of fewer pixels than this share of what its top face shows
+# An object seen before, wherever it went, is likelier what this is than a look-alike never seen in this episode:
+# the catalogue holds every known object, and something not in view at the start rarely comes into it.
+FIRST_SIGHT_COST = TRACK_CAP + 1.0
 HANDLE_REACH = 0.04  # m: how far from the drawer's pixels its handle may be
+BODY_REACH = 0.03  # m: how far from an object's pixels its body (a drawer's cabinet) may be
+PIECE_REACH = 0.02  # m: a piece of an object's colour this close to it is a piece of it
 HANDLE_SHOWN = 0.3  # a handle shows at least this share of its top face's pixels (less: a dark corner, not it)
 # The share of a white's blueness its shaded sides show: all of it (shading scales the channels alike, and an
 # unsampled frame mixes no table into a side's pixels; measured 0.9-1.05 on trash_sorting's papers and cans).
@@ -94,11 +104,13 @@ class RGBDPerception:
         self._rays = calib.rays().reshape(-1, 3) @ calib.R.T  # world direction per pixel, per unit depth
         self.table_rgb = np.asarray(table_rgb)
         self.tracks: dict[str, np.ndarray] = {}
+        self.unknowns = Unknowns()
         self.depth_noise: float | None = None
         self.plane: plane.Plane | None = None
 
     def reset(self) -> None:
         self.tracks.clear()
+        self.unknowns.reset()
         self.plane = None
 
     def lift(self, depth: np.ndarray, idx: np.ndarray) -> np.ndarray:
@@ -143,6 +155,7 @@ class RGBDPerception:
         gain = tab_med / np.maximum(self.table_rgb, 1e-3)
         entries = {e.name: e for e in catalogue}
         colours = [(e.name, e.rgba) for e in catalogue] + [(e.part.name, e.part.rgba) for e in catalogue if e.part]
+        colours += [(e.body.name, e.body.rgba) for e in catalogue if e.body]
         classes = colour.build_classes(colours, gain)
         fg_idx = np.flatnonzero(fg)
         labels = np.full(H * W, -1, dtype=np.int32)
@@ -150,12 +163,17 @@ class RGBDPerception:
             flat[fg_idx].astype(np.float64), classes, colour.predicted(tuple(self.table_rgb), gain), rgb_sigma
         )
         comps = self._components(labels.reshape(H, W), len(classes), depth, flat, fg, h)
+        # The pixels of a grey or white class, any: a white's shaded side may look like another white of the
+        # catalogue, and still shows its tint.
+        neutral = np.isin(labels, [k for k, cl in enumerate(classes) if cl.neutral]).reshape(H, W)
         if not rgb_noisy:
             for c in comps:
                 if len(classes[c.cls].members) > 1:
-                    c.tint = _tint(c, labels.reshape(H, W), fg.reshape(H, W), flat.reshape(H, W, 3))
+                    c.tint = _tint(c, labels.reshape(H, W), fg.reshape(H, W), flat.reshape(H, W, 3), neutral)
         found = self._match(comps, classes, entries, gain)
         seen = []
+        claims: list[Claim] = []
+        band = max(TOP_FACE_BAND, 2.0 * sig) if noisy else TOP_FACE_BAND
         for e in catalogue:
             if e.name not in found:
                 continue
@@ -165,6 +183,11 @@ class RGBDPerception:
                 below = pts[:, 2] < self._table_z(pts) + e.rest_top + TOP_FACE_BAND
                 if below.sum() >= MIN_PIXELS:
                     pts = pts[below]
+            own = [c.idx for c in parts]
+            body = self._body(e, parts, comps, classes)
+            whole = np.vstack([pts, *(c.p for c in body)])
+            own += [c.idx for c in body]
+            lo, hi = whole[:, :2].min(0), whole[:, :2].max(0)
             pts = pts + shift
             npx = sum(len(c.idx) for c in parts)
             ref = None
@@ -172,10 +195,18 @@ class RGBDPerception:
                 handle = self._handle(e, parts, comps, classes, (H, W))
                 if handle is not None:
                     ref, npx = handle.p + shift, npx + len(handle.idx)
-            band = max(TOP_FACE_BAND, 2.0 * sig) if noisy else TOP_FACE_BAND
+                    own.append(handle.idx)
             seen.append(describe(e.name, e.locate, e.half_z, npx, pts, ref, band=band, robust=3 if noisy else 1))
+            floor = seen[-1].get("floor")
+            top = float(np.vstack([*(c.p for c in parts), *(c.p for c in body)])[:, 2].max())
+            claims.append(Claim(np.concatenate(own), lo, hi, top, None if floor is None else floor - float(shift[2])))
             xy = seen[-1]["position"][:2]
             self.tracks[e.name] = np.array([xy[0], xy[1], max(c.top for c in parts)])
+        claims += self._strays(comps, found, classes, catalogue)
+        # What no known object explains is still reported, under a name of its own (sim.vision.unknown).
+        seen += self.unknowns.find(
+            fg, robot, claims, lambda i: self.lift(depth, i), h, (H, W), shift, band, 3 if noisy else 1
+        )
         return seen
 
     def _table_z(self, pts: np.ndarray) -> np.ndarray:
@@ -233,7 +264,15 @@ class RGBDPerception:
             far = np.hypot(np.linalg.norm(c.xy - track[:2]), c.top - track[2])
             cost += min(float(far) / TRACK_SCALE, TRACK_CAP)
         else:
-            cost += min(abs(c.top - e.rest_top) / HEIGHT_SCALE, 4.0)
+            # Never seen: it must look like the object standing as it rests, its top at its resting height and about
+            # its top face's pixels. The catalogue holds every known object, in view or not, so anything of a
+            # catalogue colour (a container's shaded inside, a pile of beads) would otherwise take a name.
+            if abs(c.top - e.rest_top) > FIRST_SIGHT_HEIGHT:
+                return INFEASIBLE
+            # (A drawer shows far less than its box, open or shut: it is known by its handle.)
+            if e.part is None and len(c.idx) < FIRST_SIGHT_PIXELS * self._top_pixels(e.half, c):
+                return INFEASIBLE
+            cost += FIRST_SIGHT_COST + min(abs(c.top - e.rest_top) / HEIGHT_SCALE, 4.0)
         # A speck of the right colour loses to the object itself: fewer pixels than its top face would show.
         cost += min(max(0.0, float(np.log(self._top_pixels(e.half, c) / len(c.idx)))), 3.0)
         return cost
@@ -290,6 +329,52 @@ class RGBDPerception:
         best = max(near, key=lambda c: len(c.idx), default=None)
         return best if best is not None and len(best.idx) >= 4 else None
 
+    def _strays(
+        self, comps: list[Component], found: dict[str, list[Component]], classes, catalogue: list[Entry]
+    ) -> list[Claim]:
+        """Components no entry took that are a known object's all the same: a piece of its colour next to it (cut
+        off by the arm across it), or its body (a drawer's cabinet) where it was last seen while the rest of it is
+        hidden."""
+        taken = {id(c) for parts in found.values() for c in parts}
+        out = []
+        # A known object not found in this frame that was seen before: what is where it was is likely it, hidden in
+        # part (by the arm above it), and so are the pieces of its colour there.
+        hidden = {e.name: (e, self.tracks[e.name]) for e in catalogue if e.name not in found and e.name in self.tracks}
+        for e, track in hidden.values():
+            r = float(max(e.half[0], e.half[1]))
+            out.append(Claim(np.zeros(0, dtype=np.int64), track[:2] - r, track[:2] + r, float(track[2])))
+        for c in comps:
+            if id(c) in taken:
+                continue
+            near = any(
+                comps_cls == c.cls and min(part.gap(c) for part in parts) < PIECE_REACH
+                for name, parts in found.items()
+                for comps_cls in {p.cls for p in parts}
+            )
+            members = classes[c.cls].members
+            for e, track in hidden.values() if not near else ():
+                if e.name in members:
+                    near = float(np.linalg.norm(c.xy - track[:2])) < e.max_extent
+                elif e.body is not None and e.body.name in members:
+                    hx, hy, _ = e.body.half
+                    near = float(np.linalg.norm(c.xy - track[:2])) < 2.0 * float(np.hypot(hx, hy))
+                if near:
+                    break
+            if near:
+                out.append(Claim(c.idx, c.lo, c.hi, float(c.p[:, 2].max())))
+        return out
+
+    def _body(self, e: Entry, parts: list[Component], comps: list[Component], classes) -> list[Component]:
+        """The components of an object's body colour (a drawer's cabinet) touching what was seen of it."""
+        if e.body is None:
+            return []
+        k = next((i for i, cl in enumerate(classes) if e.body.name in cl.members), None)
+        hx, hy, hz = e.body.half
+        reach = 2.0 * float(np.sqrt(hx * hx + hy * hy + hz * hz)) * 1.05 + 0.012
+        return [
+            c for c in comps if c.cls == k and c.diameter() <= reach and min(c.gap(part) for part in parts) < BODY_REACH
+        ]
+
     def _top_pixels(self, half: tuple[float, float, float], c: Component) -> float:
         """About how many pixels a top face of these half extents shows at the component's height."""
         f = self.calib.fx / max(float(self.calib.t[2]) - c.top, 0.1)
@@ -317,12 +402,12 @@ def _merged(parts: list[Component]) -> Component:
     )
 
 
-def _tint(c: Component, labels: np.ndarray, fg: np.ndarray, rgb: np.ndarray) -> np.ndarray | None:
+def _tint(c: Component, labels: np.ndarray, fg: np.ndarray, rgb: np.ndarray, neutral: np.ndarray) -> np.ndarray | None:
     """Mean chromaticity of a grey or white component's unsaturated pixels and of the unclassified foreground
     around it (its shaded sides): saturated lit faces all read 255, but the sides keep the colour's tint."""
     own, r0, r1, c0, c1 = _window(c.idx, labels.shape, TINT_REACH)
     near = ndimage.binary_dilation(own, iterations=TINT_REACH)
-    near &= fg[r0:r1, c0:c1] & ((labels[r0:r1, c0:c1] == -1) | own)
+    near &= fg[r0:r1, c0:c1] & ((labels[r0:r1, c0:c1] == -1) | neutral[r0:r1, c0:c1] | own)
     px = rgb[r0:r1, c0:c1][near].astype(np.float64)
     px = px[(px.max(1) < 250) & (px.sum(1) > 60)]
     if len(px) < 8:

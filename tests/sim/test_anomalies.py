@@ -134,7 +134,8 @@ def case_temporary_occlusion(bs: SimBrainstem) -> None:
     lb = one_label(bs, "temporary_occlusion")
     assert lb["object"] == "red_block"
     seen = {o["name"] for o in bs.perceive()}
-    assert seen == {"green_block", "blue_block"}  # only the hidden one is gone
+    # Only the hidden one is gone; the plate above it is something the camera sees, and cannot name.
+    assert {n for n in seen if not n.startswith("unknown_")} == {"green_block", "blue_block"}
     out = bs.run_skill("locate", {"object": "red_block"})
     assert out.status == "failed" and "not visible" in out.reason
     assert np.linalg.norm(pos(bs, "red_block")[2] - 0.02) < 1e-3  # it is still there
@@ -288,8 +289,9 @@ def test_reset_clears_schedule_and_props(bs) -> None:
     bs.schedule_injections([{"type": "object_displacement", "at_s": 0.1}])
     lb = bs.inject_now("expected_collision")
     seen = {o["name"]: o for o in bs.perceive()}
-    assert lb["object"] == "obstacle_1" and "obstacle_1" in seen  # perception sees it: locate can find it
-    assert np.linalg.norm(np.array(seen["obstacle_1"]["position"]) - pos(bs, "obstacle_1")) < 0.005
+    # Perception sees it, as something it cannot name (never the simulator's name): locate can find it so.
+    assert lb["object"] == "obstacle_1" and "obstacle_1" not in seen and "unknown_1" in seen
+    assert np.linalg.norm(np.array(seen["unknown_1"]["position"]) - pos(bs, "obstacle_1")) < 0.005
     bs.inject_now("temporary_occlusion")
     bs.reset("block_picking", 0)
     assert bs.injected == [] and bs.pop_labels() == []

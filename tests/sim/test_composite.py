@@ -109,6 +109,6 @@ def test_grasp_comes_down_across_the_side_no_neighbour_stands_on(bs, seed: int) 
     obstacle0 = bs.world.object_pos("obstacle_1").copy()
     out = bs.run_skill("grasp", {"object": "red_block"})
     assert out.status == "succeeded", out.reason
-    assert out.data["avoided"] == "obstacle_1"
+    assert out.data["avoided"] == "unknown_1"  # what perception calls it: it is no known object
     assert bs.world.holding() == "red_block"
     assert np.linalg.norm(bs.world.object_pos("obstacle_1") - obstacle0) < 0.005  # not knocked

@@ -48,7 +48,7 @@ def test_defaults_fill_in_and_numbers_come_back_as_floats() -> None:
         ({"object": "red_block", "x": 0, "speed": 1}, "unknown parameter(s) speed for skill 't' (parameters: object,"),
         ({"x": 0}, "skill 't' needs parameter 'object' (object)"),
         ({"object": None, "x": 0}, "parameter 'object' of skill 't' must be an object name, got None"),
-        ({"object": "purple", "x": 0}, "unknown object 'purple' for skill 't'; objects in this scene: red_block, blue"),
+        ({"object": "purple", "x": 0}, "unknown object 'purple' for skill 't'; objects it can name: red_block, blue"),
         ({"object": "red_block", "x": "left"}, "parameter 'x' of skill 't' must be a number, got str 'left'"),
         ({"object": "red_block", "x": True}, "must be a number, got bool True"),
         ({"object": "red_block", "x": math.nan}, "parameter 'x' of skill 't' must be a finite number, got nan"),

@@ -153,8 +153,8 @@ def test_place_upright_refuses_with_reasons(bs) -> None:
         bs.start_skill("place_upright", {"object": "pen", "container": "pen_holder"})
     with pytest.raises(SkillRefused, match="needs parameter 'container'"):
         bs.start_skill("place_upright", {"object": "pen"})
-    with pytest.raises(SkillRefused, match="unknown object 'cup'"):
-        bs.start_skill("place_upright", {"object": "pen", "container": "cup"})
+    with pytest.raises(SkillRefused, match="unknown object 'mug'"):
+        bs.start_skill("place_upright", {"object": "pen", "container": "mug"})
     _holding_pen(bs)
     with pytest.raises(SkillRefused, match="not a container"):
         bs.start_skill("place_upright", {"object": "pen", "container": "pen"})

@@ -316,3 +316,25 @@ def test_the_perception_benchmark_prints_its_table(capsys) -> None:
     clean = {r[2]: r for r in rows if r[1] == "clean"}
     assert clean["rgbd"][3] == clean["oracle"][3] == "3"  # three blocks in view
     assert clean["rgbd"][6:] == ["0", "0"]  # none missed, none false
+
+
+def test_what_it_cannot_name_it_reports_as_unknown_objects_that_keep_their_names(bs) -> None:
+    # The catalogue is the known-objects file: it never grows when the simulator drops something in. An obstacle
+    # on the table is unknown_1 (where it is, as tall as it is), a second one unknown_2; each keeps its name.
+    bs.reset("block_stacking", 0)
+    assert not [o for o in bs.perceive() if o["name"].startswith("unknown_")]
+    bs.inject_now("mid_task_obstruction", {"goal": "blue_block"})
+    for _ in range(25):
+        bs.tick()
+    first = {o["name"]: o for o in bs.perceive()}
+    assert "unknown_1" in first and not any("obstacle" in n for n in first)
+    p = np.array(first["unknown_1"]["position"])
+    assert np.linalg.norm(p[:2] - bs.world.object_pos("obstacle_2")[:2]) < 0.01
+    bs.inject_now("expected_collision", {"object": "red_block"})
+    for _ in range(25):
+        bs.tick()
+    second = {o["name"]: o for o in bs.perceive()}
+    assert {"unknown_1", "unknown_2"} <= set(second) and not any("obstacle" in n for n in second)
+    assert np.linalg.norm(np.array(second["unknown_1"]["position"]) - p) < 0.005  # the same one, the same name
+    assert np.linalg.norm(np.array(second["unknown_2"]["position"][:2]) - bs.world.object_pos("obstacle_1")[:2]) < 0.01
+    assert "unknown_2" in bs.camera.nameable() and bs.run_skill("locate", {"object": "unknown_2"}).status == "succeeded"
