@@ -101,6 +101,10 @@ def _near(w: SceneView, a: Vec3 | None, b: Vec3 | None, within: float | None) ->
 
 
 def _on_top(w: SceneView, a: str, b: str, xy_tol: float | None) -> Value:
+    if w.holding is not None and w.holding in (a, b):
+        return (
+            False  # what the gripper holds rests on nothing, and nothing rests on it (hidden under the fingers or not)
+        )
     pa, pb = w.positions.get(a), w.positions.get(b)
     if pa is None or pb is None or xy_tol is None:
         return None

@@ -82,3 +82,23 @@ async def test_a_block_displaced_and_handled_late_is_located_again_out_of_the_ar
     # The handler's first skill: home, the block being out of sight under the arm; then it is located again.
     assert ep.skills[:6] == ["locate", "locate", "move_above", "home", "locate", "move_above"], ep.skills
     assert ep.success["success"] is True, ep.success
+
+
+async def test_a_base_moved_while_the_arm_carries_the_top_block_is_handled_during_the_carry(bs: SimBrainstem) -> None:
+    """The paper's own case: the base block is pushed 5 cm right after the grasp. Its monitor fires while the arm
+    carries the red block (the block in the gripper rests on nothing, so the monitor's `unless` clause, "red on
+    blue", is false, not unknown, while the fingers hide it), the handler locates the base again and the carry
+    goes on to where it now is: tier 1, no replan, and the referee finds the red block on the blue one."""
+    ep = await run_instruction(
+        bs,
+        "block_stacking",
+        1,
+        INSTRUCTIONS["block_stacking"],
+        inject=[{"type": "object_displacement", "after": "grasp", "params": {"object": "blue_block"}}],
+        sim_paced=True,
+    )
+    assert ep.end.status == "done", ep.end
+    assert ep.detections == 1
+    grasp = ep.skills.index("grasp")
+    assert "locate" in ep.skills[grasp:] and ep.skills[-2:] == ["place_on", "home"], ep.skills
+    assert ep.success["success"] is True, ep.success

@@ -312,3 +312,12 @@ def test_on_top_and_inside_need_perceived_sizes_and_assume_none() -> None:
     assert evaluate(cond('on_top("a", "b")', ["a", "b"]), sized) is True
     apart = SceneView(positions={"a": (0.5, 0.1, 0.14), "b": (0.5, 0.1, 0.02)}, extents=sized.extents)
     assert evaluate(cond('on_top("a", "b")', ["a", "b"]), apart) is False  # 12 cm above is not resting on it
+
+
+def test_what_the_gripper_holds_rests_on_nothing_even_hidden_under_the_fingers() -> None:
+    """A monitor's `and not on_top(held, base)` must not go unknown while the fingers hide the held block: on_top
+    is false for what the gripper holds, whether perception sees it or not."""
+    hidden = SceneView(positions={"b": (0.5, 0.1, 0.02)}, extents={"b": (0.02, 0.02, 0.02)}, holding="a")
+    assert evaluate(cond('on_top("a", "b")', ["a", "b"]), hidden) is False
+    assert evaluate(cond('on_top("b", "a")', ["a", "b"]), hidden) is False
+    assert evaluate(cond('on_top("a", "b")', ["a", "b"]), SceneView(positions=hidden.positions)) is None
