@@ -19,7 +19,7 @@ from typing import Any
 
 from services.executor.het_runner import Anomaly, HetRunner
 from shared.messages import TaskRequest, TaskResult
-from shared.program import HetProgram, MonitorSpec, objects_in, uses_predicate
+from shared.program import HetProgram, MonitorSpec, firing_objects, uses_predicate
 
 # The anomalies of the tree itself: a bound reached, a program the runner cannot follow.
 PROGRAM_KINDS = frozenset({"loop_bound", "jump_bound", "step_bound", "bad_program"})
@@ -126,6 +126,7 @@ def monitor_detector(name: str, program: HetProgram) -> dict[str, Any]:
     spec: MonitorSpec | None = next((m for m in program.monitors if m.name == name), None)
     if spec is None:
         return {"detector": "monitor", "name": name, "objects": []}
-    objects = objects_in(spec.cond)
+    # What its firing condition tests, not what its `and not ...` exemption names (shared.program.about).
+    objects = firing_objects(spec.cond)
     perception = not objects and uses_predicate(spec.cond, "depth_noise")
     return {"detector": "monitor", "name": name, "objects": objects, "perception": perception}
