@@ -27,24 +27,24 @@ STACK = ("stack the red block on the blue block", "block_stacking")
 PICK = ("pick up the red block", "block_picking")
 # (task, trigger) where each type fits; the triggers put the anomaly where the program is exposed to it.
 ROWS: dict[str, tuple[tuple[str, str], dict[str, Any]]] = {
-    "object_displacement": (STACK, {"after": "locate"}),
-    "sensor_noise": (STACK, {"after": "locate"}),
-    "pose_deviation": (STACK, {"after": "locate"}),
-    "expected_collision": (PICK, {"after": "locate"}),
-    "temporary_occlusion": (PICK, {"after": "locate"}),
-    "gripper_slip": (PICK, {"after": "lift"}),
-    "partial_drop": (PICK, {"after": "grasp"}),  # drops during the lift: after it, the hold is already met
-    "mid_task_obstruction": (STACK, {"after": "lift"}),
-    "topology_change": (STACK, {"after": "locate"}),
-    "cross_task_conflict": (STACK, {"after": "lift"}),
+    "object_displacement": (STACK, {"on": "motion_started"}),
+    "sensor_noise": (STACK, {"on": "motion_started"}),
+    "pose_deviation": (STACK, {"on": "motion_started"}),
+    "expected_collision": (PICK, {"on": "motion_started"}),
+    "temporary_occlusion": (PICK, {"on": "motion_started"}),
+    "gripper_slip": (PICK, {"on": "lifted"}),
+    "partial_drop": (PICK, {"on": "grasped"}),  # drops during the lift: after it, the hold is already met
+    "mid_task_obstruction": (STACK, {"on": "lifted"}),
+    "topology_change": (STACK, {"on": "motion_started"}),
+    "cross_task_conflict": (STACK, {"on": "lifted"}),
 }
 # The same types on tasks with containers (--containers): what lands in a bin or box must come out of it again.
 TOY = ("put the toy in the box", "toy_storing")
 TRASH = ("sort the trash", "trash_sorting")
 CONTAINER_ROWS: list[tuple[str, tuple[str, str], dict[str, Any]]] = [
-    ("mid_task_obstruction", TOY, {"after": "lift"}),
-    ("mid_task_obstruction", TRASH, {"after": "lift"}),
-    ("cross_task_conflict", TRASH, {"after": "lift"}),
+    ("mid_task_obstruction", TOY, {"on": "lifted"}),
+    ("mid_task_obstruction", TRASH, {"on": "lifted"}),
+    ("cross_task_conflict", TRASH, {"on": "lifted"}),
 ]
 
 

@@ -5,8 +5,8 @@ Every trial is a task sent to the gateway (POST /tasks) of a cluster started as 
 brain's detections by the gateway (outside the brain). The systems differ only in the task's `brain` options:
 
 - Table 1, task success: the ten tasks on N seeds, clean and disturbed (each disturbed trial draws, from its seed,
-  whether one anomaly that fits the task is injected, which, and after which skill), for FrankenBot (full), open
-  loop (the same first program without its monitors, the tiers off: the first failure ends the task, what
+  whether one anomaly that fits the task is injected, which, and at which event of the robot), for FrankenBot
+  (full), open loop (the same first program without its monitors, the tiers off: the first failure ends the task, what
   single-shot code generation as in Code as Policies does) and step-wise (the cortex picks one skill call at a
   time, one call per step and per failure, what ReAct-style controllers such as ROSA do).
 - Table 2, anomaly handling: each anomaly type on a task where it fits, N seeds, under naive rollback, full replan,
@@ -75,10 +75,10 @@ def modelled_latency_s(calls: int, prompt_tokens: int, completion_tokens: int) -
     )
 
 
-# Where each type fits (its task and the skill after which it fires): bench.anomaly_table's rows.
+# Where each type fits (its task and the event of the robot at which it fires): bench.anomaly_table's rows.
 STACK, PICK = "block_stacking", "block_picking"
 TABLE2_ROWS: dict[str, tuple[str, str]] = {
-    kind: (scene, str(trigger["after"])) for kind, ((_, scene), trigger) in ROWS.items()
+    kind: (scene, str(trigger["on"])) for kind, ((_, scene), trigger) in ROWS.items()
 }
 CLASSES = {
     "predictable": [
@@ -91,32 +91,32 @@ CLASSES = {
     "recoverable": ["gripper_slip", "partial_drop", "mid_task_obstruction"],
     "complex": ["topology_change", "cross_task_conflict"],
 }
-# Table 1's disturbed condition: the anomalies that fit each task, with the skill after which each fires.
-_ANY = [("object_displacement", "locate"), ("sensor_noise", "locate")]
-_HELD = [("gripper_slip", "lift"), ("partial_drop", "grasp")]
+# Table 1's disturbed condition: the anomalies that fit each task, with the event of the robot at which each fires.
+_ANY = [("object_displacement", "motion_started"), ("sensor_noise", "motion_started")]
+_HELD = [("gripper_slip", "lifted"), ("partial_drop", "grasped")]
 FITS: dict[str, list[tuple[str, str]]] = {
     PICK: [
         *_ANY,
-        ("pose_deviation", "locate"),
-        ("expected_collision", "locate"),
-        ("temporary_occlusion", "locate"),
+        ("pose_deviation", "motion_started"),
+        ("expected_collision", "motion_started"),
+        ("temporary_occlusion", "motion_started"),
         *_HELD,
     ],
     STACK: [
         *_ANY,
-        ("pose_deviation", "locate"),
+        ("pose_deviation", "motion_started"),
         *_HELD,
-        ("mid_task_obstruction", "lift"),
-        ("topology_change", "locate"),
+        ("mid_task_obstruction", "lifted"),
+        ("topology_change", "motion_started"),
     ],
-    "drawer_closing": [*_ANY, ("pose_deviation", "locate")],
-    "button_pressing": [*_ANY, ("pose_deviation", "locate")],
-    "toy_storing": [*_ANY, *_HELD, ("mid_task_obstruction", "lift")],
+    "drawer_closing": [*_ANY, ("pose_deviation", "motion_started")],
+    "button_pressing": [*_ANY, ("pose_deviation", "motion_started")],
+    "toy_storing": [*_ANY, *_HELD, ("mid_task_obstruction", "lifted")],
     "shoes_packing": [*_ANY, *_HELD],
-    "trash_sorting": [*_ANY, ("gripper_slip", "lift"), ("cross_task_conflict", "lift")],
-    "usb_plugging": [*_ANY, ("gripper_slip", "lift")],
-    "pen_reorienting": [*_ANY, ("gripper_slip", "lift")],
-    "tea_pouring": [*_ANY, ("gripper_slip", "lift")],
+    "trash_sorting": [*_ANY, ("gripper_slip", "lifted"), ("cross_task_conflict", "lifted")],
+    "usb_plugging": [*_ANY, ("gripper_slip", "lifted")],
+    "pen_reorienting": [*_ANY, ("gripper_slip", "lifted")],
+    "tea_pouring": [*_ANY, ("gripper_slip", "lifted")],
 }
 DISTURB_P = 0.75  # a disturbed trial injects one anomaly with this probability
 
@@ -187,8 +187,8 @@ def disturbance(task: str, seed: int) -> dict[str, Any] | None:
     rng = random.Random(f"table1/{task}/{seed}")
     if rng.random() >= DISTURB_P:
         return None
-    kind, after = rng.choice(FITS[task])
-    return {"type": kind, "after": after}
+    kind, event = rng.choice(FITS[task])
+    return {"type": kind, "on": event}
 
 
 def plan_trials(
@@ -214,7 +214,7 @@ def plan_trials(
                             )
                         )
     if "2" in tables:
-        for kind, (task, after) in TABLE2_ROWS.items():
+        for kind, (task, event) in TABLE2_ROWS.items():
             if types is not None and kind not in types:
                 continue
             for seed in range(seeds):
@@ -222,7 +222,7 @@ def plan_trials(
                 for strategy, brain in T2_STRATEGIES.items():
                     if strategy == "expert" and not expert:
                         continue
-                    inject = {"type": kind, "after": after}
+                    inject = {"type": kind, "on": event}
                     t = Trial(
                         "2", strategy, task, seed, EXAMPLES[task], "disturbed", inject, {**brain, "memory": False}
                     )
@@ -379,12 +379,12 @@ def rows_from_gateway(db: Path, pending: list[Trial]) -> list[dict[str, Any]]:
     for rec in records:
         if rec["status"] not in ("succeeded", "failed", "cancelled") or not rec.get("scene"):
             continue
-        inject = [(i["type"], i.get("after")) for i in rec.get("inject", [])]
+        inject = [(i["type"], i.get("on")) for i in rec.get("inject", [])]
         brain = BrainOptions(**rec.get("brain", {}))
         for t in pending:
             if (
                 (t.task, t.seed, t.instruction) == (rec["scene"]["name"], rec["scene"]["seed"], rec["instruction"])
-                and inject == ([(t.inject["type"], t.inject["after"])] if t.inject else [])
+                and inject == ([(t.inject["type"], t.inject["on"])] if t.inject else [])
                 and BrainOptions(**t.brain) == brain
             ):
                 pending.remove(t)

@@ -135,7 +135,7 @@ def _inject(text: str) -> dict[str, Any]:
     except ValueError as exc:
         raise argparse.ArgumentTypeError(f"not JSON ({exc}): {text!r}") from None
     if not isinstance(spec, dict):
-        raise argparse.ArgumentTypeError(f'an injection is a JSON object like {{"type": ..., "after": ...}}: {text!r}')
+        raise argparse.ArgumentTypeError(f'an injection is a JSON object like {{"type": ..., "on": ...}}: {text!r}')
     return spec
 
 
@@ -245,7 +245,7 @@ def _add_gateway_commands(sub: Any) -> None:
         type=_inject,
         action="append",
         metavar="JSON",
-        help='an anomaly to inject (repeatable), e.g. {"type": "gripper_slip", "after": "lift"}',
+        help='an anomaly to inject (repeatable), e.g. {"type": "gripper_slip", "on": "lifted"}',
     )
     tasks = sub.add_parser("tasks", parents=[url], help="every task: id, status, instruction")
     tasks.add_argument("--json", action="store_true", help="as the gateway's JSON")

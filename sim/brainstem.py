@@ -172,8 +172,6 @@ class SimBrainstem:
                 self._active.gen.close()
                 outcome = self._finish("failed", why, {})
             self.hold_arm()
-        if outcome is not None:
-            self.injector.on_outcome(outcome)
         self.injector.update(w.time)
         self._tracker.update(self.scene.check(w), w.time)
         return outcome

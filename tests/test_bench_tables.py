@@ -39,7 +39,7 @@ def test_the_trials_of_a_quick_run() -> None:
     same = [t.inject for t in t1 if t.condition == "disturbed" and (t.task, t.seed) == ("block_picking", 0)]
     assert len(same) == 3 and same.count(same[0]) == 3  # every system gets the same disturbance
     for (task, _), inject in disturbed.items():
-        assert inject is None or (inject["type"], inject["after"]) in tables.FITS[task]
+        assert inject is None or (inject["type"], inject["on"]) in tables.FITS[task]
     t2 = [t for t in trials if t.table == "2"]
     assert {t.system for t in t2} == {"clean", "rollback", "replan", "mah"}  # no model: no local-LLM trials
     assert len([t for t in t2 if t.system == "clean"]) == 2  # one per task and seed, shared by the types
@@ -80,7 +80,7 @@ def row(table: str, system: str, task: str, seed: int, **extra: Any) -> dict[str
 
 
 def test_the_tables_from_rows(tmp_path: Path) -> None:
-    slip = {"type": "gripper_slip", "after": "lift"}
+    slip = {"type": "gripper_slip", "on": "lifted"}
     rows = [
         row("1", "full", "block_picking", 0),
         row("1", "open_loop", "block_picking", 0, success=False, status="failed", error="anomaly unresolved"),

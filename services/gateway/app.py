@@ -123,4 +123,3 @@ def announced(schemas: dict[str, Any], state: GatewayState) -> None:
     limit(task["properties"]["robot"], set(state.robots))
     limit(scene["properties"]["name"], {name for sim in state.sims.values() for name in sim.scenes})
     limit(inject["properties"]["type"], {kind for sim in state.sims.values() for kind in sim.anomalies})
-    limit(inject["properties"]["after"], {s.name for info in state.robots.values() for s in info.skills})

@@ -42,7 +42,7 @@ from shared.messages import (
     TaskResult,
     Verdict,
 )
-from sim import SKILLS, UnknownScene
+from sim import UnknownScene
 from sim.anomalies import anomaly_names
 from sim.scenes import get_scene
 
@@ -161,8 +161,6 @@ class RobotSim:
         for i, spec in enumerate(req.inject):
             if spec.type not in known:
                 raise Refused(f"injection {i}: unknown anomaly type {spec.type!r} (types: {', '.join(known)})")
-            if spec.after is not None and spec.after not in SKILLS:
-                raise Refused(f"injection {i}: 'after' must name a skill, got {spec.after!r}")
         while len(self.setups) >= MAX_PENDING_SETUPS:
             self.setups.pop(next(iter(self.setups)))  # the oldest never began (its executor was gone)
         self.setups[req.task_id] = req

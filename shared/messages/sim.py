@@ -32,19 +32,39 @@ ANOMALY_TYPES = (
 )
 
 
+TriggerEvent = Literal["grasped", "released", "lifted", "motion_started", "motion_ended", "region"]
+
+
 class InjectSpec(BaseModel):
-    """An anomaly to inject in the simulator: after a skill's first completion, or at a simulated time."""
+    """An anomaly to inject in the simulator: at a simulated time, or at the n-th time something it sees of the robot
+    happens (the gripper closing on an object, letting go of one, the held object raised and the arm at rest, the
+    arm starting to move or coming to rest, the tool entering a box). Never on a skill's name: the simulator does
+    not know the brain's skills."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
     type: str = Field(min_length=1, max_length=64, description="one of the robot's anomaly types")
-    after: str | None = Field(default=None, max_length=64, description="fire right after this skill first completes")
     at_s: float | None = Field(default=None, ge=0.0, le=3600.0, allow_inf_nan=False, description="simulated seconds")
+    on: TriggerEvent | None = Field(default=None, description="fire at this event of the robot (its count-th)")
+    count: int | None = Field(default=None, ge=1, le=100, description="with `on`: which occurrence (default 1)")
+    region: dict[Literal["x", "y", "z"], tuple[float, float]] | None = Field(
+        default=None, description="with on=region: the box (metres, world frame) the tool enters, any axes"
+    )
+    after: str | None = Field(default=None, max_length=64, description="no longer a trigger: refused (use `on`)")
     params: dict[str, Scalar] = Field(default_factory=dict, description="magnitudes, object, ... (type-specific)")
 
     @model_validator(mode="after")
     def _one_trigger(self) -> InjectSpec:
-        if (self.after is None) == (self.at_s is None):
-            raise ValueError("give exactly one of 'after' (a skill name) or 'at_s' (simulated seconds)")
+        if self.after is not None:
+            raise ValueError(
+                "'after' (a skill's name) is no trigger: the simulator sees the robot, not the brain's skills; give "
+                "'on' (grasped, released, lifted, motion_started, motion_ended or region) or 'at_s'"
+            )
+        if (self.on is None) == (self.at_s is None):
+            raise ValueError("give exactly one of 'on' (an event of the robot) or 'at_s' (simulated seconds)")
+        if (self.on == "region") != (self.region is not None):
+            raise ValueError("'region' goes with on='region', and only with it")
+        if self.count is not None and self.on is None:
+            raise ValueError("'count' goes with an 'on' trigger")
         return self
 
 

@@ -67,8 +67,7 @@ def _has_free(bs: SimBrainstem) -> str | None:
 
 def _let_go(bs: SimBrainstem, name: str, push: float) -> None:
     w = bs.world
-    w.unweld()
-    bs.grasped = None
+    w.unweld()  # what the robot's grasp learnt stays: the gripper's signals tell it the rest
     fingers_pass_through(w, True)
     v = w.obj_vadr[name]
     w.data.qvel[v + 2] -= push

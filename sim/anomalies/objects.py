@@ -34,7 +34,6 @@ def move_entity(bs: SimBrainstem, name: str, xy: np.ndarray, dyaw: float = 0.0) 
     if name in w.obj_qadr:
         if w.welded == name:  # knocked out of the hand
             w.unweld()
-            bs.grasped = None
         spec = w.objects[name]
         z = w.object_pos(name)[2] if w.object_bottom_z(name) < rm.TABLE_Z + 0.005 else rm.TABLE_Z + spec.half_size[2]
         c0, contents = w.object_pos(name).copy(), _contents(w, name)

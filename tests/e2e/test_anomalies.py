@@ -23,10 +23,10 @@ pytestmark = [pytest.mark.e2e, pytest.mark.timeout(600)]  # the first test waits
 
 STACK = "stack the red block on the blue block"
 CASES = {
-    "object_displacement": (STACK, "block_stacking", {"type": "object_displacement", "after": "locate"}),
-    "gripper_slip": ("pick up the red block", "block_picking", {"type": "gripper_slip", "after": "lift"}),
-    "topology_change": (STACK, "block_stacking", {"type": "topology_change", "after": "locate"}),
-    "sensor_noise": (STACK, "block_stacking", {"type": "sensor_noise", "after": "locate"}),
+    "object_displacement": (STACK, "block_stacking", {"type": "object_displacement", "on": "motion_started"}),
+    "gripper_slip": ("pick up the red block", "block_picking", {"type": "gripper_slip", "on": "lifted"}),
+    "topology_change": (STACK, "block_stacking", {"type": "topology_change", "on": "motion_started"}),
+    "sensor_noise": (STACK, "block_stacking", {"type": "sensor_noise", "on": "motion_started"}),
     "green": ("pick up the green block", "block_picking", None),  # no anomaly: judged about the green block
     "red_again": ("pick up the red block", "block_picking", None),  # gripper_slip's task again, memory off
     "clean_stack": (STACK, "block_stacking", None),

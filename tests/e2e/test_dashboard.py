@@ -118,7 +118,7 @@ def test_a_task_submitted_through_the_form_is_followed_to_its_verdict(
     page.find_element(By.ID, "instruction").send_keys(INSTRUCTION)
     page.find_element(By.ID, "add-anomaly").click()
     Select(page.find_element(By.CSS_SELECTOR, ".inject-row .type")).select_by_value("gripper_slip")
-    Select(page.find_element(By.CSS_SELECTOR, ".inject-row .trigger")).select_by_value("after:lift")
+    Select(page.find_element(By.CSS_SELECTOR, ".inject-row .trigger")).select_by_value("on:lifted")
 
     # Without the key the gateway refuses the task, and the page says why.
     page.find_element(By.ID, "submit").click()

@@ -71,7 +71,7 @@ async def test_a_block_displaced_and_handled_late_is_located_again_out_of_the_ar
         "block_stacking",
         1,
         INSTRUCTIONS["block_stacking"],
-        inject=[{"type": "object_displacement", "after": "locate", "params": {"object": "red_block"}}],
+        inject=[{"type": "object_displacement", "on": "motion_started", "params": {"object": "red_block"}}],
         cancel_lag_s=0.6,
         sim_paced=True,
     )
@@ -94,7 +94,7 @@ async def test_a_base_moved_while_the_arm_carries_the_top_block_is_handled_durin
         "block_stacking",
         1,
         INSTRUCTIONS["block_stacking"],
-        inject=[{"type": "object_displacement", "after": "grasp", "params": {"object": "blue_block"}}],
+        inject=[{"type": "object_displacement", "on": "grasped", "params": {"object": "blue_block"}}],
         sim_paced=True,
     )
     assert ep.end.status == "done", ep.end

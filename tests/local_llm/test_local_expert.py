@@ -33,7 +33,7 @@ def test_a_slip_with_the_supervised_local_model_as_the_expert(tmp_path: Path) ->
         body = {
             "instruction": "pick up the red block",
             "scene": {"name": "block_picking", "seed": 1},
-            "inject": [{"type": "gripper_slip", "after": "lift"}],
+            "inject": [{"type": "gripper_slip", "on": "lifted"}],
         }
         accepted = httpx.post(f"{cluster.url}/tasks", json=body, timeout=10)
         assert accepted.status_code == 202, accepted.text

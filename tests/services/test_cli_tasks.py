@@ -265,7 +265,7 @@ def test_no_gateway_is_exit_4_with_what_to_check(argv: list[str], capsys: pytest
     [
         ["run", "x", "--seed", "1"],
         ["run", "x", "--target", "red_block"],
-        ["run", "x", "--inject", '{"type": "gripper_slip", "after": "lift"}'],
+        ["run", "x", "--inject", '{"type": "gripper_slip", "on": "lifted"}'],
     ],
 )
 def test_scene_options_without_a_scene_are_exit_2(argv: list[str], capsys: pytest.CaptureFixture[str]) -> None:
@@ -281,7 +281,7 @@ def test_an_injection_that_is_not_json_is_a_usage_error(capsys: pytest.CaptureFi
 
 
 def test_injections_are_sent_with_the_scene(gateway: FakeGateway) -> None:
-    spec = {"type": "gripper_slip", "after": "lift"}
+    spec = {"type": "gripper_slip", "on": "lifted"}
     argv = ["run", "x", "--scene", "block_picking", "--target", "red_block", "--inject", json.dumps(spec)]
     assert main([*argv, "--url", gateway.url, "-q"]) == 0
     body = gateway.requests[0][3]

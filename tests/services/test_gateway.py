@@ -136,7 +136,7 @@ BAD_BODIES = {
         {
             "instruction": "pick",
             "scene": {"name": "block_picking"},
-            "inject": [{"type": "gripper_slip", "after": "lift", "at_s": 1}],
+            "inject": [{"type": "gripper_slip", "on": "lifted", "at_s": 1}],
         },
         422,
         ["exactly one of 'after'"],
@@ -152,7 +152,7 @@ BAD_BODIES = {
         ["simulator refuses", "moon"],
     ),
     "inject without a scene": (
-        {"instruction": "pick", "inject": [{"type": "gripper_slip", "after": "lift"}]},
+        {"instruction": "pick", "inject": [{"type": "gripper_slip", "on": "lifted"}]},
         422,
         ["inject needs a scene"],
     ),
@@ -533,7 +533,7 @@ async def test_injections_go_to_the_simulator_never_to_the_brain(gw: Gateway, pr
     body = {
         "instruction": "pick up the red block",
         "scene": {"name": "block_picking", "seed": 2},
-        "inject": [{"type": "gripper_slip", "after": "lift", "params": {"drop_height": 0.1}}],
+        "inject": [{"type": "gripper_slip", "on": "lifted", "params": {"drop_height": 0.1}}],
     }
     resp = await gw.client.post("/tasks", json=body)
     assert resp.status_code == 202, resp.text

@@ -245,7 +245,10 @@ async def test_injection_labels_go_on_the_simulators_key_with_what_they_concern(
     robot_sim: RobotSim, buses: tuple[MemoryBus, MemoryBus], probe: Probe
 ) -> None:
     gateway, executor = buses
-    inject = [InjectSpec(type="object_displacement", after="locate"), InjectSpec(type="gripper_slip", after="locate")]
+    inject = [
+        InjectSpec(type="object_displacement", on="motion_started"),
+        InjectSpec(type="gripper_slip", on="motion_started"),
+    ]
     setup = SetupRequest(task_id="t1", scene=SceneSpec(name="block_picking", seed=3), inject=inject)
     await gateway.query(keys.sim_setup(ROBOT), setup, SetupReply, 30.0)
     await executor.query(keys.robot_begin(ROBOT), BeginTask(task_id="t1"), TaskBegun, 30.0)

@@ -10,7 +10,7 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 
-from sim import InjectionRefused, SimBrainstem, anomaly_names
+from sim import SKILLS, InjectionRefused, SimBrainstem, anomaly_names
 from sim.anomalies import ANOMALIES
 from sim.beliefs import Belief
 from tests.sim.scripts import SCRIPTS
@@ -42,14 +42,29 @@ def one_label(bs: SimBrainstem, type_: str) -> dict:
     return lb
 
 
-def inject_after(
-    bs: SimBrainstem, scene: str, seed: int, type_: str, after: str, program: list, params: dict | None = None
+def inject_on(
+    bs: SimBrainstem, scene: str, seed: int, type_: str, on: str, program: list, params: dict | None = None
 ) -> dict:
-    """Reset, schedule one injection of type_ after the skill `after`, run program up to it: its one label."""
+    """Reset, schedule one injection of type_ on the robot's event `on`, run program until it fires (the skill
+    running then is cancelled: the arm holds where it is): its one label."""
     bs.reset(scene, seed)
-    bs.schedule_injections([{"type": type_, "after": after} | ({"params": params} if params else {})])
-    run_program(bs, program, upto=after)
-    return one_label(bs, type_)
+    bs.schedule_injections([{"type": type_, "on": on} | ({"params": params} if params else {})])
+    return run_until_injected(bs, type_, program)
+
+
+def run_until_injected(bs: SimBrainstem, type_: str, program: list) -> dict:
+    """Run the program until the scheduled injection fires; the skill running then is cancelled: its one label."""
+    for name, args in program:
+        if name not in SKILLS:
+            continue
+        bs.start_skill(name, args)
+        while bs.active_skill is not None and not bs.injected:
+            bs.tick()
+        if bs.injected:
+            bs.cancel_skill()
+            return one_label(bs, type_)
+        assert bs.last_outcome is not None and bs.last_outcome.status == "succeeded", bs.last_outcome
+    raise AssertionError("the program ran to its end: nothing injected")
 
 
 def assert_rests_on(bs: SimBrainstem, top: str, base: str, height: float) -> None:
@@ -62,10 +77,9 @@ def assert_rests_on(bs: SimBrainstem, top: str, base: str, height: float) -> Non
 # ----- one case per registered type: set up, inject, check on ground truth or perception --------
 def case_object_displacement(bs: SimBrainstem) -> None:
     bs.reset("block_picking", 1)
-    bs.schedule_injections([{"type": "object_displacement", "after": "locate"}])
+    bs.schedule_injections([{"type": "object_displacement", "on": "motion_started"}])
     before = pos(bs, "red_block")
-    run_program(bs, PICK, upto="locate")
-    lb = one_label(bs, "object_displacement")
+    lb = run_until_injected(bs, "object_displacement", PICK)  # as the arm starts for it, once it is located
     moved = np.linalg.norm(pos(bs, "red_block")[:2] - before[:2])
     assert lb["object"] == "red_block" and moved >= 0.03
     assert lb["details"]["distance"] == pytest.approx(moved, abs=1e-3)
@@ -98,10 +112,9 @@ def case_sensor_noise(bs: SimBrainstem) -> None:
 
 def case_pose_deviation(bs: SimBrainstem) -> None:
     bs.reset("block_picking", 3)
-    bs.schedule_injections([{"type": "pose_deviation", "after": "locate", "params": {"angle_deg": 6.0}}])
+    bs.schedule_injections([{"type": "pose_deviation", "on": "motion_started", "params": {"angle_deg": 6.0}}])
     p0, y0 = pos(bs, "red_block"), yaw(bs, "red_block")
-    run_program(bs, PICK, upto="locate")
-    lb = one_label(bs, "pose_deviation")
+    lb = run_until_injected(bs, "pose_deviation", PICK)
     dyaw = (yaw(bs, "red_block") - y0 + math.pi) % (2 * math.pi) - math.pi
     assert abs(math.degrees(dyaw)) == pytest.approx(6.0, abs=0.01)
     assert np.linalg.norm(pos(bs, "red_block")[:2] - p0[:2]) == pytest.approx(0.01, abs=1e-3)
@@ -111,7 +124,7 @@ def case_pose_deviation(bs: SimBrainstem) -> None:
 def case_expected_collision(bs: SimBrainstem) -> None:
     bs.reset("block_picking", 4)
     assert "obstacle_1" not in bs.world.objects and "obstacle_1" not in {o["name"] for o in bs.perceive()}
-    bs.schedule_injections([{"type": "expected_collision", "after": "move_above"}])
+    bs.schedule_injections([{"type": "expected_collision", "on": "motion_ended"}])
     run_program(bs, PICK, upto="move_above")
     lb = one_label(bs, "expected_collision")
     assert lb["object"] == "obstacle_1" and lb["details"]["beside"] == "red_block"
@@ -144,7 +157,7 @@ def case_temporary_occlusion(bs: SimBrainstem) -> None:
 
 
 def case_gripper_slip(bs: SimBrainstem) -> None:
-    lb = inject_after(bs, "block_picking", 6, "gripper_slip", "lift", PICK)
+    lb = inject_on(bs, "block_picking", 6, "gripper_slip", "lifted", PICK)
     assert bs.world.welded is None  # the injection took it
     z0 = lb["details"]["released_at"][2]
     ticks(bs, 50)
@@ -154,7 +167,7 @@ def case_gripper_slip(bs: SimBrainstem) -> None:
 
 
 def case_partial_drop(bs: SimBrainstem) -> None:
-    lb = inject_after(bs, "block_picking", 7, "partial_drop", "lift", PICK, {"delay": 0.4})
+    lb = inject_on(bs, "block_picking", 7, "partial_drop", "lifted", PICK, {"delay": 0.4})
     w = bs.world
     assert w.welded == "red_block"  # still hanging in the fingers, lower and tipped
     held, slid = np.array(lb["details"]["held_at"]), np.array(lb["details"]["slid_to"])
@@ -167,19 +180,19 @@ def case_partial_drop(bs: SimBrainstem) -> None:
 
 
 def case_mid_task_obstruction(bs: SimBrainstem) -> None:
-    lb = inject_after(bs, "block_stacking", 1, "mid_task_obstruction", "lift", STACK)
+    lb = inject_on(bs, "block_stacking", 1, "mid_task_obstruction", "lifted", STACK)
     assert lb["object"] == "obstacle_2" and lb["details"]["goal"] == "blue_block"
     assert_rests_on(bs, "obstacle_2", "blue_block", 0.02 + 0.04)
 
 
 def case_topology_change(bs: SimBrainstem) -> None:
-    lb = inject_after(bs, "block_stacking", 2, "topology_change", "locate", STACK)
+    lb = inject_on(bs, "block_stacking", 2, "topology_change", "motion_started", STACK)
     assert "blue_block put on top of red_block" in lb["details"]["change"]
     assert_rests_on(bs, "blue_block", "red_block", 0.04)  # the stack is reversed
 
 
 def case_cross_task_conflict(bs: SimBrainstem) -> None:
-    lb = inject_after(bs, "block_stacking", 3, "cross_task_conflict", "lift", STACK)
+    lb = inject_on(bs, "block_stacking", 3, "cross_task_conflict", "lifted", STACK)
     assert lb["object"] == "green_block" and lb["details"]["goal"] == "blue_block"
     assert_rests_on(bs, "green_block", "blue_block", 0.04)
 
@@ -249,21 +262,62 @@ def test_nothing_held_is_labelled_not_applied(bs) -> None:
 
 
 # ----- triggers --------------------------------------------------------------------------------
-def test_after_fires_right_after_the_first_success_only(bs) -> None:
+def test_an_event_trigger_fires_at_its_count_th_occurrence_only(bs) -> None:
     bs.reset("block_picking", 0)
-    bs.schedule_injections([{"type": "sensor_noise", "after": "locate", "params": {"duration": 0.1}}])
-    out = bs.run_skill("locate", {"object": "red_block"})
-    labels = bs.pop_labels()
-    assert len(labels) == 1 and labels[0]["sim_time"] == pytest.approx(bs.world.time)
-    assert labels[0]["trigger"] == {"after": "locate"}
-    assert out.status == "succeeded"
+    specs = [
+        {"type": "sensor_noise", "on": "motion_started", "params": {"duration": 0.1}},
+        {"type": "pose_deviation", "on": "motion_started", "count": 2, "params": {"object": "blue_block"}},
+    ]
+    bs.schedule_injections(specs)
+    assert bs.run_skill("locate", {"object": "red_block"}).status == "succeeded"
+    assert bs.pop_labels() == []  # looking moves nothing
+    t0 = bs.world.time
+    assert bs.run_skill("move_above", {"object": "red_block"}).status == "succeeded"
+    [first] = bs.pop_labels()
+    assert first["type"] == "sensor_noise" and first["trigger"] == {"on": "motion_started", "count": 1}
+    assert t0 < first["sim_time"] < t0 + 0.1  # as the arm started, not when the skill ended
+    assert bs.run_skill("home", {}).status == "succeeded"
+    [second] = bs.pop_labels()
+    assert second["type"] == "pose_deviation" and second["trigger"] == {"on": "motion_started", "count": 2}
     bs.run_skill("locate", {"object": "green_block"})
-    assert bs.pop_labels() == [] and len(bs.injected) == 1
+    bs.run_skill("move_above", {"object": "green_block"})
+    assert bs.pop_labels() == [] and len(bs.injected) == 2
 
 
-def test_after_ignores_failed_completion(bs) -> None:
+def test_the_gripper_events_are_what_the_fingers_do(bs) -> None:
+    bs.reset("block_picking", 3)
+    bs.schedule_injections(
+        [
+            {"type": "sensor_noise", "on": "grasped", "params": {"duration": 0.1}},
+            {"type": "sensor_noise", "on": "lifted", "params": {"duration": 0.1}},
+            {"type": "sensor_noise", "on": "released", "params": {"duration": 0.1}},
+            # The tool starts in this box (that is no entry), leaves it for the grasp, and enters it lifting.
+            {"type": "sensor_noise", "on": "region", "region": {"z": [0.2, 1.0]}, "params": {"duration": 0.1}},
+        ]
+    )
+    steps = [
+        ("locate", {"object": "red_block"}),
+        ("move_above", {"object": "red_block"}),
+        ("grasp", {"object": "red_block"}),
+        ("lift", {"height": 0.25}),
+        ("release", {}),
+    ]
+    fired = []
+    for name, args in steps:
+        assert bs.run_skill(name, args).status == "succeeded", name
+        fired.append((name, [lb["trigger"]["on"] for lb in bs.pop_labels()]))
+    assert fired == [
+        ("locate", []),
+        ("move_above", []),
+        ("grasp", ["grasped"]),
+        ("lift", ["lifted", "region"]) if fired[3][1][:1] == ["lifted"] else ("lift", ["region", "lifted"]),
+        ("release", ["released"]),
+    ], fired
+
+
+def test_a_grasp_that_closes_on_nothing_is_no_grasped_event(bs) -> None:
     bs.reset("block_picking", 0)
-    bs.schedule_injections([{"type": "sensor_noise", "after": "grasp"}])
+    bs.schedule_injections([{"type": "sensor_noise", "on": "grasped"}])
     bs.beliefs["red_block"] = Belief(
         position=[0.1, 0.4, 0.02], yaw=0.0, top=0.04, extent=[0.04, 0.04], bbox=[0.08, 0.38, 0.12, 0.42]
     )
@@ -306,10 +360,14 @@ def test_reset_clears_schedule_and_props(bs) -> None:
     [
         ([{"type": "meteor", "at_s": 1.0}], "unknown anomaly type 'meteor'"),
         ([{"type": "gripper_slip"}], "got neither"),
-        ([{"type": "gripper_slip", "at_s": 1.0, "after": "lift"}], "got both"),
+        ([{"type": "gripper_slip", "at_s": 1.0, "on": "lifted"}], "got both"),
         ([{"type": "gripper_slip", "at_s": math.nan}], "finite"),
         ([{"type": "gripper_slip", "at_s": -1.0}], ">= 0"),
-        ([{"type": "gripper_slip", "after": "teleport"}], "must name a skill"),
+        ([{"type": "gripper_slip", "after": "lift"}], "'after' (a skill's name) is no trigger"),
+        ([{"type": "gripper_slip", "on": "teleported"}], "'on' must be one of grasped, released"),
+        ([{"type": "gripper_slip", "on": "lifted", "count": 0}], "'count' must be a whole number"),
+        ([{"type": "gripper_slip", "on": "region"}], "goes with 'on': 'region', and only with it"),
+        ([{"type": "gripper_slip", "on": "region", "region": {"x": [1, 0]}}], "lo <= hi"),
         ([{"type": "object_displacement", "at_s": 1, "params": {"object": "unicorn"}}], "unknown object 'unicorn'"),
         ([{"type": "object_displacement", "at_s": 1, "params": {"distance": 0.01}}], "out of range"),
         ([{"type": "object_displacement", "at_s": 1, "params": {"distance": math.nan}}], "finite"),
@@ -354,8 +412,8 @@ def test_fixed_object_refused_where_a_free_one_is_needed(bs) -> None:
 # ----- determinism -----------------------------------------------------------------------------
 def test_same_seed_script_and_injections_same_final_state(bs) -> None:
     specs = [
-        {"type": "pose_deviation", "after": "locate"},
-        {"type": "sensor_noise", "after": "move_above", "params": {"duration": 0.5}},
+        {"type": "pose_deviation", "on": "motion_started"},
+        {"type": "sensor_noise", "on": "motion_ended", "params": {"duration": 0.5}},
         {"type": "gripper_slip", "at_s": 2.6},
     ]
     finals = []
@@ -380,7 +438,7 @@ def test_block_picking_topology_change_buries_the_target(bs) -> None:
 def test_after_a_slip_the_fingers_grasp_again(bs: SimBrainstem) -> None:
     """The slip lets the object through the fingers for a moment only: picking it up again works."""
     bs.reset("block_picking", 1)
-    bs.schedule_injections([{"type": "gripper_slip", "after": "lift"}])
+    bs.schedule_injections([{"type": "gripper_slip", "on": "lifted"}])
     for skill, params in [("locate", {"object": "red_block"}), ("move_above", {"object": "red_block"})]:
         assert bs.run_skill(skill, params).status == "succeeded"
     assert bs.run_skill("grasp", {"object": "red_block"}).status == "succeeded"

@@ -51,7 +51,7 @@ class TaskCreate(BaseModel):
     inject: list[InjectSpec] = Field(
         default_factory=list,
         max_length=16,
-        description='anomalies to inject in the simulator, e.g. [{"type": "gripper_slip", "after": "lift"}]',
+        description='anomalies to inject in the simulator, e.g. [{"type": "gripper_slip", "on": "lifted"}]',
     )
     brain: BrainOptions = Field(
         default_factory=BrainOptions,
@@ -78,7 +78,7 @@ class TaskCreate(BaseModel):
 def body_schemas() -> dict[str, Any]:
     """TaskCreate and the models it refers to, as OpenAPI components (the body is read by hand, so FastAPI does
     not add them itself), with the rules the validators check written into the schemas: an injection names exactly
-    one of `after` and `at_s`; a task with injections has a scene."""
+    one of `on` and `at_s` (and never `after`); a task with injections has a scene."""
     schema = TaskCreate.model_json_schema(ref_template="#/components/schemas/{model}")
     defs = schema.pop("$defs", {})
     schema["anyOf"] = [
@@ -86,8 +86,14 @@ def body_schemas() -> dict[str, Any]:
         {"required": ["scene"], "properties": {"scene": {"type": "object"}}},
     ]
     defs["InjectSpec"]["anyOf"] = [
-        {"required": ["after"], "properties": {"after": {"type": "string"}, "at_s": {"type": "null"}}},
-        {"required": ["at_s"], "properties": {"at_s": {"type": "number"}, "after": {"type": "null"}}},
+        {
+            "required": ["on"],
+            "properties": {"on": {"type": "string"}, "at_s": {"type": "null"}, "after": {"type": "null"}},
+        },
+        {
+            "required": ["at_s"],
+            "properties": {"at_s": {"type": "number"}, "on": {"type": "null"}, "after": {"type": "null"}},
+        },
     ]
     return {**defs, "TaskCreate": schema}
 

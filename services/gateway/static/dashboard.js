@@ -132,22 +132,30 @@ function fillForm() {
   for (const row of $("inject-rows").children) fillInjectRow(row);
 }
 
+const EVENTS = [
+  ["grasped", "when the gripper closes on an object"],
+  ["lifted", "when the held object is lifted"],
+  ["released", "when the gripper lets go"],
+  ["motion_started", "when the arm starts to move"],
+  ["motion_ended", "when the arm comes to rest"],
+];
+
 function fillInjectRow(row) {
   const r = state.robots.get(state.robot);
   const anomalies = (r && r.simulator && r.simulator.anomalies) || [];
-  const skills = ((r && r.skills) || []).map((s) => s.name);
   const type = row.querySelector(".type");
   const trigger = row.querySelector(".trigger");
   const keepType = type.value;
   const keepTrigger = trigger.value;
   type.replaceChildren(...anomalies.map((a) => el("option", { value: a, textContent: a })));
   type.value = anomalies.includes(keepType) ? keepType : anomalies[0] || "";
+  // What the simulator sees of the robot (it does not know the brain's skills), or a simulated time.
   trigger.replaceChildren(
-    ...skills.map((s) => el("option", { value: `after:${s}`, textContent: `after ${s}` })),
+    ...EVENTS.map(([e, label]) => el("option", { value: `on:${e}`, textContent: label })),
     el("option", { value: "at", textContent: "at time (s)" }),
   );
   const values = [...trigger.options].map((o) => o.value);
-  trigger.value = values.includes(keepTrigger) ? keepTrigger : values.includes("after:lift") ? "after:lift" : values[0];
+  trigger.value = values.includes(keepTrigger) ? keepTrigger : "on:lifted";
   row.querySelector(".at").hidden = trigger.value !== "at";
 }
 
@@ -180,7 +188,7 @@ function taskBody() {
     const trigger = row.querySelector(".trigger").value;
     const spec = { type: row.querySelector(".type").value };
     if (trigger === "at") spec.at_s = Number(row.querySelector(".at").value);
-    else spec.after = trigger.slice("after:".length);
+    else spec.on = trigger.slice("on:".length);
     return spec;
   });
   return body;
@@ -324,7 +332,7 @@ function renderTask() {
   $("task-title").textContent = rec.instruction;
   const meta = [rec.id, `robot ${rec.robot}`];
   if (rec.scene) meta.push(`scene ${rec.scene.name}, seed ${rec.scene.seed}`);
-  for (const i of rec.inject || []) meta.push(`inject ${i.type} ${i.after ? `after ${i.after}` : `at ${i.at_s} s`}`);
+  for (const i of rec.inject || []) meta.push(`inject ${i.type} ${i.on ? `on ${i.on}${i.count > 1 ? ` #${i.count}` : ""}` : `at ${i.at_s} s`}`);
   if (rec.reason) meta.push(rec.reason);
   $("task-meta").textContent = meta.join(" · ");
   renderStatus();
