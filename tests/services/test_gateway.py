@@ -139,7 +139,16 @@ BAD_BODIES = {
             "inject": [{"type": "gripper_slip", "on": "lifted", "at_s": 1}],
         },
         422,
-        ["exactly one of 'after'"],
+        ["exactly one of 'on'"],
+    ),
+    "inject after a skill": (
+        {
+            "instruction": "pick",
+            "scene": {"name": "block_picking"},
+            "inject": [{"type": "gripper_slip", "after": "lift"}],
+        },
+        422,
+        ["'after' (a skill's name) is no trigger", "'on'"],
     ),
     "inject of an unknown type": (
         {"instruction": "pick", "scene": {"name": "block_picking"}, "inject": [{"type": "meteor", "at_s": 1.0}]},
@@ -539,8 +548,8 @@ async def test_injections_go_to_the_simulator_never_to_the_brain(gw: Gateway, pr
     assert resp.status_code == 202, resp.text
     await eventually(lambda: probe.of(TaskRequest), what="the request on the bus")
     [setup] = gw.sim.setups
-    assert [(i.type, i.after, i.at_s, i.params) for i in setup.inject] == [
-        ("gripper_slip", "lift", None, {"drop_height": 0.1})
+    assert [(i.type, i.on, i.at_s, i.params) for i in setup.inject] == [
+        ("gripper_slip", "lifted", None, {"drop_height": 0.1})
     ]
     assert all("inject" not in env.payload.decode() for env in probe.samples if not keys.is_sim_key(env.key))
     rec = (await gw.client.get(f"/tasks/{resp.json()['id']}")).json()

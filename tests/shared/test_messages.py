@@ -12,8 +12,8 @@ from shared import messages
 from shared.messages import FoxgloveTime, Message, ParamSpec, SkillSpec, message_type, message_types
 from shared.program import HetProgram, parse_het
 
-# Values for fields whose validators the generic sample would not satisfy.
-OVERRIDES: dict[str, dict[str, Any]] = {"InjectSpec": {"at_s": None}}  # one trigger, not both
+# Values for fields whose validators the generic sample would not satisfy: one trigger, the event one (never `after`).
+OVERRIDES: dict[str, dict[str, Any]] = {"InjectSpec": {"at_s": None, "after": None, "on": "region", "count": 2}}
 
 
 def _sample_value(annotation: Any) -> Any:
@@ -31,7 +31,8 @@ def _sample_value(annotation: Any) -> Any:
     if origin is list:
         return [_sample_value(args[0])]
     if origin is dict:
-        return {"k": _sample_value(args[1])}
+        key = get_args(args[0])[0] if get_origin(args[0]) is Literal else "k"
+        return {key: _sample_value(args[1])}
     if isinstance(annotation, type) and issubclass(annotation, BaseModel):
         return sample(annotation)
     if annotation is bool:

@@ -78,7 +78,7 @@ def value(text: str, world: SceneView = WORLD) -> object:
         ('near("red_block", "blue_block")', True),  # 4 cm apart, within the default 5 cm
         ('near("red_block", "blue_block", 0.03)', False),
         ('near(pose("red_block"), point(0.5, 0.1, 0.0), within=0.1)', True),
-        ('on_top("red_block", "blue_block")', True),
+        ('on_top("red_block", "blue_block")', False),  # held: it rests on nothing, though just above blue
         ('on_top("blue_block", "red_block")', False),
         ('on_top("red_block", "bin")', False),
         ('inside("red_block", "bin")', False),

@@ -312,10 +312,12 @@ def test_the_perception_benchmark_prints_its_table(capsys) -> None:
     bench.main(["--seeds", "1", "--scenes", "block_picking"])
     out = capsys.readouterr().out
     rows = [line.split() for line in out.splitlines() if line.startswith("block_picking")]
-    assert len(rows) == 8  # four conditions, two pipelines
+    assert len(rows) == 10  # five conditions, two pipelines
     clean = {r[2]: r for r in rows if r[1] == "clean"}
     assert clean["rgbd"][3] == clean["oracle"][3] == "3"  # three blocks in view
-    assert clean["rgbd"][6:] == ["0", "0"]  # none missed, none false
+    assert clean["rgbd"][6:10] == ["0", "0", "0/0", "0"]  # none missed, none false, nothing unknown
+    obstacle = {r[2]: r for r in rows if r[1] == "obstacle"}
+    assert obstacle["rgbd"][8] == obstacle["oracle"][8] == "1/1"  # the obstacle, found as an unknown object
 
 
 def test_what_it_cannot_name_it_reports_as_unknown_objects_that_keep_their_names(bs) -> None:
