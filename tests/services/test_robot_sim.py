@@ -253,6 +253,8 @@ async def test_injection_labels_go_on_the_simulators_key_with_what_they_concern(
     await gateway.query(keys.sim_setup(ROBOT), setup, SetupReply, 30.0)
     await executor.query(keys.robot_begin(ROBOT), BeginTask(task_id="t1"), TaskBegun, 30.0)
     await _skill(executor, probe, SkillGoal(goal_id="g1", skill="locate", params={"object": "red_block"}))
+    assert probe.of(AnomalyLabel, keys.sim_anomaly(ROBOT)) == []  # looking moves nothing
+    await _skill(executor, probe, SkillGoal(goal_id="g2", skill="move_above", params={"object": "red_block"}))
     await eventually(lambda: len(probe.of(AnomalyLabel, keys.sim_anomaly(ROBOT))) == 2, 30.0, "two labels")
     moved, slip = probe.of(AnomalyLabel, keys.sim_anomaly(ROBOT))
     assert moved.task_id == "t1" and moved.applied and moved.objects and moved.objects == [moved.object]
