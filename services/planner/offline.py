@@ -142,6 +142,18 @@ def _intruded(container: str, belongs: list[str]) -> Monitor:
     return (f"{container}_intruded", cond, [f'escalate("something that does not belong is in {container}")'])
 
 
+def _reversed(top: str, base: str) -> Monitor:
+    """Topology change: the base now stands where the block to stack was located, higher than it (on top of it).
+    Watched for the whole program, not only checked once the base is located: the structure may change any time
+    before the grasp, and the grasp would then close on the base. More than the tree can handle: the cortex
+    rewrites the plan for the scene now."""
+    cond = (
+        f'not holding("{top}") and not holding("{base}") and near(pose("{base}"), expected_pose("{top}"), 0.05) '
+        f'and z(pose("{base}")) > z(expected_pose("{top}")) + 0.02'
+    )
+    return (f"{base}_on_{top}", cond, [f'escalate("{base} is on top of {top}: the scene is not as planned")'])
+
+
 def _crowded(obj: str, unless: str = "") -> Monitor:
     """Expected collision: something came to stand beside the object to grasp since it was located. Locating
     it again lets the grasp see the neighbour and come down across the side that is clear."""
@@ -218,6 +230,7 @@ def stack(sig: Signature, world: PlannerView) -> str:
     stacked = f'on_top("{top}", "{base}")'
     monitors = [
         _noisy([top, base]),
+        _reversed(top, base),
         _displaced(top, unless=stacked, approach=True),
         _displaced(base, unless=stacked),
         _nudged(top, unless=stacked),

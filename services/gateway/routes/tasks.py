@@ -85,14 +85,24 @@ def body_schemas() -> dict[str, Any]:
         {"properties": {"inject": {"maxItems": 0}}},
         {"required": ["scene"], "properties": {"scene": {"type": "object"}}},
     ]
+    none = {"type": "null"}
     defs["InjectSpec"]["anyOf"] = [
         {
-            "required": ["on"],
-            "properties": {"on": {"type": "string"}, "at_s": {"type": "null"}, "after": {"type": "null"}},
+            "required": ["at_s"],
+            "properties": {"at_s": {"type": "number"}, "on": none, "count": none, "region": none, "after": none},
         },
         {
-            "required": ["at_s"],
-            "properties": {"at_s": {"type": "number"}, "on": {"type": "null"}, "after": {"type": "null"}},
+            "required": ["on", "region"],
+            "properties": {"on": {"const": "region"}, "region": {"type": "object"}, "at_s": none, "after": none},
+        },
+        {
+            "required": ["on"],
+            "properties": {
+                "on": {"type": "string", "not": {"const": "region"}},
+                "region": none,
+                "at_s": none,
+                "after": none,
+            },
         },
     ]
     return {**defs, "TaskCreate": schema}
