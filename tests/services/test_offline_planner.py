@@ -178,6 +178,7 @@ def test_pick_and_stack_programs_carry_monitors_for_the_predictable_anomalies() 
     # sensor noise, displacement (both blocks), pose deviation (both), occlusion and collision of the one to grasp
     expected = {"sensor_noisy", "red_block_moved", "blue_block_moved", "red_block_nudged", "blue_block_nudged"}
     expected |= {"red_block_hidden", "red_block_crowded"}
+    expected |= {"blue_block_on_red_block"}  # topology change: the base put on the block to stack, any time
     assert {m.name for m in program.monitors} == expected
     assert set(program.handlers) == expected
     assert program.monitors[0].name == "sensor_noisy"  # looked at first: noisy frames make positions jump

@@ -28,7 +28,7 @@ def test_every_stacking_monitor_is_about_its_own_block_not_the_stack_of_its_unle
     program = parse_het(text, SKILLS, BLOCKS)
     about = {m.name: firing_objects(m.cond) for m in program.monitors}
     whole = {m.name: objects_in(m.cond) for m in program.monitors}
-    assert whole["blue_block_moved"] == ["blue_block", "red_block"]  # what the executor's record names today
+    assert whole["blue_block_moved"] == ["blue_block", "red_block"]  # all it names, its exemption's included
     assert about == {
         "sensor_noisy": [],
         "red_block_moved": ["red_block"],
@@ -37,6 +37,7 @@ def test_every_stacking_monitor_is_about_its_own_block_not_the_stack_of_its_unle
         "blue_block_nudged": ["blue_block"],
         "red_block_hidden": ["red_block"],
         "red_block_crowded": ["red_block"],
+        "blue_block_on_red_block": ["blue_block", "red_block"],  # the structure: both, in its firing condition
     }
 
 
