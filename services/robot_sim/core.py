@@ -161,6 +161,11 @@ class RobotSim:
         for i, spec in enumerate(req.inject):
             if spec.type not in known:
                 raise Refused(f"injection {i}: unknown anomaly type {spec.type!r} (types: {', '.join(known)})")
+            for axis, (lo, hi) in (spec.region or {}).items():
+                if not lo <= hi:
+                    raise Refused(
+                        f"injection {i}: region {axis} must be [lo, hi] with lo <= hi (metres), got {[lo, hi]}"
+                    )
         while len(self.setups) >= MAX_PENDING_SETUPS:
             self.setups.pop(next(iter(self.setups)))  # the oldest never began (its executor was gone)
         self.setups[req.task_id] = req

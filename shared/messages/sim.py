@@ -65,9 +65,6 @@ class InjectSpec(BaseModel):
             raise ValueError("'region' goes with on='region', and only with it")
         if self.count is not None and self.on is None:
             raise ValueError("'count' goes with an 'on' trigger")
-        for axis, (lo, hi) in (self.region or {}).items():
-            if lo > hi:
-                raise ValueError(f"region {axis}: [lo, hi] with lo <= hi (metres), got [{lo}, {hi}]")
         return self
 
 

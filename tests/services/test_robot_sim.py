@@ -276,6 +276,14 @@ async def test_injection_labels_go_on_the_simulators_key_with_what_they_concern(
             ),
             "meteor",
         ),
+        (
+            SetupRequest(
+                task_id="t",
+                scene=SceneSpec(name="block_picking"),
+                inject=[InjectSpec(type="gripper_slip", on="region", region={"z": (0.5, 0.2)})],
+            ),
+            r"region z must be \[lo, hi\] with lo <= hi",
+        ),
     ],
 )
 async def test_a_setup_it_cannot_load_is_refused_with_the_reason(
