@@ -46,6 +46,7 @@ TRACK_CAP = 8.0
 HEIGHT_SCALE = 0.02  # m: a never-seen entry prefers components whose top is at its resting height
 FIRST_SIGHT_HEIGHT = 0.015  # m: ... and takes none whose top is further from it
 FIRST_SIGHT_PIXELS = 0.35  # ... nor one of fewer pixels than this share of what its top face shows
+FIRST_SIGHT_PIXELS_NOISY = 0.12  # ... on a noisy frame (depth or colour): noise leaves a quarter of them unclassified
 # An object seen before, wherever it went, is likelier what this is than a look-alike never seen in this episode:
 # the catalogue holds every known object, and something not in view at the start rarely comes into it.
 FIRST_SIGHT_COST = TRACK_CAP + 1.0
@@ -105,6 +106,7 @@ class RGBDPerception:
         self.table_rgb = np.asarray(table_rgb)
         self.tracks: dict[str, np.ndarray] = {}
         self.unknowns = Unknowns()
+        self._noisy_frame = False  # this frame's depth or colour is noisy (perceive sets it)
         self.depth_noise: float | None = None
         self.plane: plane.Plane | None = None
 
@@ -152,6 +154,7 @@ class RGBDPerception:
         tab_med = np.array([plane.median(tab[:, i]) for i in range(3)])
         rgb_sigma = plane.MAD_TO_SIGMA * plane.median(np.abs(tab - tab_med).reshape(-1))  # per channel, 0-255
         rgb_noisy = rgb_sigma > NOISY_RGB
+        self._noisy_frame = noisy or rgb_noisy
         gain = tab_med / np.maximum(self.table_rgb, 1e-3)
         entries = {e.name: e for e in catalogue}
         colours = [(e.name, e.rgba) for e in catalogue] + [(e.part.name, e.part.rgba) for e in catalogue if e.part]
@@ -205,7 +208,7 @@ class RGBDPerception:
         claims += self._strays(comps, found, classes, catalogue)
         # What no known object explains is still reported, under a name of its own (sim.vision.unknown).
         seen += self.unknowns.find(
-            fg, robot, claims, lambda i: self.lift(depth, i), h, (H, W), shift, band, 3 if noisy else 1
+            fg, robot, claims, lambda i: self.lift(depth, i), h, (H, W), shift, band, 3 if noisy else 1, sig
         )
         return seen
 
@@ -267,10 +270,13 @@ class RGBDPerception:
             # Never seen: it must look like the object standing as it rests, its top at its resting height and about
             # its top face's pixels. The catalogue holds every known object, in view or not, so anything of a
             # catalogue colour (a container's shaded inside, a pile of beads) would otherwise take a name.
-            if abs(c.top - e.rest_top) > FIRST_SIGHT_HEIGHT:
+            # On a noisy frame a top is less sure and fewer pixels take their colour class: the bounds widen.
+            sigma, noisy = self.depth_noise or 0.0, self._noisy_frame
+            if abs(c.top - e.rest_top) > FIRST_SIGHT_HEIGHT + 3.0 * sigma:
                 return INFEASIBLE
+            share = FIRST_SIGHT_PIXELS_NOISY if noisy else FIRST_SIGHT_PIXELS
             # (A drawer shows far less than its box, open or shut: it is known by its handle.)
-            if e.part is None and len(c.idx) < FIRST_SIGHT_PIXELS * self._top_pixels(e.half, c):
+            if e.part is None and len(c.idx) < share * self._top_pixels(e.half, c):
                 return INFEASIBLE
             cost += FIRST_SIGHT_COST + min(abs(c.top - e.rest_top) / HEIGHT_SCALE, 4.0)
         # A speck of the right colour loses to the object itself: fewer pixels than its top face would show.

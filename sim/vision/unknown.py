@@ -25,6 +25,7 @@ ROBOT_PIXELS = 2  # pixels around the robot's mask left out (a fringe where the 
 TOUCH_PIXELS = 2  # a patch this close to those is the arm's business: not reported while it is there
 WALL_BAND = 0.015  # m inside a container's rim that are its walls, and above its floor that is its floor
 TRACK_REACH = 0.06  # m: an unknown seen this close to where one was seen last is that one
+NOISE_SIGMAS = 4.0  # on a noisy frame, an unknown's top is at least this many times the depth noise up
 PREFIX = "unknown_"
 
 
@@ -65,6 +66,7 @@ class Unknowns:
         shift: np.ndarray,
         band: float,
         robust: int,
+        sigma: float = 0.0,
     ) -> list[dict]:
         """The unknown objects of one frame. fg, robot, h: per pixel (flat) the foreground, the robot's mask and the
         height above the table plane; lift: world points of flat pixel indices."""
@@ -103,7 +105,7 @@ class Unknowns:
             heights = h[own]
             k = len(heights) - min(3, len(heights))
             tall = float(np.partition(heights, k)[k])  # the third highest: a stray point above does not count
-            if tall < MIN_HEIGHT:
+            if tall < max(MIN_HEIGHT, NOISE_SIGMAS * sigma):  # on a noisy frame, not the noise's own bumps
                 continue
             found.append((own, lift(own) + shift, tall))
         return self._named(found, band, robust)
