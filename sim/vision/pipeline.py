@@ -46,7 +46,6 @@ TRACK_CAP = 8.0
 HEIGHT_SCALE = 0.02  # m: a never-seen entry prefers components whose top is at its resting height
 FIRST_SIGHT_HEIGHT = 0.015  # m: ... and takes none whose top is further from it
 FIRST_SIGHT_PIXELS = 0.35  # ... nor one of fewer pixels than this share of what its top face shows
-FIRST_SIGHT_PIXELS_NOISY = 0.12  # ... on a noisy frame (depth or colour): noise leaves a quarter of them unclassified
 # An object seen before, wherever it went, is likelier what this is than a look-alike never seen in this episode:
 # the catalogue holds every known object, and something not in view at the start rarely comes into it.
 FIRST_SIGHT_COST = TRACK_CAP + 1.0
@@ -106,7 +105,6 @@ class RGBDPerception:
         self.table_rgb = np.asarray(table_rgb)
         self.tracks: dict[str, np.ndarray] = {}
         self.unknowns = Unknowns()
-        self._noisy_frame = False  # this frame's depth or colour is noisy (perceive sets it)
         self.depth_noise: float | None = None
         self.plane: plane.Plane | None = None
 
@@ -154,7 +152,6 @@ class RGBDPerception:
         tab_med = np.array([plane.median(tab[:, i]) for i in range(3)])
         rgb_sigma = plane.MAD_TO_SIGMA * plane.median(np.abs(tab - tab_med).reshape(-1))  # per channel, 0-255
         rgb_noisy = rgb_sigma > NOISY_RGB
-        self._noisy_frame = noisy or rgb_noisy
         gain = tab_med / np.maximum(self.table_rgb, 1e-3)
         entries = {e.name: e for e in catalogue}
         colours = [(e.name, e.rgba) for e in catalogue] + [(e.part.name, e.part.rgba) for e in catalogue if e.part]
@@ -270,13 +267,13 @@ class RGBDPerception:
             # Never seen: it must look like the object standing as it rests, its top at its resting height and about
             # its top face's pixels. The catalogue holds every known object, in view or not, so anything of a
             # catalogue colour (a container's shaded inside, a pile of beads) would otherwise take a name.
-            # On a noisy frame a top is less sure and fewer pixels take their colour class: the bounds widen.
-            sigma, noisy = self.depth_noise or 0.0, self._noisy_frame
-            if abs(c.top - e.rest_top) > FIRST_SIGHT_HEIGHT + 3.0 * sigma:
+            # The bounds stay on a noisy frame, though noise leaves many pixels unclassified and a top less sure:
+            # wider ones name noise's pieces of tracked objects after look-alikes never seen (bench.perception, noise
+            # after clean: false names 55 -> 73 with the height bound 3 sigma wider, -> 156 with a pixel share of 0.12).
+            if abs(c.top - e.rest_top) > FIRST_SIGHT_HEIGHT:
                 return INFEASIBLE
-            share = FIRST_SIGHT_PIXELS_NOISY if noisy else FIRST_SIGHT_PIXELS
             # (A drawer shows far less than its box, open or shut: it is known by its handle.)
-            if e.part is None and len(c.idx) < share * self._top_pixels(e.half, c):
+            if e.part is None and len(c.idx) < FIRST_SIGHT_PIXELS * self._top_pixels(e.half, c):
                 return INFEASIBLE
             cost += FIRST_SIGHT_COST + min(abs(c.top - e.rest_top) / HEIGHT_SCALE, 4.0)
         # A speck of the right colour loses to the object itself: fewer pixels than its top face would show.
