@@ -178,7 +178,7 @@ class RGBDPerception:
             if e.name not in found:
                 continue
             parts = found[e.name]
-            pts = np.vstack([c.p for c in parts])
+            pts = seen_pts = np.vstack([c.p for c in parts])
             if e.fixed:  # nothing of a fixture is above its top: what is, is something on or in it
                 below = pts[:, 2] < self._table_z(pts) + e.rest_top + TOP_FACE_BAND
                 if below.sum() >= MIN_PIXELS:
@@ -198,7 +198,7 @@ class RGBDPerception:
                     own.append(handle.idx)
             seen.append(describe(e.name, e.locate, e.half_z, npx, pts, ref, band=band, robust=3 if noisy else 1))
             floor = seen[-1].get("floor")
-            top = float(np.vstack([*(c.p for c in parts), *(c.p for c in body)])[:, 2].max())
+            top = max([float(seen_pts[:, 2].max()), *(float(c.p[:, 2].max()) for c in body)])
             claims.append(Claim(np.concatenate(own), lo, hi, top, None if floor is None else floor - float(shift[2])))
             xy = seen[-1]["position"][:2]
             self.tracks[e.name] = np.array([xy[0], xy[1], max(c.top for c in parts)])
@@ -349,21 +349,8 @@ class RGBDPerception:
         for c in comps:
             if id(c) in taken:
                 continue
-            near = any(
-                comps_cls == c.cls and min(part.gap(c) for part in parts) < PIECE_REACH
-                for name, parts in found.items()
-                for comps_cls in {p.cls for p in parts}
-            )
-            members = classes[c.cls].members
-            for e, track in hidden.values() if not near else ():
-                if e.name in members:
-                    near = float(np.linalg.norm(c.xy - track[:2])) < e.max_extent
-                elif e.body is not None and e.body.name in members:
-                    hx, hy, _ = e.body.half
-                    near = float(np.linalg.norm(c.xy - track[:2])) < 2.0 * float(np.hypot(hx, hy))
-                if near:
-                    break
-            if near:
+            piece = any(part.cls == c.cls and part.gap(c) < PIECE_REACH for ps in found.values() for part in ps)
+            if piece or any(_where_it_was(c, e, track, classes[c.cls].members) for e, track in hidden.values()):
                 out.append(Claim(c.idx, c.lo, c.hi, float(c.p[:, 2].max())))
         return out
 
@@ -475,3 +462,14 @@ def _dilate(mask: np.ndarray) -> np.ndarray:
     out[:, 1:] |= row[:, :-1]
     out[:, :-1] |= row[:, 1:]
     return out
+
+
+def _where_it_was(c: Component, e: Entry, track: np.ndarray, members: list[str]) -> bool:
+    """Whether c, of a class with these members, lies where the hidden entry e was last seen: within its extent for
+    its own colour, within its body's for its body's colour (a drawer's cabinet)."""
+    d = float(np.linalg.norm(c.xy - track[:2]))
+    if e.name in members:
+        return d < e.max_extent
+    if e.body is not None and e.body.name in members:
+        return d < 2.0 * float(np.hypot(e.body.half[0], e.body.half[1]))
+    return False
