@@ -76,3 +76,19 @@ class LessonNotFound(Refused):
 
 class TransitionRefused(Refused):
     """A lesson cannot go from its status to the one asked for (approving a retired lesson, say)."""
+
+
+class Refusal(FrankenBotError):
+    """A request rejected before anything changed; `reason` says why, in words for the caller."""
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason
+
+
+class ParamError(Refusal):
+    """Arguments that do not fit their parameter specs (shared.params); skills and anomalies re-raise it as theirs."""
+
+
+class SkillRefused(Refusal):
+    """A skill was refused before it started, or a stage of it found its target out of reach; `reason` says why."""

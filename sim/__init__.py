@@ -6,10 +6,9 @@
   drawer, a button, a socket, loose beads), `motion` (IK, joint trajectories, the workspace), `safety` (limits
   on every arm command), `perception` (the camera: its frames, calibration and what it sees of each object),
   `vision/` (the RGB-D pipeline perception runs by default; see its docstring).
-- `beliefs`: what the skills know from perception (Belief per located object, the Grasp of the held one).
-- `params`: skill and anomaly parameters (the bus's ParamSpec) and their one validation.
+- `controller`: the arm and gripper primitives a UR controller and a 2F-85 offer (shared.messages.arm), run on the
+  simulation; the brain's skills (services.executor.skills) are made of them.
 - `scenes/`: the ten tasks, registered with `@register_scene`.
-- `skills/`: the skill table and the skills by family (see its docstring).
 - `anomalies/`: the anomaly types, their table and the injection schedule (see its docstring).
 - `errors`, `jsonable`; `bench` (physics and whole-loop speed per scene, running each task's reference program
   from shared.tasks).
@@ -28,7 +27,7 @@ from sim.anomalies import anomaly_names, register_anomaly
 from sim.brainstem import SimBrainstem, SkillOutcome
 from sim.errors import InjectionRefused, SimError, SkillRefused, UnknownScene
 from sim.scenes import Scene, register_scene, scene_names
-from sim.skills import SKILLS, skill_specs
+from services.executor.skills import SKILLS, skill_specs
 
 __all__ = [
     "SKILLS",

@@ -12,15 +12,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from services.executor.skills import SKILLS, Arm, Done, skill_specs, validate_params
+from services.executor.skills.beliefs import Belief, Grasp
+from services.executor.skills.runner import Request, SkillRun
 from shared.arm.kinematics import IKSolver
-from shared.arm.poses import down_rotation
+from shared.arm.poses import rotvec_of
 from shared.arm.workspace import WORKSPACE
-from shared.messages import SkillSpec
-from sim import perception
+from shared.messages import RobotState, SkillSpec
+from shared.messages.arm import ArmResult
+from sim import controller, perception
 from sim import robot_model as rm
 from sim.anomalies import anomaly_specs
 from sim.anomalies.injection import Injector
-from sim.beliefs import Belief, Grasp
 from sim.errors import InjectionRefused, SkillRefused
 from sim.jsonable import jsonable_dict
 from sim.perception import Camera
@@ -28,7 +31,6 @@ from sim.referee import JUDGE_TIMEOUT_S, Judgement, Referee
 from sim.safety import TableGuard, limit_command, speed_violation
 from sim.scenes import get_scene, scene_names
 from sim.scenes.base import HoldTracker, Scene
-from sim.skills import SKILLS, Done, skill_specs, validate_params
 from sim.world import PHYSICS_DT, World
 
 # The gripper's object detection: a finger faster than this (m/s) is moving; within this (m, half-opening) of its
@@ -59,10 +61,15 @@ class SkillOutcome:
 
 @dataclass
 class _Active:
+    """The running skill: the brain's skill library driven here, in the same process, against this controller."""
+
     name: str
     params: dict
-    gen: Generator[None, None, Done]
+    run: SkillRun
     t0: float
+    next: Request | Done  # what the skill asked for last (a primitive not started yet), or how it ended
+    primitive: Generator[None, None, controller.Outcome] | None = None  # the controller's, running
+    kind: str = ""
 
 
 class SimBrainstem:
@@ -83,8 +90,7 @@ class SimBrainstem:
         self._seed: int | None = None
         self._active: _Active | None = None
         self._tracker = HoldTracker(0.5)
-        self.beliefs: dict[str, Belief] = {}  # what locate learnt of each object
-        self.grasped: Grasp | None = None  # what grasp learnt about the held object, for placing
+        self.arm = Arm(ik=self.ik)  # what the skills know of the robot: its state, the located objects, the grasp
         self.last_outcome: SkillOutcome | None = None
         self.last_params: dict | None = None  # arguments of the last skill started
         self._estop: str | None = None
@@ -111,8 +117,7 @@ class SimBrainstem:
         self._guards[scene].reset()
         self._scene, self._seed = sc, int(seed)
         self._active = None
-        self.beliefs = {}
-        self.grasped = None
+        self.arm.reset()
         self.last_outcome = None
         self.last_params = None
         self.safety_stop = None
@@ -157,24 +162,60 @@ class SimBrainstem:
         outcome = None
         if self._active is not None:
             try:
-                next(self._active.gen)
-            except StopIteration as stop:
-                outcome = self._finish(*stop.value)
-            except SkillRefused as e:  # a later stage found its target unreachable
-                outcome = self._finish("failed", e.reason, {})
-            except Exception as e:  # a bug in a skill must not wedge the tick loop of the service
-                outcome = self._finish("failed", f"internal error in skill: {type(e).__name__}: {e}", {})
+                done = self._advance(self._active)
+            except Exception as e:  # a bug in the controller must not wedge the tick loop of the service
+                done = ("failed", f"internal error in the controller: {type(e).__name__}: {e}", {})
+            if done is not None:
+                outcome = self._finish(*done)
         w.step(self.substeps)
         why = self._guards[self.scene.name].violation() or speed_violation(w)
         if why:  # an arm link on the table, a joint too fast: stop whatever moves it, hold
             self.safety_stop = why
             if self._active is not None:
-                self._active.gen.close()
+                self._close(self._active)
                 outcome = self._finish("failed", why, {})
             self.hold_arm()
         self.injector.update(w.time)
         self._tracker.update(self.scene.check(w), w.time)
         return outcome
+
+    def _answer(self, run: SkillRun, reply: ArmResult | None) -> Request | Done:
+        """Step the skill with this reply, answering its looks at once (perception of this state)."""
+        nxt = run.step(reply)
+        while isinstance(nxt, Request) and nxt.is_look:
+            nxt = run.step(self.perceive())
+        return nxt
+
+    def _advance(self, a: _Active) -> Done | None:
+        """Run the skill's current primitive one tick; when it ends, the skill's next one starts in the same tick
+        (as one generator would). How the skill ended, once it has."""
+        while True:
+            if a.primitive is None:
+                if not isinstance(a.next, Request):
+                    return a.next
+                a.primitive, a.kind = controller.run(self, a.next.what), a.next.what.kind
+            try:
+                next(a.primitive)
+                return None
+            except StopIteration as stop:
+                out: controller.Outcome = stop.value
+            a.primitive = None
+            result = ArmResult(
+                robot="",
+                goal_id="",
+                kind=a.kind,
+                status=out.status,  # type: ignore[arg-type]
+                reason=out.reason,
+                peak_force=out.peak_force,
+                state=self.robot_state(),
+            )
+            a.next = self._answer(a.run, result)
+
+    @staticmethod
+    def _close(a: _Active) -> None:
+        if a.primitive is not None:
+            a.primitive.close()
+        a.run.close()
 
     def _finish(self, status: str, reason: str, data: dict) -> SkillOutcome:
         a = self._active
@@ -214,8 +255,10 @@ class SimBrainstem:
             raise SkillRefused(f"parameters must be a mapping, got {type(params).__name__}")
         # What a skill may name: what perception can (the known objects, and the unknown ones it has seen).
         args = validate_params(sk, params, self.camera.nameable())
-        gen = sk.start(self, **args)
-        self._active = _Active(name, args, gen, w.time)
+        self.arm.state = self.robot_state()
+        run = SkillRun(self.arm, sk, args)  # SkillRefused: refused, nothing changed
+        nxt = self._answer(run, None)  # it checks, plans and looks up to its first motion: refused there too
+        self._active = _Active(name, args, run, w.time, nxt)
         self.last_params = args
 
     def judge(self, timeout: float = JUDGE_TIMEOUT_S, max_ticks: int = 5000) -> Judgement:
@@ -244,7 +287,7 @@ class SimBrainstem:
         """Stop the active skill now; the arm holds where it is. None if nothing was running."""
         if self._active is None:
             return None
-        self._active.gen.close()
+        self._close(self._active)
         if self.gripper_signals()[2] != "object_detected":
             self.grasped = None  # nothing between the fingers: whatever a grasp took is not held
         self.hold_arm()
@@ -270,7 +313,7 @@ class SimBrainstem:
         w = self.world
         out = None
         if self._active is not None:
-            self._active.gen.close()
+            self._close(self._active)
             out = self._finish("failed", f"emergency stop: {reason}", {})
         self.hold_arm()
         if w.welded is None:  # fingers stop where they are (a weld keeps a held object held)
@@ -312,13 +355,19 @@ class SimBrainstem:
     def anomaly_specs() -> list[dict]:
         return anomaly_specs()
 
-    def down(self, yaw: float) -> np.ndarray:
-        return down_rotation(yaw)
+    @property
+    def beliefs(self) -> dict[str, Belief]:
+        """What locate learnt of each object (the skills' Arm keeps it)."""
+        return self.arm.beliefs
 
-    def belief(self, obj: str) -> Belief:
-        if obj not in self.beliefs:
-            raise SkillRefused(f"{obj} has not been located yet; call locate({obj!r}) first")
-        return self.beliefs[obj]
+    @property
+    def grasped(self) -> Grasp | None:
+        """What grasp learnt about the held object, for placing (the skills' Arm keeps it)."""
+        return self.arm.grasped
+
+    @grasped.setter
+    def grasped(self, g: Grasp | None) -> None:
+        self.arm.grasped = g
 
     # ----- observation -----------------------------------------------------------------------
     def gripper_signals(self) -> tuple[float, float, str]:
@@ -338,6 +387,26 @@ class SimBrainstem:
         else:
             status = "object_detected" if q > target else "stopped_opening"
         return 2.0 * q, 2.0 * target, status
+
+    def robot_state(self, robot: str = "") -> RobotState:
+        """What the arm's controller, the gripper and the wrist's sensor report (RTDE's and the 2F-85's fields)."""
+        w = self.world
+        opening, target, status = self.gripper_signals()
+        return RobotState(
+            robot=robot,
+            sim_time=w.time,
+            joints=w.arm_q().tolist(),
+            gripper=opening,
+            gripper_target=target,
+            gripper_status=status,  # type: ignore[arg-type]
+            tcp=tuple(w.tcp_pos().tolist()),
+            tcp_rotvec=tuple(rotvec_of(w.tcp_mat()).tolist()),
+            force=w.external_force(),
+            skill=self.active_skill,
+            velocities=w.arm_qvel().tolist(),
+            estop=self._estop,
+            safety="emergency_stop" if self._estop is not None else "normal",
+        )
 
     def state(self) -> dict:
         """The robot's state, and (under "objects" and "holding") the simulator's truth beside it."""

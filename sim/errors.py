@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from shared.errors import FrankenBotError
+from shared.errors import FrankenBotError, ParamError, Refusal, SkillRefused
+
+__all__ = ["InjectionRefused", "ParamError", "Refusal", "SimError", "SkillRefused", "UnknownScene"]
 
 
 class SimError(FrankenBotError):
@@ -16,21 +18,5 @@ class UnknownScene(SimError, KeyError):
         return str(self.args[0]) if self.args else ""
 
 
-class Refusal(SimError):
-    """A request rejected before anything changed; `reason` says why, in words for the caller."""
-
-    def __init__(self, reason: str) -> None:
-        super().__init__(reason)
-        self.reason = reason
-
-
-class ParamError(Refusal):
-    """Arguments that do not fit their parameter specs (sim.params); skills and anomalies re-raise it as theirs."""
-
-
-class SkillRefused(Refusal):
-    """A skill command was rejected before it started; `reason` says why."""
-
-
-class InjectionRefused(Refusal):
+class InjectionRefused(Refusal, SimError):
     """An anomaly injection spec was rejected before anything was scheduled; `reason` says why."""

@@ -374,7 +374,7 @@ class SimEngine:
         t = self.bs.world.time
         if t >= self._next_state:
             self._next_state += 1.0 / self.config.state_hz
-            self.emit(keys.robot_state(self.robot), convert.robot_state(self.robot, self.bs.state()))
+            self.emit(keys.robot_state(self.robot), self.bs.robot_state(self.robot))
         if t >= self._next_truth:
             self._next_truth += 1.0 / TRUTH_HZ
             self._publish_truth()

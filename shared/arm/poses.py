@@ -41,16 +41,28 @@ def rotvec(v: np.ndarray) -> np.ndarray:
 
 
 def rotvec_of(R: np.ndarray) -> np.ndarray:
-    """Rotation vector of the rotation matrix R."""
-    a = math.acos(max(-1.0, min(1.0, (float(np.trace(R)) - 1) / 2)))
-    if a < 1e-9:
+    """Rotation vector of the rotation matrix R (angle in [0, pi]), through its unit quaternion (Shepperd's
+    method: the largest of the four squared components first), accurate near a half turn as elsewhere."""
+    t = float(np.trace(R))
+    d = np.diag(R)
+    i = int(np.argmax([t, *d]))
+    if i == 0:
+        w = math.sqrt(max(1.0 + t, 0.0)) / 2
+        v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / (4 * w)
+    else:
+        j, k = i % 3, (i + 1) % 3  # the axes after axis i - 1, cyclically
+        a = i - 1
+        v = np.zeros(3)
+        v[a] = math.sqrt(max(1.0 + 2 * d[a] - t, 0.0)) / 2
+        w = (R[k, j] - R[j, k]) / (4 * v[a])
+        v[j] = (R[j, a] + R[a, j]) / (4 * v[a])
+        v[k] = (R[k, a] + R[a, k]) / (4 * v[a])
+    if w < 0:
+        w, v = -w, -v
+    n = float(np.linalg.norm(v))
+    if n < 1e-12:
         return np.zeros(3)
-    if a > math.pi - 1e-3:  # about a half turn: the axis from the symmetric part
-        M = (R + np.eye(3)) / 2
-        i = int(np.argmax(np.diag(M)))
-        return a * M[:, i] / math.sqrt(M[i, i])
-    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    return a * v / (2 * math.sin(a))
+    return 2 * math.atan2(n, w) * v / n
 
 
 def pose_of(p: np.ndarray, R: np.ndarray) -> list[float]:

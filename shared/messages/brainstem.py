@@ -46,6 +46,13 @@ class RobotState(Message):
         default=None, description="joint speeds in rad/s, as the arm's controller reports them (actual_qd)"
     )
     estop: str | None = Field(default=None, description="why the emergency stop is engaged; None when it is not")
+    tcp_rotvec: Vec3 | None = Field(
+        default=None, description="the tool's orientation as a rotation vector (rad), as RTDE's actual_TCP_pose"
+    )
+    force: float = Field(default=0.0, description="the magnitude of the force the wrist reads (N), tool weight removed")
+    safety: Literal["normal", "protective_stop", "emergency_stop"] = Field(
+        default="normal", description="the controller's safety status: a protective stop follows a safety limit"
+    )
 
 
 class SceneMetadata(Message):

@@ -1,7 +1,7 @@
 """Anomaly injection: ten types that change the simulation (or what its camera sees), with ground-truth labels.
 
 - `registry`: the `AnomalyType` table `ANOMALIES`, `@register_anomaly`, parameter validation (the bus's
-  ParamSpec, checked by sim.params), `Effect` (what an injection leaves running) and `Injected` (what it did).
+  ParamSpec, checked by shared.params), `Effect` (what an injection leaves running) and `Injected` (what it did).
 - `placement`: the geometry injections use: footprints, free spots on the table, goal sites, the focus object.
 - Families, imported here (importing one registers its types): `grasp` (gripper slip, partial drop),
   `objects` (displacement, pose deviation, topology change, cross-task conflict), `obstacles` (expected

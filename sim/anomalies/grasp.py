@@ -14,7 +14,7 @@ import mujoco
 import numpy as np
 
 from sim.anomalies.registry import Effect, Injected, register_anomaly, rounded
-from sim.params import number
+from shared.params import number
 
 if TYPE_CHECKING:
     from sim.brainstem import SimBrainstem

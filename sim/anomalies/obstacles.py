@@ -12,7 +12,7 @@ import numpy as np
 from sim import robot_model as rm
 from sim.anomalies.placement import centre, focus_object, footprint, goal_site, is_clear, put_on
 from sim.anomalies.registry import Injected, register_anomaly, rounded
-from sim.params import entity, number
+from shared.params import entity, number
 
 if TYPE_CHECKING:
     from sim.brainstem import SimBrainstem

@@ -9,7 +9,7 @@ import numpy as np
 from sim import robot_model as rm
 from sim.anomalies.placement import focus_object
 from sim.anomalies.registry import Effect, Injected, register_anomaly, rounded
-from sim.params import entity, number
+from shared.params import entity, number
 from sim.perception import SensorNoise
 
 if TYPE_CHECKING:

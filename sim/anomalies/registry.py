@@ -2,7 +2,7 @@
 
 An anomaly type is a function `apply(bs, rng, **args) -> Injected` that changes the simulation at once (and
 may leave an Effect that ends later, e.g. a noise window). Classes follow the paper (Table 2): predictable,
-recoverable, complex. Parameters are the bus's ParamSpec (sim.params builds and checks them).
+recoverable, complex. Parameters are the bus's ParamSpec (shared.params builds and checks them).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import numpy as np
 
 from shared.messages import ParamSpec
 from sim.errors import InjectionRefused, ParamError
-from sim.params import check_names, check_values, description
+from shared.params import check_names, check_values, description
 
 if TYPE_CHECKING:
     from sim.brainstem import SimBrainstem

@@ -28,7 +28,7 @@ pytestmark = [pytest.mark.sim, pytest.mark.bus, pytest.mark.timeout(180)]
 # Across the workspace and back: about 2.4 s of simulated time each way, most of it faster than MOVING.
 FAR = ({"x": 0.45, "y": 0.3, "z": 0.35}, {"x": -0.4, "y": 0.3, "z": 0.35})
 MOVING = 0.3  # rad/s: some joint this fast, the arm is in mid-motion
-STILL = 0.05  # rad/s: every joint slower, the arm has stopped (what ends a motion in sim.skills.primitives)
+STILL = 0.05  # rad/s: every joint slower, the arm has stopped (what ends a motion in sim.controller)
 WAIT_S = 60.0  # generous: the machine may be loaded
 
 

@@ -12,7 +12,7 @@ import pytest
 
 from sim import SKILLS, InjectionRefused, SimBrainstem, anomaly_names
 from sim.anomalies import ANOMALIES
-from sim.beliefs import Belief
+from services.executor.skills.beliefs import Belief
 from tests.sim.scripts import SCRIPTS
 from tests.sim.util import referee, run_program
 

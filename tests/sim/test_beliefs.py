@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from sim.beliefs import Belief
+from services.executor.skills.beliefs import Belief
 
 CUP = {
     "name": "cup",

@@ -1,4 +1,4 @@
-"""The one parameter check of skills and anomaly types (sim.params): names, required, defaults, types, ranges."""
+"""The one parameter check of skills and anomaly types (shared.params): names, required, defaults, types, ranges."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import pytest
 
 from shared.messages import ParamSpec
 from sim.errors import ParamError
-from sim.params import check_names, check_params, check_values, description, entity, number
+from shared.params import check_names, check_params, check_values, description, entity, number
 
 SPECS = (
     entity(),

@@ -13,7 +13,7 @@ from shared.messages import CameraCalibration
 from sim import SimBrainstem, scene_names
 from sim.perception import Camera
 from sim.robot_model import ROBOT_GEOM_GROUP
-from sim.skills import SKILLS
+from services.executor.skills import SKILLS
 from sim.vision import colour, entry, pipeline
 from tests.sim.scripts import SCRIPTS
 

@@ -5,99 +5,91 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from shared.arm.poses import wrap
-from sim import robot_model as rm
-from sim.beliefs import Grasp
-from sim.errors import SkillRefused
-from sim.params import entity, number
-from sim.skills.primitives import (
+from services.executor.skills.arm import Arm
+from services.executor.skills.beliefs import Grasp
+from services.executor.skills.motions import (
     CLEARANCE,
     CONTACT_FORCE,
     FAST_SPEED,
-    SETTLE_TIMEOUT,
-    STILL_QVEL,
     check_container,
-    current_yaw,
     descend,
-    force_above,
-    gripper,
+    grip,
     gripper_holds,
     held,
     in_workspace,
     linear,
+    move_j,
+    move_l,
     move_through,
     open_wide_enough,
     plan,
     tcp_over_bottom,
-    track,
 )
-from sim.skills.registry import OBJECT, SkillGen, fail, in_range, ok, skill
-
-if TYPE_CHECKING:
-    from sim.brainstem import SimBrainstem
+from services.executor.skills.registry import OBJECT, SkillGen, fail, in_range, ok, skill
+from shared.arm import model as rm
+from shared.arm.poses import wrap
+from shared.errors import SkillRefused
+from shared.params import entity, number
 
 SET_DOWN_GAP = 0.003  # m above the table where place_at lets go
 APPROACH_TOL = 0.0005  # an approach ends with the tcp this close to its goal: insertions have ~1.5 mm to spare
 
 
-def release_and_retreat(bs: SimBrainstem, g: Grasp, up: np.ndarray, R: np.ndarray) -> SkillGen:
-    w = bs.world
+def release_and_retreat(arm: Arm, g: Grasp, up: np.ndarray, R: np.ndarray) -> SkillGen:
     placed = g.object
-    bs.grasped = None
-    yield from gripper(bs, open_wide_enough(g))
-    why = yield from move_through(bs, R, up)
+    arm.grasped = None
+    yield from grip(arm, open_wide_enough(g))
+    why = yield from move_through(arm, R, up)
     if why is not None:
         return fail(f"{placed} released, but the retreat failed: {why}")
-    return ok({"placed": placed, "tcp": w.tcp_pos().tolist()})
+    return ok({"placed": placed, "tcp": arm.tcp_pos().tolist()})
 
 
 def _lower_and_release(
-    bs: SimBrainstem, g: Grasp, target: str, on_top: bool, xy: Sequence[float], yaw: float, top: float, low_z: float
+    arm: Arm, g: Grasp, target: str, on_top: bool, xy: Sequence[float], yaw: float, top: float, low_z: float
 ) -> SkillGen:
     """Carry the held object over xy, clear of `top` (the target's top or rim), turned to yaw; lower it to
     low_z until it meets its support (on_top: the target itself, within the last centimetre), let go and
     retreat up. Planned now (SkillRefused if out of reach)."""
-    w = bs.world
-    above = in_workspace(np.array([*xy, max(top + tcp_over_bottom(bs, g) + CLEARANCE, w.tcp_pos()[2])]))
+    above = in_workspace(np.array([*xy, max(top + tcp_over_bottom(arm, g) + CLEARANCE, arm.tcp_pos()[2])]))
     low = in_workspace(np.array([*xy, low_z]))
-    q_above = plan(bs, above, yaw)
-    R = bs.down(yaw)
+    q_above = plan(arm, above, yaw)
+    R = arm.down(yaw)
 
     def run() -> SkillGen:
-        why = yield from track(bs, q_above, above)
+        why = yield from move_j(arm, q_above)
         if why:
             return fail(f"carry to above {target} failed: {why}")
-        code, why = yield from descend(bs, low, R, low[2] + 0.01)
+        code, why = yield from descend(arm, low, R, low[2] + 0.01)
         if code == "failed":
             return fail(f"lowering {'onto' if on_top else 'into'} {target} failed: {why}")
         if on_top and code == "arrived":
             obj = g.object
             still = (
                 "the gripper still reports it between the fingers"
-                if gripper_holds(bs)
+                if gripper_holds(arm)
                 else "the gripper no longer reports anything between the fingers"
             )
             return fail(f"{obj} met no support within 1 cm below the top of {target}; {still}")
-        return (yield from release_and_retreat(bs, g, above, R))
+        return (yield from release_and_retreat(arm, g, above, R))
 
     return run()
 
 
 @skill("place_on", OBJECT, entity("target", "located object to place it on"))
-def place_on(bs: SimBrainstem, object: str, target: str) -> SkillGen:
+def place_on(arm: Arm, object: str, target: str) -> SkillGen:
     """Carry the held object above the located target, lower it until it rests on top, release, retreat up."""
-    g = held(bs, object)
+    g = held(arm, object)
     if target == object:
         raise SkillRefused("cannot place an object on itself")
-    t = bs.belief(target)
+    t = arm.belief(target)
     # Turn the held object square to the target (cube faces every 90°).
-    yaw = current_yaw(bs) + wrap(t.yaw - (current_yaw(bs) + g.rel_yaw), math.pi / 2)
-    low_z = t.top + tcp_over_bottom(bs, g) - 0.01
-    return _lower_and_release(bs, g, target, True, t.position[:2], yaw, t.top, low_z)
+    yaw = arm.current_yaw() + wrap(t.yaw - (arm.current_yaw() + g.rel_yaw), math.pi / 2)
+    low_z = t.top + tcp_over_bottom(arm, g) - 0.01
+    return _lower_and_release(arm, g, target, True, t.position[:2], yaw, t.top, low_z)
 
 
 @skill(
@@ -107,16 +99,16 @@ def place_on(bs: SimBrainstem, object: str, target: str) -> SkillGen:
     number("dx", 0.0, "drop point x offset from the opening centre (m)"),
     number("dy", 0.0, "drop point y offset from the opening centre (m)"),
 )
-def place_in(bs: SimBrainstem, object: str, container: str, dx: float, dy: float) -> SkillGen:
+def place_in(arm: Arm, object: str, container: str, dx: float, dy: float) -> SkillGen:
     """Carry the held object above the located container's opening, lower it inside, release, retreat up."""
-    g = held(bs, object)
-    check_container(bs, container)
-    c = bs.belief(container)
+    g = held(arm, object)
+    check_container(container)
+    c = arm.belief(container)
     x, y = c.position[0] + dx, c.position[1] + dy
     x0, y0, x1, y1 = c.bbox
     if not (x0 + 0.01 < x < x1 - 0.01 and y0 + 0.01 < y < y1 - 0.01):
         raise SkillRefused(f"offset ({dx:g}, {dy:g}) m puts the drop point outside the opening of {container}")
-    yaw = current_yaw(bs)
+    yaw = arm.current_yaw()
     # The container's long axis (any clear difference in its sides will do; square: either axis).
     long_c = c.long_axis(1.03)
     long_c = c.yaw if long_c is None else long_c
@@ -131,10 +123,10 @@ def place_in(bs: SimBrainstem, object: str, container: str, dx: float, dy: float
             across = math.atan2(dy, dx) + math.pi / 2
             yaw = min(
                 (yaw + k * math.pi / 2 for k in range(-2, 3)),
-                key=lambda a: (round(abs(wrap(a - across, math.pi)), 3), abs(a - current_yaw(bs))),
+                key=lambda a: (round(abs(wrap(a - across, math.pi)), 3), abs(a - arm.current_yaw())),
             )
-    low_z = max(c.floor_z() + tcp_over_bottom(bs, g) - 0.01, 0.016)
-    return _lower_and_release(bs, g, container, False, (x, y), yaw, c.top, low_z)
+    low_z = max(c.floor_z() + tcp_over_bottom(arm, g) - 0.01, 0.016)
+    return _lower_and_release(arm, g, container, False, (x, y), yaw, c.top, low_z)
 
 
 @skill(
@@ -143,13 +135,13 @@ def place_in(bs: SimBrainstem, object: str, container: str, dx: float, dy: float
     number("x", description="where to set it down on the table (m, world frame)"),
     number("y", description="where to set it down on the table (m, world frame)"),
 )
-def place_at(bs: SimBrainstem, object: str, x: float, y: float) -> SkillGen:
+def place_at(arm: Arm, object: str, x: float, y: float) -> SkillGen:
     """Carry the held object above (x, y), lower it until it rests on the table, release, retreat up: setting
     something down (to free the hand, to clear a spot) without dropping it."""
-    g = held(bs, object)
+    g = held(arm, object)
     # Let go just above the table (pressed into it, a tall object tilts in the fingers and topples).
-    low_z = rm.TABLE_Z + tcp_over_bottom(bs, g) + SET_DOWN_GAP
-    return _lower_and_release(bs, g, "the table", False, (x, y), current_yaw(bs), rm.TABLE_Z, low_z)
+    low_z = rm.TABLE_Z + tcp_over_bottom(arm, g) + SET_DOWN_GAP
+    return _lower_and_release(arm, g, "the table", False, (x, y), arm.current_yaw(), rm.TABLE_Z, low_z)
 
 
 @skill(
@@ -157,52 +149,44 @@ def place_at(bs: SimBrainstem, object: str, x: float, y: float) -> SkillGen:
     entity("target", "located object to approach"),
     number("height", 0.02, "gap between the held object's bottom and the target's top (m)"),
 )
-def approach(bs: SimBrainstem, target: str, height: float) -> SkillGen:
+def approach(arm: Arm, target: str, height: float) -> SkillGen:
     """Carry the held object to just above the located target, centred on it and turned square to it (e.g. a plug over
     its socket, before insert).
     """
     in_range("height", height, 0.005, 0.25)
-    w = bs.world
-    g = bs.grasped
-    if g is None or not gripper_holds(bs):
+    g = arm.grasped
+    if g is None or not gripper_holds(arm):
         raise SkillRefused(f"nothing is held; grasp something before approaching {target} with it")
     obj = g.object
     if target == obj:
         raise SkillRefused(f"cannot approach {target} with itself")
-    t = bs.belief(target)
-    h_off = tcp_over_bottom(bs, g)
-    yaw = current_yaw(bs)
+    t = arm.belief(target)
+    h_off = tcp_over_bottom(arm, g)
+    yaw = arm.current_yaw()
     long_t = t.long_axis()
     if g.long_axis_rel is not None and long_t is not None:
         # Long axis on long axis (either way round): a connector into its socket.
         yaw += wrap(long_t - (yaw + g.long_axis_rel), math.pi)
     else:
         yaw += wrap(t.yaw - (yaw + g.rel_yaw), math.pi / 2)
-    R = bs.down(yaw)
-    # Where the held object sits along the finger line, from the finger joints: the mirrored fingers
-    # give a little under the clamp (~0.6 mm), so it is not quite the tcp.
-    between = float(w.data.qpos[w.finger_qadr] - w.data.qpos[w.finger_qadr_r]) / 2
-    x, y = np.array(t.position[:2]) - R[:2, 0] * between
+    R = arm.down(yaw)
+    x, y = t.position[:2]
     goal = in_workspace(np.array([x, y, t.top + h_off + height]))
-    above = in_workspace(np.array([x, y, max(goal[2], t.top + h_off + CLEARANCE, w.tcp_pos()[2])]))
-    q_above = plan(bs, above, yaw)
-    plan(bs, goal, yaw, q_start=q_above)  # refuse now if the end point is out of reach
+    above = in_workspace(np.array([x, y, max(goal[2], t.top + h_off + CLEARANCE, arm.tcp_pos()[2])]))
+    q_above = plan(arm, above, yaw)
+    plan(arm, goal, yaw, q_start=q_above)  # refuse now if the end point is out of reach
 
     def run() -> SkillGen:
-        why = yield from track(bs, q_above, above)
+        why = yield from move_j(arm, q_above)
         if why:
             return fail(f"carry to above {target} failed: {why}")
-        code, why = yield from linear(bs, goal, R, FAST_SPEED, force_above(bs, CONTACT_FORCE))
+        code, why = yield from linear(arm, goal, R, FAST_SPEED, CONTACT_FORCE)
         if code != "arrived":
             return fail(f"lowering {obj} toward {target} failed: {why}")
-        # Motions end within POS_TOL; an insertion needs the last half millimetre too.
-        t0 = w.time
-        while w.time - t0 < SETTLE_TIMEOUT:
-            err = float(np.linalg.norm(w.tcp_pos() - goal))
-            if err < APPROACH_TOL and float(np.max(np.abs(w.arm_qvel()))) < 0.2 * STILL_QVEL:
-                break
-            yield
-        err = float(np.linalg.norm(w.tcp_pos() - goal))
-        return ok({"object": obj, "target": target, "tcp": w.tcp_pos().tolist(), "error": err, "between": between})
+        # Motions end within 5 mm; an insertion needs the last half millimetre too (a settle that falls short of
+        # it is not a failure: insert's own contact stop takes the rest).
+        yield from move_l(arm, goal, R, duration=0.2, tolerance=APPROACH_TOL)
+        err = float(np.linalg.norm(arm.tcp_pos() - goal))
+        return ok({"object": obj, "target": target, "tcp": arm.tcp_pos().tolist(), "error": err})
 
     return run()

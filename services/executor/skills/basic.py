@@ -3,20 +3,27 @@
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from services.executor.skills.arm import LOOK, Arm
+from services.executor.skills.beliefs import Belief, Grasp
+from services.executor.skills.motions import (
+    FINGER_CLOSED,
+    FINGER_OPEN,
+    grip,
+    hands_free,
+    hold,
+    known,
+    move_j,
+    plan,
+    stop,
+)
+from services.executor.skills.registry import OBJECT, SkillGen, fail, in_range, ok, skill
+from shared.arm import model as rm
 from shared.arm.poses import closest_grasp_yaw
-from sim import robot_model as rm
-from sim.beliefs import Belief, Grasp
-from sim.errors import SkillRefused
-from sim.params import number
-from sim.skills.primitives import current_yaw, gripper, hands_free, known, plan, track
-from sim.skills.registry import OBJECT, SkillGen, fail, in_range, ok, skill
-
-if TYPE_CHECKING:
-    from sim.brainstem import SimBrainstem
+from shared.errors import SkillRefused
+from shared.params import number
 
 PREGRASP_HEIGHT = 0.10
 # Grasp a little above the cube's centre: fingertips stay 1 cm over the table, pads cover the face.
@@ -26,89 +33,89 @@ FINGER_MARGIN = 0.008  # clearance (m) from a neighbour's located footprint belo
 
 
 @skill("locate", OBJECT)
-def locate(bs: SimBrainstem, object: str) -> SkillGen:
+def locate(arm: Arm, object: str) -> SkillGen:
     """Find the object in the camera's colour and depth images; store its position."""
 
     def run() -> SkillGen:
-        seen = {o["name"]: o for o in bs.perceive()}
+        seen = {o["name"]: o for o in (yield LOOK)}
         if object not in seen:
             return fail(f"object not visible: no pixel of {object} in the camera image")
         # With what stood around it then: the grasp keeps clear of it, even once the arm above hides it.
-        bs.beliefs[object] = Belief.perceived(seen, object, bs.world.time)
+        arm.beliefs[object] = Belief.perceived(seen, object, arm.time)
         return ok({"object": object} | {k: v for k, v in seen[object].items() if k != "name"})
-        yield  # unreachable: makes run() a generator; perception finishes within its first tick
 
     return run()
 
 
-def _track_to(bs: SimBrainstem, q: np.ndarray, goal: np.ndarray, data: dict | None = None) -> SkillGen:
-    """Track the joint goal; succeed with `data` and where the tcp ended."""
-    why = yield from track(bs, q, goal)
-    return fail(why) if why else ok((data or {}) | {"tcp": bs.world.tcp_pos().tolist()})
+def _track_to(arm: Arm, q: np.ndarray, data: dict | None = None) -> SkillGen:
+    """Move to the joint goal; succeed with `data` and where the tcp ended."""
+    why = yield from move_j(arm, q)
+    return fail(why) if why else ok((data or {}) | {"tcp": arm.tcp_pos().tolist()})
 
 
 @skill("move_above", OBJECT, number("height", 0.10, "tcp height above the object centre (m)"))
-def move_above(bs: SimBrainstem, object: str, height: float) -> SkillGen:
+def move_above(arm: Arm, object: str, height: float) -> SkillGen:
     """Move the tool above the located object, gripper down and aligned."""
     in_range("height", height, 0.05, 0.5)
-    b = bs.belief(object)
-    yaw = closest_grasp_yaw(b.yaw, current_yaw(bs))
+    b = arm.belief(object)
+    yaw = closest_grasp_yaw(b.yaw, arm.current_yaw())
     goal = np.array(b.position) + np.array([0.0, 0.0, height])
-    return _track_to(bs, plan(bs, goal, yaw), goal, {"object": object})
+    return _track_to(arm, plan(arm, goal, yaw), {"object": object})
 
 
 @skill("move_to", number("x"), number("y"), number("z"))
-def move_to(bs: SimBrainstem, x: float, y: float, z: float) -> SkillGen:
+def move_to(arm: Arm, x: float, y: float, z: float) -> SkillGen:
     """Move the tool to a point (world frame, m), gripper pointing down."""
     goal = np.array([x, y, z])
-    return _track_to(bs, plan(bs, goal, current_yaw(bs)), goal)
+    return _track_to(arm, plan(arm, goal, arm.current_yaw()))
 
 
-def check_graspable(bs: SimBrainstem, object: str) -> None:
+def check_graspable(arm: Arm, object: str) -> None:
     """SkillRefused when the hand is full or the object is fixed in place."""
-    hands_free(bs, f"grasping {object}")
+    hands_free(arm, f"grasping {object}")
     k = known(object)
     if k is not None and k.kind != "object":
         raise SkillRefused(f"{object} is not graspable (a {k.kind}, fixed in place)")
 
 
 @skill("grasp", OBJECT)
-def grasp(bs: SimBrainstem, object: str) -> SkillGen:
+def grasp(arm: Arm, object: str) -> SkillGen:
     """Open, descend onto the located object, close and check it is held."""
-    check_graspable(bs, object)
-    b = bs.belief(object)
+    check_graspable(arm, object)
+    b = arm.belief(object)
     long_axis = b.long_axis()
-    avoided: str | None = None
-    if long_axis is None:
-        yaw = closest_grasp_yaw(b.yaw, current_yaw(bs))
-        # Of the two finger lines across a square object, the one further from any neighbour, when the nearer
-        # one comes too close to something.
-        gap, blocker = finger_clearance(bs, object, b, yaw)
-        if gap < FINGER_MARGIN:
-            other = yaw + (math.pi / 2 if yaw <= current_yaw(bs) else -math.pi / 2)
-            if finger_clearance(bs, object, b, other)[0] > gap:
-                yaw, avoided = other, blocker
-    else:
-        if b.extent[0] and min(b.extent) > 2 * rm.FINGER_OPEN - 0.01:
-            raise SkillRefused(f"{object} is too wide to grasp ({min(b.extent) * 100:.1f} cm)")
-        # Fingers close across the short side: the slide axis is perpendicular to the long axis.
-        cur = current_yaw(bs)
-        yaw = cur + ((long_axis + math.pi / 2 - cur + math.pi / 2) % math.pi - math.pi / 2)
+    if long_axis is not None and b.extent[0] and min(b.extent) > 2 * rm.FINGER_OPEN - 0.01:
+        raise SkillRefused(f"{object} is too wide to grasp ({min(b.extent) * 100:.1f} cm)")
     centre = np.array(b.position)
     above = centre + np.array([0.0, 0.0, PREGRASP_HEIGHT])
     at = centre + np.array([0.0, 0.0, GRASP_OFFSET])
     at[2] = max(at[2], rm.TABLE_Z + 0.015)
-    q_above = plan(bs, above, yaw)
-    q_at = plan(bs, at, yaw, q_start=q_above)
 
     def run() -> SkillGen:
-        yield from gripper(bs, rm.FINGER_OPEN)
-        for q, goal in ((q_above, above), (q_at, at)):
-            why = yield from track(bs, q, goal)
+        avoided: str | None = None
+        if long_axis is None:
+            yaw = closest_grasp_yaw(b.yaw, arm.current_yaw())
+            # Of the two finger lines across a square object, the one further from any neighbour, when the nearer
+            # one comes too close to something.
+            seen = yield LOOK
+            gap, blocker = finger_clearance(arm, object, b, yaw, seen)
+            if gap < FINGER_MARGIN:
+                other = yaw + (math.pi / 2 if yaw <= arm.current_yaw() else -math.pi / 2)
+                if finger_clearance(arm, object, b, other, seen)[0] > gap:
+                    yaw, avoided = other, blocker
+        else:
+            # Fingers close across the short side: the slide axis is perpendicular to the long axis.
+            cur = arm.current_yaw()
+            yaw = cur + ((long_axis + math.pi / 2 - cur + math.pi / 2) % math.pi - math.pi / 2)
+        q_above = plan(arm, above, yaw)
+        q_at = plan(arm, at, yaw, q_start=q_above)
+        yield from grip(arm, FINGER_OPEN)
+        for q in (q_above, q_at):
+            why = yield from move_j(arm, q)
             if why:
                 return fail(f"grasp approach failed: {why}")
-        yield from gripper(bs, rm.FINGER_CLOSED)
-        opening, _, status = bs.gripper_signals()
+        yield from grip(arm, FINGER_CLOSED)
+        opening, _, status = arm.gripper_signals()
         data = {"object": object, "opening": opening, "gripper": status}
         if avoided is not None:
             data["avoided"] = avoided  # the fingers came down across the other side, clear of it
@@ -122,7 +129,7 @@ def grasp(bs: SimBrainstem, object: str) -> SkillGen:
         # it shows in what follows (the object rises with the tool in the camera's frames, the fingers stay
         # apart), as on a real arm.
         # What the robot knows of the grasp (from its belief, not ground truth), for placing later.
-        bs.grasped = Grasp(
+        arm.grasped = Grasp(
             object=object,
             tcp_above_centre=float(at[2] - centre[2]),
             rel_yaw=float(b.yaw - yaw),
@@ -134,18 +141,18 @@ def grasp(bs: SimBrainstem, object: str) -> SkillGen:
     return run()
 
 
-def finger_clearance(bs: SimBrainstem, object: str, b: Belief, yaw: float) -> tuple[float, str | None]:
+def finger_clearance(arm: Arm, object: str, b: Belief, yaw: float, seen: list[dict]) -> tuple[float, str | None]:
     """How far (m) the open fingers coming down at this yaw stay from the nearest perceived neighbour's
     footprint (negative: they land on it), and that neighbour; (inf, None) when nothing is near.
 
-    From perception: what stood around the object at its locate, other locates, and what the camera sees now
-    (the arm above it hides its surroundings), never ground truth.
+    From perception: what stood around the object at its locate, other locates, and what the camera `seen` as
+    the grasp began (the arm above it hides its surroundings), never ground truth.
     """
     boxes: dict[str, list[list[float]]] = {}  # every footprint known of each neighbour: a partial view is smaller
-    located = {n: other.bbox for n, other in bs.beliefs.items()}
-    for source in (b.around, located, {o["name"]: o["bbox"] for o in bs.perceive()}):
+    located = {n: other.bbox for n, other in arm.beliefs.items()}
+    for source in (b.around, located, {o["name"]: o["bbox"] for o in seen}):
         for n, bbox in source.items():
-            if n != object and getattr(bs.world.objects.get(n), "locate", "centre") == "centre":
+            if n != object and getattr(known(n), "locate", "centre") == "centre":
                 boxes.setdefault(n, []).append(bbox)  # fixtures (containers, drawers) are met on purpose
     c = np.array(b.position[:2])
     u = np.array([math.cos(yaw), math.sin(yaw)])
@@ -174,88 +181,85 @@ def finger_clearance(bs: SimBrainstem, object: str, b: Belief, yaw: float) -> tu
 
 
 @skill("release")
-def release(bs: SimBrainstem) -> SkillGen:
+def release(arm: Arm) -> SkillGen:
     """Let go of the held object and open the gripper."""
 
     def run() -> SkillGen:
-        held = bs.grasped.object if bs.grasped is not None else None  # what this robot's grasp took
-        bs.grasped = None
-        yield from gripper(bs, rm.FINGER_OPEN)
+        held = arm.grasped.object if arm.grasped is not None else None  # what this robot's grasp took
+        arm.grasped = None
+        yield from grip(arm, FINGER_OPEN)
         return ok({"released": held})
 
     return run()
 
 
 @skill("lift", number("height", 0.15, "rise (m)"))
-def lift(bs: SimBrainstem, height: float) -> SkillGen:
+def lift(arm: Arm, height: float) -> SkillGen:
     """Raise the tool straight up."""
     in_range("height", height, 0.0, 0.5)
-    goal = bs.world.tcp_pos() + np.array([0.0, 0.0, height])
-    q = plan(bs, goal, current_yaw(bs))
+    goal = arm.tcp_pos() + np.array([0.0, 0.0, height])
+    q = plan(arm, goal, arm.current_yaw())
 
     def run() -> SkillGen:
-        why = yield from track(bs, q, goal)
-        return fail(why) if why else ok({"tcp": bs.world.tcp_pos().tolist(), "gripper": bs.gripper_signals()[2]})
+        why = yield from move_j(arm, q)
+        return fail(why) if why else ok({"tcp": arm.tcp_pos().tolist(), "gripper": arm.gripper_signals()[2]})
 
     return run()
 
 
 @skill("open_gripper")
-def open_gripper(bs: SimBrainstem) -> SkillGen:
+def open_gripper(arm: Arm) -> SkillGen:
     """Open the gripper fully (drops anything held)."""
 
     def run() -> SkillGen:
-        bs.grasped = None  # an open hand holds nothing
-        yield from gripper(bs, rm.FINGER_OPEN)
-        return ok({"opening": bs.world.gripper_opening()})
+        arm.grasped = None  # an open hand holds nothing
+        yield from grip(arm, FINGER_OPEN)
+        return ok({"opening": arm.gripper_signals()[0]})
 
     return run()
 
 
 @skill("close_gripper")
-def close_gripper(bs: SimBrainstem) -> SkillGen:
+def close_gripper(arm: Arm) -> SkillGen:
     """Close the gripper."""
 
     def run() -> SkillGen:
-        yield from gripper(bs, rm.FINGER_CLOSED)
-        opening, _, status = bs.gripper_signals()
+        yield from grip(arm, FINGER_CLOSED)
+        opening, _, status = arm.gripper_signals()
         return ok({"opening": opening, "gripper": status})
 
     return run()
 
 
 @skill("home")
-def home(bs: SimBrainstem) -> SkillGen:
+def home(arm: Arm) -> SkillGen:
     """Return the arm to its home pose."""
-    q = np.array(rm.HOME_Q)
-    goal, _ = bs.ik.fk(q)
-    return _track_to(bs, q, goal)
+    return _track_to(arm, np.array(rm.HOME_Q))
 
 
 @skill("wait", number("seconds", 0.5, "how long (s, at most 10)"))
-def wait(bs: SimBrainstem, seconds: float) -> SkillGen:
+def wait(arm: Arm, seconds: float) -> SkillGen:
     """Hold still for a while, e.g. until the view clears."""
     in_range("seconds", seconds, 0.0, 10.0, "s")
 
     def run() -> SkillGen:
-        bs.hold_arm()
-        t0 = bs.world.time
-        while bs.world.time - t0 < seconds - 1e-9:
-            yield
-        return ok({"waited": bs.world.time - t0})
+        t0 = arm.time
+        yield from stop(arm)
+        yield from hold(arm, seconds)
+        return ok({"waited": arm.time - t0})
 
     return run()
 
 
 @skill("rotate", number("angle", description="rad"))
-def rotate(bs: SimBrainstem, angle: float) -> SkillGen:
+def rotate(arm: Arm, angle: float) -> SkillGen:
     """Turn the wrist about the vertical by angle (rad, + counter-clockwise seen from above)."""
     in_range("angle", angle, -math.pi, math.pi, "rad")
-    goal = bs.world.tcp_pos()
-    q = plan(bs, goal, current_yaw(bs) + angle)
+    goal = arm.tcp_pos()
+    q = plan(arm, goal, arm.current_yaw() + angle)
 
     def run() -> SkillGen:
-        why = yield from track(bs, q, goal)
-        return fail(why) if why else ok({"yaw": current_yaw(bs)})
+        why = yield from move_j(arm, q)
+        return fail(why) if why else ok({"yaw": arm.current_yaw()})
 
     return run()

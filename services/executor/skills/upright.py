@@ -7,24 +7,18 @@ the joints' speed limits and with the wrist clear of the table.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from shared.arm.kinematics import JOINT_SPEED_LIMIT
-from shared.arm.poses import rotvec, rotvec_of
-from shared.arm.workspace import workspace_violation
-from sim import robot_model as rm
-from sim.errors import SkillRefused
-from sim.params import entity
-from sim.skills.primitives import (
+from services.executor.skills.arm import Arm
+from services.executor.skills.motions import (
     CLEARANCE,
     FAST_SPEED,
     FINGERTIP_BELOW_TCP,
     POS_TOL,
     check_container,
     descend,
-    gripper,
+    grip,
     half_size,
     held,
     in_workspace,
@@ -34,10 +28,13 @@ from sim.skills.primitives import (
     move_through,
     open_wide_enough,
 )
-from sim.skills.registry import OBJECT, SkillGen, fail, ok, skill
-
-if TYPE_CHECKING:
-    from sim.brainstem import SimBrainstem
+from services.executor.skills.registry import OBJECT, SkillGen, fail, ok, skill
+from shared.arm import model as rm
+from shared.arm.kinematics import JOINT_SPEED_LIMIT
+from shared.arm.poses import rotvec, rotvec_of
+from shared.arm.workspace import workspace_violation
+from shared.errors import SkillRefused
+from shared.params import entity
 
 UPRIGHT_TURN_SPEED = 1.2  # rad/s, peak rate at which the tool turns the held object over
 UPRIGHT_SPEED_SHARE = 0.8  # of each joint's speed limit the turning path is timed to use at most
@@ -57,7 +54,7 @@ def upright_tool(axis: np.ndarray, d: np.ndarray) -> np.ndarray:
 
 
 def turning_path(
-    bs: SimBrainstem, q: np.ndarray, p0: np.ndarray, R0: np.ndarray, p1: np.ndarray, turn: np.ndarray, n: int = 20
+    arm: Arm, q: np.ndarray, p0: np.ndarray, R0: np.ndarray, p1: np.ndarray, turn: np.ndarray, n: int = 20
 ) -> tuple[float, np.ndarray] | None:
     """IK along line_turn's path (p0 to p1 while the tool turns by the rotation vector `turn`): the time
     it needs for every joint to stay under its share of the speed limit, and the end posture; None if
@@ -65,7 +62,7 @@ def turning_path(
     worst = 0.0
     for i in range(1, n + 1):
         s = i / n
-        res = bs.ik.solve(q, p0 + s * (p1 - p0), R0 @ rotvec(s * turn))
+        res = arm.ik.solve(q, p0 + s * (p1 - p0), R0 @ rotvec(s * turn))
         if not res.ok:
             return None
         worst = max(worst, float(np.max(np.abs(res.q - q) / JOINT_SPEED_LIMIT)) * n)
@@ -74,17 +71,16 @@ def turning_path(
 
 
 @skill("place_upright", OBJECT, entity("container", "located container (e.g. a cup)"))
-def place_upright(bs: SimBrainstem, object: str, container: str) -> SkillGen:
+def place_upright(arm: Arm, object: str, container: str) -> SkillGen:
     """Stand the held long object (grasped across its long axis, e.g. a pen) on end in the located container: turn it so
     its long axis points down, lower it end first until it meets the floor, release, back away.
     """
-    g = held(bs, object)
-    w = bs.world
-    check_container(bs, container)
+    g = held(arm, object)
+    check_container(container)
     if g.long_axis_rel is None:
         raise SkillRefused(f"{object} has no long axis to stand it on (its top face looked about square)")
-    c = bs.belief(container)
-    hx, hy, hz = half_size(bs, object)
+    c = arm.belief(container)
+    hx, hy, hz = half_size(arm, object)
     half_len, thick = max(hx, hy), max(min(hx, hy), hz)
     if 2 * thick > min(c.extent) - 0.01:
         raise SkillRefused(f"{object} ({2 * thick * 100:.1f} cm thick) does not fit the opening of {container}")
@@ -98,11 +94,11 @@ def place_upright(bs: SimBrainstem, object: str, container: str) -> SkillGen:
     rel, h = g.long_axis_rel, g.tcp_above_centre
     axis = np.array([math.cos(rel), -math.sin(rel), 0.0])  # the long axis in the tool frame (grasp: across z)
     x, y = c.position[:2]
-    p, R0 = w.tcp_pos(), w.tcp_mat()
+    p, R0 = arm.tcp_pos(), arm.tcp_mat()
     # First straight up, if need be, so the object's end clears the rim while it turns.
     z_turn = max(top + CLEARANCE + half_len, p[2])
     rise = in_workspace(np.array([p[0], p[1], z_turn]))
-    res = bs.ik.solve(w.arm_q(), rise, R0)
+    res = arm.ik.solve(arm.arm_q(), rise, R0)
     if not res.ok:
         raise SkillRefused(f"cannot raise {object} to {z_turn:.3f} m to turn it: out of reach")
     q_rise = res.q
@@ -125,16 +121,16 @@ def place_upright(bs: SimBrainstem, object: str, container: str) -> SkillGen:
             for sign in (1.0, -1.0):
                 R = upright_tool(sign * axis, d)
                 turn = rotvec_of(R0.T @ R)
-                path = turning_path(bs, q_rise, rise, R0, above, turn) if bs.ik.solve(q_rise, above, R).ok else None
+                path = turning_path(arm, q_rise, rise, R0, above, turn) if arm.ik.solve(q_rise, above, R).ok else None
                 if path is None:
                     continue
-                res = bs.ik.solve(path[1], low, R)
-                if res.ok and lowest_link(bs, res.q, UPRIGHT_LINKS) < rm.TABLE_Z + UPRIGHT_LINK_Z:
+                res = arm.ik.solve(path[1], low, R)
+                if res.ok and lowest_link(arm, res.q, UPRIGHT_LINKS) < rm.TABLE_Z + UPRIGHT_LINK_Z:
                     why = (
                         f"turning {object} upright over {container} from this arm posture would bring the wrist "
                         f"within {UPRIGHT_LINK_Z * 100:.0f} cm of the table; start with the tool pointing down"
                     )
-                if not res.ok or lowest_link(bs, res.q, UPRIGHT_LINKS) < rm.TABLE_Z + UPRIGHT_LINK_Z:
+                if not res.ok or lowest_link(arm, res.q, UPRIGHT_LINKS) < rm.TABLE_Z + UPRIGHT_LINK_Z:
                     continue
                 dist, angle = float(np.linalg.norm(above - rise)), float(np.linalg.norm(turn))
                 t = max(0.2, path[0], 1.875 * dist / FAST_SPEED, 1.875 * angle / UPRIGHT_TURN_SPEED)
@@ -147,23 +143,23 @@ def place_upright(bs: SimBrainstem, object: str, container: str) -> SkillGen:
     duration, d, R, above, low = chosen
 
     def run() -> SkillGen:
-        if w.tcp_pos()[2] < z_turn - POS_TOL:
-            code, why = yield from linear(bs, rise, R0, FAST_SPEED)
+        if arm.tcp_pos()[2] < z_turn - POS_TOL:
+            code, why = yield from linear(arm, rise, R0, FAST_SPEED)
             if code != "arrived":
                 return fail(f"raising {object} to turn it failed: {why}")
-        code, why = yield from line_turn(bs, above, R, duration)
+        code, why = yield from line_turn(arm, above, R, duration)
         if code != "arrived":
             return fail(f"turning {object} upright over {container} failed: {why}")
-        code, why = yield from descend(bs, low, R, floor + half_len)
+        code, why = yield from descend(arm, low, R, floor + half_len)
         if code == "failed":
             return fail(f"lowering {object} into {container} failed: {why}")
-        bs.grasped = None
-        yield from gripper(bs, open_wide_enough(g))
+        arm.grasped = None
+        yield from grip(arm, open_wide_enough(g))
         # Back off along the tool axis (the object leaves between the fingertips), then up.
-        back = w.tcp_pos() - d * (FINGERTIP_BELOW_TCP + h + thick + 0.01)
-        why2 = yield from move_through(bs, R, back, back + np.array([0.0, 0.0, CLEARANCE]))
+        back = arm.tcp_pos() - d * (FINGERTIP_BELOW_TCP + h + thick + 0.01)
+        why2 = yield from move_through(arm, R, back, back + np.array([0.0, 0.0, CLEARANCE]))
         if why2 is not None:
             return fail(f"{object} released in {container}, but backing away failed: {why2}")
-        return ok({"placed": object, "container": container, "stopped_by": why or "depth", "tcp": w.tcp_pos()})
+        return ok({"placed": object, "container": container, "stopped_by": why or "depth", "tcp": arm.tcp_pos()})
 
     return run()

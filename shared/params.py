@@ -14,7 +14,7 @@ import numbers
 from collections.abc import Callable, Collection, Mapping, Sequence
 
 from shared.messages import ParamSpec
-from sim.errors import ParamError
+from shared.errors import ParamError
 
 
 def description(fn: Callable[..., object]) -> str:

@@ -1,6 +1,6 @@
 """What the robot knows from perception, not ground truth: an object as `locate` saw it, and a grasp as `grasp` made it.
 
-SimBrainstem keeps a Belief per located object (`beliefs`) and the Grasp of the held object (`grasped`); the
+The skills' Arm keeps a Belief per located object (`beliefs`) and the Grasp of the held object (`grasped`); the
 skills plan from these.
 """
 
@@ -15,7 +15,7 @@ ELONGATED = 1.3  # top-face length / width ratio above which an object has a lon
 
 @dataclass
 class Belief:
-    """An object as locate perceived it (sim.perception.Camera.perceive gives the fields' meaning)."""
+    """An object as locate perceived it (perception's PerceivedObject gives the fields' meaning)."""
 
     position: list[float]  # its reference point (world, m): a free object's centre, a container's rim centre, ...
     yaw: float  # of its top face (rad, mod 90°)
@@ -55,7 +55,7 @@ class Belief:
         return None
 
     def to_dict(self) -> dict[str, Any]:
-        """As SimBrainstem.state() reports it (the perceive() fields, then time and what stood around)."""
+        """As the robot's state reports it (the perceive() fields, then time and what stood around)."""
         d: dict[str, Any] = {
             "position": self.position,
             "yaw": self.yaw,

@@ -1,23 +1,24 @@
 """The skill table: `@skill(name, *params)` registers a skill's start function under its bus spec.
 
-A start function `(bs, **args)` validates synchronously (SkillRefused with a reason, before anything moves) and
-returns a generator that yields once per control tick and returns Done, (status, reason, data). The first
-paragraph of its docstring is the skill's description: what the planner is told the skill does.
+A start function `(arm, **args)` validates synchronously (SkillRefused with a reason, before anything moves) and
+returns a generator that yields requests (a primitive, or LOOK; see arm.py), is sent their replies, and returns
+Done, (status, reason, data). The first paragraph of its docstring is the skill's description: what the planner
+is told the skill does.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Collection, Generator
 from dataclasses import dataclass
-from typing import TypeVar
+from typing import Any, TypeVar
 
+from shared.errors import ParamError, SkillRefused
 from shared.messages import ParamSpec, SkillSpec
-from sim.errors import ParamError, SkillRefused
-from sim.params import check_params, description, entity
+from shared.params import check_params, description, entity
 
-# A skill generator yields once per control tick and returns (status, reason, data).
+# A skill generator yields requests, is sent their replies (arm.py) and returns (status, reason, data).
 Done = tuple[str, str, dict]
-SkillGen = Generator[None, None, Done]
+SkillGen = Generator[Any, Any, Done]
 Start = TypeVar("Start", bound=Callable[..., SkillGen])
 
 OBJECT = entity()  # the scene object a skill works on
@@ -28,7 +29,7 @@ class Skill:
     """A registered skill: what the bus and the planner know of it (`spec`), and how it starts."""
 
     spec: SkillSpec
-    start: Callable[..., SkillGen]  # (brainstem, **validated params) -> generator; may raise SkillRefused
+    start: Callable[..., SkillGen]  # (arm, **validated params) -> generator; may raise SkillRefused
 
     @property
     def name(self) -> str:

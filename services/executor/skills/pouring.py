@@ -5,33 +5,30 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from shared.arm.kinematics import JOINT_SPEED_LIMIT
-from shared.arm.poses import rotvec
-from shared.arm.workspace import workspace_violation
-from sim import robot_model as rm
-from sim.beliefs import Belief, Grasp
-from sim.errors import SkillRefused
-from sim.params import entity, number
-from sim.skills.primitives import (
+from services.executor.skills.arm import Arm
+from services.executor.skills.beliefs import Belief, Grasp
+from services.executor.skills.motions import (
     FAST_SPEED,
     check_container,
-    current_yaw,
     half_size,
     held,
+    hold,
     line_turn,
     linear,
     lowest_link,
+    move_j,
     plan,
-    track,
 )
-from sim.skills.registry import OBJECT, SkillGen, fail, in_range, ok, skill
-
-if TYPE_CHECKING:
-    from sim.brainstem import SimBrainstem
+from services.executor.skills.registry import OBJECT, SkillGen, fail, in_range, ok, skill
+from shared.arm import model as rm
+from shared.arm.kinematics import JOINT_SPEED_LIMIT
+from shared.arm.poses import rotvec
+from shared.arm.workspace import workspace_violation
+from shared.errors import SkillRefused
+from shared.params import entity, number
 
 POUR_CLEARANCE = 0.025  # the tilted vessel's lowest corner stays this far above the container's rim (m)
 POUR_AIM = 0.02  # the lip stops this short of the opening's centre: what runs out carries on forward (m)
@@ -44,19 +41,18 @@ WRIST_LINKS = ("forearm_link", "wrist_1_link", "wrist_2_link", "wrist_3_link", r
 
 
 @skill("tilt", number("angle", description="rad"))
-def tilt(bs: SimBrainstem, angle: float) -> SkillGen:
+def tilt(arm: Arm, angle: float) -> SkillGen:
     """Tilt the tool about the finger axis by angle (rad) in place, e.g. to pour; move_to levels it again."""
     in_range("angle", angle, -2.0, 2.0, "rad")
-    w = bs.world
-    goal, R0 = w.tcp_pos(), w.tcp_mat()
+    goal, R0 = arm.tcp_pos(), arm.tcp_mat()
     ax = R0[:, 0] / np.linalg.norm(R0[:, 0])  # about the finger-slide axis, through the tcp
     R = rotvec(ax * angle) @ R0
-    res = bs.ik.solve(w.arm_q(), goal, R)
+    res = arm.ik.solve(arm.arm_q(), goal, R)
     if not res.ok:
         raise SkillRefused(f"tilt of {angle:g} rad is out of reach here ({res.pos_error * 1000:.1f} mm IK error)")
 
     def run() -> SkillGen:
-        why = yield from track(bs, res.q, goal)
+        why = yield from move_j(arm, res.q)
         return fail(why) if why else ok({"tilt": angle})
 
     return run()
@@ -75,9 +71,9 @@ class PourPlan:
     cost: float  # joint motion to get there and tilt (rad)
 
 
-def pour_plan(bs: SimBrainstem, g: Grasp, half: tuple, c: Belief, angle: float, yaw: float) -> PourPlan | str:
+def pour_plan(arm: Arm, g: Grasp, half: tuple, c: Belief, angle: float, yaw: float) -> PourPlan | str:
     """Where to hold the vessel to pour toward tool y at this yaw, and the IK along the tilt; else why not."""
-    R0 = bs.down(yaw)
+    R0 = arm.down(yaw)
     u = R0[:, 1]  # a turn about the finger axis (x) by +angle tips the vessel's opening toward tool y
     rel = g.rel_yaw
     e = abs(math.sin(rel)) * half[0] + abs(math.cos(rel)) * half[1]  # the vessel's half extent along u
@@ -98,22 +94,22 @@ def pour_plan(bs: SimBrainstem, g: Grasp, half: tuple, c: Belief, angle: float, 
         bad = workspace_violation(p)
         if bad:
             return bad
-        res = bs.ik.solve(bs.world.arm_q(), p, R0)
+        res = arm.ik.solve(arm.arm_q(), p, R0)
         if not res.ok:
             return why
         q0 = q = res.q
         for a in np.linspace(0.0, angle, 9)[1:]:
             R = rotvec(R0[:, 0] * a) @ R0
-            res = bs.ik.solve(q, p, R)
+            res = arm.ik.solve(q, p, R)
             if not res.ok or float(np.max(np.abs(res.q - q))) > 0.6:
                 return why
-            if lowest_link(bs, res.q, WRIST_LINKS) < rm.TABLE_Z + LINK_MIN_Z:
+            if lowest_link(arm, res.q, WRIST_LINKS) < rm.TABLE_Z + LINK_MIN_Z:
                 why = f"the wrist would come within {LINK_MIN_Z * 100:.1f} cm of the table"
                 break
             q = res.q
         else:
             travel = float(np.max(np.abs(q - q0)))
-            cost = float(np.max(np.abs(q0 - bs.world.arm_q()))) + travel
+            cost = float(np.max(np.abs(q0 - arm.arm_q()))) + travel
             return PourPlan(p, yaw, R0, u, travel, rise, cost)
     return why
 
@@ -124,51 +120,48 @@ def pour_plan(bs: SimBrainstem, g: Grasp, half: tuple, c: Belief, angle: float, 
     entity("target", "located container to pour into"),
     number("angle", 1.9, "tilt from level (rad, 1.0 to 2.2; past 1.57 it empties)"),
 )
-def pour(bs: SimBrainstem, object: str, target: str, angle: float) -> SkillGen:
+def pour(arm: Arm, object: str, target: str, angle: float) -> SkillGen:
     """Carry the held vessel beside the located container, tilt it by angle (rad) so its contents run out over the lip
     into the opening, hold, and level it again; keeps holding it.
     """
-    g = held(bs, object)
+    g = held(arm, object)
     in_range("angle", angle, 1.0, 2.2, "rad")
     if target == object:
         raise SkillRefused(f"cannot pour {object} into itself")
-    w = bs.world
-    check_container(bs, target)
-    c = bs.belief(target)
-    half = half_size(bs, object)
+    check_container(target)
+    c = arm.belief(target)
+    half = half_size(arm, object)
     # Of the pour directions every 45°, the reachable one from lowest down that moves the arm least.
-    yaws = [current_yaw(bs) + k * 2 * math.pi / POUR_DIRECTIONS for k in range(POUR_DIRECTIONS)]
-    found = [pour_plan(bs, g, half, c, angle, yaw) for yaw in yaws]
+    yaws = [arm.current_yaw() + k * 2 * math.pi / POUR_DIRECTIONS for k in range(POUR_DIRECTIONS)]
+    found = [pour_plan(arm, g, half, c, angle, yaw) for yaw in yaws]
     plans = [pl for pl in found if isinstance(pl, PourPlan)]
     if not plans:
         whys = sorted({pl for pl in found if isinstance(pl, str)})
         raise SkillRefused(f"no pour of {object} by {angle:g} rad over {target} is within reach: {'; '.join(whys)}")
     pl = min(plans, key=lambda x: (x.rise, x.cost))
     p, R0 = pl.p, pl.R0
-    via = np.array([p[0], p[1], max(p[2], w.tcp_pos()[2])])
-    q_via = plan(bs, via, pl.yaw)
+    via = np.array([p[0], p[1], max(p[2], arm.tcp_pos()[2])])
+    q_via = plan(arm, via, pl.yaw)
     # As fast as the joints allow, and the tilt no faster than POUR_TURN_SPEED on average.
     back = max(1.0, 1.875 * pl.travel / (0.9 * float(np.min(JOINT_SPEED_LIMIT))))
     forth = max(back, 1.875 * angle / POUR_TURN_SPEED)
 
     def run() -> SkillGen:
-        why = yield from track(bs, q_via, via)
+        why = yield from move_j(arm, q_via)
         if why:
             return fail(f"carry to beside {target} failed: {why}")
         if via[2] > p[2] + 1e-3:
-            code, why = yield from linear(bs, p, R0, FAST_SPEED)
+            code, why = yield from linear(arm, p, R0, FAST_SPEED)
             if code != "arrived":
                 return fail(f"lowering {object} to the pour height failed: {why}")
-        code, why = yield from line_turn(bs, p, rotvec(R0[:, 0] * angle) @ R0, forth)
+        code, why = yield from line_turn(arm, p, rotvec(R0[:, 0] * angle) @ R0, forth)
         if code != "arrived":
             return fail(f"tilting {object} over {target} failed: {why}")
-        t0 = w.time
-        while w.time - t0 < POUR_DWELL:
-            yield
-        code, why = yield from line_turn(bs, p, R0, back)
+        yield from hold(arm, POUR_DWELL)
+        code, why = yield from line_turn(arm, p, R0, back)
         if code != "arrived":
             return fail(f"levelling {object} after the pour failed: {why}")
-        data = {"object": object, "target": target, "angle": angle, "direction": pl.u[:2], "tcp": w.tcp_pos()}
+        data = {"object": object, "target": target, "angle": angle, "direction": pl.u[:2], "tcp": arm.tcp_pos()}
         return ok(data)
 
     return run()
