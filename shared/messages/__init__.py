@@ -1,12 +1,28 @@
 """Every payload on the FrankenBot bus: frozen pydantic models, JSON-encoded, each with a schema name and version.
 
 One module per speaker: `service` (what every service says of itself), `brainstem` (a robot's state, perceived
-scene, skills), `sim` (what only a simulator knows: scene loading, injection, ground truth), `task` (a task's
-request, events, result), `cortex` (plans, programs, VLM calls), `memory`, `expert`, and `foxglove` (Foxglove's
-well-known schemas). Importing this package registers every model (`message_types()`), which is what the
-recorder and replay need; code imports the names from here.
+scene, skills), `arm` (the controller's primitives as goals), `sim` (what only a simulator knows: scene loading,
+injection, ground truth), `task` (a task's request, events, result), `cortex` (plans, programs, VLM calls),
+`memory`, `expert`, and `foxglove` (Foxglove's well-known schemas). Importing this package registers every model
+(`message_types()`), which is what the recorder and replay need; code imports the names from here.
 """
 
+from shared.messages.arm import (
+    PRIMITIVE_KINDS,
+    ArmCancel,
+    ArmGoal,
+    ArmResult,
+    ArmStatus,
+    ForceMode,
+    Gripper,
+    GripperActivate,
+    Hold,
+    MoveJ,
+    MoveL,
+    Primitive,
+    SpeedL,
+    Stop,
+)
 from shared.messages.base import Message, Quat, Scalar, Vec3, message_type, message_types
 from shared.messages.brainstem import (
     BeginTask,
@@ -100,8 +116,13 @@ from shared.messages.task import (
 
 __all__ = [
     "ANOMALY_TYPES",
+    "PRIMITIVE_KINDS",
     "TERMINAL_STATUSES",
     "AnomalyLabel",
+    "ArmCancel",
+    "ArmGoal",
+    "ArmResult",
+    "ArmStatus",
     "BeginTask",
     "BrainOptions",
     "CameraCalibration",
@@ -114,11 +135,15 @@ __all__ = [
     "Diagnosis",
     "EStop",
     "ErrorReply",
+    "ForceMode",
     "FoxgloveTime",
     "FrameTransform",
+    "Gripper",
+    "GripperActivate",
     "GripperStatus",
     "Handling",
     "Heartbeat",
+    "Hold",
     "InjectRequest",
     "InjectSpec",
     "KeyValuePair",
@@ -136,6 +161,8 @@ __all__ = [
     "MemoryEntry",
     "MemoryFunction",
     "Message",
+    "MoveJ",
+    "MoveL",
     "ObjectPose",
     "Observation",
     "ObserveRequest",
@@ -144,6 +171,7 @@ __all__ = [
     "PerceivedObject",
     "PlanRequest",
     "Pose",
+    "Primitive",
     "ProgramMessage",
     "Programs",
     "Quat",
@@ -172,7 +200,9 @@ __all__ = [
     "SkillSpec",
     "SkillStatus",
     "SkillsRequest",
+    "SpeedL",
     "SpherePrimitive",
+    "Stop",
     "TaskBegun",
     "TaskCancel",
     "TaskEvent",
