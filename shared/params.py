@@ -13,8 +13,8 @@ import math
 import numbers
 from collections.abc import Callable, Collection, Mapping, Sequence
 
-from shared.messages import ParamSpec
 from shared.errors import ParamError
+from shared.messages import ParamSpec
 
 
 def description(fn: Callable[..., object]) -> str:

@@ -23,11 +23,11 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 # processes on a busy machine get. Read by Mesa only; a GPU's driver ignores it.
 os.environ.setdefault("LP_NUM_THREADS", "0")
 
+from services.executor.skills import SKILLS, skill_specs
 from sim.anomalies import anomaly_names, register_anomaly
 from sim.brainstem import SimBrainstem, SkillOutcome
 from sim.errors import InjectionRefused, SimError, SkillRefused, UnknownScene
 from sim.scenes import Scene, register_scene, scene_names
-from services.executor.skills import SKILLS, skill_specs
 
 __all__ = [
     "SKILLS",

@@ -13,8 +13,8 @@ from typing import TYPE_CHECKING
 import mujoco
 import numpy as np
 
-from sim.anomalies.registry import Effect, Injected, register_anomaly, rounded
 from shared.params import number
+from sim.anomalies.registry import Effect, Injected, register_anomaly, rounded
 
 if TYPE_CHECKING:
     from sim.brainstem import SimBrainstem

@@ -8,11 +8,11 @@ from typing import TYPE_CHECKING
 import mujoco
 import numpy as np
 
+from shared.params import entity, number
 from sim import robot_model as rm
 from sim.anomalies.placement import centre, find_spot, focus_object, footprint, goal_site, is_clear, put_on
 from sim.anomalies.registry import Injected, register_anomaly, rounded
 from sim.fixtures import Container
-from shared.params import entity, number
 from sim.scenes.base import yaw_quat
 
 if TYPE_CHECKING:

@@ -9,10 +9,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from shared.params import entity, number
 from sim import robot_model as rm
 from sim.anomalies.placement import centre, focus_object, footprint, goal_site, is_clear, put_on
 from sim.anomalies.registry import Injected, register_anomaly, rounded
-from shared.params import entity, number
 
 if TYPE_CHECKING:
     from sim.brainstem import SimBrainstem

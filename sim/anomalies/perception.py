@@ -6,10 +6,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from shared.params import entity, number
 from sim import robot_model as rm
 from sim.anomalies.placement import focus_object
 from sim.anomalies.registry import Effect, Injected, register_anomaly, rounded
-from shared.params import entity, number
 from sim.perception import SensorNoise
 
 if TYPE_CHECKING:

@@ -14,8 +14,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from shared.messages import ParamSpec
-from sim.errors import InjectionRefused, ParamError
 from shared.params import check_names, check_values, description
+from sim.errors import InjectionRefused, ParamError
 
 if TYPE_CHECKING:
     from sim.brainstem import SimBrainstem

@@ -10,9 +10,9 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 
+from services.executor.skills.beliefs import Belief
 from sim import SKILLS, InjectionRefused, SimBrainstem, anomaly_names
 from sim.anomalies import ANOMALIES
-from services.executor.skills.beliefs import Belief
 from tests.sim.scripts import SCRIPTS
 from tests.sim.util import referee, run_program
 

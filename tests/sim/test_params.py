@@ -7,8 +7,8 @@ import math
 import pytest
 
 from shared.messages import ParamSpec
-from sim.errors import ParamError
 from shared.params import check_names, check_params, check_values, description, entity, number
+from sim.errors import ParamError
 
 SPECS = (
     entity(),

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from bench.perception import reference_point, visible
+from services.executor.skills import SKILLS
 from shared.messages import CameraCalibration
 from sim import SimBrainstem, scene_names
 from sim.perception import Camera
 from sim.robot_model import ROBOT_GEOM_GROUP
-from services.executor.skills import SKILLS
 from sim.vision import colour, entry, pipeline
 from tests.sim.scripts import SCRIPTS
 
