@@ -118,7 +118,7 @@ async def test_its_state_is_what_an_arm_and_a_gripper_report(arm: Brainstem, pro
     assert max(gaps) <= 0.05 + 1e-6  # at least 20 Hz of its clock
     assert set(RobotState.model_fields) == {
         "robot", "sim_time", "joints", "gripper", "gripper_target", "gripper_status", "tcp", "skill", "velocities",
-        "estop",
+        "estop", "tcp_rotvec", "force", "safety",
     }  # fmt: skip
 
 
