@@ -10,7 +10,7 @@
   simulation; the brain's skills (services.executor.skills) are made of them.
 - `scenes/`: the ten tasks, registered with `@register_scene`.
 - `anomalies/`: the anomaly types, their table and the injection schedule (see its docstring).
-- `errors`, `jsonable`; `bench` (physics and whole-loop speed per scene, running each task's reference program
+- `errors`; `bench` (physics and whole-loop speed per scene, running each task's reference program
   from shared.tasks).
 """
 

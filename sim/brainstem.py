@@ -19,13 +19,13 @@ from shared.arm.kinematics import IKSolver
 from shared.arm.poses import rotvec_of
 from shared.arm.workspace import WORKSPACE
 from shared.messages import RobotState, SkillSpec
-from shared.messages.arm import ArmResult
+from shared.messages.arm import ArmResult, Primitive
 from sim import controller, perception
 from sim import robot_model as rm
 from sim.anomalies import anomaly_specs
 from sim.anomalies.injection import Injector
 from sim.errors import InjectionRefused, SkillRefused
-from sim.jsonable import jsonable_dict
+from shared.jsonable import jsonable_dict
 from sim.perception import Camera
 from sim.referee import JUDGE_TIMEOUT_S, Judgement, Referee
 from sim.safety import TableGuard, limit_command, speed_violation
@@ -65,7 +65,7 @@ class _Active:
 
     name: str
     params: dict
-    run: SkillRun
+    run: SkillRun | None  # None: one primitive of the controller's, asked for on its own
     t0: float
     next: Request | Done  # what the skill asked for last (a primitive not started yet), or how it ended
     primitive: Generator[None, None, controller.Outcome] | None = None  # the controller's, running
@@ -200,6 +200,8 @@ class SimBrainstem:
             except StopIteration as stop:
                 out: controller.Outcome = stop.value
             a.primitive = None
+            if a.run is None:
+                return (out.status, out.reason, {"peak_force": out.peak_force})
             result = ArmResult(
                 robot="",
                 goal_id="",
@@ -215,7 +217,8 @@ class SimBrainstem:
     def _close(a: _Active) -> None:
         if a.primitive is not None:
             a.primitive.close()
-        a.run.close()
+        if a.run is not None:
+            a.run.close()
 
     def _finish(self, status: str, reason: str, data: dict) -> SkillOutcome:
         a = self._active
@@ -260,6 +263,26 @@ class SimBrainstem:
         nxt = self._answer(run, None)  # it checks, plans and looks up to its first motion: refused there too
         self._active = _Active(name, args, run, w.time, nxt)
         self.last_params = args
+
+    def start_primitive(self, primitive: Primitive) -> None:
+        """Start one of the controller's primitives (shared.messages.arm); it ends "arrived", "stopped" or
+        "failed" (SkillOutcome.status), its data the peak wrist force. SkillRefused while anything runs."""
+        w = self.world
+        if self._estop is not None:
+            raise SkillRefused(f"emergency stop engaged: {self._estop}; release it first")
+        if self._active is not None:
+            raise SkillRefused(f"{self._active.name} is still running; cancel it first")
+        self._active = _Active(primitive.kind, primitive.model_dump(), None, w.time, Request(primitive))
+
+    def run_primitive(self, primitive: Primitive, max_ticks: int = 5000) -> SkillOutcome:
+        """Start a primitive and tick until it ends (scripts and tests)."""
+        self.start_primitive(primitive)
+        for _ in range(max_ticks):
+            out = self.tick()
+            if out is not None:
+                return out
+        self.cancel_skill()
+        raise RuntimeError(f"{primitive.kind} did not end within {max_ticks} ticks")
 
     def judge(self, timeout: float = JUDGE_TIMEOUT_S, max_ticks: int = 5000) -> Judgement:
         """Tick until the referee has judged the scene's success predicate (tests and scripts; the robot-sim

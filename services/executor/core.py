@@ -20,10 +20,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from services.executor.actions import SkillClient
+from services.executor.actions import ArmSkills, Skills
 from services.executor.het_runner import HetRunner
 from services.executor.postconditions import GRIPPER_SETTLE_S, POSTCHECK_S, Grip
 from services.executor.report import TaskReport
+from services.executor.skills import skill_specs
 from services.executor.tiers import Tiers
 from services.executor.world import Beliefs, world_view
 from shared import known_objects
@@ -137,10 +138,13 @@ class Run:
 class Executor:
     ROLE = Role.BRAIN
 
-    def __init__(self, bus: Bus, config: ExecutorConfig) -> None:
+    def __init__(self, bus: Bus, config: ExecutorConfig, skills: Skills | None = None) -> None:
         self.bus = bus
         self.config = config
-        self.skills = SkillClient(bus, config.robot)
+        # The skill library on the robot's primitives (a test may run scripted skills instead).
+        self.skills: Skills = skills or ArmSkills(
+            bus, config.robot, self._current_state, self._nameable, config.query_timeout_s
+        )
         self.robot_info: RobotInfo | None = None
         self._robot_info_seen = asyncio.Event()
         self._queue: asyncio.Queue[TaskRequest] = asyncio.Queue()
@@ -450,7 +454,7 @@ class Executor:
                 task_id=req.task_id,
                 robot=req.robot,
                 instruction=req.instruction,
-                skills=info.skills,
+                skills=skill_specs(),
                 objects=objects,
                 workspace=info.workspace,
                 attempt=run.attempt,
@@ -535,6 +539,15 @@ class Executor:
         """The latest scene metadata (an empty scene before the first)."""
         return self.scene or SceneMetadata(robot=self.config.robot, sim_time=0.0, objects=[])
 
+    async def _current_state(self) -> RobotState | None:
+        """The robot's latest state; after a task's beginning, the first that comes (None: none within 2 s)."""
+        return self.state or await self._state_after(0.0)
+
+    def _nameable(self) -> list[str]:
+        """What a skill may be given: the known objects, and whatever perception reports now (unknowns too)."""
+        names = list(known_objects.load(self.config.known_objects).names())
+        return names + [o.name for o in self.latest_scene().objects if o.name not in names]
+
     def world_view(self, run: Run) -> SceneView:
         """What predicates see: trusted positions, the gripper's state, the poses recorded at each locate."""
         return world_view(self.latest_scene(), self.state, run.beliefs, run.grip.holding(self.state))
@@ -550,6 +563,7 @@ class Executor:
             raise TaskFailed(f"robot {req.robot} could not begin the task: {exc}") from None
         # What the robot said before the task is not about it (a simulator's clock starts again at a reset).
         self.scene, self.state = None, None
+        self.skills.reset()
         # What the brain can name in this task: the known objects its instruction names, and what perception sees
         # on the table now (one observation: a query's answer is of now, where a streamed scene may be the last
         # task's). Nothing comes from the robot's side of a scene.

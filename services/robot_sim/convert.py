@@ -71,6 +71,10 @@ def perceived(objects: list[dict[str, Any]]) -> list[PerceivedObject]:
             pixels=o["pixels"],
             yaw=o.get("yaw"),
             extent=tuple(o["half_extents"]) if o.get("half_extents") else None,
+            top=o.get("top"),
+            face=tuple(o["extent"]) if o.get("extent") else None,
+            bbox=tuple(o["bbox"]) if o.get("bbox") else None,
+            floor=o.get("floor"),
         )
         for o in objects
     ]

@@ -1,8 +1,8 @@
 """The brainstem's service core: speaks the robot's keys, and hands the simulation to its own thread.
 
 As the robot (fb/robot/<r>/...), what a real UR5e, its gripper and camera would: state, RGB-D frames, scene
-metadata from perception, each skill goal as a preemptible action with feedback and a result, the e-stop, and
-the beginning of each task. As the simulator (fb/sim/<r>/..., which the brain never reads): the scene and
+metadata from perception, each of the controller's primitives as a preemptible goal with a result, the e-stop,
+and the beginning of each task. As the simulator (fb/sim/<r>/..., which the brain never reads): the scene and
 anomalies set up for a task (loaded when the task begins), anomaly injection and its labels, the true poses, and
 the referee's verdict on each task once the brain's run has ended.
 
@@ -26,6 +26,8 @@ from shared.bus import Bus, Envelope, Role, keys
 from shared.errors import Refused
 from shared.messages import (
     AnomalyLabel,
+    ArmCancel,
+    ArmGoal,
     BeginTask,
     EStop,
     InjectRequest,
@@ -34,8 +36,6 @@ from shared.messages import (
     ObserveRequest,
     SetupReply,
     SetupRequest,
-    SkillCancel,
-    SkillGoal,
     TaskBegun,
     TaskQuery,
     TaskRefereed,
@@ -55,7 +55,7 @@ MAX_PENDING_SETUPS = 256  # scenes set up for tasks that have not begun yet
 
 
 class RobotSim:
-    """The brainstem on the bus: MuJoCo on its own thread, skills as preemptible goals."""
+    """The brainstem on the bus: MuJoCo on its own thread, the controller's primitives as preemptible goals."""
 
     ROLE = Role.SIMULATOR  # fb/sim/** is its own
 
@@ -93,8 +93,8 @@ class RobotSim:
     async def start(self) -> None:
         config = self.config
         self._engine = await self.worker.start(lambda emit: SimEngine(config, emit))
-        self.bus.subscribe(keys.skill_goal(self.robot), self.on_goal)
-        self.bus.subscribe(keys.skill_cancel(self.robot), self.on_cancel)
+        self.bus.subscribe(keys.arm_goal(self.robot), self.on_goal)
+        self.bus.subscribe(keys.arm_cancel(self.robot), self.on_cancel)
         self.bus.subscribe(keys.robot_estop(self.robot), self.on_estop)
         self.bus.subscribe(keys.task_result(keys.ANY_TASK), self.on_task_result)
         self.bus.serve(keys.robot_begin(self.robot), BeginTask, self.on_begin)
@@ -125,13 +125,13 @@ class RobotSim:
             self.verdicts = [*self.verdicts[-63:], msg.task_id]
             self._verdict.set()
 
-    # -- skills (preemptible actions) and the e-stop
+    # -- the controller's primitives (preemptible goals) and the e-stop
     async def on_goal(self, env: Envelope) -> None:
-        goal = env.decode(SkillGoal)
+        goal = env.decode(ArmGoal)
         self.worker.post(lambda e: e.start_goal(goal))
 
     async def on_cancel(self, env: Envelope) -> None:
-        cancel = env.decode(SkillCancel)
+        cancel = env.decode(ArmCancel)
         self.worker.post(lambda e: e.cancel(cancel.goal_id))
 
     async def on_estop(self, env: Envelope) -> None:

@@ -1,7 +1,7 @@
 """The brainstem's simulation side: MuJoCo stepped in real time (or as fast as possible), on robot-sim's own thread.
 
 Everything here runs on the one thread of worker.py and is the only code that touches the simulator (physics,
-IK, rendering, perception). It keeps the running skill goal, the referee, the publishing schedules and the
+IK, rendering, perception). It keeps the running primitive's goal, the referee, the publishing schedules and the
 pacing against the wall clock, and hands what it publishes to `emit`. It imports nothing of the bus but keys
 and messages: core.py turns bus samples and queries into calls of its methods.
 """
@@ -26,7 +26,10 @@ from shared.arm.workspace import WORKSPACE as TOOL_BOX
 from shared.bus import keys
 from shared.errors import Refused
 from shared.messages import (
+    PRIMITIVE_KINDS,
     AnomalyLabel,
+    ArmGoal,
+    ArmResult,
     CameraCalibration,
     EStop,
     FoxgloveTime,
@@ -41,9 +44,6 @@ from shared.messages import (
     SetupRequest,
     SimInfo,
     SimTruth,
-    SkillFeedback,
-    SkillGoal,
-    SkillResult,
     TaskBegun,
     TaskRefereed,
     Verdict,
@@ -55,7 +55,6 @@ from sim.referee import Judgement, Referee
 
 DEFAULT_SCENE = "block_picking"
 FRAME_ID = "overhead_camera"
-FEEDBACK_PERIOD_S = 0.25
 TRUTH_HZ = 10.0  # ground truth per simulated second, for the recorder and the referee's side
 VIZ_HZ = 10.0  # the arm's frames and the perceived scene as 3-D (Foxglove) messages, per simulated second
 MAX_LAG_S = 0.5  # behind real time by more than this, the sim stops trying to catch up
@@ -106,7 +105,7 @@ class Announcement:
 
 
 class SimEngine:
-    """The simulated robot as robot-sim drives it: skills as goals with feedback and a result, the referee, the
+    """The simulated robot as robot-sim drives it: the controller's primitives as goals with a result, the referee, the
     e-stop, and the streams (state, RGB-D, scene metadata, truth, labels) on the simulated clock."""
 
     def __init__(self, config: RobotSimConfig, emit: Emit) -> None:
@@ -114,14 +113,12 @@ class SimEngine:
         self.robot = config.robot
         self.emit = emit
         self.bs = SimBrainstem(config.width, config.height, perception=config.perception)
-        self.skills = self.bs.skill_specs()
-        self.goal: SkillGoal | None = None
+        self.goal: ArmGoal | None = None
         self.task_id: str | None = None  # the task the current scene was set up for (labels, verdict carry it)
         self.running: str | None = None  # the task whose brain's run is going on here (from begin to its end)
         self.referee = Referee(self.bs)
         self.judged: dict[str, Verdict] = {}  # the latest tasks judged and their verdicts, oldest first
         self.labels: dict[str, list[AnomalyLabel]] = {}  # the latest tasks' injections, oldest first
-        self._goal_wall = 0.0
         self._paced = True
         # A goal and its cancel come on two keys, and the cancel can overtake it (a monitor that fires as the skill
         # starts): the ids of goals cancelled while not running, so that such a goal, when it comes, ends at once.
@@ -141,7 +138,6 @@ class SimEngine:
         self._next_truth = t
         self._next_frames = t
         self._next_scene_3d = t
-        self._next_feedback = t + FEEDBACK_PERIOD_S
 
     def close(self) -> None:
         self.bs.close()
@@ -175,22 +171,21 @@ class SimEngine:
             self._emit_label(self._label(label, self.task_id))
         self._publish_due()
 
-    # ----- skills (preemptible actions) ------------------------------------------------------
-    def start_goal(self, goal: SkillGoal) -> None:
+    # ----- the controller's primitives (preemptible goals) -------------------------------------
+    def start_goal(self, goal: ArmGoal) -> None:
         if goal.goal_id in self._early_cancels:
             self._early_cancels.remove(goal.goal_id)
             self._result(goal, "cancelled", "cancelled before it started (its cancel came first)")
             return
         if self.goal is not None:
-            self._result(goal, "refused", f"skill {self.goal.skill!r} is still running; cancel it first")
+            self._result(goal, "refused", f"{self.goal.primitive.kind} is still running; cancel it first")
             return
         try:
-            self.bs.start_skill(goal.skill, dict(goal.params))
+            self.bs.start_primitive(goal.primitive)
         except SkillRefused as exc:
             self._result(goal, "refused", exc.reason)
             return
-        self.goal, self._goal_wall = goal, time.perf_counter()
-        self._next_feedback = self.bs.world.time + FEEDBACK_PERIOD_S
+        self.goal = goal
         self._next_scene = min(self._next_scene, self.bs.world.time)  # from rest: a scene at once
 
     def cancel(self, goal_id: str) -> None:
@@ -213,18 +208,18 @@ class SimEngine:
             return "engaged"
         return "released" if self.bs.release_estop() is not None else None
 
-    def _result(self, goal: SkillGoal, status: str, reason: str, outcome: SkillOutcome | None = None) -> None:
+    def _result(self, goal: ArmGoal, status: str, reason: str, outcome: SkillOutcome | None = None) -> None:
         self.emit(
-            keys.skill_result(self.robot),
-            SkillResult(
+            keys.arm_result(self.robot),
+            ArmResult(
+                robot=self.robot,
                 goal_id=goal.goal_id,
-                skill=goal.skill,
+                kind=goal.primitive.kind,
                 status=status,  # type: ignore[arg-type]
                 reason=reason,
-                data=outcome.data if outcome else {},
+                peak_force=float(outcome.data.get("peak_force", 0.0)) if outcome else 0.0,
                 sim_duration=outcome.sim_duration if outcome else 0.0,
-                wall_duration=time.perf_counter() - self._goal_wall if outcome else 0.0,
-                sim_time=self.bs.world.time,
+                state=self.bs.robot_state(self.robot),
             ),
         )
 
@@ -355,7 +350,7 @@ class SimEngine:
         return Announcement(
             info=RobotInfo(
                 robot=self.robot,
-                skills=self.skills,
+                primitives=list(PRIMITIVE_KINDS),
                 workspace=WORKSPACE,
             ),
             sim_info=SimInfo(
@@ -388,22 +383,11 @@ class SimEngine:
         if t >= self._next_scene:
             self._next_scene += 1.0 / self._scene_hz()
             self._publish_scene(depth)  # a camera frame of this tick lends its depth to perception
-        if self.goal is not None and t >= self._next_feedback:
-            self._next_feedback += FEEDBACK_PERIOD_S
-            self.emit(
-                keys.skill_feedback(self.robot),
-                SkillFeedback(
-                    goal_id=self.goal.goal_id,
-                    skill=self.goal.skill,
-                    sim_time=t,
-                    elapsed_s=time.perf_counter() - self._goal_wall,
-                ),
-            )
 
     def _scene_hz(self) -> float:
         """Perception's rate: FB_SIM_SCENE_HZ while a task's run is going on or a watched skill moves (monitors
         look at every scene); at rest, FB_SIM_REST_SCENE_HZ: between tasks, while the referee judges one (from the
-        simulator's truth), and while a skill the brain does not watch moves (SkillGoal.watch false: a program
+        simulator's truth), and while a primitive the brain does not watch moves (ArmGoal.watch false: a program
         without monitors, which reads the scene between skills), nobody acts on what the camera sees, and
         perception is most of what a simulated second costs."""
         rest = min(self.config.rest_scene_hz, self.config.scene_hz)

@@ -53,20 +53,23 @@ def camera_depth(robot: str) -> str:
     return f"{ROOT}/robot/{_id(robot)}/camera/depth"
 
 
-def skill_goal(robot: str) -> str:
-    return f"{ROOT}/robot/{_id(robot)}/skill/goal"
+def arm_goal(robot: str) -> str:
+    """One primitive of the arm's controller or the gripper for the robot to run (shared.messages.arm.ArmGoal)."""
+    return f"{ROOT}/robot/{_id(robot)}/arm/goal"
 
 
-def skill_cancel(robot: str) -> str:
-    return f"{ROOT}/robot/{_id(robot)}/skill/cancel"
+def arm_cancel(robot: str) -> str:
+    return f"{ROOT}/robot/{_id(robot)}/arm/cancel"
 
 
-def skill_feedback(robot: str) -> str:
-    return f"{ROOT}/robot/{_id(robot)}/skill/feedback"
+def arm_result(robot: str) -> str:
+    """How each primitive ended, with the robot's state then (ArmResult)."""
+    return f"{ROOT}/robot/{_id(robot)}/arm/result"
 
 
 def skill_result(robot: str) -> str:
-    return f"{ROOT}/robot/{_id(robot)}/skill/result"
+    """How each skill the executor ran on this robot ended (SkillResult): the cerebellum's record, not the robot's."""
+    return f"{ROOT}/executor/{_id(robot)}/skill/result"
 
 
 def robot_begin(robot: str) -> str:

@@ -121,6 +121,11 @@ class ArmGoal(Message):
     goal_id: str = Field(min_length=1, max_length=120)
     primitive: Primitive
     task_id: str | None = None
+    watch: bool = Field(
+        default=True,
+        description="the brain watches the scene while it runs: perception at its full rate (else at the rest rate, "
+        "and the scene it left just ahead of its result)",
+    )
 
 
 class ArmCancel(Message):

@@ -1,4 +1,5 @@
-"""What a brainstem (robot) speaks: its state, the perceived scene, its skills as preemptible actions, e-stop."""
+"""What a brainstem (robot) speaks: its state, the perceived scene, its info, the e-stop; and the skills' specs and
+results, which the brain's executor keeps (the controller's primitives are in arm.py)."""
 
 from __future__ import annotations
 
@@ -21,6 +22,14 @@ class PerceivedObject(Message):
         default=None,
         description="half-sizes (m) of its box along the world axes, as perceived (a container: its depth)",
     )
+    top: float | None = Field(default=None, description="height of its top face (m)")
+    face: tuple[float, float] | None = Field(
+        default=None, description="its top face's length along yaw and across it (m)"
+    )
+    bbox: tuple[float, float, float, float] | None = Field(
+        default=None, description="its top face's x-y bounds (x0, y0, x1, y1)"
+    )
+    floor: float | None = Field(default=None, description="a container's floor: its lowest visible point inside (m)")
 
 
 # The gripper's object detection, as a Robotiq 2F-85 reports it (gOBJ): 0 the fingers are moving; 1 they stopped
@@ -101,13 +110,14 @@ class Workspace(BaseModel):
 
 
 class RobotInfo(Message):
-    """What the robot offers: its skills and its workspace. Nothing of a scene: what is on the table the brain
-    learns from perception, what the task is from its instruction."""
+    """What the robot offers: its controller's primitives (shared.messages.arm) and its workspace. No skills (the
+    brain composes them of the primitives) and nothing of a scene: what is on the table the brain learns from
+    perception, what the task is from its instruction."""
 
     SCHEMA = "fb.RobotInfo"
-    VERSION = 2
+    VERSION = 3
     robot: str
-    skills: list[SkillSpec]
+    primitives: list[str] = Field(default_factory=list)
     workspace: Workspace | None = None
 
 
@@ -128,39 +138,12 @@ class TaskBegun(Message):
     sim_time: float = 0.0
 
 
-class SkillGoal(Message):
-    """Start a preemptible skill (an action goal)."""
-
-    SCHEMA = "fb.SkillGoal"
-    goal_id: str
-    skill: str
-    params: dict[str, Scalar] = Field(default_factory=dict)
-    task_id: str | None = None
-    watch: bool = Field(
-        default=True,
-        description="the brain watches the scene while the skill runs (its program's monitors do): perception at its "
-        "full rate; false: at its rest rate, and the scene as the skill left it just ahead of the result",
-    )
-
-
-class SkillCancel(Message):
-    SCHEMA = "fb.SkillCancel"
-    goal_id: str
-    reason: str = ""
-
-
-class SkillFeedback(Message):
-    SCHEMA = "fb.SkillFeedback"
-    goal_id: str
-    skill: str
-    sim_time: float
-    elapsed_s: float
-
-
 SkillStatus = Literal["succeeded", "failed", "cancelled", "refused"]
 
 
 class SkillResult(Message):
+    """How a skill the executor ran ended (the cerebellum's record of it; the robot knows only primitives)."""
+
     SCHEMA = "fb.SkillResult"
     goal_id: str
     skill: str

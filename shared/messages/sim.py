@@ -95,7 +95,7 @@ class SetupReply(Message):
     time_limit_s: float
 
 
-# Shaped like SkillGoal (a name, its params, the task) but no goal: no goal id, no feedback, no result.
+# A name, its params, the task: no goal id, no feedback, no result.
 class InjectRequest(Message):
     """Inject an anomaly now (the bus route, beside scheduling them with the task)."""
 

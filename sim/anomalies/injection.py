@@ -23,7 +23,7 @@ import numpy as np
 
 from sim.anomalies.registry import AnomalyType, Effect, get_anomaly, validate_args
 from sim.errors import InjectionRefused
-from sim.jsonable import jsonable_dict
+from shared.jsonable import jsonable_dict
 
 if TYPE_CHECKING:
     from sim.brainstem import SimBrainstem

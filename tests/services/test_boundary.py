@@ -41,9 +41,11 @@ async def test_no_brain_service_reads_anything_under_fb_sim(hub: MemoryHub, prob
     buses = {name: MemoryBus(hub, name, role=role_of(CLASSES[name])) for name in FACTORIES}
     assert all(bus.role is Role.BRAIN for bus in buses.values())
     cores = [FACTORIES[name](bus, settings) for name, bus in buses.items()]
+    robot = FakeRobot(hub)
+    executor = cores[list(FACTORIES).index("executor")]
+    executor.skills = robot.skills  # scripted skills: what is checked is every key the services touch
     for core in cores:
         await core.start()
-    robot = FakeRobot(hub)
     await robot.start()
     robot.script["grasp"] = [("failed", "nothing between the fingers")]  # tier 2: the expert is asked
     gateway = MemoryBus(hub, "gateway", role=Role.OBSERVER)

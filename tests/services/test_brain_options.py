@@ -63,7 +63,7 @@ async def test_open_loop_runs_without_monitors_and_its_first_failure_ends_the_ta
     result = await run_with(rig, {"handling": "open_loop"})
     assert result.outcome == "failed" and "open loop" in result.reason and "nothing between" in result.reason
     assert diagnosed == [] and len(planner.requests) == 1  # no tier 2, no tier 3
-    assert rig.robot.skills() == ["locate", "move_above", "grasp"]
+    assert rig.robot.skills_run() == ["locate", "move_above", "grasp"]
     [anomaly] = result.detections
     assert anomaly["tier"] == 0 and anomaly["resolved"] is False
     [program] = [e for e in rig.events() if e.kind == "program"]
@@ -79,14 +79,14 @@ async def test_a_step_the_robot_finished_before_the_cancel_came_is_not_run_again
     robot.hold_once.add("move_above")
     robot.finished_first.add("move_above")
     await rig.submit("t1")
-    await eventually(lambda: robot.skills()[-1:] == ["move_above"], 3.0, "the approach")
+    await eventually(lambda: robot.skills_run()[-1:] == ["move_above"], 3.0, "the approach")
     robot.found["red_block"] = (0.6, 0.0, 0.02)  # moved 10 cm: the monitor fires on the next frame
     red = {"name": "red_block", "position": (0.6, 0.0, 0.02), "pixels": 100}
     frame = SceneMetadata(robot=ROBOT, sim_time=robot.clock + 0.1, objects=[red])  # type: ignore[list-item]
     await robot.bus.publish(keys.robot_scene(ROBOT), frame)
     result = await rig.result("t1")
     assert result.outcome == "completed", result.reason
-    assert robot.skills() == ["locate", "move_above", "locate", "grasp", "lift"]  # not a second approach
+    assert robot.skills_run() == ["locate", "move_above", "locate", "grasp", "lift"]  # not a second approach
     assert len(robot.cancelled) == 1 and [d["tier"] for d in result.detections] == [1]
 
 
@@ -120,13 +120,13 @@ async def test_after_a_skill_nobody_watched_the_program_checks_the_scene_it_left
     scenes.subscribe(keys.skill_result(ROBOT), on_result)
     req = TaskRequest(task_id="t1", instruction="pick red", robot=ROBOT, brain=BrainOptions(handling="open_loop"))
     await rig.gateway.publish(keys.task_request("t1"), req)
-    await eventually(lambda: robot.skills() == ["locate"], 3.0, "the locate")
+    await eventually(lambda: robot.skills_run() == ["locate"], 3.0, "the locate")
     await scene(robot.clock, ["red_block"])  # as it starts
     await eventually(lambda: rig.executor.scene is not None, 3.0, "the first scene")
     await robot.finish("locate")
     result = await rig.result("t1")
     assert result.outcome == "completed", result.reason
-    assert robot.skills() == ["locate", "open_gripper", "lift"]
+    assert robot.skills_run() == ["locate", "open_gripper", "lift"]
 
 
 async def test_only_a_run_with_monitors_asks_the_robot_to_watch_its_skills(rig: Rig) -> None:
@@ -148,7 +148,7 @@ async def test_rollback_runs_the_failed_step_again_without_a_diagnosis(rig: Rig)
     rig.robot.script["grasp"] = [("failed", "nothing between the fingers")] * 2
     result = await run_with(rig, {"handling": "rollback"})
     assert result.outcome == "completed", result.reason
-    assert rig.robot.skills() == ["locate", "move_above", "grasp", "grasp", "grasp", "lift"]
+    assert rig.robot.skills_run() == ["locate", "move_above", "grasp", "grasp", "grasp", "lift"]
     assert diagnosed == [] and result.vlm_calls == 1
     # the first rollback did not resolve it (the step failed again), the second did
     assert [(a["tier"], a["resolved"]) for a in result.detections] == [(0, False), (0, True)]
@@ -159,7 +159,7 @@ async def test_rollback_gives_up_after_three(rig: Rig) -> None:
     rig.robot.script["grasp"] = [("failed", "nothing between the fingers")] * 10
     result = await run_with(rig, {"handling": "rollback"})
     assert result.outcome == "failed" and "rolled back 3 times" in result.reason
-    assert rig.robot.skills().count("grasp") == 4
+    assert rig.robot.skills_run().count("grasp") == 4
 
 
 async def test_full_replan_sends_every_anomaly_to_the_cortex(rig: Rig) -> None:
@@ -189,15 +189,15 @@ async def test_a_replanned_program_expects_nothing_of_the_old_ones_locates(rig: 
     await scene(0.1, 0.5)
     req = TaskRequest(task_id="t1", instruction="pick red", robot=ROBOT, brain=BrainOptions(handling="replan"))
     await rig.gateway.publish(keys.task_request("t1"), req)
-    await eventually(lambda: robot.skills()[-1:] == ["move_above"], 3.0, "the approach")
+    await eventually(lambda: robot.skills_run()[-1:] == ["move_above"], 3.0, "the approach")
     robot.found["red_block"] = (0.6, 0.0, 0.02)
     robot.hold_once.add("locate")  # the new program's locate takes a while: frames come in meanwhile
     for i in range(1, 40):  # the block is 10 cm away from now on, in every frame
         await scene(robot.clock + 0.05 * i, 0.6)
         await asyncio.sleep(0.005)
-        if robot.skills()[-1:] == ["locate"]:
+        if robot.skills_run()[-1:] == ["locate"]:
             break
-    await eventually(lambda: robot.skills()[-1:] == ["locate"], 3.0, "the new program's locate")
+    await eventually(lambda: robot.skills_run()[-1:] == ["locate"], 3.0, "the new program's locate")
     for i in range(1, 6):  # while it locates, its monitor looks at five frames
         await scene(robot.clock + 0.05 * i, 0.6)
         await asyncio.sleep(0.01)
@@ -207,7 +207,7 @@ async def test_a_replanned_program_expects_nothing_of_the_old_ones_locates(rig: 
     assert result.outcome == "completed", result.reason
     assert [r.attempt for r in planner.requests] == [1, 2]
     assert [(a["tier"], a["resolved"]) for a in result.detections] == [(1, False), (3, True)]  # fired, replanned
-    assert robot.skills() == ["locate", "move_above", "home", *PICK_SKILLS]
+    assert robot.skills_run() == ["locate", "move_above", "home", *PICK_SKILLS]
 
 
 async def test_expert_handling_asks_the_model_alone_and_fails_without_a_recovery(rig: Rig) -> None:
@@ -249,7 +249,7 @@ async def test_stepwise_asks_for_one_call_at_a_time_until_the_cortex_says_done(r
     planner = rig.planner(stepper(['locate("red_block")', 'move_above("red_block")', 'grasp("red_block")', "lift()"]))
     result = await run_with(rig, {"programs": "stepwise"})
     assert result.outcome == "completed", result.reason
-    assert rig.robot.skills() == PICK_SKILLS
+    assert rig.robot.skills_run() == PICK_SKILLS
     assert result.vlm_calls == 5  # four steps, and the one that says it is done
     assert [len(r.history) for r in planner.requests] == [0, 1, 2, 3, 4]
     assert planner.requests[-1].history[-1] == "lift()"

@@ -11,6 +11,7 @@ import pytest
 
 from services.anomaly_expert.core import diagnose
 from services.executor.core import MAX_PENDING_PROGRAMS, Executor, ExecutorConfig
+from services.executor.skills import skill_specs
 from services.planner.core import program_reply
 from shared.bus import Envelope, MemoryBus, MemoryHub, keys
 from shared.messages import (  # the executor core's own messages (its import list alike): the fakes speak them
@@ -25,8 +26,6 @@ from shared.messages import (  # the executor core's own messages (its import li
     RobotInfo,
     RobotState,
     SceneMetadata,
-    SkillCancel,
-    SkillGoal,
     SkillResult,
     TaskBegun,
     TaskCancel,
@@ -43,13 +42,26 @@ PICK = 'def main():\n    locate("red_block")\n    move_above("red_block")\n    g
 PICK_SKILLS = ["locate", "move_above", "grasp", "lift"]
 
 
+@dataclass
+class Goal:
+    """A skill the executor ran on the fake robot."""
+
+    goal_id: str
+    skill: str
+    params: dict[str, Any]
+    task_id: str | None
+    watch: bool
+
+
 class FakeRobot:
-    """The brainstem as the executor sees it: info, the beginning of each task, and skills answering a script."""
+    """The robot as the executor sees it: info and the beginning of each task on the bus, and (as `skills`, the
+    executor's skill runner) skills answering a script instead of the skill library on the controller's primitives.
+    """
 
     def __init__(self, hub: MemoryHub, robot: str = ROBOT) -> None:
         self.robot = robot
         self.bus = MemoryBus(hub, "robot-sim")
-        self.goals: list[SkillGoal] = []
+        self.goals: list[Goal] = []
         self.begun: list[str] = []  # the task ids begun, in order
         # skill -> outcomes (status, reason) used in turn; a skill with none left succeeds
         self.script: dict[str, list[tuple[str, str]]] = {}
@@ -63,54 +75,59 @@ class FakeRobot:
         self.found: dict[str, tuple[float, float, float]] = {}  # where locate finds an object (its result's data)
         self.cancelled: list[str] = []  # the goal ids cancelled while they ran
         self.finished_first: set[str] = set()  # skills whose held goal had finished when its cancel came
-        self._held: dict[str, SkillGoal] = {}
+        self._held: dict[str, tuple[Goal, asyncio.Future[SkillResult]]] = {}
+        self.skills = ScriptedSkills(self)
+        self.state_seen: Callable[[float], bool] | None = None  # whether the executor has the state of this time
 
     async def start(self) -> None:
         self.bus.serve(keys.robot_begin(self.robot), BeginTask, self.on_begin)
         self.bus.serve(keys.robot_observe(self.robot), ObserveRequest, self.on_observe)
-        self.bus.subscribe(keys.skill_goal(self.robot), self.on_goal)
-        self.bus.subscribe(keys.skill_cancel(self.robot), self.on_cancel)
-        info = RobotInfo(robot=self.robot, skills=SKILLS)
+        info = RobotInfo(robot=self.robot, primitives=["moveJ", "moveL", "gripper"])
         await self.bus.publish(keys.robot_info(self.robot), info)
+        await self.bus.publish(
+            keys.robot_state(self.robot),
+            RobotState(robot=self.robot, sim_time=self.clock, joints=[0.0] * 6, gripper=0.0, tcp=(0, 0, 0)),
+        )
 
     async def on_begin(self, req: BeginTask) -> TaskBegun:
         self.begun.append(req.task_id)
-        return TaskBegun(robot=self.robot, task_id=req.task_id)
+        return TaskBegun(robot=self.robot, task_id=req.task_id, sim_time=self.clock)
 
     async def on_observe(self, req: ObserveRequest) -> Observation:
         """What its camera sees: the three blocks in a row."""
         seen = [PerceivedObject(name=n, position=(0.1 * i, 0.5, 0.02), pixels=200) for i, n in enumerate(OBJECTS)]
         return Observation(robot=self.robot, sim_time=self.clock, objects=seen)
 
-    async def on_cancel(self, env: Envelope) -> None:
-        goal = self._held.pop(env.decode(SkillCancel).goal_id, None)
-        if goal is not None:  # the arm stops: the goal ends cancelled (or it had just succeeded)
-            self.cancelled.append(goal.goal_id)
-            done = goal.skill in self.finished_first
-            status, reason = ("succeeded", "") if done else ("cancelled", "cancelled")
-            result = SkillResult(goal_id=goal.goal_id, skill=goal.skill, status=status, reason=reason)  # type: ignore[arg-type]
-            await self.bus.publish(keys.skill_result(self.robot), result)
-
-    async def on_goal(self, env: Envelope) -> None:
-        goal = env.decode(SkillGoal)
+    async def run(self, goal: Goal) -> SkillResult:
         self.goals.append(goal)
         if goal.skill in self.holds or goal.skill in self.hold_once:
             self.hold_once.discard(goal.skill)
-            self._held[goal.goal_id] = goal
-            return
+            fut: asyncio.Future[SkillResult] = asyncio.get_running_loop().create_future()
+            self._held[goal.goal_id] = (goal, fut)
+            try:
+                done = await fut
+                await self.bus.publish(keys.skill_result(self.robot), done)  # as the executor records each skill
+                return done
+            except asyncio.CancelledError:  # the arm stops: the goal ends cancelled (or it had just succeeded)
+                self._held.pop(goal.goal_id, None)
+                self.cancelled.append(goal.goal_id)
+                task = asyncio.current_task()
+                if goal.skill in self.finished_first and task is not None:
+                    task.uncancel()
+                    return SkillResult(goal_id=goal.goal_id, skill=goal.skill, status="succeeded")
+                raise
         outcomes = self.script.get(goal.skill) or []
         status, reason = outcomes.pop(0) if outcomes else ("succeeded", "")
         result = SkillResult(
             goal_id=goal.goal_id,
             skill=goal.skill,
-            status=status,
+            status=status,  # type: ignore[arg-type]
             reason=reason,
             data=self._found(goal) if status == "succeeded" else {},
-            sim_duration=0.25,  # type: ignore[arg-type]
+            sim_duration=0.25,
         )
         self.clock += 0.25
         result = result.model_copy(update={"sim_time": self.clock})
-        await self.bus.publish(keys.skill_result(self.robot), result)
         if self.publish_state:
             if status == "succeeded" and goal.skill in ("grasp", "pick"):
                 self.holding = str(goal.params["object"])
@@ -131,23 +148,49 @@ class FakeRobot:
                 tcp=(0, 0, 0),
             )
             await self.bus.publish(keys.robot_state(self.robot), state)
+            if self.state_seen is not None:  # a real robot's result carries its state: the executor has it then
+                clock = self.clock
+                await eventually(lambda: self.state_seen(clock), 2.0, "the executor seeing the robot's state")
+        await self.bus.publish(keys.skill_result(self.robot), result)  # as the executor records each skill
+        return result
 
     async def finish(self, skill: str) -> None:
         """The held goal of `skill` ends as succeeded (a locate with what `found` says of its object)."""
-        [goal] = [g for g in self._held.values() if g.skill == skill]
+        [(goal, fut)] = [held for held in self._held.values() if held[0].skill == skill]
         del self._held[goal.goal_id]
         self.clock += 0.25
         data = self._found(goal)
-        result = SkillResult(goal_id=goal.goal_id, skill=skill, status="succeeded", data=data, sim_time=self.clock)
-        await self.bus.publish(keys.skill_result(self.robot), result)
+        fut.set_result(
+            SkillResult(goal_id=goal.goal_id, skill=skill, status="succeeded", data=data, sim_time=self.clock)
+        )
 
-    def _found(self, goal: SkillGoal) -> dict[str, Any]:
+    def _found(self, goal: Goal) -> dict[str, Any]:
         """A successful locate's data: where `found` says its object is (nothing for other skills)."""
         at = self.found.get(str(goal.params.get("object"))) if goal.skill == "locate" else None
         return {"position": list(at), "pixels": 100} if at is not None else {}
 
-    def skills(self) -> list[str]:
+    def skills_run(self) -> list[str]:
         return [g.skill for g in self.goals]
+
+
+class ScriptedSkills:
+    """The executor's skill runner (actions.Skills) for the fake robot: each skill answers its script."""
+
+    def __init__(self, robot: FakeRobot) -> None:
+        self.robot = robot
+        self._n = 0
+
+    def start(self) -> None:
+        pass
+
+    def reset(self) -> None:
+        pass
+
+    async def run(
+        self, skill: str, params: dict[str, Any], task_id: str | None, timeout_s: float, watch: bool = True
+    ) -> SkillResult:
+        self._n += 1
+        return await self.robot.run(Goal(f"g{self._n}", skill, dict(params), task_id, watch))
 
 
 def program_message(req: PlanRequest, text: str = PICK, vlm_calls: int = 1) -> ProgramMessage:
@@ -222,9 +265,10 @@ class Rig:
 @pytest.fixture
 async def rig(hub: MemoryHub, probe: Probe) -> AsyncIterator[Rig]:
     config = ExecutorConfig(robot=ROBOT, query_timeout_s=0.5, plan_timeout_s=0.3, skill_timeout_s=0.5, task_timeout_s=5)
-    executor = Executor(MemoryBus(hub, "executor"), config)
-    await executor.start()
     robot = FakeRobot(hub)
+    executor = Executor(MemoryBus(hub, "executor"), config, skills=robot.skills)
+    robot.state_seen = lambda t: executor.state is not None and executor.state.sim_time >= t
+    await executor.start()
     await robot.start()  # after the executor subscribed: the in-memory bus keeps no last value
     gateway = MemoryBus(hub, "gateway")
     r = Rig(hub, executor, robot, gateway, probe, [])
@@ -253,14 +297,14 @@ async def test_a_task_runs_to_its_end(rig: Rig) -> None:
     assert program_event.data["text"] == PICK and program_event.data["vlm_calls"] == 1
 
     assert rig.robot.begun == ["t1"]
-    assert rig.robot.skills() == PICK_SKILLS
+    assert rig.robot.skills_run() == PICK_SKILLS
     assert [g.params for g in rig.robot.goals[:3]] == [{"object": "red_block"}] * 3
     assert {g.task_id for g in rig.robot.goals} == {"t1"}
 
     [plan] = planner.requests
     assert plan.task_id == "t1" and plan.robot == ROBOT and plan.instruction == "pick red"
     assert plan.objects == OBJECTS  # what the camera saw: the instruction names none
-    assert [s.name for s in plan.skills] == [s.name for s in SKILLS]
+    assert plan.skills == skill_specs()  # the executor's own skill library: the robot offers primitives
 
 
 async def test_every_task_begins_on_the_robot_before_it_is_planned(rig: Rig) -> None:
@@ -289,7 +333,7 @@ async def test_a_running_task_cancelled_stops_its_skill_and_the_next_task_runs(r
     rig.robot.holds = {"grasp"}
     await rig.submit("t1")
     await rig.submit("t2")
-    await eventually(lambda: "grasp" in rig.robot.skills(), what="the grasp running")
+    await eventually(lambda: "grasp" in rig.robot.skills_run(), what="the grasp running")
     rig.robot.holds = set()
     await cancel(rig, "t1")
     result = await rig.result("t1")
@@ -304,7 +348,7 @@ async def test_a_queued_task_cancelled_never_runs(rig: Rig) -> None:
     rig.planner(lambda req: [program_message(req)])
     rig.robot.holds = {"lift"}
     await rig.submit("t1")
-    await eventually(lambda: "lift" in rig.robot.skills(), what="t1 lifting")
+    await eventually(lambda: "lift" in rig.robot.skills_run(), what="t1 lifting")
     await rig.submit("t2")
     await cancel(rig, "t2")
     await rig.submit("t3")
@@ -335,7 +379,7 @@ async def test_the_brain_judges_nothing_it_cannot_see(rig: Rig) -> None:
     rig.planner(lambda req: [program_message(req)])
     result = await rig.run()
     assert result.outcome == "completed"
-    assert "evaluate" not in rig.robot.skills() and "success" not in result.model_dump()
+    assert "evaluate" not in rig.robot.skills_run() and "success" not in result.model_dump()
     assert rig.events()[-1].message == "the brain's run completed: the program ran to its end"
 
 
@@ -375,7 +419,7 @@ async def test_a_failed_grasp_is_recovered_by_the_expert(rig: Rig) -> None:
     assert req.reason == "nothing between the fingers"
 
     recovery = ["open_gripper", "home", "locate", "move_above", "grasp"]
-    assert rig.robot.skills() == ["locate", "move_above", "grasp", *recovery, "lift"]
+    assert rig.robot.skills_run() == ["locate", "move_above", "grasp", *recovery, "lift"]
     [anomaly] = result.detections
     assert anomaly["tier"] == 2 and anomaly["resolved"] is True
     assert anomaly["reason"] == "nothing between the fingers"
@@ -399,7 +443,7 @@ async def test_an_anomaly_the_expert_escalates_is_replanned_by_the_cortex(rig: R
     assert (first.attempt, replan.attempt, replan.calls_before) == (1, 2, 1)
     assert "tcp would leave the workspace" in replan.anomaly and replan.previous_program == PICK
     assert any("lift" in h for h in replan.history)
-    assert rig.robot.skills() == [*PICK_SKILLS, "home", *PICK_SKILLS]  # home: a clear view to replan
+    assert rig.robot.skills_run() == [*PICK_SKILLS, "home", *PICK_SKILLS]  # home: a clear view to replan
 
 
 async def _keeps_failing(rig: Rig, skill: str, outcome: tuple[str, str], times: int) -> TaskResult:
@@ -418,7 +462,7 @@ async def test_when_replans_run_out_the_task_fails_with_the_reason(rig: Rig) -> 
     assert result.vlm_calls == 1 + rig.executor.config.max_replans
     assert [a["tier"] for a in result.detections] == [3, 3, 3]
     assert not any(a["resolved"] for a in result.detections)
-    assert rig.robot.skills()[-1] == "lift"  # nothing runs after the step that failed for good
+    assert rig.robot.skills_run()[-1] == "lift"  # nothing runs after the step that failed for good
 
 
 async def test_tier2_recoveries_are_bounded_then_the_cortex_replans(rig: Rig) -> None:
@@ -447,7 +491,7 @@ async def test_a_program_arriving_before_its_request_is_used(rig: Rig) -> None:
     result = await rig.run()
     assert result.outcome == "completed", result.reason
     assert result.vlm_calls == 0 and result.program == PICK
-    assert rig.robot.skills() == [*PICK_SKILLS]
+    assert rig.robot.skills_run() == [*PICK_SKILLS]
 
 
 async def test_a_second_program_for_the_same_task_is_ignored(rig: Rig) -> None:
@@ -490,7 +534,7 @@ async def test_a_block_lost_after_lift_is_picked_up_again_by_tier_2(rig: Rig) ->
     [req] = diagnosed
     assert (req.skill, req.held) == ("lift", "red_block") and "no longer held" in req.reason
     redo = ["open_gripper", "home", "locate", "move_above", "grasp", "lift"]
-    assert rig.robot.skills() == [*PICK_SKILLS, *redo]
+    assert rig.robot.skills_run() == [*PICK_SKILLS, *redo]
     [anomaly] = result.detections
     assert (anomaly["tier"], anomaly["resolved"], anomaly["name"]) == (2, True, "lift")
     assert (anomaly["detector"], anomaly["objects"]) == ("postcondition", ["red_block"])
@@ -515,7 +559,7 @@ async def test_a_block_still_held_passes_the_post_condition(rig: Rig) -> None:
     rig.robot.publish_state = True
     result = await rig.run()
     assert result.outcome == "completed" and result.detections == []
-    assert rig.robot.skills() == [*PICK_SKILLS]
+    assert rig.robot.skills_run() == [*PICK_SKILLS]
 
 
 async def test_the_first_scene_of_a_new_episode_wakes_the_monitors() -> None:

@@ -68,7 +68,7 @@ class Gateway:
 async def gw(hub: MemoryHub) -> AsyncIterator[Gateway]:
     bus = MemoryBus(hub, "gateway", role=Role.OBSERVER)
     state = GatewayState(bus=bus, settings=Settings(robot_id=ROBOT, query_timeout_s=1.0), seal=SEAL)
-    state.robots[ROBOT] = RobotInfo(robot=ROBOT, skills=SKILLS[:3])
+    state.robots[ROBOT] = RobotInfo(robot=ROBOT, primitives=["moveJ", "moveL", "gripper"])
     state.sims[ROBOT] = SimInfo(robot=ROBOT, scenes=["block_picking"], anomalies=["gripper_slip"])
     sim = FakeSim(hub)
     transport = httpx.ASGITransport(app=create_app(state))

@@ -11,6 +11,7 @@ from typing import Any
 import httpx
 import pytest
 
+from services.executor.skills import skill_specs
 from services.gateway.__main__ import GatewayService
 from services.gateway.app import create_app
 from services.gateway.book import TaskBook, TaskRecord
@@ -39,7 +40,7 @@ from shared.messages import (
     Verdict,
 )
 from shared.settings import Settings
-from tests.services.util import OBJECTS, ROBOT, SEAL, SKILLS, Probe, eventually, simulator
+from tests.services.util import OBJECTS, ROBOT, SEAL, Probe, eventually, simulator
 
 KEY = "a-key-of-thirty-two-characters!!"
 
@@ -125,7 +126,7 @@ class Sim(Service):
         )
 
     async def announce(self) -> None:
-        await self.bus.publish(keys.robot_info(ROBOT), RobotInfo(robot=ROBOT, skills=SKILLS))
+        await self.bus.publish(keys.robot_info(ROBOT), RobotInfo(robot=ROBOT, primitives=["moveJ", "moveL", "gripper"]))
         sim = SimInfo(robot=ROBOT, scenes=["block_picking"], anomalies=["gripper_slip"], scene="block_picking")
         await self.bus.publish(keys.sim_info(ROBOT), sim)
 
@@ -402,7 +403,8 @@ async def test_robots_list_what_each_robot_announced(gateways: Gateways, hub: Me
     await eventually(lambda: ROBOT in gw.state.states, what="the state seen")
     [robot] = (await gw.client.get("/robots")).json()
     assert robot["id"] == ROBOT and robot["connected"] is True
-    assert [s["name"] for s in robot["skills"]] == [s.name for s in SKILLS]
+    assert [s["name"] for s in robot["skills"]] == [s.name for s in skill_specs()]  # the brain's, on its primitives
+    assert robot["primitives"] == ["moveJ", "moveL", "gripper"]
     assert "objects" not in robot and robot["scene"] == "block_picking"  # the setup's name, from the simulator
     assert robot["simulator"]["scenes"] == ["block_picking"] and robot["simulator"]["anomalies"] == ["gripper_slip"]
     assert robot["state"]["skill"] == "lift" and robot["state"]["sim_time"] == 1.5

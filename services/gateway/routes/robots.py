@@ -12,6 +12,7 @@ from fastapi import APIRouter, Body
 from fastapi.responses import Response, StreamingResponse
 from pydantic import BaseModel, ConfigDict, Field
 
+from services.executor.skills import skill_specs
 from services.gateway.deps import GatewayState, State
 from services.gateway.routes.tasks import KEEPALIVE_S, problem, sse
 from shared.bus import keys
@@ -42,7 +43,10 @@ class Robot(BaseModel):
     id: str
     connected: bool = Field(description="whether the service that announces it is alive now")
     scene: str | None = Field(default=None, description="the simulator's current setup (none: a real robot)")
-    skills: list[SkillSpec] = Field(default_factory=list)
+    skills: list[SkillSpec] = Field(
+        default_factory=list, description="the skills the brain runs on it (composed of its primitives)"
+    )
+    primitives: list[str] = Field(default_factory=list, description="what its controller offers (docs/brainstem.md)")
     workspace: Workspace | None = None
     state: RobotState | None = Field(default=None, description="its latest state: joints, tool, gripper, skill")
     estop: EStopState
@@ -67,7 +71,8 @@ def view(state: GatewayState, robot: str) -> Robot:
         id=robot,
         connected=state.robot_connected(robot),
         scene=sim.scene if sim else None,
-        skills=info.skills,
+        skills=skill_specs(),
+        primitives=info.primitives,
         workspace=info.workspace,
         state=state.states.get(robot),
         estop=EStopState(engaged=estop.engaged, reason=estop.reason) if estop else EStopState(engaged=False),
