@@ -11,9 +11,11 @@ from collections.abc import AsyncIterator, Awaitable, Callable
 from dataclasses import dataclass
 from typing import Any, get_args
 
+import numpy as np
 import pytest
 
 from services.robot_sim.core import RobotSim, RobotSimConfig
+from shared.arm.model import HOME_Q, TABLE_Z
 from shared.bus import Bus, MemoryBus, MemoryHub, keys
 from shared.messages import (
     BeginTask,
@@ -26,12 +28,23 @@ from shared.messages import (
     RobotInfo,
     RobotState,
     SceneMetadata,
-    SkillCancel,
-    SkillGoal,
-    SkillResult,
     TaskBegun,
 )
-from tests.services.util import Probe, eventually
+from shared.messages.arm import (
+    PRIMITIVE_KINDS,
+    ArmCancel,
+    ArmGoal,
+    ArmResult,
+    ForceMode,
+    Gripper,
+    GripperActivate,
+    Hold,
+    MoveJ,
+    MoveL,
+    SpeedL,
+    Stop,
+)
+from tests.services.util import BrainSkills, Probe, eventually
 
 pytestmark = [pytest.mark.sim, pytest.mark.timeout(180)]
 
@@ -88,25 +101,28 @@ async def brain(hub: MemoryHub) -> AsyncIterator[Bus]:
     await bus.close()
 
 
-async def _result(brain: Bus, probe: Probe, robot: str, skill: str, params: dict[str, Any], goal: str) -> SkillResult:
-    await brain.publish(keys.skill_goal(robot), SkillGoal(goal_id=goal, skill=skill, params=params))
-    key = keys.skill_result(robot)
-    await eventually(lambda: any(r.goal_id == goal for r in probe.of(SkillResult, key)), 60.0, f"{skill}'s result")
-    return next(r for r in probe.of(SkillResult, key) if r.goal_id == goal)
+async def _goal(brain: Bus, probe: Probe, robot: str, primitive: Any, goal: str, wait: bool = True) -> ArmResult:
+    """Send one primitive as a goal; its result (wait=False: sent only, and None)."""
+    await brain.publish(keys.arm_goal(robot), ArmGoal(goal_id=goal, primitive=primitive))
+    if not wait:
+        return None  # type: ignore[return-value]
+    return await _ended(probe, robot, goal)
 
 
-async def test_it_announces_its_skills_and_nothing_of_a_scene(arm: Brainstem, brain: Bus, probe: Probe) -> None:
+async def _ended(probe: Probe, robot: str, goal: str) -> ArmResult:
+    key = keys.arm_result(robot)
+    await eventually(lambda: any(r.goal_id == goal for r in probe.of(ArmResult, key)), 60.0, f"{goal}'s result")
+    return next(r for r in probe.of(ArmResult, key) if r.goal_id == goal)
+
+
+async def test_it_announces_its_primitives_and_nothing_of_a_scene(arm: Brainstem, brain: Bus, probe: Probe) -> None:
     await brain.query(keys.robot_begin(arm.robot), BeginTask(task_id="c1"), TaskBegun, 30.0)  # it announces anew
     await eventually(lambda: probe.of(RobotInfo, keys.robot_info(arm.robot)), 10.0, "its info")
     info = probe.of(RobotInfo, keys.robot_info(arm.robot))[-1]
-    names = {s.name for s in info.skills}
-    assert {"locate", "grasp", "release", "home"} <= names
-    # No scene name, no object list: what is on the table the brain learns from perception.
-    assert set(RobotInfo.model_fields) == {"robot", "skills", "workspace"}
+    assert set(info.primitives) == set(PRIMITIVE_KINDS)
+    # No skills (the brain's), no scene name, no object list: what is on the table the brain learns from perception.
+    assert set(RobotInfo.model_fields) == {"robot", "primitives", "workspace"}
     assert set(TaskBegun.model_fields) == {"robot", "task_id", "sim_time"}
-    for spec in info.skills:
-        assert spec.description.strip(), spec.name
-        assert all(p.name and p.type in ("object", "str", "float", "int", "bool") for p in spec.params)
 
 
 async def test_its_state_is_what_an_arm_and_a_gripper_report(arm: Brainstem, probe: Probe) -> None:
@@ -145,52 +161,98 @@ async def test_an_observation_holds_an_image_and_the_perceived_objects(arm: Brai
     assert obs.image_jpeg_b64 and obs.width > 0 and obs.height > 0 and obs.objects
 
 
-async def test_a_skill_runs_as_an_action_with_a_result(arm: Brainstem, brain: Bus, probe: Probe) -> None:
+async def test_every_primitive_runs_as_a_goal_with_a_result(arm: Brainstem, brain: Bus, probe: Probe) -> None:
+    """Each primitive of the contract (docs/brainstem.md), in turn, from the home pose: each ends with a result that
+    carries the robot's state then, and does what it says."""
     await brain.query(keys.robot_begin(arm.robot), BeginTask(task_id="c1"), TaskBegun, 30.0)
-    obs = await brain.query(keys.robot_observe(arm.robot), ObserveRequest(image=False), Observation, 30.0)
-    target = obs.objects[0].name  # something its camera sees
-    result = await _result(brain, probe, arm.robot, "locate", {"object": target}, "g1")
-    assert result.status == "succeeded", result.reason
-    refused = await _result(brain, probe, arm.robot, "no_such_skill", {}, "g2")
-    assert refused.status == "refused" and "no_such_skill" in refused.reason
-    bad = await _result(brain, probe, arm.robot, "locate", {"object": "unicorn"}, "g3")
-    assert bad.status == "refused" and "unicorn" in bad.reason
+    home = await _goal(brain, probe, arm.robot, MoveJ(q=HOME_Q), "home")
+    assert home.status == "arrived" and home.state is not None, home
+    assert max(abs(a - b) for a, b in zip(home.state.joints, HOME_Q, strict=True)) < 0.01
+    tcp, rot = np.array(home.state.tcp), home.state.tcp_rotvec
+    assert rot is not None
+    steps: list[tuple[str, Any]] = [
+        ("activate", GripperActivate()),
+        ("open", Gripper(opening=0.08)),
+        ("down", MoveL(position=tuple(tcp - [0, 0, 0.1]), rotvec=rot)),
+        # down to the table: it stops on the fingertips' contact, short of a goal below the table top
+        ("contact", MoveL(position=tuple(tcp - [0, 0, 0.6]), rotvec=rot, speed=0.05, stop_force=5.0)),
+        ("press", ForceMode(force=8.0, seconds=0.3)),
+        ("up", SpeedL(velocity=(0.0, 0.0, 0.05, 0.0, 0.0, 0.0), seconds=1.0)),
+        ("hold", Hold(seconds=0.3)),
+        ("stop", Stop()),
+        ("close", Gripper(opening=0.0)),
+    ]
+    results = {name: await _goal(brain, probe, arm.robot, p, name) for name, p in steps}
+    for name, r in results.items():
+        assert r.state is not None and r.robot == arm.robot and r.kind == dict(steps)[name].kind, (name, r)
+    assert [n for n, r in results.items() if r.status != "arrived"] == ["contact"], results
+    assert results["open"].state.gripper > 0.07 and results["close"].state.gripper < 0.01  # type: ignore[union-attr]
+    down = results["down"].state
+    assert down is not None and np.linalg.norm(np.array(down.tcp) - (tcp - [0, 0, 0.1])) < 0.005
+    contact = results["contact"]
+    assert "contact force" in contact.reason and contact.peak_force > 5.0
+    assert contact.state is not None and 0.0 < contact.state.tcp[2] - TABLE_Z < 0.05  # stopped on the table
+    assert results["press"].peak_force >= 8.0
+    up = results["up"].state
+    assert up is not None and abs(up.tcp[2] - contact.state.tcp[2] - 0.05) < 0.01  # 5 cm/s for a second
 
 
-async def test_one_skill_at_a_time_and_a_cancel_stops_it(arm: Brainstem, brain: Bus, probe: Probe) -> None:
-    await brain.publish(keys.skill_goal(arm.robot), SkillGoal(goal_id="long", skill="wait", params={"seconds": 5.0}))
-    second = await _result(brain, probe, arm.robot, "home", {}, "second")
+async def test_a_primitive_that_cannot_be_done_fails_with_what_the_robot_measured(
+    arm: Brainstem, brain: Bus, probe: Probe
+) -> None:
+    await brain.query(keys.robot_begin(arm.robot), BeginTask(task_id="c1"), TaskBegun, 30.0)
+    far = await _goal(brain, probe, arm.robot, MoveL(position=(2.0, 0.0, 0.3), rotvec=(3.14159, 0.0, 0.0)), "far")
+    assert far.status == "failed" and "reachable" in far.reason, far
+
+
+async def test_one_goal_at_a_time_and_a_cancel_stops_it(arm: Brainstem, brain: Bus, probe: Probe) -> None:
+    await _goal(brain, probe, arm.robot, Hold(seconds=5.0), "long", wait=False)
+    second = await _goal(brain, probe, arm.robot, Stop(), "second")
     assert second.status == "refused" and "still running" in second.reason
-    await brain.publish(keys.skill_cancel(arm.robot), SkillCancel(goal_id="long"))
-    key = keys.skill_result(arm.robot)
-    await eventually(lambda: any(r.goal_id == "long" for r in probe.of(SkillResult, key)), 30.0, "the cancel")
-    assert next(r for r in probe.of(SkillResult, key) if r.goal_id == "long").status == "cancelled"
+    await brain.publish(keys.arm_cancel(arm.robot), ArmCancel(goal_id="long"))
+    assert (await _ended(probe, arm.robot, "long")).status == "cancelled"
 
 
 async def test_a_cancel_that_comes_before_its_goal_cancels_it(arm: Brainstem, brain: Bus, probe: Probe) -> None:
-    await brain.publish(keys.skill_cancel(arm.robot), SkillCancel(goal_id="overtaken"))
-    result = await _result(brain, probe, arm.robot, "wait", {"seconds": 5.0}, "overtaken")
+    await brain.publish(keys.arm_cancel(arm.robot), ArmCancel(goal_id="overtaken"))
+    result = await _goal(brain, probe, arm.robot, Hold(seconds=5.0), "overtaken")
     assert result.status == "cancelled" and result.sim_duration == 0.0, result
 
 
 async def test_the_emergency_stop_halts_and_refuses_until_released(arm: Brainstem, brain: Bus, probe: Probe) -> None:
-    await brain.publish(keys.skill_goal(arm.robot), SkillGoal(goal_id="w", skill="wait", params={"seconds": 5.0}))
+    await _goal(brain, probe, arm.robot, Hold(seconds=5.0), "w", wait=False)
     states = keys.robot_state(arm.robot)
-    await eventually(lambda: any(s.skill == "wait" for s in probe.of(RobotState, states)), 30.0, "the skill running")
+    await eventually(lambda: any(s.skill == "hold" for s in probe.of(RobotState, states)), 30.0, "the hold running")
     await brain.publish(keys.robot_estop(arm.robot), EStop(engaged=True, reason="test"))
-    key = keys.skill_result(arm.robot)
-    await eventually(lambda: any(r.goal_id == "w" for r in probe.of(SkillResult, key)), 30.0, "the halted skill")
-    halted = next(r for r in probe.of(SkillResult, key) if r.goal_id == "w")
+    halted = await _ended(probe, arm.robot, "w")
     assert halted.status == "failed" and "emergency stop" in halted.reason
     # Its state says so, and that the arm is still.
     await eventually(lambda: probe.of(RobotState, states)[-1].estop == "test", 30.0, "the e-stop in its state")
     stopped = probe.of(RobotState, states)[-1]
-    assert stopped.skill is None and stopped.velocities is not None and max(map(abs, stopped.velocities)) < 0.05
-    refused = await _result(brain, probe, arm.robot, "home", {}, "after")
+    assert stopped.safety == "emergency_stop" and stopped.skill is None
+    assert stopped.velocities is not None and max(map(abs, stopped.velocities)) < 0.05
+    refused = await _goal(brain, probe, arm.robot, MoveJ(q=HOME_Q), "after")
     assert refused.status == "refused" and "emergency stop" in refused.reason
     await brain.publish(keys.robot_estop(arm.robot), EStop(engaged=False))
-    again = await _result(brain, probe, arm.robot, "home", {}, "released")
-    assert again.status == "succeeded", again.reason
+    again = await _goal(brain, probe, arm.robot, MoveJ(q=HOME_Q), "released")
+    assert again.status == "arrived", again.reason
+
+
+async def test_the_brains_skills_run_on_its_primitives(arm: Brainstem, brain: Bus, probe: Probe) -> None:
+    """The executor's skill library on this brainstem, through the bus alone: a locate, a refusal, a pick."""
+    await brain.query(keys.robot_begin(arm.robot), BeginTask(task_id="c1"), TaskBegun, 30.0)
+    skills = BrainSkills(brain, arm.robot)
+    obs = await brain.query(keys.robot_observe(arm.robot), ObserveRequest(image=False), Observation, 30.0)
+    target = next(o.name for o in obs.objects if o.name.endswith("_block"))  # something its camera sees
+    located = await skills.run("locate", {"object": target})
+    assert located.status == "succeeded", located.reason
+    bad = await skills.run("locate", {"object": "unicorn"})
+    assert bad.status == "refused" and "unicorn" in bad.reason
+    picked = await skills.run("pick", {"object": target})
+    assert picked.status == "succeeded", picked.reason
+    assert picked.data["gripper"] == "object_detected" and picked.sim_duration > 1.0
+    kinds = [r.kind for r in probe.of(ArmResult, keys.arm_result(arm.robot))]
+    assert {"moveJ", "gripper"} <= set(kinds), kinds
 
 
 async def test_nothing_it_tells_the_brain_comes_from_the_answer_key(arm: Brainstem, brain: Bus, probe: Probe) -> None:

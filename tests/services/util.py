@@ -1,5 +1,5 @@
-"""Helpers for the service-core tests: a bus probe, a polling wait, the skill registry of a pick robot, and a
-fake HTTP server for the OpenAI-compatible endpoints."""
+"""Helpers for the service-core tests: a bus probe, a polling wait, the skill registry of a pick robot, a fake HTTP
+server for the OpenAI-compatible endpoints, and the brain's skills on a robot's primitives."""
 
 from __future__ import annotations
 
@@ -10,9 +10,10 @@ from collections.abc import Callable
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any, TypeVar
 
-from shared.bus import Envelope, MemoryBus, MemoryHub, Role, ZenohBus, keys
+from shared import known_objects
+from shared.bus import Bus, Envelope, MemoryBus, MemoryHub, Role, ZenohBus, keys
 from shared.bus.seal import Seal
-from shared.messages import Message, ParamSpec, SkillSpec
+from shared.messages import Message, ParamSpec, RobotState, SceneMetadata, SkillResult, SkillSpec
 
 M = TypeVar("M", bound=Message)
 
@@ -129,3 +130,35 @@ async def wait_alive(bus: ZenohBus, services: set[str], timeout_s: float) -> Non
             return
         assert asyncio.get_running_loop().time() < deadline, f"services not up: {services - up}"
         await asyncio.sleep(0.3)
+
+
+class BrainSkills:
+    """The executor's skill runner on a test's brain bus: the skill library on the robot's primitives
+    (services.executor.actions.ArmSkills), with the robot's latest state and what perception names."""
+
+    def __init__(self, bus: Bus, robot: str, query_timeout_s: float = 30.0) -> None:
+        from services.executor.actions import ArmSkills  # the skill library imports the arm's model (mink)
+
+        self.state: RobotState | None = None
+        self.scene: SceneMetadata | None = None
+        bus.subscribe(keys.robot_state(robot), self._on_state)
+        bus.subscribe(keys.robot_scene(robot), self._on_scene)
+        self.runner = ArmSkills(bus, robot, self._current, self._nameable, query_timeout_s)
+        self.runner.start()
+
+    def _on_state(self, env: Envelope) -> None:
+        self.state = env.decode(RobotState)
+
+    def _on_scene(self, env: Envelope) -> None:
+        self.scene = env.decode(SceneMetadata)
+
+    async def _current(self) -> RobotState | None:
+        await eventually(lambda: self.state is not None, 30.0, "a state of the robot")
+        return self.state
+
+    def _nameable(self) -> list[str]:
+        names = known_objects.load().names()
+        return names + [o.name for o in (self.scene.objects if self.scene else []) if o.name not in names]
+
+    async def run(self, skill: str, params: dict[str, Any] | None = None, timeout_s: float = 60.0) -> SkillResult:
+        return await self.runner.run(skill, params or {}, None, timeout_s)
