@@ -21,14 +21,12 @@ from shared.messages import (
     SetupReply,
     SetupRequest,
     SimTruth,
-    SkillGoal,
-    SkillResult,
     TaskBegun,
     message_types,
 )
 from tests.foxglove import problems, vendored
 from tests.services.test_robot_sim import running_robot_sim
-from tests.services.util import ROBOT, Probe, eventually
+from tests.services.util import ROBOT, BrainSkills, Probe, eventually
 
 FOXGLOVE = sorted(name for name in message_types() if name.startswith("foxglove."))
 
@@ -69,11 +67,10 @@ async def test_a_pick_in_3d_conforms_to_foxgloves_schemas(robot_sim: RobotSim, h
         setup = SetupRequest(task_id="t1", scene=SceneSpec(name="block_picking", seed=1))
         await gateway.query(keys.sim_setup(ROBOT), setup, SetupReply, 30.0)
         await brain.query(keys.robot_begin(ROBOT), BeginTask(task_id="t1"), TaskBegun, 30.0)
-        for i, skill in enumerate(["locate", "move_above", "grasp", "lift"]):
-            goal = SkillGoal(goal_id=f"g{i}", skill=skill, params={} if skill == "lift" else {"object": "red_block"})
-            await brain.publish(keys.skill_goal(ROBOT), goal)
-            await eventually(lambda n=i: len(probe.of(SkillResult)) > n, 60.0, f"{skill}'s result")
-            assert probe.of(SkillResult)[-1].status == "succeeded", probe.of(SkillResult)[-1].reason
+        skills = BrainSkills(brain, ROBOT)
+        for skill in ["locate", "move_above", "grasp", "lift"]:
+            result = await skills.run(skill, {} if skill == "lift" else {"object": "red_block"})
+            assert result.status == "succeeded", result.reason
         await eventually(lambda: probe.of(SceneUpdate, keys.sim_truth_3d(ROBOT)), 10.0, "the truth in 3-D")
         # The camera's calibration and pose come every few seconds of wall time (robot-sim's info loop): a pick run
         # faster than that, after the first ones went by before the probe listened, has not seen them yet.

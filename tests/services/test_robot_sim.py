@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import itertools
 from collections.abc import AsyncIterator
+from typing import Any
 
 import pytest
 
@@ -17,8 +18,12 @@ from shared.bus import MemoryBus, MemoryHub, Role, keys
 from shared.errors import RemoteError
 from shared.messages import (
     AnomalyLabel,
+    ArmCancel,
+    ArmGoal,
+    ArmResult,
     BeginTask,
     InjectSpec,
+    MoveJ,
     RobotState,
     SceneMetadata,
     SceneSpec,
@@ -26,8 +31,6 @@ from shared.messages import (
     SetupRequest,
     SimInfo,
     SimTruth,
-    SkillCancel,
-    SkillGoal,
     SkillResult,
     TaskBegun,
     TaskQuery,
@@ -36,7 +39,7 @@ from shared.messages import (
     Verdict,
 )
 from sim.referee import JUDGE_TIMEOUT_S
-from tests.services.util import ROBOT, Probe, eventually
+from tests.services.util import ROBOT, BrainSkills, Probe, eventually
 
 pytestmark = [pytest.mark.sim, pytest.mark.timeout(120)]
 
@@ -78,11 +81,14 @@ async def _begin_block_picking(gateway: MemoryBus, executor: MemoryBus) -> None:
     await executor.query(keys.robot_begin(ROBOT), BeginTask(task_id="t1"), TaskBegun, 30.0)
 
 
-async def _skill(executor: MemoryBus, probe: Probe, goal: SkillGoal) -> SkillResult:
-    n = len(probe.of(SkillResult, keys.skill_result(ROBOT)))
-    await executor.publish(keys.skill_goal(ROBOT), goal)
-    await eventually(lambda: len(probe.of(SkillResult, keys.skill_result(ROBOT))) > n, 60.0, f"{goal.skill}'s result")
-    return probe.of(SkillResult, keys.skill_result(ROBOT))[-1]
+async def _skill(
+    executor: MemoryBus, probe: Probe, skill: str, params: dict[str, Any] | None = None, watch: bool = True
+) -> SkillResult:
+    """Run a skill as the executor does: the skill library on robot-sim's primitives (one runner per bus)."""
+    runner = getattr(executor, "skills", None)
+    if runner is None:
+        runner = executor.skills = BrainSkills(executor, ROBOT)  # type: ignore[attr-defined]
+    return await runner.run(skill, params, watch=watch)
 
 
 async def test_a_task_set_up_is_loaded_when_it_begins_and_its_skills_get_results(
@@ -99,8 +105,8 @@ async def test_a_task_set_up_is_loaded_when_it_begins_and_its_skills_get_results
     assert begun.task_id == "t1" and robot_sim.task_id == "t1"
     # The brain hears nothing of the scene: no name, no object list, no time limit (those are the referee's).
     assert set(TaskBegun.model_fields) == {"robot", "task_id", "sim_time"} and begun.sim_time == 0.0
-    result = await _skill(executor, probe, SkillGoal(goal_id="g1", skill="locate", params={"object": "red_block"}))
-    assert (result.goal_id, result.skill, result.status) == ("g1", "locate", "succeeded"), result.reason
+    result = await _skill(executor, probe, "locate", {"object": "red_block"})
+    assert (result.skill, result.status) == ("locate", "succeeded"), result.reason
     assert len(result.data["position"]) == 3
     assert any(o.name == "red_block" for s in probe.of(SceneMetadata) for o in s.objects)
     assert any(info.scene == "block_picking" and info.seed == 1 for info in probe.of(SimInfo))
@@ -120,9 +126,9 @@ async def test_the_referee_judges_once_the_brains_run_has_ended(
 ) -> None:
     gateway, executor = buses
     await _begin_block_picking(gateway, executor)
-    for i, skill in enumerate(["locate", "move_above", "grasp", "lift"]):
+    for skill in ["locate", "move_above", "grasp", "lift"]:
         params = {"object": "red_block"} if skill != "lift" else {}
-        result = await _skill(executor, probe, SkillGoal(goal_id=f"g{i}", skill=skill, params=params))
+        result = await _skill(executor, probe, skill, params)
         assert result.status == "succeeded", result.reason
     state = probe.of(RobotState, keys.robot_state(ROBOT))[-1]
     assert state.gripper_status == "object_detected"  # the fingers stopped on the block
@@ -168,48 +174,47 @@ async def test_a_skill_the_brain_does_not_watch_is_perceived_at_rest_and_its_las
     gateway, executor = buses
     await _begin_block_picking(gateway, executor)
     key = keys.robot_scene(ROBOT)
-    await _skill(executor, probe, SkillGoal(goal_id="l", skill="locate", params={"object": "red_block"}))
+    await _skill(executor, probe, "locate", {"object": "red_block"})
     rates = {}
     for goal_id, watch in (("unwatched", False), ("watched", True)):
         first = len(probe.samples)
-        goal = SkillGoal(goal_id=goal_id, skill="move_above", params={"object": "red_block"}, watch=watch)
-        result = await _skill(executor, probe, goal)
+        result = await _skill(executor, probe, "move_above", {"object": "red_block"}, watch)
         assert result.status == "succeeded", result.reason
         seen = probe.samples[first:]
-        [at] = [i for i, env in enumerate(seen) if env.key == keys.skill_result(ROBOT)]
+        at = max(i for i, env in enumerate(seen) if env.key == keys.arm_result(ROBOT))  # its last primitive's
         scenes = [env.decode(SceneMetadata).sim_time for env in seen[:at] if env.key == key]
         start = result.sim_time - result.sim_duration
         during = [t for t in scenes if start < t < result.sim_time]
         rates[goal_id] = len(during) / result.sim_duration
         if not watch:
             assert scenes and scenes[-1] == pytest.approx(result.sim_time), (scenes, result.sim_time)
-            await _skill(executor, probe, SkillGoal(goal_id="back", skill="home"))
+            await _skill(executor, probe, "home")
     assert rates["unwatched"] <= 5 and rates["watched"] >= 15, rates  # 2 (and the one at its start) against 20
 
 
 async def test_a_cancel_that_overtakes_its_goal_still_cancels_it(
     robot_sim: RobotSim, buses: tuple[MemoryBus, MemoryBus], probe: Probe
 ) -> None:
-    """A goal and its cancel come on two keys: a monitor that fires as a skill starts sends the cancel just after
-    the goal, and the cancel may be handled first. The goal, when it comes, is not started: it ends cancelled, and
-    the arm stays where it was."""
+    """A goal and its cancel come on two keys: a monitor that fires as a primitive starts sends the cancel just
+    after the goal, and the cancel may be handled first. The goal, when it comes, is not started: it ends cancelled,
+    and the arm stays where it was."""
     gateway, executor = buses
     await _begin_block_picking(gateway, executor)
-    await _skill(executor, probe, SkillGoal(goal_id="l", skill="locate", params={"object": "red_block"}))
+    await _skill(executor, probe, "locate", {"object": "red_block"})
     states = keys.robot_state(ROBOT)
     before = probe.of(RobotState, states)[-1].joints
-    await executor.publish(keys.skill_cancel(ROBOT), SkillCancel(goal_id="early", reason="preempted"))
-    goal = SkillGoal(goal_id="early", skill="move_above", params={"object": "red_block"})
-    result = await _skill(executor, probe, goal)
-    assert (result.goal_id, result.status) == ("early", "cancelled"), result
+    await executor.publish(keys.arm_cancel(ROBOT), ArmCancel(goal_id="early", reason="preempted"))
+    goal = ArmGoal(goal_id="early", primitive=MoveJ(q=(0.0, -1.2, 1.2, -1.57, -1.57, 0.0)))
+    await executor.publish(keys.arm_goal(ROBOT), goal)
+    await eventually(lambda: probe.of(ArmResult, keys.arm_result(ROBOT)), 30.0, "its result")
+    [result] = [r for r in probe.of(ArmResult, keys.arm_result(ROBOT)) if r.goal_id == "early"]
+    assert result.status == "cancelled", result
     assert "before it started" in result.reason and result.sim_duration == 0.0
     n = len(probe.of(RobotState, states))
     await eventually(lambda: len(probe.of(RobotState, states)) > n + 5, 30.0, "states after the result")
     assert probe.of(RobotState, states)[-1].joints == pytest.approx(before, abs=1e-3)  # it never moved
     # The next goal of that robot runs as any other.
-    again = await _skill(
-        executor, probe, SkillGoal(goal_id="later", skill="move_above", params={"object": "red_block"})
-    )
+    again = await _skill(executor, probe, "move_above", {"object": "red_block"})
     assert again.status == "succeeded", again.reason
 
 
@@ -252,9 +257,9 @@ async def test_injection_labels_go_on_the_simulators_key_with_what_they_concern(
     setup = SetupRequest(task_id="t1", scene=SceneSpec(name="block_picking", seed=3), inject=inject)
     await gateway.query(keys.sim_setup(ROBOT), setup, SetupReply, 30.0)
     await executor.query(keys.robot_begin(ROBOT), BeginTask(task_id="t1"), TaskBegun, 30.0)
-    await _skill(executor, probe, SkillGoal(goal_id="g1", skill="locate", params={"object": "red_block"}))
+    await _skill(executor, probe, "locate", {"object": "red_block"})
     assert probe.of(AnomalyLabel, keys.sim_anomaly(ROBOT)) == []  # looking moves nothing
-    await _skill(executor, probe, SkillGoal(goal_id="g2", skill="move_above", params={"object": "red_block"}))
+    await _skill(executor, probe, "move_above", {"object": "red_block"})
     await eventually(lambda: len(probe.of(AnomalyLabel, keys.sim_anomaly(ROBOT))) == 2, 30.0, "two labels")
     moved, slip = probe.of(AnomalyLabel, keys.sim_anomaly(ROBOT))
     assert moved.task_id == "t1" and moved.applied and moved.objects and moved.objects == [moved.object]

@@ -160,5 +160,7 @@ class BrainSkills:
         names = known_objects.load().names()
         return names + [o.name for o in (self.scene.objects if self.scene else []) if o.name not in names]
 
-    async def run(self, skill: str, params: dict[str, Any] | None = None, timeout_s: float = 60.0) -> SkillResult:
-        return await self.runner.run(skill, params or {}, None, timeout_s)
+    async def run(
+        self, skill: str, params: dict[str, Any] | None = None, timeout_s: float = 60.0, watch: bool = True
+    ) -> SkillResult:
+        return await self.runner.run(skill, params or {}, None, timeout_s, watch)

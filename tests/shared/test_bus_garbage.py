@@ -21,7 +21,7 @@ from shared.bus.limits import BusLimits, ProblemLog
 from shared.bus.sender import Sender
 from shared.bus.service import heartbeat_loop
 from shared.errors import RemoteError
-from shared.messages import ErrorReply, Heartbeat, LogEntry, Observation, ObserveRequest, SkillGoal, TaskEvent
+from shared.messages import ErrorReply, EStop, Heartbeat, LogEntry, Observation, ObserveRequest, TaskEvent
 from tests.shared.test_bus_contract import WAIT_S, eventually, uid
 
 LIMITS = BusLimits(inbox=5, outbox=100, max_payload_bytes=64 << 10, problem_log_s=60.0)
@@ -98,7 +98,7 @@ GARBAGE: list[tuple[str, bytes, bytes | None]] = [
     ("a missing field", b'{"task_id": "t"}', None),
     ("a wrong type", b'{"task_id": "t", "kind": 3}', None),
     ("not UTF-8", b"\xff\xfe\x00", None),
-    ("another message type", SkillGoal(goal_id="g", skill="home").to_bytes(), None),
+    ("another message type", EStop(reason="home").to_bytes(), None),
     ("another type in its attachment", GOOD.to_bytes(), b'{"src": "x/1", "seq": 0, "ts": 0, "schema": "fb.EStop/1"}'),
     ("an attachment that is not ours", GOOD.to_bytes(), b"\x00garbage"),
     ("a huge payload", b'{"task_id": "' + b"x" * (100 << 10) + b'", "kind": "info"}', None),
