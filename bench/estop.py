@@ -2,7 +2,7 @@
 
 Starts a router and robot-sim (`python -m services.robot_sim`, real time unless --fast, camera and perception on)
 and drives it from this process over the bus, as an operator's e-stop reaches it. Each try sends the arm across
-the workspace (move_to the far side), waits until some joint is faster than --moving rad/s, lets a random
+the workspace (a joint move to the far side), waits until some joint is faster than --moving rad/s, lets a random
 0 to --spread further states pass (so the stop lands anywhere from the acceleration to the cruise), publishes
 the e-stop, and releases it once the arm is still. The arm is judged from the RobotState stream robot-sim
 publishes (every control tick at the default 50 Hz): "engaged" is the first state that reports the e-stop,
@@ -29,9 +29,13 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
+import numpy as np
+
 from services.cluster import REPO, router
+from shared.arm.kinematics import IKSolver
+from shared.arm.poses import down_rotation
 from shared.bus import Envelope, ZenohBus, keys
-from shared.messages import EStop, RobotState, SkillGoal, SkillResult
+from shared.messages import ArmGoal, ArmResult, EStop, MoveJ, RobotState
 from sim.brainstem import CONTROL_DT
 
 ROBOT = "ur5e-1"
@@ -53,17 +57,17 @@ class Watch:
 
     def __init__(self, bus: ZenohBus) -> None:
         self.states: list[tuple[int, RobotState]] = []  # (received ns, state)
-        self.results: dict[str, SkillResult] = {}
+        self.results: dict[str, ArmResult] = {}
         self._arrived = asyncio.Event()
         bus.subscribe(keys.robot_state(ROBOT), self._state)
-        bus.subscribe(keys.skill_result(ROBOT), self._result)
+        bus.subscribe(keys.arm_result(ROBOT), self._result)
 
     def _state(self, env: Envelope) -> None:
         self.states.append((env.received_ns, env.decode(RobotState)))
         self._arrived.set()
 
     def _result(self, env: Envelope) -> None:
-        r = env.decode(SkillResult)
+        r = env.decode(ArmResult)
         self.results[r.goal_id] = r
         self._arrived.set()
 
@@ -92,11 +96,15 @@ def far_end(s: RobotState) -> tuple[float, float, float]:
 
 async def one_try(bus: ZenohBus, watch: Watch, i: int, args: argparse.Namespace, rng: random.Random) -> Try:
     goal = f"bench-{i}"
-    x, y, z = far_end(watch.states[-1][1])
-    await bus.publish(keys.skill_goal(ROBOT), SkillGoal(goal_id=goal, skill="move_to", params={"x": x, "y": y, "z": z}))
+    now = watch.states[-1][1]
+    ik = IKSolver().solve(np.array(now.joints), np.array(far_end(now)), down_rotation(0.0))
+    if not ik.ok:
+        raise RuntimeError(f"the far end {far_end(now)} is out of reach")
+    move = MoveJ(q=tuple(float(v) for v in ik.q))
+    await bus.publish(keys.arm_goal(ROBOT), ArmGoal(goal_id=goal, primitive=move))
     mark = len(watch.states)
     await watch.until(
-        lambda: watch.first(mark, lambda s: s.skill == "move_to" and speed(s) > args.moving) or goal in watch.results,
+        lambda: watch.first(mark, lambda s: s.skill == "moveJ" and speed(s) > args.moving) or goal in watch.results,
         "the arm in mid-motion",
     )
     if goal in watch.results:

@@ -14,7 +14,7 @@ from collections import Counter
 
 from services.robot_sim import convert
 from services.robot_sim.engine import TRUTH_HZ, VIZ_HZ, RobotSimConfig, SimEngine
-from shared.messages import FoxgloveTime, Message, SceneSpec, SetupRequest, SkillGoal
+from shared.messages import FoxgloveTime, Message, SceneSpec, SetupRequest
 from shared.tasks import reference_program
 from sim.scenes import get_scene, scene_names
 
@@ -43,9 +43,10 @@ def run(scene: str, seed: int) -> dict[str, float]:
         engine.load("bench", SetupRequest(task_id="bench", scene=SceneSpec(name=scene, seed=seed)))
         engine.bs.camera  # the renderer is made outside the timing  # noqa: B018
         sim0, cpu0 = engine.bs.world.time, time.process_time()
-        for i, (skill, params) in enumerate(reference_program(scene, [o.name for o in get_scene(scene).objects])):
-            engine.start_goal(SkillGoal(goal_id=f"g{i}", skill=skill, params=params, task_id="bench"))
-            while engine.goal is not None:
+        for skill, params in reference_program(scene, [o.name for o in get_scene(scene).objects]):
+            # The brain's skill run in the same process, on the engine's controller: the engine publishes as it ticks.
+            engine.bs.start_skill(skill, params)
+            while engine.bs.active_skill is not None:
                 engine.tick()
         sim_s = engine.bs.world.time - sim0
         loop_ms = (time.process_time() - cpu0) * 1000 / sim_s

@@ -35,7 +35,7 @@ STREAMS = [
     (keys.sim_truth(ROBOT), 10.0, 650),
     (keys.camera_rgb(ROBOT), 5.0, 10_000),
     (keys.camera_depth(ROBOT), 5.0, 205_000),
-    (keys.skill_feedback(ROBOT), 5.0, 100),
+    (keys.arm_result(ROBOT), 5.0, 600),
     (keys.task_event("bench"), 4.0, 330),
 ]
 
