@@ -108,7 +108,7 @@ def test_the_task_succeeds_with_one_vlm_call(episode: dict[str, Any]) -> None:
 def test_the_block_really_rose_in_the_simulator(episode: dict[str, Any]) -> None:
     """Judged from the ground-truth poses robot-sim published on the simulator's key, not from what the executor
     said; the robot's own state says only what a gripper says (its fingers stopped on something)."""
-    task_start = next(m.log_time for m in episode["messages"] if m.topic.endswith("/skill/goal"))
+    task_start = next(m.log_time for m in episode["messages"] if m.topic.endswith("/arm/goal"))
     truth = [m.json() for m in episode["messages"] if m.topic.endswith("/truth") and m.log_time >= task_start]
     assert truth and all(m.topic.startswith("fb/sim/") for m in episode["messages"] if m.topic.endswith("/truth"))
     red_z = [next(o["pos"][2] for o in t["objects"] if o["name"] == "red_block") for t in truth]
