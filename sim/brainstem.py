@@ -18,6 +18,7 @@ from services.executor.skills.runner import Request, SkillRun
 from shared.arm.kinematics import IKSolver
 from shared.arm.poses import rotvec_of
 from shared.arm.workspace import WORKSPACE
+from shared.jsonable import jsonable_dict
 from shared.messages import RobotState, SkillSpec
 from shared.messages.arm import ArmResult, Primitive
 from sim import controller, perception
@@ -25,7 +26,6 @@ from sim import robot_model as rm
 from sim.anomalies import anomaly_specs
 from sim.anomalies.injection import Injector
 from sim.errors import InjectionRefused, SkillRefused
-from shared.jsonable import jsonable_dict
 from sim.perception import Camera
 from sim.referee import JUDGE_TIMEOUT_S, Judgement, Referee
 from sim.safety import TableGuard, limit_command, speed_violation
@@ -79,7 +79,7 @@ class SimBrainstem:
         self, width: int = 320, height: int = 240, control_substeps: int = CONTROL_SUBSTEPS, perception: str = "rgbd"
     ) -> None:
         self.width, self.height = width, height
-        self.perception = perception  # "rgbd": the RGB-D pipeline (sim.vision); "oracle": segmentation
+        self.perception = perception  # "rgbd": the RGB-D pipeline (services.perception); "oracle": segmentation
         self.substeps = control_substeps
         self.control_dt = control_substeps * PHYSICS_DT
         self.ik = IKSolver()

@@ -4,15 +4,19 @@ from __future__ import annotations
 
 import io
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
 from PIL import Image
 
+from services.perception import Calibration, RGBDPerception, known_catalogue
+from services.perception.calibration import MJ_TO_OPTICAL
+from services.perception.catalogue import Entry, Part
+from services.perception.geometry import describe
 from shared.messages import CameraCalibration
+from sim import fixtures
 from sim import robot_model as rm
-from sim.vision import Calibration, RGBDPerception, known_catalogue, table_rgb
-from sim.vision.geometry import describe
 from sim.world import World
 
 
@@ -49,7 +53,7 @@ class _Frames:
 class Camera:
     """One mujoco.Renderer (costly to create, ~0.4 s) reused for RGB, depth and the robot's mask.
 
-    mode "rgbd" (the default): perceive() runs the RGB-D pipeline (sim.vision) on the colour and depth frames,
+    mode "rgbd" (the default): perceive() runs the RGB-D pipeline (services.perception) on the colour and depth frames,
     with the calibration, the robot's own mask and the known objects' catalogue; "oracle": it reads each
     object's pixels from the segmentation render (exact, untouched by sensor noise; for comparison).
     The frames of a state are kept until the state changes, so render() and perceive() of the same state render
@@ -74,7 +78,7 @@ class Camera:
         self._robot_only.geomgroup[:] = 0
         self._robot_only.geomgroup[rm.ROBOT_GEOM_GROUP] = 1
         self.cam_id = world.model.camera(rm.CAMERA).id
-        self.calib = Calibration.of(world.model, world.data, width, height)
+        self.calib = calibration_of(world.model, world.data, width, height)
         self.f = self.calib.fx
         # Pixel (u, v) indexes a pixel whose centre is at u + 0.5 in image coordinates.
         self.cx, self.cy = self.calib.cx, self.calib.cy
@@ -275,8 +279,8 @@ class Camera:
         return shift
 
     def perceive(self, depth: np.ndarray | None = None) -> list[dict]:
-        """Every visible scene object: its reference point, yaw, top-face extent, pixel count (sim.vision.geometry
-        gives the fields' meaning); containers ("opening") also their `floor`.
+        """Every visible scene object: its reference point, yaw, top-face extent, pixel count
+        (services.perception.geometry gives the fields' meaning); containers ("opening") also their `floor`.
 
         depth: a depth frame of the current state the caller already rendered (render()), reused instead of
         taking another; it is taken as it is (with its sensor noise, if any), with the colour frame of that
@@ -366,3 +370,50 @@ def jpeg(rgb: np.ndarray, quality: int = 85) -> bytes:
     buf = io.BytesIO()
     Image.fromarray(np.ascontiguousarray(rgb, dtype=np.uint8)).save(buf, format="JPEG", quality=quality)
     return buf.getvalue()
+
+
+def _rgb(rgba: tuple | np.ndarray) -> tuple[float, float, float]:
+    return (float(rgba[0]), float(rgba[1]), float(rgba[2]))
+
+
+def catalogue_entry(spec: Any, model: mujoco.MjModel) -> Entry:
+    """The catalogue entry of one scene object (a free ObjectSpec or a fixture: anything with a name and rgba), as the
+    simulator builds it from its model: to check the known-objects file against the scenes."""
+    name = str(spec.name)
+    rgba = _rgb(spec.rgba)
+    locate = str(getattr(spec, "locate", "centre"))
+    if isinstance(spec, rm.ObjectSpec):
+        hx, hy, hz = spec.half_size
+        return Entry(name, rgba, (hx, hy, hz), locate, 2 * hz, hz)
+    if isinstance(spec, fixtures.Container | fixtures.Port):
+        (hx, hy), h = spec.outer_half, spec.height
+        return Entry(name, rgba, (hx, hy, h / 2), locate, h, 0.0, fixed=True)
+    if isinstance(spec, fixtures.Button):
+        r, h = spec.CAP_RADIUS, 2 * spec.HOUSING_HALF + 2 * spec.CAP_HALF + 0.002
+        housing = model.geom(f"{name}_housing").id
+        body = Part(f"{name}_housing", _rgb(model.geom_rgba[housing]), _rgb(model.geom_size[housing]))
+        return Entry(name, rgba, (r, r, spec.CAP_HALF), locate, h, 0.0, fixed=True, body=body)
+    if isinstance(spec, fixtures.Drawer):
+        g = model.geom(spec.anchor_geom).id
+        size = model.geom_size[g]
+        part = Part(spec.anchor_geom, _rgb(model.geom_rgba[g]), (float(size[0]), float(size[1]), float(size[2])))
+        # The white drawer: as wide as its front, as deep as its tray pulled fully out.
+        half = (spec.HALF_X, spec.HALF_Y + spec.travel / 2, spec.HEIGHT / 2)
+        top = model.geom("cabinet_top").id
+        body = Part(f"{name}_cabinet", _rgb(model.geom_rgba[top]), (spec.HALF_X, spec.HALF_Y, spec.HEIGHT / 2))
+        return Entry(name, rgba, half, locate, spec.HEIGHT, part.half[2], part, fixed=True, body=body)
+    hs = [float(v) for v in getattr(spec, "half_size", (0.05, 0.05, 0.05))]
+    return Entry(name, rgba, (hs[0], hs[1], hs[2]), locate, 2 * hs[2], hs[2])
+
+
+def table_rgb(model: mujoco.MjModel) -> tuple[float, float, float]:
+    """The table top's colour (the workcell's own surface: the white-balance reference)."""
+    return _rgb(model.geom_rgba[model.geom(rm.TABLE_GEOM).id])
+
+
+def calibration_of(model: mujoco.MjModel, data: mujoco.MjData, width: int, height: int) -> Calibration:
+    """The calibration of the overhead MuJoCo camera (what the camera's datasheet and an extrinsic calibration
+    give)."""
+    cam = model.camera(rm.CAMERA).id
+    R = data.cam_xmat[cam].reshape(3, 3) @ MJ_TO_OPTICAL
+    return Calibration.pinhole(width, height, float(model.cam_fovy[cam]), R, data.cam_xpos[cam])

@@ -10,7 +10,14 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
-BRAIN = ("services/planner", "services/executor", "services/anomaly_expert", "services/memory", "shared")
+BRAIN = (
+    "services/planner",
+    "services/executor",
+    "services/perception",
+    "services/anomaly_expert",
+    "services/memory",
+    "shared",
+)
 
 
 def sim_imports(path: Path) -> list[str]:

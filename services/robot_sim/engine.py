@@ -76,7 +76,7 @@ class RobotSimConfig:
     state_hz: float
     camera_hz: float  # RGB-D frames per simulated second; 0: none
     scene_hz: float  # scene metadata (perception) per simulated second
-    perception: str = "rgbd"  # "rgbd": the RGB-D pipeline (sim.vision); "oracle": the segmentation render
+    perception: str = "rgbd"  # "rgbd": the RGB-D pipeline (services.perception); "oracle": the segmentation render
     rest_scene_hz: float = 2.0  # scene metadata at rest: no task's run going on, no skill moving (see _scene_hz)
 
 

@@ -21,9 +21,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from shared.jsonable import jsonable_dict
 from sim.anomalies.registry import AnomalyType, Effect, get_anomaly, validate_args
 from sim.errors import InjectionRefused
-from shared.jsonable import jsonable_dict
 
 if TYPE_CHECKING:
     from sim.brainstem import SimBrainstem

@@ -6,8 +6,8 @@ from __future__ import annotations
 import pytest
 
 from shared import known_objects
+from sim.perception import catalogue_entry
 from sim.scenes import scene_names
-from sim.vision.catalogue import entry
 
 pytestmark = pytest.mark.sim
 
@@ -17,7 +17,7 @@ def test_each_scene_object_is_in_the_file_as_the_simulator_builds_it(bs) -> None
     for scene in scene_names():
         bs.reset(scene, 0)
         for spec in bs.world.objects.values():
-            e, k = entry(spec, bs.world.model), known.get(spec.name)
+            e, k = catalogue_entry(spec, bs.world.model), known.get(spec.name)
             assert k is not None, f"{scene}: {spec.name} is not in the known-objects file"
             assert k.rgb == pytest.approx(e.rgba, abs=1e-4) and k.half == pytest.approx(e.half, abs=1e-4), spec.name
             assert (k.locate, k.fixed) == (e.locate, e.fixed) and k.rest_top == pytest.approx(e.rest_top, abs=1e-4)

@@ -1,5 +1,5 @@
-"""The RGB-D perception pipeline (sim.vision), the default, on real MuJoCo renders: it finds what the oracle finds,
-keeps look-alikes' names, never reports the robot, and degrades under noise and occlusion as a camera would."""
+"""The RGB-D perception pipeline (services.perception), the default, on real MuJoCo renders: it finds what the oracle
+finds, keeps look-alikes' names, never reports the robot, and degrades under noise and occlusion as a camera would."""
 
 from __future__ import annotations
 
@@ -10,11 +10,11 @@ import pytest
 
 from bench.perception import reference_point, visible
 from services.executor.skills import SKILLS
+from services.perception import colour, pipeline
 from shared.messages import CameraCalibration
 from sim import SimBrainstem, scene_names
-from sim.perception import Camera
+from sim.perception import Camera, catalogue_entry
 from sim.robot_model import ROBOT_GEOM_GROUP
-from sim.vision import colour, entry, pipeline
 from tests.sim.scripts import SCRIPTS
 
 # The pipeline's own error on clean frames is about 1 mm (bench.perception); the oracle's is under 1 mm.
@@ -139,9 +139,9 @@ def test_the_drawer_handle_is_found_where_a_dark_strip_of_the_front_touches_it(b
         return real(e, parts, comps, classes, W)
 
     vision._handle = spy  # type: ignore[method-assign]
-    catalogue = [entry(spec, bs.world.model) for spec in bs.world.objects.values()]
+    catalogue = [catalogue_entry(spec, bs.world.model) for spec in bs.world.objects.values()]
     (drawer,) = vision.perceive(cam.rgb(), cam.depth(), cam.robot_mask(), catalogue, np.zeros(3))
-    e = entry(bs.world.objects["drawer"], bs.world.model)
+    e = catalogue_entry(bs.world.objects["drawer"], bs.world.model)
     hx, hy, hz = e.part.half  # type: ignore[union-attr]
     assert max(c.diameter() for c in handles) > 2 * np.sqrt(hx * hx + hy * hy + hz * hz) * 1.05 + 0.012
     err = np.linalg.norm(np.array(drawer["position"]) - reference_point(bs.world, "drawer"))
@@ -153,7 +153,7 @@ def test_a_dark_speck_beside_the_drawer_is_not_taken_for_its_handle(bs) -> None:
     # own shade: a few pixels, a third of what the handle's top face shows. The drawer is then located without it.
     bs.reset("drawer_closing", 1)
     cam = bs.camera
-    e = entry(bs.world.objects["drawer"], bs.world.model)
+    e = catalogue_entry(bs.world.objects["drawer"], bs.world.model)
     assert e.part is not None
     classes = [colour.ColourClass(np.array([60.0, 60.0, 66.0]), True, [e.part.name])]
     front = pipeline.Component(
@@ -182,7 +182,7 @@ def test_the_robot_is_never_reported_as_an_object(bs) -> None:
             truth = {o["name"]: o for o in referee.perceive()}
             for o in bs.perceive():
                 assert o["name"] in truth, f"{scene} during {name}: {o['name']} reported, not in view"
-                hx, hy, _ = entry(bs.world.objects[o["name"]], bs.world.model).half
+                hx, hy, _ = catalogue_entry(bs.world.objects[o["name"]], bs.world.model).half
                 err = np.linalg.norm(np.array(o["position"][:2]) - reference_point(bs.world, o["name"])[:2])
                 assert err < max(hx, hy) + 0.01, f"{scene} during {name}: {o['name']} {err * 1000:.0f} mm off"
                 checked += 1
@@ -221,7 +221,7 @@ def test_perceptions_colour_frame_leaves_the_robot_out_and_what_it_reports_stays
         assert changed[grown].sum() > 50, "the arm is in view and in the camera's frame"
         assert (changed & ~grown).sum() <= 3
         depth, mask = cam.depth(), cam.robot_mask()
-        catalogue = [entry(spec, bs.world.model) for spec in bs.world.objects.values()]
+        catalogue = [catalogue_entry(spec, bs.world.model) for spec in bs.world.objects.values()]
         a = pipeline.RGBDPerception(cam.calib, cam.vision.table_rgb).perceive(
             whole, depth, mask, catalogue, np.zeros(3)
         )
@@ -238,7 +238,7 @@ def test_perceptions_colour_frame_leaves_the_robot_out_and_what_it_reports_stays
 def test_the_vision_helpers_compute_what_numpy_and_scipy_do() -> None:
     from scipy import ndimage
 
-    from sim.vision.plane import median, percentile
+    from services.perception.plane import median, percentile
 
     rng = np.random.default_rng(0)
     for n in (1, 2, 3, 10, 11, 51, 400, 1000):

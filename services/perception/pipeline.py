@@ -1,12 +1,12 @@
 """A tabletop RGB-D pipeline: objects from the colour and depth images, the calibration and the catalogue.
 
 Per frame (RGBDPerception.perceive):
- 1. lift every pixel to the world with the calibration; fit the table plane (RANSAC + least squares, sim.vision.
-    plane); depth_noise = the robust scatter of the points near it (the frame-quality signal);
+ 1. lift every pixel to the world with the calibration; fit the table plane (RANSAC + least squares, plane.py);
+    depth_noise = the robust scatter of the points near it (the frame-quality signal);
  2. foreground = points more than max(FG_MIN, FG_SIGMAS sigma) above the plane, less the robot's own pixels
     (the self-filter: a mask rendered from the robot's model at its joint state, grown by a pixel);
     a noisy frame's depth (sigma from the table itself) is median-filtered (3x3) for the geometry;
- 3. white balance from the table's pixels; a colour class per foreground pixel (sim.vision.colour), its
+ 3. white balance from the table's pixels; a colour class per foreground pixel (services.perception.colour), its
     tolerances widened by the colour noise measured on the table;
  4. connected components per class, each with its unclassified rim at its own height (edge pixels whose
     colour is mixed with the table's); each matched to a catalogue entry of its class by size, height and,
@@ -14,10 +14,10 @@ Per frame (RGBDPerception.perceive):
     Hungarian assignment whose cost includes the distance to where the entry was last seen (its track), so
     look-alikes keep their names from frame to frame; components left over join an entry's if together
     they still fit its size (an object split by the arm across it);
- 5. each entry's points through the same geometry as the oracle (sim.vision.geometry); a drawer's handle is
+ 5. each entry's points through the same geometry as the oracle (services.perception.geometry); a drawer's handle is
     found by its own colour class next to the drawer;
  6. what is left of the foreground that no known object explains, in patches: each an unknown object
-    (sim.vision.unknown), `unknown_<n>`, its number kept from frame to frame by where it was.
+    (services.perception.unknown), `unknown_<n>`, its number kept from frame to frame by where it was.
 """
 
 from __future__ import annotations
@@ -28,11 +28,11 @@ import numpy as np
 from scipy import ndimage
 from scipy.optimize import linear_sum_assignment
 
-from sim.vision import colour, plane
-from sim.vision.calibration import Calibration
-from sim.vision.catalogue import Entry
-from sim.vision.geometry import TOP_FACE_BAND, describe
-from sim.vision.unknown import Claim, Unknowns
+from services.perception import colour, plane
+from services.perception.calibration import Calibration
+from services.perception.catalogue import Entry
+from services.perception.geometry import TOP_FACE_BAND, describe
+from services.perception.unknown import Claim, Unknowns
 
 FG_MIN = 0.004  # m above the table plane
 FG_SIGMAS = 2.5
@@ -203,7 +203,7 @@ class RGBDPerception:
             xy = seen[-1]["position"][:2]
             self.tracks[e.name] = np.array([xy[0], xy[1], max(c.top for c in parts)])
         claims += self._strays(comps, found, classes, catalogue)
-        # What no known object explains is still reported, under a name of its own (sim.vision.unknown).
+        # What no known object explains is still reported, under a name of its own (services.perception.unknown).
         seen += self.unknowns.find(
             fg, robot, claims, lambda i: self.lift(depth, i), h, (H, W), shift, band, 3 if noisy else 1, sig
         )
@@ -224,7 +224,7 @@ class RGBDPerception:
         return cls._grids[key]
 
     def _components(self, labels: np.ndarray, n_classes: int, depth: np.ndarray, rgb: np.ndarray, fg, h):
-        """Connected pixels of each class, each grown by its unclassified rim (sim.vision.pipeline._grow)."""
+        """Connected pixels of each class, each grown by its unclassified rim (services.perception.pipeline._grow)."""
         out: list[Component] = []
         W = labels.shape[1]
         free = fg.reshape(labels.shape) & (labels == -1)

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from sim.vision.geometry import describe
+from services.perception.geometry import describe
 
 MIN_PIXELS = 50  # a smaller patch is a speck (a bead of tea, a fringe of the arm), not an object
 MIN_HEIGHT = 0.01  # m: its top at least this far above the table plane

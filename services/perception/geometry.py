@@ -22,7 +22,7 @@ import math
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
-from sim.vision.plane import median, percentile
+from services.perception.plane import median, percentile
 
 TOP_FACE_BAND = 0.006
 _YAW_CANDIDATES = np.deg2rad(np.arange(0.0, 90.0, 1.0))

@@ -11,14 +11,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import mujoco
 import numpy as np
 
+from shared.arm.poses import rotvec_of
 from shared.messages import CameraCalibration, FoxgloveTime
-from sim import robot_model as rm
 
 # MuJoCo's camera frame looks along -z with image up = +y: the optical frame is it turned about x by 180°.
-_MJ_TO_OPTICAL = np.diag([1.0, -1.0, -1.0])
+MJ_TO_OPTICAL = np.diag([1.0, -1.0, -1.0])
 
 
 @dataclass(frozen=True)
@@ -35,13 +34,14 @@ class Calibration:
     t: np.ndarray  # (3,) optical-frame origin in the world (m)
 
     @classmethod
-    def of(cls, model: mujoco.MjModel, data: mujoco.MjData, width: int, height: int, camera: str = rm.CAMERA):
-        """The calibration of a MuJoCo camera (what the camera's datasheet and an extrinsic calibration give)."""
-        cam = model.camera(camera).id
-        fovy = math.radians(float(model.cam_fovy[cam]))
-        f = 0.5 * height / math.tan(fovy / 2)
-        R = data.cam_xmat[cam].reshape(3, 3) @ _MJ_TO_OPTICAL
-        return cls(width, height, f, f, (width - 1) / 2, (height - 1) / 2, R.copy(), data.cam_xpos[cam].copy())
+    def pinhole(cls, width: int, height: int, fovy_deg: float, R: np.ndarray, t: np.ndarray) -> Calibration:
+        """A centred pinhole camera of this vertical field of view, at world pose (R, t) of its optical frame."""
+        f = 0.5 * height / math.tan(math.radians(fovy_deg) / 2)
+        return cls(width, height, f, f, (width - 1) / 2, (height - 1) / 2, np.array(R, float), np.array(t, float))
+
+    @property
+    def fovy_deg(self) -> float:
+        return math.degrees(2 * math.atan(0.5 * self.height / self.fy))
 
     def rays(self) -> np.ndarray:
         """(H, W, 3) optical-frame direction of every pixel, scaled to unit depth (Z = 1)."""
@@ -57,9 +57,7 @@ class Calibration:
         return uv, z
 
     def quaternion_xyzw(self) -> list[float]:
-        q = np.zeros(4)
-        mujoco.mju_mat2Quat(q, np.ascontiguousarray(self.R).reshape(-1))
-        w, x, y, z = (float(v) for v in q)
+        w, x, y, z = quaternion_wxyz(self.R)
         return [x, y, z, w]
 
     def message(self, timestamp: float, frame_id: str) -> CameraCalibration:
@@ -82,3 +80,14 @@ class Calibration:
         t = [float(v) for v in self.t]
         x, y, z, w = self.quaternion_xyzw()
         return {"translation": {"x": t[0], "y": t[1], "z": t[2]}, "rotation": {"x": x, "y": y, "z": z, "w": w}}
+
+
+def quaternion_wxyz(R: np.ndarray) -> tuple[float, float, float, float]:
+    """The unit quaternion (w >= 0) of a rotation matrix, through its rotation vector."""
+    v = rotvec_of(np.asarray(R, float))
+    a = float(np.linalg.norm(v))
+    if a < 1e-12:
+        return (1.0, 0.0, 0.0, 0.0)
+    axis = v / a
+    s = math.sin(a / 2)
+    return (math.cos(a / 2), float(axis[0] * s), float(axis[1] * s), float(axis[2] * s))
