@@ -14,6 +14,7 @@ from services.perception import Calibration, RGBDPerception, known_catalogue
 from services.perception.calibration import MJ_TO_OPTICAL
 from services.perception.catalogue import Entry, Part
 from services.perception.geometry import describe
+from services.perception.self_mask import SelfMask
 from shared.messages import CameraCalibration
 from sim import fixtures
 from sim import robot_model as rm
@@ -40,26 +41,23 @@ PERCEPTION_MODES = ("rgbd", "oracle")
 
 @dataclass
 class _Frames:
-    """The clean frames of one state: perception's colour frame (without the robot), the depth and the robot's own
-    mask at once; the camera's colour frame and the geom ids when first asked for."""
+    """The clean frames of one state, as the camera sees it (the robot included): colour and depth of one pass; the
+    geom ids when first asked for."""
 
     depth: np.ndarray
-    robot: np.ndarray
-    rgb_without_robot: np.ndarray
-    rgb: np.ndarray | None = None
+    rgb: np.ndarray
     geom: np.ndarray | None = None
 
 
 class Camera:
-    """One mujoco.Renderer (costly to create, ~0.4 s) reused for RGB, depth and the robot's mask.
+    """One mujoco.Renderer (costly to create, ~0.4 s) reused for the colour and depth frames.
 
-    mode "rgbd" (the default): perceive() runs the RGB-D pipeline (services.perception) on the colour and depth frames,
-    with the calibration, the robot's own mask and the known objects' catalogue; "oracle": it reads each
-    object's pixels from the segmentation render (exact, untouched by sensor noise; for comparison).
-    The frames of a state are kept until the state changes, so render() and perceive() of the same state render
-    once. Perception's own colour pass leaves the robot's geoms out (robot_model.ROBOT_GEOM_GROUP), a third of its
-    cost: the pipeline reads no pixel of the robot's mask grown by one pixel; the same pass gives the depth, and a
-    pass of the robot alone its mask (_frame). Noise (SensorNoise) is drawn per frame taken.
+    mode "rgbd" (the default): perceive() runs the brain's RGB-D pipeline (services.perception) on the colour and
+    depth frames, with the calibration, the known objects' catalogue and the robot's own mask, which the brain
+    renders from the arm's model at the joints the robot reports (services.perception.self_mask: never from the
+    simulator's scene); "oracle": it reads each object's pixels from the segmentation render (exact, untouched by
+    sensor noise; for comparison). The frames of a state are kept until the state changes, so render() and
+    perceive() of the same state render once. Noise (SensorNoise) is drawn per frame taken.
     """
 
     def __init__(self, world: World, width: int, height: int, mode: str = "rgbd") -> None:
@@ -68,15 +66,10 @@ class Camera:
         self.world = world
         self.mode = mode
         self.width, self.height = width, height
-        # One context for every pass (the scene without the robot, the robot alone, the segmentation on demand),
-        # unsampled as the model says (robot_model: offsamples 0): each pixel is the surface at its centre, and a
-        # multisampled colour pass costs about 2.5 times as much on a software renderer.
+        # One context for every pass (the scene, the segmentation on demand), unsampled as the model says
+        # (robot_model: offsamples 0): each pixel is the surface at its centre, and a multisampled colour pass costs
+        # about 2.5 times as much on a software renderer.
         self.renderer = mujoco.Renderer(world.model, height, width)
-        self._without_robot = mujoco.MjvOption()
-        self._without_robot.geomgroup[rm.ROBOT_GEOM_GROUP] = 0
-        self._robot_only = mujoco.MjvOption()
-        self._robot_only.geomgroup[:] = 0
-        self._robot_only.geomgroup[rm.ROBOT_GEOM_GROUP] = 1
         self.cam_id = world.model.camera(rm.CAMERA).id
         self.calib = calibration_of(world.model, world.data, width, height)
         self.f = self.calib.fx
@@ -93,22 +86,21 @@ class Camera:
             geom_to_obj[list(world.obj_geoms[name])] = i
         self._geom_to_obj = geom_to_obj
         m = world.model
-        base = m.body("base").id
-        # The two passes of a frame split the scene by geom group: the robot's geoms must be that group, all of it.
-        if not np.array_equal(m.body_rootid[m.geom_bodyid] == base, m.geom_group == rm.ROBOT_GEOM_GROUP):
-            raise ValueError(f"the robot's geoms are not exactly geom group {rm.ROBOT_GEOM_GROUP} of the model")
         self._cache_key: bytes | None = None
         self._cache: _Frames | None = None  # of _cache_key's state
         self._last_rgb: tuple[bytes, np.ndarray] | None = None  # the last rgb() handed out, with its state
         self._last_time = -1.0
         self._jitter_rng: tuple[SensorNoise, np.random.Generator] | None = None
         self.vision = RGBDPerception(self.calib, table_rgb(m)) if mode == "rgbd" else None
+        self.self_mask = SelfMask(self.calib) if mode == "rgbd" else None
         # What it can name: the known objects, the same for every scene (never what the simulator adds).
         self.catalogue = known_catalogue()
         self._oracle_unknown: dict[str, str] = {}  # the oracle's: a simulator name -> the unknown name it reports
 
     def close(self) -> None:
         self.renderer.close()
+        if self.self_mask is not None:
+            self.self_mask.close()
 
     def nameable(self) -> list[str]:
         """The names perceive() may report: the known objects, then each unknown seen in this episode."""
@@ -161,10 +153,6 @@ class Camera:
         d = np.float32(-0.5) * (-(np.float32(2) * far * near) / (far - near))
         return (d / (raw.astype(np.float64) + c)).astype(np.float32)
 
-    def _render(self, robot: bool = True) -> np.ndarray:
-        """A colour frame of the current state (robot=False: without the robot's geoms)."""
-        return self._pass(None if robot else self._without_robot)[0][::-1].copy()
-
     def _render_geoms_and_depth(self) -> tuple[np.ndarray, np.ndarray]:
         """One segmentation pass of the whole scene read twice: the geom id per pixel (-1: none) and the depth (m)."""
         seg_rgb, raw = self._pass(None, segment=True)
@@ -181,18 +169,11 @@ class Camera:
 
     def _frame(self) -> _Frames:
         """The frames of the current state, kept until the state changes (render() and perceive() of one state
-        render once). Two passes: the scene without the robot (perception's colour frame and the depth behind the
-        robot) and the robot alone (unlit); the robot's pixels are where it is nearer than the scene (the depth
-        buffer is reversed: nearer is larger), and the depth is the nearer of the two. Both are what one pass of
-        the whole scene gives, to the bit (over the reference programs of four scenes, 553 frames), and the
-        robot-alone pass costs half of a whole segmentation pass."""
+        render once): colour and depth of one pass of the whole scene."""
         key = self._state_key()
         if self._cache is None or key != self._cache_key:
-            rgb, scene = self._pass(self._without_robot)
-            arm = self._pass(self._robot_only, segment=True, colour=False)[1]
-            robot = arm > scene
-            depth = self._metres(np.where(robot, arm, scene))
-            self._cache = _Frames(depth[::-1].copy(), robot[::-1].copy(), rgb[::-1].copy())
+            rgb, raw = self._pass(None)
+            self._cache = _Frames(self._metres(raw)[::-1].copy(), rgb[::-1].copy())
             self._cache_key = key
         return self._cache
 
@@ -203,14 +184,6 @@ class Camera:
             c.geom = self._render_geoms_and_depth()[0]
         return c.geom
 
-    def _clean_rgb(self, robot: bool = True) -> np.ndarray:
-        """The clean colour frame of the current state; robot=False: perception's, without the robot (the whole
-        frame when one of this state was rendered already: it is the same wherever perception looks)."""
-        c = self._frame()
-        if c.rgb is None and robot:
-            c.rgb = self._render()
-        return c.rgb if c.rgb is not None else c.rgb_without_robot
-
     def _noisy(self, clean: np.ndarray) -> np.ndarray:
         img = clean.copy()
         n = self.noise
@@ -219,7 +192,7 @@ class Camera:
         return img
 
     def rgb(self) -> np.ndarray:
-        img = self._noisy(self._clean_rgb())
+        img = self._noisy(self._frame().rgb)
         self._last_rgb = (self._cache_key or b"", img)
         return img
 
@@ -230,13 +203,14 @@ class Camera:
             d = d + n.rng.normal(0.0, n.depth_std, d.shape).astype(np.float32)
         return d
 
-    def robot_mask(self) -> np.ndarray:
-        """Pixels of the robot itself (arm, gripper, fingers) at its current joint state: the self-filter.
-
-        Rendered from the robot's own model alone, as a real system masks its arm with its URDF and joint states:
-        the pixels where the robot is nearer than the rest of the scene (_frame).
-        """
-        return self._frame().robot
+    def robot_mask(self, depth: np.ndarray | None = None) -> np.ndarray:
+        """Pixels of the robot itself (arm, gripper, fingers) in a frame of this depth (default: the clean one), as
+        the brain's self-filter finds them: its model at the joints and finger opening the robot reports."""
+        if self.self_mask is None:
+            raise RuntimeError("the oracle perception has no self-mask")
+        w = self.world
+        opening = 2.0 * float(w.data.qpos[w.finger_qadr])  # what the gripper reports (its finger joint, as gPO)
+        return self.self_mask.mask(w.arm_q(), opening, self._frame().depth if depth is None else depth)
 
     def object_index_image(self) -> np.ndarray:
         """Per pixel: index into obj_names of the scene object seen there, or -1 (ground truth: the oracle's)."""
@@ -297,10 +271,10 @@ class Camera:
         if depth is not None and self._last_rgb is not None and self._last_rgb[0] == key:
             rgb = self._last_rgb[1]
         else:
-            rgb = self._noisy(self._clean_rgb(robot=False))
+            rgb = self._noisy(self._frame().rgb)
         if depth is None:
             depth = self.depth()
-        seen = self.vision.perceive(rgb, depth, self.robot_mask(), self.catalogue, shift)
+        seen = self.vision.perceive(rgb, depth, self.robot_mask(depth), self.catalogue, shift)
         self.depth_noise = self.vision.depth_noise
         return seen
 

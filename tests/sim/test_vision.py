@@ -190,49 +190,23 @@ def test_the_robot_is_never_reported_as_an_object(bs) -> None:
         assert checked > 10
 
 
-def test_a_frames_two_passes_give_the_whole_scenes_depth_and_robot_mask(bs) -> None:
-    # A frame is rendered as the scene without the robot and the robot alone; its depth and the robot's mask are
-    # those of one segmentation pass of the whole scene, to the bit, while the arm moves over the objects.
+def test_the_self_mask_rendered_from_the_arms_model_is_the_robot_in_the_frame(bs) -> None:
+    # The brain masks the robot out with its own model at the joints it reports, seen from the calibrated camera
+    # (services.perception.self_mask); against the simulator's segmentation of the same frame, while the arm moves
+    # over the objects, it finds the robot's pixels all but a few at the edges. The depth is the one pass's.
     bs.reset("block_picking", 0)
     cam = bs.camera
     arm = np.flatnonzero(bs.world.model.geom_group == ROBOT_GEOM_GROUP)
-    checked = 0
+    ious = []
     for _ in _while_the_arm_works(bs, "block_picking"):
         geom, depth = cam._render_geoms_and_depth()
         robot = np.isin(geom, arm)
         assert robot.sum() > 50
-        np.testing.assert_array_equal(cam.robot_mask(), robot)
         np.testing.assert_array_equal(cam.depth(), depth)
-        checked += 1
-    assert checked >= 5
-
-
-def test_perceptions_colour_frame_leaves_the_robot_out_and_what_it_reports_stays(bs) -> None:
-    # The camera's published frame shows the arm; perception's own colour pass leaves it out, which changes
-    # nothing the pipeline reads: the pixels that differ lie on the robot's mask grown by a pixel (all but a
-    # few rim pixels of thin parts), and both frames give the same report.
-    bs.reset("block_picking", 0)
-    cam = bs.camera
-    checked = 0
-    for _ in _while_the_arm_works(bs, "block_picking"):
-        whole, without = cam._clean_rgb(), cam._render(robot=False)
-        grown = pipeline._dilate(cam.robot_mask())
-        changed = (whole != without).any(2)
-        assert changed[grown].sum() > 50, "the arm is in view and in the camera's frame"
-        assert (changed & ~grown).sum() <= 3
-        depth, mask = cam.depth(), cam.robot_mask()
-        catalogue = [catalogue_entry(spec, bs.world.model) for spec in bs.world.objects.values()]
-        a = pipeline.RGBDPerception(cam.calib, cam.vision.table_rgb).perceive(
-            whole, depth, mask, catalogue, np.zeros(3)
-        )
-        b = pipeline.RGBDPerception(cam.calib, cam.vision.table_rgb).perceive(
-            without, depth, mask, catalogue, np.zeros(3)
-        )
-        assert [o["name"] for o in a] == [o["name"] for o in b]
-        for x, y in zip(a, b, strict=True):
-            assert x["position"] == y["position"] and x["yaw"] == y["yaw"], x["name"]
-        checked += 1
-    assert checked >= 5
+        mine = cam.robot_mask()
+        ious.append((mine & robot).sum() / (mine | robot).sum())
+        assert (mine & ~pipeline._dilate(robot)).sum() <= 5  # never much of the scene taken for the robot
+    assert len(ious) >= 5 and min(ious) > 0.95 and float(np.median(ious)) > 0.99, ious
 
 
 def test_the_vision_helpers_compute_what_numpy_and_scipy_do() -> None:
