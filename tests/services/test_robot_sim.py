@@ -39,6 +39,7 @@ from shared.messages import (
     Verdict,
 )
 from sim.referee import JUDGE_TIMEOUT_S
+from sim.scenes import scene_names
 from tests.services.util import ROBOT, BrainSkills, Probe, eventually
 
 pytestmark = [pytest.mark.sim, pytest.mark.timeout(120)]
@@ -298,3 +299,37 @@ async def test_a_setup_it_cannot_load_is_refused_with_the_reason(
     with pytest.raises(RemoteError, match=why):
         await gateway.query(keys.sim_setup(ROBOT), setup, SetupReply, 30.0)
     assert robot_sim.setups == {}
+
+
+# What only the simulator knows, as it could leak into a payload the brain reads: the props' and the scenes' names,
+# and the words of its grasp (the weld, the pads' contacts, "held" / "holding" fields).
+TRUTH_WORDS = (b"obstacle", b"weld", b"pad_contact", b'"held"', b'"holding"')
+
+
+async def test_an_obstacle_dropped_mid_task_is_an_unknown_object_and_nothing_the_brain_reads_names_the_truth(
+    robot_sim: RobotSim, buses: tuple[MemoryBus, MemoryBus], probe: Probe
+) -> None:
+    """Stacking, with an obstacle put on the base as the red block is lifted: the brain's skills run on the
+    primitives, perception reports the obstacle as unknown_<n>, and no sample on a key the brain may read carries
+    the simulator's name for it, a scene's name or a word of the simulated grasp."""
+    gateway, executor = buses
+    inject = [InjectSpec(type="mid_task_obstruction", on="lifted")]
+    setup = SetupRequest(task_id="t1", scene=SceneSpec(name="block_stacking", seed=1), inject=inject)
+    await gateway.query(keys.sim_setup(ROBOT), setup, SetupReply, 30.0)
+    await executor.query(keys.robot_begin(ROBOT), BeginTask(task_id="t1"), TaskBegun, 30.0)
+    for skill, params in (("pick", {"object": "red_block"}), ("home", {})):
+        result = await _skill(executor, probe, skill, params)
+        assert result.status == "succeeded", result.reason
+    [label] = probe.of(AnomalyLabel, keys.sim_anomaly(ROBOT))
+    assert label.type == "mid_task_obstruction" and label.applied
+    unknown = keys.robot_scene(ROBOT)
+    await eventually(
+        lambda: any(o.name.startswith("unknown_") for s in probe.of(SceneMetadata, unknown) for o in s.objects),
+        30.0,
+        "the obstacle perceived as an unknown object",
+    )
+    brain_side = [e for e in probe.samples if not keys.is_sim_key(e.key)]
+    assert any(e.key == keys.arm_result(ROBOT) for e in brain_side)  # the primitives ran, and are scanned too
+    words = (*TRUTH_WORDS, *(n.encode() for n in scene_names()))
+    leaks = {(e.key, w.decode()) for e in brain_side for w in words if w in e.payload}
+    assert leaks == set()
