@@ -15,7 +15,6 @@ import dataclasses
 import json
 import logging
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -24,6 +23,7 @@ from services.executor.actions import ArmSkills, Skills
 from services.executor.het_runner import HetRunner
 from services.executor.postconditions import GRIPPER_SETTLE_S, POSTCHECK_S, Grip
 from services.executor.report import TaskReport
+from services.executor.senses import Senses
 from services.executor.skills import skill_specs
 from services.executor.tiers import Tiers
 from services.executor.world import Beliefs, world_view
@@ -101,17 +101,6 @@ class ExecutorConfig:
     known_objects: Path | None = None  # the file of objects perception can name (None: shared/known_objects.json)
 
 
-async def _until(arrived: asyncio.Condition, ready: Callable[[], bool], timeout_s: float) -> bool:
-    """Wait on `arrived` (notified at each message of its stream) until `ready()`; False if not within `timeout_s`
-    of wall time."""
-    try:
-        async with arrived:
-            await asyncio.wait_for(arrived.wait_for(ready), timeout_s)
-    except TimeoutError:
-        return False
-    return True
-
-
 class TaskFailed(Exception):
     """Ends a task early with a reason a person can act on."""
 
@@ -141,29 +130,30 @@ class Executor:
     def __init__(self, bus: Bus, config: ExecutorConfig, skills: Skills | None = None) -> None:
         self.bus = bus
         self.config = config
+        self.senses = Senses(bus, config.robot, config.known_objects)
         # The skill library on the robot's primitives (a test may run scripted skills instead).
         self.skills: Skills = skills or ArmSkills(
-            bus, config.robot, self._current_state, self._nameable, config.query_timeout_s
+            bus, config.robot, self.senses.current_state, self.senses.nameable, config.query_timeout_s
         )
-        self.robot_info: RobotInfo | None = None
-        self._robot_info_seen = asyncio.Event()
         self._queue: asyncio.Queue[TaskRequest] = asyncio.Queue()
         self._programs: dict[tuple[str, int], asyncio.Future[ProgramMessage]] = {}
-        self.scene: SceneMetadata | None = None
         self.current: Run | None = None
-        self._scene_arrived = asyncio.Condition()  # every monitor wakes on each new scene metadata
-        self._state_arrived = asyncio.Condition()
-        self.state: RobotState | None = None
         self._worker: asyncio.Task[None] | None = None
         self._running: asyncio.Task[TaskResult] | None = None
         self._known: dict[str, str] = {}  # task id -> "" (queued or run) or why it was cancelled, oldest first
         self._results: dict[str, TaskResult] = {}  # the latest results, oldest first
 
+    @property
+    def state(self) -> RobotState | None:
+        return self.senses.state
+
+    @property
+    def scene(self) -> SceneMetadata | None:
+        return self.senses.scene
+
     async def start(self) -> None:
         self.skills.start()
-        self.bus.subscribe(keys.robot_info(self.config.robot), self._on_robot_info)
-        self.bus.subscribe(keys.robot_scene(self.config.robot), self._on_scene)
-        self.bus.subscribe(keys.robot_state(self.config.robot), self._on_state)
+        self.senses.start()
         self.bus.subscribe(keys.task_request(keys.ANY_TASK), self._on_request)
         self.bus.subscribe(keys.task_program(keys.ANY_TASK), self._on_program)
         self.bus.subscribe(keys.task_cancel(keys.ANY_TASK), self._on_cancel)
@@ -175,20 +165,6 @@ class Executor:
             self._worker.cancel()
 
     # -- bus inputs
-    def _on_robot_info(self, env: Envelope) -> None:
-        self.robot_info = env.decode(RobotInfo)
-        self._robot_info_seen.set()
-
-    async def _on_scene(self, env: Envelope) -> None:
-        self.scene = env.decode(SceneMetadata)
-        async with self._scene_arrived:
-            self._scene_arrived.notify_all()
-
-    async def _on_state(self, env: Envelope) -> None:
-        self.state = env.decode(RobotState)
-        async with self._state_arrived:
-            self._state_arrived.notify_all()
-
     def _on_request(self, env: Envelope) -> None:
         req = env.decode(TaskRequest)
         if req.robot != self.config.robot:  # another robot's executor takes the others
@@ -347,7 +323,7 @@ class Executor:
                 break
             anomaly = end.anomaly
             assert anomaly is not None
-            record = run.report.anomaly(anomaly, self.sim_time(), runner.program)
+            record = run.report.anomaly(anomaly, self.senses.sim_time(), runner.program)
             if handling == "open_loop":  # what single-shot code generation does: the first failure ends the task
                 record["tier"] = 0
                 raise TaskFailed(f"{anomaly.reason} (open loop: no monitors, no recovery)")
@@ -426,7 +402,7 @@ class Executor:
                 failure = ""
                 continue
             assert end.anomaly is not None
-            record = run.report.anomaly(end.anomaly, self.sim_time(), runner.program)
+            record = run.report.anomaly(end.anomaly, self.senses.sim_time(), runner.program)
             record["tier"] = 3  # the cortex decides what comes next
             failures += 1
             if failures > self.config.max_replans + ROLLBACKS:
@@ -511,46 +487,25 @@ class Executor:
             await self.event(run.req.task_id, kind, message, **data)
 
         runner = HetRunner(
-            program, run_skill, lambda: self.world_view(run), emit, clock=self.sim_time, next_world=self.next_scene
+            program,
+            run_skill,
+            lambda: self.world_view(run),
+            emit,
+            clock=self.senses.sim_time,
+            next_world=self.senses.next_scene,
         )
         return runner
 
-    async def next_scene(self, every: float) -> None:
-        """Monitors look at each new scene metadata, at most once every `every` simulated seconds.
-
-        A clock that went back is a new episode (the scene was reset): its first metadata is new, whatever its time.
-        """
-        since = self.scene.sim_time if self.scene is not None else -1.0
-
-        def due() -> bool:
-            t = self.scene.sim_time if self.scene is not None else None
-            return t is not None and (t >= since + every - 1e-6 or t < since - 1e-6)
-
-        async with self._scene_arrived:
-            await self._scene_arrived.wait_for(due)
-
-    def sim_time(self) -> float:
-        """The robot's simulated clock: the latest time it reported, in its state or its scene metadata (0 before
-        either). Both streams come from its clock, each on its own: a monitor that fires on a frame stamps its
-        detection no earlier than that frame, though the state of the same instant may not have arrived yet."""
-        return max((m.sim_time for m in (self.state, self.scene) if m is not None), default=0.0)
-
-    def latest_scene(self) -> SceneMetadata:
-        """The latest scene metadata (an empty scene before the first)."""
-        return self.scene or SceneMetadata(robot=self.config.robot, sim_time=0.0, objects=[])
-
-    async def _current_state(self) -> RobotState | None:
-        """The robot's latest state; after a task's beginning, the first that comes (None: none within 2 s)."""
-        return self.state or await self._state_after(0.0)
-
-    def _nameable(self) -> list[str]:
-        """What a skill may be given: the known objects, and whatever perception reports now (unknowns too)."""
-        names = list(known_objects.load(self.config.known_objects).names())
-        return names + [o.name for o in self.latest_scene().objects if o.name not in names]
-
     def world_view(self, run: Run) -> SceneView:
         """What predicates see: trusted positions, the gripper's state, the poses recorded at each locate."""
-        return world_view(self.latest_scene(), self.state, run.beliefs, run.grip.holding(self.state))
+        state = self.senses.state
+        return world_view(self.senses.latest_scene(), state, run.beliefs, run.grip.holding(state))
+
+    async def _robot(self) -> RobotInfo:
+        info = await self.senses.robot_info(self.config.query_timeout_s)
+        if info is None:
+            raise TaskFailed(f"robot {self.config.robot} is not publishing its info (is robot-sim running?)")
+        return info
 
     async def _begin(self, req: TaskRequest) -> list[str]:
         """Tell the robot the task begins (a simulator loads the scene set up for it); the objects it can name."""
@@ -562,7 +517,7 @@ class Executor:
         except BusError as exc:
             raise TaskFailed(f"robot {req.robot} could not begin the task: {exc}") from None
         # What the robot said before the task is not about it (a simulator's clock starts again at a reset).
-        self.scene, self.state = None, None
+        self.senses.forget()
         self.skills.reset()
         # What the brain can name in this task: the known objects its instruction names, and what perception sees
         # on the table now (one observation: a query's answer is of now, where a streamed scene may be the last
@@ -582,70 +537,27 @@ class Executor:
         await self.event(req.task_id, "info", f"task begun on {begun.robot}", objects=objects)
         return objects
 
-    async def _robot(self) -> RobotInfo:
-        if self.robot_info is None:
-            try:
-                await asyncio.wait_for(self._robot_info_seen.wait(), self.config.query_timeout_s)
-            except TimeoutError:
-                raise TaskFailed(
-                    f"robot {self.config.robot} is not publishing its info (is robot-sim running?)"
-                ) from None
-        assert self.robot_info is not None
-        return self.robot_info
-
     async def _check_held(self, run: Run, skill: str, args: dict[str, Any], result: SkillResult) -> SkillResult:
         """The post-condition of a skill that carries an object: the gripper still holds it, a moment later.
 
         A slip or drop the program's monitors did not catch becomes a failure here, for tier 2.
         """
-        if run.grip.to_check(skill, args) is None or self.state is None:
+        if run.grip.to_check(skill, args) is None or self.senses.state is None:
             return result  # (a robot that publishes no state cannot be checked)
-        state = await self._settled_state(result.sim_time + POSTCHECK_S)
+        state = await self.senses.settled_state(result.sim_time + POSTCHECK_S, GRIPPER_SETTLE_S)
         if state is None:
             return result
         return run.grip.confirm(skill, result, run.grip.holding(state))
-
-    async def _settled_state(self, sim_time: float) -> RobotState | None:
-        """The first state at or after `sim_time` whose fingers have stopped moving (a slipping object lets them
-        close: they settle on nothing a few tenths of a second later), or the one GRIPPER_SETTLE_S later."""
-        give_up = sim_time + GRIPPER_SETTLE_S
-        state = await self._state_after(sim_time)
-        while state is not None and state.gripper_status == "moving" and state.sim_time < give_up:
-            state = await self._state_after(state.sim_time + 1e-6)
-        return state
-
-    async def _state_after(self, sim_time: float, timeout_s: float = 2.0) -> RobotState | None:
-        """The first robot state at or after `sim_time` (None if none comes within `timeout_s` of wall time)."""
-        if not await _until(
-            self._state_arrived, lambda: self.state is not None and self.state.sim_time >= sim_time, timeout_s
-        ):
-            log.warning("no robot state after t=%.2f s: post-condition not checked", sim_time)
-            return None
-        return self.state
-
-    async def _scene_after(self, sim_time: float, timeout_s: float = 1.0) -> None:
-        """Until the scene metadata of `sim_time` or later has come. A skill nobody watched is perceived at the rest
-        rate while it moves, and the scene it left is sent just ahead of its result; but it travels on a key of its
-        own, and may be handled after the result: the program's next check must not see the scene of before."""
-        # (None: the episode was reset meanwhile)
-        if not await _until(
-            self._scene_arrived, lambda: self.scene is None or self.scene.sim_time >= sim_time - 1e-9, timeout_s
-        ):
-            log.warning(
-                "no scene metadata after t=%.2f s: the program goes on with the one of t=%.2f s",
-                sim_time,
-                self.scene.sim_time if self.scene is not None else -1.0,
-            )
 
     async def _skill(self, run: Run, skill: str, args: dict[str, Any], label: str, watch: bool = True) -> SkillResult:
         task_id = run.req.task_id
         run.history.append(label)
         await self.event(task_id, "node", f"{label} started", node=label, skill=skill, args=args, state="started")
         result = await self.skills.run(skill, args, task_id, self.config.skill_timeout_s, watch)
-        if not watch and self.scene is not None:
-            await self._scene_after(result.sim_time)
+        if not watch and self.senses.scene is not None:
+            await self.senses.scene_after(result.sim_time)
         run.sim_s += result.sim_duration
-        run.beliefs.learn(skill, args, result, result.sim_time, self.latest_scene())
+        run.beliefs.learn(skill, args, result, result.sim_time, self.senses.latest_scene())
         if result.status == "succeeded":
             result = await self._check_held(run, skill, args, result)
         await self.event(

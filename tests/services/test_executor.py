@@ -572,7 +572,7 @@ async def test_the_first_scene_of_a_new_episode_wakes_the_monitors() -> None:
     try:
         await robot.publish(keys.robot_scene(ROBOT), SceneMetadata(robot=ROBOT, sim_time=9.4, objects=[]))
         await eventually(lambda: ex.scene is not None)
-        waiting = asyncio.create_task(ex.next_scene(0.05))
+        waiting = asyncio.create_task(ex.senses.next_scene(0.05))
         await asyncio.sleep(0)
         assert not waiting.done()
         await robot.publish(keys.robot_scene(ROBOT), SceneMetadata(robot=ROBOT, sim_time=0.05, objects=[]))
@@ -591,19 +591,19 @@ async def test_the_robots_clock_is_the_latest_it_reported_on_either_stream() -> 
     await ex.start()
     robot = MemoryBus(hub, "robot-sim")
     try:
-        assert ex.sim_time() == 0.0
+        assert ex.senses.sim_time() == 0.0
         state = RobotState(
             robot=ROBOT, sim_time=0.08, joints=[0.0] * 6, gripper=0.0, gripper_status="at_position", tcp=(0, 0, 0)
         )
         await robot.publish(keys.robot_state(ROBOT), state)
         await eventually(lambda: ex.state is not None)
-        assert ex.sim_time() == 0.08
+        assert ex.senses.sim_time() == 0.08
         await robot.publish(keys.robot_scene(ROBOT), SceneMetadata(robot=ROBOT, sim_time=0.1, objects=[]))
         await eventually(lambda: ex.scene is not None)
-        assert ex.sim_time() == 0.1
+        assert ex.senses.sim_time() == 0.1
         await robot.publish(keys.robot_state(ROBOT), state.model_copy(update={"sim_time": 0.12}))
         await eventually(lambda: ex.state is not None and ex.state.sim_time == 0.12)
-        assert ex.sim_time() == 0.12
+        assert ex.senses.sim_time() == 0.12
     finally:
         await ex.stop()
         await robot.close()

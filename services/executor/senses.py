@@ -1,0 +1,139 @@
+"""What the executor hears of its robot: its info, its state and perception's scene metadata, as they come, and
+the waits on them (the next scene for the monitors, the state of a given simulated time for the post-conditions,
+the scene a skill left)."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections.abc import Callable
+from pathlib import Path
+
+from shared import known_objects
+from shared.bus import Bus, Envelope, keys
+from shared.messages import RobotInfo, RobotState, SceneMetadata
+
+log = logging.getLogger("fb.executor")
+
+
+async def until(arrived: asyncio.Condition, ready: Callable[[], bool], timeout_s: float) -> bool:
+    """Wait on `arrived` (notified at each message of its stream) until `ready()`; False if not within `timeout_s`
+    of wall time."""
+    try:
+        async with arrived:
+            await asyncio.wait_for(arrived.wait_for(ready), timeout_s)
+    except TimeoutError:
+        return False
+    return True
+
+
+class Senses:
+    """One robot's streams, the latest of each."""
+
+    def __init__(self, bus: Bus, robot: str, known: Path | None = None) -> None:
+        self.bus = bus
+        self.robot = robot
+        self.known = known  # the known-objects file (None: shared/known_objects.json)
+        self.info: RobotInfo | None = None
+        self.info_seen = asyncio.Event()
+        self.scene: SceneMetadata | None = None
+        self.state: RobotState | None = None
+        self.scene_arrived = asyncio.Condition()  # every monitor wakes on each new scene metadata
+        self.state_arrived = asyncio.Condition()
+
+    def start(self) -> None:
+        self.bus.subscribe(keys.robot_info(self.robot), self._on_info)
+        self.bus.subscribe(keys.robot_scene(self.robot), self._on_scene)
+        self.bus.subscribe(keys.robot_state(self.robot), self._on_state)
+
+    def forget(self) -> None:
+        """What the robot said before a task is not about it (a simulator's clock starts again at a reset)."""
+        self.scene, self.state = None, None
+
+    def _on_info(self, env: Envelope) -> None:
+        self.info = env.decode(RobotInfo)
+        self.info_seen.set()
+
+    async def _on_scene(self, env: Envelope) -> None:
+        self.scene = env.decode(SceneMetadata)
+        async with self.scene_arrived:
+            self.scene_arrived.notify_all()
+
+    async def _on_state(self, env: Envelope) -> None:
+        self.state = env.decode(RobotState)
+        async with self.state_arrived:
+            self.state_arrived.notify_all()
+
+    async def robot_info(self, timeout_s: float) -> RobotInfo | None:
+        """Its info, once it has come (None: not within `timeout_s`)."""
+        if self.info is None:
+            try:
+                await asyncio.wait_for(self.info_seen.wait(), timeout_s)
+            except TimeoutError:
+                return None
+        return self.info
+
+    def sim_time(self) -> float:
+        """The robot's simulated clock: the latest time it reported, in its state or its scene metadata (0 before
+        either). Both streams come from its clock, each on its own: a monitor that fires on a frame stamps its
+        detection no earlier than that frame, though the state of the same instant may not have arrived yet."""
+        return max((m.sim_time for m in (self.state, self.scene) if m is not None), default=0.0)
+
+    def latest_scene(self) -> SceneMetadata:
+        """The latest scene metadata (an empty scene before the first)."""
+        return self.scene or SceneMetadata(robot=self.robot, sim_time=0.0, objects=[])
+
+    def nameable(self) -> list[str]:
+        """What a skill may be given: the known objects, and whatever perception reports now (unknowns too)."""
+        names = list(known_objects.load(self.known).names())
+        return names + [o.name for o in self.latest_scene().objects if o.name not in names]
+
+    async def next_scene(self, every: float) -> None:
+        """Monitors look at each new scene metadata, at most once every `every` simulated seconds.
+
+        A clock that went back is a new episode (the scene was reset): its first metadata is new, whatever its time.
+        """
+        since = self.scene.sim_time if self.scene is not None else -1.0
+
+        def due() -> bool:
+            t = self.scene.sim_time if self.scene is not None else None
+            return t is not None and (t >= since + every - 1e-6 or t < since - 1e-6)
+
+        async with self.scene_arrived:
+            await self.scene_arrived.wait_for(due)
+
+    async def current_state(self) -> RobotState | None:
+        """The robot's latest state; after a task's beginning, the first that comes (None: none within 2 s)."""
+        return self.state or await self.state_after(0.0)
+
+    async def state_after(self, sim_time: float, timeout_s: float = 2.0) -> RobotState | None:
+        """The first robot state at or after `sim_time` (None if none comes within `timeout_s` of wall time)."""
+        if not await until(
+            self.state_arrived, lambda: self.state is not None and self.state.sim_time >= sim_time, timeout_s
+        ):
+            log.warning("no robot state after t=%.2f s", sim_time)
+            return None
+        return self.state
+
+    async def settled_state(self, sim_time: float, settle_s: float) -> RobotState | None:
+        """The first state at or after `sim_time` whose fingers have stopped moving (a slipping object lets them
+        close: they settle on nothing a few tenths of a second later), or the one `settle_s` later."""
+        give_up = sim_time + settle_s
+        state = await self.state_after(sim_time)
+        while state is not None and state.gripper_status == "moving" and state.sim_time < give_up:
+            state = await self.state_after(state.sim_time + 1e-6)
+        return state
+
+    async def scene_after(self, sim_time: float, timeout_s: float = 1.0) -> None:
+        """Until the scene metadata of `sim_time` or later has come. A skill nobody watched is perceived at the rest
+        rate while it moves, and the scene it left is sent just ahead of its result; but it travels on a key of its
+        own, and may be handled after the result: the program's next check must not see the scene of before."""
+        # (None: the episode was reset meanwhile)
+        if not await until(
+            self.scene_arrived, lambda: self.scene is None or self.scene.sim_time >= sim_time - 1e-9, timeout_s
+        ):
+            log.warning(
+                "no scene metadata after t=%.2f s: the program goes on with the one of t=%.2f s",
+                sim_time,
+                self.scene.sim_time if self.scene is not None else -1.0,
+            )
