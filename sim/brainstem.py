@@ -274,16 +274,6 @@ class SimBrainstem:
             raise SkillRefused(f"{self._active.name} is still running; cancel it first")
         self._active = _Active(primitive.kind, primitive.model_dump(), None, w.time, Request(primitive))
 
-    def run_primitive(self, primitive: Primitive, max_ticks: int = 5000) -> SkillOutcome:
-        """Start a primitive and tick until it ends (scripts and tests)."""
-        self.start_primitive(primitive)
-        for _ in range(max_ticks):
-            out = self.tick()
-            if out is not None:
-                return out
-        self.cancel_skill()
-        raise RuntimeError(f"{primitive.kind} did not end within {max_ticks} ticks")
-
     def judge(self, timeout: float = JUDGE_TIMEOUT_S, max_ticks: int = 5000) -> Judgement:
         """Tick until the referee has judged the scene's success predicate (tests and scripts; the robot-sim
         service runs its referee in its own loop)."""

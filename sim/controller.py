@@ -94,6 +94,30 @@ def _force_stop(bs: SimBrainstem, limit: float | None, peak: list[float]) -> Cal
     return stop
 
 
+def _servo(
+    bs: SimBrainstem,
+    q: np.ndarray,
+    p: np.ndarray,
+    R: np.ndarray,
+    stop: Callable[[], str | None],
+    peak: list[float],
+    what: str,
+) -> Generator[None, None, np.ndarray | Outcome]:
+    """One tick of a tool path: IK to (p, R) from q, commanded a little ahead (SERVO_LEAD), then the force stop.
+    The new joints, or how the path ended ("failed" out of reach, "stopped" on the force; the arm then holds)."""
+    res = bs.ik.solve(q, p, R)
+    if not res.ok:
+        bs.hold_arm()
+        return Outcome("failed", f"{what} leaves the reachable set at {np.round(p, 3).tolist()}", peak[0])
+    bs.command_arm(res.q + SERVO_LEAD * (res.q - q) / bs.control_dt)
+    yield
+    why = stop()
+    if why:
+        bs.hold_arm()
+        return Outcome("stopped", why, peak[0])
+    return res.q
+
+
 def move_l(
     bs: SimBrainstem,
     goal: np.ndarray,
@@ -118,18 +142,10 @@ def move_l(
     while True:
         tau = min(max((w.time + dt - t0) / duration, 0.0), 1.0)
         s = tau**3 * (10 - 15 * tau + 6 * tau**2)
-        res = bs.ik.solve(q, p0 + s * (goal - p0), R0 @ rotvec(s * turn))
-        if not res.ok:
-            bs.hold_arm()
-            where = np.round(p0 + s * (goal - p0), 3).tolist()
-            return Outcome("failed", f"{what} leaves the reachable set at {where}", peak[0])
-        bs.command_arm(res.q + SERVO_LEAD * (res.q - q) / dt)
-        q = res.q
-        yield
-        why = stop()
-        if why:
-            bs.hold_arm()
-            return Outcome("stopped", why, peak[0])
+        step = yield from _servo(bs, q, p0 + s * (goal - p0), R0 @ rotvec(s * turn), stop, peak, what)
+        if isinstance(step, Outcome):
+            return step
+        q = step
         if w.time >= t0 + duration:
             err = float(np.linalg.norm(w.tcp_pos() - goal))
             if err < tolerance and float(np.max(np.abs(w.arm_qvel()))) < STILL_QVEL:
@@ -149,17 +165,10 @@ def speed_l(bs: SimBrainstem, velocity: np.ndarray, seconds: float, stop_force: 
     while w.time - t0 < seconds - 1e-9:
         p = p + velocity[:3] * dt
         R = rotvec(velocity[3:] * dt) @ R
-        res = bs.ik.solve(q, p, R)
-        if not res.ok:
-            bs.hold_arm()
-            return Outcome("failed", f"speed path leaves the reachable set at {np.round(p, 3).tolist()}", peak[0])
-        bs.command_arm(res.q + SERVO_LEAD * (res.q - q) / dt)
-        q = res.q
-        yield
-        why = stop()
-        if why:
-            bs.hold_arm()
-            return Outcome("stopped", why, peak[0])
+        step = yield from _servo(bs, q, p, R, stop, peak, "speed path")
+        if isinstance(step, Outcome):
+            return step
+        q = step
     bs.hold_arm()
     return Outcome("arrived", "", peak[0])
 
