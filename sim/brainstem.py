@@ -92,7 +92,6 @@ class SimBrainstem:
         self._tracker = HoldTracker(0.5)
         self.arm = Arm(ik=self.ik)  # what the skills know of the robot: its state, the located objects, the grasp
         self.last_outcome: SkillOutcome | None = None
-        self.last_params: dict | None = None  # arguments of the last skill started
         self._estop: str | None = None
         self.safety_stop: str | None = None  # the last automatic safety stop this episode
         self.injector = Injector(self)
@@ -119,7 +118,6 @@ class SimBrainstem:
         self._active = None
         self.arm.reset()
         self.last_outcome = None
-        self.last_params = None
         self.safety_stop = None
         self.injector.reset(int(seed))  # an episode starts with no injections scheduled
         self._world.reset(sc, np.random.default_rng(int(seed)))
@@ -237,11 +235,6 @@ class SimBrainstem:
     def active_skill(self) -> str | None:
         return None if self._active is None else self._active.name
 
-    @property
-    def active_params(self) -> dict | None:
-        """Arguments of the running skill (None when none runs)."""
-        return None if self._active is None else self._active.params
-
     def start_skill(self, name: str, params: dict | None = None) -> None:
         """Validate and start a skill; raises SkillRefused(reason) without changing anything."""
         w = self.world
@@ -262,7 +255,6 @@ class SimBrainstem:
         run = SkillRun(self.arm, sk, args)  # SkillRefused: refused, nothing changed
         nxt = self._answer(run, None)  # it checks, plans and looks up to its first motion: refused there too
         self._active = _Active(name, args, run, w.time, nxt)
-        self.last_params = args
 
     def start_primitive(self, primitive: Primitive) -> None:
         """Start one of the controller's primitives (shared.messages.arm); it ends "arrived", "stopped" or

@@ -75,19 +75,9 @@ def find_spot(
     return None
 
 
-def skill_arg(bs: SimBrainstem, *keys: str) -> str | None:
-    """A parameter of the running skill, else of the last one started (what it works on)."""
-    for params in (bs.active_params, bs.last_params):
-        if params:
-            for k in keys:
-                v = params.get(k)
-                if isinstance(v, str) and v in bs.world.objects:
-                    return v
-    return None
-
-
 def focus_object(bs: SimBrainstem, free_only: bool = False, not_held: bool = False) -> str | None:
-    """The object the current skill works on, else the task's target, else the first one."""
+    """The task's target, else the scene's first object (of those that fit). The simulator does not know the brain's
+    skills, so not which object a skill works on: an injection that should concern another names it."""
     w = bs.world
 
     def fits(n: str | None) -> bool:
@@ -97,19 +87,15 @@ def focus_object(bs: SimBrainstem, free_only: bool = False, not_held: bool = Fal
             return False
         return not (not_held and w.is_held(n))
 
-    for n in (skill_arg(bs, "object"), bs.scene.target, *w.scene_objects):
+    for n in (bs.scene.target, *w.scene_objects):
         if fits(n):
             return n
     return None
 
 
 def goal_site(bs: SimBrainstem, item: str | None = None) -> str | None:
-    """Where the current work puts things: the place skill's target/container, the scene's goal
-    for the focus object, else the scene's goal for any of its objects."""
+    """Where the task puts things: the scene's goal for the focus object, else for any of its objects."""
     w, sc = bs.world, bs.scene
-    g = skill_arg(bs, "target", "container")
-    if g is not None:
-        return g
     item = item or focus_object(bs, free_only=True)
     for n in (item, *w.scene_objects):
         if n is not None and sc.goal_of(n) is not None:
