@@ -95,6 +95,7 @@ class ArmSkills:
         self.arm = Arm()  # what the skills learnt this task: the located objects, the grasp
         self._pending: dict[str, asyncio.Future[ArmResult]] = {}
         self._last: RobotState | None = None  # the state the last primitive ended with
+        self._clock = 0.0  # the robot's latest time a reply carried (a primitive's end, an observation)
 
     def start(self) -> None:
         self.bus.subscribe(keys.arm_result(self.robot), self._on_result)
@@ -110,6 +111,11 @@ class ArmSkills:
         if fut is not None and not fut.done():
             fut.set_result(result)
 
+    def _ended_at(self, r: ArmResult) -> None:
+        if r.state is not None:
+            self._last = r.state
+            self._clock = max(self._clock, r.state.sim_time)
+
     def _state(self, streamed: RobotState | None) -> RobotState | None:
         """The newest of the streamed state and the last primitive's."""
         states = [s for s in (streamed, self._last) if s is not None]
@@ -124,18 +130,20 @@ class ArmSkills:
         t0 = time.perf_counter()
         state = self._state(await self._latest_state())
 
+        start_t = state.sim_time if state is not None else 0.0
+        self._clock = start_t
+
         def result(status: str, reason: str = "", data: dict | None = None) -> SkillResult:
-            end = self._state(None)
-            start_t = state.sim_time if state is not None else 0.0
+            end = max(self._clock, start_t)  # a skill that only looked ends at its observation's time
             return SkillResult(
                 goal_id=goal_id,
                 skill=skill,
                 status=status,  # type: ignore[arg-type]
                 reason=reason,
                 data=jsonable_dict(data or {}),
-                sim_duration=max(end.sim_time - start_t, 0.0) if end is not None else 0.0,
+                sim_duration=end - start_t,
                 wall_duration=time.perf_counter() - t0,
-                sim_time=end.sim_time if end is not None else 0.0,
+                sim_time=end,
             )
 
         sk = SKILLS.get(skill)
@@ -195,6 +203,7 @@ class ArmSkills:
             )
         except BusError as exc:
             raise _Ended(f"perception did not answer ({exc})") from None
+        self._clock = max(self._clock, seen.sim_time)
         return [as_seen(o) for o in seen.objects]
 
     async def _primitive(
@@ -218,7 +227,7 @@ class ArmSkills:
                 await asyncio.wait_for(asyncio.shield(fut), CANCEL_WAIT_S)
             if fut.done():
                 late.append(fut.result())
-                self._last = fut.result().state or self._last
+                self._ended_at(fut.result())
             if isinstance(exc, TimeoutError):
                 raise _Ended(
                     f"{p.kind} gave no result within {timeout_s:g} s (FB_SKILL_TIMEOUT_S; is robot-sim running?)"
@@ -226,8 +235,7 @@ class ArmSkills:
             raise
         finally:
             self._pending.pop(goal_id, None)
-        if r.state is not None:
-            self._last = r.state
+        self._ended_at(r)
         if r.status in ("refused", "cancelled"):
             raise _Ended(f"the robot {'refused' if r.status == 'refused' else 'cancelled'} its {p.kind}: {r.reason}")
         return r
