@@ -38,6 +38,7 @@ class Senses:
         self.info_seen = asyncio.Event()
         self.scene: SceneMetadata | None = None
         self.state: RobotState | None = None
+        self.seen: dict[str, None] = {}  # every name perception has reported since the task began, in order
         self.scene_arrived = asyncio.Condition()  # every monitor wakes on each new scene metadata
         self.state_arrived = asyncio.Condition()
 
@@ -49,6 +50,7 @@ class Senses:
     def forget(self) -> None:
         """What the robot said before a task is not about it (a simulator's clock starts again at a reset)."""
         self.scene, self.state = None, None
+        self.seen.clear()
 
     def _on_info(self, env: Envelope) -> None:
         self.info = env.decode(RobotInfo)
@@ -56,6 +58,7 @@ class Senses:
 
     async def _on_scene(self, env: Envelope) -> None:
         self.scene = env.decode(SceneMetadata)
+        self.seen.update(dict.fromkeys(o.name for o in self.scene.objects))
         async with self.scene_arrived:
             self.scene_arrived.notify_all()
 
@@ -84,9 +87,10 @@ class Senses:
         return self.scene or SceneMetadata(robot=self.robot, sim_time=0.0, objects=[])
 
     def nameable(self) -> list[str]:
-        """What a skill may be given: the known objects, and whatever perception reports now (unknowns too)."""
+        """What a skill may be given: the known objects, and every unknown one perception has reported since the task
+        began (one the arm hides now keeps its name: perception's tracks keep it where it was)."""
         names = list(known_objects.load(self.known).names())
-        return names + [o.name for o in self.latest_scene().objects if o.name not in names]
+        return names + [n for n in self.seen if n not in names]
 
     async def next_scene(self, every: float) -> None:
         """Monitors look at each new scene metadata, at most once every `every` simulated seconds.

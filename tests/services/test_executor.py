@@ -607,3 +607,24 @@ async def test_the_robots_clock_is_the_latest_it_reported_on_either_stream() -> 
     finally:
         await ex.stop()
         await robot.close()
+
+
+async def test_a_skill_may_name_an_unknown_object_perception_reported_though_it_is_hidden_now() -> None:
+    """An unknown object seen once keeps its name for the task (the arm above it hides it): a grasp of it is not
+    refused for a name perception gave; a new task forgets it."""
+    hub = MemoryHub()
+    ex = Executor(MemoryBus(hub, "executor"), ExecutorConfig(robot=ROBOT))
+    await ex.start()
+    camera = MemoryBus(hub, "robot-sim")
+    try:
+        for names in (["red_block", "unknown_1"], ["red_block"]):
+            objects = [PerceivedObject(name=n, position=(0.1, 0.5, 0.02), pixels=100) for n in names]
+            await camera.publish(keys.robot_scene(ROBOT), SceneMetadata(robot=ROBOT, sim_time=0.1, objects=objects))
+            await eventually(lambda n=names: ex.scene is not None and [o.name for o in ex.scene.objects] == n)
+        assert "unknown_1" in ex.senses.nameable() and "blue_block" in ex.senses.nameable()  # a known object
+        ex.senses.forget()
+        assert "unknown_1" not in ex.senses.nameable()
+    finally:
+        await ex.stop()
+        await camera.close()
+        await ex.bus.close()
