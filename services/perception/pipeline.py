@@ -60,6 +60,8 @@ TINT_SCALE = 0.002  # blueness (chromaticity) worth one unit of cost: a tint tel
 TINT_REACH = 2  # pixels around a component whose shaded colour counts for its tint
 GROW_HEIGHT = 0.005  # m: a rim pixel joins a component when this close to its neighbours' height
 INFEASIBLE = 1e6
+LEFTOVER_GAP = 0.03  # m: a component this close to an assigned one of its colour may be a piece of it
+SPECK_SHARE = 0.25  # a speck at a component's foot has fewer pixels than this share of it
 
 
 @dataclass
@@ -287,17 +289,21 @@ class RGBDPerception:
             mine = [c for c in comps if c.cls == k]
             if not names or not mine:
                 continue
-            cost = np.array([[self._cost(c, entries[n], cl, gain) for n in names] for c in mine])
+            # A speck at the foot of a larger, taller piece of its colour (the rim of a white teapot at the table) is a
+            # piece of that: it takes no name in the assignment, where the one name it could take (a tracked
+            # object's) would push the larger piece to a look-alike, but only as a leftover below.
+            rows_of = [r for r, c in enumerate(mine) if not any(_at_the_foot(c, o) for o in mine if o is not c)]
+            cost = np.array([[self._cost(mine[r], entries[n], cl, gain) for n in names] for r in rows_of])
             rows, cols = linear_sum_assignment(cost)
             taken = set()
-            for r, j in zip(rows, cols, strict=True):
-                if cost[r, j] < INFEASIBLE:
-                    found[names[j]] = [mine[r]]
-                    taken.add(r)
+            for i, j in zip(rows, cols, strict=True):
+                if cost[i, j] < INFEASIBLE:
+                    found[names[j]] = [mine[rows_of[i]]]
+                    taken.add(rows_of[i])
             # Leftovers: part of an assigned object (split by the arm across it), if together they still fit.
             for r in sorted(set(range(len(mine))) - taken, key=lambda r: -len(mine[r].idx)):
                 c = mine[r]
-                best, best_gap = None, 0.03
+                best, best_gap = None, LEFTOVER_GAP
                 for n in names:
                     if n not in found:
                         continue
@@ -369,6 +375,11 @@ class RGBDPerception:
         """About how many pixels a top face of these half extents shows at the component's height."""
         f = self.calib.fx / max(float(self.calib.t[2]) - c.top, 0.1)
         return max(4.0 * half[0] * half[1] * 0.7 * f * f, MIN_PIXELS)
+
+
+def _at_the_foot(c: Component, o: Component) -> bool:
+    """Whether c is a speck at the foot of o: far fewer pixels, beside it, and its top well below o's."""
+    return len(c.idx) < SPECK_SHARE * len(o.idx) and c.top < o.top - FIRST_SIGHT_HEIGHT and c.gap(o) < LEFTOVER_GAP
 
 
 def _core(c: Component, shape: tuple[int, ...]) -> Component | None:

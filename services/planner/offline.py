@@ -82,13 +82,16 @@ def _displaced(obj: str, unless: str = "", approach: bool = False) -> Monitor:
 
 
 def _relocate(obj: str) -> list[str]:
-    """Locate the object again, taking the arm out of the camera's view first where the object is out of sight.
+    """Locate the object again, taking the arm out of the camera's view first where the object is out of sight or
+    the arm is over it.
 
     A handler starts where the preempted motion stopped, which can be above where the object was located: seen
     from the camera, the arm then hides an object moved a few centimetres from there (a late monitor, a displaced
-    block), and a locate without a pixel of it fails.
+    block), and a locate without a pixel of it fails; one that sees only the part the arm leaves in view (a
+    teapot's body without its handle) locates it off its centre, and the grasp that follows closes on the wrong
+    place.
     """
-    return [f'if not visible("{obj}"):', "    home()", f'locate("{obj}")']
+    return [f'if not visible("{obj}") or arm_over("{obj}", 0.1):', "    home()", f'locate("{obj}")']
 
 
 # A clean frame's table lies within ~0.4 mm of its plane; a noisy sensor's (sim: 4 mm by default) does not.

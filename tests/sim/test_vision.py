@@ -314,3 +314,15 @@ def test_what_it_cannot_name_it_reports_as_unknown_objects_that_keep_their_names
     assert np.linalg.norm(np.array(second["unknown_1"]["position"]) - p) < 0.005  # the same one, the same name
     assert np.linalg.norm(np.array(second["unknown_2"]["position"][:2]) - bs.world.object_pos("obstacle_1")[:2]) < 0.01
     assert "unknown_2" in bs.camera.nameable() and bs.run_skill("locate", {"object": "unknown_2"}).status == "succeeded"
+
+
+def test_a_speck_of_a_tracked_objects_colour_does_not_push_it_to_a_look_alike(bs) -> None:
+    # tea_pouring, seed 2: beside the white teapot a speck of its white lies at the table (its rim). Once the teapot
+    # is tracked, the speck could take only the teapot's name; the assignment gave it that name and the teapot's
+    # body the look-alike pen_holder's, from the second frame on (every cluster run saw the teapot 4 mm high).
+    bs.reset("tea_pouring", 2)
+    for _ in range(4):
+        bs.tick()
+        seen = {o["name"]: o for o in bs.perceive()}
+        assert set(seen) == {"teapot", "cup"}, sorted(seen)
+        assert abs(seen["teapot"]["top"] - 0.07) < 0.005
