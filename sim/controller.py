@@ -21,7 +21,7 @@ from shared.messages.arm import ForceMode, Gripper, Hold, MoveJ, MoveL, SpeedL
 from sim.motion import SERVO_LEAD, JointTrajectory
 
 if TYPE_CHECKING:
-    from shared.messages.arm import _Primitive
+    from shared.messages.arm import Primitive
     from sim.brainstem import SimBrainstem
 
 POS_TOL = 0.005  # a joint move ends with the tcp within 5 mm of where its goal puts it ...
@@ -42,7 +42,7 @@ class Outcome:
 Run = Generator[None, None, Outcome]
 
 
-def run(bs: SimBrainstem, p: _Primitive) -> Run:
+def run(bs: SimBrainstem, p: Primitive) -> Run:
     """The generator that runs primitive p; returns its Outcome."""
     if isinstance(p, MoveJ):
         return move_j(bs, np.array(p.q), None if p.speed >= 1.0 else p.speed * JOINT_SPEED_LIMIT)

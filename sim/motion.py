@@ -18,7 +18,7 @@ MIN_MOTION_TIME = 0.1
 class JointTrajectory:
     """Quintic (rest-to-rest) joint interpolation timed so no joint exceeds its speed limit (or `speed`, lower)."""
 
-    def __init__(self, q0: np.ndarray, q1: np.ndarray, t0: float, speed: float | None = None) -> None:
+    def __init__(self, q0: np.ndarray, q1: np.ndarray, t0: float, speed: float | np.ndarray | None = None) -> None:
         self.q0, self.q1, self.t0 = q0.copy(), q1.copy(), t0
         dq = np.abs(q1 - q0)
         limit = JOINT_SPEED_LIMIT if speed is None else np.minimum(JOINT_SPEED_LIMIT, speed)

@@ -31,7 +31,7 @@ from shared.messages import (
     RobotState,
     SkillResult,
 )
-from shared.messages.arm import _Primitive
+from shared.messages.arm import Primitive
 
 log = logging.getLogger("fb.executor")
 
@@ -207,7 +207,7 @@ class ArmSkills:
         return [as_seen(o) for o in seen.objects]
 
     async def _primitive(
-        self, p: _Primitive, task_id: str | None, watch: bool, timeout_s: float, late: list[ArmResult]
+        self, p: Primitive, task_id: str | None, watch: bool, timeout_s: float, late: list[ArmResult]
     ) -> ArmResult:
         """Run one primitive on the robot; its result. Preempted, it is cancelled, and the result that comes after
         the cancel (if any) is put in `late`."""
