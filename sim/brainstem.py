@@ -64,12 +64,10 @@ class _Active:
     """The running skill: the brain's skill library driven here, in the same process, against this controller."""
 
     name: str
-    params: dict
     run: SkillRun | None  # None: one primitive of the controller's, asked for on its own
     t0: float
     next: Request | Done  # what the skill asked for last (a primitive not started yet), or how it ended
-    primitive: Generator[None, None, controller.Outcome] | None = None  # the controller's, running
-    kind: str = ""
+    primitive: Generator[None, None, controller.Outcome] | None = None  # the controller's, running (a.next's)
 
 
 class SimBrainstem:
@@ -191,7 +189,7 @@ class SimBrainstem:
             if a.primitive is None:
                 if not isinstance(a.next, Request):
                     return a.next
-                a.primitive, a.kind = controller.run(self, a.next.what), a.next.what.kind
+                a.primitive = controller.run(self, a.next.what)
             try:
                 next(a.primitive)
                 return None
@@ -200,10 +198,11 @@ class SimBrainstem:
             a.primitive = None
             if a.run is None:
                 return (out.status, out.reason, {"peak_force": out.peak_force})
+            assert isinstance(a.next, Request)  # the request of the primitive that just ended
             result = ArmResult(
                 robot="",
                 goal_id="",
-                kind=a.kind,
+                kind=a.next.what.kind,
                 status=out.status,  # type: ignore[arg-type]
                 reason=out.reason,
                 peak_force=out.peak_force,
@@ -254,7 +253,7 @@ class SimBrainstem:
         self.arm.state = self.robot_state()
         run = SkillRun(self.arm, sk, args)  # SkillRefused: refused, nothing changed
         nxt = self._answer(run, None)  # it checks, plans and looks up to its first motion: refused there too
-        self._active = _Active(name, args, run, w.time, nxt)
+        self._active = _Active(name, run, w.time, nxt)
 
     def start_primitive(self, primitive: Primitive) -> None:
         """Start one of the controller's primitives (shared.messages.arm); it ends "arrived", "stopped" or
@@ -264,7 +263,7 @@ class SimBrainstem:
             raise SkillRefused(f"emergency stop engaged: {self._estop}; release it first")
         if self._active is not None:
             raise SkillRefused(f"{self._active.name} is still running; cancel it first")
-        self._active = _Active(primitive.kind, primitive.model_dump(), None, w.time, Request(primitive))
+        self._active = _Active(primitive.kind, None, w.time, Request(primitive))
 
     def judge(self, timeout: float = JUDGE_TIMEOUT_S, max_ticks: int = 5000) -> Judgement:
         """Tick until the referee has judged the scene's success predicate (tests and scripts; the robot-sim

@@ -124,8 +124,8 @@ class ArmSkills:
     async def run(
         self, skill: str, params: dict[str, Any], task_id: str | None, timeout_s: float, watch: bool = True
     ) -> SkillResult:
-        """Run a skill to its end; after `timeout_s` its primitive is cancelled and it is reported failed. watch: the
-        caller looks at the scene while it runs (ArmGoal.watch)."""
+        """Run a skill to its end; a primitive with no result within `timeout_s` is cancelled and the skill reported
+        failed. watch: the caller looks at the scene while it runs (ArmGoal.watch)."""
         goal_id = uuid.uuid4().hex[:12]
         t0 = time.perf_counter()
         state = self._state(await self._latest_state())

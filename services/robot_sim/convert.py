@@ -22,7 +22,6 @@ from shared.messages import (
     Pose,
     Quaternion,
     RawImage,
-    RobotState,
     SceneEntity,
     SceneEntityDeletion,
     SceneUpdate,
@@ -45,22 +44,6 @@ DEFAULT_HALF_EXTENT = (0.02, 0.02, 0.02)  # an object perception gives no extent
 LABEL_RGBA = Color(r=1.0, g=1.0, b=1.0, a=1.0)
 LABEL_SIZE = 12.0  # pixels (scale invariant)
 LABEL_LIFT = 0.04  # m above the object's top
-
-
-def robot_state(robot: str, s: dict[str, Any]) -> RobotState:
-    """What the arm and the gripper report; the simulator's truth in `s` (objects, holding) stays out."""
-    return RobotState(
-        robot=robot,
-        sim_time=s["time"],
-        joints=s["joint_positions"],
-        gripper=s["gripper_opening"],
-        gripper_target=s["gripper_target"],
-        gripper_status=s["gripper_status"],
-        tcp=tuple(s["tcp_position"]),
-        skill=s["active_skill"],
-        velocities=s["joint_velocities"],
-        estop=s["estop"],
-    )
 
 
 def perceived(objects: list[dict[str, Any]]) -> list[PerceivedObject]:

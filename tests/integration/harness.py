@@ -105,7 +105,7 @@ class SimSkills:
         return self._see(self.scene())
 
     def _see(self, scene: SceneMetadata) -> SceneView:
-        state = convert.robot_state(ROBOT, self.bs.state())
+        state = self.bs.robot_state(ROBOT)
         view = world_view(scene, state, self.beliefs, self.grip.holding(state))
         self._view = (scene.sim_time, view)
         return view

@@ -28,6 +28,8 @@ CONTACT_FORCE = 2.0  # N: a placed object has touched its support
 FINGERTIP_BELOW_TCP = 0.015
 CLEARANCE = 0.05  # approach height above whatever is below the held object or the fingertips
 TABLE_Z = rm.TABLE_Z
+FINGER_OPEN = 2 * rm.FINGER_OPEN  # the opening (m) of the open gripper
+FINGER_CLOSED = 2 * rm.FINGER_CLOSED
 
 Step = Generator[Any, ArmResult, Any]
 Outcome = Generator[Any, ArmResult, tuple[str, str]]  # ("arrived" | "stopped" | "failed", why)
@@ -103,7 +105,7 @@ def hands_free(arm: Arm, doing: str) -> None:
 def open_wide_enough(g: Grasp) -> float:
     """Finger opening that lets go of the held object: a little wider than it, never fully open (a full opening
     would hit a container's walls)."""
-    return min(2 * rm.FINGER_OPEN, g.opening + 0.012)
+    return min(FINGER_OPEN, g.opening + 0.012)
 
 
 # ----- planning (the arm's own kinematic model) ----------------------------------------------------
@@ -193,7 +195,7 @@ def descend(arm: Arm, low: np.ndarray, R: np.ndarray, expect_z: float) -> Outcom
 
 def grip(arm: Arm, opening: float) -> Step:
     """Drive the fingers to this opening (m) until they stop; the gripper's status is then in arm's state."""
-    yield Gripper(opening=min(max(opening, 0.0), 2 * rm.FINGER_OPEN))
+    yield Gripper(opening=min(max(opening, FINGER_CLOSED), FINGER_OPEN))
 
 
 def hold(arm: Arm, seconds: float) -> Generator[Any, ArmResult, float]:
@@ -205,7 +207,3 @@ def hold(arm: Arm, seconds: float) -> Generator[Any, ArmResult, float]:
 def stop(arm: Arm) -> Step:
     """Brake and hold where the arm is now."""
     yield Stop()
-
-
-FINGER_OPEN = 2 * rm.FINGER_OPEN  # the opening (m) of the open gripper
-FINGER_CLOSED = 2 * rm.FINGER_CLOSED
