@@ -12,7 +12,7 @@ import argparse
 import time
 from collections import Counter
 
-from services.robot_sim import convert
+from shared import convert
 from services.robot_sim.engine import TRUTH_HZ, VIZ_HZ, RobotSimConfig, SimEngine
 from shared.messages import FoxgloveTime, Message, SceneSpec, SetupRequest
 from shared.tasks import reference_program

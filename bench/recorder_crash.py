@@ -31,7 +31,7 @@ ROBOT = "bench-robot"
 # (key, rate in Hz, payload bytes): a task's traffic on the bus
 STREAMS = [
     (keys.robot_state(ROBOT), 50.0, 340),
-    (keys.robot_scene(ROBOT), 20.0, 500),
+    (keys.perception_scene(ROBOT), 20.0, 500),
     (keys.sim_truth(ROBOT), 10.0, 650),
     (keys.camera_rgb(ROBOT), 5.0, 10_000),
     (keys.camera_depth(ROBOT), 5.0, 205_000),

@@ -29,7 +29,7 @@ from deploy.local_llm import base_url, role_env
 from services.console import parse_sse
 
 REPO = Path(__file__).resolve().parent.parent
-SERVICES = ("gateway", "planner", "executor", "anomaly-expert", "memory", "robot-sim", "recorder")
+SERVICES = ("gateway", "planner", "executor", "anomaly-expert", "memory", "perception", "robot-sim", "recorder")
 PROCESSES = ("router", *SERVICES)
 OPTIONAL = ("local-llm",)  # started only when asked for: the local model (FB_LOCAL_LLM)
 CONFIG = REPO / "deploy" / "supervisord.conf"
@@ -57,12 +57,12 @@ def config_subset(text: str, keep: tuple[str, ...]) -> str:
     return "".join(parts)
 
 
-ROBOT_PROGRAMS = ("robot-sim", "executor")  # what each robot of a fleet runs; the other services serve them all
+ROBOT_PROGRAMS = ("robot-sim", "perception", "executor")  # each robot of a fleet runs these; the others serve all
 
 
 def with_robots(text: str, robots: tuple[str, ...]) -> str:
-    """The config `text` with a robot-sim and an executor more for each robot id in `robots` (a fleet: the other
-    services serve every robot); program names robot-sim-<id> and executor-<id>."""
+    """The config `text` with a robot-sim, a perception and an executor more for each robot id in `robots` (a fleet:
+    the other services serve every robot); program names robot-sim-<id>, perception-<id> and executor-<id>."""
     sections = list(_SECTION.finditer(text))
     ends = [m.start() for m in sections[1:]] + [len(text)]
     body = {m.group(1): text[m.start() : end] for m, end in zip(sections, ends, strict=True)}

@@ -56,9 +56,17 @@ class KnownObject(BaseModel):
     )
 
 
+class Surface(BaseModel):
+    """The workcell's table top, as calibrated: its colour is perception's white-balance reference."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    rgb: tuple[float, float, float] = Field(description="the table top's material colour (0-1)")
+
+
 class KnownObjects(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid", populate_by_name=True)
     comment: str = Field(default="", alias="$comment")
+    table: Surface
     objects: list[KnownObject]
 
     def names(self) -> list[str]:

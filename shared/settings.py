@@ -33,17 +33,34 @@ class Settings(BaseSettings):
     record_chunk_kb: int = Field(
         1024, ge=1, le=65536, description="MCAP chunk size (uncompressed KiB); a full chunk is written at once"
     )
+    record_frames_hz: float = Field(
+        1.0,
+        ge=0.0,
+        description="camera frames (CameraFrames, perception's input: 0.5 MB each, 20 a simulated second) kept in the "
+        "recording per wall second, the rest counted and left out; 0: none",
+    )
     record_roll_mb: float = Field(
         512.0, ge=0, description="a new recording file once the open one holds this; 0: never"
     )
     record_roll_s: float = Field(
         3600.0, ge=0, description="a new recording file once the open one is this old; 0: never"
     )
-    sim_realtime: bool = True
+    sim_realtime: bool = Field(
+        True,
+        description="the simulation on the wall clock; false: the fast mode, in lock-step with the brain as it works",
+    )
     sim_state_hz: float = Field(50.0, ge=20.0, le=500.0)
-    sim_camera_hz: float = Field(5.0, ge=0.0, le=30.0, description="RGB-D frames per simulated second; 0: none")
+    sim_camera_hz: float = Field(
+        5.0,
+        ge=0.0,
+        le=30.0,
+        description="JPEG and depth images for people (the dashboard, Foxglove) per simulated second; 0: none",
+    )
     sim_scene_hz: float = Field(
-        20.0, ge=1.0, le=50.0, description="scene metadata (perception) per simulated second: the monitors' input"
+        20.0,
+        ge=1.0,
+        le=50.0,
+        description="camera frames for perception (and so scene metadata, the monitors' input) per simulated second",
     )
     sim_rest_scene_hz: float = Field(
         2.0,
@@ -52,11 +69,14 @@ class Settings(BaseSettings):
         description="scene metadata per simulated second while no task's run is going on and no skill moves "
         "(between tasks, while the referee judges one): no monitor watches then, and perception is most of the cost",
     )
+    sim_lockstep_timeout_s: float = Field(
+        10.0,
+        gt=0,
+        description="with FB_SIM_REALTIME=0: wall seconds a lock-step member (perception, the executor) may take to "
+        "acknowledge a frame or a result before the simulation goes on without it",
+    )
     sim_width: int = Field(320, ge=64, le=1280)
     sim_height: int = Field(240, ge=48, le=960)
-    perception: Literal["rgbd", "oracle"] = Field(
-        "rgbd", description="the sim's perception: the RGB-D pipeline, or the segmentation oracle"
-    )
     known_objects: Path | None = Field(
         None, description="the file of objects perception can name (shared/known_objects.json's form); unset: that one"
     )

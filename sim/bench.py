@@ -49,16 +49,16 @@ def _run(bs: SimBrainstem, scene: str, seed: int, camera: bool, rgbd_hz: float) 
                 out = bs.tick()
                 if not camera:
                     continue
-                depth = None
+                frames = None
                 if rgbd_hz > 0 and w.time >= next_render - 1e-9:
                     t = time.perf_counter()
-                    _, depth = bs.render()
+                    frames = bs.render()
                     t_render += time.perf_counter() - t
                     n_render += 1
                     next_render += 1.0 / rgbd_hz
                 if w.time >= next_perceive - 1e-9:
                     t = time.perf_counter()
-                    bs.perceive(depth=depth)
+                    bs.perceive(frames)
                     t_perceive += time.perf_counter() - t
                     n_perceive += 1
                     next_perceive += 1.0 / PERCEIVE_HZ

@@ -15,13 +15,14 @@ import numpy as np
 from services.executor.skills import SKILLS, Arm, Done, skill_specs, validate_params
 from services.executor.skills.beliefs import Belief, Grasp
 from services.executor.skills.runner import Request, SkillRun
+from shared import convert
 from shared.arm.kinematics import IKSolver
 from shared.arm.poses import rotvec_of
 from shared.arm.workspace import WORKSPACE
 from shared.jsonable import jsonable_dict
 from shared.messages import RobotState, SkillSpec
 from shared.messages.arm import ArmResult, Primitive
-from sim import controller, perception
+from sim import controller
 from sim import robot_model as rm
 from sim.anomalies import anomaly_specs
 from sim.anomalies.injection import Injector
@@ -438,13 +439,13 @@ class SimBrainstem:
         }
 
     def render(self) -> tuple[np.ndarray, np.ndarray]:
-        """RGB uint8 (H, W, 3) and depth float32 metres (H, W) from the overhead camera."""
-        cam = self.camera
-        return cam.rgb(), cam.depth()
+        """One frame of the overhead camera, as it delivers it (noise included): RGB uint8 (H, W, 3), depth float32
+        metres (H, W)."""
+        return self.camera.take()
 
-    def perceive(self, depth: np.ndarray | None = None) -> list[dict]:
-        """What the camera sees now; pass the depth frame of a render() of this state to reuse it."""
-        return self.camera.perceive(depth)
+    def perceive(self, frames: tuple[np.ndarray, np.ndarray] | None = None) -> list[dict]:
+        """What the brain's perception makes of a frame taken now (or of `frames`, a render() of this state)."""
+        return self.camera.perceive(frames)
 
     def depth_noise(self) -> float | None:
         """The last perceived frame's quality: RMS residual (m) of the table's points from its plane."""
@@ -452,7 +453,7 @@ class SimBrainstem:
 
     @staticmethod
     def jpeg(rgb: np.ndarray, quality: int = 85) -> bytes:
-        return perception.jpeg(rgb, quality)
+        return convert.jpeg(rgb, quality)
 
     def success(self) -> dict:
         t = self.world.time

@@ -2,23 +2,23 @@
 
 from __future__ import annotations
 
-import io
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import mujoco
 import numpy as np
-from PIL import Image
 
-from services.perception import Calibration, RGBDPerception, known_catalogue
-from services.perception.calibration import MJ_TO_OPTICAL
-from services.perception.catalogue import Entry, Part
-from services.perception.geometry import describe
-from services.perception.self_mask import SelfMask
+from services.perception.calibration import MJ_TO_OPTICAL, Calibration
+from services.perception.catalogue import Entry, Part, known_catalogue
+from shared import known_objects
 from shared.messages import CameraCalibration
 from sim import fixtures
 from sim import robot_model as rm
 from sim.world import World
+
+if TYPE_CHECKING:
+    from services.perception.pipeline import RGBDPerception
+    from services.perception.self_mask import SelfMask
 
 
 @dataclass
@@ -36,7 +36,7 @@ class SensorNoise:
     rng: np.random.Generator
 
 
-PERCEPTION_MODES = ("rgbd", "oracle")
+PERCEPTION_MODES = ("rgbd", "oracle", "none")
 
 
 @dataclass
@@ -85,14 +85,18 @@ class Camera:
         for i, name in enumerate(self.obj_names):
             geom_to_obj[list(world.obj_geoms[name])] = i
         self._geom_to_obj = geom_to_obj
-        m = world.model
         self._cache_key: bytes | None = None
         self._cache: _Frames | None = None  # of _cache_key's state
-        self._last_rgb: tuple[bytes, np.ndarray] | None = None  # the last rgb() handed out, with its state
         self._last_time = -1.0
         self._jitter_rng: tuple[SensorNoise, np.random.Generator] | None = None
-        self.vision = RGBDPerception(self.calib, table_rgb(m)) if mode == "rgbd" else None
-        self.self_mask = SelfMask(self.calib) if mode == "rgbd" else None
+        self.vision: RGBDPerception | None = None
+        self.self_mask: SelfMask | None = None
+        if mode == "rgbd":  # imported here: a camera that only takes frames (robot-sim's) needs none of it (scipy)
+            from services.perception.pipeline import RGBDPerception
+            from services.perception.self_mask import SelfMask
+
+            self.vision = RGBDPerception(self.calib, known_objects.load().table.rgb)
+            self.self_mask = SelfMask(self.calib)
         # What it can name: the known objects, the same for every scene (never what the simulator adds).
         self.catalogue = known_catalogue()
         self._oracle_unknown: dict[str, str] = {}  # the oracle's: a simulator name -> the unknown name it reports
@@ -191,17 +195,43 @@ class Camera:
             img = np.clip(img + n.rng.normal(0.0, n.rgb_std, img.shape), 0, 255).astype(np.uint8)
         return img
 
-    def rgb(self) -> np.ndarray:
-        img = self._noisy(self._frame().rgb)
-        self._last_rgb = (self._cache_key or b"", img)
-        return img
+    def _shaken(self, shift: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Colour and depth from a camera the sensor noise shook `shift` away from where its calibration says it is
+        (the point cloud perception lifts with the calibration lands -shift off): one pass, not kept."""
+        d = self.world.data
+        saved = d.cam_xpos[self.cam_id].copy()
+        d.cam_xpos[self.cam_id] = saved - shift
+        try:
+            rgb, raw = self._pass(None)
+        finally:
+            d.cam_xpos[self.cam_id] = saved
+        return rgb[::-1].copy(), self._metres(raw)[::-1].copy()
 
-    def depth(self) -> np.ndarray:
-        d = self._frame().depth.copy()
+    def take(self) -> tuple[np.ndarray, np.ndarray]:
+        """One frame as the camera delivers it: colour (uint8 (H, W, 3)) and depth (float32 m (H, W)), with the
+        sensor's noise while it is set: a shaken camera's offset (jitter), then the colour's and the depth's own.
+        Each frame taken draws the noise anew (from its seeded stream: a seeded episode repeats exactly)."""
+        shift = self._jitter()  # first: the noise's other draws do not shift its stream
+        if shift.any():
+            rgb, depth = self._shaken(shift)
+        else:
+            frame = self._frame()
+            rgb, depth = frame.rgb, frame.depth.copy()
+        return self._noisy(rgb), self._noisy_depth(depth)
+
+    def _noisy_depth(self, depth: np.ndarray) -> np.ndarray:
         n = self.noise
         if n is not None and n.depth_std > 0:
-            d = d + n.rng.normal(0.0, n.depth_std, d.shape).astype(np.float32)
-        return d
+            return depth + n.rng.normal(0.0, n.depth_std, depth.shape).astype(np.float32)
+        return depth
+
+    def rgb(self) -> np.ndarray:
+        """The colour of a frame taken now (see take())."""
+        return self.take()[0]
+
+    def depth(self) -> np.ndarray:
+        """The depth of a frame taken now (see take())."""
+        return self.take()[1]
 
     def robot_mask(self, depth: np.ndarray | None = None) -> np.ndarray:
         """Pixels of the robot itself (arm, gripper, fingers) in a frame of this depth (default: the clean one), as
@@ -252,37 +282,37 @@ class Camera:
             shift[:2] = self._jitter_rng[1].normal(0.0, n.jitter, 2)
         return shift
 
-    def perceive(self, depth: np.ndarray | None = None) -> list[dict]:
+    def perceive(self, frames: tuple[np.ndarray, np.ndarray] | None = None) -> list[dict]:
         """Every visible scene object: its reference point, yaw, top-face extent, pixel count
         (services.perception.geometry gives the fields' meaning); containers ("opening") also their `floor`.
 
-        depth: a depth frame of the current state the caller already rendered (render()), reused instead of
-        taking another; it is taken as it is (with its sensor noise, if any), with the colour frame of that
-        render. Without it, a new frame is taken (fresh noise, if any).
+        frames: a frame of the current state the caller already took (take()), perceived as it is; without it, a
+        new one is taken. The oracle reads the segmentation of the state instead, and the frame's depth.
         """
-        shift = self._jitter()  # first: the noise's other draws do not shift its stream
+        if self.mode == "none":
+            raise RuntimeError("this camera only takes frames: perception is the brain's (services.perception)")
         if self.vision is None:
-            return self._perceive_oracle(depth, shift)
+            return self._perceive_oracle(frames)
         w = self.world
         if w.time < self._last_time:  # time went back: the world was reset, a new episode
             self.vision.reset()
         self._last_time = w.time
-        key = self._state_key()
-        if depth is not None and self._last_rgb is not None and self._last_rgb[0] == key:
-            rgb = self._last_rgb[1]
-        else:
-            rgb = self._noisy(self._frame().rgb)
-        if depth is None:
-            depth = self.depth()
-        seen = self.vision.perceive(rgb, depth, self.robot_mask(depth), self.catalogue, shift)
+        rgb, depth = frames if frames is not None else self.take()
+        seen = self.vision.perceive(rgb, depth, self.robot_mask(depth), self.catalogue)
         self.depth_noise = self.vision.depth_noise
         return seen
 
-    def _perceive_oracle(self, depth: np.ndarray | None, shift: np.ndarray) -> list[dict]:
-        """The oracle: each object's pixels from the segmentation render, lifted with depth."""
+    def _perceive_oracle(self, frames: tuple[np.ndarray, np.ndarray] | None) -> list[dict]:
+        """The oracle: each object's pixels from the segmentation render, lifted with the depth of a frame (its
+        sensor noise included; a shaken camera's offset is added to the points, as perception's would be)."""
+        from services.perception.geometry import describe
+
+        if frames is None:
+            shift = self._jitter()
+            depth = self._noisy_depth(self._frame().depth.copy())
+        else:
+            shift, depth = np.zeros(3), frames[1]
         index, geom = self._geom_to_obj_image()
-        if depth is None:
-            depth = self.depth()
         self.depth_noise = self._table_residual(index, depth)
         seen = []
         m = self.world.model
@@ -338,12 +368,6 @@ class Camera:
 
 TABLE_BAND = 0.02
 MIN_TABLE_POINTS = 200
-
-
-def jpeg(rgb: np.ndarray, quality: int = 85) -> bytes:
-    buf = io.BytesIO()
-    Image.fromarray(np.ascontiguousarray(rgb, dtype=np.uint8)).save(buf, format="JPEG", quality=quality)
-    return buf.getvalue()
 
 
 def _rgb(rgba: tuple | np.ndarray) -> tuple[float, float, float]:

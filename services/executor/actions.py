@@ -86,8 +86,11 @@ class ArmSkills:
         state: Callable[[], Awaitable[RobotState | None]],
         nameable: Callable[[], Collection[str]],
         query_timeout_s: float = LOOK_TIMEOUT_S,
+        on_point: Callable[[int | None], None] | None = None,
     ) -> None:
+        """on_point: told each result's lock-step point, once the skill waiting on it has been woken."""
         self.bus = bus
+        self._on_point = on_point or (lambda sync: None)
         self.robot = robot
         self._latest_state = state
         self._nameable = nameable
@@ -110,6 +113,7 @@ class ArmSkills:
         fut = self._pending.get(result.goal_id)
         if fut is not None and not fut.done():
             fut.set_result(result)
+        self._on_point(result.sync)
 
     def _ended_at(self, r: ArmResult) -> None:
         if r.state is not None:
@@ -199,7 +203,7 @@ class ArmSkills:
     async def _look(self) -> list[dict[str, Any]]:
         try:
             seen = await self.bus.query(
-                keys.robot_observe(self.robot), ObserveRequest(image=False), Observation, self.query_timeout_s
+                keys.perception_observe(self.robot), ObserveRequest(image=False), Observation, self.query_timeout_s
             )
         except BusError as exc:
             raise _Ended(f"perception did not answer ({exc})") from None

@@ -21,6 +21,7 @@ from typing import Any
 
 from services.executor.actions import ArmSkills, Skills
 from services.executor.het_runner import HetRunner
+from services.executor.lockstep import Lockstep
 from services.executor.postconditions import GRIPPER_SETTLE_S, POSTCHECK_S, Grip
 from services.executor.report import TaskReport
 from services.executor.senses import Senses
@@ -33,6 +34,7 @@ from shared.errors import BusError
 from shared.messages import (
     BeginTask,
     Handling,
+    LockstepStall,
     Observation,
     ObserveRequest,
     PlanRequest,
@@ -111,6 +113,7 @@ class Run:
 
     req: TaskRequest
     cancelled: str = ""  # why it was cancelled (fb/task/<id>/cancel), once it is
+    failed: str = ""  # why it was stopped as failed from outside its run (a lock-step member stalled), once it is
     started: float = field(default_factory=time.time)
     vlm_calls: int = 0
     attempt: int = 0
@@ -132,8 +135,15 @@ class Executor:
         self.config = config
         self.senses = Senses(bus, config.robot, config.known_objects)
         # The skill library on the robot's primitives (a test may run scripted skills instead).
+        self.lockstep = Lockstep(bus, config.robot)  # a robot in lock-step waits for it at each frame and result
+        self.senses.on_point = self.lockstep.saw
         self.skills: Skills = skills or ArmSkills(
-            bus, config.robot, self.senses.current_state, self.senses.nameable, config.query_timeout_s
+            bus,
+            config.robot,
+            self.senses.current_state,
+            self.senses.nameable,
+            config.query_timeout_s,
+            on_point=self.lockstep.saw,
         )
         self._queue: asyncio.Queue[TaskRequest] = asyncio.Queue()
         self._programs: dict[tuple[str, int], asyncio.Future[ProgramMessage]] = {}
@@ -157,6 +167,7 @@ class Executor:
         self.bus.subscribe(keys.task_request(keys.ANY_TASK), self._on_request)
         self.bus.subscribe(keys.task_program(keys.ANY_TASK), self._on_program)
         self.bus.subscribe(keys.task_cancel(keys.ANY_TASK), self._on_cancel)
+        self.bus.subscribe(keys.lockstep_stall(self.config.robot), self._on_stall)
         self.bus.serve(keys.executor_tasks(self.config.robot), TaskQuery, self.on_task_query)
         self._worker = asyncio.create_task(self._work())
 
@@ -192,6 +203,20 @@ class Executor:
                 running.cancel(reason)
         elif self._known.get(cancel.task_id, "") == "":
             self._remember(cancel.task_id, reason)  # queued (or not come yet): skipped when its turn comes
+
+    def _on_stall(self, env: Envelope) -> None:
+        """A lock-step member did not acknowledge in time: the robot went on without it. Without perception the
+        monitors see nothing: the task running fails, naming it."""
+        stall = env.decode(LockstepStall)
+        log.warning("lock-step: the robot went on without %s (%s %d)", stall.member, stall.kind, stall.sync)
+        run, running = self.current, self._running
+        if stall.member == "executor" or run is None or running is None or running.done() or run.failed:
+            return
+        run.failed = (
+            f"{stall.member} did not acknowledge {stall.kind} {stall.sync} (t={stall.sim_time:.2f} s) within "
+            f"{stall.waited_s:.1f} s: the robot went on without it (is {stall.member} running?)"
+        )
+        running.cancel(run.failed)
 
     async def on_task_query(self, query: TaskQuery) -> TaskStanding:
         """How a task stands here; a gateway that restarted asks, since a result published while it was down is lost
@@ -268,7 +293,9 @@ class Executor:
             )
         except asyncio.CancelledError:
             outcome, reason = "cancelled", run.cancelled or "the executor stopped"
-            if not run.cancelled:
+            if run.failed:
+                outcome, reason = "failed", run.failed
+            elif not run.cancelled:
                 raise
             asyncio.current_task().uncancel()  # type: ignore[union-attr]  # cancelled on request: it ends here
         except Exception as exc:  # a bug must fail the task with a reason, not leave it running forever
@@ -444,9 +471,10 @@ class Executor:
             ),
         )
         try:
-            msg = await asyncio.wait_for(
-                asyncio.shield(self._program_future(req.task_id, run.attempt)), self.config.plan_timeout_s
-            )
+            with self.lockstep.thinking():  # the world waits for the cortex (its latency, modelled, comes after)
+                msg = await asyncio.wait_for(
+                    asyncio.shield(self._program_future(req.task_id, run.attempt)), self.config.plan_timeout_s
+                )
         except TimeoutError:
             raise TaskFailed(
                 f"no program within {self.config.plan_timeout_s:g} s, the planner's worst case from "
@@ -525,7 +553,10 @@ class Executor:
         named = known_objects.load(self.config.known_objects).named_in(req.instruction)
         try:
             seen = await self.bus.query(
-                keys.robot_observe(req.robot), ObserveRequest(image=False), Observation, self.config.query_timeout_s
+                keys.perception_observe(req.robot),
+                ObserveRequest(image=False),
+                Observation,
+                self.config.query_timeout_s,
             )
             visible = [o.name for o in seen.objects if o.name not in named]
         except BusError as exc:

@@ -41,10 +41,12 @@ class Senses:
         self.seen: dict[str, None] = {}  # every name perception has reported since the task began, in order
         self.scene_arrived = asyncio.Condition()  # every monitor wakes on each new scene metadata
         self.state_arrived = asyncio.Condition()
+        # Told each scene's lock-step point once the monitors have been woken (the executor's Lockstep.saw).
+        self.on_point: Callable[[int | None], None] = lambda sync: None
 
     def start(self) -> None:
         self.bus.subscribe(keys.robot_info(self.robot), self._on_info)
-        self.bus.subscribe(keys.robot_scene(self.robot), self._on_scene)
+        self.bus.subscribe(keys.perception_scene(self.robot), self._on_scene)
         self.bus.subscribe(keys.robot_state(self.robot), self._on_state)
 
     def forget(self) -> None:
@@ -61,6 +63,7 @@ class Senses:
         self.seen.update(dict.fromkeys(o.name for o in self.scene.objects))
         async with self.scene_arrived:
             self.scene_arrived.notify_all()
+        self.on_point(self.scene.sync)
 
     async def _on_state(self, env: Envelope) -> None:
         self.state = env.decode(RobotState)

@@ -113,6 +113,8 @@ class Lifelines:
                 await self.fail(
                     rec, f"robot-sim ({source}), which drives {rec.robot}, died while the task ran: its token is gone"
                 )
+            elif service == "perception" and not self.state.is_alive("perception"):
+                await self.fail(rec, f"perception ({source}) died while the task ran: the brain sees nothing")
             elif service == "planner" and track.plans and not self.state.is_alive("planner"):
                 await self.fail(rec, f"the planner ({source}) died while the task waited for its program")
 

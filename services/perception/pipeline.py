@@ -119,9 +119,7 @@ class RGBDPerception:
         """(N, 3) world points of the pixels idx (flat indices) of a depth image (distance along the axis, m)."""
         return self._rays[idx] * depth.reshape(-1)[idx, None].astype(np.float64) + self.calib.t
 
-    def perceive(
-        self, rgb: np.ndarray, depth: np.ndarray, robot: np.ndarray, catalogue: list[Entry], shift: np.ndarray
-    ) -> list[dict]:
+    def perceive(self, rgb: np.ndarray, depth: np.ndarray, robot: np.ndarray, catalogue: list[Entry]) -> list[dict]:
         H, W = depth.shape
         robot = _dilate(robot).reshape(-1)
         strided = self._grid(H, W, PLANE_STRIDE)
@@ -190,24 +188,23 @@ class RGBDPerception:
             whole = np.vstack([pts, *(c.p for c in body)])
             own += [c.idx for c in body]
             lo, hi = whole[:, :2].min(0), whole[:, :2].max(0)
-            pts = pts + shift
             npx = sum(len(c.idx) for c in parts)
             ref = None
             if e.part is not None:
                 handle = self._handle(e, parts, comps, classes, (H, W))
                 if handle is not None:
-                    ref, npx = handle.p + shift, npx + len(handle.idx)
+                    ref, npx = handle.p, npx + len(handle.idx)
                     own.append(handle.idx)
             seen.append(describe(e.name, e.locate, e.half_z, npx, pts, ref, band=band, robust=3 if noisy else 1))
             floor = seen[-1].get("floor")
             top = max([float(seen_pts[:, 2].max()), *(float(c.p[:, 2].max()) for c in body)])
-            claims.append(Claim(np.concatenate(own), lo, hi, top, None if floor is None else floor - float(shift[2])))
+            claims.append(Claim(np.concatenate(own), lo, hi, top, floor))
             xy = seen[-1]["position"][:2]
             self.tracks[e.name] = np.array([xy[0], xy[1], max(c.top for c in parts)])
         claims += self._strays(comps, found, classes, catalogue)
         # What no known object explains is still reported, under a name of its own (services.perception.unknown).
         seen += self.unknowns.find(
-            fg, robot, claims, lambda i: self.lift(depth, i), h, (H, W), shift, band, 3 if noisy else 1, sig
+            fg, robot, claims, lambda i: self.lift(depth, i), h, (H, W), band, 3 if noisy else 1, sig
         )
         return seen
 

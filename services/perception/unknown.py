@@ -63,7 +63,6 @@ class Unknowns:
         lift: Callable[[np.ndarray], np.ndarray],
         h: np.ndarray,
         shape: tuple[int, int],
-        shift: np.ndarray,
         band: float,
         robust: int,
         sigma: float = 0.0,
@@ -107,7 +106,7 @@ class Unknowns:
             tall = float(np.partition(heights, k)[k])  # the third highest: a stray point above does not count
             if tall < max(MIN_HEIGHT, NOISE_SIGMAS * sigma):  # on a noisy frame, not the noise's own bumps
                 continue
-            found.append((own, lift(own) + shift, tall))
+            found.append((own, lift(own), tall))
         return self._named(found, band, robust)
 
     def _named(self, found: list[tuple[np.ndarray, np.ndarray, float]], band: float, robust: int) -> list[dict]:

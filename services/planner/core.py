@@ -105,7 +105,7 @@ class Planner:
     async def _observe(self, req: PlanRequest) -> Observation | None:
         try:
             return await self.bus.query(
-                keys.robot_observe(req.robot), ObserveRequest(), Observation, self.query_timeout_s
+                keys.perception_observe(req.robot), ObserveRequest(), Observation, self.query_timeout_s
             )
         except BusError as exc:
             log.warning("planning %s without a camera image: %s", req.task_id, exc)

@@ -1,5 +1,9 @@
 """Recorder service: subscribes to fb/** and writes every sample to MCAP files under FB_RECORD_DIR.
 
+Every sample but most camera frames: perception's lossless frames (about 0.5 MB each, 20 per simulated second
+while a task runs) are kept at FB_RECORD_FRAMES_HZ per wall second; the rest are counted, and the count logged
+when it stops. Perception's scene metadata of every frame is kept.
+
 A new file each run and each roll-over (FB_RECORD_ROLL_MB, FB_RECORD_ROLL_S); the open chunk is written
 every FB_RECORD_FLUSH_S, which bounds what a crash loses; SIGTERM/SIGINT finish the file.
 """
@@ -18,6 +22,7 @@ from shared.settings import Settings
 
 log = logging.getLogger("fb.recorder")
 
+FRAMES_SUFFIX = keys.camera_frames(keys.ANY).rsplit("*", 1)[1]  # "/camera/frames"
 QUIET_S = 0.2  # on shutdown, the recorder stops once nothing has arrived for this long...
 SETTLE_MAX_S = 5.0  # ...or after this long at most
 
@@ -36,14 +41,30 @@ class RecorderService:
         )
         self._flusher: asyncio.Task[None] | None = None
         self._last_sample = time.monotonic()
+        self._frames_hz = settings.record_frames_hz
+        self._next_frame: dict[str, float] = {}  # per frames key: the wall time the next one may be kept
+        self.frames_left_out = 0
 
     async def start(self) -> None:
         self._sub = self.bus.subscribe(keys.ALL, self.on_sample)
         self._flusher = asyncio.create_task(self._flush_loop())
         log.info("recording to %s", self.recorder.path)
 
+    def _left_out(self, env: Envelope) -> bool:
+        """A camera frame beyond FB_RECORD_FRAMES_HZ."""
+        if not env.key.endswith(FRAMES_SUFFIX):
+            return False
+        now = self._last_sample
+        if self._frames_hz <= 0 or now < self._next_frame.get(env.key, 0.0):
+            self.frames_left_out += 1
+            return True
+        self._next_frame[env.key] = now + 1.0 / self._frames_hz
+        return False
+
     def on_sample(self, env: Envelope) -> None:
         self._last_sample = time.monotonic()
+        if self._left_out(env):
+            return
         if not self.recorder.finished:
             rolled = self.recorder.write(env)
             if rolled is not None:
@@ -68,10 +89,11 @@ class RecorderService:
         await self._settle()
         self.recorder.finish()
         log.info(
-            "finished %s: %d messages in %d file(s)",
+            "finished %s: %d messages in %d file(s); %d camera frames left out (FB_RECORD_FRAMES_HZ)",
             self.recorder.path,
             self.recorder.messages,
             len(self.recorder.paths),
+            self.frames_left_out,
         )
 
 

@@ -1,12 +1,13 @@
 """The brainstem's service core: speaks the robot's keys, and hands the simulation to its own thread.
 
-As the robot (fb/robot/<r>/...), what a real UR5e, its gripper and camera would: state, RGB-D frames, scene
-metadata from perception, each of the controller's primitives as a preemptible goal with a result, the e-stop,
-and the beginning of each task. As the simulator (fb/sim/<r>/..., which the brain never reads): the scene and
-anomalies set up for a task (loaded when the task begins), anomaly injection and its labels, the true poses, and
-the referee's verdict on each task once the brain's run has ended.
+As the robot (fb/robot/<r>/...), what a real UR5e, its gripper and camera would: state, RGB-D frames (streamed,
+and the next one on request), each of the controller's primitives as a preemptible goal with a result, the
+e-stop, and the beginning of each task; in the fast mode, the lock-step acknowledgements (lockstep.py). As the
+simulator (fb/sim/<r>/..., which the brain never reads): the scene and anomalies set up for a task (loaded when the
+task begins), anomaly injection and its labels, the true poses, and the referee's verdict on each task once the
+brain's run has ended.
 
-Physics, IK, rendering and perception run on one thread (worker.py drives engine.py); this loop only routes:
+Physics, IK and rendering run on one thread (worker.py drives engine.py); this loop only routes:
 a goal, a cancel or a query becomes a command to that thread, an e-stop goes ahead of every queued command,
 and the announcements are sent from what the engine last said of its scene, without waiting for it.
 """
@@ -29,11 +30,12 @@ from shared.messages import (
     ArmCancel,
     ArmGoal,
     BeginTask,
+    CameraFrames,
+    CaptureRequest,
     EStop,
     InjectRequest,
+    LockstepAck,
     Message,
-    Observation,
-    ObserveRequest,
     SetupReply,
     SetupRequest,
     TaskBegun,
@@ -96,9 +98,10 @@ class RobotSim:
         self.bus.subscribe(keys.arm_goal(self.robot), self.on_goal)
         self.bus.subscribe(keys.arm_cancel(self.robot), self.on_cancel)
         self.bus.subscribe(keys.robot_estop(self.robot), self.on_estop)
+        self.bus.subscribe(keys.lockstep_ack(self.robot), self.on_ack)
         self.bus.subscribe(keys.task_result(keys.ANY_TASK), self.on_task_result)
         self.bus.serve(keys.robot_begin(self.robot), BeginTask, self.on_begin)
-        self.bus.serve(keys.robot_observe(self.robot), ObserveRequest, self.on_observe)
+        self.bus.serve(keys.camera_capture(self.robot), CaptureRequest, self.on_capture)
         self.bus.serve(keys.sim_setup(self.robot), SetupRequest, self.on_setup)
         self.bus.serve(keys.sim_inject(self.robot), InjectRequest, self.on_inject)
         self.bus.serve(keys.sim_refereed(self.robot), TaskQuery, self.on_refereed_query)
@@ -129,6 +132,10 @@ class RobotSim:
     async def on_goal(self, env: Envelope) -> None:
         goal = env.decode(ArmGoal)
         self.worker.post(lambda e: e.start_goal(goal))
+
+    async def on_ack(self, env: Envelope) -> None:
+        ack = env.decode(LockstepAck)
+        self.worker.post(lambda e: e.ack(ack))
 
     async def on_cancel(self, env: Envelope) -> None:
         cancel = env.decode(ArmCancel)
@@ -196,8 +203,8 @@ class RobotSim:
     async def on_inject(self, req: InjectRequest) -> AnomalyLabel:
         return await self.worker.call(lambda e: e.inject(req))
 
-    async def on_observe(self, req: ObserveRequest) -> Observation:
-        return await self.worker.call(lambda e: e.observe(req))
+    async def on_capture(self, req: CaptureRequest) -> CameraFrames:
+        return await self.worker.call(lambda e: e.capture())
 
     async def on_refereed_query(self, query: TaskQuery) -> TaskRefereed:
         return await self.worker.call(lambda e: e.refereed(query.task_id))

@@ -1,8 +1,9 @@
 """The brainstem's simulation side: MuJoCo stepped in real time (or as fast as possible), on robot-sim's own thread.
 
 Everything here runs on the one thread of worker.py and is the only code that touches the simulator (physics,
-IK, rendering, perception). It keeps the running primitive's goal, the referee, the publishing schedules and the
-pacing against the wall clock, and hands what it publishes to `emit`. It imports nothing of the bus but keys
+IK, rendering). It keeps the running primitive's goal, the referee, the publishing schedules, the pacing against
+the wall clock, and, in the fast mode, the lock-step with the brain (lockstep.py); it hands what it publishes to
+`emit`. Perception is not here: it is a brain service, fed the camera's frames. It imports nothing of the bus but keys
 and messages: core.py turns bus samples and queries into calls of its methods.
 """
 
@@ -19,7 +20,8 @@ import numpy as np
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; must be set before mujoco is imported
 
-from services.robot_sim import convert
+from services.robot_sim.lockstep import Lockstep, Stall
+from shared import convert
 from shared.arm.frames import ArmFrames
 from shared.arm.workspace import MAX_RADIUS
 from shared.arm.workspace import WORKSPACE as TOOL_BOX
@@ -31,16 +33,17 @@ from shared.messages import (
     ArmGoal,
     ArmResult,
     CameraCalibration,
+    CameraFrames,
     EStop,
     FoxgloveTime,
     FrameTransform,
     InjectRequest,
+    LockstepAck,
+    LockstepStall,
     Message,
     ObjectPose,
-    Observation,
-    ObserveRequest,
     RobotInfo,
-    SceneMetadata,
+    RobotState,
     SetupRequest,
     SimInfo,
     SimTruth,
@@ -56,7 +59,7 @@ from sim.referee import Judgement, Referee
 DEFAULT_SCENE = "block_picking"
 FRAME_ID = "overhead_camera"
 TRUTH_HZ = 10.0  # ground truth per simulated second, for the recorder and the referee's side
-VIZ_HZ = 10.0  # the arm's frames and the perceived scene as 3-D (Foxglove) messages, per simulated second
+VIZ_HZ = 10.0  # the arm's frames as 3-D (Foxglove) messages, per simulated second
 MAX_LAG_S = 0.5  # behind real time by more than this, the sim stops trying to catch up
 JUDGED_KEPT = 64  # the latest tasks judged, so none is judged twice (and their verdicts can be asked for)
 EARLY_CANCELS_KEPT = 64  # cancels of goals not (yet) running, so a goal its cancel overtook is not started
@@ -72,12 +75,12 @@ class RobotSimConfig:
     robot: str
     width: int  # camera image, pixels
     height: int
-    realtime: bool  # False: physics as fast as possible while a skill runs
+    realtime: bool  # False: as fast as the brain allows while a task runs (lock-step, lockstep.py)
     state_hz: float
-    camera_hz: float  # RGB-D frames per simulated second; 0: none
-    scene_hz: float  # scene metadata (perception) per simulated second
-    perception: str = "rgbd"  # "rgbd": the RGB-D pipeline (services.perception); "oracle": the segmentation render
-    rest_scene_hz: float = 2.0  # scene metadata at rest: no task's run going on, no skill moving (see _scene_hz)
+    camera_hz: float  # JPEG and depth images for people, per simulated second; 0: none
+    scene_hz: float  # camera frames for perception per simulated second
+    rest_scene_hz: float = 2.0  # camera frames at rest: no task's run going on, no skill moving (see _scene_hz)
+    lockstep_timeout_s: float = 10.0  # wall seconds a lock-step member may take to acknowledge a point
 
 
 @dataclass(frozen=True)
@@ -112,8 +115,10 @@ class SimEngine:
         self.config = config
         self.robot = config.robot
         self.emit = emit
-        self.bs = SimBrainstem(config.width, config.height, perception=config.perception)
+        self.bs = SimBrainstem(config.width, config.height, perception="none")
         self.goal: ArmGoal | None = None
+        self.lockstep = Lockstep(config.lockstep_timeout_s, self._stalled)
+        self.frames_sent = 0  # camera frames taken for perception (their numbers), captures included
         self.task_id: str | None = None  # the task the current scene was set up for (labels, verdict carry it)
         self.running: str | None = None  # the task whose brain's run is going on here (from begin to its end)
         self.referee = Referee(self.bs)
@@ -137,17 +142,26 @@ class SimEngine:
         self._next_scene = t
         self._next_truth = t
         self._next_frames = t
-        self._next_scene_3d = t
+        self._last_state: float | None = None  # the time of the last state sample sent
 
     def close(self) -> None:
         self.bs.close()
 
     # ----- pacing and the tick ---------------------------------------------------------------
+    @property
+    def lockstepping(self) -> bool:
+        """FB_SIM_REALTIME=0 and the brain is at work (a task's run, a primitive): every frame and result waits for
+        its acknowledgement, and in between the world steps as fast as the machine allows."""
+        return not self.config.realtime and (self.running is not None or self.goal is not None)
+
     def delay(self) -> float:
         """Seconds of wall time until the next control tick is due; 0 when it is due now."""
-        # FB_SIM_REALTIME=0 runs as fast as possible while a skill runs (or the referee watches); in between, the
+        waiting = self.lockstep.remaining()
+        if waiting is not None:
+            return max(waiting, 1e-3)  # an acknowledgement (a command) wakes the thread before
+        # The fast mode runs as fast as the brain allows while it is at work (or the referee watches); at rest, the
         # world goes on in real time (objects still fall, injected anomalies still unfold) instead of freezing.
-        should_pace = self.config.realtime or (self.goal is None and not self.referee.active)
+        should_pace = self.config.realtime or (not self.lockstepping and not self.referee.active)
         if should_pace and not self._paced:
             self._sim0, self._wall0 = self.bs.world.time, time.monotonic()
         self._paced = should_pace
@@ -209,7 +223,8 @@ class SimEngine:
         return "released" if self.bs.release_estop() is not None else None
 
     def _result(self, goal: ArmGoal, status: str, reason: str, outcome: SkillOutcome | None = None) -> None:
-        self.emit(
+        self._point(
+            "result",
             keys.arm_result(self.robot),
             ArmResult(
                 robot=self.robot,
@@ -223,11 +238,37 @@ class SimEngine:
             ),
         )
 
+    # ----- lock-step (lockstep.py) ---------------------------------------------------------------
+    def _point(self, kind: str, key: str, msg: ArmResult | CameraFrames) -> None:
+        """Send a frame or a result; in lock-step, as a point the simulation waits at until it is acknowledged."""
+        if not self.lockstepping:
+            self.emit(key, msg)
+            return
+        self.lockstep.submit(
+            kind, self.bs.world.time, lambda sync: self.emit(key, msg.model_copy(update={"sync": sync}))
+        )
+
+    def ack(self, ack: LockstepAck) -> None:
+        self.lockstep.ack(ack.member, ack.sync, ack.hold, ack.scene)
+
+    def _stalled(self, stall: Stall) -> None:
+        self.emit(
+            keys.lockstep_stall(self.robot),
+            LockstepStall(
+                robot=self.robot,
+                member=stall.member,
+                sync=stall.sync,
+                kind=stall.kind,
+                sim_time=stall.sim_time,
+                waited_s=stall.waited_s,
+            ),
+        )
+
     def _finish(self, outcome: SkillOutcome) -> None:
         goal, self.goal = self.goal, None
         if goal is not None:
-            if not goal.watch:  # perceived at the rest rate while it moved: the scene it left, ahead of its result
-                self._publish_scene()
+            if not goal.watch:  # framed at the rest rate while it moved: the scene it left, ahead of its result
+                self._publish_frames(self.bs.render())
                 self._next_scene = self.bs.world.time + 1.0 / self._scene_hz()
             self._result(goal, outcome.status, outcome.reason, outcome)
 
@@ -260,6 +301,7 @@ class SimEngine:
             except (KeyError, ValueError) as exc:
                 raise Refused(f"scene {setup.scene.name!r} cannot be loaded: {exc}") from None
             self.task_id = task_id
+            self.lockstep.clear()
             self._rebase()
         self.running = task_id
         self._next_scene = min(self._next_scene, self.bs.world.time)  # from rest: a scene at once
@@ -330,19 +372,11 @@ class SimEngine:
             details=label.get("details", {}),
         )
 
-    def observe(self, req: ObserveRequest) -> Observation:
-        image, depth = None, None
-        if req.image:
-            rgb, depth = self.bs.render()
-            image = convert.rgb_message(self.bs.jpeg(rgb), FRAME_ID).data
-        return Observation(
-            robot=self.robot,
-            sim_time=self.bs.world.time,
-            objects=convert.perceived(self.bs.perceive(depth)),
-            image_jpeg_b64=image,
-            width=self.config.width,
-            height=self.config.height,
-        )
+    def capture(self) -> CameraFrames:
+        """The camera's next frame, now (a query's: nobody waits on it), after a state sample of its instant."""
+        frames = self.bs.render()
+        self._state_sample()
+        return self._frames_message(frames)
 
     # ----- streams ---------------------------------------------------------------------------
     def _announcement(self) -> Announcement:
@@ -352,6 +386,7 @@ class SimEngine:
                 robot=self.robot,
                 primitives=list(PRIMITIVE_KINDS),
                 workspace=WORKSPACE,
+                clock="wall" if self.config.realtime else "lockstep",
             ),
             sim_info=SimInfo(
                 robot=self.robot,
@@ -369,33 +404,42 @@ class SimEngine:
         t = self.bs.world.time
         if t >= self._next_state:
             self._next_state += 1.0 / self.config.state_hz
-            self.emit(keys.robot_state(self.robot), self.bs.robot_state(self.robot))
+            self._state_sample()
         if t >= self._next_truth:
             self._next_truth += 1.0 / TRUTH_HZ
             self._publish_truth()
         if t >= self._next_frames:
             self._next_frames += 1.0 / VIZ_HZ
-            self._publish_frames()
-        depth = None
-        if self.config.camera_hz > 0 and t >= self._next_camera:
-            self._next_camera += 1.0 / self.config.camera_hz
-            depth = self._publish_camera()
+            self._publish_arm_frames()
+        frames = None
         if t >= self._next_scene:
             self._next_scene += 1.0 / self._scene_hz()
-            self._publish_scene(depth)  # a camera frame of this tick lends its depth to perception
+            frames = self.bs.render()
+            self._publish_frames(frames)
+        if self.config.camera_hz > 0 and t >= self._next_camera:
+            self._next_camera += 1.0 / self.config.camera_hz
+            self._publish_images(frames if frames is not None else self.bs.render())
+
+    def _state_sample(self) -> RobotState:
+        """The robot's state now, sent once per instant (the controller's rate, and each frame's instant)."""
+        state = self.bs.robot_state(self.robot)
+        if self._last_state != state.sim_time:
+            self._last_state = state.sim_time
+            self.emit(keys.robot_state(self.robot), state)
+        return state
 
     def _scene_hz(self) -> float:
-        """Perception's rate: FB_SIM_SCENE_HZ while a task's run is going on or a watched skill moves (monitors
-        look at every scene); at rest, FB_SIM_REST_SCENE_HZ: between tasks, while the referee judges one (from the
-        simulator's truth), and while a primitive the brain does not watch moves (ArmGoal.watch false: a program
-        without monitors, which reads the scene between skills), nobody acts on what the camera sees, and
-        perception is most of what a simulated second costs."""
+        """The camera's frame rate for perception: FB_SIM_SCENE_HZ while a task's run is going on or a watched skill
+        moves (monitors look at every scene); at rest, FB_SIM_REST_SCENE_HZ: between tasks, while the referee judges
+        one (from the simulator's truth), and while a primitive the brain does not watch moves (ArmGoal.watch false:
+        a program without monitors, which reads the scene between skills), nobody acts on what the camera sees, and
+        rendering and perception are most of what a simulated second costs."""
         rest = min(self.config.rest_scene_hz, self.config.scene_hz)
         if self.goal is not None:
             return self.config.scene_hz if self.goal.watch else rest
         return self.config.scene_hz if self.running is not None else rest
 
-    def _publish_frames(self) -> None:
+    def _publish_arm_frames(self) -> None:
         """The arm's links and tool, posed from its joint readings and finger opening (what its driver reports)."""
         w = self.bs.world
         opening, _, _ = self.bs.gripper_signals()
@@ -417,29 +461,20 @@ class SimEngine:
         stamp = FoxgloveTime.from_seconds(time.time())
         self.emit(keys.sim_truth_3d(self.robot), convert.truth_scene(w.shapes(), stamp))
 
-    def _publish_camera(self) -> np.ndarray:
-        """Publish one RGB-D frame; returns its depth, which perception of the same state may reuse."""
-        rgb, depth = self.bs.render()
+    def _frames_message(self, frames: tuple[np.ndarray, np.ndarray]) -> CameraFrames:
+        self.frames_sent += 1
+        rgb, depth = frames
+        return convert.frames_message(self.robot, self.frames_sent, self.bs.world.time, rgb, depth, FRAME_ID)
+
+    def _publish_frames(self, frames: tuple[np.ndarray, np.ndarray]) -> None:
+        """One camera frame for perception, after a state sample of its instant (the self-mask poses the arm's model
+        at its joints): in lock-step, a point the simulation waits at until perception and the executor are done."""
+        self._state_sample()
+        self._point("frame", keys.camera_frames(self.robot), self._frames_message(frames))
+
+    def _publish_images(self, frames: tuple[np.ndarray, np.ndarray]) -> None:
+        """The frame as images for people (the dashboard, Foxglove): JPEG colour and 16-bit millimetre depth."""
+        rgb, depth = frames
         now = time.time()
         self.emit(keys.camera_rgb(self.robot), convert.rgb_message(self.bs.jpeg(rgb), FRAME_ID, now))
         self.emit(keys.camera_depth(self.robot), convert.depth_message(depth, FRAME_ID, now))
-        return depth
-
-    def _publish_scene(self, depth: np.ndarray | None = None) -> None:
-        """Scene metadata s_t from perception over the frames: what the executor's monitors watch; and, at VIZ_HZ,
-        the same objects as boxes for a 3-D view."""
-        t = self.bs.world.time
-        objects = convert.perceived(self.bs.perceive(depth))
-        self.emit(
-            keys.robot_scene(self.robot),
-            SceneMetadata(
-                robot=self.robot,
-                sim_time=t,
-                objects=objects,
-                depth_noise=self.bs.depth_noise(),
-            ),
-        )
-        if t >= self._next_scene_3d:
-            self._next_scene_3d += 1.0 / VIZ_HZ
-            stamp = FoxgloveTime.from_seconds(time.time())
-            self.emit(keys.robot_scene_3d(self.robot), convert.perceived_scene(objects, stamp))

@@ -24,7 +24,7 @@ import os
 import threading
 import time
 from abc import ABC, abstractmethod
-from collections.abc import Awaitable, Callable
+from collections.abc import Awaitable, Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any, Literal, TypeVar
 
@@ -285,6 +285,20 @@ class Bus(ABC):
         self.role = Role(role)
         # The simulator's seal (shared.bus.seal): set, every sample put and reply served under fb/sim/** is sealed.
         self.sealer: Seal | None = None
+        # Puts and queries under way: a lock-step member is not done with a point while it still sends or asks.
+        self.in_flight = 0
+        self.on_settled: list[Callable[[], None]] = []  # called each time the last put or query under way ends
+
+    @contextlib.contextmanager
+    def _in_flight(self) -> Iterator[None]:
+        self.in_flight += 1
+        try:
+            yield
+        finally:
+            self.in_flight -= 1
+            if self.in_flight == 0:
+                for fn in self.on_settled:
+                    fn()
 
     @property
     def is_brain(self) -> bool:
@@ -313,7 +327,8 @@ class Bus(ABC):
     async def publish_raw(self, key: str, payload: bytes, schema: str) -> None:
         self._check_boundary(key, "publish on")
         meta = self._next_meta(key, schema, payload)
-        await self._put(key, payload, meta)
+        with self._in_flight():
+            await self._put(key, payload, meta)
         self.stats.published += 1
 
     @abstractmethod
@@ -414,7 +429,8 @@ class Bus(ABC):
         self._check_boundary(key, "query")
         if key not in self.queried:
             self.queried.append(key)
-        raw = await self._get(key, payload, self._next_meta(key, schema), timeout)
+        with self._in_flight():
+            raw = await self._get(key, payload, self._next_meta(key, schema), timeout)
         if raw is None:
             raise BusTimeout(f"no answer from {key} within {timeout:.1f} s: is that service running?")
         return Envelope.received(key, raw[0], raw[1])

@@ -41,16 +41,50 @@ def robot_info(robot: str) -> str:
     return f"{ROOT}/robot/{_id(robot)}/info"
 
 
-def robot_scene(robot: str) -> str:
-    return f"{ROOT}/robot/{_id(robot)}/scene"
-
-
 def camera_rgb(robot: str) -> str:
+    """The camera's colour image as JPEG (foxglove.CompressedImage), for people: the dashboard, Foxglove."""
     return f"{ROOT}/robot/{_id(robot)}/camera/rgb"
 
 
 def camera_depth(robot: str) -> str:
+    """The camera's depth image (foxglove.RawImage, 16UC1 millimetres), for people."""
     return f"{ROOT}/robot/{_id(robot)}/camera/depth"
+
+
+def camera_frames(robot: str) -> str:
+    """The camera's aligned colour and depth frames, lossless (CameraFrames): perception's input."""
+    return f"{ROOT}/robot/{_id(robot)}/camera/frames"
+
+
+def camera_capture(robot: str) -> str:
+    """Queryable: the camera's next frame, now (CaptureRequest -> CameraFrames)."""
+    return f"{ROOT}/robot/{_id(robot)}/camera/capture"
+
+
+def lockstep_ack(robot: str) -> str:
+    """A lock-step member's acknowledgement of a point (LockstepAck); a simulated robot in lock-step waits on it."""
+    return f"{ROOT}/robot/{_id(robot)}/lockstep/ack"
+
+
+def lockstep_stall(robot: str) -> str:
+    """A lock-step member that did not acknowledge in time (LockstepStall)."""
+    return f"{ROOT}/robot/{_id(robot)}/lockstep/stall"
+
+
+# --- perception (a brain service: the scene from the camera's frames) ---
+def perception_scene(robot: str) -> str:
+    """Scene metadata s_t (SceneMetadata), one per camera frame: what the executor's monitors watch."""
+    return f"{ROOT}/perception/{_id(robot)}/scene"
+
+
+def perception_scene_3d(robot: str) -> str:
+    """The perceived objects as boxes with their names (foxglove.SceneUpdate), for a 3-D view."""
+    return f"{ROOT}/perception/{_id(robot)}/scene_3d"
+
+
+def perception_observe(robot: str) -> str:
+    """Queryable: the camera's next frame perceived now, with its image if asked (ObserveRequest -> Observation)."""
+    return f"{ROOT}/perception/{_id(robot)}/observe"
 
 
 def arm_goal(robot: str) -> str:
@@ -92,19 +126,9 @@ def robot_transforms(robot: str) -> str:
     return f"{ROOT}/robot/{_id(robot)}/tf"
 
 
-def robot_scene_3d(robot: str) -> str:
-    """The perceived objects as boxes with their names (foxglove.SceneUpdate), for a 3-D view."""
-    return f"{ROOT}/robot/{_id(robot)}/scene_3d"
-
-
 def robot_estop(robot: str) -> str:
     """Emergency stop: engage or release."""
     return f"{ROOT}/robot/{_id(robot)}/estop"
-
-
-def robot_observe(robot: str) -> str:
-    """Queryable: the current camera image plus perceived scene metadata."""
-    return f"{ROOT}/robot/{_id(robot)}/observe"
 
 
 # --- the simulator: what only a simulator knows, for the referee, the recorder, the gateway and the benches ---
@@ -112,7 +136,7 @@ def robot_observe(robot: str) -> str:
 SIM_ALL = f"{ROOT}/sim/**"
 # The brain's processes by name, for what checks a running cluster by its heartbeats (the e2e tests). The bus
 # never reads it: a service's role is its class's (shared.bus.roles), whatever its name.
-BRAIN_SERVICES = frozenset({"planner", "executor", "anomaly-expert", "memory"})
+BRAIN_SERVICES = frozenset({"planner", "executor", "anomaly-expert", "memory", "perception"})
 
 
 def sim_setup(robot: str) -> str:

@@ -140,6 +140,7 @@ class ArmResult(Message):
     """How a goal ended, with the robot's state then. `peak_force`: the largest wrist force (N) read while it ran."""
 
     SCHEMA = "fb.ArmResult"
+    VERSION = 2
     robot: str
     goal_id: str
     kind: str
@@ -148,3 +149,6 @@ class ArmResult(Message):
     peak_force: float = 0.0
     sim_duration: float = 0.0
     state: RobotState | None = None
+    sync: int | None = Field(
+        default=None, description="a lock-step point for the executor to acknowledge (None: the wall clock)"
+    )

@@ -68,13 +68,76 @@ class SceneMetadata(Message):
     """Low-dimensional scene metadata s_t from perception over the camera frames."""
 
     SCHEMA = "fb.SceneMetadata"
-    VERSION = 2
+    VERSION = 3
     robot: str
     sim_time: float
     objects: list[PerceivedObject]
     depth_noise: float | None = Field(
         default=None, description="frame quality: RMS residual (m) of the bare table's points from its plane"
     )
+    frame: int | None = Field(default=None, description="the camera frame's number (CameraFrames.seq) it is of")
+    sync: int | None = Field(
+        default=None,
+        description="the lock-step point of its frame (CameraFrames.sync), for the monitors to acknowledge once "
+        "they have looked (None: the robot runs on the wall clock)",
+    )
+
+
+class CameraFrames(Message):
+    """One aligned colour and depth frame of the RGB-D camera, as its driver hands them over (a RealSense's
+    frameset, depth aligned to colour): rgb8 and 16-bit depth, row-major, top row first, both base64."""
+
+    SCHEMA = "fb.CameraFrames"
+    robot: str
+    seq: int = Field(description="the frame's number, counting from the robot's start")
+    sim_time: float = Field(description="when it was taken, on the robot's clock")
+    width: int
+    height: int
+    rgb: str = Field(description="base64 of width x height x 3 bytes (rgb8)")
+    depth: str = Field(description="base64 of width x height little-endian uint16 counts of depth_unit; 0: no return")
+    depth_unit: float = Field(default=1e-4, description="metres per depth count (a D435's depth_units option)")
+    frame_id: str = "overhead_camera"
+    sync: int | None = Field(
+        default=None,
+        description="a lock-step point: the simulation waits for perception (and the executor, through its scene) "
+        "to acknowledge it before it steps on (None: the robot runs on the wall clock)",
+    )
+
+
+class CaptureRequest(Message):
+    """Ask the camera for its next frame now (a streaming camera's next one; a simulated one renders it)."""
+
+    SCHEMA = "fb.CaptureRequest"
+
+
+class LockstepAck(Message):
+    """A brain process has done with a lock-step point (CameraFrames.sync, SceneMetadata.sync, ArmResult.sync): it
+    has acted on what it was told and waits for the world. `hold`: not yet, it is still thinking (a planner's or the
+    expert's answer): keep waiting, the timeout starts again."""
+
+    SCHEMA = "fb.LockstepAck"
+    robot: str
+    member: str = Field(description="who acknowledges: perception or executor")
+    sync: int
+    hold: bool = False
+    scene: bool = Field(
+        default=True,
+        description="perception's: it published the frame's scene (False: it could not perceive the frame, so the "
+        "executor, which acknowledges frames through their scenes, is not waited for)",
+    )
+
+
+class LockstepStall(Message):
+    """A lock-step member did not acknowledge a point within FB_SIM_LOCKSTEP_TIMEOUT_S: the simulation went on
+    without it (logged), and leaves it out until it acknowledges again. The executor fails its task naming it."""
+
+    SCHEMA = "fb.LockstepStall"
+    robot: str
+    member: str
+    sync: int
+    kind: str = Field(description="what the point was: frame or result")
+    sim_time: float
+    waited_s: float
 
 
 class ParamSpec(Message):
@@ -115,10 +178,15 @@ class RobotInfo(Message):
     perception, what the task is from its instruction."""
 
     SCHEMA = "fb.RobotInfo"
-    VERSION = 3
+    VERSION = 4
     robot: str
     primitives: list[str] = Field(default_factory=list)
     workspace: Workspace | None = None
+    clock: Literal["wall", "lockstep"] = Field(
+        default="wall",
+        description="the robot's time: the wall clock (a real arm; a simulator in real time), or a simulator's in "
+        "lock-step with the brain (it waits at each frame and result for the brain's acknowledgement)",
+    )
 
 
 class BeginTask(Message):

@@ -141,7 +141,7 @@ async def test_its_state_is_what_an_arm_and_a_gripper_report(arm: Brainstem, pro
 async def test_it_publishes_what_its_perception_sees_at_20_hz_while_a_task_runs(
     arm: Brainstem, brain: Bus, probe: Probe
 ) -> None:
-    key = keys.robot_scene(arm.robot)
+    key = keys.perception_scene(arm.robot)
     await eventually(lambda: len(probe.of(SceneMetadata, key)) >= 2, 30.0, "two scenes at rest")
     rest = probe.of(SceneMetadata, key)
     assert rest[1].sim_time - rest[0].sim_time <= 0.5 + 0.02 + 1e-6  # at rest: at least 2 Hz of its clock
@@ -157,7 +157,7 @@ async def test_it_publishes_what_its_perception_sees_at_20_hz_while_a_task_runs(
 
 
 async def test_an_observation_holds_an_image_and_the_perceived_objects(arm: Brainstem, brain: Bus) -> None:
-    obs = await brain.query(keys.robot_observe(arm.robot), ObserveRequest(), Observation, 30.0)
+    obs = await brain.query(keys.perception_observe(arm.robot), ObserveRequest(), Observation, 30.0)
     assert obs.image_jpeg_b64 and obs.width > 0 and obs.height > 0 and obs.objects
 
 
@@ -242,7 +242,7 @@ async def test_the_brains_skills_run_on_its_primitives(arm: Brainstem, brain: Bu
     """The executor's skill library on this brainstem, through the bus alone: a locate, a refusal, a pick."""
     await brain.query(keys.robot_begin(arm.robot), BeginTask(task_id="c1"), TaskBegun, 30.0)
     skills = BrainSkills(brain, arm.robot)
-    obs = await brain.query(keys.robot_observe(arm.robot), ObserveRequest(image=False), Observation, 30.0)
+    obs = await brain.query(keys.perception_observe(arm.robot), ObserveRequest(image=False), Observation, 30.0)
     target = next(o.name for o in obs.objects if o.name.endswith("_block"))  # something its camera sees
     located = await skills.run("locate", {"object": target})
     assert located.status == "succeeded", located.reason

@@ -56,7 +56,7 @@ async def check_reconnect(cluster: Cluster, a: ZenohBus, b: ZenohBus) -> None:
     async def observe(_: ObserveRequest) -> Observation:
         return Observation(robot="r", sim_time=2.5, objects=[])
 
-    query_key = keys.robot_observe("chaos-r")
+    query_key = keys.perception_observe("chaos-r")
     a.serve(query_key, ObserveRequest, observe)
 
     async def token_seen() -> bool:

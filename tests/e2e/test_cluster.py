@@ -49,7 +49,7 @@ def test_the_recording_holds_the_3d_scene_logs_and_camera_as_foxglove_reads_them
     expected = {
         keys.robot_transforms(robot): "foxglove.FrameTransform",
         keys.camera_transform(robot): "foxglove.FrameTransform",
-        keys.robot_scene_3d(robot): "foxglove.SceneUpdate",
+        keys.perception_scene_3d(robot): "foxglove.SceneUpdate",
         keys.sim_truth_3d(robot): "foxglove.SceneUpdate",
         keys.camera_rgb(robot): "foxglove.CompressedImage",
         keys.camera_depth(robot): "foxglove.RawImage",
@@ -78,7 +78,7 @@ def test_the_recorded_frames_put_the_tool_where_the_robot_says_it_is(episode: di
     state = next(m.json() for m in reversed(msgs) if m.topic == keys.robot_state("ur5e-1"))
     assert poses[TOOL][0] == pytest.approx(state["tcp"], abs=1e-3)
     truth = next(m.json() for m in reversed(msgs) if m.topic == keys.sim_truth_3d("ur5e-1"))
-    perceived = next(m.json() for m in reversed(msgs) if m.topic == keys.robot_scene_3d("ur5e-1"))
+    perceived = next(m.json() for m in reversed(msgs) if m.topic == keys.perception_scene_3d("ur5e-1"))
     assert {e["id"] for e in truth["entities"]} == {"red_block", "green_block", "blue_block"}
     assert {e["id"] for e in perceived["entities"]} <= {"red_block", "green_block", "blue_block"}
 

@@ -16,7 +16,7 @@ from services.executor.het_runner import HetRunner, RunEnd
 from services.executor.postconditions import Grip
 from services.executor.world import Beliefs, world_view
 from services.planner.offline import program_for
-from services.robot_sim import convert
+from shared import convert
 from shared.messages import SceneMetadata, SkillResult
 from shared.program import SceneView, extract_program_text, parse_het
 from sim import SimBrainstem

@@ -70,7 +70,7 @@ class Controller:
     def start(self) -> None:
         self.bus.subscribe(keys.arm_goal(ROBOT), self.on_goal)
         self.bus.subscribe(keys.arm_cancel(ROBOT), self.on_cancel)
-        self.bus.serve(keys.robot_observe(ROBOT), ObserveRequest, self.on_observe)
+        self.bus.serve(keys.perception_observe(ROBOT), ObserveRequest, self.on_observe)
 
     async def on_observe(self, req: ObserveRequest) -> Observation:
         return Observation(robot=ROBOT, sim_time=self.clock, objects=[BLOCK])

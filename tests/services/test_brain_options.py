@@ -83,7 +83,7 @@ async def test_a_step_the_robot_finished_before_the_cancel_came_is_not_run_again
     robot.found["red_block"] = (0.6, 0.0, 0.02)  # moved 10 cm: the monitor fires on the next frame
     red = {"name": "red_block", "position": (0.6, 0.0, 0.02), "pixels": 100}
     frame = SceneMetadata(robot=ROBOT, sim_time=robot.clock + 0.1, objects=[red])  # type: ignore[list-item]
-    await robot.bus.publish(keys.robot_scene(ROBOT), frame)
+    await robot.bus.publish(keys.perception_scene(ROBOT), frame)
     result = await rig.result("t1")
     assert result.outcome == "completed", result.reason
     assert robot.skills_run() == ["locate", "move_above", "locate", "grasp", "lift"]  # not a second approach
@@ -110,7 +110,7 @@ async def test_after_a_skill_nobody_watched_the_program_checks_the_scene_it_left
     async def scene(t: float, names: list[str]) -> None:
         objects = [{"name": n, "position": (0.5, 0.0, 0.02), "pixels": 100} for n in names]
         frame = SceneMetadata(robot=ROBOT, sim_time=t, objects=objects)  # type: ignore[arg-type]
-        await scenes.publish(keys.robot_scene(ROBOT), frame)
+        await scenes.publish(keys.perception_scene(ROBOT), frame)
 
     async def on_result(env: Envelope) -> None:  # the scene each skill left, handled after its result
         result = env.decode(SkillResult)
@@ -184,7 +184,7 @@ async def test_a_replanned_program_expects_nothing_of_the_old_ones_locates(rig: 
     async def scene(t: float, x: float) -> None:
         red = {"name": "red_block", "position": (x, 0.0, 0.02), "pixels": 100}
         frame = SceneMetadata(robot=ROBOT, sim_time=t, objects=[red])  # type: ignore[list-item]
-        await robot.bus.publish(keys.robot_scene(ROBOT), frame)
+        await robot.bus.publish(keys.perception_scene(ROBOT), frame)
 
     await scene(0.1, 0.5)
     req = TaskRequest(task_id="t1", instruction="pick red", robot=ROBOT, brain=BrainOptions(handling="replan"))

@@ -81,7 +81,7 @@ class FakeRobot:
 
     async def start(self) -> None:
         self.bus.serve(keys.robot_begin(self.robot), BeginTask, self.on_begin)
-        self.bus.serve(keys.robot_observe(self.robot), ObserveRequest, self.on_observe)
+        self.bus.serve(keys.perception_observe(self.robot), ObserveRequest, self.on_observe)
         info = RobotInfo(robot=self.robot, primitives=["moveJ", "moveL", "gripper"])
         await self.bus.publish(keys.robot_info(self.robot), info)
         await self.bus.publish(
@@ -570,12 +570,12 @@ async def test_the_first_scene_of_a_new_episode_wakes_the_monitors() -> None:
     await ex.start()
     robot = MemoryBus(hub, "robot-sim")
     try:
-        await robot.publish(keys.robot_scene(ROBOT), SceneMetadata(robot=ROBOT, sim_time=9.4, objects=[]))
+        await robot.publish(keys.perception_scene(ROBOT), SceneMetadata(robot=ROBOT, sim_time=9.4, objects=[]))
         await eventually(lambda: ex.scene is not None)
         waiting = asyncio.create_task(ex.senses.next_scene(0.05))
         await asyncio.sleep(0)
         assert not waiting.done()
-        await robot.publish(keys.robot_scene(ROBOT), SceneMetadata(robot=ROBOT, sim_time=0.05, objects=[]))
+        await robot.publish(keys.perception_scene(ROBOT), SceneMetadata(robot=ROBOT, sim_time=0.05, objects=[]))
         await asyncio.wait_for(waiting, 1.0)
     finally:
         await ex.stop()
@@ -598,7 +598,7 @@ async def test_the_robots_clock_is_the_latest_it_reported_on_either_stream() -> 
         await robot.publish(keys.robot_state(ROBOT), state)
         await eventually(lambda: ex.state is not None)
         assert ex.senses.sim_time() == 0.08
-        await robot.publish(keys.robot_scene(ROBOT), SceneMetadata(robot=ROBOT, sim_time=0.1, objects=[]))
+        await robot.publish(keys.perception_scene(ROBOT), SceneMetadata(robot=ROBOT, sim_time=0.1, objects=[]))
         await eventually(lambda: ex.scene is not None)
         assert ex.senses.sim_time() == 0.1
         await robot.publish(keys.robot_state(ROBOT), state.model_copy(update={"sim_time": 0.12}))
@@ -619,7 +619,7 @@ async def test_a_skill_may_name_an_unknown_object_perception_reported_though_it_
     try:
         for names in (["red_block", "unknown_1"], ["red_block"]):
             objects = [PerceivedObject(name=n, position=(0.1, 0.5, 0.02), pixels=100) for n in names]
-            await camera.publish(keys.robot_scene(ROBOT), SceneMetadata(robot=ROBOT, sim_time=0.1, objects=objects))
+            await camera.publish(keys.perception_scene(ROBOT), SceneMetadata(robot=ROBOT, sim_time=0.1, objects=objects))
             await eventually(lambda n=names: ex.scene is not None and [o.name for o in ex.scene.objects] == n)
         assert "unknown_1" in ex.senses.nameable() and "blue_block" in ex.senses.nameable()  # a known object
         ex.senses.forget()

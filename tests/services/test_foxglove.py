@@ -89,7 +89,7 @@ async def test_a_pick_in_3d_conforms_to_foxgloves_schemas(robot_sim: RobotSim, h
             checked[env.key] = checked.get(env.key, 0) + 1
     assert set(checked) >= {
         keys.robot_transforms(ROBOT),
-        keys.robot_scene_3d(ROBOT),
+        keys.perception_scene_3d(ROBOT),
         keys.sim_truth_3d(ROBOT),
         keys.camera_rgb(ROBOT),
         keys.camera_depth(ROBOT),
@@ -108,9 +108,9 @@ async def test_a_pick_in_3d_conforms_to_foxgloves_schemas(robot_sim: RobotSim, h
     pairs: list[tuple[SceneMetadata, SceneUpdate]] = []
     scene: SceneMetadata | None = None
     for env in probe.samples:
-        if env.key == keys.robot_scene(ROBOT):
+        if env.key == keys.perception_scene(ROBOT):
             scene = env.decode(SceneMetadata)
-        elif env.key == keys.robot_scene_3d(ROBOT) and scene is not None:
+        elif env.key == keys.perception_scene_3d(ROBOT) and scene is not None:
             pairs.append((scene, env.decode(SceneUpdate)))
     assert pairs and all(u.deletions[0].type == 1 for _, u in pairs)  # each update replaces the last
     seen, last = next(p for p in reversed(pairs) if p[0].objects)

@@ -51,7 +51,7 @@ def test_the_topics_it_names_are_published() -> None:
     three_d = config["3D!scene"]
     assert three_d["followTf"] == "world"
     assert set(three_d["topics"]) == {
-        keys.robot_scene_3d(ROBOT),
+        keys.perception_scene_3d(ROBOT),
         keys.sim_truth_3d(ROBOT),
         keys.camera_rgb(ROBOT),
     }

@@ -219,7 +219,7 @@ async def services(hub: MemoryHub) -> AsyncIterator[dict[str, list[Any]]]:
         return Observation(robot=ROBOT, sim_time=1.0, objects=objs, image_jpeg_b64=IMAGE_B64, width=8, height=8)
 
     bus.serve(keys.memory_context(), ContextRequest, on_context)
-    bus.serve(keys.robot_observe(ROBOT), ObserveRequest, on_observe)
+    bus.serve(keys.perception_observe(ROBOT), ObserveRequest, on_observe)
     yield seen
     await bus.close()
 
@@ -322,7 +322,7 @@ async def test_plan_when_memory_and_camera_hang(hub: MemoryHub) -> None:
         raise AssertionError("unreachable")
 
     slow.serve(keys.memory_context(), ContextRequest, hang)
-    slow.serve(keys.robot_observe(ROBOT), ObserveRequest, hang)
+    slow.serve(keys.perception_observe(ROBOT), ObserveRequest, hang)
     planner = Planner(MemoryBus(hub, "planner"), Scripted([GOOD]), query_timeout_s=0.05)
     t0 = time.perf_counter()
     msg = await planner.plan(plan_request())

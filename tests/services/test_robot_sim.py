@@ -152,7 +152,7 @@ async def test_perception_runs_at_20_hz_while_the_brain_runs_and_at_rest_while_t
 ) -> None:
     gateway, executor = buses
     await _begin_block_picking(gateway, executor)
-    key = keys.robot_scene(ROBOT)
+    key = keys.perception_scene(ROBOT)
     await eventually(lambda: len(probe.of(SceneMetadata, key)) >= 12, 30.0, "scenes while the task runs")
     done = TaskResult(task_id="t1", robot=ROBOT, instruction="pick up red", outcome="completed")
     await executor.publish(keys.task_result("t1"), done)  # the block was never lifted: the referee waits 3 s
@@ -174,7 +174,7 @@ async def test_a_skill_the_brain_does_not_watch_is_perceived_at_rest_and_its_las
     the result, so what the program checks next is what the skill left. A watched skill is perceived at 20 Hz."""
     gateway, executor = buses
     await _begin_block_picking(gateway, executor)
-    key = keys.robot_scene(ROBOT)
+    key = keys.perception_scene(ROBOT)
     await _skill(executor, probe, "locate", {"object": "red_block"})
     rates = {}
     for goal_id, watch in (("unwatched", False), ("watched", True)):
@@ -322,7 +322,7 @@ async def test_an_obstacle_dropped_mid_task_is_an_unknown_object_and_nothing_the
         assert result.status == "succeeded", result.reason
     [label] = probe.of(AnomalyLabel, keys.sim_anomaly(ROBOT))
     assert label.type == "mid_task_obstruction" and label.applied
-    unknown = keys.robot_scene(ROBOT)
+    unknown = keys.perception_scene(ROBOT)
     await eventually(
         lambda: any(o.name.startswith("unknown_") for s in probe.of(SceneMetadata, unknown) for o in s.objects),
         30.0,

@@ -142,7 +142,7 @@ class BrainSkills:
         self.state: RobotState | None = None
         self.scene: SceneMetadata | None = None
         bus.subscribe(keys.robot_state(robot), self._on_state)
-        bus.subscribe(keys.robot_scene(robot), self._on_scene)
+        bus.subscribe(keys.perception_scene(robot), self._on_scene)
         self.runner = ArmSkills(bus, robot, self._current, self._nameable, query_timeout_s)
         self.runner.start()
 

@@ -299,7 +299,7 @@ async def test_a_strict_handler_on_everything_does_not_feed_on_its_own_log(pair:
 
 # ------------------------------------------------------------------ queries
 async def test_query_and_serve_round_trip_with_a_query_log(pair: Pair) -> None:
-    key = keys.robot_observe("r-" + uid())
+    key = keys.perception_observe("r-" + uid())
     seen: list[ObserveRequest] = []
 
     async def observe(req: ObserveRequest) -> Observation:
@@ -385,7 +385,7 @@ async def test_query_with_nobody_serving_times_out(pair: Pair) -> None:
 
 
 async def test_a_slow_handler_times_out(pair: Pair) -> None:
-    key = keys.robot_observe("slow-" + uid())
+    key = keys.perception_observe("slow-" + uid())
     gate = asyncio.Event()
 
     async def slow(req: ObserveRequest) -> Observation:
@@ -430,7 +430,7 @@ async def test_close_is_clean(pair: Pair) -> None:
     key = keys.task_event("t-" + uid())
     inbox = Inbox()
     pair.b.subscribe(key, inbox)
-    pair.b.serve(keys.robot_observe("c-" + uid()), ObserveRequest, _never)
+    pair.b.serve(keys.perception_observe("c-" + uid()), ObserveRequest, _never)
     await matched(pair.a, key, inbox)
 
     await pair.b.close()

@@ -151,7 +151,7 @@ async def test_each_kind_of_garbage_says_what_is_wrong(what: str, payload: bytes
 
 
 async def test_garbage_on_a_queryable_gets_a_readable_error_at_once(pair: Pair) -> None:
-    key = keys.robot_observe("r-" + uid())
+    key = keys.perception_observe("r-" + uid())
     asked: list[ObserveRequest] = []
 
     async def observe(req: ObserveRequest) -> Observation:

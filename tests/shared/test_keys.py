@@ -167,7 +167,7 @@ def test_task_id_of_rejects_other_keys() -> None:
 
 
 @pytest.mark.parametrize(
-    "query_key", [keys.memory_context(), keys.memory_reuse(), keys.expert_diagnose(), keys.robot_observe("r-1")]
+    "query_key", [keys.memory_context(), keys.memory_reuse(), keys.expert_diagnose(), keys.perception_observe("r-1")]
 )
 def test_rpc_log_round_trips(query_key: str) -> None:
     logged = keys.rpc_log(query_key)

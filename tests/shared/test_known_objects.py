@@ -21,8 +21,12 @@ def test_the_shipped_file_names_each_object_once() -> None:
     ("text", "expect"),
     [
         ("{", "not JSON"),
-        ('{"objects": [{"name": "x"}]}', "the first at objects.0.kind"),
-        (json.dumps({"objects": [{**known_objects.load().objects[0].model_dump()}] * 2}), "named twice: red_block"),
+        ('{"table": {"rgb": [0.7, 0.6, 0.5]}, "objects": [{"name": "x"}]}', "the first at objects.0.kind"),
+        ('{"objects": []}', "the first at table"),
+        (
+            json.dumps({"table": {"rgb": [0.7, 0.6, 0.5]}, "objects": [known_objects.load().objects[0].model_dump()] * 2}),
+            "named twice: red_block",
+        ),
     ],
 )
 def test_a_bad_file_gets_a_readable_error(text: str, expect: str) -> None:

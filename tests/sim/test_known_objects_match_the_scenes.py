@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 
 from shared import known_objects
-from sim.perception import catalogue_entry
+from sim.perception import catalogue_entry, table_rgb
 from sim.scenes import scene_names
 
 pytestmark = pytest.mark.sim
@@ -21,3 +21,9 @@ def test_each_scene_object_is_in_the_file_as_the_simulator_builds_it(bs) -> None
             assert k is not None, f"{scene}: {spec.name} is not in the known-objects file"
             assert k.rgb == pytest.approx(e.rgba, abs=1e-4) and k.half == pytest.approx(e.half, abs=1e-4), spec.name
             assert (k.locate, k.fixed) == (e.locate, e.fixed) and k.rest_top == pytest.approx(e.rest_top, abs=1e-4)
+
+
+def test_the_table_in_the_file_is_the_simulated_workcell_s(bs) -> None:
+    """Perception's white-balance reference is the file's table colour: the simulator's table top is that colour."""
+    bs.reset(scene_names()[0], 0)
+    assert known_objects.load().table.rgb == pytest.approx(table_rgb(bs.world.model), abs=1e-4)

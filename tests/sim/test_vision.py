@@ -140,7 +140,8 @@ def test_the_drawer_handle_is_found_where_a_dark_strip_of_the_front_touches_it(b
 
     vision._handle = spy  # type: ignore[method-assign]
     catalogue = [catalogue_entry(spec, bs.world.model) for spec in bs.world.objects.values()]
-    (drawer,) = vision.perceive(cam.rgb(), cam.depth(), cam.robot_mask(), catalogue, np.zeros(3))
+    rgb, depth = cam.take()
+    (drawer,) = vision.perceive(rgb, depth, cam.robot_mask(depth), catalogue)
     e = catalogue_entry(bs.world.objects["drawer"], bs.world.model)
     hx, hy, hz = e.part.half  # type: ignore[union-attr]
     assert max(c.diameter() for c in handles) > 2 * np.sqrt(hx * hx + hy * hy + hz * hz) * 1.05 + 0.012

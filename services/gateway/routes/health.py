@@ -12,7 +12,7 @@ from services.gateway.deps import State
 from services.gateway.presence import Presence
 from shared.bus import keys
 
-SERVICES = ("gateway", "planner", "executor", "anomaly-expert", "memory", "robot-sim", "recorder")
+SERVICES = ("gateway", "planner", "executor", "anomaly-expert", "memory", "perception", "robot-sim", "recorder")
 
 router = APIRouter()
 

@@ -1,16 +1,19 @@
-"""Between the simulation core's plain dicts and the bus messages."""
+"""Between plain dicts and arrays (perception's objects, the arm's frames, camera images) and the bus messages."""
 
 from __future__ import annotations
 
 import base64
+import io
 import math
 import time
 from typing import Any
 
 import numpy as np
+from PIL import Image
 
 from shared.arm.frames import WORLD, Frame
 from shared.messages import (
+    CameraFrames,
     Color,
     CompressedImage,
     CubePrimitive,
@@ -83,6 +86,61 @@ def depth_message(depth_m: np.ndarray, frame_id: str, wall: float | None = None)
         step=2 * w,
         data=base64.b64encode(mm.tobytes()).decode(),
     )
+
+
+def jpeg(rgb: np.ndarray, quality: int = 85) -> bytes:
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(rgb, dtype=np.uint8)).save(buf, format="JPEG", quality=quality)
+    return buf.getvalue()
+
+
+def jpeg_b64(rgb: np.ndarray, quality: int = 85) -> str:
+    return base64.b64encode(jpeg(rgb, quality)).decode()
+
+
+DEPTH_UNIT = 1e-4  # m per count of CameraFrames.depth: a D435 set to 0.1 mm (depth_units), 6.5 m of range
+
+
+def frames_message(
+    robot: str, seq: int, sim_time: float, rgb: np.ndarray, depth_m: np.ndarray, frame_id: str
+) -> CameraFrames:
+    """An aligned colour (uint8 (H, W, 3)) and depth (m (H, W)) frame as CameraFrames: lossless colour, depth in
+    counts of DEPTH_UNIT (0 where nothing was hit, or beyond the range)."""
+    h, w = depth_m.shape
+    counts = np.nan_to_num(depth_m / DEPTH_UNIT, nan=0.0, posinf=0.0, neginf=0.0)
+    counts = np.where(counts > 65535, 0, np.clip(np.rint(counts), 0, 65535)).astype("<u2")
+    return CameraFrames(
+        robot=robot,
+        seq=seq,
+        sim_time=sim_time,
+        width=w,
+        height=h,
+        rgb=base64.b64encode(np.ascontiguousarray(rgb, dtype=np.uint8).tobytes()).decode(),
+        depth=base64.b64encode(counts.tobytes()).decode(),
+        depth_unit=DEPTH_UNIT,
+        frame_id=frame_id,
+    )
+
+
+class BadFrame(ValueError):
+    """A CameraFrames message whose images are not what its header says."""
+
+
+def frames_arrays(msg: CameraFrames) -> tuple[np.ndarray, np.ndarray]:
+    """The colour (uint8 (H, W, 3)) and depth (float32 m (H, W); inf where there is no return) of a CameraFrames."""
+    h, w = msg.height, msg.width
+    try:
+        rgb = np.frombuffer(base64.b64decode(msg.rgb, validate=True), dtype=np.uint8)
+        counts = np.frombuffer(base64.b64decode(msg.depth, validate=True), dtype="<u2")
+    except ValueError as exc:
+        raise BadFrame(f"frame {msg.seq}: not base64 ({exc})") from None
+    if h <= 0 or w <= 0 or rgb.size != h * w * 3 or counts.size != h * w:
+        raise BadFrame(f"frame {msg.seq}: {rgb.size} colour bytes and {counts.size} depth counts for {w} x {h} pixels")
+    if not (msg.depth_unit > 0 and math.isfinite(msg.depth_unit)):
+        raise BadFrame(f"frame {msg.seq}: depth_unit must be a positive number of metres, not {msg.depth_unit}")
+    depth = counts.astype(np.float32) * np.float32(msg.depth_unit)
+    depth[counts == 0] = np.inf
+    return rgb.reshape(h, w, 3), depth.reshape(h, w)
 
 
 def transforms(frames: list[Frame], stamp: FoxgloveTime) -> list[FrameTransform]:
