@@ -69,6 +69,11 @@ class Settings(BaseSettings):
         description="scene metadata per simulated second while no task's run is going on and no skill moves "
         "(between tasks, while the referee judges one): no monitor watches then, and perception is most of the cost",
     )
+    sim_lockstep: bool = Field(
+        True,
+        description="with FB_SIM_REALTIME=0: the simulation waits for the brain at each frame and result (false: it "
+        "runs free, as fast as it can, and the brain sees what it keeps up with)",
+    )
     sim_lockstep_timeout_s: float = Field(
         10.0,
         gt=0,

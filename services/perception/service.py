@@ -122,9 +122,11 @@ class PerceptionService:
         self._pose: FrameTransform | None = None
         self._perceiver: Perceiver | None = None
         self._calib_key: tuple[Any, ...] | None = None
+        self._calibrated = asyncio.Event()  # both halves of the calibration have come (they come every few seconds)
         self._states: list[RobotState] = []
         self._state_arrived = asyncio.Condition()
         self._next_3d = -1.0
+        self._stopping = False
         self._unperceived_logged = 0.0
         self.frames = 0  # frames perceived
         self.skipped = 0  # frames that could not be (no calibration yet, malformed)
@@ -139,9 +141,11 @@ class PerceptionService:
         log.info("perception of robot %s: %d known objects", self.robot, len(self.catalogue))
 
     async def stop(self) -> None:
-        perceiver = self._perceiver
-        if perceiver is not None:
-            await self._run(perceiver.close)
+        self._stopping = True
+        async with self._lock:  # after the frame in the pipeline, if any
+            perceiver, self._perceiver = self._perceiver, None
+            if perceiver is not None:
+                await self._run(perceiver.close)
         self._thread.shutdown(wait=True)
 
     async def _run(self, fn: Any, *args: Any) -> Any:
@@ -150,9 +154,13 @@ class PerceptionService:
     # -- what the camera and the arm report
     def _on_intrinsics(self, env: Envelope) -> None:
         self._intrinsics = env.decode(CameraCalibration)
+        if self._pose is not None:
+            self._calibrated.set()
 
     def _on_pose(self, env: Envelope) -> None:
         self._pose = env.decode(FrameTransform)
+        if self._intrinsics is not None:
+            self._calibrated.set()
 
     async def _on_state(self, env: Envelope) -> None:
         state = env.decode(RobotState)
@@ -180,6 +188,8 @@ class PerceptionService:
 
     async def _ready(self) -> Perceiver | str:
         """The pipeline for the latest calibration (rebuilt when it changes), or why there is none yet."""
+        if self._stopping:
+            return "perception is stopping"
         info, pose = self._intrinsics, self._pose
         if info is None or pose is None:
             return "no camera calibration yet (camera/calibration and camera/transform)"
@@ -264,10 +274,18 @@ class PerceptionService:
 
     # -- a look now
     async def on_observe(self, req: ObserveRequest) -> Observation:
-        """The camera's next frame, perceived now: the objects, and the image if asked for."""
+        """The camera's next frame, perceived now: the objects, and the image if asked for. Just started, perception
+        waits for the camera's calibration (announced every few seconds) before it answers."""
+        try:
+            await asyncio.wait_for(self._calibrated.wait(), self.config.query_timeout_s)
+        except TimeoutError:
+            raise Refused(f"no camera calibration within {self.config.query_timeout_s:g} s") from None
         try:
             frames = await self.bus.query(
-                keys.camera_capture(self.robot), CaptureRequest(), CameraFrames, self.config.query_timeout_s
+                keys.camera_capture(self.robot),
+                CaptureRequest(reason="observe"),
+                CameraFrames,
+                self.config.query_timeout_s,
             )
         except BusError as exc:
             raise Refused(f"the camera gave no frame: {exc}") from None

@@ -21,6 +21,7 @@ def make(bus: Bus, settings: Settings) -> RobotSim:
             camera_hz=settings.sim_camera_hz,
             scene_hz=settings.sim_scene_hz,
             rest_scene_hz=settings.sim_rest_scene_hz,
+            lockstep=settings.sim_lockstep,
             lockstep_timeout_s=settings.sim_lockstep_timeout_s,
         ),
     )

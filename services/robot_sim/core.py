@@ -204,6 +204,7 @@ class RobotSim:
         return await self.worker.call(lambda e: e.inject(req))
 
     async def on_capture(self, req: CaptureRequest) -> CameraFrames:
+        log.debug("a frame is asked for%s", f": {req.reason}" if req.reason else "")
         return await self.worker.call(lambda e: e.capture())
 
     async def on_refereed_query(self, query: TaskQuery) -> TaskRefereed:

@@ -80,6 +80,7 @@ class RobotSimConfig:
     camera_hz: float  # JPEG and depth images for people, per simulated second; 0: none
     scene_hz: float  # camera frames for perception per simulated second
     rest_scene_hz: float = 2.0  # camera frames at rest: no task's run going on, no skill moving (see _scene_hz)
+    lockstep: bool = True  # in the fast mode: wait for the brain at each frame and result (False: free-running)
     lockstep_timeout_s: float = 10.0  # wall seconds a lock-step member may take to acknowledge a point
 
 
@@ -149,10 +150,15 @@ class SimEngine:
 
     # ----- pacing and the tick ---------------------------------------------------------------
     @property
-    def lockstepping(self) -> bool:
-        """FB_SIM_REALTIME=0 and the brain is at work (a task's run, a primitive): every frame and result waits for
-        its acknowledgement, and in between the world steps as fast as the machine allows."""
+    def fast(self) -> bool:
+        """FB_SIM_REALTIME=0 and the brain is at work (a task's run, a primitive): the world steps as fast as the
+        machine allows, in lock-step with the brain unless FB_SIM_LOCKSTEP=0 (free-running)."""
         return not self.config.realtime and (self.running is not None or self.goal is not None)
+
+    @property
+    def lockstepping(self) -> bool:
+        """Fast, and every frame and result waits for its acknowledgement (lockstep.py)."""
+        return self.config.lockstep and self.fast
 
     def delay(self) -> float:
         """Seconds of wall time until the next control tick is due; 0 when it is due now."""
@@ -161,7 +167,7 @@ class SimEngine:
             return max(waiting, 1e-3)  # an acknowledgement (a command) wakes the thread before
         # The fast mode runs as fast as the brain allows while it is at work (or the referee watches); at rest, the
         # world goes on in real time (objects still fall, injected anomalies still unfold) instead of freezing.
-        should_pace = self.config.realtime or (not self.lockstepping and not self.referee.active)
+        should_pace = self.config.realtime or (not self.fast and not self.referee.active)
         if should_pace and not self._paced:
             self._sim0, self._wall0 = self.bs.world.time, time.monotonic()
         self._paced = should_pace
@@ -386,7 +392,7 @@ class SimEngine:
                 robot=self.robot,
                 primitives=list(PRIMITIVE_KINDS),
                 workspace=WORKSPACE,
-                clock="wall" if self.config.realtime else "lockstep",
+                clock="lockstep" if self.config.lockstep and not self.config.realtime else "wall",
             ),
             sim_info=SimInfo(
                 robot=self.robot,

@@ -108,6 +108,7 @@ class CaptureRequest(Message):
     """Ask the camera for its next frame now (a streaming camera's next one; a simulated one renders it)."""
 
     SCHEMA = "fb.CaptureRequest"
+    reason: str = Field(default="", description="who asks and why (the robot's debug log says it)")
 
 
 class LockstepAck(Message):

@@ -16,10 +16,13 @@ import pytest
 
 from services.robot_sim.core import RobotSim, RobotSimConfig
 from shared.arm.model import HOME_Q, TABLE_Z
+from shared import convert
 from shared.bus import Bus, MemoryBus, MemoryHub, keys
 from shared.messages import (
     BeginTask,
     CameraCalibration,
+    CameraFrames,
+    CaptureRequest,
     EStop,
     FrameTransform,
     GripperStatus,
@@ -27,7 +30,6 @@ from shared.messages import (
     ObserveRequest,
     RobotInfo,
     RobotState,
-    SceneMetadata,
     TaskBegun,
 )
 from shared.messages.arm import (
@@ -44,7 +46,7 @@ from shared.messages.arm import (
     SpeedL,
     Stop,
 )
-from tests.services.util import BrainSkills, Probe, eventually
+from tests.services.util import BrainSkills, Probe, brain_perception, eventually
 
 pytestmark = [pytest.mark.sim, pytest.mark.timeout(180)]
 
@@ -58,8 +60,9 @@ class Brainstem:
 
 
 async def simulated(hub: MemoryHub) -> Brainstem:
+    # As fast as it can, and free-running: lock-step is the simulator's own (its tests are in test_robot_sim).
     config = RobotSimConfig(
-        robot=ROBOT, width=320, height=240, realtime=False, state_hz=50.0, camera_hz=5.0, scene_hz=20.0
+        robot=ROBOT, width=320, height=240, realtime=False, state_hz=50.0, camera_hz=5.0, scene_hz=20.0, lockstep=False
     )
     sim = RobotSim(MemoryBus(hub, "robot-sim", role=RobotSim.ROLE), config)
     await sim.start()
@@ -121,7 +124,8 @@ async def test_it_announces_its_primitives_and_nothing_of_a_scene(arm: Brainstem
     info = probe.of(RobotInfo, keys.robot_info(arm.robot))[-1]
     assert set(info.primitives) == set(PRIMITIVE_KINDS)
     # No skills (the brain's), no scene name, no object list: what is on the table the brain learns from perception.
-    assert set(RobotInfo.model_fields) == {"robot", "primitives", "workspace"}
+    assert set(RobotInfo.model_fields) == {"robot", "primitives", "workspace", "clock"}
+    assert info.clock == "wall"  # a real arm's; a simulator in lock-step says "lockstep"
     assert set(TaskBegun.model_fields) == {"robot", "task_id", "sim_time"}
 
 
@@ -138,27 +142,35 @@ async def test_its_state_is_what_an_arm_and_a_gripper_report(arm: Brainstem, pro
     }  # fmt: skip
 
 
-async def test_it_publishes_what_its_perception_sees_at_20_hz_while_a_task_runs(
+async def test_its_camera_streams_aligned_frames_at_20_hz_while_a_task_runs(
     arm: Brainstem, brain: Bus, probe: Probe
 ) -> None:
-    key = keys.perception_scene(arm.robot)
-    await eventually(lambda: len(probe.of(SceneMetadata, key)) >= 2, 30.0, "two scenes at rest")
-    rest = probe.of(SceneMetadata, key)
+    key = keys.camera_frames(arm.robot)
+    await eventually(lambda: len(probe.of(CameraFrames, key)) >= 2, 30.0, "two frames at rest")
+    rest = probe.of(CameraFrames, key)
     assert rest[1].sim_time - rest[0].sim_time <= 0.5 + 0.02 + 1e-6  # at rest: at least 2 Hz of its clock
     await brain.query(keys.robot_begin(arm.robot), BeginTask(task_id="c1"), TaskBegun, 30.0)
-    since = len(probe.of(SceneMetadata, key))
-    await eventually(lambda: len(probe.of(SceneMetadata, key)) >= since + 6, 30.0, "six scenes while a task runs")
-    scenes = probe.of(SceneMetadata, key)[since:]
-    assert all(o.pixels > 0 and len(o.position) == 3 for s in scenes for o in s.objects)
-    assert any(s.objects for s in scenes) and any(s.depth_noise is not None for s in scenes)
-    gaps = [b.sim_time - a.sim_time for a, b in itertools.pairwise(scenes[1:])]  # the first may still be at rest
+    since = len(probe.of(CameraFrames, key))
+    await eventually(lambda: len(probe.of(CameraFrames, key)) >= since + 6, 30.0, "six frames while a task runs")
+    frames = probe.of(CameraFrames, key)[since:]
+    gaps = [b.sim_time - a.sim_time for a, b in itertools.pairwise(frames[1:])]  # the first may still be at rest
     # 20 Hz on average; each one on the control tick at or after it is due (the simulation's tick: 20 ms)
     assert sum(gaps) / len(gaps) <= 0.05 + 1e-3 and max(gaps) <= 0.05 + 0.02 + 1e-6
+    assert [f.seq for f in frames] == sorted({f.seq for f in frames}) and all(f.sync is None for f in frames)
+    rgb, depth = convert.frames_arrays(frames[-1])
+    assert rgb.shape == (frames[-1].height, frames[-1].width, 3) and rgb.std() > 5  # an image, not a blank
+    assert 0.3 < float(np.median(depth)) < 3.0  # the table, as a camera above it measures it
+    # Each frame's instant has a state of the arm (the self-mask poses the arm's model at its joints).
+    times = {s.sim_time for s in probe.of(RobotState, keys.robot_state(arm.robot))}
+    assert all(f.sim_time in times for f in frames)
 
 
-async def test_an_observation_holds_an_image_and_the_perceived_objects(arm: Brainstem, brain: Bus) -> None:
-    obs = await brain.query(keys.perception_observe(arm.robot), ObserveRequest(), Observation, 30.0)
-    assert obs.image_jpeg_b64 and obs.width > 0 and obs.height > 0 and obs.objects
+async def test_its_camera_gives_its_next_frame_on_request(arm: Brainstem, brain: Bus, probe: Probe) -> None:
+    await eventually(lambda: probe.of(RobotState, keys.robot_state(arm.robot)), 30.0, "a state")
+    frames = await brain.query(keys.camera_capture(arm.robot), CaptureRequest(), CameraFrames, 30.0)
+    assert frames.sim_time >= probe.of(RobotState, keys.robot_state(arm.robot))[0].sim_time
+    rgb, depth = convert.frames_arrays(frames)
+    assert rgb.shape[:2] == depth.shape == (frames.height, frames.width)
 
 
 async def test_every_primitive_runs_as_a_goal_with_a_result(arm: Brainstem, brain: Bus, probe: Probe) -> None:
@@ -238,11 +250,20 @@ async def test_the_emergency_stop_halts_and_refuses_until_released(arm: Brainste
     assert again.status == "arrived", again.reason
 
 
-async def test_the_brains_skills_run_on_its_primitives(arm: Brainstem, brain: Bus, probe: Probe) -> None:
+async def test_the_brains_skills_run_on_its_primitives(arm: Brainstem, brain: Bus, probe: Probe, hub: MemoryHub) -> None:
     """The executor's skill library on this brainstem, through the bus alone: a locate, a refusal, a pick."""
     await brain.query(keys.robot_begin(arm.robot), BeginTask(task_id="c1"), TaskBegun, 30.0)
+    perception = await brain_perception(hub, arm.robot)  # the brain's, fed by this robot's camera alone
     skills = BrainSkills(brain, arm.robot)
-    obs = await brain.query(keys.perception_observe(arm.robot), ObserveRequest(image=False), Observation, 30.0)
+    try:
+        await _skills_on_primitives(brain, skills, probe, arm.robot)
+    finally:
+        await perception.stop()
+
+
+async def _skills_on_primitives(brain: Bus, skills: BrainSkills, probe: Probe, robot: str) -> None:
+    obs = await brain.query(keys.perception_observe(robot), ObserveRequest(image=True), Observation, 30.0)
+    assert obs.image_jpeg_b64 and obs.width > 0 and obs.height > 0
     target = next(o.name for o in obs.objects if o.name.endswith("_block"))  # something its camera sees
     located = await skills.run("locate", {"object": target})
     assert located.status == "succeeded", located.reason
@@ -251,7 +272,7 @@ async def test_the_brains_skills_run_on_its_primitives(arm: Brainstem, brain: Bu
     picked = await skills.run("pick", {"object": target})
     assert picked.status == "succeeded", picked.reason
     assert picked.data["gripper"] == "object_detected" and picked.sim_duration > 1.0
-    kinds = [r.kind for r in probe.of(ArmResult, keys.arm_result(arm.robot))]
+    kinds = [r.kind for r in probe.of(ArmResult, keys.arm_result(robot))]
     assert {"moveJ", "gripper"} <= set(kinds), kinds
 
 

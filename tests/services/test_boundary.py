@@ -16,6 +16,8 @@ from services.anomaly_expert.__main__ import AnomalyExpertService
 from services.executor.__main__ import make as make_executor
 from services.executor.core import Executor
 from services.memory.__main__ import MemoryService
+from services.perception.__main__ import make as make_perception
+from services.perception.service import PerceptionService
 from services.planner.__main__ import PlannerService
 from shared.bus import MemoryBus, MemoryHub, Role, keys
 from shared.bus.roles import role_of
@@ -29,8 +31,9 @@ FACTORIES: dict[str, Any] = {
     "executor": make_executor,
     "anomaly-expert": AnomalyExpertService,
     "memory": MemoryService,
+    "perception": make_perception,
 }
-CLASSES: dict[str, Any] = {**FACTORIES, "executor": Executor}  # what declares each one's role
+CLASSES: dict[str, Any] = {**FACTORIES, "executor": Executor, "perception": PerceptionService}  # what declares each one's role
 SIM = zenoh.KeyExpr(keys.SIM_ALL)
 
 

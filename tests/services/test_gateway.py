@@ -530,7 +530,7 @@ async def test_health_from_liveliness(gw: Gateway, hub: MemoryHub) -> None:
     resp = await gw.client.get("/health")
     assert resp.status_code == 200
     services = resp.json()["services"]
-    assert set(services) == set(SERVICES) and len(SERVICES) == 7
+    assert set(services) == set(SERVICES) and len(SERVICES) == 8
     assert {k for k, v in services.items() if v == "up"} == {"planner", "executor"}
     assert {v for v in services.values()} == {"up", "down"}
     await planner.close()

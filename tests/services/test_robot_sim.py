@@ -22,6 +22,7 @@ from shared.messages import (
     ArmGoal,
     ArmResult,
     BeginTask,
+    CameraFrames,
     InjectSpec,
     MoveJ,
     RobotState,
@@ -40,22 +41,35 @@ from shared.messages import (
 )
 from sim.referee import JUDGE_TIMEOUT_S
 from sim.scenes import scene_names
-from tests.services.util import ROBOT, BrainSkills, Probe, eventually
+from tests.services.util import ROBOT, BrainSkills, Probe, brain_perception, eventually
 
 pytestmark = [pytest.mark.sim, pytest.mark.timeout(120)]
 
 
 @contextlib.asynccontextmanager
-async def running_robot_sim(hub: MemoryHub, camera_hz: float = 0.0) -> AsyncIterator[RobotSim]:
-    """robot-sim's core on the in-memory bus, as fast as it can run, with perception at 20 Hz."""
+async def running_robot_sim(
+    hub: MemoryHub, camera_hz: float = 0.0, lockstep: bool = False, timeout_s: float = 10.0
+) -> AsyncIterator[RobotSim]:
+    """robot-sim's core on the in-memory bus, as fast as it can run (free-running unless `lockstep`), with frames at
+    20 Hz, and the brain's perception of them beside it."""
     config = RobotSimConfig(
-        robot=ROBOT, width=320, height=240, realtime=False, state_hz=50.0, camera_hz=camera_hz, scene_hz=20.0
+        robot=ROBOT,
+        width=320,
+        height=240,
+        realtime=False,
+        state_hz=50.0,
+        camera_hz=camera_hz,
+        scene_hz=20.0,
+        lockstep=lockstep,
+        lockstep_timeout_s=timeout_s,
     )
     sim = RobotSim(MemoryBus(hub, "robot-sim", role=RobotSim.ROLE), config)
     await sim.start()
+    perception = await brain_perception(hub, ROBOT)
     try:
         yield sim
     finally:
+        await perception.stop()
         await sim.stop()
         await sim.bus.close()
 
@@ -147,34 +161,34 @@ async def test_the_referee_judges_once_the_brains_run_has_ended(
     assert unknown.verdict is None and unknown.labels == []
 
 
-async def test_perception_runs_at_20_hz_while_the_brain_runs_and_at_rest_while_the_referee_judges(
+async def test_the_camera_frames_at_20_hz_while_the_brain_runs_and_at_rest_while_the_referee_judges(
     robot_sim: RobotSim, buses: tuple[MemoryBus, MemoryBus], probe: Probe
 ) -> None:
     gateway, executor = buses
     await _begin_block_picking(gateway, executor)
-    key = keys.perception_scene(ROBOT)
-    await eventually(lambda: len(probe.of(SceneMetadata, key)) >= 12, 30.0, "scenes while the task runs")
+    key = keys.camera_frames(ROBOT)
+    await eventually(lambda: len(probe.of(CameraFrames, key)) >= 12, 30.0, "frames while the task runs")
     done = TaskResult(task_id="t1", robot=ROBOT, instruction="pick up red", outcome="completed")
     await executor.publish(keys.task_result("t1"), done)  # the block was never lifted: the referee waits 3 s
     await eventually(lambda: probe.of(Verdict, keys.sim_verdict(ROBOT)), 60.0, "the verdict")
     [verdict] = probe.of(Verdict, keys.sim_verdict(ROBOT))
     assert verdict.success is False
-    scenes = [s.sim_time for s in probe.of(SceneMetadata, key)]
+    scenes = [s.sim_time for s in probe.of(CameraFrames, key)]
     running = scenes[1:12]  # the first may still be at rest
     assert max(b - a for a, b in itertools.pairwise(running)) <= 0.05 + 0.02 + 1e-6
     judging = [t for t in scenes if verdict.sim_time - JUDGE_TIMEOUT_S + 0.1 < t <= verdict.sim_time]
     assert 3 <= len(judging) <= JUDGE_TIMEOUT_S / 0.5 + 1, judging  # 2 Hz of its clock (20 Hz: 60 of them)
 
 
-async def test_a_skill_the_brain_does_not_watch_is_perceived_at_rest_and_its_last_scene_comes_ahead_of_its_result(
+async def test_a_skill_the_brain_does_not_watch_is_framed_at_rest_and_its_last_frame_comes_ahead_of_its_result(
     robot_sim: RobotSim, buses: tuple[MemoryBus, MemoryBus], probe: Probe
 ) -> None:
-    """A program without monitors reads the scene between skills only: while its skill moves, perception runs at
-    the rest rate (2 per simulated second, not 20), and the scene of the tick the skill ended arrives before
-    the result, so what the program checks next is what the skill left. A watched skill is perceived at 20 Hz."""
+    """A program without monitors reads the scene between skills only: while its skill moves, the camera frames at
+    the rest rate (2 per simulated second, not 20), and the frame of the tick the skill ended comes before the
+    result, so what the program checks next is what the skill left. A watched skill is framed at 20 Hz."""
     gateway, executor = buses
     await _begin_block_picking(gateway, executor)
-    key = keys.perception_scene(ROBOT)
+    key = keys.camera_frames(ROBOT)
     await _skill(executor, probe, "locate", {"object": "red_block"})
     rates = {}
     for goal_id, watch in (("unwatched", False), ("watched", True)):
@@ -183,7 +197,7 @@ async def test_a_skill_the_brain_does_not_watch_is_perceived_at_rest_and_its_las
         assert result.status == "succeeded", result.reason
         seen = probe.samples[first:]
         at = max(i for i, env in enumerate(seen) if env.key == keys.arm_result(ROBOT))  # its last primitive's
-        scenes = [env.decode(SceneMetadata).sim_time for env in seen[:at] if env.key == key]
+        scenes = [env.decode(CameraFrames).sim_time for env in seen[:at] if env.key == key]
         start = result.sim_time - result.sim_duration
         during = [t for t in scenes if start < t < result.sim_time]
         rates[goal_id] = len(during) / result.sim_duration

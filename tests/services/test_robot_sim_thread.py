@@ -19,10 +19,10 @@ from shared.messages import (
     ArmGoal,
     ArmResult,
     BeginTask,
+    CameraFrames,
+    CaptureRequest,
     EStop,
     MoveJ,
-    Observation,
-    ObserveRequest,
     RobotState,
     TaskBegun,
 )
@@ -108,8 +108,8 @@ async def test_queries_are_answered_and_an_estop_stops_the_arm_during_a_long_mot
         lambda: any(s.skill == "moveJ" and speed(s) > MOVING for s in watch.states), WAIT_S, "the arm in mid-motion"
     )
     # While it moves: a query that needs the simulation, and one that does not touch the running motion.
-    obs = await brain.query(keys.perception_observe(ROBOT), ObserveRequest(image=False), Observation, WAIT_S)
-    assert obs.objects  # what its camera sees, mid-motion
+    obs = await brain.query(keys.camera_capture(ROBOT), CaptureRequest(), CameraFrames, WAIT_S)
+    assert obs.width > 0  # its camera's frame, mid-motion
     begun = await brain.query(keys.robot_begin(ROBOT), BeginTask(task_id="plain"), TaskBegun, WAIT_S)
     assert begun.task_id == "plain"
     assert watch.result("back") is None  # both answered while the move ran

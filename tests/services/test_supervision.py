@@ -74,7 +74,9 @@ def test_a_subset_keeps_the_named_programs_and_everything_else(tmp_path: Path, m
         config_subset(CONFIG.read_text(), ("routr",))
 
 
-def test_a_fleet_adds_a_robot_sim_and_an_executor_per_robot(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_fleet_adds_a_robot_sim_a_perception_and_an_executor_per_robot(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     fleet = tmp_path / "supervisord.conf"
     fleet.write_text(with_robots(CONFIG.read_text(), ("ur5e-2", "ur5e-3")))
     got = processes(realized(fleet, tmp_path, monkeypatch))
@@ -82,8 +84,10 @@ def test_a_fleet_adds_a_robot_sim_and_an_executor_per_robot(tmp_path: Path, monk
         *PROCESSES,
         *OPTIONAL,
         "robot-sim-ur5e-2",
+        "perception-ur5e-2",
         "executor-ur5e-2",
         "robot-sim-ur5e-3",
+        "perception-ur5e-3",
         "executor-ur5e-3",
     }
     assert got["executor-ur5e-3"].environment == {**(got["executor"].environment or {}), "FB_ROBOT_ID": "ur5e-3"}

@@ -164,3 +164,23 @@ class BrainSkills:
         self, skill: str, params: dict[str, Any] | None = None, timeout_s: float = 60.0, watch: bool = True
     ) -> SkillResult:
         return await self.runner.run(skill, params or {}, None, timeout_s, watch)
+
+
+class BrainPerception:
+    """The brain's perception service (services.perception) on a test's hub, fed by the robot's camera."""
+
+    def __init__(self, hub: MemoryHub, robot: str) -> None:
+        from services.perception.service import PerceptionConfig, PerceptionService  # MuJoCo for the self-mask
+
+        self.bus = MemoryBus(hub, "perception")
+        self.service = PerceptionService(self.bus, PerceptionConfig(robot, query_timeout_s=30.0))
+
+    async def stop(self) -> None:
+        await self.service.stop()
+        await self.bus.close()
+
+
+async def brain_perception(hub: MemoryHub, robot: str) -> BrainPerception:
+    perception = BrainPerception(hub, robot)
+    await perception.service.start()
+    return perception

@@ -170,7 +170,7 @@ def test_locate_fails_when_hidden(bs) -> None:
     assert "blue_block" not in bs.beliefs
 
 
-def test_perceive_reuses_a_rendered_depth_frame(bs) -> None:
+def test_perceive_takes_a_rendered_frame_as_it_is(bs) -> None:
     bs.reset("block_picking", 2)
-    _, depth = bs.render()
-    assert bs.perceive(depth=depth) == bs.perceive()  # same frame, one depth render fewer
+    frames = bs.render()
+    assert bs.perceive(frames) == bs.perceive()  # the same frame, one render fewer

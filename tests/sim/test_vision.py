@@ -44,15 +44,16 @@ def oracle() -> Iterator[SimBrainstem]:
     bs.close()
 
 
-def test_the_default_is_rgbd_and_the_oracle_stays_selectable(bs, oracle, monkeypatch) -> None:
-    from shared.settings import Settings
-
+def test_the_default_is_rgbd_and_the_oracle_stays_selectable(bs, oracle) -> None:
     bs.reset("block_picking", 0)
     oracle.reset("block_picking", 0)
     assert bs.camera.mode == "rgbd" and oracle.camera.mode == "oracle"
-    assert Settings().perception == "rgbd"
-    monkeypatch.setenv("FB_PERCEPTION", "oracle")
-    assert Settings().perception == "oracle"
+    frames_only = SimBrainstem(perception="none")  # robot-sim's: it takes frames, the brain perceives them
+    frames_only.reset("block_picking", 0)
+    assert frames_only.camera.vision is None and frames_only.render()[0].shape == (240, 320, 3)
+    with pytest.raises(RuntimeError, match="only takes frames"):
+        frames_only.perceive()
+    frames_only.close()
     bad = SimBrainstem(perception="lidar")
     bad.reset("block_picking", 0)
     with pytest.raises(ValueError, match="unknown perception"):
