@@ -12,8 +12,8 @@ import argparse
 import time
 from collections import Counter
 
-from shared import convert
 from services.robot_sim.engine import TRUTH_HZ, VIZ_HZ, RobotSimConfig, SimEngine
+from shared import convert
 from shared.messages import FoxgloveTime, Message, SceneSpec, SetupRequest
 from shared.tasks import reference_program
 from sim.scenes import get_scene, scene_names

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from services.robot_sim.core import RobotSim, RobotSimConfig
-from shared.arm.model import HOME_Q, TABLE_Z
 from shared import convert
+from shared.arm.model import HOME_Q, TABLE_Z
 from shared.bus import Bus, MemoryBus, MemoryHub, keys
 from shared.messages import (
     BeginTask,
@@ -250,7 +250,9 @@ async def test_the_emergency_stop_halts_and_refuses_until_released(arm: Brainste
     assert again.status == "arrived", again.reason
 
 
-async def test_the_brains_skills_run_on_its_primitives(arm: Brainstem, brain: Bus, probe: Probe, hub: MemoryHub) -> None:
+async def test_the_brains_skills_run_on_its_primitives(
+    arm: Brainstem, brain: Bus, probe: Probe, hub: MemoryHub
+) -> None:
     """The executor's skill library on this brainstem, through the bus alone: a locate, a refusal, a pick."""
     await brain.query(keys.robot_begin(arm.robot), BeginTask(task_id="c1"), TaskBegun, 30.0)
     perception = await brain_perception(hub, arm.robot)  # the brain's, fed by this robot's camera alone

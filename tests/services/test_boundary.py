@@ -33,7 +33,11 @@ FACTORIES: dict[str, Any] = {
     "memory": MemoryService,
     "perception": make_perception,
 }
-CLASSES: dict[str, Any] = {**FACTORIES, "executor": Executor, "perception": PerceptionService}  # what declares each one's role
+CLASSES: dict[str, Any] = {
+    **FACTORIES,
+    "executor": Executor,
+    "perception": PerceptionService,
+}  # what declares each one's role
 SIM = zenoh.KeyExpr(keys.SIM_ALL)
 
 

@@ -619,7 +619,9 @@ async def test_a_skill_may_name_an_unknown_object_perception_reported_though_it_
     try:
         for names in (["red_block", "unknown_1"], ["red_block"]):
             objects = [PerceivedObject(name=n, position=(0.1, 0.5, 0.02), pixels=100) for n in names]
-            await camera.publish(keys.perception_scene(ROBOT), SceneMetadata(robot=ROBOT, sim_time=0.1, objects=objects))
+            await camera.publish(
+                keys.perception_scene(ROBOT), SceneMetadata(robot=ROBOT, sim_time=0.1, objects=objects)
+            )
             await eventually(lambda n=names: ex.scene is not None and [o.name for o in ex.scene.objects] == n)
         assert "unknown_1" in ex.senses.nameable() and "blue_block" in ex.senses.nameable()  # a known object
         ex.senses.forget()

@@ -24,7 +24,9 @@ def test_the_shipped_file_names_each_object_once() -> None:
         ('{"table": {"rgb": [0.7, 0.6, 0.5]}, "objects": [{"name": "x"}]}', "the first at objects.0.kind"),
         ('{"objects": []}', "the first at table"),
         (
-            json.dumps({"table": {"rgb": [0.7, 0.6, 0.5]}, "objects": [known_objects.load().objects[0].model_dump()] * 2}),
+            json.dumps(
+                {"table": {"rgb": [0.7, 0.6, 0.5]}, "objects": [known_objects.load().objects[0].model_dump()] * 2}
+            ),
             "named twice: red_block",
         ),
     ],
