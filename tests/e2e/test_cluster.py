@@ -142,7 +142,10 @@ def test_every_service_published_without_gaps(episode: dict[str, Any]) -> None:
     msgs: list[Recorded] = episode["messages"]
     sources = {m.source.split("/")[0] for m in msgs}
     assert set(SERVICES) <= sources
-    assert sequence_gaps(msgs) == {}
+    # Camera frames are kept at FB_RECORD_FRAMES_HZ (the recorder counts the rest): their numbers skip; all else's none.
+    frames = [m for m in msgs if m.topic == keys.camera_frames("ur5e-1")]
+    assert frames and len({m.sequence for m in frames}) == len(frames)
+    assert sequence_gaps([m for m in msgs if m.topic != keys.camera_frames("ur5e-1")]) == {}
     first = {}
     for m in msgs:
         first.setdefault((m.source, m.topic), m.sequence)

@@ -74,7 +74,7 @@ def until(what: str, cond: Callable[[], Any], timeout_s: float = 120.0) -> Any:
 
 @pytest.fixture
 def rig(tmp_path: Path) -> Iterator[tuple[Cluster, dict[str, Proc]]]:
-    cluster = Cluster(tmp_path, processes=("router", "memory", "anomaly-expert", "recorder")).start()
+    cluster = Cluster(tmp_path, processes=("router", "memory", "anomaly-expert", "perception", "recorder")).start()
     procs = {name: Proc(cluster, module) for name, module in (("robot-sim", "robot_sim"), ("planner", "planner"))}
     procs |= {name: Proc(cluster, name) for name in ("executor", "gateway")}
     try:

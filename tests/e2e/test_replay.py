@@ -26,11 +26,11 @@ async def test_replayed_episode_drives_the_executor_with_the_recorded_program(
     tid = episode["task_id"]
     recorded_program = episode["record"]["program"]
     # No planner and no gateway: the only program the executor can get is the recorded one.
-    cluster = Cluster(tmp_path, processes=("router", "robot-sim", "executor", "recorder")).start()
+    cluster = Cluster(tmp_path, processes=("router", "robot-sim", "perception", "executor", "recorder")).start()
     try:
         bus = await ZenohBus.connect("test", [cluster.endpoint], timeout_s=30, role=Role.OBSERVER)
         try:
-            await wait_alive(bus, {"robot-sim", "executor", "recorder"}, 90)
+            await wait_alive(bus, {"robot-sim", "perception", "executor", "recorder"}, 90)
             events: list[TaskEvent] = []
             done: asyncio.Future[TaskResult] = asyncio.get_running_loop().create_future()
             judged: asyncio.Future[Verdict] = asyncio.get_running_loop().create_future()
