@@ -15,7 +15,9 @@ event loop stays free for the bus.
 from __future__ import annotations
 
 import asyncio
+import collections
 import concurrent.futures
+import contextlib
 import logging
 import os
 import time
@@ -33,7 +35,7 @@ from services.perception.pipeline import RGBDPerception
 from services.perception.self_mask import SelfMask
 from shared import convert, known_objects
 from shared.bus import Bus, Envelope, Role, keys
-from shared.errors import BusError, Refused
+from shared.errors import BadMessage, BusError, Refused
 from shared.messages import (
     CameraCalibration,
     CameraFrames,
@@ -126,22 +128,31 @@ class PerceptionService:
         self._states: list[RobotState] = []
         self._state_arrived = asyncio.Condition()
         self._next_3d = -1.0
+        self._inbox: collections.deque[Envelope] = collections.deque()
+        self._arrived = asyncio.Event()
+        self._worker: asyncio.Task[None] | None = None
         self._stopping = False
         self._unperceived_logged = 0.0
         self.frames = 0  # frames perceived
         self.skipped = 0  # frames that could not be (no calibration yet, malformed)
+        self.stale = 0  # frames nobody waited for, left for a newer one that had come
         self.cpu_s = 0.0  # the pipeline's thread time, over the frames perceived
 
     async def start(self) -> None:
         self.bus.subscribe(keys.camera_calibration(self.robot), self._on_intrinsics)
         self.bus.subscribe(keys.camera_transform(self.robot), self._on_pose)
         self.bus.subscribe(keys.robot_state(self.robot), self._on_state)
-        self.bus.subscribe(keys.camera_frames(self.robot), self._on_frames, inbox=64)
+        self.bus.subscribe(keys.camera_frames(self.robot), self._on_frames)
+        self._worker = asyncio.create_task(self._work(), name="perception")
         self.bus.serve(keys.perception_observe(self.robot), ObserveRequest, self.on_observe)
         log.info("perception of robot %s: %d known objects", self.robot, len(self.catalogue))
 
     async def stop(self) -> None:
         self._stopping = True
+        if self._worker is not None:
+            self._worker.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._worker
         async with self._lock:  # after the frame in the pipeline, if any
             perceiver, self._perceiver = self._perceiver, None
             if perceiver is not None:
@@ -232,8 +243,35 @@ class PerceptionService:
         return seen
 
     # -- the stream
-    async def _on_frames(self, env: Envelope) -> None:
-        frames = env.decode(CameraFrames)
+    def _on_frames(self, env: Envelope) -> None:
+        self._inbox.append(env)
+        self._arrived.set()
+
+    async def _work(self) -> None:
+        """Each frame in turn; one nobody waits for (no `sync`) is left when a newer one has come, so perception always
+        works on the latest frame and a backlog never builds up (a restart amid a fast run, a slow machine). A frame
+        with a `sync` is always perceived: the simulation waits for it."""
+        while True:
+            await self._arrived.wait()
+            self._arrived.clear()
+            while self._inbox:
+                env = self._inbox.popleft()
+                if self._inbox and not _synced(env):
+                    self.stale += 1
+                    continue
+                try:
+                    frames = env.decode(CameraFrames)
+                except BadMessage as exc:  # counted and logged by the bus's rules, never the loop's end
+                    await self.bus.problem("malformed", keys.camera_frames(self.robot), str(exc), key=env.key)
+                    continue
+                try:
+                    await self._frame(frames)
+                except asyncio.CancelledError:
+                    raise
+                except Exception:
+                    log.exception("frame %d could not be perceived", frames.seq)
+
+    async def _frame(self, frames: CameraFrames) -> None:
         async with self._lock:
             seen = await self._perceive(frames)
         published = not isinstance(seen, str)
@@ -305,3 +343,8 @@ class PerceptionService:
             width=frames.width,
             height=frames.height,
         )
+
+
+def _synced(env: Envelope) -> bool:
+    """Whether a frame carries a lock-step point, read without decoding its images (the field's name in the JSON)."""
+    return b'"sync":null' not in env.payload

@@ -145,6 +145,8 @@ class Lockstep:
 
     def clear(self) -> None:
         """A new scene was loaded: the points of the old one are no one's concern (late acknowledgements of them are
-        of earlier numbers, and say nothing)."""
+        of earlier numbers, and say nothing), and every member is waited for again (one that died and came back
+        acknowledges only points it is waited for)."""
         self.point = None
         self._queue.clear()
+        self.absent.clear()

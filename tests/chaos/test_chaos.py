@@ -127,7 +127,7 @@ def test_a_service_killed_mid_task_is_restarted_and_costs_that_task_at_most(clus
     accepted = httpx.post(f"{cluster.url}/tasks", json=TASK, timeout=10)
     assert accepted.status_code == 202, accepted.text
     nxt = cluster.wait_task(accepted.json()["id"], timeout_s=240)
-    assert nxt["status"] == "succeeded", (nxt, cluster.log())
+    assert nxt["status"] == "succeeded", (nxt["reason"], nxt.get("verdict"), cluster.log())
 
 
 async def _until_ended_and_judged(cluster: Cluster, robot: str, task_id: str, timeout_s: float = 240.0) -> None:
