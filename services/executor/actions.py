@@ -86,11 +86,11 @@ class ArmSkills:
         state: Callable[[], Awaitable[RobotState | None]],
         nameable: Callable[[], Collection[str]],
         query_timeout_s: float = LOOK_TIMEOUT_S,
-        on_point: Callable[[int | None], None] | None = None,
+        on_point: Callable[[ArmResult], None] | None = None,
     ) -> None:
-        """on_point: told each result's lock-step point, once the skill waiting on it has been woken."""
+        """on_point: told of each result (its lock-step point), once the skill waiting on it has been woken."""
         self.bus = bus
-        self._on_point = on_point or (lambda sync: None)
+        self._on_point = on_point or (lambda result: None)
         self.robot = robot
         self._latest_state = state
         self._nameable = nameable
@@ -113,7 +113,7 @@ class ArmSkills:
         fut = self._pending.get(result.goal_id)
         if fut is not None and not fut.done():
             fut.set_result(result)
-        self._on_point(result.sync)
+        self._on_point(result)
 
     def _ended_at(self, r: ArmResult) -> None:
         if r.state is not None:

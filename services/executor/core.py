@@ -32,6 +32,7 @@ from shared import known_objects
 from shared.bus import Bus, Envelope, Role, keys
 from shared.errors import BusError
 from shared.messages import (
+    ArmResult,
     BeginTask,
     Handling,
     LockstepStall,
@@ -136,6 +137,7 @@ class Executor:
         self.senses = Senses(bus, config.robot, config.known_objects)
         # The skill library on the robot's primitives (a test may run scripted skills instead).
         self.lockstep = Lockstep(bus, config.robot)  # a robot in lock-step waits for it at each frame and result
+        self._points: set[asyncio.Task[None]] = set()
         self.senses.on_point = self.lockstep.saw
         self.skills: Skills = skills or ArmSkills(
             bus,
@@ -143,7 +145,7 @@ class Executor:
             self.senses.current_state,
             self.senses.nameable,
             config.query_timeout_s,
-            on_point=self.lockstep.saw,
+            on_point=self._result_point,
         )
         self._queue: asyncio.Queue[TaskRequest] = asyncio.Queue()
         self._programs: dict[tuple[str, int], asyncio.Future[ProgramMessage]] = {}
@@ -152,6 +154,14 @@ class Executor:
         self._running: asyncio.Task[TaskResult] | None = None
         self._known: dict[str, str] = {}  # task id -> "" (queued or run) or why it was cancelled, oldest first
         self._results: dict[str, TaskResult] = {}  # the latest results, oldest first
+
+    def _result_point(self, result: ArmResult) -> None:
+        """A primitive's result carried a lock-step point: the waits on the robot's state are decided there too, on
+        the state it ended with."""
+        if result.sync is not None:
+            task = asyncio.get_running_loop().create_task(self.senses.point(result.sync, result.state))
+            self._points.add(task)  # held until done (the loop keeps only a weak reference)
+            task.add_done_callback(self._points.discard)
 
     @property
     def state(self) -> RobotState | None:
@@ -272,7 +282,14 @@ class Executor:
     ) -> None:
         await self.bus.publish(
             keys.task_event(task_id),
-            TaskEvent(task_id=task_id, kind=kind, status=status, message=message, data=data),  # type: ignore[arg-type]
+            TaskEvent(
+                task_id=task_id,
+                kind=kind,  # type: ignore[arg-type]
+                status=status,
+                message=message,
+                data=data,
+                sim_time=self.senses.sim_time() if self.current is not None else None,
+            ),
         )
 
     async def run_task(self, req: TaskRequest) -> TaskResult:
@@ -545,8 +562,9 @@ class Executor:
         except BusError as exc:
             raise TaskFailed(f"robot {req.robot} could not begin the task: {exc}") from None
         # What the robot said before the task is not about it (a simulator's clock starts again at a reset).
-        self.senses.forget()
+        self.senses.forget(begun.state)
         self.skills.reset()
+        self.lockstep.begin(begun.sync)  # the robot steps once the executor is done beginning
         # What the brain can name in this task: the known objects its instruction names, and what perception sees
         # on the table now (one observation: a query's answer is of now, where a streamed scene may be the last
         # task's). Nothing comes from the robot's side of a scene.

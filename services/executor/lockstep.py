@@ -38,9 +38,18 @@ class Lockstep:
         self.acks = 0
         self.holds = 0
         self._thinking = 0
+        self._base = 0  # goals and cancels sent before the task began
         self._settled = asyncio.Event()
         self._task: asyncio.Task[None] | None = None
         bus.on_settled.append(self._wake)
+
+    def _sent(self) -> int:
+        return self.bus.sent[keys.arm_goal(self.robot)] + self.bus.sent[keys.arm_cancel(self.robot)]
+
+    def begin(self, sync: int | None) -> None:
+        """A task began (TaskBegun's point): the goals and cancels an acknowledgement counts are this task's."""
+        self._base = self._sent()
+        self.saw(sync)
 
     def saw(self, sync: int | None) -> None:
         """A message carried point `sync` (None: the robot runs on the wall clock)."""
@@ -89,8 +98,10 @@ class Lockstep:
 
     async def _send(self, sync: int, hold: bool) -> None:
         try:
+            sent = self._sent() - self._base
             await self.bus.publish(
-                keys.lockstep_ack(self.robot), LockstepAck(robot=self.robot, member=MEMBER, sync=sync, hold=hold)
+                keys.lockstep_ack(self.robot),
+                LockstepAck(robot=self.robot, member=MEMBER, sync=sync, hold=hold, commands=sent),
             )
         except Exception:  # the robot then waits out its timeout: logged, never the task's end
             log.exception("could not acknowledge lock-step point %d", sync)

@@ -15,6 +15,8 @@ from shared.messages import RobotInfo, RobotState, SceneMetadata
 
 log = logging.getLogger("fb.executor")
 
+STATE_OF_FRAME_S = 1.0  # how long a frame's scene waits for the state of its instant (sent just before the frame)
+
 
 async def until(arrived: asyncio.Condition, ready: Callable[[], bool], timeout_s: float) -> bool:
     """Wait on `arrived` (notified at each message of its stream) until `ready()`; False if not within `timeout_s`
@@ -40,8 +42,9 @@ class Senses:
         self.state: RobotState | None = None
         self.seen: dict[str, None] = {}  # every name perception has reported since the task began, in order
         self.scene_arrived = asyncio.Condition()  # every monitor wakes on each new scene metadata
-        self.state_arrived = asyncio.Condition()
-        # Told each scene's lock-step point once the monitors have been woken (the executor's Lockstep.saw).
+        self.state_arrived = asyncio.Condition()  # in lock-step: at each point (see point())
+        self._sample = asyncio.Condition()  # in lock-step: each state sample as it comes
+        # Told each lock-step point once whoever waits on it has been woken (the executor's Lockstep.saw).
         self.on_point: Callable[[int | None], None] = lambda sync: None
 
     def start(self) -> None:
@@ -49,26 +52,63 @@ class Senses:
         self.bus.subscribe(keys.perception_scene(self.robot), self._on_scene)
         self.bus.subscribe(keys.robot_state(self.robot), self._on_state)
 
-    def forget(self) -> None:
-        """What the robot said before a task is not about it (a simulator's clock starts again at a reset)."""
-        self.scene, self.state = None, None
+    def forget(self, state: RobotState | None = None) -> None:
+        """What the robot said before a task is not about it (a simulator's clock starts again at a reset): from its
+        state as the task began (TaskBegun.state), if it said."""
+        self.scene, self.state = None, state
         self.seen.clear()
 
     def _on_info(self, env: Envelope) -> None:
         self.info = env.decode(RobotInfo)
         self.info_seen.set()
 
+    @property
+    def lockstep(self) -> bool:
+        """The robot runs in lock-step with the brain (RobotInfo.clock): it waits at each frame and result."""
+        return self.info is not None and self.info.clock == "lockstep"
+
     async def _on_scene(self, env: Envelope) -> None:
-        self.scene = env.decode(SceneMetadata)
-        self.seen.update(dict.fromkeys(o.name for o in self.scene.objects))
+        scene = env.decode(SceneMetadata)
+        if scene.sync is not None:
+            # The robot sent the state of the frame's instant just before the frame; it travels on its own key, and
+            # the monitors must see the two together, on every run alike.
+            await self._state_of(scene.sim_time)
+        self.scene = scene
+        self.seen.update(dict.fromkeys(o.name for o in scene.objects))
         async with self.scene_arrived:
             self.scene_arrived.notify_all()
-        self.on_point(self.scene.sync)
+        await self.point(scene.sync)
+
+    async def _state_of(self, sim_time: float) -> None:
+        def come() -> bool:
+            return self.state is None or self.state.sim_time >= sim_time - 1e-9
+
+        if not come():
+            try:
+                async with self._sample:
+                    await asyncio.wait_for(self._sample.wait_for(come), STATE_OF_FRAME_S)
+            except TimeoutError:
+                log.warning("no state of the frame's instant t=%.3f s: the monitors look without it", sim_time)
 
     async def _on_state(self, env: Envelope) -> None:
-        self.state = env.decode(RobotState)
-        async with self.state_arrived:
-            self.state_arrived.notify_all()
+        state = env.decode(RobotState)
+        if self.state is not None and state.sim_time < self.state.sim_time and self.lockstep:
+            return  # one a point already brought (a primitive's result carries the state it ended with)
+        self.state = state
+        arrived = self._sample if self.lockstep else self.state_arrived
+        async with arrived:
+            arrived.notify_all()
+
+    async def point(self, sync: int | None, state: RobotState | None = None) -> None:
+        """A lock-step point came (a frame's scene, a primitive's result with the state it ended with): a wait on
+        the robot's state is decided here, at a point, never at whichever state sample arrives first in between
+        (the robot does not wait there: what the executor does next would fall on a tick the load decides)."""
+        if state is not None and (self.state is None or state.sim_time >= self.state.sim_time):
+            self.state = state
+        if sync is not None:
+            async with self.state_arrived:
+                self.state_arrived.notify_all()
+        self.on_point(sync)
 
     async def robot_info(self, timeout_s: float) -> RobotInfo | None:
         """Its info, once it has come (None: not within `timeout_s`)."""

@@ -256,16 +256,19 @@ class TaskBook:
     # -- what the bus says
     async def on_event(self, ev: TaskEvent, source: str = "", sim_time: float | None = None) -> None:
         """An event of a task; `source` is its publisher ("executor/<instance>"), from the sample's attachment;
-        `sim_time` the robot's clock now, kept with the event once the task's scene is loaded (the clock starts
-        again at a scene load: before, it is the last episode's)."""
+        `sim_time` the robot's clock now as the gateway heard it, kept with the event once the task's scene is loaded
+        (the clock starts again at a scene load: before, it is the last episode's), unless the executor stamped the
+        event with its own (the robot's clock as the brain acted on it: the same on every run of a lock-step trial)."""
         rec = self._tasks.get(ev.task_id)
         if rec is None:
             return  # a task submitted through another gateway
         track = self._track[rec.id]
         if len(rec.events) < MAX_EVENTS_PER_TASK:
             booked = ev.model_dump(mode="json")
-            if sim_time is not None and not rec.final and (rec.status in CLOCKED or ev.status in CLOCKED):
-                booked["sim_time"] = sim_time
+            if ev.sim_time is None:
+                booked.pop("sim_time")
+                if sim_time is not None and not rec.final and (rec.status in CLOCKED or ev.status in CLOCKED):
+                    booked["sim_time"] = sim_time
             rec.events.append(booked)
         if ev.status != "queued" and track.picked_up_at is None and not rec.final:
             # Only the gateway says `queued`: anything else comes from the executor that picked the task up.

@@ -131,15 +131,20 @@ class RobotSim:
     # -- the controller's primitives (preemptible goals) and the e-stop
     async def on_goal(self, env: Envelope) -> None:
         goal = env.decode(ArmGoal)
+        source = _source(env)
         self.worker.post(lambda e: e.start_goal(goal))
+        self.worker.post(lambda e: e.command_from(source))
 
     async def on_ack(self, env: Envelope) -> None:
         ack = env.decode(LockstepAck)
-        self.worker.post(lambda e: e.ack(ack))
+        source = _source(env)
+        self.worker.post(lambda e: e.ack(ack, source))
 
     async def on_cancel(self, env: Envelope) -> None:
         cancel = env.decode(ArmCancel)
+        source = _source(env)
         self.worker.post(lambda e: e.cancel(cancel.goal_id))
+        self.worker.post(lambda e: e.command_from(source))
 
     async def on_estop(self, env: Envelope) -> None:
         stop = env.decode(EStop)
@@ -219,3 +224,9 @@ class RobotSim:
             for key, msg in [*a.camera_messages(self.robot, time.time()), *a.info_messages()]:
                 await self.bus.publish(key, msg)
             await asyncio.sleep(INFO_PERIOD_S)
+
+
+def _source(env: Envelope) -> str:
+    """Who sent a sample (its attachment's "service/instance"): a lock-step member's goals and acknowledgements come
+    from one session."""
+    return env.meta.source if env.meta is not None else ""

@@ -119,6 +119,10 @@ class SimEngine:
         self.bs = SimBrainstem(config.width, config.height, perception="none")
         self.goal: ArmGoal | None = None
         self.lockstep = Lockstep(config.lockstep_timeout_s, self._stalled)
+        self._commands: collections.Counter[str] = collections.Counter()  # goals and cancels applied, by sender
+        self._parked: collections.defaultdict[str, collections.deque[LockstepAck]] = collections.defaultdict(
+            collections.deque
+        )
         self.frames_sent = 0  # camera frames taken for perception (their numbers), captures included
         self.task_id: str | None = None  # the task the current scene was set up for (labels, verdict carry it)
         self.running: str | None = None  # the task whose brain's run is going on here (from begin to its end)
@@ -254,8 +258,21 @@ class SimEngine:
             kind, self.bs.world.time, lambda sync: self.emit(key, msg.model_copy(update={"sync": sync}))
         )
 
-    def ack(self, ack: LockstepAck) -> None:
+    def ack(self, ack: LockstepAck, source: str) -> None:
+        """A member's acknowledgement; applied once every goal and cancel it says it sent before it has come (they
+        come on keys of their own, and may be handled after it): until then it waits, and so does the simulation."""
+        if self._commands[source] < ack.commands:
+            self._parked[source].append(ack)
+            return
         self.lockstep.ack(ack.member, ack.sync, ack.hold, ack.scene)
+
+    def command_from(self, source: str) -> None:
+        """A goal or a cancel from `source` has been applied: an acknowledgement that waited for it applies now."""
+        self._commands[source] += 1
+        parked = self._parked.get(source)
+        while parked and parked[0].commands <= self._commands[source]:
+            ack = parked.popleft()
+            self.lockstep.ack(ack.member, ack.sync, ack.hold, ack.scene)
 
     def _stalled(self, stall: Stall) -> None:
         self.emit(
@@ -308,16 +325,21 @@ class SimEngine:
                 raise Refused(f"scene {setup.scene.name!r} cannot be loaded: {exc}") from None
             self.task_id = task_id
             self.lockstep.clear()
+            self._commands.clear()  # counted from each task's beginning (LockstepAck.commands)
+            self._parked.clear()
             self._rebase()
         self.running = task_id
         self._next_scene = min(self._next_scene, self.bs.world.time)  # from rest: a scene at once
         self.announcement = self._announcement()
         for key, msg in self.announcement.info_messages():
             self.emit(key, msg)
+        state = self._state_sample()
         return TaskBegun(
             robot=self.robot,
             task_id=task_id,
             sim_time=self.bs.world.time,
+            state=state,
+            sync=self.lockstep.begin(self.bs.world.time) if self.lockstepping else None,
         )
 
     def task_ended(self, task_id: str) -> None:

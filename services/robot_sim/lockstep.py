@@ -69,7 +69,14 @@ class Lockstep:
         executor; a result, the executor."""
         if kind == "frame":
             return set() if PERCEPTION in self.absent else {PERCEPTION, EXECUTOR} - self.absent
-        return {EXECUTOR} - self.absent
+        return {EXECUTOR} - self.absent  # a result; a task's beginning
+
+    def begin(self, sim_time: float) -> int | None:
+        """A task begins (its scene just loaded): a point the executor acknowledges once it is done beginning, so
+        nothing of the new episode happens before it has heard the episode began. Its number, for the reply."""
+        sync: list[int | None] = []
+        self.submit("begin", sim_time, sync.append)
+        return sync[0] if sync else None
 
     def submit(self, kind: str, sim_time: float, send: Send) -> None:
         """Send a point's message now, or once the open point is acknowledged (in order)."""

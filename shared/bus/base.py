@@ -277,6 +277,7 @@ class Bus(ABC):
         self.malformed: dict[str, int] = {}
         self._problems = ProblemLog(self.limits.problem_log_s, clock or time.monotonic)
         self._seq: dict[str, itertools.count[int]] = {}
+        self.sent: collections.Counter[str] = collections.Counter()  # samples put (or begun to be) per key
         self._subs: list[Subscription] = []
         # Every key expression this bus subscribed to, queried and served: what a service reads of the bus.
         self.subscribed: list[str] = []
@@ -314,6 +315,7 @@ class Bus(ABC):
 
     def _next_meta(self, key: str, schema: str, payload: bytes | None = None) -> Meta:
         counter = self._seq.setdefault(key, itertools.count())
+        self.sent[key] += 1
         seal = ""
         if self.sealer is not None and payload is not None and keys.is_sim_key(key):
             seal = self.sealer.sign(key, schema, payload)

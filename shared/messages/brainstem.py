@@ -121,6 +121,12 @@ class LockstepAck(Message):
     member: str = Field(description="who acknowledges: perception or executor")
     sync: int
     hold: bool = False
+    commands: int = Field(
+        default=0,
+        description="how many goals and cancels this member had sent the robot since the task began when it "
+        "acknowledged: the robot applies the acknowledgement once it has them all (they travel on keys of their own, "
+        "and may be handled after it)",
+    )
     scene: bool = Field(
         default=True,
         description="perception's: it published the frame's scene (False: it could not perceive the frame, so the "
@@ -201,10 +207,16 @@ class TaskBegun(Message):
     """The robot is ready for the task: its clock reads sim_time (a simulator's starts again at a reset)."""
 
     SCHEMA = "fb.TaskBegun"
-    VERSION = 2
+    VERSION = 3
     robot: str
     task_id: str
     sim_time: float = 0.0
+    state: RobotState | None = Field(default=None, description="the robot's state as the task begins")
+    sync: int | None = Field(
+        default=None,
+        description="a lock-step point: the simulation does not step until the executor, done with beginning, "
+        "acknowledges it (None: the robot runs on the wall clock)",
+    )
 
 
 SkillStatus = Literal["succeeded", "failed", "cancelled", "refused"]

@@ -67,6 +67,9 @@ class TaskEvent(Message):
     message: str = ""
     data: dict[str, Any] = Field(default_factory=dict)
     time: float = Field(default_factory=time.time)
+    sim_time: float | None = Field(
+        default=None, description="the robot's clock as the executor last heard it when this happened (its own time)"
+    )
 
 
 class TaskCancel(Message):
