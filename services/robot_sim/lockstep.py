@@ -135,7 +135,9 @@ class Lockstep:
         if left > 0:
             return left
         waited = self.clock() - p.opened
-        for member in sorted(p.waiting):
+        # Without perception's scene the executor cannot acknowledge a frame: only perception stalled.
+        stalled = {PERCEPTION} if p.kind == "frame" and PERCEPTION in p.waiting else p.waiting
+        for member in sorted(stalled):
             self.absent.add(member)
             self.stalls += 1
             log.warning(

@@ -6,6 +6,7 @@ verdict): the two never mix on a key.
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import itertools
 from collections.abc import AsyncIterator
@@ -14,7 +15,7 @@ from typing import Any
 import pytest
 
 from services.robot_sim.core import RobotSim, RobotSimConfig
-from shared.bus import MemoryBus, MemoryHub, Role, keys
+from shared.bus import Envelope, MemoryBus, MemoryHub, Role, keys
 from shared.errors import RemoteError
 from shared.messages import (
     AnomalyLabel,
@@ -24,7 +25,9 @@ from shared.messages import (
     BeginTask,
     CameraFrames,
     InjectSpec,
+    LockstepStall,
     MoveJ,
+    RobotInfo,
     RobotState,
     SceneMetadata,
     SceneSpec,
@@ -41,7 +44,7 @@ from shared.messages import (
 )
 from sim.referee import JUDGE_TIMEOUT_S
 from sim.scenes import scene_names
-from tests.services.util import ROBOT, BrainSkills, Probe, brain_perception, eventually
+from tests.services.util import ROBOT, BrainPerception, BrainSkills, Probe, brain_perception, eventually
 
 pytestmark = [pytest.mark.sim, pytest.mark.timeout(120)]
 
@@ -66,12 +69,22 @@ async def running_robot_sim(
     sim = RobotSim(MemoryBus(hub, "robot-sim", role=RobotSim.ROLE), config)
     await sim.start()
     perception = await brain_perception(hub, ROBOT)
+    sim.test_perception = perception  # type: ignore[attr-defined]
     try:
         yield sim
     finally:
         await perception.stop()
         await sim.stop()
         await sim.bus.close()
+
+
+def sim_perception(sim: RobotSim) -> BrainPerception:
+    return sim.test_perception  # type: ignore[attr-defined,no-any-return]
+
+
+# Two arm poses far apart: a joint move between them takes seconds.
+HOME_FAR = (1.2, -1.2, 1.2, -1.57, -1.57, 0.0)
+HOME_BACK = (-1.2, -1.2, 1.2, -1.57, -1.57, 0.0)
 
 
 @pytest.fixture
@@ -347,3 +360,59 @@ async def test_an_obstacle_dropped_mid_task_is_an_unknown_object_and_nothing_the
     words = (*TRUTH_WORDS, *(n.encode() for n in scene_names()))
     leaks = {(e.key, w.decode()) for e in brain_side for w in words if w in e.payload}
     assert leaks == set()
+
+
+async def test_in_lock_step_the_robot_waits_at_each_point_and_a_cancel_lands_on_the_frame_s_tick(
+    hub: MemoryHub, buses: tuple[MemoryBus, MemoryBus], probe: Probe
+) -> None:
+    """FB_SIM_REALTIME=0 with lock-step: the task's beginning, each frame and each result is a point the robot waits
+    at until the brain has acknowledged it; a cancel sent on a frame's scene, before its acknowledgement, stops the
+    arm at that frame's tick on any machine; a member that stops answering is reported and left out."""
+    gateway, executor = buses
+    async with running_robot_sim(hub, lockstep=True, timeout_s=2.0) as sim:
+        setup = SetupRequest(task_id="t1", scene=SceneSpec(name="block_picking", seed=1), instruction="pick up red")
+        await gateway.query(keys.sim_setup(ROBOT), setup, SetupReply, 30.0)
+        brain = BrainSkills(executor, ROBOT, lockstep=True)
+        begun = await executor.query(keys.robot_begin(ROBOT), BeginTask(task_id="t1"), TaskBegun, 30.0)
+        assert begun.sync is not None and begun.state is not None and begun.state.sim_time == 0.0
+        first = sim.engine.frames_sent  # the frames before were taken at rest, before the task
+        await asyncio.sleep(0.2)
+        assert sim.engine.bs.world.time == 0.0  # not a tick before the executor is done beginning
+        assert brain.gate is not None
+        brain.gate.begin(begun.sync)
+        info = await eventually(lambda: probe.of(RobotInfo, keys.robot_info(ROBOT)), 10.0, "its info")
+        assert probe.of(RobotInfo, keys.robot_info(ROBOT))[-1].clock == "lockstep", info
+        result = await brain.run("locate", {"object": "red_block"})
+        assert result.status == "succeeded", result.reason
+        moved = await brain.run("move_above", {"object": "red_block"})
+        assert moved.status == "succeeded", moved.reason
+        results = probe.of(ArmResult, keys.arm_result(ROBOT))
+        assert results and all(r.sync is not None for r in results)
+        scenes = [s for s in probe.of(SceneMetadata, keys.perception_scene(ROBOT)) if (s.frame or 0) > first]
+        assert scenes and all(s.sync is not None for s in scenes), [(s.sim_time, s.frame) for s in scenes]
+
+        # A long move; on the first scene after it starts, a cancel, then the acknowledgement (as a monitor does).
+        start = sim.engine.bs.world.time
+        fired: list[SceneMetadata] = []
+
+        async def monitor(env: Envelope) -> None:
+            scene = env.decode(SceneMetadata)
+            if scene.sim_time > start + 0.2 and not fired:
+                fired.append(scene)
+                await executor.publish(keys.arm_cancel(ROBOT), ArmCancel(goal_id="far", reason="a monitor fired"))
+
+        executor.subscribe(keys.perception_scene(ROBOT), monitor)
+        await executor.publish(keys.arm_goal(ROBOT), ArmGoal(goal_id="far", primitive=MoveJ(q=HOME_FAR)))
+        await eventually(lambda: any(r.goal_id == "far" for r in probe.of(ArmResult, keys.arm_result(ROBOT))), 30.0)
+        [far] = [r for r in probe.of(ArmResult, keys.arm_result(ROBOT)) if r.goal_id == "far"]
+        assert far.status == "cancelled" and far.state is not None, far
+        assert far.state.sim_time == pytest.approx(fired[0].sim_time)  # the frame's tick, not a tick after
+
+        # Perception stops: the robot waits for it FB_SIM_LOCKSTEP_TIMEOUT_S, says so, and goes on without it.
+        await sim_perception(sim).stop()
+        await executor.publish(keys.arm_goal(ROBOT), ArmGoal(goal_id="back", primitive=MoveJ(q=HOME_BACK)))
+        await eventually(lambda: probe.of(LockstepStall, keys.lockstep_stall(ROBOT)), 30.0, "the stall")
+        stall = probe.of(LockstepStall, keys.lockstep_stall(ROBOT))[0]
+        # Perception's alone: the executor, which acknowledges frames through their scenes, never saw it.
+        assert (stall.member, stall.kind) == ("perception", "frame") and stall.waited_s >= 2.0
+        await eventually(lambda: any(r.goal_id == "back" for r in probe.of(ArmResult, keys.arm_result(ROBOT))), 60.0)

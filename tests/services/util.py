@@ -136,14 +136,18 @@ class BrainSkills:
     """The executor's skill runner on a test's brain bus: the skill library on the robot's primitives
     (services.executor.actions.ArmSkills), with the robot's latest state and what perception names."""
 
-    def __init__(self, bus: Bus, robot: str, query_timeout_s: float = 30.0) -> None:
+    def __init__(self, bus: Bus, robot: str, query_timeout_s: float = 30.0, lockstep: bool = False) -> None:
+        """lockstep: acknowledge the robot's lock-step points as the executor does (services.executor.lockstep)."""
         from services.executor.actions import ArmSkills  # the skill library imports the arm's model (mink)
+        from services.executor.lockstep import Lockstep
 
         self.state: RobotState | None = None
         self.scene: SceneMetadata | None = None
+        self.gate = Lockstep(bus, robot) if lockstep else None
         bus.subscribe(keys.robot_state(robot), self._on_state)
         bus.subscribe(keys.perception_scene(robot), self._on_scene)
-        self.runner = ArmSkills(bus, robot, self._current, self._nameable, query_timeout_s)
+        on_point = (lambda r: self.gate.saw(r.sync)) if self.gate is not None else None
+        self.runner = ArmSkills(bus, robot, self._current, self._nameable, query_timeout_s, on_point=on_point)
         self.runner.start()
 
     def _on_state(self, env: Envelope) -> None:
@@ -151,6 +155,8 @@ class BrainSkills:
 
     def _on_scene(self, env: Envelope) -> None:
         self.scene = env.decode(SceneMetadata)
+        if self.gate is not None:
+            self.gate.saw(self.scene.sync)
 
     async def _current(self) -> RobotState | None:
         await eventually(lambda: self.state is not None, 30.0, "a state of the robot")
@@ -174,10 +180,13 @@ class BrainPerception:
 
         self.bus = MemoryBus(hub, "perception")
         self.service = PerceptionService(self.bus, PerceptionConfig(robot, query_timeout_s=30.0))
+        self.stopped = False
 
     async def stop(self) -> None:
-        await self.service.stop()
-        await self.bus.close()
+        if not self.stopped:
+            self.stopped = True
+            await self.bus.close()
+            await self.service.stop()
 
 
 async def brain_perception(hub: MemoryHub, robot: str) -> BrainPerception:
