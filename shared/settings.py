@@ -10,6 +10,7 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from shared.bus.keys import chunk
 from shared.errors import ConfigError
+from shared.latency import Latency
 
 
 class Settings(BaseSettings):
@@ -122,6 +123,23 @@ class Settings(BaseSettings):
         "auto", description="the expert's model: auto asks for a diagnosis that fits its schema, falling back to text"
     )
     vlm: str | None = Field(None, description="replay:FILE answers from the VLM responses recorded in an MCAP")
+    # The models' latency in simulated time (shared/latency.py): in lock-step the world goes on for it after each
+    # answer. The cortex's defaults are GPT-4.1's published figures, the expert's the local model's measured speed.
+    model_latency: Literal["modelled", "none"] = Field(
+        "modelled",
+        description="with FB_SIM_REALTIME=0: modelled, the simulated world goes on for each answer's modelled latency "
+        "while the brain waits for it; none: it does not (an answer takes no simulated time)",
+    )
+    vlm_latency_fixed_s: float = Field(0.52, ge=0, description="the cortex's time to its first token (s)")
+    vlm_latency_prompt_tok_per_s: float = Field(
+        0.0, ge=0, description="the cortex's prompt tokens read a second; 0: within the fixed part"
+    )
+    vlm_latency_completion_tok_per_s: float = Field(89.0, ge=0, description="the cortex's tokens written a second")
+    expert_latency_fixed_s: float = Field(0.0, ge=0, description="the expert's model: its fixed latency (s)")
+    expert_latency_prompt_tok_per_s: float = Field(160.0, ge=0, description="the expert's model: tokens read a second")
+    expert_latency_completion_tok_per_s: float = Field(
+        40.0, ge=0, description="the expert's model: tokens written a second"
+    )
     vlm_timeout_s: float = Field(60.0, gt=0)
     vlm_retries: int = Field(2, ge=0, le=10, description="retries after 429 / 5xx / timeouts")
     vlm_backoff_s: float = Field(0.5, ge=0, description="first retry's delay; doubles each time")
@@ -221,3 +239,19 @@ def load_settings() -> Settings:
     except ValidationError as exc:
         problems = "; ".join(f"FB_{'_'.join(str(p) for p in err['loc']).upper()}: {err['msg']}" for err in exc.errors())
         raise ConfigError(f"invalid settings: {problems}") from None
+
+
+def cortex_latency(settings: Settings) -> Latency:
+    """The cortex's latency model (shared.latency) from the FB_VLM_LATENCY_* settings."""
+    return Latency(
+        settings.vlm_latency_fixed_s, settings.vlm_latency_prompt_tok_per_s, settings.vlm_latency_completion_tok_per_s
+    )
+
+
+def expert_latency(settings: Settings) -> Latency:
+    """The anomaly expert's model's latency (shared.latency) from the FB_EXPERT_LATENCY_* settings."""
+    return Latency(
+        settings.expert_latency_fixed_s,
+        settings.expert_latency_prompt_tok_per_s,
+        settings.expert_latency_completion_tok_per_s,
+    )

@@ -8,7 +8,7 @@ from shared.bus import Bus, Role, keys
 from shared.bus.service import run
 from shared.llm import OpenAIChat
 from shared.messages import DiagnoseRequest, Diagnosis
-from shared.settings import Settings
+from shared.settings import Settings, expert_latency
 
 
 class AnomalyExpertService:
@@ -29,7 +29,7 @@ class AnomalyExpertService:
                 response_format=settings.expert_response_format,
                 json_schema=DIAGNOSIS_SCHEMA,
             )
-            self.llm = LLMExpert(backend, EXPERT_SKILLS)
+            self.llm = LLMExpert(backend, EXPERT_SKILLS, expert_latency(settings))
 
     async def start(self) -> None:
         self.bus.serve(keys.expert_diagnose(), DiagnoseRequest, self.on_diagnose)

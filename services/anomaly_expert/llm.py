@@ -20,6 +20,7 @@ from pydantic import ValidationError
 
 from services.anomaly_expert.core import diagnose
 from shared.errors import VLMError
+from shared.latency import LOCAL_GEMMA, Latency
 from shared.llm import OpenAIChat
 from shared.messages import DiagnoseRequest, Diagnosis
 
@@ -187,25 +188,39 @@ class LLMExpert:
     """Diagnoses with a language model; the rule engine answers whenever the model cannot, or answers something
     the executor could not act on."""
 
-    def __init__(self, backend: OpenAIChat, skills: Mapping[str, Mapping[str, str]]) -> None:
+    def __init__(
+        self, backend: OpenAIChat, skills: Mapping[str, Mapping[str, str]], latency: Latency = LOCAL_GEMMA
+    ) -> None:
         self.backend = backend
         self.skills = skills
+        self.latency = latency  # in simulated time (shared.latency): each answer's goes with the diagnosis
 
     async def diagnose(self, req: DiagnoseRequest) -> Diagnosis:
+        messages = messages_for(req)
+        modelled = 0.0  # a call that gave no answer is not modelled (its time was the endpoint's timeout)
         try:
-            answer = await self.backend.complete_with_schema(messages_for(req), diagnosis_schema(req, self.skills))
+            answer = await self.backend.complete_with_schema(messages, diagnosis_schema(req, self.skills))
+            modelled = self.latency.of_call(messages, answer.text, answer.usage)
             diagnosis = parse_diagnosis(answer.text)
             check_diagnosis(diagnosis, req, self.skills)
-            return diagnosis.model_copy(update={"decided_by": f"llm:{self.backend.model}"})
+            return diagnosis.model_copy(update={"decided_by": f"llm:{self.backend.model}", "modelled_s": modelled})
         except (VLMError, ValueError) as exc:
             if req.backend == "llm":  # the model alone: nothing to fall back on
                 why = f"the model's answer cannot be used: {exc}"
                 return Diagnosis(
-                    action="escalate", reason=why, decided_by=f"llm:{self.backend.model}", model_refused=str(exc)
+                    action="escalate",
+                    reason=why,
+                    decided_by=f"llm:{self.backend.model}",
+                    model_refused=str(exc),
+                    modelled_s=modelled,
                 )
             fallback = diagnose(req)
             return fallback.model_copy(
-                update={"reason": f"{fallback.reason} (rules; the model failed: {exc})", "model_refused": str(exc)}
+                update={
+                    "reason": f"{fallback.reason} (rules; the model failed: {exc})",
+                    "model_refused": str(exc),
+                    "modelled_s": modelled,
+                }
             )
 
     async def aclose(self) -> None:

@@ -23,6 +23,7 @@ def config(settings: Settings) -> ExecutorConfig:
         skill_timeout_s=settings.skill_timeout_s,
         task_timeout_s=settings.task_timeout_s,
         known_objects=settings.known_objects,
+        model_latency=settings.model_latency,
     )
 
 

@@ -102,6 +102,7 @@ class ExecutorConfig:
     max_tier2: int = 3  # local recoveries per task
     max_replans: int = 2  # tier-3 VLM replans per task
     known_objects: Path | None = None  # the file of objects perception can name (None: shared/known_objects.json)
+    model_latency: str = "modelled"  # in lock-step, the world goes on for each answer's modelled latency ("none": not)
 
 
 class TaskFailed(Exception):
@@ -154,6 +155,11 @@ class Executor:
         self._running: asyncio.Task[TaskResult] | None = None
         self._known: dict[str, str] = {}  # task id -> "" (queued or run) or why it was cancelled, oldest first
         self._results: dict[str, TaskResult] = {}  # the latest results, oldest first
+
+    async def _think(self, seconds: float, since: float) -> None:
+        """A model's answer came: in lock-step, the world goes on for its modelled latency first (FB_MODEL_LATENCY)."""
+        if self.config.model_latency == "modelled":
+            await self.senses.think(seconds, since)
 
     def _result_point(self, result: ArmResult) -> None:
         """A primitive's result carried a lock-step point: the waits on the robot's state are decided there too, on
@@ -356,7 +362,14 @@ class Executor:
         await self.event(req.task_id, "status", "running the program", status="running")
         t_exec = time.time()
         runner = self._runner(run, program)
-        tiers = Tiers(self.bus, self.config.max_tier2, self.config.max_replans, self.config.expert_timeout_s)
+        tiers = Tiers(
+            self.bus,
+            self.config.max_tier2,
+            self.config.max_replans,
+            self.config.expert_timeout_s,
+            think=self._think,
+            clock=self.senses.sim_time,
+        )
         handling = req.brain.handling
         rollbacks_left = ROLLBACKS
         while True:
@@ -468,6 +481,7 @@ class Executor:
         """Ask the cortex (one PlanRequest; the planner may call the VLM twice to repair); count its calls."""
         req = run.req
         run.attempt += 1
+        asked = self.senses.sim_time()
         await self.bus.publish(
             keys.task_plan_request(req.task_id),
             PlanRequest(
@@ -499,6 +513,8 @@ class Executor:
             ) from None
         run.vlm_calls += msg.vlm_calls
         run.report.timings["generation_s"] = run.report.timings.get("generation_s", 0.0) + msg.generation_s
+        run.report.timings["modelled_s"] = run.report.timings.get("modelled_s", 0.0) + msg.modelled_s
+        await self._think(msg.modelled_s, asked)
         if msg.ok and msg.done:
             if req.brain.programs != "stepwise":
                 raise TaskFailed("the cortex answered 'done' where a program was asked for (only a stepwise run asks)")

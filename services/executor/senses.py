@@ -149,6 +149,19 @@ class Senses:
         async with self.scene_arrived:
             await self.scene_arrived.wait_for(due)
 
+    async def think(self, seconds: float, since: float) -> bool:
+        """In lock-step, let the simulated world go on until `seconds` after `since` (a model's modelled latency, from
+        when it was asked): the brain acts on its answer then, as it would have once a real model had answered.
+        On the wall clock the world went on by itself: nothing to wait for. True if it waited."""
+        if not self.lockstep or seconds <= 0:
+            return False
+        until_t = since + seconds
+        if not await until(self.state_arrived, lambda: self.sim_time() >= until_t - 1e-9, max(10.0, 10.0 * seconds)):
+            log.warning(
+                "the robot's clock did not reach t=%.2f s: the brain goes on at t=%.2f s", until_t, self.sim_time()
+            )
+        return True
+
     async def current_state(self) -> RobotState | None:
         """The robot's latest state; after a task's beginning, the first that comes (None: none within 2 s)."""
         return self.state or await self.state_after(0.0)

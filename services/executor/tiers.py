@@ -8,6 +8,7 @@ program, this module only counts the replans left.
 from __future__ import annotations
 
 import time
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -32,8 +33,20 @@ class Recovery:
 class Tiers:
     """One task's budget of tier-2 recoveries and tier-3 replans, and the way to the anomaly expert."""
 
-    def __init__(self, bus: Bus, max_tier2: int, max_replans: int, expert_timeout_s: float) -> None:
+    def __init__(
+        self,
+        bus: Bus,
+        max_tier2: int,
+        max_replans: int,
+        expert_timeout_s: float,
+        think: Callable[[float, float], Awaitable[object]] | None = None,
+        clock: Callable[[], float] = lambda: 0.0,
+    ) -> None:
+        """think(seconds, since): the world goes on for a diagnosis's modelled latency (Senses.think); clock: the
+        robot's simulated clock, when the expert is asked."""
         self.bus = bus
+        self.think = think
+        self.clock = clock
         self.tier2_left = max_tier2
         self.replans_left = max_replans
         self.expert_timeout_s = expert_timeout_s
@@ -56,7 +69,7 @@ class Tiers:
 
         The expert's reason (and why its steps could not be edited in) goes into the anomaly's `record`.
         """
-        t0 = time.monotonic()
+        t0, asked = time.monotonic(), self.clock()
         try:
             diagnosis = await self.bus.query(
                 keys.expert_diagnose(),
@@ -78,6 +91,9 @@ class Tiers:
                 why += f" (the wait follows {EXPERT_SETTINGS}: a slow model needs a larger FB_EXPERT_TIMEOUT_S)"
             diagnosis = Diagnosis(action="escalate", reason=why, decided_by="none")
         record["expert_s"] = round(time.monotonic() - t0, 3)  # the wait for the decision (wall time)
+        record["expert_modelled_s"] = round(diagnosis.modelled_s, 3)
+        if self.think is not None:
+            await self.think(diagnosis.modelled_s, asked)
         record["diagnosis"] = diagnosis.reason
         record["expert"] = diagnosis.decided_by
         if diagnosis.model_refused:

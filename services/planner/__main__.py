@@ -10,7 +10,7 @@ from services.planner.core import Planner, program_reply
 from shared.bus import Bus, Envelope, Role, keys
 from shared.bus.service import run
 from shared.messages import PlanRequest
-from shared.settings import Settings
+from shared.settings import Settings, cortex_latency
 
 log = logging.getLogger("fb.planner")
 
@@ -27,6 +27,7 @@ class PlannerService:
             settings.query_timeout_s,
             memory=settings.memory == "on",
             memory_tokens=settings.memory_prompt_tokens,
+            latency=cortex_latency(settings),
         )
         self._tasks: set[asyncio.Task[None]] = set()
 

@@ -11,6 +11,7 @@ from services.planner.backends import PlanContext, VLMBackend
 from services.planner.prompt import Replan, build_messages, without_image
 from shared.bus import Bus, keys
 from shared.errors import BusError, ProgramParseError, VLMError
+from shared.latency import GPT_4_1, Latency
 from shared.messages import (
     ContextRequest,
     MemoryContext,
@@ -50,6 +51,7 @@ def program_reply(
     vlm_calls: int = 0,
     generation_s: float = 0.0,
     *,
+    modelled_s: float = 0.0,
     text: str = "",
     program: HetProgram | None = None,
     error: str = "",
@@ -65,6 +67,7 @@ def program_reply(
         error=error,
         vlm_calls=vlm_calls,
         generation_s=generation_s,
+        modelled_s=modelled_s,
         plan_source=source or {"kind": "vlm"},
     )
 
@@ -77,12 +80,15 @@ class Planner:
         query_timeout_s: float,
         memory: bool = True,
         memory_tokens: int = MEMORY_TOKENS,
+        latency: Latency = GPT_4_1,
     ) -> None:
         """Args:
         memory: ask the hippocampus for context and for a stored program (off: the ablation without HIMM).
         memory_tokens: the hard cap on the memory part of a prompt.
+        latency: the model's latency in simulated time (shared.latency): each answer's is in its reply.
         """
         self.bus = bus
+        self.latency = latency
         self.backend = backend
         self.query_timeout_s = query_timeout_s
         self.memory = memory
@@ -157,6 +163,7 @@ class Planner:
         replan = Replan(req.previous_program, req.anomaly, req.history) if req.attempt > 1 else None
         repair: tuple[str, str] | None = None
         calls = 0
+        modelled = 0.0  # the calls' modelled latency (shared.latency), an error's included
         error = ""
         while calls < MAX_CALLS_PER_PLAN:
             messages = build_messages(
@@ -197,7 +204,9 @@ class Planner:
                 answer = await self.backend.complete(messages, ctx)
             except VLMError as exc:
                 await self.bus.publish(keys.vlm_response(req.task_id), VLMResponse(**base, ok=False, error=str(exc)))
-                return program_reply(req, calls, time.perf_counter() - t0, error=str(exc))
+                return program_reply(req, calls, time.perf_counter() - t0, modelled_s=modelled, error=str(exc))
+            call_s = self.latency.of_call(messages, answer.text, answer.usage)
+            modelled += call_s
             await self.bus.publish(
                 keys.vlm_response(req.task_id),
                 VLMResponse(
@@ -205,6 +214,7 @@ class Planner:
                     ok=True,
                     text=answer.text,
                     latency_s=answer.latency_s,
+                    modelled_s=call_s,
                     usage=answer.usage,
                     attempts=answer.attempts,
                     response_format=answer.response_format,
@@ -221,7 +231,9 @@ class Planner:
                 "image": answer.image_sent,
             }
             if req.programs == "stepwise" and DONE.fullmatch(extract_program_text(answer.text).strip()):
-                reply = program_reply(req, calls, time.perf_counter() - t0, text="done()", source=source)
+                reply = program_reply(
+                    req, calls, time.perf_counter() - t0, modelled_s=modelled, text="done()", source=source
+                )
                 return reply.model_copy(update={"ok": True, "done": True})
             try:
                 text = with_functions(extract_program_text(answer.text), memory.functions if memory else [])
@@ -235,5 +247,7 @@ class Planner:
                 error = f"the program was rejected: {exc}"
                 repair = (answer.text, str(exc))
                 continue
-            return program_reply(req, calls, time.perf_counter() - t0, text=text, program=program, source=source)
-        return program_reply(req, calls, time.perf_counter() - t0, error=error)
+            return program_reply(
+                req, calls, time.perf_counter() - t0, modelled_s=modelled, text=text, program=program, source=source
+            )
+        return program_reply(req, calls, time.perf_counter() - t0, modelled_s=modelled, error=error)

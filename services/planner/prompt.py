@@ -8,6 +8,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+from shared.latency import tokens
 from shared.messages import Lesson, MemoryContext, MemoryFunction, Observation, SkillSpec, Workspace
 from shared.program import predicate_signatures
 
@@ -147,11 +148,6 @@ _STEP = re.compile(r"^\s+([a-z_]+)\(", re.MULTILINE)  # a line that is a call: a
 
 def _record(f: MemoryFunction) -> str:
     return f"{f.successes}/{f.uses} runs passed, lower bound {f.lower_bound:.2f}"
-
-
-def tokens(text: str) -> int:
-    """A token estimate that errs high for program text (about 3.5 characters a token)."""
-    return (len(text) * 2 + 6) // 7
 
 
 def memory_lines(memory: MemoryContext, cap_tokens: int) -> list[str]:

@@ -46,6 +46,11 @@ class ProgramMessage(Message):
     error: str = ""
     vlm_calls: int = 0
     generation_s: float = 0.0
+    modelled_s: float = Field(
+        default=0.0,
+        description="the modelled latency of its calls (shared.latency): the simulated seconds a lock-step world goes "
+        "on for before the program is acted on",
+    )
     plan_source: dict[str, Any] = Field(
         default_factory=lambda: {"kind": "vlm"},
         description="kind vlm (a model call), memory (a stored program: template, source task) or replay",
@@ -72,6 +77,7 @@ class VLMResponse(Message):
     text: str = ""
     error: str = ""
     latency_s: float = 0.0
+    modelled_s: float = Field(default=0.0, description="the call's modelled latency (shared.latency)")
     usage: dict[str, int] = Field(default_factory=dict)
     attempts: int = Field(default=1, description="HTTP attempts behind this call, retries included")
     response_format: str = Field(default="text", description="json_schema, json_object or text: how it answered")

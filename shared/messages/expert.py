@@ -34,6 +34,11 @@ class Diagnosis(Message):
         description="rules, or the language model (llm:<model>) that decided; none: the expert did not answer",
     )
     model_refused: str = Field(default="", description="why the model's answer was not used, when the rules took over")
+    modelled_s: float = Field(
+        default=0.0,
+        description="its model's modelled latency (shared.latency; the rules take none): the simulated seconds a "
+        "lock-step world goes on for before the diagnosis is acted on",
+    )
 
     @field_validator("reason")
     @classmethod
