@@ -76,4 +76,8 @@ def test_one_trial_twice_quiet_and_beside_two_busy_processes_gives_one_record(tm
     assert quiet["status"] == "succeeded", quiet["reason"]
     assert [i["status"] for i in quiet["injected"]] == ["detected"], quiet["injected"]
     assert any(e.get("sim_time", 0) > 1.0 for e in quiet["events"])  # the events carry the robot's clock
+    # The program's modelled latency passed in simulated time before the first skill started.
+    thought = quiet["timings"]["modelled_s"]
+    first = next(e for e in quiet["events"] if e["kind"] == "node" and e["data"].get("state") == "started")
+    assert thought > 1.0 and first["sim_time"] >= thought - 0.06, (thought, first)
     assert differences(simulated(quiet), simulated(busy)) == []

@@ -8,7 +8,9 @@ from typing import Any
 
 import pytest
 
+from services.anomaly_expert.core import diagnose
 from services.anomaly_expert.llm import DIAGNOSIS_SCHEMA, EXPERT_SKILLS, MAX_STEPS, LLMExpert, parse_diagnosis
+from shared.latency import LOCAL_GEMMA
 from shared.llm import OpenAIChat
 from shared.messages import DiagnoseRequest
 from tests.services.util import FakeHTTP
@@ -78,6 +80,18 @@ async def test_the_model_s_diagnosis_is_used(small_model: SmallModel) -> None:
         'failed: grasp(object="red_block"): nothing grasped; holding: nothing; objects: red_block, blue_block.'
     )
     assert asked["max_tokens"] == 192
+
+
+async def test_a_diagnosis_carries_its_model_s_latency_and_the_rules_take_none(small_model: SmallModel) -> None:
+    """In simulated time (shared.latency): the local model's measured speed by default, from the tokens estimated
+    from the texts (this server reports no usage)."""
+    e = expert(small_model.url)
+    d = await e.diagnose(REQ)
+    await e.aclose()
+    [asked] = small_model.asked
+    expected = LOCAL_GEMMA.of_call(asked["messages"], small_model.content)
+    assert d.modelled_s == pytest.approx(expected) and expected > 1.0  # 40 tokens a second written
+    assert diagnose(REQ).modelled_s == 0.0
 
 
 async def test_the_answer_is_asked_for_in_a_schema_of_this_scene_and_these_skills(small_model: SmallModel) -> None:

@@ -27,8 +27,10 @@ from services.planner.backends import (
 from services.planner.core import Planner
 from services.planner.prompt import build_messages, memory_lines, tokens, without_image
 from services.recorder.core import McapRecorder
+from shared import latency
 from shared.bus import Envelope, MemoryBus, MemoryHub, Meta, keys
 from shared.errors import ConfigError, PlannerRefused, VLMError
+from shared.latency import Latency
 from shared.llm.openai_chat import has_image, text_only
 from shared.messages import (
     ContextRequest,
@@ -862,3 +864,25 @@ def test_the_memory_part_of_the_prompt_has_a_hard_cap() -> None:
     assert "Recent on this robot (newest first):" in lines and sum(line.startswith("* ") for line in lines) >= 1
     assert memory_lines(ctx, 0) == []
     assert len(memory_lines(ctx, 100_000)) > len(lines)
+
+
+async def test_each_answer_carries_its_modelled_latency(hub: MemoryHub, probe: Probe) -> None:
+    """The cortex's latency in simulated time (shared.latency): per call, from the tokens the endpoint reported (or
+    estimated from the texts); the reply adds up its calls', the failed first included."""
+    backend = Scripted([BAD, GOOD])
+    latency = Latency(fixed_s=0.5, prompt_tok_per_s=100.0, completion_tok_per_s=10.0)
+    planner = Planner(MemoryBus(hub, "planner"), backend, query_timeout_s=0.05, latency=latency)
+    msg = await planner.plan(plan_request())
+    per_call = 0.5 + 10 / 100.0 + 5 / 10.0  # Scripted reports 10 prompt and 5 completion tokens
+    assert msg.ok and msg.modelled_s == pytest.approx(2 * per_call)
+    await asyncio.sleep(0.01)
+    assert [r.modelled_s for r in probe.of(VLMResponse)] == pytest.approx([per_call, per_call])
+    await planner.bus.close()
+
+
+def test_a_latency_model_counts_what_the_endpoint_reported_or_estimates_it() -> None:
+    assert latency.GPT_4_1.seconds(0, 89) == pytest.approx(1.52)  # 0.52 s to the first token, 89 tokens a second
+    assert latency.NONE.seconds(1000, 1000) == 0.0
+    m = Latency(fixed_s=1.0, prompt_tok_per_s=0.0, completion_tok_per_s=50.0)  # a rate of 0: in the fixed part
+    assert m.of_call([{"role": "user", "content": "x" * 700}], "y" * 350) == pytest.approx(1.0 + 100 / 50.0)
+    assert m.of_call([], "y" * 350, {"prompt_tokens": 9, "completion_tokens": 25}) == pytest.approx(1.5)
