@@ -12,20 +12,17 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
-import json
 import logging
 import time
-from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 from services.executor.actions import ArmSkills, Skills
+from services.executor.cortex import Cortex
 from services.executor.het_runner import HetRunner
 from services.executor.lockstep import Lockstep
-from services.executor.postconditions import GRIPPER_SETTLE_S, POSTCHECK_S, Grip
-from services.executor.report import TaskReport
+from services.executor.postconditions import GRIPPER_SETTLE_S, POSTCHECK_S
+from services.executor.run import ExecutorConfig, Run, TaskFailed, calls_in, required, shaped
 from services.executor.senses import Senses
-from services.executor.skills import skill_specs
 from services.executor.tiers import Tiers
 from services.executor.world import Beliefs, world_view
 from shared import known_objects
@@ -34,12 +31,9 @@ from shared.errors import BusError
 from shared.messages import (
     ArmResult,
     BeginTask,
-    Handling,
     LockstepStall,
     Observation,
     ObserveRequest,
-    PlanRequest,
-    ProgramMessage,
     RobotInfo,
     RobotState,
     SceneMetadata,
@@ -53,80 +47,14 @@ from shared.messages import (
     TaskStanding,
     TaskStatus,
 )
-from shared.program import HetProgram, SceneView, SkillNode, to_text
-from shared.timeouts import PLAN_SETTINGS
+from shared.program import HetProgram, SceneView
 
 log = logging.getLogger("fb.executor")
 
-MAX_PENDING_PROGRAMS = 256
 MAX_KNOWN_TASKS = 4096  # task ids remembered, so a request sent again (a gateway's restart) runs once
 MAX_RESULTS_KEPT = 256  # the latest results, for a gateway that was down when they were published
 ROLLBACKS = 3  # rollback handling: the failed step again, at most this many times per task
 MAX_STEPS = 60  # stepwise programs: skill calls per task, at most
-
-
-def required(program: HetProgram | None) -> HetProgram:
-    """A program where one must come (the planner sends `done` only to a stepwise run; _plan checks it)."""
-    assert program is not None
-    return program
-
-
-def calls_in(program: HetProgram) -> str:
-    """The skill calls of a (stepwise) program, as text: 'locate("red_block")'."""
-    calls = [
-        f"{n.skill}({', '.join(json.dumps(v) for v in n.args.values())})"
-        for n in program.nodes.values()
-        if isinstance(n, SkillNode)
-    ]
-    return "; ".join(calls) or "(no skill call)"
-
-
-def shaped(program: HetProgram, handling: Handling) -> HetProgram:
-    """The program as the task's handling runs it: open loop, without its monitors and handlers; rollback, replan
-    and expert, with its monitors (they detect) but without their handlers (tier 1 handles nothing)."""
-    if handling == "open_loop" and (program.monitors or program.handlers):
-        return program.model_copy(update={"monitors": [], "handlers": {}})
-    if handling in ("rollback", "replan", "expert") and program.handlers:
-        return program.model_copy(update={"handlers": {}})
-    return program
-
-
-@dataclass(frozen=True)
-class ExecutorConfig:
-    robot: str
-    query_timeout_s: float = 10.0
-    plan_timeout_s: float = 150.0  # shared.timeouts.plan_budget_s: the planner's worst case
-    expert_timeout_s: float = 10.0  # shared.timeouts.expert_budget_s: the anomaly expert's worst case
-    skill_timeout_s: float = 60.0
-    task_timeout_s: float = 300.0
-    max_tier2: int = 3  # local recoveries per task
-    max_replans: int = 2  # tier-3 VLM replans per task
-    known_objects: Path | None = None  # the file of objects perception can name (None: shared/known_objects.json)
-    model_latency: str = "modelled"  # in lock-step, the world goes on for each answer's modelled latency ("none": not)
-
-
-class TaskFailed(Exception):
-    """Ends a task early with a reason a person can act on."""
-
-
-@dataclass
-class Run:
-    """What the executor knows about the task it is running."""
-
-    req: TaskRequest
-    cancelled: str = ""  # why it was cancelled (fb/task/<id>/cancel), once it is
-    failed: str = ""  # why it was stopped as failed from outside its run (a lock-step member stalled), once it is
-    started: float = field(default_factory=time.time)
-    vlm_calls: int = 0
-    attempt: int = 0
-    program_text: str = ""
-    first_program: str = ""  # attempt 1's, printed in canonical form (what memory keeps)
-    plan_source: dict[str, Any] = field(default_factory=dict)  # where attempt 1's program came from
-    sim_s: float = 0.0
-    history: list[str] = field(default_factory=list)
-    beliefs: Beliefs = field(default_factory=Beliefs)  # what each locate learnt
-    grip: Grip = field(default_factory=Grip)  # what the gripper should hold
-    report: TaskReport = field(default_factory=TaskReport)  # detections, timings
 
 
 class Executor:
@@ -140,6 +68,7 @@ class Executor:
         self.lockstep = Lockstep(bus, config.robot)  # a robot in lock-step waits for it at each frame and result
         self._points: set[asyncio.Task[None]] = set()
         self.senses.on_point = self.lockstep.saw
+        self.cortex = Cortex(bus, self.senses, self.lockstep, config.plan_timeout_s, config.model_latency)
         self.skills: Skills = skills or ArmSkills(
             bus,
             config.robot,
@@ -149,17 +78,11 @@ class Executor:
             on_point=self._result_point,
         )
         self._queue: asyncio.Queue[TaskRequest] = asyncio.Queue()
-        self._programs: dict[tuple[str, int], asyncio.Future[ProgramMessage]] = {}
         self.current: Run | None = None
         self._worker: asyncio.Task[None] | None = None
         self._running: asyncio.Task[TaskResult] | None = None
         self._known: dict[str, str] = {}  # task id -> "" (queued or run) or why it was cancelled, oldest first
         self._results: dict[str, TaskResult] = {}  # the latest results, oldest first
-
-    async def _think(self, seconds: float, since: float) -> None:
-        """A model's answer came: in lock-step, the world goes on for its modelled latency first (FB_MODEL_LATENCY)."""
-        if self.config.model_latency == "modelled":
-            await self.senses.think(seconds, since)
 
     def _result_point(self, result: ArmResult) -> None:
         """A primitive's result carried a lock-step point: the waits on the robot's state are decided there too, on
@@ -181,7 +104,7 @@ class Executor:
         self.skills.start()
         self.senses.start()
         self.bus.subscribe(keys.task_request(keys.ANY_TASK), self._on_request)
-        self.bus.subscribe(keys.task_program(keys.ANY_TASK), self._on_program)
+        self.cortex.start()
         self.bus.subscribe(keys.task_cancel(keys.ANY_TASK), self._on_cancel)
         self.bus.subscribe(keys.lockstep_stall(self.config.robot), self._on_stall)
         self.bus.serve(keys.executor_tasks(self.config.robot), TaskQuery, self.on_task_query)
@@ -246,25 +169,6 @@ class Executor:
             return TaskStanding(task_id=task_id, standing="queued")
         return TaskStanding(task_id=task_id, standing="unknown")
 
-    def _program_future(self, task_id: str, attempt: int) -> asyncio.Future[ProgramMessage]:
-        fut = self._programs.get((task_id, attempt))
-        if fut is None:
-            if len(self._programs) >= MAX_PENDING_PROGRAMS:
-                # Forget the oldest program nobody waits for (another robot's, or one whose request never came);
-                # a future still pending is the running task's.
-                stray = next((k for k, f in self._programs.items() if f.done()), None)
-                if stray is not None:
-                    self._programs.pop(stray)
-            fut = asyncio.get_running_loop().create_future()
-            self._programs[(task_id, attempt)] = fut
-        return fut
-
-    def _on_program(self, env: Envelope) -> None:
-        msg = env.decode(ProgramMessage)
-        fut = self._program_future(msg.task_id, msg.attempt)  # a program may arrive before its request (replay)
-        if not fut.done():
-            fut.set_result(msg)
-
     # -- task loop
     async def _work(self) -> None:
         while True:
@@ -325,8 +229,7 @@ class Executor:
             log.exception("task %s failed", req.task_id)
             reason = f"executor error: {type(exc).__name__}: {exc}"
         finally:
-            for key in [k for k in self._programs if k[0] == req.task_id]:
-                del self._programs[key]
+            self.cortex.forget(req.task_id)
             run.report.timings["total_s"] = time.time() - run.started
             run.report.timings["sim_s"] = run.sim_s
             result = run.report.result(
@@ -357,7 +260,7 @@ class Executor:
         if req.brain.programs == "stepwise":
             await self._run_stepwise(run, info, objects)
             return
-        program = shaped(required(await self._plan(run, info, objects)), req.brain.handling)
+        program = shaped(required(await self.cortex.plan(run, info, objects, self.event)), req.brain.handling)
         run.report.timings["planning_s"] = time.time() - t_plan
         await self.event(req.task_id, "status", "running the program", status="running")
         t_exec = time.time()
@@ -367,7 +270,7 @@ class Executor:
             self.config.max_tier2,
             self.config.max_replans,
             self.config.expert_timeout_s,
-            think=self._think,
+            think=self.cortex.think,
             clock=self.senses.sim_time,
         )
         handling = req.brain.handling
@@ -423,7 +326,9 @@ class Executor:
             t_replan = time.time()
             # Out of the camera's way first, so the cortex plans from a view of the whole scene.
             await self._skill(run, "home", {}, "before replanning: home")
-            replanned = await self._plan(run, info, objects, anomaly=anomaly.reason, previous=run.program_text)
+            replanned = await self.cortex.plan(
+                run, info, objects, self.event, anomaly=anomaly.reason, previous=run.program_text
+            )
             program = shaped(required(replanned), handling)
             run.report.timings["replanning_s"] = run.report.timings.get("replanning_s", 0.0) + time.time() - t_replan
             # The new program is written for the scene as it is now: what the old one's locates expected is not its
@@ -445,7 +350,7 @@ class Executor:
         await self.event(req.task_id, "status", "running step by step", status="running")
         for _ in range(MAX_STEPS):
             t_step = time.time()
-            program = await self._plan(run, info, objects, anomaly=failure, history=done)
+            program = await self.cortex.plan(run, info, objects, self.event, anomaly=failure, history=done)
             run.report.timings["planning_s"] += time.time() - t_step
             if program is None:  # the cortex says it is done
                 run.report.timings["execution_s"] = time.time() - t_exec
@@ -468,75 +373,6 @@ class Executor:
             done.append(f"{step}  # failed: {end.anomaly.reason}")
             failure = end.anomaly.reason
         raise TaskFailed(f"step by step: no end after {MAX_STEPS} steps (the cortex never said the task is done)")
-
-    async def _plan(
-        self,
-        run: Run,
-        info: RobotInfo,
-        objects: list[str],
-        anomaly: str = "",
-        previous: str = "",
-        history: list[str] | None = None,
-    ) -> HetProgram | None:
-        """Ask the cortex (one PlanRequest; the planner may call the VLM twice to repair); count its calls."""
-        req = run.req
-        run.attempt += 1
-        asked = self.senses.sim_time()
-        await self.bus.publish(
-            keys.task_plan_request(req.task_id),
-            PlanRequest(
-                task_id=req.task_id,
-                robot=req.robot,
-                instruction=req.instruction,
-                skills=skill_specs(),
-                objects=objects,
-                workspace=info.workspace,
-                attempt=run.attempt,
-                previous_program=previous,
-                anomaly=anomaly,
-                history=run.history if history is None else history,
-                calls_before=run.vlm_calls,
-                programs=req.brain.programs,
-                memory=req.brain.memory,
-                skill_pool=req.brain.skill_pool,
-            ),
-        )
-        try:
-            with self.lockstep.thinking():  # the world waits for the cortex (its latency, modelled, comes after)
-                msg = await asyncio.wait_for(
-                    asyncio.shield(self._program_future(req.task_id, run.attempt)), self.config.plan_timeout_s
-                )
-        except TimeoutError:
-            raise TaskFailed(
-                f"no program within {self.config.plan_timeout_s:g} s, the planner's worst case from "
-                f"{PLAN_SETTINGS} (is the planner running? a slow model: raise FB_VLM_TIMEOUT_S)"
-            ) from None
-        run.vlm_calls += msg.vlm_calls
-        run.report.timings["generation_s"] = run.report.timings.get("generation_s", 0.0) + msg.generation_s
-        run.report.timings["modelled_s"] = run.report.timings.get("modelled_s", 0.0) + msg.modelled_s
-        await self._think(msg.modelled_s, asked)
-        if msg.ok and msg.done:
-            if req.brain.programs != "stepwise":
-                raise TaskFailed("the cortex answered 'done' where a program was asked for (only a stepwise run asks)")
-            await self.event(req.task_id, "info", "the cortex says the task is done", vlm_calls=run.vlm_calls)
-            return None
-        if not msg.ok or msg.program is None:
-            raise TaskFailed(msg.error or "the cortex sent no program")
-        run.program_text = msg.text
-        if run.attempt == 1:
-            run.first_program, run.plan_source = to_text(msg.program), dict(msg.plan_source)
-        await self.event(
-            req.task_id,
-            "program",
-            f"attempt {run.attempt}: {len(msg.program.nodes)} nodes, {msg.program.lines_of_code} lines",
-            text=msg.text,
-            lines_of_code=msg.program.lines_of_code,
-            vlm_calls=run.vlm_calls,
-            attempt=run.attempt,
-            monitors=[m.name for m in msg.program.monitors],
-            plan_source=msg.plan_source,
-        )
-        return msg.program
 
     def _runner(self, run: Run, program: HetProgram) -> HetRunner:
         async def run_skill(skill: str, args: dict[str, Any], label: str) -> SkillResult:

@@ -10,7 +10,8 @@ from typing import Any
 import pytest
 
 from services.anomaly_expert.core import diagnose
-from services.executor.core import MAX_PENDING_PROGRAMS, Executor, ExecutorConfig
+from services.executor.core import Executor, ExecutorConfig
+from services.executor.cortex import MAX_PENDING_PROGRAMS
 from services.executor.skills import skill_specs
 from services.planner.core import program_reply
 from shared.bus import Envelope, MemoryBus, MemoryHub, keys
