@@ -53,6 +53,7 @@ log = logging.getLogger("fb.executor")
 
 MAX_KNOWN_TASKS = 4096  # task ids remembered, so a request sent again (a gateway's restart) runs once
 MAX_RESULTS_KEPT = 256  # the latest results, for a gateway that was down when they were published
+CLEAN_VIEW_S = 5.0  # before a replan: how long (simulated s) the camera's noise is waited out
 ROLLBACKS = 3  # rollback handling: the failed step again, at most this many times per task
 MAX_STEPS = 60  # stepwise programs: skill calls per task, at most
 
@@ -324,8 +325,11 @@ class Executor:
                 raise TaskFailed(f"{anomaly.reason} (no local recovery, and no replans left)")
             record["open"] = True
             t_replan = time.time()
-            # Out of the camera's way first, so the cortex plans from a view of the whole scene.
+            # Out of the camera's way first, so the cortex plans from a view of the whole scene, and through a camera
+            # that works: a noisy sensor (what often called for the replan) is waited out a while.
             await self._skill(run, "home", {}, "before replanning: home")
+            if not await self.senses.clean_view(CLEAN_VIEW_S):
+                await self.event(req.task_id, "info", f"the camera is still noisy after {CLEAN_VIEW_S:g} s: replanning")
             replanned = await self.cortex.plan(
                 run, info, objects, self.event, anomaly=anomaly.reason, previous=run.program_text
             )

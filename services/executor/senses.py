@@ -12,6 +12,7 @@ from pathlib import Path
 from shared import known_objects
 from shared.bus import Bus, Envelope, keys
 from shared.messages import RobotInfo, RobotState, SceneMetadata
+from shared.program.predicates import NOISY_FRAME
 
 log = logging.getLogger("fb.executor")
 
@@ -161,6 +162,19 @@ class Senses:
                 "the robot's clock did not reach t=%.2f s: the brain goes on at t=%.2f s", until_t, self.sim_time()
             )
         return True
+
+    async def clean_view(self, within_s: float) -> bool:
+        """Until perception's latest scene is of a clean frame (its depth noise known and below NOISY_FRAME), for at
+        most `within_s` of the robot's time: the cortex is shown the scene through a working camera. False if the
+        frames stayed noisy (the cortex then sees them as they are)."""
+        give_up = self.sim_time() + within_s
+
+        def clean() -> bool:
+            s = self.scene
+            return s is not None and s.depth_noise is not None and s.depth_noise < NOISY_FRAME
+
+        await until(self.scene_arrived, lambda: clean() or self.sim_time() >= give_up, max(10.0, 10.0 * within_s))
+        return clean()
 
     async def current_state(self) -> RobotState | None:
         """The robot's latest state; after a task's beginning, the first that comes (None: none within 2 s)."""

@@ -33,13 +33,14 @@ from services.perception.calibration import Calibration
 from services.perception.catalogue import Entry
 from services.perception.geometry import TOP_FACE_BAND, describe
 from services.perception.unknown import Claim, Unknowns
+from shared.program.predicates import NOISY_FRAME
 
 FG_MIN = 0.004  # m above the table plane
 FG_SIGMAS = 2.5
 PLANE_STRIDE = 6  # the plane is fitted on every 6th pixel of every 6th row
 RESIDUAL_STRIDE = 3
 MIN_PIXELS = 6  # smaller components are speckle
-NOISY_DEPTH = 0.0015  # m: above this scatter the depth is median-filtered before the geometry
+NOISY_DEPTH = NOISY_FRAME  # m: above this scatter the depth is median-filtered before the geometry
 NOISY_RGB = 6.0  # 0-255: above this scatter of the table's colour, a white's faint tint is not read
 TRACK_SCALE = 0.03  # m of distance from its track that cost as much as one unit of mismatch
 TRACK_CAP = 8.0

@@ -18,6 +18,7 @@ from shared import intent, tasks
 from shared.errors import IntentError, PlannerRefused
 from shared.intent import Signature
 from shared.messages import MemoryFunction, Workspace
+from shared.program.predicates import NOISY_FRAME
 
 NOT_UNDERSTOOD = (
     "the offline planner does not understand {instruction!r}{why} (it knows: {known}); set FB_VLM_BASE_URL to use a VLM"
@@ -94,8 +95,7 @@ def _relocate(obj: str) -> list[str]:
     return [f'if not visible("{obj}") or arm_over("{obj}", 0.1):', "    home()", f'locate("{obj}")']
 
 
-# A clean frame's table lies within ~0.4 mm of its plane; a noisy sensor's (sim: 4 mm by default) does not.
-NOISY = 0.0015
+NOISY = NOISY_FRAME  # a clean frame's table lies within ~0.4 mm of its plane; a noisy sensor's does not
 SHIFTED = 0.007  # a located object this far from its located pose has been nudged (perception: <= 1.3 mm)
 
 

@@ -57,6 +57,11 @@ class SceneView:
     tcp: Vec3 | None = None
 
 
+# A frame's depth_noise above this (m): a noisy sensor. A clean frame's table lies within about 0.4 mm of its plane;
+# the simulated sensor_noise anomaly's, about 4 mm. Perception filters such a frame; a program's monitors read it.
+NOISY_FRAME = 0.0015
+
+
 # ---------------------------------------------------------------- the allowlist
 @dataclass(frozen=True)
 class PredArg:
