@@ -164,14 +164,15 @@ class Senses:
         return True
 
     async def clean_view(self, within_s: float) -> bool:
-        """Until perception's latest scene is of a clean frame (its depth noise known and below NOISY_FRAME), for at
+        """While perception's latest scene is of a noisy frame (its depth noise at or above NOISY_FRAME), wait, for at
         most `within_s` of the robot's time: the cortex is shown the scene through a working camera. False if the
-        frames stayed noisy (the cortex then sees them as they are)."""
+        frames stayed noisy (the cortex then sees them as they are). No scene, or a frame whose quality perception
+        could not tell, is not waited on."""
         give_up = self.sim_time() + within_s
 
         def clean() -> bool:
             s = self.scene
-            return s is not None and s.depth_noise is not None and s.depth_noise < NOISY_FRAME
+            return s is None or s.depth_noise is None or s.depth_noise < NOISY_FRAME
 
         await until(self.scene_arrived, lambda: clean() or self.sim_time() >= give_up, max(10.0, 10.0 * within_s))
         return clean()

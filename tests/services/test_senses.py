@@ -24,7 +24,7 @@ async def test_a_replan_waits_for_a_clean_view_a_while(hub: MemoryHub) -> None:
     await _scenes(camera, (1.0, 0.004))
     await asyncio.sleep(0.01)
     waiting = asyncio.create_task(senses.clean_view(2.0))
-    await _scenes(camera, (1.1, 0.004), (1.2, None), (1.3, 0.0003))
+    await _scenes(camera, (1.1, 0.004), (1.2, 0.003), (1.3, 0.0003))
     assert await asyncio.wait_for(waiting, 5.0) is True and senses.scene is not None
     assert senses.scene.sim_time == 1.3
 
@@ -34,5 +34,8 @@ async def test_a_replan_waits_for_a_clean_view_a_while(hub: MemoryHub) -> None:
     await _scenes(camera, (1.6, 0.004), (1.8, 0.005))
     assert await asyncio.wait_for(waiting, 5.0) is False  # 0.4 s of noisy frames: the cortex sees them as they are
     assert senses.scene.sim_time == 1.8
+    await _scenes(camera, (2.0, None))  # perception could not tell: nothing to wait for
+    await asyncio.sleep(0.01)
+    assert await asyncio.wait_for(senses.clean_view(1.0), 5.0) is True
     await camera.close()
     await senses.bus.close()
