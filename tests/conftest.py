@@ -8,6 +8,9 @@ from collections.abc import Iterator
 import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before any test module imports mujoco: headless rendering
+# The clusters the tests start: a model's answer takes no simulated time (a test's tasks do not wait out 12 s of a
+# modelled VLM per plan; tests/e2e/test_repeatable.py and the dashboard's cluster run with it).
+os.environ.setdefault("FB_MODEL_LATENCY", "none")
 
 from services.cluster import router
 

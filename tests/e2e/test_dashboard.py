@@ -76,7 +76,9 @@ def browser_paths() -> tuple[str, str]:
 
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Cluster]:
-    running = Cluster(tmp_path_factory.mktemp("dashboard"), env={"FB_API_KEY": KEY}).start()
+    # The modelled VLM's latency passes in simulated time (12 s or so a plan): a task stays cancellable for seconds.
+    env = {"FB_API_KEY": KEY, "FB_MODEL_LATENCY": "modelled"}
+    running = Cluster(tmp_path_factory.mktemp("dashboard"), env=env).start()
     try:
         running.wait_healthy()
         yield running

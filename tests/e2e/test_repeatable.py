@@ -18,7 +18,7 @@ pytestmark = [pytest.mark.e2e, pytest.mark.timeout(600)]
 
 
 def test_one_trial_twice_quiet_and_beside_two_busy_processes_gives_one_record(tmp_path: Path) -> None:
-    cluster = Cluster(tmp_path, realtime=False).start()
+    cluster = Cluster(tmp_path, realtime=False, env={"FB_MODEL_LATENCY": "modelled"}).start()
     try:
         cluster.wait_healthy(timeout_s=120)
         records = []
