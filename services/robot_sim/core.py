@@ -22,6 +22,7 @@ import time
 
 # the engine comes first: it sets MUJOCO_GL before MuJoCo is imported
 from services.robot_sim.engine import DEFAULT_SCENE, RobotSimConfig, SimEngine
+from services.robot_sim.lockstep import MEMBERS
 from services.robot_sim.worker import SimWorker
 from shared.bus import Bus, Envelope, Role, keys
 from shared.errors import Refused
@@ -71,6 +72,7 @@ class RobotSim:
         self._verdict = asyncio.Event()
         self._engine: SimEngine | None = None
         self._tasks: list[asyncio.Task[None]] = []
+        self._members: dict[str, set[str]] = {}  # lock-step members' processes alive, by their liveliness tokens
 
     @staticmethod
     def _simulation_failed(why: str) -> None:
@@ -105,6 +107,7 @@ class RobotSim:
         self.bus.serve(keys.sim_setup(self.robot), SetupRequest, self.on_setup)
         self.bus.serve(keys.sim_inject(self.robot), InjectRequest, self.on_inject)
         self.bus.serve(keys.sim_refereed(self.robot), TaskQuery, self.on_refereed_query)
+        self.bus.watch_alive(keys.ALL_SERVICE_TOKENS, self._on_token)
         self._tasks = [asyncio.create_task(self.info_loop())]
         log.info(
             "robot %s: scene %s, %s",
@@ -139,6 +142,21 @@ class RobotSim:
         ack = env.decode(LockstepAck)
         source = _source(env)
         self.worker.post(lambda e: e.ack(ack, source))
+
+    def _on_token(self, key: str, alive: bool) -> None:
+        """A service's liveliness token came or went: a lock-step member none of whose processes is left is given up
+        on at once (a fleet's other robots' executors keep it waited for, and its timeout then applies)."""
+        parts = key.split("/")
+        if len(parts) != 4 or parts[2] not in MEMBERS:
+            return
+        member, instance = parts[2], parts[3]
+        instances = self._members.setdefault(member, set())
+        had = bool(instances)
+        (instances.add if alive else instances.discard)(instance)
+        if had and not instances:
+            self.worker.post(lambda e: e.lockstep.gone(member))
+        elif instances and not had:
+            self.worker.post(lambda e: e.lockstep.back(member))
 
     async def on_cancel(self, env: Envelope) -> None:
         cancel = env.decode(ArmCancel)

@@ -152,6 +152,28 @@ class Lockstep:
         self._release()
         return self.remaining() if self.point is not None else None
 
+    def gone(self, member: str) -> None:
+        """Every process of `member` is gone (its liveliness tokens withdrawn): it is left out at once, and the point
+        waiting on it is reported and released, without waiting out the timeout."""
+        if member not in MEMBERS or member in self.absent:
+            return
+        self.absent.add(member)
+        p = self.point
+        if p is None or member not in p.waiting:
+            return
+        self.stalls += 1
+        log.warning("lock-step: %s is gone: %s %d (t=%.3f s) goes on without it", member, p.kind, p.sync, p.sim_time)
+        self.on_stall(Stall(member, p.sync, p.kind, p.sim_time, self.clock() - p.opened))
+        p.waiting.discard(member)
+        if member == PERCEPTION and p.kind == "frame":
+            p.waiting.discard(EXECUTOR)  # it sees frames through perception's scenes
+        if not p.waiting:
+            self._release()
+
+    def back(self, member: str) -> None:
+        """A process of `member` appeared: it is waited for again from the next point on."""
+        self.absent.discard(member)
+
     def clear(self) -> None:
         """A new scene was loaded: the points of the old one are no one's concern (late acknowledgements of them are
         of earlier numbers, and say nothing), and every member is waited for again (one that died and came back

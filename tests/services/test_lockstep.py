@@ -115,3 +115,20 @@ async def test_the_executor_acknowledges_once_nothing_it_does_is_under_way(
     await asyncio.sleep(0.05)
     assert len(probe.of(LockstepAck, acks)) == n
     await bus.close()
+
+
+def test_a_member_whose_processes_are_all_gone_is_given_up_on_at_once(robot) -> None:  # type: ignore[no-untyped-def]
+    ls, sent, stalls, clock = robot
+    ls.submit("frame", 0.05, send(sent, "frame"))
+    clock.now += 0.5
+    ls.gone(PERCEPTION)  # its liveliness token withdrawn: no timeout to wait out
+    assert not ls.blocked and [(s.member, s.sync, s.waited_s) for s in stalls] == [(PERCEPTION, 1, 0.5)]
+    ls.submit("result", 0.1, send(sent, "result"))
+    ls.gone(EXECUTOR)
+    assert not ls.blocked and len(stalls) == 2
+    ls.submit("frame", 0.15, send(sent, "frame"))
+    assert sent[-1] == ("frame", None)  # nobody to wait for
+    ls.back(PERCEPTION)
+    ls.back(EXECUTOR)
+    ls.submit("frame", 0.2, send(sent, "frame"))
+    assert ls.point is not None and ls.point.waiting == {PERCEPTION, EXECUTOR}

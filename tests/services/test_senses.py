@@ -12,7 +12,8 @@ from tests.services.util import ROBOT
 
 async def _scenes(bus: MemoryBus, *noise: tuple[float, float | None]) -> None:
     for t, n in noise:
-        await bus.publish(keys.perception_scene(ROBOT), SceneMetadata(robot=ROBOT, sim_time=t, objects=[], depth_noise=n))
+        scene = SceneMetadata(robot=ROBOT, sim_time=t, objects=[], depth_noise=n)
+        await bus.publish(keys.perception_scene(ROBOT), scene)
 
 
 async def test_a_replan_waits_for_a_clean_view_a_while(hub: MemoryHub) -> None:
