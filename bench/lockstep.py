@@ -7,7 +7,7 @@
 - `repeat`: one anomaly trial (the e2e test's) run N times quiet and N times beside two CPU-bound processes, in
   lock-step with the modelled latency on: how many distinct records, wall-clock fields aside (the goal: one).
 
-Usage: python -m bench.lockstep rtf [--seeds 2]   |   python -m bench.lockstep repeat [--runs 5]
+Usage: python -m bench.lockstep rtf [--seeds 2] [--tasks a,b]   |   python -m bench.lockstep repeat [--runs 5]
 """
 
 from __future__ import annotations
@@ -75,14 +75,15 @@ def _loop_rtf(rec: dict[str, Any]) -> float | None:
     return sim / wall if wall > 0 else None
 
 
-def rtf(seeds: int) -> None:
+def rtf(seeds: int, tasks: list[str]) -> None:
     rows: dict[str, list[float]] = {}
     for mode, env in (("lock-step", {"FB_SIM_LOCKSTEP": "1"}), ("free-running", {"FB_SIM_LOCKSTEP": "0"})):
         with tempfile.TemporaryDirectory(prefix="fb-ls-") as tmp:
             cluster = Cluster(Path(tmp), realtime=False, env={**env, "FB_MODEL_LATENCY": "none"}).start()
             try:
                 cluster.wait_healthy(timeout_s=180)
-                for task, instruction in EXAMPLES.items():
+                for task in tasks:
+                    instruction = EXAMPLES[task]
                     for seed in range(seeds):
                         body = {"instruction": instruction, "scene": {"name": task, "seed": seed}}
                         accepted = httpx.post(f"{cluster.url}/tasks", json=body, timeout=10).json()
@@ -134,11 +135,13 @@ def _detections(rec: dict[str, Any]) -> list[float]:
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="what", required=True)
-    sub.add_parser("rtf").add_argument("--seeds", type=int, default=2)
+    r = sub.add_parser("rtf")
+    r.add_argument("--seeds", type=int, default=2)
+    r.add_argument("--tasks", default=",".join(EXAMPLES), help="comma-separated (default: all ten)")
     sub.add_parser("repeat").add_argument("--runs", type=int, default=5)
     args = ap.parse_args(argv)
     if args.what == "rtf":
-        rtf(args.seeds)
+        rtf(args.seeds, args.tasks.split(","))
     else:
         repeat(args.runs)
 
