@@ -23,6 +23,7 @@ from shared.messages import LockstepAck
 log = logging.getLogger("fb.executor")
 
 MEMBER = "executor"
+TASKS, RESULT = keys.task_result(keys.ANY_TASK).split(keys.ANY_TASK)  # "fb/task/", "/result"
 PASSES = 16  # turns of the event loop with nothing under way before a point is acknowledged
 HOLD_S = 1.0  # while thinking, a hold this often (FB_SIM_LOCKSTEP_TIMEOUT_S is 10 s by default)
 
@@ -44,7 +45,9 @@ class Lockstep:
         bus.on_settled.append(self._wake)
 
     def _sent(self) -> int:
-        return self.bus.sent[keys.arm_goal(self.robot)] + self.bus.sent[keys.arm_cancel(self.robot)]
+        """The goals, cancels and task results sent: what the robot acts on (a result: the referee begins to judge)."""
+        results = sum(n for k, n in self.bus.sent.items() if k.startswith(TASKS) and k.endswith(RESULT))
+        return self.bus.sent[keys.arm_goal(self.robot)] + self.bus.sent[keys.arm_cancel(self.robot)] + results
 
     def begin(self, sync: int | None) -> None:
         """A task began (TaskBegun's point): the goals and cancels an acknowledgement counts are this task's."""

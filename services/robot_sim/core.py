@@ -220,7 +220,9 @@ class RobotSim:
     async def on_task_result(self, env: Envelope) -> None:
         """The brain's run of the task set up here has ended: the referee judges the scene now."""
         result = env.decode(TaskResult)
+        source = _source(env)
         self.worker.post(lambda e: e.task_ended(result.task_id))
+        self.worker.post(lambda e: e.command_from(source))  # counted as a goal is (LockstepAck.commands)
 
     # -- queries
     async def on_inject(self, req: InjectRequest) -> AnomalyLabel:

@@ -300,6 +300,9 @@ class SimEngine:
         """Before another task's scene is loaded, the task of the scene loaded now gets its verdict: the referee
         starts on it (if it has not yet); returns that task's id, None when there is nothing to judge."""
         last = self.task_id
+        # Another task begins: the points of the run before are no one's any more (its executor may have died with
+        # them unacknowledged, and a new one never saw them); the referee of that run is not kept waiting on them.
+        self.lockstep.clear()
         if last is None or last == beginning or last in self.judged:
             return None
         self.running = None  # its run is over (its result never came): the robot is at rest until `beginning` loads

@@ -123,7 +123,7 @@ class LockstepAck(Message):
     hold: bool = False
     commands: int = Field(
         default=0,
-        description="how many goals and cancels this member had sent the robot since the task began when it "
+        description="how many goals, cancels and task results this member had sent since the task began when it "
         "acknowledged: the robot applies the acknowledgement once it has them all (they travel on keys of their own, "
         "and may be handled after it)",
     )

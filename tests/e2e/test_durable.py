@@ -122,7 +122,7 @@ def test_tasks_survive_what_dies_under_them(rig: tuple[Cluster, dict[str, Proc]]
     killed_under(first, "executor")
     assert record(second)["status"] == "queued"
     procs["executor"].start()
-    assert ended(second)["status"] == "succeeded", record(second)
+    assert ended(second)["status"] == "succeeded", record(second)["reason"]
 
     # Cancelling a running task: the skill goal is cancelled (the arm stops), the task ends cancelled.
     third = submit()
