@@ -217,23 +217,25 @@ class PerceptionService:
                 await self._run(old.close)
         return self._perceiver
 
-    async def _perceive(self, frames: CameraFrames) -> list[dict] | str:
-        """The objects of one frame, or why it could not be perceived."""
+    async def _perceive(
+        self, frames: CameraFrames, arrays: tuple[np.ndarray, np.ndarray] | None = None
+    ) -> list[dict] | str:
+        """The objects of one frame (`arrays`: its images, if already decoded), or why it could not be perceived."""
         perceiver = await self._ready()
         if isinstance(perceiver, str):
             return perceiver
         if (frames.width, frames.height) != (perceiver.calib.width, perceiver.calib.height):
             return f"frame {frames.seq} is {frames.width} x {frames.height}, the calibration's camera is not"
         try:
-            rgb, depth = convert.frames_arrays(frames)
+            rgb, depth = arrays if arrays is not None else convert.frames_arrays(frames)
         except convert.BadFrame as exc:
             return str(exc)
         state = await self._state_at(frames.sim_time)
         if state is None:
             return "no state of the arm yet (robot/state): its own pixels cannot be masked"
-        t0 = time.thread_time()
 
         def work() -> tuple[list[dict], float]:
+            t0 = time.thread_time()  # on perception's thread: its own CPU time
             seen = perceiver.perceive(rgb, depth, state, frames.sim_time)
             return seen, time.thread_time() - t0
 
@@ -327,14 +329,15 @@ class PerceptionService:
             )
         except BusError as exc:
             raise Refused(f"the camera gave no frame: {exc}") from None
+        try:
+            arrays = convert.frames_arrays(frames)  # decoded once: for perception and the image
+        except convert.BadFrame as exc:
+            raise Refused(f"the camera's frame is malformed: {exc}") from None
         async with self._lock:
-            seen = await self._perceive(frames)
+            seen = await self._perceive(frames, arrays)
         if isinstance(seen, str):
             raise Refused(f"perception could not see the frame: {seen}")
-        image = None
-        if req.image:
-            rgb, _ = convert.frames_arrays(frames)
-            image = convert.jpeg_b64(rgb)
+        image = convert.jpeg_b64(arrays[0]) if req.image else None
         return Observation(
             robot=self.robot,
             sim_time=frames.sim_time,
