@@ -211,6 +211,7 @@ class Executor:
         try:
             async with asyncio.timeout(self.config.task_timeout_s):
                 await self._run(run)
+                run.check()  # a cancel that came as the last motion ended: the skill took it as a preemption
             outcome, reason = "completed", "the program ran to its end"
         except TaskFailed as exc:
             reason = str(exc)
@@ -456,9 +457,13 @@ class Executor:
 
     async def _skill(self, run: Run, skill: str, args: dict[str, Any], label: str, watch: bool = True) -> SkillResult:
         task_id = run.req.task_id
+        run.check()
         run.history.append(label)
         await self.event(task_id, "node", f"{label} started", node=label, skill=skill, args=args, state="started")
         result = await self.skills.run(skill, args, task_id, self.config.skill_timeout_s, watch)
+        # A cancel (or a stall) that came as the skill's last motion ended is taken by the skill as a preemption that
+        # came too late to stop it, and the skill succeeds: the task stops here all the same, nothing more moves.
+        run.check()
         if not watch and self.senses.scene is not None:
             await self.senses.scene_after(result.sim_time)
         run.sim_s += result.sim_duration

@@ -3,6 +3,7 @@ early (TaskFailed), and the shapes a program is run in."""
 
 from __future__ import annotations
 
+import asyncio
 import json
 import time
 from dataclasses import dataclass, field
@@ -79,3 +80,9 @@ class Run:
     beliefs: Beliefs = field(default_factory=Beliefs)  # what each locate learnt
     grip: Grip = field(default_factory=Grip)  # what the gripper should hold
     report: TaskReport = field(default_factory=TaskReport)  # detections, timings
+
+    def check(self) -> None:
+        """Stop here if the task was cancelled or failed from outside (its asyncio task was cancelled, but the
+        cancel may have been taken by a skill that had just ended): run_task ends it with the reason."""
+        if self.cancelled or self.failed:
+            raise asyncio.CancelledError

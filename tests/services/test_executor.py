@@ -345,6 +345,20 @@ async def test_a_running_task_cancelled_stops_its_skill_and_the_next_task_runs(r
     assert rig.robot.begun == ["t1", "t2"]
 
 
+async def test_a_cancel_that_comes_as_a_skill_ends_still_ends_the_task(rig: Rig) -> None:
+    # The grasp had finished when its cancel reached the arm: the skill succeeds, the cancel is not lost with it.
+    rig.planner(lambda req: [program_message(req)])
+    rig.robot.holds = {"grasp"}
+    rig.robot.finished_first = {"grasp"}
+    await rig.submit("t1")
+    await eventually(lambda: "grasp" in rig.robot.skills_run(), what="the grasp running")
+    rig.robot.holds = set()
+    await cancel(rig, "t1")
+    result = await rig.result("t1")
+    assert result.outcome == "cancelled" and result.reason == "cancelled by an operator"
+    assert [g.skill for g in rig.robot.goals][-1] == "grasp"  # nothing moved after it
+
+
 async def test_a_queued_task_cancelled_never_runs(rig: Rig) -> None:
     rig.planner(lambda req: [program_message(req)])
     rig.robot.holds = {"lift"}
