@@ -69,6 +69,7 @@ class Executor:
         self.lockstep = Lockstep(bus, config.robot)  # a robot in lock-step waits for it at each frame and result
         self._points: set[asyncio.Task[None]] = set()
         self.senses.on_point = self.lockstep.saw
+        self.lockstep.idle_until = lambda: self.senses.idle_until
         self.cortex = Cortex(bus, self.senses, self.lockstep, config.plan_timeout_s, config.model_latency)
         self.skills: Skills = skills or ArmSkills(
             bus,

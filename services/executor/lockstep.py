@@ -15,7 +15,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 from shared.bus import Bus, keys
 from shared.messages import LockstepAck
@@ -42,6 +42,8 @@ class Lockstep:
         self._base = 0  # goals and cancels sent before the task began
         self._settled = asyncio.Event()
         self._task: asyncio.Task[None] | None = None
+        # Until when the executor waits out a model's modelled latency (Senses.think), told with each acknowledgement
+        self.idle_until: Callable[[], float | None] = lambda: None
         bus.on_settled.append(self._wake)
 
     def _sent(self) -> int:
@@ -104,7 +106,9 @@ class Lockstep:
             sent = self._sent() - self._base
             await self.bus.publish(
                 keys.lockstep_ack(self.robot),
-                LockstepAck(robot=self.robot, member=MEMBER, sync=sync, hold=hold, commands=sent),
+                LockstepAck(
+                    robot=self.robot, member=MEMBER, sync=sync, hold=hold, commands=sent, idle_until=self.idle_until()
+                ),
             )
         except Exception:  # the robot then waits out its timeout: logged, never the task's end
             log.exception("could not acknowledge lock-step point %d", sync)

@@ -47,6 +47,7 @@ class Senses:
         self._sample = asyncio.Condition()  # in lock-step: each state sample as it comes
         # Told each lock-step point once whoever waits on it has been woken (the executor's Lockstep.saw).
         self.on_point: Callable[[int | None], None] = lambda sync: None
+        self.idle_until: float | None = None  # while it waits out a model's modelled latency (think), until when
 
     def start(self) -> None:
         self.bus.subscribe(keys.robot_info(self.robot), self._on_info)
@@ -157,10 +158,18 @@ class Senses:
         if not self.lockstep or seconds <= 0:
             return False
         until_t = since + seconds
-        if not await until(self.state_arrived, lambda: self.sim_time() >= until_t - 1e-9, max(10.0, 10.0 * seconds)):
-            log.warning(
-                "the robot's clock did not reach t=%.2f s: the brain goes on at t=%.2f s", until_t, self.sim_time()
-            )
+        # Set before the first await: the acknowledgement of the point the answer came at already says it (and the
+        # robot frames at its rest rate meanwhile, and once at until_t, the point that ends this wait).
+        self.idle_until = until_t
+        try:
+            if not await until(
+                self.state_arrived, lambda: self.sim_time() >= until_t - 1e-9, max(10.0, 10.0 * seconds)
+            ):
+                log.warning(
+                    "the robot's clock did not reach t=%.2f s: the brain goes on at t=%.2f s", until_t, self.sim_time()
+                )
+        finally:
+            self.idle_until = None
         return True
 
     async def clean_view(self, within_s: float) -> bool:

@@ -147,6 +147,7 @@ class SimEngine:
         self._next_scene = t
         self._next_truth = t
         self._next_frames = t
+        self._idle_until: float | None = None  # the executor waits out a model's latency until then (LockstepAck)
         self._last_state: float | None = None  # the time of the last state sample sent
 
     def close(self) -> None:
@@ -264,15 +265,21 @@ class SimEngine:
         if self._commands[source] < ack.commands:
             self._parked[source].append(ack)
             return
-        self.lockstep.ack(ack.member, ack.sync, ack.hold, ack.scene)
+        self._apply(ack)
 
     def command_from(self, source: str) -> None:
         """A goal or a cancel from `source` has been applied: an acknowledgement that waited for it applies now."""
         self._commands[source] += 1
         parked = self._parked.get(source)
         while parked and parked[0].commands <= self._commands[source]:
-            ack = parked.popleft()
-            self.lockstep.ack(ack.member, ack.sync, ack.hold, ack.scene)
+            self._apply(parked.popleft())
+
+    def _apply(self, ack: LockstepAck) -> None:
+        if ack.member == "executor" and not ack.hold:
+            # Applied at the point's tick, so the frames that follow are the same on any machine: at the rest rate
+            # while the executor waits out a model's latency (no monitor looks), and one at the instant it ends.
+            self._idle_until = ack.idle_until
+        self.lockstep.ack(ack.member, ack.sync, ack.hold, ack.scene)
 
     def _stalled(self, stall: Stall) -> None:
         self.emit(
@@ -445,6 +452,8 @@ class SimEngine:
         frames = None
         if t >= self._next_scene:
             self._next_scene += 1.0 / self._scene_hz()
+            if self._idle_until is not None and self._idle_until > t:
+                self._next_scene = min(self._next_scene, self._idle_until)
             frames = self.bs.render()
             self._publish_frames(frames)
         if self.config.camera_hz > 0 and t >= self._next_camera:
@@ -466,6 +475,8 @@ class SimEngine:
         a program without monitors, which reads the scene between skills), nobody acts on what the camera sees, and
         rendering and perception are most of what a simulated second costs."""
         rest = min(self.config.rest_scene_hz, self.config.scene_hz)
+        if self._idle_until is not None and self.bs.world.time < self._idle_until - 1e-9:
+            return rest  # the executor waits out a model's latency: no monitor looks (LockstepAck.idle_until)
         if self.goal is not None:
             return self.config.scene_hz if self.goal.watch else rest
         return self.config.scene_hz if self.running is not None else rest

@@ -132,6 +132,11 @@ class LockstepAck(Message):
         description="perception's: it published the frame's scene (False: it could not perceive the frame, so the "
         "executor, which acknowledges frames through their scenes, is not waited for)",
     )
+    idle_until: float | None = Field(
+        default=None,
+        description="the executor's: it waits out a model's modelled latency until this simulated time, and no "
+        "monitor looks meanwhile: the camera frames at its rest rate until then, and once at that instant",
+    )
 
 
 class LockstepStall(Message):

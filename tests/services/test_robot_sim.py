@@ -416,3 +416,28 @@ async def test_in_lock_step_the_robot_waits_at_each_point_and_a_cancel_lands_on_
         # Perception's alone: the executor, which acknowledges frames through their scenes, never saw it.
         assert (stall.member, stall.kind) == ("perception", "frame") and stall.waited_s >= 2.0
         await eventually(lambda: any(r.goal_id == "back" for r in probe.of(ArmResult, keys.arm_result(ROBOT))), 60.0)
+
+
+async def test_in_lock_step_the_camera_frames_at_rest_while_the_executor_waits_out_a_model_and_once_as_it_ends(
+    hub: MemoryHub, buses: tuple[MemoryBus, MemoryBus], probe: Probe
+) -> None:
+    """An executor that waits out a model's modelled latency until t=1.0 (LockstepAck.idle_until) watches nothing
+    meanwhile: the camera frames at its rest rate (2 Hz) until then, once at that instant, then at 20 Hz again."""
+    gateway, executor = buses
+    async with running_robot_sim(hub, lockstep=True) as sim:
+        setup = SetupRequest(task_id="t1", scene=SceneSpec(name="block_picking", seed=1), instruction="pick up red")
+        await gateway.query(keys.sim_setup(ROBOT), setup, SetupReply, 30.0)
+        brain = BrainSkills(executor, ROBOT, lockstep=True)
+        assert brain.gate is not None
+        brain.gate.idle_until = lambda: 1.0
+        first = sim.engine.frames_sent
+        begun = await executor.query(keys.robot_begin(ROBOT), BeginTask(task_id="t1"), TaskBegun, 30.0)
+        brain.gate.begin(begun.sync)
+        key = keys.camera_frames(ROBOT)
+        await eventually(lambda: sim.engine.bs.world.time >= 1.5, 60.0, "the world at t=1.5 s")
+        times = [f.sim_time for f in probe.of(CameraFrames, key) if f.seq > first]
+        idle = [t for t in times if t < 1.0 - 1e-9]
+        assert len(idle) <= 3, times  # 20 Hz would be 20 of them
+        assert any(abs(t - 1.0) < 0.021 for t in times), times  # the first tick at or after 1.0
+        after = [t for t in times if 1.0 - 1e-9 <= t <= 1.5]
+        assert len(after) >= 9 and max(b - a for a, b in itertools.pairwise(after)) <= 0.05 + 0.02 + 1e-6, after
