@@ -53,20 +53,26 @@ def is_neutral(expected: np.ndarray) -> bool:
 
 
 def build_classes(colours: list[tuple[str, tuple[float, float, float]]], gain: np.ndarray) -> list[ColourClass]:
-    """Group (name, albedo) pairs into classes of indistinguishable appearance, in the order given."""
+    """Group (name, albedo) pairs into classes of indistinguishable appearance, in the order given: each joins the
+    first class whose first member it looks like. (Every frame builds them under its own white balance: the
+    predictions and their distances are computed at once, the grouping reads them.)"""
+    if not colours:
+        return []
+    e = np.minimum(255.0, gain * (np.asarray([rgb for _, rgb in colours], dtype=np.float64) + SPECULAR))
+    bright = e.sum(1)
+    chroma = e / np.maximum(bright, 1.0)[:, None]
+    near = (np.linalg.norm(chroma[:, None, :] - chroma[None, :, :], axis=2) < MERGE_CHROMA).tolist()
+    alike = (np.abs(bright[None, :] / bright[:, None] - 1.0) < MERGE_BRIGHTNESS).tolist()  # [first][other]
     classes: list[ColourClass] = []
-    for name, rgb in colours:
-        e = predicted(rgb, gain)
-        c = e / max(float(e.sum()), 1.0)
-        for k in classes:
-            if (
-                np.linalg.norm(k.chroma - c) < MERGE_CHROMA
-                and abs(float(e.sum()) / k.brightness - 1.0) < MERGE_BRIGHTNESS
-            ):
+    firsts: list[int] = []
+    for i, (name, _) in enumerate(colours):
+        for k, f in zip(classes, firsts, strict=True):
+            if near[f][i] and alike[f][i]:
                 k.members.append(name)
                 break
         else:
-            classes.append(ColourClass(e, is_neutral(e), [name]))
+            classes.append(ColourClass(e[i], is_neutral(e[i]), [name]))
+            firsts.append(i)
     return classes
 
 

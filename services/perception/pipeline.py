@@ -32,7 +32,7 @@ from services.perception import colour, plane
 from services.perception.calibration import Calibration
 from services.perception.catalogue import Entry
 from services.perception.geometry import TOP_FACE_BAND, describe
-from services.perception.unknown import Claim, Unknowns
+from services.perception.unknown import Claim, Unknowns, dilate
 from shared.program.predicates import NOISY_FRAME
 
 FG_MIN = 0.004  # m above the table plane
@@ -122,7 +122,7 @@ class RGBDPerception:
 
     def perceive(self, rgb: np.ndarray, depth: np.ndarray, robot: np.ndarray, catalogue: list[Entry]) -> list[dict]:
         H, W = depth.shape
-        robot = _dilate(robot).reshape(-1)
+        robot = dilate(robot).reshape(-1)
         strided = self._grid(H, W, PLANE_STRIDE)
         sample = strided[~robot[strided]]
         fit = plane.fit_plane(self.lift(depth, sample), prior=self.plane)
@@ -459,17 +459,6 @@ def _box3(a: np.ndarray) -> np.ndarray:
     for i in range(3):
         for j in range(3):
             out += p[i : i + H, j : j + W]
-    return out
-
-
-def _dilate(mask: np.ndarray) -> np.ndarray:
-    """Grown by one pixel (8-neighbourhood)."""
-    out = mask.copy()
-    out[1:] |= mask[:-1]
-    out[:-1] |= mask[1:]
-    row = out.copy()
-    out[:, 1:] |= row[:, :-1]
-    out[:, :-1] |= row[:, 1:]
     return out
 
 

@@ -40,6 +40,22 @@ class Claim:
     floor: float | None = None
 
 
+def dilate(mask: np.ndarray, pixels: int = 1) -> np.ndarray:
+    """Grown by `pixels` in the 8-neighbourhood (a square of side 2 * pixels + 1), nothing from beyond the edges:
+    what ndimage.binary_dilation with a 3x3 structure and that many iterations gives, as shifted ORs in a fraction
+    of its time (perception does this on every frame)."""
+    out = mask.copy()
+    for _ in range(pixels):
+        grown = out.copy()
+        grown[1:] |= out[:-1]
+        grown[:-1] |= out[1:]
+        row = grown.copy()
+        grown[:, 1:] |= row[:, :-1]
+        grown[:, :-1] |= row[:, 1:]
+        out = grown
+    return out
+
+
 def is_unknown(name: str) -> bool:
     return name.startswith(PREFIX)
 
@@ -74,12 +90,12 @@ class Unknowns:
         claimed = np.zeros(H * W, dtype=bool)
         for c in claims:
             claimed[c.idx] = True
-        claimed = ndimage.binary_dilation(claimed.reshape(H, W), structure=eight, iterations=CLAIM_PIXELS)
-        near_robot = ndimage.binary_dilation(robot.reshape(H, W), structure=eight, iterations=ROBOT_PIXELS)
+        claimed = dilate(claimed.reshape(H, W), CLAIM_PIXELS)
+        near_robot = dilate(robot.reshape(H, W), ROBOT_PIXELS)
         left = fg.reshape(H, W) & ~claimed & ~near_robot
         # A patch that touches the arm's silhouette may be the part of something it hides (the rest of a shoe the
         # gripper is over, a held teapot's shaded side): it is reported once the arm is clear of it.
-        by_robot = ndimage.binary_dilation(near_robot, structure=eight, iterations=TOUCH_PIXELS)
+        by_robot = dilate(near_robot, TOUCH_PIXELS)
         idx = np.flatnonzero(left)
         if len(idx) < MIN_PIXELS:
             return []

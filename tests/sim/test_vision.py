@@ -11,6 +11,7 @@ import pytest
 from bench.perception import reference_point, visible
 from services.executor.skills import SKILLS
 from services.perception import colour, pipeline
+from services.perception.unknown import dilate
 from shared.messages import CameraCalibration
 from sim import SimBrainstem, scene_names
 from sim.perception import Camera, catalogue_entry
@@ -207,7 +208,7 @@ def test_the_self_mask_rendered_from_the_arms_model_is_the_robot_in_the_frame(bs
         np.testing.assert_array_equal(cam.depth(), depth)
         mine = cam.robot_mask()
         ious.append((mine & robot).sum() / (mine | robot).sum())
-        assert (mine & ~pipeline._dilate(robot)).sum() <= 5  # never much of the scene taken for the robot
+        assert (mine & ~dilate(robot)).sum() <= 5  # never much of the scene taken for the robot
     assert len(ious) >= 5 and min(ious) > 0.95 and float(np.median(ious)) > 0.99, ious
 
 
