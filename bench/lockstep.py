@@ -1,8 +1,9 @@
 """Lock-step time, measured: what it costs, and whether runs repeat.
 
 - `rtf`: the whole loop's real-time factor (simulated seconds of each task's run over its wall seconds, from the
-  first skill to the result) in lock-step against the free-running fast mode (FB_SIM_LOCKSTEP=0), on the same
-  machine in one run, each with no modelled model latency (FB_MODEL_LATENCY=none: a free-running world does not
+  first skill to the result) in lock-step (running ahead of the brain by a frame, as by default, and waiting at each
+  frame, FB_SIM_LOCKSTEP_AHEAD=0) against the free-running fast mode (FB_SIM_LOCKSTEP=0), on the same machine in
+  one run, each with no modelled model latency (FB_MODEL_LATENCY=none: a free-running world does not
   wait for a model, so neither does this one); the ten tasks' reference instructions on seeds below 1000.
 - `repeat`: one anomaly trial (the e2e test's) run N times quiet and N times beside two CPU-bound processes, in
   lock-step with the modelled latency on: how many distinct records, wall-clock fields aside (the goal: one).
@@ -77,7 +78,12 @@ def _loop_rtf(rec: dict[str, Any]) -> float | None:
 
 def rtf(seeds: int, tasks: list[str]) -> None:
     rows: dict[str, list[float]] = {}
-    for mode, env in (("lock-step", {"FB_SIM_LOCKSTEP": "1"}), ("free-running", {"FB_SIM_LOCKSTEP": "0"})):
+    modes = (
+        ("lock-step", {"FB_SIM_LOCKSTEP": "1", "FB_SIM_LOCKSTEP_AHEAD": "1"}),
+        ("at-each-frame", {"FB_SIM_LOCKSTEP": "1", "FB_SIM_LOCKSTEP_AHEAD": "0"}),
+        ("free-running", {"FB_SIM_LOCKSTEP": "0"}),
+    )
+    for mode, env in modes:
         with tempfile.TemporaryDirectory(prefix="fb-ls-") as tmp:
             cluster = Cluster(Path(tmp), realtime=False, env={**env, "FB_MODEL_LATENCY": "none"}).start()
             try:
@@ -94,9 +100,12 @@ def rtf(seeds: int, tasks: list[str]) -> None:
                             rows.setdefault(mode, []).append(r)
             finally:
                 cluster.stop()
-    lock, free = statistics.median(rows["lock-step"]), statistics.median(rows["free-running"])
-    print(f"\nwhole-loop real-time factor, median of {len(rows['lock-step'])} runs each (this machine, one run):")
-    print(f"  lock-step {lock:.2f}, free-running {free:.2f}: lock-step costs {100 * (1 - lock / free):.1f} %")
+    free = statistics.median(rows["free-running"])
+    print(f"\nwhole-loop real-time factor, median of {len(rows['free-running'])} runs each (this machine, one run):")
+    print(f"  free-running {free:.2f}")
+    for mode in ("lock-step", "at-each-frame"):
+        r = statistics.median(rows[mode])
+        print(f"  {mode} {r:.2f}: costs {100 * (1 - r / free):.1f} % against free-running")
 
 
 def repeat(runs: int) -> None:

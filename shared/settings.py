@@ -75,6 +75,12 @@ class Settings(BaseSettings):
         description="with FB_SIM_REALTIME=0: the simulation waits for the brain at each frame and result (false: it "
         "runs free, as fast as it can, and the brain sees what it keeps up with)",
     )
+    sim_lockstep_ahead: bool = Field(
+        True,
+        description="in lock-step: the simulation steps on to the next frame while the brain works on the last one, "
+        "holding what it sends until that frame is acknowledged, and applies what the brain sent about a frame at the "
+        "next one's tick (false: it waits at each frame, and applies it at that frame's tick)",
+    )
     sim_lockstep_timeout_s: float = Field(
         10.0,
         gt=0,

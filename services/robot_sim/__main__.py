@@ -22,6 +22,7 @@ def make(bus: Bus, settings: Settings) -> RobotSim:
             scene_hz=settings.sim_scene_hz,
             rest_scene_hz=settings.sim_rest_scene_hz,
             lockstep=settings.sim_lockstep,
+            lockstep_ahead=settings.sim_lockstep_ahead,
             lockstep_timeout_s=settings.sim_lockstep_timeout_s,
         ),
     )

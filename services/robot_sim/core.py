@@ -135,8 +135,8 @@ class RobotSim:
     async def on_goal(self, env: Envelope) -> None:
         goal = env.decode(ArmGoal)
         source = _source(env)
-        self.worker.post(lambda e: e.start_goal(goal))
-        self.worker.post(lambda e: e.command_from(source))
+        # At a point's tick (SimEngine.at_point); counted once applied (LockstepAck.commands)
+        self.worker.post(lambda e: e.command(source, lambda: e.start_goal(goal)))
 
     async def on_ack(self, env: Envelope) -> None:
         ack = env.decode(LockstepAck)
@@ -161,8 +161,7 @@ class RobotSim:
     async def on_cancel(self, env: Envelope) -> None:
         cancel = env.decode(ArmCancel)
         source = _source(env)
-        self.worker.post(lambda e: e.cancel(cancel.goal_id))
-        self.worker.post(lambda e: e.command_from(source))
+        self.worker.post(lambda e: e.command(source, lambda: e.cancel(cancel.goal_id)))
 
     async def on_estop(self, env: Envelope) -> None:
         stop = env.decode(EStop)
@@ -221,8 +220,8 @@ class RobotSim:
         """The brain's run of the task set up here has ended: the referee judges the scene now."""
         result = env.decode(TaskResult)
         source = _source(env)
-        self.worker.post(lambda e: e.task_ended(result.task_id))
-        self.worker.post(lambda e: e.command_from(source))  # counted as a goal is (LockstepAck.commands)
+        # Counted as a goal is (LockstepAck.commands), and applied at a point's tick as one is
+        self.worker.post(lambda e: e.command(source, lambda: e.task_ended(result.task_id)))
 
     # -- queries
     async def on_inject(self, req: InjectRequest) -> AnomalyLabel:
@@ -230,7 +229,7 @@ class RobotSim:
 
     async def on_capture(self, req: CaptureRequest) -> CameraFrames:
         log.debug("a frame is asked for%s", f": {req.reason}" if req.reason else "")
-        return await self.worker.call(lambda e: e.capture())
+        return await self.worker.call_at_point(lambda e: e.capture())
 
     async def on_refereed_query(self, query: TaskQuery) -> TaskRefereed:
         return await self.worker.call(lambda e: e.refereed(query.task_id))

@@ -10,6 +10,7 @@ and messages: core.py turns bus samples and queries into calls of its methods.
 from __future__ import annotations
 
 import collections
+import logging
 import os
 import time
 from collections.abc import Callable
@@ -65,7 +66,10 @@ JUDGED_KEPT = 64  # the latest tasks judged, so none is judged twice (and their 
 EARLY_CANCELS_KEPT = 64  # cancels of goals not (yet) running, so a goal its cancel overtook is not started
 WORKSPACE = Workspace(x=TOOL_BOX["x"], y=TOOL_BOX["y"], z=TOOL_BOX["z"], max_radius=MAX_RADIUS)
 
+log = logging.getLogger("fb.robot-sim")
+
 Emit = Callable[[str, Message], None]
+Done = Callable[[Any, BaseException | None], None]  # a deferred call's result or error, for its reply
 
 
 @dataclass(frozen=True)
@@ -82,6 +86,7 @@ class RobotSimConfig:
     rest_scene_hz: float = 2.0  # camera frames at rest: no task's run going on, no skill moving (see _scene_hz)
     lockstep: bool = True  # in the fast mode: wait for the brain at each frame and result (False: free-running)
     lockstep_timeout_s: float = 10.0  # wall seconds a lock-step member may take to acknowledge a point
+    lockstep_ahead: bool = True  # in lock-step: step on to the next frame while the brain works on the last one
 
 
 @dataclass(frozen=True)
@@ -115,7 +120,13 @@ class SimEngine:
     def __init__(self, config: RobotSimConfig, emit: Emit) -> None:
         self.config = config
         self.robot = config.robot
-        self.emit = emit
+        self._emit_now = emit
+        # Running ahead of a frame the brain works on (lock-step): what is sent meanwhile, held until it is released,
+        # and the brain's commands that came meanwhile, applied at the next point's tick.
+        self._held: list[tuple[str, Message]] | None = None
+        self._held_for = 0  # the point whose acknowledgement releases them
+        self._deferring = False  # a frame was sent, and the next point is not reached yet
+        self._deferred: list[tuple[Callable[[], Any], Done | None]] = []
         self.bs = SimBrainstem(config.width, config.height, perception="none")
         self.goal: ArmGoal | None = None
         self.lockstep = Lockstep(config.lockstep_timeout_s, self._stalled)
@@ -167,8 +178,10 @@ class SimEngine:
 
     def delay(self) -> float:
         """Seconds of wall time until the next control tick is due; 0 when it is due now."""
+        self._release_held()
         waiting = self.lockstep.remaining()
-        if waiting is not None:
+        self._release_held()  # a point given up on (a member stalled)
+        if waiting is not None and not self._may_run_ahead():
             return max(waiting, 1e-3)  # an acknowledgement (a command) wakes the thread before
         # The fast mode runs as fast as the brain allows while it is at work (or the referee watches); at rest, the
         # world goes on in real time (objects still fall, injected anomalies still unfold) instead of freezing.
@@ -186,6 +199,9 @@ class SimEngine:
 
     def tick(self) -> None:
         """One control period: the skill and physics, the referee, labels, and whatever stream is due."""
+        p = self.lockstep.point
+        if p is not None and self._held is None:  # running ahead of an open frame: the brain hears of it later
+            self._held, self._held_for = [], p.sync
         outcome = self.bs.tick()
         if outcome is not None:
             self._finish(outcome)
@@ -251,13 +267,81 @@ class SimEngine:
 
     # ----- lock-step (lockstep.py) ---------------------------------------------------------------
     def _point(self, kind: str, key: str, msg: ArmResult | CameraFrames) -> None:
-        """Send a frame or a result; in lock-step, as a point the simulation waits at until it is acknowledged."""
+        """Send a frame or a result; in lock-step, as a point the simulation waits at until it is acknowledged.
+        What the brain sent about the frame before this point (while the simulation ran ahead to here) applies now,
+        at this point's tick."""
+        self._deferring = False
+        self._run_deferred()
         if not self.lockstepping:
             self.emit(key, msg)
             return
-        self.lockstep.submit(
-            kind, self.bs.world.time, lambda sync: self.emit(key, msg.model_copy(update={"sync": sync}))
-        )
+
+        def send(sync: int | None) -> None:
+            # A frame sent: the brain's commands about it apply at the next point's tick, whenever they come.
+            self._deferring = kind == "frame" and sync is not None and self.config.lockstep_ahead
+            self.emit(key, msg.model_copy(update={"sync": sync}))
+
+        self.lockstep.submit(kind, self.bs.world.time, send)
+
+    # Running ahead (FB_SIM_LOCKSTEP_AHEAD): while the brain works on a frame, the simulation steps on to the next
+    # point (a frame, a primitive's result) and waits there. What it sends meanwhile is held until the frame is
+    # acknowledged, so the brain hears of nothing after the frame before it is done with it; the brain's commands
+    # that come meanwhile apply at that next point's tick. Either way a command lands at a tick fixed by the points,
+    # one frame period (50 ms at 20 Hz) after the frame it is about, on any machine.
+    def _may_run_ahead(self) -> bool:
+        p = self.lockstep.point
+        return self.config.lockstep_ahead and p is not None and p.kind == "frame" and not self.lockstep.queued
+
+    def emit(self, key: str, msg: Message) -> None:
+        if self._held is not None:
+            self._held.append((key, msg))
+        else:
+            self._emit_now(key, msg)
+
+    def _release_held(self, force: bool = False) -> None:
+        """Send what was held, once the point it ran ahead of is released (force: now, see capture())."""
+        if self._held is None:
+            return
+        p = self.lockstep.point
+        if force or p is None or p.sync != self._held_for:
+            held, self._held = self._held, None
+            for key, msg in held:
+                self._emit_now(key, msg)
+
+    def at_point(self, fn: Callable[[], Any], done: Done | None = None) -> None:
+        """A command of the brain's (a goal, a cancel, a task's end, a frame asked for): now, or, while the
+        simulation runs ahead of a frame, at the next point's tick. done(result, error) replies."""
+        if self._deferring and self.lockstepping:
+            self._deferred.append((fn, done))
+            return
+        self._call(fn, done)
+
+    def command(self, source: str, fn: Callable[[], None]) -> None:
+        """A goal, a cancel or a task's end from `source`, at a point's tick, then counted (LockstepAck.commands)."""
+
+        def apply() -> None:
+            fn()
+            self.command_from(source)
+
+        self.at_point(apply)
+
+    def _run_deferred(self) -> None:
+        deferred, self._deferred = self._deferred, []
+        for fn, done in deferred:
+            self._call(fn, done)
+
+    @staticmethod
+    def _call(fn: Callable[[], Any], done: Done | None) -> None:
+        try:
+            result = fn()
+        except Exception as exc:  # one bad command must not stop the simulation at the point it was deferred to
+            if done is None:
+                log.exception("a command to the simulation failed")
+            else:
+                done(None, exc)
+            return
+        if done is not None:
+            done(result, None)
 
     def ack(self, ack: LockstepAck, source: str) -> None:
         """A member's acknowledgement; applied once every goal and cancel it says it sent before it has come (they
@@ -276,9 +360,10 @@ class SimEngine:
 
     def _apply(self, ack: LockstepAck) -> None:
         if ack.member == "executor" and not ack.hold:
-            # Applied at the point's tick, so the frames that follow are the same on any machine: at the rest rate
-            # while the executor waits out a model's latency (no monitor looks), and one at the instant it ends.
-            self._idle_until = ack.idle_until
+            # Applied at a point's tick (as a command is), so the frames that follow are the same on any machine: at
+            # the rest rate while the executor waits out a model's latency (no monitor looks), one at its end.
+            idle = ack.idle_until
+            self.at_point(lambda: setattr(self, "_idle_until", idle))
         self.lockstep.ack(ack.member, ack.sync, ack.hold, ack.scene)
 
     def _stalled(self, stall: Stall) -> None:
@@ -310,6 +395,7 @@ class SimEngine:
         # Another task begins: the points of the run before are no one's any more (its executor may have died with
         # them unacknowledged, and a new one never saw them); the referee of that run is not kept waiting on them.
         self.lockstep.clear()
+        self._release_held()
         if last is None or last == beginning or last in self.judged:
             return None
         self.running = None  # its run is over (its result never came): the robot is at rest until `beginning` loads
@@ -319,6 +405,9 @@ class SimEngine:
 
     def load(self, task_id: str, setup: SetupRequest | None) -> TaskBegun:
         """A task begins: the scene set up for it (if any) is loaded. Refused if it cannot be."""
+        self._deferring = False
+        self._run_deferred()  # the task before's last commands, before its scene goes
+        self._release_held(force=True)  # and what it sent of the scene before, ahead of the new one's
         if setup is None:
             self.task_id = None  # no scene of its own: nothing for the referee to judge
         else:
@@ -411,9 +500,11 @@ class SimEngine:
         )
 
     def capture(self) -> CameraFrames:
-        """The camera's next frame, now (a query's: nobody waits on it), after a state sample of its instant."""
+        """The camera's next frame, now (a query's: nobody waits on it), after a state sample of its instant. Taken
+        at a point's tick (at_point); what was held running ahead to it goes out first, so the frame's state does."""
         frames = self.bs.render()
         self._state_sample()
+        self._release_held(force=True)
         return self._frames_message(frames)
 
     # ----- streams ---------------------------------------------------------------------------

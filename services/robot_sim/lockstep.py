@@ -100,6 +100,11 @@ class Lockstep:
     def blocked(self) -> bool:
         return self.point is not None or bool(self._queue)
 
+    @property
+    def queued(self) -> bool:
+        """A point waits behind the open one (the simulation ran ahead to it)."""
+        return bool(self._queue)
+
     def ack(self, member: str, sync: int, hold: bool = False, scene: bool = True) -> None:
         """A member's acknowledgement (or hold) of point `sync`; one of an earlier point says nothing new.
         scene=False: perception could not perceive the frame, so the executor will see no scene of it."""

@@ -200,6 +200,28 @@ class SimWorker(Generic[E]):
         self._wake.set()
         return await future
 
+    async def call_at_point(self, fn: Callable[[E], T]) -> T:
+        """As call(), at a lock-step point's tick (the engine's at_point: now, or at the next point while the
+        simulation runs ahead of a frame the brain works on)."""
+
+        def defer(engine: E) -> None:
+            def done(result: Any, error: BaseException | None) -> None:
+                self._reply(future, result, error)
+
+            engine.at_point(lambda: fn(engine), done)  # type: ignore[attr-defined]
+
+        if self.error is not None:
+            raise Refused(f"the simulation stopped after an internal error: {self.error}")
+        if self._stopping.is_set():
+            raise Refused("robot-sim is stopping")
+        assert self._loop is not None, "start() first"
+        future: asyncio.Future[T] = self._loop.create_future()
+        self._pending.add(future)
+        future.add_done_callback(self._pending.discard)
+        self._commands.append(_Command(defer, None))
+        self._wake.set()
+        return await future
+
     def halt(self, fn: Callable[[E], Any]) -> None:
         """Run fn(engine) on the thread before its next tick, ahead of any queued command (the e-stop)."""
         self._halts.append(fn)

@@ -51,7 +51,7 @@ pytestmark = [pytest.mark.sim, pytest.mark.timeout(120)]
 
 @contextlib.asynccontextmanager
 async def running_robot_sim(
-    hub: MemoryHub, camera_hz: float = 0.0, lockstep: bool = False, timeout_s: float = 10.0
+    hub: MemoryHub, camera_hz: float = 0.0, lockstep: bool = False, timeout_s: float = 10.0, ahead: bool = True
 ) -> AsyncIterator[RobotSim]:
     """robot-sim's core on the in-memory bus, as fast as it can run (free-running unless `lockstep`), with frames at
     20 Hz, and the brain's perception of them beside it."""
@@ -65,6 +65,7 @@ async def running_robot_sim(
         scene_hz=20.0,
         lockstep=lockstep,
         lockstep_timeout_s=timeout_s,
+        lockstep_ahead=ahead,
     )
     sim = RobotSim(MemoryBus(hub, "robot-sim", role=RobotSim.ROLE), config)
     await sim.start()
@@ -362,14 +363,17 @@ async def test_an_obstacle_dropped_mid_task_is_an_unknown_object_and_nothing_the
     assert leaks == set()
 
 
-async def test_in_lock_step_the_robot_waits_at_each_point_and_a_cancel_lands_on_the_frame_s_tick(
-    hub: MemoryHub, buses: tuple[MemoryBus, MemoryBus], probe: Probe
+@pytest.mark.parametrize("ahead", [True, False], ids=["running-ahead", "waiting-at-each-frame"])
+async def test_in_lock_step_the_robot_waits_at_each_point_and_a_cancel_lands_on_a_tick_the_points_fix(
+    hub: MemoryHub, buses: tuple[MemoryBus, MemoryBus], probe: Probe, ahead: bool
 ) -> None:
     """FB_SIM_REALTIME=0 with lock-step: the task's beginning, each frame and each result is a point the robot waits
     at until the brain has acknowledged it; a cancel sent on a frame's scene, before its acknowledgement, stops the
-    arm at that frame's tick on any machine; a member that stops answering is reported and left out."""
+    arm at the next frame's tick (running ahead, FB_SIM_LOCKSTEP_AHEAD) or at that frame's (not), on any machine,
+    and the brain hears of nothing after the frame before it has acknowledged it; a member that stops answering is
+    reported and left out."""
     gateway, executor = buses
-    async with running_robot_sim(hub, lockstep=True, timeout_s=2.0) as sim:
+    async with running_robot_sim(hub, lockstep=True, timeout_s=2.0, ahead=ahead) as sim:
         setup = SetupRequest(task_id="t1", scene=SceneSpec(name="block_picking", seed=1), instruction="pick up red")
         await gateway.query(keys.sim_setup(ROBOT), setup, SetupReply, 30.0)
         brain = BrainSkills(executor, ROBOT, lockstep=True)
@@ -395,8 +399,11 @@ async def test_in_lock_step_the_robot_waits_at_each_point_and_a_cancel_lands_on_
         start = sim.engine.bs.world.time
         fired: list[SceneMetadata] = []
 
+        heard: list[tuple[float, float]] = []  # each scene's time, and the latest state the brain had then
+
         async def monitor(env: Envelope) -> None:
             scene = env.decode(SceneMetadata)
+            heard.append((scene.sim_time, brain.state.sim_time if brain.state is not None else -1.0))
             if scene.sim_time > start + 0.2 and not fired:
                 fired.append(scene)
                 await executor.publish(keys.arm_cancel(ROBOT), ArmCancel(goal_id="far", reason="a monitor fired"))
@@ -406,7 +413,10 @@ async def test_in_lock_step_the_robot_waits_at_each_point_and_a_cancel_lands_on_
         await eventually(lambda: any(r.goal_id == "far" for r in probe.of(ArmResult, keys.arm_result(ROBOT))), 30.0)
         [far] = [r for r in probe.of(ArmResult, keys.arm_result(ROBOT)) if r.goal_id == "far"]
         assert far.status == "cancelled" and far.state is not None, far
-        assert far.state.sim_time == pytest.approx(fired[0].sim_time)  # the frame's tick, not a tick after
+        frames = [f.sim_time for f in probe.of(CameraFrames, keys.camera_frames(ROBOT))]
+        landed = min(t for t in frames if t > fired[0].sim_time + 1e-9) if ahead else fired[0].sim_time
+        assert far.state.sim_time == pytest.approx(landed)  # a tick the points fix, not one the load decides
+        assert heard and all(state <= scene + 1e-9 for scene, state in heard), heard  # nothing after it yet
 
         # Perception stops: the robot waits for it FB_SIM_LOCKSTEP_TIMEOUT_S, says so, and goes on without it.
         await sim_perception(sim).stop()
