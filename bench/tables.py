@@ -172,9 +172,12 @@ class Trial:
     brain: dict[str, Any] = field(default_factory=dict)
     cluster: str = "main"
     kind: str = ""  # table 3: first, repeat, paraphrase, variant
+    perturb: dict[str, Any] | None = None  # bench.perturb: SceneSpec.perturb
 
     def body(self) -> dict[str, Any]:
         out: dict[str, Any] = {"instruction": self.instruction, "scene": {"name": self.task, "seed": self.seed}}
+        if self.perturb:
+            out["scene"]["perturb"] = self.perturb
         if self.inject:
             out["inject"] = [self.inject]
         if self.brain:

@@ -20,9 +20,9 @@ from shared.arm.kinematics import IKSolver
 from shared.arm.poses import rotvec_of
 from shared.arm.workspace import WORKSPACE
 from shared.jsonable import jsonable_dict
-from shared.messages import RobotState, SkillSpec
+from shared.messages import Perturb, RobotState, SkillSpec
 from shared.messages.arm import ArmResult, Primitive
-from sim import controller
+from sim import controller, perturb
 from sim import robot_model as rm
 from sim.anomalies import anomaly_specs
 from sim.anomalies.injection import Injector
@@ -87,6 +87,8 @@ class SimBrainstem:
         self._world: World | None = None
         self._scene: Scene | None = None
         self._seed: int | None = None
+        self._perturbation: Perturb | None = None
+        self.perturbed: dict[str, object] = {}  # what this episode's perturbation drew (sim.perturb)
         self._active: _Active | None = None
         self._tracker = HoldTracker(0.5)
         self.arm = Arm(ik=self.ik)  # what the skills know of the robot: its state, the located objects, the grasp
@@ -100,10 +102,18 @@ class SimBrainstem:
     def scenes(self) -> list[str]:
         return scene_names()
 
-    def reset(self, scene: str, seed: int, target: str | None = None, instruction: str | None = None) -> dict:
+    def reset(
+        self,
+        scene: str,
+        seed: int,
+        target: str | None = None,
+        instruction: str | None = None,
+        perturbation: Perturb | None = None,
+    ) -> dict:
         """Load (or reuse) the scene's world and randomise it from seed. Raises UnknownScene.
 
         The success predicate is about `target`, else the object the instruction names, else the scene's default.
+        perturbation: how the scene differs from its model (sim.perturb); what it drew is in `perturbed`.
         """
         sc = get_scene(scene).for_task(target, instruction)
         if scene not in self._worlds:
@@ -120,6 +130,10 @@ class SimBrainstem:
         self.safety_stop = None
         self.injector.reset(int(seed))  # an episode starts with no injections scheduled
         self._world.reset(sc, np.random.default_rng(int(seed)))
+        self._perturbation = perturbation
+        self.perturbed = perturb.apply(self._world, perturbation, int(seed))
+        if cam is not None:
+            self._calibrate(cam)
         self._tracker = HoldTracker(sc.hold_duration)
         self._tracker.update(sc.check(self._world), self._world.time)
         info = sc.info(int(seed))
@@ -150,7 +164,13 @@ class SimBrainstem:
         if cam is None:  # created lazily and once per world: a Renderer costs ~0.4 s
             cam = Camera(w, self.width, self.height, self.perception)
             self._worlds[name] = (w, cam)
+            self._calibrate(cam)
         return cam
+
+    def _calibrate(self, cam: Camera) -> None:
+        """The calibration the camera reports this episode (off from the truth under a perturbation)."""
+        cam.reported, drawn = perturb.reported_calibration(cam.calib, self._perturbation, self._seed or 0)
+        self.perturbed.update(drawn)
 
     # ----- time ------------------------------------------------------------------------------
     def tick(self) -> SkillOutcome | None:

@@ -72,6 +72,7 @@ class Camera:
         self.renderer = mujoco.Renderer(world.model, height, width)
         self.cam_id = world.model.camera(rm.CAMERA).id
         self.calib = calibration_of(world.model, world.data, width, height)
+        self.reported = self.calib  # what calibration() reports: off from the truth under a perturbation
         self.f = self.calib.fx
         # Pixel (u, v) indexes a pixel whose centre is at u + 0.5 in image coordinates.
         self.cx, self.cy = self.calib.cx, self.calib.cy
@@ -112,8 +113,10 @@ class Camera:
         return [e.name for e in self.catalogue] + list(unknown)
 
     def reset(self) -> None:
-        """A new episode: clean frames, and no object's track carries over."""
+        """A new episode: clean frames, and no object's track carries over (nor a frame: the lights and colours may
+        be perturbed differently, sim.perturb)."""
         self.noise = None
+        self._cache = None
         self._oracle_unknown.clear()
         if self.vision is not None:
             self.vision.reset()
@@ -268,7 +271,7 @@ class Camera:
     def calibration(self, timestamp: float = 0.0, frame_id: str = "overhead_camera") -> tuple[CameraCalibration, dict]:
         """What the camera's driver publishes: its intrinsics (foxglove.CameraCalibration) and the pose of its
         optical frame in the world (x right, y down, z out of the lens; translation, rotation as x y z w)."""
-        return self.calib.message(timestamp, frame_id), self.calib.pose()
+        return self.reported.message(timestamp, frame_id), self.reported.pose()
 
     # ----- perception ------------------------------------------------------------------------
     def _jitter(self) -> np.ndarray:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from sim import perturb
 from sim import robot_model as rm
 from sim.scenes.base import Scene
 
@@ -68,6 +69,7 @@ class World:
                 "body_conaffinity",
             )
         }
+        self.perturb_defaults = perturb.Defaults(m)
         self.welded: str | None = None
         self._masks: dict[int, tuple[frozenset[int], np.ndarray]] = {}
         self._shapes: dict[str, list[int]] = {}
@@ -85,6 +87,7 @@ class World:
         m, d = self.model, self.data
         for f, v in self.model_defaults.items():
             getattr(m, f)[:] = v
+        self.perturb_defaults.restore(m)
         self.objects = dict(self.scene_objects)
         self.free = [n for n, o in self.scene_objects.items() if isinstance(o, rm.ObjectSpec)]
         mujoco.mj_resetData(m, d)  # props and the occluder go back to their parking spots (qpos0)

@@ -28,6 +28,7 @@ from shared.arm.workspace import MAX_RADIUS
 from shared.arm.workspace import WORKSPACE as TOOL_BOX
 from shared.bus import keys
 from shared.errors import Refused
+from shared.jsonable import jsonable_dict
 from shared.messages import (
     PRIMITIVE_KINDS,
     AnomalyLabel,
@@ -416,7 +417,9 @@ class SimEngine:
                 if outcome is not None:
                     self._finish(outcome)
             try:
-                self.bs.reset(setup.scene.name, setup.scene.seed, setup.scene.target, setup.instruction)
+                self.bs.reset(
+                    setup.scene.name, setup.scene.seed, setup.scene.target, setup.instruction, setup.scene.perturb
+                )
                 self.bs.schedule_injections([spec.model_dump(exclude_none=True) for spec in setup.inject])
             except (UnknownScene, InjectionRefused) as exc:
                 raise Refused(str(exc)) from None
@@ -524,6 +527,7 @@ class SimEngine:
                 seed=self.bs.seed,
                 task_id=self.task_id,
                 anomalies=anomaly_names(),
+                perturbed=jsonable_dict(self.bs.perturbed),
             ),
             calibration=calibration,
             camera_pose=pose,

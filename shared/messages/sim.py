@@ -4,11 +4,76 @@ injection and its labels, the true poses, and the referee's verdict. The brain n
 from __future__ import annotations
 
 import time
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, StrictInt, model_validator
 
 from shared.messages.base import Message, Quat, Scalar, Vec3
+
+Unit = Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)]
+
+
+class Perturb(BaseModel):
+    """How the scene differs from its model, along the axes benchmarks of robustness use (The Colosseum's): every
+    field optional, none of them as modelled. Random parts (which way a colour or the calibration is off) are drawn
+    from the scene's seed, from a stream of their own: the objects' poses are those of the seed unperturbed. The
+    brain is told none of it; what it knows (the known objects' colours, the table's, the camera's calibration) stays
+    what it was."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    lighting: float | None = Field(
+        default=None,
+        ge=0.2,
+        le=2.0,
+        allow_inf_nan=False,
+        description="a factor on every light's intensity, the headlight's included (0.3: a dim room, 1.5: a bright "
+        "one)",
+    )
+    light_azimuth_deg: float | None = Field(
+        default=None,
+        ge=-180.0,
+        le=180.0,
+        allow_inf_nan=False,
+        description="the side light turned about the vertical by this much (0: from the front right, as modelled; "
+        "the key light shines straight down)",
+    )
+    colour_jitter: float | None = Field(
+        default=None,
+        ge=0.0,
+        le=0.3,
+        allow_inf_nan=False,
+        description="each object's colour moved: each of its RGB channels (0-1, the model's rgba) by a uniform draw "
+        "within plus or minus this, clipped to 0-1 (0.1: a different batch of paint)",
+    )
+    table_rgb: tuple[Unit, Unit, Unit] | None = Field(
+        default=None, description="the table's colour (RGB 0-1; modelled: 0.72 0.62 0.5, a light wood)"
+    )
+    camera_error_cm: float | None = Field(
+        default=None,
+        ge=0.0,
+        le=10.0,
+        allow_inf_nan=False,
+        description="the calibration the brain is given puts the camera this far (cm, in a direction drawn from the "
+        "seed) from its true position",
+    )
+    camera_error_deg: float | None = Field(
+        default=None,
+        ge=0.0,
+        le=10.0,
+        allow_inf_nan=False,
+        description="the calibration the brain is given turns the camera this much (degrees, about an axis drawn from "
+        "the seed) from its true orientation",
+    )
+    friction_scale: float | None = Field(
+        default=None,
+        ge=0.2,
+        le=2.0,
+        allow_inf_nan=False,
+        description="a factor on the objects' sliding friction (the gripper's pads and the table keep theirs)",
+    )
+    mass_scale: float | None = Field(
+        default=None, ge=0.2, le=5.0, allow_inf_nan=False, description="a factor on every object's mass (and inertia)"
+    )
 
 
 class SceneSpec(BaseModel):
@@ -16,6 +81,9 @@ class SceneSpec(BaseModel):
     name: str = Field(min_length=1, max_length=64, description="a registered scene, e.g. block_picking")
     seed: StrictInt = Field(default=0, ge=0, le=2**31 - 1, description="randomizes initial poses; a trial is a seed")
     target: str | None = Field(default=None, max_length=64, description="the object the success predicate is about")
+    perturb: Perturb | None = Field(
+        default=None, description="how the scene differs from its model (docs/benchmarks.md, Perturbations)"
+    )
 
 
 ANOMALY_TYPES = (
@@ -134,6 +202,11 @@ class SimInfo(Message):
     seed: int | None = None
     task_id: str | None = None
     anomalies: list[str] = Field(default_factory=list, description="anomaly types this simulator can inject")
+    perturbed: dict[str, Any] = Field(
+        default_factory=dict,
+        description="what the scene's perturbation drew from its seed (colour shifts, the "
+        "calibration's error), as the scene loaded now has it",
+    )
 
 
 class ObjectPose(Message):

@@ -129,6 +129,21 @@ BAD_BODIES = {
     "seed a fraction": ({"instruction": "pick", "scene": {"name": "block_picking", "seed": 1.5}}, 422, ["seed"]),
     "unknown scene": ({"instruction": "pick", "scene": {"name": "tea_party"}}, 422, ["tea_party", "block_picking"]),
     "unknown robot": ({"instruction": "pick", "robot": "ur10-9"}, 422, ["ur10-9", ROBOT]),
+    "lighting out of range": (
+        {"instruction": "pick", "scene": {"name": "block_picking", "perturb": {"lighting": 5}}},
+        422,
+        ["scene.perturb.lighting", "less than or equal to 2"],
+    ),
+    "an unknown perturbation": (
+        {"instruction": "pick", "scene": {"name": "block_picking", "perturb": {"gravity": 2}}},
+        422,
+        ["scene.perturb.gravity", "not a field"],
+    ),
+    "a table colour of two channels": (
+        {"instruction": "pick", "scene": {"name": "block_picking", "perturb": {"table_rgb": [0.5, 0.5]}}},
+        422,
+        ["scene.perturb.table_rgb"],
+    ),
     "robot not a string": ({"instruction": "pick", "robot": 5}, 422, ["robot"]),
     "unknown field": ({"instruction": "pick", "colour": "red"}, 422, ["colour", "not a field"]),
     "inject of a wrong shape": ({"instruction": "pick", "inject": [{"kind": "slip"}]}, 422, ["inject.0", "type"]),

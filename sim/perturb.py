@@ -1,0 +1,116 @@
+"""Perturbations of a scene (SceneSpec.perturb): what the benchmark varies to find where the brain breaks.
+
+Applied at each reset, after the seed's poses are drawn, to the model the scene's world compiled once: the lights,
+the objects' colours, friction and masses, the table's colour, and the calibration the camera reports (the camera
+itself stays where it is). Every field left out is as modelled, and the next reset restores what this one changed.
+Random parts come from a stream of the seed's own (PERTURB_STREAM), so a perturbed episode has the poses of the same
+seed unperturbed, and repeats exactly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import TYPE_CHECKING
+
+import mujoco
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+if TYPE_CHECKING:
+    from services.perception.calibration import Calibration
+    from shared.messages import Perturb
+    from sim.world import World
+
+PERTURB_STREAM = 0x9E7  # the seed's second stream: [seed, PERTURB_STREAM]
+SIDE_LIGHT = 1  # the model's second light (robot_model.build_mjcf): the one that comes from a side
+
+
+class Defaults:
+    """The model's fields a perturbation changes, as compiled: restored before each episode."""
+
+    def __init__(self, m: mujoco.MjModel) -> None:
+        self.light_diffuse = m.light_diffuse.copy()
+        self.light_specular = m.light_specular.copy()
+        self.light_pos = m.light_pos.copy()
+        self.light_dir = m.light_dir.copy()
+        self.head_diffuse = m.vis.headlight.diffuse.copy()
+        self.head_ambient = m.vis.headlight.ambient.copy()
+        self.geom_rgba = m.geom_rgba.copy()
+        self.geom_friction = m.geom_friction.copy()
+        self.body_mass = m.body_mass.copy()
+        self.body_inertia = m.body_inertia.copy()
+
+    def restore(self, m: mujoco.MjModel) -> None:
+        m.light_diffuse[:] = self.light_diffuse
+        m.light_specular[:] = self.light_specular
+        m.light_pos[:] = self.light_pos
+        m.light_dir[:] = self.light_dir
+        m.vis.headlight.diffuse[:] = self.head_diffuse
+        m.vis.headlight.ambient[:] = self.head_ambient
+        m.geom_rgba[:] = self.geom_rgba
+        m.geom_friction[:] = self.geom_friction
+        m.body_mass[:] = self.body_mass
+        m.body_inertia[:] = self.body_inertia
+
+
+def apply(world: World, p: Perturb | None, seed: int) -> dict[str, object]:
+    """Perturb the world's model for this episode (after Defaults.restore); what was drawn, for the record."""
+    if p is None:
+        return {}
+    m = world.model
+    rng = np.random.default_rng([int(seed), PERTURB_STREAM])
+    drawn: dict[str, object] = {}
+    if p.lighting is not None:
+        m.light_diffuse[:] *= p.lighting
+        m.light_specular[:] *= p.lighting
+        m.vis.headlight.diffuse[:] *= p.lighting
+        m.vis.headlight.ambient[:] *= p.lighting
+    if p.light_azimuth_deg is not None and m.nlight > SIDE_LIGHT:
+        turn = Rotation.from_euler("z", p.light_azimuth_deg, degrees=True).as_matrix()
+        centre = m.geom_pos[world.table_geom] * np.array([1.0, 1.0, 0.0])  # about the vertical through the table
+        m.light_pos[SIDE_LIGHT] = centre + turn @ (m.light_pos[SIDE_LIGHT] - centre)
+        m.light_dir[SIDE_LIGHT] = turn @ m.light_dir[SIDE_LIGHT]
+    objects = sorted(world.objects)  # the scene's entities, in a fixed order: the draws repeat
+    if p.colour_jitter:
+        shifts = {}
+        for name in objects:
+            shift = rng.uniform(-p.colour_jitter, p.colour_jitter, 3)
+            for g in sorted(world.obj_geoms[name]):
+                m.geom_rgba[g, :3] = np.clip(m.geom_rgba[g, :3] + shift, 0.0, 1.0)
+            shifts[name] = [round(float(v), 4) for v in shift]
+        drawn["colour_shift"] = shifts
+    if p.table_rgb is not None:
+        m.geom_rgba[world.table_geom, :3] = p.table_rgb
+    if p.friction_scale is not None:
+        for name in objects:
+            for g in world.obj_geoms[name]:
+                m.geom_friction[g, 0] *= p.friction_scale
+    if p.mass_scale is not None:
+        for name in world.free:
+            b = world.obj_body[name]
+            m.body_mass[b] *= p.mass_scale
+            m.body_inertia[b] *= p.mass_scale
+    return drawn
+
+
+def reported_calibration(true: Calibration, p: Perturb | None, seed: int) -> tuple[Calibration, dict[str, object]]:
+    """The calibration the camera reports: the true one, off by camera_error_cm and camera_error_deg in directions
+    drawn from the seed (a stream after apply()'s: the colours drawn do not move with it)."""
+    if p is None or not (p.camera_error_cm or p.camera_error_deg):
+        return true, {}
+    rng = np.random.default_rng([int(seed), PERTURB_STREAM, 1])
+    shift, axis = _unit(rng), _unit(rng)
+    dt = shift * (p.camera_error_cm or 0.0) / 100.0
+    turn = Rotation.from_rotvec(axis * math.radians(p.camera_error_deg or 0.0)).as_matrix()
+    off = dataclasses.replace(true, R=turn @ true.R, t=true.t + dt)
+    drawn: dict[str, object] = {
+        "camera_shift_m": [round(float(v), 4) for v in dt],
+        "camera_axis": [round(float(v), 4) for v in axis],
+    }
+    return off, drawn
+
+
+def _unit(rng: np.random.Generator) -> np.ndarray:
+    v = rng.normal(size=3)
+    return v / float(np.linalg.norm(v))

@@ -1,0 +1,103 @@
+"""Scene perturbations (SceneSpec.perturb, sim.perturb) on the real MuJoCo model: each changes what it says and
+nothing else, draws from the seed's own stream (the poses are those of the seed unperturbed), repeats exactly, and
+the next episode without it is as modelled again."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+from scipy.spatial.transform import Rotation
+
+from shared.messages import Perturb
+from sim import SimBrainstem
+
+SCENE, SEED = "block_picking", 3
+
+
+def frame(bs: SimBrainstem) -> np.ndarray:
+    rgb, _ = bs.render()
+    return rgb.astype(np.float64)
+
+
+def poses(bs: SimBrainstem) -> dict[str, np.ndarray]:
+    w = bs.world
+    return {n: w.object_pos(n).copy() for n in w.objects}
+
+
+def test_a_perturbation_out_of_range_or_unknown_is_refused_by_name() -> None:
+    with pytest.raises(ValidationError, match="lighting"):
+        Perturb(lighting=5.0)
+    with pytest.raises(ValidationError, match="gravity"):
+        Perturb.model_validate({"gravity": 2.0})
+    with pytest.raises(ValidationError, match="table_rgb"):
+        Perturb.model_validate({"table_rgb": [0.5, 1.5, 0.5]})
+
+
+def test_lighting_dims_the_frame_and_the_next_episode_is_as_modelled(bs: SimBrainstem) -> None:
+    bs.reset(SCENE, SEED)
+    clean, where = frame(bs), poses(bs)
+    bs.reset(SCENE, SEED, perturbation=Perturb(lighting=0.3))
+    dim = frame(bs)
+    assert dim.mean() < 0.6 * clean.mean()
+    assert all(np.allclose(where[n], p) for n, p in poses(bs).items())  # the seed's poses, unperturbed
+    bs.reset(SCENE, SEED)
+    np.testing.assert_array_equal(frame(bs), clean)
+
+
+def test_the_side_light_turns_about_the_vertical(bs: SimBrainstem) -> None:
+    bs.reset(SCENE, SEED)
+    m = bs.world.model
+    pos, direction = m.light_pos[1].copy(), m.light_dir[1].copy()
+    bs.reset(SCENE, SEED, perturbation=Perturb(light_azimuth_deg=90.0))
+    turn = Rotation.from_euler("z", 90.0, degrees=True).as_matrix()
+    np.testing.assert_allclose(m.light_dir[1], turn @ direction, atol=1e-9)
+    assert m.light_pos[1][2] == pytest.approx(pos[2]) and not np.allclose(m.light_pos[1], pos)
+
+
+def test_colours_move_within_the_jitter_from_the_seed_and_repeat(bs: SimBrainstem) -> None:
+    bs.reset(SCENE, SEED)
+    m, w = bs.world.model, bs.world
+    g = w.obj_geom["red_block"]
+    modelled, table = m.geom_rgba[g, :3].copy(), m.geom_rgba[w.table_geom, :3].copy()
+    bs.reset(SCENE, SEED, perturbation=Perturb(colour_jitter=0.1, table_rgb=(0.3, 0.3, 0.35)))
+    first = m.geom_rgba[g, :3].copy()
+    assert 0 < np.abs(first - modelled).max() <= 0.1 + 1e-9
+    np.testing.assert_allclose(m.geom_rgba[w.table_geom, :3], (0.3, 0.3, 0.35))
+    assert set(bs.perturbed["colour_shift"]) == set(w.objects)  # type: ignore[arg-type]
+    bs.reset(SCENE, SEED, perturbation=Perturb(colour_jitter=0.1))
+    np.testing.assert_array_equal(m.geom_rgba[g, :3], first)  # the same draw
+    np.testing.assert_array_equal(m.geom_rgba[w.table_geom, :3], table)  # the table as modelled again
+    bs.reset(SCENE, SEED + 1, perturbation=Perturb(colour_jitter=0.1))
+    assert not np.array_equal(m.geom_rgba[g, :3], first)  # another seed, another batch of paint
+
+
+def test_friction_and_mass_scale_the_objects_only(bs: SimBrainstem) -> None:
+    bs.reset(SCENE, SEED)
+    m, w = bs.world.model, bs.world
+    g, b = w.obj_geom["red_block"], w.obj_body["red_block"]
+    friction, mass, table = m.geom_friction[g, 0], m.body_mass[b], m.geom_friction[w.table_geom, 0]
+    bs.reset(SCENE, SEED, perturbation=Perturb(friction_scale=0.5, mass_scale=2.0))
+    assert m.geom_friction[g, 0] == pytest.approx(0.5 * friction)
+    assert m.body_mass[b] == pytest.approx(2.0 * mass)
+    assert m.geom_friction[w.table_geom, 0] == pytest.approx(table)
+    bs.reset(SCENE, SEED)
+    assert (m.geom_friction[g, 0], m.body_mass[b]) == (friction, mass)
+
+
+def test_the_reported_calibration_is_off_by_the_error_and_the_camera_is_not(bs: SimBrainstem) -> None:
+    bs.reset(SCENE, SEED)
+    true = bs.camera.calib
+    clean = frame(bs)
+    bs.reset(SCENE, SEED, perturbation=Perturb(camera_error_cm=2.0, camera_error_deg=1.5))
+    _, pose = bs.camera.calibration()
+    t = pose["translation"]
+    assert math.dist((t["x"], t["y"], t["z"]), true.t) == pytest.approx(0.02)
+    reported = bs.camera.reported
+    angle = Rotation.from_matrix(reported.R @ true.R.T).magnitude()
+    assert math.degrees(angle) == pytest.approx(1.5)
+    np.testing.assert_array_equal(frame(bs), clean)  # the camera itself did not move
+    bs.reset(SCENE, SEED)
+    assert bs.camera.reported is bs.camera.calib
