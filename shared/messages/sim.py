@@ -6,7 +6,7 @@ from __future__ import annotations
 import time
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, StrictInt, model_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictInt, field_validator, model_validator
 
 from shared.messages.base import Message, Quat, Scalar, Vec3
 
@@ -74,6 +74,13 @@ class Perturb(BaseModel):
     mass_scale: float | None = Field(
         default=None, ge=0.2, le=5.0, allow_inf_nan=False, description="a factor on every object's mass (and inertia)"
     )
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _no_booleans(cls, v: Any) -> Any:
+        if isinstance(v, bool) or (isinstance(v, list | tuple) and any(isinstance(x, bool) for x in v)):
+            raise ValueError("a number, not true or false")
+        return v
 
 
 class SceneSpec(BaseModel):

@@ -139,6 +139,11 @@ BAD_BODIES = {
         422,
         ["scene.perturb.gravity", "not a field"],
     ),
+    "a perturbation given as true or false": (
+        {"instruction": "pick", "scene": {"name": "block_picking", "perturb": {"camera_error_deg": False}}},
+        422,
+        ["scene.perturb.camera_error_deg", "not true or false"],
+    ),
     "a table colour of two channels": (
         {"instruction": "pick", "scene": {"name": "block_picking", "perturb": {"table_rgb": [0.5, 0.5]}}},
         422,
