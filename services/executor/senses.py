@@ -48,17 +48,26 @@ class Senses:
         # Told each lock-step point once whoever waits on it has been woken (the executor's Lockstep.saw).
         self.on_point: Callable[[int | None], None] = lambda sync: None
         self.idle_until: float | None = None  # while it waits out a model's modelled latency (think), until when
+        self._since_seq: int | None = None  # the state the task began with (forget())
+        self._since_sync: int | None = None  # the lock-step point it began at
 
     def start(self) -> None:
         self.bus.subscribe(keys.robot_info(self.robot), self._on_info)
         self.bus.subscribe(keys.perception_scene(self.robot), self._on_scene)
         self.bus.subscribe(keys.robot_state(self.robot), self._on_state)
 
-    def forget(self, state: RobotState | None = None) -> None:
+    def forget(self, state: RobotState | None = None, sync: int | None = None) -> None:
         """What the robot said before a task is not about it (a simulator's clock starts again at a reset): from its
-        state as the task began (TaskBegun.state), if it said."""
+        state as the task began (TaskBegun.state), if it said. What it said before and comes after the beginning's
+        answer (a subscription's queue can be behind a query's reply) is left out: a state numbered before the
+        beginning's (RobotState.seq), a scene of a lock-step point before the beginning's (`sync`)."""
         self.scene, self.state = None, state
         self.seen.clear()
+        self._since_seq = state.seq if state is not None else None
+        self._since_sync = sync
+
+    def _before(self, state: RobotState) -> bool:
+        return self._since_seq is not None and state.seq is not None and state.seq < self._since_seq
 
     def _on_info(self, env: Envelope) -> None:
         self.info = env.decode(RobotInfo)
@@ -71,6 +80,8 @@ class Senses:
 
     async def _on_scene(self, env: Envelope) -> None:
         scene = env.decode(SceneMetadata)
+        if self._since_sync is not None and scene.sync is not None and scene.sync < self._since_sync:
+            return  # a frame of before the task began (forget())
         if scene.sync is not None:
             # The robot sent the state of the frame's instant just before the frame; it travels on its own key, and
             # the monitors must see the two together, on every run alike.
@@ -94,6 +105,8 @@ class Senses:
 
     async def _on_state(self, env: Envelope) -> None:
         state = env.decode(RobotState)
+        if self._before(state):
+            return  # of before the task began (forget())
         if self.state is not None and state.sim_time < self.state.sim_time and self.lockstep:
             return  # one a point already brought (a primitive's result carries the state it ended with)
         self.state = state
@@ -105,7 +118,11 @@ class Senses:
         """A lock-step point came (a frame's scene, a primitive's result with the state it ended with): a wait on
         the robot's state is decided here, at a point, never at whichever state sample arrives first in between
         (the robot does not wait there: what the executor does next would fall on a tick the load decides)."""
-        if state is not None and (self.state is None or state.sim_time >= self.state.sim_time):
+        if (
+            state is not None
+            and not self._before(state)
+            and (self.state is None or state.sim_time >= self.state.sim_time)
+        ):
             self.state = state
         if sync is not None:
             async with self.state_arrived:

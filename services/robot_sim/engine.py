@@ -122,6 +122,7 @@ class SimEngine:
         self.config = config
         self.robot = config.robot
         self._emit_now = emit
+        self._state_seq = 0  # the states reported since start (RobotState.seq)
         # Running ahead of a frame the brain works on (lock-step): what is sent meanwhile, held until it is released,
         # and the brain's commands that came meanwhile, applied at the next point's tick.
         self._held: list[tuple[str, Message]] | None = None
@@ -262,7 +263,7 @@ class SimEngine:
                 reason=reason,
                 peak_force=float(outcome.data.get("peak_force", 0.0)) if outcome else 0.0,
                 sim_duration=outcome.sim_duration if outcome else 0.0,
-                state=self.bs.robot_state(self.robot),
+                state=self._robot_state(),
             ),
         )
 
@@ -557,11 +558,16 @@ class SimEngine:
 
     def _state_sample(self) -> RobotState:
         """The robot's state now, sent once per instant (the controller's rate, and each frame's instant)."""
-        state = self.bs.robot_state(self.robot)
+        state = self._robot_state()
         if self._last_state != state.sim_time:
             self._last_state = state.sim_time
             self.emit(keys.robot_state(self.robot), state)
         return state
+
+    def _robot_state(self) -> RobotState:
+        """The state now, numbered (RobotState.seq: monotonic across scene loads, where the sim clock is not)."""
+        self._state_seq += 1
+        return self.bs.robot_state(self.robot).model_copy(update={"seq": self._state_seq})
 
     def _scene_hz(self) -> float:
         """The camera's frame rate for perception: FB_SIM_SCENE_HZ while a task's run is going on or a watched skill

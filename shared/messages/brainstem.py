@@ -62,6 +62,12 @@ class RobotState(Message):
     safety: Literal["normal", "protective_stop", "emergency_stop"] = Field(
         default="normal", description="the controller's safety status: a protective stop follows a safety limit"
     )
+    seq: int | None = Field(
+        default=None,
+        description="the controller's sample counter since it started (monotonic, as RTDE's timestamp is: a "
+        "simulator's clock starts again at each scene it loads, this does not): a sample older than the task's "
+        "beginning (TaskBegun.state) is of before it",
+    )
 
 
 class SceneMetadata(Message):

@@ -138,8 +138,10 @@ async def test_its_state_is_what_an_arm_and_a_gripper_report(arm: Brainstem, pro
     assert max(gaps) <= 0.05 + 1e-6  # at least 20 Hz of its clock
     assert set(RobotState.model_fields) == {
         "robot", "sim_time", "joints", "gripper", "gripper_target", "gripper_status", "tcp", "skill", "velocities",
-        "estop", "tcp_rotvec", "force", "safety",
+        "estop", "tcp_rotvec", "force", "safety", "seq",
     }  # fmt: skip
+    seqs = [s.seq for s in states if s.seq is not None]  # a controller's counter: it only goes up
+    assert all(a < b for a, b in itertools.pairwise(seqs)), seqs
 
 
 async def test_its_camera_streams_aligned_frames_at_20_hz_while_a_task_runs(

@@ -6,7 +6,7 @@ import asyncio
 
 from services.executor.senses import Senses
 from shared.bus import MemoryBus, MemoryHub, keys
-from shared.messages import SceneMetadata
+from shared.messages import RobotState, SceneMetadata
 from tests.services.util import ROBOT
 
 
@@ -40,3 +40,33 @@ async def test_a_replan_waits_for_a_clean_view_a_while(hub: MemoryHub) -> None:
     assert await asyncio.wait_for(senses.clean_view(1.0), 5.0) is True
     await camera.close()
     await senses.bus.close()
+
+
+async def test_what_the_robot_said_before_the_task_began_and_comes_after_its_beginning_is_left_out(
+    hub: MemoryHub,
+) -> None:
+    """A subscription's queue can be behind a query's reply: the last episode's state (its clock far ahead of the new
+    one's) and its frames' scenes may come after TaskBegun. They are left out by the state's number (RobotState.seq)
+    and the scene's lock-step point; what follows the beginning is taken."""
+    senses = Senses(MemoryBus(hub, "executor"), ROBOT)
+    senses.start()
+    robot, camera = MemoryBus(hub, "robot-sim"), MemoryBus(hub, "perception")
+
+    def state(t: float, seq: int, status: str = "at_position") -> RobotState:
+        return RobotState(
+            robot=ROBOT, sim_time=t, joints=[0.0] * 6, gripper=0.08, tcp=(0, 0, 0), seq=seq, gripper_status=status
+        )  # type: ignore[arg-type]
+
+    senses.forget(state(0.0, 100), sync=50)
+    await robot.publish(keys.robot_state(ROBOT), state(5.64, 99, "object_detected"))  # the last episode's
+    await camera.publish(keys.perception_scene(ROBOT), SceneMetadata(robot=ROBOT, sim_time=5.6, objects=[], sync=49))
+    await asyncio.sleep(0.02)
+    assert senses.state is not None and (senses.state.sim_time, senses.state.seq) == (0.0, 100)
+    assert senses.scene is None and senses.sim_time() == 0.0
+    await senses.point(None, state(5.7, 98, "object_detected"))  # a late result's state
+    assert senses.state.seq == 100
+    await robot.publish(keys.robot_state(ROBOT), state(0.02, 101))
+    await asyncio.sleep(0.02)
+    assert senses.state.seq == 101 and senses.state.sim_time == 0.02
+    for bus in (robot, camera, senses.bus):
+        await bus.close()

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import types
-from typing import Any, Literal, Union, get_args, get_origin
+from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
 import pytest
 from pydantic import BaseModel, ValidationError
@@ -13,7 +13,19 @@ from shared.messages import FoxgloveTime, Message, ParamSpec, SkillSpec, message
 from shared.program import HetProgram, parse_het
 
 # Values for fields whose validators the generic sample would not satisfy: one trigger, the event one (never `after`).
-OVERRIDES: dict[str, dict[str, Any]] = {"InjectSpec": {"at_s": None, "after": None, "on": "region", "count": 2}}
+OVERRIDES: dict[str, dict[str, Any]] = {
+    "InjectSpec": {"at_s": None, "after": None, "on": "region", "count": 2},
+    "Perturb": {
+        "table_rgb": (0.3, 0.3, 0.35),
+        "lighting": 0.5,
+        "light_azimuth_deg": 30.0,
+        "colour_jitter": 0.1,
+        "camera_error_cm": 1.0,
+        "camera_error_deg": 1.0,
+        "friction_scale": 0.8,
+        "mass_scale": 2.0,
+    },
+}
 
 
 def _sample_value(annotation: Any) -> Any:
@@ -26,6 +38,8 @@ def _sample_value(annotation: Any) -> Any:
     if origin in (Union, types.UnionType):
         non_none = [a for a in args if a is not type(None)]
         return _sample_value(non_none[0])
+    if origin is Annotated:  # a constrained type: its base's sample (OVERRIDES gives one in range where needed)
+        return _sample_value(args[0])
     if origin is tuple:
         return tuple(_sample_value(a) for a in args)
     if origin is list:
