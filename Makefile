@@ -34,8 +34,7 @@ browser:
 test: $(STAMP) browser
 	$(PY) -m pytest -m "not bus and not sim and not e2e and not chaos" -q -n 2 --dist worksteal
 	$(PY) -m pytest -m "(bus or sim) and not e2e and not chaos" -q -n 2 --dist worksteal
-	$(PY) -m pytest -m "e2e and not chaos" -q
-	$(PY) -m pytest -m chaos -q
+	$(PY) -m pytest -m "e2e or chaos" -q -n 2 --dist loadfile
 
 test-fast: $(STAMP)
 	$(PY) -m pytest -m "not bus and not sim and not e2e and not chaos" -q
