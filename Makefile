@@ -52,9 +52,11 @@ typecheck: $(STAMP)
 # bench/results/latest. FB_BENCH_EXPERT_URL (e.g. a `make local-llm` server) runs Table 2's local-LLM column.
 bench: $(STAMP)
 	$(PY) -m bench.tables --seeds 3
+	$(PY) -m bench.perturb --quick
 
 bench-full: $(STAMP)
 	$(PY) -m bench.tables --seeds 10 --latest
+	$(PY) -m bench.perturb --out bench/results/perturb
 
 bench-micro: $(STAMP)  ## the bus, the recorder and one task's time
 	$(PY) -m bench.bus_latency

@@ -41,6 +41,11 @@ AXES: dict[str, list[Any]] = {
 TASKS = ["block_picking", "block_stacking", "drawer_closing", "button_pressing"]
 QUICK_TASKS = ["block_picking", "block_stacking"]
 ALL = "all at once"
+# The two lines often coincide: open loop is drawn dashed, over FrankenBot's, so both show.
+STYLES: dict[str, dict[str, object]] = {
+    "FrankenBot": {"marker": "o", "linewidth": 3.0, "markersize": 8},
+    "open loop": {"marker": "s", "linestyle": "--", "linewidth": 1.5, "markersize": 5},
+}
 
 
 def middle() -> dict[str, Any]:
@@ -110,7 +115,8 @@ def plot(rows: list[dict[str, Any]], path: Path) -> None:
                 if ok:
                     xs.append(n)
                     ys.append(100 * sum(ok) / len(ok))
-            ax.plot(xs, ys, marker="o", label=system)
+            style = STYLES.get(system, {})
+            ax.plot(xs, ys, label=system, **style)  # type: ignore[arg-type]
         ax.set_xticks([0, *levels], ["as modelled", *(level(axis, n) for n in levels)], fontsize=7)
         ax.set_title(axis, fontsize=9)
         ax.set_ylim(-5, 105)
