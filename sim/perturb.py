@@ -40,6 +40,7 @@ class Defaults:
         self.geom_friction = m.geom_friction.copy()
         self.body_mass = m.body_mass.copy()
         self.body_inertia = m.body_inertia.copy()
+        self.dirty = False  # masses changed: the constants derived from them were computed anew (set_constants)
 
     def restore(self, m: mujoco.MjModel) -> None:
         m.light_diffuse[:] = self.light_diffuse
@@ -52,6 +53,16 @@ class Defaults:
         m.geom_friction[:] = self.geom_friction
         m.body_mass[:] = self.body_mass
         m.body_inertia[:] = self.body_inertia
+        if self.dirty:
+            set_constants(m)
+            self.dirty = False
+
+
+def set_constants(m: mujoco.MjModel) -> None:
+    """The model's constants derived from its masses (subtree masses, the inverse weights the constraint solver
+    scales its softness by) computed anew, on a scratch MjData (mj_setConst poses it at qpos0). Without it a heavier
+    object held by the weld went unstable (NaN accelerations) and sank into the table."""
+    mujoco.mj_setConst(m, mujoco.MjData(m))
 
 
 def apply(world: World, p: Perturb | None, seed: int) -> dict[str, object]:
@@ -91,6 +102,8 @@ def apply(world: World, p: Perturb | None, seed: int) -> dict[str, object]:
             b = world.obj_body[name]
             m.body_mass[b] *= p.mass_scale
             m.body_inertia[b] *= p.mass_scale
+        set_constants(m)
+        world.perturb_defaults.dirty = True
     return drawn
 
 
