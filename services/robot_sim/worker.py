@@ -188,14 +188,7 @@ class SimWorker(Generic[E]):
 
     async def call(self, fn: Callable[[E], T]) -> T:
         """Run fn(engine) on the thread, after the commands before it; its result, or the exception it raised."""
-        if self.error is not None:
-            raise Refused(f"the simulation stopped after an internal error: {self.error}")
-        if self._stopping.is_set():
-            raise Refused("robot-sim is stopping")
-        assert self._loop is not None, "start() first"
-        future: asyncio.Future[T] = self._loop.create_future()
-        self._pending.add(future)
-        future.add_done_callback(self._pending.discard)
+        future: asyncio.Future[T] = self._future()
         self._commands.append(_Command(fn, future))
         self._wake.set()
         return await future
@@ -203,6 +196,7 @@ class SimWorker(Generic[E]):
     async def call_at_point(self, fn: Callable[[E], T]) -> T:
         """As call(), at a lock-step point's tick (the engine's at_point: now, or at the next point while the
         simulation runs ahead of a frame the brain works on)."""
+        future: asyncio.Future[T] = self._future()
 
         def defer(engine: E) -> None:
             def done(result: Any, error: BaseException | None) -> None:
@@ -210,17 +204,21 @@ class SimWorker(Generic[E]):
 
             engine.at_point(lambda: fn(engine), done)  # type: ignore[attr-defined]
 
+        self._commands.append(_Command(defer, None))
+        self._wake.set()
+        return await future
+
+    def _future(self) -> asyncio.Future[Any]:
+        """A reply's future, kept until it is settled (stop() cancels those left); refused once the thread stops."""
         if self.error is not None:
             raise Refused(f"the simulation stopped after an internal error: {self.error}")
         if self._stopping.is_set():
             raise Refused("robot-sim is stopping")
         assert self._loop is not None, "start() first"
-        future: asyncio.Future[T] = self._loop.create_future()
+        future: asyncio.Future[Any] = self._loop.create_future()
         self._pending.add(future)
         future.add_done_callback(self._pending.discard)
-        self._commands.append(_Command(defer, None))
-        self._wake.set()
-        return await future
+        return future
 
     def halt(self, fn: Callable[[E], Any]) -> None:
         """Run fn(engine) on the thread before its next tick, ahead of any queued command (the e-stop)."""
