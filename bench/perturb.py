@@ -22,9 +22,8 @@ from pathlib import Path
 from typing import Any
 
 from bench.tables import CAMERA_OFF, Runner, Trial, git_commit, run_all
-from bench.task_suite import EXAMPLES, wilson
+from bench.task_suite import EXAMPLES, HELD_OUT, wilson
 
-HELD_OUT = 1000  # the benchmark's seeds start here (docs/benchmarks.md)
 SYSTEMS: dict[str, dict[str, Any]] = {"FrankenBot": {}, "open loop": {"handling": "open_loop"}}
 # Each axis's levels, mildest first; the middle one is used in the "all at once" row. As modelled is level 0 of
 # every axis: the clean row.

@@ -53,7 +53,7 @@ import httpx
 from bench import paper
 from bench.anomaly_table import ROWS
 from bench.memory_session import session
-from bench.task_suite import EXAMPLES, wilson
+from bench.task_suite import EXAMPLES, HELD_OUT, wilson
 from services.cluster import Cluster
 from services.planner.prompt import tokens
 from shared.messages import BrainOptions
@@ -207,7 +207,7 @@ def plan_trials(
     trials: list[Trial] = []
     if "1" in tables:
         for task in tasks or TASKS:
-            for seed in range(seeds):
+            for seed in range(HELD_OUT, HELD_OUT + seeds):
                 for condition in ("clean", "disturbed"):
                     inject = disturbance(task, seed) if condition == "disturbed" else None
                     for system, brain in T1_SYSTEMS.items():
@@ -220,7 +220,7 @@ def plan_trials(
         for kind, (task, event) in TABLE2_ROWS.items():
             if types is not None and kind not in types:
                 continue
-            for seed in range(seeds):
+            for seed in range(HELD_OUT, HELD_OUT + seeds):
                 trials.append(Trial("2", "clean", task, seed, EXAMPLES[task], brain={"memory": False}))
                 for strategy, brain in T2_STRATEGIES.items():
                     if strategy == "expert" and not expert:

@@ -25,6 +25,9 @@ from services.planner.offline import RULES
 EXAMPLES = {r.name: r.example for r in RULES}
 
 
+HELD_OUT = 1000  # the benchmark's seeds start here; tests, tuning and debugging use seeds below (docs/benchmarks.md)
+
+
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
     """The 95 % Wilson score interval of k successes in n trials."""
     if n == 0:

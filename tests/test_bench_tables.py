@@ -36,7 +36,8 @@ def test_the_trials_of_a_quick_run() -> None:
     t1 = [t for t in trials if t.table == "1"]
     assert len(t1) == 10 * 2 * 3 and all(t.brain["memory"] is False for t in t1)
     disturbed = {(t.task, t.seed): t.inject for t in t1 if t.condition == "disturbed"}
-    same = [t.inject for t in t1 if t.condition == "disturbed" and (t.task, t.seed) == ("block_picking", 0)]
+    assert {t.seed for t in t1} == {tables.HELD_OUT}  # the benchmark's seeds: from 1000 up
+    same = [t.inject for t in t1 if t.condition == "disturbed" and (t.task, t.seed) == ("block_picking", 1000)]
     assert len(same) == 3 and same.count(same[0]) == 3  # every system gets the same disturbance
     for (task, _), inject in disturbed.items():
         assert inject is None or (inject["type"], inject["on"]) in tables.FITS[task]
@@ -196,7 +197,8 @@ def test_trials_alike_run_once_and_share_their_row(tmp_path: Path) -> None:
         next(t for t in trials if (t.table, t.system, t.condition) == ("1", "full", "clean"))
     )
     instruction = "pick up the red block"
-    nothing = tables.Trial("1", "full", "block_picking", 0, instruction, "disturbed", brain={"memory": False})
+    seed = tables.HELD_OUT
+    nothing = tables.Trial("1", "full", "block_picking", seed, instruction, "disturbed", brain={"memory": False})
     trials.append(nothing)  # a disturbed draw that injects nothing: its seed's clean trial
     rows = tables.run_all(trials, runner, lambda k, n, t, r: None)
     assert len(runner.ran) == len(trials) - 2 and len(rows) == len(trials)
