@@ -22,6 +22,9 @@ if TYPE_CHECKING:
     from shared.messages import Perturb
     from sim.world import World
 
+# The model's fields mj_setConst derives from the masses, and its statistics: as compiled, restored at each load.
+DERIVED = ("body_subtreemass", "body_invweight0", "dof_invweight0", "tendon_invweight0", "actuator_acc0")
+STAT = ("meaninertia", "meanmass", "meansize", "extent", "center")
 PERTURB_STREAM = 0x9E7  # the seed's second stream: [seed, PERTURB_STREAM]
 SIDE_LIGHT = 1  # the model's second light (robot_model.build_mjcf): the one that comes from a side
 
@@ -40,7 +43,9 @@ class Defaults:
         self.geom_friction = m.geom_friction.copy()
         self.body_mass = m.body_mass.copy()
         self.body_inertia = m.body_inertia.copy()
-        self.dirty = False  # masses changed: the constants derived from them were computed anew (set_constants)
+        # What the compiler derived from the masses (set_constants computes them anew under mass_scale)
+        self.derived = {f: getattr(m, f).copy() for f in DERIVED}
+        self.stat = {f: np.copy(getattr(m.stat, f)) for f in STAT}
 
     def restore(self, m: mujoco.MjModel) -> None:
         m.light_diffuse[:] = self.light_diffuse
@@ -53,9 +58,13 @@ class Defaults:
         m.geom_friction[:] = self.geom_friction
         m.body_mass[:] = self.body_mass
         m.body_inertia[:] = self.body_inertia
-        if self.dirty:
-            set_constants(m)
-            self.dirty = False
+        for f, v in self.derived.items():
+            getattr(m, f)[:] = v
+        for f, v in self.stat.items():
+            if v.ndim:
+                getattr(m.stat, f)[:] = v
+            else:
+                setattr(m.stat, f, float(v))
 
 
 def set_constants(m: mujoco.MjModel) -> None:
@@ -97,13 +106,14 @@ def apply(world: World, p: Perturb | None, seed: int) -> dict[str, object]:
         for name in objects:
             for g in world.obj_geoms[name]:
                 m.geom_friction[g, 0] *= p.friction_scale
+    if p.lighting is not None or p.light_azimuth_deg is not None:
+        mujoco.mj_forward(m, world.data)  # the lights' world positions, for a frame before the first step
     if p.mass_scale is not None:
         for name in world.free:
             b = world.obj_body[name]
             m.body_mass[b] *= p.mass_scale
             m.body_inertia[b] *= p.mass_scale
         set_constants(m)
-        world.perturb_defaults.dirty = True
     return drawn
 
 

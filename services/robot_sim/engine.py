@@ -279,8 +279,12 @@ class SimEngine:
             return
 
         def send(sync: int | None) -> None:
-            # A frame sent: the brain's commands about it apply at the next point's tick, whenever they come.
-            self._deferring = kind == "frame" and sync is not None and self.config.lockstep_ahead
+            # A frame sent: the brain's commands about it apply at the next point's tick, whenever they come. One
+            # sent from the queue with another point behind it (the simulation is parked at that one's tick):
+            # they apply now, at that tick, since nothing steps until they have.
+            self._deferring = (
+                kind == "frame" and sync is not None and self.config.lockstep_ahead and not self.lockstep.queued
+            )
             self.emit(key, msg.model_copy(update={"sync": sync}))
 
         self.lockstep.submit(kind, self.bs.world.time, send)
@@ -322,8 +326,10 @@ class SimEngine:
         """A goal, a cancel or a task's end from `source`, at a point's tick, then counted (LockstepAck.commands)."""
 
         def apply() -> None:
-            fn()
-            self.command_from(source)
+            try:
+                fn()
+            finally:  # counted even if it failed: an acknowledgement that waits for it must not wait forever
+                self.command_from(source)
 
         self.at_point(apply)
 
@@ -361,9 +367,11 @@ class SimEngine:
             self._apply(parked.popleft())
 
     def _apply(self, ack: LockstepAck) -> None:
-        if ack.member == "executor" and not ack.hold:
+        p = self.lockstep.point
+        if ack.member == "executor" and not ack.hold and p is not None and ack.sync >= p.sync:
             # Applied at a point's tick (as a command is), so the frames that follow are the same on any machine: at
-            # the rest rate while the executor waits out a model's latency (no monitor looks), one at its end.
+            # the rest rate while the executor waits out a model's latency (no monitor looks), one at its end. An
+            # acknowledgement of a point gone by (the last episode's) says nothing of now.
             idle = ack.idle_until
             self.at_point(lambda: setattr(self, "_idle_until", idle))
         self.lockstep.ack(ack.member, ack.sync, ack.hold, ack.scene)
@@ -434,7 +442,12 @@ class SimEngine:
         self.running = task_id
         self._next_scene = min(self._next_scene, self.bs.world.time)  # from rest: a scene at once
         self.announcement = self._announcement()
-        for key, msg in self.announcement.info_messages():
+        # The calibration too: a perturbed scene's camera reports another one, and perception must have it before
+        # the first frame (the announcements repeat it every few seconds, on the wall clock).
+        for key, msg in [
+            *self.announcement.camera_messages(self.robot, time.time()),
+            *self.announcement.info_messages(),
+        ]:
             self.emit(key, msg)
         state = self._state_sample()
         return TaskBegun(

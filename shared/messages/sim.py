@@ -69,7 +69,8 @@ class Perturb(BaseModel):
         ge=0.2,
         le=2.0,
         allow_inf_nan=False,
-        description="a factor on the objects' sliding friction (the gripper's pads and the table keep theirs)",
+        description="a factor on the objects' and fixtures' sliding friction (the gripper's pads and the table keep "
+        "theirs)",
     )
     mass_scale: float | None = Field(
         default=None, ge=0.2, le=5.0, allow_inf_nan=False, description="a factor on every object's mass (and inertia)"

@@ -9,6 +9,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import itertools
+import math
 from collections.abc import AsyncIterator
 from typing import Any
 
@@ -24,9 +25,11 @@ from shared.messages import (
     ArmResult,
     BeginTask,
     CameraFrames,
+    FrameTransform,
     InjectSpec,
     LockstepStall,
     MoveJ,
+    Perturb,
     RobotInfo,
     RobotState,
     SceneMetadata,
@@ -451,3 +454,22 @@ async def test_in_lock_step_the_camera_frames_at_rest_while_the_executor_waits_o
         assert any(abs(t - 1.0) < 0.021 for t in times), times  # the first tick at or after 1.0
         after = [t for t in times if 1.0 - 1e-9 <= t <= 1.5]
         assert len(after) >= 9 and max(b - a for a, b in itertools.pairwise(after)) <= 0.05 + 0.02 + 1e-6, after
+
+
+async def test_a_scene_whose_camera_is_perturbed_reports_its_calibration_before_its_first_frame(
+    robot_sim: RobotSim, buses: tuple[MemoryBus, MemoryBus], probe: Probe
+) -> None:
+    """SceneSpec.perturb's camera error: the calibration the camera reports is off by it, and goes out as the scene
+    loads, ahead of the task's first frame (not only with the announcements every few seconds)."""
+    gateway, executor = buses
+    true = robot_sim.engine.bs.camera.calib.t.copy()
+    scene = SceneSpec(name="block_picking", seed=1, perturb=Perturb(camera_error_cm=2.0))
+    await gateway.query(keys.sim_setup(ROBOT), SetupRequest(task_id="t1", scene=scene), SetupReply, 30.0)
+    before = len(probe.of(FrameTransform, keys.camera_transform(ROBOT)))
+    frames_before = len(probe.of(CameraFrames, keys.camera_frames(ROBOT)))
+    await executor.query(keys.robot_begin(ROBOT), BeginTask(task_id="t1"), TaskBegun, 30.0)
+    await eventually(lambda: len(probe.of(CameraFrames, keys.camera_frames(ROBOT))) > frames_before + 1, 30.0)
+    sent = probe.of(FrameTransform, keys.camera_transform(ROBOT))[before:]
+    assert sent, "no calibration as the scene loaded"
+    t = sent[0].translation
+    assert math.dist((t.x, t.y, t.z), true) == pytest.approx(0.02, abs=1e-6)

@@ -79,7 +79,7 @@ def test_friction_and_mass_scale_the_objects_only(bs: SimBrainstem) -> None:
     m, w = bs.world.model, bs.world
     g, b = w.obj_geom["red_block"], w.obj_body["red_block"]
     friction, mass, table = m.geom_friction[g, 0], m.body_mass[b], m.geom_friction[w.table_geom, 0]
-    weight0 = m.body_invweight0[b].copy()
+    weight0, inertia = m.body_invweight0[b].copy(), m.stat.meaninertia
     bs.reset(SCENE, SEED, perturbation=Perturb(friction_scale=0.5, mass_scale=2.0))
     assert m.geom_friction[g, 0] == pytest.approx(0.5 * friction)
     assert m.body_mass[b] == pytest.approx(2.0 * mass)
@@ -88,7 +88,8 @@ def test_friction_and_mass_scale_the_objects_only(bs: SimBrainstem) -> None:
     assert m.geom_friction[w.table_geom, 0] == pytest.approx(table)
     bs.reset(SCENE, SEED)
     assert (m.geom_friction[g, 0], m.body_mass[b], m.body_subtreemass[b]) == (friction, mass, mass)
-    np.testing.assert_allclose(m.body_invweight0[b], weight0)
+    np.testing.assert_array_equal(m.body_invweight0[b], weight0)  # as compiled, not computed anew
+    assert m.stat.meaninertia == inertia
 
 
 def test_the_reported_calibration_is_off_by_the_error_and_the_camera_is_not(bs: SimBrainstem) -> None:
