@@ -1,12 +1,13 @@
-"""Lock-step time: in the fast mode the simulation never runs ahead of the brain.
+"""Lock-step time: in the fast mode the simulation never runs more than a frame ahead of the brain.
 
 Each camera frame and each primitive's result is a point (a number, `sync`, on the message). Once it has sent one,
-the simulation does not step until every member that reacts to it has acknowledged it (LockstepAck): a frame
-waits for perception (which acknowledges once it has published the frame's scene) and for the executor (which
-acknowledges the scene once its monitors have looked and whatever they decided has been sent); a result waits for
-the executor (once it has sent its next goal, or gone to wait for the world). What the brain sends before it
-acknowledges is applied at the tick of the point, so a monitor that fires on a frame stops its skill at that
-frame's tick on any machine, and a run repeats exactly whatever the load.
+the simulation does not step past the next point until every member that reacts to it has acknowledged it
+(LockstepAck): a frame waits for perception (which acknowledges once it has published the frame's scene) and for
+the executor (which acknowledges the scene once its monitors have looked and whatever they decided has been sent);
+a result waits for the executor (once it has sent its next goal, or gone to wait for the world). What the brain
+sends about a point is applied at a tick the points fix (a result's; the next point's after a frame, the engine
+running ahead to it meanwhile: SimEngine's FB_SIM_LOCKSTEP_AHEAD), so a monitor that fires on a frame stops its
+skill at the same tick on any machine, and a run repeats exactly whatever the load.
 
 A member still thinking (the executor waiting for a program) says so (`hold`), which starts its timeout again. A
 member that does not answer within the timeout is logged, reported (LockstepStall) and left out of later points
