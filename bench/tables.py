@@ -673,8 +673,8 @@ def table2(rows: list[dict[str, Any]], expert_note: str) -> str:
         "simulated seconds from the injection's effect to the detection, p50 and p95 (services/gateway/sightings.py "
         "says which detections can see each type, and within what window).",
         "",
-        "- **naive rollback**: on a detected anomaly, the step that failed again from where the arm is, up to 3 "
-        "times, no diagnosis.",
+        "- **naive rollback**: on a detected anomaly, back to the failed stage's start (its last locate: the object "
+        "located afresh) and on from there, up to 3 times, no diagnosis.",
         "- **full replan**: every detected anomaly straight to the cortex (tier 3).",
         f"- **local LLM**: every anomaly to the anomaly expert's language model alone. {expert_note}",
         "- **MAH**: the three tiers.",

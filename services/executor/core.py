@@ -54,7 +54,7 @@ log = logging.getLogger("fb.executor")
 MAX_KNOWN_TASKS = 4096  # task ids remembered, so a request sent again (a gateway's restart) runs once
 MAX_RESULTS_KEPT = 256  # the latest results, for a gateway that was down when they were published
 CLEAN_VIEW_S = 5.0  # before a replan: how long (simulated s) the camera's noise is waited out
-ROLLBACKS = 3  # rollback handling: the failed step again, at most this many times per task
+ROLLBACKS = 3  # rollback handling: the failed stage again (from its locate), at most this many times per task
 MAX_STEPS = 60  # stepwise programs: skill calls per task, at most
 
 
@@ -290,14 +290,14 @@ class Executor:
             if handling == "open_loop":  # what single-shot code generation does: the first failure ends the task
                 record["tier"] = 0
                 raise TaskFailed(f"{anomaly.reason} (open loop: no monitors, no recovery)")
-            if handling == "rollback":  # the step that failed again, from where the arm is, with no diagnosis
+            if handling == "rollback":  # back to the failed stage's start (its locate), with no diagnosis
                 record["tier"] = 0
-                at = anomaly.node or runner.current
+                at = runner.stage_start(anomaly.node or runner.current)
                 if rollbacks_left <= 0 or at is None:
                     raise TaskFailed(f"{anomaly.reason} (rolled back {ROLLBACKS} times: no rollbacks left)")
                 rollbacks_left -= 1
                 record["open"] = True
-                await self.event(req.task_id, "info", f"rollback: {at} again", tier=0, node=at)
+                await self.event(req.task_id, "info", f"rollback: from {at}, the stage's start", tier=0, node=at)
                 runner.resume(runner.program, at)
                 continue
             # Tier 2: the local anomaly expert, when the failure is in the main traversal and it has a recovery;

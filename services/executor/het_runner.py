@@ -127,8 +127,16 @@ class HetRunner:
         self._fired: str | None = None
         self._fired_event = asyncio.Event()
         self._paused = False
+        self._stage: tuple[str, int] | None = None  # the last locate of the main traversal, and its stack depth
 
     # ------------------------------------------------------------------ tier-2 edits
+    def stage_start(self, at: str | None) -> str | None:
+        """Where the stage of node `at` starts: the main traversal's last locate, where it ran in the same function
+        call as `at` (naive rollback goes back there, so the object is located afresh); else `at` itself."""
+        if self._stage is not None and self._stage[1] == len(self.stack) and self._stage[0] in self.program.nodes:
+            return self._stage[0]
+        return at
+
     def resume(self, program: HetProgram, at: str | None) -> None:
         """Continue with an edited tree, at node `at` (the call stack and counters are kept)."""
         self.program = program
@@ -208,6 +216,8 @@ class HetRunner:
         """Run one node; return the id of the next one (the same id when a monitor preempted it)."""
         frame = stack[-1]
         if isinstance(node, SkillNode):
+            if node.skill == "locate" and preemptible:  # a stage starts where the main traversal locates
+                self._stage = (node.id, len(stack))
             return await self._skill(node, frame, preemptible)
         if isinstance(node, CallNode):
             spec = self.program.functions.get(node.function)

@@ -142,13 +142,14 @@ async def test_only_a_run_with_monitors_asks_the_robot_to_watch_its_skills(rig: 
         assert {g.watch for g in goals} == {task_id == "full"}, goals
 
 
-async def test_rollback_runs_the_failed_step_again_without_a_diagnosis(rig: Rig) -> None:
+async def test_rollback_goes_back_to_the_stage_s_locate_without_a_diagnosis(rig: Rig) -> None:
     rig.planner(lambda req: [program_message(req)])
     diagnosed = rig.expert()
     rig.robot.script["grasp"] = [("failed", "nothing between the fingers")] * 2
     result = await run_with(rig, {"handling": "rollback"})
     assert result.outcome == "completed", result.reason
-    assert rig.robot.skills_run() == ["locate", "move_above", "grasp", "grasp", "grasp", "lift"]
+    stage = ["locate", "move_above", "grasp"]  # the paper's naive rollback: the failed stage again, located afresh
+    assert rig.robot.skills_run() == [*stage, *stage, *stage, "lift"]
     assert diagnosed == [] and result.vlm_calls == 1
     # the first rollback did not resolve it (the step failed again), the second did
     assert [(a["tier"], a["resolved"]) for a in result.detections] == [(0, False), (0, True)]
