@@ -413,8 +413,9 @@ class SimBrainstem:
             status = "object_detected" if q > target else "stopped_opening"
         return 2.0 * q, 2.0 * target, status
 
-    def robot_state(self, robot: str = "") -> RobotState:
-        """What the arm's controller, the gripper and the wrist's sensor report (RTDE's and the 2F-85's fields)."""
+    def robot_state(self, robot: str = "", seq: int | None = None) -> RobotState:
+        """What the arm's controller, the gripper and the wrist's sensor report (RTDE's and the 2F-85's fields);
+        seq: the sample's number (RobotState.seq)."""
         w = self.world
         opening, target, status = self.gripper_signals()
         return RobotState(
@@ -431,6 +432,7 @@ class SimBrainstem:
             velocities=w.arm_qvel().tolist(),
             estop=self._estop,
             safety="emergency_stop" if self._estop is not None else "normal",
+            seq=seq,
         )
 
     def state(self) -> dict:

@@ -22,44 +22,40 @@ if TYPE_CHECKING:
     from shared.messages import Perturb
     from sim.world import World
 
-# The model's fields mj_setConst derives from the masses, and its statistics: as compiled, restored at each load.
-DERIVED = ("body_subtreemass", "body_invweight0", "dof_invweight0", "tendon_invweight0", "actuator_acc0")
+# The model's arrays a perturbation changes, those mj_setConst derives from the masses among them: World keeps them
+# as compiled and restores them at each reset (World.model_defaults). The statistics mj_setConst recomputes too.
+MODEL_FIELDS = (
+    "light_diffuse",
+    "light_specular",
+    "light_pos",
+    "light_dir",
+    "geom_rgba",
+    "geom_friction",
+    "body_mass",
+    "body_inertia",
+    "body_subtreemass",
+    "body_invweight0",
+    "dof_invweight0",
+    "tendon_invweight0",
+    "actuator_acc0",
+)
 STAT = ("meaninertia", "meanmass", "meansize", "extent", "center")
 PERTURB_STREAM = 0x9E7  # the seed's second stream: [seed, PERTURB_STREAM]
 SIDE_LIGHT = 1  # the model's second light (robot_model.build_mjcf): the one that comes from a side
 
 
 class Defaults:
-    """The model's fields a perturbation changes, as compiled: restored before each episode."""
+    """What a perturbation changes outside the model's arrays (World.model_defaults restores those, MODEL_FIELDS):
+    the headlight and the model's statistics, as compiled, restored before each episode."""
 
     def __init__(self, m: mujoco.MjModel) -> None:
-        self.light_diffuse = m.light_diffuse.copy()
-        self.light_specular = m.light_specular.copy()
-        self.light_pos = m.light_pos.copy()
-        self.light_dir = m.light_dir.copy()
         self.head_diffuse = m.vis.headlight.diffuse.copy()
         self.head_ambient = m.vis.headlight.ambient.copy()
-        self.geom_rgba = m.geom_rgba.copy()
-        self.geom_friction = m.geom_friction.copy()
-        self.body_mass = m.body_mass.copy()
-        self.body_inertia = m.body_inertia.copy()
-        # What the compiler derived from the masses (set_constants computes them anew under mass_scale)
-        self.derived = {f: getattr(m, f).copy() for f in DERIVED}
         self.stat = {f: np.copy(getattr(m.stat, f)) for f in STAT}
 
     def restore(self, m: mujoco.MjModel) -> None:
-        m.light_diffuse[:] = self.light_diffuse
-        m.light_specular[:] = self.light_specular
-        m.light_pos[:] = self.light_pos
-        m.light_dir[:] = self.light_dir
         m.vis.headlight.diffuse[:] = self.head_diffuse
         m.vis.headlight.ambient[:] = self.head_ambient
-        m.geom_rgba[:] = self.geom_rgba
-        m.geom_friction[:] = self.geom_friction
-        m.body_mass[:] = self.body_mass
-        m.body_inertia[:] = self.body_inertia
-        for f, v in self.derived.items():
-            getattr(m, f)[:] = v
         for f, v in self.stat.items():
             if v.ndim:
                 getattr(m.stat, f)[:] = v

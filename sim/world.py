@@ -57,7 +57,7 @@ class World:
         self.table_geom = m.geom(rm.TABLE_GEOM).id
         self.occluder_mocap = int(m.body_mocapid[m.body(rm.OCCLUDER).id])
         self.occluder_geom = m.geom(f"{rm.OCCLUDER}_geom").id
-        # Model fields that injections change at run time, restored at every reset.
+        # Model fields that injections and perturbations change at run time, restored at every reset.
         self.model_defaults = {
             f: getattr(m, f).copy()
             for f in (
@@ -67,6 +67,7 @@ class World:
                 "body_gravcomp",
                 "body_contype",
                 "body_conaffinity",
+                *perturb.MODEL_FIELDS,
             )
         }
         self.perturb_defaults = perturb.Defaults(m)

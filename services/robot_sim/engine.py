@@ -180,9 +180,8 @@ class SimEngine:
 
     def delay(self) -> float:
         """Seconds of wall time until the next control tick is due; 0 when it is due now."""
-        self._release_held()
         waiting = self.lockstep.remaining()
-        self._release_held()  # a point given up on (a member stalled)
+        self._release_held()  # once the point it ran ahead of is acknowledged (or given up on: a member stalled)
         if waiting is not None and not self._may_run_ahead():
             return max(waiting, 1e-3)  # an acknowledgement (a command) wakes the thread before
         # The fast mode runs as fast as the brain allows while it is at work (or the referee watches); at rest, the
@@ -272,7 +271,6 @@ class SimEngine:
         """Send a frame or a result; in lock-step, as a point the simulation waits at until it is acknowledged.
         What the brain sent about the frame before this point (while the simulation ran ahead to here) applies now,
         at this point's tick."""
-        self._deferring = False
         self._run_deferred()
         if not self.lockstepping:
             self.emit(key, msg)
@@ -334,6 +332,8 @@ class SimEngine:
         self.at_point(apply)
 
     def _run_deferred(self) -> None:
+        """A point is reached (or a scene loads): what waited for it applies now, and nothing more waits."""
+        self._deferring = False
         deferred, self._deferred = self._deferred, []
         for fn, done in deferred:
             self._call(fn, done)
@@ -415,7 +415,6 @@ class SimEngine:
 
     def load(self, task_id: str, setup: SetupRequest | None) -> TaskBegun:
         """A task begins: the scene set up for it (if any) is loaded. Refused if it cannot be."""
-        self._deferring = False
         self._run_deferred()  # the task before's last commands, before its scene goes
         self._release_held(force=True)  # and what it sent of the scene before, ahead of the new one's
         if setup is None:
@@ -580,7 +579,7 @@ class SimEngine:
     def _robot_state(self) -> RobotState:
         """The state now, numbered (RobotState.seq: monotonic across scene loads, where the sim clock is not)."""
         self._state_seq += 1
-        return self.bs.robot_state(self.robot).model_copy(update={"seq": self._state_seq})
+        return self.bs.robot_state(self.robot, seq=self._state_seq)
 
     def _scene_hz(self) -> float:
         """The camera's frame rate for perception: FB_SIM_SCENE_HZ while a task's run is going on or a watched skill

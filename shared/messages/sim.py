@@ -13,6 +13,11 @@ from shared.messages.base import Message, Quat, Scalar, Vec3
 Unit = Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)]
 
 
+def _optional(lo: float, hi: float, description: str) -> Any:
+    """A perturbation's field: a finite number within [lo, hi], or none (as modelled)."""
+    return Field(default=None, ge=lo, le=hi, allow_inf_nan=False, description=description)
+
+
 class Perturb(BaseModel):
     """How the scene differs from its model, along the axes benchmarks of robustness use (The Colosseum's): every
     field optional, none of them as modelled. Random parts (which way a colour or the calibration is off) are drawn
@@ -21,60 +26,42 @@ class Perturb(BaseModel):
     what it was."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
-    lighting: float | None = Field(
-        default=None,
-        ge=0.2,
-        le=2.0,
-        allow_inf_nan=False,
-        description="a factor on every light's intensity, the headlight's included (0.3: a dim room, 1.5: a bright "
-        "one)",
+    lighting: float | None = _optional(
+        0.2, 2.0, "a factor on every light's intensity, the headlight's included (0.3: a dim room, 1.5: a bright one)"
     )
-    light_azimuth_deg: float | None = Field(
-        default=None,
-        ge=-180.0,
-        le=180.0,
-        allow_inf_nan=False,
-        description="the side light turned about the vertical by this much (0: from the front right, as modelled; "
-        "the key light shines straight down)",
+    light_azimuth_deg: float | None = _optional(
+        -180.0,
+        180.0,
+        "the side light turned about the vertical by this much (0: from the front right, as modelled; the key light "
+        "shines straight down)",
     )
-    colour_jitter: float | None = Field(
-        default=None,
-        ge=0.0,
-        le=0.3,
-        allow_inf_nan=False,
-        description="each object's colour moved: each of its RGB channels (0-1, the model's rgba) by a uniform draw "
-        "within plus or minus this, clipped to 0-1 (0.1: a different batch of paint)",
+    colour_jitter: float | None = _optional(
+        0.0,
+        0.3,
+        "each object's colour moved: each of its RGB channels (0-1, the model's rgba) by a uniform draw within plus "
+        "or minus this, clipped to 0-1 (0.1: a different batch of paint)",
     )
     table_rgb: tuple[Unit, Unit, Unit] | None = Field(
         default=None, description="the table's colour (RGB 0-1; modelled: 0.72 0.62 0.5, a light wood)"
     )
-    camera_error_cm: float | None = Field(
-        default=None,
-        ge=0.0,
-        le=10.0,
-        allow_inf_nan=False,
-        description="the calibration the brain is given puts the camera this far (cm, in a direction drawn from the "
-        "seed) from its true position",
+    camera_error_cm: float | None = _optional(
+        0.0,
+        10.0,
+        "the calibration the brain is given puts the camera this far (cm, in a direction drawn from the seed) from "
+        "its true position",
     )
-    camera_error_deg: float | None = Field(
-        default=None,
-        ge=0.0,
-        le=10.0,
-        allow_inf_nan=False,
-        description="the calibration the brain is given turns the camera this much (degrees, about an axis drawn from "
-        "the seed) from its true orientation",
+    camera_error_deg: float | None = _optional(
+        0.0,
+        10.0,
+        "the calibration the brain is given turns the camera this much (degrees, about an axis drawn from the seed) "
+        "from its true orientation",
     )
-    friction_scale: float | None = Field(
-        default=None,
-        ge=0.2,
-        le=2.0,
-        allow_inf_nan=False,
-        description="a factor on the objects' and fixtures' sliding friction (the gripper's pads and the table keep "
-        "theirs)",
+    friction_scale: float | None = _optional(
+        0.2,
+        2.0,
+        "a factor on the objects' and fixtures' sliding friction (the gripper's pads and the table keep theirs)",
     )
-    mass_scale: float | None = Field(
-        default=None, ge=0.2, le=5.0, allow_inf_nan=False, description="a factor on every object's mass (and inertia)"
-    )
+    mass_scale: float | None = _optional(0.2, 5.0, "a factor on every object's mass (and inertia)")
 
     @field_validator("*", mode="before")
     @classmethod
