@@ -2,7 +2,7 @@
 
 Everything here runs on the one thread of worker.py and is the only code that touches the simulator (physics,
 IK, rendering). It keeps the running primitive's goal, the referee, the publishing schedules, the pacing against
-the wall clock, and, in the fast mode, the lock-step with the brain (lockstep.py); it hands what it publishes to
+the wall clock, and, in the fast mode, the lock-step with the brain (lockstep.py, and ahead.py for running a frame ahead); it hands what it publishes to
 `emit`. Perception is not here: it is a brain service, fed the camera's frames. It imports nothing of the bus but keys
 and messages: core.py turns bus samples and queries into calls of its methods.
 """
@@ -21,6 +21,7 @@ import numpy as np
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; must be set before mujoco is imported
 
+from services.robot_sim.ahead import Done, Emit, Gate
 from services.robot_sim.lockstep import Lockstep, Stall
 from shared import convert
 from shared.arm.frames import ArmFrames
@@ -68,9 +69,6 @@ EARLY_CANCELS_KEPT = 64  # cancels of goals not (yet) running, so a goal its can
 WORKSPACE = Workspace(x=TOOL_BOX["x"], y=TOOL_BOX["y"], z=TOOL_BOX["z"], max_radius=MAX_RADIUS)
 
 log = logging.getLogger("fb.robot-sim")
-
-Emit = Callable[[str, Message], None]
-Done = Callable[[Any, BaseException | None], None]  # a deferred call's result or error, for its reply
 
 
 @dataclass(frozen=True)
@@ -121,21 +119,12 @@ class SimEngine:
     def __init__(self, config: RobotSimConfig, emit: Emit) -> None:
         self.config = config
         self.robot = config.robot
-        self._emit_now = emit
         self._state_seq = 0  # the states reported since start (RobotState.seq)
-        # Running ahead of a frame the brain works on (lock-step): what is sent meanwhile, held until it is released,
-        # and the brain's commands that came meanwhile, applied at the next point's tick.
-        self._held: list[tuple[str, Message]] | None = None
-        self._held_for = 0  # the point whose acknowledgement releases them
-        self._deferring = False  # a frame was sent, and the next point is not reached yet
-        self._deferred: list[tuple[Callable[[], Any], Done | None]] = []
         self.bs = SimBrainstem(config.width, config.height, perception="none")
         self.goal: ArmGoal | None = None
         self.lockstep = Lockstep(config.lockstep_timeout_s, self._stalled)
-        self._commands: collections.Counter[str] = collections.Counter()  # goals and cancels applied, by sender
-        self._parked: collections.defaultdict[str, collections.deque[LockstepAck]] = collections.defaultdict(
-            collections.deque
-        )
+        # Running ahead of a frame the brain works on: what is sent meanwhile is held, the brain's commands deferred.
+        self.gate = Gate(self.lockstep, emit, config.lockstep_ahead, lambda: self.lockstepping, self._apply)
         self.frames_sent = 0  # camera frames taken for perception (their numbers), captures included
         self.task_id: str | None = None  # the task the current scene was set up for (labels, verdict carry it)
         self.running: str | None = None  # the task whose brain's run is going on here (from begin to its end)
@@ -181,8 +170,8 @@ class SimEngine:
     def delay(self) -> float:
         """Seconds of wall time until the next control tick is due; 0 when it is due now."""
         waiting = self.lockstep.remaining()
-        self._release_held()  # once the point it ran ahead of is acknowledged (or given up on: a member stalled)
-        if waiting is not None and not self._may_run_ahead():
+        self.gate.release()  # once the point it ran ahead of is acknowledged (or given up on: a member stalled)
+        if waiting is not None and not self.gate.may_run_ahead():
             return max(waiting, 1e-3)  # an acknowledgement (a command) wakes the thread before
         # The fast mode runs as fast as the brain allows while it is at work (or the referee watches); at rest, the
         # world goes on in real time (objects still fall, injected anomalies still unfold) instead of freezing.
@@ -200,9 +189,7 @@ class SimEngine:
 
     def tick(self) -> None:
         """One control period: the skill and physics, the referee, labels, and whatever stream is due."""
-        p = self.lockstep.point
-        if p is not None and self._held is None:  # running ahead of an open frame: the brain hears of it later
-            self._held, self._held_for = [], p.sync
+        self.gate.hold_if_ahead()  # running ahead of an open frame: the brain hears of this tick later
         outcome = self.bs.tick()
         if outcome is not None:
             self._finish(outcome)
@@ -266,105 +253,36 @@ class SimEngine:
             ),
         )
 
-    # ----- lock-step (lockstep.py) ---------------------------------------------------------------
+    # ----- lock-step (lockstep.py; running ahead: ahead.py) ------------------------------------
     def _point(self, kind: str, key: str, msg: ArmResult | CameraFrames) -> None:
         """Send a frame or a result; in lock-step, as a point the simulation waits at until it is acknowledged.
         What the brain sent about the frame before this point (while the simulation ran ahead to here) applies now,
         at this point's tick."""
-        self._run_deferred()
+        self.gate.run_deferred()
         if not self.lockstepping:
             self.emit(key, msg)
             return
 
         def send(sync: int | None) -> None:
-            # A frame sent: the brain's commands about it apply at the next point's tick, whenever they come. One
-            # sent from the queue with another point behind it (the simulation is parked at that one's tick):
-            # they apply now, at that tick, since nothing steps until they have.
-            self._deferring = (
-                kind == "frame" and sync is not None and self.config.lockstep_ahead and not self.lockstep.queued
-            )
+            self.gate.sent(kind, sync)
             self.emit(key, msg.model_copy(update={"sync": sync}))
 
         self.lockstep.submit(kind, self.bs.world.time, send)
 
-    # Running ahead (FB_SIM_LOCKSTEP_AHEAD): while the brain works on a frame, the simulation steps on to the next
-    # point (a frame, a primitive's result) and waits there. What it sends meanwhile is held until the frame is
-    # acknowledged, so the brain hears of nothing after the frame before it is done with it; the brain's commands
-    # that come meanwhile apply at that next point's tick. Either way a command lands at a tick fixed by the points,
-    # one frame period (50 ms at 20 Hz) after the frame it is about, on any machine.
-    def _may_run_ahead(self) -> bool:
-        p = self.lockstep.point
-        return self.config.lockstep_ahead and p is not None and p.kind == "frame" and not self.lockstep.queued
-
     def emit(self, key: str, msg: Message) -> None:
-        if self._held is not None:
-            self._held.append((key, msg))
-        else:
-            self._emit_now(key, msg)
-
-    def _release_held(self, force: bool = False) -> None:
-        """Send what was held, once the point it ran ahead of is released (force: now, see capture())."""
-        if self._held is None:
-            return
-        p = self.lockstep.point
-        if force or p is None or p.sync != self._held_for:
-            held, self._held = self._held, None
-            for key, msg in held:
-                self._emit_now(key, msg)
+        self.gate.emit(key, msg)
 
     def at_point(self, fn: Callable[[], Any], done: Done | None = None) -> None:
-        """A command of the brain's (a goal, a cancel, a task's end, a frame asked for): now, or, while the
-        simulation runs ahead of a frame, at the next point's tick. done(result, error) replies."""
-        if self._deferring and self.lockstepping:
-            self._deferred.append((fn, done))
-            return
-        self._call(fn, done)
+        """A command of the brain's: now, or at the next point's tick while the simulation runs ahead (ahead.py)."""
+        self.gate.at_point(fn, done)
 
     def command(self, source: str, fn: Callable[[], None]) -> None:
         """A goal, a cancel or a task's end from `source`, at a point's tick, then counted (LockstepAck.commands)."""
-
-        def apply() -> None:
-            try:
-                fn()
-            finally:  # counted even if it failed: an acknowledgement that waits for it must not wait forever
-                self.command_from(source)
-
-        self.at_point(apply)
-
-    def _run_deferred(self) -> None:
-        """A point is reached (or a scene loads): what waited for it applies now, and nothing more waits."""
-        self._deferring = False
-        deferred, self._deferred = self._deferred, []
-        for fn, done in deferred:
-            self._call(fn, done)
-
-    @staticmethod
-    def _call(fn: Callable[[], Any], done: Done | None) -> None:
-        try:
-            result = fn()
-        except Exception as exc:  # one bad command must not stop the simulation at the point it was deferred to
-            if done is None:
-                log.exception("a command to the simulation failed")
-            else:
-                done(None, exc)
-            return
-        if done is not None:
-            done(result, None)
+        self.gate.command(source, fn)
 
     def ack(self, ack: LockstepAck, source: str) -> None:
-        """A member's acknowledgement; applied once every goal and cancel it says it sent before it has come (they
-        come on keys of their own, and may be handled after it): until then it waits, and so does the simulation."""
-        if self._commands[source] < ack.commands:
-            self._parked[source].append(ack)
-            return
-        self._apply(ack)
-
-    def command_from(self, source: str) -> None:
-        """A goal or a cancel from `source` has been applied: an acknowledgement that waited for it applies now."""
-        self._commands[source] += 1
-        parked = self._parked.get(source)
-        while parked and parked[0].commands <= self._commands[source]:
-            self._apply(parked.popleft())
+        """A member's acknowledgement, once the goals and cancels it says it sent before it have come (ahead.py)."""
+        self.gate.ack(ack, source)
 
     def _apply(self, ack: LockstepAck) -> None:
         p = self.lockstep.point
@@ -405,7 +323,7 @@ class SimEngine:
         # Another task begins: the points of the run before are no one's any more (its executor may have died with
         # them unacknowledged, and a new one never saw them); the referee of that run is not kept waiting on them.
         self.lockstep.clear()
-        self._release_held()
+        self.gate.release()
         if last is None or last == beginning or last in self.judged:
             return None
         self.running = None  # its run is over (its result never came): the robot is at rest until `beginning` loads
@@ -415,8 +333,8 @@ class SimEngine:
 
     def load(self, task_id: str, setup: SetupRequest | None) -> TaskBegun:
         """A task begins: the scene set up for it (if any) is loaded. Refused if it cannot be."""
-        self._run_deferred()  # the task before's last commands, before its scene goes
-        self._release_held(force=True)  # and what it sent of the scene before, ahead of the new one's
+        self.gate.run_deferred()  # the task before's last commands, before its scene goes
+        self.gate.release(force=True)  # and what it sent of the scene before, ahead of the new one's
         if setup is None:
             self.task_id = None  # no scene of its own: nothing for the referee to judge
         else:
@@ -435,8 +353,7 @@ class SimEngine:
                 raise Refused(f"scene {setup.scene.name!r} cannot be loaded: {exc}") from None
             self.task_id = task_id
             self.lockstep.clear()
-            self._commands.clear()  # counted from each task's beginning (LockstepAck.commands)
-            self._parked.clear()
+            self.gate.recount()
             self._rebase()
         self.running = task_id
         self._next_scene = min(self._next_scene, self.bs.world.time)  # from rest: a scene at once
@@ -520,7 +437,7 @@ class SimEngine:
         at a point's tick (at_point); what was held running ahead to it goes out first, so the frame's state does."""
         frames = self.bs.render()
         self._state_sample()
-        self._release_held(force=True)
+        self.gate.release(force=True)
         return self._frames_message(frames)
 
     # ----- streams ---------------------------------------------------------------------------

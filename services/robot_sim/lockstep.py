@@ -6,7 +6,7 @@ the simulation does not step past the next point until every member that reacts 
 the executor (which acknowledges the scene once its monitors have looked and whatever they decided has been sent);
 a result waits for the executor (once it has sent its next goal, or gone to wait for the world). What the brain
 sends about a point is applied at a tick the points fix (a result's; the next point's after a frame, the engine
-running ahead to it meanwhile: SimEngine's FB_SIM_LOCKSTEP_AHEAD), so a monitor that fires on a frame stops its
+running ahead to it meanwhile: ahead.py, FB_SIM_LOCKSTEP_AHEAD), so a monitor that fires on a frame stops its
 skill at the same tick on any machine, and a run repeats exactly whatever the load.
 
 A member still thinking (the executor waiting for a program) says so (`hold`), which starts its timeout again. A
