@@ -4,7 +4,9 @@ For each registered scene and seed, both pipelines (the RGB-D one, the default, 
 the scene's first frame on clean frames, under `sensor_noise` (its default parameters, five noisy frames per seed),
 under the same noise after one clean frame (noise_after_clean: what the camera saw before carries names over)
 under `temporary_occlusion` (the scene's focus object hidden by the plate) and with an `obstacle` (expected_collision:
-an obstacle, no known object, set down beside the focus object). Against the simulator's ground truth (this is the
+an obstacle, no known object, set down beside the focus object), and under four of the benchmark's perturbations
+(scene.perturb, docs/benchmarks.md): a lamp at 0.3 and at 1.5 times its light, a darker table than the known-objects
+file says, and every object's colour moved by up to 0.1. Against the simulator's ground truth (this is the
 referee's tool, so it may read it):
   error   the distance (mm) of each correctly reported object from its true reference point (p50, p95);
   missed  objects that are visible (at least MIN_VISIBLE pixels of them in the segmentation) but not reported;
@@ -26,6 +28,7 @@ import time
 import numpy as np
 
 from shared import known_objects
+from shared.messages import Perturb
 from sim.brainstem import SimBrainstem  # sim/__init__ sets MUJOCO_GL=egl unless it is set
 from sim.errors import InjectionRefused
 from sim.fixtures import Button, Container, Drawer, Port
@@ -36,7 +39,13 @@ MIN_VISIBLE = 20  # pixels of an object in the segmentation for it to count as v
 FALSE_DISTANCE = 0.05  # m: a reported position this far from the named object is not that object
 NOISY_FRAMES = 5
 # "noise_after_clean": one clean frame first (not scored), as when the noise starts after the objects were seen.
-CONDITIONS = ("clean", "sensor_noise", "noise_after_clean", "temporary_occlusion", "obstacle")
+PERTURBED = {
+    "light_x0.3": Perturb(lighting=0.3),
+    "light_x1.5": Perturb(lighting=1.5),
+    "dark_table": Perturb(table_rgb=(0.35, 0.3, 0.28)),
+    "colour_jitter_0.1": Perturb(colour_jitter=0.1),
+}
+CONDITIONS = ("clean", "sensor_noise", "noise_after_clean", "temporary_occlusion", "obstacle", *PERTURBED)
 KNOWN = set(known_objects.load().names())
 
 
@@ -105,10 +114,10 @@ def run(scenes: list[str], seeds: int) -> dict:
                 t0 = time.process_time()
                 frames = 0
                 for seed in range(seeds):
-                    bs.reset(scene, seed)
+                    bs.reset(scene, seed, perturbation=PERTURBED.get(cond))
                     if cond == "noise_after_clean":
                         bs.perceive()
-                    if cond != "clean":
+                    if cond != "clean" and cond not in PERTURBED:
                         kind = {"noise_after_clean": "sensor_noise", "obstacle": "expected_collision"}.get(cond, cond)
                         try:
                             bs.inject_now(kind)

@@ -6,6 +6,9 @@ saturate). A pixel is compared by chromaticity (r, g, b over their sum: the same
 shaded side) and, for greys and whites, whose chromaticity says nothing, by brightness against the lit
 prediction (so a shaded side of a white box is not taken for a black port). Catalogue colours that predict
 the same appearance share one class; the components of a shared class are told apart by size and position.
+
+The table's colour alone cannot tell a dim lamp from a darker table (both make it darker): where the objects'
+lit faces say the light is brighter or dimmer than the table's colour implies, `fit_scale` finds by how much.
 """
 
 from __future__ import annotations
@@ -21,6 +24,11 @@ NEUTRAL_SPREAD = 0.05  # chromaticity spread (max - min) below which a colour is
 COLOURED_BRIGHTNESS = (0.15, 1.4)  # brightness of a coloured class's pixel, over its lit prediction
 NEUTRAL_BRIGHTNESS = (0.78, 1.25)  # the same for greys and whites: lit faces only
 NOISE_SIGMAS = 1.5
+LIT_BAND = (0.8, 1.25)  # a lit face's brightness over its class's prediction
+LIT_QUANTILE = 0.75  # the share of a class's pixels darker than its lit faces (shaded sides, edges)
+FIT_MIN_PIXELS = 60  # pixels of coloured classes below which the table's colour has the last word
+FIT_CLASS_PIXELS = 20  # a class with fewer pixels says nothing of the light
+FIT_MARGIN = 1.2  # the table's colour stands unless the objects say the light is this much brighter or dimmer
 MERGE_CHROMA = 0.04  # catalogue colours this close in chromaticity and brightness share a class
 MERGE_BRIGHTNESS = 0.12
 
@@ -101,3 +109,62 @@ def classify(rgb: np.ndarray, classes: list[ColourClass], background: np.ndarray
     bg = background / max(float(background.sum()), 1.0)
     best[np.linalg.norm(chroma - bg, axis=1) < best_d] = -1
     return best
+
+
+def fit_scale(
+    rgb: np.ndarray,
+    colours: list[tuple[str, tuple[float, float, float]]],
+    gain: np.ndarray,
+    background: tuple[float, float, float],
+    sigma: float = 0.0,
+) -> float:
+    """The factor on the table's white balance `gain` that the objects' lit faces say the light needs: the table's
+    colour cannot tell a dim lamp from a darker table, the objects' can. Each foreground pixel of rgb (N, 3) that
+    looks like a coloured class by chromaticity alone (which no brightness changes) says how much brighter it is
+    than that class's prediction; an overhead camera sees mostly lit top faces, so each class's upper quantile is
+    its lit faces' word, and the classes' median (by pixels) the light's. 1.0 when the table's colour is right
+    within FIT_MARGIN, when too few pixels say anything (FIT_MIN_PIXELS), or when the fitted light does not make
+    more of the pixels look like lit faces than the table's own word does."""
+    classes = [k for k in build_classes(colours, gain) if not k.neutral]  # a grey's chromaticity says nothing
+    if not classes or len(rgb) < FIT_MIN_PIXELS:
+        return 1.0
+    bright = rgb.sum(1)
+    chroma = rgb / np.maximum(bright, 1.0)[:, None]
+    d = np.linalg.norm(chroma[:, None, :] - np.array([k.chroma for k in classes])[None], axis=2)
+    near, d_near = d.argmin(1), d.min(1)
+    bg = predicted(background, gain)
+    ok = (d_near < CHROMA_TOL) & (np.linalg.norm(chroma - bg / max(float(bg.sum()), 1.0), axis=1) > d_near)
+    if np.count_nonzero(ok) < FIT_MIN_PIXELS:
+        return 1.0
+    ratio = bright[ok] / np.array([k.brightness for k in classes])[near[ok]]
+    words, weights = [], []
+    for i in np.unique(near[ok]):
+        mine = ratio[near[ok] == i]
+        if len(mine) >= FIT_CLASS_PIXELS:
+            words.append(float(np.quantile(mine, LIT_QUANTILE)))
+            weights.append(len(mine))
+    if not words:
+        return 1.0
+    order = np.argsort(words)
+    cum = np.cumsum(np.asarray(weights)[order])
+    k = words[order[int(np.searchsorted(cum, cum[-1] / 2))]]
+    if abs(np.log(k)) < np.log(FIT_MARGIN) or lit_faces(rgb, colours, gain * k, background, sigma) <= lit_faces(
+        rgb, colours, gain, background, sigma
+    ):
+        return 1.0
+    return float(k)
+
+
+def lit_faces(
+    rgb: np.ndarray,
+    colours: list[tuple[str, tuple[float, float, float]]],
+    gain: np.ndarray,
+    background: tuple[float, float, float],
+    sigma: float = 0.0,
+) -> int:
+    """How many pixels of rgb (N, 3) look like a lit face of some class under `gain`."""
+    classes = build_classes(colours, gain)
+    labels = classify(rgb, classes, predicted(background, gain), sigma)
+    expected = np.array([c.brightness for c in classes] + [np.inf])[labels]  # -1: no class, no brightness
+    ratio = rgb.sum(1) / expected
+    return int(np.count_nonzero((labels >= 0) & (ratio > LIT_BAND[0]) & (ratio < LIT_BAND[1])))

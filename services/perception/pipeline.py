@@ -62,6 +62,9 @@ TINT_REACH = 2  # pixels around a component whose shaded colour counts for its t
 GROW_HEIGHT = 0.005  # m: a rim pixel joins a component when this close to its neighbours' height
 INFEASIBLE = 1e6
 LEFTOVER_GAP = 0.03  # m: a component this close to an assigned one of its colour may be a piece of it
+CLIPPED = 250.0  # 0-255: a channel of the table's median this bright is clipped, and says nothing of the light
+TABLE_CHROMA_TOL = 0.01  # chromaticity distance beyond which the table is not the colour the known-objects file says
+LIGHT_REFIT = 0.08  # the table's look changed by this share in a channel: the light's level is fitted again
 SPECK_SHARE = 0.25  # a speck at a component's foot has fewer pixels than this share of it
 
 
@@ -110,11 +113,47 @@ class RGBDPerception:
         self.unknowns = Unknowns()
         self.depth_noise: float | None = None
         self.plane: plane.Plane | None = None
+        self.light: tuple[float, np.ndarray] | None = None  # colour.fit_scale's factor, and the table's look it fits
 
     def reset(self) -> None:
         self.tracks.clear()
         self.unknowns.reset()
         self.plane = None
+        self.light = None
+
+    def _white_balance(
+        self,
+        table: np.ndarray,
+        rgb: np.ndarray,
+        colours: list[tuple[str, tuple[float, float, float]]],
+        sigma: float,
+        noisy: bool,
+    ) -> np.ndarray:
+        """Each channel's gain (255 / unit albedo). Where the table looks like its known colour, its colour against
+        its median pixel (table, 0-255). Where it does not (another table, or a channel clipped under a bright
+        lamp), the camera is taken as white-balanced under a white light (one gain for every channel), its level
+        from the table's unclipped channels; and for another table, whose brightness says nothing of the lamp's,
+        from the objects' lit faces (colour.fit_scale), fitted on a clean frame whenever the table looks other than
+        it did at the last fit, and kept meanwhile."""
+        ratio = table / np.maximum(self.table_rgb, 1e-3)
+        clipped = table >= CLIPPED
+        known = self.table_rgb / max(float(self.table_rgb.sum()), 1e-3)
+        other = float(np.linalg.norm(table / max(float(table.sum()), 1.0) - known)) > TABLE_CHROMA_TOL
+        if not other and not clipped.any():
+            return ratio
+        gain = np.full(3, float(np.median(ratio[~clipped])) if not clipped.all() else float(ratio.max()))
+        if clipped.any() and not clipped.all():
+            # The unclipped channels alone: does the table look like its colour in them?
+            k = known[~clipped] / known[~clipped].sum()
+            t = table[~clipped] / max(float(table[~clipped].sum()), 1.0)
+            other = float(np.linalg.norm(t - k)) > TABLE_CHROMA_TOL
+        if not other:
+            return gain
+        if self.light is None or (not noisy and np.abs(table / self.light[1] - 1.0).max() >= LIGHT_REFIT):
+            if noisy:
+                return gain
+            self.light = (colour.fit_scale(rgb, colours, gain, tuple(self.table_rgb), sigma), table)
+        return gain * self.light[0]
 
     def lift(self, depth: np.ndarray, idx: np.ndarray) -> np.ndarray:
         """(N, 3) world points of the pixels idx (flat indices) of a depth image (distance along the axis, m)."""
@@ -153,12 +192,12 @@ class RGBDPerception:
         tab_med = np.array([plane.median(tab[:, i]) for i in range(3)])
         rgb_sigma = plane.MAD_TO_SIGMA * plane.median(np.abs(tab - tab_med).reshape(-1))  # per channel, 0-255
         rgb_noisy = rgb_sigma > NOISY_RGB
-        gain = tab_med / np.maximum(self.table_rgb, 1e-3)
         entries = {e.name: e for e in catalogue}
         colours = [(e.name, e.rgba) for e in catalogue] + [(e.part.name, e.part.rgba) for e in catalogue if e.part]
         colours += [(e.body.name, e.body.rgba) for e in catalogue if e.body]
-        classes = colour.build_classes(colours, gain)
         fg_idx = np.flatnonzero(fg)
+        gain = self._white_balance(tab_med, flat[fg_idx].astype(np.float64), colours, rgb_sigma, rgb_noisy)
+        classes = colour.build_classes(colours, gain)
         labels = np.full(H * W, -1, dtype=np.int32)
         labels[fg_idx] = colour.classify(
             flat[fg_idx].astype(np.float64), classes, colour.predicted(tuple(self.table_rgb), gain), rgb_sigma

@@ -12,7 +12,7 @@ from bench.perception import reference_point, visible
 from services.executor.skills import SKILLS
 from services.perception import colour, pipeline
 from services.perception.unknown import dilate
-from shared.messages import CameraCalibration
+from shared.messages import CameraCalibration, Perturb
 from sim import SimBrainstem, scene_names
 from sim.perception import Camera, catalogue_entry
 from sim.robot_model import ROBOT_GEOM_GROUP
@@ -43,6 +43,26 @@ def oracle() -> Iterator[SimBrainstem]:
     bs = SimBrainstem(perception="oracle")
     yield bs
     bs.close()
+
+
+@pytest.mark.parametrize(
+    "perturb",
+    [Perturb(table_rgb=(0.35, 0.3, 0.28)), Perturb(lighting=1.5), Perturb(table_rgb=(0.66, 0.58, 0.5))],
+    ids=["a darker table", "a lamp 1.5 times as bright", "a lighter table"],
+)
+def test_every_visible_object_is_found_on_another_table_or_under_a_brighter_lamp(bs, oracle, perturb) -> None:
+    """The table's colour is the white balance's reference, and it cannot tell a dim lamp from a darker table, nor
+    see a lamp bright enough to clip it: the objects' lit faces set the light's level then (a darker table missed
+    every block; the bright lamp, one in each of these scenes)."""
+    for scene in ("block_picking", "block_stacking", "tea_pouring"):
+        bs.reset(scene, 1, perturbation=perturb)
+        oracle.reset(scene, 1, perturbation=perturb)
+        mine = {o["name"]: o for o in bs.perceive()}
+        truth = {o["name"]: o for o in oracle.perceive()}
+        assert set(mine) == visible(oracle) == set(truth), scene
+        for name, o in mine.items():
+            d = np.linalg.norm(np.array(o["position"]) - np.array(truth[name]["position"]))
+            assert d < NEAR_ORACLE, f"{scene} {name}: {d * 1000:.1f} mm from the oracle"
 
 
 def test_the_default_is_rgbd_and_the_oracle_stays_selectable(bs, oracle) -> None:
@@ -289,7 +309,7 @@ def test_the_perception_benchmark_prints_its_table(capsys) -> None:
     bench.main(["--seeds", "1", "--scenes", "block_picking"])
     out = capsys.readouterr().out
     rows = [line.split() for line in out.splitlines() if line.startswith("block_picking")]
-    assert len(rows) == 10  # five conditions, two pipelines
+    assert len(rows) == 18  # nine conditions, two pipelines
     clean = {r[2]: r for r in rows if r[1] == "clean"}
     assert clean["rgbd"][3] == clean["oracle"][3] == "3"  # three blocks in view
     assert clean["rgbd"][6:10] == ["0", "0", "0/0", "0"]  # none missed, none false, nothing unknown
