@@ -2,9 +2,9 @@
 
 Everything here runs on the one thread of worker.py and is the only code that touches the simulator (physics,
 IK, rendering). It keeps the running primitive's goal, the referee, the publishing schedules, the pacing against
-the wall clock, and, in the fast mode, the lock-step with the brain (lockstep.py, and ahead.py for running a frame ahead); it hands what it publishes to
-`emit`. Perception is not here: it is a brain service, fed the camera's frames. It imports nothing of the bus but keys
-and messages: core.py turns bus samples and queries into calls of its methods.
+the wall clock, and, in the fast mode, the lock-step with the brain (lockstep.py; running a frame ahead: ahead.py);
+it hands what it publishes to `emit`. Perception is not here: it is a brain service, fed the camera's frames. It
+imports nothing of the bus but keys and messages: core.py turns bus samples and queries into calls of its methods.
 """
 
 from __future__ import annotations
