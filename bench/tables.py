@@ -361,6 +361,7 @@ def row(trial: Trial, rec: dict[str, Any], wall: float) -> dict[str, Any]:
         ],
         "wall_s": wall,
         "sim_s": timings.get("sim_s"),
+        "robot_s": timings.get("robot_s"),
         "generation_s": timings.get("generation_s", 0.0),
         "planning_s": timings.get("planning_s", 0.0),
         "execution_s": timings.get("execution_s"),
@@ -572,14 +573,16 @@ def f1(x: float | None, unit: str = "") -> str:
     return "-" if x is None else f"{x:.1f}{unit}"
 
 
-def table1(rows: list[dict[str, Any]]) -> str:
+def table1(rows: list[dict[str, Any]], head: str = "") -> str:
     t1 = [r for r in rows if r["table"] == "1"]
     out = [
         "# Table 1: task success (simulation)",
         "",
-        "Each task on the same seeds and trials for each system; disturbed trials inject, by their seed, one anomaly "
-        "that fits the task (or none: that trial is the clean one of its seed, run once and counted in both). "
-        "Success is the referee's verdict; the interval is the 95 % Wilson interval. "
+        *([head, ""] if head else []),
+        "Each task on the same seeds and trials for each system. A disturbed trial injects one anomaly that fits the "
+        "task, drawn by its seed (which, and at which event of the robot), with probability "
+        f"{DISTURB_P:g}; the disturbed rows count the trials that had one injected, and each cell says how many "
+        "(k/n). Success is the referee's verdict; the interval is the 95 % Wilson interval. "
         "Time is the robot's: its skills' simulated seconds and the planning's wall seconds (the offline planner's "
         "milliseconds; the simulation runs faster than real time, and its wall time says how fast the simulator "
         "was, which is not the same for every system: it perceives less while no monitor watches), and again with a "
@@ -608,7 +611,10 @@ def table1(rows: list[dict[str, Any]]) -> str:
                 rs = [
                     r
                     for r in t1
-                    if task in (r["task"], "**all**") and r["system"] == system and r["condition"] == condition
+                    if task in (r["task"], "**all**")
+                    and r["system"] == system
+                    and r["condition"] == condition
+                    and (condition == "clean" or r["inject"])  # disturbed: the trials with an anomaly injected
                 ]
                 if not rs:
                     continue
@@ -652,26 +658,37 @@ def penalties(rows: list[dict[str, Any]]) -> dict[str, dict[str, float | None]]:
         if r["table"] != "2" or r["system"] == "clean" or c is None:
             continue
         sim = r["sim_s"] - c["sim_s"] if r["sim_s"] is not None and c["sim_s"] is not None else None
+        robot = r["robot_s"] - c["robot_s"] if r.get("robot_s") is not None and c.get("robot_s") is not None else None
         wall = r["wall_s"] - c["wall_s"]
         model = wall + r["modelled_vlm_s"] - c["modelled_vlm_s"]
-        out[r["task_id"]] = {"sim": sim, "wall": wall, "modelled": model}
+        out[r["task_id"]] = {"sim": sim, "robot": robot, "wall": wall, "modelled": model}
     return out
 
 
-def table2(rows: list[dict[str, Any]], expert_note: str) -> str:
+def spread(xs: Iterable[float | None]) -> str:
+    """Median [interquartile range] of the numbers given; N/A where there are none."""
+    vals = [x for x in xs if x is not None and not math.isnan(x)]
+    if not vals:
+        return "N/A"
+    return f"{med(vals):.1f} [{percentile(vals, 25):.1f}, {percentile(vals, 75):.1f}]"
+
+
+def table2(rows: list[dict[str, Any]], expert_note: str, head: str = "") -> str:
     pen = penalties(rows)
     t2 = [r for r in rows if r["table"] == "2" and r["system"] != "clean"]
     out = [
         "# Table 2: anomaly handling (simulation)",
         "",
-        "Each type injected on a task where it fits, on N seeds, under four strategies. SR: the referee's success. "
-        "Detected: the injection paired with a detection about the thing injected, by the gateway (outside the "
-        "brain); an undetected injection is a failure of detection even where the task succeeds. Δt: the time "
-        "penalty against the clean run of the same task and seed (Table 1's full clean run of it, where there is one), "
-        "in simulated seconds, wall seconds, and wall "
-        "seconds with the modelled VLM latency per call (modelled). Medians. Latency: of the paired detections, "
-        "simulated seconds from the injection's effect to the detection, p50 and p95 (services/gateway/sightings.py "
-        "says which detections can see each type, and within what window).",
+        *([head, ""] if head else []),
+        "Each type injected on a task where it fits, on N seeds, under four strategies. SR: the referee's success, "
+        "with its 95 % Wilson interval. Detected: the injection paired with a detection about the thing injected, by "
+        "the gateway (outside the brain); an undetected injection is a failure of detection even where the task "
+        "succeeds. Latency: of the paired detections, simulated seconds from the injection's effect to the "
+        "detection, p50 and p95 (services/gateway/sightings.py says which detections can see each type, and within "
+        "what window). Δt: the time penalty against the clean run of the same task and seed, over the trials that "
+        "succeeded (N/A: none did), median [interquartile range]: on the robot's clock (from the task's beginning "
+        "to its end, the brain's modelled thinking lived through in simulated time), and on the wall clock "
+        "(how fast this machine simulated).",
         "",
         "- **naive rollback**: on a detected anomaly, back to the failed stage's start (its last locate: the object "
         "located afresh) and on from there, up to 3 times, no diagnosis.",
@@ -680,8 +697,8 @@ def table2(rows: list[dict[str, Any]], expert_note: str) -> str:
         "- **MAH**: the three tiers.",
         "- paper: its real-robot SR and Δt for the same type and strategy.",
         "",
-        "| class | anomaly | task | strategy | SR | detected | latency sim s p50, p95 | Δt sim s | Δt wall s "
-        "| Δt wall s (modelled VLM) | calls | paper SR, Δt |",
+        "| class | anomaly | task | strategy | SR | 95 % interval | detected | latency sim s p50, p95 "
+        "| Δt robot s | Δt wall s | calls | paper SR, Δt |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for cls, kinds in CLASSES.items():
@@ -697,23 +714,23 @@ def table2(rows: list[dict[str, Any]], expert_note: str) -> str:
                 k = sum(r["success"] for r in rs)
                 det = sum((r["injected"] or {}).get("status") == "detected" for r in rs)
                 applied = sum((r["injected"] or {}).get("status") != "not_applied" for r in rs)
-                p = [pen[r["task_id"]] for r in rs if r["task_id"] in pen]
+                p = [pen[r["task_id"]] for r in rs if r["task_id"] in pen and r["success"]]
                 out.append(
-                    f"| {cls} | {kind} | {task} | {LABELS[strategy]} | {pct(k, len(rs))} | {det}/{applied} | "
-                    f"{latency_cell(rs)} | {f1(med(x['sim'] for x in p))} | {f1(med(x['wall'] for x in p))} | "
-                    f"{f1(med(x['modelled'] for x in p))} | "
-                    f"{f1(mean(r['vlm_calls'] for r in rs))} | {theirs} |"
+                    f"| {cls} | {kind} | {task} | {LABELS[strategy]} | {pct(k, len(rs))} | {interval(k, len(rs))} | "
+                    f"{det}/{applied} | {latency_cell(rs)} | {spread(x['robot'] for x in p)} | "
+                    f"{spread(x['wall'] for x in p)} | {f1(mean(r['vlm_calls'] for r in rs))} | {theirs} |"
                 )
     return "\n".join(out) + "\n"
 
 
-def table3(rows: list[dict[str, Any]]) -> str:
+def table3(rows: list[dict[str, Any]], head: str = "") -> str:
     t3 = [r for r in rows if r["table"] == "3"]
     n = len({r["seed"] for r in t3})
     kinds = Counter(r["kind"] for r in t3 if r["system"] == "full")
     out = [
         "# Table 3: ablation (simulation)",
         "",
+        *([head, ""] if head else []),
         f"One session of {n} tasks ({', '.join(f'{v} {k}' for k, v in kinds.items())}), each configuration on a "
         "fresh cluster (empty memory). Success: the referee's; calls per task; lines of code per program the cortex "
         "wrote (main and its monitors, as the record counts them); generation: the time planning took per task "
@@ -803,7 +820,14 @@ def plots(rows: list[dict[str, Any]], counts: Counter[str], out: Path) -> list[P
             for i, system in enumerate(T1_SYSTEMS):
                 xs, ys, lo, hi = [], [], [], []
                 for j, task in enumerate(TASKS):
-                    rs = [r for r in t1 if r["task"] == task and r["system"] == system and r["condition"] == condition]
+                    rs = [
+                        r
+                        for r in t1
+                        if r["task"] == task
+                        and r["system"] == system
+                        and r["condition"] == condition
+                        and (condition == "clean" or r["inject"])  # disturbed: with an anomaly injected
+                    ]
                     if not rs:
                         continue
                     k, n = sum(r["success"] for r in rs), len(rs)
@@ -896,6 +920,25 @@ def git_commit() -> str:
         return "unknown"
 
 
+PROGRAMS_BY = "the embedded rule planner (services/planner/offline.py)"
+CLOCK = "the robot's (lock-step, the brain's modelled thinking lived through in simulated time: shared/latency.py)"
+
+
+def headline(rows: list[dict[str, Any]], table: str, settings: dict[str, Any]) -> str:
+    """What was measured, ahead of each table: what wrote the programs, the commit, the seeds, n, the clock, the
+    date."""
+    rs = [r for r in rows if r["table"] == table]
+    seeds = sorted({r["seed"] for r in rs})
+    span = f"{seeds[0]}-{seeds[-1]}" if seeds else "none"
+    held = " (held out)" if seeds and seeds[0] >= HELD_OUT else ""
+    u = str(settings.get("utc", ""))  # 20261224T101500Z
+    date = f"{u[:4]}-{u[4:6]}-{u[6:8]}" if len(u) >= 8 else "-"
+    return (
+        f"Programs by {PROGRAMS_BY}; commit {settings.get('commit', 'unknown')}; seeds {span}{held}; "
+        f"n per cell {len(seeds)} (one trial a seed); clock: {CLOCK}; {date}."
+    )
+
+
 def write(out: Path, rows: list[dict[str, Any]], settings: dict[str, Any], expert_note: str) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     with (out / "trials.jsonl").open("w") as f:
@@ -904,13 +947,13 @@ def write(out: Path, rows: list[dict[str, Any]], settings: dict[str, Any], exper
     tables = {r["table"] for r in rows}
     written = []
     if "1" in tables:
-        (out / "table1.md").write_text(table1(rows))
+        (out / "table1.md").write_text(table1(rows, headline(rows, "1", settings)))
         written.append(out / "table1.md")
     if "2" in tables:
-        (out / "table2.md").write_text(table2(rows, expert_note))
+        (out / "table2.md").write_text(table2(rows, expert_note, headline(rows, "2", settings)))
         written.append(out / "table2.md")
     if "3" in tables:
-        (out / "table3.md").write_text(table3(rows))
+        (out / "table3.md").write_text(table3(rows, headline(rows, "3", settings)))
         written.append(out / "table3.md")
     text, counts = errors(rows)
     (out / "errors.md").write_text(text)

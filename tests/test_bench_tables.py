@@ -67,6 +67,7 @@ def row(table: str, system: str, task: str, seed: int, **extra: Any) -> dict[str
         "injected": None,
         "wall_s": 5.0,
         "sim_s": 3.0,
+        "robot_s": 3.5,
         "generation_s": 0.1,
         "planning_s": 0.2,
         "execution_s": 4.0,
@@ -95,6 +96,7 @@ def test_the_tables_from_rows(tmp_path: Path) -> None:
             injected={"status": "detected", "latency_sim_s": 0.22},
             wall_s=7.5,
             sim_s=5.0,
+            robot_s=6.0,
         ),
         row("2", "rollback", "block_picking", 0, inject=slip, injected={"status": "undetected"}, success=False),
         row("3", "full", "block_picking", 0),
@@ -108,11 +110,27 @@ def test_the_tables_from_rows(tmp_path: Path) -> None:
     assert f"| [0.21, 1.00] | 3.2 | {modelled:.1f} |" in one
     assert "| block_picking | open loop | 0/1 (0 %) |" in one
     two = tables.table2(rows, "Not run: no local model was reachable.")
+    # Δt on the robot's clock (6.0 against the clean run's 3.5) and the wall's, median [IQR] over the successes
     assert (
-        "| recoverable | gripper_slip | block_picking | MAH | 1/1 (100 %) | 1/1 | 0.22, 0.22 | 2.0 | 2.5 | 2.5 |" in two
+        "| recoverable | gripper_slip | block_picking | MAH | 1/1 (100 %) | [0.21, 1.00] | 1/1 | 0.22, 0.22 "
+        "| 2.5 [2.5, 2.5] | 2.5 [2.5, 2.5] |" in two
     )
     assert "| recoverable | gripper_slip | block_picking | local LLM | not run |" in two
-    assert "| recoverable | gripper_slip | block_picking | naive rollback | 0/1 (0 %) | 0/1 | - |" in two
+    # No success: no Δt (a failure's time says nothing of what handling it costs)
+    assert (
+        "| recoverable | gripper_slip | block_picking | naive rollback | 0/1 (0 %) | [0.00, 0.79] | 0/1 | - | N/A | N/A |"
+        in two
+    )
+    # Disturbed rows count only the trials with an anomaly injected
+    disturbed = [
+        row("1", "full", "block_picking", 1, condition="disturbed", inject=slip, success=False),
+        row("1", "full", "block_picking", 2, condition="disturbed"),  # nothing drawn for this seed
+    ]
+    assert (
+        "| block_picking | FrankenBot (full) | 0/1 (0 %) |" in tables.table1(rows + disturbed).split("## disturbed")[1]
+    )
+    head = tables.headline(rows, "1", {"commit": "abc", "utc": "20261224T101500Z"})
+    assert "commit abc; seeds 0-0; n per cell 1" in head and "rule planner" in head and head.endswith("2026-12-24.")
     three = tables.table3(rows)
     assert "| w/o tree | 1/1 (100 %) |" in three and "| 6.0 |" in three
     no_tree = next(line for line in three.splitlines() if line.startswith("| w/o tree"))

@@ -235,6 +235,8 @@ class Executor:
             self.cortex.forget(req.task_id)
             run.report.timings["total_s"] = time.time() - run.started
             run.report.timings["sim_s"] = run.sim_s
+            if run.sim_start is not None:  # the robot's clock from the task's beginning to its end, thinking included
+                run.report.timings["robot_s"] = self.senses.sim_time() - run.sim_start
             result = run.report.result(
                 req,
                 outcome,
@@ -256,6 +258,7 @@ class Executor:
     async def _run(self, run: Run) -> None:
         req = run.req
         objects = await self._begin(req)
+        run.sim_start = self.senses.sim_time()
         run.report.objects = objects
         info = await self._robot()
         await self.event(req.task_id, "status", "asking the cortex for a program", status="planning")

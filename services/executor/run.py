@@ -75,7 +75,8 @@ class Run:
     program_text: str = ""
     first_program: str = ""  # attempt 1's, printed in canonical form (what memory keeps)
     plan_source: dict[str, Any] = field(default_factory=dict)  # where attempt 1's program came from
-    sim_s: float = 0.0
+    sim_s: float = 0.0  # the skills' simulated seconds
+    sim_start: float | None = None  # the robot's clock as the task began (its beginning's state)
     history: list[str] = field(default_factory=list)
     beliefs: Beliefs = field(default_factory=Beliefs)  # what each locate learnt
     grip: Grip = field(default_factory=Grip)  # what the gripper should hold
