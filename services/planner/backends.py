@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
-from services.planner import offline
+from services.planner import baselines, offline
 from shared.errors import ConfigError, VLMError
 from shared.llm import OpenAIChat, VLMAnswer
 from shared.messages import MemoryFunction, Observation, VLMRequest, VLMResponse, Workspace
@@ -66,13 +66,13 @@ class OfflinePlanner:
         obs = ctx.observation.objects if ctx.observation is not None else []
         extents = {o.name: o.extent for o in obs if o.extent is not None}
         if ctx.programs == "stepwise":
-            text = offline.next_step(ctx.instruction, ctx.objects, ctx.done, seen, ctx.workspace, extents)
+            text = baselines.next_step(ctx.instruction, ctx.objects, ctx.done, seen, ctx.workspace, extents)
         else:
             text = offline.program_for(
                 ctx.instruction, ctx.objects, seen, ctx.anomaly, ctx.workspace, extents, learned=ctx.skills
             )
             if ctx.programs == "flat":
-                text = offline.flat_program(text)
+                text = baselines.flat_program(text)
         return VLMAnswer(text=text, latency_s=time.perf_counter() - t0)
 
     def sends_images(self, messages: list[dict[str, Any]]) -> bool:

@@ -59,7 +59,7 @@ def _need(objects: list[str], *names: str) -> None:
 Monitor = tuple[str, str, list[str]]  # name, condition, handler body
 
 
-def _program(body: list[str], monitors: list[Monitor] | None = None) -> str:
+def program_text(body: list[str], monitors: list[Monitor] | None = None) -> str:
     """The program text: monitors and their handlers first (the first listed is looked at first), then main."""
     out = ["```python"]
     for name, cond, handler in monitors or []:
@@ -173,7 +173,7 @@ def pick(sig: Signature, world: PlannerView) -> str:
     obj = sig.role("object")
     body = _lines(tasks.pick(obj))
     monitors = [_noisy([obj]), _displaced(obj, approach=True), _nudged(obj), _hidden(obj), _crowded(obj)]
-    return _program(body, monitors)
+    return program_text(body, monitors)
 
 
 def stack(sig: Signature, world: PlannerView) -> str:
@@ -241,7 +241,7 @@ def stack(sig: Signature, world: PlannerView) -> str:
         _hidden(top, unless=stacked),
         _crowded(top, unless=stacked),
     ]
-    return _program(body, monitors)
+    return program_text(body, monitors)
 
 
 def _pile_on(base: str, world: PlannerView) -> list[str]:
@@ -373,13 +373,15 @@ def _free_spot(world: PlannerView) -> tuple[float, float]:
 def close_drawer(sig: Signature, world: PlannerView) -> str:
     objects = world.objects
     _need(objects, "drawer")
-    return _program(_lines(tasks.close_drawer("drawer")), [_noisy(["drawer"]), _hidden("drawer")])
+    return program_text(_lines(tasks.close_drawer("drawer")), [_noisy(["drawer"]), _hidden("drawer")])
 
 
 def press_button(sig: Signature, world: PlannerView) -> str:
     objects = world.objects
     _need(objects, "button")
-    return _program(_lines(tasks.press_button("button")), [_noisy(["button"]), _hidden("button"), _guarded("button")])
+    return program_text(
+        _lines(tasks.press_button("button")), [_noisy(["button"]), _hidden("button"), _guarded("button")]
+    )
 
 
 def store_toy(sig: Signature, world: PlannerView) -> str:
@@ -393,7 +395,7 @@ def store_toy(sig: Signature, world: PlannerView) -> str:
     # No displacement monitor: the fingers hide part of the toy on the way down, and the shifted centroid
     # of what stays visible would look like a displacement.
     monitors = [_noisy(["toy", "storage_box"]), _guarded("storage_box"), _intruded("storage_box", goals["storage_box"])]
-    return _program(body, monitors)
+    return program_text(body, monitors)
 
 
 def pack_shoes(sig: Signature, world: PlannerView) -> str:
@@ -408,7 +410,7 @@ def pack_shoes(sig: Signature, world: PlannerView) -> str:
     todo = [(s, dy) for s, dy in zip(shoes, (0.032, -0.032), strict=True) if not _in(s, "shoebox", world)]
     body += _lines(tasks.pack(todo, "shoebox")) if todo else []
     monitors = [_noisy(["shoebox", *shoes]), _guarded("shoebox"), _intruded("shoebox", goals["shoebox"])]
-    return _program(body, monitors)
+    return program_text(body, monitors)
 
 
 def sort_trash(sig: Signature, world: PlannerView) -> str:
@@ -429,7 +431,7 @@ def sort_trash(sig: Signature, world: PlannerView) -> str:
     else:
         body += _lines(tasks.sort_trash(items))
     monitors = [_noisy([*bins, *items]), *(_guarded(b) for b in bins), *(_intruded(b, goals[b]) for b in bins)]
-    return _program(body, monitors)
+    return program_text(body, monitors)
 
 
 def plug_usb(sig: Signature, world: PlannerView) -> str:
@@ -444,7 +446,7 @@ def plug_usb(sig: Signature, world: PlannerView) -> str:
         f'    escalate("{plug} is not seated in {port}")',
     ]
     placed = f'near(pose("{plug}"), expected_pose("{port}"), 0.04)'  # in the port: moved on purpose
-    return _program(body, [_noisy([plug, port]), _displaced(plug, unless=placed), _guarded(port)])
+    return program_text(body, [_noisy([plug, port]), _displaced(plug, unless=placed), _guarded(port)])
 
 
 def stand_pen(sig: Signature, world: PlannerView) -> str:
@@ -452,14 +454,14 @@ def stand_pen(sig: Signature, world: PlannerView) -> str:
     # Its displacement monitor stands down once the pen is in the holder (it leaves its located pose on purpose).
     body = _lines(tasks.stand_upright("pen", "pen_holder"))
     placed = 'near(pose("pen"), expected_pose("pen_holder"), 0.06)'  # stood in the holder: moved on purpose
-    return _program(body, [_noisy(["pen", "pen_holder"]), _displaced("pen", unless=placed), _guarded("pen_holder")])
+    return program_text(body, [_noisy(["pen", "pen_holder"]), _displaced("pen", unless=placed), _guarded("pen_holder")])
 
 
 def pour_tea(sig: Signature, world: PlannerView) -> str:
     _need(world.objects, "teapot", "cup")
     # The tea itself is no object the camera names, so nothing checks it here.
     body = _lines(tasks.pour("teapot", "cup"))
-    return _program(body, [_noisy(["teapot", "cup"]), _displaced("teapot"), _guarded("cup")])
+    return program_text(body, [_noisy(["teapot", "cup"]), _displaced("teapot"), _guarded("cup")])
 
 
 RULES: tuple[Rule, ...] = (
@@ -533,66 +535,3 @@ def _calling(text: str, skill: MemoryFunction, sig: Signature) -> str:
     end = next(i for i in range(start + 1, len(lines)) if not lines[i].startswith("    "))
     args = ", ".join(f'"{name}"' for name in sig.objects)
     return "\n".join([*lines[: start + 1], f"    {skill.name}({args})", *lines[end:]]) + "\n"
-
-
-def flat_program(text: str) -> str:
-    """The program as a flat sequence of skill calls (what the ablation without the tree runs): its monitors and
-    handlers gone, its checks (`if ...:` and their bodies, `escalate`) dropped, except the guards of a block not
-    held yet (`if not holding(...)`), whose steps are kept: a first program starts with nothing in the gripper."""
-    return _program(flat_calls(text))
-
-
-def flat_calls(text: str) -> list[str]:
-    """main's skill calls of a program in the offline planner's own layout, flattened as flat_program says."""
-    lines = text.splitlines()
-    start = lines.index("def main():")
-    body: list[str] = []
-    for line in lines[start + 1 :]:
-        if not line.startswith("    "):
-            break
-        body.append(line[4:])
-    out: list[str] = []
-    skip_deeper_than: int | None = None
-    for line in body:
-        indent, code = len(line) - len(line.lstrip()), line.strip()
-        if not code or code.startswith("#"):
-            continue
-        if skip_deeper_than is not None and indent > skip_deeper_than:
-            continue
-        skip_deeper_than = None
-        if code.startswith("if not holding(") and code.endswith(":"):
-            continue  # the guard's steps run (dedented below)
-        if code.startswith(("if ", "elif ", "else", "for ", "while ")):
-            skip_deeper_than = indent
-            continue
-        if code.startswith(("escalate(", "label(", "jump(", "exit(")):
-            continue
-        out.append(code)
-    return out
-
-
-STEP_FAILED = "  # failed: "  # how a stepwise history marks a call that failed, and why
-
-
-def next_step(
-    instruction: str,
-    objects: list[str],
-    done: Sequence[str],
-    seen: dict[str, Vec3] | None = None,
-    workspace: Workspace | None = None,
-    extents: dict[str, Vec3] | None = None,
-) -> str:
-    """The next skill call of a stepwise run (a program of that one call), or 'done()' when the task's steps are
-    all done. The steps are those of the flat program for the scene now, written afresh after the latest failure
-    (for the scene as that failure left it): the calls done since that failure are the steps already taken."""
-    since = 0
-    failure = ""
-    for entry in reversed(done):
-        if STEP_FAILED in entry:
-            failure = entry.split(STEP_FAILED, 1)[1]
-            break
-        since += 1
-    calls = flat_calls(program_for(instruction, objects, seen, failure, workspace, extents))
-    if since >= len(calls):
-        return "```python\ndone()\n```\n"
-    return _program([calls[since]])

@@ -14,10 +14,13 @@ from typing import Any
 
 from services.executor.het_runner import HetRunner, RunEnd
 from services.executor.postconditions import Grip
+from services.executor.run import calls_in
 from services.executor.world import Beliefs, world_view
+from services.planner import baselines
 from services.planner.offline import program_for
 from shared import convert
-from shared.messages import SceneMetadata, SkillResult
+from shared.arm.workspace import MAX_RADIUS, WORKSPACE
+from shared.messages import SceneMetadata, SkillResult, Workspace
 from shared.program import SceneView, extract_program_text, parse_het
 from sim import SimBrainstem
 from sim.brainstem import SkillOutcome
@@ -152,3 +155,30 @@ async def run_instruction(
     if verdict is None:
         success = {"success": False, "reason": str(end.anomaly)}
     return Episode(end=end, success=success, skills=port.calls, program=text, detections=len(runner.detections))
+
+
+async def run_stepwise(bs: SimBrainstem, scene: str, seed: int, instruction: str, max_steps: int = 80) -> Episode:
+    """One step-wise episode (the baseline's, brain option programs=stepwise): the offline planner's next call for the
+    scene as perception sees it now and the calls made so far, each run alone by the HET runner, until it says done;
+    then the referee judges."""
+    info = bs.reset(scene, seed)
+    objects = [o["name"] for o in info["objects"]]
+    workspace = Workspace(x=WORKSPACE["x"], y=WORKSPACE["y"], z=WORKSPACE["z"], max_radius=MAX_RADIUS)
+    port = SimSkills(bs)
+    done: list[str] = []
+    for _ in range(max_steps):
+        now = port.scene()
+        seen = {o.name: o.position for o in now.objects}
+        extents = {o.name: o.extent for o in now.objects if o.extent is not None}
+        text = extract_program_text(baselines.next_step(instruction, objects, done, seen, workspace, extents))
+        if text.strip() == "done()":
+            verdict = bs.judge()
+            success = {"success": verdict.success, "reason": verdict.reason, **verdict.details}
+            return Episode(end=RunEnd("done"), success=success, skills=port.calls, program="\n".join(done))
+        program = parse_het(text, bs.skill_specs(), objects)
+        end = await HetRunner(program, port.run_skill, port.world, _nothing).run()
+        step = calls_in(program)
+        why = end.anomaly.reason if end.anomaly is not None else ""
+        done.append(step if end.status != "anomaly" else f"{step}{baselines.STEP_FAILED}{why}")
+    ended = {"success": False, "reason": f"no end after {max_steps} steps"}
+    return Episode(end=RunEnd("anomaly"), success=ended, skills=port.calls, program="\n".join(done))

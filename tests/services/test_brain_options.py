@@ -11,7 +11,7 @@ from typing import Any
 import pytest
 
 from services.anomaly_expert.__main__ import AnomalyExpertService
-from services.planner import offline
+from services.planner import baselines, offline
 from services.planner.backends import OfflinePlanner, PlanContext
 from services.planner.core import Planner
 from shared.bus import Envelope, MemoryBus, MemoryHub, keys
@@ -278,10 +278,10 @@ async def test_done_is_refused_where_a_whole_program_was_asked_for(rig: Rig) -> 
 def test_a_flat_program_keeps_the_steps_and_drops_the_checks_and_monitors() -> None:
     objects = ["red_block", "blue_block", "green_block"]
     tree = offline.program_for("stack the red block on the blue block", objects)
-    flat = offline.flat_program(tree)
+    flat = baselines.flat_program(tree)
     program = parse_het(flat.split("```python\n", 1)[1].split("```", 1)[0], skill_specs(), objects)
     assert flat_violation(program) is None
-    assert offline.flat_calls(flat) == [
+    assert baselines.flat_calls(flat) == [
         'locate("red_block")',
         'locate("blue_block")',
         'move_above("red_block")',
@@ -306,11 +306,29 @@ def test_what_is_not_flat_says_why(text: str, why: str) -> None:
 
 
 def test_the_next_step_follows_the_flat_program_and_starts_again_after_a_failure() -> None:
-    step = lambda done: offline.next_step("pick up the red block", OBJECTS, done)  # noqa: E731
+    step = lambda done: baselines.next_step("pick up the red block", OBJECTS, done)  # noqa: E731
     assert 'locate("red_block")' in step([])
     assert 'grasp("red_block")' in step(['locate("red_block")', 'move_above("red_block")'])
     assert "done()" in step(['locate("red_block")', 'move_above("red_block")', 'grasp("red_block")', "lift()"])
     assert 'locate("red_block")' in step(['locate("red_block")', 'move_above("red_block")  # failed: it moved'])
+
+
+def test_the_next_step_is_for_the_scene_now_and_what_was_done() -> None:
+    """With the first shoe seen in its box, the program for the scene now packs only the second: the calls made
+    since are matched to it (its leading locates were made already), not counted into it."""
+    shoes = ["left_shoe", "right_shoe", "shoebox"]
+    box = {"shoebox": (0.45, 0.0, 0.05)}
+    extents = {"shoebox": (0.1, 0.08, 0.05)}
+    packed_left = {**box, "left_shoe": (0.45, 0.03, 0.06), "right_shoe": (0.3, 0.25, 0.02)}
+    made = ['locate("shoebox")', 'locate("left_shoe")', 'locate("right_shoe")', 'grasp("left_shoe")', "lift()"]
+    made += ['place_in("left_shoe", "shoebox", 0.0, 0.032)', 'grasp("right_shoe")']
+    step = lambda done, seen: baselines.next_step("pack the shoes", shoes, done, seen, extents=extents)  # noqa: E731
+    assert "lift()" in step(made, packed_left)
+    assert 'place_in("right_shoe", "shoebox"' in step([*made, "lift()"], packed_left)
+    both = {**packed_left, "right_shoe": (0.45, -0.03, 0.06)}
+    assert "done()" in step([*made, "lift()", 'place_in("right_shoe", "shoebox", 0.0, -0.032)'], both)
+    # Nothing located since the last failure: the program for the scene now from its beginning.
+    assert 'locate("shoebox")' in step(['grasp("right_shoe")  # failed: it moved'], packed_left)
 
 
 async def test_the_planner_asks_again_when_a_tree_comes_where_a_flat_program_is_asked_for(hub: MemoryHub) -> None:
