@@ -692,7 +692,8 @@ def table2(rows: list[dict[str, Any]], expert_note: str, head: str = "") -> str:
         "",
         "- **naive rollback**: on a detected anomaly, back to the failed stage's start (its last locate: the object "
         "located afresh) and on from there, up to 3 times, no diagnosis.",
-        "- **full replan**: every detected anomaly straight to the cortex (tier 3).",
+        "- **full replan**: every detected anomaly straight to the cortex (tier 3), with MAH's budget of attempts "
+        "beyond the tree's own handlers (its tier-2 recoveries as replans too: 5).",
         f"- **local LLM**: every anomaly to the anomaly expert's language model alone. {expert_note}",
         "- **MAH**: the three tiers.",
         "- paper: its real-robot SR and Δt for the same type and strategy.",

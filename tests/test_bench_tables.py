@@ -118,8 +118,8 @@ def test_the_tables_from_rows(tmp_path: Path) -> None:
     assert "| recoverable | gripper_slip | block_picking | local LLM | not run |" in two
     # No success: no Δt (a failure's time says nothing of what handling it costs)
     assert (
-        "| recoverable | gripper_slip | block_picking | naive rollback | 0/1 (0 %) | [0.00, 0.79] | 0/1 | - | N/A | N/A |"
-        in two
+        "| recoverable | gripper_slip | block_picking | naive rollback | 0/1 (0 %) | [0.00, 0.79] | 0/1 | - "
+        "| N/A | N/A |" in two
     )
     # Disturbed rows count only the trials with an anomaly injected
     disturbed = [

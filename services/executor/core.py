@@ -271,15 +271,17 @@ class Executor:
         await self.event(req.task_id, "status", "running the program", status="running")
         t_exec = time.time()
         runner = self._runner(run, program)
+        handling = req.brain.handling
+        # Full replan gets MAH's budget of attempts beyond the tree's own handlers: its tier-2 ones as replans too.
+        replans = self.config.max_replans + (self.config.max_tier2 if handling == "replan" else 0)
         tiers = Tiers(
             self.bus,
             self.config.max_tier2,
-            self.config.max_replans,
+            replans,
             self.config.expert_timeout_s,
             think=self.cortex.think,
             clock=self.senses.sim_time,
         )
-        handling = req.brain.handling
         rollbacks_left = ROLLBACKS
         while True:
             end = await runner.run()

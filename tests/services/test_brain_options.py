@@ -173,6 +173,17 @@ async def test_full_replan_sends_every_anomaly_to_the_cortex(rig: Rig) -> None:
     assert [a["tier"] for a in result.detections] == [3]
 
 
+async def test_full_replan_has_mahs_budget_of_attempts(rig: Rig) -> None:
+    """MAH may try its local recoveries (tier 2) and then its replans; full replan gets as many, all replans."""
+    rig.planner(lambda req: [program_message(req)])
+    rig.expert()
+    rig.robot.script["lift"] = [("refused", "tcp would leave the workspace")] * 20
+    result = await run_with(rig, {"handling": "replan"})
+    assert result.outcome == "failed" and "no replans left" in result.reason
+    config = rig.executor.config
+    assert result.vlm_calls == 1 + config.max_replans + config.max_tier2
+
+
 async def test_a_replanned_program_expects_nothing_of_the_old_ones_locates(rig: Rig) -> None:
     """The red block is displaced during the approach: its monitor fires and the cortex replans. The new program's
     monitor compares with the new program's own locate, not the old one's (else it fires at once, on the change
