@@ -109,6 +109,13 @@ class InjectSpec(BaseModel):
     at_s: float | None = Field(default=None, ge=0.0, le=3600.0, allow_inf_nan=False, description="simulated seconds")
     on: TriggerEvent | None = Field(default=None, description="fire at this event of the robot (its count-th)")
     count: int | None = Field(default=None, ge=1, le=100, description="with `on`: which occurrence (default 1)")
+    delay_s: float | None = Field(
+        default=None,
+        ge=0.0,
+        le=60.0,
+        allow_inf_nan=False,
+        description="with `on`: this many simulated seconds after the event (default 0: at it)",
+    )
     region: dict[Literal["x", "y", "z"], tuple[float, float]] | None = Field(
         default=None, description="with on=region: the box (metres, world frame) the tool enters, any axes"
     )
@@ -128,6 +135,8 @@ class InjectSpec(BaseModel):
             raise ValueError("'region' goes with on='region', and only with it")
         if self.count is not None and self.on is None:
             raise ValueError("'count' goes with an 'on' trigger")
+        if self.delay_s is not None and self.on is None:
+            raise ValueError("'delay_s' goes with an 'on' trigger (with 'at_s', add it to the time)")
         return self
 
 

@@ -6,7 +6,8 @@ A spec is {"type": str, "at_s": float} (fires at the first tick at or after that
 them): the gripper closing on an object ("grasped"), letting go of one it held ("released"), the held object
 raised 5 cm or more above where it was taken and the arm come to rest ("lifted"), the arm starting to move
 ("motion_started") or coming to rest ("motion_ended"), the tool entering a box ("region", with
-"region": {"x": [lo, hi], "y": ..., "z": ...}, any axes).
+"region": {"x": [lo, hi], "y": ..., "z": ...}, any axes); with "delay_s", that many simulated seconds after the
+event (within the skill the event began, or the one after it).
 Everything is checked when scheduled; a bad spec raises InjectionRefused and nothing of the batch
 is scheduled. Each firing draws its random choices from a generator seeded by (episode seed,
 firing index), so an episode repeats exactly.
@@ -28,7 +29,7 @@ from sim.errors import InjectionRefused
 if TYPE_CHECKING:
     from sim.brainstem import SimBrainstem
 
-SPEC_KEYS = {"type", "after", "at_s", "on", "count", "region", "params"}
+SPEC_KEYS = {"type", "after", "at_s", "on", "count", "region", "delay_s", "params"}
 EVENTS = ("grasped", "released", "lifted", "motion_started", "motion_ended", "region")
 MOVING = 0.05  # rad/s: the arm moves while a joint turns faster than this
 LIFTED = 0.05  # m the held object rises above where it was taken before it counts as lifted
@@ -42,12 +43,15 @@ class _Pending:
     on: str | None = None
     count: int = 1
     region: dict[str, tuple[float, float]] | None = None
+    delay_s: float = 0.0  # after the event
     seen: int = 0  # the events of its kind so far
+    due_at: float | None = None  # the event came: when it fires (its time plus delay_s)
 
     def trigger(self) -> dict:
         if self.on is None:
             return {"at_s": self.at_s}
-        return {"on": self.on, "count": self.count} | ({"region": self.region} if self.region else {})
+        out = {"on": self.on, "count": self.count} | ({"region": self.region} if self.region else {})
+        return out | ({"delay_s": self.delay_s} if self.delay_s else {})
 
 
 class Injector:
@@ -92,7 +96,7 @@ class Injector:
                     f"{at.name} needs exactly one trigger, 'on' (an event: {', '.join(EVENTS)}) or 'at_s' "
                     f"(sim seconds), got {'both' if on is not None else 'neither'}"
                 )
-            count, region = _event_options(spec, on)
+            count, region, delay = _event_options(spec, on)
             if at_s is not None:
                 if isinstance(at_s, bool) or not isinstance(at_s, numbers.Real) or not math.isfinite(float(at_s)):
                     raise InjectionRefused(f"'at_s' must be a finite number of seconds, got {at_s!r}")
@@ -102,7 +106,7 @@ class Injector:
             args = validate_args(at, spec.get("params"), self.bs)
         except InjectionRefused as e:
             raise InjectionRefused(f"{where}: {e.reason}") from None
-        return _Pending(at, args, at_s, on, count, region)
+        return _Pending(at, args, at_s, on, count, region, delay)
 
     def schedule(self, specs: object) -> None:
         if not isinstance(specs, (list, tuple)):
@@ -160,15 +164,14 @@ class Injector:
                     eff.until = again
         self._fire_all([p for p in self.pending if p.at_s is not None and t >= p.at_s - 1e-9])
         events = self._events()
-        due = []
         for p in self.pending:
-            if p.on is None:
+            if p.on is None or p.due_at is not None:
                 continue
             if (p.on == "region" and self._entered(p)) or p.on in events:
                 p.seen += 1
                 if p.seen >= p.count:
-                    due.append(p)
-        self._fire_all(due)
+                    p.due_at = t + p.delay_s
+        self._fire_all([p for p in self.pending if p.due_at is not None and t >= p.due_at - 1e-9])
 
     def _fire_all(self, due: list[_Pending]) -> None:
         for p in due:
@@ -201,12 +204,12 @@ class Injector:
         return out
 
 
-def _event_options(spec: dict, on: object) -> tuple[int, dict[str, tuple[float, float]] | None]:
-    """An event trigger's count and region, checked (InjectionRefused with the reason)."""
+def _event_options(spec: dict, on: object) -> tuple[int, dict[str, tuple[float, float]] | None, float]:
+    """An event trigger's count, region and delay, checked (InjectionRefused with the reason)."""
     if on is None:
-        if spec.get("count") is not None or spec.get("region") is not None:
-            raise InjectionRefused("'count' and 'region' go with an 'on' trigger")
-        return 1, None
+        if any(spec.get(k) is not None for k in ("count", "region", "delay_s")):
+            raise InjectionRefused("'count', 'region' and 'delay_s' go with an 'on' trigger")
+        return 1, None, 0.0
     if on not in EVENTS:
         raise InjectionRefused(f"'on' must be one of {', '.join(EVENTS)}, got {on!r}")
     count = spec.get("count", 1)
@@ -214,11 +217,16 @@ def _event_options(spec: dict, on: object) -> tuple[int, dict[str, tuple[float, 
         count = 1
     if isinstance(count, bool) or not isinstance(count, int) or not 1 <= count <= 100:
         raise InjectionRefused(f"'count' must be a whole number from 1 to 100, got {count!r}")
+    delay = spec.get("delay_s")
+    if delay is None:
+        delay = 0.0
+    if isinstance(delay, bool) or not isinstance(delay, numbers.Real) or not 0.0 <= float(delay) <= 60.0:
+        raise InjectionRefused(f"'delay_s' must be a number of seconds from 0 to 60, got {delay!r}")
     region = spec.get("region")
     if (on == "region") != (region is not None):
         raise InjectionRefused("'region' (a box: {'x': [lo, hi], ...}) goes with 'on': 'region', and only with it")
     if region is None:
-        return count, None
+        return count, None, float(delay)
     if not isinstance(region, dict) or not region or set(region) - set("xyz"):
         raise InjectionRefused(f"'region' must map some of x, y, z to [lo, hi] in metres, got {region!r}")
     box: dict[str, tuple[float, float]] = {}
@@ -228,4 +236,4 @@ def _event_options(spec: dict, on: object) -> tuple[int, dict[str, tuple[float, 
         if not ok or bounds[0] > bounds[1]:
             raise InjectionRefused(f"region {axis} must be [lo, hi] with lo <= hi (metres), got {bounds!r}")
         box[axis] = (float(bounds[0]), float(bounds[1]))
-    return count, box
+    return count, box, float(delay)

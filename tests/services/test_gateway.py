@@ -170,6 +170,15 @@ BAD_BODIES = {
         422,
         ["'after' (a skill's name) is no trigger", "'on'"],
     ),
+    "inject with a delay but no event": (
+        {
+            "instruction": "pick",
+            "scene": {"name": "block_picking"},
+            "inject": [{"type": "gripper_slip", "at_s": 1.0, "delay_s": 0.5}],
+        },
+        422,
+        ["'delay_s' goes with an 'on' trigger"],
+    ),
     "inject of an unknown type": (
         {"instruction": "pick", "scene": {"name": "block_picking"}, "inject": [{"type": "meteor", "at_s": 1.0}]},
         422,

@@ -284,6 +284,24 @@ def test_an_event_trigger_fires_at_its_count_th_occurrence_only(bs) -> None:
     assert bs.pop_labels() == [] and len(bs.injected) == 2
 
 
+def test_an_event_trigger_with_a_delay_fires_that_long_after_it_within_the_skill(bs) -> None:
+    bs.reset("block_picking", 0)
+    bs.schedule_injections(
+        [{"type": "sensor_noise", "on": "motion_started", "delay_s": 0.4, "params": {"duration": 0.1}}]
+    )
+    assert bs.run_skill("locate", {"object": "red_block"}).status == "succeeded"
+    t0 = bs.world.time
+    assert bs.run_skill("move_above", {"object": "red_block"}).status == "succeeded"
+    [label] = bs.pop_labels()
+    assert label["trigger"] == {"on": "motion_started", "count": 1, "delay_s": 0.4}
+    assert t0 + 0.4 < label["sim_time"] < t0 + 0.5 < bs.world.time  # during the approach, not as it began
+    for bad, why in ((-1, "'delay_s' must be"), (True, "'delay_s' must be")):
+        with pytest.raises(InjectionRefused, match=why):
+            bs.schedule_injections([{"type": "sensor_noise", "on": "grasped", "delay_s": bad}])
+    with pytest.raises(InjectionRefused, match="go with an 'on' trigger"):
+        bs.schedule_injections([{"type": "sensor_noise", "at_s": 1.0, "delay_s": 0.5}])
+
+
 def test_the_gripper_events_are_what_the_fingers_do(bs) -> None:
     bs.reset("block_picking", 3)
     bs.schedule_injections(
