@@ -119,6 +119,41 @@ FITS: dict[str, list[tuple[str, str]]] = {
     "tea_pouring": [*_ANY, ("gripper_slip", "lifted")],
 }
 DISTURB_P = 0.75  # a disturbed trial injects one anomaly with this probability
+# The magnitudes an injected anomaly is drawn with, uniformly per parameter and by its seed (the same for every
+# system and strategy of that seed): inside each type's registered range (sim/anomalies), which reaches what no
+# benchmark would call an anomaly of the type (a minute of sensor noise), and around the defaults the rule planner's
+# monitors were written against. Types not listed keep their defaults (they have no magnitude to draw).
+MAGNITUDES: dict[str, dict[str, tuple[float, float]]] = {
+    "object_displacement": {"distance": (0.03, 0.12)},
+    "pose_deviation": {"angle_deg": (3.0, 15.0), "shift": (0.005, 0.02)},
+    "sensor_noise": {
+        "duration": (1.0, 4.0),
+        "depth_std": (0.002, 0.008),
+        "rgb_std": (10.0, 30.0),
+        "jitter": (0.005, 0.015),
+    },
+    "temporary_occlusion": {"duration": (1.0, 4.0)},
+    "expected_collision": {"gap": (0.0, 0.01)},
+    "gripper_slip": {"push": (0.1, 0.6), "window": (0.1, 0.5)},
+    "partial_drop": {"slide": (0.005, 0.025), "tilt_deg": (10.0, 35.0), "delay": (0.1, 1.0)},
+}
+# When after its event it fires (simulated s, uniform, delay_s): within the motion the event began, not only at it.
+DELAYS: dict[str, tuple[float, float]] = {"motion_started": (0.0, 0.6), "grasped": (0.0, 0.2), "lifted": (0.0, 0.4)}
+
+
+def drawn(kind: str, event: str, key: str) -> dict[str, Any]:
+    """The injection of `kind` at `event`, its magnitudes and delay drawn from MAGNITUDES and DELAYS by `key`."""
+    rng = random.Random(f"magnitude/{key}")
+    spec: dict[str, Any] = {"type": kind, "on": event}
+    lo, hi = DELAYS.get(event, (0.0, 0.0))
+    delay = round(rng.uniform(lo, hi), 2)
+    if delay > 0:
+        spec["delay_s"] = delay
+    params = {name: round(rng.uniform(a, b), 4) for name, (a, b) in MAGNITUDES.get(kind, {}).items()}
+    if params:
+        spec["params"] = params
+    return spec
+
 
 T1_SYSTEMS: dict[str, dict[str, Any]] = {
     "full": {},
@@ -191,7 +226,7 @@ def disturbance(task: str, seed: int) -> dict[str, Any] | None:
     if rng.random() >= DISTURB_P:
         return None
     kind, event = rng.choice(FITS[task])
-    return {"type": kind, "on": event}
+    return drawn(kind, event, f"table1/{task}/{seed}")
 
 
 def plan_trials(
@@ -225,7 +260,7 @@ def plan_trials(
                 for strategy, brain in T2_STRATEGIES.items():
                     if strategy == "expert" and not expert:
                         continue
-                    inject = {"type": kind, "on": event}
+                    inject = drawn(kind, event, f"table2/{kind}/{seed}")
                     t = Trial(
                         "2", strategy, task, seed, EXAMPLES[task], "disturbed", inject, {**brain, "memory": False}
                     )
@@ -697,6 +732,14 @@ def table2(rows: list[dict[str, Any]], expert_note: str, head: str = "") -> str:
         f"- **local LLM**: every anomaly to the anomaly expert's language model alone. {expert_note}",
         "- **MAH**: the three tiers.",
         "- paper: its real-robot SR and Δt for the same type and strategy.",
+        "- magnitudes, drawn by each seed (the same for every strategy), uniformly from: "
+        + "; ".join(
+            f"{kind} " + ", ".join(f"{p} {a:g}-{b:g}" for p, (a, b) in ranges.items())
+            for kind, ranges in MAGNITUDES.items()
+        )
+        + "; the rest at their defaults. Each fires "
+        + ", ".join(f"{a:g}-{b:g} s after {event}" for event, (a, b) in DELAYS.items())
+        + " (the trials' rows in trials.jsonl hold each draw).",
         "",
         "| class | anomaly | task | strategy | SR | 95 % interval | detected | latency sim s p50, p95 "
         "| Δt robot s | Δt wall s | calls | paper SR, Δt |",

@@ -252,3 +252,26 @@ def test_a_run_rendered_again_keeps_its_settings_and_says_so(tmp_path: Path) -> 
     assert settings["commit"] == "abc" and settings["elapsed_s"] == 12.5
     assert settings["rendered_from"] == "trials.jsonl" and settings["rendered_by"]
     assert "no local model was reachable" in (tmp_path / "table2.md").read_text()
+
+
+def test_the_magnitudes_are_drawn_inside_each_types_registered_range_the_same_for_every_strategy() -> None:
+    from sim.anomalies import ANOMALIES
+
+    for kind, ranges in tables.MAGNITUDES.items():
+        spec = {p.name: p for p in ANOMALIES[kind].params}
+        for name, (lo, hi) in ranges.items():
+            p = spec[name]
+            assert p.minimum is not None and p.maximum is not None and p.minimum <= lo < hi <= p.maximum, (kind, name)
+            assert lo <= p.default <= hi, (kind, name)  # around what the monitors were written against
+    trials = [t for t in tables.plan_trials({"2"}, seeds=2, expert=False) if t.system != "clean"]
+    by_seed: dict[tuple[str, int], list[dict[str, Any]]] = {}
+    for t in trials:
+        assert t.inject is not None
+        by_seed.setdefault((t.inject["type"], t.seed), []).append(t.inject)
+    for (kind, _), injects in by_seed.items():
+        assert all(i == injects[0] for i in injects)  # every strategy of a seed meets the same anomaly
+        for name, (lo, hi) in tables.MAGNITUDES.get(kind, {}).items():
+            assert lo <= injects[0]["params"][name] <= hi
+    noise = [v[0]["params"]["duration"] for (k, _), v in by_seed.items() if k == "sensor_noise"]
+    assert len(set(noise)) == 2  # each seed its own draw
+    assert tables.drawn("sensor_noise", "motion_started", "x") == tables.drawn("sensor_noise", "motion_started", "x")
