@@ -137,7 +137,8 @@ MAGNITUDES: dict[str, dict[str, tuple[float, float]]] = {
     "gripper_slip": {"push": (0.1, 0.6), "window": (0.1, 0.5)},
     "partial_drop": {"slide": (0.005, 0.025), "tilt_deg": (10.0, 35.0), "delay": (0.1, 1.0)},
 }
-# When after its event it fires (simulated s, uniform, delay_s): within the motion the event began, not only at it.
+# When after its event it fires (simulated s, uniform, delay_s): into the motion that began (a short one may end first),
+# while the grasp closes and the lift begins, or into whatever follows the lift once the arm came to rest.
 DELAYS: dict[str, tuple[float, float]] = {"motion_started": (0.0, 0.6), "grasped": (0.0, 0.2), "lifted": (0.0, 0.4)}
 
 
@@ -690,8 +691,8 @@ def penalties(rows: list[dict[str, Any]]) -> dict[str, dict[str, float | None]]:
     out: dict[str, dict[str, float | None]] = {}
     for r in rows:
         c = clean.get((r["task"], r["seed"]))
-        if r["table"] != "2" or r["system"] == "clean" or c is None:
-            continue
+        if r["table"] != "2" or r["system"] == "clean" or c is None or not c["success"]:
+            continue  # (a failed clean run is no measure of what the anomaly cost)
         sim = r["sim_s"] - c["sim_s"] if r["sim_s"] is not None and c["sim_s"] is not None else None
         robot = r["robot_s"] - c["robot_s"] if r.get("robot_s") is not None and c.get("robot_s") is not None else None
         wall = r["wall_s"] - c["wall_s"]
@@ -977,9 +978,12 @@ def headline(rows: list[dict[str, Any]], table: str, settings: dict[str, Any]) -
     held = " (held out)" if seeds and seeds[0] >= HELD_OUT else ""
     u = str(settings.get("utc", ""))  # 20261224T101500Z
     date = f"{u[:4]}-{u[4:6]}-{u[6:8]}" if len(u) >= 8 else "-"
+    n = "k/n in each cell" if table == "1" else f"n per cell {len(seeds)}, one trial a seed"
+    if table == "3":
+        span, held, n = f"the session's tasks 0-{seeds[-1]}" if seeds else "none", "", "n per configuration: its tasks"
     return (
-        f"Programs by {PROGRAMS_BY}; commit {settings.get('commit', 'unknown')}; seeds {span}{held}; "
-        f"n per cell {len(seeds)} (one trial a seed); clock: {CLOCK}; {date}."
+        f"Programs by {PROGRAMS_BY}; commit {settings.get('commit', 'unknown')}; seeds {span}{held}; {n}; "
+        f"clock: {CLOCK}; {date}."
     )
 
 

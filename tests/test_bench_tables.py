@@ -94,7 +94,7 @@ def test_the_tables_from_rows(tmp_path: Path) -> None:
             0,
             inject=slip,
             injected={"status": "detected", "latency_sim_s": 0.22},
-            wall_s=7.5,
+            wall_s=8.0,
             sim_s=5.0,
             robot_s=6.0,
         ),
@@ -113,7 +113,7 @@ def test_the_tables_from_rows(tmp_path: Path) -> None:
     # Δt on the robot's clock (6.0 against the clean run's 3.5) and the wall's, median [IQR] over the successes
     assert (
         "| recoverable | gripper_slip | block_picking | MAH | 1/1 (100 %) | [0.21, 1.00] | 1/1 | 0.22, 0.22 "
-        "| 2.5 [2.5, 2.5] | 2.5 [2.5, 2.5] |" in two
+        "| 2.5 [2.5, 2.5] | 3.0 [3.0, 3.0] |" in two
     )
     assert "| recoverable | gripper_slip | block_picking | local LLM | not run |" in two
     # No success: no Δt (a failure's time says nothing of what handling it costs)
@@ -130,7 +130,7 @@ def test_the_tables_from_rows(tmp_path: Path) -> None:
         "| block_picking | FrankenBot (full) | 0/1 (0 %) |" in tables.table1(rows + disturbed).split("## disturbed")[1]
     )
     head = tables.headline(rows, "1", {"commit": "abc", "utc": "20261224T101500Z"})
-    assert "commit abc; seeds 0-0; n per cell 1" in head and "rule planner" in head and head.endswith("2026-12-24.")
+    assert "commit abc; seeds 0-0; k/n in each cell" in head and "rule planner" in head and head.endswith("2026-12-24.")
     three = tables.table3(rows)
     assert "| w/o tree | 1/1 (100 %) |" in three and "| 6.0 |" in three
     no_tree = next(line for line in three.splitlines() if line.startswith("| w/o tree"))

@@ -117,17 +117,17 @@ def fit_scale(
     gain: np.ndarray,
     background: tuple[float, float, float],
     sigma: float = 0.0,
-) -> float:
+) -> float | None:
     """The factor on the table's white balance `gain` that the objects' lit faces say the light needs: the table's
     colour cannot tell a dim lamp from a darker table, the objects' can. Each foreground pixel of rgb (N, 3) that
     looks like a coloured class by chromaticity alone (which no brightness changes) says how much brighter it is
     than that class's prediction; an overhead camera sees mostly lit top faces, so each class's upper quantile is
-    its lit faces' word, and the classes' median (by pixels) the light's. 1.0 when the table's colour is right
-    within FIT_MARGIN, when too few pixels say anything (FIT_MIN_PIXELS), or when the fitted light does not make
-    more of the pixels look like lit faces than the table's own word does."""
+    its lit faces' word, and the classes' median (by pixels) the light's. 1.0 when the table's level is right
+    within FIT_MARGIN, or when the fitted light does not make more of the pixels look like lit faces than the
+    table's own word does; None when too few pixels say anything (FIT_MIN_PIXELS, FIT_CLASS_PIXELS)."""
     classes = [k for k in build_classes(colours, gain) if not k.neutral]  # a grey's chromaticity says nothing
     if not classes or len(rgb) < FIT_MIN_PIXELS:
-        return 1.0
+        return None
     bright = rgb.sum(1)
     chroma = rgb / np.maximum(bright, 1.0)[:, None]
     d = np.linalg.norm(chroma[:, None, :] - np.array([k.chroma for k in classes])[None], axis=2)
@@ -135,7 +135,7 @@ def fit_scale(
     bg = predicted(background, gain)
     ok = (d_near < CHROMA_TOL) & (np.linalg.norm(chroma - bg / max(float(bg.sum()), 1.0), axis=1) > d_near)
     if np.count_nonzero(ok) < FIT_MIN_PIXELS:
-        return 1.0
+        return None
     ratio = bright[ok] / np.array([k.brightness for k in classes])[near[ok]]
     words, weights = [], []
     for i in np.unique(near[ok]):
@@ -144,7 +144,7 @@ def fit_scale(
             words.append(float(np.quantile(mine, LIT_QUANTILE)))
             weights.append(len(mine))
     if not words:
-        return 1.0
+        return None
     order = np.argsort(words)
     cum = np.cumsum(np.asarray(weights)[order])
     k = words[order[int(np.searchsorted(cum, cum[-1] / 2))]]

@@ -128,19 +128,20 @@ class RGBDPerception:
         colours: list[tuple[str, tuple[float, float, float]]],
         sigma: float,
         noisy: bool,
-    ) -> np.ndarray:
-        """Each channel's gain (255 / unit albedo). Where the table looks like its known colour, its colour against
-        its median pixel (table, 0-255). Where it does not (another table, or a channel clipped under a bright
-        lamp), the camera is taken as white-balanced under a white light (one gain for every channel), its level
-        from the table's unclipped channels; and for another table, whose brightness says nothing of the lamp's,
-        from the objects' lit faces (colour.fit_scale), fitted on a clean frame whenever the table looks other than
-        it did at the last fit, and kept meanwhile."""
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Each channel's gain (255 / unit albedo), and the table's albedo under it. Where the table looks like its
+        known colour, its colour against its median pixel (table, 0-255). Where it does not (another table, or a
+        channel clipped under a bright lamp), the camera is taken as white-balanced under a white light (one gain
+        for every channel), its level from the table's unclipped channels; and for another table, whose brightness
+        says nothing of the lamp's and whose colour is what the camera shows, from the objects' lit faces
+        (colour.fit_scale), fitted on a clean frame where they say enough, and kept until the table looks other than
+        it did at the fit."""
         ratio = table / np.maximum(self.table_rgb, 1e-3)
         clipped = table >= CLIPPED
         known = self.table_rgb / max(float(self.table_rgb.sum()), 1e-3)
         other = float(np.linalg.norm(table / max(float(table.sum()), 1.0) - known)) > TABLE_CHROMA_TOL
         if not other and not clipped.any():
-            return ratio
+            return ratio, self.table_rgb
         gain = np.full(3, float(np.median(ratio[~clipped])) if not clipped.all() else float(ratio.max()))
         if clipped.any() and not clipped.all():
             # The unclipped channels alone: does the table look like its colour in them?
@@ -148,12 +149,15 @@ class RGBDPerception:
             t = table[~clipped] / max(float(table[~clipped].sum()), 1.0)
             other = float(np.linalg.norm(t - k)) > TABLE_CHROMA_TOL
         if not other:
-            return gain
-        if self.light is None or (not noisy and np.abs(table / self.light[1] - 1.0).max() >= LIGHT_REFIT):
-            if noisy:
-                return gain
-            self.light = (colour.fit_scale(rgb, colours, gain, tuple(self.table_rgb), sigma), table)
-        return gain * self.light[0]
+            return gain, self.table_rgb
+        fresh = self.light is not None and np.abs(table / np.maximum(self.light[1], 1.0) - 1.0).max() < LIGHT_REFIT
+        if not fresh and not noisy:
+            seen = np.maximum(table / gain - colour.SPECULAR, 0.0)  # this table's albedo, under the table's level
+            k = colour.fit_scale(rgb, colours, gain, tuple(seen), sigma)
+            if k is not None:  # the objects said enough (else: the table's level, this frame)
+                self.light, fresh = (k, table), True
+        level = gain * (self.light[0] if fresh and self.light is not None else 1.0)
+        return level, np.maximum(table / level - colour.SPECULAR, 0.0)
 
     def lift(self, depth: np.ndarray, idx: np.ndarray) -> np.ndarray:
         """(N, 3) world points of the pixels idx (flat indices) of a depth image (distance along the axis, m)."""
@@ -196,11 +200,13 @@ class RGBDPerception:
         colours = [(e.name, e.rgba) for e in catalogue] + [(e.part.name, e.part.rgba) for e in catalogue if e.part]
         colours += [(e.body.name, e.body.rgba) for e in catalogue if e.body]
         fg_idx = np.flatnonzero(fg)
-        gain = self._white_balance(tab_med, flat[fg_idx].astype(np.float64), colours, rgb_sigma, rgb_noisy)
+        gain, table_albedo = self._white_balance(
+            tab_med, flat[fg_idx].astype(np.float64), colours, rgb_sigma, rgb_noisy
+        )
         classes = colour.build_classes(colours, gain)
         labels = np.full(H * W, -1, dtype=np.int32)
         labels[fg_idx] = colour.classify(
-            flat[fg_idx].astype(np.float64), classes, colour.predicted(tuple(self.table_rgb), gain), rgb_sigma
+            flat[fg_idx].astype(np.float64), classes, colour.predicted(tuple(table_albedo), gain), rgb_sigma
         )
         comps = self._components(labels.reshape(H, W), len(classes), depth, flat, fg, h)
         # The pixels of a grey or white class, any: a white's shaded side may look like another white of the

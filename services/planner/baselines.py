@@ -50,6 +50,7 @@ def flat_calls(text: str) -> list[str]:
     return out
 
 
+CALL_TOLERANCE = 0.005  # m (or rad): a number of a call made is the planned one within this
 STEP_FAILED = "  # failed: "  # how a stepwise history marks a call that failed, and why
 
 
@@ -85,32 +86,43 @@ def _steps_taken(taken: Sequence[str], calls: Sequence[str]) -> int:
     since (a task locates everything first): those locates count as taken when what follows them was."""
     located = {key[1][0] for key in map(_call_key, taken) if key is not None and key[0] == "locate" and key[1]}
     best = 0
+    lead = 0  # the leading locates of what was located since
     for start in range(len(calls) + 1):
         if start > 0:
             key = _call_key(calls[start - 1])
             if key is None or key[0] != "locate" or not key[1] or key[1][0] not in located:
                 break  # past the leading locates of what was located since
+            lead = start
         for k in range(min(len(taken), len(calls) - start), 0, -1):
             run = zip(taken[len(taken) - k :], calls[start : start + k], strict=True)
             if all(_same_call(t, c) for t, c in run):
                 best = max(best, start + k)
                 break
-    return best
+    # Nothing of it made yet (a step the scene shows done, such as a shoe packed, came last): on after its locates.
+    return best or lead
 
 
 def _call_key(call: str) -> tuple[str, tuple[Any, ...]] | None:
-    """A skill call's name and its arguments (numbers to the centimetre), from its text: 'move_to(0.3, 0.2, 0.06)'."""
+    """A skill call's name and its positional arguments, from its text: 'move_to(0.3, 0.2, 0.06)' (None: not a
+    call of literals, or one with keywords, which the planner's layout never writes)."""
     try:
         node = ast.parse(call.strip(), mode="eval").body
-        if not isinstance(node, ast.Call) or not isinstance(node.func, ast.Name):
+        if not isinstance(node, ast.Call) or not isinstance(node.func, ast.Name) or node.keywords:
             return None
-        args = [ast.literal_eval(a) for a in node.args]
+        return node.func.id, tuple(ast.literal_eval(a) for a in node.args)
     except (SyntaxError, ValueError):
         return None
-    return node.func.id, tuple(round(a, 2) if isinstance(a, float) else a for a in args)
 
 
 def _same_call(made: str, planned: str) -> bool:
-    """Whether a call made (as the executor records it, defaults filled in) is the planned one."""
+    """Whether a call made (as the executor records it, defaults filled in) is the planned one: the same skill,
+    its arguments the planned ones, numbers within half a centimetre (the plan is written from what perception
+    measured, anew each step)."""
     m, p = _call_key(made), _call_key(planned)
-    return m is not None and p is not None and m[0] == p[0] and m[1][: len(p[1])] == p[1]
+    if m is None or p is None or m[0] != p[0] or len(m[1]) < len(p[1]):
+        return False
+    for a, b in zip(m[1], p[1], strict=False):
+        numbers = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (a, b))
+        if not (abs(a - b) <= CALL_TOLERANCE if numbers else a == b):
+            return False
+    return True

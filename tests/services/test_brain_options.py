@@ -335,6 +335,11 @@ def test_the_next_step_is_for_the_scene_now_and_what_was_done() -> None:
     made += ['place_in("left_shoe", "shoebox", 0.0, 0.032)', 'grasp("right_shoe")']
     step = lambda done, seen: baselines.next_step("pack the shoes", shoes, done, seen, extents=extents)  # noqa: E731
     assert "lift()" in step(made, packed_left)
+    assert 'grasp("right_shoe")' in step(made[:-1], packed_left)  # the first shoe packed: on to the second
+    # A call made is the planned one within half a centimetre (the plan is written from what perception measures)
+    assert baselines._same_call('place_in("a", "b", 0.0, 0.0349)', 'place_in("a", "b", 0.0, 0.0351)')
+    assert not baselines._same_call('place_in("a", "b", 0.0, 0.02)', 'place_in("a", "b", 0.0, 0.03)')
+    assert not baselines._same_call('grasp(object="a")', 'grasp("a")')  # keywords: not the planner's layout
     assert 'place_in("right_shoe", "shoebox"' in step([*made, "lift()"], packed_left)
     both = {**packed_left, "right_shoe": (0.45, -0.03, 0.06)}
     assert "done()" in step([*made, "lift()", 'place_in("right_shoe", "shoebox", 0.0, -0.032)'], both)
