@@ -169,6 +169,24 @@ def _lines(calls: list[tasks.Call]) -> list[str]:
     return [tasks.line(c) for c in calls]
 
 
+def _held_fetch(calls: list[tasks.Call], item: str) -> list[str]:
+    """A task that fetches `item` (tasks.fetch: locate it and where it goes, grasp it, lift it) and keeps it in the
+    gripper: what takes it is skipped while it is held already (a replan may start with it in the gripper, and a
+    grasp of what the fingers hold is refused)."""
+    (locate_item, locate_other, grasp, lift), rest = calls[:4], calls[4:]
+    assert (locate_item[0], grasp[0], lift[0]) == ("locate", "grasp", "lift"), calls
+    guard = f'if not holding("{item}"):'
+    return [
+        guard,
+        f"    {tasks.line(locate_item)}",
+        tasks.line(locate_other),
+        guard,
+        f"    {tasks.line(grasp)}",
+        f"    {tasks.line(lift)}",
+        *_lines(rest),
+    ]
+
+
 def pick(sig: Signature, world: PlannerView) -> str:
     obj = sig.role("object")
     body = _lines(tasks.pick(obj))
@@ -438,7 +456,7 @@ def plug_usb(sig: Signature, world: PlannerView) -> str:
     _need(world.objects, "usb_plug", "usb_port")
     plug, port = "usb_plug", "usb_port"
     body = [
-        *_lines(tasks.plug(plug, port)),  # ends at home, out of the camera's view, to check the result
+        *_held_fetch(tasks.plug(plug, port), plug),  # ends at home, out of the camera's view, to check the result
         # Seated, the plug stands over the socket with its centre ~1.4 cm above the housing top.
         f'if not visible("{plug}") or not (abs(x(pose("{plug}")) - x(expected_pose("{port}"))) < 0.005 and '
         f'abs(y(pose("{plug}")) - y(expected_pose("{port}"))) < 0.005 and '
@@ -452,7 +470,7 @@ def plug_usb(sig: Signature, world: PlannerView) -> str:
 def stand_pen(sig: Signature, world: PlannerView) -> str:
     _need(world.objects, "pen", "pen_holder")
     # Its displacement monitor stands down once the pen is in the holder (it leaves its located pose on purpose).
-    body = _lines(tasks.stand_upright("pen", "pen_holder"))
+    body = _held_fetch(tasks.stand_upright("pen", "pen_holder"), "pen")
     placed = 'near(pose("pen"), expected_pose("pen_holder"), 0.06)'  # stood in the holder: moved on purpose
     return program_text(body, [_noisy(["pen", "pen_holder"]), _displaced("pen", unless=placed), _guarded("pen_holder")])
 
@@ -460,7 +478,7 @@ def stand_pen(sig: Signature, world: PlannerView) -> str:
 def pour_tea(sig: Signature, world: PlannerView) -> str:
     _need(world.objects, "teapot", "cup")
     # The tea itself is no object the camera names, so nothing checks it here.
-    body = _lines(tasks.pour("teapot", "cup"))
+    body = _held_fetch(tasks.pour("teapot", "cup"), "teapot")
     return program_text(body, [_noisy(["teapot", "cup"]), _displaced("teapot"), _guarded("cup")])
 
 

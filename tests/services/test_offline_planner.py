@@ -250,7 +250,7 @@ def test_the_usb_program_approaches_the_port_then_inserts() -> None:
 
 def test_the_pen_program_stands_the_pen_in_its_holder() -> None:
     for phrase in PHRASINGS["pen_reorienting"]:
-        steps = skills_of(phrase, OBJECTS["pen_reorienting"])
+        steps = _every_call(phrase, OBJECTS["pen_reorienting"])
         assert steps[-1] == ("place_upright", {"object": "pen", "container": "pen_holder"}), phrase
         assert [s for s, _ in steps[:3]] == ["locate", "locate", "grasp"]
     with pytest.raises(PlannerRefused, match="no pen_holder"):
@@ -262,10 +262,12 @@ def test_the_pen_program_stands_the_pen_in_its_holder() -> None:
 
 def test_the_tea_program_pours_from_the_held_teapot() -> None:
     for phrase in PHRASINGS["tea_pouring"]:
-        steps = skills_of(phrase, OBJECTS["tea_pouring"])
+        steps = _every_call(phrase, OBJECTS["tea_pouring"])
         assert steps[-1] == ("pour", {"object": "teapot", "target": "cup"}), phrase
         assert [s for s, _ in steps[:-1]] == ["locate", "locate", "grasp", "lift"]
         assert steps[2] == ("grasp", {"object": "teapot"})
+        # Top-level, only what a replan with the teapot in the gripper still does: locate the cup, pour.
+        assert [s for s, _ in skills_of(phrase, OBJECTS["tea_pouring"])] == ["locate", "pour"]
     with pytest.raises(PlannerRefused, match="no cup"):
         program_for("pour the tea into the cup", ["teapot"])
     for other in ("pour the tea on the table", "fill the box", "drink the tea"):
