@@ -50,13 +50,15 @@ typecheck: $(STAMP)
 
 # The paper's three tables through the real cluster (bench/tables.py): quick, 3 seeds; full, 10 seeds, kept as
 # bench/results/latest. FB_BENCH_EXPERT_URL (e.g. a `make local-llm` server) runs Table 2's local-LLM column.
+# VLM_URL (and VLM_MODEL) run them with that OpenAI-compatible model writing the programs, not the rule planner.
+VLM_ENV := $(if $(VLM_URL),FB_VLM_BASE_URL=$(VLM_URL) FB_VLM_MODEL=$(or $(VLM_MODEL),gpt-4o))
 bench: $(STAMP)
-	$(PY) -m bench.tables --seeds 3
-	$(PY) -m bench.perturb --quick
+	$(VLM_ENV) $(PY) -m bench.tables --seeds 3
+	$(VLM_ENV) $(PY) -m bench.perturb --quick
 
 bench-full: $(STAMP)
-	$(PY) -m bench.tables --seeds 10 --latest
-	$(PY) -m bench.perturb --out bench/results/perturb
+	$(VLM_ENV) $(PY) -m bench.tables --seeds 10 --latest
+	$(VLM_ENV) $(PY) -m bench.perturb --out bench/results/perturb
 
 bench-micro: $(STAMP)  ## the bus, the recorder and one task's time
 	$(PY) -m bench.bus_latency

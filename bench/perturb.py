@@ -21,7 +21,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from bench.tables import CAMERA_OFF, Runner, Trial, git_commit, run_all
+from bench.tables import CAMERA_OFF, Runner, Trial, git_commit, programs_by, run_all
 from bench.task_suite import EXAMPLES, HELD_OUT, wilson
 
 SYSTEMS: dict[str, dict[str, Any]] = {"FrankenBot": {}, "open loop": {"handling": "open_loop"}}
@@ -157,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
         for r in rows:
             f.write(json.dumps(r) + "\n")
     head = (
-        f"Programs by the embedded rule planner; commit {git_commit()}; seeds {HELD_OUT}-{HELD_OUT + seeds - 1} "
+        f"Programs by {programs_by()}; commit {git_commit()}; seeds {HELD_OUT}-{HELD_OUT + seeds - 1} "
         f"(held out); tasks {', '.join(tasks)}; n per cell {len(tasks) * seeds}; the robot's clock (lock-step, "
         f"modelled model latency); {datetime.date.today().isoformat()}.\n\n"
     )

@@ -966,6 +966,16 @@ def git_commit() -> str:
 
 
 PROGRAMS_BY = "the embedded rule planner (services/planner/offline.py)"
+
+
+def programs_by(env: dict[str, str] | None = None) -> str:
+    """What writes the programs of the clusters the bench starts (they take this environment): the model at
+    FB_VLM_BASE_URL (`make bench VLM_URL=... VLM_MODEL=...`), else the embedded rule planner."""
+    env = dict(os.environ) if env is None else env
+    url = env.get("FB_VLM_BASE_URL")
+    if not url:
+        return PROGRAMS_BY
+    return f"the model {env.get('FB_VLM_MODEL') or 'gpt-4o'} at {url} (OpenAI-compatible)"
 CLOCK = "the robot's (lock-step, the brain's modelled thinking lived through in simulated time: shared/latency.py)"
 
 
@@ -982,7 +992,8 @@ def headline(rows: list[dict[str, Any]], table: str, settings: dict[str, Any]) -
     if table == "3":
         span, held, n = f"the session's tasks 0-{seeds[-1]}" if seeds else "none", "", "n per configuration: its tasks"
     return (
-        f"Programs by {PROGRAMS_BY}; commit {settings.get('commit', 'unknown')}; seeds {span}{held}; {n}; "
+        f"Programs by {settings.get('programs_by', PROGRAMS_BY)}; commit {settings.get('commit', 'unknown')}; "
+        f"seeds {span}{held}; {n}; "
         f"clock: {CLOCK}; {date}."
     )
 
@@ -1124,6 +1135,7 @@ def main(argv: list[str] | None = None) -> int:
         runner.close()
     settings = {
         "commit": git_commit(),
+        "programs_by": programs_by(),
         "utc": stamp,
         "seeds": args.seeds,
         "tables": args.tables,

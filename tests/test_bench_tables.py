@@ -275,3 +275,11 @@ def test_the_magnitudes_are_drawn_inside_each_types_registered_range_the_same_fo
     noise = [v[0]["params"]["duration"] for (k, _), v in by_seed.items() if k == "sensor_noise"]
     assert len(set(noise)) == 2  # each seed its own draw
     assert tables.drawn("sensor_noise", "motion_started", "x") == tables.drawn("sensor_noise", "motion_started", "x")
+
+
+def test_the_tables_say_what_wrote_the_programs() -> None:
+    assert tables.programs_by({}) == tables.PROGRAMS_BY
+    model = tables.programs_by({"FB_VLM_BASE_URL": "http://127.0.0.1:8081/v1", "FB_VLM_MODEL": "gemma"})
+    assert model == "the model gemma at http://127.0.0.1:8081/v1 (OpenAI-compatible)"
+    rows = [row("1", "full", "block_picking", 1000)]
+    assert tables.headline(rows, "1", {"programs_by": model}).startswith(f"Programs by {model};")
