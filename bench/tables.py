@@ -976,6 +976,8 @@ def programs_by(env: dict[str, str] | None = None) -> str:
     if not url:
         return PROGRAMS_BY
     return f"the model {env.get('FB_VLM_MODEL') or 'gpt-4o'} at {url} (OpenAI-compatible)"
+
+
 CLOCK = "the robot's (lock-step, the brain's modelled thinking lived through in simulated time: shared/latency.py)"
 
 
