@@ -127,12 +127,14 @@ class HetRunner:
         self._fired: str | None = None
         self._fired_event = asyncio.Event()
         self._paused = False
-        self._stage: tuple[str, int] | None = None  # the last locate of the main traversal, and its stack depth
+        self._stage: tuple[str, int] | None = None  # where the main traversal's stage began, and its stack depth
+        self._last_main: str | None = None  # the skill the main traversal ran last
 
     # ------------------------------------------------------------------ tier-2 edits
     def stage_start(self, at: str | None) -> str | None:
-        """Where the stage of node `at` starts: the main traversal's last locate, where it ran in the same function
-        call as `at` (naive rollback goes back there, so the object is located afresh); else `at` itself."""
+        """Where the stage of node `at` starts: the first of the main traversal's last run of locates (a stage
+        locates what it handles, one after the other, then acts), where it ran in the same function call as `at`
+        (naive rollback goes back there, so its objects are located afresh); else `at` itself."""
         if self._stage is not None and self._stage[1] == len(self.stack) and self._stage[0] in self.program.nodes:
             return self._stage[0]
         return at
@@ -216,8 +218,11 @@ class HetRunner:
         """Run one node; return the id of the next one (the same id when a monitor preempted it)."""
         frame = stack[-1]
         if isinstance(node, SkillNode):
-            if node.skill == "locate" and preemptible:  # a stage starts where the main traversal locates
-                self._stage = (node.id, len(stack))
+            if preemptible:  # a stage starts where the main traversal begins to locate
+                ongoing = self._last_main == "locate" and self._stage is not None and self._stage[1] == len(stack)
+                if node.skill == "locate" and not ongoing:
+                    self._stage = (node.id, len(stack))
+                self._last_main = node.skill
             return await self._skill(node, frame, preemptible)
         if isinstance(node, CallNode):
             spec = self.program.functions.get(node.function)

@@ -155,6 +155,17 @@ async def test_rollback_goes_back_to_the_stage_s_locate_without_a_diagnosis(rig:
     assert [(a["tier"], a["resolved"]) for a in result.detections] == [(0, False), (0, True)]
 
 
+async def test_rollback_goes_back_to_the_first_of_the_stages_locates(rig: Rig) -> None:
+    """A stage that locates two objects, then acts: a failure goes back to the first locate, so both are located
+    afresh (the displaced one may be either; going back to the last locate only left the other's pose stale)."""
+    two = 'def main():\n    locate("red_block")\n    locate("blue_block")\n    grasp("red_block")\n    lift()\n'
+    rig.planner(lambda req: [program_message(req, two)])
+    rig.robot.script["grasp"] = [("failed", "nothing between the fingers")]
+    result = await run_with(rig, {"handling": "rollback"})
+    assert result.outcome == "completed", result.reason
+    assert rig.robot.skills_run() == ["locate", "locate", "grasp", "locate", "locate", "grasp", "lift"]
+
+
 async def test_rollback_gives_up_after_three(rig: Rig) -> None:
     rig.planner(lambda req: [program_message(req)])
     rig.robot.script["grasp"] = [("failed", "nothing between the fingers")] * 10
