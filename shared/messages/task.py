@@ -28,7 +28,7 @@ class BrainOptions(BaseModel):
         default="mah",
         description="mah: the three tiers (monitors and their handlers, the anomaly expert, replanning); "
         "open_loop: no monitors and no tiers, the first failure ends the task; rollback: on an anomaly, back to the "
-        "failed stage's start (its last locate) and on from there, up to 3 times, no diagnosis; replan: every "
+        "failed stage's start (the first of its locates) and on from there, up to 3 times, no diagnosis; replan: every "
         "anomaly goes to the cortex, with MAH's budget (its local recoveries as replans too); expert: every anomaly "
         "goes to the anomaly expert's language model alone",
     )
