@@ -726,8 +726,8 @@ def table2(rows: list[dict[str, Any]], expert_note: str, head: str = "") -> str:
         "to its end, the brain's modelled thinking lived through in simulated time), and on the wall clock "
         "(how fast this machine simulated).",
         "",
-        "- **naive rollback**: on a detected anomaly, back to the failed stage's start (the first of its locates: its objects "
-        "located afresh) and on from there, up to 3 times, no diagnosis.",
+        "- **naive rollback**: on a detected anomaly, back to the failed stage's start (the first of its locates: its "
+        "objects located afresh) and on from there, up to 3 times, no diagnosis.",
         "- **full replan**: every detected anomaly straight to the cortex (tier 3), with MAH's budget of attempts "
         "beyond the tree's own handlers (its tier-2 recoveries as replans too: 5).",
         f"- **local LLM**: every anomaly to the anomaly expert's language model alone. {expert_note}",
