@@ -167,6 +167,8 @@ T2_STRATEGIES: dict[str, dict[str, Any]] = {
     "expert": {"handling": "expert"},
     "mah": {},
 }
+T3_RUNS, T3_STACKS = 3, 10  # Table 3 as the paper ran it: runs of consecutive block stackings, each with an anomaly
+STACKING = "stacking run"  # a Table 3 row's kind, with the run's number
 T3_CONFIGS: dict[str, dict[str, Any]] = {
     "full": {},
     "no_memory": {"memory": False},
@@ -221,13 +223,14 @@ class Trial:
         return out
 
 
-def disturbance(task: str, seed: int) -> dict[str, Any] | None:
-    """Table 1's disturbed condition, drawn from the trial's seed: an anomaly that fits the task, or none."""
-    rng = random.Random(f"table1/{task}/{seed}")
-    if rng.random() >= DISTURB_P:
+def disturbance(task: str, seed: int, table: str = "1", p: float = DISTURB_P) -> dict[str, Any] | None:
+    """A disturbed trial's anomaly, drawn from its table, task and seed: one that fits the task (with probability p),
+    or none."""
+    rng = random.Random(f"table{table}/{task}/{seed}")
+    if rng.random() >= p:
         return None
     kind, event = rng.choice(FITS[task])
-    return drawn(kind, event, f"table1/{task}/{seed}")
+    return drawn(kind, event, f"table{table}/{task}/{seed}")
 
 
 def plan_trials(
@@ -278,12 +281,47 @@ def plan_trials(
             kept.append(t)
         trials = kept
     if "3" in tables:
+        # The mixed session, with anomalies on (drawn as Table 1's disturbed trials are, by the session's index).
         steps = session(session_len or 10 + 2 * seeds, seed=0)
         for name, options in T3_CONFIGS.items():
             for s in steps:
+                inject = disturbance(s.scene, s.index, table="3")
                 trials.append(
-                    Trial("3", name, s.scene, s.index, s.instruction, brain=options, cluster=f"t3-{name}", kind=s.kind)
+                    Trial(
+                        "3",
+                        name,
+                        s.scene,
+                        s.index,
+                        s.instruction,
+                        "disturbed" if inject else "clean",
+                        inject,
+                        options,
+                        cluster=f"t3-{name}",
+                        kind=s.kind,
+                    )
                 )
+        # The paper's: ten block stackings in a row, each with an anomaly, three runs, each on fresh memory (a quick
+        # run, fewer seeds: two runs of three).
+        runs, stacks = (T3_RUNS, T3_STACKS) if seeds >= 10 else (2, 3)
+        for name, options in T3_CONFIGS.items():
+            for run in range(runs):
+                for i in range(stacks):
+                    seed = HELD_OUT + 100 * run + i
+                    inject = disturbance(STACK, seed, table="3", p=1.0)
+                    trials.append(
+                        Trial(
+                            "3",
+                            name,
+                            STACK,
+                            seed,
+                            EXAMPLES[STACK],
+                            "disturbed",
+                            inject,
+                            options,
+                            cluster=f"t3s-{name}-{run + 1}",
+                            kind=f"{STACKING} {run + 1}",
+                        )
+                    )
     return trials
 
 
@@ -319,7 +357,7 @@ class Runner:
         self.clusters: dict[str, Cluster] = {}
 
     def robots_of(self, name: str) -> list[str]:
-        n = 1 if name.startswith("t3-") else self.robots
+        n = 1 if name.startswith("t3") else self.robots
         return [f"ur5e-{i}" for i in range(1, n + 1)]
 
     def cluster(self, name: str, beside: Iterable[str] = ()) -> Cluster:
@@ -769,15 +807,17 @@ def table2(rows: list[dict[str, Any]], expert_note: str, head: str = "") -> str:
 
 
 def table3(rows: list[dict[str, Any]], head: str = "") -> str:
-    t3 = [r for r in rows if r["table"] == "3"]
+    t3 = [r for r in rows if r["table"] == "3" and not r["kind"].startswith(STACKING)]
     n = len({r["seed"] for r in t3})
+    disturbed = sum(bool(r["inject"]) for r in t3 if r["system"] == "full")
     kinds = Counter(r["kind"] for r in t3 if r["system"] == "full")
     out = [
         "# Table 3: ablation (simulation)",
         "",
         *([head, ""] if head else []),
-        f"One session of {n} tasks ({', '.join(f'{v} {k}' for k, v in kinds.items())}), each configuration on a "
-        "fresh cluster (empty memory). Success: the referee's; calls per task; lines of code per program the cortex "
+        f"One session of {n} tasks ({', '.join(f'{v} {k}' for k, v in kinds.items())}; {disturbed} with an anomaly "
+        "injected, drawn as Table 1's disturbed trials are), each configuration on a fresh cluster (empty memory). "
+        "Success: the referee's; calls per task; lines of code per program the cortex "
         "wrote (main and its monitors, as the record counts them); generation: the time planning took per task "
         "(and with the modelled VLM latency, modelled); execution: the simulated seconds its skills took (the "
         "robot's time; the simulation's wall time depends on how much it perceives, less without monitors).",
@@ -803,6 +843,60 @@ def table3(rows: list[dict[str, Any]], head: str = "") -> str:
             f"{f1(mean(written))} | {f1(mean(r['generation_s'] for r in rs))} | "
             f"{f1(mean(r['generation_s'] + r['modelled_vlm_s'] for r in rs))} | "
             f"{f1(mean(r['sim_s'] for r in rs))} | "
+            f"{sr:.0%}, {calls:g} calls, {loc} LOC, {gen:g} / {exe:g} s |"
+        )
+    return "\n".join(out) + "\n" + _table3_stacking(rows)
+
+
+def _over(
+    runs: list[list[dict[str, Any]]], per_run: Callable[[list[dict[str, Any]]], float | None], fmt: str = ".1f"
+) -> str:
+    """Each run's figure, then their mean ± standard deviation ("-": no run has one)."""
+    vals = [v for v in (per_run(rs) for rs in runs) if v is not None]
+    if not vals:
+        return "-"
+    sd = statistics.stdev(vals) if len(vals) > 1 else 0.0
+    return f"{statistics.mean(vals):{fmt}} ± {sd:{fmt}}"
+
+
+def _written(rs: list[dict[str, Any]]) -> list[int]:
+    """The lines of code of each program the cortex wrote (not a stored one)."""
+    return [r["lines_of_code"] for r in rs if r["plan_source"] == "vlm" and r["lines_of_code"]]
+
+
+def _table3_stacking(rows: list[dict[str, Any]]) -> str:
+    """Table 3 as the paper ran it: each configuration's runs of consecutive block stackings with an anomaly each,
+    mean and standard deviation over the runs of each run's figure."""
+    t3 = [r for r in rows if r["table"] == "3" and r["kind"].startswith(STACKING)]
+    if not t3:
+        return ""
+    out = [
+        "",
+        f"## Block stackings in a row, each with an anomaly, over runs (the paper's: {T3_STACKS} in a row, "
+        f"{T3_RUNS} runs)",
+        "",
+        "Each run on a fresh cluster (empty memory); each trial's anomaly drawn by its seed, as Table 1's are, with "
+        "its magnitudes. Each figure is the run's (success rate, mean per task), then mean ± standard deviation over "
+        "the runs.",
+        "",
+        "| configuration | runs | success | VLM calls / task | LOC / program | generation s (modelled VLM) "
+        "| execution s (simulated) | paper (real robot) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for name in T3_CONFIGS:
+        runs = [[r for r in t3 if r["system"] == name and r["kind"] == f"{STACKING} {i + 1}"] for i in range(T3_RUNS)]
+        runs = [rs for rs in runs if rs]
+        if not runs:
+            continue
+
+        sr, calls, loc, gen, exe = paper.TABLE3[name]
+        out.append(
+            f"| {LABELS[name]} | {len(runs)} | "
+            f"{_over(runs, lambda rs: 100 * sum(r['success'] for r in rs) / len(rs), '.0f')} % | "
+            f"{_over(runs, lambda rs: mean(r['vlm_calls'] for r in rs))} | "
+            f"{_over(runs, lambda rs: mean(_written(rs)))} | "
+            f"{_over(runs, lambda rs: mean(r['generation_s'] + r['modelled_vlm_s'] for r in rs))} | "
+            f"{_over(runs, lambda rs: mean(r['sim_s'] for r in rs))} | "
             f"{sr:.0%}, {calls:g} calls, {loc} LOC, {gen:g} / {exe:g} s |"
         )
     return "\n".join(out) + "\n"
