@@ -172,9 +172,21 @@ STACKING = "stacking run"  # a Table 3 row's kind, with the run's number
 T3_CONFIGS: dict[str, dict[str, Any]] = {
     "full": {},
     "no_memory": {"memory": False},
+    "no_context": {"memory_context": False},  # memory's ablation split: its context out of the prompt ...
+    "no_reuse": {"reuse": False},  # ... or no stored program reused (0 calls)
     "no_tree": {"programs": "flat", "handling": "replan"},
     "no_skill_pool": {"skill_pool": False},
 }
+# What a configuration cannot show with the rule planner, said in its row in place of figures (it is not run).
+RULE_PLANNER_BLIND = {"no_context": "cannot differ with the rule planner: it does not read the prompt's memory context"}
+
+
+def t3_configs() -> dict[str, dict[str, Any]]:
+    """Table 3's configurations that can differ from the full system with what writes the programs."""
+    blind = RULE_PLANNER_BLIND if programs_by() == PROGRAMS_BY else {}
+    return {name: options for name, options in T3_CONFIGS.items() if name not in blind}
+
+
 LABELS = {
     "full": "FrankenBot (full)",
     "open_loop": "open loop",
@@ -184,6 +196,8 @@ LABELS = {
     "expert": "local LLM",
     "mah": "MAH",
     "no_memory": "w/o HIMM",
+    "no_context": "w/o memory context",
+    "no_reuse": "w/o reuse",
     "no_tree": "w/o tree",
     "no_skill_pool": "w/o skill pool",
 }
@@ -283,7 +297,7 @@ def plan_trials(
     if "3" in tables:
         # The mixed session, with anomalies on (drawn as Table 1's disturbed trials are, by the session's index).
         steps = session(session_len or 10 + 2 * seeds, seed=0)
-        for name, options in T3_CONFIGS.items():
+        for name, options in t3_configs().items():
             for s in steps:
                 inject = disturbance(s.scene, s.index, table="3")
                 trials.append(
@@ -303,7 +317,7 @@ def plan_trials(
         # The paper's: ten block stackings in a row, each with an anomaly, three runs, each on fresh memory (a quick
         # run, fewer seeds: two runs of three).
         runs, stacks = (T3_RUNS, T3_STACKS) if seeds >= 10 else (2, 3)
-        for name, options in T3_CONFIGS.items():
+        for name, options in t3_configs().items():
             for run in range(runs):
                 for i in range(stacks):
                     seed = HELD_OUT + 100 * run + i
@@ -825,6 +839,9 @@ def table3(rows: list[dict[str, Any]], head: str = "") -> str:
         "- **w/o HIMM**: no stored program reused, no memory in prompts (FB_MEMORY=off for the task).",
         "- **w/o tree**: programs restricted to a flat sequence of skill calls (no if, loops, jumps, composites or "
         "monitors); anomalies go to replanning.",
+        "- **w/o memory context**: memory's lessons, similar tasks and short-term memory out of the prompt (stored "
+        "programs still reused).",
+        "- **w/o reuse**: no stored program reused with no call (the prompt's memory stays).",
         "- **w/o skill pool**: no learned skill or kept template offered or called.",
         "",
         "| configuration | success | 95 % interval | VLM calls / task | LOC / program | generation s "
@@ -834,18 +851,25 @@ def table3(rows: list[dict[str, Any]], head: str = "") -> str:
     for name in T3_CONFIGS:
         rs = [r for r in t3 if r["system"] == name]
         if not rs:
+            if t3 and name in RULE_PLANNER_BLIND:
+                out.append(f"| {LABELS[name]} | {RULE_PLANNER_BLIND[name]} (not run) | | | | | | | {_paper3(name)} |")
             continue
         k = sum(r["success"] for r in rs)
-        written = [r["lines_of_code"] for r in rs if r["plan_source"] == "vlm" and r["lines_of_code"]]
-        sr, calls, loc, gen, exe = paper.TABLE3[name]
         out.append(
             f"| {LABELS[name]} | {pct(k, len(rs))} | {interval(k, len(rs))} | {f1(mean(r['vlm_calls'] for r in rs))} | "
-            f"{f1(mean(written))} | {f1(mean(r['generation_s'] for r in rs))} | "
+            f"{f1(mean(_written(rs)))} | {f1(mean(r['generation_s'] for r in rs))} | "
             f"{f1(mean(r['generation_s'] + r['modelled_vlm_s'] for r in rs))} | "
-            f"{f1(mean(r['sim_s'] for r in rs))} | "
-            f"{sr:.0%}, {calls:g} calls, {loc} LOC, {gen:g} / {exe:g} s |"
+            f"{f1(mean(r['sim_s'] for r in rs))} | {_paper3(name)} |"
         )
     return "\n".join(out) + "\n" + _table3_stacking(rows)
+
+
+def _paper3(name: str) -> str:
+    """The paper's own Table 3 figures for a configuration ("-": it has none, such as memory's split)."""
+    if name not in paper.TABLE3:
+        return "-"
+    sr, calls, loc, gen, exe = paper.TABLE3[name]
+    return f"{sr:.0%}, {calls:g} calls, {loc} LOC, {gen:g} / {exe:g} s"
 
 
 def _over(
@@ -887,17 +911,16 @@ def _table3_stacking(rows: list[dict[str, Any]]) -> str:
         runs = [[r for r in t3 if r["system"] == name and r["kind"] == f"{STACKING} {i + 1}"] for i in range(T3_RUNS)]
         runs = [rs for rs in runs if rs]
         if not runs:
+            if name in RULE_PLANNER_BLIND:
+                out.append(f"| {LABELS[name]} | | {RULE_PLANNER_BLIND[name]} (not run) | | | | | {_paper3(name)} |")
             continue
-
-        sr, calls, loc, gen, exe = paper.TABLE3[name]
         out.append(
             f"| {LABELS[name]} | {len(runs)} | "
             f"{_over(runs, lambda rs: 100 * sum(r['success'] for r in rs) / len(rs), '.0f')} % | "
             f"{_over(runs, lambda rs: mean(r['vlm_calls'] for r in rs))} | "
             f"{_over(runs, lambda rs: mean(_written(rs)))} | "
             f"{_over(runs, lambda rs: mean(r['generation_s'] + r['modelled_vlm_s'] for r in rs))} | "
-            f"{_over(runs, lambda rs: mean(r['sim_s'] for r in rs))} | "
-            f"{sr:.0%}, {calls:g} calls, {loc} LOC, {gen:g} / {exe:g} s |"
+            f"{_over(runs, lambda rs: mean(r['sim_s'] for r in rs))} | {_paper3(name)} |"
         )
     return "\n".join(out) + "\n"
 
@@ -1015,7 +1038,7 @@ def plots(rows: list[dict[str, Any]], counts: Counter[str], out: Path) -> list[P
         made.append(out / "table2_success.png")
         fig.savefig(made[-1], dpi=110)
         plt.close(fig)
-    t3 = [r for r in rows if r["table"] == "3"]
+    t3 = [r for r in rows if r["table"] == "3" and not r["kind"].startswith(STACKING)]  # the mixed session
     if t3:
         fig, ax = plt.subplots(figsize=(8, 4))
         for name in T3_CONFIGS:

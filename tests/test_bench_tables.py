@@ -45,12 +45,14 @@ def test_the_trials_of_a_quick_run() -> None:
     assert {t.system for t in t2} == {"clean", "rollback", "replan", "mah"}  # no model: no local-LLM trials
     assert len([t for t in t2 if t.system == "clean"]) == 2  # one per task and seed, shared by the types
     t3 = [t for t in trials if t.table == "3"]
-    runs = {f"t3s-{n}-{i}" for n in tables.T3_CONFIGS for i in (1, 2)}
-    assert {t.cluster for t in t3} == {f"t3-{n}" for n in tables.T3_CONFIGS} | runs  # each run on fresh memory
+    # The rule planner does not read the prompt's memory context: that configuration is not run with it.
+    configs = [n for n in tables.T3_CONFIGS if n != "no_context"]
+    runs = {f"t3s-{n}-{i}" for n in configs for i in (1, 2)}
+    assert {t.cluster for t in t3} == {f"t3-{n}" for n in configs} | runs  # each run on fresh memory
     stacks = [t for t in t3 if t.kind.startswith(tables.STACKING)]
-    assert len(stacks) == len(tables.T3_CONFIGS) * 2 * 3  # a quick run: two runs of three
+    assert len(stacks) == len(configs) * 2 * 3  # a quick run: two runs of three
     full = [t for t in tables.plan_trials({"3"}, seeds=10, expert=False) if t.kind.startswith(tables.STACKING)]
-    assert len(full) == len(tables.T3_CONFIGS) * tables.T3_RUNS * tables.T3_STACKS
+    assert len(full) == len(configs) * tables.T3_RUNS * tables.T3_STACKS
     assert all(t.task == "block_stacking" and t.inject and t.seed >= tables.HELD_OUT for t in stacks)
     assert any(t.inject for t in t3 if not t.kind.startswith(tables.STACKING))  # the mixed session: anomalies on
     with_model = tables.plan_trials({"2"}, seeds=1, expert=True)
@@ -146,6 +148,7 @@ def test_the_tables_from_rows(tmp_path: Path) -> None:
     stacking = tables.table3(rows + stack_rows).split("over runs")[1]
     # success per run 100 % and 50 %: 75 ± 35; calls per task 1.5 and 2.0: 1.8 ± 0.4
     assert "| FrankenBot (full) | 2 | 75 ± 35 % | 1.8 ± 0.4 |" in stacking, stacking
+    assert "| w/o memory context | cannot differ with the rule planner" in tables.table3(rows)
     three = tables.table3(rows)
     assert "| w/o tree | 1/1 (100 %) |" in three and "| 6.0 |" in three
     no_tree = next(line for line in three.splitlines() if line.startswith("| w/o tree"))

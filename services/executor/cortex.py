@@ -99,6 +99,8 @@ class Cortex:
                 calls_before=run.vlm_calls,
                 programs=req.brain.programs,
                 memory=req.brain.memory,
+                memory_context=req.brain.memory_context,
+                reuse=req.brain.reuse,
                 skill_pool=req.brain.skill_pool,
             ),
         )

@@ -95,7 +95,7 @@ class Planner:
         self.memory_tokens = memory_tokens
 
     async def _memory(self, req: PlanRequest) -> MemoryContext | None:
-        if not (self.memory and req.memory) or req.programs == "stepwise":
+        if not (self.memory and req.memory and req.memory_context) or req.programs == "stepwise":
             return None
         try:
             return await self.bus.query(
@@ -120,7 +120,7 @@ class Planner:
     async def _reuse(self, req: PlanRequest, objects: list[str], t0: float) -> ProgramMessage | None:
         """A task's first plan from a stored program, with no VLM call: only when memory has one for the
         instruction's signature and it parses and checks against the skills and the scene now."""
-        if not (self.memory and req.memory) or req.attempt > 1 or req.programs == "stepwise":
+        if not (self.memory and req.memory and req.reuse) or req.attempt > 1 or req.programs == "stepwise":
             return None
         try:
             answer = await self.bus.query(

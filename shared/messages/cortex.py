@@ -30,6 +30,8 @@ class PlanRequest(Message):
         default="tree", description="tree (with monitors), flat (skill calls only), stepwise (the next call alone)"
     )
     memory: bool = Field(default=True, description="false: no stored program reused, no memory in the prompt")
+    memory_context: bool = Field(default=True, description="false: no memory in the prompt (reuse as `reuse` says)")
+    reuse: bool = Field(default=True, description="false: no stored program reused (the prompt's memory stays)")
     skill_pool: bool = Field(default=True, description="false: no learned skill offered or called")
 
 

@@ -39,6 +39,11 @@ class BrainOptions(BaseModel):
     )
     # strict: 0 or "yes" is not a boolean (the OpenAPI document says boolean, and the gateway must hold to it)
     memory: StrictBool = Field(default=True, description="the hippocampus: stored programs reused, context in prompts")
+    memory_context: StrictBool = Field(
+        default=True,
+        description="with memory: lessons, similar tasks and the short-term memory in the cortex's prompt",
+    )
+    reuse: StrictBool = Field(default=True, description="with memory: a stored program reused with no VLM call")
     skill_pool: StrictBool = Field(default=True, description="learned skills offered in prompts and programs")
 
     @property
