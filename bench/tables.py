@@ -225,13 +225,14 @@ class Trial:
     cluster: str = "main"
     kind: str = ""  # table 3: first, repeat, paraphrase, variant
     perturb: dict[str, Any] | None = None  # bench.perturb: SceneSpec.perturb
+    also: dict[str, Any] | None = None  # a second anomaly, beside `inject` (Table 1's disturbed trials, some)
 
     def body(self) -> dict[str, Any]:
         out: dict[str, Any] = {"instruction": self.instruction, "scene": {"name": self.task, "seed": self.seed}}
         if self.perturb:
             out["scene"]["perturb"] = self.perturb
         if self.inject:
-            out["inject"] = [self.inject]
+            out["inject"] = [self.inject, *([self.also] if self.also else [])]
         if self.brain:
             out["brain"] = self.brain
         return out
@@ -245,6 +246,20 @@ def disturbance(task: str, seed: int, table: str = "1", p: float = DISTURB_P) ->
         return None
     kind, event = rng.choice(FITS[task])
     return drawn(kind, event, f"table{table}/{task}/{seed}")
+
+
+SECOND_P = 0.3  # a disturbed trial of Table 1 with an anomaly has a second one, of another type, with this probability
+
+
+def second(task: str, seed: int, first: dict[str, Any] | None) -> dict[str, Any] | None:
+    """A second anomaly for Table 1's disturbed trial of `task` and `seed` beside `first`: another type that fits the
+    task, drawn by the seed, or none."""
+    rng = random.Random(f"table1/{task}/{seed}/second")
+    others = [(kind, event) for kind, event in FITS[task] if first is not None and kind != first["type"]]
+    if not others or rng.random() >= SECOND_P:
+        return None
+    kind, event = rng.choice(others)
+    return drawn(kind, event, f"table1/{task}/{seed}/second")
 
 
 def plan_trials(
@@ -263,11 +278,11 @@ def plan_trials(
             for seed in range(HELD_OUT, HELD_OUT + seeds):
                 for condition in ("clean", "disturbed"):
                     inject = disturbance(task, seed) if condition == "disturbed" else None
+                    also = second(task, seed, inject)
                     for system, brain in T1_SYSTEMS.items():
+                        brain = {**brain, "memory": False}
                         trials.append(
-                            Trial(
-                                "1", system, task, seed, EXAMPLES[task], condition, inject, {**brain, "memory": False}
-                            )
+                            Trial("1", system, task, seed, EXAMPLES[task], condition, inject, brain, also=also)
                         )
     if "2" in tables:
         for kind, (task, event) in TABLE2_ROWS.items():
@@ -436,6 +451,7 @@ class Runner:
 def row(trial: Trial, rec: dict[str, Any], wall: float) -> dict[str, Any]:
     timings = rec.get("timings") or {}
     injected = (rec.get("injected") or [{}])[0] if trial.inject else None
+    also = (rec.get("injected") or [{}, {}])[1:2] if trial.also else []
     return {
         **asdict(trial),
         "task_id": rec["id"],
@@ -444,6 +460,7 @@ def row(trial: Trial, rec: dict[str, Any], wall: float) -> dict[str, Any]:
         "reason": rec.get("reason", ""),
         "error": classify(rec),
         "injected": injected,
+        "injected_also": also[0] if also else None,
         "detections": [
             {k: a.get(k) for k in ("detector", "name", "objects", "tier", "resolved")} for a in rec.get("anomalies", [])
         ],
@@ -458,6 +475,11 @@ def row(trial: Trial, rec: dict[str, Any], wall: float) -> dict[str, Any]:
         "plan_source": (rec.get("plan_source") or {}).get("kind"),
         "recordings": [],
     }
+
+
+def _triggers(t: Trial) -> list[tuple[str, str]]:
+    """The type and event of each anomaly the trial injects, in order."""
+    return [(i["type"], i["on"]) for i in ([t.inject, *([t.also] if t.also else [])] if t.inject else [])]
 
 
 def rows_from_gateway(db: Path, pending: list[Trial]) -> list[dict[str, Any]]:
@@ -476,7 +498,7 @@ def rows_from_gateway(db: Path, pending: list[Trial]) -> list[dict[str, Any]]:
         for t in pending:
             if (
                 (t.task, t.seed, t.instruction) == (rec["scene"]["name"], rec["scene"]["seed"], rec["instruction"])
-                and inject == ([(t.inject["type"], t.inject["on"])] if t.inject else [])
+                and inject == _triggers(t)
                 and BrainOptions(**t.brain) == brain
             ):
                 pending.remove(t)
@@ -669,16 +691,17 @@ def table1(rows: list[dict[str, Any]], head: str = "") -> str:
         *([head, ""] if head else []),
         "Each task on the same seeds and trials for each system. A disturbed trial injects one anomaly that fits the "
         "task, drawn by its seed (which, and at which event of the robot), with probability "
-        f"{DISTURB_P:g}; the disturbed rows count the trials that had one injected, and each cell says how many "
+        f"{DISTURB_P:g}, and with probability {SECOND_P:g} a second one of another type beside it; the disturbed rows "
+        "count the trials that had any injected, and each cell says how many "
         "(k/n). Success is the referee's verdict; the interval is the 95 % Wilson interval. "
         "Time is the robot's: its skills' simulated seconds and the planning's wall seconds (the offline planner's "
         "milliseconds; the simulation runs faster than real time, and its wall time says how fast the simulator "
         "was, which is not the same for every system: it perceives less while no monitor watches), and again with a "
         f"modelled VLM latency per call instead ({MODEL_LATENCY['per_call_s']:g} s + prompt tokens / "
         f"{MODEL_LATENCY['prompt_tok_per_s']:g} + completion tokens / {MODEL_LATENCY['completion_tok_per_s']:g} per "
-        "second; modelled). Calls and tokens "
-        "are per trial (tokens estimated from the texts). Injected: how many trials had an anomaly injected, in how "
-        "many it did anything (applied), and in how many the gateway paired it with a detection about it.",
+        "second; modelled). Calls and tokens are per trial (tokens estimated from the texts). Injected: how many "
+        "anomalies were injected (a trial may have two), how many did anything (applied), and how many the gateway "
+        "paired with a detection about them.",
         "",
         "- **open loop**: the same first program with its monitors removed and the tiers off; the first failure ends "
         "the task (single-shot code generation, as in Code as Policies).",
@@ -722,6 +745,7 @@ def _t1_cells(rs: list[dict[str, Any]]) -> str:
     calls = mean(r["vlm_calls"] for r in rs)
     toks = mean(r["prompt_tokens"] + r["completion_tokens"] for r in rs)
     injected = [r["injected"] or {} for r in rs if r["inject"]]
+    injected += [r.get("injected_also") or {} for r in rs if r.get("also")]  # the second anomalies
     applied = sum(i.get("status") != "not_applied" for i in injected)
     detected = sum(i.get("status") == "detected" for i in injected)
     anomalies = f"{len(injected)}: {applied} / {detected}" if injected else "-"

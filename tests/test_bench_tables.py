@@ -301,3 +301,26 @@ def test_the_tables_say_what_wrote_the_programs() -> None:
     assert model == "the model gemma at http://127.0.0.1:8081/v1 (OpenAI-compatible)"
     rows = [row("1", "full", "block_picking", 1000)]
     assert tables.headline(rows, "1", {"programs_by": model}).startswith(f"Programs by {model};")
+
+
+def test_some_disturbed_trials_carry_a_second_anomaly_of_another_type() -> None:
+    t1 = [t for t in tables.plan_trials({"1"}, seeds=10, expert=False) if t.inject]
+    two = [t for t in t1 if t.also]
+    assert 0 < len(two) < len(t1)
+    for t in two:
+        assert t.also is not None and t.inject is not None and t.also["type"] != t.inject["type"]
+        assert (t.also["type"], t.also["on"]) in tables.FITS[t.task]
+        assert [i["type"] for i in t.body()["inject"]] == [t.inject["type"], t.also["type"]]
+    # Both count in the cell: two injections, the second undetected
+    both = row(
+        "1",
+        "full",
+        "block_picking",
+        1000,
+        condition="disturbed",
+        inject={"type": "sensor_noise", "on": "motion_started"},
+        also={"type": "gripper_slip", "on": "lifted"},
+        injected={"status": "detected"},
+        injected_also={"status": "undetected"},
+    )
+    assert "| 2: 2 / 1 |" in tables.table1([both])
