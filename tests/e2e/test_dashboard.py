@@ -182,6 +182,12 @@ def test_the_emergency_stop_and_cancel_buttons(page: WebDriver, cluster: Cluster
     def shown(p: WebDriver) -> str | None:
         return p.find_element(By.ID, "robot-state").get_attribute("data-estop")
 
+    # Run alone, the page is fresh: no key given yet (the first test types it), and the button is enabled only once
+    # the page knows the robot (announced over its stream).
+    key = page.find_element(By.ID, "api-key")
+    if not key.get_attribute("value"):
+        key.send_keys(KEY)
+    wait(page, "a robot to stop", lambda p: p.find_element(By.ID, "estop").is_enabled())
     page.find_element(By.ID, "estop").click()
     wait(page, "the e-stop engaged", lambda p: shown(p) == "engaged")
     assert estop() and "E-STOP ENGAGED" in page.find_element(By.ID, "robot-state").text
