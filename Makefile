@@ -51,7 +51,7 @@ typecheck: $(STAMP)
 # The paper's three tables through the real cluster (bench/tables.py): quick, 3 seeds; full, 10 seeds, kept as
 # bench/results/latest. FB_BENCH_EXPERT_URL (e.g. a `make local-llm` server) runs Table 2's local-LLM column.
 # VLM_URL (and VLM_MODEL) run them with that OpenAI-compatible model writing the programs, not the rule planner.
-VLM_ENV := $(if $(VLM_URL),FB_VLM_BASE_URL=$(VLM_URL) FB_VLM_MODEL=$(or $(VLM_MODEL),gpt-4o))
+VLM_ENV := $(if $(VLM_URL),FB_VLM_BASE_URL='$(VLM_URL)') $(if $(VLM_MODEL),FB_VLM_MODEL='$(VLM_MODEL)')
 bench: $(STAMP)
 	$(VLM_ENV) $(PY) -m bench.tables --seeds 3
 	$(VLM_ENV) $(PY) -m bench.perturb --quick

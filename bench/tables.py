@@ -450,8 +450,14 @@ class Runner:
 
 def row(trial: Trial, rec: dict[str, Any], wall: float) -> dict[str, Any]:
     timings = rec.get("timings") or {}
-    injected = (rec.get("injected") or [{}])[0] if trial.inject else None
-    also = (rec.get("injected") or [{}, {}])[1:2] if trial.also else []
+    # The gateway's pairings, by type (in the order the injections fired; one that never fired has none).
+    by_type = {i.get("type"): i for i in rec.get("injected") or []}
+
+    def fired(spec: dict[str, Any]) -> dict[str, Any]:
+        return by_type.get(spec["type"], {"type": spec["type"], "status": "not_fired"})
+
+    injected = fired(trial.inject) if trial.inject else None
+    also = [fired(trial.also)] if trial.also else []
     return {
         **asdict(trial),
         "task_id": rec["id"],
@@ -746,7 +752,7 @@ def _t1_cells(rs: list[dict[str, Any]]) -> str:
     toks = mean(r["prompt_tokens"] + r["completion_tokens"] for r in rs)
     injected = [r["injected"] or {} for r in rs if r["inject"]]
     injected += [r.get("injected_also") or {} for r in rs if r.get("also")]  # the second anomalies
-    applied = sum(i.get("status") != "not_applied" for i in injected)
+    applied = sum(i.get("status") in ("detected", "undetected") for i in injected)  # did something
     detected = sum(i.get("status") == "detected" for i in injected)
     anomalies = f"{len(injected)}: {applied} / {detected}" if injected else "-"
     return f"{pct(k, n)} | {interval(k, n)} | {f1(robot)} | {f1(modelled)} | {f1(calls)} | {f1(toks)} | {anomalies}"
@@ -834,7 +840,7 @@ def table2(rows: list[dict[str, Any]], expert_note: str, head: str = "") -> str:
                     continue
                 k = sum(r["success"] for r in rs)
                 det = sum((r["injected"] or {}).get("status") == "detected" for r in rs)
-                applied = sum((r["injected"] or {}).get("status") != "not_applied" for r in rs)
+                applied = sum((r["injected"] or {}).get("status") in ("detected", "undetected") for r in rs)
                 p = [pen[r["task_id"]] for r in rs if r["task_id"] in pen and r["success"]]
                 out.append(
                     f"| {cls} | {kind} | {task} | {LABELS[strategy]} | {pct(k, len(rs))} | {interval(k, len(rs))} | "
@@ -875,7 +881,7 @@ def table3(rows: list[dict[str, Any]], head: str = "") -> str:
     for name in T3_CONFIGS:
         rs = [r for r in t3 if r["system"] == name]
         if not rs:
-            if t3 and name in RULE_PLANNER_BLIND:
+            if t3 and name in RULE_PLANNER_BLIND and (not head or PROGRAMS_BY in head):
                 out.append(f"| {LABELS[name]} | {RULE_PLANNER_BLIND[name]} (not run) | | | | | | | {_paper3(name)} |")
             continue
         k = sum(r["success"] for r in rs)
@@ -1133,7 +1139,12 @@ def headline(rows: list[dict[str, Any]], table: str, settings: dict[str, Any]) -
     date = f"{u[:4]}-{u[4:6]}-{u[6:8]}" if len(u) >= 8 else "-"
     n = "k/n in each cell" if table == "1" else f"n per cell {len(seeds)}, one trial a seed"
     if table == "3":
-        span, held, n = f"the session's tasks 0-{seeds[-1]}" if seeds else "none", "", "n per configuration: its tasks"
+        mixed = sorted({r["seed"] for r in rs if not r["kind"].startswith(STACKING)})
+        stacked = sorted({r["seed"] for r in rs if r["kind"].startswith(STACKING)})
+        span = f"the session's tasks {mixed[0]}-{mixed[-1]}" if mixed else "no session"
+        if stacked:
+            span += f", the stacking runs' seeds {stacked[0]}-{stacked[-1]} (held out)"
+        held, n = "", "n per configuration: its tasks"
     return (
         f"Programs by {settings.get('programs_by', PROGRAMS_BY)}; commit {settings.get('commit', 'unknown')}; "
         f"seeds {span}{held}; {n}; "

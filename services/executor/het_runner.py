@@ -127,16 +127,23 @@ class HetRunner:
         self._fired: str | None = None
         self._fired_event = asyncio.Event()
         self._paused = False
-        self._stage: tuple[str, int] | None = None  # where the main traversal's stage began, and its stack depth
+        # The main traversal's stage: its run of locates (node ids, in order), and the call (frame) it ran in.
+        self._stage: tuple[list[str], Frame] | None = None
         self._last_main: str | None = None  # the skill the main traversal ran last
 
     # ------------------------------------------------------------------ tier-2 edits
     def stage_start(self, at: str | None) -> str | None:
         """Where the stage of node `at` starts: the first of the main traversal's last run of locates (a stage
         locates what it handles, one after the other, then acts), where it ran in the same function call as `at`
-        (naive rollback goes back there, so its objects are located afresh); else `at` itself."""
-        if self._stage is not None and self._stage[1] == len(self.stack) and self._stage[0] in self.program.nodes:
-            return self._stage[0]
+        (naive rollback goes back there, so its objects are located afresh), leaving out a locate of what the
+        gripper holds now (it was guarded so, and the camera cannot see it in the fingers); else `at` itself."""
+        if self._stage is None or not self.stack or self._stage[1] is not self.stack[-1]:
+            return at
+        held = self.world().holding
+        for node_id in self._stage[0]:
+            node = self.program.nodes.get(node_id)
+            if isinstance(node, SkillNode) and (held is None or node.args.get("object") != held):
+                return node_id
         return at
 
     def resume(self, program: HetProgram, at: str | None) -> None:
@@ -219,9 +226,12 @@ class HetRunner:
         frame = stack[-1]
         if isinstance(node, SkillNode):
             if preemptible:  # a stage starts where the main traversal begins to locate
-                ongoing = self._last_main == "locate" and self._stage is not None and self._stage[1] == len(stack)
-                if node.skill == "locate" and not ongoing:
-                    self._stage = (node.id, len(stack))
+                if node.skill == "locate":
+                    ongoing = self._last_main == "locate" and self._stage is not None and self._stage[1] is frame
+                    if ongoing and self._stage is not None:
+                        self._stage[0].append(node.id)
+                    else:
+                        self._stage = ([node.id], frame)
                 self._last_main = node.skill
             return await self._skill(node, frame, preemptible)
         if isinstance(node, CallNode):

@@ -95,7 +95,7 @@ class Planner:
         self.memory_tokens = memory_tokens
 
     async def _memory(self, req: PlanRequest) -> MemoryContext | None:
-        if not (self.memory and req.memory and req.memory_context) or req.programs == "stepwise":
+        if not (self.memory and req.memory) or req.programs == "stepwise":
             return None
         try:
             return await self.bus.query(
@@ -158,6 +158,8 @@ class Planner:
         if reused is not None:
             return reused
         memory = await self._memory(req)
+        if memory is not None and not req.memory_context:  # memory's split: its context out of the prompt ...
+            memory = memory.model_copy(update={"entries": [], "recent": [], "lessons": []})  # ... its skills stay
         if memory is not None and not req.skill_pool:  # the ablation without the skill pool: nothing to call
             memory = memory.model_copy(update={"functions": []})
         replan = Replan(req.previous_program, req.anomaly, req.history) if req.attempt > 1 else None

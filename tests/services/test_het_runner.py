@@ -1203,3 +1203,23 @@ async def test_cancelling_the_run_while_a_preempted_skill_stops_is_not_swallowed
 async def test_detection_type_is_exported() -> None:
     d = Detection(monitor="m", at=1.0, node="n1")
     assert (d.handled, d.handler_s) == (False, 0.0)
+
+
+async def test_the_stage_to_roll_back_to_is_its_first_locate_but_not_of_what_is_held() -> None:
+    """Naive rollback's stage: the run of locates it began with (back to the first, so all are located afresh),
+    leaving out a locate of what the gripper holds (guarded out of the program, and hidden in the fingers)."""
+    h = Harness(
+        """
+        def main():
+            locate("red_block")
+            locate("blue_block")
+            grasp("red_block")
+            place_on("red_block", "blue_block")
+        """
+    )
+    h.robot.script("place_on", Step(status="failed", reason="it slipped"))
+    anomaly = await h.anomaly("skill_failed")
+    red, blue = (n.id for n in h.runner.program.nodes.values() if getattr(n, "skill", "") == "locate")
+    assert h.runner.stage_start(anomaly.node) == red
+    h.world.holding = "red_block"
+    assert h.runner.stage_start(anomaly.node) == blue

@@ -849,14 +849,17 @@ async def test_memorys_ablation_split_turns_off_the_prompts_context_or_the_reuse
     hub: MemoryHub, stored: dict[str, Any], services: dict[str, list[Any]]
 ) -> None:
     stored["answer"] = ReuseAnswer(program=STORED, signature="pick(object=red_block)", source={"template": 1})
-    planner = Planner(MemoryBus(hub, "planner"), Scripted([GOOD, GOOD]), query_timeout_s=1.0)
-    before = len(services["memory"])
+    backend = Scripted([GOOD, GOOD])
+    planner = Planner(MemoryBus(hub, "planner"), backend, query_timeout_s=1.0)
     msg = await planner.plan(plan_request().model_copy(update={"memory_context": False}))
     assert msg.vlm_calls == 0 and len(stored["requests"]) == 1  # reused, as with memory
-    assert len(services["memory"]) == before  # no context asked for
-    msg = await planner.plan(plan_request().model_copy(update={"reuse": False}))
+    no_reuse = plan_request().model_copy(update={"reuse": False})
+    msg = await planner.plan(no_reuse)
     assert msg.vlm_calls == 1 and len(stored["requests"]) == 1  # written by the VLM ...
-    assert len(services["memory"]) == before + 1  # ... with memory's context in its prompt
+    similar = "Memory: similar tasks done before"
+    assert similar in json.dumps(backend.calls[-1])  # ... memory's similar task in its prompt
+    msg = await planner.plan(no_reuse.model_copy(update={"memory_context": False}))
+    assert msg.vlm_calls == 1 and similar not in json.dumps(backend.calls[-1])  # none of memory's context
 
 
 def test_the_memory_part_of_the_prompt_has_a_hard_cap() -> None:
