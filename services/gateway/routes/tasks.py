@@ -78,7 +78,8 @@ class TaskCreate(BaseModel):
 def body_schemas() -> dict[str, Any]:
     """TaskCreate and the models it refers to, as OpenAPI components (the body is read by hand, so FastAPI does
     not add them itself), with the rules the validators check written into the schemas: an injection names exactly
-    one of `on` and `at_s` (and never `after`); a task with injections has a scene."""
+    one of `on` and `at_s` (and never `after`; `count`, `region` and `delay_s` only with `on`); a task with
+    injections has a scene."""
     schema = TaskCreate.model_json_schema(ref_template="#/components/schemas/{model}")
     defs = schema.pop("$defs", {})
     schema["anyOf"] = [
@@ -89,7 +90,14 @@ def body_schemas() -> dict[str, Any]:
     defs["InjectSpec"]["anyOf"] = [
         {
             "required": ["at_s"],
-            "properties": {"at_s": {"type": "number"}, "on": none, "count": none, "region": none, "after": none},
+            "properties": {
+                "at_s": {"type": "number"},
+                "on": none,
+                "count": none,
+                "region": none,
+                "delay_s": none,
+                "after": none,
+            },
         },
         {
             "required": ["on", "region"],
