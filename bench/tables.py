@@ -312,7 +312,8 @@ def plan_trials(
     if "3" in tables:
         # The mixed session, with anomalies on (drawn as Table 1's disturbed trials are, by the session's index).
         steps = session(session_len or 10 + 2 * seeds, seed=0)
-        for name, options in t3_configs().items():
+        configs = t3_configs()
+        for name, options in configs.items():
             for s in steps:
                 inject = disturbance(s.scene, s.index, table="3")
                 trials.append(
@@ -332,7 +333,7 @@ def plan_trials(
         # The paper's: ten block stackings in a row, each with an anomaly, three runs, each on fresh memory (a quick
         # run, fewer seeds: two runs of three).
         runs, stacks = (T3_RUNS, T3_STACKS) if seeds >= 10 else (2, 3)
-        for name, options in t3_configs().items():
+        for name, options in configs.items():
             for run in range(runs):
                 for i in range(stacks):
                     seed = HELD_OUT + 100 * run + i

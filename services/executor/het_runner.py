@@ -227,9 +227,9 @@ class HetRunner:
         if isinstance(node, SkillNode):
             if preemptible:  # a stage starts where the main traversal begins to locate
                 if node.skill == "locate":
-                    ongoing = self._last_main == "locate" and self._stage is not None and self._stage[1] is frame
-                    if ongoing and self._stage is not None:
-                        self._stage[0].append(node.id)
+                    stage = self._stage
+                    if self._last_main == "locate" and stage is not None and stage[1] is frame:
+                        stage[0].append(node.id)  # the stage's run of locates goes on
                     else:
                         self._stage = ([node.id], frame)
                 self._last_main = node.skill

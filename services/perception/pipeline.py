@@ -101,6 +101,11 @@ class Component:
         return float(np.hypot(d[0], d[1]))
 
 
+def _albedo(table: np.ndarray, gain: np.ndarray) -> np.ndarray:
+    """The albedo that shows as the table's pixels (0-255) under `gain` (colour.predicted's inverse)."""
+    return np.maximum(table / gain - colour.SPECULAR, 0.0)
+
+
 class RGBDPerception:
     """Stateful per episode: the tracks (where each entry was last seen: x, y and its top) carry names from frame to
     frame."""
@@ -152,12 +157,11 @@ class RGBDPerception:
             return gain, self.table_rgb
         fresh = self.light is not None and np.abs(table / np.maximum(self.light[1], 1.0) - 1.0).max() < LIGHT_REFIT
         if not fresh and not noisy:
-            seen = np.maximum(table / gain - colour.SPECULAR, 0.0)  # this table's albedo, under the table's level
-            k = colour.fit_scale(rgb, colours, gain, tuple(seen), sigma)
+            k = colour.fit_scale(rgb, colours, gain, tuple(_albedo(table, gain)), sigma)  # this table, at its level
             if k is not None:  # the objects said enough (else: the table's level, this frame)
                 self.light, fresh = (k, table), True
         level = gain * (self.light[0] if fresh and self.light is not None else 1.0)
-        return level, np.maximum(table / level - colour.SPECULAR, 0.0)
+        return level, _albedo(table, level)
 
     def lift(self, depth: np.ndarray, idx: np.ndarray) -> np.ndarray:
         """(N, 3) world points of the pixels idx (flat indices) of a depth image (distance along the axis, m)."""
