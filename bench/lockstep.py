@@ -4,7 +4,9 @@
   first skill to the result) in lock-step (running ahead of the brain by a frame, as by default, and waiting at each
   frame, FB_SIM_LOCKSTEP_AHEAD=0) against the free-running fast mode (FB_SIM_LOCKSTEP=0), on the same machine in
   one run, each with no modelled model latency (FB_MODEL_LATENCY=none: a free-running world does not
-  wait for a model, so neither does this one); the ten tasks' reference instructions on seeds below 1000.
+  wait for a model, so neither does this one); the ten tasks' reference instructions on seeds below 1000. With it,
+  what the loop cost the machine: each process's CPU seconds per simulated second (from /proc, Linux), and how many
+  of the machine's cores the cluster kept busy while the tasks ran (CPU seconds over wall seconds).
 - `repeat`: one anomaly trial (the e2e test's) run N times quiet and N times beside two CPU-bound processes, in
   lock-step with the modelled latency on: how many distinct records, wall-clock fields aside (the goal: one).
 
@@ -15,17 +17,19 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
 import httpx
 
 from bench.task_suite import EXAMPLES
-from services.cluster import Cluster
+from services.cluster import Cluster, programs
 
 # A stack whose base is pushed as the top block is grasped: a monitor sees it, tier 1 handles it. Memory off: a
 # second run would reuse the first one's program, which is memory at work, not a different run.
@@ -76,8 +80,23 @@ def _loop_rtf(rec: dict[str, Any]) -> float | None:
     return sim / wall if wall > 0 else None
 
 
+def cpu_seconds(pid: int) -> float:
+    """User and system CPU seconds of a process so far (0 once it is gone)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _cpu(cluster: Cluster) -> dict[str, float]:
+    """Each of the cluster's processes' CPU seconds so far, by program name."""
+    return {name: cpu_seconds(cluster.info(name)["pid"]) for name in programs(cluster.config.read_text())}
+
+
 def rtf(seeds: int, tasks: list[str]) -> None:
     rows: dict[str, list[float]] = {}
+    use: dict[str, dict[str, float]] = {}  # mode -> program -> CPU seconds, and "wall" and "sim" seconds
     modes = (
         ("lock-step", {"FB_SIM_LOCKSTEP": "1", "FB_SIM_LOCKSTEP_AHEAD": "1"}),
         ("at-each-frame", {"FB_SIM_LOCKSTEP": "1", "FB_SIM_LOCKSTEP_AHEAD": "0"}),
@@ -92,8 +111,14 @@ def rtf(seeds: int, tasks: list[str]) -> None:
                     instruction = EXAMPLES[task]
                     for seed in range(seeds):
                         body = {"instruction": instruction, "scene": {"name": task, "seed": seed}}
+                        before, t0 = _cpu(cluster), time.monotonic()
                         accepted = httpx.post(f"{cluster.url}/tasks", json=body, timeout=10).json()
                         rec = cluster.wait_task(accepted["id"], timeout_s=600)
+                        spent = use.setdefault(mode, {})
+                        for name, seconds in _cpu(cluster).items():
+                            spent[name] = spent.get(name, 0.0) + seconds - before.get(name, 0.0)
+                        spent["wall"] = spent.get("wall", 0.0) + time.monotonic() - t0
+                        spent["sim"] = spent.get("sim", 0.0) + rec["timings"].get("sim_s", 0.0)
                         r = _loop_rtf(rec)
                         print(f"{mode:12s} {task:16s} seed {seed}: {rec['status']:9s} RTF {r or float('nan'):.2f}")
                         if r is not None:
@@ -106,6 +131,13 @@ def rtf(seeds: int, tasks: list[str]) -> None:
     for mode in ("lock-step", "at-each-frame"):
         r = statistics.median(rows[mode])
         print(f"  {mode} {r:.2f}: costs {100 * (1 - r / free):.1f} % against free-running")
+    print("\nCPU seconds per simulated second, by process, over every task (POST to result), and cores kept busy:")
+    names = sorted({n for spent in use.values() for n in spent} - {"wall", "sim"})
+    print(f"  {'mode':14s}" + "".join(f"{n[:11]:>12s}" for n in names) + f"{'all':>8s}{'cores':>7s}")
+    for mode, spent in use.items():
+        cpu = {n: spent.get(n, 0.0) for n in names}
+        line = "".join(f"{cpu[n] / spent['sim']:12.3f}" for n in names)
+        print(f"  {mode:14s}{line}{sum(cpu.values()) / spent['sim']:8.3f}{sum(cpu.values()) / spent['wall']:7.2f}")
 
 
 def repeat(runs: int) -> None:
