@@ -19,6 +19,7 @@ import itertools
 import json
 import time
 from collections import OrderedDict
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -89,6 +90,9 @@ class TaskRecord(BaseModel):
         default_factory=list,
         description="each VLM call of the cortex: the request's messages (their text), the answer, its token usage",
     )
+    allocation: dict[str, Any] | None = Field(
+        default=None, description="which robot runs it and why: every robot's bid, the choice and its reason (fleet)"
+    )
     result: dict[str, Any] | None = None
     events: list[dict[str, Any]] = Field(
         default_factory=list,
@@ -115,6 +119,7 @@ class Track:
     labels: list[AnomalyLabel] = field(default_factory=list)
     executor: str = ""  # the source ("executor/<instance>") of the first event the executor published about it
     picked_up_at: float | None = None  # when that first event came
+    dispatched_at: float | None = None  # when the gateway handed it to its robot's executor (fleet.py)
     plans: set[int] = field(default_factory=set)  # attempts the executor asked the cortex for, with no program yet
     monitors: dict[str, list[str]] = field(default_factory=dict)  # of its programs: name -> what it fires about
     stored: int = 0  # events already in the store
@@ -127,6 +132,7 @@ class Track:
                 "labels": [lb.model_dump(mode="json") for lb in self.labels],
                 "executor": self.executor,
                 "picked_up_at": self.picked_up_at,
+                "dispatched_at": self.dispatched_at,
                 "plans": sorted(self.plans),
                 "monitors": self.monitors,
             }
@@ -141,6 +147,7 @@ class Track:
             labels=[AnomalyLabel.model_validate(lb) for lb in d.get("labels", [])],
             executor=str(d.get("executor", "")),
             picked_up_at=d.get("picked_up_at"),
+            dispatched_at=d.get("dispatched_at"),
             plans=set(d.get("plans", [])),
             monitors={str(k): [str(o) for o in v] for k, v in (d.get("monitors") or {}).items()},
             stored=stored,
@@ -170,6 +177,7 @@ class TaskBook:
         self.verdict_wait_s = verdict_wait_s
         self.result_wait_s = result_wait_s
         self.result_wait_is = result_wait_is
+        self.on_freed: Callable[[str], Awaitable[None]] | None = None  # a robot's run ended: its next task (fleet.py)
 
     # -- the store
     def restore(self) -> int:
@@ -189,7 +197,7 @@ class TaskBook:
                 self._await_result(rec.id, track.picked_up_at)
         return len(self._tasks)
 
-    def _save(self, rec: TaskRecord) -> None:
+    def save(self, rec: TaskRecord) -> None:
         if self._store is None:
             return
         track = self._track[rec.id]
@@ -212,7 +220,7 @@ class TaskBook:
         record.timings["submitted_at"] = time.time()
         self._tasks[record.id] = record
         self._track[record.id] = Track()
-        self._save(record)
+        self.save(record)
         while len(self._tasks) > MAX_TASKS:
             old, _ = self._tasks.popitem(last=False)
             self._track.pop(old, None)
@@ -285,7 +293,7 @@ class TaskBook:
             rec.lines_of_code = int(ev.data.get("lines_of_code", 0))
             if ev.data.get("attempt") == 1 and isinstance(ev.data.get("plan_source"), dict):
                 rec.plan_source = ev.data["plan_source"]
-        self._save(rec)
+        self.save(rec)
         await self._notify()
 
     async def on_plan_request(self, req: PlanRequest) -> None:
@@ -293,7 +301,7 @@ class TaskBook:
         rec = self._tasks.get(req.task_id)
         if rec is not None and not rec.final:
             self._track[rec.id].plans.add(req.attempt)
-            self._save(rec)
+            self.save(rec)
 
     async def on_program(self, msg: ProgramMessage) -> None:
         rec = self._tasks.get(msg.task_id)
@@ -307,7 +315,7 @@ class TaskBook:
                 for m in msg.program.monitors:
                     known = track.monitors.setdefault(m.name, [])
                     known += [o for o in firing_objects(m.cond) if o not in known]
-            self._save(rec)
+            self.save(rec)
             await self._notify()
 
     async def on_result(self, res: TaskResult) -> None:
@@ -330,6 +338,11 @@ class TaskBook:
         if rec.judged and track.verdict is None and res.outcome != "cancelled" and not rec.final:
             self._waits[res.task_id] = asyncio.create_task(self._await_verdict(res.task_id))
         await self._complete(rec)
+        await self._freed(rec.robot)
+
+    async def _freed(self, robot: str) -> None:
+        if self.on_freed is not None:
+            await self.on_freed(robot)
 
     async def on_vlm_request(self, req: VLMRequest) -> None:
         """A VLM call the cortex makes for a task: its messages' text (the image is not on the bus)."""
@@ -368,7 +381,7 @@ class TaskBook:
         if rec is None or call is None:
             return
         call.update(fields)
-        self._save(rec)
+        self.save(rec)
         await self._notify()
 
     @staticmethod
@@ -393,7 +406,7 @@ class TaskBook:
         if len(labels) < MAX_LABELS_PER_TASK:
             labels.append(label)
         rec.injected = pair(labels, rec.anomalies, self._track[rec.id].monitors)
-        self._save(rec)
+        self.save(rec)
         await self._notify()
 
     async def on_verdict(self, verdict: Verdict) -> None:
@@ -442,7 +455,7 @@ class TaskBook:
             or res is None
             or (rec.judged and verdict is None and not verdict_lost and res.outcome != "cancelled")
         ):
-            self._save(rec)
+            self.save(rec)
             await self._notify()
             return
         if res.outcome == "cancelled":
@@ -478,8 +491,9 @@ class TaskBook:
             wait = pending.pop(task_id, None)
             if wait is not None and wait is not asyncio.current_task():
                 wait.cancel()
-        self._save(rec)
+        self.save(rec)
         await self._notify()
+        await self._freed(rec.robot)
         return rec
 
 

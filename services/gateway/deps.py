@@ -11,6 +11,7 @@ from fastapi import Depends, Request
 
 from services.gateway.book import TaskBook
 from services.gateway.camera import Cameras
+from services.gateway.fleet import Fleet
 from shared.bus import Bus, Envelope
 from shared.bus.seal import Seal, referee_key
 from shared.errors import BadMessage
@@ -36,6 +37,10 @@ class GatewayState:
     seal: Seal | None = None  # the simulator's seal (None: from the settings, when first needed)
     unsealed: dict[str, int] = field(default_factory=dict)  # verdicts and labels refused, by key
     _announced: asyncio.Event = field(default_factory=asyncio.Event)
+    fleet: Fleet = field(init=False)  # which robot runs each task, and each robot's queue
+
+    def __post_init__(self) -> None:
+        self.fleet = Fleet(self)
 
     def announce(self, info: RobotInfo | SimInfo, source: str = "") -> None:
         if isinstance(info, RobotInfo):
@@ -54,6 +59,16 @@ class GatewayState:
     async def sim(self, robot: str) -> SimInfo | None:
         """What the robot's simulator announced (None: the robot is not simulated, or not announced yet)."""
         return await self._latest(self.sims, robot)
+
+    async def any_robot(self) -> None:
+        """Until some robot has announced itself, waiting a little when none has (right after start-up)."""
+        deadline = asyncio.get_running_loop().time() + self.robot_wait_s
+        while not self.robots:
+            remaining = deadline - asyncio.get_running_loop().time()
+            if remaining <= 0:
+                return
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self._announced.wait(), remaining)
 
     async def _latest(self, seen: dict[str, Any], robot: str) -> Any:
         deadline = asyncio.get_running_loop().time() + self.robot_wait_s

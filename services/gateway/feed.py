@@ -32,8 +32,11 @@ def subscribe(state: GatewayState, lifelines: Lifelines) -> None:
     """Feed the state and its task book from the bus."""
     bus, book = state.bus, state.book
 
-    def on_robot_info(env: Envelope) -> None:
-        state.announce(env.decode(RobotInfo), source(env))
+    async def on_robot_info(env: Envelope) -> None:
+        info = env.decode(RobotInfo)
+        state.announce(info, source(env))
+        if info.robot in state.fleet.lost and state.robot_connected(info.robot):
+            await state.fleet.robot_back(info.robot)
 
     def on_sim_info(env: Envelope) -> None:
         state.announce(env.decode(SimInfo))

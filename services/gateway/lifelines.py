@@ -3,8 +3,10 @@
 A task whose service dies under it ends `failed` with a reason naming the service: the executor that ran it; the
 robot-sim that drives its robot; the planner, while the task waits for a program (a task that does not need the
 planner at that moment runs on). The executor is told to drop the task (fb/task/<id>/cancel), so it moves on.
-Tasks no executor has picked up stay `queued`: when an executor appears they are sent to it again (an executor
-ignores a task it already has), and when a robot-sim appears their scenes are set up on it again. Both also happen
+Tasks no executor has picked up stay `queued`: when an executor appears, those handed to executors are sent again (an
+executor ignores a task it already has) and each idle robot is handed its next; when a robot-sim appears their scenes
+are set up on it again. A robot whose robot-sim is gone is lost (fleet.py): its queued tasks that were allocated go
+to other robots, and nothing more is handed to it until it announces itself again. Both also happen
 when the gateway starts, so the tasks it restored from its SQLite file run as if it had never stopped; and for
 each task it restored as running, it asks the executor how the task stands, and the simulator what it injected
 and judged: a result, labels or verdict published while the gateway was down would otherwise be lost to it.
@@ -28,7 +30,6 @@ from shared.messages import (
     TaskCancel,
     TaskQuery,
     TaskRefereed,
-    TaskRequest,
     TaskStanding,
 )
 
@@ -97,11 +98,16 @@ class Lifelines:
             await self.requeue()
         elif service == "robot-sim":
             self._spawn(self.set_up_again())
+            for robot in [r for r, s in self.state.sources.items() if s == source and r in self.state.fleet.lost]:
+                await self.state.fleet.robot_back(robot)
 
     async def _gone(self, source: str) -> None:
         service = source.split("/", 1)[0]
         log.warning("%s is gone (its liveliness token was withdrawn)", source)
         book = self.state.book
+        if service == "robot-sim":  # first: nothing more is handed to its robot, what waits for it moves on
+            for robot in [r for r, s in self.state.sources.items() if s == source]:
+                await self.state.fleet.robot_lost(robot, f"robot-sim ({source}), which drives {robot}, died", self.fail)
         for rec in book.picked_up():
             track = book.track(rec.id)
             assert track is not None
@@ -197,16 +203,8 @@ class Lifelines:
             log.warning("could not tell the executor to drop task %s: %s", rec.id, exc)
 
     async def requeue(self) -> None:
-        """Send every task still queued to the executors again, oldest first."""
-        for rec in self.state.book.queued():
-            request = TaskRequest(
-                task_id=rec.id,
-                instruction=rec.instruction,
-                robot=rec.robot,
-                submitted_at=rec.timings.get("submitted_at", 0.0),
-                brain=rec.brain,
-            )
-            await self.state.bus.publish(keys.task_request(rec.id), request)
+        """Send the tasks handed to executors and not picked up again, and hand each idle robot its next (fleet.py)."""
+        await self.state.fleet.redispatch()
 
     async def set_up_again(self) -> None:
         """Give the simulators the scenes of the tasks still queued (a robot-sim that restarted lost them)."""

@@ -24,6 +24,7 @@ from services.gateway.lifelines import Lifelines
 from services.gateway.routes.dashboard import STATIC
 from shared.bus import MemoryBus, MemoryHub, Role, keys
 from shared.messages import (
+    PRIMITIVE_KINDS,
     CompressedImage,
     EStop,
     FoxgloveTime,
@@ -57,7 +58,7 @@ async def gw(hub: MemoryHub) -> AsyncIterator[Gateway]:
     state = GatewayState(
         bus=bus, settings=Settings(robot_id=ROBOT, query_timeout_s=1.0, sse_max_s=0.5, camera_sse_hz=20)
     )
-    state.robots[ROBOT] = RobotInfo(robot=ROBOT, primitives=["moveJ", "moveL", "gripper"])
+    state.robots[ROBOT] = RobotInfo(robot=ROBOT, primitives=list(PRIMITIVE_KINDS))
     state.sims[ROBOT] = SimInfo(robot=ROBOT, scenes=["block_picking"], anomalies=["gripper_slip"])
     subscribe(state, Lifelines(state))
     others = MemoryBus(hub, "robot-sim", role=Role.SIMULATOR)

@@ -17,6 +17,7 @@ from services.gateway.routes.health import SERVICES
 from shared.bus import Envelope, MemoryBus, MemoryHub, Role, keys
 from shared.errors import Refused
 from shared.messages import (
+    PRIMITIVE_KINDS,
     AnomalyLabel,
     ProgramMessage,
     RobotInfo,
@@ -68,7 +69,7 @@ class Gateway:
 async def gw(hub: MemoryHub) -> AsyncIterator[Gateway]:
     bus = MemoryBus(hub, "gateway", role=Role.OBSERVER)
     state = GatewayState(bus=bus, settings=Settings(robot_id=ROBOT, query_timeout_s=1.0), seal=SEAL)
-    state.robots[ROBOT] = RobotInfo(robot=ROBOT, primitives=["moveJ", "moveL", "gripper"])
+    state.robots[ROBOT] = RobotInfo(robot=ROBOT, primitives=list(PRIMITIVE_KINDS))
     state.sims[ROBOT] = SimInfo(robot=ROBOT, scenes=["block_picking"], anomalies=["gripper_slip"])
     sim = FakeSim(hub)
     transport = httpx.ASGITransport(app=create_app(state))
@@ -300,7 +301,7 @@ async def test_no_robot_announced_is_a_readable_4xx(gw: Gateway, probe: Probe, s
     resp = await gw.client.post("/tasks", json={"instruction": "pick"})
     assert 400 <= resp.status_code < 500
     error = resp.json()["error"]
-    assert ROBOT in error and "not connected" in error
+    assert "no robot is connected" in error
     assert not probe.of(TaskRequest)
 
 

@@ -22,6 +22,7 @@ from services.gateway.store import TaskStore
 from shared.bus import Envelope, MemoryBus, MemoryHub, Role, keys
 from shared.errors import ConfigError
 from shared.messages import (
+    PRIMITIVE_KINDS,
     AnomalyLabel,
     EStop,
     PlanRequest,
@@ -126,7 +127,7 @@ class Sim(Service):
         )
 
     async def announce(self) -> None:
-        await self.bus.publish(keys.robot_info(ROBOT), RobotInfo(robot=ROBOT, primitives=["moveJ", "moveL", "gripper"]))
+        await self.bus.publish(keys.robot_info(ROBOT), RobotInfo(robot=ROBOT, primitives=list(PRIMITIVE_KINDS)))
         sim = SimInfo(robot=ROBOT, scenes=["block_picking"], anomalies=["gripper_slip"], scene="block_picking")
         await self.bus.publish(keys.sim_info(ROBOT), sim)
 
@@ -223,8 +224,13 @@ async def test_queued_tasks_are_sent_again_when_the_gateway_restarts(
     sim.setups.clear()
     await gateways.start()
     requests = lambda: [r.task_id for r in probe.of(TaskRequest)]  # noqa: E731
-    await eventually(lambda: requests() == [first, second, first, second], what="both requests sent again, in order")
+    # The robot's executor has one task at a time: the first was handed over, the second waits in the gateway.
+    await eventually(lambda: requests() == [first, first], what="the task handed over sent again")
     await eventually(lambda: [s.task_id for s in sim.setups] == [second], what="the scene set up again")
+    await executor.event(first, "planning")
+    result = TaskResult(task_id=first, robot=ROBOT, instruction="pick up the red block", outcome="completed")
+    await executor.bus.publish(keys.task_result(first), result)
+    await eventually(lambda: requests() == [first, first, second], what="the second handed over once the first ended")
     for bus in (executor.bus, sim.bus):
         await bus.close()
 
@@ -404,7 +410,7 @@ async def test_robots_list_what_each_robot_announced(gateways: Gateways, hub: Me
     [robot] = (await gw.client.get("/robots")).json()
     assert robot["id"] == ROBOT and robot["connected"] is True
     assert [s["name"] for s in robot["skills"]] == [s.name for s in skill_specs()]  # the brain's, on its primitives
-    assert robot["primitives"] == ["moveJ", "moveL", "gripper"]
+    assert robot["primitives"] == list(PRIMITIVE_KINDS)
     assert "objects" not in robot and robot["scene"] == "block_picking"  # the setup's name, from the simulator
     assert robot["simulator"]["scenes"] == ["block_picking"] and robot["simulator"]["anomalies"] == ["gripper_slip"]
     assert robot["state"]["skill"] == "lift" and robot["state"]["sim_time"] == 1.5

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import asyncio
 from collections.abc import AsyncIterator
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Body
 from fastapi.responses import Response, StreamingResponse
@@ -50,7 +50,12 @@ class Robot(BaseModel):
     workspace: Workspace | None = None
     state: RobotState | None = Field(default=None, description="its latest state: joints, tool, gripper, skill")
     estop: EStopState
+    status: Literal["idle", "busy", "estopped", "lost"] = Field(
+        description="idle: it takes a task at once; busy: it runs one; estopped: its emergency stop is engaged; lost: "
+        "its announcer is gone (tasks allocated to it go to others)"
+    )
     task: str | None = Field(default=None, description="the task it runs now")
+    queue: list[str] = Field(default_factory=list, description="the tasks waiting for it, oldest first")
     simulator: Simulator | None = Field(default=None, description="none: a real robot")
 
 
@@ -66,10 +71,18 @@ OptionalReason = Annotated[EStopBody | None, Body()]
 
 def view(state: GatewayState, robot: str) -> Robot:
     info, sim, estop = state.robots[robot], state.sims.get(robot), state.estops.get(robot)
-    running = next((r.id for r in state.book.picked_up() if r.robot == robot), None)
+    running = state.fleet.running(robot)
+    connected = state.robot_connected(robot)
+    status: Literal["idle", "busy", "estopped", "lost"] = "busy" if running else "idle"
+    if estop is not None and estop.engaged:
+        status = "estopped"
+    if robot in state.fleet.lost or (robot in state.sources and not connected):
+        status = "lost"  # (one announced by no known source is taken as it comes, as allocation takes it)
     return Robot(
         id=robot,
-        connected=state.robot_connected(robot),
+        connected=connected,
+        status=status,
+        queue=state.fleet.queue(robot),
         scene=sim.scene if sim else None,
         skills=skill_specs(),
         primitives=info.primitives,

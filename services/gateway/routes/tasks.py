@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import time
 import uuid
 from collections.abc import AsyncIterator
 from typing import Annotated, Any
@@ -26,7 +27,6 @@ from shared.messages import (
     SetupRequest,
     TaskCancel,
     TaskEvent,
-    TaskRequest,
 )
 
 MAX_BODY_BYTES = 64 * 1024
@@ -46,7 +46,11 @@ class TaskCreate(BaseModel):
         json_schema_extra=NOT_BLANK,  # the document says what _not_blank checks (pattern would check first, tersely)
         description="what the robot should do, e.g. 'pick up the red block'",
     )
-    robot: str | None = Field(default=None, description="robot id; default: the configured robot")
+    robot: str | None = Field(
+        default=None,
+        description="robot id; default: the robot allocated to it (an idle one that can do it, else the "
+        "one that would finish it soonest)",
+    )
     scene: SceneSpec | None = Field(default=None, description="simulator scene to load first, with its seed")
     inject: list[InjectSpec] = Field(
         default_factory=list,
@@ -189,13 +193,20 @@ async def create_task(request: Request, state: State) -> Any:
     except ValidationError as exc:
         summary, details = describe_validation(exc)
         return problem(422, summary, details=details)
-    robot = task.robot or state.settings.robot_id
-    info = await state.robot(robot)
-    if info is None:
-        connected = ", ".join(sorted(state.robots)) or "none"
-        return problem(422, f"robot {robot!r} is not connected (connected robots: {connected})")
     if task.inject and task.scene is None:
         return problem(422, "inject needs a scene: anomalies are scheduled when the scene is loaded")
+    if task.robot is not None:
+        robot = task.robot
+        if await state.robot(robot) is None:
+            connected = ", ".join(sorted(state.robots)) or "none"
+            return problem(422, f"robot {robot!r} is not connected (connected robots: {connected})")
+        allocation = {"robot": robot, "by": "request", "reason": "the task names it", "at": time.time()}
+    else:
+        await state.any_robot()  # right after start-up, the robots' first announcements
+        chosen, allocation = state.fleet.allocate(task.instruction, task.scene, task.inject)
+        if chosen is None:
+            return problem(422, str(allocation["reason"]))
+        robot = chosen
     task_id = uuid.uuid4().hex[:12]
     if task.scene is not None:
         refused = await set_up(state, robot, task_id, task)
@@ -209,16 +220,15 @@ async def create_task(request: Request, state: State) -> Any:
         scene=task.scene,
         inject=task.inject,
         brain=task.brain,
+        allocation=allocation,
     )
     state.book.add(record)
-    # The brain gets the instruction alone: the scene and the anomalies went to the simulator (set_up).
-    await state.bus.publish(
-        keys.task_request(task_id),
-        TaskRequest(task_id=task_id, instruction=task.instruction, robot=robot, brain=task.brain),
-    )
     await state.bus.publish(
         keys.task_event(task_id), TaskEvent(task_id=task_id, kind="status", status="queued", message="accepted")
     )
+    # To the robot's executor now if it is idle, else when its turn comes (fleet.py). The brain gets the instruction
+    # alone: the scene and the anomalies went to the simulator (set_up).
+    await state.fleet.dispatch(robot)
     return JSONResponse(status_code=202, content={"id": task_id, "status": "queued"})
 
 

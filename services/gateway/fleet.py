@@ -1,0 +1,314 @@
+"""Which robot runs a task: allocation, each robot's queue, and what becomes of a robot's tasks when it is lost.
+
+A task that names no robot is allocated when it is posted, the way a bid decides it: every robot that has announced
+itself bids, one that cannot do the task (not connected, e-stopped, lost; without the controller's primitives the
+brain's skills are made of; without the task's scene or an injected anomaly type in its simulator) bids nothing, and
+the others bid the time until they would finish it: the rest of the task they run and the tasks queued for them, then
+this one, each as long as such tasks took (`Durations`). The lowest bid wins, an idle robot's before a busy one's at
+equal cost, then the lower id. Every bid and the reason for the choice are kept in the task's record (`allocation`).
+A task that names its robot goes there.
+
+The queue is the gateway's: a robot's executor is given one task at a time (dispatched), the next once the brain's
+run of the last has ended. So a robot that is lost (its announcer's liveliness token is gone: a crash, a cut link)
+holds nothing but the task it ran. That one fails, naming the robot; the tasks queued for it that were allocated are
+allocated again among the robots still there, and those that named it wait for it. None is lost, none runs twice:
+a task is handed to one executor, and is never handed to another once it may have started.
+"""
+
+from __future__ import annotations
+
+import logging
+import statistics
+import time
+from collections.abc import Awaitable, Callable
+from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING, Any
+
+from shared.bus import keys
+from shared.errors import BusError, RemoteError
+from shared.messages import PRIMITIVE_KINDS, InjectSpec, SceneSpec, SetupReply, SetupRequest, TaskRequest
+
+if TYPE_CHECKING:
+    from services.gateway.book import TaskRecord
+    from services.gateway.deps import GatewayState
+
+log = logging.getLogger("fb.gateway")
+
+DEFAULT_TASK_S = 30.0  # what a task is expected to take when no task like it has ended yet
+HISTORY = 500  # the latest tasks whose durations the expectations are drawn from
+MIN_REST_S = 1.0  # a running task that has taken longer than expected is expected to need at least this much more
+
+
+@dataclass(frozen=True)
+class Bid:
+    """One robot's answer to a task: what it would cost, or why it cannot take it."""
+
+    robot: str
+    capable: bool
+    why_not: str  # "" when capable
+    idle: bool
+    queued: int  # tasks waiting for it, beside the one it runs
+    wait_s: float  # until it could begin this task
+    cost_s: float  # until it would have finished it
+
+
+class Durations:
+    """How long a task is expected to take: the median of the latest such tasks (same instruction) that ended, else
+    of all tasks that ended, else a guess."""
+
+    def __init__(self, by_instruction: dict[str, list[float]]) -> None:
+        self._median = {k: statistics.median(v) for k, v in by_instruction.items()}
+        self._count = {k: len(v) for k, v in by_instruction.items()}
+        every = [t for v in by_instruction.values() for t in v]
+        self._all = statistics.median(every) if every else None
+        self._n = len(every)
+
+    def of(self, instruction: str) -> float:
+        return self.explain(instruction)[0]
+
+    def explain(self, instruction: str) -> tuple[float, str]:
+        if instruction in self._median:
+            n = self._count[instruction]
+            return self._median[instruction], f"the median of {n} earlier task(s) with this instruction"
+        if self._all is not None:
+            return self._all, f"the median of {self._n} earlier task(s) (none with this instruction)"
+        return DEFAULT_TASK_S, f"no task has ended yet: {DEFAULT_TASK_S:g} s"
+
+
+class Fleet:
+    """Allocation and dispatch over the robots the gateway knows (GatewayState.robots)."""
+
+    def __init__(self, state: GatewayState) -> None:
+        self.state = state
+        self.lost: set[str] = set()  # robots whose announcer is gone: nothing is dispatched to them
+        state.book.on_freed = self.dispatch
+
+    # -- what things take
+    def durations(self) -> Durations:
+        """What tasks took, from the latest that ended (the executor's wall time from picking one up to its result)."""
+        by: dict[str, list[float]] = {}
+        for rec in self.state.book.latest(HISTORY):
+            total = rec.timings.get("total_s")
+            if rec.final and total is not None and rec.status != "cancelled":
+                by.setdefault(rec.instruction, []).append(total)
+        return Durations(by)
+
+    def _queue(self, robot: str) -> tuple[TaskRecord | None, list[TaskRecord]]:
+        """The robot's running task (handed to its executor, its run not ended) and the tasks waiting for it."""
+        book = self.state.book
+        running: TaskRecord | None = None
+        waiting: list[TaskRecord] = []
+        for rec in book.all():
+            if rec.final or rec.robot != robot:
+                continue
+            track = book.track(rec.id)
+            assert track is not None
+            if track.dispatched_at is None and track.picked_up_at is None:
+                waiting.append(rec)
+            elif track.result is None and running is None:
+                running = rec
+        return running, waiting
+
+    def queue(self, robot: str) -> list[str]:
+        """The ids of the tasks waiting for `robot`, oldest first (GET /robots)."""
+        return [rec.id for rec in self._queue(robot)[1]]
+
+    def running(self, robot: str) -> str | None:
+        rec = self._queue(robot)[0]
+        return rec.id if rec is not None else None
+
+    # -- allocation
+    def why_not(self, robot: str, scene: SceneSpec | None, inject: list[InjectSpec]) -> str:
+        """Why `robot` cannot take a task with this scene and these anomalies ("" when it can)."""
+        state = self.state
+        info = state.robots.get(robot)
+        if info is None:
+            return "it has not announced itself"
+        if robot in self.lost or (robot in state.sources and not state.robot_connected(robot)):
+            return "it is not connected"  # (an announcement of no known source is taken as it comes)
+        estop = state.estops.get(robot)
+        if estop is not None and estop.engaged:
+            return "its emergency stop is engaged"
+        missing = [p for p in PRIMITIVE_KINDS if p not in info.primitives]
+        if missing:
+            return f"its controller lacks {', '.join(missing)}, which the brain's skills are made of"
+        if scene is not None or inject:
+            sim = state.sims.get(robot)
+            if sim is None:
+                return "it is not simulated: a scene and anomalies need a simulator"
+            if scene is not None and scene.name not in sim.scenes:
+                return f"unknown scene {scene.name!r} (scenes: {', '.join(sim.scenes)})"
+            cannot = [spec.type for spec in inject if spec.type not in sim.anomalies]
+            if cannot:
+                known = ", ".join(sim.anomalies) or "none"
+                return f"it cannot inject {', '.join(map(repr, cannot))} (it can inject: {known})"
+        return ""
+
+    def bids(
+        self,
+        instruction: str,
+        scene: SceneSpec | None,
+        inject: list[InjectSpec],
+        exclude: frozenset[str] = frozenset(),
+        durations: Durations | None = None,
+    ) -> list[Bid]:
+        took = durations or self.durations()
+        expected = took.of(instruction)
+        now = time.time()
+        out = []
+        for robot in sorted(self.state.robots):
+            why = "it was lost while the task waited for it" if robot in exclude else self.why_not(robot, scene, inject)
+            running, waiting = self._queue(robot)
+            wait = sum(took.of(r.instruction) for r in waiting)
+            if running is not None:
+                track = self.state.book.track(running.id)
+                began = (track.picked_up_at or track.dispatched_at or now) if track else now
+                wait += max(took.of(running.instruction) - (now - began), MIN_REST_S)
+            out.append(
+                Bid(
+                    robot=robot,
+                    capable=not why,
+                    why_not=why,
+                    idle=running is None and not waiting,
+                    queued=len(waiting),
+                    wait_s=round(wait, 3),
+                    cost_s=round(wait + expected, 3),
+                )
+            )
+        return out
+
+    def allocate(
+        self, instruction: str, scene: SceneSpec | None, inject: list[InjectSpec], exclude: frozenset[str] = frozenset()
+    ) -> tuple[str | None, dict[str, Any]]:
+        """The robot that should run a task with no robot named (None: no robot can), and the decision as the record
+        keeps it: every bid, the winner and why."""
+        t0 = time.perf_counter()
+        took = self.durations()
+        expected, basis = took.explain(instruction)
+        bids = self.bids(instruction, scene, inject, exclude, took)
+        able = [b for b in bids if b.capable]
+        best = min(able, key=lambda b: (b.cost_s, not b.idle, b.robot)) if able else None
+        if best is None:
+            why = "; ".join(f"{b.robot}: {b.why_not}" for b in bids)
+            reason = "no robot can take it: " + (why or "no robot is connected (none has announced itself)")
+        elif best.idle:
+            reason = f"{best.robot} is idle and can do it" + (
+                f" ({len([b for b in able if b.idle])} idle robots could: the lowest id)"
+                if len([b for b in able if b.idle]) > 1
+                else ""
+            )
+        else:
+            reason = (
+                f"no capable robot is idle: {best.robot} would finish it soonest (in about {best.cost_s:.0f} s, "
+                f"{best.queued} task(s) ahead of it beside the one it runs)"
+            )
+        decision = {
+            "robot": best.robot if best else None,
+            "by": "allocation",
+            "reason": reason,
+            "expected_s": round(expected, 3),
+            "expected_from": basis,
+            "bids": [asdict(b) for b in bids],
+            "at": time.time(),
+            "decided_ms": round(1000 * (time.perf_counter() - t0), 3),
+        }
+        return (best.robot if best else None), decision
+
+    # -- dispatch
+    async def dispatch(self, robot: str) -> None:
+        """Hand the robot's executor its next task, if its last run has ended and it is not lost."""
+        if robot in self.lost:
+            return
+        running, waiting = self._queue(robot)
+        if running is not None or not waiting:
+            return
+        rec = waiting[0]
+        track = self.state.book.track(rec.id)
+        assert track is not None
+        track.dispatched_at = time.time()
+        self.state.book.save(rec)
+        await self._send(rec)
+
+    async def _send(self, rec: TaskRecord) -> None:
+        request = TaskRequest(
+            task_id=rec.id,
+            instruction=rec.instruction,
+            robot=rec.robot,
+            submitted_at=rec.timings.get("submitted_at", 0.0),
+            brain=rec.brain,
+        )
+        await self.state.bus.publish(keys.task_request(rec.id), request)
+
+    async def dispatch_all(self) -> None:
+        for robot in sorted({rec.robot for rec in self.state.book.queued()}):
+            await self.dispatch(robot)
+
+    async def redispatch(self) -> None:
+        """Send again the tasks handed to executors that have not picked them up (an executor that has just come may
+        have missed them; one that has them ignores them), then dispatch what waits."""
+        book = self.state.book
+        for rec in book.queued():
+            track = book.track(rec.id)
+            if track is not None and track.dispatched_at is not None and rec.robot not in self.lost:
+                await self._send(rec)
+        await self.dispatch_all()
+
+    # -- robots that go and come
+    async def robot_lost(self, robot: str, why: str, fail: Callable[[TaskRecord, str], Awaitable[None]]) -> None:
+        """The robot is lost (`why`: "robot-sim (...), which drives it, died"). Nothing more is handed to it; the
+        allocated tasks queued for it are allocated again, those that named it wait for it; the task it ran (handed
+        over, or picked up) fails with `fail(rec, reason)`."""
+        if robot in self.lost:
+            return
+        self.lost.add(robot)
+        log.warning("robot %s is lost: %s", robot, why)
+        running, waiting = self._queue(robot)
+        for rec in waiting:
+            if rec.allocation and rec.allocation.get("by") == "allocation":
+                lost = f"{robot} was lost while the task waited for it ({why})"
+                await self.reallocate(rec, why=lost, exclude={robot})
+        if running is not None:
+            await fail(running, f"{why} while the task ran: its liveliness token is gone")
+
+    async def robot_back(self, robot: str) -> None:
+        if robot in self.lost:
+            self.lost.discard(robot)
+            log.info("robot %s is back", robot)
+        await self.dispatch_all()
+
+    async def reallocate(self, rec: TaskRecord, why: str, exclude: set[str]) -> None:
+        """Give a queued task another robot (set up there first, when it has a scene); it stays where it is when
+        no robot can take it."""
+        robot, decision = self.allocate(rec.instruction, rec.scene, rec.inject, frozenset(exclude))
+        decision["reason"] = f"{why}; {decision['reason']}"
+        before = dict(rec.allocation or {})
+        history = [*before.pop("history", []), before]
+        if robot is None:
+            log.warning("task %s: %s", rec.id, decision["reason"])
+            rec.allocation = {**(rec.allocation or {}), "waiting": decision["reason"]}
+            self.state.book.save(rec)
+            return
+        refused = await self.set_up(rec, robot)
+        if refused:
+            decision["reason"] += f"; but {robot}'s simulator refused it: {refused}"
+            rec.allocation = {**decision, "robot": rec.robot, "history": history}
+            self.state.book.save(rec)
+            return
+        log.info("task %s allocated again, to %s: %s", rec.id, robot, decision["reason"])
+        rec.robot = robot
+        rec.allocation = {**decision, "history": history}
+        self.state.book.save(rec)
+        await self.dispatch(robot)
+
+    async def set_up(self, rec: TaskRecord, robot: str) -> str:
+        """Give `robot`'s simulator the task's scene and anomalies; why it could not ("" when done or none needed)."""
+        if rec.scene is None:
+            return ""
+        setup = SetupRequest(task_id=rec.id, scene=rec.scene, inject=rec.inject, instruction=rec.instruction)
+        try:
+            await self.state.bus.query(keys.sim_setup(robot), setup, SetupReply, self.state.settings.query_timeout_s)
+        except RemoteError as exc:
+            return exc.message
+        except BusError as exc:
+            return str(exc)
+        return ""

@@ -1,0 +1,173 @@
+"""A fleet on the gateway, over an in-memory bus: tasks with no robot allocated on bids, each robot's queue held by
+the gateway and handed over one task at a time, the decision kept in the record, and a lost robot's tasks."""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator
+from pathlib import Path
+
+import pytest
+
+from services.gateway.fleet import DEFAULT_TASK_S
+from shared.bus import MemoryHub, keys
+from shared.messages import (
+    PRIMITIVE_KINDS,
+    EStop,
+    RobotInfo,
+    SetupReply,
+    SetupRequest,
+    SimInfo,
+    TaskRequest,
+    TaskResult,
+)
+from tests.services.test_gateway_ops import Gateways, Gw, Service
+from tests.services.util import OBJECTS, Probe, eventually, simulator
+
+A, B = "arm-a", "arm-b"
+PICK = "pick up the red block"
+
+
+@pytest.fixture
+async def gateways(hub: MemoryHub, tmp_path: Path) -> AsyncIterator[Gateways]:
+    g = Gateways(hub, tmp_path / "gateway.sqlite3")
+    yield g
+    for gw, _ in list(g.open):
+        await g.stop(gw)
+
+
+class Robot:
+    """One robot's robot-sim (announcing it and its simulator, keeping its setups) and its executor's bus."""
+
+    def __init__(self, hub: MemoryHub, robot: str, scenes: tuple[str, ...] = ("block_picking",)) -> None:
+        self.robot, self.scenes = robot, scenes
+        self.bus = simulator(hub, instance=robot)
+        self.bus.declare_token(keys.service_token("robot-sim", robot))
+        self.executor = Service(hub, "executor")
+        self.setups: list[str] = []
+        self.bus.serve(keys.sim_setup(robot), SetupRequest, self.on_setup)
+
+    async def on_setup(self, req: SetupRequest) -> SetupReply:
+        self.setups.append(req.task_id)
+        return SetupReply(
+            robot=self.robot, task_id=req.task_id, scene=req.scene.name, seed=0, objects=OBJECTS, time_limit_s=9
+        )
+
+    async def announce(self) -> None:
+        await self.bus.publish(
+            keys.robot_info(self.robot), RobotInfo(robot=self.robot, primitives=list(PRIMITIVE_KINDS))
+        )
+        sim = SimInfo(robot=self.robot, scenes=list(self.scenes), anomalies=["gripper_slip"], scene=self.scenes[0])
+        await self.bus.publish(keys.sim_info(self.robot), sim)
+
+    async def run(self, task_id: str, total_s: float = 10.0) -> None:
+        """Its executor picks the task up and ends its run, taking `total_s`."""
+        await self.executor.event(task_id, "planning")
+        result = TaskResult(
+            task_id=task_id, robot=self.robot, instruction=PICK, outcome="completed", timings={"total_s": total_s}
+        )
+        await self.executor.bus.publish(keys.task_result(task_id), result)
+
+    async def close(self) -> None:
+        await self.executor.bus.close()
+        await self.bus.close()
+
+
+async def fleet(gateways: Gateways, hub: MemoryHub, *robots: Robot) -> Gw:
+    gw = await gateways.start()
+    for r in robots:
+        await r.announce()
+    await eventually(lambda: all(r.robot in gw.state.sims for r in robots), what="the robots announced")
+    await eventually(lambda: all(gw.state.robot_connected(r.robot) for r in robots), what="their tokens seen")
+    return gw
+
+
+def handed(probe: Probe) -> list[tuple[str, str]]:
+    return [(r.task_id, r.robot) for r in probe.of(TaskRequest)]
+
+
+async def test_tasks_go_to_idle_robots_then_to_the_one_free_soonest(
+    gateways: Gateways, hub: MemoryHub, probe: Probe
+) -> None:
+    a, b = Robot(hub, A), Robot(hub, B)
+    gw = await fleet(gateways, hub, a, b)
+    first, second = await gw.submit(), await gw.submit()
+    assert (gw.record(first).robot, gw.record(second).robot) == (A, B)  # both idle: the lower id, then the other
+    alloc = gw.record(first).allocation
+    assert alloc["by"] == "allocation" and alloc["robot"] == A and "idle" in alloc["reason"]
+    assert [bid["robot"] for bid in alloc["bids"]] == [A, B] and all(bid["capable"] for bid in alloc["bids"])
+    assert alloc["expected_s"] == DEFAULT_TASK_S  # nothing has ended yet
+    await eventually(lambda: sorted(handed(probe)) == sorted([(first, A), (second, B)]), what="each handed over")
+
+    await a.run(first, total_s=4.0)  # A's run ended: tasks like it take 4 s now
+    await eventually(lambda: gw.record(first).final, what="the first ended")
+    await b.executor.event(second, "planning")  # B picked its task up
+    third = await gw.submit()
+    alloc = gw.record(third).allocation
+    assert gw.record(third).robot == A and alloc["expected_s"] == 4.0, alloc
+    bids = {bid["robot"]: bid for bid in alloc["bids"]}
+    assert bids[A]["idle"] and not bids[B]["idle"] and bids[B]["wait_s"] > 0
+
+    fourth = await gw.submit()  # nobody is idle: the one that finishes soonest, and it waits in the gateway
+    rec = gw.record(fourth)
+    assert "no capable robot is idle" in rec.allocation["reason"]
+    robot = rec.robot
+    assert (fourth, robot) not in handed(probe)
+    listed = {r["id"]: r for r in (await gw.client.get("/robots")).json()}
+    assert listed[robot]["status"] == "busy" and listed[robot]["queue"] == [fourth]
+    await (a if robot == A else b).run(third if robot == A else second)
+    await eventually(lambda: (fourth, robot) in handed(probe), what="the queued task handed over once the run ended")
+    for r in (a, b):
+        await r.close()
+
+
+async def test_a_robot_that_cannot_do_it_does_not_bid(gateways: Gateways, hub: MemoryHub) -> None:
+    a, b = Robot(hub, A, scenes=("block_picking",)), Robot(hub, B, scenes=("block_picking", "tea_pouring"))
+    gw = await fleet(gateways, hub, a, b)
+    task_id = await gw.submit(scene={"name": "tea_pouring"})
+    rec = gw.record(task_id)
+    assert rec.robot == B and b.setups == [task_id] and a.setups == []
+    bids = {bid["robot"]: bid for bid in rec.allocation["bids"]}
+    assert not bids[A]["capable"] and "unknown scene 'tea_pouring'" in bids[A]["why_not"]
+    gw.state.estops[B] = EStop(engaged=True, reason="test")
+    resp = await gw.client.post("/tasks", json={"instruction": PICK, "scene": {"name": "tea_pouring"}})
+    assert resp.status_code == 422
+    assert "arm-a: unknown scene" in resp.json()["error"] and "arm-b: its emergency stop" in resp.json()["error"]
+    for r in (a, b):
+        await r.close()
+
+
+async def test_a_lost_robots_task_fails_and_its_queue_moves_on(
+    gateways: Gateways, hub: MemoryHub, probe: Probe
+) -> None:
+    a, b = Robot(hub, A), Robot(hub, B)
+    gw = await fleet(gateways, hub, a, b)
+    on_a, on_b = await gw.submit(), await gw.submit()
+    await a.executor.event(on_a, "planning")
+    await b.executor.event(on_b, "planning")
+    queued = [await gw.submit() for _ in range(2)]  # one waits for each robot
+    named = await gw.submit(robot=A)
+    waiting_for_a = [t for t in queued if gw.record(t).robot == A]
+    assert len(waiting_for_a) == 1, [gw.record(t).robot for t in queued]
+
+    await a.bus.close()  # A's robot-sim is gone, as when its host's link is cut
+    await eventually(lambda: gw.record(on_a).final, what="its running task failed")
+    rec = gw.record(on_a)
+    assert rec.status == "failed" and f"which drives {A}, died" in rec.reason, rec.reason
+    moved = gw.record(waiting_for_a[0])
+    assert moved.robot == B and f"{A} was lost" in moved.allocation["reason"]
+    assert moved.allocation["history"][0]["robot"] == A
+    assert gw.record(named).robot == A and gw.record(named).status == "queued"  # it named A: it waits for A
+    listed = {r["id"]: r for r in (await gw.client.get("/robots")).json()}
+    assert listed[A]["status"] == "lost" and listed[A]["queue"] == [named]
+    handed_over: dict[str, list[str]] = {}
+    for task_id, robot in handed(probe):
+        handed_over.setdefault(task_id, []).append(robot)
+    assert all(len(set(robots)) == 1 for robots in handed_over.values()), handed_over  # never to two robots
+    assert named not in handed_over
+
+    back = Robot(hub, A)  # A comes back: what waits for it is handed over
+    await back.announce()
+    await eventually(lambda: (named, A) in handed(probe), what="the task that named A handed over on its return")
+    for r in (back, b):
+        await r.close()
+    await a.executor.bus.close()
