@@ -16,10 +16,11 @@ $(STAMP): pyproject.toml
 	@touch $(STAMP)
 
 # FB_LOCAL_LLM=expert (or 1), cortex or both: the local model (`make local-llm`) runs too, and serves those parts.
+# FB_ROBOTS=3: three robots, each with its robot-sim, perception and executor (deploy/hosts.py).
 up: $(STAMP)  ## start the router and every service under supervisord; Ctrl-C stops them all
 	@mkdir -p "$(FB_DATA_DIR)"
-	@local="$$($(PY) deploy/local_llm.py env)" && eval "$$local" && \
-		echo "$(VENV)/bin/supervisord -c deploy/supervisord.conf" && exec $(VENV)/bin/supervisord -c deploy/supervisord.conf
+	@local="$$($(PY) deploy/local_llm.py env)" && eval "$$local" && conf="$$($(PY) -m deploy.hosts config)" && \
+		echo "$(VENV)/bin/supervisord -c $$conf" && exec $(VENV)/bin/supervisord -c "$$conf"
 
 # Debian's Chromium and its chromedriver (one source package: their versions match) for the dashboard's browser test;
 # nothing to do once both are there.

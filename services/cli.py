@@ -1,5 +1,5 @@
-"""The `frankenbot` command: run a task and follow it, list, watch and cancel tasks, the e-stop (over the gateway's
-HTTP API); summarize a recording, replay recordings on the bus, recover a cut recording."""
+"""The `frankenbot` command: run a task and follow it, list, watch and cancel tasks, list the robots, the e-stop (over
+the gateway's HTTP API); summarize a recording, replay recordings on the bus, recover a cut recording."""
 
 from __future__ import annotations
 
@@ -167,6 +167,23 @@ def _tasks(gw: Gateway, args: argparse.Namespace) -> int:
     return 0
 
 
+def _robots(gw: Gateway, args: argparse.Namespace) -> int:
+    robots = gw.request("GET", "/robots")
+    if args.json:
+        _print(robots)
+        return 0
+    for r in robots:
+        queue = r.get("queue") or []
+        parts = [f"{r['id']}  {r.get('status', '?'):<8}", f"task {r['task']}" if r.get("task") else "no task"]
+        parts.append(f"{len(queue)} queued" if queue else "nothing queued")
+        if r.get("scene"):
+            parts.append(f"scene {r['scene']}")
+        print("  ".join(parts[:1]) + "  " + ", ".join(parts[1:]))
+    if not robots:
+        print("no robot has announced itself yet")
+    return 0
+
+
 def _cancel(gw: Gateway, args: argparse.Namespace) -> int:
     rec = gw.request("DELETE", f"/tasks/{args.task}")
     print(_summary(rec))
@@ -189,6 +206,7 @@ def _estop(gw: Gateway, args: argparse.Namespace) -> int:
 GATEWAY_COMMANDS = {
     "run": _run,
     "tasks": _tasks,
+    "robots": _robots,
     "watch": lambda gw, args: _follow(gw, args.task, args.quiet),
     "cancel": _cancel,
     "estop": _estop,
@@ -239,7 +257,7 @@ def _add_gateway_commands(sub: Any) -> None:
     run.add_argument("--scene", help="the simulator's scene to load first, e.g. block_picking")
     run.add_argument("--seed", type=int, help="the scene's seed (default 0)")
     run.add_argument("--target", help="the object the scene's success predicate is about")
-    run.add_argument("--robot", help="the robot's id (default: the gateway's robot)")
+    run.add_argument("--robot", help="the robot's id (default: the one the gateway allocates)")
     run.add_argument(
         "--inject",
         type=_inject,
@@ -249,6 +267,8 @@ def _add_gateway_commands(sub: Any) -> None:
     )
     tasks = sub.add_parser("tasks", parents=[url], help="every task: id, status, instruction")
     tasks.add_argument("--json", action="store_true", help="as the gateway's JSON")
+    robots = sub.add_parser("robots", parents=[url], help="every robot: its status, task, queue and scene")
+    robots.add_argument("--json", action="store_true", help="as the gateway's JSON")
     watch = sub.add_parser("watch", parents=[url, follow], help="follow a task to its end (exit code as for run)")
     watch.add_argument("task", metavar="ID")
     cancel = sub.add_parser("cancel", parents=[url], help="cancel a queued or running task")

@@ -62,7 +62,8 @@ ROBOT_PROGRAMS = ("robot-sim", "perception", "executor")  # each robot of a flee
 
 def with_robots(text: str, robots: tuple[str, ...]) -> str:
     """The config `text` with a robot-sim, a perception and an executor more for each robot id in `robots` (a fleet:
-    the other services serve every robot); program names robot-sim-<id>, perception-<id> and executor-<id>."""
+    the other services serve every robot); program names robot-sim-<id>, perception-<id> and executor-<id>, each
+    instance named after its robot (FB_INSTANCE), so /health counts them as members side by side, not restarts."""
     sections = list(_SECTION.finditer(text))
     ends = [m.start() for m in sections[1:]] + [len(text)]
     body = {m.group(1): text[m.start() : end] for m, end in zip(sections, ends, strict=True)}
@@ -70,7 +71,7 @@ def with_robots(text: str, robots: tuple[str, ...]) -> str:
     for robot in robots:
         for name in ROBOT_PROGRAMS:
             section = body[f"program:{name}"].replace(f"[program:{name}]", f"[program:{name}-{robot}]", 1)
-            extra.append(section.rstrip("\n") + f'\nenvironment=FB_ROBOT_ID="{robot}"\n\n')
+            extra.append(section.rstrip("\n") + f'\nenvironment=FB_ROBOT_ID="{robot}",FB_INSTANCE="{robot}"\n\n')
     return text.rstrip("\n") + "\n\n" + "".join(extra)
 
 

@@ -22,7 +22,7 @@ import statistics
 import time
 from collections.abc import Awaitable, Callable
 from dataclasses import asdict, dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 from shared.bus import keys
 from shared.errors import BusError, RemoteError
@@ -36,6 +36,7 @@ log = logging.getLogger("fb.gateway")
 
 DEFAULT_TASK_S = 30.0  # what a task is expected to take when no task like it has ended yet
 HISTORY = 500  # the latest tasks whose durations the expectations are drawn from
+RobotStatus = Literal["idle", "busy", "estopped", "lost"]
 MIN_REST_S = 1.0  # a running task that has taken longer than expected is expected to need at least this much more
 
 
@@ -116,6 +117,17 @@ class Fleet:
     def running(self, robot: str) -> str | None:
         rec = self._queue(robot)[0]
         return rec.id if rec is not None else None
+
+    def status(self, robot: str) -> RobotStatus:
+        """idle, busy (it runs a task), estopped or lost (its announcer is gone). A robot announced by no known
+        source is taken as it comes, as allocation takes it."""
+        state = self.state
+        estop = state.estops.get(robot)
+        if robot in self.lost or (robot in state.sources and not state.robot_connected(robot)):
+            return "lost"
+        if estop is not None and estop.engaged:
+            return "estopped"
+        return "busy" if self.running(robot) else "idle"
 
     # -- allocation
     def why_not(self, robot: str, scene: SceneSpec | None, inject: list[InjectSpec]) -> str:

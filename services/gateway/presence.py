@@ -4,9 +4,10 @@ Whether a service is there now is Zenoh liveliness: each service declares a toke
 moment the service's session is gone (a crash included). What liveliness cannot say is whether a missing service was
 ever there, or how many times it came back. An incarnation is a service's instance name (its token's last part, the
 process id unless FB_INSTANCE names it) with the process id and start time its heartbeats carry: an incarnation the
-gateway has not seen before, of a service it had seen, is a restart. (Two instances of one service that run side by
-side count as one restart.) The counts are the gateway's own, from its start; they do not depend on what restarts
-the processes (supervisord under `make up`, or anything else).
+gateway has not seen before, of a service it had seen, is a restart. (Two unnamed instances of one service that run
+side by side count as one restart; named ones, as a fleet's robots name theirs, are members side by side, and a
+restart of one is its name with another process.) The counts are the gateway's own, from its start; they do not
+depend on what restarts the processes (supervisord under `make up`, or anything else).
 """
 
 from __future__ import annotations
@@ -38,7 +39,9 @@ class Seen:
     def incarnation(self, instance: str, process: tuple[int, float] | None) -> bool:
         """Note an incarnation seen (a new one, after others, is a restart); whether it is the latest."""
         if instance not in self.incarnations:
-            self.restarts += bool(self.incarnations)
+            # A new process-id name after others is a restart; a named instance (FB_INSTANCE: each robot's own in a
+            # fleet) is a member beside the others, and restarts under its own name.
+            self.restarts += instance.isdigit() and any(k.isdigit() for k in self.incarnations)
         elif process is None or self.incarnations[instance] in (None, process):
             if process is not None:
                 self.incarnations[instance] = process  # the first heartbeat of a token seen before

@@ -113,6 +113,12 @@ def test_a_task_submitted_through_the_form_is_followed_to_its_verdict(
     page: WebDriver, cluster: Cluster, tmp_path: Path
 ) -> None:
     wait(page, "the robot's scenes in the form", lambda p: p.find_element(By.ID, "scene").get_attribute("value"))
+    # Before any task: every robot listed, and the idle robot's latest camera frame at once.
+    robots = [r["id"] for r in httpx.get(f"{cluster.url}/robots", timeout=5).json()]
+    listed = wait(page, "the robots listed", lambda p: p.find_elements(By.CSS_SELECTOR, "#fleet li[data-robot]"))
+    assert [li.get_attribute("data-robot") for li in listed] == robots and "idle" in listed[0].text
+    wait(page, "the idle robot's camera", lambda p: p.find_element(By.ID, "camera-img").get_attribute("src"))
+    assert robots[0] in page.find_element(By.ID, "camera-caption").text
     Select(page.find_element(By.ID, "scene")).select_by_value("block_picking")
     seed = page.find_element(By.ID, "seed")
     seed.clear()

@@ -137,7 +137,10 @@ class FakeGateway:
         if method == "DELETE" and path == f"/tasks/{TASK}":
             return 200, {**self.record(), "status": "cancelled", "reason": "cancelled by an operator"}
         if method == "GET" and path == "/robots":
-            return 200, [{"id": "ur5e-1"}, {"id": "ur5e-2"}]
+            return 200, [
+                {"id": "ur5e-1", "status": "busy", "task": TASK, "queue": ["t2", "t3"], "scene": "block_picking"},
+                {"id": "ur5e-2", "status": "idle", "task": None, "queue": [], "scene": None},
+            ]
         if method == "POST" and path.startswith("/robots/") and path.endswith(("/estop", "/release")):
             return 200, {"id": path.split("/")[2], "estop": {"engaged": path.endswith("/estop")}}
         return 404, {"error": f"no {path}"}
@@ -222,6 +225,16 @@ def test_estop_stops_every_robot_and_release_releases(gateway: FakeGateway, caps
         "ur5e-2: e-stop engaged",
         "ur5e-2: e-stop released",
     ]
+
+
+def test_robots_lists_every_robot(gateway: FakeGateway, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["robots", "--url", gateway.url]) == 0
+    assert capsys.readouterr().out.splitlines() == [
+        f"ur5e-1  busy      task {TASK}, 2 queued, scene block_picking",
+        "ur5e-2  idle      no task, nothing queued",
+    ]
+    assert main(["robots", "--json", "--url", gateway.url]) == 0
+    assert [r["id"] for r in json.loads(capsys.readouterr().out)] == ["ur5e-1", "ur5e-2"]
 
 
 def test_tasks_lists_and_cancel_cancels(gateway: FakeGateway, capsys: pytest.CaptureFixture[str]) -> None:

@@ -10,6 +10,7 @@ import pytest
 from supervisor.datatypes import RestartUnconditionally
 from supervisor.options import ServerOptions
 
+from deploy import hosts
 from services.cluster import CONFIG, OPTIONAL, PROCESSES, config_subset, programs, with_robots
 
 
@@ -90,8 +91,23 @@ def test_a_fleet_adds_a_robot_sim_a_perception_and_an_executor_per_robot(
         "perception-ur5e-3",
         "executor-ur5e-3",
     }
-    assert got["executor-ur5e-3"].environment == {**(got["executor"].environment or {}), "FB_ROBOT_ID": "ur5e-3"}
+    expected = {**(got["executor"].environment or {}), "FB_ROBOT_ID": "ur5e-3", "FB_INSTANCE": "ur5e-3"}
+    assert got["executor-ur5e-3"].environment == expected
     assert got["robot-sim-ur5e-2"].command == got["robot-sim"].command and "FB_ROBOT_ID" not in (
         got["robot-sim"].environment or {}
     )
     assert got["executor-ur5e-2"].autorestart == got["executor"].autorestart
+
+
+def test_make_up_runs_fb_robots_robots(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    assert hosts.config(1, tmp_path, "ur5e-1") == CONFIG  # one robot: the one list itself
+    path = hosts.config(3, tmp_path, "ur5e-1")
+    got = processes(realized(path, tmp_path, monkeypatch))
+    extra = {f"{p}-{r}" for r in ("ur5e-2", "ur5e-3") for p in ("robot-sim", "perception", "executor")}
+    assert set(got) == {*PROCESSES, *OPTIONAL, *extra}
+    assert hosts.robot_ids("ur5e-1", 3) == ["ur5e-1", "ur5e-2", "ur5e-3"]
+    assert hosts.robot_ids("cell-a", 2) == ["cell-a", "cell-a-2"]
+    for bad in ("three", "0", "17"):
+        with pytest.raises(SystemExit, match="FB_ROBOTS"):
+            hosts.count(bad)
+    assert hosts.count(None) == hosts.count("") == 1

@@ -20,13 +20,16 @@ ROBOT_CHECK_S = 1.0  # robots' states and e-stops are looked at again at least t
 
 
 def robot_line(state: GatewayState, robot: str) -> dict[str, Any]:
-    """What a viewer of the robot wants at a glance: connected, its e-stop, the task and the skill it runs."""
+    """What a viewer of the robot wants at a glance: connected, its status, its e-stop, the task and the skill it runs,
+    how many tasks wait for it."""
     estop, robot_state = state.estops.get(robot), state.states.get(robot)
     return {
         "id": robot,
         "connected": state.robot_connected(robot),
         "estop": {"engaged": estop.engaged, "reason": estop.reason} if estop else {"engaged": False, "reason": ""},
-        "task": next((r.id for r in state.book.picked_up() if r.robot == robot), None),
+        "status": state.fleet.status(robot),
+        "task": state.fleet.running(robot),
+        "queued": len(state.fleet.queue(robot)),
         "skill": robot_state.skill if robot_state is not None else None,
     }
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import asyncio
 from collections.abc import AsyncIterator
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Body
 from fastapi.responses import Response, StreamingResponse
@@ -14,6 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from services.executor.skills import skill_specs
 from services.gateway.deps import GatewayState, State
+from services.gateway.fleet import RobotStatus
 from services.gateway.routes.tasks import KEEPALIVE_S, problem, sse
 from shared.bus import keys
 from shared.errors import BusError
@@ -50,7 +51,7 @@ class Robot(BaseModel):
     workspace: Workspace | None = None
     state: RobotState | None = Field(default=None, description="its latest state: joints, tool, gripper, skill")
     estop: EStopState
-    status: Literal["idle", "busy", "estopped", "lost"] = Field(
+    status: RobotStatus = Field(
         description="idle: it takes a task at once; busy: it runs one; estopped: its emergency stop is engaged; lost: "
         "its announcer is gone (tasks allocated to it go to others)"
     )
@@ -72,16 +73,10 @@ OptionalReason = Annotated[EStopBody | None, Body()]
 def view(state: GatewayState, robot: str) -> Robot:
     info, sim, estop = state.robots[robot], state.sims.get(robot), state.estops.get(robot)
     running = state.fleet.running(robot)
-    connected = state.robot_connected(robot)
-    status: Literal["idle", "busy", "estopped", "lost"] = "busy" if running else "idle"
-    if estop is not None and estop.engaged:
-        status = "estopped"
-    if robot in state.fleet.lost or (robot in state.sources and not connected):
-        status = "lost"  # (one announced by no known source is taken as it comes, as allocation takes it)
     return Robot(
         id=robot,
-        connected=connected,
-        status=status,
+        connected=state.robot_connected(robot),
+        status=state.fleet.status(robot),
         queue=state.fleet.queue(robot),
         scene=sim.scene if sim else None,
         skills=skill_specs(),

@@ -84,6 +84,8 @@ function renderRobots() {
     sel.replaceChildren(...ids.map((id) => el("option", { value: id, textContent: id })));
   }
   sel.value = state.robot || "";
+  renderFleet();
+  watchCamera(state.robot);
   const r = state.robots.get(state.robot);
   const box = $("robot-state");
   const engaged = Boolean(r && r.estop && r.estop.engaged);
@@ -101,6 +103,32 @@ function renderRobots() {
   if (r.task) parts.push(`task ${r.task}`);
   box.textContent = parts.join(" · ");
   box.dataset.estop = engaged ? "engaged" : "released";
+}
+
+// Every robot, a line each: its status, the task it runs, how many wait for it; a click shows its camera.
+function renderFleet() {
+  const items = [...state.robots.values()].map((r) => {
+    const live = r.live || {};
+    const status = live.status || r.status || (r.connected ? "idle" : "lost");
+    const task = live.task !== undefined ? live.task : r.task;
+    const queued = live.queued !== undefined ? live.queued : (r.queue || []).length;
+    const bits = [task ? `task ${task}` : "no task"];
+    if (queued) bits.push(`${queued} queued`);
+    const li = el(
+      "li",
+      { class: r.id === state.robot ? "selected" : "", "data-robot": r.id },
+      el("span", { class: "rid", textContent: r.id }),
+      el("span", { class: status === "lost" ? "lost" : "muted", textContent: status }),
+      el("span", { class: "muted", textContent: bits.join(", ") }),
+    );
+    li.addEventListener("click", () => {
+      state.robot = r.id;
+      renderRobots();
+      fillForm();
+    });
+    return li;
+  });
+  $("fleet").replaceChildren(...items);
 }
 
 async function estop(engage) {
@@ -229,7 +257,7 @@ function openLive() {
       refreshRobots();
       return;
     }
-    Object.assign(known, { connected: line.connected, estop: line.estop, task: line.task, live: line });
+    Object.assign(known, { connected: line.connected, estop: line.estop, task: line.task, status: line.status, live: line });
     renderRobots();
   });
 }
@@ -296,7 +324,10 @@ async function refetch() {
     const rec = await api("GET", `/tasks/${encodeURIComponent(id)}`);
     if (state.selected !== id) return;
     state.record = rec;
-    watchCamera(rec.robot);
+    if (state.robots.has(rec.robot) && state.robot !== rec.robot) {
+      state.robot = rec.robot; // the camera and the e-stop are the task's robot's
+      renderRobots();
+    }
     renderTask();
   } catch (e) {
     notice(`task ${id}: ${e.message}`);
