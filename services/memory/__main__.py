@@ -71,7 +71,8 @@ class MemoryService:
 
     async def on_context(self, req: ContextRequest) -> MemoryContext:
         ctx = self.memory.context(req.instruction, req.limit, req.robot)
-        return ctx.model_copy(update={"lessons": self.lessons.approved(req.robot, self.lessons_in_prompt)})
+        # The fleet's approved lessons, whichever robot they were learned on (lessons.py).
+        return ctx.model_copy(update={"lessons": self.lessons.approved(None, self.lessons_in_prompt)})
 
     async def on_lessons(self, req: LessonQuery) -> LessonList:
         return LessonList(lessons=self.lessons.find(req.status, req.robot, req.limit))

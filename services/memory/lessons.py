@@ -5,6 +5,9 @@ A lesson's life: memory proposes it from a run (or a person adds it); a person a
 approved lesson that no longer holds is retired. A person may still approve a rejected lesson (its evidence
 keeps growing while it is rejected, so the question can be reopened), but a retired lesson stays retired:
 the same trouble seen again after that is proposed afresh.
+
+One hippocampus serves a fleet: a lesson is the fleet's (its `robot` says where it was first seen), the same trouble
+on any robot is evidence for it, and once approved it reaches every robot's prompts.
 """
 
 from __future__ import annotations
@@ -145,9 +148,9 @@ class LessonBook:
 
     def _propose(self, sig: str, result: TaskResult, kind: str, text: str, cause: str, fix: str) -> Lesson:
         now = self._clock()
+        # The fleet's lessons: the same trouble on another robot of it is more evidence for the same lesson.
         rows = self._db.execute(
-            "SELECT id, status FROM lessons WHERE signature = ? AND robot IS ? ORDER BY id DESC",
-            (sig, result.robot),
+            "SELECT id, status FROM lessons WHERE signature = ? ORDER BY id DESC", (sig,)
         ).fetchall()
         for lesson_id, _ in rows:  # this task is already evidence of one of them (the result came twice)
             if self._has_evidence(lesson_id, result.task_id):

@@ -105,10 +105,9 @@ def test_a_result_published_twice_counts_once(book: LessonBook) -> None:
     [
         failed("t2", detections=[{**SLIP, "objects": ["blue_block"], "reason": "blue_block slipped"}]),
         failed("t2", detections=[{**SLIP, "name": "grasp", "reason": "red_block slipped 0.043 m from the gripper"}]),
-        failed("t2", robot="ur5e-2"),
         failed("t2", reason="the gripper closed on nothing"),
     ],
-    ids=["another object", "another skill", "another robot", "another reason"],
+    ids=["another object", "another skill", "another reason"],
 )
 def test_different_trouble_is_another_lesson(book: LessonBook, other: TaskResult) -> None:
     [a] = book.propose_from(failed("t1"))
@@ -269,6 +268,15 @@ def test_only_approved_lessons_reach_prompts_newest_decision_first(book: LessonB
     assert [lesson.id for lesson in book.approved(ROBOT, limit=1)] == [everyone.id]
     assert {lesson.id for lesson in book.approved()} == {a.id, everyone.id, other_robot.id}
     assert all(lesson.decided_by and lesson.decided_at for lesson in book.approved())
+
+
+def test_a_lesson_is_the_fleets_the_same_trouble_on_another_robot_is_its_evidence(book: LessonBook) -> None:
+    [first] = book.propose_from(failed("t1"))
+    book.decide(first.id, "approve", "bo")
+    [again] = book.propose_from(failed("t2", robot="ur5e-2"))  # the same trouble on another robot of the fleet
+    assert again.id == first.id and again.status == "approved" and again.evidence == ["t1", "t2"]
+    assert again.robot == ROBOT  # where it was first seen
+    assert book.count() == 1
 
 
 def test_listing_by_status_and_robot(book: LessonBook) -> None:
