@@ -1,0 +1,163 @@
+"""The fleet, measured: `python -m bench.fleet [--tasks 100] [--robots 3]`.
+
+The same tasks (a mix of picks, stacks and drawers on held-out seeds, none naming a robot) are posted at once to a
+cluster of `--robots` robots and then to one of a single robot, in the fast mode (lock-step, the modelled model
+latency), on this machine's loopback; each run is followed until every task has ended. Figures:
+  throughput   tasks that succeeded per simulated hour of the fleet (its makespan on the robots' clocks: the
+               busiest robot's simulated seconds of work, since each robot keeps its own clock) and per wall hour;
+  utilisation  each robot's share of the run's wall time during which it held a task (from picked up to result);
+  allocation   the gateway's decision (the bids and the choice, `allocation.decided_ms`) p50 / p99, and POST /tasks
+               as the client saw it (allocation, the scene's setup on the robot's simulator, the record) p50 / p99;
+  lost         tasks posted that did not end (or whose POST was refused);
+  run twice    tasks whose run more than one executor ended (task results of two robots in the recording), or that
+               one executor ended twice.
+The goals (issue "a fleet on a Zenoh router mesh"): allocation p99 <= 50 ms, 0 lost, 0 run twice.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from collections import Counter, defaultdict
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+from bench.task_suite import EXAMPLES, HELD_OUT
+from services.cluster import Cluster
+from shared.recording import read_recordings
+
+MIX = ("block_picking", "block_stacking", "drawer_closing")
+
+
+def tasks(n: int) -> list[dict[str, Any]]:
+    """`n` task bodies: the mix in turn, each on its own held-out seed."""
+    return [
+        {"instruction": EXAMPLES[MIX[i % len(MIX)]], "scene": {"name": MIX[i % len(MIX)], "seed": HELD_OUT + i}}
+        for i in range(n)
+    ]
+
+
+def pct(values: list[float], q: float) -> float:
+    if not values:
+        return float("nan")
+    s = sorted(values)
+    return s[min(len(s) - 1, round(q * (len(s) - 1)))]
+
+
+def run(robots: int, bodies: list[dict[str, Any]], timeout_s: float) -> dict[str, Any]:
+    extra = tuple(f"ur5e-{i}" for i in range(2, robots + 1))
+    with tempfile.TemporaryDirectory(prefix="fb-fleet-") as tmp:
+        cluster = Cluster(Path(tmp), robots=extra).start()
+        try:
+            cluster.wait_healthy(timeout_s=240)
+            want = {"ur5e-1", *extra}
+            deadline = time.monotonic() + 120
+            while {r["id"] for r in httpx.get(f"{cluster.url}/robots", timeout=10).json() if r["connected"]} != want:
+                if time.monotonic() > deadline:
+                    raise SystemExit(f"the robots did not all announce themselves:\n{cluster.log()}")
+                time.sleep(0.2)
+            ids, refused, post_ms = [], 0, []
+            t0 = time.time()
+            with httpx.Client(base_url=cluster.url, timeout=30) as http:
+                for body in bodies:
+                    s = time.perf_counter()
+                    resp = http.post("/tasks", json=body)
+                    post_ms.append(1000 * (time.perf_counter() - s))
+                    if resp.status_code == 202:
+                        ids.append(resp.json()["id"])
+                    else:
+                        refused += 1
+                        print(f"  refused: {resp.status_code} {resp.text[:200]}")
+            records = []
+            for task_id in ids:
+                try:
+                    records.append(cluster.wait_task(task_id, timeout_s=max(1.0, t0 + timeout_s - time.time())))
+                except AssertionError:
+                    records.append(httpx.get(f"{cluster.url}/tasks/{task_id}", timeout=10).json())
+        finally:
+            cluster.stop()
+        results = read_recordings(
+            cluster.recordings(), topics=lambda t: t.startswith("fb/task/") and t.endswith("/result")
+        )
+    ended_by: defaultdict[str, list[str]] = defaultdict(list)
+    for m in results:
+        r = m.json()
+        ended_by[r["task_id"]].append(r["robot"])
+    return summary(robots, records, refused, post_ms, ended_by)
+
+
+def summary(
+    robots: int, records: list[dict[str, Any]], refused: int, post_ms: list[float], ended_by: dict[str, list[str]]
+) -> dict[str, Any]:
+    final = [r for r in records if r["status"] in ("succeeded", "failed", "cancelled")]
+    ok = [r for r in final if r["status"] == "succeeded"]
+    busy_sim: defaultdict[str, float] = defaultdict(float)
+    busy_wall: defaultdict[str, float] = defaultdict(float)
+    for r in final:
+        t = r["timings"]
+        busy_sim[r["robot"]] += t.get("robot_s") or t.get("sim_s") or 0.0
+        busy_wall[r["robot"]] += t.get("total_s") or 0.0
+    starts = [r["timings"]["submitted_at"] for r in records]
+    ends = [max(v for k, v in r["timings"].items() if k.endswith("_at")) for r in final]
+    wall = (max(ends) - min(starts)) if ends else float("nan")
+    sim_makespan = max(busy_sim.values()) if busy_sim else float("nan")
+    decided = [r["allocation"]["decided_ms"] for r in records if (r.get("allocation") or {}).get("decided_ms")]
+    twice = [t for t, by in ended_by.items() if len(by) > 1]
+    return {
+        "robots": robots,
+        "tasks": len(records) + refused,
+        "succeeded": len(ok),
+        "failed": len([r for r in final if r["status"] == "failed"]),
+        "lost": refused + len(records) - len(final),
+        "run_twice": len(twice),
+        "run_twice_ids": twice,
+        "throughput_per_sim_hour": round(3600 * len(ok) / sim_makespan, 1) if sim_makespan else None,
+        "throughput_per_wall_hour": round(3600 * len(ok) / wall, 1) if wall else None,
+        "wall_s": round(wall, 1),
+        "sim_makespan_s": round(sim_makespan, 1),
+        "utilisation": {k: round(v / wall, 3) for k, v in sorted(busy_wall.items())},
+        "tasks_per_robot": dict(sorted(Counter(r["robot"] for r in records).items())),
+        "allocation_ms_p50": round(pct(decided, 0.5), 2),
+        "allocation_ms_p99": round(pct(decided, 0.99), 2),
+        "post_ms_p50": round(pct(post_ms, 0.5), 1),
+        "post_ms_p99": round(pct(post_ms, 0.99), 1),
+        "failed_reasons": dict(Counter(r.get("reason", "")[:80] for r in final if r["status"] == "failed")),
+    }
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--tasks", type=int, default=100)
+    ap.add_argument("--robots", type=int, default=3)
+    ap.add_argument("--timeout", type=float, default=3600.0, help="seconds for all the tasks of one run to end")
+    ap.add_argument("--out", type=Path, help="also write the figures here as JSON")
+    args = ap.parse_args(argv)
+    bodies = tasks(args.tasks)
+    rows = []
+    for robots in dict.fromkeys((args.robots, 1)):
+        print(f"{args.tasks} tasks over {robots} robot(s) ...", flush=True)
+        rows.append(run(robots, bodies, args.timeout))
+        print(json.dumps(rows[-1], indent=1), flush=True)
+    print(
+        f"\n{'robots':>6} {'ok':>5} {'lost':>4} {'twice':>5} {'/sim h':>8} {'/wall h':>8} {'alloc p50/p99 ms':>17} "
+        f"{'POST p50/p99 ms':>16}  utilisation"
+    )
+    for r in rows:
+        util = " ".join(f"{v:.2f}" for v in r["utilisation"].values())
+        print(
+            f"{r['robots']:>6} {r['succeeded']:>5} {r['lost']:>4} {r['run_twice']:>5} "
+            f"{r['throughput_per_sim_hour']:>8} {r['throughput_per_wall_hour']:>8} "
+            f"{r['allocation_ms_p50']:>8}/{r['allocation_ms_p99']:<8} "
+            f"{r['post_ms_p50']:>7}/{r['post_ms_p99']:<8}  {util}"
+        )
+    if args.out:
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "fleet.json").write_text(json.dumps(rows, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
