@@ -31,6 +31,7 @@ from services.cluster import Cluster
 from shared.recording import read_recordings
 
 MIX = ("block_picking", "block_stacking", "drawer_closing")
+TIMES = ("robot_s", "sim_s", "total_s", "modelled_s")  # of each task's timings, kept in the JSON
 
 
 def tasks(n: int) -> list[dict[str, Any]]:
@@ -126,6 +127,16 @@ def summary(
         "post_ms_p50": round(pct(post_ms, 0.5), 1),
         "post_ms_p99": round(pct(post_ms, 0.99), 1),
         "failed_reasons": dict(Counter(r.get("reason", "")[:80] for r in final if r["status"] == "failed")),
+        "per_task": [
+            {
+                "id": r["id"],
+                "robot": r["robot"],
+                "status": r["status"],
+                "vlm_calls": r.get("vlm_calls"),
+                **{k: round(v, 3) for k, v in r["timings"].items() if k in TIMES},
+            }
+            for r in records
+        ],
     }
 
 
@@ -141,7 +152,7 @@ def main(argv: list[str] | None = None) -> None:
     for robots in dict.fromkeys((args.robots, 1)):
         print(f"{args.tasks} tasks over {robots} robot(s) ...", flush=True)
         rows.append(run(robots, bodies, args.timeout))
-        print(json.dumps(rows[-1], indent=1), flush=True)
+        print(json.dumps({k: v for k, v in rows[-1].items() if k != "per_task"}, indent=1), flush=True)
     print(
         f"\n{'robots':>6} {'ok':>5} {'lost':>4} {'twice':>5} {'/sim h':>8} {'/wall h':>8} {'alloc p50/p99 ms':>17} "
         f"{'POST p50/p99 ms':>16}  utilisation"
