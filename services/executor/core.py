@@ -425,7 +425,7 @@ class Executor:
         except BusError as exc:
             raise TaskFailed(f"robot {req.robot} could not begin the task: {exc}") from None
         # What the robot said before the task is not about it (a simulator's clock starts again at a reset).
-        self.senses.forget(begun.state, begun.sync)
+        self.senses.forget(begun.state, begun.sync, begun.frame)
         self.skills.reset()
         self.lockstep.begin(begun.sync)  # the robot steps once the executor is done beginning
         # What the brain can name in this task: the known objects its instruction names, and what perception sees

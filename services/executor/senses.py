@@ -50,21 +50,24 @@ class Senses:
         self.idle_until: float | None = None  # while it waits out a model's modelled latency (think), until when
         self._since_seq: int | None = None  # the state the task began with (forget())
         self._since_sync: int | None = None  # the lock-step point it began at
+        self._since_frame: int | None = None  # the number of the camera's first frame of the task
 
     def start(self) -> None:
         self.bus.subscribe(keys.robot_info(self.robot), self._on_info)
         self.bus.subscribe(keys.perception_scene(self.robot), self._on_scene)
         self.bus.subscribe(keys.robot_state(self.robot), self._on_state)
 
-    def forget(self, state: RobotState | None = None, sync: int | None = None) -> None:
+    def forget(self, state: RobotState | None = None, sync: int | None = None, frame: int | None = None) -> None:
         """What the robot said before a task is not about it (a simulator's clock starts again at a reset): from its
         state as the task began (TaskBegun.state), if it said. What it said before and comes after the beginning's
         answer (a subscription's queue can be behind a query's reply) is left out: a state numbered before the
-        beginning's (RobotState.seq), a scene of a lock-step point before the beginning's (`sync`)."""
+        beginning's (RobotState.seq), a scene of a lock-step point before the beginning's (`sync`) or of a camera
+        frame before the beginning's next one (`frame`)."""
         self.scene, self.state = None, state
         self.seen.clear()
         self._since_seq = state.seq if state is not None else None
         self._since_sync = sync
+        self._since_frame = frame
 
     def _before(self, state: RobotState) -> bool:
         return self._since_seq is not None and state.seq is not None and state.seq < self._since_seq
@@ -82,6 +85,8 @@ class Senses:
         scene = env.decode(SceneMetadata)
         if self._since_sync is not None and scene.sync is not None and scene.sync < self._since_sync:
             return  # a frame of before the task began (forget())
+        if self._since_frame is not None and scene.frame is not None and scene.frame < self._since_frame:
+            return  # the same, seen by its number (a frame at rest has no lock-step point)
         if scene.sync is not None:
             # The robot sent the state of the frame's instant just before the frame; it travels on its own key, and
             # the monitors must see the two together, on every run alike.

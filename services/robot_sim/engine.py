@@ -371,6 +371,7 @@ class SimEngine:
             task_id=task_id,
             sim_time=self.bs.world.time,
             state=state,
+            frame=self.frames_sent + 1,
             sync=self.lockstep.begin(self.bs.world.time) if self.lockstepping else None,
         )
 

@@ -218,11 +218,16 @@ class TaskBegun(Message):
     """The robot is ready for the task: its clock reads sim_time (a simulator's starts again at a reset)."""
 
     SCHEMA = "fb.TaskBegun"
-    VERSION = 3
+    VERSION = 4
     robot: str
     task_id: str
     sim_time: float = 0.0
     state: RobotState | None = Field(default=None, description="the robot's state as the task begins")
+    frame: int | None = Field(
+        default=None,
+        description="the number its camera's next frame will have (CameraFrames.seq): a scene of an earlier frame is "
+        "of before the task",
+    )
     sync: int | None = Field(
         default=None,
         description="a lock-step point: the simulation does not step until the executor, done with beginning, "

@@ -47,7 +47,7 @@ async def test_what_the_robot_said_before_the_task_began_and_comes_after_its_beg
 ) -> None:
     """A subscription's queue can be behind a query's reply: the last episode's state (its clock far ahead of the new
     one's) and its frames' scenes may come after TaskBegun. They are left out by the state's number (RobotState.seq)
-    and the scene's lock-step point; what follows the beginning is taken."""
+    and the scene's lock-step point or frame number; what follows the beginning is taken."""
     senses = Senses(MemoryBus(hub, "executor"), ROBOT)
     senses.start()
     robot, camera = MemoryBus(hub, "robot-sim"), MemoryBus(hub, "perception")
@@ -57,9 +57,11 @@ async def test_what_the_robot_said_before_the_task_began_and_comes_after_its_beg
             robot=ROBOT, sim_time=t, joints=[0.0] * 6, gripper=0.08, tcp=(0, 0, 0), seq=seq, gripper_status=status
         )  # type: ignore[arg-type]
 
-    senses.forget(state(0.0, 100), sync=50)
+    senses.forget(state(0.0, 100), sync=50, frame=300)
     await robot.publish(keys.robot_state(ROBOT), state(5.64, 99, "object_detected"))  # the last episode's
     await camera.publish(keys.perception_scene(ROBOT), SceneMetadata(robot=ROBOT, sim_time=5.6, objects=[], sync=49))
+    # A frame taken at rest, after the last run: nobody waited on it (no lock-step point), but its number tells.
+    await camera.publish(keys.perception_scene(ROBOT), SceneMetadata(robot=ROBOT, sim_time=6.1, objects=[], frame=299))
     await asyncio.sleep(0.02)
     assert senses.state is not None and (senses.state.sim_time, senses.state.seq) == (0.0, 100)
     assert senses.scene is None and senses.sim_time() == 0.0
@@ -68,5 +70,8 @@ async def test_what_the_robot_said_before_the_task_began_and_comes_after_its_beg
     await robot.publish(keys.robot_state(ROBOT), state(0.02, 101))
     await asyncio.sleep(0.02)
     assert senses.state.seq == 101 and senses.state.sim_time == 0.02
+    await camera.publish(keys.perception_scene(ROBOT), SceneMetadata(robot=ROBOT, sim_time=0.05, objects=[], frame=300))
+    await asyncio.sleep(0.02)
+    assert senses.scene is not None and senses.scene.frame == 300
     for bus in (robot, camera, senses.bus):
         await bus.close()
