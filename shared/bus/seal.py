@@ -17,13 +17,13 @@ a new data folder (each cluster a test starts) has a new key.
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import hmac
-import os
 import secrets
 from pathlib import Path
 from typing import TYPE_CHECKING
+
+from shared.bus.secretfile import write_once
 
 if TYPE_CHECKING:
     from shared.bus.base import Envelope
@@ -67,19 +67,7 @@ def referee_key(configured: str | None, data_dir: Path) -> bytes:
     if configured:
         return configured.encode()
     path = data_dir / KEY_FILE
-    if not path.exists():
-        data_dir.mkdir(parents=True, exist_ok=True)
-        tmp = data_dir / f".{KEY_FILE}.{os.getpid()}"
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-        with os.fdopen(fd, "w") as f:
-            f.write(secrets.token_hex(32))
-        try:
-            os.link(tmp, path)  # fails if the other service wrote it first: then its key is the key
-        except FileExistsError:
-            pass
-        finally:
-            with contextlib.suppress(FileNotFoundError):
-                tmp.unlink()
+    write_once(path, secrets.token_hex(32))
     key = path.read_bytes().strip()
     if not key:
         raise ValueError(f"{path} is empty: delete it, and robot-sim or the gateway writes a new key")
