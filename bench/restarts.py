@@ -84,7 +84,7 @@ async def run(kills: int) -> None:
         rows: dict[str, list[tuple[float, float]]] = {}
         try:
             cluster.wait_healthy(timeout_s=180)
-            bus = await ZenohBus.connect("bench", [cluster.endpoint], 30)
+            bus = await ZenohBus.connect("bench", [cluster.endpoint], 30, credentials=cluster.credentials)
             try:
                 for process in ("router", *SERVICES):
                     rows[process] = [await kill_once(cluster, bus, process) for _ in range(kills)]

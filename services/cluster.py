@@ -27,6 +27,7 @@ from supervisor.xmlrpc import SupervisorTransport
 
 from deploy.local_llm import base_url, role_env
 from services.console import parse_sse
+from shared.bus.access import CREDENTIALS_FILE
 
 REPO = Path(__file__).resolve().parent.parent
 SERVICES = ("gateway", "planner", "executor", "anomaly-expert", "memory", "perception", "robot-sim", "recorder")
@@ -94,11 +95,13 @@ def wait_for_port(port: int, proc: subprocess.Popen[bytes], timeout_s: float) ->
 
 
 @contextlib.contextmanager
-def router(timeout_s: float = 20.0) -> Iterator[str]:
-    """A `python -m services.router` process on a free loopback port, listening; yields its endpoint."""
+def router(timeout_s: float = 20.0, env: dict[str, str] | None = None) -> Iterator[str]:
+    """A `python -m services.router` process on a free loopback port, listening; yields its endpoint. It has this
+    process's environment (and `env`), so its credentials file is the one this process's buses read: the file
+    FB_ZENOH_CREDENTIALS names, or FB_DATA_DIR's (shared.bus.access)."""
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    env = {**os.environ, "FB_ZENOH_LISTEN": endpoint, "FB_LOG_LEVEL": "WARNING"}
+    env = {**os.environ, "FB_ZENOH_LISTEN": endpoint, "FB_LOG_LEVEL": "WARNING", **(env or {})}
     env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO), env.get("PYTHONPATH", "")) if p)
     proc = subprocess.Popen([sys.executable, "-m", "services.router"], cwd=REPO, env=env)
     try:
@@ -141,8 +144,10 @@ class Cluster:
         self.log_path = tmp / "cluster.log"
         self.socket = self.data_dir / "supervisord.sock"  # where the config puts it: in FB_DATA_DIR
         self.config = tmp / "supervisord.conf" if processes or robots else CONFIG
+        # The bus's credentials: in the data folder, where its router writes them at its first start, as under
+        # `make up` (the caller's FB_ZENOH_CREDENTIALS is another router's); `env` may name another file.
         self.env = {
-            **os.environ,
+            **{k: v for k, v in os.environ.items() if k != "FB_ZENOH_CREDENTIALS"},
             "FB_ZENOH_CONNECT": self.endpoint,
             "FB_ZENOH_LISTEN": self.endpoint,
             "FB_HTTP_PORT": str(self.http_port),
@@ -158,6 +163,7 @@ class Cluster:
             self.env["FB_LOCAL_LLM_PORT"] = str(free_port())
             self.local_llm_url = base_url(self.env["FB_LOCAL_LLM_PORT"])
         self.env.update(role_env({**self.env, "FB_LOCAL_LLM": local_llm}))
+        self.credentials = Path(self.env.get("FB_ZENOH_CREDENTIALS") or self.data_dir / CREDENTIALS_FILE)
         self.proc: subprocess.Popen[bytes] | None = None
 
     def start(self) -> Cluster:

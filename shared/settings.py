@@ -21,6 +21,12 @@ class Settings(BaseSettings):
     zenoh_connect: str = Field("tcp/127.0.0.1:7447", description="router endpoint(s), comma-separated")
     zenoh_listen: str = Field("tcp/127.0.0.1:7447", description="where the router listens")
     zenoh_open_timeout_s: float = Field(20.0, gt=0, description="how long a service waits for the router")
+    zenoh_credentials: Path | None = Field(
+        None,
+        description="the bus's credentials: a user:password line per role (brain, simulator, observer), the router's "
+        "user dictionary and where each session reads its role's password; unset: FB_DATA_DIR/zenoh-credentials, "
+        "which the router writes at its first start (shared.bus.access)",
+    )
     zenoh_retry_max_s: float = Field(
         1.0, gt=0, le=60, description="longest wait between a client's tries to reach its router again once it is lost"
     )
@@ -194,9 +200,9 @@ class Settings(BaseSettings):
     def _instance_is_key_chunk(cls, v: str) -> str:
         return chunk(v) if v else v
 
-    @field_validator("api_key", mode="before")
+    @field_validator("api_key", "zenoh_credentials", mode="before")
     @classmethod
-    def _api_key(cls, v: object) -> object:
+    def _unset_if_blank(cls, v: object) -> object:
         return None if isinstance(v, str) and not v.strip() else v
 
     @field_validator("vlm_base_url", "expert_base_url")

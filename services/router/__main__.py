@@ -1,4 +1,9 @@
-"""Run a Zenoh router in this process (there is no zenohd on PyPI; Python can be the router)."""
+"""Run a Zenoh router in this process (there is no zenohd on PyPI; Python can be the router).
+
+It takes only sessions that log in as a user of the credentials file (FB_ZENOH_CREDENTIALS, or FB_DATA_DIR's
+zenoh-credentials, which it writes at its first start), and holds the brain's user off fb/sim/**
+(shared.bus.access).
+"""
 
 from __future__ import annotations
 
@@ -9,8 +14,10 @@ import threading
 
 import zenoh
 
+from shared.bus.access import credentials_file, router_credentials
+from shared.bus.secretfile import readable_by_others
 from shared.bus.service import setup_logging
-from shared.bus.zenoh_bus import zenoh_config
+from shared.bus.zenoh_bus import router_config
 from shared.errors import FrankenBotError
 from shared.settings import load_settings
 
@@ -25,15 +32,28 @@ def main() -> None:
         sys.exit(2)
     setup_logging(settings, "router")
     endpoints = settings.endpoints("listen")
+    credentials = credentials_file(settings.zenoh_credentials, settings.data_dir)
     try:
-        session = zenoh.open(zenoh_config("router", endpoints))
+        users = router_credentials(credentials)
+    except (FrankenBotError, OSError) as exc:
+        log.error("no credentials for the bus's users: %s", exc)
+        sys.exit(2)
+    if readable_by_others(credentials):
+        log.warning("%s holds the bus's passwords and others may read it: chmod 600 it", credentials)
+    try:
+        session = zenoh.open(router_config(endpoints, credentials))
     except zenoh.ZError as exc:
         log.error("cannot listen on %s: %s (is another router running?)", ", ".join(endpoints), exc)
         sys.exit(1)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    log.info("router listening on %s", ", ".join(endpoints))
+    log.info(
+        "router listening on %s; users %s (passwords in %s); the brain's may not touch fb/sim/**",
+        ", ".join(endpoints),
+        ", ".join(sorted(users)),
+        credentials,
+    )
     stop.wait()
     session.close()
     log.info("router stopped")

@@ -11,6 +11,22 @@ import zenoh
 
 ROOT = "fb"
 ALL = f"{ROOT}/**"
+# Every key below is fb/<namespace>/...: a key under a new namespace needs it here. The router lets the brain's
+# user use these namespaces, the simulator's excepted, and nothing else (shared.bus.access).
+NAMESPACES = (
+    "robot",
+    "perception",
+    "executor",
+    "sim",
+    "task",
+    "vlm",
+    "memory",
+    "expert",
+    "svc",
+    "heartbeat",
+    "log",
+    "rpc",
+)
 
 # A chunk is one '/'-separated part of a key: no wildcards, no reserved characters.
 _CHUNK = re.compile(r"^[A-Za-z0-9_.\-]+$")

@@ -13,6 +13,7 @@ from collections.abc import Awaitable, Callable
 from typing import Protocol
 
 from shared.bus import keys
+from shared.bus.access import credentials_file
 from shared.bus.base import Bus
 from shared.bus.limits import BusLimits
 from shared.bus.logs import BusLogHandler
@@ -82,8 +83,9 @@ def bus_limits(settings: Settings) -> BusLimits:
 
 
 async def connect(service: str, role: Role, settings: Settings) -> ZenohBus:
-    """The bus a service process runs on, with its role; the simulator's seals what it sends under fb/sim/**
-    (shared.bus.seal), for the gateway to know it is the simulator's."""
+    """The bus a service process runs on, with its role, logged in to the router as that role's user (its password
+    from the credentials file the settings name, shared.bus.access); the simulator's seals what it sends under
+    fb/sim/** (shared.bus.seal), for the gateway to know it is the simulator's."""
     sealer = Seal(referee_key(settings.referee_key, settings.data_dir)) if role is Role.SIMULATOR else None
     bus = await ZenohBus.connect(
         service,
@@ -92,6 +94,7 @@ async def connect(service: str, role: Role, settings: Settings) -> ZenohBus:
         instance=settings.instance or None,
         limits=bus_limits(settings),
         role=role,
+        credentials=credentials_file(settings.zenoh_credentials, settings.data_dir),
     )
     bus.sealer = sealer
     return bus

@@ -13,10 +13,12 @@ import json
 import logging
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import zenoh
 
+from shared.bus.access import Login, NoCredentials, access_control, credentials_file, login_of
 from shared.bus.base import Answer, Bus, Envelope, Meta, Subscription
 from shared.bus.limits import BusLimits
 from shared.bus.roles import Role
@@ -26,13 +28,14 @@ from shared.errors import BusError
 log = logging.getLogger("fb.bus")
 
 
-def zenoh_config(mode: str, endpoints: list[str], retry_max_s: float | None = None) -> Any:
+def zenoh_config(mode: str, endpoints: list[str], retry_max_s: float | None = None, login: Login | None = None) -> Any:
     """A Zenoh config: routers listen on `endpoints`, clients connect to them; multicast scouting off.
 
     A client whose router went away reconnects by itself, trying its endpoints again at growing intervals: at most
     `retry_max_s` apart (None: the FB_ZENOH_RETRY_MAX_S setting), so that a restarted router has every session
     back within about that time of its return. With Zenoh's own cap (4 s), a router back 3.9 s after it died had
     its clients back at 7 s. Subscriptions, queryables and liveliness tokens are declared again on reconnect.
+    A client logs in to the router as `login`'s user (shared.bus.access); the router refuses one without a login.
     """
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
@@ -46,18 +49,52 @@ def zenoh_config(mode: str, endpoints: list[str], retry_max_s: float | None = No
         max_ms = max(1, round(retry_max_s * 1000))
         retry = {"period_init_ms": min(1000, max_ms), "period_max_ms": max_ms, "period_increase_factor": 2}
         conf.insert_json5("connect/retry", json.dumps(retry))
+    if login is not None:
+        conf.insert_json5("transport/auth/usrpwd/user", json.dumps(login.user))
+        conf.insert_json5("transport/auth/usrpwd/password", json.dumps(login.password))
     return conf
 
 
-async def open_zenoh(mode: str, endpoints: list[str], timeout_s: float, retry_max_s: float | None = None) -> Any:
-    """Open a Zenoh session, retrying while the router is not up yet."""
+def router_config(endpoints: list[str], credentials: Path) -> Any:
+    """The router's config: it listens on `endpoints`, takes only sessions that log in as a user of the
+    `credentials` file, and holds the brain's user off fb/sim/** (shared.bus.access)."""
+    conf = zenoh_config("router", endpoints)
+    conf.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(str(credentials.resolve())))
+    conf.insert_json5("access_control", json.dumps(access_control()))
+    return conf
+
+
+def default_credentials() -> Path:
+    """The credentials file the settings name: FB_ZENOH_CREDENTIALS, or FB_DATA_DIR's (shared.bus.access)."""
+    from shared.settings import load_settings  # here, not at import: shared.settings imports shared.bus
+
+    settings = load_settings()
+    return credentials_file(settings.zenoh_credentials, settings.data_dir)
+
+
+async def open_zenoh(
+    mode: str,
+    endpoints: list[str],
+    timeout_s: float,
+    retry_max_s: float | None = None,
+    role: Role = Role.BRAIN,
+    credentials: Path | None = None,
+) -> Any:
+    """Open a Zenoh session logged in as `role`'s user, its password from `credentials` (None: the file the
+    settings name), retrying while the router is not up yet, or has not yet written the credentials file."""
+    path = default_credentials() if credentials is None else credentials
     deadline = time.monotonic() + timeout_s
     while True:
         try:
-            return await asyncio.to_thread(zenoh.open, zenoh_config(mode, endpoints, retry_max_s))
-        except zenoh.ZError as exc:
+            return await asyncio.to_thread(zenoh.open, zenoh_config(mode, endpoints, retry_max_s, login_of(role, path)))
+        except (zenoh.ZError, NoCredentials) as exc:
             if time.monotonic() > deadline:
-                raise BusError(f"cannot reach the Zenoh router at {', '.join(endpoints)}: {exc}") from None
+                if isinstance(exc, NoCredentials):
+                    raise BusError(f"cannot log in to the Zenoh router at {', '.join(endpoints)}: {exc}") from None
+                raise BusError(
+                    f"cannot reach the Zenoh router at {', '.join(endpoints)}, or it refused the {role} user's "
+                    f"password from {path} (is it another router's file?): {exc}"
+                ) from None
             await asyncio.sleep(0.2)
 
 
@@ -94,8 +131,11 @@ class ZenohBus(Bus):
         clock: Callable[[], float] | None = None,
         retry_max_s: float | None = None,
         role: Role = Role.BRAIN,
+        credentials: Path | None = None,
     ) -> ZenohBus:
-        session = await open_zenoh("client", endpoints, timeout_s, retry_max_s)
+        """A bus on a new client session, logged in to the router as `role`'s user (its password from
+        `credentials`, None: the file the settings name, shared.bus.access)."""
+        session = await open_zenoh("client", endpoints, timeout_s, retry_max_s, role, credentials)
         return cls(session, service, instance, limits, clock, role)
 
     async def _put(self, key: str, payload: bytes, meta: Meta) -> None:

@@ -132,7 +132,9 @@ def test_a_service_killed_mid_task_is_restarted_and_costs_that_task_at_most(clus
 
 async def _until_ended_and_judged(cluster: Cluster, robot: str, task_id: str, timeout_s: float = 240.0) -> None:
     """Ask the executor and the simulator, as the gateway would, until the task has ended and been judged."""
-    bus = await ZenohBus.connect("test", [cluster.endpoint], timeout_s=30, role=Role.OBSERVER)
+    bus = await ZenohBus.connect(
+        "test", [cluster.endpoint], timeout_s=30, role=Role.OBSERVER, credentials=cluster.credentials
+    )
     try:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:

@@ -32,8 +32,8 @@ async def test_sessions_reconnect_and_their_declarations_come_back(tmp_path: Pat
     cluster = Cluster(tmp_path, processes=("router",)).start()
     try:
         cluster.wait_up("router")
-        a = await ZenohBus.connect("svc-a", [cluster.endpoint], 30)
-        b = await ZenohBus.connect("svc-b", [cluster.endpoint], 30)
+        a = await ZenohBus.connect("svc-a", [cluster.endpoint], 30, credentials=cluster.credentials)
+        b = await ZenohBus.connect("svc-b", [cluster.endpoint], 30, credentials=cluster.credentials)
         try:
             await check_reconnect(cluster, a, b)
         finally:

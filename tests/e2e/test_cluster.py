@@ -4,14 +4,17 @@ from __future__ import annotations
 
 import json
 import sqlite3
+import stat
 from pathlib import Path
 from typing import Any
 
 import pytest
+import zenoh
 
 from services.cluster import SERVICES
 from shared.arm.frames import LINKS, TOOL, Frame
-from shared.bus import keys
+from shared.bus import Role, keys
+from shared.bus.access import CREDENTIALS_FILE, brain_keys, read_credentials
 from shared.recording import Recorded, sequence_gaps, summarize
 from tests.foxglove import check_recording
 from tests.sim.test_frames import compose
@@ -199,3 +202,17 @@ def test_no_brain_process_read_the_simulators_answer_key(episode: dict[str, Any]
         read = [*beats[service]["subscribed"], *beats[service]["queried"], *beats[service]["served"]]
         assert read and not [k for k in read if keys.is_sim_key(k)], (service, read)
     assert any(keys.is_sim_key(k) for k in beats["gateway"]["subscribed"])  # the record's side does read it
+
+
+def test_the_router_kept_the_brain_to_its_own_keys(episode: dict[str, Any]) -> None:
+    """The cluster ran with the router's access control on: its credentials in the data folder, written by the
+    router (mode 0600, a user per role), and every key expression a brain process used within what the router
+    lets the brain's user use (shared.bus.access), or the task could not have gone as it did."""
+    path = Path(episode["data_dir"]) / CREDENTIALS_FILE
+    assert stat.S_IMODE(path.stat().st_mode) == 0o600 and sorted(read_credentials(path)) == sorted(Role)
+    allowed = [zenoh.KeyExpr(k) for k in brain_keys()]
+    for m in episode["messages"]:
+        if m.topic.startswith("fb/heartbeat/") and m.json()["service"] in keys.BRAIN_SERVICES:
+            beat = m.json()
+            for k in [*beat["subscribed"], *beat["queried"], *beat["served"]]:
+                assert any(a.includes(zenoh.KeyExpr(k)) for a in allowed), (beat["service"], k)

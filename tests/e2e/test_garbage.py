@@ -21,10 +21,10 @@ import zenoh
 from prometheus_client.parser import text_string_to_metric_families
 
 from services.cluster import SERVICES, Cluster
-from shared.bus import keys
-from shared.bus.zenoh_bus import zenoh_config
+from shared.bus import Role, keys
 from shared.messages import ErrorReply, Heartbeat, QueryLog
 from tests.e2e.conftest import TASK
+from tests.sessions import raw_session
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(420)]
 
@@ -105,7 +105,7 @@ def test_garbage_on_every_key_is_counted_and_the_next_task_succeeds(tmp_path: Pa
     session = None
     try:
         cluster.wait_healthy()
-        session = zenoh.open(zenoh_config("client", [cluster.endpoint]))
+        session = raw_session(cluster.endpoint, Role.OBSERVER, cluster.credentials)  # fb/sim/** too
         beats = Heartbeats(session)
         first = beats.wait(lambda b: set(SERVICES) <= set(b), "a heartbeat of every service")
         listened = {s: first[s]["subscribed"] for s in SERVICES}

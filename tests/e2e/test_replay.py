@@ -28,7 +28,9 @@ async def test_replayed_episode_drives_the_executor_with_the_recorded_program(
     # No planner and no gateway: the only program the executor can get is the recorded one.
     cluster = Cluster(tmp_path, processes=("router", "robot-sim", "perception", "executor", "recorder")).start()
     try:
-        bus = await ZenohBus.connect("test", [cluster.endpoint], timeout_s=30, role=Role.OBSERVER)
+        bus = await ZenohBus.connect(
+            "test", [cluster.endpoint], timeout_s=30, role=Role.OBSERVER, credentials=cluster.credentials
+        )
         try:
             await wait_alive(bus, {"robot-sim", "perception", "executor", "recorder"}, 90)
             events: list[TaskEvent] = []

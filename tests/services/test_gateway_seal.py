@@ -1,6 +1,7 @@
 """The gateway takes verdicts and injection labels from the simulator alone, on a real router.
 
-A raw Zenoh session publishes verdicts on robot-sim's key, with an attachment that says it is robot-sim: one not
+A raw Zenoh session (an observer's: the router holds only the brain's user off fb/sim/**) publishes verdicts on
+robot-sim's key, with an attachment that says it is robot-sim: one not
 sealed, one with a made-up seal. The gateway counts both (its /metrics, its bus's malformed count) and its book
 never sees them; then robot-sim's bus, opened as the service shell opens it (the simulator's role, its seal from
 the shared data folder), publishes the real one, which the book takes.
@@ -15,7 +16,6 @@ from typing import Any
 
 import httpx
 import pytest
-import zenoh
 
 from services.gateway.__main__ import GatewayService
 from services.gateway.app import create_app
@@ -23,21 +23,14 @@ from services.gateway.deps import GatewayState
 from services.gateway.feed import subscribe
 from services.gateway.lifelines import Lifelines
 from services.robot_sim.core import RobotSim
-from shared.bus import keys
+from shared.bus import Role, keys
 from shared.bus.service import connect
 from shared.messages import AnomalyLabel, Verdict
 from shared.settings import Settings
 from tests.services.util import ROBOT, eventually
+from tests.sessions import raw_session
 
 pytestmark = pytest.mark.bus
-
-
-def raw_session(endpoint: str) -> Any:
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
-    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    return zenoh.open(conf)
 
 
 def posing_as_robot_sim(schema: str, seq: int, seal: str | None = None) -> bytes:
@@ -63,7 +56,9 @@ async def test_a_forged_verdict_is_counted_and_dropped_a_real_one_taken(zenoh_ro
     state.book.on_verdict = on_verdict  # type: ignore[method-assign]
     state.book.on_label = on_label  # type: ignore[method-assign]
     subscribe(state, Lifelines(state))
-    raw = raw_session(zenoh_router)
+    # An observer's session: the router lets it publish on fb/sim/** (only the brain's user may not), and it has no
+    # seal's key: what the seal is for.
+    raw = raw_session(zenoh_router, Role.OBSERVER)
     sim = None
     try:
         verdict_key, label_key = keys.sim_verdict(ROBOT), keys.sim_anomaly(ROBOT)

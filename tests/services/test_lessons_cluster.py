@@ -36,7 +36,7 @@ async def published_until_listed(bus: ZenohBus, http: httpx.AsyncClient, result:
 async def test_a_failed_run_becomes_a_lesson_a_person_approves_and_the_planner_gets(tmp_path: Path) -> None:
     cluster = Cluster(tmp_path, processes=("router", "memory", "gateway")).start()
     try:
-        bus = await ZenohBus.connect("test", [cluster.endpoint], timeout_s=30)
+        bus = await ZenohBus.connect("test", [cluster.endpoint], timeout_s=30, credentials=cluster.credentials)
         try:
             await wait_alive(bus, {"memory", "gateway"}, 60)
             async with httpx.AsyncClient(base_url=cluster.url, timeout=10) as http:

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
 import threading
 from collections.abc import AsyncIterator, Awaitable, Callable
 from typing import Any
@@ -31,6 +30,7 @@ from shared.bus.service import serve_forever
 from shared.errors import BoundaryError, ConfigError
 from shared.messages import Observation, ObserveRequest, TaskEvent
 from shared.settings import Settings
+from tests.sessions import raw_session
 
 SIM = zenoh.KeyExpr("fb/sim/**")
 R = "robot_1"
@@ -147,14 +147,12 @@ async def test_the_shell_refuses_a_service_that_declares_no_role() -> None:
 
 # ---------------------------------------------------------------- on a real router, seen by a raw Zenoh session
 class Watcher:
-    """A raw Zenoh session that sees every sample on fb/** and every liveliness token on fb/**, in order."""
+    """A raw Zenoh session that sees every sample on fb/** and every liveliness token on fb/**, in order: an
+    observer's, which the router lets see the answer key too (a brain's would see nothing there whatever the bus
+    sent: tests/shared/test_router_acl.py)."""
 
     def __init__(self, endpoint: str) -> None:
-        conf = zenoh.Config()
-        conf.insert_json5("mode", '"client"')
-        conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
-        conf.insert_json5("scouting/multicast/enabled", "false")
-        self.session = zenoh.open(conf)
+        self.session = raw_session(endpoint, Role.OBSERVER)
         self.seen: list[str] = []
         self.lock = threading.Lock()
         self.loop = asyncio.get_running_loop()
