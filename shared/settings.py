@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field, ValidationError, field_validator
+from pydantic import Field, ValidationError, ValidationInfo, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from shared.bus.access import HUB_ID
 from shared.bus.keys import chunk
 from shared.errors import ConfigError
 from shared.latency import Latency
@@ -26,6 +28,16 @@ class Settings(BaseSettings):
         description="the bus's credentials: a user:password line per role (brain, simulator, observer), the router's "
         "user dictionary and where each session reads its role's password; unset: FB_DATA_DIR/zenoh-credentials, "
         "which the router writes at its first start (shared.bus.access)",
+    )
+    zenoh_uplink: str = Field(
+        "",
+        description="the router this host's router joins, as endpoints (a robot host's: the brain host's router, e.g. "
+        "tcp/10.0.0.1:7447); empty: this host's router is the hub the others join",
+    )
+    zenoh_hub_id: str = Field(
+        HUB_ID,
+        description="the hub router's Zenoh id (hex): the hub takes it, and a router that joins the hub takes the "
+        "link from it for the hub's (shared.bus.access)",
     )
     zenoh_retry_max_s: float = Field(
         1.0, gt=0, le=60, description="longest wait between a client's tries to reach its router again once it is lost"
@@ -231,16 +243,25 @@ class Settings(BaseSettings):
             raise ValueError("must be replay:FILE (a recording whose VLM answers to replay), or unset")
         return v
 
-    @field_validator("zenoh_connect", "zenoh_listen")
+    @field_validator("zenoh_hub_id")
     @classmethod
-    def _endpoints(cls, v: str) -> str:
+    def _zid(cls, v: str) -> str:
+        if not re.fullmatch(r"[0-9a-f]{1,32}", v) or not v.strip("0"):
+            raise ValueError(f"{v!r} is not a Zenoh id: 1 to 32 lowercase hex digits, not all zeros")
+        return v
+
+    @field_validator("zenoh_connect", "zenoh_listen", "zenoh_uplink")
+    @classmethod
+    def _endpoints(cls, v: str, info: ValidationInfo) -> str:
+        if info.field_name == "zenoh_uplink" and not v.strip():
+            return v  # no uplink: this router is the hub
         for ep in v.split(","):
             if "/" not in ep.strip():
                 raise ValueError(f"{ep!r} is not a Zenoh endpoint like tcp/127.0.0.1:7447")
         return v
 
     def endpoints(self, which: str = "connect") -> list[str]:
-        raw = self.zenoh_connect if which == "connect" else self.zenoh_listen
+        raw = {"connect": self.zenoh_connect, "listen": self.zenoh_listen, "uplink": self.zenoh_uplink}[which]
         return [e.strip() for e in raw.split(",") if e.strip()]
 
 

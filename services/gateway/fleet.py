@@ -17,6 +17,7 @@ a task is handed to one executor, and is never handed to another once it may hav
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import statistics
 import time
@@ -82,6 +83,7 @@ class Fleet:
     def __init__(self, state: GatewayState) -> None:
         self.state = state
         self.lost: set[str] = set()  # robots whose announcer is gone: nothing is dispatched to them
+        self._lock = asyncio.Lock()
         state.book.on_freed = self.dispatch
 
     # -- what things take
@@ -228,13 +230,20 @@ class Fleet:
 
     # -- dispatch
     async def dispatch(self, robot: str) -> None:
-        """Hand the robot's executor its next task, if its last run has ended and it is not lost."""
+        """Hand the robot's executor its next task, if its last run has ended and it is not lost: the oldest queued
+        for it, else one it takes over from another robot's queue (`_take_over`)."""
+        async with self._lock:  # one decision at a time: a task is never handed out twice, nor moved twice
+            await self._dispatch(robot)
+
+    async def _dispatch(self, robot: str) -> None:
         if robot in self.lost:
             return
         running, waiting = self._queue(robot)
-        if running is not None or not waiting:
+        if running is not None:
             return
-        rec = waiting[0]
+        rec = waiting[0] if waiting else await self._take_over(robot)
+        if rec is None:
+            return
         track = self.state.book.track(rec.id)
         assert track is not None
         track.dispatched_at = time.time()
@@ -250,6 +259,40 @@ class Fleet:
             brain=rec.brain,
         )
         await self.state.bus.publish(keys.task_request(rec.id), request)
+
+    async def _take_over(self, robot: str) -> TaskRecord | None:
+        """An idle robot with nothing queued takes the longest-waiting task queued for another robot that was
+        allocated (not named) and that it can do: a queue decided when the tasks came, on what tasks were expected
+        to take, is not left waiting behind a busy robot while this one stands still."""
+        if self.why_not(robot, None, []):
+            return None
+        waiting = [
+            rec
+            for other in sorted(self.state.robots)
+            if other != robot
+            for rec in self._queue(other)[1]
+            if (rec.allocation or {}).get("by") == "allocation"
+        ]
+        for rec in sorted(waiting, key=lambda r: r.timings.get("submitted_at", 0.0)):
+            if self.why_not(robot, rec.scene, rec.inject):
+                continue
+            refused = await self.set_up(rec, robot)
+            if refused:
+                log.warning("task %s: %s's simulator refused it (%s): left where it waits", rec.id, robot, refused)
+                continue
+            log.info("task %s moves from %s's queue to %s, idle first", rec.id, rec.robot, robot)
+            reason = f"{robot} became idle with nothing queued before {rec.robot} was free: it takes the task over"
+            history = _history(rec)
+            rec.allocation = {
+                "robot": robot,
+                "by": "allocation",
+                "reason": reason,
+                "at": time.time(),
+                "history": history,
+            }
+            rec.robot = robot
+            return rec
+        return None
 
     async def dispatch_all(self) -> None:
         for robot in sorted({rec.robot for rec in self.state.book.queued()}):
@@ -274,27 +317,29 @@ class Fleet:
             return
         self.lost.add(robot)
         log.warning("robot %s is lost: %s", robot, why)
-        running, waiting = self._queue(robot)
-        for rec in waiting:
-            if rec.allocation and rec.allocation.get("by") == "allocation":
-                lost = f"{robot} was lost while the task waited for it ({why})"
-                await self.reallocate(rec, why=lost, exclude={robot})
+        async with self._lock:
+            running, waiting = self._queue(robot)
+            for rec in waiting:
+                if rec.allocation and rec.allocation.get("by") == "allocation":
+                    lost = f"{robot} was lost while the task waited for it ({why})"
+                    await self._reallocate(rec, why=lost, exclude={robot})
         if running is not None:
             await fail(running, f"{why} while the task ran: its liveliness token is gone")
 
     async def robot_back(self, robot: str) -> None:
+        """The robot is there (again, or for the first time): it takes what waits for it, or what it can take over."""
         if robot in self.lost:
             self.lost.discard(robot)
             log.info("robot %s is back", robot)
         await self.dispatch_all()
+        await self.dispatch(robot)
 
-    async def reallocate(self, rec: TaskRecord, why: str, exclude: set[str]) -> None:
+    async def _reallocate(self, rec: TaskRecord, why: str, exclude: set[str]) -> None:
         """Give a queued task another robot (set up there first, when it has a scene); it stays where it is when
         no robot can take it."""
         robot, decision = self.allocate(rec.instruction, rec.scene, rec.inject, frozenset(exclude))
         decision["reason"] = f"{why}; {decision['reason']}"
-        before = dict(rec.allocation or {})
-        history = [*before.pop("history", []), before]
+        history = _history(rec)
         if robot is None:
             log.warning("task %s: %s", rec.id, decision["reason"])
             rec.allocation = {**(rec.allocation or {}), "waiting": decision["reason"]}
@@ -310,7 +355,7 @@ class Fleet:
         rec.robot = robot
         rec.allocation = {**decision, "history": history}
         self.state.book.save(rec)
-        await self.dispatch(robot)
+        await self._dispatch(robot)
 
     async def set_up(self, rec: TaskRecord, robot: str) -> str:
         """Give `robot`'s simulator the task's scene and anomalies; why it could not ("" when done or none needed)."""
@@ -324,3 +369,9 @@ class Fleet:
         except BusError as exc:
             return str(exc)
         return ""
+
+
+def _history(rec: TaskRecord) -> list[dict[str, Any]]:
+    """The task's allocation decisions so far, oldest first: its history and its latest."""
+    before = dict(rec.allocation or {})
+    return [*before.pop("history", []), before]

@@ -2,7 +2,8 @@
 
 It takes only sessions that log in as a user of the credentials file (FB_ZENOH_CREDENTIALS, or FB_DATA_DIR's
 zenoh-credentials, which it writes at its first start), and holds the brain's user off fb/sim/**
-(shared.bus.access).
+(shared.bus.access). With FB_ZENOH_UPLINK it joins the hub router there (a robot host's joins the brain host's);
+without, it is the hub.
 """
 
 from __future__ import annotations
@@ -41,7 +42,8 @@ def main() -> None:
     if readable_by_others(credentials):
         log.warning("%s holds the bus's passwords and others may read it: chmod 600 it", credentials)
     try:
-        session = zenoh.open(router_config(endpoints, credentials))
+        uplink = settings.endpoints("uplink")
+        session = zenoh.open(router_config(endpoints, credentials, uplink, settings.zenoh_hub_id))
     except zenoh.ZError as exc:
         log.error("cannot listen on %s: %s (is another router running?)", ", ".join(endpoints), exc)
         sys.exit(1)
@@ -49,8 +51,9 @@ def main() -> None:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     log.info(
-        "router listening on %s; users %s (passwords in %s); the brain's may not touch fb/sim/**",
+        "router listening on %s%s; users %s (passwords in %s); the brain's may not touch fb/sim/**",
         ", ".join(endpoints),
+        f", joining the hub at {', '.join(uplink)}" if uplink else " (the hub)",
         ", ".join(sorted(users)),
         credentials,
     )

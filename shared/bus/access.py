@@ -20,6 +20,13 @@ deny on fb/sim/**, the brain's put on `fb/s$*/x` (or `fb/*/x`, or `**`) reached 
 fb/sim/**, its get on `fb/**` or `fb/s$*/**` reached the simulator's queryables (only their replies were stopped),
 and its liveliness token on `fb/s$*/x` was seen there too. Only an allow-list can stop what a wildcard carries.
 
+Several hosts (HUBS): each host has its router, and a robot host's joins the brain host's, the hub, logging in to
+it as the observer's user, so the hub takes that link as the referee's side's. The joining router cannot tell who is
+at the other end of the link it opened (a password proves the one who connects, not the one connected to), so it
+takes the link from the hub by the hub's Zenoh id (FB_ZENOH_HUB_ID): an id is not a proof, but a process that could
+claim it on that host could as well read the credentials file there. Each router holds its own clients to their
+users' rules; what crosses between routers is what their clients may send.
+
 One thing no router can stop: a session hands its own puts to its own matching subscribers without the router
 (so a brain subscribed to fb/sim/** sees what it publishes there itself, and nobody else does).
 
@@ -43,6 +50,7 @@ from shared.bus.secretfile import write_once
 from shared.errors import ConfigError
 
 CREDENTIALS_FILE = "zenoh-credentials"
+HUB_ID = "f7a4b1e5c0de4b1e5f7a4b1e5c0de4b1"  # the hub router's Zenoh id, unless FB_ZENOH_HUB_ID says another
 
 # Every message zenoh 1.10's access control filters (its config refuses any other name: `declare_publisher`, say).
 MESSAGES = (
@@ -132,11 +140,23 @@ def brain_keys() -> list[str]:
     return [k for k in (f"{ROOT}/{ns}/**" for ns in NAMESPACES) if k != SIM_ALL]
 
 
-def access_control() -> dict[str, Any]:
+def access_control(hub: str | None = None) -> dict[str, Any]:
     """The router's `access_control` config: anything of the simulator's and the observers' users; of the brain's,
     what is under the brain's namespaces and not under fb/sim/**, and the others' declarations on any key but
-    fb/sim/**'s; nothing else."""
+    fb/sim/**'s; nothing else. `hub`: the Zenoh id of the router this one joins (a robot host's router joins the
+    brain host's), whose link it takes as the referee's side (see HUBS above)."""
     every = {"messages": list(MESSAGES), "flows": ["ingress", "egress"]}
+    subjects: list[dict[str, Any]] = [
+        {"id": "referee", "usernames": [str(Role.SIMULATOR), str(Role.OBSERVER)]},
+        {"id": "brain", "usernames": [str(Role.BRAIN)]},
+    ]
+    policies: list[dict[str, Any]] = [
+        {"id": "the-referee-side", "rules": ["everything"], "subjects": ["referee"]},
+        {"id": "the-truth-boundary", "rules": ["brain-keys", "what-others-declare", "truth"], "subjects": ["brain"]},
+    ]
+    if hub is not None:
+        subjects.append({"id": "hub", "zids": [hub]})
+        policies.append({"id": "the-hub", "rules": ["everything"], "subjects": ["hub"]})
     return {
         "enabled": True,
         "default_permission": "deny",
@@ -152,16 +172,6 @@ def access_control() -> dict[str, Any]:
             },
             {"id": "truth", **every, "permission": "deny", "key_exprs": [SIM_ALL]},
         ],
-        "subjects": [
-            {"id": "referee", "usernames": [str(Role.SIMULATOR), str(Role.OBSERVER)]},
-            {"id": "brain", "usernames": [str(Role.BRAIN)]},
-        ],
-        "policies": [
-            {"id": "the-referee-side", "rules": ["everything"], "subjects": ["referee"]},
-            {
-                "id": "the-truth-boundary",
-                "rules": ["brain-keys", "what-others-declare", "truth"],
-                "subjects": ["brain"],
-            },
-        ],
+        "subjects": subjects,
+        "policies": policies,
     }

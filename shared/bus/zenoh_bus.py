@@ -18,7 +18,7 @@ from typing import Any
 
 import zenoh
 
-from shared.bus.access import Login, NoCredentials, access_control, credentials_file, login_of
+from shared.bus.access import HUB_ID, Login, NoCredentials, access_control, credentials_file, login_of
 from shared.bus.base import Answer, Bus, Envelope, Meta, Subscription
 from shared.bus.limits import BusLimits
 from shared.bus.roles import Role
@@ -26,6 +26,7 @@ from shared.bus.sender import Sender
 from shared.errors import BusError
 
 log = logging.getLogger("fb.bus")
+LEASE_MS = 2000  # a router's lease: the silence after which a peer's link is taken for gone
 
 
 def zenoh_config(mode: str, endpoints: list[str], retry_max_s: float | None = None, login: Login | None = None) -> Any:
@@ -41,6 +42,9 @@ def zenoh_config(mode: str, endpoints: list[str], retry_max_s: float | None = No
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("listen/endpoints" if mode == "router" else "connect/endpoints", json.dumps(endpoints))
     conf.insert_json5("scouting/multicast/enabled", "false")
+    if mode == "router":  # a link to a router that went silent (a cut cable) is given up in ~2 s, not Zenoh's 10
+        conf.insert_json5("transport/link/tx/lease", str(LEASE_MS))
+        conf.insert_json5("transport/link/tx/keep_alive", "4")
     if mode == "client":
         if retry_max_s is None:
             from shared.settings import load_settings  # here, not at import: shared.settings imports shared.bus
@@ -55,12 +59,27 @@ def zenoh_config(mode: str, endpoints: list[str], retry_max_s: float | None = No
     return conf
 
 
-def router_config(endpoints: list[str], credentials: Path) -> Any:
+def router_config(
+    endpoints: list[str], credentials: Path, uplink: list[str] | None = None, hub_id: str = HUB_ID
+) -> Any:
     """The router's config: it listens on `endpoints`, takes only sessions that log in as a user of the
-    `credentials` file, and holds the brain's user off fb/sim/** (shared.bus.access)."""
+    `credentials` file, and holds the brain's user off fb/sim/** (shared.bus.access). With no `uplink` it is the
+    hub, with the Zenoh id `hub_id`; with one, it joins the hub there (trying again every second while it is not
+    there, for ever), logged in as the observer's user, and takes the hub's link (by `hub_id`) as the referee's side."""
     conf = zenoh_config("router", endpoints)
     conf.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(str(credentials.resolve())))
-    conf.insert_json5("access_control", json.dumps(access_control()))
+    if uplink:
+        conf.insert_json5("connect/endpoints", json.dumps(uplink))
+        conf.insert_json5("connect/timeout_ms", "-1")
+        retry = {"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2}
+        conf.insert_json5("connect/retry", json.dumps(retry))
+        login = login_of(Role.OBSERVER, credentials)
+        conf.insert_json5("transport/auth/usrpwd/user", json.dumps(login.user))
+        conf.insert_json5("transport/auth/usrpwd/password", json.dumps(login.password))
+        conf.insert_json5("access_control", json.dumps(access_control(hub=hub_id)))
+    else:
+        conf.insert_json5("id", json.dumps(hub_id))
+        conf.insert_json5("access_control", json.dumps(access_control()))
     return conf
 
 

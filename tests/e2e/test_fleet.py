@@ -1,7 +1,7 @@
 """A fleet of two robots through the whole cluster (each its robot-sim, perception and executor; one gateway, planner
 and hippocampus): tasks with no robot allocated to idle robots, a program learned on one robot reused on the other
 with no VLM call, and a robot lost while it runs a task: that task fails naming it, the task queued for it runs on
-the other, and the robot takes tasks again once it is back."""
+the other once that one can take it, and the robot takes tasks again once it is back."""
 
 from __future__ import annotations
 
@@ -82,7 +82,6 @@ def test_a_lost_robots_task_fails_naming_it_and_its_queue_runs_elsewhere(cluster
     assert record(cluster, running)["robot"] == SECOND and record(cluster, queued)["robot"] == SECOND
     bids = {b["robot"]: b for b in record(cluster, running)["allocation"]["bids"]}
     assert not bids[FIRST]["capable"] and "emergency stop" in bids[FIRST]["why_not"]
-    httpx.post(f"{cluster.url}/robots/{FIRST}/release", timeout=10)
     until(cluster, "the task running", lambda: record(cluster, running)["status"] == "running")
     assert record(cluster, queued)["status"] == "queued"
 
@@ -90,10 +89,14 @@ def test_a_lost_robots_task_fails_naming_it_and_its_queue_runs_elsewhere(cluster
     lost = cluster.wait_task(running, timeout_s=60)
     assert lost["status"] == "failed" and f"which drives {SECOND}" in lost["reason"], lost["reason"]
     view = {r["id"]: r for r in robots(cluster)}
-    assert view[SECOND]["status"] == "lost"
+    assert view[SECOND]["status"] == "lost" and view[SECOND]["queue"] == [queued]
+    waiting = record(cluster, queued)  # no robot could take it: the first is still e-stopped
+    assert waiting["status"] == "queued" and "emergency stop" in waiting["allocation"]["waiting"]
+
+    httpx.post(f"{cluster.url}/robots/{FIRST}/release", timeout=10)  # free again: it takes the lost robot's task
     moved = cluster.wait_task(queued, timeout_s=240)
     assert moved["robot"] == FIRST and moved["status"] == "succeeded", (moved["allocation"], moved["result"])
-    assert f"{SECOND} was lost" in moved["allocation"]["reason"]
+    assert "takes the task over" in moved["allocation"]["reason"]
     assert moved["allocation"]["history"][0]["robot"] == SECOND
 
     cluster.supervisor().startProcess(f"robot-sim-{SECOND}")  # back: it takes tasks again

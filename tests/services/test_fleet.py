@@ -171,3 +171,25 @@ async def test_a_lost_robots_task_fails_and_its_queue_moves_on(
     for r in (back, b):
         await r.close()
     await a.executor.bus.close()
+
+
+async def test_a_robot_idle_first_takes_over_a_task_queued_for_a_busy_one(
+    gateways: Gateways, hub: MemoryHub, probe: Probe
+) -> None:
+    a, b = Robot(hub, A), Robot(hub, B)
+    gw = await fleet(gateways, hub, a, b)
+    on_a, on_b = await gw.submit(), await gw.submit()
+    await a.executor.event(on_a, "planning")
+    await b.executor.event(on_b, "planning")
+    queued = await gw.submit(scene={"name": "block_picking"})
+    named = await gw.submit(robot=A)
+    assert gw.record(queued).robot == A  # both busy, alike: the lower id
+    await b.run(on_b)  # B is free first, with nothing queued for it: it takes A's allocated task over
+    await eventually(lambda: (queued, B) in handed(probe), what="the queued task taken over")
+    rec = gw.record(queued)
+    assert rec.robot == B and "takes the task over" in rec.allocation["reason"]
+    assert rec.allocation["history"][-1]["robot"] == A
+    assert b.setups[-1] == queued  # its scene set up on the robot that takes it
+    assert gw.record(named).robot == A and (named, A) not in handed(probe)  # one that names its robot stays
+    for r in (a, b):
+        await r.close()

@@ -120,6 +120,8 @@ async def command(state: GatewayState, robot: str, engaged: bool, body: EStopBod
     except BusError as exc:
         return problem(503, f"the e-stop command could not be published: {exc}")
     state.estops[robot] = stop  # as the bus will tell us too; at once, so the answer shows it
+    if not engaged:  # released: it takes what waits for it, or what it can take over
+        await state.fleet.dispatch(robot)
     return view(state, robot)
 
 
