@@ -7,7 +7,7 @@ export MUJOCO_GL ?= egl
 # supervisord keeps its socket, pid file and log in the data dir (deploy/supervisord.conf); the services read it too.
 export FB_DATA_DIR ?= data
 
-.PHONY: up test test-fast check lint typecheck bench bench-full bench-micro clean local-llm test-local-llm browser
+.PHONY: up test test-fast check lint typecheck bench bench-full bench-micro clean local-llm test-local-llm browser netns-tools
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -31,8 +31,14 @@ browser:
 	  $(SUDO) apt-get update -qq && \
 	  $(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends chromium chromium-driver; }
 
+# nftables for the hosts test (tests/chaos/test_netns_hosts.py: network namespaces, a lossy link); iproute2 is there.
+netns-tools:
+	@command -v nft >/dev/null || { \
+	  echo "installing Debian's nftables"; \
+	  $(SUDO) apt-get update -qq && $(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends nftables; }
+
 # The ladder: fast unit tests first, then the real router and simulator, then the whole cluster, then its crashes.
-test: $(STAMP) browser
+test: $(STAMP) browser netns-tools
 	$(PY) -m pytest -m "not bus and not sim and not e2e and not chaos" -q -n 2 --dist worksteal
 	$(PY) -m pytest -m "(bus or sim) and not e2e and not chaos" -q -n 2 --dist worksteal
 	$(PY) -m pytest -m "e2e or chaos" -q -n 2 --dist loadfile

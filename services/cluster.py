@@ -129,17 +129,24 @@ class Cluster:
         env: dict[str, str] | None = None,
         robots: tuple[str, ...] = (),
         local_llm: str = "",
+        netns: str = "",
+        address: str = "127.0.0.1",
     ) -> None:
         """robots: ids of more robots beside the configured one, each with a robot-sim and an executor of its own.
         local_llm: "expert", "cortex" or "both" run the local model (on a free port) for those parts; ValueError
-        when it is not built. The caller's own FB_LOCAL_LLM is not read: a test or bench says what it wants."""
+        when it is not built. The caller's own FB_LOCAL_LLM is not read: a test or bench says what it wants.
+        netns: run it inside that network namespace (`ip netns exec`: a host of its own, as root), where its router
+        listens on every address and its gateway (if any) on `address`, the host's address others reach it at."""
         self.tmp = tmp
         self.processes = (*processes, *OPTIONAL) if processes and local_llm else processes
         self.robots = robots
         self.router_port = free_port()
         self.http_port = free_port()
-        self.endpoint = f"tcp/127.0.0.1:{self.router_port}"
-        self.url = f"http://127.0.0.1:{self.http_port}"
+        self.netns = netns
+        self.endpoint = f"tcp/127.0.0.1:{self.router_port}"  # where the host's own services reach its router
+        self.address = address
+        self.reach = f"tcp/{address}:{self.router_port}"  # where other hosts reach it
+        self.url = f"http://{address}:{self.http_port}"
         self.record_dir = tmp / "recordings"
         self.data_dir = tmp / "data"
         self.log_path = tmp / "cluster.log"
@@ -150,8 +157,9 @@ class Cluster:
         self.env = {
             **{k: v for k, v in os.environ.items() if k != "FB_ZENOH_CREDENTIALS"},
             "FB_ZENOH_CONNECT": self.endpoint,
-            "FB_ZENOH_LISTEN": self.endpoint,
+            "FB_ZENOH_LISTEN": f"tcp/0.0.0.0:{self.router_port}" if netns else self.endpoint,
             "FB_HTTP_PORT": str(self.http_port),
+            **({"FB_HTTP_HOST": address} if netns else {}),
             "FB_RECORD_DIR": str(self.record_dir),
             "FB_DATA_DIR": str(self.data_dir),
             "FB_SIM_REALTIME": "1" if realtime else "0",
@@ -177,8 +185,9 @@ class Cluster:
             self.config.write_text(with_robots(text, self.robots))
         supervisord = Path(sys.executable).parent / "supervisord"
         self._log = self.log_path.open("ab")  # appended to: the processes write to the same file (/dev/stdout)
+        inside = ["ip", "netns", "exec", self.netns] if self.netns else []
         self.proc = subprocess.Popen(
-            [str(supervisord), "-c", str(self.config)],
+            [*inside, str(supervisord), "-c", str(self.config)],
             cwd=REPO,
             env=self.env,
             stdout=self._log,
@@ -231,7 +240,7 @@ class Cluster:
         if process == "local-llm":
             return self.local_llm_ready()
         if process == "router":
-            with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", self.router_port), timeout=0.2):
+            with contextlib.suppress(OSError), socket.create_connection((self.address, self.router_port), timeout=0.2):
                 return True
             return False
         if self.processes and "gateway" not in self.processes:

@@ -94,20 +94,28 @@ class Lifelines:
     async def _appeared(self, source: str) -> None:
         service = source.split("/", 1)[0]
         log.info("%s is up", source)
+        if service in ("executor", "robot-sim"):  # a robot lost with it, announced by a live robot-sim, is back
+            for robot in sorted(self.state.fleet.lost):
+                if self.state.robot_connected(robot):
+                    await self.state.fleet.robot_back(robot)
         if service == "executor":
             await self.requeue()
         elif service == "robot-sim":
             self._spawn(self.set_up_again())
-            for robot in [r for r, s in self.state.sources.items() if s == source and r in self.state.fleet.lost]:
-                await self.state.fleet.robot_back(robot)
 
     async def _gone(self, source: str) -> None:
         service = source.split("/", 1)[0]
         log.warning("%s is gone (its liveliness token was withdrawn)", source)
         book = self.state.book
-        if service == "robot-sim":  # first: nothing more is handed to its robot, what waits for it moves on
+        # First: nothing more is handed to the robot it served, and what waits for it moves on (fleet.py).
+        if service == "robot-sim":
             for robot in [r for r, s in self.state.sources.items() if s == source]:
                 await self.state.fleet.robot_lost(robot, f"robot-sim ({source}), which drives {robot}, died", self.fail)
+        elif service == "executor":  # the robot whose task it ran: a task handed to it now would wait in vain
+            for robot in sorted(
+                {r.robot for r in book.picked_up() if (t := book.track(r.id)) and t.executor == source}
+            ):
+                await self.state.fleet.robot_lost(robot, f"the executor ({source}) died", self.fail)
         for rec in book.picked_up():
             track = book.track(rec.id)
             assert track is not None
