@@ -11,7 +11,12 @@ latency), on this machine's loopback; each run is followed until every task has 
   lost         tasks posted that did not end (or whose POST was refused);
   run twice    tasks whose run more than one executor ended (task results of two robots in the recording), or that
                one executor ended twice.
-The goals (issue "a fleet on a Zenoh router mesh"): allocation p99 <= 50 ms, 0 lost, 0 run twice.
+  rtf          each robot's real-time factor while it held a task (its clock's seconds over the wall's).
+The goals: allocation p99 <= 50 ms, 0 lost, 0 run twice.
+
+`--soak SECONDS` instead keeps `--robots` robots busy that long (a task posted whenever fewer than two per robot are
+pending) and prints each process's memory at the start and the end, and the task latency (POST to its end) in the
+first and the last five minutes.
 """
 
 from __future__ import annotations
@@ -27,19 +32,20 @@ from typing import Any
 import httpx
 
 from bench.task_suite import EXAMPLES, HELD_OUT
-from services.cluster import Cluster
+from services.cluster import Cluster, programs
 from shared.recording import read_recordings
 
 MIX = ("block_picking", "block_stacking", "drawer_closing")
 TIMES = ("robot_s", "sim_s", "total_s", "modelled_s")  # of each task's timings, kept in the JSON
 
 
+def task(i: int) -> dict[str, Any]:
+    """The i-th task body: the mix in turn, each on its own held-out seed."""
+    return {"instruction": EXAMPLES[MIX[i % len(MIX)]], "scene": {"name": MIX[i % len(MIX)], "seed": HELD_OUT + i}}
+
+
 def tasks(n: int) -> list[dict[str, Any]]:
-    """`n` task bodies: the mix in turn, each on its own held-out seed."""
-    return [
-        {"instruction": EXAMPLES[MIX[i % len(MIX)]], "scene": {"name": MIX[i % len(MIX)], "seed": HELD_OUT + i}}
-        for i in range(n)
-    ]
+    return [task(i) for i in range(n)]
 
 
 def pct(values: list[float], q: float) -> float:
@@ -97,7 +103,7 @@ def summary(
     final = [r for r in records if r["status"] in ("succeeded", "failed", "cancelled")]
     ok = [r for r in final if r["status"] == "succeeded"]
     busy_sim: defaultdict[str, float] = defaultdict(float)
-    busy_wall: defaultdict[str, float] = defaultdict(float)
+    busy_wall: defaultdict[str, float] = defaultdict(float)  # from picked up to result, on the wall clock
     for r in final:
         t = r["timings"]
         busy_sim[r["robot"]] += t.get("robot_s") or t.get("sim_s") or 0.0
@@ -121,6 +127,8 @@ def summary(
         "wall_s": round(wall, 1),
         "sim_makespan_s": round(sim_makespan, 1),
         "utilisation": {k: round(v / wall, 3) for k, v in sorted(busy_wall.items())},
+        # each robot's real-time factor while it held a task: its clock's seconds over the wall's
+        "rtf": {k: round(busy_sim[k] / v, 2) for k, v in sorted(busy_wall.items()) if v},
         "tasks_per_robot": dict(sorted(Counter(r["robot"] for r in records).items())),
         "allocation_ms_p50": round(pct(decided, 0.5), 2),
         "allocation_ms_p99": round(pct(decided, 0.99), 2),
@@ -140,13 +148,79 @@ def summary(
     }
 
 
+def rss_mb(pid: int) -> float:
+    """A process's resident memory (MiB), from /proc (Linux); 0 once it is gone."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return 0.0
+
+
+def soak(robots: int, seconds: float) -> dict[str, Any]:
+    """The fleet kept busy for `seconds`: a new task each time a robot's queue is empty (the mix, held-out seeds in
+    turn); each process's memory at the start and the end; task latency (POST to its end) in the first and the
+    last five minutes (a fifth of the run, when shorter)."""
+    extra = tuple(f"ur5e-{i}" for i in range(2, robots + 1))
+    window = min(300.0, seconds / 5)
+    with tempfile.TemporaryDirectory(prefix="fb-soak-") as tmp:
+        cluster = Cluster(Path(tmp), robots=extra).start()
+        try:
+            cluster.wait_healthy(timeout_s=240)
+            time.sleep(5)  # the robots' first announcements
+            names = programs(cluster.config.read_text())
+            memory = {n: [rss_mb(cluster.info(n)["pid"])] for n in names if cluster.info(n)["pid"]}
+            http = httpx.Client(base_url=cluster.url, timeout=30)
+            pending: dict[str, float] = {}
+            ended: list[tuple[float, float, str]] = []  # (posted at, latency s, status)
+            t0, i = time.monotonic(), 0
+            while time.monotonic() - t0 < seconds:
+                for task_id in list(pending):
+                    rec = http.get(f"/tasks/{task_id}").json()
+                    if rec["status"] in ("succeeded", "failed", "cancelled"):
+                        ended.append((pending[task_id] - t0, time.monotonic() - pending[task_id], rec["status"]))
+                        del pending[task_id]
+                while len(pending) < 2 * robots:  # every robot busy, one more waiting for each
+                    resp = http.post("/tasks", json=task(i))
+                    i += 1
+                    if resp.status_code == 202:
+                        pending[resp.json()["id"]] = time.monotonic()
+                time.sleep(0.5)
+            for n in memory:
+                memory[n].append(rss_mb(cluster.info(n)["pid"]))
+            http.close()
+        finally:
+            cluster.stop()
+    first = [lat for at, lat, _ in ended if at < window]
+    last = [lat for at, lat, _ in ended if at >= seconds - window - 60]  # posted in the last window (and a minute)
+    return {
+        "robots": robots,
+        "seconds": seconds,
+        "tasks_ended": len(ended),
+        "succeeded": sum(1 for *_, st in ended if st == "succeeded"),
+        "memory_mb_start_end": {n: [round(v, 1) for v in vs] for n, vs in sorted(memory.items())},
+        "latency_s_first": {"n": len(first), "p50": round(pct(first, 0.5), 1), "p90": round(pct(first, 0.9), 1)},
+        "latency_s_last": {"n": len(last), "p50": round(pct(last, 0.5), 1), "p90": round(pct(last, 0.9), 1)},
+    }
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--tasks", type=int, default=100)
     ap.add_argument("--robots", type=int, default=3)
     ap.add_argument("--timeout", type=float, default=3600.0, help="seconds for all the tasks of one run to end")
     ap.add_argument("--out", type=Path, help="also write the figures here as JSON")
+    ap.add_argument("--soak", type=float, metavar="SECONDS", help="instead: keep --robots busy this long (soak)")
     args = ap.parse_args(argv)
+    if args.soak:
+        figures = soak(args.robots, args.soak)
+        print(json.dumps(figures, indent=1))
+        if args.out:
+            args.out.mkdir(parents=True, exist_ok=True)
+            (args.out / "soak.json").write_text(json.dumps(figures, indent=1) + "\n")
+        return
     bodies = tasks(args.tasks)
     rows = []
     for robots in dict.fromkeys((args.robots, 1)):
