@@ -19,6 +19,7 @@ import pytest
 from deploy.hosts import ROLES
 from services.cluster import OPTIONAL, Cluster, free_port
 from tests.netns import Hosts, why_not
+from tests.waits import until
 
 pytestmark = [pytest.mark.chaos, pytest.mark.skipif(bool(why_not()), reason=why_not() or "-")]
 
@@ -47,16 +48,7 @@ class Cell:
         return {r["id"]: r for r in self.http.get("/robots").json()}
 
     def until(self, what: str, cond: Any, timeout_s: float = 120.0) -> Any:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            try:
-                got = cond()
-            except httpx.HTTPError:
-                got = None
-            if got:
-                return got
-            time.sleep(0.1)
-        raise AssertionError(f"{what}: not within {timeout_s} s\n{self.brain.log()}")
+        return until(what, cond, timeout_s, self.brain.log)
 
     def done(self, task_id: str, timeout_s: float = 240.0) -> dict[str, Any]:
         return dict(self.until(f"task {task_id} ended", lambda: (r := self.record(task_id))["result"] and r, timeout_s))

@@ -12,7 +12,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +20,7 @@ import httpx
 import pytest
 
 from services.cluster import REPO, Cluster
+from tests.waits import until
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(600)]
 
@@ -59,17 +60,6 @@ class Proc:
                 self.proc.kill()
                 self.proc.wait(timeout=5)
         self.log.close()
-
-
-def until(what: str, cond: Callable[[], Any], timeout_s: float = 120.0) -> Any:
-    """Poll `cond` until it returns something truthy (which is returned), or fail naming `what`."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        with_value = cond()
-        if with_value:
-            return with_value
-        time.sleep(0.1)
-    raise AssertionError(f"{what}: not within {timeout_s} s")
 
 
 @pytest.fixture

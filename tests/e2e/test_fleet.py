@@ -5,7 +5,6 @@ the other once that one can take it, and the robot takes tasks again once it is 
 
 from __future__ import annotations
 
-import time
 from collections.abc import Iterator
 from typing import Any
 
@@ -13,6 +12,7 @@ import httpx
 import pytest
 
 from services.cluster import Cluster
+from tests.waits import until
 
 pytestmark = pytest.mark.e2e
 
@@ -27,7 +27,7 @@ def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Cluster]:
     try:
         running.wait_healthy(timeout_s=180)
         connected = lambda: {r["id"] for r in robots(running) if r["connected"]} == {FIRST, SECOND}  # noqa: E731
-        until(running, "both robots connected", connected)
+        until("both robots connected", connected, log=running.log)
         yield running
     finally:
         running.stop()
@@ -35,17 +35,6 @@ def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Cluster]:
 
 def robots(cluster: Cluster) -> list[dict[str, Any]]:
     return list(httpx.get(f"{cluster.url}/robots", timeout=10).json())
-
-
-def until(cluster: Cluster, what: str, cond: Any, timeout_s: float = 120.0) -> Any:
-    """Look at the gateway's state (a request each tenth of a second) until `cond()` holds."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        got = cond()
-        if got:
-            return got
-        time.sleep(0.1)
-    raise AssertionError(f"{what}: not within {timeout_s} s\n{cluster.log()}")
 
 
 def post(cluster: Cluster, body: dict[str, Any]) -> str:
@@ -82,7 +71,7 @@ def test_a_lost_robots_task_fails_naming_it_and_its_queue_runs_elsewhere(cluster
     assert record(cluster, running)["robot"] == SECOND and record(cluster, queued)["robot"] == SECOND
     bids = {b["robot"]: b for b in record(cluster, running)["allocation"]["bids"]}
     assert not bids[FIRST]["capable"] and "emergency stop" in bids[FIRST]["why_not"]
-    until(cluster, "the task running", lambda: record(cluster, running)["status"] == "running")
+    until("the task running", lambda: record(cluster, running)["status"] == "running")
     assert record(cluster, queued)["status"] == "queued"
 
     cluster.supervisor().stopProcess(f"robot-sim-{SECOND}")  # the robot goes, and stays gone
@@ -100,6 +89,6 @@ def test_a_lost_robots_task_fails_naming_it_and_its_queue_runs_elsewhere(cluster
     assert moved["allocation"]["history"][0]["robot"] == SECOND
 
     cluster.supervisor().startProcess(f"robot-sim-{SECOND}")  # back: it takes tasks again
-    until(cluster, "the robot back", lambda: {r["id"]: r for r in robots(cluster)}[SECOND]["status"] == "idle")
+    until("the robot back", lambda: {r["id"]: r for r in robots(cluster)}[SECOND]["status"] == "idle")
     back = cluster.wait_task(post(cluster, {**PICK, "robot": SECOND}), timeout_s=240)
     assert back["status"] == "succeeded" and back["robot"] == SECOND, back["result"]

@@ -8,15 +8,14 @@ the link; killing the hub's router, every service of the robot host is back with
 from __future__ import annotations
 
 import secrets
-import time
 from collections.abc import Iterator
-from typing import Any
 
 import httpx
 import pytest
 
 from deploy.hosts import ROLES
 from services.cluster import OPTIONAL, Cluster
+from tests.waits import until
 
 pytestmark = pytest.mark.e2e
 
@@ -33,7 +32,7 @@ def hosts(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Cluster, C
     brain.start()
     robot: Cluster | None = None
     try:
-        until("the hub's credentials", brain.credentials.exists, brain)
+        until("the hub's credentials", brain.credentials.exists, 90, brain.log)
         env = {"FB_ZENOH_UPLINK": brain.endpoint, "FB_ZENOH_CREDENTIALS": str(robot_dir / "credentials"), **referee}
         (robot_dir / "credentials").write_bytes(brain.credentials.read_bytes())  # the copy a robot host is given
         (robot_dir / "credentials").chmod(0o600)
@@ -44,19 +43,6 @@ def hosts(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Cluster, C
         if robot is not None:
             robot.stop()
         brain.stop()
-
-
-def until(what: str, cond: Any, cluster: Cluster, timeout_s: float = 90.0) -> Any:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        try:
-            got = cond()
-        except httpx.HTTPError:
-            got = None
-        if got:
-            return got
-        time.sleep(0.1)
-    raise AssertionError(f"{what}: not within {timeout_s} s\n{cluster.log()}")
 
 
 def test_a_task_posted_to_the_brain_host_runs_on_the_robot_host(hosts: tuple[Cluster, Cluster]) -> None:
