@@ -5,20 +5,15 @@ the brain host's router killed. Root only (network namespaces), with nftables (`
 
 from __future__ import annotations
 
-import secrets
-import subprocess
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import httpx
 import pytest
 
-from deploy.hosts import ROLES
-from services.cluster import OPTIONAL, Cluster, free_port
-from tests.netns import Hosts, why_not
+from deploy.netns import Hosts, OnHosts, why_not
+from services.cluster import Cluster
 from tests.waits import until
 
 pytestmark = [pytest.mark.chaos, pytest.mark.skipif(bool(why_not()), reason=why_not() or "-")]
@@ -60,59 +55,20 @@ def robot_id(n: int) -> str:
 
 @pytest.fixture(scope="module")
 def cell(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Cell]:
-    net = Hosts(ROBOTS).build()
-    secrets_env = {"FB_REFEREE_KEY": secrets.token_hex(32), "FB_API_KEY": KEY}
-    clusters: list[Cluster] = []
-    relay: subprocess.Popen[bytes] | None = None
+    # Robot host 1's link is slow and lossy all along: 100 ms each way, 5 % of its packets dropped either way.
+    hosts = OnHosts(tmp_path_factory.mktemp("hosts"), ROBOTS, KEY, slow=1)
+    hosts.start()
     try:
-        brain = Cluster(
-            tmp_path_factory.mktemp("brain"),
-            processes=tuple(p for p in ROLES["brain"] if p not in OPTIONAL),
-            env=secrets_env,
-            netns=net.brain,
-            address=net.address(0, 2),
-        ).start()
-        clusters.append(brain)
-        deadline = time.monotonic() + 60
-        while not brain.credentials.exists():
-            assert time.monotonic() < deadline, f"no credentials from the hub's router:\n{brain.log()}"
-            time.sleep(0.1)
-        # Robot host 1's link is slow and lossy all along: 100 ms each way (a relay that holds each chunk), 5 % of
-        # its packets dropped either way.
-        relay_port = free_port()
-        relay = net.delay(1, relay_port, f"{net.address(0, 2)}:{brain.router_port}", 0.1)
-        net.lose(1, 5)
-        robots: dict[str, Cluster] = {}
-        for n in range(1, ROBOTS + 1):
-            folder = tmp_path_factory.mktemp(f"robot{n}")
-            copy = Path(folder) / "credentials"  # the copy of the hub's credentials a robot host is given
-            copy.write_bytes(brain.credentials.read_bytes())
-            copy.chmod(0o600)
-            env = {
-                **secrets_env,
-                "FB_ZENOH_UPLINK": f"tcp/{net.address(n, 1)}:{relay_port if n == 1 else brain.router_port}",
-                "FB_ZENOH_CREDENTIALS": str(copy),
-                "FB_ROBOT_ID": robot_id(n),
-                "FB_INSTANCE": robot_id(n),
-            }
-            robots[robot_id(n)] = Cluster(folder, processes=ROLES["robot"], env=env, netns=net.robot(n)).start()
-            clusters.append(robots[robot_id(n)])
-        brain.wait_healthy(timeout_s=240)
-        http = httpx.Client(base_url=brain.url, headers={"Authorization": f"Bearer {KEY}"}, timeout=15)
-        c = Cell(net, brain, robots, http)
-        c.until("every robot connected", lambda: all(r["connected"] for r in c.view().values()) and len(c.view()) == 3)
+        assert hosts.brain is not None
+        http = httpx.Client(base_url=hosts.brain.url, headers={"Authorization": f"Bearer {KEY}"}, timeout=15)
+        c = Cell(hosts.net, hosts.brain, hosts.robot_hosts, http)
+        c.until(
+            "every robot connected", lambda: len(c.view()) == ROBOTS and all(r["connected"] for r in c.view().values())
+        )
         yield c
         http.close()
     finally:
-        if relay is not None:
-            relay.kill()
-            relay.wait()
-        for cluster in reversed(clusters):
-            try:
-                cluster.stop()
-            except AssertionError as exc:  # tear everything down all the same
-                print(exc)
-        net.close()
+        hosts.stop()
 
 
 def test_each_robot_host_runs_its_tasks_the_one_on_a_slow_lossy_link_too(cell: Cell) -> None:
