@@ -14,6 +14,10 @@ latency), on this machine's loopback; each run is followed until every task has 
   rtf          each robot's real-time factor while it held a task (its clock's seconds over the wall's).
 The goals: allocation p99 <= 50 ms, 0 lost, 0 run twice.
 
+`--netns` runs it on hosts of this machine (root: a brain host and a robot host per robot as network namespaces,
+deploy/netns.py), and cuts robot host 2's link once half the tasks have ended, for 10 s: how long until its robot is
+reported lost, until nothing allocated waits for it, and until it is back after the restore.
+
 `--soak SECONDS` instead keeps `--robots` robots busy that long (a task posted whenever fewer than two per robot are
 pending) and prints each process's memory at the start and the end, and the task latency (POST to its end) in the
 first and the last five minutes.
@@ -23,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import tempfile
 import time
 from collections import Counter, defaultdict
@@ -32,10 +37,12 @@ from typing import Any
 import httpx
 
 from bench.task_suite import EXAMPLES, HELD_OUT
+from deploy.netns import OnHosts, why_not
 from services.cluster import Cluster, programs
 from shared.recording import read_recordings
 
 MIX = ("block_picking", "block_stacking", "drawer_closing")
+KEY = "the-fleet-bench-gateway-key-0123456789"  # the namespaced brain host's gateway listens beyond its loopback
 TIMES = ("robot_s", "sim_s", "total_s", "modelled_s")  # of each task's timings, kept in the JSON
 
 
@@ -55,46 +62,95 @@ def pct(values: list[float], q: float) -> float:
     return s[min(len(s) - 1, round(q * (len(s) - 1)))]
 
 
-def run(robots: int, bodies: list[dict[str, Any]], timeout_s: float) -> dict[str, Any]:
+def run(robots: int, bodies: list[dict[str, Any]], timeout_s: float, netns: bool = False) -> dict[str, Any]:
+    """One run: on this machine's loopback (one host), or on namespaced hosts (deploy/netns.py: a brain host and a
+    robot host per robot), where robot host 2's link is also cut once half the tasks have ended, and restored."""
     extra = tuple(f"ur5e-{i}" for i in range(2, robots + 1))
+    cut: dict[str, float] = {}
     with tempfile.TemporaryDirectory(prefix="fb-fleet-") as tmp:
-        cluster = Cluster(Path(tmp), robots=extra).start()
+        hosts = OnHosts(Path(tmp), robots, KEY) if netns else None
+        if hosts is not None:
+            hosts.start()
+            assert hosts.brain is not None
+            brain = hosts.brain
+        else:
+            brain = Cluster(Path(tmp), robots=extra).start()
+        http = httpx.Client(base_url=brain.url, timeout=30, headers={"Authorization": f"Bearer {KEY}"})
         try:
-            cluster.wait_healthy(timeout_s=240)
+            brain.wait_healthy(timeout_s=240)
             want = {"ur5e-1", *extra}
             deadline = time.monotonic() + 120
-            while {r["id"] for r in httpx.get(f"{cluster.url}/robots", timeout=10).json() if r["connected"]} != want:
+            while {r["id"] for r in http.get("/robots").json() if r["connected"]} != want:
                 if time.monotonic() > deadline:
-                    raise SystemExit(f"the robots did not all announce themselves:\n{cluster.log()}")
+                    raise SystemExit(f"the robots did not all announce themselves:\n{brain.log()}")
                 time.sleep(0.2)
             ids, refused, post_ms = [], 0, []
             t0 = time.time()
-            with httpx.Client(base_url=cluster.url, timeout=30) as http:
-                for body in bodies:
-                    s = time.perf_counter()
-                    resp = http.post("/tasks", json=body)
-                    post_ms.append(1000 * (time.perf_counter() - s))
-                    if resp.status_code == 202:
-                        ids.append(resp.json()["id"])
-                    else:
-                        refused += 1
-                        print(f"  refused: {resp.status_code} {resp.text[:200]}")
+            for body in bodies:
+                s = time.perf_counter()
+                resp = http.post("/tasks", json=body)
+                post_ms.append(1000 * (time.perf_counter() - s))
+                if resp.status_code == 202:
+                    ids.append(resp.json()["id"])
+                else:
+                    refused += 1
+                    print(f"  refused: {resp.status_code} {resp.text[:200]}")
+            if hosts is not None and robots >= 2:
+                cut = cut_and_restore(hosts, http, ids)
             records = []
             for task_id in ids:
                 try:
-                    records.append(cluster.wait_task(task_id, timeout_s=max(1.0, t0 + timeout_s - time.time())))
+                    records.append(brain.wait_task(task_id, timeout_s=max(1.0, t0 + timeout_s - time.time())))
                 except AssertionError:
-                    records.append(httpx.get(f"{cluster.url}/tasks/{task_id}", timeout=10).json())
+                    records.append(http.get(f"/tasks/{task_id}").json())
         finally:
-            cluster.stop()
-        results = read_recordings(
-            cluster.recordings(), topics=lambda t: t.startswith("fb/task/") and t.endswith("/result")
-        )
+            http.close()
+            if hosts is not None:
+                hosts.stop()
+            else:
+                brain.stop()
+        ended = lambda t: t.startswith("fb/task/") and t.endswith("/result")  # noqa: E731
+        results = read_recordings(brain.recordings(), topics=ended)
     ended_by: defaultdict[str, list[str]] = defaultdict(list)
     for m in results:
         r = m.json()
         ended_by[r["task_id"]].append(r["robot"])
-    return summary(robots, records, refused, post_ms, ended_by)
+    return {
+        **summary(robots, records, refused, post_ms, ended_by),
+        "hosts": "namespaced" if netns else "loopback",
+        **cut,
+    }
+
+
+def cut_and_restore(hosts: OnHosts, http: httpx.Client, ids: list[str], down_s: float = 10.0) -> dict[str, float]:
+    """Once half the tasks have ended, robot host 2's link is cut for `down_s`, then restored: how long until the
+    gateway reports its robot lost, until no allocated task waits for it any more (allocated again, or taken over),
+    and, after the restore, until it is back."""
+    robot = "ur5e-2"
+
+    def view() -> dict[str, Any]:
+        return {r["id"]: r for r in http.get("/robots").json()}
+
+    def watch(cond: Any, limit_s: float = 120.0) -> float:
+        t0 = time.monotonic()
+        while not cond():
+            if time.monotonic() - t0 > limit_s:
+                return float("nan")
+            time.sleep(0.05)
+        return round(time.monotonic() - t0, 2)
+
+    ended = lambda: sum(http.get(f"/tasks/{t}").json()["status"] in ("succeeded", "failed") for t in ids)  # noqa: E731
+    while ended() < len(ids) // 2:
+        time.sleep(0.5)
+    t_cut = time.monotonic()
+    hosts.net.cut(2)
+    lost_s = watch(lambda: view()[robot]["status"] == "lost")
+    moved = watch(lambda: not view()[robot]["queue"])
+    requeued_s = float("nan") if math.isnan(moved) else round(time.monotonic() - t_cut, 2)
+    time.sleep(max(0.0, down_s - (time.monotonic() - t_cut)))
+    hosts.net.restore(2)
+    back_s = watch(lambda: view()[robot]["status"] != "lost")
+    return {"cut_lost_s": lost_s, "cut_queue_moved_s": requeued_s, "restored_back_s": back_s}
 
 
 def summary(
@@ -213,6 +269,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--timeout", type=float, default=3600.0, help="seconds for all the tasks of one run to end")
     ap.add_argument("--out", type=Path, help="also write the figures here as JSON")
     ap.add_argument("--soak", type=float, metavar="SECONDS", help="instead: keep --robots busy this long (soak)")
+    ap.add_argument(
+        "--netns", action="store_true", help="on namespaced hosts (root), robot host 2's link cut halfway and restored"
+    )
     args = ap.parse_args(argv)
     if args.soak:
         figures = soak(args.robots, args.soak)
@@ -222,10 +281,12 @@ def main(argv: list[str] | None = None) -> None:
             (args.out / "soak.json").write_text(json.dumps(figures, indent=1) + "\n")
         return
     bodies = tasks(args.tasks)
+    if args.netns and why_not():
+        raise SystemExit(f"--netns: {why_not()}")
     rows = []
     for robots in dict.fromkeys((args.robots, 1)):
-        print(f"{args.tasks} tasks over {robots} robot(s) ...", flush=True)
-        rows.append(run(robots, bodies, args.timeout))
+        print(f"{args.tasks} tasks over {robots} robot(s) {'on namespaced hosts' if args.netns else ''}...", flush=True)
+        rows.append(run(robots, bodies, args.timeout, args.netns))
         print(json.dumps({k: v for k, v in rows[-1].items() if k != "per_task"}, indent=1), flush=True)
     print(
         f"\n{'robots':>6} {'ok':>5} {'lost':>4} {'twice':>5} {'/sim h':>8} {'/wall h':>8} {'alloc p50/p99 ms':>17} "
@@ -241,7 +302,7 @@ def main(argv: list[str] | None = None) -> None:
         )
     if args.out:
         args.out.mkdir(parents=True, exist_ok=True)
-        (args.out / "fleet.json").write_text(json.dumps(rows, indent=1) + "\n")
+        (args.out / ("fleet-netns.json" if args.netns else "fleet.json")).write_text(json.dumps(rows, indent=1) + "\n")
 
 
 if __name__ == "__main__":
