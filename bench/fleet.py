@@ -268,6 +268,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--robots", type=int, default=3)
     ap.add_argument("--timeout", type=float, default=3600.0, help="seconds for all the tasks of one run to end")
     ap.add_argument("--out", type=Path, help="also write the figures here as JSON")
+    ap.add_argument("--only", action="store_true", help="--robots alone, not also one robot")
     ap.add_argument("--soak", type=float, metavar="SECONDS", help="instead: keep --robots busy this long (soak)")
     ap.add_argument(
         "--netns", action="store_true", help="on namespaced hosts (root), robot host 2's link cut halfway and restored"
@@ -284,7 +285,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.netns and why_not():
         raise SystemExit(f"--netns: {why_not()}")
     rows = []
-    for robots in dict.fromkeys((args.robots, 1)):
+    for robots in (args.robots,) if args.only else dict.fromkeys((args.robots, 1)):
         print(f"{args.tasks} tasks over {robots} robot(s) {'on namespaced hosts' if args.netns else ''}...", flush=True)
         rows.append(run(robots, bodies, args.timeout, args.netns))
         print(json.dumps({k: v for k, v in rows[-1].items() if k != "per_task"}, indent=1), flush=True)
