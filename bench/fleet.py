@@ -140,8 +140,11 @@ def cut_and_restore(hosts: OnHosts, http: httpx.Client, ids: list[str], down_s: 
         return round(time.monotonic() - t0, 2)
 
     ended = lambda: sum(http.get(f"/tasks/{t}").json()["status"] in ("succeeded", "failed") for t in ids)  # noqa: E731
+    deadline = time.monotonic() + 1800
     while ended() < len(ids) // 2:
-        time.sleep(0.5)
+        if time.monotonic() > deadline:
+            return {}  # half the tasks never ended: the run's own figures say what went wrong
+        time.sleep(2.0)
     t_cut = time.monotonic()
     hosts.net.cut(2)
     lost_s = watch(lambda: view()[robot]["status"] == "lost")
@@ -216,9 +219,9 @@ def rss_mb(pid: int) -> float:
 
 
 def soak(robots: int, seconds: float) -> dict[str, Any]:
-    """The fleet kept busy for `seconds`: a new task each time a robot's queue is empty (the mix, held-out seeds in
-    turn); each process's memory at the start and the end; task latency (POST to its end) in the first and the
-    last five minutes (a fifth of the run, when shorter)."""
+    """The fleet kept busy for `seconds`: a new task whenever fewer than two per robot are pending (the mix,
+    held-out seeds in turn); each process's memory at the start and the end; task latency (POST to its end) in the
+    first and the last five minutes (a fifth of the run, when shorter)."""
     extra = tuple(f"ur5e-{i}" for i in range(2, robots + 1))
     window = min(300.0, seconds / 5)
     with tempfile.TemporaryDirectory(prefix="fb-soak-") as tmp:

@@ -34,7 +34,7 @@ def ip(*args: str, netns: str = "") -> None:
 
 
 def why_not() -> str:
-    """Why hosts cannot be built here ("" when they can): not root, or no `ip` or `tc`."""
+    """Why hosts cannot be built here ("" when they can): not root, or no `ip` or `nft`."""
     if os.geteuid() != 0:
         return "network namespaces need root"
     missing = [tool for tool in ("ip", "nft") if shutil.which(tool) is None]

@@ -191,6 +191,8 @@ class TaskBook:
             self._track[rec.id] = Track.loads(book, stored=len(rec.events))
         for rec in self._tasks.values():
             track = self._track[rec.id]
+            if not rec.final and rec.allocation is None and track.dispatched_at is None:
+                track.dispatched_at = time.time()  # a record of before the gateway held queues: its request went out
             if not rec.final and track.result is not None and rec.judged and track.verdict is None:
                 self._waits[rec.id] = asyncio.create_task(self._await_verdict(rec.id))
             if not rec.final and track.picked_up_at is not None:

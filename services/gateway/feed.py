@@ -34,9 +34,10 @@ def subscribe(state: GatewayState, lifelines: Lifelines) -> None:
 
     async def on_robot_info(env: Envelope) -> None:
         info = env.decode(RobotInfo)
+        first = info.robot not in state.robots
         state.announce(info, source(env))
-        if info.robot in state.fleet.lost and state.robot_connected(info.robot):
-            await state.fleet.robot_back(info.robot)
+        if first or (state.fleet.lost.get(info.robot) == "robot-sim" and state.robot_connected(info.robot)):
+            await state.fleet.robot_back(info.robot)  # it joined, or is back: what waits, or what it can take over
 
     def on_sim_info(env: Envelope) -> None:
         state.announce(env.decode(SimInfo))
@@ -45,8 +46,12 @@ def subscribe(state: GatewayState, lifelines: Lifelines) -> None:
         robot_state = env.decode(RobotState)
         state.states[robot_state.robot] = robot_state
 
-    def on_estop(env: Envelope) -> None:
-        state.estops[env.key.split("/")[2]] = env.decode(EStop)  # fb/robot/<robot>/estop
+    async def on_estop(env: Envelope) -> None:
+        robot, stop = env.key.split("/")[2], env.decode(EStop)  # fb/robot/<robot>/estop
+        released = not stop.engaged and (was := state.estops.get(robot)) is not None and was.engaged
+        state.estops[robot] = stop
+        if released:  # (over the bus, from anyone): it takes what waits for it, or what it can take over
+            await state.fleet.dispatch(robot)
 
     # A verdict or a label is taken from the simulator alone: sealed with its key (shared.bus.seal).
     async def on_label(env: Envelope) -> None:

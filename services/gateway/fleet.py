@@ -39,6 +39,7 @@ DEFAULT_TASK_S = 30.0  # what a task is expected to take when no task like it ha
 HISTORY = 500  # the latest tasks whose durations the expectations are drawn from
 RobotStatus = Literal["idle", "busy", "estopped", "lost"]
 MIN_REST_S = 1.0  # a running task that has taken longer than expected is expected to need at least this much more
+SIM_UNREACHABLE = "the simulator did not answer"
 
 
 @dataclass(frozen=True)
@@ -82,7 +83,9 @@ class Fleet:
 
     def __init__(self, state: GatewayState) -> None:
         self.state = state
-        self.lost: set[str] = set()  # robots whose announcer is gone: nothing is dispatched to them
+        # robots lost, and what went ("robot-sim": its announcer; "executor": the executor that ran its task):
+        # nothing is handed to them until that is back
+        self.lost: dict[str, str] = {}
         self._lock = asyncio.Lock()
         state.book.on_freed = self.dispatch
 
@@ -123,13 +126,21 @@ class Fleet:
     def status(self, robot: str) -> RobotStatus:
         """idle, busy (it runs a task), estopped or lost (its announcer is gone). A robot announced by no known
         source is taken as it comes, as allocation takes it."""
-        state = self.state
-        estop = state.estops.get(robot)
-        if robot in self.lost or (robot in state.sources and not state.robot_connected(robot)):
+        why = self._unavailable(robot)
+        if why == "lost":
             return "lost"
-        if estop is not None and estop.engaged:
+        if why == "estopped":
             return "estopped"
         return "busy" if self.running(robot) else "idle"
+
+    def _unavailable(self, robot: str) -> str:
+        """ "lost" (lost, or its announcer's token is gone), "estopped", or "" when it may be handed a task now. A
+        robot announced by no known source is taken as it comes."""
+        state = self.state
+        if robot in self.lost or (robot in state.sources and not state.robot_connected(robot)):
+            return "lost"
+        estop = state.estops.get(robot)
+        return "estopped" if estop is not None and estop.engaged else ""
 
     # -- allocation
     def why_not(self, robot: str, scene: SceneSpec | None, inject: list[InjectSpec]) -> str:
@@ -138,11 +149,9 @@ class Fleet:
         info = state.robots.get(robot)
         if info is None:
             return "it has not announced itself"
-        if robot in self.lost or (robot in state.sources and not state.robot_connected(robot)):
-            return "it is not connected"  # (an announcement of no known source is taken as it comes)
-        estop = state.estops.get(robot)
-        if estop is not None and estop.engaged:
-            return "its emergency stop is engaged"
+        unavailable = self._unavailable(robot)
+        if unavailable:
+            return "it is not connected" if unavailable == "lost" else "its emergency stop is engaged"
         missing = [p for p in PRIMITIVE_KINDS if p not in info.primitives]
         if missing:
             return f"its controller lacks {', '.join(missing)}, which the brain's skills are made of"
@@ -236,7 +245,7 @@ class Fleet:
             await self._dispatch(robot)
 
     async def _dispatch(self, robot: str) -> None:
-        if robot in self.lost:
+        if self._unavailable(robot):  # lost, or e-stopped: its queue waits (a skill would be refused)
             return
         running, waiting = self._queue(robot)
         if running is not None:
@@ -258,7 +267,10 @@ class Fleet:
             submitted_at=rec.timings.get("submitted_at", 0.0),
             brain=rec.brain,
         )
-        await self.state.bus.publish(keys.task_request(rec.id), request)
+        try:
+            await self.state.bus.publish(keys.task_request(rec.id), request)
+        except BusError as exc:  # handed over all the same: sent again when an executor appears (redispatch)
+            log.warning("task %s could not be handed to %s's executor: %s", rec.id, rec.robot, exc)
 
     async def _take_over(self, robot: str) -> TaskRecord | None:
         """An idle robot with nothing queued takes the longest-waiting task queued for another robot that was
@@ -279,7 +291,11 @@ class Fleet:
             refused = await self.set_up(rec, robot)
             if refused:
                 log.warning("task %s: %s's simulator refused it (%s): left where it waits", rec.id, robot, refused)
+                if refused.startswith(SIM_UNREACHABLE):
+                    return None  # every other task would go to the same simulator
                 continue
+            if rec.final or self._unavailable(robot):  # cancelled, or the robot went, while it was set up
+                return None
             log.info("task %s moves from %s's queue to %s, idle first", rec.id, rec.robot, robot)
             reason = f"{robot} became idle with nothing queued before {rec.robot} was free: it takes the task over"
             history = _history(rec)
@@ -309,13 +325,15 @@ class Fleet:
         await self.dispatch_all()
 
     # -- robots that go and come
-    async def robot_lost(self, robot: str, why: str, fail: Callable[[TaskRecord, str], Awaitable[None]]) -> None:
+    async def robot_lost(
+        self, robot: str, why: str, fail: Callable[[TaskRecord, str], Awaitable[None]], cause: str = "robot-sim"
+    ) -> None:
         """The robot is lost (`why`: "robot-sim (...), which drives it, died"). Nothing more is handed to it; the
         allocated tasks queued for it are allocated again, those that named it wait for it; the task it ran (handed
         over, or picked up) fails with `fail(rec, reason)`."""
         if robot in self.lost:
             return
-        self.lost.add(robot)
+        self.lost[robot] = cause
         log.warning("robot %s is lost: %s", robot, why)
         async with self._lock:
             running, waiting = self._queue(robot)
@@ -326,13 +344,22 @@ class Fleet:
         if running is not None:
             await fail(running, f"{why} while the task ran: its liveliness token is gone")
 
-    async def robot_back(self, robot: str) -> None:
-        """The robot is there (again, or for the first time): it takes what waits for it, or what it can take over."""
-        if robot in self.lost:
-            self.lost.discard(robot)
+    async def robot_back(self, robot: str, cause: str = "robot-sim") -> None:
+        """What the robot was lost with (`cause`) is there again, or the robot is there for the first time: it takes
+        what waits for it, or what it can take over."""
+        if self.lost.get(robot) == cause:
+            del self.lost[robot]
             log.info("robot %s is back", robot)
         await self.dispatch_all()
         await self.dispatch(robot)
+
+    async def prompt_idle(self) -> None:
+        """Every robot idle with nothing queued looks for a task to take over (after tasks were added or moved: two
+        tasks posted at once may both have gone to one robot)."""
+        for robot in sorted(self.state.robots):
+            running, waiting = self._queue(robot)
+            if running is None and not waiting:
+                await self.dispatch(robot)
 
     async def _reallocate(self, rec: TaskRecord, why: str, exclude: set[str]) -> None:
         """Give a queued task another robot (set up there first, when it has a scene); it stays where it is when
@@ -367,7 +394,7 @@ class Fleet:
         except RemoteError as exc:
             return exc.message
         except BusError as exc:
-            return str(exc)
+            return f"{SIM_UNREACHABLE}: {exc}"
         return ""
 
 

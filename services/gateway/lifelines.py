@@ -84,24 +84,29 @@ class Lifelines:
             except ValueError:
                 log.warning("ignoring a liveliness token that is not a service's: %r", key)
                 continue
-            if alive and source not in self.state.alive:
-                self.state.alive.add(source)
-                await self._appeared(source)
-            elif not alive and source in self.state.alive:
-                self.state.alive.discard(source)
-                await self._gone(source)
+            try:
+                if alive and source not in self.state.alive:
+                    self.state.alive.add(source)
+                    await self._appeared(source)
+                elif not alive and source in self.state.alive:
+                    self.state.alive.discard(source)
+                    await self._gone(source)
+            except BusError as exc:  # the next change is still acted on
+                log.warning("acting on %s %s: %s", source, "up" if alive else "gone", exc)
 
     async def _appeared(self, source: str) -> None:
         service = source.split("/", 1)[0]
         log.info("%s is up", source)
-        if service in ("executor", "robot-sim"):  # a robot lost with it, announced by a live robot-sim, is back
-            for robot in sorted(self.state.fleet.lost):
-                if self.state.robot_connected(robot):
-                    await self.state.fleet.robot_back(robot)
+        if service in ("executor", "robot-sim"):  # a robot lost with a service like it, and announced, is back
+            for robot, cause in sorted(self.state.fleet.lost.items()):
+                if cause == service and self.state.robot_connected(robot):
+                    await self.state.fleet.robot_back(robot, cause)
         if service == "executor":
             await self.requeue()
         elif service == "robot-sim":
             self._spawn(self.set_up_again())
+            for robot in [r for r, s in self.state.sources.items() if s == source]:  # announced before its token came
+                await self.state.fleet.robot_back(robot)
 
     async def _gone(self, source: str) -> None:
         service = source.split("/", 1)[0]
@@ -115,7 +120,7 @@ class Lifelines:
             for robot in sorted(
                 {r.robot for r in book.picked_up() if (t := book.track(r.id)) and t.executor == source}
             ):
-                await self.state.fleet.robot_lost(robot, f"the executor ({source}) died", self.fail)
+                await self.state.fleet.robot_lost(robot, f"the executor ({source}) died", self.fail, cause="executor")
         for rec in book.picked_up():
             track = book.track(rec.id)
             assert track is not None
@@ -138,6 +143,20 @@ class Lifelines:
         ended); the simulator, what it injected and judged. A liveliness snapshot taken just after the gateway's
         session opened can lack a service that is alive, so the executor's answer decides, not the snapshot."""
         book, bus, timeout = self.state.book, self.state.bus, self.state.settings.query_timeout_s
+        for rec in book.queued():  # handed over before the gateway stopped: it may have run to its end meanwhile
+            track = book.track(rec.id)
+            if track is None or track.dispatched_at is None:
+                continue
+            try:
+                standing = await bus.query(
+                    keys.executor_tasks(rec.robot), TaskQuery(task_id=rec.id), TaskStanding, timeout
+                )
+            except BusError as exc:  # its executor is not there: it is handed over again when one appears
+                log.warning("task %s: could not ask the executor it was handed to how it stands: %s", rec.id, exc)
+                continue
+            if standing.standing == "ended" and standing.result is not None:
+                log.info("task %s ran to its end while the gateway was down: %s", rec.id, standing.result.outcome)
+                await book.on_result(standing.result)
         for rec in book.picked_up():
             track = book.track(rec.id)
             assert track is not None

@@ -34,6 +34,13 @@ def main() -> None:
     setup_logging(settings, "router")
     endpoints = settings.endpoints("listen")
     credentials = credentials_file(settings.zenoh_credentials, settings.data_dir)
+    if settings.endpoints("uplink") and not credentials.exists():  # new passwords here could never log in to the hub
+        log.error(
+            "%s is not there: a router that joins the hub (FB_ZENOH_UPLINK) needs a copy of the hub's credentials "
+            "file (FB_ZENOH_CREDENTIALS names it)",
+            credentials,
+        )
+        sys.exit(2)
     try:
         users = router_credentials(credentials)
     except (FrankenBotError, OSError) as exc:

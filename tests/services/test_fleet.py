@@ -17,8 +17,10 @@ from shared.messages import (
     SetupReply,
     SetupRequest,
     SimInfo,
+    TaskQuery,
     TaskRequest,
     TaskResult,
+    TaskStanding,
 )
 from tests.services.test_gateway_ops import Gateways, Gw, Service
 from tests.services.util import OBJECTS, Probe, eventually, simulator
@@ -193,3 +195,57 @@ async def test_a_robot_idle_first_takes_over_a_task_queued_for_a_busy_one(
     assert gw.record(named).robot == A and (named, A) not in handed(probe)  # one that names its robot stays
     for r in (a, b):
         await r.close()
+
+
+async def test_an_e_stopped_robot_is_handed_nothing_until_its_release(
+    gateways: Gateways, hub: MemoryHub, probe: Probe
+) -> None:
+    a = Robot(hub, A)
+    gw = await fleet(gateways, hub, a)
+    first = await gw.submit(robot=A)
+    await a.executor.event(first, "planning")
+    waiting = await gw.submit(robot=A)
+    gw.state.estops[A] = EStop(engaged=True, reason="test")
+    await a.run(first)  # its run ended under the e-stop: the next is not handed over (a skill would be refused)
+    await eventually(lambda: gw.record(first).final, what="the first ended")
+    assert (waiting, A) not in handed(probe) and gw.record(waiting).status == "queued"
+    assert {r["id"]: r for r in (await gw.client.get("/robots")).json()}[A]["status"] == "estopped"
+    await a.bus.publish(keys.robot_estop(A), EStop(engaged=False, reason="released at the cell"))
+    await eventually(lambda: (waiting, A) in handed(probe), what="handed over on the release")
+    await a.close()
+
+
+async def test_a_robot_that_joins_takes_over_what_waits_behind_a_busy_one(
+    gateways: Gateways, hub: MemoryHub, probe: Probe
+) -> None:
+    a = Robot(hub, A)
+    gw = await fleet(gateways, hub, a)
+    running, queued = await gw.submit(), await gw.submit()
+    await a.executor.event(running, "planning")
+    assert gw.record(queued).robot == A
+    b = Robot(hub, B)  # a second robot joins, idle
+    await b.announce()
+    await eventually(lambda: (queued, B) in handed(probe), what="the queued task taken over by the robot that joined")
+    for r in (a, b):
+        await r.close()
+
+
+async def test_a_task_handed_over_that_ended_while_the_gateway_was_down_is_caught_up(
+    gateways: Gateways, hub: MemoryHub, probe: Probe
+) -> None:
+    a = Robot(hub, A)
+    gw = await fleet(gateways, hub, a)
+    first, second = await gw.submit(robot=A), await gw.submit(robot=A)
+    await eventually(lambda: (first, A) in handed(probe), what="handed over")
+    await gateways.stop(gw)  # down before the executor said a word about it; the executor ran it to its end
+
+    result = TaskResult(task_id=first, robot=A, instruction=PICK, outcome="completed", timings={"total_s": 3.0})
+
+    async def standing(req: TaskQuery) -> TaskStanding:
+        return TaskStanding(task_id=req.task_id, standing="ended", result=result)
+
+    a.executor.bus.serve(keys.executor_tasks(A), TaskQuery, standing)
+    gw = await gateways.start()
+    await eventually(lambda: gw.record(first).final, what="the result caught up")
+    await eventually(lambda: (second, A) in handed(probe), what="the next handed over")
+    await a.close()

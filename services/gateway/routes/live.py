@@ -41,9 +41,9 @@ def robot_line(state: GatewayState, robot: str) -> dict[str, Any]:
 )
 async def live(state: State) -> Any:
     """Server-Sent Events: a `task` event with each of the 100 latest tasks' line (id, status, instruction), then
-    one each time a task is added or its status changes; a `robot` event with each robot's line (connected, e-stop,
-    task, skill), then one each time it changes. A stream lasts at most FB_SSE_MAX_S; EventSource reconnects and
-    gets every line again."""
+    one each time a task is added or its status changes; a `robot` event with each robot's line (connected, status,
+    e-stop, task, skill, how many are queued), then one each time it changes. A stream lasts at most FB_SSE_MAX_S;
+    EventSource reconnects and gets every line again."""
     loop = asyncio.get_running_loop()
     until = loop.time() + state.settings.sse_max_s
 

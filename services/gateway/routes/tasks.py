@@ -229,6 +229,7 @@ async def create_task(request: Request, state: State) -> Any:
     # To the robot's executor now if it is idle, else when its turn comes (fleet.py). The brain gets the instruction
     # alone: the scene and the anomalies went to the simulator (set_up).
     await state.fleet.dispatch(robot)
+    await state.fleet.prompt_idle()  # another robot idle meanwhile (two tasks posted at once) takes one over
     return JSONResponse(status_code=202, content={"id": task_id, "status": "queued"})
 
 
