@@ -19,8 +19,8 @@ deploy/netns.py), and cuts robot host 2's link once half the tasks have ended, f
 reported lost, until nothing allocated waits for it, and until it is back after the restore.
 
 `--soak SECONDS` instead keeps `--robots` robots busy that long (a task posted whenever fewer than two per robot are
-pending) and prints each process's memory at the start and the end, and the task latency (POST to its end) in the
-first and the last five minutes.
+pending) and prints each process's memory at the start, after five minutes and at the end (and each minute), and the
+task latency (POST to its end) in the first and the last five minutes.
 """
 
 from __future__ import annotations
@@ -235,7 +235,12 @@ def soak(robots: int, seconds: float) -> dict[str, Any]:
             pending: dict[str, float] = {}
             ended: list[tuple[float, float, str]] = []  # (posted at, latency s, status)
             t0, i = time.monotonic(), 0
+            sampled = t0
             while time.monotonic() - t0 < seconds:
+                if time.monotonic() - sampled >= 60:  # each minute: warming up and growing tell apart
+                    sampled = time.monotonic()
+                    for n in memory:
+                        memory[n].append(rss_mb(cluster.info(n)["pid"]))
                 for task_id in list(pending):
                     rec = http.get(f"/tasks/{task_id}").json()
                     if rec["status"] in ("succeeded", "failed", "cancelled"):
@@ -259,7 +264,12 @@ def soak(robots: int, seconds: float) -> dict[str, Any]:
         "seconds": seconds,
         "tasks_ended": len(ended),
         "succeeded": sum(1 for *_, st in ended if st == "succeeded"),
-        "memory_mb_start_end": {n: [round(v, 1) for v in vs] for n, vs in sorted(memory.items())},
+        "memory_mb_start_end": {n: [round(vs[0], 1), round(vs[-1], 1)] for n, vs in sorted(memory.items())},
+        # from the fifth minute (tasks have run: the first allocations are made) to the end
+        "memory_mb_after_5_min_end": {
+            n: [round(vs[min(5, len(vs) - 1)], 1), round(vs[-1], 1)] for n, vs in sorted(memory.items())
+        },
+        "memory_mb_each_minute": {n: [round(v, 1) for v in vs] for n, vs in sorted(memory.items())},
         "latency_s_first": {"n": len(first), "p50": round(pct(first, 0.5), 1), "p90": round(pct(first, 0.9), 1)},
         "latency_s_last": {"n": len(last), "p50": round(pct(last, 0.5), 1), "p90": round(pct(last, 0.9), 1)},
     }
