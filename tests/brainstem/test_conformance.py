@@ -126,7 +126,7 @@ async def test_it_announces_its_primitives_and_nothing_of_a_scene(arm: Brainstem
     # No skills (the brain's), no scene name, no object list: what is on the table the brain learns from perception.
     assert set(RobotInfo.model_fields) == {"robot", "primitives", "workspace", "clock"}
     assert info.clock == "wall"  # a real arm's; a simulator in lock-step says "lockstep"
-    assert set(TaskBegun.model_fields) == {"robot", "task_id", "sim_time", "state", "sync"}
+    assert set(TaskBegun.model_fields) == {"robot", "task_id", "sim_time", "state", "frame", "sync"}
 
 
 async def test_its_state_is_what_an_arm_and_a_gripper_report(arm: Brainstem, probe: Probe) -> None:

@@ -136,7 +136,10 @@ async def test_a_task_set_up_is_loaded_when_it_begins_and_its_skills_get_results
     begun = await executor.query(keys.robot_begin(ROBOT), BeginTask(task_id="t1"), TaskBegun, 30.0)
     assert begun.task_id == "t1" and robot_sim.task_id == "t1"
     # The brain hears nothing of the scene: no name, no object list, no time limit (those are the referee's).
-    assert set(TaskBegun.model_fields) == {"robot", "task_id", "sim_time", "state", "sync"} and begun.sim_time == 0.0
+    assert (
+        set(TaskBegun.model_fields) == {"robot", "task_id", "sim_time", "state", "frame", "sync"}
+        and begun.sim_time == 0.0
+    )
     result = await _skill(executor, probe, "locate", {"object": "red_block"})
     assert (result.skill, result.status) == ("locate", "succeeded"), result.reason
     assert len(result.data["position"]) == 3
