@@ -224,7 +224,9 @@ async def test_a_skill_the_brain_does_not_watch_is_framed_at_rest_and_its_last_f
         if not watch:
             assert scenes and scenes[-1] == pytest.approx(result.sim_time), (scenes, result.sim_time)
             await _skill(executor, probe, "home")
-    assert rates["unwatched"] <= 5 and rates["watched"] >= 15, rates  # 2 (and the one at its start) against 20
+    # 2 a second at rest and the one at its start (about 3 a second over this short skill on a quiet machine; up to
+    # 5.6 seen on a busy one, 1 run in 6 at the time), against 20
+    assert rates["unwatched"] <= 8 and rates["watched"] >= 15, rates
 
 
 async def test_a_cancel_that_overtakes_its_goal_still_cancels_it(
