@@ -42,9 +42,6 @@ def zenoh_config(mode: str, endpoints: list[str], retry_max_s: float | None = No
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("listen/endpoints" if mode == "router" else "connect/endpoints", json.dumps(endpoints))
     conf.insert_json5("scouting/multicast/enabled", "false")
-    if mode == "router":  # a link to a router that went silent (a cut cable) is given up in ~2 s, not Zenoh's 10
-        conf.insert_json5("transport/link/tx/lease", str(LEASE_MS))
-        conf.insert_json5("transport/link/tx/keep_alive", "4")
     if mode == "client":
         if retry_max_s is None:
             from shared.settings import load_settings  # here, not at import: shared.settings imports shared.bus
@@ -69,6 +66,10 @@ def router_config(
     conf = zenoh_config("router", endpoints)
     conf.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(str(credentials.resolve())))
     if uplink:
+        # Its lease is short, so the hub gives up its link in ~2 s once it is silent (a cut cable), not Zenoh's 10 s:
+        # its robots are lost that soon. (A router on one host keeps Zenoh's lease: a busy machine's pauses are no cut.)
+        conf.insert_json5("transport/link/tx/lease", str(LEASE_MS))
+        conf.insert_json5("transport/link/tx/keep_alive", "4")
         conf.insert_json5("connect/endpoints", json.dumps(uplink))
         conf.insert_json5("connect/timeout_ms", "-1")
         retry = {"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2}
