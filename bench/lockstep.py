@@ -39,8 +39,9 @@ TRIAL = {
     "inject": [{"type": "object_displacement", "on": "grasped"}],
     "brain": {"memory": False, "skill_pool": False},
 }
-# The wall clock's: when things happened and how long they took in seconds of it (the record's ids differ too).
-WALL = {"id", "task_id", "time", "penalty_s", "latency_s", "generation_s", "wall_s"}
+# The wall clock's: when things happened and how long they took in seconds of it (the record's ids differ too), and
+# the gateway's allocation (when it was decided, how long that took, the bids' expected times).
+WALL = {"id", "task_id", "time", "penalty_s", "latency_s", "generation_s", "wall_s", "allocation"}
 
 
 def simulated(x: Any) -> Any:

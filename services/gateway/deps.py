@@ -62,8 +62,15 @@ class GatewayState:
 
     async def any_robot(self) -> None:
         """Until some robot has announced itself, waiting a little when none has (right after start-up)."""
+        await self._any(self.robots)
+
+    async def any_sim(self) -> None:
+        """Until some robot's simulator has announced itself, waiting a little when none has."""
+        await self._any(self.sims)
+
+    async def _any(self, seen: dict[str, Any]) -> None:
         deadline = asyncio.get_running_loop().time() + self.robot_wait_s
-        while not self.robots:
+        while not seen:
             remaining = deadline - asyncio.get_running_loop().time()
             if remaining <= 0:
                 return

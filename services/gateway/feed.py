@@ -36,8 +36,10 @@ def subscribe(state: GatewayState, lifelines: Lifelines) -> None:
         info = env.decode(RobotInfo)
         first = info.robot not in state.robots
         state.announce(info, source(env))
-        if first or (state.fleet.lost.get(info.robot) == "robot-sim" and state.robot_connected(info.robot)):
-            await state.fleet.robot_back(info.robot)  # it joined, or is back: what waits, or what it can take over
+        if first:  # it joined: what waits for it, or what it can take over
+            await state.fleet.robot_back(info.robot)
+        elif info.robot in state.fleet.lost:
+            await state.fleet.revive()
 
     def on_sim_info(env: Envelope) -> None:
         state.announce(env.decode(SimInfo))

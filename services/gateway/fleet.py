@@ -40,6 +40,7 @@ HISTORY = 500  # the latest tasks whose durations the expectations are drawn fro
 RobotStatus = Literal["idle", "busy", "estopped", "lost"]
 MIN_REST_S = 1.0  # a running task that has taken longer than expected is expected to need at least this much more
 SIM_UNREACHABLE = "the simulator did not answer"
+ESTOP_WAIT_S = 600.0  # what an e-stopped robot's bid counts for its release: any robot that can start wins
 
 
 @dataclass(frozen=True)
@@ -50,6 +51,7 @@ class Bid:
     capable: bool
     why_not: str  # "" when capable
     idle: bool
+    estopped: bool  # its e-stop is engaged: what it is given waits for the release (ESTOP_WAIT_S in its cost)
     queued: int  # tasks waiting for it, beside the one it runs
     wait_s: float  # until it could begin this task
     cost_s: float  # until it would have finished it
@@ -149,9 +151,8 @@ class Fleet:
         info = state.robots.get(robot)
         if info is None:
             return "it has not announced itself"
-        unavailable = self._unavailable(robot)
-        if unavailable:
-            return "it is not connected" if unavailable == "lost" else "its emergency stop is engaged"
+        if self._unavailable(robot) == "lost":
+            return "it is not connected"  # (e-stopped, it takes tasks: they wait for the release, ESTOP_WAIT_S)
         missing = [p for p in PRIMITIVE_KINDS if p not in info.primitives]
         if missing:
             return f"its controller lacks {', '.join(missing)}, which the brain's skills are made of"
@@ -183,6 +184,9 @@ class Fleet:
             why = "it was lost while the task waited for it" if robot in exclude else self.why_not(robot, scene, inject)
             running, waiting = self._queue(robot)
             wait = sum(took.of(r.instruction) for r in waiting)
+            estopped = self._unavailable(robot) == "estopped"
+            if estopped:
+                wait += ESTOP_WAIT_S
             if running is not None:
                 track = self.state.book.track(running.id)
                 began = (track.picked_up_at or track.dispatched_at or now) if track else now
@@ -192,7 +196,8 @@ class Fleet:
                     robot=robot,
                     capable=not why,
                     why_not=why,
-                    idle=running is None and not waiting,
+                    idle=running is None and not waiting and not estopped,
+                    estopped=estopped,
                     queued=len(waiting),
                     wait_s=round(wait, 3),
                     cost_s=round(wait + expected, 3),
@@ -214,6 +219,8 @@ class Fleet:
         if best is None:
             why = "; ".join(f"{b.robot}: {b.why_not}" for b in bids)
             reason = "no robot can take it: " + (why or "no robot is connected (none has announced itself)")
+        elif best.estopped:
+            reason = f"{best.robot} can do it once its e-stop is released: no robot that can start it is there"
         elif best.idle:
             reason = f"{best.robot} is idle and can do it" + (
                 f" ({len([b for b in able if b.idle])} idle robots could: the lowest id)"
@@ -245,7 +252,8 @@ class Fleet:
             await self._dispatch(robot)
 
     async def _dispatch(self, robot: str) -> None:
-        if self._unavailable(robot):  # lost, or e-stopped: its queue waits (a skill would be refused)
+        estop = self.state.estops.get(robot)
+        if robot in self.lost or (estop is not None and estop.engaged):  # its queue waits (a skill would be refused)
             return
         running, waiting = self._queue(robot)
         if running is not None:
@@ -276,7 +284,7 @@ class Fleet:
         """An idle robot with nothing queued takes the longest-waiting task queued for another robot that was
         allocated (not named) and that it can do: a queue decided when the tasks came, on what tasks were expected
         to take, is not left waiting behind a busy robot while this one stands still."""
-        if self.why_not(robot, None, []):
+        if self.why_not(robot, None, []) or self._unavailable(robot):
             return None
         waiting = [
             rec
@@ -294,7 +302,7 @@ class Fleet:
                 if refused.startswith(SIM_UNREACHABLE):
                     return None  # every other task would go to the same simulator
                 continue
-            if rec.final or self._unavailable(robot):  # cancelled, or the robot went, while it was set up
+            if rec.final or robot in self.lost:  # cancelled, or the robot went, while it was set up
                 return None
             log.info("task %s moves from %s's queue to %s, idle first", rec.id, rec.robot, robot)
             reason = f"{robot} became idle with nothing queued before {rec.robot} was free: it takes the task over"
@@ -352,6 +360,13 @@ class Fleet:
             log.info("robot %s is back", robot)
         await self.dispatch_all()
         await self.dispatch(robot)
+
+    async def revive(self) -> None:
+        """Each lost robot whose announcer is alive again, and (lost with an executor) an executor too, is back."""
+        executors = any(s.startswith("executor/") for s in self.state.alive)
+        for robot, cause in sorted(self.lost.items()):
+            if self.state.robot_connected(robot) and (cause != "executor" or executors):
+                await self.robot_back(robot, cause)
 
     async def prompt_idle(self) -> None:
         """Every robot idle with nothing queued looks for a task to take over (after tasks were added or moved: two

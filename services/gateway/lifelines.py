@@ -97,10 +97,8 @@ class Lifelines:
     async def _appeared(self, source: str) -> None:
         service = source.split("/", 1)[0]
         log.info("%s is up", source)
-        if service in ("executor", "robot-sim"):  # a robot lost with a service like it, and announced, is back
-            for robot, cause in sorted(self.state.fleet.lost.items()):
-                if cause == service and self.state.robot_connected(robot):
-                    await self.state.fleet.robot_back(robot, cause)
+        if service in ("executor", "robot-sim"):  # a robot lost with such a service may be back
+            await self.state.fleet.revive()
         if service == "executor":
             await self.requeue()
         elif service == "robot-sim":

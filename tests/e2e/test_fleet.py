@@ -70,7 +70,7 @@ def test_a_lost_robots_task_fails_naming_it_and_its_queue_runs_elsewhere(cluster
     running, queued = post(cluster, STACK), post(cluster, PICK)
     assert record(cluster, running)["robot"] == SECOND and record(cluster, queued)["robot"] == SECOND
     bids = {b["robot"]: b for b in record(cluster, running)["allocation"]["bids"]}
-    assert not bids[FIRST]["capable"] and "emergency stop" in bids[FIRST]["why_not"]
+    assert bids[FIRST]["estopped"] and bids[FIRST]["cost_s"] > bids[SECOND]["cost_s"]
     until("the task running", lambda: record(cluster, running)["status"] == "running")
     assert record(cluster, queued)["status"] == "queued"
 
@@ -78,15 +78,15 @@ def test_a_lost_robots_task_fails_naming_it_and_its_queue_runs_elsewhere(cluster
     lost = cluster.wait_task(running, timeout_s=60)
     assert lost["status"] == "failed" and f"which drives {SECOND}" in lost["reason"], lost["reason"]
     view = {r["id"]: r for r in robots(cluster)}
-    assert view[SECOND]["status"] == "lost" and view[SECOND]["queue"] == [queued]
-    waiting = record(cluster, queued)  # no robot could take it: the first is still e-stopped
-    assert waiting["status"] == "queued" and "emergency stop" in waiting["allocation"]["waiting"]
+    assert view[SECOND]["status"] == "lost" and view[SECOND]["queue"] == []
+    waiting = record(cluster, queued)  # allocated again, to the first, where it waits for the e-stop's release
+    assert waiting["robot"] == FIRST and waiting["status"] == "queued", waiting["allocation"]
+    assert f"{SECOND} was lost" in waiting["allocation"]["reason"]
+    assert waiting["allocation"]["history"][0]["robot"] == SECOND
 
-    httpx.post(f"{cluster.url}/robots/{FIRST}/release", timeout=10)  # free again: it takes the lost robot's task
+    httpx.post(f"{cluster.url}/robots/{FIRST}/release", timeout=10)  # released: it runs the lost robot's task
     moved = cluster.wait_task(queued, timeout_s=240)
     assert moved["robot"] == FIRST and moved["status"] == "succeeded", (moved["allocation"], moved["result"])
-    assert "takes the task over" in moved["allocation"]["reason"]
-    assert moved["allocation"]["history"][0]["robot"] == SECOND
 
     cluster.supervisor().startProcess(f"robot-sim-{SECOND}")  # back: it takes tasks again
     until("the robot back", lambda: {r["id"]: r for r in robots(cluster)}[SECOND]["status"] == "idle")

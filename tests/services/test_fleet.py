@@ -130,10 +130,14 @@ async def test_a_robot_that_cannot_do_it_does_not_bid(gateways: Gateways, hub: M
     assert rec.robot == B and b.setups == [task_id] and a.setups == []
     bids = {bid["robot"]: bid for bid in rec.allocation["bids"]}
     assert not bids[A]["capable"] and "unknown scene 'tea_pouring'" in bids[A]["why_not"]
-    gw.state.estops[B] = EStop(engaged=True, reason="test")
-    resp = await gw.client.post("/tasks", json={"instruction": PICK, "scene": {"name": "tea_pouring"}})
+    gw.state.estops[B] = EStop(engaged=True, reason="test")  # e-stopped, it still takes tasks: they wait for it
+    waits = await gw.submit(scene={"name": "tea_pouring"})
+    rec = gw.record(waits)
+    assert rec.robot == B and "once its e-stop is released" in rec.allocation["reason"]
+    assert {bid["robot"]: bid for bid in rec.allocation["bids"]}[B]["estopped"]
+    resp = await gw.client.post("/tasks", json={"instruction": PICK, "scene": {"name": "kitchen"}})
     assert resp.status_code == 422
-    assert "arm-a: unknown scene" in resp.json()["error"] and "arm-b: its emergency stop" in resp.json()["error"]
+    assert "arm-a: unknown scene 'kitchen'" in resp.json()["error"] and "arm-b: unknown scene" in resp.json()["error"]
     for r in (a, b):
         await r.close()
 

@@ -203,6 +203,8 @@ async def create_task(request: Request, state: State) -> Any:
         allocation = {"robot": robot, "by": "request", "reason": "the task names it", "at": time.time()}
     else:
         await state.any_robot()  # right after start-up, the robots' first announcements
+        if task.scene is not None:
+            await state.any_sim()  # and their simulators' (the scenes and anomalies they offer)
         chosen, allocation = state.fleet.allocate(task.instruction, task.scene, task.inject)
         if chosen is None:
             return problem(422, str(allocation["reason"]))
