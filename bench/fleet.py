@@ -16,7 +16,8 @@ The goals: allocation p99 <= 50 ms, 0 lost, 0 run twice.
 
 `--netns` runs it on hosts of this machine (root: a brain host and a robot host per robot as network namespaces,
 deploy/netns.py), and cuts robot host 2's link once half the tasks have ended, for 10 s: how long until its robot is
-reported lost, until nothing allocated waits for it, and until it is back after the restore.
+reported lost, until nothing allocated waits for it, and until it is back after the restore; then kills the brain
+host's router, and times from its new start until every robot is connected again.
 
 `--soak SECONDS` instead keeps `--robots` robots busy that long (a task posted whenever fewer than two per robot are
 pending) and prints each process's memory at the start, after five minutes and at the end (and each minute), and the
@@ -153,7 +154,28 @@ def cut_and_restore(hosts: OnHosts, http: httpx.Client, ids: list[str], down_s: 
     time.sleep(max(0.0, down_s - (time.monotonic() - t_cut)))
     hosts.net.restore(2)
     back_s = watch(lambda: view()[robot]["status"] != "lost")
-    return {"cut_lost_s": lost_s, "cut_queue_moved_s": requeued_s, "restored_back_s": back_s}
+    # The hub's router killed (supervisord starts it again): how long from its new start until every robot is
+    # connected again, as the gateway sees it.
+    assert hosts.brain is not None
+    old = hosts.brain.kill("router")
+    watch(lambda: hosts.brain is not None and hosts.brain.info("router")["pid"] not in (0, old), 60)
+    t_up = time.monotonic()
+    while True:  # the robot hosts' routers and every service join the new router (the gateway too)
+        try:
+            if all(r["connected"] for r in view().values()) and len(view()) == len(hosts.robot_hosts):
+                break
+        except httpx.HTTPError:
+            pass
+        if time.monotonic() - t_up > 120:
+            break
+        time.sleep(0.05)
+    rejoined_s = round(time.monotonic() - t_up, 2)
+    return {
+        "cut_lost_s": lost_s,
+        "cut_queue_moved_s": requeued_s,
+        "restored_back_s": back_s,
+        "hub_restart_all_back_s": rejoined_s,
+    }
 
 
 def summary(
