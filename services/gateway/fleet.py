@@ -117,23 +117,15 @@ class Fleet:
                 running = rec
         return running, waiting
 
-    def queue(self, robot: str) -> list[str]:
-        """The ids of the tasks waiting for `robot`, oldest first (GET /robots)."""
-        return [rec.id for rec in self._queue(robot)[1]]
-
-    def running(self, robot: str) -> str | None:
-        rec = self._queue(robot)[0]
-        return rec.id if rec is not None else None
-
-    def status(self, robot: str) -> RobotStatus:
-        """idle, busy (it runs a task), estopped or lost (its announcer is gone). A robot announced by no known
-        source is taken as it comes, as allocation takes it."""
+    def glance(self, robot: str) -> tuple[RobotStatus, str | None, list[str]]:
+        """What a viewer sees of the robot (GET /robots, GET /events): its status, the task it runs and the tasks
+        waiting for it, oldest first, from one look at the book."""
+        running, waiting = self._queue(robot)
         why = self._unavailable(robot)
-        if why == "lost":
-            return "lost"
-        if why == "estopped":
-            return "estopped"
-        return "busy" if self.running(robot) else "idle"
+        status: RobotStatus = "lost" if why == "lost" else "estopped" if why == "estopped" else "idle"
+        if status == "idle" and running is not None:
+            status = "busy"
+        return status, (running.id if running else None), [rec.id for rec in waiting]
 
     def _unavailable(self, robot: str) -> str:
         """ "lost" (lost, or its announcer's token is gone), "estopped", or "" when it may be handed a task now. A

@@ -23,13 +23,14 @@ def robot_line(state: GatewayState, robot: str) -> dict[str, Any]:
     """What a viewer of the robot wants at a glance: connected, its status, its e-stop, the task and the skill it runs,
     how many tasks wait for it."""
     estop, robot_state = state.estops.get(robot), state.states.get(robot)
+    status, task, queue = state.fleet.glance(robot)
     return {
         "id": robot,
         "connected": state.robot_connected(robot),
         "estop": {"engaged": estop.engaged, "reason": estop.reason} if estop else {"engaged": False, "reason": ""},
-        "status": state.fleet.status(robot),
-        "task": state.fleet.running(robot),
-        "queued": len(state.fleet.queue(robot)),
+        "status": status,
+        "task": task,
+        "queued": len(queue),
         "skill": robot_state.skill if robot_state is not None else None,
     }
 

@@ -72,12 +72,12 @@ OptionalReason = Annotated[EStopBody | None, Body()]
 
 def view(state: GatewayState, robot: str) -> Robot:
     info, sim, estop = state.robots[robot], state.sims.get(robot), state.estops.get(robot)
-    running = state.fleet.running(robot)
+    status, running, queue = state.fleet.glance(robot)
     return Robot(
         id=robot,
         connected=state.robot_connected(robot),
-        status=state.fleet.status(robot),
-        queue=state.fleet.queue(robot),
+        status=status,
+        queue=queue,
         scene=sim.scene if sim else None,
         skills=skill_specs(),
         primitives=info.primitives,
