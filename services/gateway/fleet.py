@@ -41,6 +41,7 @@ RobotStatus = Literal["idle", "busy", "estopped", "lost"]
 MIN_REST_S = 1.0  # a running task that has taken longer than expected is expected to need at least this much more
 SIM_UNREACHABLE = "the simulator did not answer"
 ESTOP_WAIT_S = 600.0  # what an e-stopped robot's bid counts for its release: any robot that can start wins
+RESEND_S = 5.0  # a task handed to an executor and not picked up this long after it was sent is sent again
 
 
 @dataclass(frozen=True)
@@ -89,6 +90,7 @@ class Fleet:
         # nothing is handed to them until that is back
         self.lost: dict[str, str] = {}
         self._lock = asyncio.Lock()
+        self._sent: dict[str, float] = {}  # task -> when it was last sent to its executor (not yet picked up)
         state.book.on_freed = self.dispatch
 
     # -- what things take
@@ -267,10 +269,33 @@ class Fleet:
             submitted_at=rec.timings.get("submitted_at", 0.0),
             brain=rec.brain,
         )
+        self._sent[rec.id] = time.time()
         try:
             await self.state.bus.publish(keys.task_request(rec.id), request)
         except BusError as exc:  # handed over all the same: sent again when an executor appears (redispatch)
             log.warning("task %s could not be handed to %s's executor: %s", rec.id, rec.robot, exc)
+
+    async def resend_stale(self) -> None:
+        """Send again each task handed over and not picked up within RESEND_S of its last sending: what is published
+        while a link is down, or before the executor's subscription has reached the gateway's router, is lost (an
+        executor ignores a task it has already)."""
+        book, now = self.state.book, time.time()
+        waiting = set()
+        for rec in book.queued():
+            track = book.track(rec.id)
+            if track is None or track.dispatched_at is None or rec.robot in self.lost:
+                continue
+            waiting.add(rec.id)
+            if now - self._sent.get(rec.id, track.dispatched_at) >= RESEND_S:
+                log.info(
+                    "task %s: not picked up by %s's executor %.0f s after it was sent: sent again",
+                    rec.id,
+                    rec.robot,
+                    now - self._sent.get(rec.id, track.dispatched_at),
+                )
+                await self._send(rec)
+        for task_id in set(self._sent) - waiting:
+            del self._sent[task_id]
 
     async def _take_over(self, robot: str) -> TaskRecord | None:
         """An idle robot with nothing queued takes the longest-waiting task queued for another robot that was
@@ -354,11 +379,20 @@ class Fleet:
         await self.dispatch(robot)
 
     async def revive(self) -> None:
-        """Each lost robot whose announcer is alive again, and (lost with an executor) an executor too, is back."""
+        """Each lost robot whose announcer is alive again, and what it was lost with (an executor, its perception)
+        too, is back."""
         executors = any(s.startswith("executor/") for s in self.state.alive)
         for robot, cause in sorted(self.lost.items()):
-            if self.state.robot_connected(robot) and (cause != "executor" or executors):
+            if not self.state.robot_connected(robot):
+                continue
+            if (cause != "executor" or executors) and (cause != "perception" or self.sees(robot)):
                 await self.robot_back(robot, cause)
+
+    def sees(self, robot: str) -> bool:
+        """Whether a perception serves `robot`'s camera: one named after it (a fleet's are, FB_INSTANCE), or one
+        named after no robot (it may serve any: the robot is blind only when none is left)."""
+        instances = {s.split("/", 1)[1] for s in self.state.alive if s.startswith("perception/")}
+        return robot in instances or any(i not in self.state.robots for i in instances)
 
     async def prompt_idle(self) -> None:
         """Every robot idle with nothing queued looks for a task to take over (after tasks were added or moved: two

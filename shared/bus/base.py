@@ -498,13 +498,29 @@ class Bus(ABC):
     @abstractmethod
     def _declare_token(self, key: str) -> None: ...
 
-    def watch_alive(self, key_expr: str, on_change: Callable[[str, bool], None]) -> None:
-        """Call `on_change(key, alive)` on the loop for each token alive now (history), then each appearing or gone."""
+    def watch_alive(
+        self,
+        key_expr: str,
+        on_change: Callable[[str, bool], None],
+        on_unseen: Callable[[str], None] | None = None,
+    ) -> None:
+        """Call `on_change(key, alive)` on the loop for each token alive now (history), then each appearing or gone.
+
+        A token withdrawn because this session lost its own router (it died, or the link to it) says nothing of the
+        token's service, which may run on: with `on_unseen`, such a withdrawal is `on_unseen(key)`, not
+        `on_change(key, False)`. The token comes back as `on_change(key, True)` once the session is linked again
+        (`linked`)."""
         self._check_boundary(key_expr, "watch the liveliness of")
-        self._watch_alive(key_expr, on_change)
+        self._watch_alive(key_expr, on_change, on_unseen or (lambda key: on_change(key, False)))
 
     @abstractmethod
-    def _watch_alive(self, key_expr: str, on_change: Callable[[str, bool], None]) -> None: ...
+    def _watch_alive(
+        self, key_expr: str, on_change: Callable[[str, bool], None], on_unseen: Callable[[str], None]
+    ) -> None: ...
+
+    def linked(self) -> bool:
+        """Whether this session is connected to a router now (a bus with no router to lose is always linked)."""
+        return True
 
     async def alive(self, key_expr: str, timeout: float = 1.0) -> list[str]:
         """Keys of the liveliness tokens alive now."""

@@ -237,13 +237,27 @@ class ZenohBus(Bus):
     def _declare_token(self, key: str) -> None:
         self._entities.append(self._session.liveliness().declare_token(key))
 
-    def _watch_alive(self, key_expr: str, on_change: Callable[[str, bool], None]) -> None:
+    def _watch_alive(
+        self, key_expr: str, on_change: Callable[[str, bool], None], on_unseen: Callable[[str], None]
+    ) -> None:
 
-        def on_sample(sample: Any) -> None:
-            alive = sample.kind == zenoh.SampleKind.PUT
-            self._loop.call_soon_threadsafe(on_change, str(sample.key_expr), alive)
+        def on_sample(sample: Any) -> None:  # on Zenoh's thread: whether the link is there is asked here, at once
+            key = str(sample.key_expr)
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._loop.call_soon_threadsafe(on_change, key, True)
+            elif not self.linked():  # the session's router went (with it, every token of other sessions)
+                self._loop.call_soon_threadsafe(on_unseen, key)
+            else:
+                self._loop.call_soon_threadsafe(on_change, key, False)
 
         self._entities.append(self._session.liveliness().declare_subscriber(key_expr, on_sample, history=True))
+
+    def linked(self) -> bool:
+        """Whether the session has a router now. Zenoh withdraws the tokens of every other session once its router's
+        link closes; most often the router is already out of `session.info.routers_zid()` when the first withdrawal
+        is reported, not always (checked on zenoh 1.10): a watcher that must tell the two apart looks again a moment
+        later (the gateway's lifelines)."""
+        return bool(list(self._session.info.routers_zid()))
 
     async def _alive(self, key_expr: str, timeout: float) -> list[str]:
         def blocking() -> list[str]:

@@ -103,11 +103,17 @@ def test_a_cut_link_loses_its_robot_and_nothing_else_and_it_rejoins(cell: Cell) 
     assert back["status"] == "succeeded", back["result"]
 
 
-def test_every_robot_is_back_after_the_brain_hosts_router_restarts(cell: Cell) -> None:
+def test_every_robot_is_back_after_the_brain_hosts_router_restarts_and_its_task_ran_on(cell: Cell) -> None:
+    """A robot host keeps its router, its robot and its task while the hub's router is away: the gateway sees its
+    robots again when the hub is back and learns what happened meanwhile (lifelines.py)."""
+    running = cell.post({**STACK, "robot": robot_id(3)})
+    cell.until("the task running", lambda: cell.record(running)["status"] == "running")
     old = cell.brain.kill("router")
     cell.until("the hub's router back", lambda: cell.brain.info("router")["pid"] not in (0, old), timeout_s=60)
     cell.brain.wait_healthy(timeout_s=60)
     cell.until("every robot connected again", lambda: all(r["connected"] for r in cell.view().values()))
+    rec = cell.done(running)
+    assert rec["status"] == "succeeded", (rec["reason"], rec["result"])
     tasks = [cell.post(PICK) for _ in range(ROBOTS)]
     recs = [cell.done(t) for t in tasks]
     assert all(r["status"] == "succeeded" for r in recs), [r["result"] for r in recs]

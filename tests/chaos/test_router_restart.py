@@ -76,10 +76,25 @@ async def check_reconnect(cluster: Cluster, a: ZenohBus, b: ZenohBus) -> None:
         except BusError:
             return False
 
+    # b's watch: a token withdrawn because b's own router died is unseen, not gone (the gateway's lifelines)
+    changes: list[tuple[str, bool | None]] = []
+    b.watch_alive(
+        keys.ALL_SERVICE_TOKENS, lambda k, alive: changes.append((k, alive)), lambda k: changes.append((k, None))
+    )
+
+    async def seen(change: tuple[str, bool | None]) -> bool:
+        return change in changes
+
     for stage in ("before", "after"):
         await until(f"{stage} the router's death: the token", token_seen)
+        await until(f"{stage} the router's death: the token watched", lambda: seen((token, True)))
         await until(f"{stage} the router's death: the sample", received(stage))
         await until(f"{stage} the router's death: the answer", answered)
+        assert b.linked()
         if stage == "before":
             old = cluster.kill("router")
+            await until("the token unseen as b's router died", lambda: seen((token, None)))
+            assert not b.linked() and (token, False) not in changes, changes
+            changes.clear()
             cluster.wait_up("router", not_pid=old)
+    assert (token, False) not in changes, changes

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from services.gateway.fleet import DEFAULT_TASK_S
-from shared.bus import MemoryHub, keys
+from services.gateway.fleet import DEFAULT_TASK_S, RESEND_S
+from shared.bus import MemoryBus, MemoryHub, keys
 from shared.messages import (
     PRIMITIVE_KINDS,
     EStop,
@@ -253,3 +253,101 @@ async def test_a_task_handed_over_that_ended_while_the_gateway_was_down_is_caugh
     await eventually(lambda: gw.record(first).final, what="the result caught up")
     await eventually(lambda: (second, A) in handed(probe), what="the next handed over")
     await a.close()
+
+
+async def test_a_gateway_that_loses_its_own_router_fails_nothing_and_catches_up_once_linked(
+    gateways: Gateways, hub: MemoryHub, probe: Probe
+) -> None:
+    """The hub's router died: every token is withdrawn from the gateway at once, though the robots run on."""
+    a, b = Robot(hub, A), Robot(hub, B)
+    gw = await fleet(gateways, hub, a, b)
+    on_a, on_b = await gw.submit(), await gw.submit()
+    await a.executor.event(on_a, "planning")
+    await b.executor.event(on_b, "planning")
+    bus = gw.state.bus
+    assert isinstance(bus, MemoryBus)
+    bus.lose_link()
+    await eventually(lambda: not gw.state.alive, what="every service unseen")
+    assert gw.lifelines.unseen and not gw.record(on_a).final and not gw.record(on_b).final
+    assert {r["id"]: r["status"] for r in (await gw.client.get("/robots")).json()} == {A: "lost", B: "lost"}
+
+    # A's run ended while the gateway saw nothing: its result was published into the void.
+    result = TaskResult(task_id=on_a, robot=A, instruction=PICK, outcome="completed", timings={"total_s": 3.0})
+
+    async def standing(req: TaskQuery) -> TaskStanding:
+        if req.task_id == on_a:
+            return TaskStanding(task_id=req.task_id, standing="ended", result=result)
+        return TaskStanding(task_id=req.task_id, standing="running")
+
+    a.executor.bus.serve(keys.executor_tasks(A), TaskQuery, standing)
+    b.executor.bus.serve(keys.executor_tasks(B), TaskQuery, standing)
+    bus.relink()
+    await eventually(lambda: gw.record(on_a).final, what="the result caught up")
+    assert gw.record(on_a).status == "succeeded", gw.record(on_a).reason
+    await eventually(lambda: not gw.lifelines.unseen, what="every service seen again")
+    assert not gw.record(on_b).final and not gw.state.fleet.lost
+    for r in (a, b):
+        await r.close()
+
+
+async def test_a_robot_not_seen_again_after_the_gateways_relink_is_lost(gateways: Gateways, hub: MemoryHub) -> None:
+    a, b = Robot(hub, A), Robot(hub, B)
+    gw = await fleet(gateways, hub, a, b)
+    gw.lifelines.relink_grace_s = 0.5
+    on_a, on_b = await gw.submit(), await gw.submit()
+    await a.executor.event(on_a, "planning")
+    await b.executor.event(on_b, "planning")
+    bus = gw.state.bus
+    assert isinstance(bus, MemoryBus)
+    bus.lose_link()
+    await eventually(lambda: not gw.state.alive, what="every service unseen")
+    await b.bus.close()  # B's robot-sim died meanwhile: nothing of it reaches the gateway
+    bus.relink()
+    await eventually(lambda: gw.record(on_b).final, what="B's task failed once B was not seen again")
+    rec = gw.record(on_b)
+    assert rec.status == "failed" and f"which drives {B}, died" in rec.reason, rec.reason
+    assert gw.state.fleet.lost == {B: "robot-sim"} and not gw.record(on_a).final
+    await a.close()
+    await b.executor.bus.close()
+
+
+async def test_a_task_handed_over_and_not_picked_up_is_sent_again(
+    gateways: Gateways, hub: MemoryHub, probe: Probe
+) -> None:
+    a = Robot(hub, A)
+    gw = await fleet(gateways, hub, a)
+    task_id = await gw.submit(robot=A)
+    await eventually(lambda: handed(probe) == [(task_id, A)], what="handed over")
+    fleet_ = gw.state.fleet
+    await fleet_.resend_stale()
+    assert handed(probe) == [(task_id, A)]  # sent just now: not yet
+    fleet_._sent[task_id] -= RESEND_S  # as if sent RESEND_S ago, into a link that was down
+    await fleet_.resend_stale()
+    await eventually(lambda: handed(probe) == [(task_id, A), (task_id, A)], what="sent again")
+    await a.executor.event(task_id, "planning")  # picked up: never sent again
+    fleet_._sent[task_id] = 0.0
+    await eventually(lambda: getattr(gw.state.book.track(task_id), "picked_up_at", None) is not None, what="picked up")
+    await fleet_.resend_stale()
+    assert task_id not in fleet_._sent
+    await a.executor.event(task_id, "planning")  # one more message through: a late sending would be seen by now
+    assert len(handed(probe)) == 2
+    await a.close()
+
+
+async def test_a_robots_perception_that_dies_fails_its_task_alone(gateways: Gateways, hub: MemoryHub) -> None:
+    a, b = Robot(hub, A), Robot(hub, B)
+    eyes = {}
+    for robot in (A, B):  # a fleet's perceptions are named after their robots
+        eyes[robot] = MemoryBus(hub, "perception", instance=robot)
+        eyes[robot].declare_token(keys.service_token("perception", robot))
+    gw = await fleet(gateways, hub, a, b)
+    on_a, on_b = await gw.submit(), await gw.submit()
+    await a.executor.event(on_a, "planning")
+    await b.executor.event(on_b, "planning")
+    await eyes[A].close()
+    await eventually(lambda: gw.record(on_a).final, what="A's task failed")
+    assert "perception (perception/arm-a) died" in gw.record(on_a).reason
+    assert not gw.record(on_b).final
+    for r in (a, b):
+        await r.close()
+    await eyes[B].close()
