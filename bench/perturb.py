@@ -36,6 +36,7 @@ AXES: dict[str, list[Any]] = {
     "camera_error_deg": [0.5, 1.0, 2.0],
     "friction_scale": [0.8, 0.6, 0.4],
     "mass_scale": [1.5, 2.5, 4.0],
+    "distractors": [1, 2, 4],
 }
 TASKS = ["block_picking", "block_stacking", "drawer_closing", "button_pressing"]
 QUICK_TASKS = ["block_picking", "block_stacking"]

@@ -17,6 +17,9 @@ import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from sim import robot_model as rm
+from sim.anomalies.placement import centre, find_spot, footprint
+
 if TYPE_CHECKING:
     from services.perception.calibration import Calibration
     from shared.messages import Perturb
@@ -110,7 +113,35 @@ def apply(world: World, p: Perturb | None, seed: int) -> dict[str, object]:
             m.body_mass[b] *= p.mass_scale
             m.body_inertia[b] *= p.mass_scale
         set_constants(m)
+    if p.distractors:  # last, from a stream of their own: the other axes' draws do not move with them
+        drawn["distractors"] = place_distractors(
+            world, p.distractors, np.random.default_rng([int(seed), PERTURB_STREAM, 2])
+        )
     return drawn
+
+
+def place_distractors(world: World, n: int, rng: np.random.Generator) -> dict[str, list[float]]:
+    """Put `n` of the distractors (robot_model.DISTRACTORS) on the table, each clear of everything there and
+    2-15 cm beside one of the scene's entities (so among them, in the camera's view); a distractor whose twin is in
+    the scene is left out. Where each went (x, y), for the record; fewer than `n` where the table has no room."""
+    twins = rm.DISTRACTOR_TWINS
+    allowed = [d for d in rm.DISTRACTORS if twins.get(d.name) not in world.scene_objects]
+    chosen = [allowed[i] for i in sorted(rng.choice(len(allowed), size=min(n, len(allowed)), replace=False))]
+    anchors = sorted(world.scene_objects)
+    placed: dict[str, list[float]] = {}
+    for spec in chosen:
+        for _ in range(20):
+            anchor = anchors[int(rng.integers(len(anchors)))]
+            r = footprint(spec)
+            dist = footprint(world.objects[anchor]) + r + float(rng.uniform(0.02, 0.15))  # beside it, up to 15 cm off
+            xy = find_spot(world, rng, centre(world, anchor), dist, r)
+            if xy is not None:
+                yaw = float(rng.uniform(0.0, math.pi / 2))
+                quat = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+                world.add_prop(spec.name, np.array([xy[0], xy[1], rm.TABLE_Z + spec.half_size[2] + 0.001]), quat)
+                placed[spec.name] = [round(float(xy[0]), 4), round(float(xy[1]), 4)]
+                break
+    return placed
 
 
 def reported_calibration(true: Calibration, p: Perturb | None, seed: int) -> tuple[Calibration, dict[str, object]]:

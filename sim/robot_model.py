@@ -95,13 +95,45 @@ PROPS = (
         "obstacle_2", "purple", (0.55, 0.2, 0.7, 1.0), half_size=(0.025, 0.025, 0.04), mass=0.15, kind="obstacle"
     ),
 )
+# Objects no task names, parked as the props are, that a perturbation (Perturb.distractors, sim.perturb) puts on the
+# table: two of kinds the workcell's catalogue knows (a yellow toy cube and a grey can, as toy_storing's toy and
+# trash_sorting's can_1; a scene with such an object is given none of its twin) and two it does not (perception
+# reports them as unknown objects).
+DISTRACTORS = (
+    ObjectSpec(
+        "distractor_1", "yellow", (0.95, 0.8, 0.1, 1.0), half_size=(0.025, 0.025, 0.025), mass=0.05, kind="distractor"
+    ),
+    ObjectSpec(
+        "distractor_2",
+        "silver",
+        (0.75, 0.75, 0.78, 1.0),
+        half_size=(0.022, 0.022, 0.035),
+        mass=0.08,
+        shape="cylinder",
+        kind="distractor",
+    ),
+    ObjectSpec(
+        "distractor_3", "pink", (0.95, 0.45, 0.7, 1.0), half_size=(0.018, 0.018, 0.018), mass=0.03, kind="distractor"
+    ),
+    ObjectSpec(
+        "distractor_4",
+        "olive",
+        (0.45, 0.45, 0.1, 1.0),
+        half_size=(0.02, 0.02, 0.025),
+        mass=0.04,
+        shape="cylinder",
+        kind="distractor",
+    ),
+)
+DISTRACTOR_TWINS = {"distractor_1": "toy", "distractor_2": "can_1"}  # the known object each looks like
+SPARES = PROPS + DISTRACTORS  # every parked body a scene may be given
 OCCLUDER = "occluder"
 FLOOR_Z = -0.75
 
 
 def prop_park(i: int) -> tuple[float, float, float]:
-    """Parking spot of PROPS[i]: just above the floor, well outside the camera's view."""
-    return (1.8, -1.6 + 0.3 * i, FLOOR_Z + PROPS[i].half_size[2])
+    """Parking spot of SPARES[i]: just above the floor, well outside the camera's view."""
+    return (1.8, -1.6 + 0.3 * i, FLOOR_Z + SPARES[i].half_size[2])
 
 
 OCCLUDER_PARK = (3.0, 3.0, FLOOR_Z - 1.0)
@@ -162,14 +194,14 @@ def build_mjcf(objects: tuple = (), width: int = 320, height: int = 240, props: 
 
     objects may mix ObjectSpec (free, graspable, welded at grasp) and fixtures (sim.fixtures:
     bodies fixed to the table, possibly with a sliding part), which bring their own XML.
-    props adds the spare bodies anomaly injection brings in (PROPS, OCCLUDER; see sim.props).
+    props adds the spare bodies anomaly injection and perturbations bring in (PROPS, DISTRACTORS, OCCLUDER).
     """
     fixtures = [o for o in objects if not isinstance(o, ObjectSpec)]
     objects = tuple(o for o in objects if isinstance(o, ObjectSpec))
     prop_xml = ""
     if props:
-        prop_xml = "".join(_object_xml(p, prop_park(i), parked=True) for i, p in enumerate(PROPS)) + _occluder_xml()
-        objects = objects + PROPS
+        prop_xml = "".join(_object_xml(p, prop_park(i), parked=True) for i, p in enumerate(SPARES)) + _occluder_xml()
+        objects = objects + SPARES
     # One inactive weld per object: switched on at grasp with the measured relative pose written
     # into eq_data. The field notes measured ~3 mm of creep in a 5 s transport with friction alone;
     # the weld removes it, and switching it off releases cleanly (also the lever for drop injection).
@@ -179,7 +211,7 @@ def build_mjcf(objects: tuple = (), width: int = 320, height: int = 240, props: 
         f'\n    <weld name="{weld_name(o.name)}" body1="{GRIPPER_BODY}" body2="{o.name}" active="false" {_WELD}/>'
         for o in objects
     )
-    objs = "".join(_object_xml(o) for o in objects if o not in PROPS) + "".join(f.xml() for f in fixtures) + prop_xml
+    objs = "".join(_object_xml(o) for o in objects if o not in SPARES) + "".join(f.xml() for f in fixtures) + prop_xml
     excludes = "".join(f.contact_xml() for f in fixtures)
     return f"""<mujoco model="frankenbot_ur5e">
   <compiler angle="radian" autolimits="true"/>

@@ -25,7 +25,7 @@ class World:
         loose = [o for o in objects if not getattr(o, "entity", True)]
         objects = tuple(o for o in objects if getattr(o, "entity", True))
         self.scene_objects = {o.name: o for o in objects}
-        self.props = {p.name: p for p in rm.PROPS}
+        self.props = {p.name: p for p in rm.SPARES}  # the anomalies' props and the perturbations' distractors
         self.objects = dict(self.scene_objects)
         self.free = [o.name for o in objects if isinstance(o, rm.ObjectSpec)]
         entities = {**self.scene_objects, **self.props}

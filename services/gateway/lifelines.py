@@ -29,13 +29,11 @@ from typing import Any
 
 from services.gateway.book import TaskRecord
 from services.gateway.deps import GatewayState
-from services.gateway.fleet import RESEND_S
+from services.gateway.fleet import RESEND_S, SIM_UNREACHABLE
 from shared.bus import keys
-from shared.errors import BadMessage, BusError, RemoteError
+from shared.errors import BadMessage, BusError
 from shared.messages import (
     PlanRequest,
-    SetupReply,
-    SetupRequest,
     TaskCancel,
     TaskQuery,
     TaskRefereed,
@@ -338,14 +336,9 @@ class Lifelines:
 
     async def set_up_again(self) -> None:
         """Give the simulators the scenes of the tasks still queued (a robot-sim that restarted lost them)."""
-        timeout = self.state.settings.query_timeout_s
         for rec in self.state.book.queued():
-            if rec.scene is None:
-                continue
-            setup = SetupRequest(task_id=rec.id, scene=rec.scene, inject=rec.inject, instruction=rec.instruction)
-            try:
-                await self.state.bus.query(keys.sim_setup(rec.robot), setup, SetupReply, timeout)
-            except RemoteError as exc:
-                await self.fail(rec, f"the simulator refuses the task's scene now: {exc.message}")
-            except BusError as exc:
-                log.warning("task %s: its scene could not be set up again on %s: %s", rec.id, rec.robot, exc)
+            refused = await self.state.fleet.set_up(rec, rec.robot)
+            if refused.startswith(SIM_UNREACHABLE):
+                log.warning("task %s: its scene could not be set up again on %s: %s", rec.id, rec.robot, refused)
+            elif refused:
+                await self.fail(rec, f"the simulator refuses the task's scene now: {refused}")

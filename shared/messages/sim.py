@@ -62,6 +62,14 @@ class Perturb(BaseModel):
         "a factor on the objects' and fixtures' sliding friction (the gripper's pads and the table keep theirs)",
     )
     mass_scale: float | None = _optional(0.2, 5.0, "a factor on every object's mass (and inertia)")
+    distractors: StrictInt | None = Field(
+        default=None,
+        ge=0,
+        le=4,
+        description="this many objects no task names put on the table among the scene's (0-4; which, and where, "
+        "drawn from the seed): a yellow cube and a grey can the workcell's catalogue knows (as the toy and can_1), a "
+        "pink cube and an olive cylinder it does not",
+    )
 
     @field_validator("*", mode="before")
     @classmethod

@@ -36,7 +36,7 @@ def test_model_compiles_with_expected_structure() -> None:
     assert all(m.actuator_gaintype[i] == mujoco.mjtGain.mjGAIN_FIXED for i in range(m.nu))
     assert m.camera(rm.CAMERA).id >= 0 and m.site(rm.TCP_SITE).id >= 0
     welds = [i for i in range(m.neq) if m.eq_type[i] == mujoco.mjtEq.mjEQ_WELD]
-    assert len(welds) == len(scene.objects) + len(rm.PROPS)  # the props are graspable too
+    assert len(welds) == len(scene.objects) + len(rm.SPARES)  # the props and distractors are graspable too
     assert not any(m.eq_active0[i] for i in welds)  # declared inactive
     for o in scene.objects:
         assert m.body_mass[m.body(o.name).id] == pytest.approx(0.05)

@@ -13,6 +13,8 @@ from scipy.spatial.transform import Rotation
 
 from shared.messages import Perturb
 from sim import SimBrainstem
+from sim import robot_model as rm
+from sim.anomalies.placement import footprint
 
 SCENE, SEED = "block_picking", 3
 
@@ -106,3 +108,37 @@ def test_the_reported_calibration_is_off_by_the_error_and_the_camera_is_not(bs: 
     np.testing.assert_array_equal(frame(bs), clean)  # the camera itself did not move
     bs.reset(SCENE, SEED)
     assert bs.camera.reported is bs.camera.calib
+
+
+def test_distractors_stand_clear_among_the_scene_and_perception_sees_them_as_what_they_look_like(
+    bs: SimBrainstem,
+) -> None:
+    bs.reset(SCENE, SEED)
+    where, clean = poses(bs), sorted(o["name"] for o in bs.perceive())
+    bs.reset(SCENE, SEED, perturbation=Perturb(distractors=4))
+    placed = bs.perturbed["distractors"]
+    assert isinstance(placed, dict) and sorted(placed) == [f"distractor_{i}" for i in range(1, 5)]
+    w = bs.world
+    for name in placed:
+        bottom = w.object_bottom_z(name) - rm.TABLE_Z
+        assert 0.0 <= bottom < 0.005 and name in w.objects, (name, bottom)  # on the table, a scene object now
+        xy = w.object_pos(name)[:2]
+        for other in where:
+            gap = float(np.linalg.norm(xy - where[other][:2]))
+            assert gap > footprint(w.objects[name]) + footprint(w.objects[other]), (name, other, gap)
+    assert all(np.allclose(where[n], w.object_pos(n)) for n in where)  # the seed's poses, unperturbed
+    seen = sorted(o["name"] for o in bs.perceive())
+    assert seen == sorted([*clean, "toy", "can_1", "unknown_1", "unknown_2"]), seen  # twins named, others unknown
+    again = dict(placed)
+    bs.reset(SCENE, SEED, perturbation=Perturb(distractors=4))
+    assert bs.perturbed["distractors"] == again  # repeats exactly
+    bs.reset(SCENE, SEED)
+    assert sorted(bs.world.objects) == sorted(where) and sorted(o["name"] for o in bs.perceive()) == clean
+
+
+def test_a_scene_with_a_distractors_twin_is_given_none_of_it(bs: SimBrainstem) -> None:
+    bs.reset("toy_storing", SEED, perturbation=Perturb(distractors=4))
+    placed = bs.perturbed["distractors"]
+    assert isinstance(placed, dict) and "distractor_1" not in placed and len(placed) == 3, placed  # its toy's twin
+    with pytest.raises(ValidationError, match="distractors"):
+        Perturb(distractors=5)
