@@ -37,6 +37,7 @@ AXES: dict[str, list[Any]] = {
     "friction_scale": [0.8, 0.6, 0.4],
     "mass_scale": [1.5, 2.5, 4.0],
     "distractors": [1, 2, 4],
+    "size_scale": [0.9, 1.2, 0.8],
 }
 TASKS = ["block_picking", "block_stacking", "drawer_closing", "button_pressing"]
 QUICK_TASKS = ["block_picking", "block_stacking"]
@@ -52,13 +53,17 @@ def middle() -> dict[str, Any]:
     return {axis: levels[len(levels) // 2] for axis, levels in AXES.items()}
 
 
-def plan(tasks: list[str], seeds: int, quick: bool) -> list[Trial]:
-    """Every trial: the condition is the axis, the kind its level's number (1: mildest; 0: as modelled)."""
+def plan(tasks: list[str], seeds: int, quick: bool, axes: list[str] | None = None) -> list[Trial]:
+    """Every trial: the condition is the axis, the kind its level's number (1: mildest; 0: as modelled). With
+    `axes`, those alone, and no "all at once" row."""
     conditions: list[tuple[str, int, dict[str, Any] | None]] = [("as modelled", 0, None)]
     for axis, levels in AXES.items():
+        if axes and axis not in axes:
+            continue
         chosen = [1, len(levels)] if quick else list(range(1, len(levels) + 1))
         conditions += [(axis, n, {axis: levels[n - 1]}) for n in chosen]
-    conditions.append((ALL, 2, middle()))
+    if not axes:
+        conditions.append((ALL, 2, middle()))
     trials = []
     for axis, n, perturb in conditions:
         for task in tasks:
@@ -105,8 +110,9 @@ def plot(rows: list[dict[str, Any]], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, grid = plt.subplots(2, (len(AXES) + 1) // 2, figsize=(16, 6.5), sharey=True)
-    for ax, axis in zip(grid.flat, AXES, strict=False):
+    shown = [axis for axis in AXES if any(r["condition"] == axis for r in rows)]
+    fig, grid = plt.subplots(2, max(1, (len(shown) + 1) // 2), figsize=(16, 6.5), sharey=True, squeeze=False)
+    for ax, axis in zip(grid.flat, shown, strict=False):
         levels = sorted({int(r["kind"]) for r in rows if r["condition"] == axis})
         for system in SYSTEMS:
             xs, ys = [], []
@@ -134,13 +140,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, default=None, help="seeds from 1000 up (default: 1 quick, 3 full)")
     ap.add_argument("--tasks", default="", help="comma-separated scenes (default: four; two with --quick)")
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--axes", default="", help=f"comma-separated axes alone (of: {', '.join(AXES)}); default: all")
     args = ap.parse_args(argv)
+    axes = [a for a in args.axes.split(",") if a]
+    if unknown := sorted(set(axes) - set(AXES)):
+        ap.error(f"unknown axes: {', '.join(unknown)} (axes: {', '.join(AXES)})")
     tasks = [t for t in args.tasks.split(",") if t] or (QUICK_TASKS if args.quick else TASKS)
     seeds = args.seeds or (1 if args.quick else 3)
     stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%d-%H%M%S")
     out = args.out or Path("bench/results") / f"perturb-{stamp}"
     out.mkdir(parents=True, exist_ok=True)
-    trials = plan(tasks, seeds, args.quick)
+    trials = plan(tasks, seeds, args.quick, axes)
     runner = Runner(out, None, robots=2)
 
     def progress(i: int, n: int, trial: Trial, r: dict[str, Any]) -> None:
@@ -170,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
         "seeds": [HELD_OUT, HELD_OUT + seeds - 1],
         "tasks": tasks,
         "quick": args.quick,
-        "axes": AXES,
+        "axes": {a: v for a, v in AXES.items() if not axes or a in axes},
         "machine": platform.platform(),
         "python": sys.version.split()[0],
         "camera": CAMERA_OFF,

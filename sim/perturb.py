@@ -34,8 +34,12 @@ MODEL_FIELDS = (
     "light_dir",
     "geom_rgba",
     "geom_friction",
+    "geom_pos",
+    "geom_rbound",
+    "geom_aabb",
     "body_mass",
     "body_inertia",
+    "body_ipos",
     "body_subtreemass",
     "body_invweight0",
     "dof_invweight0",
@@ -44,6 +48,7 @@ MODEL_FIELDS = (
 )
 STAT = ("meaninertia", "meanmass", "meansize", "extent", "center")
 PERTURB_STREAM = 0x9E7  # the seed's second stream: [seed, PERTURB_STREAM]
+FIXED_SIZE = ("usb_plug", "teapot")  # kinds of object size_scale leaves as they are: a fixture or a load must fit
 SIDE_LIGHT = 1  # the model's second light (robot_model.build_mjcf): the one that comes from a side
 
 
@@ -101,6 +106,8 @@ def apply(world: World, p: Perturb | None, seed: int) -> dict[str, object]:
         drawn["colour_shift"] = shifts
     if p.table_rgb is not None:
         m.geom_rgba[world.table_geom, :3] = p.table_rgb
+    if p.size_scale is not None and p.size_scale != 1.0:
+        drawn["sized"] = scale_sizes(world, p.size_scale)
     if p.friction_scale is not None:
         for name in objects:
             for g in world.obj_geoms[name]:
@@ -112,12 +119,47 @@ def apply(world: World, p: Perturb | None, seed: int) -> dict[str, object]:
             b = world.obj_body[name]
             m.body_mass[b] *= p.mass_scale
             m.body_inertia[b] *= p.mass_scale
+    if p.mass_scale is not None or "sized" in drawn:
         set_constants(m)
     if p.distractors:  # last, from a stream of their own: the other axes' draws do not move with them
         drawn["distractors"] = place_distractors(
             world, p.distractors, np.random.default_rng([int(seed), PERTURB_STREAM, 2])
         )
     return drawn
+
+
+def scale_sizes(world: World, s: float) -> list[str]:
+    """Each free object of the scene `s` times its size, in every dimension, at the same density (its mass s³
+    times, its inertia s⁵), its bottom where it stood. The objects a fixture or a load must fit keep theirs
+    (FIXED_SIZE: the USB plug and its port, the teapot and its beads). The world's spec of each (World.objects) is
+    the scaled one for the episode: the referee and the simulator's geometry read it. Which were scaled."""
+    m, d = world.model, world.data
+    scaled = []
+    for name in sorted(world.free):
+        spec = world.objects[name]
+        if not isinstance(spec, rm.ObjectSpec) or spec.kind in FIXED_SIZE:
+            continue
+        for g in world.obj_geoms[name]:
+            m.geom_size[g] *= s
+            m.geom_pos[g] *= s
+            m.geom_rbound[g] *= s
+            m.geom_aabb[g] *= s
+        b = world.obj_body[name]
+        m.body_mass[b] *= s**3
+        m.body_inertia[b] *= s**5
+        m.body_ipos[b] *= s
+        parts = tuple((t, tuple(v * s for v in size), _times(pos, s)) for t, size, pos in spec.parts)
+        world.objects[name] = dataclasses.replace(
+            spec, half_size=_times(spec.half_size, s), mass=spec.mass * s**3, parts=parts
+        )
+        d.qpos[world.obj_qadr[name] + 2] += (s - 1.0) * spec.half_size[2]  # resting: its bottom stays
+        scaled.append(name)
+    mujoco.mj_forward(m, d)
+    return scaled
+
+
+def _times(v: tuple[float, float, float], s: float) -> tuple[float, float, float]:
+    return (v[0] * s, v[1] * s, v[2] * s)
 
 
 def place_distractors(world: World, n: int, rng: np.random.Generator) -> dict[str, list[float]]:

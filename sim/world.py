@@ -182,6 +182,10 @@ class World:
         half = np.array(self.objects[name].half_size)
         return float(self.data.xpos[self.obj_body[name]][2] - np.abs(R[2, :]) @ half)
 
+    def object_half(self, name: str) -> np.ndarray:
+        """A free object's half extents in this episode (a perturbation may scale them: sim.perturb)."""
+        return np.array(self.objects[name].half_size, dtype=float)
+
     def object_xmat(self, name: str) -> np.ndarray:
         return self.data.xmat[self.obj_body[name]].reshape(3, 3).copy()
 

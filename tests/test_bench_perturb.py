@@ -33,3 +33,8 @@ def test_the_table_counts_each_cell_with_its_wilson_interval() -> None:
     text = perturb.table(rows)
     assert "| as modelled | - | 1/1 (21-100 %) | 0/1 (0-79 %) |" in text
     assert "| lighting | 0.3 | 1/2 (9-91 %) | 0/1 (0-79 %) |" in text
+
+
+def test_the_plan_runs_the_axes_asked_for_alone() -> None:
+    trials = perturb.plan(["block_picking"], seeds=1, quick=True, axes=["distractors", "size_scale"])
+    assert {t.condition for t in trials} == {"as modelled", "distractors", "size_scale"}

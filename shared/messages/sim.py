@@ -62,6 +62,12 @@ class Perturb(BaseModel):
         "a factor on the objects' and fixtures' sliding friction (the gripper's pads and the table keep theirs)",
     )
     mass_scale: float | None = _optional(0.2, 5.0, "a factor on every object's mass (and inertia)")
+    size_scale: float | None = _optional(
+        0.5,
+        1.5,
+        "a factor on each object's size, every dimension, at the same density (0.8: a smaller set of blocks); the "
+        "USB plug and the teapot keep theirs (a port and the beads must fit)",
+    )
     distractors: StrictInt | None = Field(
         default=None,
         ge=0,

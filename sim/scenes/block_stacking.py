@@ -51,7 +51,7 @@ class BlockStacking(Scene):
         top, base = self.target, self.base
         assert top is not None
         off = gt.object_pos(top)[:2] - gt.object_pos(base)[:2]
-        base_top = gt.object_pos(base)[2] + self.spec(base).half_size[2]
+        base_top = gt.object_pos(base)[2] + gt.object_half(base)[2]
         gap = gt.object_bottom_z(top) - base_top
         held = gt.is_held(top)
         details = {"xy_offset": float(np.linalg.norm(off)), "gap": float(gap), "held": bool(held)}

@@ -100,4 +100,4 @@ class PenReorienting(Scene):
         return HOLDER.name if obj == PEN.name else None
 
     def check(self, gt: GroundTruth) -> SuccessCheck:
-        return upright_in(gt, PEN.name, PEN.half_size[0], HOLDER)
+        return upright_in(gt, PEN.name, float(gt.object_half(PEN.name)[0]), HOLDER)

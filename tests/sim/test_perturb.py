@@ -142,3 +142,35 @@ def test_a_scene_with_a_distractors_twin_is_given_none_of_it(bs: SimBrainstem) -
     assert isinstance(placed, dict) and "distractor_1" not in placed and len(placed) == 3, placed  # its toy's twin
     with pytest.raises(ValidationError, match="distractors"):
         Perturb(distractors=5)
+
+
+def test_size_scale_scales_the_objects_where_they_stood_and_the_referee_reads_the_scaled_sizes(
+    bs: SimBrainstem,
+) -> None:
+    bs.reset("block_stacking", SEED)
+    w = bs.world
+    where = poses(bs)
+    mass = {n: float(w.model.body_mass[w.obj_body[n]]) for n in w.free}
+    bs.reset("block_stacking", SEED, perturbation=Perturb(size_scale=1.25))
+    assert bs.perturbed["sized"] == sorted(w.free)
+    for n in w.free:
+        np.testing.assert_allclose(w.object_half(n), 1.25 * np.array(w.scene_objects[n].half_size))
+        assert w.object_bottom_z(n) == pytest.approx(rm.TABLE_Z, abs=1e-6)  # its bottom where it stood
+        np.testing.assert_allclose(w.object_pos(n)[:2], where[n][:2])
+        assert w.model.body_mass[w.obj_body[n]] == pytest.approx(mass[n] * 1.25**3)
+    w.step(500)  # one simulated second: standing still, not jumping out of the table
+    for n in w.free:
+        assert np.linalg.norm(w.object_pos(n)[:2] - where[n][:2]) < 1e-3 and w.object_speed(n) < 0.01
+    # A scaled red block set on the scaled blue one is stacked to the referee.
+    blue = w.object_pos("blue_block")
+    w.set_free_pose("red_block", blue + np.array([0.0, 0.0, 2 * w.object_half("blue_block")[2] + 0.0005]))
+    assert bs.scene.check(w).ok, bs.scene.check(w).reason
+    bs.reset("block_stacking", SEED)
+    np.testing.assert_allclose(w.object_half("red_block"), w.scene_objects["red_block"].half_size)
+
+
+def test_size_scale_leaves_what_must_fit_as_it_is(bs: SimBrainstem) -> None:
+    bs.reset("usb_plugging", SEED, perturbation=Perturb(size_scale=0.8))
+    assert "usb_plug" not in bs.perturbed.get("sized", [])
+    with pytest.raises(ValidationError, match="size_scale"):
+        Perturb(size_scale=2.0)
