@@ -83,6 +83,16 @@ async def fleet(gateways: Gateways, hub: MemoryHub, *robots: Robot) -> Gw:
     return gw
 
 
+async def both_running(gateways: Gateways, hub: MemoryHub) -> tuple[Robot, Robot, Gw, str, str]:
+    """Two robots, A and B, each running a task it picked up: (a, b, the gateway, A's task, B's task)."""
+    a, b = Robot(hub, A), Robot(hub, B)
+    gw = await fleet(gateways, hub, a, b)
+    on_a, on_b = await gw.submit(), await gw.submit()
+    await a.executor.event(on_a, "planning")
+    await b.executor.event(on_b, "planning")
+    return a, b, gw, on_a, on_b
+
+
 def handed(probe: Probe) -> list[tuple[str, str]]:
     return [(r.task_id, r.robot) for r in probe.of(TaskRequest)]
 
@@ -145,11 +155,7 @@ async def test_a_robot_that_cannot_do_it_does_not_bid(gateways: Gateways, hub: M
 async def test_a_lost_robots_task_fails_and_its_queue_moves_on(
     gateways: Gateways, hub: MemoryHub, probe: Probe
 ) -> None:
-    a, b = Robot(hub, A), Robot(hub, B)
-    gw = await fleet(gateways, hub, a, b)
-    on_a, on_b = await gw.submit(), await gw.submit()
-    await a.executor.event(on_a, "planning")
-    await b.executor.event(on_b, "planning")
+    a, b, gw, on_a, _on_b = await both_running(gateways, hub)
     queued = [await gw.submit() for _ in range(2)]  # one waits for each robot
     named = await gw.submit(robot=A)
     waiting_for_a = [t for t in queued if gw.record(t).robot == A]
@@ -182,11 +188,7 @@ async def test_a_lost_robots_task_fails_and_its_queue_moves_on(
 async def test_a_robot_idle_first_takes_over_a_task_queued_for_a_busy_one(
     gateways: Gateways, hub: MemoryHub, probe: Probe
 ) -> None:
-    a, b = Robot(hub, A), Robot(hub, B)
-    gw = await fleet(gateways, hub, a, b)
-    on_a, on_b = await gw.submit(), await gw.submit()
-    await a.executor.event(on_a, "planning")
-    await b.executor.event(on_b, "planning")
+    a, b, gw, _on_a, on_b = await both_running(gateways, hub)
     queued = await gw.submit(scene={"name": "block_picking"})
     named = await gw.submit(robot=A)
     assert gw.record(queued).robot == A  # both busy, alike: the lower id
@@ -259,11 +261,7 @@ async def test_a_gateway_that_loses_its_own_router_fails_nothing_and_catches_up_
     gateways: Gateways, hub: MemoryHub, probe: Probe
 ) -> None:
     """The hub's router died: every token is withdrawn from the gateway at once, though the robots run on."""
-    a, b = Robot(hub, A), Robot(hub, B)
-    gw = await fleet(gateways, hub, a, b)
-    on_a, on_b = await gw.submit(), await gw.submit()
-    await a.executor.event(on_a, "planning")
-    await b.executor.event(on_b, "planning")
+    a, b, gw, on_a, on_b = await both_running(gateways, hub)
     bus = gw.state.bus
     assert isinstance(bus, MemoryBus)
     bus.lose_link()
@@ -291,12 +289,8 @@ async def test_a_gateway_that_loses_its_own_router_fails_nothing_and_catches_up_
 
 
 async def test_a_robot_not_seen_again_after_the_gateways_relink_is_lost(gateways: Gateways, hub: MemoryHub) -> None:
-    a, b = Robot(hub, A), Robot(hub, B)
-    gw = await fleet(gateways, hub, a, b)
+    a, b, gw, on_a, on_b = await both_running(gateways, hub)
     gw.lifelines.relink_grace_s = 0.5
-    on_a, on_b = await gw.submit(), await gw.submit()
-    await a.executor.event(on_a, "planning")
-    await b.executor.event(on_b, "planning")
     bus = gw.state.bus
     assert isinstance(bus, MemoryBus)
     bus.lose_link()
