@@ -299,7 +299,9 @@ class RGBDPerception:
                 out.append(Component(k, idx, self.lift(depth, idx), core_rgb))
         return out
 
-    def _cost(self, c: Component, e: Entry, k: colour.ColourClass, gain: np.ndarray) -> float:
+    def _cost(self, c: Component, e: Entry, k: colour.ColourClass, gain: np.ndarray, body_seen: bool = True) -> float:
+        """What naming component `c` after entry `e` costs (INFEASIBLE: it cannot be `e`). `body_seen`: whether a
+        component of `e`'s body colour (a button's housing, a drawer's cabinet) lies at `c`."""
         if c.diameter() > e.max_extent:
             return INFEASIBLE
         cost = 0.0
@@ -321,6 +323,10 @@ class RGBDPerception:
             # after clean: false names 55 -> 73 with the height bound 3 sigma wider, -> 156 with a pixel share of 0.12).
             if abs(c.top - e.rest_top) > FIRST_SIGHT_HEIGHT:
                 return INFEASIBLE
+            # A fixture with a body of its own colour is seen with it the first time: a red cube a little larger
+            # than the red block, its top near the button cap's height, is no button without the button's housing.
+            if e.fixed and e.body is not None and not body_seen:
+                return INFEASIBLE
             # (A drawer shows far less than its box, open or shut: it is known by its handle.)
             if e.part is None and len(c.idx) < FIRST_SIGHT_PIXELS * self._top_pixels(e.half, c):
                 return INFEASIBLE
@@ -340,7 +346,15 @@ class RGBDPerception:
             # piece of that: it takes no name in the assignment, where the one name it could take (a tracked
             # object's) would push the larger piece to a look-alike, but only as a leftover below.
             rows_of = [r for r, c in enumerate(mine) if not any(_at_the_foot(c, o) for o in mine if o is not c)]
-            cost = np.array([[self._cost(mine[r], entries[n], cl, gain) for n in names] for r in rows_of])
+            cost = np.array(
+                [
+                    [
+                        self._cost(mine[r], entries[n], cl, gain, self._body_seen(mine[r], entries[n], comps, classes))
+                        for n in names
+                    ]
+                    for r in rows_of
+                ]
+            )
             rows, cols = linear_sum_assignment(cost)
             taken = set()
             for i, j in zip(rows, cols, strict=True):
@@ -361,6 +375,13 @@ class RGBDPerception:
                 if best is not None:
                     found[best].append(c)
         return found
+
+    def _body_seen(self, c: Component, e: Entry, comps: list[Component], classes) -> bool:
+        """Whether a component of `e`'s body colour lies within BODY_REACH of `c` (True for an entry with none)."""
+        if e.body is None:
+            return True
+        k = next((i for i, cl in enumerate(classes) if e.body.name in cl.members), None)
+        return k is not None and any(o.cls == k and o.gap(c) < BODY_REACH for o in comps)
 
     def _handle(
         self, e: Entry, parts: list[Component], comps: list[Component], classes, shape: tuple[int, ...]

@@ -174,3 +174,11 @@ def test_size_scale_leaves_what_must_fit_as_it_is(bs: SimBrainstem) -> None:
     assert "usb_plug" not in bs.perturbed.get("sized", [])
     with pytest.raises(ValidationError, match="size_scale"):
         Perturb(size_scale=2.0)
+
+
+def test_a_larger_red_block_is_still_the_red_block_not_a_button_without_its_housing(bs: SimBrainstem) -> None:
+    """A 4.8 cm red cube's top is nearer the button cap's height than the red block's: the housing decides."""
+    bs.reset("block_stacking", SEED, perturbation=Perturb(size_scale=1.2))
+    assert sorted(o["name"] for o in bs.perceive()) == ["blue_block", "green_block", "red_block"]
+    bs.reset("button_pressing", SEED)
+    assert [o["name"] for o in bs.perceive()] == ["button"]
