@@ -24,6 +24,8 @@ OVERRIDES: dict[str, dict[str, Any]] = {
         "camera_error_deg": 1.0,
         "friction_scale": 0.8,
         "mass_scale": 2.0,
+        "size_scale": 1.1,
+        "distractors": 2,
     },
 }
 
