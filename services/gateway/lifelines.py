@@ -148,8 +148,8 @@ class Lifelines:
 
     async def _act(self, source: str, alive: bool | None) -> None:
         alive_now = self.state.alive
-        if source == self.own:
-            return  # the gateway's own token: what it says of the link was taken in _take
+        if source == self.own and alive is not True:
+            return  # the gateway's own token withdrawn: what it says of the link was taken in _take
         if alive:
             self.unseen.discard(source)
             if source not in alive_now:
