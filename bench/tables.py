@@ -310,18 +310,19 @@ def plan_trials(
             kept.append(t)
         trials = kept
     if "3" in tables:
-        # The mixed session, with anomalies on (drawn as Table 1's disturbed trials are, by the session's index).
+        # The mixed session, with anomalies on (drawn as Table 1's disturbed trials are), each step on a held-out seed
+        # of its own (HELD_OUT + its index: the session was on seeds 0-29, the tuning range, before).
         steps = session(session_len or 10 + 2 * seeds, seed=0)
         configs = t3_configs()
         for name, options in configs.items():
             for s in steps:
-                inject = disturbance(s.scene, s.index, table="3")
+                inject = disturbance(s.scene, HELD_OUT + s.index, table="3")
                 trials.append(
                     Trial(
                         "3",
                         name,
                         s.scene,
-                        s.index,
+                        HELD_OUT + s.index,
                         s.instruction,
                         "disturbed" if inject else "clean",
                         inject,
@@ -770,7 +771,14 @@ def robot_s(r: dict[str, Any], modelled: bool = False) -> float | None:
 
 def penalties(rows: list[dict[str, Any]]) -> dict[str, dict[str, float | None]]:
     """Per trial of Table 2: its time penalty against the clean run of the same task and seed."""
-    clean = {(r["task"], r["seed"]): r for r in rows if r["table"] == "2" and r["system"] == "clean"}
+    # Table 2's clean run of a task and seed is Table 1's full clean one where Table 1 ran it (same_run_as): a run cut
+    # short has only that one.
+    clean = {
+        (r["task"], r["seed"]): r
+        for r in rows
+        if r["table"] == "1" and r["system"] == "full" and r["condition"] == "clean"
+    }
+    clean.update({(r["task"], r["seed"]): r for r in rows if r["table"] == "2" and r["system"] == "clean"})
     out: dict[str, dict[str, float | None]] = {}
     for r in rows:
         c = clean.get((r["task"], r["seed"]))
@@ -1075,7 +1083,8 @@ def plots(rows: list[dict[str, Any]], counts: Counter[str], out: Path) -> list[P
         for name in T3_CONFIGS:
             rs = sorted((r for r in t3 if r["system"] == name), key=lambda r: r["seed"])
             if rs:
-                ax.plot([r["seed"] for r in rs], _running_mean([r["vlm_calls"] for r in rs]), label=LABELS[name])
+                xs = [r["seed"] - HELD_OUT for r in rs]  # its place in the session
+                ax.plot(xs, _running_mean([r["vlm_calls"] for r in rs]), label=LABELS[name])
         ax.set_xlabel("task in the session")
         ax.set_ylabel("VLM calls per task (running mean)")
         ax.set_title("Table 3: calls per task across the session")
@@ -1142,7 +1151,7 @@ def headline(rows: list[dict[str, Any]], table: str, settings: dict[str, Any]) -
     if table == "3":
         mixed = sorted({r["seed"] for r in rs if not r["kind"].startswith(STACKING)})
         stacked = sorted({r["seed"] for r in rs if r["kind"].startswith(STACKING)})
-        span = f"the session's tasks {mixed[0]}-{mixed[-1]}" if mixed else "no session"
+        span = f"the session's tasks on seeds {mixed[0]}-{mixed[-1]} (held out)" if mixed else "no session"
         if stacked:
             span += f", the stacking runs' seeds {stacked[0]}-{stacked[-1]} (held out)"
         held, n = "", "n per configuration: its tasks"

@@ -54,6 +54,7 @@ def test_the_trials_of_a_quick_run() -> None:
     full = [t for t in tables.plan_trials({"3"}, seeds=10, expert=False) if t.kind.startswith(tables.STACKING)]
     assert len(full) == len(configs) * tables.T3_RUNS * tables.T3_STACKS
     assert all(t.task == "block_stacking" and t.inject and t.seed >= tables.HELD_OUT for t in stacks)
+    assert all(t.seed >= tables.HELD_OUT for t in t3)  # the mixed session's too
     assert any(t.inject for t in t3 if not t.kind.startswith(tables.STACKING))  # the mixed session: anomalies on
     with_model = tables.plan_trials({"2"}, seeds=1, expert=True)
     assert {t.cluster for t in with_model if t.system == "expert"} == {"expert"}
