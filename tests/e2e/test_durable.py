@@ -141,7 +141,10 @@ def test_tasks_survive_what_dies_under_them(rig: tuple[Cluster, dict[str, Proc]]
     # The planner is gone when a task asks for its program; robot-sim dies under a running task.
     procs["planner"].kill()
     killed = ended(submit())
-    assert killed["status"] == "failed" and "no planner is alive" in killed["reason"], killed["reason"]
+    # Which of the two the reason says depends on whether the gateway had acted on the planner's withdrawal (0.25 s
+    # after it came: lifelines.py) when the task asked for its program.
+    said = killed["reason"]
+    assert killed["status"] == "failed" and ("no planner is alive" in said or "the planner (" in said), said
     procs["planner"].start()
     until("the planner back", lambda: http.get("/health").json()["services"]["planner"] == "up")
     fourth = submit()
