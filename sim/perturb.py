@@ -19,6 +19,7 @@ from scipy.spatial.transform import Rotation
 
 from sim import robot_model as rm
 from sim.anomalies.placement import centre, find_spot, footprint
+from sim.scenes.base import yaw_quat
 
 if TYPE_CHECKING:
     from services.perception.calibration import Calibration
@@ -178,8 +179,7 @@ def place_distractors(world: World, n: int, rng: np.random.Generator) -> dict[st
             dist = footprint(world.objects[anchor]) + r + float(rng.uniform(0.02, 0.15))  # beside it, up to 15 cm off
             xy = find_spot(world, rng, centre(world, anchor), dist, r)
             if xy is not None:
-                yaw = float(rng.uniform(0.0, math.pi / 2))
-                quat = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+                quat = yaw_quat(float(rng.uniform(0.0, math.pi / 2)))
                 world.add_prop(spec.name, np.array([xy[0], xy[1], rm.TABLE_Z + spec.half_size[2] + 0.001]), quat)
                 placed[spec.name] = [round(float(xy[0]), 4), round(float(xy[1]), 4)]
                 break

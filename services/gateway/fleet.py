@@ -286,12 +286,13 @@ class Fleet:
             if track is None or track.dispatched_at is None or rec.robot in self.lost:
                 continue
             waiting.add(rec.id)
-            if now - self._sent.get(rec.id, track.dispatched_at) >= RESEND_S:
+            since = now - self._sent.get(rec.id, track.dispatched_at)
+            if since >= RESEND_S:
                 log.info(
                     "task %s: not picked up by %s's executor %.0f s after it was sent: sent again",
                     rec.id,
                     rec.robot,
-                    now - self._sent.get(rec.id, track.dispatched_at),
+                    since,
                 )
                 await self._send(rec)
         for task_id in set(self._sent) - waiting:
