@@ -38,6 +38,8 @@ netns-tools:
 	  $(SUDO) apt-get update -qq && $(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends nftables; }
 
 # The ladder: fast unit tests first, then the real router and simulator, then the whole cluster, then its crashes.
+# The tests start hundreds of interpreters: they keep the project's bytecode (__pycache__/, ignored by git).
+test: export PYTHONDONTWRITEBYTECODE =
 test: $(STAMP) browser netns-tools
 	$(PY) -m pytest -m "not bus and not sim and not e2e and not chaos" -q -n 2 --dist worksteal
 	$(PY) -m pytest -m "(bus or sim) and not e2e and not chaos" -q -n 2 --dist worksteal

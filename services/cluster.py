@@ -43,6 +43,18 @@ def programs(text: str) -> list[str]:
     return [m.group(1).removeprefix("program:") for m in _SECTION.finditer(text) if m.group(1).startswith("program:")]
 
 
+def priorities(text: str) -> dict[str, int]:
+    """Each program's stop priority in a supervisord config (999, supervisord's default, where it states none)."""
+    sections = list(_SECTION.finditer(text))
+    ends = [m.start() for m in sections[1:]] + [len(text)]
+    out = {}
+    for m, end in zip(sections, ends, strict=True):
+        if m.group(1).startswith("program:"):
+            found = re.search(r"^priority[ \t]*=[ \t]*(\d+)", text[m.start() : end], re.MULTILINE)
+            out[m.group(1).removeprefix("program:")] = int(found.group(1)) if found else 999
+    return out
+
+
 def config_subset(text: str, keep: tuple[str, ...]) -> str:
     """The supervisord config `text` with only the programs named in `keep`; ValueError names an unknown one."""
     unknown = sorted(set(keep) - set(programs(text)))
@@ -296,12 +308,19 @@ class Cluster:
         raise AssertionError(f"task {task_id} not finished within {timeout_s} s: {rec}\n{self.log()}")
 
     def stop(self, timeout_s: float = 60.0) -> int:
-        """SIGINT to supervisord, as Ctrl-C to `make up`; returns its exit code once every process is gone."""
+        """SIGINT to supervisord, as Ctrl-C to `make up`; returns its exit code once every process is gone.
+
+        Before it, the processes of each priority are stopped together through supervisord's XML-RPC, highest
+        first, in supervisord's order (the gateway, the services, the recorder, which hears them stop, the router).
+        supervisord alone stops one program at a time and moves on at its one-second ticks, so a cluster took 7 s
+        to stop; with nothing left running, the SIGINT ends supervisord at once."""
         assert self.proc is not None
         pids: list[int] = []
         with contextlib.suppress(OSError, xmlrpc.client.Error):
             pids = [int(p["pid"]) for p in self.supervisor().getAllProcessInfo() if int(p["pid"]) > 0]
         if self.proc.poll() is None:
+            with contextlib.suppress(OSError, xmlrpc.client.Error):
+                self._stop_in_waves(time.monotonic() + timeout_s / 2)
             self.proc.send_signal(signal.SIGINT)
             try:
                 self.proc.wait(timeout=timeout_s)
@@ -316,6 +335,23 @@ class Cluster:
         left = self._kill_ours(pids)  # supervisord waits for its processes: none should be left
         assert not left, f"processes {left} outlived supervisord:\n{self.log()}"
         return self.proc.returncode
+
+    def _stop_in_waves(self, deadline: float) -> None:
+        """Stop the processes of each priority together, highest priority first, each wave once all of the one
+        before have stopped (or the deadline passed: supervisord's SIGINT then deals with the rest)."""
+        rank = priorities(self.config.read_text())
+        rpc = self.supervisor()
+        busy = {"RUNNING", "STARTING", "BACKOFF", "STOPPING"}
+        for level in sorted(set(rank.values()), reverse=True):
+            wave = [p["name"] for p in rpc.getAllProcessInfo() if rank.get(p["name"]) == level]
+            for name in wave:
+                with contextlib.suppress(xmlrpc.client.Fault):  # not running (any more): nothing to stop
+                    rpc.stopProcess(name, False)
+            while time.monotonic() < deadline:
+                states = {p["name"]: p["statename"] for p in rpc.getAllProcessInfo() if p["name"] in wave}
+                if not busy & set(states.values()):
+                    break
+                time.sleep(0.05)
 
     def _kill_ours(self, pids: list[int]) -> list[int]:
         """SIGKILL to each of `pids` that is still one of this cluster's processes; returns those that were."""

@@ -6,7 +6,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import mink
 import mujoco
 import numpy as np
 
@@ -28,6 +27,10 @@ class IKSolver:
     """Differential IK (mink + daqp) iterated to convergence on the arm's model."""
 
     def __init__(self, pos_tol: float = 5e-4, rot_tol: float = 5e-3, max_iters: int = 100) -> None:
+        # mink (and the SciPy and qpsolvers under it: a second of a process's start) is loaded by the first solver,
+        # not by importing this module: the gateway lists the skills, whose modules import this one, and solves none.
+        import mink
+
         self.model = mujoco.MjModel.from_xml_string(rm.arm_mjcf())
         self.qadr = np.array([self.model.joint(j).qposadr[0] for j in rm.ARM_JOINTS])
         self.cfg = mink.Configuration(self.model)
@@ -55,6 +58,8 @@ class IKSolver:
         return float(min(xpos[m.body(b).id][2] for b in links))
 
     def solve(self, q_start: np.ndarray, pos: np.ndarray, R: np.ndarray) -> IKResult:
+        import mink  # loaded already, by __init__
+
         full = self.model.qpos0.copy()
         full[self.qadr] = q_start
         self.cfg.update(full)

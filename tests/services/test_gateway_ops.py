@@ -260,6 +260,7 @@ async def test_a_task_whose_executor_dies_fails_naming_it(gateways: Gateways, hu
     rec = gw.record(running)
     assert rec.status == "failed" and "the executor (executor/mem) died" in rec.reason, rec.reason
     assert gw.record(waiting).status == "queued"  # it runs once an executor is back
+    await eventually(lambda: probe.of(TaskCancel), what="the cancel sent")  # published after the record ended
     [cancel] = probe.of(TaskCancel)
     assert cancel.task_id == running and "executor" in cancel.reason
     await sim.bus.close()
