@@ -314,7 +314,9 @@ class Executor:
                     req.task_id,
                     anomaly,
                     runner.program,
-                    run.grip.last_held,
+                    # what the gripper should hold: what it carries (a skill that lost it on the way failed), or
+                    # what a post-condition found missing
+                    run.grip.held or run.grip.last_held,
                     record,
                     objects,
                     backend="llm" if handling == "expert" else "auto",

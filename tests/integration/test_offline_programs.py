@@ -102,3 +102,23 @@ async def test_a_base_moved_while_the_arm_carries_the_top_block_is_handled_durin
     grasp = ep.skills.index("grasp")
     assert "locate" in ep.skills[grasp:] and ep.skills[-2:] == ["place_on", "home"], ep.skills
     assert ep.success["success"] is True, ep.success
+
+
+async def test_an_object_that_slips_out_while_carried_to_its_container_fails_the_place(bs: SimBrainstem) -> None:
+    """The toy slips out of the gripper just after its lift, while the arm carries it to the box: place_in reads the
+    gripper's signals after the carry (the fingers closed on nothing) and fails, naming the toy, for the tiers to
+    handle. Before, it went on, opened the fingers over the box and reported the toy placed; the referee found it on
+    the table."""
+    ep = await run_instruction(
+        bs,
+        "toy_storing",
+        1,
+        INSTRUCTIONS["toy_storing"],
+        inject=[{"type": "gripper_slip", "on": "lifted", "delay_s": 0.21, "params": {"push": 0.5, "window": 0.33}}],
+        sim_paced=True,
+    )
+    [label] = bs.injected
+    assert label["object"] == "toy", label
+    assert ep.end.status == "anomaly" and ep.end.anomaly is not None, ep.end
+    assert ep.end.anomaly.skill == "place_in", ep.end.anomaly
+    assert "toy is no longer held after the carry to above storage_box" in ep.end.anomaly.reason, ep.end.anomaly

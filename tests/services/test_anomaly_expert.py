@@ -46,5 +46,38 @@ def test_an_object_lost_while_carried_is_picked_up_again_and_the_step_redone() -
         )
     )
     assert d.action == "reorganize"
-    assert [s["skill"] for s in d.steps] == ["open_gripper", "home", "locate", "move_above", "grasp", "place_on"]
+    steps = [s["skill"] for s in d.steps]
+    assert steps == [
+        "open_gripper",
+        "home",
+        "locate",
+        "move_above",
+        "grasp",
+        "lift",
+        "place_on",
+    ]  # lifted, then carried
     assert d.steps[-1]["args"] == {"object": "red_block", "target": "blue_block"}
+
+
+def test_an_object_lost_in_its_lift_is_lifted_once() -> None:
+    reason = "pen is no longer held after lift (post-condition holding('pen') is false)"
+    d = diagnose(DiagnoseRequest(task_id="t", skill="lift", params={"height": 0.15}, reason=reason, held="pen"))
+    assert [s["skill"] for s in d.steps] == ["open_gripper", "home", "locate", "move_above", "grasp", "lift"]
+    assert d.steps[-1]["args"] == {"height": 0.15}
+
+
+def test_a_place_that_lost_its_object_on_the_way_is_recovered_with_what_it_carried() -> None:
+    """The skill's own failure (the gripper's signals after the carry) reads as the post-condition's does."""
+    reason = (
+        "toy is no longer held after the carry to above storage_box: the gripper reports nothing between its fingers"
+    )
+    d = diagnose(
+        DiagnoseRequest(
+            task_id="t",
+            skill="place_in",
+            params={"object": "toy", "container": "storage_box"},
+            reason=reason,
+            held="toy",
+        )
+    )
+    assert d.action == "reorganize" and [s["skill"] for s in d.steps][-3:] == ["grasp", "lift", "place_in"]

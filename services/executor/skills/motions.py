@@ -91,6 +91,16 @@ def gripper_holds(arm: Arm) -> bool:
     return arm.gripper_signals()[2] == "object_detected"
 
 
+def lost(arm: Arm) -> str | None:
+    """Why the gripper no longer holds what it closed on, from its signals, or None while it does: fingers stopped
+    by the object, or still moving (they settle within a few ticks), as the holding post-condition reads them. A
+    held object that slips out lets the fingers close on nothing, to their commanded position."""
+    opening, _, status = arm.gripper_signals()
+    if status in ("object_detected", "moving"):
+        return None
+    return f"the gripper reports nothing between its fingers ({status}, {opening * 100:.1f} cm)"
+
+
 def hands_free(arm: Arm, doing: str) -> None:
     """SkillRefused while the gripper reports an object between its fingers."""
     if gripper_holds(arm):

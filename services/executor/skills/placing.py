@@ -21,6 +21,7 @@ from services.executor.skills.motions import (
     held,
     in_workspace,
     linear,
+    lost,
     move_j,
     move_l,
     move_through,
@@ -63,9 +64,13 @@ def _lower_and_release(
         why = yield from move_j(arm, q_above)
         if why:
             return fail(f"carry to above {target} failed: {why}")
+        if gone := lost(arm):
+            return fail(f"{g.object} is no longer held after the carry to above {target}: {gone}")
         code, why = yield from descend(arm, low, R, low[2] + 0.01)
         if code == "failed":
             return fail(f"lowering {'onto' if on_top else 'into'} {target} failed: {why}")
+        if not on_top and (gone := lost(arm)):  # onto a target, "arrived" below says so, with where it went
+            return fail(f"{g.object} is no longer held, lowered toward {target}: {gone}")
         if on_top and code == "arrived":
             obj = g.object
             still = (
