@@ -43,15 +43,21 @@ def programs(text: str) -> list[str]:
     return [m.group(1).removeprefix("program:") for m in _SECTION.finditer(text) if m.group(1).startswith("program:")]
 
 
+def _sections(text: str) -> tuple[str, list[tuple[str, str]]]:
+    """A supervisord config's text before its first section, and each section: its header's name, its whole text."""
+    found = list(_SECTION.finditer(text))
+    ends = [m.start() for m in found[1:]] + [len(text)]
+    head = text[: found[0].start()] if found else text
+    return head, [(m.group(1), text[m.start() : end]) for m, end in zip(found, ends, strict=True)]
+
+
 def priorities(text: str) -> dict[str, int]:
-    """Each program's stop priority in a supervisord config (999, supervisord's default, where it states none)."""
-    sections = list(_SECTION.finditer(text))
-    ends = [m.start() for m in sections[1:]] + [len(text)]
+    """Each program's priority in a supervisord config (999, supervisord's default, where it states none)."""
     out = {}
-    for m, end in zip(sections, ends, strict=True):
-        if m.group(1).startswith("program:"):
-            found = re.search(r"^priority[ \t]*=[ \t]*(\d+)", text[m.start() : end], re.MULTILINE)
-            out[m.group(1).removeprefix("program:")] = int(found.group(1)) if found else 999
+    for name, body in _sections(text)[1]:
+        if name.startswith("program:"):
+            found = re.search(r"^priority[ \t]*=[ \t]*(\d+)", body, re.MULTILINE)
+            out[name.removeprefix("program:")] = int(found.group(1)) if found else 999
     return out
 
 
@@ -60,14 +66,9 @@ def config_subset(text: str, keep: tuple[str, ...]) -> str:
     unknown = sorted(set(keep) - set(programs(text)))
     if unknown:
         raise ValueError(f"no program {', '.join(unknown)} in {CONFIG.name}: its programs are {programs(text)}")
-    sections = list(_SECTION.finditer(text))
-    ends = [m.start() for m in sections[1:]] + [len(text)]
-    parts = [text[: sections[0].start()] if sections else text]
-    for m, end in zip(sections, ends, strict=True):
-        name = m.group(1)
-        if not name.startswith("program:") or name.removeprefix("program:") in keep:
-            parts.append(text[m.start() : end])
-    return "".join(parts)
+    head, sections = _sections(text)
+    kept = [body for name, body in sections if not name.startswith("program:") or name.removeprefix("program:") in keep]
+    return head + "".join(kept)
 
 
 ROBOT_PROGRAMS = ("robot-sim", "perception", "executor")  # each robot of a fleet runs these; the others serve all
@@ -77,9 +78,7 @@ def with_robots(text: str, robots: tuple[str, ...]) -> str:
     """The config `text` with a robot-sim, a perception and an executor more for each robot id in `robots` (a fleet:
     the other services serve every robot); program names robot-sim-<id>, perception-<id> and executor-<id>, each
     instance named after its robot (FB_INSTANCE), so /health counts them as members side by side, not restarts."""
-    sections = list(_SECTION.finditer(text))
-    ends = [m.start() for m in sections[1:]] + [len(text)]
-    body = {m.group(1): text[m.start() : end] for m, end in zip(sections, ends, strict=True)}
+    body = dict(_sections(text)[1])
     extra = []
     for robot in robots:
         for name in ROBOT_PROGRAMS:

@@ -11,7 +11,7 @@ from supervisor.datatypes import RestartUnconditionally
 from supervisor.options import ServerOptions
 
 from deploy import hosts
-from services.cluster import CONFIG, OPTIONAL, PROCESSES, config_subset, programs, with_robots
+from services.cluster import CONFIG, OPTIONAL, PROCESSES, config_subset, priorities, programs, with_robots
 
 
 def realized(path: Path, data_dir: Path, monkeypatch: pytest.MonkeyPatch, local_llm: str = "false") -> ServerOptions:
@@ -111,3 +111,14 @@ def test_make_up_runs_fb_robots_robots(tmp_path: Path, monkeypatch: pytest.Monke
         with pytest.raises(SystemExit, match="FB_ROBOTS"):
             hosts.count(bad)
     assert hosts.count(None) == hosts.count("") == 1
+
+
+def test_the_priorities_a_test_cluster_stops_by_are_supervisords_own(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Cluster.stop stops each priority's processes together, highest first: read as supervisord reads them."""
+    fleet = tmp_path / "supervisord.conf"
+    fleet.write_text(with_robots(CONFIG.read_text(), ("ur5e-2",)))
+    got = processes(realized(fleet, tmp_path, monkeypatch))
+    assert priorities(fleet.read_text()) == {name: p.priority for name, p in got.items()}
+    assert priorities("[program:a]\ncommand=true\n") == {"a": 999}  # supervisord's default
