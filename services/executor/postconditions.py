@@ -19,6 +19,9 @@ CARRYING_SKILLS = frozenset(
     {"lift", "move_above", "move_to", "rotate", "tilt", "pour", "insert", "approach", "home", "pick"}
 )
 RELEASING_SKILLS = frozenset({"release", "open_gripper", "place_on", "place_in", "place_at", "place_upright"})
+# The gripper statuses that say it still holds what it closed on: fingers stopped by the object, or still moving
+# (they settle within a few ticks). At their commanded position, or stopped while opening, they hold nothing.
+HOLDING_STATUSES = frozenset({"object_detected", "moving"})
 POSTCHECK_S = 0.1  # simulated seconds after a carrying skill before its post-condition is read
 GRIPPER_SETTLE_S = 1.0  # at most this much longer for the fingers to stop moving before it is read
 
@@ -34,7 +37,7 @@ class Grip:
         commanded position, or stopped while opening, hold nothing."""
         if self.held is None or state is None:
             return None
-        return self.held if state.gripper_status in ("object_detected", "moving") else None
+        return self.held if state.gripper_status in HOLDING_STATUSES else None
 
     def to_check(self, skill: str, args: Mapping[str, Any]) -> str | None:
         """After `skill` succeeded: the object it must still hold, or None when there is nothing to check."""

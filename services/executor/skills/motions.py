@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from services.executor.postconditions import HOLDING_STATUSES
 from services.executor.skills.arm import Arm
 from services.executor.skills.beliefs import Grasp
 from shared import known_objects
@@ -96,7 +97,7 @@ def lost(arm: Arm) -> str | None:
     by the object, or still moving (they settle within a few ticks), as the holding post-condition reads them. A
     held object that slips out lets the fingers close on nothing, to their commanded position."""
     opening, _, status = arm.gripper_signals()
-    if status in ("object_detected", "moving"):
+    if status in HOLDING_STATUSES:
         return None
     return f"the gripper reports nothing between its fingers ({status}, {opening * 100:.1f} cm)"
 
